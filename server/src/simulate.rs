@@ -1,0 +1,201 @@
+//! `corral simulate`: headless trials with AAs in every herder slot.
+
+use crate::plot::write_birdseye_svg;
+use crate::trials::parse_trial_list;
+use anyhow::{Context, bail};
+use clap::Args;
+use corral_sim::headless::{TrialSummary, artificial_world, run_trial};
+use corral_sim::world::HerderKind;
+use corral_sim::{DpmpParams, Heuristic, Outcome, PolicyKind, SelectionParams, TargetSelector, World, WorldParams};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Arguments of `corral simulate`.
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    /// A condition file in the original format (e.g. iniExperimentC.csv).
+    #[arg(long)]
+    pub conditions: PathBuf,
+    /// Trials to run, by trial_id: `1,4-6`. Default: all.
+    #[arg(long)]
+    pub trials: Option<String>,
+    /// Target-selection policy for every slot, or one per slot: `sca` or `sca,dcz`.
+    #[arg(long, default_value = "sca")]
+    pub policy: String,
+    /// Time limit per trial, s. Default: the file's trial_length.
+    #[arg(long)]
+    pub time_limit: Option<f64>,
+    /// Seed of the world's random draws (TA noise).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Brownian noise on TA velocity, m s^-1.5 (off by default, as in the thesis).
+    #[arg(long, default_value_t = 0.0)]
+    pub ta_noise: f64,
+    /// Write a per-tick CSV and a bird's-eye SVG per trial into this folder.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// The closing line of `corral simulate`.
+#[derive(Serialize)]
+struct Summary {
+    summary: bool,
+    trials: usize,
+    contained: usize,
+    median_duration_s: Option<f64>,
+    sim_seconds: f64,
+    wall_seconds: f64,
+    realtime_factor: f64,
+}
+
+/// Builds one selector per slot from `--policy` (one name for all, or one per slot).
+pub fn selectors(spec: &str, slots: usize, params: &SelectionParams) -> anyhow::Result<Vec<Box<dyn TargetSelector>>> {
+    let names: Vec<&str> = spec.split(',').map(str::trim).collect();
+    if names.len() != 1 && names.len() != slots {
+        bail!("--policy lists {} policies but the trial has {slots} herder slots; give one for all or one per slot", names.len());
+    }
+    (0..slots)
+        .map(|i| {
+            let name = names[if names.len() == 1 { 0 } else { i }];
+            let kind: PolicyKind = name.parse()?;
+            Ok(Box::new(Heuristic::new(kind, params)) as Box<dyn TargetSelector>)
+        })
+        .collect()
+}
+
+/// Median of a list (None when empty).
+pub fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 })
+}
+
+/// Runs `corral simulate`.
+pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.conditions)
+        .with_context(|| format!("cannot read condition file {}", args.conditions.display()))?;
+    let name = args.conditions.file_name().map_or_else(|| "conditions".into(), |n| n.to_string_lossy().to_string());
+    let params = WorldParams { ta_noise: args.ta_noise, ..WorldParams::default() };
+    let set = corral_sim::parse_conditions(&name, &text, &params)?;
+    let ids = match &args.trials {
+        Some(s) => parse_trial_list(s).map_err(anyhow::Error::msg)?,
+        None => set.trials.iter().map(|t| t.trial_id).collect(),
+    };
+    let conds = ids
+        .iter()
+        .map(|&id| set.trial(id).with_context(|| format!("{name} has no trial {id}")))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    if let Some(t) = args.time_limit
+        && !(t > 0.0 && t.is_finite())
+    {
+        bail!("--time-limit must be a positive number of seconds");
+    }
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let (dpmp, selection) = (DpmpParams::default(), SelectionParams::default());
+    // Check the policy list against every trial before running any.
+    for c in &conds {
+        selectors(&args.policy, c.herders.len(), &selection)?;
+    }
+
+    let bar = ProgressBar::new(conds.len() as u64);
+    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} trials {elapsed} ({eta} left) {msg}")?);
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let mut summaries = Vec::new();
+    let mut wall = 0.0;
+    for cond in conds {
+        let time_limit = args.time_limit.unwrap_or(cond.trial_length_s);
+        let sel = selectors(&args.policy, cond.herders.len(), &selection)?;
+        let world = artificial_world(cond, sel, &dpmp, &selection, &params, time_limit, args.seed);
+        let started = Instant::now();
+        let summary = match &args.out {
+            None => run_trial(cond.trial_id, world, |_| {}),
+            Some(dir) => run_recorded(cond.trial_id, world, dir)?,
+        };
+        wall += started.elapsed().as_secs_f64();
+        if let Some(dir) = &args.out {
+            let trail = std::fs::read_to_string(tick_csv_path(dir, cond.trial_id))?;
+            write_birdseye_svg(&dir.join(format!("trial_{:03}.svg", cond.trial_id)), cond, &summary, &trail, &params)?;
+        }
+        serde_json::to_writer(&mut out, &summary)?;
+        writeln!(out)?;
+        bar.set_message(format!("trial {} {:?} {:.1}s", summary.trial_id, summary.outcome, summary.duration_s));
+        bar.inc(1);
+        summaries.push(summary);
+    }
+    bar.finish_and_clear();
+    let sim_seconds: f64 = summaries.iter().map(|s| s.duration_s).sum();
+    let contained: Vec<&TrialSummary> = summaries.iter().filter(|s| s.outcome == Outcome::Contained).collect();
+    let summary = Summary {
+        summary: true,
+        trials: summaries.len(),
+        contained: contained.len(),
+        median_duration_s: median(contained.iter().map(|s| s.duration_s).collect()),
+        sim_seconds,
+        wall_seconds: wall,
+        realtime_factor: if wall > 0.0 { sim_seconds / wall } else { f64::INFINITY },
+    };
+    serde_json::to_writer(&mut out, &summary)?;
+    writeln!(out)?;
+    Ok(())
+}
+
+fn tick_csv_path(dir: &Path, trial_id: u32) -> PathBuf {
+    dir.join(format!("trial_{trial_id:03}.csv"))
+}
+
+/// The per-tick CSV header: one row per agent per tick.
+pub const TICK_CSV_HEADER: &str = "tick,time,agent,kind,x,y,heading,vx,vy,current_target";
+
+/// Runs a trial writing one CSV row per agent per tick.
+fn run_recorded(trial_id: u32, world: World, dir: &Path) -> anyhow::Result<TrialSummary> {
+    let path = tick_csv_path(dir, trial_id);
+    let file = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut w = BufWriter::new(file);
+    writeln!(w, "{TICK_CSV_HEADER}")?;
+    let mut err = None;
+    let summary = run_trial(trial_id, world, |world| {
+        if err.is_none()
+            && let Err(e) = write_tick(&mut w, world)
+        {
+            err = Some(e);
+        }
+    });
+    if let Some(e) = err {
+        return Err(e).with_context(|| format!("writing {}", path.display()));
+    }
+    w.flush()?;
+    Ok(summary)
+}
+
+fn write_tick(w: &mut impl Write, world: &World) -> std::io::Result<()> {
+    let (tick, time) = (world.tick(), world.time());
+    for (i, h) in world.herders().iter().enumerate() {
+        let kind = match h.kind {
+            HerderKind::Human => "human",
+            HerderKind::Artificial => "aa",
+        };
+        let target = world.current_target(i).map_or(String::new(), |t| t.to_string());
+        writeln!(
+            w,
+            "{tick},{time:.2},h{i},{kind},{:.4},{:.4},{:.2},{:.4},{:.4},{target}",
+            h.pos.x,
+            h.pos.y,
+            h.heading.to_degrees(),
+            h.vel.x,
+            h.vel.y
+        )?;
+    }
+    for (i, t) in world.targets().iter().enumerate() {
+        writeln!(w, "{tick},{time:.2},t{i},target,{:.4},{:.4},,{:.4},{:.4},", t.pos.x, t.pos.y, t.vel.x, t.vel.y)?;
+    }
+    Ok(())
+}

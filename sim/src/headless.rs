@@ -1,0 +1,98 @@
+//! Headless trials: build a world from a condition row with every slot an AA, run it to
+//! the end, and summarise it (the data behind `corral simulate`).
+
+use crate::conditions::TrialCondition;
+use crate::params::{DpmpParams, SelectionParams, WorldParams};
+use crate::selection::TargetSelector;
+use crate::world::{Controller, Event, HerderSetup, Outcome, TrialSetup, World};
+use serde::{Deserialize, Serialize};
+
+/// One finished trial.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrialSummary {
+    /// `trial_id` of the condition row.
+    pub trial_id: u32,
+    /// Number of TAs.
+    pub n_targets: usize,
+    /// Number of herders.
+    pub n_herders: usize,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Simulated duration, s.
+    pub duration_s: f64,
+    /// Distance walked per herder, m.
+    pub path_length_m: Vec<f64>,
+    /// Per herder: TA indices (0-based) in the order first engaged.
+    pub selection_order: Vec<Vec<usize>>,
+    /// Per herder: the selector's name.
+    pub policies: Vec<String>,
+    /// Ticks stepped.
+    pub ticks: u64,
+}
+
+/// A world for `cond` with every herder slot an AA; `selectors[i]` drives slot `i`.
+/// The row's own DPMP parameters are used where it carries them, else `dpmp`.
+pub fn artificial_world(
+    cond: &TrialCondition,
+    selectors: Vec<Box<dyn TargetSelector>>,
+    dpmp: &DpmpParams,
+    selection: &SelectionParams,
+    params: &WorldParams,
+    time_limit_s: f64,
+    seed: u64,
+) -> World {
+    assert_eq!(selectors.len(), cond.herders.len(), "one selector per herder slot");
+    let herders = cond
+        .herders
+        .iter()
+        .zip(selectors)
+        .map(|(h, selector)| HerderSetup {
+            pos: h.pos,
+            heading: h.heading,
+            controller: Controller::Artificial {
+                dpmp: cond.dpmp.clone().unwrap_or_else(|| dpmp.clone()),
+                selection: selection.clone(),
+                selector,
+            },
+        })
+        .collect();
+    World::new(TrialSetup { herders, targets: cond.targets.clone(), time_limit_s, seed }, params.clone())
+}
+
+/// Runs `world` to its end, calling `on_tick` after every step (and once before the
+/// first), and summarises it.
+pub fn run_trial(trial_id: u32, mut world: World, mut on_tick: impl FnMut(&World)) -> TrialSummary {
+    let n_h = world.herders().len();
+    let n_t = world.targets().len();
+    let mut order: Vec<Vec<usize>> = vec![Vec::new(); n_h];
+    let mut record = |w: &mut World| {
+        for e in w.drain_events() {
+            if let Event::EngagementStarted { herder, target } = e.event
+                && !order[herder].contains(&target)
+            {
+                order[herder].push(target);
+            }
+        }
+    };
+    record(&mut world);
+    on_tick(&world);
+    let outcome = loop {
+        let out = world.step();
+        record(&mut world);
+        on_tick(&world);
+        if let Some(o) = out {
+            break o;
+        }
+    };
+    TrialSummary {
+        trial_id,
+        n_targets: n_t,
+        n_herders: n_h,
+        outcome,
+        duration_s: world.time(),
+        path_length_m: world.path_lengths().to_vec(),
+        selection_order: order,
+        policies: (0..n_h).map(|h| world.selector_name(h).unwrap_or_else(|| "human".into())).collect(),
+        ticks: world.tick(),
+    }
+}

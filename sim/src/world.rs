@@ -1,0 +1,509 @@
+//! The herding world: field, TAs, herders, trial rules and events. One `step` = one tick.
+
+use crate::dpmp::{heading_terms, predicted_rest_point, repulsion};
+use crate::geom::{direction, wrap};
+use crate::params::{DpmpParams, SelectionParams, WorldParams};
+use crate::selection::{Scene, TargetSelector};
+use glam::DVec2;
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64Mcg;
+use rand_core::SeedableRng;
+use serde::{Deserialize, Serialize};
+
+/// A target agent ("cow").
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetAgent {
+    /// Position on the plane, m.
+    pub pos: DVec2,
+    /// Velocity, m/s.
+    pub vel: DVec2,
+    /// Inside the CZ and (when it entered the state) slower than `contained_speed`;
+    /// cleared when it leaves the CZ (an escape).
+    pub contained: bool,
+}
+
+/// Whether a herder is driven by a person or by the model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HerderKind {
+    /// A participant's keys and yaw (SPEC §3).
+    Human,
+    /// The DPMP model with a target selector (SPEC §4–6).
+    Artificial,
+}
+
+/// A herder's kinematic state, the same for humans and AAs.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Herder {
+    /// Human or artificial.
+    pub kind: HerderKind,
+    /// Position on the plane, m.
+    pub pos: DVec2,
+    /// Heading (yaw), radians from +y clockwise.
+    pub heading: f64,
+    /// Velocity of the last tick, m/s.
+    pub vel: DVec2,
+}
+
+/// Held movement keys, bit flags (SPEC §3).
+pub mod keys {
+    /// Forward.
+    pub const W: u8 = 1;
+    /// Strafe left.
+    pub const A: u8 = 2;
+    /// Back.
+    pub const S: u8 = 4;
+    /// Strafe right.
+    pub const D: u8 = 8;
+}
+
+/// One tick's input of a human herder.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct HumanInput {
+    /// Held keys, [`keys`] bit flags.
+    pub keys: u8,
+    /// Body yaw, radians from +y clockwise.
+    pub yaw: f64,
+}
+
+impl HumanInput {
+    /// The velocity these keys give at `speed`: 5 m/s in any direction, diagonal included.
+    pub fn velocity(&self, speed: f64) -> DVec2 {
+        let fwd = f64::from(self.keys & keys::W != 0) - f64::from(self.keys & keys::S != 0);
+        let right = f64::from(self.keys & keys::D != 0) - f64::from(self.keys & keys::A != 0);
+        let (s, c) = self.yaw.sin_cos();
+        let d = DVec2::new(s, c) * fwd + DVec2::new(c, -s) * right;
+        if d.length_squared() > 0.0 { d.normalize() * speed } else { DVec2::ZERO }
+    }
+}
+
+/// How a herder slot is driven, as given to [`World::new`].
+pub enum Controller {
+    /// Driven by [`World::set_input`].
+    Human,
+    /// The DPMP model with this target selector.
+    Artificial {
+        /// Navigation parameters.
+        dpmp: DpmpParams,
+        /// Decision timing.
+        selection: SelectionParams,
+        /// The policy.
+        selector: Box<dyn TargetSelector>,
+    },
+}
+
+/// A herder slot's start: pose and controller.
+pub struct HerderSetup {
+    /// Start position, m.
+    pub pos: DVec2,
+    /// Start heading, radians.
+    pub heading: f64,
+    /// Who drives it.
+    pub controller: Controller,
+}
+
+/// Everything a trial starts from.
+pub struct TrialSetup {
+    /// Herder slots, in the condition file's order (players, then AAs).
+    pub herders: Vec<HerderSetup>,
+    /// TA start positions (at rest).
+    pub targets: Vec<DVec2>,
+    /// Time limit, s: reaching it ends the trial with [`Outcome::Timeout`].
+    pub time_limit_s: f64,
+    /// Seed of every random draw (only the optional TA noise today).
+    pub seed: u64,
+}
+
+/// How a trial ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Outcome {
+    /// Every TA contained at the same tick.
+    Contained,
+    /// The time limit was reached first.
+    Timeout,
+}
+
+/// Something that happened during a tick.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum Event {
+    /// A herder came within `engagement_radius` of a TA.
+    EngagementStarted { herder: usize, target: usize },
+    /// A herder left `engagement_radius` of a TA.
+    EngagementEnded { herder: usize, target: usize },
+    /// A TA became contained.
+    Contained { target: usize },
+    /// A contained TA left the CZ.
+    Escaped { target: usize },
+    /// An AA's target selection changed.
+    TargetChanged { herder: usize, from: Option<usize>, to: Option<usize> },
+    /// The trial ended.
+    TrialEnded { outcome: Outcome },
+}
+
+/// An event and the tick it happened in (the tick count after the step).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TimedEvent {
+    /// `World::tick()` right after the step that produced it.
+    pub tick: u64,
+    /// What happened.
+    pub event: Event,
+}
+
+/// The model's private state of an AA.
+struct Artificial {
+    dpmp: DpmpParams,
+    selector: Box<dyn TargetSelector>,
+    /// Heading rate `phi'`, rad/s.
+    heading_rate: f64,
+    /// Current target.
+    target: Option<usize>,
+    /// Decisions taken so far: the next falls at tick `ceil(k * period / dt)`.
+    decisions: u64,
+    /// Decision period in ticks (fractional: 0.25 s = 12.5 ticks).
+    period_ticks: f64,
+    /// No decision before this tick (the pause after a containment).
+    resume_tick: u64,
+    /// Pause after a containment, ticks.
+    pause_ticks: u64,
+}
+
+impl Artificial {
+    fn next_decision_tick(&self) -> u64 {
+        ((self.decisions as f64) * self.period_ticks - 1e-9).ceil().max(0.0) as u64
+    }
+}
+
+/// The herding field and everyone in it. Pure: stepping it does no I/O and reads no clock.
+pub struct World {
+    params: WorldParams,
+    tick: u64,
+    time_limit_ticks: u64,
+    targets: Vec<TargetAgent>,
+    herders: Vec<Herder>,
+    /// Per herder slot: the human's latest input, or `None` for an AA.
+    inputs: Vec<HumanInput>,
+    /// Per herder slot: the AA's model state, or `None` for a human.
+    artificial: Vec<Option<Artificial>>,
+    /// `engaged[h * n_targets + t]`: herder `h` within engagement radius of TA `t`.
+    engaged: Vec<bool>,
+    /// Travelled distance per herder, m.
+    path_length: Vec<f64>,
+    outcome: Option<Outcome>,
+    events: Vec<TimedEvent>,
+    rng: Pcg64Mcg,
+    /// Scratch: herder positions at the start of the tick.
+    scratch_pos: Vec<DVec2>,
+}
+
+impl World {
+    /// A world at tick 0 with everyone at their start and every TA at rest.
+    pub fn new(setup: TrialSetup, params: WorldParams) -> Self {
+        let n_h = setup.herders.len();
+        let n_t = setup.targets.len();
+        let mut herders = Vec::with_capacity(n_h);
+        let mut artificial = Vec::with_capacity(n_h);
+        let mut inputs = Vec::with_capacity(n_h);
+        for h in setup.herders {
+            let kind = match h.controller {
+                Controller::Human => {
+                    artificial.push(None);
+                    HerderKind::Human
+                }
+                Controller::Artificial { dpmp, selection, selector } => {
+                    artificial.push(Some(Artificial {
+                        dpmp,
+                        selector,
+                        heading_rate: 0.0,
+                        target: None,
+                        decisions: 0,
+                        period_ticks: selection.decision_period / params.dt,
+                        resume_tick: 0,
+                        pause_ticks: (selection.pause_after_containment / params.dt).round() as u64,
+                    }));
+                    HerderKind::Artificial
+                }
+            };
+            inputs.push(HumanInput { keys: 0, yaw: h.heading });
+            herders.push(Herder { kind, pos: h.pos, heading: wrap(h.heading), vel: DVec2::ZERO });
+        }
+        let targets =
+            setup.targets.iter().map(|&pos| TargetAgent { pos, vel: DVec2::ZERO, contained: false }).collect();
+        let mut w = Self {
+            time_limit_ticks: (setup.time_limit_s / params.dt).round() as u64,
+            params,
+            tick: 0,
+            targets,
+            herders,
+            inputs,
+            artificial,
+            engaged: vec![false; n_h * n_t],
+            path_length: vec![0.0; n_h],
+            outcome: None,
+            events: Vec::new(),
+            rng: Pcg64Mcg::seed_from_u64(setup.seed),
+            scratch_pos: Vec::with_capacity(n_h),
+        };
+        // Engagements that hold at the start count from tick 0.
+        w.update_engagement();
+        w
+    }
+
+    /// Sets a human herder's input for the next ticks (until replaced). Ignored for AAs.
+    pub fn set_input(&mut self, herder: usize, input: HumanInput) {
+        if let Some(slot) = self.inputs.get_mut(herder) {
+            *slot = input;
+        }
+    }
+
+    /// Ticks stepped so far.
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+    /// Simulated time, s (`tick * dt`).
+    pub fn time(&self) -> f64 {
+        self.tick as f64 * self.params.dt
+    }
+    /// The parameters the world runs with.
+    pub fn params(&self) -> &WorldParams {
+        &self.params
+    }
+    /// Every TA slot.
+    pub fn targets(&self) -> &[TargetAgent] {
+        &self.targets
+    }
+    /// Every herder slot.
+    pub fn herders(&self) -> &[Herder] {
+        &self.herders
+    }
+    /// The latest input of herder `h` (humans; an AA's slot holds its start heading).
+    pub fn input(&self, h: usize) -> HumanInput {
+        self.inputs[h]
+    }
+    /// The current target of AA `h` (`None` for humans and idle AAs).
+    pub fn current_target(&self, h: usize) -> Option<usize> {
+        self.artificial.get(h).and_then(|a| a.as_ref()).and_then(|a| a.target)
+    }
+    /// The selector name of AA `h` (provenance).
+    pub fn selector_name(&self, h: usize) -> Option<String> {
+        self.artificial.get(h).and_then(|a| a.as_ref()).map(|a| a.selector.name())
+    }
+    /// Distance travelled by each herder so far, m.
+    pub fn path_lengths(&self) -> &[f64] {
+        &self.path_length
+    }
+    /// `Some` once the trial has ended.
+    pub fn outcome(&self) -> Option<Outcome> {
+        self.outcome
+    }
+    /// Whether herder `h` is within engagement radius of TA `t`.
+    pub fn engaged(&self, h: usize, t: usize) -> bool {
+        self.engaged[h * self.targets.len() + t]
+    }
+    /// Takes the events of the ticks stepped since the last call.
+    pub fn drain_events(&mut self) -> std::vec::Drain<'_, TimedEvent> {
+        self.events.drain(..)
+    }
+    /// Events not yet drained.
+    pub fn events(&self) -> &[TimedEvent] {
+        &self.events
+    }
+
+    fn emit(&mut self, event: Event) {
+        self.events.push(TimedEvent { tick: self.tick, event });
+    }
+
+    /// Advances one tick of `dt`. Does nothing once the trial has ended.
+    pub fn step(&mut self) -> Option<Outcome> {
+        if self.outcome.is_some() {
+            return self.outcome;
+        }
+        let dt = self.params.dt;
+        self.decide();
+
+        // Forces from the state at the start of the tick; then semi-implicit Euler.
+        self.scratch_pos.clear();
+        self.scratch_pos.extend(self.herders.iter().map(|h| h.pos));
+        for i in 0..self.targets.len() {
+            let t = self.targets[i];
+            let mut acc = repulsion(t.pos, self.scratch_pos.iter().copied(), &self.params) - self.params.ta_drag * t.vel;
+            acc += self.wall_push(t.pos);
+            let mut vel = t.vel + acc * dt;
+            if self.params.ta_noise > 0.0 {
+                let nx: f64 = StandardNormal.sample(&mut self.rng);
+                let ny: f64 = StandardNormal.sample(&mut self.rng);
+                vel += DVec2::new(nx, ny) * (self.params.ta_noise * dt.sqrt());
+            }
+            let (pos, vel) = self.clamp_to_field(t.pos + vel * dt, vel, self.params.ta_radius);
+            self.targets[i].pos = pos;
+            self.targets[i].vel = vel;
+        }
+        for h in 0..self.herders.len() {
+            let vel = match self.artificial[h].is_some() {
+                false => {
+                    let input = self.inputs[h];
+                    self.herders[h].heading = wrap(input.yaw);
+                    input.velocity(self.params.human_speed)
+                }
+                true => self.artificial_velocity(h),
+            };
+            let old = self.herders[h].pos;
+            let (pos, vel) = self.clamp_to_field(old + vel * dt, vel, self.params.herder_radius);
+            self.herders[h].pos = pos;
+            self.herders[h].vel = vel;
+            self.path_length[h] += (pos - old).length();
+        }
+        self.tick += 1;
+        self.update_containment();
+        self.update_engagement();
+        if self.targets.iter().all(|t| t.contained) {
+            self.finish(Outcome::Contained);
+        } else if self.tick >= self.time_limit_ticks {
+            self.finish(Outcome::Timeout);
+        }
+        self.outcome
+    }
+
+    fn finish(&mut self, outcome: Outcome) {
+        self.outcome = Some(outcome);
+        self.emit(Event::TrialEnded { outcome });
+    }
+
+    /// Table 6.1 steps 3–4 for every AA: drop a contained target (then pause), and ask
+    /// the selector at each decision tick.
+    fn decide(&mut self) {
+        for h in 0..self.herders.len() {
+            let Some(aa) = self.artificial[h].as_mut() else { continue };
+            let mut change = None;
+            if let Some(t) = aa.target
+                && self.targets[t].contained
+            {
+                aa.target = None;
+                aa.resume_tick = self.tick + aa.pause_ticks;
+                change = Some((Some(t), None));
+            }
+            if self.tick >= aa.next_decision_tick() {
+                while aa.next_decision_tick() <= self.tick {
+                    aa.decisions += 1;
+                }
+                if self.tick >= aa.resume_tick {
+                    let scene = Scene { herders: &self.herders, targets: &self.targets, me: h, tick: self.tick };
+                    let choice = aa.selector.choose(&scene, aa.target);
+                    // A selector may only pick an existing, uncontained TA.
+                    let choice = choice.filter(|&t| t < self.targets.len() && !self.targets[t].contained);
+                    if choice != aa.target {
+                        let from = change.map_or(aa.target, |(f, _)| f);
+                        change = Some((from, choice));
+                        aa.target = choice;
+                    }
+                }
+            }
+            if let Some((from, to)) = change {
+                self.emit(Event::TargetChanged { herder: h, from, to });
+            }
+        }
+    }
+
+    /// Heading dynamics (eq. 6.1) and speed (stopping rule) of AA `h`; returns its velocity.
+    fn artificial_velocity(&mut self, h: usize) -> DVec2 {
+        let dt = self.params.dt;
+        let aa = self.artificial[h].as_mut().expect("artificial herder");
+        let me = self.herders[h];
+        let Some(t) = aa.target else {
+            // No target: stand still, heading relaxes.
+            aa.heading_rate += -aa.dpmp.b * aa.heading_rate * dt;
+            self.herders[h].heading = wrap(me.heading + aa.heading_rate * dt);
+            return DVec2::ZERO;
+        };
+        let target = self.targets[t];
+        let others = self
+            .targets
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != t)
+            .map(|(_, ta)| ta.pos)
+            .chain(self.scratch_pos.iter().enumerate().filter(|(i, _)| *i != h).map(|(_, p)| *p));
+        let terms = heading_terms(me.pos, me.heading, aa.heading_rate, target.pos, others, &aa.dpmp, &self.params);
+        aa.heading_rate += terms.sum() * dt;
+        let heading = wrap(me.heading + aa.heading_rate * dt);
+        self.herders[h].heading = heading;
+        let rest = predicted_rest_point(target.pos, target.vel, &self.scratch_pos, &aa.dpmp, &self.params);
+        let stop = rest.length() <= self.params.cz_radius - aa.dpmp.stop_margin;
+        if stop { DVec2::ZERO } else { direction(heading) * aa.dpmp.v0 }
+    }
+
+    fn wall_push(&self, p: DVec2) -> DVec2 {
+        let (hx, hy, r, f) = (self.params.half_width, self.params.half_depth, self.params.ta_radius, self.params.wall_push);
+        let mut a = DVec2::ZERO;
+        if p.x >= hx - r {
+            a.x -= f;
+        }
+        if p.x <= -hx + r {
+            a.x += f;
+        }
+        if p.y >= hy - r {
+            a.y -= f;
+        }
+        if p.y <= -hy + r {
+            a.y += f;
+        }
+        a
+    }
+
+    /// Keeps a body of radius `r` inside the walls, cancelling outward velocity.
+    fn clamp_to_field(&self, mut pos: DVec2, mut vel: DVec2, r: f64) -> (DVec2, DVec2) {
+        let hx = self.params.half_width - r;
+        let hy = self.params.half_depth - r;
+        if pos.x > hx {
+            pos.x = hx;
+            vel.x = vel.x.min(0.0);
+        } else if pos.x < -hx {
+            pos.x = -hx;
+            vel.x = vel.x.max(0.0);
+        }
+        if pos.y > hy {
+            pos.y = hy;
+            vel.y = vel.y.min(0.0);
+        } else if pos.y < -hy {
+            pos.y = -hy;
+            vel.y = vel.y.max(0.0);
+        }
+        (pos, vel)
+    }
+
+    fn update_containment(&mut self) {
+        let r = self.params.cz_radius;
+        for i in 0..self.targets.len() {
+            let t = self.targets[i];
+            let inside = t.pos.length() <= r;
+            if !t.contained && inside && t.vel.length() < self.params.contained_speed {
+                self.targets[i].contained = true;
+                self.emit(Event::Contained { target: i });
+            } else if t.contained && !inside {
+                self.targets[i].contained = false;
+                self.emit(Event::Escaped { target: i });
+            }
+        }
+    }
+
+    fn update_engagement(&mut self) {
+        let n_t = self.targets.len();
+        let r2 = self.params.engagement_radius * self.params.engagement_radius;
+        for h in 0..self.herders.len() {
+            for t in 0..n_t {
+                let now = (self.herders[h].pos - self.targets[t].pos).length_squared() < r2;
+                let was = &mut self.engaged[h * n_t + t];
+                if now != *was {
+                    *was = now;
+                    let (herder, target) = (h, t);
+                    self.emit(if now {
+                        Event::EngagementStarted { herder, target }
+                    } else {
+                        Event::EngagementEnded { herder, target }
+                    });
+                }
+            }
+        }
+    }
+}
