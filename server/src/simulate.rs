@@ -34,6 +34,10 @@ pub struct SimulateArgs {
     /// Brownian noise on TA velocity, m s^-1.5 (off by default, as in the thesis).
     #[arg(long, default_value_t = 0.0)]
     pub ta_noise: f64,
+    /// Override a model parameter: `dpmp.stop_margin=0.5`, `selection.release_settling=false`, `selection.collinear_deg=18.9`,
+    /// `world.ta_drag=0.25` (repeatable; names as in `corral-sim`'s `Params` types).
+    #[arg(long = "set", value_name = "GROUP.NAME=VALUE")]
+    pub set: Vec<String>,
     /// Write a per-tick CSV and a bird's-eye SVG per trial into this folder.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -66,6 +70,28 @@ pub fn selectors(spec: &str, slots: usize, params: &SelectionParams) -> anyhow::
         .collect()
 }
 
+/// `params` with field `name` set to `value` (a number), through its serde form.
+pub fn override_param<T: Serialize + serde::de::DeserializeOwned>(params: &T, name: &str, value: &str) -> anyhow::Result<T> {
+    let mut v = serde_json::to_value(params)?;
+    let obj = v.as_object_mut().context("parameters are not an object")?;
+    if !obj.contains_key(name) {
+        let known: Vec<&String> = obj.keys().collect();
+        bail!("unknown parameter `{name}`; known: {known:?}");
+    }
+    let new = if obj[name].is_boolean() {
+        match value {
+            "true" | "1" | "on" => serde_json::Value::Bool(true),
+            "false" | "0" | "off" => serde_json::Value::Bool(false),
+            _ => bail!("`{value}` for `{name}` is not true or false"),
+        }
+    } else {
+        let num: f64 = value.parse().with_context(|| format!("`{value}` for `{name}` is not a number"))?;
+        serde_json::json!(num)
+    };
+    obj.insert(name.to_string(), new);
+    Ok(serde_json::from_value(v)?)
+}
+
 /// Median of a list (None when empty).
 pub fn median(mut v: Vec<f64>) -> Option<f64> {
     if v.is_empty() {
@@ -81,7 +107,17 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&args.conditions)
         .with_context(|| format!("cannot read condition file {}", args.conditions.display()))?;
     let name = args.conditions.file_name().map_or_else(|| "conditions".into(), |n| n.to_string_lossy().to_string());
-    let params = WorldParams { ta_noise: args.ta_noise, ..WorldParams::default() };
+    let mut params = WorldParams { ta_noise: args.ta_noise, ..WorldParams::default() };
+    let (mut dpmp, mut selection) = (DpmpParams::default(), SelectionParams::default());
+    for s in &args.set {
+        let (key, value) = s.split_once('=').with_context(|| format!("--set `{s}`: expected GROUP.NAME=VALUE"))?;
+        match key.split_once('.') {
+            Some(("world", name)) => params = override_param(&params, name, value)?,
+            Some(("dpmp", name)) => dpmp = override_param(&dpmp, name, value)?,
+            Some(("selection", name)) => selection = override_param(&selection, name, value)?,
+            _ => bail!("--set `{s}`: the group must be world, dpmp or selection"),
+        }
+    }
     let set = corral_sim::parse_conditions(&name, &text, &params)?;
     let ids = match &args.trials {
         Some(s) => parse_trial_list(s).map_err(anyhow::Error::msg)?,
@@ -99,7 +135,6 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let (dpmp, selection) = (DpmpParams::default(), SelectionParams::default());
     // Check the policy list against every trial before running any.
     for c in &conds {
         selectors(&args.policy, c.herders.len(), &selection)?;

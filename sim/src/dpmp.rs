@@ -91,17 +91,16 @@ pub fn repulsion(ta: DVec2, herders: impl Iterator<Item = DVec2>, w: &WorldParam
 }
 
 /// Where a TA at `pos` with velocity `vel` comes to rest if every herder stays where it
-/// is: rolled forward with `predict_dt` while a herder is within reach, then the closed
+/// is: rolled forward with `WorldParams::predict_dt` while a herder is within reach, then the closed
 /// form of pure drag (`x + v / beta`). Walls are ignored (the CZ is far from them).
 pub fn predicted_rest_point(
     mut pos: DVec2,
     mut vel: DVec2,
     herders: &[DVec2],
-    p: &DpmpParams,
     w: &WorldParams,
 ) -> DVec2 {
-    let h = p.predict_dt;
-    let steps = (p.predict_horizon / h).ceil() as usize;
+    let h = w.predict_dt;
+    let steps = (w.predict_horizon / h).ceil() as usize;
     let r2max = w.influence_radius * w.influence_radius;
     for _ in 0..steps {
         if herders.iter().all(|&y| (pos - y).length_squared() >= r2max) {

@@ -37,6 +37,13 @@ pub struct WorldParams {
     pub engagement_radius: f64,
     /// Brownian noise on TA velocity, m s^-1.5 (0 = off, the thesis' model). Seeded.
     pub ta_noise: f64,
+    /// Step of the TA rest-point prediction (stopping rule, settling), s. **[decision]**
+    pub predict_dt: f64,
+    /// Horizon of the TA rest-point prediction, s. **[decision]**
+    pub predict_horizon: f64,
+    /// A TA inside the CZ, not yet contained, whose predicted rest point lies this far
+    /// inside the CZ edge is *settling*: it will come to rest in the CZ by itself, m. **[decision]**
+    pub settle_margin: f64,
 }
 
 impl Default for WorldParams {
@@ -57,6 +64,9 @@ impl Default for WorldParams {
             human_speed: 5.0,
             engagement_radius: 10.0,
             ta_noise: 0.0,
+            predict_dt: 0.1,
+            predict_horizon: 30.0,
+            settle_margin: 1.0,
         }
     }
 }
@@ -95,10 +105,6 @@ pub struct DpmpParams {
     pub goal_wall_margin: f64,
     /// Stop while the target's predicted rest point lies this far inside the CZ edge, m. **[decision]**
     pub stop_margin: f64,
-    /// Step of the rest-point prediction, s. **[decision]**
-    pub predict_dt: f64,
-    /// Horizon of the rest-point prediction, s. **[decision]**
-    pub predict_horizon: f64,
 }
 
 impl Default for DpmpParams {
@@ -118,9 +124,7 @@ impl Default for DpmpParams {
             eps_deg: 5.0,
             v0: 5.0,
             goal_wall_margin: 1.0,
-            stop_margin: 1.0,
-            predict_dt: 0.1,
-            predict_horizon: 30.0,
+            stop_margin: 1.5,
         }
     }
 }
@@ -136,10 +140,15 @@ pub struct SelectionParams {
     /// TAs within this angular distance of the selected one are collinear (20 deg in ch. 6,
     /// 18.9 deg in ch. 5), degrees.
     pub collinear_deg: f64,
+    /// Table 6.1 step 3 drops a target "in the containment zone and stationary". With
+    /// this on, a *settling* TA (see `WorldParams::settle_margin`) counts as stationary:
+    /// the AA lets it coast to rest and moves on, and no policy picks it. Off = wait for
+    /// `contained` (speed < 0.1 m/s), which leaves the AA idle ~10 s per TA. **[decision]**
+    pub release_settling: bool,
 }
 
 impl Default for SelectionParams {
     fn default() -> Self {
-        Self { decision_period: 0.25, pause_after_containment: 1.0, collinear_deg: 20.0 }
+        Self { decision_period: 0.25, pause_after_containment: 1.0, collinear_deg: 20.0, release_settling: true }
     }
 }

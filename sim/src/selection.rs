@@ -22,6 +22,8 @@ pub struct Scene<'a> {
     pub me: usize,
     /// Simulation tick of the decision.
     pub tick: u64,
+    /// Radius of the CZ, m.
+    pub cz_radius: f64,
 }
 
 impl Scene<'_> {
@@ -120,12 +122,14 @@ pub struct Heuristic {
     pub kind: PolicyKind,
     /// Collinear threshold, radians.
     collinear_rad: f64,
+    /// Skip settling TAs (`SelectionParams::release_settling`).
+    skip_settling: bool,
 }
 
 impl Heuristic {
     /// The policy `kind` with the thresholds of `params`.
     pub fn new(kind: PolicyKind, params: &SelectionParams) -> Self {
-        Self { kind, collinear_rad: params.collinear_deg.to_radians() }
+        Self { kind, collinear_rad: params.collinear_deg.to_radians(), skip_settling: params.release_settling }
     }
 
     /// Step 1's ordering key: smaller is preferred.
@@ -158,14 +162,16 @@ impl TargetSelector for Heuristic {
     }
 
     fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
-        // TAs this herder may take: not contained, and not closer to another herder.
+        // TAs still to herd: not contained (nor settling, when those count as done).
+        let open = || scene.uncontained().filter(|&t| !(self.skip_settling && scene.targets[t].settling));
+        // ... and not closer to another herder.
         let mine = |t: &usize| scene.distance_to_me(*t) <= scene.distance_to_others(*t);
         let selected = match current {
             Some(c) => c,
             None => {
-                let own = argmin(scene.uncontained().filter(mine), |t| self.key(scene, t));
+                let own = argmin(open().filter(mine), |t| self.key(scene, t));
                 // All closer to the other herder: take the one furthest from it.
-                own.or_else(|| argmin(scene.uncontained(), |t| -scene.distance_to_others(t)))?
+                own.or_else(|| argmin(open(), |t| -scene.distance_to_others(t)))?
             }
         };
         if !self.kind.collinear() {
@@ -173,10 +179,17 @@ impl TargetSelector for Heuristic {
         }
         // Step 2: among TAs collinear with the selection (seen from the CZ), the one
         // furthest from the CZ goes first.
+        // Inside the CZ a bearing means little: such TAs neither group nor get regrouped
+        // (a target coasting through the centre is not dropped for a far one). [decision]
         let at = scene.targets[selected].pos;
-        let group = scene
-            .uncontained()
-            .filter(|&t| t == selected || (mine(&t) && angular_distance(scene.targets[t].pos, at) <= self.collinear_rad));
+        let cz = scene.cz_radius;
+        if at.length() <= cz {
+            return Some(selected);
+        }
+        let group = open().filter(|&t| {
+            let p = scene.targets[t].pos;
+            t == selected || (mine(&t) && p.length() > cz && angular_distance(p, at) <= self.collinear_rad)
+        });
         argmin(group, |t| -scene.targets[t].pos.length())
     }
 }

@@ -20,6 +20,9 @@ pub struct TargetAgent {
     /// Inside the CZ and (when it entered the state) slower than `contained_speed`;
     /// cleared when it leaves the CZ (an escape).
     pub contained: bool,
+    /// Inside the CZ, not contained, and predicted to come to rest inside it with
+    /// every herder where it is (`WorldParams::settle_margin`).
+    pub settling: bool,
 }
 
 /// Whether a herder is driven by a person or by the model.
@@ -159,19 +162,21 @@ struct Artificial {
     heading_rate: f64,
     /// Current target.
     target: Option<usize>,
-    /// Decisions taken so far: the next falls at tick `ceil(k * period / dt)`.
+    /// Decisions taken since `anchor`: the next falls at tick `anchor + ceil(k * period / dt)`.
     decisions: u64,
+    /// Tick the decision clock restarted from (0, or the end of the last pause).
+    anchor: u64,
     /// Decision period in ticks (fractional: 0.25 s = 12.5 ticks).
     period_ticks: f64,
-    /// No decision before this tick (the pause after a containment).
-    resume_tick: u64,
     /// Pause after a containment, ticks.
     pause_ticks: u64,
+    /// `SelectionParams::release_settling`.
+    release_settling: bool,
 }
 
 impl Artificial {
     fn next_decision_tick(&self) -> u64 {
-        ((self.decisions as f64) * self.period_ticks - 1e-9).ceil().max(0.0) as u64
+        self.anchor + ((self.decisions as f64) * self.period_ticks - 1e-9).ceil().max(0.0) as u64
     }
 }
 
@@ -218,9 +223,10 @@ impl World {
                         heading_rate: 0.0,
                         target: None,
                         decisions: 0,
+                        anchor: 0,
                         period_ticks: selection.decision_period / params.dt,
-                        resume_tick: 0,
                         pause_ticks: (selection.pause_after_containment / params.dt).round() as u64,
+                        release_settling: selection.release_settling,
                     }));
                     HerderKind::Artificial
                 }
@@ -229,7 +235,7 @@ impl World {
             herders.push(Herder { kind, pos: h.pos, heading: wrap(h.heading), vel: DVec2::ZERO });
         }
         let targets =
-            setup.targets.iter().map(|&pos| TargetAgent { pos, vel: DVec2::ZERO, contained: false }).collect();
+            setup.targets.iter().map(|&pos| TargetAgent { pos, vel: DVec2::ZERO, contained: false, settling: false }).collect();
         let mut w = Self {
             time_limit_ticks: (setup.time_limit_s / params.dt).round() as u64,
             params,
@@ -248,6 +254,12 @@ impl World {
         // Engagements that hold at the start count from tick 0.
         w.update_engagement();
         w
+    }
+
+    /// Puts TA `i` at `pos` with velocity `vel` (building scenes in tests and tools).
+    pub fn place_target(&mut self, i: usize, pos: DVec2, vel: DVec2) {
+        self.targets[i].pos = pos;
+        self.targets[i].vel = vel;
     }
 
     /// Sets a human herder's input for the next ticks (until replaced). Ignored for AAs.
@@ -377,30 +389,37 @@ impl World {
             let Some(aa) = self.artificial[h].as_mut() else { continue };
             let mut change = None;
             if let Some(t) = aa.target
-                && self.targets[t].contained
+                && (self.targets[t].contained || (aa.release_settling && self.targets[t].settling))
             {
                 aa.target = None;
-                aa.resume_tick = self.tick + aa.pause_ticks;
+                // The decision clock restarts after the pause.
+                aa.anchor = self.tick + aa.pause_ticks;
+                aa.decisions = 0;
                 change = Some((Some(t), None));
             }
             if self.tick >= aa.next_decision_tick() {
                 while aa.next_decision_tick() <= self.tick {
                     aa.decisions += 1;
                 }
-                if self.tick >= aa.resume_tick {
-                    let scene = Scene { herders: &self.herders, targets: &self.targets, me: h, tick: self.tick };
-                    let choice = aa.selector.choose(&scene, aa.target);
-                    // A selector may only pick an existing, uncontained TA.
-                    let choice = choice.filter(|&t| t < self.targets.len() && !self.targets[t].contained);
-                    if choice != aa.target {
-                        let from = change.map_or(aa.target, |(f, _)| f);
-                        change = Some((from, choice));
-                        aa.target = choice;
-                    }
+                let scene = Scene {
+                    herders: &self.herders,
+                    targets: &self.targets,
+                    me: h,
+                    tick: self.tick,
+                    cz_radius: self.params.cz_radius,
+                };
+                let choice = aa.selector.choose(&scene, aa.target);
+                // A selector may only pick an existing, uncontained TA.
+                let choice = choice.filter(|&t| t < self.targets.len() && !self.targets[t].contained);
+                if choice != aa.target {
+                    let from = change.map_or(aa.target, |(f, _)| f);
+                    change = Some((from, choice));
+                    aa.target = choice;
                 }
             }
             if let Some((from, to)) = change {
-                self.emit(Event::TargetChanged { herder: h, from, to });
+                // Stamped like every event: the tick count after this step.
+                self.events.push(TimedEvent { tick: self.tick + 1, event: Event::TargetChanged { herder: h, from, to } });
             }
         }
     }
@@ -428,7 +447,7 @@ impl World {
         aa.heading_rate += terms.sum() * dt;
         let heading = wrap(me.heading + aa.heading_rate * dt);
         self.herders[h].heading = heading;
-        let rest = predicted_rest_point(target.pos, target.vel, &self.scratch_pos, &aa.dpmp, &self.params);
+        let rest = predicted_rest_point(target.pos, target.vel, &self.scratch_pos, &self.params);
         let stop = rest.length() <= self.params.cz_radius - aa.dpmp.stop_margin;
         if stop { DVec2::ZERO } else { direction(heading) * aa.dpmp.v0 }
     }
@@ -474,9 +493,15 @@ impl World {
 
     fn update_containment(&mut self) {
         let r = self.params.cz_radius;
+        self.scratch_pos.clear();
+        self.scratch_pos.extend(self.herders.iter().map(|h| h.pos));
         for i in 0..self.targets.len() {
             let t = self.targets[i];
             let inside = t.pos.length() <= r;
+            self.targets[i].settling = inside
+                && !t.contained
+                && predicted_rest_point(t.pos, t.vel, &self.scratch_pos, &self.params).length()
+                    <= r - self.params.settle_margin;
             if !t.contained && inside && t.vel.length() < self.params.contained_speed {
                 self.targets[i].contained = true;
                 self.emit(Event::Contained { target: i });
