@@ -28,12 +28,31 @@ impl HeadingTerms {
 }
 
 /// The goal point `x_c = x + c x/|x|`, clamped to the field shrunk by `goal_wall_margin`.
+///
+/// **[decision]** A TA touching a wall cannot be got behind: a goal clamped between it
+/// and the CZ would press it into the wall (in a corner, for good). So for a TA touching
+/// a wall the goal lies `c` beside it *along* the wall, on the side away from the CZ
+/// (the other side when that is blocked): the herder then pushes it along the wall
+/// with less than the wall's push, which sets it free into the field.
 pub fn goal_point(target: DVec2, p: &DpmpParams, w: &WorldParams) -> DVec2 {
-    let r = target.length();
-    let raw = if r > 1e-9 { target + target * (p.offset / r) } else { target };
     let hx = w.half_width - p.goal_wall_margin;
     let hy = w.half_depth - p.goal_wall_margin;
-    DVec2::new(raw.x.clamp(-hx, hx), raw.y.clamp(-hy, hy))
+    let clamp = |g: DVec2| DVec2::new(g.x.clamp(-hx, hx), g.y.clamp(-hy, hy));
+    let touch_x = target.x.abs() >= w.half_width - w.ta_radius;
+    let touch_y = target.y.abs() >= w.half_depth - w.ta_radius;
+    if touch_x || touch_y {
+        // Along the wall touched (the x wall when in a corner).
+        let along = if touch_x { DVec2::Y } else { DVec2::X };
+        let s = if along.dot(target) >= 0.0 { 1.0 } else { -1.0 };
+        let away = clamp(target + along * (s * p.offset));
+        if (away - target).length() >= p.offset * 0.5 {
+            return away;
+        }
+        return clamp(target - along * (s * p.offset));
+    }
+    let r = target.length();
+    let raw = if r > 1e-9 { target + target * (p.offset / r) } else { target };
+    clamp(raw)
 }
 
 /// `zeta = 1 - sigmoid(eps - angle(x, y))`, the angle in degrees (fig. 4.2).

@@ -23,7 +23,8 @@ pub struct WorldParams {
     pub influence_radius: f64,
     /// Clamp on the magnitude of the summed repulsion, m s^-2 ("clamped at 30N", unit mass).
     pub repulsion_clamp: f64,
-    /// Inward push on a TA touching a wall, m s^-2. **[decision on the exact form]**
+    /// Inward push on a TA touching a wall (centre within `ta_radius` of it), m s^-2.
+    /// The centre is clamped at the wall line. **[decision on the exact form]**
     pub wall_push: f64,
     /// TA body radius, m; the wall contact distance. **[decision]**
     pub ta_radius: f64,

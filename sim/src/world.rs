@@ -347,7 +347,8 @@ impl World {
                 let ny: f64 = StandardNormal.sample(&mut self.rng);
                 vel += DVec2::new(nx, ny) * (self.params.ta_noise * dt.sqrt());
             }
-            let (pos, vel) = self.clamp_to_field(t.pos + vel * dt, vel, self.params.ta_radius);
+            // The centre may reach the wall itself: the push acts over the last body radius.
+            let (pos, vel) = self.clamp_to_field(t.pos + vel * dt, vel, 0.0);
             self.targets[i].pos = pos;
             self.targets[i].vel = vel;
         }

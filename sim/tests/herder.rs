@@ -98,6 +98,29 @@ fn an_aa_pushes_a_single_ta_in_and_stops() {
     assert!(w.targets()[0].pos.length() <= 4.0);
 }
 
+#[test]
+fn tas_against_walls_and_in_corners_are_brought_in() {
+    let sel = SelectionParams::default();
+    for (start, ta) in [
+        (DVec2::new(0.0, -30.0), DVec2::new(60.0, -45.0)),
+        (DVec2::new(0.0, 30.0), DVec2::new(-60.0, 45.0)),
+        (DVec2::new(20.0, 0.0), DVec2::new(60.0, 0.0)),
+        (DVec2::new(-20.0, -10.0), DVec2::new(-10.0, -45.0)),
+    ] {
+        let mut w = World::new(
+            TrialSetup {
+                herders: vec![aa(start, 0.0, Box::new(Heuristic::new(PolicyKind::Sca, &sel)), sel.clone())],
+                targets: vec![ta],
+                time_limit_s: 300.0,
+                seed: 0,
+            },
+            W(),
+        );
+        while w.step().is_none() {}
+        assert_eq!(w.outcome(), Some(corral_sim::Outcome::Contained), "TA at {ta:?} stuck at {:?}", w.targets()[0].pos);
+    }
+}
+
 fn herder(pos: DVec2) -> Herder {
     Herder { kind: HerderKind::Artificial, pos, heading: 0.0, vel: DVec2::ZERO }
 }

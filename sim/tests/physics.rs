@@ -95,11 +95,11 @@ fn no_force_beyond_the_influence_radius() {
 
 #[test]
 fn walls_push_inward_and_cannot_be_passed() {
-    let mut w = world(vec![bystander()], vec![DVec2::new(59.6, 0.0)], WorldParams::default());
-    w.place_target(0, DVec2::new(59.6, 0.0), DVec2::new(3.0, 0.0));
+    let mut w = world(vec![bystander()], vec![DVec2::new(59.98, 0.0)], WorldParams::default());
+    w.place_target(0, DVec2::new(59.98, 0.0), DVec2::new(3.0, 0.0));
     w.step();
     let t = w.targets()[0];
-    assert_eq!(t.pos.x, 59.5, "clamped at the body radius");
+    assert_eq!(t.pos.x, 60.0, "the centre stops at the wall");
     assert!(t.vel.x <= 0.0, "outward velocity cancelled");
     for _ in 0..50 {
         w.step();
@@ -111,7 +111,7 @@ fn walls_push_inward_and_cannot_be_passed() {
     w.set_input(0, HumanInput { keys: keys::S, yaw: 0.0 });
     for _ in 0..500 {
         w.step();
-        assert!(w.targets()[0].pos.y >= -44.5);
+        assert!(w.targets()[0].pos.y >= -45.0);
         assert!(w.herders()[0].pos.y >= -44.5);
     }
 }

@@ -60,6 +60,6 @@ fn every_policy_finishes_experiment_c() {
     for kind in PolicyKind::ALL {
         let runs = run_file("iniExperimentC.csv", kind);
         let contained = runs.iter().filter(|r| r.outcome == Outcome::Contained).count();
-        assert!(contained >= 22, "{kind}: only {contained}/24 contained within 300 s");
+        assert_eq!(contained, 24, "{kind}: only {contained}/24 contained within 300 s");
     }
 }

@@ -1,0 +1,100 @@
+//! `corral simulate` as a user runs it: the real binary on the shipped condition files.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn corral() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_corral"))
+}
+
+fn conditions(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../reference-data/conditions").join(name)
+}
+
+fn json_lines(out: &[u8]) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(out).lines().map(|l| serde_json::from_str(l).expect("a JSON line")).collect()
+}
+
+#[test]
+fn prints_one_object_per_trial_and_a_summary_and_writes_csv_and_svg() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = corral()
+        .args(["simulate", "--conditions"])
+        .arg(conditions("iniExperimentC.csv"))
+        .args(["--trials", "1,4-6", "--policy", "sca,dcz", "--time-limit", "300", "--seed", "5", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines = json_lines(&out.stdout);
+    assert_eq!(lines.len(), 5);
+    let ids: Vec<u64> = lines[..4].iter().map(|l| l["trial_id"].as_u64().unwrap()).collect();
+    assert_eq!(ids, vec![1, 4, 5, 6]);
+    for l in &lines[..4] {
+        assert_eq!(l["n_herders"], 2);
+        assert_eq!(l["outcome"], "contained");
+        assert_eq!(l["path_length_m"].as_array().unwrap().len(), 2);
+        assert_eq!(l["selection_order"].as_array().unwrap().len(), 2);
+        assert_eq!(l["policies"], serde_json::json!(["sca", "dcz"]));
+        assert!(l["duration_s"].as_f64().unwrap() > 5.0);
+    }
+    let s = &lines[4];
+    assert_eq!(s["summary"], true);
+    assert_eq!(s["trials"], 4);
+    assert_eq!(s["contained"], 4);
+    assert!(s["realtime_factor"].as_f64().unwrap() > 1.0);
+    let total: f64 = lines[..4].iter().map(|l| l["duration_s"].as_f64().unwrap()).sum();
+    assert!((s["sim_seconds"].as_f64().unwrap() - total).abs() < 1e-6);
+
+    // Per-tick CSV: one row per agent per tick, ticks without gaps.
+    let csv = std::fs::read_to_string(dir.path().join("trial_004.csv")).unwrap();
+    let mut rows = csv.lines();
+    assert_eq!(rows.next().unwrap(), "tick,time,agent,kind,x,y,heading,vx,vy,current_target");
+    let n_agents = 2 + lines[1]["n_targets"].as_u64().unwrap() as usize;
+    let body: Vec<&str> = rows.collect();
+    let ticks = (lines[1]["duration_s"].as_f64().unwrap() / 0.02).round() as usize + 1;
+    assert_eq!(body.len(), ticks * n_agents);
+    assert!(body[0].starts_with("0,0.00,h0,aa,"));
+    assert!(body.last().unwrap().starts_with(&format!("{},", ticks - 1)));
+    let svg = std::fs::read_to_string(dir.path().join("trial_004.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("polyline") && svg.contains("trial 4"));
+}
+
+#[test]
+fn same_seed_same_output() {
+    let run = || {
+        let out = corral()
+            .args(["simulate", "--conditions"])
+            .arg(conditions("iniExperimentB.csv"))
+            .args(["--trials", "2-3", "--ta-noise", "0.2", "--seed", "11"])
+            .output()
+            .unwrap();
+        let mut l = json_lines(&out.stdout);
+        l.pop(); // the summary carries wall time
+        l
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn bad_arguments_get_clear_errors() {
+    let err = |args: &[&str], file: &str| {
+        let out = corral().args(["simulate", "--conditions"]).arg(conditions(file)).args(args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2));
+        assert!(out.stdout.is_empty(), "nothing on stdout when the arguments are wrong");
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    assert!(err(&["--policy", "foo"], "iniExperimentA.csv").contains("unknown policy `foo`"));
+    assert!(err(&["--policy", "sca,dcz,sa"], "iniExperimentC.csv").contains("3 policies but the trial has 2 herder slots"));
+    assert!(err(&["--trials", "99"], "iniExperimentA.csv").contains("has no trial 99"));
+    assert!(err(&["--time-limit=-3"], "iniExperimentA.csv").contains("--time-limit"));
+    assert!(err(&["--set", "dpmp.nope=1"], "iniExperimentA.csv").contains("unknown parameter `nope`"));
+    assert!(err(&[], "missing.csv").contains("cannot read condition file"));
+
+    let dir = tempfile::tempdir().unwrap();
+    let broken = dir.path().join("broken.csv");
+    std::fs::write(&broken, "trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,t1_x,t1_z\n1,x,60,1,0,1,0,1,2,0,0.5,0.5\n").unwrap();
+    let out = corral().args(["simulate", "--conditions"]).arg(&broken).output().unwrap();
+    let msg = String::from_utf8_lossy(&out.stderr);
+    assert!(msg.contains("broken.csv:2:11 (column `t1_x`): target 1 starts at (0.50, 0.50), inside the containment zone"), "{msg}");
+}
