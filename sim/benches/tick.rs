@@ -1,1 +1,48 @@
-fn main(){}
+//! One tick of a two-AA, five-TA world (iniExperimentC trial 3, SCA), and a whole trial.
+//!
+//! `cargo bench -p corral-sim --bench tick`
+
+use corral_sim::headless::{artificial_world, run_trial};
+use corral_sim::{DpmpParams, Heuristic, PolicyKind, SelectionParams, TargetSelector, TrialCondition, World, WorldParams, parse_conditions};
+
+fn main() {
+    divan::main();
+}
+
+fn trial(id: u32) -> TrialCondition {
+    let text = include_str!("../../reference-data/conditions/iniExperimentC.csv");
+    parse_conditions("iniExperimentC.csv", text, &WorldParams::default()).unwrap().trial(id).unwrap().clone()
+}
+
+fn world(cond: &TrialCondition) -> World {
+    let sel = SelectionParams::default();
+    let selectors: Vec<Box<dyn TargetSelector>> =
+        (0..cond.herders.len()).map(|_| Box::new(Heuristic::new(PolicyKind::Sca, &sel)) as Box<dyn TargetSelector>).collect();
+    artificial_world(cond, selectors, &DpmpParams::default(), &sel, &WorldParams::default(), 1.0e6, 0)
+}
+
+/// One `World::step` from a mid-trial state (herders engaged, TAs moving), at tick 1000.
+#[divan::bench]
+fn tick_two_aa_five_ta(bencher: divan::Bencher) {
+    let cond = trial(3);
+    assert_eq!(cond.targets.len(), 5);
+    bencher
+        .with_inputs(|| {
+            let mut w = world(&cond);
+            for _ in 0..1000 {
+                w.step();
+            }
+            w.drain_events().for_each(drop);
+            w
+        })
+        .bench_local_refs(|w| {
+            w.step();
+        });
+}
+
+/// A whole trial (iniExperimentC trial 3) from start to containment.
+#[divan::bench(sample_count = 20)]
+fn whole_trial_c3() -> u64 {
+    let cond = trial(3);
+    run_trial(3, world(&cond), |_| {}).ticks
+}

@@ -3,7 +3,7 @@
 //! `phi'' = -b phi' + psi_G + psi_T + sum_i psi_O_i`, integrated semi-implicitly with the
 //! world's `dt`; the herder walks at `v0` along `phi` unless the stopping rule holds.
 
-use crate::geom::{angular_distance, bearing, wrap};
+use crate::geom::{angular_distance, direction, heading_offset};
 use crate::params::{DpmpParams, WorldParams};
 use glam::DVec2;
 
@@ -62,11 +62,12 @@ pub fn zeta(target: DVec2, herder: DVec2, p: &DpmpParams) -> f64 {
     1.0 - 1.0 / (1.0 + (-(p.eps_deg - ang)).exp())
 }
 
-/// One repeller term `k (phi - theta) exp(-ca |phi - theta|) exp(-cd d)`.
+/// One repeller term `k (phi - theta) exp(-ca |phi - theta|) exp(-cd d)`; `h` is the
+/// heading's direction.
 #[inline]
-fn repeller(phi: f64, from: DVec2, at: DVec2, k: f64, ca: f64, cd: f64) -> f64 {
+fn repeller(h: DVec2, from: DVec2, at: DVec2, k: f64, ca: f64, cd: f64) -> f64 {
     let d = at - from;
-    let diff = wrap(phi - bearing(d));
+    let diff = heading_offset(h, d);
     k * diff * (-ca * diff.abs() - cd * d.length()).exp()
 }
 
@@ -81,14 +82,14 @@ pub fn heading_terms(
     p: &DpmpParams,
     w: &WorldParams,
 ) -> HeadingTerms {
+    let h = direction(phi);
     let goal = goal_point(target, p, w);
     let to_goal = goal - pos;
-    let goal_term =
-        -p.k_g * wrap(phi - bearing(to_goal)) * ((-p.c1 * to_goal.length()).exp() + p.c2);
-    let target_term = zeta(target, pos, p) * repeller(phi, pos, target, p.k_t, p.c3, p.c4);
-    let mut obstacle_term = repeller(phi, pos, DVec2::ZERO, p.k_o, p.c5, p.c6);
+    let goal_term = -p.k_g * heading_offset(h, to_goal) * ((-p.c1 * to_goal.length()).exp() + p.c2);
+    let target_term = zeta(target, pos, p) * repeller(h, pos, target, p.k_t, p.c3, p.c4);
+    let mut obstacle_term = repeller(h, pos, DVec2::ZERO, p.k_o, p.c5, p.c6);
     for o in obstacles {
-        obstacle_term += repeller(phi, pos, o, p.k_o, p.c5, p.c6);
+        obstacle_term += repeller(h, pos, o, p.k_o, p.c5, p.c6);
     }
     HeadingTerms { damping: -p.b * phi_rate, goal: goal_term, target: target_term, obstacles: obstacle_term }
 }

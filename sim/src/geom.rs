@@ -27,10 +27,18 @@ pub fn direction(a: f64) -> DVec2 {
 }
 
 /// Angle between the position vectors of `a` and `b` seen from the CZ centre (the
-/// origin), in [0, pi]: the thesis' "angular distance".
+/// origin), in [0, pi]: the thesis' "angular distance". One `atan2`, no wrapping.
 #[inline]
 pub fn angular_distance(a: DVec2, b: DVec2) -> f64 {
-    wrap(bearing(a) - bearing(b)).abs()
+    a.perp_dot(b).abs().atan2(a.dot(b))
+}
+
+/// `wrap(phi - bearing(d))` for the heading direction `h = direction(phi)`: the heading's
+/// angle from `d`, clockwise positive, in (-pi, pi]. One `atan2`, no wrapping.
+#[inline]
+pub fn heading_offset(h: DVec2, d: DVec2) -> f64 {
+    // sin(phi - theta) |d| = h.x d.y - h.y d.x ; cos(phi - theta) |d| = h . d
+    (h.x * d.y - h.y * d.x).atan2(h.dot(d))
 }
 
 #[cfg(test)]
@@ -51,6 +59,22 @@ mod tests {
         assert!((bearing(DVec2::new(1.0, 0.0)) - PI / 2.0).abs() < 1e-12);
         let d = direction(PI / 2.0);
         assert!((d - DVec2::X).length() < 1e-12);
+    }
+
+    #[test]
+    fn heading_offset_matches_wrapped_bearing_difference() {
+        for i in 0..72 {
+            let phi = wrap(i as f64 * 0.37 - 9.0);
+            for j in 0..36 {
+                let d = direction(j as f64 * 0.61) * (1.0 + j as f64);
+                let expected = wrap(phi - bearing(d));
+                let got = heading_offset(direction(phi), d);
+                assert!((wrap(got - expected)).abs() < 1e-9, "phi {phi} d {d:?}: {got} vs {expected}");
+            }
+        }
+        let a = DVec2::new(3.0, 1.0);
+        let b = DVec2::new(-2.0, 5.0);
+        assert!((angular_distance(a, b) - wrap(bearing(a) - bearing(b)).abs()).abs() < 1e-12);
     }
 
     #[test]
