@@ -1,0 +1,408 @@
+//! `corral-protocol`: every message that crosses a Corral WebSocket.
+//!
+//! # Layout
+//! - [`ClientMsg`]: participant (or bot) -> server. The first must be [`ClientMsg::Hello`].
+//! - [`ServerMsg`]: server -> client. Room-wide messages (snapshots, phases) are
+//!   serialised once and the same bytes go to every client of the room.
+//! - [`PROTOCOL_VERSION`]: `major.minor`; a client with another major version is refused.
+//! - [`typescript`]: the TypeScript bindings, generated from these types (ts-rs) into
+//!   `web-client/src/protocol/index.ts`; a test fails when that file is stale.
+//!
+//! Wire format: JSON text frames, `{"type": "...", ...}`, snake_case. Positions in metres
+//! on the plane (x, y), angles in radians (Unity yaw: from +y, clockwise), times in s
+//! unless a field name says `_ms`.
+
+use serde::{Deserialize, Serialize};
+use ts_rs::TS;
+
+/// Version of this protocol, `major.minor`. Bump the major on any breaking change.
+pub const PROTOCOL_VERSION: &str = "1.0";
+
+/// Largest text frame a client may send, bytes; larger closes the connection (1008).
+pub const MAX_CLIENT_FRAME_BYTES: usize = 4096;
+
+/// Client messages per second beyond which a connection is throttled, then closed.
+pub const MAX_CLIENT_MESSAGES_PER_S: u32 = 200;
+
+/// WebSocket close code for policy violations (oversized frame, flood, bad token).
+pub const CLOSE_POLICY_VIOLATION: u16 = 1008;
+
+/// Held movement keys, bit flags: W = 1, A = 2, S = 4, D = 8.
+pub type Keys = u8;
+
+/// Client -> server.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ClientMsg {
+    /// First message: protocol version and the seat's (or spectator's) token.
+    Hello {
+        /// The client's [`PROTOCOL_VERSION`].
+        version: String,
+        /// The participant, bot or spectator token the room handed out.
+        token: String,
+    },
+    /// The held keys and body yaw from now on; applied at the server's next tick.
+    Input {
+        /// Increasing per connection-token; echoed back in `Snapshot::acks`.
+        seq: u32,
+        /// Held keys ([`Keys`]).
+        keys: Keys,
+        /// Body yaw, radians.
+        yaw: f64,
+    },
+    /// Answer to [`ServerMsg::Ping`].
+    Pong {
+        /// The ping's `server_time_ms`, echoed.
+        server_time_ms: f64,
+        /// The client's clock when it answered, ms since the Unix epoch.
+        client_time_ms: f64,
+    },
+}
+
+/// How a herder slot is driven.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, TS)]
+#[serde(rename_all = "lowercase")]
+pub enum HerderKind {
+    /// A participant (or a bot standing in for one).
+    Human,
+    /// An artificial herder run by the server.
+    Artificial,
+}
+
+/// A room's phase.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, TS)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Waiting for every human seat to connect.
+    Lobby,
+    /// Counting down to the start of a trial.
+    Countdown,
+    /// The trial runs.
+    Running,
+    /// A human seat is empty: nothing moves until it comes back or the grace window ends.
+    Paused,
+    /// Between trials.
+    InterTrial,
+    /// No more trials (done, or ended early: see `Finished::reason`).
+    Finished,
+}
+
+/// The static description of the field.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+pub struct FieldInfo {
+    /// Half width: x in [-half_width, half_width], m.
+    pub half_width: f64,
+    /// Half depth: y in [-half_depth, half_depth], m.
+    pub half_depth: f64,
+    /// Containment zone radius (centred at the origin), m.
+    pub cz_radius: f64,
+    /// Simulation step, s (0.02).
+    pub dt: f64,
+    /// Human walking speed, m/s (for client-side prediction).
+    pub human_speed: f64,
+    /// Herder body radius (walls clamp herders this far inside), m.
+    pub herder_radius: f64,
+}
+
+/// A herder in a snapshot.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+pub struct HerderState {
+    /// Position x, m.
+    pub x: f64,
+    /// Position y, m.
+    pub y: f64,
+    /// Heading (yaw), radians.
+    pub heading: f64,
+    /// Velocity x, m/s.
+    pub vx: f64,
+    /// Velocity y, m/s.
+    pub vy: f64,
+}
+
+/// A target agent in a snapshot.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+pub struct TargetState {
+    /// Position x, m.
+    pub x: f64,
+    /// Position y, m.
+    pub y: f64,
+    /// Velocity x, m/s.
+    pub vx: f64,
+    /// Velocity y, m/s.
+    pub vy: f64,
+    /// Contained in the CZ.
+    pub contained: bool,
+}
+
+/// One herder slot of a trial, as the clients are told at its start.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+pub struct HerderSlot {
+    /// Human or artificial.
+    pub kind: HerderKind,
+    /// The AA's policy (`sca`, `onnx:...`), absent for humans.
+    pub policy: Option<String>,
+}
+
+/// How a trial ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, TS)]
+#[serde(rename_all = "lowercase")]
+pub enum TrialOutcome {
+    /// Every TA contained.
+    Contained,
+    /// The time limit came first.
+    Timeout,
+    /// A participant did not come back within the grace window, or the server stopped.
+    Interrupted,
+}
+
+/// Server -> client.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ServerMsg {
+    /// Answer to a good `Hello`.
+    Welcome {
+        /// The server's [`PROTOCOL_VERSION`].
+        version: String,
+        /// The room joined.
+        #[ts(type = "number")]
+        room_id: i64,
+        /// The herder slot this client drives; absent for spectators.
+        herder: Option<u32>,
+        /// Trials in the room's run.
+        n_trials: u32,
+        /// The field.
+        field: FieldInfo,
+        /// True when this token had been connected before (a reconnect).
+        resumed: bool,
+    },
+    /// A trial is about to start (sent with the countdown).
+    TrialStart {
+        /// 0-based index in the room's run.
+        trial_index: u32,
+        /// Trials in the run.
+        n_trials: u32,
+        /// The condition row's `trial_id`.
+        condition_trial_id: u32,
+        /// Herder slots.
+        herders: Vec<HerderSlot>,
+        /// Number of TAs.
+        n_targets: u32,
+        /// Time limit, s.
+        time_limit_s: f64,
+        /// Countdown before the first tick, s.
+        countdown_s: f64,
+    },
+    /// The state after a tick, 50 times a second (also during countdown and pauses).
+    Snapshot {
+        /// World tick of the current trial (0 before its first step).
+        #[ts(type = "number")]
+        tick: u64,
+        /// The room's phase.
+        phase: Phase,
+        /// Index of the current trial.
+        trial_index: u32,
+        /// Per herder slot: the last input `seq` applied (0 = none yet).
+        acks: Vec<u32>,
+        /// Herders, by slot.
+        herders: Vec<HerderState>,
+        /// TAs.
+        targets: Vec<TargetState>,
+        /// Seconds left of the countdown, pause grace window, or inter-trial break.
+        phase_left_s: Option<f64>,
+    },
+    /// The room's phase changed (with the reason for pauses and early ends).
+    PhaseChanged {
+        /// The new phase.
+        phase: Phase,
+        /// Why (`seat_disconnected`, `grace_expired`, `all_trials_done`, ...).
+        reason: Option<String>,
+        /// Herder slots whose participant is away (pauses).
+        waiting_for: Vec<u32>,
+        /// Seconds until the phase ends on its own (countdown, break, grace window).
+        seconds_left: Option<f64>,
+    },
+    /// A trial ended.
+    TrialEnd {
+        /// Index of the trial.
+        trial_index: u32,
+        /// How it ended.
+        outcome: TrialOutcome,
+        /// Simulated duration, s.
+        duration_s: f64,
+    },
+    /// Clock probe: answer with `Pong`.
+    Ping {
+        /// The server's clock, ms since the Unix epoch.
+        server_time_ms: f64,
+        /// The last round trip the server measured for this client, ms.
+        last_rtt_ms: Option<f64>,
+    },
+    /// Something the client sent was refused. The connection lives on unless `fatal`.
+    Error {
+        /// Stable machine-readable code.
+        code: ErrorCode,
+        /// What was wrong, for people.
+        message: String,
+        /// The server closes the connection after this message.
+        fatal: bool,
+    },
+}
+
+/// Why a client message was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, TS)]
+#[serde(rename_all = "snake_case")]
+pub enum ErrorCode {
+    /// Not JSON, or not a message of this protocol.
+    Malformed,
+    /// A `type` this protocol does not have.
+    UnknownType,
+    /// Another major protocol version.
+    VersionMismatch,
+    /// The first message was not `Hello`, or `Hello` came twice.
+    NotHello,
+    /// No such token.
+    UnknownToken,
+    /// The token is connected elsewhere, or its room has finished.
+    TokenInUse,
+    /// A spectator sent input.
+    NotASeat,
+    /// More than [`MAX_CLIENT_MESSAGES_PER_S`] messages a second.
+    RateLimited,
+    /// A frame over [`MAX_CLIENT_FRAME_BYTES`].
+    FrameTooLarge,
+}
+
+/// Why a text frame could not be decoded.
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    /// Not JSON or missing fields.
+    #[error("malformed message: {0}")]
+    Malformed(String),
+    /// A `type` we do not know.
+    #[error("unknown message type `{0}`")]
+    UnknownType(String),
+}
+
+impl DecodeError {
+    /// The matching [`ErrorCode`].
+    pub fn code(&self) -> ErrorCode {
+        match self {
+            Self::Malformed(_) => ErrorCode::Malformed,
+            Self::UnknownType(_) => ErrorCode::UnknownType,
+        }
+    }
+}
+
+const CLIENT_TYPES: [&str; 3] = ["hello", "input", "pong"];
+
+impl ClientMsg {
+    /// Decodes a client text frame.
+    pub fn decode(text: &str) -> Result<Self, DecodeError> {
+        serde_json::from_str(text).map_err(|e| {
+            // Tell an unknown `type` apart from a broken message.
+            match serde_json::from_str::<serde_json::Value>(text) {
+                Ok(v) => match v.get("type").and_then(|t| t.as_str()) {
+                    Some(t) if !CLIENT_TYPES.contains(&t) => DecodeError::UnknownType(t.to_string()),
+                    _ => DecodeError::Malformed(e.to_string()),
+                },
+                Err(_) => DecodeError::Malformed(e.to_string()),
+            }
+        })
+    }
+
+    /// Encodes for the wire.
+    pub fn encode(&self) -> String {
+        serde_json::to_string(self).expect("client messages always serialise")
+    }
+}
+
+impl ServerMsg {
+    /// Encodes for the wire.
+    pub fn encode(&self) -> String {
+        serde_json::to_string(self).expect("server messages always serialise")
+    }
+
+    /// Decodes a server text frame (clients, bots, tests).
+    pub fn decode(text: &str) -> Result<Self, DecodeError> {
+        serde_json::from_str(text).map_err(|e| DecodeError::Malformed(e.to_string()))
+    }
+}
+
+/// Whether a client's `version` is compatible (same major).
+pub fn compatible(version: &str) -> bool {
+    let major = |v: &str| v.split('.').next().map(str::to_string);
+    major(version).is_some() && major(version) == major(PROTOCOL_VERSION)
+}
+
+/// The TypeScript bindings of every wire type, one module.
+pub fn typescript() -> String {
+    let mut out = String::from(
+        "// Generated from the `corral-protocol` crate by ts-rs. Do not edit by hand:\n\
+         // run `UPDATE_TS=1 cargo test -p corral-protocol --release` after changing the Rust types.\n\n",
+    );
+    out.push_str(&format!("export const PROTOCOL_VERSION = \"{PROTOCOL_VERSION}\";\n"));
+    out.push_str(&format!("export const MAX_CLIENT_FRAME_BYTES = {MAX_CLIENT_FRAME_BYTES};\n"));
+    out.push_str(&format!("export const MAX_CLIENT_MESSAGES_PER_S = {MAX_CLIENT_MESSAGES_PER_S};\n"));
+    out.push_str("/** Held movement keys, bit flags: W = 1, A = 2, S = 4, D = 8. */\nexport type Keys = number;\n\n");
+    for decl in [
+        ClientMsg::decl(),
+        HerderKind::decl(),
+        Phase::decl(),
+        FieldInfo::decl(),
+        HerderState::decl(),
+        TargetState::decl(),
+        HerderSlot::decl(),
+        TrialOutcome::decl(),
+        ServerMsg::decl(),
+        ErrorCode::decl(),
+    ] {
+        out.push_str("export ");
+        out.push_str(&decl);
+        out.push_str("\n\n");
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trips() {
+        let m = ClientMsg::Input { seq: 7, keys: 1 | 8, yaw: 0.5 };
+        assert_eq!(m.encode(), r#"{"type":"input","seq":7,"keys":9,"yaw":0.5}"#);
+        assert_eq!(ClientMsg::decode(&m.encode()).unwrap(), m);
+        let h = ClientMsg::decode(r#"{"type":"hello","version":"1.0","token":"abc"}"#).unwrap();
+        assert_eq!(h, ClientMsg::Hello { version: "1.0".into(), token: "abc".into() });
+    }
+
+    #[test]
+    fn bad_input_is_classified() {
+        assert!(matches!(ClientMsg::decode("{not json"), Err(DecodeError::Malformed(_))));
+        assert!(matches!(ClientMsg::decode(r#"{"type":"input","seq":"x"}"#), Err(DecodeError::Malformed(_))));
+        assert!(matches!(ClientMsg::decode(r#"{"type":"teleport"}"#), Err(DecodeError::UnknownType(t)) if t == "teleport"));
+        assert!(matches!(ClientMsg::decode(r#"[1,2]"#), Err(DecodeError::Malformed(_))));
+    }
+
+    #[test]
+    fn versions() {
+        assert!(compatible("1.0") && compatible("1.7"));
+        assert!(!compatible("2.0") && !compatible("") && !compatible("0.9"));
+    }
+
+    /// The committed TypeScript must be what the Rust types generate.
+    #[test]
+    fn typescript_bindings_are_fresh() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../web-client/src/protocol/index.ts");
+        let want = typescript();
+        if std::env::var_os("UPDATE_TS").is_some() {
+            std::fs::create_dir_all(std::path::Path::new(path).parent().unwrap()).unwrap();
+            std::fs::write(path, &want).unwrap();
+        }
+        let have = std::fs::read_to_string(path).unwrap_or_default();
+        assert!(
+            have == want,
+            "web-client/src/protocol/index.ts is stale: run `UPDATE_TS=1 cargo test -p corral-protocol --release`"
+        );
+    }
+}

@@ -1,0 +1,257 @@
+// Generated from the `corral-protocol` crate by ts-rs. Do not edit by hand:
+// run `UPDATE_TS=1 cargo test -p corral-protocol --release` after changing the Rust types.
+
+export const PROTOCOL_VERSION = "1.0";
+export const MAX_CLIENT_FRAME_BYTES = 4096;
+export const MAX_CLIENT_MESSAGES_PER_S = 200;
+/** Held movement keys, bit flags: W = 1, A = 2, S = 4, D = 8. */
+export type Keys = number;
+
+export type ClientMsg = { "type": "hello", 
+/**
+ * The client's [`PROTOCOL_VERSION`].
+ */
+version: string, 
+/**
+ * The participant, bot or spectator token the room handed out.
+ */
+token: string, } | { "type": "input", 
+/**
+ * Increasing per connection-token; echoed back in `Snapshot::acks`.
+ */
+seq: number, 
+/**
+ * Held keys ([`Keys`]).
+ */
+keys: number, 
+/**
+ * Body yaw, radians.
+ */
+yaw: number, } | { "type": "pong", 
+/**
+ * The ping's `server_time_ms`, echoed.
+ */
+server_time_ms: number, 
+/**
+ * The client's clock when it answered, ms since the Unix epoch.
+ */
+client_time_ms: number, };
+
+export type HerderKind = "human" | "artificial";
+
+export type Phase = "lobby" | "countdown" | "running" | "paused" | "inter_trial" | "finished";
+
+export type FieldInfo = { 
+/**
+ * Half width: x in [-half_width, half_width], m.
+ */
+half_width: number, 
+/**
+ * Half depth: y in [-half_depth, half_depth], m.
+ */
+half_depth: number, 
+/**
+ * Containment zone radius (centred at the origin), m.
+ */
+cz_radius: number, 
+/**
+ * Simulation step, s (0.02).
+ */
+dt: number, 
+/**
+ * Human walking speed, m/s (for client-side prediction).
+ */
+human_speed: number, 
+/**
+ * Herder body radius (walls clamp herders this far inside), m.
+ */
+herder_radius: number, };
+
+export type HerderState = { 
+/**
+ * Position x, m.
+ */
+x: number, 
+/**
+ * Position y, m.
+ */
+y: number, 
+/**
+ * Heading (yaw), radians.
+ */
+heading: number, 
+/**
+ * Velocity x, m/s.
+ */
+vx: number, 
+/**
+ * Velocity y, m/s.
+ */
+vy: number, };
+
+export type TargetState = { 
+/**
+ * Position x, m.
+ */
+x: number, 
+/**
+ * Position y, m.
+ */
+y: number, 
+/**
+ * Velocity x, m/s.
+ */
+vx: number, 
+/**
+ * Velocity y, m/s.
+ */
+vy: number, 
+/**
+ * Contained in the CZ.
+ */
+contained: boolean, };
+
+export type HerderSlot = { 
+/**
+ * Human or artificial.
+ */
+kind: HerderKind, 
+/**
+ * The AA's policy (`sca`, `onnx:...`), absent for humans.
+ */
+policy: string | null, };
+
+export type TrialOutcome = "contained" | "timeout" | "interrupted";
+
+export type ServerMsg = { "type": "welcome", 
+/**
+ * The server's [`PROTOCOL_VERSION`].
+ */
+version: string, 
+/**
+ * The room joined.
+ */
+room_id: number, 
+/**
+ * The herder slot this client drives; absent for spectators.
+ */
+herder: number | null, 
+/**
+ * Trials in the room's run.
+ */
+n_trials: number, 
+/**
+ * The field.
+ */
+field: FieldInfo, 
+/**
+ * True when this token had been connected before (a reconnect).
+ */
+resumed: boolean, } | { "type": "trial_start", 
+/**
+ * 0-based index in the room's run.
+ */
+trial_index: number, 
+/**
+ * Trials in the run.
+ */
+n_trials: number, 
+/**
+ * The condition row's `trial_id`.
+ */
+condition_trial_id: number, 
+/**
+ * Herder slots.
+ */
+herders: Array<HerderSlot>, 
+/**
+ * Number of TAs.
+ */
+n_targets: number, 
+/**
+ * Time limit, s.
+ */
+time_limit_s: number, 
+/**
+ * Countdown before the first tick, s.
+ */
+countdown_s: number, } | { "type": "snapshot", 
+/**
+ * World tick of the current trial (0 before its first step).
+ */
+tick: number, 
+/**
+ * The room's phase.
+ */
+phase: Phase, 
+/**
+ * Index of the current trial.
+ */
+trial_index: number, 
+/**
+ * Per herder slot: the last input `seq` applied (0 = none yet).
+ */
+acks: Array<number>, 
+/**
+ * Herders, by slot.
+ */
+herders: Array<HerderState>, 
+/**
+ * TAs.
+ */
+targets: Array<TargetState>, 
+/**
+ * Seconds left of the countdown, pause grace window, or inter-trial break.
+ */
+phase_left_s: number | null, } | { "type": "phase_changed", 
+/**
+ * The new phase.
+ */
+phase: Phase, 
+/**
+ * Why (`seat_disconnected`, `grace_expired`, `all_trials_done`, ...).
+ */
+reason: string | null, 
+/**
+ * Herder slots whose participant is away (pauses).
+ */
+waiting_for: Array<number>, 
+/**
+ * Seconds until the phase ends on its own (countdown, break, grace window).
+ */
+seconds_left: number | null, } | { "type": "trial_end", 
+/**
+ * Index of the trial.
+ */
+trial_index: number, 
+/**
+ * How it ended.
+ */
+outcome: TrialOutcome, 
+/**
+ * Simulated duration, s.
+ */
+duration_s: number, } | { "type": "ping", 
+/**
+ * The server's clock, ms since the Unix epoch.
+ */
+server_time_ms: number, 
+/**
+ * The last round trip the server measured for this client, ms.
+ */
+last_rtt_ms: number | null, } | { "type": "error", 
+/**
+ * Stable machine-readable code.
+ */
+code: ErrorCode, 
+/**
+ * What was wrong, for people.
+ */
+message: string, 
+/**
+ * The server closes the connection after this message.
+ */
+fatal: boolean, };
+
+export type ErrorCode = "malformed" | "unknown_type" | "version_mismatch" | "not_hello" | "unknown_token" | "token_in_use" | "not_a_seat" | "rate_limited" | "frame_too_large";
+
