@@ -1,11 +1,28 @@
 //! `corral-server`: everything with I/O — the `corral` binary's subcommands.
 //!
 //! # Layout
-//! - [`simulate`]: `corral simulate` — headless trials from condition files, JSON lines,
-//!   per-tick CSV and bird's-eye SVG plots.
-//! - [`plot`]: the bird's-eye trajectory picture.
-//! - [`trials`]: `--trials` range lists (`1,4-6`).
+//! - [`app`]: `serve` — wires store, rooms, routes; graceful shutdown.
+//! - [`api`]: HTTP routes (rooms API, `/ws`, `/metrics`, demo page, web client).
+//! - [`ws`]: one WebSocket connection: hello/token, inputs, pings, bad-client defences.
+//! - [`clock`]: the shared 50 Hz beat (one high-resolution timer thread).
+//! - [`room`]: a room task: the 50 Hz tick, trial lifecycle, pause/resume, logging.
+//! - [`health`]: per-room tick lateness, seats, RTT.
+//! - [`store`]: SQLite (WAL, migrations, crash recovery) and the batched writer.
+//! - [`metrics`]: Prometheus metrics.
+//! - [`bot`]: `corral bot` — headless DPMP participants over real WebSockets.
+//! - [`simulate`], [`plot`], [`trials`]: `corral simulate` (headless trials, CSV, SVG).
+//! - [`conditions`]: the original condition files, embedded.
 
+pub mod api;
+pub mod app;
+pub mod bot;
+pub mod clock;
+pub mod conditions;
+pub mod health;
+pub mod metrics;
 pub mod plot;
+pub mod room;
 pub mod simulate;
+pub mod store;
 pub mod trials;
+pub mod ws;

@@ -1,6 +1,8 @@
 //! The `corral` binary. See `lib.rs` for the layout.
 
 use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::time::Duration;
 
 #[derive(Parser)]
 #[command(name = "corral", version, about = "Online first-person herding experiments: server, simulator, tools")]
@@ -11,14 +13,61 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the game server: HTTP, WebSockets, rooms, the SQLite log.
+    Serve {
+        /// Address to listen on (port 0 = any free port; the address is printed).
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        addr: String,
+        /// SQLite file (created and migrated if missing).
+        #[arg(long, default_value = "./corral.db")]
+        db: PathBuf,
+        /// Grace window for a disconnected participant, s.
+        #[arg(long, default_value_t = 30.0)]
+        grace: f64,
+        /// The built web client to serve at `/`.
+        #[arg(long, default_value = "web-client/dist")]
+        web: PathBuf,
+        /// Do not open the AA+AA demo room.
+        #[arg(long)]
+        no_demo: bool,
+        /// Store writer batch interval, ms.
+        #[arg(long, default_value_t = 250)]
+        batch_ms: u64,
+    },
     /// Run trials headless with artificial herders in every slot; JSON lines on stdout.
     Simulate(corral_server::simulate::SimulateArgs),
+    /// Headless participants over real WebSockets, for tests and load runs.
+    Bot(corral_server::bot::BotArgs),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => corral_server::simulate::run(args),
+        Command::Serve { addr, db, grace, web, no_demo, batch_ms } => runtime().and_then(|rt| {
+            rt.block_on(async {
+                tracing_subscriber::fmt()
+                    .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
+                    .with_writer(std::io::stderr)
+                    .init();
+                let listener = tokio::net::TcpListener::bind(&addr).await.map_err(|e| anyhow::anyhow!("cannot listen on {addr}: {e}"))?;
+                let local = listener.local_addr()?;
+                println!("corral serving on http://{local}  (demo room: http://{local}/demo)");
+                let config = corral_server::app::ServeConfig {
+                    db,
+                    grace_s: grace,
+                    web_dir: Some(web),
+                    demo_room: !no_demo,
+                    batch_interval: Duration::from_millis(batch_ms.max(1)),
+                };
+                let shutdown = async {
+                    let _ = tokio::signal::ctrl_c().await;
+                    eprintln!("shutting down: interrupting open trials, finishing writes…");
+                };
+                corral_server::app::serve(listener, config, shutdown).await
+            })
+        }),
+        Command::Bot(args) => runtime().and_then(|rt| rt.block_on(corral_server::bot::run(args))),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
@@ -27,4 +76,8 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::from(2)
         }
     }
+}
+
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_multi_thread().enable_all().build()?)
 }

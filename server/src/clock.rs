@@ -1,0 +1,60 @@
+//! The server's 50 Hz beat. One OS thread sleeps with the kernel's high-resolution
+//! timers to each deadline `start + k * 20 ms` (counted, never accumulated) and
+//! publishes `k`; every room ticks on that beat. Tokio's own timer rounds to whole
+//! milliseconds, which alone would make ticks 0–2 ms late.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+
+/// Microseconds per tick.
+pub const TICK_US: u64 = 20_000;
+
+/// A handle on the beat.
+#[derive(Clone)]
+pub struct Clock {
+    /// Beat 0.
+    pub start: Instant,
+    /// The latest beat.
+    pub beats: watch::Receiver<u64>,
+    stop: Arc<AtomicBool>,
+}
+
+impl Clock {
+    /// Starts the beat thread.
+    pub fn start() -> Self {
+        let start = Instant::now();
+        let (tx, rx) = watch::channel(0u64);
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        std::thread::Builder::new()
+            .name("corral-clock".into())
+            .spawn(move || {
+                let mut k: u64 = 0;
+                while !flag.load(Ordering::Relaxed) {
+                    k += 1;
+                    let deadline = start + Duration::from_micros(TICK_US * k);
+                    let now = Instant::now();
+                    if deadline > now {
+                        std::thread::sleep(deadline - now);
+                    }
+                    if tx.send(k).is_err() {
+                        break;
+                    }
+                }
+            })
+            .expect("spawn the clock thread");
+        Self { start, beats: rx, stop }
+    }
+
+    /// The deadline of beat `k`.
+    pub fn deadline(&self, k: u64) -> Instant {
+        self.start + Duration::from_micros(TICK_US * k)
+    }
+
+    /// Stops the beat thread.
+    pub fn stop(&self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}

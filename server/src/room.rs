@@ -1,0 +1,597 @@
+//! A room: one task owning a `World`, stepping it at exactly 50 Hz locked to wall time,
+//! applying inputs at the next tick, fanning one serialised snapshot out to every
+//! client, logging every tick through the store, and running the trial lifecycle
+//! (lobby, countdown, run, inter-trial break; pause and resume on disconnects).
+
+use crate::clock::Clock;
+use crate::health::RoomHealth;
+use crate::metrics::Metrics;
+use crate::store::{HerderRow, Store, StoreCmd, TargetRow, TickRecord, TrialRow, now_iso};
+use axum::extract::ws::Utf8Bytes;
+use corral_protocol::{self as proto, HerderSlot, Phase, ServerMsg, TrialOutcome};
+use corral_sim::world::HerderKind;
+use corral_sim::{
+    ConditionSet, Controller, Event, HerderSetup, Heuristic, HumanInput, Outcome, PolicyKind,
+    SelectionParams, TargetSelector, TrialSetup, World, WorldParams,
+};
+use serde::Serialize;
+use std::sync::atomic::{AtomicI64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::sync::{broadcast, mpsc, oneshot, watch};
+use std::time::Instant;
+
+/// Fixed step: 50 Hz.
+pub const TICK: Duration = Duration::from_millis(20);
+
+/// How one herder slot is filled.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum SeatKind {
+    /// A participant connects with a token.
+    Human,
+    /// The server runs an AA with this policy.
+    Artificial { policy: PolicyKind },
+}
+
+/// Everything a room runs, resolved and validated.
+#[derive(Clone, Debug, Serialize)]
+pub struct RoomSpec {
+    /// `solo`, `aa`, `human-human`, `human-aa`, `aa-aa`.
+    pub kind: String,
+    /// The condition file.
+    #[serde(skip)]
+    pub conditions: ConditionSet,
+    /// Its name.
+    pub conditions_source: String,
+    /// Condition `trial_id`s in the order they are run.
+    pub trials: Vec<u32>,
+    /// Per herder slot.
+    pub seats: Vec<SeatKind>,
+    /// Overrides the files' `trial_length`, s.
+    pub time_limit_s: Option<f64>,
+    /// Countdown before each trial, s.
+    pub countdown_s: f64,
+    /// Break between trials, s.
+    pub inter_trial_s: f64,
+    /// How long an empty human seat is waited for, s.
+    pub grace_s: f64,
+    /// Seed of trial `i` is `seed + i`.
+    pub seed: u64,
+    /// Start again from the first trial after the last (demo and load rooms).
+    pub repeat: bool,
+}
+
+/// Messages to a room task.
+pub enum RoomCmd {
+    /// A client authenticated for `herder` (None = spectator).
+    Join { herder: Option<u32>, reply: oneshot::Sender<JoinReply> },
+    /// That client's connection ended.
+    Leave { herder: Option<u32> },
+    /// A participant's input.
+    Input { herder: u32, seq: u32, keys: u8, yaw: f64 },
+}
+
+/// What a joining client gets.
+pub struct JoinReply {
+    /// `Welcome`, already encoded.
+    pub welcome: String,
+    /// The current trial's `TrialStart` and the latest `PhaseChanged`, to catch up.
+    pub catch_up: Vec<Utf8Bytes>,
+}
+
+/// What the rest of the server holds of a room.
+#[derive(Clone)]
+pub struct RoomHandle {
+    /// Room id.
+    pub id: i64,
+    /// The spec it runs.
+    pub spec: Arc<RoomSpec>,
+    /// Commands in.
+    pub cmds: mpsc::Sender<RoomCmd>,
+    /// Room-wide messages out (the same bytes to every client).
+    pub out: broadcast::Sender<Utf8Bytes>,
+    /// Tick health, seats, current phase.
+    pub health: Arc<Mutex<RoomHealth>>,
+}
+
+/// Shared pieces a room needs.
+#[derive(Clone)]
+pub struct RoomEnv {
+    /// The store writer.
+    pub store: Store,
+    /// Process metrics.
+    pub metrics: Arc<Metrics>,
+    /// Next free trial id.
+    pub next_trial_id: Arc<AtomicI64>,
+    /// Flips to true on server shutdown.
+    pub shutdown: watch::Receiver<bool>,
+    /// The 50 Hz beat.
+    pub clock: Clock,
+}
+
+/// Starts the room task.
+pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task::JoinHandle<()>) {
+    let (cmd_tx, cmd_rx) = mpsc::channel(4096);
+    let (out, _) = broadcast::channel(128);
+    let n = spec.seats.len();
+    let health = Arc::new(Mutex::new(RoomHealth::new(id, &spec)));
+    let spec = Arc::new(spec);
+    let handle = RoomHandle { id, spec: spec.clone(), cmds: cmd_tx, out: out.clone(), health: health.clone() };
+    let room = Room {
+        id,
+        spec,
+        env,
+        health,
+        out,
+        cmds: cmd_rx,
+        phase: Phase::Lobby,
+        paused_from: Phase::Lobby,
+        phase_left: 0,
+        run_pos: 0,
+        trial: None,
+        inputs: vec![HumanInput::default(); n],
+        acks: vec![0; n],
+        connected: vec![false; n],
+        catch_up_trial: None,
+        catch_up_phase: None,
+    };
+    let task = tokio::spawn(room.run());
+    (handle, task)
+}
+
+struct ActiveTrial {
+    id: i64,
+    world: World,
+    /// Whether the trial row has been written (from the countdown on).
+    logged: bool,
+}
+
+struct Room {
+    id: i64,
+    spec: Arc<RoomSpec>,
+    env: RoomEnv,
+    health: Arc<Mutex<RoomHealth>>,
+    out: broadcast::Sender<Utf8Bytes>,
+    cmds: mpsc::Receiver<RoomCmd>,
+    phase: Phase,
+    /// The phase a pause interrupted.
+    paused_from: Phase,
+    /// Ticks left of the countdown, break or grace window.
+    phase_left: u64,
+    /// Position in the run (counts up across repeats).
+    run_pos: usize,
+    trial: Option<ActiveTrial>,
+    inputs: Vec<HumanInput>,
+    acks: Vec<u32>,
+    connected: Vec<bool>,
+    catch_up_trial: Option<Utf8Bytes>,
+    catch_up_phase: Option<Utf8Bytes>,
+}
+
+fn ticks(seconds: f64) -> u64 {
+    (seconds / TICK.as_secs_f64()).round().max(0.0) as u64
+}
+
+impl Room {
+    async fn run(mut self) {
+        self.env.metrics.rooms.inc();
+        self.prepare_trial();
+        self.event(None, "room_opened", serde_json::json!({ "kind": self.spec.kind }));
+        // Sim time is locked to wall time: the room steps once per beat of the shared
+        // clock (beat k is due at start + k * 20 ms), catching up after a stall.
+        let clock = self.env.clock.clone();
+        let mut beats = clock.beats.clone();
+        let mut k = *beats.borrow_and_update();
+        let mut shutdown = self.env.shutdown.clone();
+        'run: loop {
+            tokio::select! {
+                r = beats.changed() => if r.is_err() { self.stop("server_shutdown"); break },
+                _ = shutdown.changed() => {
+                    self.stop("server_shutdown");
+                    break;
+                }
+            }
+            let beat = *beats.borrow_and_update();
+            // A stall longer than a second is not caught up tick by tick: the gap is
+            // logged and the room rejoins the beat (sim time stays consistent).
+            if beat.saturating_sub(k) > 50 {
+                let skipped = beat - k - 1;
+                self.event(None, "stall", serde_json::json!({ "ticks_skipped": skipped }));
+                k = beat - 1;
+            }
+            while k < beat {
+                k += 1;
+                let late = Instant::now().saturating_duration_since(clock.deadline(k));
+                self.env.metrics.tick_lateness.observe(late.as_secs_f64());
+                self.health.lock().unwrap().record_lateness(late);
+                self.tick();
+                self.env.metrics.ticks.inc();
+                if self.phase == Phase::Finished {
+                    break 'run;
+                }
+            }
+        }
+        self.env.metrics.rooms.dec();
+        self.health.lock().unwrap().finished = true;
+    }
+
+    fn drain_commands(&mut self) {
+        while let Ok(cmd) = self.cmds.try_recv() {
+            match cmd {
+                RoomCmd::Input { herder, seq, keys, yaw } => {
+                    let h = herder as usize;
+                    if h < self.inputs.len() && yaw.is_finite() && seq > self.acks[h] {
+                        self.inputs[h] = HumanInput { keys: keys & 0x0f, yaw };
+                        self.acks[h] = seq;
+                    }
+                }
+                RoomCmd::Join { herder, reply } => self.join(herder, reply),
+                RoomCmd::Leave { herder } => self.leave(herder),
+            }
+        }
+    }
+
+    fn join(&mut self, herder: Option<u32>, reply: oneshot::Sender<JoinReply>) {
+        let resumed = match herder {
+            Some(h) => {
+                let h = h as usize;
+                let before = self.health.lock().unwrap().seats[h].joins > 0;
+                self.connected[h] = true;
+                self.health.lock().unwrap().seat_joined(h);
+                self.event(None, if before { "seat_reconnected" } else { "seat_connected" }, serde_json::json!({ "herder": h }));
+                before
+            }
+            None => false,
+        };
+        let welcome = ServerMsg::Welcome {
+            version: proto::PROTOCOL_VERSION.into(),
+            room_id: self.id,
+            herder,
+            n_trials: self.spec.trials.len() as u32,
+            field: field_info(),
+            resumed,
+        }
+        .encode();
+        let catch_up = self.catch_up_trial.iter().chain(self.catch_up_phase.iter()).cloned().collect();
+        let _ = reply.send(JoinReply { welcome, catch_up });
+        if self.phase == Phase::Paused && self.all_humans_connected() {
+            self.phase = self.paused_from;
+            self.event(None, "resumed", serde_json::json!({}));
+            self.phase_changed(Some("resumed"));
+        }
+    }
+
+    fn leave(&mut self, herder: Option<u32>) {
+        let Some(h) = herder else { return };
+        let h = h as usize;
+        self.connected[h] = false;
+        self.inputs[h].keys = 0;
+        self.health.lock().unwrap().seat_left(h);
+        self.event(None, "seat_disconnected", serde_json::json!({ "herder": h }));
+        if matches!(self.phase, Phase::Countdown | Phase::Running | Phase::InterTrial) {
+            self.paused_from = self.phase;
+            self.phase = Phase::Paused;
+            self.phase_left = ticks(self.spec.grace_s);
+            self.event(None, "paused", serde_json::json!({ "herder": h, "grace_s": self.spec.grace_s }));
+            self.phase_changed(Some("seat_disconnected"));
+        }
+    }
+
+    fn all_humans_connected(&self) -> bool {
+        self.spec.seats.iter().zip(&self.connected).all(|(s, c)| *c || *s != SeatKind::Human)
+    }
+
+    fn tick(&mut self) {
+        self.drain_commands();
+        match self.phase {
+            Phase::Lobby => {
+                if self.all_humans_connected() {
+                    self.begin_countdown();
+                }
+            }
+            Phase::Countdown => {
+                self.phase_left = self.phase_left.saturating_sub(1);
+                if self.phase_left == 0 {
+                    self.phase = Phase::Running;
+                    self.log_tick();
+                    self.phase_changed(None);
+                }
+            }
+            Phase::Running => self.step(),
+            Phase::Paused => {
+                self.phase_left = self.phase_left.saturating_sub(1);
+                if self.phase_left == 0 {
+                    self.end_trial(TrialOutcome::Interrupted, Some("grace_expired"));
+                    self.finish("grace_expired");
+                    return;
+                }
+            }
+            Phase::InterTrial => {
+                self.phase_left = self.phase_left.saturating_sub(1);
+                if self.phase_left == 0 {
+                    self.run_pos += 1;
+                    if self.run_pos >= self.spec.trials.len() && !self.spec.repeat {
+                        self.finish("all_trials_done");
+                        return;
+                    }
+                    self.prepare_trial();
+                    self.begin_countdown();
+                }
+            }
+            Phase::Finished => return,
+        }
+        self.broadcast_snapshot();
+    }
+
+    fn condition(&self) -> &corral_sim::TrialCondition {
+        let id = self.spec.trials[self.run_pos % self.spec.trials.len()];
+        self.spec.conditions.trial(id).expect("trial ids are validated when the room is made")
+    }
+
+    /// Builds the world of the trial at `run_pos` (not yet logged).
+    fn prepare_trial(&mut self) {
+        let cond = self.condition().clone();
+        let seed = self.spec.seed.wrapping_add(self.run_pos as u64);
+        let sel = SelectionParams::default();
+        let herders = cond
+            .herders
+            .iter()
+            .zip(&self.spec.seats)
+            .map(|(h, seat)| HerderSetup {
+                pos: h.pos,
+                heading: h.heading,
+                controller: match seat {
+                    SeatKind::Human => Controller::Human,
+                    SeatKind::Artificial { policy } => Controller::Artificial {
+                        dpmp: cond.dpmp.clone().unwrap_or_default(),
+                        selection: sel.clone(),
+                        selector: Box::new(Heuristic::new(*policy, &sel)) as Box<dyn TargetSelector>,
+                    },
+                },
+            })
+            .collect();
+        let time_limit_s = self.spec.time_limit_s.unwrap_or(cond.trial_length_s);
+        let world = World::new(TrialSetup { herders, targets: cond.targets.clone(), time_limit_s, seed }, WorldParams::default());
+        for (i, h) in cond.herders.iter().enumerate() {
+            self.inputs[i] = HumanInput { keys: 0, yaw: h.heading };
+        }
+        self.acks.iter_mut().for_each(|a| *a = 0);
+        let id = self.env.next_trial_id.fetch_add(1, Ordering::SeqCst);
+        self.trial = Some(ActiveTrial { id, world, logged: false });
+    }
+
+    fn begin_countdown(&mut self) {
+        let cond = self.condition().clone();
+        let trial_index = self.run_pos as u32;
+        let seed = self.spec.seed.wrapping_add(self.run_pos as u64);
+        let time_limit_s = self.spec.time_limit_s.unwrap_or(cond.trial_length_s);
+        let Some(trial) = self.trial.as_mut() else { return };
+        let agents: Vec<serde_json::Value> = self
+            .spec
+            .seats
+            .iter()
+            .enumerate()
+            .map(|(i, s)| match s {
+                SeatKind::Human => serde_json::json!({ "herder": i, "kind": "human" }),
+                SeatKind::Artificial { policy } => serde_json::json!({
+                    "herder": i, "kind": "artificial", "policy": policy.as_str(),
+                    "dpmp": cond.dpmp.clone().unwrap_or_default(), "selection": SelectionParams::default(),
+                }),
+            })
+            .collect();
+        trial.logged = true;
+        let id = trial.id;
+        self.env.store.send(StoreCmd::Trial(Box::new(TrialRow {
+            id,
+            room_id: self.id,
+            trial_index,
+            condition_source: self.spec.conditions_source.clone(),
+            condition_trial_id: cond.trial_id,
+            seed,
+            time_limit_s,
+            agents: serde_json::Value::Array(agents),
+            params: serde_json::to_value(WorldParams::default()).unwrap_or_default(),
+            started_at: now_iso(),
+        })));
+        self.event(Some(id), "trial_started", serde_json::json!({ "trial_index": trial_index, "condition_trial_id": cond.trial_id }));
+        let msg = ServerMsg::TrialStart {
+            trial_index,
+            n_trials: self.spec.trials.len() as u32,
+            condition_trial_id: cond.trial_id,
+            herders: self
+                .spec
+                .seats
+                .iter()
+                .map(|s| match s {
+                    SeatKind::Human => HerderSlot { kind: proto::HerderKind::Human, policy: None },
+                    SeatKind::Artificial { policy } => {
+                        HerderSlot { kind: proto::HerderKind::Artificial, policy: Some(policy.as_str().into()) }
+                    }
+                })
+                .collect(),
+            n_targets: cond.targets.len() as u32,
+            time_limit_s,
+            countdown_s: self.spec.countdown_s,
+        };
+        let bytes = Utf8Bytes::from(msg.encode());
+        self.catch_up_trial = Some(bytes.clone());
+        let _ = self.out.send(bytes);
+        self.phase = Phase::Countdown;
+        self.phase_left = ticks(self.spec.countdown_s).max(1);
+        self.phase_changed(None);
+    }
+
+    fn step(&mut self) {
+        let Some(trial) = self.trial.as_mut() else { return };
+        for (h, input) in self.inputs.iter().enumerate() {
+            trial.world.set_input(h, *input);
+        }
+        let outcome = trial.world.step();
+        self.log_tick();
+        self.log_world_events();
+        if let Some(o) = outcome {
+            let outcome = match o {
+                Outcome::Contained => TrialOutcome::Contained,
+                Outcome::Timeout => TrialOutcome::Timeout,
+            };
+            self.end_trial(outcome, None);
+            self.phase = Phase::InterTrial;
+            self.phase_left = ticks(self.spec.inter_trial_s).max(1);
+            self.phase_changed(None);
+        }
+    }
+
+    fn log_tick(&mut self) {
+        let Some(trial) = self.trial.as_ref() else { return };
+        let w = &trial.world;
+        let herders = w
+            .herders()
+            .iter()
+            .enumerate()
+            .map(|(i, h)| {
+                let keys = (h.kind == HerderKind::Human).then(|| w.input(i).keys);
+                let target = w.current_target(i).map(|t| t as u8);
+                HerderRow(h.pos.x, h.pos.y, h.heading, h.vel.x, h.vel.y, keys, target)
+            })
+            .collect();
+        let targets = w.targets().iter().map(|t| TargetRow(t.pos.x, t.pos.y, t.vel.x, t.vel.y, t.contained)).collect();
+        self.env.store.send(StoreCmd::Tick(TickRecord { trial_id: trial.id, tick: w.tick(), herders, targets }));
+    }
+
+    fn log_world_events(&mut self) {
+        let Some(trial) = self.trial.as_mut() else { return };
+        let events: Vec<_> = trial.world.drain_events().collect();
+        let id = trial.id;
+        for e in events {
+            let (kind, data) = match e.event {
+                Event::EngagementStarted { herder, target } => ("engagement_started", serde_json::json!({ "herder": herder, "target": target })),
+                Event::EngagementEnded { herder, target } => ("engagement_ended", serde_json::json!({ "herder": herder, "target": target })),
+                Event::Contained { target } => ("contained", serde_json::json!({ "target": target })),
+                Event::Escaped { target } => ("escaped", serde_json::json!({ "target": target })),
+                Event::TargetChanged { herder, from, to } => ("target_changed", serde_json::json!({ "herder": herder, "from": from, "to": to })),
+                Event::TrialEnded { outcome } => ("trial_ended", serde_json::json!({ "outcome": outcome })),
+            };
+            self.env.store.send(StoreCmd::Event {
+                room_id: self.id,
+                trial_id: Some(id),
+                tick: Some(e.tick),
+                kind: kind.into(),
+                data,
+                at: now_iso(),
+            });
+        }
+    }
+
+    fn end_trial(&mut self, outcome: TrialOutcome, reason: Option<&str>) {
+        let Some(trial) = self.trial.as_mut() else { return };
+        if !trial.logged {
+            return;
+        }
+        trial.logged = false;
+        let (id, ticks, duration_s) = (trial.id, trial.world.tick(), trial.world.time());
+        let outcome_s = match outcome {
+            TrialOutcome::Contained => "contained",
+            TrialOutcome::Timeout => "timeout",
+            TrialOutcome::Interrupted => "interrupted",
+        };
+        self.env.store.send(StoreCmd::TrialEnded {
+            id,
+            outcome: outcome_s.into(),
+            reason: reason.map(str::to_string),
+            duration_s,
+            ticks,
+            at: now_iso(),
+        });
+        if outcome == TrialOutcome::Interrupted {
+            self.event(Some(id), "trial_interrupted", serde_json::json!({ "reason": reason, "ticks": ticks }));
+        }
+        self.health.lock().unwrap().trial_ended(id, outcome_s, ticks);
+        let msg = ServerMsg::TrialEnd { trial_index: self.run_pos as u32, outcome, duration_s };
+        let _ = self.out.send(Utf8Bytes::from(msg.encode()));
+    }
+
+    fn finish(&mut self, reason: &str) {
+        self.phase = Phase::Finished;
+        self.phase_changed(Some(reason));
+        self.env.store.send(StoreCmd::RoomEnded { id: self.id, reason: reason.into(), at: now_iso() });
+        self.event(None, "room_finished", serde_json::json!({ "reason": reason }));
+    }
+
+    /// Server shutdown: the running trial is interrupted and the room closed.
+    fn stop(&mut self, reason: &str) {
+        if matches!(self.phase, Phase::Countdown | Phase::Running | Phase::Paused) {
+            self.end_trial(TrialOutcome::Interrupted, Some(reason));
+        }
+        self.finish(reason);
+    }
+
+    fn phase_changed(&mut self, reason: Option<&str>) {
+        let waiting_for = self
+            .spec
+            .seats
+            .iter()
+            .enumerate()
+            .filter(|(i, s)| **s == SeatKind::Human && !self.connected[*i])
+            .map(|(i, _)| i as u32)
+            .collect();
+        let seconds_left = match self.phase {
+            Phase::Countdown | Phase::Paused | Phase::InterTrial => Some(self.phase_left as f64 * TICK.as_secs_f64()),
+            _ => None,
+        };
+        let msg = ServerMsg::PhaseChanged { phase: self.phase, reason: reason.map(str::to_string), waiting_for, seconds_left };
+        let bytes = Utf8Bytes::from(msg.encode());
+        self.catch_up_phase = Some(bytes.clone());
+        let _ = self.out.send(bytes);
+        let mut h = self.health.lock().unwrap();
+        h.phase = self.phase;
+        h.trial_index = self.run_pos as u32;
+    }
+
+    fn broadcast_snapshot(&mut self) {
+        let Some(trial) = self.trial.as_ref() else { return };
+        let w = &trial.world;
+        let phase_left_s = match self.phase {
+            Phase::Countdown | Phase::Paused | Phase::InterTrial => Some(self.phase_left as f64 * TICK.as_secs_f64()),
+            _ => None,
+        };
+        let msg = ServerMsg::Snapshot {
+            tick: w.tick(),
+            phase: self.phase,
+            trial_index: self.run_pos as u32,
+            acks: self.acks.clone(),
+            herders: w
+                .herders()
+                .iter()
+                .map(|h| proto::HerderState { x: h.pos.x, y: h.pos.y, heading: h.heading, vx: h.vel.x, vy: h.vel.y })
+                .collect(),
+            targets: w
+                .targets()
+                .iter()
+                .map(|t| proto::TargetState { x: t.pos.x, y: t.pos.y, vx: t.vel.x, vy: t.vel.y, contained: t.contained })
+                .collect(),
+            phase_left_s,
+        };
+        // One serialisation; every receiver shares the same bytes.
+        let _ = self.out.send(Utf8Bytes::from(msg.encode()));
+    }
+
+    fn event(&self, trial_id: Option<i64>, kind: &str, data: serde_json::Value) {
+        let tick = self.trial.as_ref().filter(|t| t.logged).map(|t| t.world.tick());
+        let trial_id = trial_id.or_else(|| self.trial.as_ref().filter(|t| t.logged).map(|t| t.id));
+        self.env.store.send(StoreCmd::Event { room_id: self.id, trial_id, tick, kind: kind.into(), data, at: now_iso() });
+    }
+}
+
+/// The field as clients need it.
+pub fn field_info() -> proto::FieldInfo {
+    let w = WorldParams::default();
+    proto::FieldInfo {
+        half_width: w.half_width,
+        half_depth: w.half_depth,
+        cz_radius: w.cz_radius,
+        dt: w.dt,
+        human_speed: w.human_speed,
+        herder_radius: w.herder_radius,
+    }
+}

@@ -1,0 +1,341 @@
+//! The SQLite store: open (WAL) and migrate, recover after a crash, and the single
+//! batched writer that every tick, event and trial row goes through.
+//!
+//! The room tasks never wait on SQLite: they push [`StoreCmd`]s into an unbounded
+//! queue (its length is the `writer_backlog` metric); one writer task drains it every
+//! `batch_interval` into one transaction, in order. A crash loses at most the batch
+//! being gathered.
+
+use crate::metrics::Metrics;
+use serde::Serialize;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{QueryBuilder, Sqlite, SqlitePool};
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::{mpsc, oneshot};
+
+/// ISO-8601 UTC timestamp of now.
+pub fn now_iso() -> String {
+    time::OffsetDateTime::now_utc().format(&time::format_description::well_known::Rfc3339).unwrap_or_default()
+}
+
+/// One herder of a logged tick.
+#[derive(Clone, Debug, Serialize)]
+pub struct HerderRow(pub f64, pub f64, pub f64, pub f64, pub f64, pub Option<u8>, pub Option<u8>);
+
+/// One TA of a logged tick.
+#[derive(Clone, Debug, Serialize)]
+pub struct TargetRow(pub f64, pub f64, pub f64, pub f64, pub bool);
+
+/// A tick of a trial, as logged.
+#[derive(Clone, Debug)]
+pub struct TickRecord {
+    /// The trial.
+    pub trial_id: i64,
+    /// World tick (0 = start state).
+    pub tick: u64,
+    /// Herders: x, y, heading, vx, vy, keys (humans), target (AAs).
+    pub herders: Vec<HerderRow>,
+    /// TAs: x, y, vx, vy, contained.
+    pub targets: Vec<TargetRow>,
+}
+
+/// A new trial row.
+#[derive(Clone, Debug)]
+pub struct TrialRow {
+    pub id: i64,
+    pub room_id: i64,
+    pub trial_index: u32,
+    pub condition_source: String,
+    pub condition_trial_id: u32,
+    pub seed: u64,
+    pub time_limit_s: f64,
+    pub agents: serde_json::Value,
+    pub params: serde_json::Value,
+    pub started_at: String,
+}
+
+/// Everything the writer writes, in the order it was sent.
+#[derive(Debug)]
+pub enum StoreCmd {
+    /// A room was opened.
+    Room { id: i64, kind: String, spec: serde_json::Value, seats: Vec<(u32, String, Option<String>, Option<String>)>, at: String },
+    /// A room ended.
+    RoomEnded { id: i64, reason: String, at: String },
+    /// A trial started.
+    Trial(Box<TrialRow>),
+    /// A tick.
+    Tick(TickRecord),
+    /// A trial ended.
+    TrialEnded { id: i64, outcome: String, reason: Option<String>, duration_s: f64, ticks: u64, at: String },
+    /// An event.
+    Event { room_id: i64, trial_id: Option<i64>, tick: Option<u64>, kind: String, data: serde_json::Value, at: String },
+    /// A client timing sample.
+    ClientSample { room_id: i64, herder: Option<u32>, rtt_ms: f64, offset_ms: f64, at: String },
+    /// Write everything queued so far, then answer.
+    Flush(oneshot::Sender<()>),
+}
+
+/// The sending side of the writer queue.
+#[derive(Clone)]
+pub struct Store {
+    tx: mpsc::UnboundedSender<StoreCmd>,
+    metrics: Arc<Metrics>,
+}
+
+impl Store {
+    /// Queues a command; never waits. Returns false if the writer has stopped.
+    pub fn send(&self, cmd: StoreCmd) -> bool {
+        self.metrics.writer_backlog.inc();
+        if self.tx.send(cmd).is_err() {
+            self.metrics.writer_backlog.dec();
+            self.metrics.writer_lost.inc();
+            return false;
+        }
+        true
+    }
+
+    /// Waits until everything queued before this call is committed.
+    pub async fn flush(&self) {
+        let (tx, rx) = oneshot::channel();
+        if self.send(StoreCmd::Flush(tx)) {
+            let _ = rx.await;
+        }
+    }
+}
+
+/// Opens (creating if needed) the SQLite file in WAL mode and applies the migrations.
+pub async fn open(path: &Path) -> anyhow::Result<SqlitePool> {
+    let opts = SqliteConnectOptions::new()
+        .filename(path)
+        .create_if_missing(true)
+        .journal_mode(SqliteJournalMode::Wal)
+        // NORMAL in WAL: a committed transaction survives a process crash.
+        .synchronous(SqliteSynchronous::Normal)
+        .busy_timeout(Duration::from_secs(10))
+        .foreign_keys(true);
+    let pool = SqlitePoolOptions::new().max_connections(4).connect_with(opts).await?;
+    sqlx::migrate!("../migrations").run(&pool).await?;
+    Ok(pool)
+}
+
+/// After a crash: every trial still `running` is marked interrupted, with an event;
+/// rooms left open are closed. Returns the trials so marked.
+pub async fn recover(pool: &SqlitePool) -> anyhow::Result<Vec<i64>> {
+    let at = now_iso();
+    let mut tx = pool.begin().await?;
+    let open: Vec<(i64, i64, i64)> = sqlx::query_as(
+        "SELECT t.id, t.room_id, (SELECT COUNT(*) FROM ticks k WHERE k.trial_id = t.id) FROM trials t WHERE t.outcome = 'running'",
+    )
+    .fetch_all(&mut *tx)
+    .await?;
+    for (id, room, ticks) in &open {
+        sqlx::query("UPDATE trials SET outcome = 'interrupted', end_reason = 'server_crash', ended_at = ?, ticks = ? WHERE id = ?")
+            .bind(&at)
+            .bind(ticks)
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("INSERT INTO events (room_id, trial_id, tick, at, kind, data) VALUES (?, ?, NULL, ?, 'trial_interrupted', ?)")
+            .bind(room)
+            .bind(id)
+            .bind(&at)
+            .bind(serde_json::json!({"reason": "server_crash", "ticks_logged": ticks}).to_string())
+            .execute(&mut *tx)
+            .await?;
+    }
+    sqlx::query("UPDATE rooms SET ended_at = ?, end_reason = 'server_crash' WHERE ended_at IS NULL")
+        .bind(&at)
+        .execute(&mut *tx)
+        .await?;
+    tx.commit().await?;
+    Ok(open.into_iter().map(|(id, _, _)| id).collect())
+}
+
+/// The next free id of `table` (ids are handed out by the server, so the tick path
+/// never waits for an insert to learn one).
+pub async fn next_id(pool: &SqlitePool, table: &str) -> anyhow::Result<i64> {
+    let (max,): (Option<i64>,) = sqlx::query_as(&format!("SELECT MAX(id) FROM {table}")).fetch_one(pool).await?;
+    Ok(max.unwrap_or(0) + 1)
+}
+
+/// Starts the writer task; it ends when every [`Store`] is dropped, after a last write.
+pub fn start_writer(pool: SqlitePool, metrics: Arc<Metrics>, batch_interval: Duration) -> (Store, tokio::task::JoinHandle<()>) {
+    let (tx, mut rx) = mpsc::unbounded_channel::<StoreCmd>();
+    let store = Store { tx, metrics: metrics.clone() };
+    let handle = tokio::spawn(async move {
+        let mut batch: Vec<StoreCmd> = Vec::new();
+        let mut interval = tokio::time::interval(batch_interval);
+        interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            let closed = tokio::select! {
+                _ = interval.tick() => false,
+                cmd = rx.recv() => match cmd {
+                    Some(StoreCmd::Flush(done)) => {
+                        write_batch(&pool, &mut batch, &metrics).await;
+                        let _ = done.send(());
+                        continue;
+                    }
+                    Some(c) => { batch.push(c); continue; }
+                    None => true,
+                },
+            };
+            write_batch(&pool, &mut batch, &metrics).await;
+            if closed {
+                break;
+            }
+        }
+    });
+    (store, handle)
+}
+
+async fn write_batch(pool: &SqlitePool, batch: &mut Vec<StoreCmd>, metrics: &Metrics) {
+    if batch.is_empty() {
+        return;
+    }
+    let n = batch.len() as i64;
+    let started = std::time::Instant::now();
+    // Retry a failed batch a few times (a busy database); never drop it silently.
+    let mut attempt = 0;
+    loop {
+        match write_all(pool, batch).await {
+            Ok(ticks) => {
+                metrics.ticks_written.inc_by(ticks);
+                break;
+            }
+            Err(e) if attempt < 5 => {
+                attempt += 1;
+                tracing::warn!("store batch of {n} failed (attempt {attempt}): {e}; retrying");
+                tokio::time::sleep(Duration::from_millis(100 * attempt)).await;
+            }
+            Err(e) => {
+                tracing::error!("store batch of {n} commands lost: {e}");
+                metrics.writer_lost.inc_by(n as u64);
+                break;
+            }
+        }
+    }
+    metrics.writer_batch_seconds.observe(started.elapsed().as_secs_f64());
+    metrics.writer_backlog.dec_by(n);
+    batch.clear();
+}
+
+/// Writes a batch in one transaction; returns the number of tick rows.
+async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> sqlx::Result<u64> {
+    let mut tx = pool.begin().await?;
+    let mut ticks: Vec<&TickRecord> = Vec::new();
+    let mut n_ticks = 0;
+    for cmd in batch {
+        if let StoreCmd::Tick(t) = cmd {
+            ticks.push(t);
+            continue;
+        }
+        // Keep order: ticks gathered so far go in before the next other row.
+        n_ticks += insert_ticks(&mut tx, &mut ticks).await?;
+        match cmd {
+            StoreCmd::Room { id, kind, spec, seats, at } => {
+                sqlx::query("INSERT INTO rooms (id, kind, spec, created_at) VALUES (?, ?, ?, ?)")
+                    .bind(id)
+                    .bind(kind)
+                    .bind(spec.to_string())
+                    .bind(at)
+                    .execute(&mut *tx)
+                    .await?;
+                for (herder, kind, hash, policy) in seats {
+                    sqlx::query("INSERT INTO seats (room_id, herder, kind, token_hash, policy) VALUES (?, ?, ?, ?, ?)")
+                        .bind(id)
+                        .bind(herder)
+                        .bind(kind)
+                        .bind(hash)
+                        .bind(policy)
+                        .execute(&mut *tx)
+                        .await?;
+                }
+            }
+            StoreCmd::RoomEnded { id, reason, at } => {
+                sqlx::query("UPDATE rooms SET ended_at = ?, end_reason = ? WHERE id = ?")
+                    .bind(at)
+                    .bind(reason)
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            StoreCmd::Trial(t) => {
+                sqlx::query(
+                    "INSERT INTO trials (id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, agents, params, started_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                )
+                .bind(t.id)
+                .bind(t.room_id)
+                .bind(t.trial_index)
+                .bind(&t.condition_source)
+                .bind(t.condition_trial_id)
+                .bind(t.seed as i64)
+                .bind(t.time_limit_s)
+                .bind(t.agents.to_string())
+                .bind(t.params.to_string())
+                .bind(&t.started_at)
+                .execute(&mut *tx)
+                .await?;
+            }
+            StoreCmd::TrialEnded { id, outcome, reason, duration_s, ticks, at } => {
+                sqlx::query("UPDATE trials SET outcome = ?, end_reason = ?, duration_s = ?, ticks = ?, ended_at = ? WHERE id = ?")
+                    .bind(outcome)
+                    .bind(reason)
+                    .bind(duration_s)
+                    .bind(*ticks as i64)
+                    .bind(at)
+                    .bind(id)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            StoreCmd::Event { room_id, trial_id, tick, kind, data, at } => {
+                sqlx::query("INSERT INTO events (room_id, trial_id, tick, at, kind, data) VALUES (?, ?, ?, ?, ?, ?)")
+                    .bind(room_id)
+                    .bind(trial_id)
+                    .bind(tick.map(|t| t as i64))
+                    .bind(at)
+                    .bind(kind)
+                    .bind(data.to_string())
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            StoreCmd::ClientSample { room_id, herder, rtt_ms, offset_ms, at } => {
+                sqlx::query("INSERT INTO client_samples (room_id, herder, at, rtt_ms, offset_ms) VALUES (?, ?, ?, ?, ?)")
+                    .bind(room_id)
+                    .bind(herder)
+                    .bind(at)
+                    .bind(rtt_ms)
+                    .bind(offset_ms)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            StoreCmd::Tick(_) | StoreCmd::Flush(_) => {}
+        }
+    }
+    n_ticks += insert_ticks(&mut tx, &mut ticks).await?;
+    tx.commit().await?;
+    Ok(n_ticks)
+}
+
+/// Multi-row inserts of 500 ticks (4 parameters each, well under SQLite's limit).
+async fn insert_ticks(tx: &mut sqlx::Transaction<'_, Sqlite>, ticks: &mut Vec<&TickRecord>) -> sqlx::Result<u64> {
+    let n = ticks.len() as u64;
+    for chunk in ticks.chunks(500) {
+        let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new("INSERT INTO ticks (trial_id, tick, herders, targets) ");
+        qb.push_values(chunk, |mut b, t| {
+            b.push_bind(t.trial_id)
+                .push_bind(t.tick as i64)
+                .push_bind(serde_json::to_string(&t.herders).unwrap_or_default())
+                .push_bind(serde_json::to_string(&t.targets).unwrap_or_default());
+        });
+        qb.build().execute(&mut **tx).await?;
+    }
+    ticks.clear();
+    Ok(n)
+}
+
+/// Backlog as a plain number (tests, health).
+pub fn backlog(metrics: &Metrics) -> i64 {
+    metrics.writer_backlog.get()
+}

@@ -1,0 +1,291 @@
+//! One WebSocket connection: `Hello` and token check, then inputs in, room messages out,
+//! clock probes, and the defences against bad clients (malformed or oversized frames,
+//! floods, wrong tokens). Nothing a client sends can panic or stall its room: inputs go
+//! through a bounded queue with `try_send`.
+
+use crate::app::App;
+use crate::room::RoomCmd;
+use crate::store::{StoreCmd, now_iso};
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket};
+use corral_protocol::{self as proto, ClientMsg, ErrorCode, ServerMsg};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tokio::sync::{broadcast, oneshot};
+
+fn unix_ms() -> f64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64() * 1e3).unwrap_or(0.0)
+}
+
+fn error(code: ErrorCode, message: impl Into<String>, fatal: bool) -> Message {
+    Message::Text(ServerMsg::Error { code, message: message.into(), fatal }.encode().into())
+}
+
+async fn close(socket: &mut WebSocket, code: u16, reason: &'static str) {
+    let _ = socket.send(Message::Close(Some(CloseFrame { code, reason: Utf8Bytes::from_static(reason) }))).await;
+}
+
+/// Counts messages per one-second window: over the limit they are dropped (throttled);
+/// a second window over the limit in a row, or twice the limit in one, closes.
+struct RateLimit {
+    window: Instant,
+    count: u32,
+    over_last_window: bool,
+    warned: bool,
+}
+
+enum Rate {
+    Ok,
+    Throttled { warn: bool },
+    Close,
+}
+
+impl RateLimit {
+    fn new() -> Self {
+        Self { window: Instant::now(), count: 0, over_last_window: false, warned: false }
+    }
+    fn hit(&mut self) -> Rate {
+        let now = Instant::now();
+        if now.duration_since(self.window) >= Duration::from_secs(1) {
+            self.over_last_window = self.count > proto::MAX_CLIENT_MESSAGES_PER_S;
+            self.window = now;
+            self.count = 0;
+            self.warned = false;
+        }
+        self.count += 1;
+        let limit = proto::MAX_CLIENT_MESSAGES_PER_S;
+        if self.count <= limit {
+            return Rate::Ok;
+        }
+        if self.over_last_window || self.count > 2 * limit {
+            return Rate::Close;
+        }
+        let warn = !self.warned;
+        self.warned = true;
+        Rate::Throttled { warn }
+    }
+}
+
+/// What the connection is, once authenticated.
+struct Seat {
+    room_id: i64,
+    herder: Option<u32>,
+    token: String,
+}
+
+/// Serves one WebSocket until it closes.
+pub async fn connection(mut socket: WebSocket, app: Arc<App>) {
+    app.metrics.clients.inc();
+    let mut rate = RateLimit::new();
+    let seat = authenticate(&mut socket, &app, &mut rate).await;
+    if let Some(seat) = seat {
+        run_seat(&mut socket, &app, &seat, &mut rate).await;
+        if let Some(h) = app.rooms.lock().unwrap().get(&seat.room_id) {
+            let _ = h.cmds.try_send(RoomCmd::Leave { herder: seat.herder });
+        }
+        if let Some(t) = app.tokens.lock().unwrap().get_mut(&seat.token)
+            && seat.herder.is_some()
+        {
+            t.connected = false;
+        }
+    }
+    app.metrics.clients.dec();
+}
+
+/// Reads a text frame, applying the size and rate rules. `None` = closed.
+enum Frame {
+    Text(String),
+    Skip,
+    Closed,
+}
+
+async fn read_frame(socket: &mut WebSocket, app: &App, rate: &mut RateLimit, msg: Option<Result<Message, axum::Error>>) -> Frame {
+    let Some(Ok(msg)) = msg else { return Frame::Closed };
+    let text = match msg {
+        Message::Text(t) => t,
+        Message::Binary(_) => {
+            app.metrics.client_errors.inc();
+            let _ = socket.send(error(ErrorCode::Malformed, "binary frames are not part of the protocol; send JSON text", false)).await;
+            return Frame::Skip;
+        }
+        Message::Close(_) => return Frame::Closed,
+        Message::Ping(_) | Message::Pong(_) => return Frame::Skip,
+    };
+    match rate.hit() {
+        Rate::Ok => {}
+        Rate::Throttled { warn } => {
+            app.metrics.client_errors.inc();
+            if warn {
+                let msg = format!("more than {} messages per second: messages are being dropped", proto::MAX_CLIENT_MESSAGES_PER_S);
+                let _ = socket.send(error(ErrorCode::RateLimited, msg, false)).await;
+            }
+            return Frame::Skip;
+        }
+        Rate::Close => {
+            app.metrics.client_errors.inc();
+            let _ = socket.send(error(ErrorCode::RateLimited, "message flood: closing the connection", true)).await;
+            close(socket, proto::CLOSE_POLICY_VIOLATION, "message flood").await;
+            return Frame::Closed;
+        }
+    }
+    if text.len() > proto::MAX_CLIENT_FRAME_BYTES {
+        app.metrics.client_errors.inc();
+        let msg = format!("frame of {} bytes; the limit is {}", text.len(), proto::MAX_CLIENT_FRAME_BYTES);
+        let _ = socket.send(error(ErrorCode::FrameTooLarge, msg, true)).await;
+        close(socket, proto::CLOSE_POLICY_VIOLATION, "frame too large").await;
+        return Frame::Closed;
+    }
+    Frame::Text(text.to_string())
+}
+
+async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLimit) -> Option<Seat> {
+    let deadline = tokio::time::sleep(Duration::from_secs(10));
+    tokio::pin!(deadline);
+    loop {
+        let msg = tokio::select! {
+            m = socket.recv() => m,
+            _ = &mut deadline => {
+                let _ = socket.send(error(ErrorCode::NotHello, "no hello within 10 s", true)).await;
+                close(socket, proto::CLOSE_POLICY_VIOLATION, "no hello").await;
+                return None;
+            }
+        };
+        let text = match read_frame(socket, app, rate, msg).await {
+            Frame::Text(t) => t,
+            Frame::Skip => continue,
+            Frame::Closed => return None,
+        };
+        let (version, token) = match ClientMsg::decode(&text) {
+            Ok(ClientMsg::Hello { version, token }) => (version, token),
+            Ok(_) => {
+                app.metrics.client_errors.inc();
+                let _ = socket.send(error(ErrorCode::NotHello, "the first message must be hello", false)).await;
+                continue;
+            }
+            Err(e) => {
+                app.metrics.client_errors.inc();
+                let _ = socket.send(error(e.code(), e.to_string(), false)).await;
+                continue;
+            }
+        };
+        if !proto::compatible(&version) {
+            app.metrics.client_errors.inc();
+            let msg = format!("client protocol {version}, server {}: reload the page to get the current client", proto::PROTOCOL_VERSION);
+            let _ = socket.send(error(ErrorCode::VersionMismatch, msg, true)).await;
+            close(socket, proto::CLOSE_POLICY_VIOLATION, "protocol version mismatch").await;
+            return None;
+        }
+        let refused = {
+            let mut tokens = app.tokens.lock().unwrap();
+            match tokens.get_mut(&token) {
+                None => Some((ErrorCode::UnknownToken, "unknown token")),
+                Some(entry) => {
+                    let finished = app.rooms.lock().unwrap().get(&entry.room_id).is_none_or(|h| h.health.lock().unwrap().finished);
+                    if finished {
+                        Some((ErrorCode::TokenInUse, "this room has finished"))
+                    } else if entry.herder.is_some() && entry.connected {
+                        Some((ErrorCode::TokenInUse, "this seat is already connected elsewhere"))
+                    } else {
+                        if entry.herder.is_some() {
+                            entry.connected = true;
+                        }
+                        None
+                    }
+                }
+            }
+        };
+        if let Some((code, msg)) = refused {
+            app.metrics.client_errors.inc();
+            let _ = socket.send(error(code, msg, true)).await;
+            close(socket, proto::CLOSE_POLICY_VIOLATION, "token refused").await;
+            return None;
+        }
+        let entry = app.tokens.lock().unwrap().get(&token).cloned()?;
+        return Some(Seat { room_id: entry.room_id, herder: entry.herder, token });
+    }
+}
+
+async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mut RateLimit) {
+    let Some(room) = app.rooms.lock().unwrap().get(&seat.room_id).cloned() else { return };
+    // Subscribe before joining so nothing between the welcome and the first read is lost.
+    let mut out = room.out.subscribe();
+    let (tx, rx) = oneshot::channel();
+    if room.cmds.send(RoomCmd::Join { herder: seat.herder, reply: tx }).await.is_err() {
+        return;
+    }
+    let Ok(joined) = rx.await else { return };
+    if socket.send(Message::Text(joined.welcome.into())).await.is_err() {
+        return;
+    }
+    for m in joined.catch_up {
+        if socket.send(Message::Text(m)).await.is_err() {
+            return;
+        }
+    }
+    let mut ping = tokio::time::interval(Duration::from_secs(1));
+    let mut last_rtt: Option<f64> = None;
+    let mut shutdown = app.shutdown.clone();
+    loop {
+        tokio::select! {
+            m = out.recv() => match m {
+                Ok(bytes) => if socket.send(Message::Text(bytes)).await.is_err() { return },
+                // A slow client skips snapshots rather than slowing the room.
+                Err(broadcast::error::RecvError::Lagged(_)) => continue,
+                Err(broadcast::error::RecvError::Closed) => {
+                    close(socket, 1000, "room closed").await;
+                    return;
+                }
+            },
+            _ = ping.tick() => {
+                let msg = ServerMsg::Ping { server_time_ms: unix_ms(), last_rtt_ms: last_rtt };
+                if socket.send(Message::Text(msg.encode().into())).await.is_err() { return }
+            },
+            _ = shutdown.changed() => {
+                close(socket, 1001, "server shutting down").await;
+                return;
+            },
+            m = socket.recv() => {
+                let text = match read_frame(socket, app, rate, m).await {
+                    Frame::Text(t) => t,
+                    Frame::Skip => continue,
+                    Frame::Closed => return,
+                };
+                match ClientMsg::decode(&text) {
+                    Ok(ClientMsg::Input { seq, keys, yaw }) => match seat.herder {
+                        Some(herder) => {
+                            if !yaw.is_finite() {
+                                app.metrics.client_errors.inc();
+                                let _ = socket.send(error(ErrorCode::Malformed, "yaw must be a finite number", false)).await;
+                            } else if room.cmds.try_send(RoomCmd::Input { herder, seq, keys, yaw }).is_err() {
+                                app.metrics.client_errors.inc();
+                            }
+                        }
+                        None => {
+                            app.metrics.client_errors.inc();
+                            let _ = socket.send(error(ErrorCode::NotASeat, "spectators cannot send input", false)).await;
+                        }
+                    },
+                    Ok(ClientMsg::Pong { server_time_ms, client_time_ms }) => {
+                        let now = unix_ms();
+                        let rtt = now - server_time_ms;
+                        if rtt.is_finite() && (0.0..60_000.0).contains(&rtt) && client_time_ms.is_finite() {
+                            let offset = client_time_ms - (server_time_ms + rtt / 2.0);
+                            last_rtt = Some(rtt);
+                            if let Some(h) = seat.herder {
+                                room.health.lock().unwrap().sample(h as usize, rtt, offset);
+                            }
+                            app.store.send(StoreCmd::ClientSample { room_id: seat.room_id, herder: seat.herder, rtt_ms: rtt, offset_ms: offset, at: now_iso() });
+                        }
+                    }
+                    Ok(ClientMsg::Hello { .. }) => {
+                        app.metrics.client_errors.inc();
+                        let _ = socket.send(error(ErrorCode::NotHello, "already said hello", false)).await;
+                    }
+                    Err(e) => {
+                        app.metrics.client_errors.inc();
+                        let _ = socket.send(error(e.code(), e.to_string(), false)).await;
+                    }
+                }
+            }
+        }
+    }
+}
