@@ -20,8 +20,20 @@ fn error(code: ErrorCode, message: impl Into<String>, fatal: bool) -> Message {
     Message::Text(ServerMsg::Error { code, message: message.into(), fatal }.encode().into())
 }
 
+/// Sends a close frame and finishes the closing handshake: what the peer still sends
+/// is read and dropped (up to 1 s), so the close frame is not lost to a TCP reset.
 async fn close(socket: &mut WebSocket, code: u16, reason: &'static str) {
-    let _ = socket.send(Message::Close(Some(CloseFrame { code, reason: Utf8Bytes::from_static(reason) }))).await;
+    if socket.send(Message::Close(Some(CloseFrame { code, reason: Utf8Bytes::from_static(reason) }))).await.is_err() {
+        return;
+    }
+    let _ = tokio::time::timeout(Duration::from_secs(1), async {
+        while let Some(Ok(m)) = socket.recv().await {
+            if matches!(m, Message::Close(_)) {
+                break;
+            }
+        }
+    })
+    .await;
 }
 
 /// Counts messages per one-second window: over the limit they are dropped (throttled);
