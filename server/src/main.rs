@@ -61,7 +61,11 @@ fn main() -> std::process::ExitCode {
                     batch_interval: Duration::from_millis(batch_ms.max(1)),
                 };
                 let shutdown = async {
-                    let _ = tokio::signal::ctrl_c().await;
+                    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+                    tokio::select! {
+                        _ = tokio::signal::ctrl_c() => {}
+                        _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
+                    }
                     eprintln!("shutting down: interrupting open trials, finishing writes…");
                 };
                 corral_server::app::serve(listener, config, shutdown).await

@@ -126,7 +126,7 @@ pub async fn recover(pool: &SqlitePool) -> anyhow::Result<Vec<i64>> {
     let at = now_iso();
     let mut tx = pool.begin().await?;
     let open: Vec<(i64, i64, i64)> = sqlx::query_as(
-        "SELECT t.id, t.room_id, (SELECT COUNT(*) FROM ticks k WHERE k.trial_id = t.id) FROM trials t WHERE t.outcome = 'running'",
+        "SELECT t.id, t.room_id, (SELECT COALESCE(MAX(tick), 0) FROM ticks k WHERE k.trial_id = t.id) FROM trials t WHERE t.outcome = 'running'",
     )
     .fetch_all(&mut *tx)
     .await?;
@@ -141,7 +141,7 @@ pub async fn recover(pool: &SqlitePool) -> anyhow::Result<Vec<i64>> {
             .bind(room)
             .bind(id)
             .bind(&at)
-            .bind(serde_json::json!({"reason": "server_crash", "ticks_logged": ticks}).to_string())
+            .bind(serde_json::json!({"reason": "server_crash", "last_tick_logged": ticks}).to_string())
             .execute(&mut *tx)
             .await?;
     }
