@@ -199,7 +199,14 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
 async fn ws(State(app): State<Arc<App>>, upgrade: WebSocketUpgrade) -> Response {
     // Frames above 4 KiB are refused by the handler with a policy-violation close; the
     // transport limit only bounds memory.
-    upgrade.max_message_size(64 * 1024).max_frame_size(64 * 1024).on_upgrade(move |socket| crate::ws::connection(socket, app))
+    // Small buffers: client frames are tiny, and a 128 KiB default read buffer is zeroed
+    // on every read (it was a third of the server's CPU at 200 connections).
+    upgrade
+        .max_message_size(64 * 1024)
+        .max_frame_size(64 * 1024)
+        .read_buffer_size(4096)
+        .write_buffer_size(0)
+        .on_upgrade(move |socket| crate::ws::connection(socket, app))
 }
 
 async fn demo_page(State(app): State<Arc<App>>) -> Html<String> {

@@ -161,12 +161,20 @@ pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Fu
     let (store, writer) = store::start_writer(pool.clone(), metrics.clone(), config.batch_interval);
     let (stop_tx, stop_rx) = watch::channel(false);
     let clock = crate::clock::Clock::start();
+    let room_runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("corral-room")
+        .on_thread_start(crate::clock::raise_priority)
+        .enable_time()
+        .build()
+        .context("cannot start the room runtime")?;
     let room_env = RoomEnv {
         store: store.clone(),
         metrics: metrics.clone(),
         next_trial_id: Arc::new(AtomicI64::new(store::next_id(&pool, "trials").await?)),
         shutdown: stop_rx.clone(),
         clock: clock.clone(),
+        runtime: room_runtime.handle().clone(),
     };
     let app = Arc::new(App {
         next_room_id: AtomicI64::new(store::next_id(&pool, "rooms").await?),
@@ -199,6 +207,7 @@ pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Fu
     let _ = tokio::time::timeout(Duration::from_secs(5), async { while tasks.join_next().await.is_some() {} }).await;
     store.flush().await;
     clock.stop();
+    room_runtime.shutdown_background();
     drop(store);
     drop(app);
     let _ = tokio::time::timeout(Duration::from_secs(5), writer).await;

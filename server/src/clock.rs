@@ -31,6 +31,7 @@ impl Clock {
         std::thread::Builder::new()
             .name("corral-clock".into())
             .spawn(move || {
+                raise_priority();
                 let mut k: u64 = 0;
                 while !flag.load(Ordering::Relaxed) {
                     k += 1;
@@ -56,5 +57,23 @@ impl Clock {
     /// Stops the beat thread.
     pub fn stop(&self) {
         self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+/// Asks the kernel to favour the calling thread (nice -10): tick threads wake 50 times a
+/// second and must not wait behind socket and SQLite work for a scheduler slice. Without
+/// the privilege (CAP_SYS_NICE) this does nothing, once noted in the log.
+pub fn raise_priority() {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: gettid and setpriority on the calling thread have no memory effects.
+        let ok = unsafe {
+            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+            libc::setpriority(libc::PRIO_PROCESS, tid, -10) == 0
+        };
+        static NOTED: std::sync::Once = std::sync::Once::new();
+        if !ok {
+            NOTED.call_once(|| tracing::info!("tick threads run at normal priority (no permission to raise it)"));
+        }
     }
 }

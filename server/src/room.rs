@@ -108,6 +108,9 @@ pub struct RoomEnv {
     pub shutdown: watch::Receiver<bool>,
     /// The 50 Hz beat.
     pub clock: Clock,
+    /// The runtime rooms tick on: apart from the one serving sockets and the store, so
+    /// a burst of I/O never queues in front of a tick.
+    pub runtime: tokio::runtime::Handle,
 }
 
 /// Starts the room task.
@@ -118,6 +121,7 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
     let health = Arc::new(Mutex::new(RoomHealth::new(id, &spec)));
     let spec = Arc::new(spec);
     let handle = RoomHandle { id, spec: spec.clone(), cmds: cmd_tx, out: out.clone(), health: health.clone() };
+    let runtime = env.runtime.clone();
     let room = Room {
         id,
         spec,
@@ -136,7 +140,7 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
         catch_up_trial: None,
         catch_up_phase: None,
     };
-    let task = tokio::spawn(room.run());
+    let task = runtime.spawn(room.run());
     (handle, task)
 }
 
