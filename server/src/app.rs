@@ -196,6 +196,10 @@ pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Fu
     }
     let router = crate::api::router(app.clone());
     tracing::info!("listening on http://{}", listener.local_addr()?);
+    // Snapshots are small and latency-bound: no Nagle delay on any connection.
+    let listener = axum::serve::ListenerExt::tap_io(listener, |tcp: &mut tokio::net::TcpStream| {
+        let _ = tcp.set_nodelay(true);
+    });
     axum::serve(listener, router)
         .with_graceful_shutdown(async move {
             shutdown.await;

@@ -145,7 +145,7 @@ struct ConnReport {
 async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Counters>) -> ConnReport {
     let mut report = ConnReport::default();
     let config = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default().read_buffer_size(8192).write_buffer_size(0);
-    let (mut ws, _) = match tokio_tungstenite::connect_async_with_config(&ws_url, Some(config), false).await {
+    let (mut ws, _) = match tokio_tungstenite::connect_async_with_config(&ws_url, Some(config), true).await {
         Ok(x) => x,
         Err(e) => {
             report.error = Some(format!("connect: {e}"));

@@ -60,20 +60,25 @@ impl Clock {
     }
 }
 
-/// Asks the kernel to favour the calling thread (nice -10): tick threads wake 50 times a
-/// second and must not wait behind socket and SQLite work for a scheduler slice. Without
-/// the privilege (CAP_SYS_NICE) this does nothing, once noted in the log.
+/// Asks the kernel to run the calling tick thread ahead of socket and SQLite work:
+/// real-time round-robin at a low priority when allowed (the thread does well under a
+/// millisecond of work per 20 ms beat, so it cannot starve anything), else nice -10,
+/// else nothing (noted once in the log). Tick threads wake 50 times a second and must
+/// not wait a scheduler slice behind busy threads.
 pub fn raise_priority() {
     #[cfg(target_os = "linux")]
     {
-        // SAFETY: gettid and setpriority on the calling thread have no memory effects.
-        let ok = unsafe {
-            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-            libc::setpriority(libc::PRIO_PROCESS, tid, -10) == 0
+        // SAFETY: these calls change only the calling thread's scheduling attributes.
+        let how = unsafe {
+            let param = libc::sched_param { sched_priority: 10 };
+            if libc::sched_setscheduler(0, libc::SCHED_RR, &param) == 0 {
+                "real-time (SCHED_RR 10)"
+            } else {
+                let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+                if libc::setpriority(libc::PRIO_PROCESS, tid, -10) == 0 { "nice -10" } else { "normal (no permission to raise it)" }
+            }
         };
         static NOTED: std::sync::Once = std::sync::Once::new();
-        if !ok {
-            NOTED.call_once(|| tracing::info!("tick threads run at normal priority (no permission to raise it)"));
-        }
+        NOTED.call_once(|| tracing::info!("tick threads run at {how} priority"));
     }
 }

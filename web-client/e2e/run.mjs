@@ -1,0 +1,200 @@
+// End-to-end tests in headless Debian Chromium (playwright-core, /usr/bin/chromium)
+// against a real `corral serve` with a real SQLite file. Screenshots go to
+// e2e/screenshots/. Run from web-client/ after `npm run build` and a release build of
+// the server: `npm run e2e`.
+
+import { chromium } from "playwright-core";
+import { spawn, spawnSync } from "node:child_process";
+import { mkdtempSync, mkdirSync } from "node:fs";
+import { tmpdir } from "node:os";
+import path from "node:path";
+import assert from "node:assert/strict";
+
+const here = path.dirname(new URL(import.meta.url).pathname);
+const bin = path.resolve(here, "../../target/release/corral");
+const shots = path.join(here, "screenshots");
+mkdirSync(shots, { recursive: true });
+const db = path.join(mkdtempSync(path.join(tmpdir(), "corral-e2e-")), "corral.db");
+
+function sql(query, ...args) {
+  const py = "import sqlite3, sys, json; c = sqlite3.connect(sys.argv[1]); print(json.dumps(c.execute(sys.argv[2], json.loads(sys.argv[3])).fetchall()))";
+  const r = spawnSync("python3", ["-c", py, db, query, JSON.stringify(args)], { encoding: "utf8" });
+  if (r.status !== 0) throw new Error(r.stderr);
+  return JSON.parse(r.stdout);
+}
+
+const server = spawn(bin, ["serve", "--addr", "127.0.0.1:0", "--db", db, "--no-demo", "--web", path.resolve(here, "../dist")], { stdio: ["ignore", "pipe", "inherit"] });
+const base = await new Promise((resolve, reject) => {
+  server.stdout.on("data", (d) => {
+    const m = /http:\/\/([0-9.:]+)/.exec(String(d));
+    if (m) resolve(`http://${m[1]}`);
+  });
+  server.on("exit", (c) => reject(new Error(`server exited ${c}`)));
+});
+
+async function openRoom(req) {
+  const r = await fetch(`${base}/api/rooms`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(req) });
+  const body = await r.json();
+  assert.equal(r.status, 201, JSON.stringify(body));
+  return body;
+}
+const tokenOf = (room, h) => room.seats[h].token;
+const state = (page) => page.evaluate(() => window.__corral && JSON.parse(JSON.stringify(window.__corral)));
+async function waitFor(page, pred, what, ms = 20000) {
+  const t0 = Date.now();
+  for (;;) {
+    const s = await state(page);
+    if (s && pred(s)) return s;
+    if (Date.now() - t0 > ms) throw new Error(`timed out waiting for ${what}: ${JSON.stringify(s && { phase: s.phase, tick: s.tick, own: s.own, targets: s.targets })}`);
+    await page.waitForTimeout(50);
+  }
+}
+
+const browser = await chromium.launch({
+  executablePath: "/usr/bin/chromium",
+  args: ["--no-sandbox", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--disable-quic", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"],
+});
+const results = {};
+let failed = false;
+async function test(name, fn) {
+  const t0 = Date.now();
+  try {
+    await fn();
+    console.log(`ok   ${name} (${((Date.now() - t0) / 1000).toFixed(1)} s)`);
+  } catch (e) {
+    failed = true;
+    console.log(`FAIL ${name}: ${e.stack || e}`);
+  }
+}
+const newPage = async () => {
+  const ctx = await browser.newContext({ viewport: { width: 1280, height: 720 } });
+  return ctx.newPage();
+};
+
+const ONE = `trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,t1_x,t1_z
+1,e2e,120,1,0,1,0,-30,-20,90,30,25
+`;
+
+await test("landing page", async () => {
+  const page = await newPage();
+  await page.goto(`${base}/`);
+  await page.getByText("Play with an artificial partner").waitFor();
+  await page.screenshot({ path: path.join(shots, "landing.png") });
+  await page.context().close();
+});
+
+await test("keys move the herder the right way, logged by the server; a reload resumes", async () => {
+  const room = await openRoom({ kind: "solo", conditions_csv: ONE, countdown_s: 1 });
+  const page = await newPage();
+  await page.goto(`${base}/play?token=${tokenOf(room, 0)}`);
+  const s0 = await waitFor(page, (s) => s.phase === "running" && s.own, "running");
+  // The key shows in the very next frame (prediction), not a round trip later.
+  const same = await page.evaluate(() => new Promise((res) => {
+    const s = window.__corral, x0 = s.own.x;
+    window.dispatchEvent(new KeyboardEvent("keydown", { code: "KeyW" }));
+    requestAnimationFrame(() => res({ x0, x1: s.own.x }));
+  }));
+  assert.ok(same.x1 > same.x0, `own herder moved in the next frame: ${JSON.stringify(same)}`);
+  results.key_to_next_frame_m = same.x1 - same.x0;
+  await page.waitForTimeout(1500);
+  await page.keyboard.up("KeyW");
+  await page.evaluate(() => window.dispatchEvent(new KeyboardEvent("keyup", { code: "KeyW" })));
+  const s1 = await waitFor(page, (s) => s.tick > s0.tick + 100, "ticks");
+  assert.ok(s1.own.x > s0.own.x + 5, `client saw +x motion: ${s0.own.x} -> ${s1.own.x}`);
+  await page.waitForTimeout(600); // one writer batch
+  const rows = sql("SELECT tick, herders FROM ticks ORDER BY tick");
+  const xs = rows.map(([, h]) => JSON.parse(h)[0]);
+  const moving = xs.filter((h) => h[5] === 1);
+  assert.ok(moving.length > 50, `ticks with W held: ${moving.length}`);
+  const first = xs[0], last = xs[xs.length - 1];
+  assert.ok(last[0] - first[0] > 5, `server logged +x motion: ${first[0]} -> ${last[0]}`);
+  assert.ok(Math.abs(last[1] - first[1]) < 1e-9, "no drift in y");
+  // Reload mid-trial: same seat, same trial, the world went on.
+  await page.reload();
+  const s2 = await waitFor(page, (s) => s.resumed && s.phase === "running" && s.tick > s1.tick, "resumed after reload");
+  assert.equal(s2.trialIndex, s1.trialIndex);
+  assert.ok(Math.abs(s2.own.x - last[0]) < 0.5, "resumed where it was");
+  const ev = sql("SELECT COUNT(*) FROM events WHERE kind = 'seat_reconnected'");
+  assert.equal(ev[0][0], 1);
+  await page.context().close();
+});
+
+await test("first-person view shows cows, the CZ and the co-herder; frame time", async () => {
+  const csv = `trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,ha2_x,ha2_z,ha2_ang,t1_x,t1_z,t2_x,t2_z,t3_x,t3_z,t4_x,t4_z,t5_x,t5_z
+1,e2e,120,1,1,5,0,0,-16,0,5,14,180,-4,7,3,9,-8,-6,9,-5,12,20
+`;
+  const room = await openRoom({ kind: "human-aa", conditions_csv: csv, countdown_s: 8 });
+  const page = await newPage();
+  await page.goto(`${base}/play?token=${tokenOf(room, 0)}`);
+  await waitFor(page, (s) => s.phase === "countdown" && s.own, "countdown");
+  await page.waitForTimeout(500);
+  await page.screenshot({ path: path.join(shots, "first-person.png") });
+  // Frame time over 4 s with 5 cows and a partner, at 1280x720.
+  await waitFor(page, (s) => s.phase === "running", "running", 15000);
+  const fps = await page.evaluate(() => new Promise((res) => {
+    const s = window.__corral; s.frameMs.length = 0;
+    let n = 0; const t0 = performance.now();
+    const f = () => { n++; if (performance.now() - t0 < 4000) requestAnimationFrame(f); else res({ frames: n, seconds: (performance.now() - t0) / 1000, work: s.frameMs.slice() }); };
+    requestAnimationFrame(f);
+  }));
+  const work = fps.work.sort((a, b) => a - b);
+  results.fps = fps.frames / fps.seconds;
+  results.frame_work_ms_p50 = work[Math.floor(work.length / 2)];
+  results.frame_work_ms_p95 = work[Math.floor(work.length * 0.95)];
+  await page.keyboard.press("F2");
+  await page.waitForTimeout(300);
+  await page.screenshot({ path: path.join(shots, "first-person-debug.png") });
+  await page.context().close();
+});
+
+await test("two browsers pair up and finish a trial together; pause overlay", async () => {
+  const csv = `trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,p2_x,p2_z,p2_ang,t1_x,t1_z
+1,e2e,90,2,0,1,0,16.5,0,-90,-40,-30,45,6,0
+`;
+  const room = await openRoom({ kind: "human-human", conditions_csv: csv, countdown_s: 1, inter_trial_s: 5, grace_s: 20 });
+  const a = await newPage(), b = await newPage();
+  await a.goto(`${base}/play?token=${tokenOf(room, 0)}`);
+  await waitFor(a, (s) => s.phase === "lobby" || s.phase === "countdown", "lobby");
+  await a.screenshot({ path: path.join(shots, "lobby.png") });
+  await b.goto(`${base}/play?token=${tokenOf(room, 1)}`);
+  await waitFor(a, (s) => s.phase === "running", "running");
+  await waitFor(b, (s) => s.phase === "running", "running");
+  // Player A walks the cow in, as a person would: push while it would stop short of the
+  // zone's centre, back off when it would coast past it.
+  const press = (page, code, down) => page.evaluate(([c, d]) => window.dispatchEvent(new KeyboardEvent(d ? "keydown" : "keyup", { code: c })), [code, down]);
+  let held = null;
+  const t0 = Date.now();
+  for (;;) {
+    const s = await state(a);
+    if (s.lastOutcome || Date.now() - t0 > 40000) break;
+    const t = s.targets[0];
+    const rest = t.x + t.vx / 0.2;
+    const dist = Math.hypot(s.own.x - t.x, s.own.y - t.y);
+    const want = rest > 2.0 ? "KeyW" : dist < 10.5 ? "KeyS" : null;
+    if (want !== held) {
+      if (held) await press(a, held, false);
+      if (want) await press(a, want, true);
+      held = want;
+    }
+    await a.waitForTimeout(40);
+  }
+  if (held) await press(a, held, false);
+  const endA = await waitFor(a, (s) => s.lastOutcome, "trial end", 40000);
+  const endB = await waitFor(b, (s) => s.lastOutcome, "trial end", 5000);
+  assert.equal(endA.lastOutcome, "contained");
+  assert.equal(endB.lastOutcome, "contained");
+  await a.screenshot({ path: path.join(shots, "inter-trial.png") });
+  const trials = sql("SELECT outcome FROM trials WHERE room_id = ?", room.room_id);
+  assert.deepEqual(trials, [["contained"]]);
+  // Partner B leaves: A sees the pause overlay with the time left.
+  await b.context().close();
+  await waitFor(a, (s) => s.phase === "finished" || s.phase === "paused", "pause or end", 10000);
+  await a.screenshot({ path: path.join(shots, "after-partner-left.png") });
+  await a.context().close();
+});
+
+await browser.close();
+server.kill("SIGTERM");
+console.log(JSON.stringify({ e2e: results }));
+process.exit(failed ? 1 : 0);

@@ -1,0 +1,52 @@
+// The participant app. `/play`: a demo without a study — alone, or with an artificial
+// partner; `/play?token=...` joins a seat handed out by the server (reloads resume it).
+
+import { Game } from "./game";
+import "./style.css";
+
+const app = document.getElementById("app")!;
+const wsUrl = (location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws";
+
+function landing(): void {
+  app.innerHTML = `
+    <main class="page">
+      <h1>Corral</h1>
+      <p>Herd the cows into the red zone, in first person.</p>
+      <p class="choices">
+        <button id="solo">Play alone</button>
+        <button id="aa">Play with an artificial partner</button>
+      </p>
+      <p><a href="/demo">Watch two artificial herders (bird's-eye)</a></p>
+      <p class="small">Click the view to look around with the mouse; move with W, A, S, D.</p>
+    </main>`;
+  document.getElementById("solo")!.onclick = () => openRoom({ kind: "solo", trials: "1-5" });
+  document.getElementById("aa")!.onclick = () => openRoom({ kind: "human-aa", trials: "7-12" });
+}
+
+async function openRoom(req: Record<string, unknown>): Promise<void> {
+  const resp = await fetch("/api/rooms", { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(req) });
+  const body = await resp.json();
+  if (!resp.ok) {
+    app.innerHTML = `<main class="page"><h1>Could not start</h1><p>${body.error}</p></main>`;
+    return;
+  }
+  const seat = body.seats.find((s: { token: string | null }) => s.token);
+  const url = new URL(location.href);
+  url.pathname = "/play";
+  url.searchParams.set("token", seat.token);
+  history.replaceState(null, "", url);
+  play(seat.token);
+}
+
+function play(token: string): void {
+  const game = new Game(app, wsUrl, token);
+  game.start();
+}
+
+const params = new URLSearchParams(location.search);
+const token = params.get("token");
+if (location.pathname.startsWith("/play") && token) play(token);
+else if (location.pathname.startsWith("/play") && params.get("mode")) {
+  const mode = params.get("mode");
+  void openRoom(mode === "aa" ? { kind: "human-aa", trials: "7-12" } : { kind: "solo", trials: "1-5" });
+} else landing();

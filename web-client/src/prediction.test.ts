@@ -1,0 +1,70 @@
+import { describe, expect, it } from "vitest";
+import { KEY_A, KEY_D, KEY_S, KEY_W, Predictor, stepHerder, velocity } from "./prediction";
+import type { FieldInfo } from "./protocol";
+
+const field: FieldInfo = { half_width: 60, half_depth: 45, cz_radius: 4, dt: 0.02, human_speed: 5, herder_radius: 0.5 };
+
+describe("velocity", () => {
+  it("is 5 m/s along the yaw, diagonals included", () => {
+    const f = velocity(KEY_W, Math.PI / 2, 5);
+    expect(f.x).toBeCloseTo(5);
+    expect(f.y).toBeCloseTo(0);
+    const d = velocity(KEY_W | KEY_D, 0, 5);
+    expect(Math.hypot(d.x, d.y)).toBeCloseTo(5);
+    expect(d.x).toBeGreaterThan(0);
+    expect(d.y).toBeGreaterThan(0);
+    expect(velocity(KEY_W | KEY_S, 0, 5)).toEqual({ x: 0, y: 0 });
+    const l = velocity(KEY_A, 0, 5);
+    expect(l.x).toBeCloseTo(-5);
+  });
+  it("stops at the walls", () => {
+    let p = { x: 59, y: 0 };
+    for (let i = 0; i < 100; i++) p = stepHerder(p, KEY_W, Math.PI / 2, field);
+    expect(p.x).toBe(59.5);
+  });
+});
+
+describe("Predictor", () => {
+  it("replays unacknowledged inputs on the server state", () => {
+    const pr = new Predictor(field);
+    pr.reconcile({ x: 0, y: 0 }, 0);
+    for (let seq = 1; seq <= 10; seq++) pr.applyLocal({ seq, keys: KEY_W, yaw: 0 });
+    expect(pr.position()!.y).toBeCloseTo(1.0);
+    // The server has applied 4 of them: 0.4 m; 6 are replayed on top.
+    pr.reconcile({ x: 0, y: 0.4 }, 4);
+    expect(pr.unacknowledged()).toBe(6);
+    expect(pr.position()!.y).toBeCloseTo(1.0);
+    expect(pr.lastError).toBeCloseTo(0);
+  });
+
+  it("corrects towards the server when it disagrees", () => {
+    const pr = new Predictor(field);
+    pr.reconcile({ x: 0, y: 0 }, 0);
+    for (let seq = 1; seq <= 5; seq++) pr.applyLocal({ seq, keys: KEY_W, yaw: 0 });
+    // The server says we were stopped by something (e.g. a wall): 0.1 m only.
+    pr.reconcile({ x: 0, y: 0.1 }, 5);
+    expect(pr.position()!.y).toBeCloseTo(0.1);
+    expect(pr.lastError).toBeCloseTo(0.4);
+    expect(pr.unacknowledged()).toBe(0);
+  });
+
+  it("ignores a late snapshot with an older ack", () => {
+    const pr = new Predictor(field);
+    pr.reconcile({ x: 0, y: 0 }, 0);
+    for (let seq = 1; seq <= 6; seq++) pr.applyLocal({ seq, keys: KEY_D, yaw: 0 });
+    pr.reconcile({ x: 0.4, y: 0 }, 4);
+    const before = pr.position()!;
+    pr.reconcile({ x: 0.2, y: 0 }, 2); // arrives late
+    expect(pr.position()).toEqual(before);
+    expect(pr.unacknowledged()).toBe(2);
+  });
+
+  it("resets between trials", () => {
+    const pr = new Predictor(field);
+    pr.reconcile({ x: 3, y: 3 }, 9);
+    pr.reset();
+    expect(pr.position()).toBeNull();
+    pr.reconcile({ x: -1, y: 2 }, 0);
+    expect(pr.position()).toEqual({ x: -1, y: 2 });
+  });
+});

@@ -1,0 +1,2 @@
+// The wire types, generated from the Rust `corral-protocol` crate (do not redefine here).
+export * from "./protocol/index";
