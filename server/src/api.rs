@@ -14,7 +14,7 @@ use serde::Deserialize;
 use std::sync::Arc;
 
 /// A request to open a room without a study (demos, tests, load runs).
-#[derive(Debug, Default, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RoomRequest {
     /// `solo`, `aa`, `human-human`, `human-aa` or `aa-aa`.
@@ -39,6 +39,10 @@ pub struct RoomRequest {
     pub seed: Option<u64>,
     /// Start over after the last trial (default false).
     pub repeat: Option<bool>,
+    /// A longer break after every this many trials (default: none).
+    pub break_every: Option<u32>,
+    /// Its length, s (default 30).
+    pub break_s: Option<f64>,
 }
 
 fn in_range(name: &str, v: Option<f64>, default: f64, lo: f64, hi: f64) -> Result<f64, String> {
@@ -118,6 +122,8 @@ pub fn resolve(req: RoomRequest, default_grace_s: f64) -> Result<RoomSpec, Strin
         grace_s: in_range("grace_s", req.grace_s, default_grace_s, 0.02, 3600.0)?,
         seed: req.seed.unwrap_or(0),
         repeat: req.repeat.unwrap_or(false),
+        break_every: req.break_every.unwrap_or(0),
+        break_s: in_range("break_s", req.break_s, 30.0, 0.0, 1800.0)?,
     })
 }
 
@@ -138,7 +144,9 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/ws", get(ws))
         .route("/metrics", get(metrics))
         .route("/demo", get(demo_page))
-        .route("/healthz", get(|| async { "ok" }));
+        .route("/healthz", get(|| async { "ok" }))
+        .route("/join", get(crate::participants::join))
+        .route("/api/participants/{token}", get(crate::participants::get).post(crate::participants::post));
     let web = app.config.web_dir.clone().filter(|d| d.join("index.html").is_file());
     match web {
         Some(dir) => {

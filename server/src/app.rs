@@ -29,6 +29,8 @@ pub struct ServeConfig {
     pub demo_room: bool,
     /// Store writer batch interval (at most this much is lost in a crash).
     pub batch_interval: Duration,
+    /// What participants entering by `/join` go through.
+    pub flow: crate::participants::FlowConfig,
 }
 
 impl Default for ServeConfig {
@@ -39,6 +41,7 @@ impl Default for ServeConfig {
             web_dir: None,
             demo_room: false,
             batch_interval: Duration::from_millis(250),
+            flow: crate::participants::FlowConfig::demo(),
         }
     }
 }
@@ -78,6 +81,10 @@ pub struct App {
     pub room_tasks: Mutex<JoinSet<()>>,
     /// Flips on shutdown.
     pub shutdown: watch::Receiver<bool>,
+    /// The participant flow.
+    pub flow: crate::participants::FlowConfig,
+    /// Serialises lobby pairing.
+    pub lobby: tokio::sync::Mutex<()>,
 }
 
 /// A fresh random token (128 bits, hex).
@@ -150,6 +157,24 @@ impl App {
     }
 }
 
+/// The rooms' runtime; shut down without blocking however `serve` ends (a runtime may
+/// not be dropped normally inside another one).
+struct RoomRuntime(Option<tokio::runtime::Runtime>);
+
+impl RoomRuntime {
+    fn handle(&self) -> tokio::runtime::Handle {
+        self.0.as_ref().expect("room runtime").handle().clone()
+    }
+}
+
+impl Drop for RoomRuntime {
+    fn drop(&mut self) {
+        if let Some(rt) = self.0.take() {
+            rt.shutdown_background();
+        }
+    }
+}
+
 /// Runs the server on `listener` until `shutdown` resolves.
 pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Future<Output = ()> + Send + 'static) -> anyhow::Result<()> {
     let pool = store::open(&config.db).await.with_context(|| format!("cannot open database {}", config.db.display()))?;
@@ -161,20 +186,22 @@ pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Fu
     let (store, writer) = store::start_writer(pool.clone(), metrics.clone(), config.batch_interval);
     let (stop_tx, stop_rx) = watch::channel(false);
     let clock = crate::clock::Clock::start();
-    let room_runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("corral-room")
-        .on_thread_start(crate::clock::raise_priority)
-        .enable_time()
-        .build()
-        .context("cannot start the room runtime")?;
+    let room_runtime = RoomRuntime(Some(
+        tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .thread_name("corral-room")
+            .on_thread_start(crate::clock::raise_priority)
+            .enable_time()
+            .build()
+            .context("cannot start the room runtime")?,
+    ));
     let room_env = RoomEnv {
         store: store.clone(),
         metrics: metrics.clone(),
         next_trial_id: Arc::new(AtomicI64::new(store::next_id(&pool, "trials").await?)),
         shutdown: stop_rx.clone(),
         clock: clock.clone(),
-        runtime: room_runtime.handle().clone(),
+        runtime: room_runtime.handle(),
     };
     let app = Arc::new(App {
         next_room_id: AtomicI64::new(store::next_id(&pool, "rooms").await?),
@@ -188,6 +215,8 @@ pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Fu
         demo_token: Mutex::new(None),
         room_tasks: Mutex::new(JoinSet::new()),
         shutdown: stop_rx,
+        flow: config.flow.clone(),
+        lobby: tokio::sync::Mutex::new(()),
     });
     if config.demo_room {
         let spec = crate::api::demo_spec(config.grace_s);
@@ -211,7 +240,7 @@ pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Fu
     let _ = tokio::time::timeout(Duration::from_secs(5), async { while tasks.join_next().await.is_some() {} }).await;
     store.flush().await;
     clock.stop();
-    room_runtime.shutdown_background();
+    drop(room_runtime);
     drop(store);
     drop(app);
     let _ = tokio::time::timeout(Duration::from_secs(5), writer).await;

@@ -49,6 +49,8 @@ pub struct RoomHealth {
     pub seats: Vec<SeatHealth>,
     pub trials: Vec<TrialHealth>,
     pub finished: bool,
+    /// Why the room finished (`all_trials_done`, `grace_expired`, `server_shutdown`).
+    pub end_reason: Option<String>,
     lateness: Vec<u32>,
     lateness_max_us: u64,
     ticks: u64,
@@ -72,6 +74,7 @@ pub struct RoomHealthView {
     pub trial_index: u32,
     pub n_trials: u32,
     pub finished: bool,
+    pub end_reason: Option<String>,
     pub lateness: Lateness,
     pub seats: Vec<SeatHealth>,
     pub trials: Vec<TrialHealth>,
@@ -101,6 +104,7 @@ impl RoomHealth {
                 .collect(),
             trials: Vec::new(),
             finished: false,
+            end_reason: None,
             lateness: vec![0; BUCKETS],
             lateness_max_us: 0,
             ticks: 0,
@@ -164,6 +168,7 @@ impl RoomHealth {
             trial_index: self.trial_index,
             n_trials: self.n_trials,
             finished: self.finished,
+            end_reason: self.end_reason.clone(),
             lateness: Lateness {
                 p50_ms: self.quantile_ms(0.5),
                 p99_ms: self.quantile_ms(0.99),

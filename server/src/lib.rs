@@ -9,6 +9,7 @@
 //! - [`health`]: per-room tick lateness, seats, RTT.
 //! - [`store`]: SQLite (WAL, migrations, crash recovery) and the batched writer.
 //! - [`metrics`]: Prometheus metrics.
+//! - [`participants`]: the participant flow (entry, consent, demographics, ..., completion).
 //! - [`bot`]: `corral bot` — headless DPMP participants over real WebSockets.
 //! - [`simulate`], [`plot`], [`trials`]: `corral simulate` (headless trials, CSV, SVG).
 //! - [`conditions`]: the original condition files, embedded.
@@ -20,6 +21,7 @@ pub mod clock;
 pub mod conditions;
 pub mod health;
 pub mod metrics;
+pub mod participants;
 pub mod plot;
 pub mod room;
 pub mod simulate;

@@ -59,6 +59,7 @@ fn main() -> std::process::ExitCode {
                     web_dir: Some(web),
                     demo_room: !no_demo,
                     batch_interval: Duration::from_millis(batch_ms.max(1)),
+                    ..Default::default()
                 };
                 let shutdown = async {
                     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();

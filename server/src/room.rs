@@ -60,6 +60,10 @@ pub struct RoomSpec {
     pub seed: u64,
     /// Start again from the first trial after the last (demo and load rooms).
     pub repeat: bool,
+    /// A longer break after every this many trials (0 = none).
+    pub break_every: u32,
+    /// Length of that break, s.
+    pub break_s: f64,
 }
 
 /// Messages to a room task.
@@ -441,8 +445,12 @@ impl Room {
             };
             self.end_trial(outcome, None);
             self.phase = Phase::InterTrial;
-            self.phase_left = ticks(self.spec.inter_trial_s).max(1);
-            self.phase_changed(None);
+            let done = self.run_pos as u32 + 1;
+            let more = self.spec.repeat || (self.run_pos + 1) < self.spec.trials.len();
+            let is_break = self.spec.break_every > 0 && done % self.spec.break_every == 0 && more;
+            let pause = if is_break { self.spec.break_s } else { self.spec.inter_trial_s };
+            self.phase_left = ticks(pause).max(1);
+            self.phase_changed(is_break.then_some("break"));
         }
     }
 
@@ -516,6 +524,7 @@ impl Room {
     }
 
     fn finish(&mut self, reason: &str) {
+        self.health.lock().unwrap().end_reason = Some(reason.to_string());
         self.phase = Phase::Finished;
         self.phase_changed(Some(reason));
         self.env.store.send(StoreCmd::RoomEnded { id: self.id, reason: reason.into(), at: now_iso() });

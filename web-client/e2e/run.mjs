@@ -194,6 +194,61 @@ await test("two browsers pair up and finish a trial together; pause overlay", as
   await a.context().close();
 });
 
+await test("participant flow: link, consent, demographics, instructions, controls, practice; reloads resume", async () => {
+  const page = await newPage();
+  await page.goto(`${base}/join?PROLIFIC_PID=e2e01&STUDY_ID=study1&SESSION_ID=s1`);
+  await page.waitForURL(/\/p\/[0-9a-f]{32}$/);
+  const token = page.url().split("/p/")[1];
+  await page.getByText("Consent", { exact: true }).waitFor();
+  await page.screenshot({ path: path.join(shots, "flow-consent.png") });
+  await page.getByRole("button", { name: "Continue" }).click();
+  await page.getByText("Please tick the box").waitFor(); // refused without the tick
+  await page.check("input[name=agree]");
+  await page.getByRole("button", { name: "Continue" }).click();
+  await page.getByText("About you").waitFor();
+  await page.reload(); // a reload comes back to the same step
+  await page.getByText("About you").waitFor();
+  await page.fill("input[name=age]", "34");
+  await page.selectOption("select[name=gender]", "female");
+  await page.selectOption("select[name=handedness]", "right");
+  await page.selectOption("select[name=gaming]", "weekly");
+  await page.screenshot({ path: path.join(shots, "flow-demographics.png") });
+  await page.getByRole("button", { name: "Continue" }).click();
+  await page.getByText("How to play").waitFor();
+  await page.screenshot({ path: path.join(shots, "flow-instructions.png") });
+  await page.getByRole("button", { name: "I understand" }).click();
+  await page.getByText("Controls check").waitFor();
+  for (const k of ["w", "a", "s", "d"]) await page.keyboard.press(k);
+  await page.hover(".check-box");
+  await page.mouse.move(640, 420);
+  await page.screenshot({ path: path.join(shots, "flow-controls.png") });
+  await page.getByRole("button", { name: "Continue" }).click();
+  // Practice: the first-person game.
+  const s0 = await waitFor(page, (s) => s.phase === "running" && s.own, "practice running");
+  await page.screenshot({ path: path.join(shots, "flow-practice.png") });
+  await page.evaluate(() => window.dispatchEvent(new KeyboardEvent("keydown", { code: "KeyW" })));
+  await page.waitForTimeout(1500);
+  await page.evaluate(() => window.dispatchEvent(new KeyboardEvent("keyup", { code: "KeyW" })));
+  await page.waitForTimeout(600);
+  const [[roomId]] = sql("SELECT room_id FROM participants WHERE prolific_pid = 'e2e01'");
+  const rows = sql("SELECT k.herders FROM ticks k JOIN trials t ON t.id = k.trial_id WHERE t.room_id = ? ORDER BY k.tick", roomId);
+  const hs = rows.map(([h]) => JSON.parse(h)[0]);
+  const first = hs[0], last = hs[hs.length - 1];
+  const dx = last[0] - first[0], dy = last[1] - first[1], n = Math.hypot(dx, dy);
+  const yaw = (165.10716773804103 * Math.PI) / 180; // iniExperimentA trial 1, player 1
+  assert.ok(n > 5, `moved ${n} m`);
+  assert.ok((dx * Math.sin(yaw) + dy * Math.cos(yaw)) / n > 0.99, `moved along the yaw: ${dx}, ${dy}`);
+  // A reload mid-practice resumes the same trial.
+  await page.reload();
+  const s1 = await waitFor(page, (s) => s.resumed && s.phase === "running", "practice resumed");
+  assert.equal(s1.trialIndex, s0.trialIndex);
+  const [[step, demo]] = sql("SELECT step, demographics FROM participants WHERE prolific_pid = 'e2e01'");
+  assert.equal(step, "practice");
+  assert.deepEqual(JSON.parse(demo), { age: 34, gender: "female", handedness: "right", gaming: "weekly" });
+  assert.equal(token.length, 32);
+  await page.context().close();
+});
+
 await browser.close();
 server.kill("SIGTERM");
 console.log(JSON.stringify({ e2e: results }));

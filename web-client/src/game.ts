@@ -50,6 +50,8 @@ export class Game {
     targets: [], others: [], frameMs: [], lastOutcome: null, predictionErrorM: 0,
   };
   onFinished: (reason: string | null) => void = () => {};
+  private abort = new AbortController();
+  private stopped = false;
 
   constructor(private root: HTMLElement, wsUrl: string, token: string) {
     this.conn = new Connection(wsUrl, token);
@@ -74,17 +76,18 @@ export class Game {
         <div class="overlay hidden"></div>
         <pre class="debug hidden"></pre>
       </div>`;
-    window.addEventListener("keydown", (e) => this.onKey(e, true));
-    window.addEventListener("keyup", (e) => this.onKey(e, false));
-    window.addEventListener("blur", () => (this.keys = 0));
+    const signal = this.abort.signal;
+    window.addEventListener("keydown", (e) => this.onKey(e, true), { signal });
+    window.addEventListener("keyup", (e) => this.onKey(e, false), { signal });
+    window.addEventListener("blur", () => (this.keys = 0), { signal });
     const canvas = this.root.querySelector("canvas")!;
-    canvas.addEventListener("click", () => canvas.requestPointerLock?.());
+    canvas.addEventListener("click", () => canvas.requestPointerLock?.(), { signal });
     document.addEventListener("mousemove", (e) => {
       if (document.pointerLockElement !== canvas) return;
       this.yaw += e.movementX * MOUSE_RAD_PER_PX;
       this.pitch = Math.max(-1.2, Math.min(1.2, this.pitch - e.movementY * MOUSE_RAD_PER_PX));
-    });
-    window.addEventListener("resize", () => this.view?.resize(window.innerWidth, window.innerHeight));
+    }, { signal });
+    window.addEventListener("resize", () => this.view?.resize(window.innerWidth, window.innerHeight), { signal });
     this.conn.connect();
     requestAnimationFrame((t) => this.frame(t));
   }
@@ -187,7 +190,17 @@ export class Game {
     }
   }
 
+  /** Leaves the game screen: no more frames, listeners or connection. */
+  stop(): void {
+    this.stopped = true;
+    this.abort.abort();
+    this.conn.close();
+    if (document.pointerLockElement) document.exitPointerLock();
+    this.view?.renderer.dispose();
+  }
+
   private frame(now: number): void {
+    if (this.stopped) return;
     const started = performance.now();
     this.localTicks(now);
     if (this.view && this.field) {

@@ -1,6 +1,7 @@
 // The participant app. `/play`: a demo without a study — alone, or with an artificial
 // partner; `/play?token=...` joins a seat handed out by the server (reloads resume it).
 
+import { Flow } from "./flow";
 import { Game } from "./game";
 import "./style.css";
 
@@ -16,6 +17,7 @@ function landing(): void {
         <button id="solo">Play alone</button>
         <button id="aa">Play with an artificial partner</button>
       </p>
+      <p><a href="/join">Take part as a participant</a> (consent, a few questions, practice, then trials with a partner)</p>
       <p><a href="/demo">Watch two artificial herders (bird's-eye)</a></p>
       <p class="small">Click the view to look around with the mouse; move with W, A, S, D.</p>
     </main>`;
@@ -45,7 +47,9 @@ function play(token: string): void {
 
 const params = new URLSearchParams(location.search);
 const token = params.get("token");
-if (location.pathname.startsWith("/play") && token) play(token);
+const participant = /^\/p\/([0-9a-f]{32})$/.exec(location.pathname);
+if (participant) void new Flow(app, participant[1], wsUrl).refresh();
+else if (location.pathname.startsWith("/play") && token) play(token);
 else if (location.pathname.startsWith("/play") && params.get("mode")) {
   const mode = params.get("mode");
   void openRoom(mode === "aa" ? { kind: "human-aa", trials: "7-12" } : { kind: "solo", trials: "1-5" });
