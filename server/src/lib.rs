@@ -12,6 +12,8 @@
 //! - [`participants`]: the participant flow (entry, consent, demographics, ..., completion).
 //! - [`bot`]: `corral bot` — headless DPMP participants over real WebSockets.
 //! - [`simulate`], [`plot`], [`trials`]: `corral simulate` (headless trials, CSV, SVG).
+//! - [`export`], [`import`], [`unity`]: the log as files (tidy CSV, Unity layout, JSON lines,
+//!   summary, events, participants, codebook) and original recordings back in.
 //! - [`conditions`]: the original condition files, embedded.
 
 pub mod api;
@@ -19,7 +21,9 @@ pub mod app;
 pub mod bot;
 pub mod clock;
 pub mod conditions;
+pub mod export;
 pub mod health;
+pub mod import;
 pub mod metrics;
 pub mod participants;
 pub mod plot;
@@ -27,4 +31,5 @@ pub mod room;
 pub mod simulate;
 pub mod store;
 pub mod trials;
+pub mod unity;
 pub mod ws;

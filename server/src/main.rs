@@ -38,6 +38,10 @@ enum Command {
     Simulate(corral_server::simulate::SimulateArgs),
     /// Headless participants over real WebSockets, for tests and load runs.
     Bot(corral_server::bot::BotArgs),
+    /// Write the log as files: ticks (tidy, unity or jsonl), trials, events, participants, codebook.
+    Export(corral_server::export::ExportArgs),
+    /// Read recordings in the original Unity layout into the database.
+    Import(corral_server::import::ImportArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -73,6 +77,8 @@ fn main() -> std::process::ExitCode {
             })
         }),
         Command::Bot(args) => runtime().and_then(|rt| rt.block_on(corral_server::bot::run(args))),
+        Command::Export(args) => runtime().and_then(|rt| rt.block_on(corral_server::export::run(args))),
+        Command::Import(args) => runtime().and_then(|rt| rt.block_on(corral_server::import::run(args))),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,162 @@
+//! Export and import: every format from a real server's log; the Unity layout matches the
+//! reference recordings and imports back to the same ticks; the references import.
+
+mod common;
+
+use common::{Client, TestServer, token};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+fn reference(dir: &str) -> Vec<PathBuf> {
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../reference-data/recordings").join(dir);
+    let mut v: Vec<PathBuf> = std::fs::read_dir(d).unwrap().map(|e| e.unwrap().path()).collect();
+    v.sort();
+    v
+}
+
+fn first_line(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap().lines().next().unwrap().to_string()
+}
+
+async fn ticks(pool: &sqlx::SqlitePool, trial: i64) -> Vec<(i64, serde_json::Value, serde_json::Value)> {
+    let rows: Vec<(i64, String, String)> =
+        sqlx::query_as("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick").bind(trial).fetch_all(pool).await.unwrap();
+    rows.into_iter().map(|(t, h, g)| (t, serde_json::from_str(&h).unwrap(), serde_json::from_str(&g).unwrap())).collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn export_formats_unity_headers_and_the_import_round_trip() {
+    let mut s = TestServer::start().await;
+    // A human + AA room on the five-target trial 3, and a solo one-target room.
+    let aa = s.open_room(json!({ "kind": "human-aa", "trials": "3", "countdown_s": 0, "time_limit_s": 2 })).await;
+    let solo = s.open_room(json!({ "kind": "solo", "trials": "1", "countdown_s": 0, "time_limit_s": 1 })).await;
+    let (mut a, _) = Client::join(&s.ws_url(), &token(&aa, 0)).await;
+    let (mut b, _) = Client::join(&s.ws_url(), &token(&solo, 0)).await;
+    a.input(1, 0.3).await;
+    for c in [&mut a, &mut b] {
+        c.until(10.0, |m| matches!(m, corral_protocol::ServerMsg::TrialEnd { .. }).then_some(())).await;
+    }
+    s.shutdown().await;
+    let pool = s.pool().await;
+    let out = s.dir.path().join("export");
+    let report = corral_server::export::export(&pool, &[], corral_server::export::Format::Unity, &out).await.unwrap();
+    assert_eq!(report.trials, 2);
+    // The Unity headers are the reference recordings' headers.
+    let mut files: Vec<PathBuf> = std::fs::read_dir(out.join("unity")).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    assert_eq!(files.len(), 2);
+    let ref_aa = reference("human-aa").into_iter().find(|p| first_line(p).contains("t4run")).unwrap();
+    let ref_solo = reference("human-human").into_iter().find(|p| first_line(p).split(',').count() == 23).unwrap();
+    let by_room = |room: &serde_json::Value| files.iter().find(|f| f.to_str().unwrap().contains(&format!("session{}__", room["room_id"]))).unwrap().clone();
+    assert_eq!(first_line(&by_room(&aa)), first_line(&ref_aa));
+    assert_eq!(first_line(&by_room(&solo)), first_line(&ref_solo));
+    for f in ["trials.csv", "events.csv", "participants.csv", "codebook.md"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    assert!(std::fs::read_to_string(out.join("codebook.md")).unwrap().contains(corral_server::export::SCHEMA_VERSION));
+    let trials_csv = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    assert_eq!(trials_csv.lines().count(), 3);
+    assert!(trials_csv.lines().nth(1).unwrap().contains(",timeout,"));
+
+    // import(export(...)) reproduces every tick.
+    let dir2 = tempfile::tempdir().unwrap();
+    let pool2 = corral_server::store::open(&dir2.path().join("imported.db")).await.unwrap();
+    let orig_trials: Vec<(i64, i64)> = sqlx::query_as("SELECT id, room_id FROM trials ORDER BY id").fetch_all(&pool).await.unwrap();
+    for (trial, room) in orig_trials {
+        let f = files.iter().find(|f| f.to_str().unwrap().contains(&format!("session{room}__"))).unwrap();
+        let name = f.file_name().unwrap().to_str().unwrap().to_string();
+        let (_, new_trial, rows) = corral_server::import::import_file(&pool2, &name, &std::fs::read_to_string(f).unwrap()).await.unwrap();
+        let (a, b) = (ticks(&pool, trial).await, ticks(&pool2, new_trial).await);
+        assert_eq!(rows, a.len());
+        assert_eq!(a.len(), b.len());
+        for ((ta, ha, ga), (tb, hb, gb)) in a.iter().zip(&b) {
+            assert_eq!(ta, tb);
+            assert_eq!(ga, gb, "targets at tick {ta}: position, velocity, contained exactly");
+            for (x, y) in ha.as_array().unwrap().iter().zip(hb.as_array().unwrap()) {
+                assert_eq!(x[0], y[0], "herder x at tick {ta}");
+                assert_eq!(x[1], y[1], "herder y at tick {ta}");
+                let (h1, h2) = (x[2].as_f64().unwrap(), y[2].as_f64().unwrap());
+                assert!(corral_sim::geom::wrap(h1 - h2).abs() < 1e-9, "heading at tick {ta}: {h1} vs {h2}");
+                if *ta > 0 {
+                    for k in [3, 4] {
+                        assert!((x[k].as_f64().unwrap() - y[k].as_f64().unwrap()).abs() < 1e-6, "velocity at tick {ta}");
+                    }
+                }
+            }
+        }
+    }
+
+    // Tidy: one row per agent per tick.
+    let tidy = s.dir.path().join("tidy");
+    let r = corral_server::export::export(&pool, &[aa["room_id"].as_i64().unwrap()], corral_server::export::Format::Tidy, &tidy).await.unwrap();
+    let text = std::fs::read_to_string(tidy.join("ticks.csv")).unwrap();
+    assert_eq!(text.lines().count() as u64, r.rows + 1);
+    assert_eq!(r.rows, r.ticks * 7, "2 herders + 5 targets per tick");
+    assert!(text.lines().nth(1).unwrap().contains(",0,0.00,h0,human,"));
+    assert!(text.contains(",h1,artificial,"));
+    let jl = s.dir.path().join("jsonl");
+    let r = corral_server::export::export(&pool, &[], corral_server::export::Format::Jsonl, &jl).await.unwrap();
+    assert_eq!(std::fs::read_to_string(jl.join("ticks.jsonl")).unwrap().lines().count() as u64, r.ticks);
+}
+
+#[tokio::test]
+async fn the_reference_recordings_import() {
+    let dir = tempfile::tempdir().unwrap();
+    let pool = corral_server::store::open(&dir.path().join("ref.db")).await.unwrap();
+    for f in reference("human-aa").into_iter().chain(reference("human-human")) {
+        let text = std::fs::read_to_string(&f).unwrap();
+        let name = f.file_name().unwrap().to_str().unwrap();
+        let (_, trial, rows) = corral_server::import::import_file(&pool, name, &text).await.unwrap_or_else(|e| panic!("{name}: {e:#}"));
+        assert_eq!(rows, text.lines().filter(|l| !l.trim().is_empty()).count() - 1, "{name}");
+        if rows == 0 {
+            continue; // a header-only recording
+        }
+        // The first row's player position, Unity z as plane y.
+        let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        let row: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
+        let col = |n: &str| row[header.iter().position(|h| *h == n).unwrap()].parse::<f64>().unwrap();
+        let t = ticks(&pool, trial).await;
+        let first = &t[0].1[0];
+        let (px, pz) = if header.contains(&"p0x") { (col("p0x"), col("p0z")) } else { (col("hA0x"), col("hA0z")) };
+        assert_eq!((first[0].as_f64().unwrap(), first[1].as_f64().unwrap()), (px, pz), "{name}");
+        let (cond, _): (i64, String) = sqlx::query_as("SELECT condition_trial_id, condition_source FROM trials WHERE id = ?").bind(trial).fetch_one(&pool).await.unwrap();
+        assert!(name.contains(&format!("trialIdentifier{cond:02}")), "{name}");
+    }
+    // A broken file is refused with its line and column, and nothing is written.
+    let bad = "p0x,p0y,p0z,p0xq,p0yq,p0zq,p0wq,cZxpos,cZy,cZz,time\n1,1,2,0,0,0,1,0,0.2,0,0.0\n1,1,oops,0,0,0,1,0,0.2,0,0.02\n";
+    let before: (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trials").fetch_one(&pool).await.unwrap();
+    let e = corral_server::import::import_file(&pool, "bad.csv", bad).await.unwrap_err().to_string();
+    assert!(e.contains("bad.csv:3: column p0z (`oops`) is not a number"), "{e}");
+    let after: (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trials").fetch_one(&pool).await.unwrap();
+    assert_eq!(before, after);
+}
+
+/// Opt-in (CORRAL_SLOW=1): an hour of 50 Hz two-herder, five-target ticks exports in < 5 s.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_hour_of_ticks_exports_quickly() {
+    if std::env::var_os("CORRAL_SLOW").is_none() {
+        eprintln!("skipped: set CORRAL_SLOW=1 to run");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let pool = corral_server::store::open(&dir.path().join("hour.db")).await.unwrap();
+    sqlx::query("INSERT INTO rooms (id, kind, spec, created_at) VALUES (1, 'aa-aa', '{}', 'now')").execute(&pool).await.unwrap();
+    sqlx::query("INSERT INTO trials (id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, agents, params, started_at, outcome, ticks) VALUES (1, 1, 0, 'x', 1, 0, 3600, '[{\"kind\":\"artificial\"},{\"kind\":\"artificial\"}]', '{}', 'now', 'timeout', 179999)")
+        .execute(&pool)
+        .await
+        .unwrap();
+    let mut tx = pool.begin().await.unwrap();
+    for tick in 0..180_000i64 {
+        let f = tick as f64 * 0.001;
+        let h = json!([[f, -f, 0.5, 5.0, 0.1, null, 2], [f + 1.0, f, 1.5, -5.0, 0.2, null, 3]]).to_string();
+        let t = json!([[f, 1.0, 0.1, 0.2, false], [2.0, f, 0.3, 0.1, false], [3.0, 3.0, 0.0, 0.0, true], [f, f, 1.0, 1.0, false], [-f, 4.0, 0.5, 0.5, false]]).to_string();
+        sqlx::query("INSERT INTO ticks (trial_id, tick, herders, targets) VALUES (1, ?, ?, ?)").bind(tick).bind(h).bind(t).execute(&mut *tx).await.unwrap();
+    }
+    tx.commit().await.unwrap();
+    let started = std::time::Instant::now();
+    let r = corral_server::export::export(&pool, &[], corral_server::export::Format::Tidy, &dir.path().join("out")).await.unwrap();
+    let secs = started.elapsed().as_secs_f64();
+    println!("export of one hour (180000 ticks, {} rows): {secs:.2} s", r.rows);
+    assert_eq!(r.rows, 180_000 * 7);
+    assert!(secs < 5.0, "{secs} s");
+}
