@@ -146,7 +146,16 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/demo", get(demo_page))
         .route("/healthz", get(|| async { "ok" }))
         .route("/join", get(crate::participants::join))
-        .route("/api/participants/{token}", get(crate::participants::get).post(crate::participants::post));
+        .route("/api/participants/{token}", get(crate::participants::get).post(crate::participants::post))
+        .route("/api/admin/login", post(crate::admin::login))
+        .route("/api/admin/logout", post(crate::admin::logout))
+        .route("/api/admin/me", get(crate::admin::me))
+        .route("/api/admin/rooms", get(crate::admin_api::rooms).post(crate::admin_api::open_room))
+        .route("/api/admin/trials", get(crate::admin_api::trials))
+        .route("/api/admin/trials/{id}", get(crate::admin_api::trial))
+        .route("/api/admin/participants", get(crate::admin_api::participants))
+        .route("/api/admin/audit", get(crate::admin_api::audit_log))
+        .route("/api/admin/export", get(crate::admin_api::export_zip));
     let web = app.config.web_dir.clone().filter(|d| d.join("index.html").is_file());
     match web {
         Some(dir) => {
@@ -161,7 +170,19 @@ fn bad_request(msg: String) -> Response {
     (StatusCode::BAD_REQUEST, Json(serde_json::json!({ "error": msg }))).into_response()
 }
 
+/// The open room API is for demos, bots and load runs; a study deployment closes it.
+fn open_rooms_allowed(app: &App) -> Result<(), Response> {
+    if app.config.open_rooms {
+        Ok(())
+    } else {
+        Err((StatusCode::FORBIDDEN, Json(serde_json::json!({ "error": "rooms are opened by admins here (POST /api/admin/rooms)" }))).into_response())
+    }
+}
+
 async fn create_room(State(app): State<Arc<App>>, body: Result<Json<RoomRequest>, axum::extract::rejection::JsonRejection>) -> Response {
+    if let Err(e) = open_rooms_allowed(&app) {
+        return e;
+    }
     let req = match body {
         Ok(Json(r)) => r,
         Err(e) => return bad_request(format!("bad room request: {}", e.body_text())),
@@ -173,11 +194,17 @@ async fn create_room(State(app): State<Arc<App>>, body: Result<Json<RoomRequest>
 }
 
 async fn list_rooms(State(app): State<Arc<App>>) -> Response {
+    if let Err(e) = open_rooms_allowed(&app) {
+        return e;
+    }
     let rooms: Vec<_> = app.rooms.lock().unwrap().values().map(|h| h.health.lock().unwrap().view()).collect();
     Json(rooms).into_response()
 }
 
 async fn room_detail(State(app): State<Arc<App>>, Path(id): Path<i64>) -> Response {
+    if let Err(e) = open_rooms_allowed(&app) {
+        return e;
+    }
     let view = match app.rooms.lock().unwrap().get(&id) {
         Some(h) => h.health.lock().unwrap().view(),
         None => return (StatusCode::NOT_FOUND, Json(serde_json::json!({ "error": format!("no room {id}") }))).into_response(),

@@ -31,6 +31,9 @@ pub struct ServeConfig {
     pub batch_interval: Duration,
     /// What participants entering by `/join` go through.
     pub flow: crate::participants::FlowConfig,
+    /// Anyone may open rooms and read their health (`/api/rooms`: demos, bots, load
+    /// runs). Off for a study deployment: then only admins can.
+    pub open_rooms: bool,
 }
 
 impl Default for ServeConfig {
@@ -42,6 +45,7 @@ impl Default for ServeConfig {
             demo_room: false,
             batch_interval: Duration::from_millis(250),
             flow: crate::participants::FlowConfig::demo(),
+            open_rooms: true,
         }
     }
 }
@@ -85,6 +89,8 @@ pub struct App {
     pub flow: crate::participants::FlowConfig,
     /// Serialises lobby pairing.
     pub lobby: tokio::sync::Mutex<()>,
+    /// Failed admin logins.
+    pub login_limiter: Mutex<crate::admin::LoginLimiter>,
 }
 
 /// A fresh random token (128 bits, hex).
@@ -217,6 +223,7 @@ pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Fu
         shutdown: stop_rx,
         flow: config.flow.clone(),
         lobby: tokio::sync::Mutex::new(()),
+        login_limiter: Mutex::new(Default::default()),
     });
     if config.demo_room {
         let spec = crate::api::demo_spec(config.grace_s);

@@ -1,6 +1,8 @@
 //! `corral-server`: everything with I/O — the `corral` binary's subcommands.
 //!
 //! # Layout
+//! - [`admin`], [`admin_api`]: admin accounts, login, CSRF, audit; live rooms, trials, replay,
+//!   participants, export zip.
 //! - [`app`]: `serve` — wires store, rooms, routes; graceful shutdown.
 //! - [`api`]: HTTP routes (rooms API, `/ws`, `/metrics`, demo page, web client).
 //! - [`ws`]: one WebSocket connection: hello/token, inputs, pings, bad-client defences.
@@ -16,6 +18,8 @@
 //!   summary, events, participants, codebook) and original recordings back in.
 //! - [`conditions`]: the original condition files, embedded.
 
+pub mod admin;
+pub mod admin_api;
 pub mod api;
 pub mod app;
 pub mod bot;

@@ -33,6 +33,9 @@ enum Command {
         /// Store writer batch interval, ms.
         #[arg(long, default_value_t = 250)]
         batch_ms: u64,
+        /// Only admins may open rooms (a study deployment); by default anyone may (demos, bots).
+        #[arg(long)]
+        closed_rooms: bool,
     },
     /// Run trials headless with artificial herders in every slot; JSON lines on stdout.
     Simulate(corral_server::simulate::SimulateArgs),
@@ -42,13 +45,30 @@ enum Command {
     Export(corral_server::export::ExportArgs),
     /// Read recordings in the original Unity layout into the database.
     Import(corral_server::import::ImportArgs),
+    /// Manage lab admin accounts.
+    Admin {
+        #[command(subcommand)]
+        command: AdminCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum AdminCommand {
+    /// Create an admin (or set a new password); the password comes from a prompt or stdin.
+    CreateUser {
+        /// Login name.
+        name: String,
+        /// SQLite file.
+        #[arg(long, default_value = "./corral.db")]
+        db: PathBuf,
+    },
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => corral_server::simulate::run(args),
-        Command::Serve { addr, db, grace, web, no_demo, batch_ms } => runtime().and_then(|rt| {
+        Command::Serve { addr, db, grace, web, no_demo, batch_ms, closed_rooms } => runtime().and_then(|rt| {
             rt.block_on(async {
                 tracing_subscriber::fmt()
                     .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
@@ -63,6 +83,7 @@ fn main() -> std::process::ExitCode {
                     web_dir: Some(web),
                     demo_room: !no_demo,
                     batch_interval: Duration::from_millis(batch_ms.max(1)),
+                    open_rooms: !closed_rooms,
                     ..Default::default()
                 };
                 let shutdown = async {
@@ -79,6 +100,15 @@ fn main() -> std::process::ExitCode {
         Command::Bot(args) => runtime().and_then(|rt| rt.block_on(corral_server::bot::run(args))),
         Command::Export(args) => runtime().and_then(|rt| rt.block_on(corral_server::export::run(args))),
         Command::Import(args) => runtime().and_then(|rt| rt.block_on(corral_server::import::run(args))),
+        Command::Admin { command: AdminCommand::CreateUser { name, db } } => runtime().and_then(|rt| {
+            rt.block_on(async {
+                let password = corral_server::admin::read_password()?;
+                let pool = corral_server::store::open(&db).await?;
+                let created = corral_server::admin::create_user(&pool, &name, &password).await?;
+                println!("{} admin `{name}` in {}", if created { "created" } else { "new password for" }, db.display());
+                Ok(())
+            })
+        }),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

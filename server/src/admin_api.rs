@@ -1,0 +1,189 @@
+//! The admin side's data: live rooms (health, seats, RTT, a spectator token for the live
+//! bird's-eye view), trials and their ticks (replay), participants, the audit log, and
+//! the export bundle as a zip. Every route needs an [`AdminSession`].
+
+use crate::admin::{AdminSession, audit, no_store};
+use crate::api::{RoomRequest, resolve};
+use crate::app::App;
+use crate::export::{Format, export};
+use axum::Json;
+use axum::extract::{Path, Query, State};
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use std::io::Write;
+use std::sync::Arc;
+
+fn err(status: StatusCode, msg: impl Into<String>) -> Response {
+    (status, Json(serde_json::json!({ "error": msg.into() }))).into_response()
+}
+
+/// `GET /api/admin/rooms`: every room's health, with its spectator token.
+pub async fn rooms(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
+    let spectators: std::collections::HashMap<i64, String> =
+        app.tokens.lock().unwrap().iter().filter(|(_, e)| e.herder.is_none()).map(|(t, e)| (e.room_id, t.clone())).collect();
+    let mut rooms: Vec<serde_json::Value> = app
+        .rooms
+        .lock()
+        .unwrap()
+        .values()
+        .map(|h| {
+            let mut v = serde_json::to_value(h.health.lock().unwrap().view()).unwrap_or_default();
+            v["spectator_token"] = serde_json::json!(spectators.get(&h.id));
+            v
+        })
+        .collect();
+    rooms.sort_by_key(|v| -v["room_id"].as_i64().unwrap_or(0));
+    no_store(Json(rooms).into_response())
+}
+
+/// `POST /api/admin/rooms`: opens a room (same body as `POST /api/rooms`).
+pub async fn open_room(State(app): State<Arc<App>>, admin: AdminSession, body: Result<Json<RoomRequest>, axum::extract::rejection::JsonRejection>) -> Response {
+    let req = match body {
+        Ok(Json(r)) => r,
+        Err(e) => return err(StatusCode::BAD_REQUEST, format!("bad room request: {}", e.body_text())),
+    };
+    let detail = serde_json::to_value(&req).unwrap_or_default();
+    match resolve(req, app.config.grace_s) {
+        Ok(spec) => {
+            let opened = app.open_room(spec);
+            audit(&app.pool, Some(admin.admin_id), "room_opened", serde_json::json!({ "room_id": opened.room_id, "request": detail })).await;
+            (StatusCode::CREATED, Json(opened)).into_response()
+        }
+        Err(e) => err(StatusCode::BAD_REQUEST, e),
+    }
+}
+
+/// `GET /api/admin/trials`.
+pub async fn trials(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
+    let rows: Vec<(i64, i64, i64, String, i64, String, Option<f64>, Option<i64>, String)> = sqlx::query_as(
+        "SELECT id, room_id, trial_index, condition_source, condition_trial_id, outcome, duration_s, ticks, agents FROM trials ORDER BY id DESC LIMIT 500",
+    )
+    .fetch_all(&app.pool)
+    .await
+    .unwrap_or_default();
+    let v: Vec<serde_json::Value> = rows
+        .into_iter()
+        .map(|(id, room, idx, src, cond, outcome, dur, ticks, agents)| {
+            serde_json::json!({ "trial_id": id, "room_id": room, "trial_index": idx, "condition_source": src, "condition_trial_id": cond,
+                "outcome": outcome, "duration_s": dur, "ticks": ticks, "herders": crate::export::herder_kinds(&agents) })
+        })
+        .collect();
+    no_store(Json(v).into_response())
+}
+
+/// `GET /api/admin/trials/{id}`: the whole trial for the replay: every tick's herders and
+/// targets, and its events.
+pub async fn trial(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): Path<i64>) -> Response {
+    let meta: Option<(i64, String, i64, String, Option<f64>, String)> =
+        sqlx::query_as("SELECT room_id, condition_source, condition_trial_id, outcome, duration_s, agents FROM trials WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&app.pool)
+            .await
+            .unwrap_or(None);
+    let Some((room, src, cond, outcome, dur, agents)) = meta else { return err(StatusCode::NOT_FOUND, format!("no trial {id}")) };
+    let ticks: Vec<(i64, String, String)> =
+        sqlx::query_as("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick").bind(id).fetch_all(&app.pool).await.unwrap_or_default();
+    let events: Vec<(Option<i64>, String, String)> =
+        sqlx::query_as("SELECT tick, kind, data FROM events WHERE trial_id = ? ORDER BY id").bind(id).fetch_all(&app.pool).await.unwrap_or_default();
+    // The tick rows are JSON already: splice them in without re-parsing.
+    let mut body = format!(
+        "{{\"trial_id\":{id},\"room_id\":{room},\"condition_source\":{},\"condition_trial_id\":{cond},\"outcome\":{},\"duration_s\":{},\"herders\":{},\"dt\":0.02,\"ticks\":[",
+        serde_json::json!(src),
+        serde_json::json!(outcome),
+        serde_json::json!(dur),
+        serde_json::json!(crate::export::herder_kinds(&agents))
+    );
+    for (i, (t, h, g)) in ticks.iter().enumerate() {
+        if i > 0 {
+            body.push(',');
+        }
+        body.push_str(&format!("[{t},{h},{g}]"));
+    }
+    body.push_str("],\"events\":");
+    let ev: Vec<serde_json::Value> = events
+        .into_iter()
+        .map(|(t, k, d)| serde_json::json!({ "tick": t, "kind": k, "data": serde_json::from_str::<serde_json::Value>(&d).unwrap_or_default() }))
+        .collect();
+    body.push_str(&serde_json::to_string(&ev).unwrap_or_else(|_| "[]".into()));
+    body.push('}');
+    no_store(([(header::CONTENT_TYPE, "application/json")], body).into_response())
+}
+
+/// `GET /api/admin/participants`: status, consent and demographics.
+pub async fn participants(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
+    let rows: Vec<(i64, String, String, Option<String>, String, Option<String>, Option<String>, Option<String>, Option<String>, String)> = sqlx::query_as(
+        "SELECT id, flow, entry, prolific_pid, step, consent_at, demographics, outcome, completion_code, created_at FROM participants ORDER BY id DESC LIMIT 1000",
+    )
+    .fetch_all(&app.pool)
+    .await
+    .unwrap_or_default();
+    let v: Vec<serde_json::Value> = rows
+        .into_iter()
+        .map(|(id, flow, entry, pid, step, consent, demo, outcome, code, created)| {
+            serde_json::json!({ "participant_id": id, "flow": flow, "entry": entry, "prolific_pid": pid, "step": step, "consent_at": consent,
+                "demographics": demo.and_then(|d| serde_json::from_str::<serde_json::Value>(&d).ok()), "outcome": outcome,
+                "completion_code": code, "created_at": created })
+        })
+        .collect();
+    no_store(Json(v).into_response())
+}
+
+/// `GET /api/admin/audit`.
+pub async fn audit_log(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
+    let rows: Vec<(i64, Option<i64>, String, String, String)> =
+        sqlx::query_as("SELECT id, admin_id, at, action, detail FROM audit_log ORDER BY id DESC LIMIT 500").fetch_all(&app.pool).await.unwrap_or_default();
+    let v: Vec<serde_json::Value> = rows
+        .into_iter()
+        .map(|(id, admin, at, action, detail)| serde_json::json!({ "id": id, "admin_id": admin, "at": at, "action": action, "detail": serde_json::from_str::<serde_json::Value>(&detail).unwrap_or_default() }))
+        .collect();
+    no_store(Json(v).into_response())
+}
+
+/// Query of the export route.
+#[derive(Deserialize)]
+pub struct ExportQuery {
+    /// `tidy`, `unity` or `jsonl`.
+    pub format: Option<String>,
+    /// Only this room.
+    pub room: Option<i64>,
+}
+
+/// `GET /api/admin/export?format=tidy|unity|jsonl[&room=ID]`: the bundle as a zip.
+pub async fn export_zip(State(app): State<Arc<App>>, admin: AdminSession, Query(q): Query<ExportQuery>) -> Response {
+    let format = match q.format.as_deref().unwrap_or("tidy") {
+        "tidy" => Format::Tidy,
+        "unity" => Format::Unity,
+        "jsonl" => Format::Jsonl,
+        other => return err(StatusCode::BAD_REQUEST, format!("unknown format `{other}`: tidy, unity or jsonl")),
+    };
+    let Ok(dir) = tempfile::tempdir() else { return err(StatusCode::INTERNAL_SERVER_ERROR, "no temporary folder") };
+    let rooms: Vec<i64> = q.room.into_iter().collect();
+    let report = match export(&app.pool, &rooms, format, dir.path()).await {
+        Ok(r) => r,
+        Err(e) => return err(StatusCode::INTERNAL_SERVER_ERROR, format!("export failed: {e:#}")),
+    };
+    let mut buf = std::io::Cursor::new(Vec::new());
+    {
+        let mut zip = zip::ZipWriter::new(&mut buf);
+        let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+        for f in &report.files {
+            let Ok(bytes) = std::fs::read(dir.path().join(f)) else { continue };
+            if zip.start_file(f.as_str(), opts).is_err() || zip.write_all(&bytes).is_err() {
+                return err(StatusCode::INTERNAL_SERVER_ERROR, "zip failed");
+            }
+        }
+        if zip.finish().is_err() {
+            return err(StatusCode::INTERNAL_SERVER_ERROR, "zip failed");
+        }
+    }
+    audit(&app.pool, Some(admin.admin_id), "export", serde_json::json!({ "format": q.format, "room": q.room, "trials": report.trials })).await;
+    let name = format!("corral-export-{}.zip", q.format.as_deref().unwrap_or("tidy"));
+    no_store(
+        (
+            [(header::CONTENT_TYPE, "application/zip".to_string()), (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{name}\""))],
+            buf.into_inner(),
+        )
+            .into_response(),
+    )
+}
