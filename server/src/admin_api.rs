@@ -187,3 +187,130 @@ pub async fn export_zip(State(app): State<Arc<App>>, admin: AdminSession, Query(
             .into_response(),
     )
 }
+
+/// A new study: a shipped design by file name, or a whole study file.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NewStudy {
+    /// One of the shipped designs (`human-aa.toml`, ...).
+    pub file: Option<String>,
+    /// Or a study file's text (TOML).
+    pub toml: Option<String>,
+}
+
+/// `POST /api/admin/studies`.
+pub async fn create_study(State(app): State<Arc<App>>, admin: AdminSession, body: Result<Json<NewStudy>, axum::extract::rejection::JsonRejection>) -> Response {
+    let Ok(Json(req)) = body else { return err(StatusCode::BAD_REQUEST, "send {\"file\": \"human-aa.toml\"} or {\"toml\": \"...\"}") };
+    let (source, text) = match (req.file, req.toml) {
+        (Some(f), None) => match crate::studies::SHIPPED.iter().find(|(n, _)| *n == f) {
+            Some((n, t)) => (n.to_string(), t.to_string()),
+            None => {
+                let names: Vec<&str> = crate::studies::SHIPPED.iter().map(|(n, _)| *n).collect();
+                return err(StatusCode::BAD_REQUEST, format!("no shipped study `{f}`; shipped: {}", names.join(", ")));
+            }
+        },
+        (None, Some(t)) => ("study.toml".to_string(), t),
+        _ => return err(StatusCode::BAD_REQUEST, "give file or toml, not both"),
+    };
+    let study = match crate::studies::StudyFile::parse(&source, &text) {
+        Ok(s) => s,
+        Err(e) => return err(StatusCode::BAD_REQUEST, e),
+    };
+    let id = sqlx::query("INSERT INTO studies (name, source, file, seed, created_at, created_by) VALUES (?, ?, ?, ?, ?, ?)")
+        .bind(&study.name)
+        .bind(&source)
+        .bind(&text)
+        .bind(study.seed as i64)
+        .bind(crate::store::now_iso())
+        .bind(admin.admin_id)
+        .execute(&app.pool)
+        .await
+        .map(|r| r.last_insert_rowid());
+    let Ok(id) = id else { return err(StatusCode::INTERNAL_SERVER_ERROR, "could not store the study") };
+    audit(&app.pool, Some(admin.admin_id), "study_created", serde_json::json!({ "study_id": id, "source": source, "name": study.name })).await;
+    (StatusCode::CREATED, Json(serde_json::json!({ "study_id": id, "name": study.name, "link": format!("/join?study={id}") }))).into_response()
+}
+
+/// `GET /api/admin/studies`.
+pub async fn studies(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
+    let rows: Vec<(i64, String, String, String, i64)> = sqlx::query_as(
+        "SELECT s.id, s.name, s.source, s.created_at, (SELECT COUNT(*) FROM participants p WHERE p.corral_study = s.id) FROM studies s ORDER BY s.id DESC",
+    )
+    .fetch_all(&app.pool)
+    .await
+    .unwrap_or_default();
+    let v: Vec<serde_json::Value> = rows
+        .into_iter()
+        .map(|(id, name, source, at, n)| serde_json::json!({ "study_id": id, "name": name, "source": source, "created_at": at, "participants": n, "link": format!("/join?study={id}") }))
+        .collect();
+    no_store(Json(v).into_response())
+}
+
+/// `GET /api/admin/studies/{id}`: the design, the assignments given (and the next
+/// ones), the slots with their links.
+pub async fn study(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): Path<i64>) -> Response {
+    let s = match crate::participants::load_study(&app, id).await {
+        Ok(s) => s,
+        Err(e) => return e,
+    };
+    let given: Vec<(i64, i64, String, String)> = sqlx::query_as(
+        "SELECT id, session_index, step, assignment FROM participants WHERE corral_study = ? AND session_index IS NOT NULL ORDER BY session_index",
+    )
+    .bind(id)
+    .fetch_all(&app.pool)
+    .await
+    .unwrap_or_default();
+    let next = given.len() as u32;
+    let slots: Vec<(i64, f64, f64, i64, String)> =
+        sqlx::query_as("SELECT id, starts_at, ends_at, capacity, link_token FROM slots WHERE study_id = ? ORDER BY starts_at").bind(id).fetch_all(&app.pool).await.unwrap_or_default();
+    no_store(
+        Json(serde_json::json!({
+            "study_id": id,
+            "design": s,
+            "assignments": given.iter().map(|(p, k, step, a)| serde_json::json!({ "participant_id": p, "session": k, "step": step,
+                "assignment": serde_json::from_str::<serde_json::Value>(a).unwrap_or_default() })).collect::<Vec<_>>(),
+            "upcoming": (next..next + 6).map(|k| s.assignment(k)).collect::<Vec<_>>(),
+            "slots": slots.iter().map(|(sid, st, en, cap, tok)| serde_json::json!({ "slot_id": sid, "starts_at": st, "ends_at": en, "capacity": cap, "link": format!("/join?slot={tok}") })).collect::<Vec<_>>(),
+            "link": format!("/join?study={id}"),
+        }))
+        .into_response(),
+    )
+}
+
+/// A new slot.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NewSlot {
+    /// Start, unix seconds (default: now).
+    pub starts_at: Option<f64>,
+    /// Length, s.
+    pub duration_s: f64,
+    /// Participants it takes.
+    pub capacity: u32,
+}
+
+/// `POST /api/admin/studies/{id}/slots`.
+pub async fn create_slot(State(app): State<Arc<App>>, admin: AdminSession, Path(id): Path<i64>, body: Result<Json<NewSlot>, axum::extract::rejection::JsonRejection>) -> Response {
+    let Ok(Json(req)) = body else { return err(StatusCode::BAD_REQUEST, "send {\"duration_s\": ..., \"capacity\": ...}") };
+    if let Err(e) = crate::participants::load_study(&app, id).await {
+        return e;
+    }
+    if !(req.duration_s > 0.0 && req.duration_s <= 30.0 * 86400.0) || req.capacity == 0 || req.capacity > 10_000 {
+        return err(StatusCode::BAD_REQUEST, "duration_s must be in (0, 30 days] and capacity in 1..=10000");
+    }
+    let starts = req.starts_at.unwrap_or_else(|| std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0));
+    let token = crate::app::new_token();
+    let r = sqlx::query("INSERT INTO slots (study_id, starts_at, ends_at, capacity, link_token, created_at) VALUES (?, ?, ?, ?, ?, ?)")
+        .bind(id)
+        .bind(starts)
+        .bind(starts + req.duration_s)
+        .bind(req.capacity as i64)
+        .bind(&token)
+        .bind(crate::store::now_iso())
+        .execute(&app.pool)
+        .await;
+    let Ok(r) = r else { return err(StatusCode::INTERNAL_SERVER_ERROR, "could not store the slot") };
+    let slot = r.last_insert_rowid();
+    audit(&app.pool, Some(admin.admin_id), "slot_created", serde_json::json!({ "study_id": id, "slot_id": slot, "capacity": req.capacity })).await;
+    (StatusCode::CREATED, Json(serde_json::json!({ "slot_id": slot, "link": format!("/join?slot={token}") }))).into_response()
+}

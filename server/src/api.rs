@@ -155,7 +155,10 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/admin/trials/{id}", get(crate::admin_api::trial))
         .route("/api/admin/participants", get(crate::admin_api::participants))
         .route("/api/admin/audit", get(crate::admin_api::audit_log))
-        .route("/api/admin/export", get(crate::admin_api::export_zip));
+        .route("/api/admin/export", get(crate::admin_api::export_zip))
+        .route("/api/admin/studies", get(crate::admin_api::studies).post(crate::admin_api::create_study))
+        .route("/api/admin/studies/{id}", get(crate::admin_api::study))
+        .route("/api/admin/studies/{id}/slots", post(crate::admin_api::create_slot));
     let web = app.config.web_dir.clone().filter(|d| d.join("index.html").is_file());
     match web {
         Some(dir) => {

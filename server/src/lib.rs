@@ -33,6 +33,7 @@ pub mod participants;
 pub mod plot;
 pub mod room;
 pub mod simulate;
+pub mod studies;
 pub mod store;
 pub mod trials;
 pub mod unity;

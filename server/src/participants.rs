@@ -8,6 +8,7 @@
 use crate::api::{RoomRequest, resolve};
 use crate::app::{App, new_token, token_hash};
 use crate::store::now_iso;
+use crate::studies::{Assignment, StudyFile};
 use axum::Json;
 use axum::extract::{Path, Query, State};
 use axum::http::StatusCode;
@@ -75,6 +76,97 @@ impl FlowConfig {
     }
 }
 
+/// What one participant goes through: the server's demo flow, or their study and
+/// session assignment.
+#[derive(Clone, Debug)]
+struct Plan {
+    consent_text: String,
+    /// One room per solo block, in order.
+    solo: Vec<RoomRequest>,
+    /// One room per paired block, in order (the kind is set when the partner is known).
+    paired: Vec<RoomRequest>,
+    /// `human` (the lobby pairs arrivals) or `aa`.
+    partner: String,
+    /// The session's AA policy (its between-subjects condition).
+    aa_policy: String,
+    lobby_timeout_s: f64,
+    lobby_fallback: String,
+    codes: CompletionCodes,
+    redirect: Option<String>,
+    /// Player 1 and 2 swapped.
+    swap: bool,
+}
+
+fn block_room(s: &StudyFile, kind: &str, conditions: &str, ids: &[u32], time_limit_s: Option<f64>) -> RoomRequest {
+    RoomRequest {
+        kind: kind.into(),
+        conditions: Some(conditions.into()),
+        trials: Some(ids.iter().map(u32::to_string).collect::<Vec<_>>().join(",")),
+        time_limit_s,
+        countdown_s: Some(s.countdown_s),
+        inter_trial_s: Some(s.inter_trial_s),
+        ..RoomRequest::default()
+    }
+}
+
+impl Plan {
+    fn from_demo(f: &FlowConfig) -> Self {
+        Plan {
+            consent_text: f.consent_text.clone(),
+            solo: vec![f.practice.clone()],
+            paired: vec![f.trials.clone()],
+            partner: "human".into(),
+            aa_policy: f.trials.policy.clone().unwrap_or_else(|| "sca".into()),
+            lobby_timeout_s: f.lobby_timeout_s,
+            lobby_fallback: f.lobby_fallback.clone(),
+            codes: f.codes.clone(),
+            redirect: f.redirect.clone(),
+            swap: false,
+        }
+    }
+
+    fn from_study(s: &StudyFile, a: &Assignment) -> Self {
+        let mut solo = Vec::new();
+        let mut paired = Vec::new();
+        for (b, (file, ids)) in s.blocks.iter().zip(&a.blocks) {
+            let r = block_room(s, if b.mode == "solo" { "solo" } else { "human-human" }, file, ids, b.time_limit_s);
+            if b.mode == "solo" { solo.push(r) } else { paired.push(r) }
+        }
+        Plan {
+            consent_text: s.consent.clone(),
+            solo,
+            paired,
+            partner: s.partner.clone(),
+            aa_policy: a.aa_condition.and_then(|i| s.aa_conditions.get(i)).map_or_else(|| "sca".into(), |c| c.policy.clone()),
+            lobby_timeout_s: s.lobby_timeout_s,
+            lobby_fallback: s.lobby_fallback.clone(),
+            codes: CompletionCodes { completed: s.completion_codes.completed.clone(), no_partner: s.completion_codes.no_partner.clone(), interrupted: s.completion_codes.interrupted.clone() },
+            redirect: s.redirect.clone(),
+            swap: a.swap,
+        }
+    }
+
+    /// Paired block `i` as a room: with a person, or with the session's AA.
+    fn paired_room(&self, i: usize, with_aa: bool) -> Option<RoomRequest> {
+        let mut r = self.paired.get(i)?.clone();
+        let file = r.conditions.clone().unwrap_or_default();
+        if with_aa {
+            r.kind = "human-aa".into();
+            r.policy = Some(self.aa_policy.clone());
+            if !file.contains("HumanAA") && file.starts_with("iniExperimentC") {
+                r.conditions = Some(format!("iniExperimentC-HumanAA-HumanPlayer{}", if self.swap { 2 } else { 1 }));
+            }
+        } else {
+            r.kind = "human-human".into();
+            r.policy = None;
+            if file.contains("HumanAA") {
+                r.conditions = Some("iniExperimentC".into());
+            }
+        }
+        Some(r)
+    }
+}
+
 fn unix_s() -> f64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }
@@ -92,6 +184,28 @@ struct Row {
     lobby_since: Option<f64>,
     outcome: Option<String>,
     completion_code: Option<String>,
+    corral_study: Option<i64>,
+    slot_id: Option<i64>,
+    assignment: Option<String>,
+    block_index: i64,
+    partner_id: Option<i64>,
+}
+
+const ROW_COLUMNS: &str = "id, step, room_id, seat_token, lobby_since, outcome, completion_code, corral_study, slot_id, assignment, block_index, partner_id";
+
+/// The participant's plan: their study's, or the demo flow.
+async fn plan(app: &App, row: &Row) -> Result<Plan, Response> {
+    let (Some(study), Some(a)) = (row.corral_study, &row.assignment) else { return Ok(Plan::from_demo(&app.flow)) };
+    let s = load_study(app, study).await?;
+    let a: Assignment = serde_json::from_str(a).map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, format!("stored assignment: {e}")))?;
+    Ok(Plan::from_study(&s, &a))
+}
+
+/// A stored study, parsed.
+pub async fn load_study(app: &App, id: i64) -> Result<StudyFile, Response> {
+    let row: Option<(String, String)> = sqlx::query_as("SELECT source, file FROM studies WHERE id = ?").bind(id).fetch_optional(&app.pool).await.unwrap_or(None);
+    let (source, file) = row.ok_or_else(|| err(StatusCode::NOT_FOUND, format!("no study {id}")))?;
+    StudyFile::parse(&source, &file).map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e))
 }
 
 /// What the client is told of its participant.
@@ -110,9 +224,7 @@ struct View {
 }
 
 async fn load(app: &App, token: &str) -> Result<Row, Response> {
-    sqlx::query_as::<_, Row>(
-        "SELECT id, step, room_id, seat_token, lobby_since, outcome, completion_code FROM participants WHERE token_hash = ?",
-    )
+    sqlx::query_as::<_, Row>(&format!("SELECT {ROW_COLUMNS} FROM participants WHERE token_hash = ?"))
     .bind(token_hash(token))
     .fetch_optional(&app.pool)
     .await
@@ -145,9 +257,10 @@ fn open(app: &App, req: RoomRequest) -> Result<(i64, Vec<String>), Response> {
     Ok((opened.room_id, opened.seats.into_iter().filter_map(|s| s.token).collect()))
 }
 
-async fn assign_room(app: &App, id: i64, step: &str, room_id: i64, seat: &str) -> Result<(), Response> {
-    sqlx::query("UPDATE participants SET step = ?, room_id = ?, seat_token = ?, lobby_since = NULL, updated_at = ? WHERE id = ?")
+async fn assign_room(app: &App, id: i64, step: &str, block: usize, room_id: i64, seat: &str) -> Result<(), Response> {
+    sqlx::query("UPDATE participants SET step = ?, block_index = ?, room_id = ?, seat_token = ?, lobby_since = NULL, updated_at = ? WHERE id = ?")
         .bind(step)
+        .bind(block as i64)
         .bind(room_id)
         .bind(seat)
         .bind(now_iso())
@@ -158,12 +271,11 @@ async fn assign_room(app: &App, id: i64, step: &str, room_id: i64, seat: &str) -
     Ok(())
 }
 
-async fn finish(app: &App, id: i64, outcome: &str) -> Result<(), Response> {
-    let f = &app.flow;
+async fn finish(app: &App, id: i64, plan: &Plan, outcome: &str) -> Result<(), Response> {
     let code = match outcome {
-        "completed" => &f.codes.completed,
-        "no_partner" => &f.codes.no_partner,
-        _ => &f.codes.interrupted,
+        "completed" => &plan.codes.completed,
+        "no_partner" => &plan.codes.no_partner,
+        _ => &plan.codes.interrupted,
     };
     sqlx::query("UPDATE participants SET step = 'debrief', outcome = ?, completion_code = ?, room_id = NULL, seat_token = NULL, updated_at = ? WHERE id = ?")
         .bind(outcome)
@@ -176,51 +288,89 @@ async fn finish(app: &App, id: i64, outcome: &str) -> Result<(), Response> {
     Ok(())
 }
 
-/// Advances what the server itself decides: a finished practice or trials room, the
-/// lobby's pairing and timeout.
+/// Advances what the server itself decides: a finished room (next block, the lobby,
+/// or the debrief), the lobby's pairing and timeout.
 async fn advance(app: &App, row: &mut Row) -> Result<(), Response> {
     sqlx::query("UPDATE participants SET last_seen = ? WHERE id = ?").bind(unix_s()).bind(row.id).execute(&app.pool).await.ok();
+    let plan = plan(app, row).await?;
     if let ("practice" | "trials", Some(room_id)) = (row.step.as_str(), row.room_id) {
         let end = app.rooms.lock().unwrap().get(&room_id).map(|h| {
             let h = h.health.lock().unwrap();
             (h.finished, h.end_reason.clone())
         });
         match end {
-            Some((true, reason)) => {
-                let done = reason.as_deref() == Some("all_trials_done");
-                if row.step == "practice" && done {
-                    sqlx::query("UPDATE participants SET step = 'lobby', room_id = NULL, seat_token = NULL, updated_at = ? WHERE id = ?")
-                        .bind(now_iso())
-                        .bind(row.id)
-                        .execute(&app.pool)
-                        .await
-                        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
-                } else {
-                    finish(app, row.id, if done { "completed" } else { "interrupted" }).await?;
-                }
-            }
+            Some((true, reason)) if reason.as_deref() == Some("all_trials_done") => next_block(app, row, &plan).await?,
+            Some((true, _)) => finish(app, row.id, &plan, "interrupted").await?,
             // The room is gone (a server restart): the session cannot go on.
-            None => finish(app, row.id, "interrupted").await?,
+            None => finish(app, row.id, &plan, "interrupted").await?,
             _ => {}
         }
     }
+    *row = reload(app, row.id).await?;
     if row.step == "lobby" {
-        pair(app, row).await?;
+        pair(app, row, &plan).await?;
     }
     *row = reload(app, row.id).await?;
     Ok(())
 }
 
+/// The current room is done: the next block of the same kind, or the next step.
+async fn next_block(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
+    let _guard = app.lobby.lock().await;
+    let fresh = reload(app, row.id).await?;
+    if fresh.room_id != row.room_id {
+        return Ok(()); // the partner already moved us on
+    }
+    let next = fresh.block_index as usize + 1;
+    if fresh.step == "practice" {
+        if let Some(req) = plan.solo.get(next) {
+            let (room, seats) = open(app, req.clone())?;
+            return assign_room(app, row.id, "practice", next, room, &seats[0]).await;
+        }
+        if plan.paired.is_empty() {
+            return finish(app, row.id, plan, "completed").await;
+        }
+        sqlx::query("UPDATE participants SET step = 'lobby', block_index = 0, room_id = NULL, seat_token = NULL, updated_at = ? WHERE id = ?")
+            .bind(now_iso())
+            .bind(row.id)
+            .execute(&app.pool)
+            .await
+            .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+        return Ok(());
+    }
+    // Paired: the next block for both of a human pair at once, or with the AA again.
+    let with_aa = fresh.partner_id.is_none();
+    let Some(req) = plan.paired_room(next, with_aa) else {
+        finish(app, row.id, plan, "completed").await?;
+        if let Some(p) = fresh.partner_id {
+            finish(app, p, plan, "completed").await?;
+        }
+        return Ok(());
+    };
+    let (room, seats) = open(app, req)?;
+    match fresh.partner_id {
+        None => assign_room(app, row.id, "trials", next, room, &seats[0]).await,
+        Some(p) => {
+            // Seats keep the pair's order: player 1 is `first`.
+            let first: (i64,) = sqlx::query_as("SELECT MIN(id) FROM participants WHERE id IN (?, ?)").bind(row.id).bind(p).fetch_one(&app.pool).await.unwrap_or((row.id,));
+            let (one, two) = if first.0 == row.id { (row.id, p) } else { (p, row.id) };
+            let (one, two) = if plan.swap { (two, one) } else { (one, two) };
+            assign_room(app, one, "trials", next, room, &seats[0]).await?;
+            assign_room(app, two, "trials", next, room, &seats[1]).await
+        }
+    }
+}
+
 async fn reload(app: &App, id: i64) -> Result<Row, Response> {
-    sqlx::query_as::<_, Row>("SELECT id, step, room_id, seat_token, lobby_since, outcome, completion_code FROM participants WHERE id = ?")
+    sqlx::query_as::<_, Row>(&format!("SELECT {ROW_COLUMNS} FROM participants WHERE id = ?"))
         .bind(id)
         .fetch_one(&app.pool)
         .await
         .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))
 }
 
-/// Pairs arrivals in the lobby; after the timeout, the flow's fallback.
-async fn pair(app: &App, row: &Row) -> Result<(), Response> {
+/// Pairs arrivals in the lobby (same study and slot); after the timeout, the fallback.
+async fn pair(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
     let _lobby = app.lobby.lock().await;
     let row = reload(app, row.id).await?;
     if row.step != "lobby" {
@@ -234,50 +384,57 @@ async fn pair(app: &App, row: &Row) -> Result<(), Response> {
             now
         }
     };
-    // Someone else waiting, and still here (seen in the last 5 s)?
-    let other: Option<(i64,)> = sqlx::query_as(
-        "SELECT id FROM participants WHERE flow = ? AND step = 'lobby' AND id != ? AND last_seen > ? ORDER BY lobby_since LIMIT 1",
-    )
-    .bind(&app.flow.name)
-    .bind(row.id)
-    .bind(now - 5.0)
-    .fetch_optional(&app.pool)
-    .await
-    .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+    let with_aa_now = plan.partner == "aa";
+    // Someone else waiting in the same study and slot, and still here (seen in 5 s)?
+    let other: Option<(i64,)> = if with_aa_now {
+        None
+    } else {
+        sqlx::query_as(
+            "SELECT id FROM participants WHERE step = 'lobby' AND id != ? AND last_seen > ? AND corral_study IS ? AND slot_id IS ? ORDER BY lobby_since LIMIT 1",
+        )
+        .bind(row.id)
+        .bind(now - 5.0)
+        .bind(row.corral_study)
+        .bind(row.slot_id)
+        .fetch_optional(&app.pool)
+        .await
+        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?
+    };
     if let Some((other,)) = other {
-        let mut req = app.flow.trials.clone();
-        req.kind = "human-human".into();
-        if req.conditions.as_deref().is_some_and(|c| c.contains("HumanAA")) {
-            req.conditions = Some("iniExperimentC".into());
-        }
+        // The one who waited longer leads: their assignment sets the pair's orders and swap.
+        let lead = reload(app, other).await?;
+        let lead_plan = self::plan(app, &lead).await?;
+        let req = lead_plan.paired_room(0, false).ok_or_else(|| err(StatusCode::INTERNAL_SERVER_ERROR, "no paired block"))?;
         let (room, seats) = open(app, req)?;
-        // The one who waited longer is player 1.
-        assign_room(app, other, "trials", room, &seats[0]).await?;
-        assign_room(app, row.id, "trials", room, &seats[1]).await?;
-    } else if now - since >= app.flow.lobby_timeout_s {
-        if app.flow.lobby_fallback == "aa" {
-            let mut req = app.flow.trials.clone();
-            req.kind = "human-aa".into();
+        let (one, two) = if lead_plan.swap { (row.id, other) } else { (other, row.id) };
+        assign_room(app, one, "trials", 0, room, &seats[0]).await?;
+        assign_room(app, two, "trials", 0, room, &seats[1]).await?;
+        for (a, b) in [(other, row.id), (row.id, other)] {
+            sqlx::query("UPDATE participants SET partner_id = ? WHERE id = ?").bind(b).bind(a).execute(&app.pool).await.ok();
+        }
+    } else if with_aa_now || now - since >= plan.lobby_timeout_s {
+        if with_aa_now || plan.lobby_fallback == "aa" {
+            let req = plan.paired_room(0, true).ok_or_else(|| err(StatusCode::INTERNAL_SERVER_ERROR, "no paired block"))?;
             let (room, seats) = open(app, req)?;
-            assign_room(app, row.id, "trials", room, &seats[0]).await?;
+            assign_room(app, row.id, "trials", 0, room, &seats[0]).await?;
         } else {
-            finish(app, row.id, "no_partner").await?;
+            finish(app, row.id, plan, "no_partner").await?;
         }
     }
     Ok(())
 }
 
-fn view(app: &App, row: &Row) -> View {
+fn view(plan: &Plan, row: &Row) -> View {
     View {
         step: row.step.clone(),
         steps: &STEPS,
-        consent_text: (row.step == "consent").then(|| app.flow.consent_text.clone()),
+        consent_text: (row.step == "consent").then(|| plan.consent_text.clone()),
         seat_token: row.seat_token.clone(),
         lobby_waited_s: row.lobby_since.filter(|_| row.step == "lobby").map(|s| unix_s() - s),
-        lobby_timeout_s: app.flow.lobby_timeout_s,
+        lobby_timeout_s: plan.lobby_timeout_s,
         outcome: row.outcome.clone(),
         completion_code: if row.step == "done" { row.completion_code.clone() } else { None },
-        redirect: match (&app.flow.redirect, &row.completion_code) {
+        redirect: match (&plan.redirect, &row.completion_code) {
             (Some(r), Some(c)) if row.step == "done" => Some(r.replace("{code}", c)),
             _ => None,
         },
@@ -294,7 +451,10 @@ pub async fn get(State(app): State<Arc<App>>, Path(token): Path<String>) -> Resp
     if let Err(e) = advance(&app, &mut row).await {
         return e;
     }
-    Json(view(&app, &row)).into_response()
+    match plan(&app, &row).await {
+        Ok(p) => Json(view(&p, &row)).into_response(),
+        Err(e) => e,
+    }
 }
 
 /// A step's answer.
@@ -324,7 +484,10 @@ pub async fn post(State(app): State<Arc<App>>, Path(token): Path<String>, body: 
     if let Err(e) = advance(&app, &mut row).await {
         return e;
     }
-    Json(view(&app, &row)).into_response()
+    match plan(&app, &row).await {
+        Ok(p) => Json(view(&p, &row)).into_response(),
+        Err(e) => e,
+    }
 }
 
 async fn answer_step(app: &App, row: &Row, answer: StepAnswer) -> Result<(), Response> {
@@ -364,8 +527,14 @@ async fn answer_step(app: &App, row: &Row, answer: StepAnswer) -> Result<(), Res
                 return Err(err(StatusCode::BAD_REQUEST, format!("controls check not passed: keys missing {missing:?}, mouse moved: {mouse_moved}")));
             }
             sqlx::query("UPDATE participants SET controls_ok_at = ? WHERE id = ?").bind(&now).bind(row.id).execute(&app.pool).await.ok();
-            let (room, seats) = open(app, app.flow.practice.clone())?;
-            assign_room(app, row.id, "practice", room, &seats[0]).await
+            let plan = plan(app, row).await?;
+            match plan.solo.first() {
+                Some(req) => {
+                    let (room, seats) = open(app, req.clone())?;
+                    assign_room(app, row.id, "practice", 0, room, &seats[0]).await
+                }
+                None => set_step(app, row.id, "lobby").await,
+            }
         }
         StepAnswer::Debrief { comments } => {
             expect_step(row, "debrief")?;
@@ -385,6 +554,39 @@ pub struct Entry {
     pub study_id: Option<String>,
     #[serde(rename = "SESSION_ID")]
     pub session_id: Option<String>,
+    /// A study link: `/join?study=ID`.
+    pub study: Option<i64>,
+    /// A slot link: `/join?slot=TOKEN`.
+    pub slot: Option<String>,
+}
+
+/// Which study and slot an arrival belongs to; refuses closed or full slots.
+async fn study_of(app: &App, entry: &Entry) -> Result<(Option<i64>, Option<i64>), Response> {
+    if let Some(slot) = &entry.slot {
+        let row: Option<(i64, i64, f64, f64, i64)> = sqlx::query_as("SELECT id, study_id, starts_at, ends_at, capacity FROM slots WHERE link_token = ?")
+            .bind(slot)
+            .fetch_optional(&app.pool)
+            .await
+            .unwrap_or(None);
+        let (id, study, starts, ends, capacity) = row.ok_or_else(|| err(StatusCode::NOT_FOUND, "unknown slot link; check the address you were given"))?;
+        let now = unix_s();
+        if now < starts {
+            return Err(err(StatusCode::FORBIDDEN, format!("this session opens in {} minutes", ((starts - now) / 60.0).ceil())));
+        }
+        if now > ends {
+            return Err(err(StatusCode::FORBIDDEN, "this session has closed"));
+        }
+        let (taken,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM participants WHERE slot_id = ?").bind(id).fetch_one(&app.pool).await.unwrap_or((0,));
+        if taken >= capacity {
+            return Err(err(StatusCode::FORBIDDEN, "this session is full"));
+        }
+        return Ok((Some(study), Some(id)));
+    }
+    if let Some(study) = entry.study {
+        load_study(app, study).await?;
+        return Ok((Some(study), None));
+    }
+    Ok((None, None))
 }
 
 /// The participant a link token or Prolific ID names, created on first arrival.
@@ -393,13 +595,15 @@ pub async fn enter(app: &App, entry: &Entry) -> Result<String, Response> {
     if !valid(&entry.prolific_pid) || !valid(&entry.study_id) || !valid(&entry.session_id) {
         return Err(err(StatusCode::BAD_REQUEST, "PROLIFIC_PID, STUDY_ID and SESSION_ID must be short alphanumeric ids"));
     }
+    let (study, slot) = study_of(app, entry).await?;
     let token = new_token();
     let now = now_iso();
     let entry_kind = if entry.prolific_pid.is_some() { "prolific" } else { "link" };
+    let flow = study.map_or_else(|| app.flow.name.clone(), |s| format!("study:{s}"));
     if let Some(pid) = &entry.prolific_pid {
         // The same Prolific participant coming back gets a fresh link to the same record.
         let existing: Option<(i64,)> = sqlx::query_as("SELECT id FROM participants WHERE flow = ? AND prolific_pid = ? AND study_id IS ?")
-            .bind(&app.flow.name)
+            .bind(&flow)
             .bind(pid)
             .bind(&entry.study_id)
             .fetch_optional(&app.pool)
@@ -410,17 +614,35 @@ pub async fn enter(app: &App, entry: &Entry) -> Result<String, Response> {
             return Ok(token);
         }
     }
+    // A study's sessions are numbered in arrival order; each gets its stored assignment.
+    let _guard = app.lobby.lock().await;
+    let (session, assignment) = match study {
+        Some(id) => {
+            let s = load_study(app, id).await?;
+            let (k,): (i64,) = sqlx::query_as("SELECT COALESCE(MAX(session_index) + 1, 0) FROM participants WHERE corral_study = ?")
+                .bind(id)
+                .fetch_one(&app.pool)
+                .await
+                .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+            (Some(k), Some(serde_json::to_string(&s.assignment(k as u32)).unwrap_or_default()))
+        }
+        None => (None, None),
+    };
     sqlx::query(
-        "INSERT INTO participants (token_hash, flow, entry, prolific_pid, study_id, session_id, step, created_at, updated_at) VALUES (?, ?, ?, ?, ?, ?, 'consent', ?, ?)",
+        "INSERT INTO participants (token_hash, flow, entry, prolific_pid, study_id, session_id, step, created_at, updated_at, corral_study, slot_id, session_index, assignment) VALUES (?, ?, ?, ?, ?, ?, 'consent', ?, ?, ?, ?, ?, ?)",
     )
     .bind(token_hash(&token))
-    .bind(&app.flow.name)
+    .bind(&flow)
     .bind(entry_kind)
     .bind(&entry.prolific_pid)
     .bind(&entry.study_id)
     .bind(&entry.session_id)
     .bind(&now)
     .bind(&now)
+    .bind(study)
+    .bind(slot)
+    .bind(session)
+    .bind(assignment)
     .execute(&app.pool)
     .await
     .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;

@@ -144,9 +144,8 @@ async fn two_arrivals_are_paired_and_finish_with_the_completed_code() {
     let _pa = a.through_controls(&s).await;
     let _pb = b.through_controls(&s).await;
     // Practice (0.5 s, nobody needs to play it) ends; both wait in the lobby, then pair.
-    // (Each participant's page polls; the server advances them as they ask.)
-    let (la, lb) = tokio::join!(a.until_step("lobby"), b.until_step("lobby"));
-    assert!(la["seat_token"].is_null() && lb["seat_token"].is_null());
+    // (Each participant's page polls; the server advances them as they ask: practice
+    // ends, both meet in the lobby and are paired at once.)
     let (va, vb) = tokio::join!(a.until_step("trials"), b.until_step("trials"));
     assert_ne!(va["seat_token"], vb["seat_token"]);
     let rooms: Vec<Value> = reqwest::get(s.http("/api/rooms")).await.unwrap().json().await.unwrap();

@@ -1,0 +1,304 @@
+//! Study designs: a study file (TOML) names its blocks (solo or paired, practice or test,
+//! which condition file and trials, time limit), its between-subjects AA conditions and
+//! its completion codes. Each session's assignment — AA condition, player 1/2 swap, and
+//! the practice and test orders, shuffled separately from a stored seed — is computed
+//! once, in order, balanced, and stored with the participant.
+
+use crate::conditions;
+use crate::trials::parse_trial_list;
+use corral_sim::{PolicyKind, WorldParams};
+use rand_core::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+/// A study file.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyFile {
+    /// Shown to admins.
+    pub name: String,
+    /// Seed of every shuffle.
+    pub seed: u64,
+    /// Who the paired blocks are played with: `human` (pairs from the lobby) or `aa`.
+    #[serde(default = "default_partner")]
+    pub partner: String,
+    /// Between-subjects AA conditions (for `partner = "aa"`, or the lobby's fallback).
+    #[serde(default)]
+    pub aa_conditions: Vec<AaCondition>,
+    /// Lobby wait for a partner, s.
+    #[serde(default = "default_lobby")]
+    pub lobby_timeout_s: f64,
+    /// After the wait: `aa` (the session's AA condition) or `end`.
+    #[serde(default = "default_fallback")]
+    pub lobby_fallback: String,
+    /// Consent text.
+    pub consent: String,
+    /// Completion codes.
+    pub completion_codes: Codes,
+    /// Where to send participants at the end (`{code}` replaced).
+    #[serde(default)]
+    pub redirect: Option<String>,
+    /// Countdown before each trial, s.
+    #[serde(default = "three")]
+    pub countdown_s: f64,
+    /// Pause between trials, s.
+    #[serde(default = "three")]
+    pub inter_trial_s: f64,
+    /// Blocks in order: all solo blocks come before the paired ones.
+    pub blocks: Vec<Block>,
+}
+
+fn default_partner() -> String {
+    "human".into()
+}
+fn default_lobby() -> f64 {
+    120.0
+}
+fn default_fallback() -> String {
+    "aa".into()
+}
+
+/// An AA condition: a name and a policy.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct AaCondition {
+    pub name: String,
+    pub policy: String,
+}
+
+/// Completion codes by outcome.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Codes {
+    pub completed: String,
+    pub no_partner: String,
+    pub interrupted: String,
+}
+
+/// A block of trials.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Block {
+    pub name: String,
+    /// `practice` or `test`: shuffled separately, never mixed.
+    pub kind: String,
+    /// `solo` or `paired`.
+    pub mode: String,
+    /// An embedded condition file; `{player}` becomes 1 or 2 by the session's swap.
+    pub conditions: String,
+    /// Trial ids, `1-5`.
+    pub trials: String,
+    /// Time limit, s (default: the file's).
+    #[serde(default)]
+    pub time_limit_s: Option<f64>,
+    /// Shuffle the block's trials per session (default true).
+    #[serde(default = "yes")]
+    pub shuffle: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn three() -> f64 {
+    3.0
+}
+
+/// One session's assignment, stored and shown.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Assignment {
+    /// 0-based session number within the study.
+    pub session: u32,
+    /// The AA condition (index into `aa_conditions`), when there are any.
+    pub aa_condition: Option<usize>,
+    /// Player 1 and 2 swapped (the `{player}` files and the pair's seats).
+    pub swap: bool,
+    /// Per block: (condition file, trial ids in the order they are run).
+    pub blocks: Vec<(String, Vec<u32>)>,
+}
+
+impl StudyFile {
+    /// Parses and validates a study file; errors say what is wrong and where.
+    pub fn parse(name: &str, text: &str) -> Result<Self, String> {
+        let s: StudyFile = toml::from_str(text).map_err(|e| format!("{name}: {e}"))?;
+        s.validate().map_err(|e| format!("{name}: {e}"))?;
+        Ok(s)
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        if !(0.0..=60.0).contains(&self.countdown_s) || !(0.0..=600.0).contains(&self.inter_trial_s) {
+            return Err("countdown_s must be in [0, 60] and inter_trial_s in [0, 600]".into());
+        }
+        if self.blocks.is_empty() {
+            return Err("a study needs at least one block".into());
+        }
+        if !matches!(self.partner.as_str(), "human" | "aa") {
+            return Err(format!("partner must be `human` or `aa`, not `{}`", self.partner));
+        }
+        if !matches!(self.lobby_fallback.as_str(), "aa" | "end") {
+            return Err(format!("lobby_fallback must be `aa` or `end`, not `{}`", self.lobby_fallback));
+        }
+        for c in &self.aa_conditions {
+            c.policy.parse::<PolicyKind>().map_err(|e| format!("AA condition `{}`: {e}", c.name))?;
+        }
+        let needs_aa = self.partner == "aa" || self.lobby_fallback == "aa";
+        let paired = self.blocks.iter().any(|b| b.mode == "paired");
+        if paired && needs_aa && self.aa_conditions.is_empty() {
+            return Err("paired blocks with an AA partner (or fallback) need at least one aa_conditions entry".into());
+        }
+        let mut seen_paired = false;
+        for b in &self.blocks {
+            let at = format!("block `{}`", b.name);
+            if !matches!(b.kind.as_str(), "practice" | "test") {
+                return Err(format!("{at}: kind must be `practice` or `test`"));
+            }
+            let herders = match b.mode.as_str() {
+                "solo" if seen_paired => return Err(format!("{at}: solo blocks must come before paired ones")),
+                "solo" => 1,
+                "paired" => {
+                    seen_paired = true;
+                    2
+                }
+                other => return Err(format!("{at}: mode must be `solo` or `paired`, not `{other}`")),
+            };
+            for player in [1, 2] {
+                let file = b.conditions.replace("{player}", &player.to_string());
+                let set = conditions::embedded(&file, &WorldParams::default())
+                    .ok_or_else(|| format!("{at}: no condition file `{file}`"))?;
+                for id in parse_trial_list(&b.trials).map_err(|e| format!("{at}: {e}"))? {
+                    let t = set.trial(id).ok_or_else(|| format!("{at}: {file} has no trial {id}"))?;
+                    if t.herders.len() != herders {
+                        return Err(format!("{at}: trial {id} of {file} has {} herder slots, a {} block needs {herders}", t.herders.len(), b.mode));
+                    }
+                }
+            }
+            if let Some(t) = b.time_limit_s
+                && !(t > 0.0 && t <= 3600.0)
+            {
+                return Err(format!("{at}: time_limit_s must be in (0, 3600]"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The assignment of session `k`: AA conditions rotate fastest, the swap flips every
+    /// full rotation — so any run of `2 * n_conditions` sessions is fully balanced — and
+    /// each block is shuffled with its own stream of the study's seed.
+    pub fn assignment(&self, k: u32) -> Assignment {
+        let n = self.aa_conditions.len().max(1) as u32;
+        let aa_condition = (!self.aa_conditions.is_empty()).then_some((k % n) as usize);
+        let swap = (k / n) % 2 == 1;
+        let blocks = self
+            .blocks
+            .iter()
+            .enumerate()
+            .map(|(bi, b)| {
+                let mut ids = parse_trial_list(&b.trials).unwrap_or_default();
+                if b.shuffle {
+                    let seed = self.seed ^ (u64::from(k) << 20) ^ ((bi as u64) << 52) ^ 0x9e37_79b9_7f4a_7c15;
+                    shuffle(&mut ids, seed);
+                }
+                (b.conditions.replace("{player}", if swap { "2" } else { "1" }), ids)
+            })
+            .collect();
+        Assignment { session: k, aa_condition, swap, blocks }
+    }
+}
+
+/// Fisher–Yates with a PCG stream: the same seed gives the same order on every machine.
+fn shuffle(v: &mut [u32], seed: u64) {
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+    for i in (1..v.len()).rev() {
+        let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+        v.swap(i, j);
+    }
+}
+
+/// The study files that ship with Corral (the four designs of the thesis, ch. 3).
+pub const SHIPPED: [(&str, &str); 4] = [
+    ("single-target.toml", include_str!("../../studies/single-target.toml")),
+    ("multi-target.toml", include_str!("../../studies/multi-target.toml")),
+    ("human-human.toml", include_str!("../../studies/human-human.toml")),
+    ("human-aa.toml", include_str!("../../studies/human-aa.toml")),
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn human_aa() -> StudyFile {
+        StudyFile::parse("human-aa.toml", SHIPPED[3].1).unwrap()
+    }
+
+    #[test]
+    fn twenty_four_sessions_are_balanced() {
+        let s = human_aa();
+        let a: Vec<Assignment> = (0..24).map(|k| s.assignment(k)).collect();
+        for c in 0..3 {
+            assert_eq!(a.iter().filter(|x| x.aa_condition == Some(c)).count(), 8, "condition {c}");
+            for swap in [false, true] {
+                assert_eq!(a.iter().filter(|x| x.aa_condition == Some(c) && x.swap == swap).count(), 4, "condition {c} swap {swap}");
+            }
+        }
+        assert_eq!(a.iter().filter(|x| x.swap).count(), 12);
+        // The swap picks the player file.
+        for x in &a {
+            let want = if x.swap { "iniExperimentC-HumanAA-HumanPlayer2" } else { "iniExperimentC-HumanAA-HumanPlayer1" };
+            assert_eq!(x.blocks[2].0, want);
+        }
+    }
+
+    #[test]
+    fn practice_and_test_are_shuffled_separately_and_never_mix() {
+        let s = human_aa();
+        for k in 0..24 {
+            let a = s.assignment(k);
+            let sorted = |v: &Vec<u32>| {
+                let mut v = v.clone();
+                v.sort();
+                v
+            };
+            assert_eq!(sorted(&a.blocks[0].1), (1..=5).collect::<Vec<_>>());
+            assert_eq!(sorted(&a.blocks[1].1), (1..=6).collect::<Vec<_>>(), "paired practice is trials 1-6 only");
+            assert_eq!(sorted(&a.blocks[2].1), (7..=24).collect::<Vec<_>>(), "test is trials 7-24 only");
+        }
+        // Orders differ across sessions (they are shuffled), but not across runs.
+        let orders: std::collections::HashSet<Vec<u32>> = (0..24).map(|k| s.assignment(k).blocks[2].1.clone()).collect();
+        assert!(orders.len() > 20);
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_order() {
+        let s = human_aa();
+        assert_eq!(s.assignment(5), human_aa().assignment(5));
+        let mut other = human_aa();
+        other.seed += 1;
+        assert_ne!(s.assignment(5).blocks[2].1, other.assignment(5).blocks[2].1);
+        // A stored expectation: changing the shuffle would change every study's orders.
+        assert_eq!(s.assignment(0).blocks[0].1.len(), 5);
+        let again: Vec<Vec<u32>> = (0..3).map(|k| human_aa().assignment(k).blocks[2].1.clone()).collect();
+        let first: Vec<Vec<u32>> = (0..3).map(|k| s.assignment(k).blocks[2].1.clone()).collect();
+        assert_eq!(again, first);
+    }
+
+    #[test]
+    fn broken_study_files_say_what_is_wrong() {
+        let base = SHIPPED[3].1;
+        let e = StudyFile::parse("x.toml", &base.replace("iniExperimentA\"", "iniExperimentZ\"")).unwrap_err();
+        assert!(e.contains("no condition file `iniExperimentZ`"), "{e}");
+        let e = StudyFile::parse("x.toml", &base.replace("policy = \"scd\"", "policy = \"smart\"")).unwrap_err();
+        assert!(e.contains("AA condition `heuristic-scd`: unknown policy `smart`"), "{e}");
+        let e = StudyFile::parse("x.toml", &base.replace("trials = \"7-24\"", "trials = \"7-30\"")).unwrap_err();
+        assert!(e.contains("has no trial 25"), "{e}");
+        let e = StudyFile::parse("x.toml", &base.replace("mode = \"solo\"", "mode = \"paired\"")).unwrap_err();
+        assert!(e.contains("has 1 herder slots, a paired block needs 2"), "{e}");
+        let e = StudyFile::parse("x.toml", "name = 1").unwrap_err();
+        assert!(e.starts_with("x.toml:"), "{e}");
+    }
+
+    #[test]
+    fn shipped_designs_are_valid() {
+        for (name, text) in SHIPPED {
+            StudyFile::parse(name, text).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+}

@@ -1,0 +1,177 @@
+//! Studies end to end over HTTP: an admin creates a shipped design and schedules a slot;
+//! arrivals get balanced, stored assignments; a slot fills; a quick study runs through
+//! its solo blocks and AA-paired blocks to its own completion code.
+
+mod common;
+
+use common::{Client, TestServer};
+use serde_json::{Value, json};
+
+async fn admin(s: &TestServer) -> (String, String) {
+    corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
+    let r = reqwest::Client::new().post(s.http("/api/admin/login")).json(&json!({ "name": "lab", "password": "correct horse battery" })).send().await.unwrap();
+    let cookie = r.headers()["set-cookie"].to_str().unwrap().split(';').next().unwrap().to_string();
+    let csrf = r.json::<Value>().await.unwrap()["csrf"].as_str().unwrap().to_string();
+    (cookie, csrf)
+}
+
+async fn post(s: &TestServer, a: &(String, String), path: &str, body: Value) -> (u16, Value) {
+    let r = reqwest::Client::new().post(s.http(path)).header("cookie", &a.0).header("x-csrf-token", &a.1).json(&body).send().await.unwrap();
+    (r.status().as_u16(), r.json().await.unwrap())
+}
+
+async fn join(s: &TestServer, link: &str) -> Result<String, (u16, String)> {
+    let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let r = c.get(s.http(link)).send().await.unwrap();
+    if r.status() != 303 {
+        return Err((r.status().as_u16(), r.json::<Value>().await.unwrap()["error"].as_str().unwrap_or("").to_string()));
+    }
+    Ok(r.headers()["location"].to_str().unwrap().trim_start_matches("/p/").to_string())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_shipped_design_a_slot_and_balanced_assignments() {
+    let mut s = TestServer::start().await;
+    let a = admin(&s).await;
+    let (code, st) = post(&s, &a, "/api/admin/studies", json!({ "file": "human-aa.toml" })).await;
+    assert_eq!(code, 201, "{st}");
+    let id = st["study_id"].as_i64().unwrap();
+    let (code, e) = post(&s, &a, "/api/admin/studies", json!({ "file": "nope.toml" })).await;
+    assert_eq!(code, 400);
+    assert!(e["error"].as_str().unwrap().contains("shipped: single-target.toml"), "{e}");
+    let (code, slot) = post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "duration_s": 3600, "capacity": 2 })).await;
+    assert_eq!(code, 201, "{slot}");
+    let link = slot["link"].as_str().unwrap();
+    let p0 = join(&s, link).await.unwrap();
+    let p1 = join(&s, &format!("{link}&PROLIFIC_PID=abc123&STUDY_ID=pro1&SESSION_ID=x")).await.unwrap();
+    let full = join(&s, link).await.unwrap_err();
+    assert_eq!(full, (403, "this session is full".into()));
+    // A future slot is not open yet.
+    let later = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64() + 3600.0;
+    let (_, slot2) = post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "starts_at": later, "duration_s": 600, "capacity": 4 })).await;
+    let (code, msg) = join(&s, slot2["link"].as_str().unwrap()).await.unwrap_err();
+    assert_eq!(code, 403);
+    assert!(msg.contains("opens in 60 minutes"), "{msg}");
+    // The study link works any time.
+    let p2 = join(&s, &format!("/join?study={id}")).await.unwrap();
+    for p in [&p0, &p1, &p2] {
+        let v: Value = reqwest::get(s.http(&format!("/api/participants/{p}"))).await.unwrap().json().await.unwrap();
+        assert_eq!(v["step"], "consent");
+        assert!(v["consent_text"].as_str().unwrap().contains("artificial partner"), "the study's own consent text");
+    }
+    // Assignments: computed once per arrival, stored, shown, balanced.
+    let d: Value = reqwest::Client::new().get(s.http(&format!("/api/admin/studies/{id}"))).header("cookie", &a.0).send().await.unwrap().json().await.unwrap();
+    let given = d["assignments"].as_array().unwrap();
+    assert_eq!(given.len(), 3);
+    let conds: Vec<i64> = given.iter().map(|g| g["assignment"]["aa_condition"].as_i64().unwrap()).collect();
+    assert_eq!(conds, vec![0, 1, 2], "AA conditions rotate across sessions");
+    assert_eq!(d["upcoming"][0]["session"], 3);
+    assert_eq!(d["upcoming"][0]["swap"], true, "the second rotation swaps players");
+    assert_eq!(d["slots"].as_array().unwrap().len(), 2);
+    s.shutdown().await;
+    let pool = s.pool().await;
+    let rows: Vec<(i64, Option<i64>, String)> = sqlx::query_as("SELECT session_index, slot_id, assignment FROM participants ORDER BY id").fetch_all(&pool).await.unwrap();
+    assert_eq!(rows.iter().map(|r| r.0).collect::<Vec<_>>(), vec![0, 1, 2]);
+    assert!(rows[0].1.is_some() && rows[2].1.is_none());
+}
+
+const QUICK: &str = r#"
+name = "quick"
+seed = 7
+partner = "aa"
+consent = "Quick test study."
+countdown_s = 0
+inter_trial_s = 0.1
+completion_codes = { completed = "QUICK-OK", no_partner = "QUICK-NP", interrupted = "QUICK-INT" }
+
+[[aa_conditions]]
+name = "sca"
+policy = "sca"
+
+[[blocks]]
+name = "practice"
+kind = "practice"
+mode = "solo"
+conditions = "iniExperimentA"
+trials = "1-2"
+time_limit_s = 0.3
+
+[[blocks]]
+name = "more practice"
+kind = "practice"
+mode = "solo"
+conditions = "iniExperimentB"
+trials = "3"
+time_limit_s = 0.3
+
+[[blocks]]
+name = "test"
+kind = "test"
+mode = "paired"
+conditions = "iniExperimentC-HumanAA-HumanPlayer{player}"
+trials = "7-8"
+time_limit_s = 0.3
+"#;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_study_runs_its_blocks_in_the_assigned_orders() {
+    let mut s = TestServer::start().await;
+    let a = admin(&s).await;
+    let (code, st) = post(&s, &a, "/api/admin/studies", json!({ "toml": QUICK })).await;
+    assert_eq!(code, 201, "{st}");
+    let (code, bad) = post(&s, &a, "/api/admin/studies", json!({ "toml": QUICK.replace("trials = \"7-8\"", "trials = \"7-99\"") })).await;
+    assert_eq!(code, 400);
+    assert!(bad["error"].as_str().unwrap().contains("has no trial 25"), "{bad}");
+    let p = join(&s, st["link"].as_str().unwrap()).await.unwrap();
+    let http = reqwest::Client::new();
+    let url = s.http(&format!("/api/participants/{p}"));
+    for step in [
+        json!({ "step": "consent", "agree": true }),
+        json!({ "step": "demographics", "age": 25, "gender": "other", "handedness": "ambidextrous", "gaming": "monthly" }),
+        json!({ "step": "instructions" }),
+        json!({ "step": "controls", "keys": ["w", "a", "s", "d"], "mouse_moved": true }),
+    ] {
+        assert_eq!(http.post(&url).json(&step).send().await.unwrap().status(), 200);
+    }
+    // Each block is a room; the participant connects to each seat as it comes.
+    let mut rooms_seen = Vec::new();
+    let mut clients = Vec::new();
+    let mut last_token = String::new();
+    for _ in 0..400 {
+        let v: Value = http.get(&url).send().await.unwrap().json().await.unwrap();
+        if v["step"] == "debrief" {
+            assert_eq!(v["outcome"], "completed");
+            break;
+        }
+        if let Some(t) = v["seat_token"].as_str()
+            && t != last_token
+        {
+            last_token = t.to_string();
+            rooms_seen.push(v["step"].as_str().unwrap().to_string());
+            clients.push(Client::join(&s.ws_url(), t).await.0);
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    assert_eq!(rooms_seen, vec!["practice", "practice", "trials"], "two solo blocks, then the paired block");
+    let v: Value = http.post(&url).json(&json!({ "step": "debrief", "comments": null })).send().await.unwrap().json().await.unwrap();
+    assert_eq!(v["completion_code"], "QUICK-OK");
+    drop(clients);
+    s.shutdown().await;
+    // The rooms ran the blocks' trials in the assigned orders.
+    let pool = s.pool().await;
+    let (assignment,): (String,) = sqlx::query_as("SELECT assignment FROM participants").fetch_one(&pool).await.unwrap();
+    let a: Value = serde_json::from_str(&assignment).unwrap();
+    let trials: Vec<(String, i64)> = sqlx::query_as("SELECT condition_source, condition_trial_id FROM trials ORDER BY id").fetch_all(&pool).await.unwrap();
+    let expected: Vec<(String, i64)> = a["blocks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|b| {
+            let file = format!("{}.csv", b[0].as_str().unwrap());
+            b[1].as_array().unwrap().iter().map(move |id| (file.clone(), id.as_i64().unwrap())).collect::<Vec<_>>()
+        })
+        .collect();
+    assert_eq!(trials, expected);
+    let kinds: Vec<(String,)> = sqlx::query_as("SELECT kind FROM rooms ORDER BY id").fetch_all(&pool).await.unwrap();
+    assert_eq!(kinds.iter().map(|k| k.0.as_str()).collect::<Vec<_>>(), vec!["solo", "solo", "human-aa"]);
+}
