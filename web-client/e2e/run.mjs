@@ -249,6 +249,80 @@ await test("participant flow: link, consent, demographics, instructions, control
   await page.context().close();
 });
 
+await test("admin: login, study from the shipped file, slot, participants in the live monitor and export, replay", async () => {
+  const made = spawnSync(bin, ["admin", "create-user", "lab", "--db", db], { input: "correct horse battery\n", encoding: "utf8" });
+  assert.equal(made.status, 0, made.stderr);
+  const page = await newPage();
+  await page.goto(`${base}/admin`);
+  await page.fill("input[name=name]", "lab");
+  await page.fill("input[name=password]", "wrong password!");
+  await page.getByRole("button", { name: "Log in" }).click();
+  await page.getByText("wrong name or password").waitFor();
+  await page.fill("input[name=password]", "correct horse battery");
+  await page.getByRole("button", { name: "Log in" }).click();
+  await page.getByText("Live rooms").waitFor();
+  await page.selectOption("#shipped", "human-aa.toml");
+  await page.getByRole("button", { name: "Create study from shipped design" }).click();
+  await page.getByText("Human with an artificial co-herder").waitFor();
+  await page.getByRole("button", { name: "Schedule a slot (now)" }).click();
+  const slotLink = await (await page.waitForSelector("code.slot-link")).textContent();
+  // Two participants arrive through the slot link and reach their practice.
+  const ps = [];
+  for (const pid of ["P-ONE", "P-TWO"]) {
+    const p = await newPage();
+    await p.goto(`${slotLink}&PROLIFIC_PID=${pid}&STUDY_ID=e2e&SESSION_ID=s`);
+    await p.check("input[name=agree]");
+    await p.getByRole("button", { name: "Continue" }).click();
+    await p.fill("input[name=age]", "29");
+    await p.selectOption("select[name=gender]", "male");
+    await p.selectOption("select[name=handedness]", "left");
+    await p.selectOption("select[name=gaming]", "daily");
+    await p.getByRole("button", { name: "Continue" }).click();
+    await p.getByRole("button", { name: "I understand" }).click();
+    await p.getByText("Controls check").waitFor();
+    for (const k of ["w", "a", "s", "d"]) await p.keyboard.press(k);
+    await p.hover(".check-box");
+    await p.mouse.move(600, 400);
+    await p.getByRole("button", { name: "Continue" }).click();
+    await waitFor(p, (s) => s.phase === "running", "practice running");
+    ps.push(p);
+  }
+  // A quick AA+AA room, opened by the admin, to have a finished trial to replay.
+  const opened = await page.evaluate(async () => {
+    const me = await (await fetch("/api/admin/me")).json();
+    const r = await fetch("/api/admin/rooms", { method: "POST", headers: { "content-type": "application/json", "x-csrf-token": me.csrf }, body: JSON.stringify({ kind: "aa-aa", trials: "3", countdown_s: 0, time_limit_s: 4 }) });
+    return r.json();
+  });
+  // The live monitor shows the participants' rooms; watch one live.
+  await page.waitForFunction(() => document.querySelectorAll("table.rooms tr[data-room]").length >= 3, null, { timeout: 10000 });
+  // (The participants' browsers render in software here; close them before screenshots.
+  // Their rooms stay, paused, in the monitor.)
+  for (const p of ps) await p.context().close();
+  await page.locator("button.watch").last().click();
+  await page.waitForTimeout(1500);
+  await page.screenshot({ path: path.join(shots, "admin-monitor.png"), fullPage: true });
+  const participants = await page.locator("#participants").textContent();
+  assert.ok(participants.includes("P-ONE") && participants.includes("P-TWO"), participants);
+  // Replay the finished AA+AA trial.
+  await page.waitForTimeout(4500);
+  const [[trialId]] = sql("SELECT id FROM trials WHERE room_id = ?", opened.room_id);
+  await page.goto(`${base}/admin/replay/${trialId}`);
+  await page.getByRole("button", { name: "play" }).click();
+  await page.selectOption("#speed", "4");
+  await page.waitForFunction(() => Number(document.body.dataset.replayTick) > 100, null, { timeout: 10000 });
+  await page.screenshot({ path: path.join(shots, "admin-replay.png") });
+  // The export holds the participants' trials.
+  const zipBytes = await page.evaluate(async () => new Uint8Array(await (await fetch("/api/admin/export?format=tidy")).arrayBuffer()).length);
+  assert.ok(zipBytes > 1000);
+  const practiceRooms = sql("SELECT room_id FROM participants WHERE prolific_pid IN ('P-ONE', 'P-TWO')").map((r) => r[0]);
+  const out = path.join(path.dirname(db), "export");
+  const ex = spawnSync(bin, ["export", "--db", db, "--format", "tidy", "--out", out], { encoding: "utf8" });
+  assert.equal(ex.status, 0, ex.stderr);
+  const trialsCsv = spawnSync("python3", ["-c", "import sys; print(open(sys.argv[1]).read())", path.join(out, "trials.csv")], { encoding: "utf8" }).stdout;
+  for (const room of practiceRooms) assert.ok(trialsCsv.split("\n").some((l) => l.split(",")[1] === String(room)), `room ${room} in the export`);
+  await page.context().close();
+});
+
 await browser.close();
 server.kill("SIGTERM");
 console.log(JSON.stringify({ e2e: results }));

@@ -1,6 +1,7 @@
 // The participant app. `/play`: a demo without a study — alone, or with an artificial
 // partner; `/play?token=...` joins a seat handed out by the server (reloads resume it).
 
+import { adminApp } from "./admin";
 import { Flow } from "./flow";
 import { Game } from "./game";
 import "./style.css";
@@ -48,7 +49,8 @@ function play(token: string): void {
 const params = new URLSearchParams(location.search);
 const token = params.get("token");
 const participant = /^\/p\/([0-9a-f]{32})$/.exec(location.pathname);
-if (participant) void new Flow(app, participant[1], wsUrl).refresh();
+if (location.pathname.startsWith("/admin")) void adminApp(app);
+else if (participant) void new Flow(app, participant[1], wsUrl).refresh();
 else if (location.pathname.startsWith("/play") && token) play(token);
 else if (location.pathname.startsWith("/play") && params.get("mode")) {
   const mode = params.get("mode");

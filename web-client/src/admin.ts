@@ -1,0 +1,198 @@
+// The admin app (/admin): login, studies and slots, live monitor with a live bird's-eye
+// view, participants, trials with replay, export. Every call goes to /api/admin/*,
+// which needs the session cookie; changes carry the CSRF token.
+
+import { drawBirdseye, type Frame } from "./birdseye";
+import { PROTOCOL_VERSION, type ServerMsg } from "./protocol";
+
+const FIELD = { half_width: 60, half_depth: 45, cz_radius: 4 };
+let csrf = "";
+const esc = (s: unknown) => String(s ?? "").replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]!);
+
+async function api(path: string, body?: unknown): Promise<{ ok: boolean; status: number; data: any }> {
+  const r = await fetch(`/api/admin/${path}`, body === undefined ? {} : {
+    method: "POST", headers: { "content-type": "application/json", "x-csrf-token": csrf }, body: JSON.stringify(body),
+  });
+  const data = r.headers.get("content-type")?.includes("json") ? await r.json() : null;
+  return { ok: r.ok, status: r.status, data };
+}
+
+export async function adminApp(app: HTMLElement): Promise<void> {
+  const replay = /^\/admin\/replay\/(\d+)$/.exec(location.pathname);
+  const me = await api("me");
+  if (!me.ok) return login(app);
+  csrf = me.data.csrf;
+  if (replay) return replayPage(app, Number(replay[1]));
+  return dashboard(app, me.data.name);
+}
+
+function login(app: HTMLElement): void {
+  app.innerHTML = `<main class="page admin"><h1>Corral — lab admin</h1>
+    <form class="fields"><label>Name <input name="name" autocomplete="username" required></label>
+    <label>Password <input name="password" type="password" autocomplete="current-password" required></label>
+    <p><button type="submit">Log in</button></p><p class="error"></p></form></main>`;
+  const form = app.querySelector("form")!;
+  form.onsubmit = async (e) => {
+    e.preventDefault();
+    const f = (n: string) => (form.querySelector(`[name=${n}]`) as HTMLInputElement).value;
+    const r = await fetch("/api/admin/login", { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify({ name: f("name"), password: f("password") }) });
+    if (!r.ok) {
+      app.querySelector(".error")!.textContent = (await r.json()).error;
+      return;
+    }
+    void adminApp(app);
+  };
+}
+
+async function dashboard(app: HTMLElement, name: string): Promise<void> {
+  app.innerHTML = `<main class="page admin wide">
+    <p class="right">${esc(name)} · <a href="#" id="logout">log out</a></p>
+    <h1>Corral — lab admin</h1>
+    <section><h2>Studies</h2>
+      <p><select id="shipped"><option>human-aa.toml</option><option>human-human.toml</option><option>multi-target.toml</option><option>single-target.toml</option></select>
+      <button id="create-study">Create study from shipped design</button></p>
+      <div id="studies"></div></section>
+    <section><h2>Live rooms</h2><div id="rooms"></div><canvas id="live" width="480" height="360" class="hidden"></canvas></section>
+    <section><h2>Participants</h2><div id="participants"></div></section>
+    <section><h2>Trials</h2><p>Export everything: <a href="/api/admin/export?format=tidy">tidy CSV</a> ·
+      <a href="/api/admin/export?format=unity">Unity layout</a> · <a href="/api/admin/export?format=jsonl">JSON lines</a> (zip, with codebook)</p>
+      <div id="trials"></div></section>
+  </main>`;
+  app.querySelector("#logout")!.addEventListener("click", async (e) => {
+    e.preventDefault();
+    await api("logout", {});
+    location.reload();
+  });
+  app.querySelector("#create-study")!.addEventListener("click", async () => {
+    const file = (app.querySelector("#shipped") as HTMLSelectElement).value;
+    const r = await api("studies", { file });
+    if (!r.ok) alert(r.data.error);
+    await loadStudies();
+  });
+  const loadStudies = async () => {
+    const r = await api("studies");
+    const rows = await Promise.all((r.data as any[]).map(async (s) => ({ s, d: (await api(`studies/${s.study_id}`)).data })));
+    app.querySelector("#studies")!.innerHTML = rows.map(({ s, d }) => `
+      <div class="study" data-study="${s.study_id}"><h3>${esc(s.name)} <small>#${s.study_id} · ${s.participants} participants</small></h3>
+      <p>Study link: <code>${esc(location.origin + s.link)}</code></p>
+      <p>Slots: ${d.slots.map((sl: any) => `<code class="slot-link">${esc(location.origin + sl.link)}</code> (capacity ${sl.capacity}, until ${new Date(sl.ends_at * 1000).toLocaleTimeString()})`).join("<br>") || "none"}</p>
+      <p><label>capacity <input type="number" class="cap" value="2" min="1"></label> <label>minutes <input type="number" class="mins" value="60" min="1"></label>
+      <button class="add-slot">Schedule a slot (now)</button></p>
+      <details><summary>Assignments (${d.assignments.length} given; next: ${d.upcoming.slice(0, 3).map((u: any) => `session ${u.session}: AA ${u.aa_condition ?? "–"}${u.swap ? ", swapped" : ""}`).join("; ")})</summary>
+      <table><tr><th>session</th><th>participant</th><th>step</th><th>AA condition</th><th>swap</th><th>orders</th></tr>
+      ${d.assignments.map((a: any) => `<tr><td>${a.session}</td><td>${a.participant_id}</td><td>${esc(a.step)}</td><td>${esc(d.design.aa_conditions[a.assignment.aa_condition]?.name ?? "–")}</td><td>${a.assignment.swap}</td><td>${a.assignment.blocks.map((b: any) => esc(b[1].join(" "))).join(" | ")}</td></tr>`).join("")}</table></details></div>`).join("");
+    app.querySelectorAll<HTMLButtonElement>(".add-slot").forEach((b) => (b.onclick = async () => {
+      const div = b.closest(".study") as HTMLElement;
+      const cap = Number((div.querySelector(".cap") as HTMLInputElement).value);
+      const mins = Number((div.querySelector(".mins") as HTMLInputElement).value);
+      const r = await api(`studies/${div.dataset.study}/slots`, { capacity: cap, duration_s: mins * 60 });
+      if (!r.ok) alert(r.data.error);
+      await loadStudies();
+    }));
+  };
+  let watching: WebSocket | null = null;
+  const watch = (token: string) => {
+    watching?.close();
+    const cv = app.querySelector("#live") as HTMLCanvasElement;
+    cv.classList.remove("hidden");
+    const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
+    watching = ws;
+    let trails: [number, number][][] = [];
+    ws.onopen = () => ws.send(JSON.stringify({ type: "hello", version: PROTOCOL_VERSION, token }));
+    ws.onmessage = (ev) => {
+      const m = JSON.parse(ev.data) as ServerMsg;
+      if (m.type === "trial_start") trails = [];
+      if (m.type === "ping") ws.send(JSON.stringify({ type: "pong", server_time_ms: m.server_time_ms, client_time_ms: Date.now() }));
+      if (m.type === "snapshot") {
+        if (m.phase === "running") m.herders.forEach((h, i) => (trails[i] = trails[i] ?? []).push([h.x, h.y]));
+        drawBirdseye(cv, FIELD, m as Frame, trails);
+      }
+    };
+  };
+  const loadLive = async () => {
+    const rooms = (await api("rooms")).data as any[];
+    app.querySelector("#rooms")!.innerHTML = `<table class="rooms"><tr><th>room</th><th>kind</th><th>phase</th><th>trial</th><th>tick lateness p50 / p99 / max (ms)</th><th>seats (RTT)</th><th></th></tr>
+      ${rooms.map((r) => `<tr data-room="${r.room_id}"><td>${r.room_id}</td><td>${esc(r.kind)}</td><td>${esc(r.phase)}${r.end_reason ? ` (${esc(r.end_reason)})` : ""}</td><td>${r.trial_index + 1} / ${r.n_trials}</td>
+        <td>${r.lateness.p50_ms.toFixed(2)} / ${r.lateness.p99_ms.toFixed(2)} / ${r.lateness.max_ms.toFixed(2)}</td>
+        <td>${r.seats.map((s: any) => `${s.kind === "human" ? (s.connected ? "●" : "○") : "AA"} ${s.rtt_ms == null ? "" : s.rtt_ms.toFixed(1) + " ms"}`).join(", ")}</td>
+        <td>${r.finished ? "" : `<button class="watch" data-token="${r.spectator_token}">watch</button>`}</td></tr>`).join("")}</table>`;
+    app.querySelectorAll<HTMLButtonElement>(".watch").forEach((b) => (b.onclick = () => watch(b.dataset.token!)));
+    const ps = (await api("participants")).data as any[];
+    app.querySelector("#participants")!.innerHTML = `<table><tr><th>id</th><th>flow</th><th>entry</th><th>step</th><th>consent</th><th>age</th><th>gender</th><th>hand</th><th>games</th><th>outcome</th></tr>
+      ${ps.map((p) => `<tr><td>${p.participant_id}</td><td>${esc(p.flow)}</td><td>${esc(p.entry)}${p.prolific_pid ? " " + esc(p.prolific_pid) : ""}</td><td>${esc(p.step)}</td><td>${p.consent_at ? "yes" : ""}</td>
+        <td>${esc(p.demographics?.age)}</td><td>${esc(p.demographics?.gender)}</td><td>${esc(p.demographics?.handedness)}</td><td>${esc(p.demographics?.gaming)}</td><td>${esc(p.outcome)}</td></tr>`).join("")}</table>`;
+    const ts = (await api("trials")).data as any[];
+    app.querySelector("#trials")!.innerHTML = `<table class="trials"><tr><th>trial</th><th>room</th><th>condition</th><th>herders</th><th>outcome</th><th>duration</th><th></th></tr>
+      ${ts.map((t) => `<tr><td>${t.trial_id}</td><td>${t.room_id}</td><td>${esc(t.condition_source)} #${t.condition_trial_id}</td><td>${esc(t.herders.join(", "))}</td><td>${esc(t.outcome)}</td>
+        <td>${t.duration_s == null ? "" : t.duration_s.toFixed(1) + " s"}</td><td>${t.outcome === "running" ? "" : `<a href="/admin/replay/${t.trial_id}">replay</a>`}</td></tr>`).join("")}</table>`;
+  };
+  await loadStudies();
+  await loadLive();
+  setInterval(() => void loadLive(), 2000);
+}
+
+async function replayPage(app: HTMLElement, id: number): Promise<void> {
+  const r = await api(`trials/${id}`);
+  if (!r.ok) {
+    app.innerHTML = `<main class="page admin"><h1>Replay</h1><p>${esc(r.data?.error)}</p></main>`;
+    return;
+  }
+  const t = r.data;
+  const ticks: [number, number[][], number[][]][] = t.ticks;
+  app.innerHTML = `<main class="page admin wide"><p><a href="/admin">← admin</a></p>
+    <h1>Replay of trial ${t.trial_id}</h1>
+    <p>${esc(t.condition_source)} #${t.condition_trial_id} · ${esc(t.herders.join(", "))} · ${esc(t.outcome)} in ${t.duration_s == null ? "?" : t.duration_s.toFixed(1)} s</p>
+    <canvas id="replay" width="800" height="600"></canvas>
+    <p class="controls"><button id="play">play</button>
+      <input id="scrub" type="range" min="0" max="${Math.max(0, ticks.length - 1)}" value="0" style="width: 420px">
+      <span id="clock">0.0 s</span>
+      <label>speed <select id="speed"><option>0.5</option><option selected>1</option><option>2</option><option>4</option><option>8</option></select></label>
+      <label><input type="checkbox" id="trails" checked> trails</label></p>
+    <details><summary>${t.events.length} events</summary><pre>${esc(t.events.map((e: any) => `${e.tick ?? "-"}\t${e.kind}\t${JSON.stringify(e.data)}`).join("\n"))}</pre></details></main>`;
+  const cv = app.querySelector("#replay") as HTMLCanvasElement;
+  const scrub = app.querySelector("#scrub") as HTMLInputElement;
+  const play = app.querySelector("#play") as HTMLButtonElement;
+  const speed = app.querySelector("#speed") as HTMLSelectElement;
+  const trailsBox = app.querySelector("#trails") as HTMLInputElement;
+  let i = 0, playing = false, last = performance.now(), acc = 0;
+  const show = () => {
+    const tick = ticks[i];
+    if (!tick) return drawBirdseye(cv, FIELD, null);
+    const frame: Frame = {
+      herders: tick[1].map((h) => ({ x: h[0], y: h[1], heading: h[2] })),
+      targets: tick[2].map((g) => ({ x: g[0], y: g[1], contained: Boolean(g[4]) })),
+    };
+    const trails: [number, number][][] = trailsBox.checked ? tick[1].map((_, h) => ticks.slice(0, i + 1).map((k) => [k[1][h][0], k[1][h][1]] as [number, number])) : [];
+    drawBirdseye(cv, FIELD, frame, trails);
+    scrub.value = String(i);
+    app.querySelector("#clock")!.textContent = `${(tick[0] * t.dt).toFixed(1)} s`;
+    document.body.dataset.replayTick = String(tick[0]);
+  };
+  const loop = (now: number) => {
+    if (playing) {
+      acc += ((now - last) / 1000) * Number(speed.value);
+      const steps = Math.floor(acc / t.dt);
+      acc -= steps * t.dt;
+      i = Math.min(ticks.length - 1, i + steps);
+      if (i >= ticks.length - 1) {
+        playing = false;
+        play.textContent = "play";
+      }
+      show();
+    }
+    last = now;
+    requestAnimationFrame(loop);
+  };
+  play.onclick = () => {
+    if (i >= ticks.length - 1) i = 0;
+    playing = !playing;
+    play.textContent = playing ? "pause" : "play";
+  };
+  scrub.oninput = () => {
+    i = Number(scrub.value);
+    show();
+  };
+  trailsBox.onchange = show;
+  show();
+  requestAnimationFrame(loop);
+}
