@@ -147,6 +147,8 @@ pub struct ExportQuery {
     pub format: Option<String>,
     /// Only this room.
     pub room: Option<i64>,
+    /// Only this study.
+    pub study: Option<i64>,
 }
 
 /// `GET /api/admin/export?format=tidy|unity|jsonl[&room=ID]`: the bundle as a zip.
@@ -159,7 +161,7 @@ pub async fn export_zip(State(app): State<Arc<App>>, admin: AdminSession, Query(
     };
     let Ok(dir) = tempfile::tempdir() else { return err(StatusCode::INTERNAL_SERVER_ERROR, "no temporary folder") };
     let rooms: Vec<i64> = q.room.into_iter().collect();
-    let report = match export(&app.pool, &rooms, format, dir.path()).await {
+    let report = match export(&app.pool, &rooms, q.study, format, dir.path()).await {
         Ok(r) => r,
         Err(e) => return err(StatusCode::INTERNAL_SERVER_ERROR, format!("export failed: {e:#}")),
     };
@@ -177,7 +179,7 @@ pub async fn export_zip(State(app): State<Arc<App>>, admin: AdminSession, Query(
             return err(StatusCode::INTERNAL_SERVER_ERROR, "zip failed");
         }
     }
-    audit(&app.pool, Some(admin.admin_id), "export", serde_json::json!({ "format": q.format, "room": q.room, "trials": report.trials })).await;
+    audit(&app.pool, Some(admin.admin_id), "export", serde_json::json!({ "format": q.format, "room": q.room, "study": q.study, "trials": report.trials })).await;
     let name = format!("corral-export-{}.zip", q.format.as_deref().unwrap_or("tidy"));
     no_store(
         (

@@ -124,6 +124,7 @@ pub fn resolve(req: RoomRequest, default_grace_s: f64) -> Result<RoomSpec, Strin
         repeat: req.repeat.unwrap_or(false),
         break_every: req.break_every.unwrap_or(0),
         break_s: in_range("break_s", req.break_s, 30.0, 0.0, 1800.0)?,
+        study_id: None,
     })
 }
 

@@ -149,6 +149,7 @@ impl App {
         self.store.send(StoreCmd::Room {
             id,
             kind: spec.kind.clone(),
+            study_id: spec.study_id,
             spec: serde_json::to_value(&spec).unwrap_or_default(),
             seats: rows,
             at: now_iso(),

@@ -30,6 +30,9 @@ pub struct ExportArgs {
     /// The SQLite file.
     #[arg(long, default_value = "./corral.db")]
     pub db: PathBuf,
+    /// Only this study's rooms and participants.
+    #[arg(long)]
+    pub study: Option<i64>,
     /// Only these rooms (repeatable); default: every room.
     #[arg(long = "room")]
     pub rooms: Vec<i64>,
@@ -108,10 +111,21 @@ async fn for_each_tick(pool: &SqlitePool, trial: i64, mut f: impl FnMut(i64, Her
     Ok(n)
 }
 
-/// Writes the export bundle for `args`.
-pub async fn export(pool: &SqlitePool, rooms: &[i64], format: Format, out: &Path) -> anyhow::Result<ExportReport> {
+/// Writes the export bundle: every trial, or those of `rooms` and of `study`.
+pub async fn export(pool: &SqlitePool, rooms: &[i64], study: Option<i64>, format: Format, out: &Path) -> anyhow::Result<ExportReport> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let trials = trials(pool, rooms).await?;
+    let mut rooms = rooms.to_vec();
+    if let Some(s) = study {
+        let (exists,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM studies WHERE id = ?").bind(s).fetch_one(pool).await?;
+        if exists == 0 {
+            bail!("no study {s}");
+        }
+        let ids: Vec<(i64,)> = sqlx::query_as("SELECT id FROM rooms WHERE study_id = ?").bind(s).fetch_all(pool).await?;
+        rooms.extend(ids.into_iter().map(|r| r.0));
+        // A study with no rooms yet exports nothing, not everything.
+        rooms.push(-1);
+    }
+    let trials = trials(pool, &rooms).await?;
     let mut report = ExportReport { trials: trials.len(), ..Default::default() };
     let dt = corral_sim::WorldParams::default().dt;
     match format {
@@ -205,7 +219,7 @@ pub async fn export(pool: &SqlitePool, rooms: &[i64], format: Format, out: &Path
     }
     write_trials(pool, &trials, out).await?;
     write_events(pool, &trials, out).await?;
-    write_participants(pool, out).await?;
+    write_participants(pool, study, out).await?;
     write_codebook(out, format)?;
     report.files.extend(["trials.csv", "events.csv", "participants.csv", "codebook.md"].map(String::from));
     Ok(report)
@@ -301,12 +315,14 @@ async fn write_events(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> an
     Ok(())
 }
 
-async fn write_participants(pool: &SqlitePool, out: &Path) -> anyhow::Result<()> {
+async fn write_participants(pool: &SqlitePool, study: Option<i64>, out: &Path) -> anyhow::Result<()> {
     let mut w = BufWriter::new(std::fs::File::create(out.join("participants.csv"))?);
     writeln!(w, "participant_id,flow,entry,prolific_pid,study_id,session_id,step,consent_at,age,gender,handedness,gaming,outcome,completion_code,created_at")?;
     let rows: Vec<(i64, String, String, Option<String>, Option<String>, Option<String>, String, Option<String>, Option<String>, Option<String>, Option<String>, Option<String>, String)> = sqlx::query_as(
-        "SELECT id, flow, entry, prolific_pid, study_id, session_id, step, consent_at, demographics, outcome, completion_code, comments, created_at FROM participants ORDER BY id",
+        "SELECT id, flow, entry, prolific_pid, study_id, session_id, step, consent_at, demographics, outcome, completion_code, comments, created_at FROM participants WHERE ? IS NULL OR corral_study = ? ORDER BY id",
     )
+    .bind(study)
+    .bind(study)
     .fetch_all(pool)
     .await?;
     for (id, flow, entry, pid, study, session, step, consent, demo, outcome, code, _comments, created) in rows {
@@ -372,7 +388,7 @@ pub async fn run(args: ExportArgs) -> anyhow::Result<()> {
     }
     let pool = crate::store::open(&args.db).await?;
     let started = std::time::Instant::now();
-    let report = export(&pool, &args.rooms, args.format, &args.out).await?;
+    let report = export(&pool, &args.rooms, args.study, args.format, &args.out).await?;
     let mut v = serde_json::to_value(&report)?;
     v["seconds"] = serde_json::json!(started.elapsed().as_secs_f64());
     v["out"] = serde_json::json!(args.out.display().to_string());

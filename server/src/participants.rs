@@ -251,8 +251,9 @@ fn expect_step(row: &Row, step: &str) -> Result<(), Response> {
 }
 
 /// Opens a room for `req` and returns (room id, the human seat tokens in order).
-fn open(app: &App, req: RoomRequest) -> Result<(i64, Vec<String>), Response> {
-    let spec = resolve(req, app.config.grace_s).map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, format!("flow room: {e}")))?;
+fn open(app: &App, req: RoomRequest, study: Option<i64>) -> Result<(i64, Vec<String>), Response> {
+    let mut spec = resolve(req, app.config.grace_s).map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, format!("flow room: {e}")))?;
+    spec.study_id = study;
     let opened = app.open_room(spec);
     Ok((opened.room_id, opened.seats.into_iter().filter_map(|s| s.token).collect()))
 }
@@ -324,7 +325,7 @@ async fn next_block(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
     let next = fresh.block_index as usize + 1;
     if fresh.step == "practice" {
         if let Some(req) = plan.solo.get(next) {
-            let (room, seats) = open(app, req.clone())?;
+            let (room, seats) = open(app, req.clone(), fresh.corral_study)?;
             return assign_room(app, row.id, "practice", next, room, &seats[0]).await;
         }
         if plan.paired.is_empty() {
@@ -347,7 +348,7 @@ async fn next_block(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
         }
         return Ok(());
     };
-    let (room, seats) = open(app, req)?;
+    let (room, seats) = open(app, req, fresh.corral_study)?;
     match fresh.partner_id {
         None => assign_room(app, row.id, "trials", next, room, &seats[0]).await,
         Some(p) => {
@@ -405,7 +406,7 @@ async fn pair(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
         let lead = reload(app, other).await?;
         let lead_plan = self::plan(app, &lead).await?;
         let req = lead_plan.paired_room(0, false).ok_or_else(|| err(StatusCode::INTERNAL_SERVER_ERROR, "no paired block"))?;
-        let (room, seats) = open(app, req)?;
+        let (room, seats) = open(app, req, row.corral_study)?;
         let (one, two) = if lead_plan.swap { (row.id, other) } else { (other, row.id) };
         assign_room(app, one, "trials", 0, room, &seats[0]).await?;
         assign_room(app, two, "trials", 0, room, &seats[1]).await?;
@@ -415,7 +416,7 @@ async fn pair(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
     } else if with_aa_now || now - since >= plan.lobby_timeout_s {
         if with_aa_now || plan.lobby_fallback == "aa" {
             let req = plan.paired_room(0, true).ok_or_else(|| err(StatusCode::INTERNAL_SERVER_ERROR, "no paired block"))?;
-            let (room, seats) = open(app, req)?;
+            let (room, seats) = open(app, req, row.corral_study)?;
             assign_room(app, row.id, "trials", 0, room, &seats[0]).await?;
         } else {
             finish(app, row.id, plan, "no_partner").await?;
@@ -530,7 +531,7 @@ async fn answer_step(app: &App, row: &Row, answer: StepAnswer) -> Result<(), Res
             let plan = plan(app, row).await?;
             match plan.solo.first() {
                 Some(req) => {
-                    let (room, seats) = open(app, req.clone())?;
+                    let (room, seats) = open(app, req.clone(), row.corral_study)?;
                     assign_room(app, row.id, "practice", 0, room, &seats[0]).await
                 }
                 None => set_step(app, row.id, "lobby").await,

@@ -64,6 +64,8 @@ pub struct RoomSpec {
     pub break_every: u32,
     /// Length of that break, s.
     pub break_s: f64,
+    /// The study the room runs for (participant rooms).
+    pub study_id: Option<i64>,
 }
 
 /// Messages to a room task.

@@ -60,7 +60,7 @@ pub struct TrialRow {
 #[derive(Debug)]
 pub enum StoreCmd {
     /// A room was opened.
-    Room { id: i64, kind: String, spec: serde_json::Value, seats: Vec<(u32, String, Option<String>, Option<String>)>, at: String },
+    Room { id: i64, kind: String, study_id: Option<i64>, spec: serde_json::Value, seats: Vec<(u32, String, Option<String>, Option<String>)>, at: String },
     /// A room ended.
     RoomEnded { id: i64, reason: String, at: String },
     /// A trial started.
@@ -234,10 +234,11 @@ async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> sqlx::Result<u64> {
         // Keep order: ticks gathered so far go in before the next other row.
         n_ticks += insert_ticks(&mut tx, &mut ticks).await?;
         match cmd {
-            StoreCmd::Room { id, kind, spec, seats, at } => {
-                sqlx::query("INSERT INTO rooms (id, kind, spec, created_at) VALUES (?, ?, ?, ?)")
+            StoreCmd::Room { id, kind, study_id, spec, seats, at } => {
+                sqlx::query("INSERT INTO rooms (id, kind, study_id, spec, created_at) VALUES (?, ?, ?, ?, ?)")
                     .bind(id)
                     .bind(kind)
+                    .bind(study_id)
                     .bind(spec.to_string())
                     .bind(at)
                     .execute(&mut *tx)

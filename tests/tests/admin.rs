@@ -6,7 +6,16 @@ mod common;
 use common::TestServer;
 use serde_json::{Value, json};
 
-const ROUTES_GET: [&str; 6] = ["/api/admin/me", "/api/admin/rooms", "/api/admin/trials", "/api/admin/trials/1", "/api/admin/participants", "/api/admin/audit"];
+const ROUTES_GET: [&str; 8] = [
+    "/api/admin/me",
+    "/api/admin/rooms",
+    "/api/admin/trials",
+    "/api/admin/trials/1",
+    "/api/admin/participants",
+    "/api/admin/audit",
+    "/api/admin/studies",
+    "/api/admin/studies/1",
+];
 
 struct Admin {
     cookie: String,
@@ -48,7 +57,7 @@ async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
         assert_eq!(code, 401, "{path}");
     }
     let c = reqwest::Client::new();
-    for path in ["/api/admin/rooms", "/api/admin/logout"] {
+    for path in ["/api/admin/rooms", "/api/admin/logout", "/api/admin/studies", "/api/admin/studies/1/slots"] {
         let r = c.post(s.http(path)).json(&json!({ "kind": "aa-aa" })).send().await.unwrap();
         assert_eq!(r.status(), 401, "{path}");
     }
@@ -70,7 +79,7 @@ async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
     // Logged in: reads work.
     for path in ROUTES_GET {
         let (code, _) = get(&s, path, Some(&a.cookie)).await;
-        assert!(code == 200 || (path.ends_with("/trials/1") && code == 404), "{path}: {code}");
+        assert!(code == 200 || (path.ends_with("/1") && code == 404), "{path}: {code}");
     }
     // A change without the CSRF token is refused; with it, it goes through.
     let body = json!({ "kind": "aa-aa", "trials": "3", "countdown_s": 0, "time_limit_s": 1 });

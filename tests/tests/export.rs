@@ -39,7 +39,7 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
     s.shutdown().await;
     let pool = s.pool().await;
     let out = s.dir.path().join("export");
-    let report = corral_server::export::export(&pool, &[], corral_server::export::Format::Unity, &out).await.unwrap();
+    let report = corral_server::export::export(&pool, &[], None, corral_server::export::Format::Unity, &out).await.unwrap();
     assert_eq!(report.trials, 2);
     // The Unity headers are the reference recordings' headers.
     let mut files: Vec<PathBuf> = std::fs::read_dir(out.join("unity")).unwrap().map(|e| e.unwrap().path()).collect();
@@ -88,14 +88,14 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
 
     // Tidy: one row per agent per tick.
     let tidy = s.dir.path().join("tidy");
-    let r = corral_server::export::export(&pool, &[aa["room_id"].as_i64().unwrap()], corral_server::export::Format::Tidy, &tidy).await.unwrap();
+    let r = corral_server::export::export(&pool, &[aa["room_id"].as_i64().unwrap()], None, corral_server::export::Format::Tidy, &tidy).await.unwrap();
     let text = std::fs::read_to_string(tidy.join("ticks.csv")).unwrap();
     assert_eq!(text.lines().count() as u64, r.rows + 1);
     assert_eq!(r.rows, r.ticks * 7, "2 herders + 5 targets per tick");
     assert!(text.lines().nth(1).unwrap().contains(",0,0.00,h0,human,"));
     assert!(text.contains(",h1,artificial,"));
     let jl = s.dir.path().join("jsonl");
-    let r = corral_server::export::export(&pool, &[], corral_server::export::Format::Jsonl, &jl).await.unwrap();
+    let r = corral_server::export::export(&pool, &[], None, corral_server::export::Format::Jsonl, &jl).await.unwrap();
     assert_eq!(std::fs::read_to_string(jl.join("ticks.jsonl")).unwrap().lines().count() as u64, r.ticks);
 }
 
@@ -154,7 +154,7 @@ async fn an_hour_of_ticks_exports_quickly() {
     }
     tx.commit().await.unwrap();
     let started = std::time::Instant::now();
-    let r = corral_server::export::export(&pool, &[], corral_server::export::Format::Tidy, &dir.path().join("out")).await.unwrap();
+    let r = corral_server::export::export(&pool, &[], None, corral_server::export::Format::Tidy, &dir.path().join("out")).await.unwrap();
     let secs = started.elapsed().as_secs_f64();
     println!("export of one hour (180000 ticks, {} rows): {secs:.2} s", r.rows);
     assert_eq!(r.rows, 180_000 * 7);

@@ -172,6 +172,16 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
         })
         .collect();
     assert_eq!(trials, expected);
-    let kinds: Vec<(String,)> = sqlx::query_as("SELECT kind FROM rooms ORDER BY id").fetch_all(&pool).await.unwrap();
+    let kinds: Vec<(String, Option<i64>)> = sqlx::query_as("SELECT kind, study_id FROM rooms ORDER BY id").fetch_all(&pool).await.unwrap();
     assert_eq!(kinds.iter().map(|k| k.0.as_str()).collect::<Vec<_>>(), vec!["solo", "solo", "human-aa"]);
+    assert!(kinds.iter().all(|k| k.1 == st["study_id"].as_i64()), "every room is the study's");
+    // `corral export --study` takes exactly the study's trials and participants.
+    let out = s.dir.path().join("study-export");
+    let r = corral_server::export::export(&pool, &[], st["study_id"].as_i64(), corral_server::export::Format::Tidy, &out).await.unwrap();
+    assert_eq!(r.trials, 5);
+    let people = std::fs::read_to_string(out.join("participants.csv")).unwrap();
+    assert_eq!(people.lines().count(), 2);
+    assert!(people.contains(",ambidextrous,monthly,completed,QUICK-OK,"), "{people}");
+    let none = corral_server::export::export(&pool, &[], Some(999), corral_server::export::Format::Tidy, &out).await.unwrap_err();
+    assert!(none.to_string().contains("no study 999"));
 }

@@ -51,6 +51,8 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
     <section><h2>Studies</h2>
       <p><select id="shipped"><option>human-aa.toml</option><option>human-human.toml</option><option>multi-target.toml</option><option>single-target.toml</option></select>
       <button id="create-study">Create study from shipped design</button></p>
+      <details><summary>…or from a study file (TOML)</summary><textarea id="study-toml" rows="10" placeholder="name = ...&#10;seed = ...&#10;[[blocks]] ..."></textarea>
+      <p><button id="create-toml">Create study from this file</button> <span class="error" id="study-error"></span></p></details>
       <div id="studies"></div></section>
     <section><h2>Live rooms</h2><div id="rooms"></div><canvas id="live" width="480" height="360" class="hidden"></canvas></section>
     <section><h2>Participants</h2><div id="participants"></div></section>
@@ -69,12 +71,18 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
     if (!r.ok) alert(r.data.error);
     await loadStudies();
   });
+  app.querySelector("#create-toml")!.addEventListener("click", async () => {
+    const toml = (app.querySelector("#study-toml") as HTMLTextAreaElement).value;
+    const r = await api("studies", { toml });
+    app.querySelector("#study-error")!.textContent = r.ok ? "" : r.data.error;
+    if (r.ok) await loadStudies();
+  });
   const loadStudies = async () => {
     const r = await api("studies");
     const rows = await Promise.all((r.data as any[]).map(async (s) => ({ s, d: (await api(`studies/${s.study_id}`)).data })));
     app.querySelector("#studies")!.innerHTML = rows.map(({ s, d }) => `
       <div class="study" data-study="${s.study_id}"><h3>${esc(s.name)} <small>#${s.study_id} · ${s.participants} participants</small></h3>
-      <p>Study link: <code>${esc(location.origin + s.link)}</code></p>
+      <p>Study link: <code>${esc(location.origin + s.link)}</code> · export this study: <a href="/api/admin/export?format=tidy&study=${s.study_id}">tidy</a> · <a href="/api/admin/export?format=unity&study=${s.study_id}">Unity</a></p>
       <p>Slots: ${d.slots.map((sl: any) => `<code class="slot-link">${esc(location.origin + sl.link)}</code> (capacity ${sl.capacity}, until ${new Date(sl.ends_at * 1000).toLocaleTimeString()})`).join("<br>") || "none"}</p>
       <p><label>capacity <input type="number" class="cap" value="2" min="1"></label> <label>minutes <input type="number" class="mins" value="60" min="1"></label>
       <button class="add-slot">Schedule a slot (now)</button></p>
