@@ -3,7 +3,7 @@
 //! route takes an [`AdminSession`]; without a valid cookie it answers 401, and a change
 //! without the session's `X-CSRF-Token` answers 403.
 
-use crate::app::{App, new_token, token_hash};
+use crate::app::{App, json_error as err, new_token, token_hash, unix_s};
 use crate::store::now_iso;
 use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString, rand_core::OsRng};
 use argon2::Argon2;
@@ -26,14 +26,6 @@ pub const SESSION_S: f64 = 8.0 * 3600.0;
 pub const LOGIN_FAILURES: usize = 5;
 /// Window of the login rate limit.
 pub const LOGIN_WINDOW: Duration = Duration::from_secs(300);
-
-fn unix_s() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
-}
-
-fn err(status: StatusCode, msg: &str) -> Response {
-    (status, Json(serde_json::json!({ "error": msg }))).into_response()
-}
 
 /// Creates (or re-keys) an admin account.
 pub async fn create_user(pool: &SqlitePool, name: &str, password: &str) -> anyhow::Result<bool> {

@@ -4,7 +4,7 @@
 
 use crate::admin::{AdminSession, audit, no_store};
 use crate::api::{RoomRequest, resolve};
-use crate::app::App;
+use crate::app::{App, json_error as err};
 use crate::export::{Format, export};
 use axum::Json;
 use axum::extract::{Path, Query, State};
@@ -13,10 +13,6 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use std::io::Write;
 use std::sync::Arc;
-
-fn err(status: StatusCode, msg: impl Into<String>) -> Response {
-    (status, Json(serde_json::json!({ "error": msg.into() }))).into_response()
-}
 
 /// `GET /api/admin/rooms`: every room's health, with its spectator token.
 pub async fn rooms(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {

@@ -171,7 +171,7 @@ pub fn router(app: Arc<App>) -> Router {
 }
 
 fn bad_request(msg: String) -> Response {
-    (StatusCode::BAD_REQUEST, Json(serde_json::json!({ "error": msg }))).into_response()
+    crate::app::json_error(StatusCode::BAD_REQUEST, msg)
 }
 
 /// The open room API is for demos, bots and load runs; a study deployment closes it.

@@ -93,6 +93,22 @@ pub struct App {
     pub login_limiter: Mutex<crate::admin::LoginLimiter>,
 }
 
+/// Seconds since the Unix epoch (wall clock: deadlines of sessions, slots, the lobby).
+pub fn unix_s() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+}
+
+/// A JSON error answer: `{"error": msg}` with `status`.
+pub fn json_error(status: axum::http::StatusCode, msg: impl Into<String>) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    (status, axum::Json(serde_json::json!({ "error": msg.into() }))).into_response()
+}
+
+/// A database failure as a 500 answer.
+pub fn db_error(e: sqlx::Error) -> axum::response::Response {
+    json_error(axum::http::StatusCode::INTERNAL_SERVER_ERROR, format!("database: {e}"))
+}
+
 /// A fresh random token (128 bits, hex).
 pub fn new_token() -> String {
     hex::encode(rand::random::<[u8; 16]>())

@@ -6,7 +6,7 @@
 //! their own token.
 
 use crate::api::{RoomRequest, resolve};
-use crate::app::{App, new_token, token_hash};
+use crate::app::{App, db_error, json_error as err, new_token, token_hash, unix_s};
 use crate::store::now_iso;
 use crate::studies::{Assignment, StudyFile};
 use axum::Json;
@@ -167,14 +167,6 @@ impl Plan {
     }
 }
 
-fn unix_s() -> f64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
-}
-
-fn err(status: StatusCode, msg: impl Into<String>) -> Response {
-    (status, Json(serde_json::json!({ "error": msg.into() }))).into_response()
-}
-
 #[derive(sqlx::FromRow, Debug, Clone)]
 struct Row {
     id: i64,
@@ -228,7 +220,7 @@ async fn load(app: &App, token: &str) -> Result<Row, Response> {
     .bind(token_hash(token))
     .fetch_optional(&app.pool)
     .await
-    .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?
+    .map_err(db_error)?
     .ok_or_else(|| err(StatusCode::NOT_FOUND, "unknown participant link; check the address you were given"))
 }
 
@@ -239,7 +231,7 @@ async fn set_step(app: &App, id: i64, step: &str) -> Result<(), Response> {
         .bind(id)
         .execute(&app.pool)
         .await
-        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+        .map_err(db_error)?;
     Ok(())
 }
 
@@ -268,7 +260,7 @@ async fn assign_room(app: &App, id: i64, step: &str, block: usize, room_id: i64,
         .bind(id)
         .execute(&app.pool)
         .await
-        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+        .map_err(db_error)?;
     Ok(())
 }
 
@@ -285,7 +277,7 @@ async fn finish(app: &App, id: i64, plan: &Plan, outcome: &str) -> Result<(), Re
         .bind(id)
         .execute(&app.pool)
         .await
-        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+        .map_err(db_error)?;
     Ok(())
 }
 
@@ -336,7 +328,7 @@ async fn next_block(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
             .bind(row.id)
             .execute(&app.pool)
             .await
-            .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+            .map_err(db_error)?;
         return Ok(());
     }
     // Paired: the next block for both of a human pair at once, or with the AA again.
@@ -367,7 +359,7 @@ async fn reload(app: &App, id: i64) -> Result<Row, Response> {
         .bind(id)
         .fetch_one(&app.pool)
         .await
-        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))
+        .map_err(db_error)
 }
 
 /// Pairs arrivals in the lobby (same study and slot); after the timeout, the fallback.
@@ -399,7 +391,7 @@ async fn pair(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
         .bind(row.slot_id)
         .fetch_optional(&app.pool)
         .await
-        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?
+        .map_err(db_error)?
     };
     if let Some((other,)) = other {
         // The one who waited longer leads: their assignment sets the pair's orders and swap.
@@ -609,7 +601,7 @@ pub async fn enter(app: &App, entry: &Entry) -> Result<String, Response> {
             .bind(&entry.study_id)
             .fetch_optional(&app.pool)
             .await
-            .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+            .map_err(db_error)?;
         if let Some((id,)) = existing {
             sqlx::query("UPDATE participants SET token_hash = ?, updated_at = ? WHERE id = ?").bind(token_hash(&token)).bind(&now).bind(id).execute(&app.pool).await.ok();
             return Ok(token);
@@ -624,7 +616,7 @@ pub async fn enter(app: &App, entry: &Entry) -> Result<String, Response> {
                 .bind(id)
                 .fetch_one(&app.pool)
                 .await
-                .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+                .map_err(db_error)?;
             (Some(k), Some(serde_json::to_string(&s.assignment(k as u32)).unwrap_or_default()))
         }
         None => (None, None),
@@ -646,7 +638,7 @@ pub async fn enter(app: &App, entry: &Entry) -> Result<String, Response> {
     .bind(assignment)
     .execute(&app.pool)
     .await
-    .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+    .map_err(db_error)?;
     Ok(token)
 }
 
