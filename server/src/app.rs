@@ -34,6 +34,8 @@ pub struct ServeConfig {
     /// Anyone may open rooms and read their health (`/api/rooms`: demos, bots, load
     /// runs). Off for a study deployment: then only admins can.
     pub open_rooms: bool,
+    /// Make sure the demo study exists (`studies/demo.toml`) and send a bare `/join` to it.
+    pub demo_study: bool,
 }
 
 impl Default for ServeConfig {
@@ -46,6 +48,7 @@ impl Default for ServeConfig {
             batch_interval: Duration::from_millis(250),
             flow: crate::participants::FlowConfig::demo(),
             open_rooms: true,
+            demo_study: false,
         }
     }
 }
@@ -91,6 +94,8 @@ pub struct App {
     pub lobby: tokio::sync::Mutex<()>,
     /// Failed admin logins.
     pub login_limiter: Mutex<crate::admin::LoginLimiter>,
+    /// The study a bare `/join` enters (the demo study), if any.
+    pub demo_study: Mutex<Option<i64>>,
 }
 
 /// Seconds since the Unix epoch (wall clock: deadlines of sessions, slots, the lobby).
@@ -180,6 +185,25 @@ impl App {
     }
 }
 
+/// The demo study's id, creating it from `studies/demo.toml` on first start.
+async fn ensure_demo_study(pool: &sqlx::SqlitePool) -> anyhow::Result<i64> {
+    let existing: Option<(i64,)> = sqlx::query_as("SELECT id FROM studies WHERE source = 'demo.toml' ORDER BY id LIMIT 1").fetch_optional(pool).await?;
+    if let Some((id,)) = existing {
+        return Ok(id);
+    }
+    let (name, text) = crate::studies::SHIPPED[0];
+    let study = crate::studies::StudyFile::parse(name, text).map_err(anyhow::Error::msg)?;
+    let r = sqlx::query("INSERT INTO studies (name, source, file, seed, created_at) VALUES (?, ?, ?, ?, ?)")
+        .bind(&study.name)
+        .bind(name)
+        .bind(text)
+        .bind(study.seed as i64)
+        .bind(now_iso())
+        .execute(pool)
+        .await?;
+    Ok(r.last_insert_rowid())
+}
+
 /// The rooms' runtime; shut down without blocking however `serve` ends (a runtime may
 /// not be dropped normally inside another one).
 struct RoomRuntime(Option<tokio::runtime::Runtime>);
@@ -241,7 +265,11 @@ pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Fu
         flow: config.flow.clone(),
         lobby: tokio::sync::Mutex::new(()),
         login_limiter: Mutex::new(Default::default()),
+        demo_study: Mutex::new(None),
     });
+    if config.demo_study {
+        *app.demo_study.lock().unwrap() = Some(ensure_demo_study(&app.pool).await?);
+    }
     if config.demo_room {
         let spec = crate::api::demo_spec(config.grace_s);
         let opened = app.open_room(spec);

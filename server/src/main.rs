@@ -84,6 +84,7 @@ fn main() -> std::process::ExitCode {
                     demo_room: !no_demo,
                     batch_interval: Duration::from_millis(batch_ms.max(1)),
                     open_rooms: !closed_rooms,
+                    demo_study: true,
                     ..Default::default()
                 };
                 let shutdown = async {

@@ -105,6 +105,8 @@ fn block_room(s: &StudyFile, kind: &str, conditions: &str, ids: &[u32], time_lim
         time_limit_s,
         countdown_s: Some(s.countdown_s),
         inter_trial_s: Some(s.inter_trial_s),
+        break_every: Some(s.break_every),
+        break_s: Some(s.break_s),
         ..RoomRequest::default()
     }
 }
@@ -579,7 +581,8 @@ async fn study_of(app: &App, entry: &Entry) -> Result<(Option<i64>, Option<i64>)
         load_study(app, study).await?;
         return Ok((Some(study), None));
     }
-    Ok((None, None))
+    // A bare /join: the demo study, when the server runs one; else the built-in flow.
+    Ok((*app.demo_study.lock().unwrap(), None))
 }
 
 /// The participant a link token or Prolific ID names, created on first arrival.

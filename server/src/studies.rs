@@ -43,6 +43,12 @@ pub struct StudyFile {
     /// Pause between trials, s.
     #[serde(default = "three")]
     pub inter_trial_s: f64,
+    /// A longer break after every this many trials of a room (0 = none).
+    #[serde(default)]
+    pub break_every: u32,
+    /// Its length, s.
+    #[serde(default = "thirty")]
+    pub break_s: f64,
     /// Blocks in order: all solo blocks come before the paired ones.
     pub blocks: Vec<Block>,
 }
@@ -101,6 +107,10 @@ fn yes() -> bool {
 
 fn three() -> f64 {
     3.0
+}
+
+fn thirty() -> f64 {
+    30.0
 }
 
 /// One session's assignment, stored and shown.
@@ -214,7 +224,8 @@ fn shuffle(v: &mut [u32], seed: u64) {
 }
 
 /// The study files that ship with Corral (the four designs of the thesis, ch. 3).
-pub const SHIPPED: [(&str, &str); 4] = [
+pub const SHIPPED: [(&str, &str); 5] = [
+    ("demo.toml", include_str!("../../studies/demo.toml")),
     ("single-target.toml", include_str!("../../studies/single-target.toml")),
     ("multi-target.toml", include_str!("../../studies/multi-target.toml")),
     ("human-human.toml", include_str!("../../studies/human-human.toml")),
@@ -226,7 +237,7 @@ mod tests {
     use super::*;
 
     fn human_aa() -> StudyFile {
-        StudyFile::parse("human-aa.toml", SHIPPED[3].1).unwrap()
+        StudyFile::parse("human-aa.toml", SHIPPED[4].1).unwrap()
     }
 
     #[test]
@@ -282,7 +293,7 @@ mod tests {
 
     #[test]
     fn broken_study_files_say_what_is_wrong() {
-        let base = SHIPPED[3].1;
+        let base = SHIPPED[4].1;
         let e = StudyFile::parse("x.toml", &base.replace("iniExperimentA\"", "iniExperimentZ\"")).unwrap_err();
         assert!(e.contains("no condition file `iniExperimentZ`"), "{e}");
         let e = StudyFile::parse("x.toml", &base.replace("policy = \"scd\"", "policy = \"smart\"")).unwrap_err();

@@ -235,7 +235,7 @@ await test("participant flow: link, consent, demographics, instructions, control
   const hs = rows.map(([h]) => JSON.parse(h)[0]);
   const first = hs[0], last = hs[hs.length - 1];
   const dx = last[0] - first[0], dy = last[1] - first[1], n = Math.hypot(dx, dy);
-  const yaw = (165.10716773804103 * Math.PI) / 180; // iniExperimentA trial 1, player 1
+  const yaw = first[2]; // the start heading of the practice trial (the demo study shuffles them)
   assert.ok(n > 5, `moved ${n} m`);
   assert.ok((dx * Math.sin(yaw) + dy * Math.cos(yaw)) / n > 0.99, `moved along the yaw: ${dx}, ${dy}`);
   // A reload mid-practice resumes the same trial.
@@ -264,8 +264,11 @@ await test("admin: login, study from the shipped file, slot, participants in the
   await page.selectOption("#shipped", "human-aa.toml");
   await page.getByRole("button", { name: "Create study from shipped design" }).click();
   await page.getByText("Human with an artificial co-herder").waitFor();
-  await page.getByRole("button", { name: "Schedule a slot (now)" }).click();
-  const slotLink = await (await page.waitForSelector("code.slot-link")).textContent();
+  const study = page.locator(".study", { hasText: "Human with an artificial co-herder" });
+  await study.getByRole("button", { name: "Schedule a slot (now)" }).click();
+  const slotCode = page.locator(".study", { hasText: "Human with an artificial co-herder" }).locator("code.slot-link").first();
+  await slotCode.waitFor();
+  const slotLink = await slotCode.textContent();
   // Two participants arrive through the slot link and reach their practice.
   const ps = [];
   for (const pid of ["P-ONE", "P-TWO"]) {

@@ -49,7 +49,7 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
     <p class="right">${esc(name)} · <a href="#" id="logout">log out</a></p>
     <h1>Corral — lab admin</h1>
     <section><h2>Studies</h2>
-      <p><select id="shipped"><option>human-aa.toml</option><option>human-human.toml</option><option>multi-target.toml</option><option>single-target.toml</option></select>
+      <p><select id="shipped"><option>human-aa.toml</option><option>demo.toml</option><option>human-human.toml</option><option>multi-target.toml</option><option>single-target.toml</option></select>
       <button id="create-study">Create study from shipped design</button></p>
       <details><summary>…or from a study file (TOML)</summary><textarea id="study-toml" rows="10" placeholder="name = ...&#10;seed = ...&#10;[[blocks]] ..."></textarea>
       <p><button id="create-toml">Create study from this file</button> <span class="error" id="study-error"></span></p></details>
