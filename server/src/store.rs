@@ -335,8 +335,3 @@ async fn insert_ticks(tx: &mut sqlx::Transaction<'_, Sqlite>, ticks: &mut Vec<&T
     ticks.clear();
     Ok(n)
 }
-
-/// Backlog as a plain number (tests, health).
-pub fn backlog(metrics: &Metrics) -> i64 {
-    metrics.writer_backlog.get()
-}
