@@ -38,7 +38,7 @@ async fn a_shipped_design_a_slot_and_balanced_assignments() {
     let id = st["study_id"].as_i64().unwrap();
     let (code, e) = post(&s, &a, "/api/admin/studies", json!({ "file": "nope.toml" })).await;
     assert_eq!(code, 400);
-    assert!(e["error"].as_str().unwrap().contains("shipped: single-target.toml"), "{e}");
+    assert!(e["error"].as_str().unwrap().contains("shipped: demo.toml, single-target.toml, multi-target.toml, human-human.toml, human-aa.toml"), "{e}");
     let (code, slot) = post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "duration_s": 3600, "capacity": 2 })).await;
     assert_eq!(code, 201, "{slot}");
     let link = slot["link"].as_str().unwrap();
