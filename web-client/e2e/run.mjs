@@ -326,6 +326,79 @@ await test("admin: login, study from the shipped file, slot, participants in the
   await page.context().close();
 });
 
+await test("admin: a human-human study from a TOML file; two arrivals in a slot are paired", async () => {
+  const toml = `name = "Quick pairs"
+seed = 3
+partner = "human"
+lobby_timeout_s = 60
+lobby_fallback = "end"
+countdown_s = 0
+inter_trial_s = 0.5
+consent = "Quick paired study."
+completion_codes = { completed = "PAIR-OK", no_partner = "PAIR-NP", interrupted = "PAIR-INT" }
+
+[[blocks]]
+name = "practice"
+kind = "practice"
+mode = "solo"
+conditions = "iniExperimentA"
+trials = "1"
+time_limit_s = 0.5
+
+[[blocks]]
+name = "test"
+kind = "test"
+mode = "paired"
+conditions = "iniExperimentC"
+trials = "7"
+time_limit_s = 30
+`;
+  const page = await newPage();
+  await page.goto(`${base}/admin`);
+  await page.fill("input[name=name]", "lab");
+  await page.fill("input[name=password]", "correct horse battery");
+  await page.getByRole("button", { name: "Log in" }).click();
+  await page.getByText("Live rooms").waitFor();
+  await page.locator("summary", { hasText: "or from a study file" }).click();
+  await page.fill("#study-toml", toml);
+  await page.getByRole("button", { name: "Create study from this file" }).click();
+  const study = page.locator(".study", { hasText: "Quick pairs" });
+  await study.waitFor();
+  await study.getByRole("button", { name: "Schedule a slot (now)" }).click();
+  const code = study.locator("code.slot-link").first();
+  await code.waitFor();
+  const link = await code.textContent();
+  const ps = [];
+  for (const pid of ["PAIR-A", "PAIR-B"]) {
+    const p = await newPage();
+    await p.goto(`${link}&PROLIFIC_PID=${pid}&STUDY_ID=pairs&SESSION_ID=s`);
+    await p.check("input[name=agree]");
+    await p.getByRole("button", { name: "Continue" }).click();
+    await p.fill("input[name=age]", "31");
+    await p.selectOption("select[name=gender]", "female");
+    await p.selectOption("select[name=handedness]", "right");
+    await p.selectOption("select[name=gaming]", "never");
+    await p.getByRole("button", { name: "Continue" }).click();
+    await p.getByRole("button", { name: "I understand" }).click();
+    await p.getByText("Controls check").waitFor();
+    for (const k of ["w", "a", "s", "d"]) await p.keyboard.press(k);
+    await p.hover(".check-box");
+    await p.mouse.move(600, 400);
+    await p.getByRole("button", { name: "Continue" }).click();
+    ps.push(p);
+  }
+  // The 0.5 s practice ends; both meet in the slot's lobby and play the paired trial.
+  for (const p of ps) await waitFor(p, (s) => s.phase === "running" && s.others.length === 1 && s.herder !== null, "paired trial", 30000);
+  const [[ha], [hb]] = [sql("SELECT room_id FROM participants WHERE prolific_pid = 'PAIR-A'")[0], sql("SELECT room_id FROM participants WHERE prolific_pid = 'PAIR-B'")[0]];
+  assert.equal(ha, hb, "the pair shares a room");
+  const [[kind]] = sql("SELECT kind FROM rooms WHERE id = ?", ha);
+  assert.equal(kind, "human-human");
+  await ps[0].screenshot({ path: path.join(shots, "study-pair.png") });
+  await page.waitForFunction((room) => [...document.querySelectorAll("table.rooms tr[data-room]")].some((r) => r.getAttribute("data-room") === String(room) && r.textContent.includes("human-human")), ha, { timeout: 10000 });
+  for (const p of ps) await p.context().close();
+  await page.context().close();
+});
+
 await browser.close();
 server.kill("SIGTERM");
 console.log(JSON.stringify({ e2e: results }));
