@@ -72,6 +72,37 @@ const newPage = async () => {
   return ctx.newPage();
 };
 
+/** A participant arriving at `link` answers every step up to the practice game. */
+async function arriveAndAnswer(link, pid, d) {
+  const p = await newPage();
+  await p.goto(`${link}&PROLIFIC_PID=${pid}&STUDY_ID=${d.study}&SESSION_ID=s`);
+  await p.check("input[name=agree]");
+  await p.getByRole("button", { name: "Continue" }).click();
+  await p.fill("input[name=age]", d.age);
+  await p.selectOption("select[name=gender]", d.gender);
+  await p.selectOption("select[name=handedness]", d.handedness);
+  await p.selectOption("select[name=gaming]", d.gaming);
+  await p.getByRole("button", { name: "Continue" }).click();
+  await p.getByRole("button", { name: "I understand" }).click();
+  await p.getByText("Controls check").waitFor();
+  for (const k of ["w", "a", "s", "d"]) await p.keyboard.press(k);
+  await p.hover(".check-box");
+  await p.mouse.move(600, 400);
+  await p.getByRole("button", { name: "Continue" }).click();
+  return p;
+}
+
+/** An admin page, logged in as `lab`. */
+async function adminPage() {
+  const page = await newPage();
+  await page.goto(`${base}/admin`);
+  await page.fill("input[name=name]", "lab");
+  await page.fill("input[name=password]", "correct horse battery");
+  await page.getByRole("button", { name: "Log in" }).click();
+  await page.getByText("Live rooms").waitFor();
+  return page;
+}
+
 const ONE = `trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,t1_x,t1_z
 1,e2e,120,1,0,1,0,-30,-20,90,30,25
 `;
@@ -272,21 +303,7 @@ await test("admin: login, study from the shipped file, slot, participants in the
   // Two participants arrive through the slot link and reach their practice.
   const ps = [];
   for (const pid of ["P-ONE", "P-TWO"]) {
-    const p = await newPage();
-    await p.goto(`${slotLink}&PROLIFIC_PID=${pid}&STUDY_ID=e2e&SESSION_ID=s`);
-    await p.check("input[name=agree]");
-    await p.getByRole("button", { name: "Continue" }).click();
-    await p.fill("input[name=age]", "29");
-    await p.selectOption("select[name=gender]", "male");
-    await p.selectOption("select[name=handedness]", "left");
-    await p.selectOption("select[name=gaming]", "daily");
-    await p.getByRole("button", { name: "Continue" }).click();
-    await p.getByRole("button", { name: "I understand" }).click();
-    await p.getByText("Controls check").waitFor();
-    for (const k of ["w", "a", "s", "d"]) await p.keyboard.press(k);
-    await p.hover(".check-box");
-    await p.mouse.move(600, 400);
-    await p.getByRole("button", { name: "Continue" }).click();
+    const p = await arriveAndAnswer(slotLink, pid, { study: "e2e", age: "29", gender: "male", handedness: "left", gaming: "daily" });
     await waitFor(p, (s) => s.phase === "running", "practice running");
     ps.push(p);
   }
@@ -353,12 +370,7 @@ conditions = "iniExperimentC"
 trials = "7"
 time_limit_s = 30
 `;
-  const page = await newPage();
-  await page.goto(`${base}/admin`);
-  await page.fill("input[name=name]", "lab");
-  await page.fill("input[name=password]", "correct horse battery");
-  await page.getByRole("button", { name: "Log in" }).click();
-  await page.getByText("Live rooms").waitFor();
+  const page = await adminPage();
   await page.locator("summary", { hasText: "or from a study file" }).click();
   await page.fill("#study-toml", toml);
   await page.getByRole("button", { name: "Create study from this file" }).click();
@@ -370,22 +382,7 @@ time_limit_s = 30
   const link = await code.textContent();
   const ps = [];
   for (const pid of ["PAIR-A", "PAIR-B"]) {
-    const p = await newPage();
-    await p.goto(`${link}&PROLIFIC_PID=${pid}&STUDY_ID=pairs&SESSION_ID=s`);
-    await p.check("input[name=agree]");
-    await p.getByRole("button", { name: "Continue" }).click();
-    await p.fill("input[name=age]", "31");
-    await p.selectOption("select[name=gender]", "female");
-    await p.selectOption("select[name=handedness]", "right");
-    await p.selectOption("select[name=gaming]", "never");
-    await p.getByRole("button", { name: "Continue" }).click();
-    await p.getByRole("button", { name: "I understand" }).click();
-    await p.getByText("Controls check").waitFor();
-    for (const k of ["w", "a", "s", "d"]) await p.keyboard.press(k);
-    await p.hover(".check-box");
-    await p.mouse.move(600, 400);
-    await p.getByRole("button", { name: "Continue" }).click();
-    ps.push(p);
+    ps.push(await arriveAndAnswer(link, pid, { study: "pairs", age: "31", gender: "female", handedness: "right", gaming: "never" }));
   }
   // The 0.5 s practice ends; both meet in the slot's lobby and play the paired trial.
   for (const p of ps) await waitFor(p, (s) => s.phase === "running" && s.others.length === 1 && s.herder !== null, "paired trial", 30000);
