@@ -476,6 +476,7 @@ impl Room {
     fn log_world_events(&mut self) {
         let Some(trial) = self.trial.as_mut() else { return };
         let events: Vec<_> = trial.world.drain_events().collect();
+        let mut failures = trial.world.drain_selector_errors().collect::<Vec<_>>().into_iter();
         let id = trial.id;
         for e in events {
             let (kind, data) = match e.event {
@@ -485,6 +486,12 @@ impl Room {
                 Event::Escaped { target } => ("escaped", serde_json::json!({ "target": target })),
                 Event::TargetChanged { herder, from, to } => ("target_changed", serde_json::json!({ "herder": herder, "from": from, "to": to })),
                 Event::TrialEnded { outcome } => ("trial_ended", serde_json::json!({ "outcome": outcome })),
+                Event::SelectorFailed { herder } => {
+                    // Failures come in the same order as their events.
+                    let message = failures.next().map(|(_, _, m)| m).unwrap_or_default();
+                    tracing::warn!(room = self.id, herder, %message, "target selector failed; it keeps its last decision");
+                    ("selector_failed", serde_json::json!({ "herder": herder, "message": message }))
+                }
             };
             self.env.store.send(StoreCmd::Event {
                 room_id: self.id,

@@ -8,18 +8,27 @@
 //! - [`selection`]: the `TargetSelector` trait and the heuristics SCA, SCD, SA, SD, DCZ.
 //! - [`conditions`]: the original condition files, with located errors.
 //! - [`headless`]: run a trial with AAs in every slot and summarise it.
+//! - [`card`]: the JSON card shipped beside each ONNX model.
+//! - [`observation`]: what a learned policy sees (layout `corral-obs-v1`) and may do.
+//! - [`env`]: the vectorised training environment (one step = one 0.25 s decision).
+//! - `onnx` (feature `onnx`): a learned policy as a `TargetSelector`, run by tract.
 //!
 //! No I/O, no clock, no async: the same setup and seed give the same bits.
 
+pub mod card;
 pub mod conditions;
 pub mod dpmp;
+pub mod env;
 pub mod geom;
 pub mod headless;
+pub mod observation;
+#[cfg(feature = "onnx")]
+pub mod onnx;
 pub mod params;
 pub mod selection;
 pub mod world;
 
 pub use conditions::{ConditionError, ConditionSet, TrialCondition, parse_conditions};
-pub use params::{DpmpParams, SelectionParams, WorldParams};
+pub use params::{DpmpParams, RewardParams, SelectionParams, WorldParams};
 pub use selection::{Heuristic, PolicyKind, Scene, TargetSelector};
 pub use world::{Controller, Event, Herder, HerderKind, HerderSetup, HumanInput, Outcome, TargetAgent, TimedEvent, TrialSetup, World};

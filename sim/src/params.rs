@@ -153,3 +153,21 @@ impl Default for SelectionParams {
         Self { decision_period: 0.25, pause_after_containment: 1.0, collinear_deg: 20.0, release_settling: true }
     }
 }
+
+/// Reward of the learned target-selection policies, per decision step (SPEC §6).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RewardParams {
+    /// Every decision step (0.25 s), whatever happened.
+    pub step: f64,
+    /// When a TA becomes contained, divided by the number of TAs.
+    pub contained: f64,
+    /// When a contained TA escapes, divided by the number of TAs.
+    pub escaped: f64,
+}
+
+impl Default for RewardParams {
+    fn default() -> Self {
+        Self { step: -0.0001, contained: 0.6, escaped: -1.2 }
+    }
+}

@@ -56,6 +56,11 @@ pub trait TargetSelector: Send {
     fn name(&self) -> String;
     /// The TA to chase from now on, or `None` to stand still.
     fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize>;
+    /// A failure of the last `choose` (which then returned `current`), taken once. The
+    /// world turns it into [`crate::Event::SelectorFailed`]; heuristics never fail.
+    fn take_error(&mut self) -> Option<String> {
+        None
+    }
 }
 
 /// The five heuristic policies of ch. 6.1.1.

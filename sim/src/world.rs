@@ -141,6 +141,9 @@ pub enum Event {
     Escaped { target: usize },
     /// An AA's target selection changed.
     TargetChanged { herder: usize, from: Option<usize>, to: Option<usize> },
+    /// An AA's selector failed at a decision and kept its last target (the message is in
+    /// [`World::drain_selector_errors`]).
+    SelectorFailed { herder: usize },
     /// The trial ended.
     TrialEnded { outcome: Outcome },
 }
@@ -172,6 +175,9 @@ struct Artificial {
     pause_ticks: u64,
     /// `SelectionParams::release_settling`.
     release_settling: bool,
+    /// The target dropped this tick by [`World::release_targets`], for the
+    /// `TargetChanged` event `decide` emits.
+    dropped: Option<usize>,
 }
 
 impl Artificial {
@@ -197,6 +203,8 @@ pub struct World {
     path_length: Vec<f64>,
     outcome: Option<Outcome>,
     events: Vec<TimedEvent>,
+    /// Selector failures not yet drained: (tick, herder, message).
+    selector_errors: Vec<(u64, usize, String)>,
     rng: Pcg64Mcg,
     /// Scratch: herder positions at the start of the tick.
     scratch_pos: Vec<DVec2>,
@@ -227,6 +235,7 @@ impl World {
                         period_ticks: selection.decision_period / params.dt,
                         pause_ticks: (selection.pause_after_containment / params.dt).round() as u64,
                         release_settling: selection.release_settling,
+                        dropped: None,
                     }));
                     HerderKind::Artificial
                 }
@@ -248,6 +257,7 @@ impl World {
             path_length: vec![0.0; n_h],
             outcome: None,
             events: Vec::new(),
+            selector_errors: Vec::new(),
             rng: Pcg64Mcg::seed_from_u64(setup.seed),
             scratch_pos: Vec::with_capacity(n_h),
         };
@@ -317,6 +327,11 @@ impl World {
     pub fn drain_events(&mut self) -> std::vec::Drain<'_, TimedEvent> {
         self.events.drain(..)
     }
+    /// Selector failures since the last call: (tick, herder, message).
+    pub fn drain_selector_errors(&mut self) -> std::vec::Drain<'_, (u64, usize, String)> {
+        self.selector_errors.drain(..)
+    }
+
     /// Events not yet drained.
     pub fn events(&self) -> &[TimedEvent] {
         &self.events
@@ -383,21 +398,35 @@ impl World {
         self.emit(Event::TrialEnded { outcome });
     }
 
-    /// Table 6.1 steps 3–4 for every AA: drop a contained target (then pause), and ask
-    /// the selector at each decision tick.
-    fn decide(&mut self) {
-        for h in 0..self.herders.len() {
-            let Some(aa) = self.artificial[h].as_mut() else { continue };
-            let mut change = None;
+    /// Table 6.1 step 3 for every AA: a contained (or settling) target is dropped and the
+    /// decision clock restarts after the pause. Idempotent within a tick; `step` calls it
+    /// first, and a trainer calls it before [`World::decision_due`] to see the state the
+    /// selector will see.
+    pub fn release_targets(&mut self) {
+        for aa in self.artificial.iter_mut().flatten() {
             if let Some(t) = aa.target
                 && (self.targets[t].contained || (aa.release_settling && self.targets[t].settling))
             {
                 aa.target = None;
-                // The decision clock restarts after the pause.
+                aa.dropped = Some(t);
                 aa.anchor = self.tick + aa.pause_ticks;
                 aa.decisions = 0;
-                change = Some((Some(t), None));
             }
+        }
+    }
+
+    /// Whether the next `step` asks AA `h`'s selector (after [`World::release_targets`]);
+    /// false for a human slot and once the trial has ended.
+    pub fn decision_due(&self, h: usize) -> bool {
+        self.outcome.is_none() && self.artificial[h].as_ref().is_some_and(|aa| self.tick >= aa.next_decision_tick())
+    }
+
+    /// Table 6.1 step 4 for every AA: ask the selector at each decision tick.
+    fn decide(&mut self) {
+        self.release_targets();
+        for h in 0..self.herders.len() {
+            let Some(aa) = self.artificial[h].as_mut() else { continue };
+            let mut change = aa.dropped.take().map(|t| (Some(t), None));
             if self.tick >= aa.next_decision_tick() {
                 while aa.next_decision_tick() <= self.tick {
                     aa.decisions += 1;
@@ -410,6 +439,10 @@ impl World {
                     cz_radius: self.params.cz_radius,
                 };
                 let choice = aa.selector.choose(&scene, aa.target);
+                if let Some(message) = aa.selector.take_error() {
+                    self.selector_errors.push((self.tick + 1, h, message));
+                    self.events.push(TimedEvent { tick: self.tick + 1, event: Event::SelectorFailed { herder: h } });
+                }
                 // A selector may only pick an existing, uncontained TA.
                 let choice = choice.filter(|&t| t < self.targets.len() && !self.targets[t].contained);
                 if choice != aa.target {

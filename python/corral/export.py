@@ -1,0 +1,97 @@
+"""ONNX export of a trained policy, with its card (`x.onnx` + `x.card.json`).
+
+The exported network maps observations `obs` float32 [batch, OBS_DIM] to unnormalised
+`logits` [batch, N_ACTIONS]; the mask is applied outside the network (masked argmax),
+identically in onnxruntime, in tract (the server) and here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ._corral import CARD_FORMAT, N_ACTIONS, OBS_DIM, OnnxPolicy, layout
+
+#: The opset every model is exported with (tract 0.23 reads it; onnxruntime too).
+OPSET = 17
+
+
+class LogitsNet(torch.nn.Module):
+    """The actor of an SB3 (Maskable)PPO MLP policy: observation -> action logits."""
+
+    def __init__(self, policy):
+        super().__init__()
+        self.features = policy.pi_features_extractor if hasattr(policy, "pi_features_extractor") else policy.features_extractor
+        self.body = policy.mlp_extractor.policy_net
+        self.head = policy.action_net
+
+    def forward(self, obs):
+        return self.head(self.body(self.features(obs)))
+
+
+def card_path(model: Path) -> Path:
+    return model.with_name(model.name.removesuffix(".onnx") + ".card.json")
+
+
+def export(policy, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None) -> dict:
+    """Writes `path` (ONNX, opset `OPSET`) and its card; returns the card."""
+    net = LogitsNet(policy).to("cpu").eval()
+    dummy = torch.zeros((1, OBS_DIM), dtype=torch.float32)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with torch.no_grad():
+        torch.onnx.export(
+            net,
+            (dummy,),
+            str(path),
+            input_names=["obs"],
+            output_names=["logits"],
+            dynamic_axes={"obs": {0: "batch"}, "logits": {0: "batch"}},
+            opset_version=OPSET,
+            dynamo=False,
+        )
+    card = {
+        "format": CARD_FORMAT,
+        "name": name,
+        "mode": mode,
+        "observation": layout(),
+        "input": "obs",
+        "output": "logits",
+        "opset": OPSET,
+        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "training": training,
+        "evaluation": evaluation or {},
+    }
+    card_path(path).write_text(json.dumps(card, indent=2) + "\n")
+    return card
+
+
+def masked_argmax(logits: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    """The rule tract applies in the server: highest allowed logit, ties to the lowest action."""
+    return np.where(masks, logits, -np.inf).argmax(axis=1)
+
+
+def verify(path: Path, policy, obs: np.ndarray, masks: np.ndarray) -> dict:
+    """Runs `obs` through torch, onnxruntime and tract (the Rust path); raises if any
+    action differs. Returns the largest logit difference per pair."""
+    import onnx
+    import onnxruntime as ort
+
+    onnx.checker.check_model(str(path))
+    net = LogitsNet(policy).to("cpu").eval()
+    with torch.no_grad():
+        t = net(torch.as_tensor(obs)).numpy()
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    o = sess.run(["logits"], {"obs": obs})[0]
+    tract = OnnxPolicy(str(path))
+    r = tract.logits(obs)
+    acts = [masked_argmax(x, masks) for x in (t, o)] + [tract.act(obs, masks)]
+    for a, label in zip(acts[1:], ("onnxruntime", "tract")):
+        bad = np.flatnonzero(a != acts[0])
+        if bad.size:
+            raise AssertionError(f"{label} disagrees with torch on {bad.size} of {len(obs)} observations")
+    assert o.shape == (len(obs), N_ACTIONS)
+    return {"torch_vs_onnxruntime": float(np.abs(t - o).max()), "onnxruntime_vs_tract": float(np.abs(o - r).max())}

@@ -1,0 +1,171 @@
+"""Train a target-selection policy with PPO (SPEC §6) and export it to ONNX.
+
+    python -m corral.train --mode hs --steps 2000000 --envs 16 --out runs/hs
+
+`--mode sp`: self-play, one policy drives both herders of every world (SP-DRL).
+`--mode hs`: one learned herder beside the SCA heuristic AA (HS-DRL).
+
+PPO is sb3-contrib's MaskablePPO (stable-baselines3's PPO with the action mask applied
+to the logits), MLP 2x128 for actor and critic. The reward is the simulator's (SPEC §6):
+-0.0001 per 0.25 s decision, +0.6/N_TA per containment, -1.2/N_TA per escape. Writes
+TensorBoard logs (`DIR/tb`), checkpoints (`DIR/checkpoints`), the learning curve
+(`DIR/curve.csv`), the final SB3 model (`DIR/final.zip`) and `DIR/NAME.onnx` with its
+card, checked against onnxruntime and tract before the command returns.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from sb3_contrib import MaskablePPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from tqdm import tqdm
+
+from . import export as onnx_export
+from .envs import Sb3VecEnv
+
+
+class Progress(BaseCallback):
+    """A tqdm bar over environment steps, with the recent success rate and return, and
+    the learning curve (one row per rollout)."""
+
+    def __init__(self, total: int, curve: Path):
+        super().__init__()
+        self.total = total
+        self.curve_path = curve
+        self.rows: list[dict] = []
+        self.start = time.time()
+        self.seen = 0
+
+    def _on_training_start(self) -> None:
+        self.bar = tqdm(total=self.total, unit="step", unit_scale=True, dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.model.num_timesteps - self.bar.n)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        env: Sb3VecEnv = self.training_env
+        recent = env.episodes[self.seen:]
+        self.seen = len(env.episodes)
+        if not recent:
+            return
+        row = {
+            "steps": self.model.num_timesteps,
+            "wall_s": round(time.time() - self.start, 1),
+            "episodes": len(recent),
+            "success_rate": float(np.mean([e["contained"] for e in recent])),
+            "mean_return": float(np.mean([e["return"] for e in recent])),
+            "median_duration_s": float(np.median([e["duration_s"] for e in recent])),
+        }
+        self.rows.append(row)
+        self.logger.record("herding/success_rate", row["success_rate"])
+        self.logger.record("herding/median_duration_s", row["median_duration_s"])
+        self.bar.set_postfix(success=f"{row['success_rate']:.2f}", ret=f"{row['mean_return']:.3f}", dur=f"{row['median_duration_s']:.0f}s")
+
+    def _on_training_end(self) -> None:
+        self.bar.update(self.model.num_timesteps - self.bar.n)
+        self.bar.close()
+        with self.curve_path.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=["steps", "wall_s", "episodes", "success_rate", "mean_return", "median_duration_s"])
+            w.writeheader()
+            w.writerows(self.rows)
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(prog="python -m corral.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--mode", choices=["sp", "hs"], required=True)
+    ap.add_argument("--steps", type=int, default=1_000_000, help="environment steps (agent decisions) to train for")
+    ap.add_argument("--envs", type=int, default=16, help="worlds stepped together (self-play has 2 agents per world)")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--name", default=None, help="model name (default: sp-drl / hs-drl)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--conditions", nargs="+", default=["A", "B", "C"], help="condition files episodes start from: A, B, C or paths")
+    ap.add_argument("--time-limit", type=float, default=300.0, help="episode length, s")
+    ap.add_argument("--n-steps", type=int, default=256, help="PPO rollout length per agent")
+    ap.add_argument("--batch-size", type=int, default=512)
+    ap.add_argument("--epochs", type=int, default=5)
+    ap.add_argument("--lr", type=float, default=3e-4)
+    ap.add_argument("--gamma", type=float, default=0.995)
+    ap.add_argument("--ent-coef", type=float, default=0.01)
+    ap.add_argument("--checkpoint-every", type=int, default=250_000, help="environment steps between checkpoints")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    args = ap.parse_args(argv)
+
+    torch.set_num_threads(args.threads)
+    name = args.name or f"{args.mode}-drl"
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    env = Sb3VecEnv(args.mode, args.envs, args.conditions, seed=args.seed, time_limit_s=args.time_limit)
+    env.seed(args.seed)
+    n_steps = max(8, min(args.n_steps, args.steps // env.num_envs))
+    batch = min(args.batch_size, n_steps * env.num_envs)
+    model = MaskablePPO(
+        "MlpPolicy",
+        env,
+        n_steps=n_steps,
+        batch_size=batch,
+        n_epochs=args.epochs,
+        learning_rate=args.lr,
+        gamma=args.gamma,
+        ent_coef=args.ent_coef,
+        policy_kwargs=dict(net_arch=dict(pi=[128, 128], vf=[128, 128])),
+        tensorboard_log=str(out / "tb"),
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
+    )
+    progress = Progress(args.steps, out / "curve.csv")
+    checkpoints = CheckpointCallback(max(1, args.checkpoint_every // env.num_envs), str(out / "checkpoints"), name_prefix=name)
+    started = time.time()
+    model.learn(total_timesteps=args.steps, callback=CallbackList([progress, checkpoints]), tb_log_name=name)
+    wall = time.time() - started
+    model.save(out / "final.zip")
+
+    training = {
+        "algorithm": "MaskablePPO (sb3-contrib, stable-baselines3 PPO with action masking)",
+        "policy": "MLP 2x128 tanh, separate actor and critic",
+        "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[args.mode],
+        "steps": int(model.num_timesteps),
+        "worlds": args.envs,
+        "agents": env.num_envs,
+        "seed": args.seed,
+        "conditions": args.conditions,
+        "time_limit_s": args.time_limit,
+        "hyperparameters": {
+            "n_steps": n_steps,
+            "batch_size": batch,
+            "n_epochs": args.epochs,
+            "learning_rate": args.lr,
+            "gamma": args.gamma,
+            "gae_lambda": model.gae_lambda,
+            "clip_range": 0.2,
+            "ent_coef": args.ent_coef,
+        },
+        "reward": {"step": -0.0001, "contained": "0.6 / N_TA", "escaped": "-1.2 / N_TA", "decision_period_s": 0.25},
+        "wall_time_s": round(wall, 1),
+        "steps_per_s": round(model.num_timesteps / wall, 1),
+        "machine": f"{platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}",
+        "curve": progress.rows,
+    }
+    onnx_path = out / f"{name}.onnx"
+    card = onnx_export.export(model.policy, onnx_path, name, args.mode, training)
+    # Check the exported file on observations the policy meets: torch = onnxruntime = tract.
+    obs, masks = env.rust.observe()
+    rng = np.random.default_rng(args.seed)
+    probe = np.concatenate([obs, rng.normal(0, 0.5, size=(256, obs.shape[1])).astype(np.float32)])
+    probe_masks = np.concatenate([masks, np.ones((256, masks.shape[1]), dtype=bool)])
+    diffs = onnx_export.verify(onnx_path, model.policy, probe, probe_masks)
+    print(json.dumps({"model": str(onnx_path), "sha256": card["sha256"], "steps": training["steps"], "wall_time_s": training["wall_time_s"], "check": diffs}))
+    return card
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,162 @@
+//! A learned target-selection policy (SPEC §6) as a [`TargetSelector`], run by tract.
+//!
+//! [`OnnxModel::load`] takes the model's bytes and its card (the caller reads the files:
+//! `sim` does no I/O) and refuses, with a message saying what to fix, a card in another
+//! format or layout, a card whose SHA-256 is not the model's, and a network whose input
+//! or output shape does not fit the layout. The loaded plan is shared (`Arc`) by every
+//! selector built from it.
+//!
+//! Inference is a fixed-size MLP, so its time is bounded by the model itself; the server
+//! times it at load and refuses a model too slow for the tick. If a run still fails (or
+//! returns non-finite logits), the selector keeps its last decision and records the
+//! error for [`TargetSelector::take_error`]; the tick goes on.
+
+use crate::card::{CARD_FORMAT, ModelCard};
+use crate::observation::{self, LAYOUT_VERSION, N_ACTIONS, OBS_DIM, Observation, action_target, masked_argmax};
+use crate::selection::{Scene, TargetSelector};
+use sha2::{Digest, Sha256};
+use std::sync::Arc;
+use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::infer::Factoid;
+
+/// Why a model was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The card is not valid JSON of the card format.
+    #[error("model card: {0}")]
+    Card(String),
+    /// The card's SHA-256 is not the model file's.
+    #[error("model card says sha256 {card} but the model file's is {file}: the card describes another model (re-export both together)")]
+    Hash { card: String, file: String },
+    /// The observation layout or action count does not match this build.
+    #[error("model was trained on observation layout {0}; this build encodes {LAYOUT_VERSION} with {OBS_DIM} features and {N_ACTIONS} actions")]
+    Layout(String),
+    /// The network's input or output shape is wrong.
+    #[error("model shape: {0}")]
+    Shape(String),
+    /// tract could not read or optimise the network.
+    #[error("model: {0}")]
+    Onnx(String),
+}
+
+type Plan = Arc<TypedSimplePlan>;
+
+/// A loaded, checked policy network.
+pub struct OnnxModel {
+    plan: Plan,
+    card: ModelCard,
+}
+
+impl OnnxModel {
+    /// Parses and checks `card_json`, checks `bytes` against it and builds the plan.
+    pub fn load(bytes: &[u8], card_json: &str) -> Result<Arc<Self>, ModelError> {
+        let card: ModelCard = serde_json::from_str(card_json).map_err(|e| ModelError::Card(e.to_string()))?;
+        if card.format != CARD_FORMAT {
+            return Err(ModelError::Card(format!("format `{}`, expected `{CARD_FORMAT}`", card.format)));
+        }
+        let file = hex::encode(Sha256::digest(bytes));
+        if !card.sha256.eq_ignore_ascii_case(&file) {
+            return Err(ModelError::Hash { card: card.sha256.clone(), file });
+        }
+        let obs = &card.observation;
+        if obs.version != LAYOUT_VERSION || obs.dim != OBS_DIM || obs.actions.len() != N_ACTIONS {
+            return Err(ModelError::Layout(format!("{} ({} features, {} actions)", obs.version, obs.dim, obs.actions.len())));
+        }
+        let onnx_err = |e: TractError| ModelError::Onnx(format!("{e:#}"));
+        let model = tract_onnx::onnx().model_for_read(&mut std::io::Cursor::new(bytes)).map_err(onnx_err)?;
+        // The declared input: rank 2, features last (the batch axis may be symbolic).
+        let declared = model.input_fact(0).map_err(onnx_err)?;
+        if let Some(shape) = declared.shape.concretize() {
+            let last = shape.last().and_then(|d| d.to_i64().ok());
+            if shape.len() != 2 || last.is_some_and(|d| d != OBS_DIM as i64) {
+                return Err(ModelError::Shape(format!("input is {shape:?}; the layout needs [batch, {OBS_DIM}]")));
+            }
+        }
+        let model = model
+            .with_input_fact(0, f32::fact([1, OBS_DIM]).into())
+            .and_then(|m| m.into_optimized())
+            .map_err(|e| ModelError::Shape(format!("cannot run with input [1, {OBS_DIM}]: {e:#}")))?;
+        let out = model.output_fact(0).map_err(onnx_err)?;
+        let out_shape: Option<Vec<usize>> = out.shape.as_concrete().map(|s| s.to_vec());
+        if out.datum_type != f32::datum_type() || out_shape.as_deref() != Some(&[1, N_ACTIONS]) {
+            return Err(ModelError::Shape(format!(
+                "output is {:?} {:?}; the policy must return float32 logits [batch, {N_ACTIONS}]",
+                out.datum_type, out.shape
+            )));
+        }
+        let plan = model.into_runnable().map_err(onnx_err)?;
+        Ok(Arc::new(Self { plan, card }))
+    }
+
+    /// The card it was loaded with.
+    pub fn card(&self) -> &ModelCard {
+        &self.card
+    }
+
+    /// The logits for one observation.
+    pub fn logits(&self, obs: &Observation) -> Result<[f32; N_ACTIONS], String> {
+        let input = tract_ndarray::Array2::from_shape_vec((1, OBS_DIM), obs.to_vec()).map_err(|e| e.to_string())?;
+        let out = self.plan.run(tvec!(Tensor::from(input).into())).map_err(|e| format!("{e:#}"))?;
+        let view = out[0].to_plain_array_view::<f32>().map_err(|e| format!("{e:#}"))?;
+        let mut logits = [0f32; N_ACTIONS];
+        for (l, v) in logits.iter_mut().zip(view.iter()) {
+            *l = *v;
+        }
+        if logits.iter().any(|v| !v.is_finite()) {
+            return Err(format!("non-finite logits {logits:?}"));
+        }
+        Ok(logits)
+    }
+
+    /// The policy's action for one observation and mask (deterministic: masked argmax).
+    pub fn act(&self, obs: &Observation, mask: &observation::ActionMask) -> Result<usize, String> {
+        Ok(masked_argmax(&self.logits(obs)?, mask))
+    }
+}
+
+/// A [`TargetSelector`] backed by an [`OnnxModel`].
+pub struct OnnxSelector {
+    model: Arc<OnnxModel>,
+    /// Shown in provenance and logs: `onnx:<name>@<sha256 prefix>`.
+    name: String,
+    /// Field half width, m: the observation's position scale.
+    half_width: f64,
+    /// The last failure not yet taken by the world.
+    error: Option<String>,
+}
+
+impl OnnxSelector {
+    /// A selector for a field of half width `half_width`; refused when the model was
+    /// trained on another field size (its positions would be scaled differently).
+    pub fn new(model: Arc<OnnxModel>, half_width: f64) -> Result<Self, ModelError> {
+        let scale = model.card.observation.position_scale;
+        if (scale - half_width).abs() > 1e-9 {
+            return Err(ModelError::Layout(format!(
+                "{LAYOUT_VERSION} for a field of half width {scale} m, but this field's is {half_width} m"
+            )));
+        }
+        let name = format!("onnx:{}@{}", model.card.name, &model.card.sha256[..12.min(model.card.sha256.len())]);
+        Ok(Self { model, name, half_width, error: None })
+    }
+}
+
+impl TargetSelector for OnnxSelector {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
+        let obs = observation::encode(scene, current, self.half_width);
+        match self.model.act(&obs, &observation::mask(scene)) {
+            Ok(action) => action_target(action),
+            Err(e) => {
+                self.error = Some(e);
+                current
+            }
+        }
+    }
+
+    fn take_error(&mut self) -> Option<String> {
+        self.error.take()
+    }
+}
