@@ -29,6 +29,7 @@ class Sb3VecEnv(_Sb3VecEnv):
 
     def __init__(self, mode: str, n_worlds: int, conditions=("C",), seed: int = 0, time_limit_s: float = 300.0, partner: str = "sca"):
         self.rust = VecEnv(mode, n_worlds, list(conditions), seed=seed, time_limit_s=time_limit_s, partner=partner)
+        self.render_mode = None
         super().__init__(self.rust.n_agents, OBSERVATION_SPACE, ACTION_SPACE)
         self._actions = np.zeros(self.num_envs, dtype=np.int64)
         self._masks = np.ones((self.num_envs, N_ACTIONS), dtype=bool)
@@ -93,7 +94,8 @@ class Sb3VecEnv(_Sb3VecEnv):
 class HerdingEnv(gym.Env):
     """One learned herder beside a heuristic AA (HS-DRL's set-up), as a Gymnasium env.
 
-    `info["action_mask"]` holds the allowed actions; `action_masks()` the current ones.
+    `info["action_mask"]` holds the allowed actions (int8, Gymnasium's convention);
+    `action_masks()` the current ones as booleans (sb3-contrib's).
     """
 
     metadata = {"render_modes": []}
@@ -109,7 +111,7 @@ class HerdingEnv(gym.Env):
         super().reset(seed=seed)
         obs, masks = self._rust.reset(seed)
         self._mask = masks[0]
-        return obs[0], {"action_mask": self._mask}
+        return obs[0], {"action_mask": self._mask.astype(np.int8)}
 
     def step(self, action):
         obs, masks, rewards, term, trunc, final_obs, episodes = self._rust.step(np.array([int(action)], dtype=np.int64))
@@ -119,7 +121,7 @@ class HerdingEnv(gym.Env):
             info["next_episode_obs"] = obs[0]
             obs = final_obs
         self._mask = masks[0]
-        info["action_mask"] = self._mask
+        info["action_mask"] = self._mask.astype(np.int8)
         return obs[0], float(rewards[0]), bool(term[0]), bool(trunc[0] and not term[0]), info
 
     def action_masks(self) -> np.ndarray:
@@ -145,7 +147,8 @@ class HerdingParallelEnv(ParallelEnv):
     def _pack(self, obs, masks):
         return (
             {a: obs[i] for i, a in enumerate(self.possible_agents)},
-            {a: {"action_mask": masks[i]} for i, a in enumerate(self.possible_agents)},
+            # PettingZoo's convention: an int8 mask under info["action_mask"].
+            {a: {"action_mask": masks[i].astype(np.int8)} for i, a in enumerate(self.possible_agents)},
         )
 
     def reset(self, seed=None, options=None):

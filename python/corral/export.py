@@ -1,5 +1,9 @@
 """ONNX export of a trained policy, with its card (`x.onnx` + `x.card.json`).
 
+    python -m corral.export runs/hs/checkpoints/hs-drl_2000000_steps.zip --mode hs --out models/hs-drl.onnx
+
+(`corral.train` exports at the end by itself; this re-exports a checkpoint.)
+
 The exported network maps observations `obs` float32 [batch, OBS_DIM] to unnormalised
 `logits` [batch, N_ACTIONS]; the mask is applied outside the network (masked argmax),
 identically in onnxruntime, in tract (the server) and here.
@@ -16,8 +20,8 @@ import torch
 
 from ._corral import CARD_FORMAT, N_ACTIONS, OBS_DIM, OnnxPolicy, layout
 
-#: The opset every model is exported with (tract 0.23 reads it; onnxruntime too).
-OPSET = 17
+#: The opset every model is exported with (torch's exporter; tract 0.23 and onnxruntime read it).
+OPSET = 18
 
 
 class LogitsNet(torch.nn.Module):
@@ -40,18 +44,20 @@ def card_path(model: Path) -> Path:
 def export(policy, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None) -> dict:
     """Writes `path` (ONNX, opset `OPSET`) and its card; returns the card."""
     net = LogitsNet(policy).to("cpu").eval()
-    dummy = torch.zeros((1, OBS_DIM), dtype=torch.float32)
+    dummy = torch.zeros((2, OBS_DIM), dtype=torch.float32)
     path.parent.mkdir(parents=True, exist_ok=True)
     with torch.no_grad():
-        torch.onnx.export(
+        torch.onnx.export(  # torch.export-based exporter (onnxscript)
             net,
             (dummy,),
             str(path),
             input_names=["obs"],
             output_names=["logits"],
-            dynamic_axes={"obs": {0: "batch"}, "logits": {0: "batch"}},
+            dynamic_shapes=({0: torch.export.Dim("batch")},),
             opset_version=OPSET,
-            dynamo=False,
+            dynamo=True,
+            external_data=False,
+            verbose=False,
         )
     card = {
         "format": CARD_FORMAT,
@@ -60,12 +66,41 @@ def export(policy, path: Path, name: str, mode: str, training: dict, evaluation:
         "observation": layout(),
         "input": "obs",
         "output": "logits",
-        "opset": OPSET,
+        "opset": exported_opset(path),
         "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
         "training": training,
         "evaluation": evaluation or {},
     }
     card_path(path).write_text(json.dumps(card, indent=2) + "\n")
+    return card
+
+
+def exported_opset(path: Path) -> int:
+    import onnx
+
+    return next(o.version for o in onnx.load(str(path)).opset_import if o.domain in ("", "ai.onnx"))
+
+
+def main(argv=None) -> dict:
+    import argparse
+
+    from sb3_contrib import MaskablePPO
+
+    ap = argparse.ArgumentParser(prog="python -m corral.export", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoint", type=Path, help="an SB3 MaskablePPO .zip (final.zip or a checkpoint)")
+    ap.add_argument("--out", type=Path, required=True, help="the .onnx to write (its card goes beside it)")
+    ap.add_argument("--mode", choices=["sp", "hs"], required=True)
+    ap.add_argument("--name", default=None)
+    ap.add_argument("--card-from", type=Path, default=None, help="copy `training` (and `evaluation`) from this card")
+    args = ap.parse_args(argv)
+    model = MaskablePPO.load(args.checkpoint, device="cpu")
+    old = json.loads(args.card_from.read_text()) if args.card_from else {}
+    training = dict(old.get("training", {}), exported_from=str(args.checkpoint))
+    card = export(model.policy, args.out, args.name or args.out.name.removesuffix(".onnx"), args.mode, training, old.get("evaluation"))
+    rng = np.random.default_rng(0)
+    obs = rng.normal(0, 0.5, size=(1024, OBS_DIM)).astype(np.float32)
+    diffs = verify(args.out, model.policy, obs, np.ones((1024, N_ACTIONS), dtype=bool))
+    print(json.dumps({"model": str(args.out), "sha256": card["sha256"], "opset": card["opset"], "check": diffs}))
     return card
 
 
@@ -95,3 +130,7 @@ def verify(path: Path, policy, obs: np.ndarray, masks: np.ndarray) -> dict:
             raise AssertionError(f"{label} disagrees with torch on {bad.size} of {len(obs)} observations")
     assert o.shape == (len(obs), N_ACTIONS)
     return {"torch_vs_onnxruntime": float(np.abs(t - o).max()), "onnxruntime_vs_tract": float(np.abs(o - r).max())}
+
+
+if __name__ == "__main__":
+    main()

@@ -79,6 +79,49 @@ class Progress(BaseCallback):
             w.writerows(self.rows)
 
 
+def behaviour_cloning(model: MaskablePPO, env: Sb3VecEnv, samples: int, epochs: int, seed: int) -> dict:
+    """Warm start: fit the actor to SCA's decisions on states from the same simulator.
+
+    States come from rollouts acting like SCA with 10 % random allowed actions (so the
+    data covers recoveries from mistakes too). Returns a summary for the card."""
+    rng = np.random.default_rng(seed)
+    obs, masks = env.rust.observe()
+    xs, ms, ys = [], [], []
+    with tqdm(total=samples, desc="behaviour cloning: collect", unit="step", unit_scale=True) as bar:
+        while sum(len(x) for x in xs) < samples:
+            target = env.rust.reference_actions()
+            xs.append(obs)
+            ms.append(masks)
+            ys.append(target)
+            act = target.copy()
+            explore = rng.random(len(act)) < 0.1
+            for i in np.flatnonzero(explore):
+                act[i] = rng.choice(np.flatnonzero(masks[i]))
+            obs, masks, *_ = env.rust.step(act)
+            bar.update(len(target))
+    x = torch.as_tensor(np.concatenate(xs))
+    m = torch.as_tensor(np.concatenate(ms))
+    y = torch.as_tensor(np.concatenate(ys))
+    policy = model.policy
+    opt = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    n = len(x)
+    accuracy = 0.0
+    for _ in tqdm(range(epochs), desc="behaviour cloning: fit", unit="epoch"):
+        perm = torch.randperm(n)
+        for i in range(0, n, 1024):
+            idx = perm[i : i + 1024]
+            dist = policy.get_distribution(x[idx], action_masks=m[idx].numpy())
+            loss = -dist.log_prob(y[idx]).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    with torch.no_grad():
+        logits = policy.get_distribution(x, action_masks=m.numpy()).distribution.logits
+        accuracy = float((logits.argmax(1) == y).float().mean())
+    env.reset()
+    return {"teacher": "sca", "samples": n, "epochs": epochs, "exploration": 0.1, "train_accuracy": round(accuracy, 4)}
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(prog="python -m corral.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mode", choices=["sp", "hs"], required=True)
@@ -97,6 +140,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--ent-coef", type=float, default=0.01)
     ap.add_argument("--checkpoint-every", type=int, default=250_000, help="environment steps between checkpoints")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    ap.add_argument("--bc-samples", type=int, default=0, help="warm start: behaviour-clone SCA's decisions on this many states before PPO (0 = none)")
+    ap.add_argument("--bc-epochs", type=int, default=10)
     args = ap.parse_args(argv)
 
     torch.set_num_threads(args.threads)
@@ -122,6 +167,7 @@ def main(argv=None) -> dict:
         device="cpu",
         verbose=0,
     )
+    warm_start = behaviour_cloning(model, env, args.bc_samples, args.bc_epochs, args.seed) if args.bc_samples else None
     progress = Progress(args.steps, out / "curve.csv")
     checkpoints = CheckpointCallback(max(1, args.checkpoint_every // env.num_envs), str(out / "checkpoints"), name_prefix=name)
     started = time.time()
@@ -137,6 +183,7 @@ def main(argv=None) -> dict:
         "worlds": args.envs,
         "agents": env.num_envs,
         "seed": args.seed,
+        "warm_start": warm_start,
         "conditions": args.conditions,
         "time_limit_s": args.time_limit,
         "hyperparameters": {

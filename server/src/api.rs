@@ -9,7 +9,7 @@ use axum::http::{StatusCode, header};
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
-use corral_sim::{PolicyKind, WorldParams, parse_conditions};
+use corral_sim::{WorldParams, parse_conditions};
 use serde::Deserialize;
 use std::sync::Arc;
 
@@ -105,7 +105,7 @@ pub fn resolve(req: RoomRequest, default_grace_s: f64) -> Result<RoomSpec, Strin
             seats.push(SeatKind::Human);
         } else {
             let name = &names[if names.len() == 1 { 0 } else { aa_i }];
-            let policy: PolicyKind = name.parse().map_err(|e: corral_sim::selection::UnknownPolicy| e.to_string())?;
+            let policy = crate::policies::Policy::resolve(name)?;
             seats.push(SeatKind::Artificial { policy });
             aa_i += 1;
         }

@@ -159,8 +159,8 @@ impl App {
                     seats.push(OpenedSeat { herder: i as u32, kind: "human", token: Some(t), policy: None });
                 }
                 room::SeatKind::Artificial { policy } => {
-                    rows.push((i as u32, "artificial".to_string(), None, Some(policy.as_str().to_string())));
-                    seats.push(OpenedSeat { herder: i as u32, kind: "artificial", token: None, policy: Some(policy.as_str().into()) });
+                    rows.push((i as u32, "artificial".to_string(), None, Some(policy.name())));
+                    seats.push(OpenedSeat { herder: i as u32, kind: "artificial", token: None, policy: Some(policy.name()) });
                 }
             }
         }

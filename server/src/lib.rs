@@ -14,6 +14,7 @@
 //! - [`participants`]: the participant flow (entry, consent, demographics, ..., completion).
 //! - [`bot`]: `corral bot` — headless DPMP participants over real WebSockets.
 //! - [`simulate`], [`plot`], [`trials`]: `corral simulate` (headless trials, CSV, SVG).
+//! - [`policies`]: AA policies by name: heuristics and ONNX models (loaded once, timed).
 //! - [`export`], [`import`], [`unity`]: the log as files (tidy CSV, Unity layout, JSON lines,
 //!   summary, events, participants, codebook) and original recordings back in.
 //! - [`conditions`]: the original condition files, embedded.
@@ -31,6 +32,7 @@ pub mod import;
 pub mod metrics;
 pub mod participants;
 pub mod plot;
+pub mod policies;
 pub mod room;
 pub mod simulate;
 pub mod studies;

@@ -4,6 +4,7 @@
 //! (lobby, countdown, run, inter-trial break; pause and resume on disconnects).
 
 use crate::clock::Clock;
+use crate::policies::Policy;
 use crate::health::RoomHealth;
 use crate::metrics::Metrics;
 use crate::store::{HerderRow, Store, StoreCmd, TargetRow, TickRecord, TrialRow, now_iso};
@@ -11,8 +12,8 @@ use axum::extract::ws::Utf8Bytes;
 use corral_protocol::{self as proto, HerderSlot, Phase, ServerMsg, TrialOutcome};
 use corral_sim::world::HerderKind;
 use corral_sim::{
-    ConditionSet, Controller, Event, HerderSetup, Heuristic, HumanInput, Outcome, PolicyKind,
-    SelectionParams, TargetSelector, TrialSetup, World, WorldParams,
+    ConditionSet, Controller, Event, HerderSetup, HumanInput, Outcome,
+    SelectionParams, TrialSetup, World, WorldParams,
 };
 use serde::Serialize;
 use std::sync::atomic::{AtomicI64, Ordering};
@@ -31,7 +32,7 @@ pub enum SeatKind {
     /// A participant connects with a token.
     Human,
     /// The server runs an AA with this policy.
-    Artificial { policy: PolicyKind },
+    Artificial { policy: Policy },
 }
 
 /// Everything a room runs, resolved and validated.
@@ -356,7 +357,7 @@ impl Room {
                     SeatKind::Artificial { policy } => Controller::Artificial {
                         dpmp: cond.dpmp.clone().unwrap_or_default(),
                         selection: sel.clone(),
-                        selector: Box::new(Heuristic::new(*policy, &sel)) as Box<dyn TargetSelector>,
+                        selector: policy.selector(&sel),
                     },
                 },
             })
@@ -384,10 +385,16 @@ impl Room {
             .enumerate()
             .map(|(i, s)| match s {
                 SeatKind::Human => serde_json::json!({ "herder": i, "kind": "human" }),
-                SeatKind::Artificial { policy } => serde_json::json!({
-                    "herder": i, "kind": "artificial", "policy": policy.as_str(),
-                    "dpmp": cond.dpmp.clone().unwrap_or_default(), "selection": SelectionParams::default(),
-                }),
+                SeatKind::Artificial { policy } => {
+                    let mut a = serde_json::json!({
+                        "herder": i, "kind": "artificial",
+                        "dpmp": cond.dpmp.clone().unwrap_or_default(), "selection": SelectionParams::default(),
+                    });
+                    if let (Some(a), serde_json::Value::Object(p)) = (a.as_object_mut(), policy.provenance()) {
+                        a.extend(p);
+                    }
+                    a
+                }
             })
             .collect();
         trial.logged = true;
@@ -416,7 +423,7 @@ impl Room {
                 .map(|s| match s {
                     SeatKind::Human => HerderSlot { kind: proto::HerderKind::Human, policy: None },
                     SeatKind::Artificial { policy } => {
-                        HerderSlot { kind: proto::HerderKind::Artificial, policy: Some(policy.as_str().into()) }
+                        HerderSlot { kind: proto::HerderKind::Artificial, policy: Some(policy.name()) }
                     }
                 })
                 .collect(),

@@ -6,7 +6,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use corral_sim::headless::{TrialSummary, artificial_world, run_trial};
 use corral_sim::world::HerderKind;
-use corral_sim::{DpmpParams, Heuristic, Outcome, PolicyKind, SelectionParams, TargetSelector, World, WorldParams};
+use corral_sim::{DpmpParams, Outcome, SelectionParams, TargetSelector, World, WorldParams};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::io::{BufWriter, Write};
@@ -22,7 +22,8 @@ pub struct SimulateArgs {
     /// Trials to run, by trial_id: `1,4-6`. Default: all.
     #[arg(long)]
     pub trials: Option<String>,
-    /// Target-selection policy for every slot, or one per slot: `sca` or `sca,dcz`.
+    /// Target-selection policy for every slot, or one per slot: `sca`, `sca,dcz`, or a
+    /// learned model `onnx:models/hs-drl.onnx` (mixed: `onnx:models/hs-drl.onnx,sca`).
     #[arg(long, default_value = "sca")]
     pub policy: String,
     /// Time limit per trial, s. Default: the file's trial_length.
@@ -64,8 +65,8 @@ pub fn selectors(spec: &str, slots: usize, params: &SelectionParams) -> anyhow::
     (0..slots)
         .map(|i| {
             let name = names[if names.len() == 1 { 0 } else { i }];
-            let kind: PolicyKind = name.parse()?;
-            Ok(Box::new(Heuristic::new(kind, params)) as Box<dyn TargetSelector>)
+            let policy = crate::policies::Policy::resolve(name).map_err(anyhow::Error::msg)?;
+            Ok(policy.selector(params))
         })
         .collect()
 }

@@ -6,7 +6,7 @@
 
 use crate::conditions;
 use crate::trials::parse_trial_list;
-use corral_sim::{PolicyKind, WorldParams};
+use corral_sim::WorldParams;
 use rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
@@ -148,7 +148,7 @@ impl StudyFile {
             return Err(format!("lobby_fallback must be `aa` or `end`, not `{}`", self.lobby_fallback));
         }
         for c in &self.aa_conditions {
-            c.policy.parse::<PolicyKind>().map_err(|e| format!("AA condition `{}`: {e}", c.name))?;
+            crate::policies::Policy::resolve(&c.policy).map_err(|e| format!("AA condition `{}`: {e}", c.name))?;
         }
         let needs_aa = self.partner == "aa" || self.lobby_fallback == "aa";
         let paired = self.blocks.iter().any(|b| b.mode == "paired");

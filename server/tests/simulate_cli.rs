@@ -98,3 +98,39 @@ fn bad_arguments_get_clear_errors() {
     let msg = String::from_utf8_lossy(&out.stderr);
     assert!(msg.contains("broken.csv:2:11 (column `t1_x`): target 1 starts at (0.50, 0.50), inside the containment zone"), "{msg}");
 }
+
+fn repo(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
+}
+
+/// `--policy onnx:PATH,sca`: a learned AA beside SCA, named with the model's hash.
+#[test]
+fn an_onnx_policy_runs_beside_a_heuristic() {
+    let model = repo("models/hs-drl.onnx");
+    let out = corral()
+        .args(["simulate", "--conditions"])
+        .arg(conditions("iniExperimentC.csv"))
+        .args(["--trials", "1-3", "--time-limit", "300", "--policy"])
+        .arg(format!("onnx:{},sca", model.display()))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines = json_lines(&out.stdout);
+    assert_eq!(lines.len(), 4);
+    for l in &lines[..3] {
+        let p = l["policies"].as_array().unwrap();
+        assert!(p[0].as_str().unwrap().starts_with("onnx:hs-drl@"), "{l}");
+        assert_eq!(p[1], "sca");
+        assert_eq!(l["outcome"], "contained", "{l}");
+    }
+    // A missing model or a wrong one: a clear error, no output.
+    let bad = |policy: String| {
+        let out = corral().args(["simulate", "--conditions"]).arg(conditions("iniExperimentC.csv")).args(["--policy", &policy]).output().unwrap();
+        assert!(!out.status.success() && out.stdout.is_empty());
+        String::from_utf8_lossy(&out.stderr).to_string()
+    };
+    assert!(bad("onnx:/no/model.onnx".into()).contains("model /no/model.onnx: No such file"));
+    let wrong = repo("sim/tests/fixtures/wrong-output.onnx");
+    assert!(bad(format!("onnx:{}", wrong.display())).contains("must return float32 logits [batch, 6]"));
+    assert!(bad("onnx:".into()).contains("needs a shipped model (hs-drl, sp-drl) or a path"));
+}

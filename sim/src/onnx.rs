@@ -64,21 +64,25 @@ impl OnnxModel {
         }
         let onnx_err = |e: TractError| ModelError::Onnx(format!("{e:#}"));
         let model = tract_onnx::onnx().model_for_read(&mut std::io::Cursor::new(bytes)).map_err(onnx_err)?;
-        // The declared input: rank 2, features last (the batch axis may be symbolic).
-        let declared = model.input_fact(0).map_err(onnx_err)?;
-        if let Some(shape) = declared.shape.concretize() {
-            let last = shape.last().and_then(|d| d.to_i64().ok());
-            if shape.len() != 2 || last.is_some_and(|d| d != OBS_DIM as i64) {
-                return Err(ModelError::Shape(format!("input is {shape:?}; the layout needs [batch, {OBS_DIM}]")));
+        // The declared input: rank 2, features last; the batch axis may be a symbol, which
+        // tract keeps (each decision runs with batch 1). An undeclared input gets [1, dim].
+        let declared = model.input_fact(0).map_err(onnx_err)?.clone();
+        let model = match declared.shape.concretize() {
+            Some(shape) => {
+                let last = shape.last().and_then(|d| d.to_i64().ok());
+                if shape.len() != 2 || last != Some(OBS_DIM as i64) {
+                    return Err(ModelError::Shape(format!("input is {shape:?}; the layout needs [batch, {OBS_DIM}]")));
+                }
+                model.with_input_fact(0, declared.with_datum_type(f32::datum_type())).map_err(onnx_err)?
             }
-        }
+            None => model.with_input_fact(0, f32::fact([1, OBS_DIM]).into()).map_err(onnx_err)?,
+        };
         let model = model
-            .with_input_fact(0, f32::fact([1, OBS_DIM]).into())
-            .and_then(|m| m.into_optimized())
-            .map_err(|e| ModelError::Shape(format!("cannot run with input [1, {OBS_DIM}]: {e:#}")))?;
+            .into_optimized()
+            .map_err(|e| ModelError::Shape(format!("cannot run with input [batch, {OBS_DIM}]: {e:#}")))?;
         let out = model.output_fact(0).map_err(onnx_err)?;
-        let out_shape: Option<Vec<usize>> = out.shape.as_concrete().map(|s| s.to_vec());
-        if out.datum_type != f32::datum_type() || out_shape.as_deref() != Some(&[1, N_ACTIONS]) {
+        let dims: Vec<Option<i64>> = out.shape.iter().map(|d| d.to_i64().ok()).collect();
+        if out.datum_type != f32::datum_type() || dims.len() != 2 || dims[1] != Some(N_ACTIONS as i64) {
             return Err(ModelError::Shape(format!(
                 "output is {:?} {:?}; the policy must return float32 logits [batch, {N_ACTIONS}]",
                 out.datum_type, out.shape

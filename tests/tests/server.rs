@@ -343,3 +343,54 @@ async fn metrics_health_and_graceful_shutdown() {
         }
     }
 }
+
+/// A learned co-herder in a server room: the model is loaded once, decides inside the
+/// tick, and every trial records which model (SHA-256) played.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_onnx_policy_plays_in_a_room_and_is_recorded_with_its_hash() {
+    use sha2::Digest;
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/hs-drl.onnx");
+    let sha = hex::encode(sha2::Sha256::digest(std::fs::read(model).unwrap()));
+    let mut s = TestServer::start().await;
+    let post = |body: serde_json::Value| {
+        let url = s.http("/api/rooms");
+        async move {
+            let r = reqwest::Client::new().post(url).json(&body).send().await.unwrap();
+            (r.status().as_u16(), r.json::<serde_json::Value>().await.unwrap())
+        }
+    };
+    // Refusals first: none of them opens a room.
+    let (code, e) = post(json!({ "kind": "aa-aa", "policy": "onnx:/no/such/model.onnx" })).await;
+    assert_eq!(code, 400);
+    assert!(e["error"].as_str().unwrap().contains("model /no/such/model.onnx: No such file"), "{e}");
+    let wrong = concat!(env!("CARGO_MANIFEST_DIR"), "/../sim/tests/fixtures/wrong-input.onnx");
+    let (code, e) = post(json!({ "kind": "aa-aa", "policy": format!("onnx:{wrong}") })).await;
+    assert_eq!(code, 400);
+    assert!(e["error"].as_str().unwrap().contains("the layout needs [batch, 45]"), "{e}");
+
+    let (code, room) = post(json!({
+        "kind": "aa-aa", "conditions": "iniExperimentC", "trials": "1", "countdown_s": 0, "time_limit_s": 3,
+        "policy": "onnx:hs-drl,sca",
+    }))
+    .await;
+    assert_eq!(code, 201, "{room}");
+    let (mut c, _) = Client::join(&s.ws_url(), room["spectator_token"].as_str().unwrap()).await;
+    loop {
+        if let ServerMsg::TrialEnd { outcome, .. } = c.next_msg().await.expect("connection closed") {
+            assert_eq!(outcome, TrialOutcome::Timeout);
+            break;
+        }
+    }
+    s.shutdown().await;
+    let pool = s.pool().await;
+    let (id, agents): (i64, String) = sqlx::query_as("SELECT id, agents FROM trials").fetch_one(&pool).await.unwrap();
+    let agents: serde_json::Value = serde_json::from_str(&agents).unwrap();
+    assert_eq!(agents[0]["model_sha256"], sha.as_str(), "{agents}");
+    assert_eq!(agents[0]["model_name"], "hs-drl");
+    assert_eq!(agents[1]["policy"], "sca");
+    let changes: Vec<(String,)> =
+        sqlx::query_as("SELECT data FROM events WHERE trial_id = ? AND kind = 'target_changed'").bind(id).fetch_all(&pool).await.unwrap();
+    assert!(changes.iter().any(|(d,)| d.contains("\"herder\":0")), "the model chose a target: {changes:?}");
+    let (failed,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM events WHERE kind = 'selector_failed'").fetch_one(&pool).await.unwrap();
+    assert_eq!(failed, 0);
+}

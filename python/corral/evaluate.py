@@ -1,0 +1,82 @@
+"""Evaluate a target-selection policy on a condition file, as the server would run it.
+
+    python -m corral.evaluate models/hs-drl.onnx [--conditions C] [--write-card]
+
+Every row of the condition file is run once per pairing, with the model in each herder
+slot in turn: beside the SCA heuristic AA (partner = SCA), beside itself (partner =
+self), and SCA beside SCA for reference. Reports, per pairing, the success rate (every
+TA contained within the time limit), the median completion time (timeouts count as the
+limit) and how often the model's decisions equal what SCA would have chosen on the same
+scene. Runs in the Rust simulator with the model run by tract (the server's path).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+
+from tqdm import tqdm
+
+from ._corral import run_trials
+from .export import card_path
+
+
+def summarise(trials: list[dict], model_slots: list[list[int]], time_limit_s: float) -> dict:
+    durations = [t["duration_s"] if t["contained"] else time_limit_s for t in trials]
+    agreement = [t["sca_agreement"][s] for t, slots in zip(trials, model_slots) for s in slots]
+    return {
+        "trials": len(trials),
+        "success_rate": round(sum(t["contained"] for t in trials) / len(trials), 4),
+        "median_completion_s": round(statistics.median(durations), 2),
+        "mean_completion_s": round(statistics.fmean(durations), 2),
+        "sca_agreement": round(statistics.fmean(agreement), 4) if agreement else None,
+    }
+
+
+def evaluate(model: str, conditions: str = "C", time_limit_s: float = 300.0, seed: int = 0, progress: bool = True) -> dict:
+    m = f"onnx:{model}"
+    pairings = {
+        "partner_sca": [([m, "sca"], [0]), (["sca", m], [1])],
+        "partner_self": [([m, m], [0, 1])],
+        "sca_with_sca": [(["sca", "sca"], [])],
+    }
+    results = {}
+    jobs = [(name, p, slots) for name, runs in pairings.items() for p, slots in runs]
+    by_name: dict[str, tuple[list, list]] = {name: ([], []) for name in pairings}
+    for name, policies, slots in tqdm(jobs, desc="evaluate", unit="pairing", disable=not progress):
+        trials = run_trials(policies, conditions=conditions, time_limit_s=time_limit_s, seed=seed)
+        by_name[name][0].extend(trials)
+        by_name[name][1].extend([slots] * len(trials))
+    for name, (trials, slots) in by_name.items():
+        results[name] = summarise(trials, slots, time_limit_s)
+    results["conditions"] = conditions
+    results["time_limit_s"] = time_limit_s
+    return results
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(prog="python -m corral.evaluate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("model", help="path of an .onnx policy (its card beside it)")
+    ap.add_argument("--conditions", default="C", help="A, B, C (shipped files) or a path")
+    ap.add_argument("--time-limit", type=float, default=300.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--write-card", action="store_true", help="store the results in the model's card under `evaluation`")
+    args = ap.parse_args(argv)
+    results = evaluate(args.model, args.conditions, args.time_limit, args.seed)
+    for name in ("partner_sca", "partner_self", "sca_with_sca"):
+        r = results[name]
+        agree = "" if r["sca_agreement"] is None else f"  SCA agreement {r['sca_agreement']:.1%}"
+        print(f"{name:>13}: {r['trials']:3d} trials  success {r['success_rate']:.1%}  median {r['median_completion_s']:.1f} s{agree}")
+    if args.write_card:
+        path = card_path(Path(args.model))
+        card = json.loads(path.read_text())
+        card["evaluation"] = results
+        path.write_text(json.dumps(card, indent=2) + "\n")
+    print(json.dumps(results))
+    return results
+
+
+if __name__ == "__main__":
+    main()

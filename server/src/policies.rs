@@ -1,0 +1,181 @@
+//! AA policies as rooms, studies and `corral simulate` name them: a heuristic (`sca`,
+//! `scd`, `sa`, `sd`, `dcz`), a shipped learned model (`onnx:hs-drl`, `onnx:sp-drl`,
+//! embedded in the binary from `models/`), or any ONNX file (`onnx:PATH`, its card at
+//! `PATH` with `.onnx` -> `.card.json`).
+//!
+//! Models are loaded once per file content (keyed by SHA-256) and shared by every room.
+//! Loading checks the card and shapes (in `sim`) and then times the model here: a model
+//! whose 99th-percentile decision takes longer than [`MAX_DECISION_US`] is refused, so
+//! a decision inside the tick stays bounded (a decision falls every 12.5 ticks; the tick
+//! is 20 ms).
+
+use corral_sim::card::card_path;
+use corral_sim::observation::{N_ACTIONS, OBS_DIM};
+use corral_sim::onnx::{OnnxModel, OnnxSelector};
+use corral_sim::{Heuristic, PolicyKind, SelectionParams, TargetSelector, WorldParams};
+use sha2::{Digest, Sha256};
+use std::collections::HashMap;
+use std::fmt;
+use std::sync::{Arc, LazyLock, Mutex};
+use std::time::Instant;
+
+/// Slowest acceptable decision (99th percentile at load), µs.
+pub const MAX_DECISION_US: f64 = 2_000.0;
+
+/// A loaded ONNX policy and where it came from.
+pub struct LoadedModel {
+    /// The path it was named by.
+    pub path: String,
+    /// SHA-256 of the file (provenance of every trial it plays).
+    pub sha256: String,
+    /// The network.
+    pub model: Arc<OnnxModel>,
+    /// Decision time at load: median and 99th percentile, µs.
+    pub latency_us: (f64, f64),
+}
+
+/// An AA policy, resolved (a model is loaded and checked).
+#[derive(Clone)]
+pub enum Policy {
+    /// One of the five heuristics.
+    Heuristic(PolicyKind),
+    /// A learned target selector.
+    Onnx(Arc<LoadedModel>),
+}
+
+/// The models shipped in `models/`, embedded: (name, model, card).
+const SHIPPED: &[(&str, &[u8], &str)] = &[
+    ("hs-drl", include_bytes!("../../models/hs-drl.onnx"), include_str!("../../models/hs-drl.card.json")),
+    ("sp-drl", include_bytes!("../../models/sp-drl.onnx"), include_str!("../../models/sp-drl.card.json")),
+];
+
+/// Names of the shipped models.
+pub fn shipped() -> impl Iterator<Item = &'static str> {
+    SHIPPED.iter().map(|s| s.0)
+}
+
+static MODELS: LazyLock<Mutex<HashMap<String, Arc<LoadedModel>>>> = LazyLock::new(Default::default);
+
+impl Policy {
+    /// Parses `sca`... or `onnx:PATH`, loading and checking the model.
+    pub fn resolve(spec: &str) -> Result<Self, String> {
+        let spec = spec.trim();
+        match spec.strip_prefix("onnx:") {
+            Some(path) => {
+                let m = load(path)?;
+                // The server's field: a model trained on another size is refused now, not mid-trial.
+                OnnxSelector::new(m.model.clone(), WorldParams::default().half_width).map_err(|e| format!("model {path}: {e}"))?;
+                Ok(Policy::Onnx(m))
+            }
+            None => spec.parse::<PolicyKind>().map(Policy::Heuristic).map_err(|e| format!("{e}, or onnx:PATH")),
+        }
+    }
+
+    /// The name used in logs, provenance and the protocol (`sca`, `onnx:models/hs-drl.onnx`).
+    pub fn name(&self) -> String {
+        match self {
+            Policy::Heuristic(k) => k.as_str().to_string(),
+            Policy::Onnx(m) => format!("onnx:{}", m.path),
+        }
+    }
+
+    /// A fresh selector for one trial on the server's field.
+    pub fn selector(&self, selection: &SelectionParams) -> Box<dyn TargetSelector> {
+        match self {
+            Policy::Heuristic(k) => Box::new(Heuristic::new(*k, selection)),
+            Policy::Onnx(m) => Box::new(
+                OnnxSelector::new(m.model.clone(), WorldParams::default().half_width).expect("field size checked in resolve"),
+            ),
+        }
+    }
+
+    /// What a trial row records about this policy.
+    pub fn provenance(&self) -> serde_json::Value {
+        match self {
+            Policy::Heuristic(k) => serde_json::json!({ "policy": k.as_str() }),
+            Policy::Onnx(m) => {
+                let card = m.model.card();
+                serde_json::json!({
+                    "policy": self.name(), "model_name": card.name, "model_sha256": m.sha256,
+                    "model_mode": card.mode, "observation_layout": card.observation.version,
+                })
+            }
+        }
+    }
+}
+
+impl fmt::Debug for Policy {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.name())
+    }
+}
+
+impl PartialEq for Policy {
+    fn eq(&self, other: &Self) -> bool {
+        match (self, other) {
+            (Policy::Heuristic(a), Policy::Heuristic(b)) => a == b,
+            (Policy::Onnx(a), Policy::Onnx(b)) => a.sha256 == b.sha256,
+            _ => false,
+        }
+    }
+}
+
+impl serde::Serialize for Policy {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.name())
+    }
+}
+
+/// Loads (or reuses) the model at `path` with its card; every refusal says why.
+fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
+    if path.is_empty() {
+        let names: Vec<&str> = shipped().collect();
+        return Err(format!("onnx: needs a shipped model ({}) or a path, e.g. onnx:models/hs-drl.onnx", names.join(", ")));
+    }
+    let shipped = SHIPPED.iter().find(|s| s.0 == path);
+    let bytes = match shipped {
+        Some(s) => s.1.to_vec(),
+        None => std::fs::read(path).map_err(|e| format!("model {path}: {e}"))?,
+    };
+    let sha256 = hex::encode(Sha256::digest(&bytes));
+    let key = format!("{path}\0{sha256}");
+    if let Some(m) = MODELS.lock().expect("models").get(&key) {
+        return Ok(m.clone());
+    }
+    let card_json = match shipped {
+        Some(s) => s.2.to_string(),
+        None => {
+            let card = card_path(path);
+            std::fs::read_to_string(&card).map_err(|e| format!("model card {card}: {e} (every model ships with its card)"))?
+        }
+    };
+    let model = OnnxModel::load(&bytes, &card_json).map_err(|e| format!("model {path}: {e}"))?;
+    let latency_us = time_decisions(&model)?;
+    if latency_us.1 > MAX_DECISION_US {
+        return Err(format!(
+            "model {path}: a decision takes {:.0} µs (p99) here, over the {MAX_DECISION_US:.0} µs a tick can spare",
+            latency_us.1
+        ));
+    }
+    tracing::info!(path, sha256, p50_us = latency_us.0, p99_us = latency_us.1, "loaded ONNX policy");
+    let loaded = Arc::new(LoadedModel { path: path.to_string(), sha256, model, latency_us });
+    MODELS.lock().expect("models").insert(key, loaded.clone());
+    Ok(loaded)
+}
+
+/// Times 200 decisions on varied observations: (median, p99) in µs.
+fn time_decisions(model: &OnnxModel) -> Result<(f64, f64), String> {
+    let mut obs = [0f32; OBS_DIM];
+    let mask = [true; N_ACTIONS];
+    let mut times = Vec::with_capacity(200);
+    for i in 0..200 {
+        for (j, o) in obs.iter_mut().enumerate() {
+            *o = (((i * 31 + j * 17) % 200) as f32 / 100.0) - 1.0;
+        }
+        let t = Instant::now();
+        model.act(&obs, &mask).map_err(|e| format!("model refused a test observation: {e}"))?;
+        times.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    times.sort_by(f64::total_cmp);
+    Ok((times[100], times[197]))
+}
