@@ -9,7 +9,7 @@ PPO is sb3-contrib's MaskablePPO (stable-baselines3's PPO with the action mask a
 to the logits), MLP 2x128 for actor and critic. The reward is the simulator's (SPEC §6):
 -0.0001 per 0.25 s decision, +0.6/N_TA per containment, -1.2/N_TA per escape. Writes
 TensorBoard logs (`DIR/tb`), checkpoints (`DIR/checkpoints`), the learning curve
-(`DIR/curve.csv`), the final SB3 model (`DIR/final.zip`) and `DIR/NAME.onnx` with its
+(`DIR/curve.csv`, plotted to `DIR/curve.svg`), the final SB3 model (`DIR/final.zip`) and `DIR/NAME.onnx` with its
 card, checked against onnxruntime and tract before the command returns.
 """
 
@@ -29,6 +29,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList, Check
 from tqdm import tqdm
 
 from . import export as onnx_export
+from .plots import learning_curve
 from .envs import Sb3VecEnv
 
 
@@ -122,6 +123,34 @@ def behaviour_cloning(model: MaskablePPO, env: Sb3VecEnv, samples: int, epochs: 
     return {"teacher": "sca", "samples": n, "epochs": epochs, "exploration": 0.1, "train_accuracy": round(accuracy, 4)}
 
 
+def select_checkpoint(model: MaskablePPO, out: Path, name: str, args) -> dict:
+    """Keeps the best of the checkpoints and the final policy (the thesis kept its best
+    runs): each is exported and played deterministically on the validation starts with
+    the training partner; the lowest mean completion time (timeouts count as the limit)
+    wins."""
+    from .evaluate import evaluate
+
+    key = {"hs": "partner_sca", "sp": "partner_self"}[args.mode]
+    found = sorted(((int(p.stem.split("_")[-2]), p) for p in (out / "checkpoints").glob(f"{name}_*_steps.zip")), key=lambda c: c[0])
+    rows = []
+    candidates = [(steps, str(p), None) for steps, p in found] + [(int(model.num_timesteps), "final", model)]
+    for steps, label, m in tqdm(candidates, desc="select checkpoint", unit="model"):
+        policy = (m or MaskablePPO.load(label, device="cpu")).policy
+        path = out / "candidates" / f"{name}-{steps}.onnx"
+        onnx_export.export(policy, path, name, args.mode, {"candidate": label})
+        r = evaluate(str(path), conditions=args.validation, time_limit_s=args.time_limit, progress=False)[key]
+        rows.append({"steps": steps, "checkpoint": label, **r})
+    best = min(rows, key=lambda r: (r["mean_completion_s"], -r["steps"]))
+    return {
+        "validation": args.validation,
+        "pairing": key,
+        "criterion": "lowest mean completion time on the validation starts (timeouts count as the time limit)",
+        "candidates": rows,
+        "chosen": best["checkpoint"],
+        "chosen_steps": best["steps"],
+    }
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(prog="python -m corral.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mode", choices=["sp", "hs"], required=True)
@@ -130,7 +159,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--name", default=None, help="model name (default: sp-drl / hs-drl)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--conditions", nargs="+", default=["A", "B", "C"], help="condition files episodes start from: A, B, C or paths")
+    ap.add_argument("--conditions", nargs="+", default=None,
+                    help="where episodes start: random:N[:SEED] (default random:50000:SEED, fresh two-herder starts), C, or paths")
+    ap.add_argument("--validation", default=None,
+                    help="conditions the checkpoints are compared on to pick the shipped one (default random:48:SEED+1000; never the evaluation file)")
     ap.add_argument("--time-limit", type=float, default=300.0, help="episode length, s")
     ap.add_argument("--n-steps", type=int, default=256, help="PPO rollout length per agent")
     ap.add_argument("--batch-size", type=int, default=512)
@@ -145,6 +177,8 @@ def main(argv=None) -> dict:
     args = ap.parse_args(argv)
 
     torch.set_num_threads(args.threads)
+    args.conditions = args.conditions or [f"random:50000:{args.seed}"]
+    args.validation = args.validation or f"random:48:{args.seed + 1000}"
     name = args.name or f"{args.mode}-drl"
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -168,6 +202,9 @@ def main(argv=None) -> dict:
         verbose=0,
     )
     warm_start = behaviour_cloning(model, env, args.bc_samples, args.bc_epochs, args.seed) if args.bc_samples else None
+    # The starting point is a candidate too (with a warm start, the cloned policy).
+    (out / "checkpoints").mkdir(exist_ok=True)
+    model.save(out / "checkpoints" / f"{name}_0_steps.zip")
     progress = Progress(args.steps, out / "curve.csv")
     checkpoints = CheckpointCallback(max(1, args.checkpoint_every // env.num_envs), str(out / "checkpoints"), name_prefix=name)
     started = time.time()
@@ -202,8 +239,14 @@ def main(argv=None) -> dict:
         "machine": f"{platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}",
         "curve": progress.rows,
     }
+    if progress.rows:
+        learning_curve(out / "curve.csv", out / "curve.svg", f"{name}: {training['mode']}, {training['steps']:,} steps")
+    selection = select_checkpoint(model, out, name, args)
+    best = model if selection["chosen"] == "final" else MaskablePPO.load(selection["chosen"], device="cpu")
+    training["selection"] = selection
     onnx_path = out / f"{name}.onnx"
-    card = onnx_export.export(model.policy, onnx_path, name, args.mode, training)
+    card = onnx_export.export(best.policy, onnx_path, name, args.mode, training)
+    model = best
     # Check the exported file on observations the policy meets: torch = onnxruntime = tract.
     obs, masks = env.rust.observe()
     rng = np.random.default_rng(args.seed)

@@ -22,12 +22,19 @@ fn err(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
 
-/// The shipped condition files by their short names, or a path.
+/// The shipped condition files by their short names (`A`, `B`, `C`), `random:N[:SEED]`, or a path.
 fn load_conditions(spec: &str, world: &WorldParams) -> PyResult<Vec<TrialCondition>> {
     let (name, text) = match spec {
         "A" => ("iniExperimentA.csv", include_str!("../../reference-data/conditions/iniExperimentA.csv").to_string()),
         "B" => ("iniExperimentB.csv", include_str!("../../reference-data/conditions/iniExperimentB.csv").to_string()),
         "C" => ("iniExperimentC.csv", include_str!("../../reference-data/conditions/iniExperimentC.csv").to_string()),
+        random if random.starts_with("random:") => {
+            // random:N[:SEED]: fresh two-herder starts (training and validation episodes).
+            let mut parts = random.split(':').skip(1);
+            let n: usize = parts.next().and_then(|n| n.parse().ok()).ok_or_else(|| err(format!("`{random}`: expected random:N[:SEED]")))?;
+            let seed: u64 = parts.next().map_or(Ok(0), |s| s.parse()).map_err(|_| err(format!("`{random}`: SEED must be an integer")))?;
+            return Ok(corral_sim::conditions::random_two_herder_rows(n, seed, 300.0).trials);
+        }
         path => (path, std::fs::read_to_string(path).map_err(|e| err(format!("{path}: {e}")))?),
     };
     Ok(parse_conditions(name, &text, world).map_err(err)?.trials)

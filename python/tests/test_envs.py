@@ -78,3 +78,20 @@ def test_sb3_vec_env_reports_episodes_and_terminal_observations():
     i = infos_done[0]
     assert i["terminal_observation"].shape == (45,) and i["TimeLimit.truncated"] and "episode" in i
     assert np.stack(env.env_method("action_masks")).shape == (4, 6)
+
+
+def test_throughput_is_measured():
+    from corral.throughput import measure
+
+    r = measure("sp", 2, 0.2)
+    assert r["agents"] == 4 and r["steps_per_s"] > 0 and r["simulated_s_per_wall_s"] > 0
+
+
+def test_random_starts_are_a_condition_source():
+    env = corral.VecEnv("hs", 2, ["random:100:5"], seed=0)
+    assert env.n_agents == 2
+    rows = corral.run_trials(["sca", "sca"], conditions="random:4:5", time_limit_s=5.0)
+    assert [r["trial_id"] for r in rows] == [1, 2, 3, 4]
+    assert rows == corral.run_trials(["sca", "sca"], conditions="random:4:5", time_limit_s=5.0)
+    with pytest.raises(ValueError, match="random:N"):
+        corral.VecEnv("hs", 1, ["random:lots"])

@@ -11,13 +11,13 @@ from corral import evaluate, train
 
 def test_training_exports_a_model_that_onnxruntime_and_tract_run(tmp_path):
     card = train.main(["--mode", "sp", "--steps", "4096", "--envs", "4", "--n-steps", "128", "--out", str(tmp_path),
-                       "--bc-samples", "2000", "--bc-epochs", "2", "--checkpoint-every", "2048"])
+                       "--bc-samples", "2000", "--bc-epochs", "2", "--checkpoint-every", "2048", "--time-limit", "20"])
     model = tmp_path / "sp-drl.onnx"
     on_disk = json.loads((tmp_path / "sp-drl.card.json").read_text())
     assert on_disk == card
     assert card["training"]["steps"] >= 4096 and card["training"]["warm_start"]["samples"] >= 2000
     assert card["opset"] == 18 and card["observation"]["dim"] == corral.OBS_DIM
-    assert (tmp_path / "curve.csv").exists() and list((tmp_path / "checkpoints").glob("*.zip"))
+    assert (tmp_path / "curve.csv").exists() and (tmp_path / "curve.svg").read_text().startswith("<?xml") and list((tmp_path / "checkpoints").glob("*.zip"))
     assert list((tmp_path / "tb").rglob("events.out.tfevents.*")), "TensorBoard logs"
     # Reloaded by both runtimes.
     obs = np.random.default_rng(0).normal(size=(64, corral.OBS_DIM)).astype(np.float32)

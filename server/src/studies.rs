@@ -296,8 +296,10 @@ mod tests {
         let base = SHIPPED[4].1;
         let e = StudyFile::parse("x.toml", &base.replace("iniExperimentA\"", "iniExperimentZ\"")).unwrap_err();
         assert!(e.contains("no condition file `iniExperimentZ`"), "{e}");
-        let e = StudyFile::parse("x.toml", &base.replace("policy = \"scd\"", "policy = \"smart\"")).unwrap_err();
-        assert!(e.contains("AA condition `heuristic-scd`: unknown policy `smart`"), "{e}");
+        let e = StudyFile::parse("x.toml", &base.replace("policy = \"sca\"", "policy = \"smart\"")).unwrap_err();
+        assert!(e.contains("AA condition `heuristic-sca`: unknown policy `smart`"), "{e}");
+        let e = StudyFile::parse("x.toml", &base.replace("onnx:sp-drl", "onnx:models/none.onnx")).unwrap_err();
+        assert!(e.contains("AA condition `sp-drl`: model models/none.onnx: No such file"), "{e}");
         let e = StudyFile::parse("x.toml", &base.replace("trials = \"7-24\"", "trials = \"7-30\"")).unwrap_err();
         assert!(e.contains("has no trial 25"), "{e}");
         let e = StudyFile::parse("x.toml", &base.replace("mode = \"solo\"", "mode = \"paired\"")).unwrap_err();

@@ -1,4 +1,5 @@
-//! One tick of a two-AA, five-TA world (iniExperimentC trial 3, SCA), and a whole trial.
+//! One tick of a two-AA, five-TA world (iniExperimentC trial 3, SCA), a whole trial, and
+//! one step of the 20-world training environment.
 //!
 //! `cargo bench -p corral-sim --bench tick`
 
@@ -45,4 +46,30 @@ fn tick_two_aa_five_ta(bencher: divan::Bencher) {
 fn whole_trial_c3() -> u64 {
     let cond = trial(3);
     run_trial(3, world(&cond), |_| {}).ticks
+}
+
+/// One call of the training environment: 20 worlds (the thesis' 20 parallel
+/// environments) each advanced by one 0.25 s decision with SCA's choices, HS mode. One
+/// call = 20 environment steps; the thesis ran 20 x 40x real time = 3,200 steps/s.
+#[divan::bench]
+fn env_step_20_worlds(bencher: divan::Bencher) {
+    use corral_sim::env::{EnvConfig, Mode, VecEnv};
+    let world = WorldParams::default();
+    let text = include_str!("../../reference-data/conditions/iniExperimentC.csv");
+    let conditions = parse_conditions("iniExperimentC.csv", text, &world).unwrap().trials;
+    let config = EnvConfig {
+        mode: Mode::HumanSensitive { partner: PolicyKind::Sca },
+        conditions,
+        time_limit_s: 300.0,
+        seed: 1,
+        world,
+        dpmp: DpmpParams::default(),
+        selection: SelectionParams::default(),
+        reward: corral_sim::RewardParams::default(),
+    };
+    let mut env = VecEnv::new(config, 20).unwrap();
+    bencher.counter(divan::counter::ItemsCount::new(20usize)).bench_local(|| {
+        let a = env.reference_actions();
+        env.step(&a).unwrap();
+    });
 }

@@ -356,3 +356,58 @@ pub fn parse_ta_conditions(file: &str, text: &str) -> Result<Vec<(u32, usize)>, 
     }
     Ok(out)
 }
+
+/// Fresh two-herder starts drawn like the thesis' iniExperimentC rows (herders within
+/// ±50 × ±40 m, 3–5 TAs within ±40 × ±30 m, each at least 10 m from the CZ centre and
+/// 5 m from either herder, headings uniform): training episodes that are not the
+/// evaluation conditions. The same `seed` gives the same rows.
+pub fn random_two_herder_rows(n: usize, seed: u64, trial_length_s: f64) -> ConditionSet {
+    use rand_core::{Rng, SeedableRng};
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+    let mut unit = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+    let trials = (0..n)
+        .map(|i| {
+            let herders: Vec<HerderStart> = (1..=2)
+                .map(|slot| HerderStart {
+                    slot,
+                    player: true,
+                    pos: DVec2::new(unit() * 100.0 - 50.0, unit() * 80.0 - 40.0),
+                    heading: (unit() * 360.0 - 180.0).to_radians(),
+                })
+                .collect();
+            let n_targets = 3 + (unit() * 3.0) as usize;
+            let mut targets = Vec::with_capacity(n_targets);
+            while targets.len() < n_targets.min(5) {
+                let p = DVec2::new(unit() * 80.0 - 40.0, unit() * 60.0 - 30.0);
+                if p.length() >= 10.0 && herders.iter().all(|h| (h.pos - p).length() >= 5.0) {
+                    targets.push(p);
+                }
+            }
+            TrialCondition {
+                trial_id: i as u32 + 1,
+                cond_info: format!("random:{seed}"),
+                trial_length_s,
+                herders,
+                targets,
+                dpmp: None,
+                line: 0,
+            }
+        })
+        .collect();
+    ConditionSet { source: format!("random-{n}-{seed}"), trials }
+}
+
+#[cfg(test)]
+mod random_tests {
+    #[test]
+    fn random_rows_are_reproducible_and_valid() {
+        let a = super::random_two_herder_rows(200, 4, 300.0);
+        assert_eq!(a, super::random_two_herder_rows(200, 4, 300.0));
+        assert_ne!(a.trials, super::random_two_herder_rows(200, 5, 300.0).trials);
+        for t in &a.trials {
+            assert_eq!(t.herders.len(), 2);
+            assert!((3..=5).contains(&t.targets.len()));
+            assert!(t.targets.iter().all(|p| p.length() >= 10.0 && p.x.abs() <= 40.0 && p.y.abs() <= 30.0));
+        }
+    }
+}

@@ -367,6 +367,11 @@ async fn an_onnx_policy_plays_in_a_room_and_is_recorded_with_its_hash() {
     let (code, e) = post(json!({ "kind": "aa-aa", "policy": format!("onnx:{wrong}") })).await;
     assert_eq!(code, 400);
     assert!(e["error"].as_str().unwrap().contains("the layout needs [batch, 45]"), "{e}");
+    // A model that answers NaN is refused when it is named (timed on test observations).
+    let nan = concat!(env!("CARGO_MANIFEST_DIR"), "/../sim/tests/fixtures/nan-logits.onnx");
+    let (code, e) = post(json!({ "kind": "aa-aa", "policy": format!("onnx:{nan}") })).await;
+    assert_eq!(code, 400);
+    assert!(e["error"].as_str().unwrap().contains("non-finite logits"), "{e}");
 
     let (code, room) = post(json!({
         "kind": "aa-aa", "conditions": "iniExperimentC", "trials": "1", "countdown_s": 0, "time_limit_s": 3,

@@ -1,0 +1,60 @@
+"""Environment steps per second of the vectorised environment, from Python.
+
+    python -m corral.throughput [--worlds 20] [--seconds 5] [--mode hs]
+
+One environment step = one agent's 0.25 s decision. The thesis trained on 20 parallel
+environments at 40x real time: 20 x 40 x 4 = 3,200 steps/s. Actions are random allowed
+ones, drawn in numpy (so the figure includes the Python side of a training loop, not the
+network).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from ._corral import VecEnv
+
+THESIS_STEPS_PER_S = 20 * 40 * 4
+
+
+def measure(mode: str, worlds: int, seconds: float, seed: int = 0) -> dict:
+    env = VecEnv(mode, worlds, ["A", "B", "C"], seed=seed)
+    rng = np.random.default_rng(seed)
+    obs, masks = env.observe()
+    steps, sim_s = 0, 0.0
+    start = time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        # A random allowed action per row, vectorised.
+        scores = np.where(masks, rng.random(masks.shape), -1.0)
+        actions = scores.argmax(axis=1).astype(np.int64)
+        obs, masks, *_ = env.step(actions)
+        steps += env.n_agents
+        sim_s += 0.25 * env.n_worlds
+    wall = time.perf_counter() - start
+    return {
+        "mode": mode,
+        "worlds": worlds,
+        "agents": env.n_agents,
+        "steps_per_s": round(steps / wall),
+        "simulated_s_per_wall_s": round(sim_s / wall, 1),
+        "vs_thesis": round(steps / wall / THESIS_STEPS_PER_S, 1),
+    }
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(prog="python -m corral.throughput", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--worlds", type=int, default=20)
+    ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--mode", choices=["sp", "hs"], default="hs")
+    args = ap.parse_args(argv)
+    r = measure(args.mode, args.worlds, args.seconds)
+    print(json.dumps(r))
+    return r
+
+
+if __name__ == "__main__":
+    main()
