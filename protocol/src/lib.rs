@@ -139,7 +139,8 @@ pub struct TargetState {
 pub struct HerderSlot {
     /// Human or artificial.
     pub kind: HerderKind,
-    /// The AA's policy (`sca`, `onnx:...`), absent for humans.
+    /// The AA's policy (`sca`, `onnx:...`); absent for humans, and in study rooms (the
+    /// AA is the participant's blinded condition).
     pub policy: Option<String>,
 }
 

@@ -422,9 +422,13 @@ impl Room {
                 .iter()
                 .map(|s| match s {
                     SeatKind::Human => HerderSlot { kind: proto::HerderKind::Human, policy: None },
-                    SeatKind::Artificial { policy } => {
-                        HerderSlot { kind: proto::HerderKind::Artificial, policy: Some(policy.name()) }
-                    }
+                    // In a study the AA condition is the participant's between-subjects
+                    // condition: it is withheld from everyone on the socket (admins see it
+                    // in the admin API).
+                    SeatKind::Artificial { policy } => HerderSlot {
+                        kind: proto::HerderKind::Artificial,
+                        policy: self.spec.study_id.is_none().then(|| policy.name()),
+                    },
                 })
                 .collect(),
             n_targets: cond.targets.len() as u32,

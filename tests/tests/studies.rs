@@ -5,6 +5,7 @@
 mod common;
 
 use common::{Client, TestServer};
+use corral_protocol::{HerderKind, ServerMsg};
 use serde_json::{Value, json};
 
 async fn admin(s: &TestServer) -> (String, String) {
@@ -155,6 +156,11 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
     assert_eq!(rooms_seen, vec!["practice", "practice", "trials"], "two solo blocks, then the paired block");
     let v: Value = http.post(&url).json(&json!({ "step": "debrief", "comments": null })).send().await.unwrap().json().await.unwrap();
     assert_eq!(v["completion_code"], "QUICK-OK");
+    // The AA partner's policy is the participant's blinded condition: not on the socket.
+    let mut paired = clients.pop().unwrap();
+    let herders = paired.until(5.0, |m| match m { ServerMsg::TrialStart { herders, .. } => Some(herders.clone()), _ => None }).await;
+    assert!(herders.iter().any(|h| h.kind == HerderKind::Artificial), "{herders:?}");
+    assert!(herders.iter().all(|h| h.policy.is_none()), "{herders:?}");
     drop(clients);
     s.shutdown().await;
     // The rooms ran the blocks' trials in the assigned orders.

@@ -117,7 +117,8 @@ export type HerderSlot = {
  */
 kind: HerderKind, 
 /**
- * The AA's policy (`sca`, `onnx:...`), absent for humans.
+ * The AA's policy (`sca`, `onnx:...`); absent for humans, and in study rooms (the
+ * AA is the participant's blinded condition).
  */
 policy: string | null, };
 
