@@ -136,6 +136,22 @@ pub async fn audit_log(State(app): State<Arc<App>>, _admin: AdminSession) -> Res
     no_store(Json(v).into_response())
 }
 
+/// The shipped learned policies with their cards (what `onnx:NAME` runs), for choosing
+/// AA conditions.
+pub async fn models(_admin: AdminSession) -> Response {
+    let v: Vec<serde_json::Value> = crate::policies::shipped()
+        .filter_map(|name| crate::policies::Policy::resolve(&format!("onnx:{name}")).ok())
+        .filter_map(|p| match p {
+            crate::policies::Policy::Onnx(ref m) => Some(serde_json::json!({
+                "policy": p.name(), "sha256": m.sha256, "decision_us": { "p50": m.latency_us.0, "p99": m.latency_us.1 },
+                "card": m.model.card(),
+            })),
+            crate::policies::Policy::Heuristic(_) => None,
+        })
+        .collect();
+    no_store(Json(v).into_response())
+}
+
 /// Query of the export route.
 #[derive(Deserialize)]
 pub struct ExportQuery {

@@ -156,6 +156,7 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/admin/trials/{id}", get(crate::admin_api::trial))
         .route("/api/admin/participants", get(crate::admin_api::participants))
         .route("/api/admin/audit", get(crate::admin_api::audit_log))
+        .route("/api/admin/models", get(crate::admin_api::models))
         .route("/api/admin/export", get(crate::admin_api::export_zip))
         .route("/api/admin/studies", get(crate::admin_api::studies).post(crate::admin_api::create_study))
         .route("/api/admin/studies/{id}", get(crate::admin_api::study))

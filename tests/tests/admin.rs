@@ -6,8 +6,9 @@ mod common;
 use common::TestServer;
 use serde_json::{Value, json};
 
-const ROUTES_GET: [&str; 8] = [
+const ROUTES_GET: [&str; 9] = [
     "/api/admin/me",
+    "/api/admin/models",
     "/api/admin/rooms",
     "/api/admin/trials",
     "/api/admin/trials/1",
@@ -81,6 +82,12 @@ async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
         let (code, _) = get(&s, path, Some(&a.cookie)).await;
         assert!(code == 200 || (path.ends_with("/1") && code == 404), "{path}: {code}");
     }
+    // The shipped models, with their cards, for choosing AA conditions.
+    let (_, r) = get(&s, "/api/admin/models", Some(&a.cookie)).await;
+    let models: Vec<Value> = r.json().await.unwrap();
+    let names: Vec<&str> = models.iter().map(|m| m["policy"].as_str().unwrap()).collect();
+    assert_eq!(names, ["onnx:hs-drl", "onnx:sp-drl"]);
+    assert!(models.iter().all(|m| m["card"]["sha256"] == m["sha256"] && m["card"]["observation"]["dim"] == 45));
     // A change without the CSRF token is refused; with it, it goes through.
     let body = json!({ "kind": "aa-aa", "trials": "3", "countdown_s": 0, "time_limit_s": 1 });
     let r = c.post(s.http("/api/admin/rooms")).header("cookie", &a.cookie).json(&body).send().await.unwrap();
