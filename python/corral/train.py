@@ -46,7 +46,9 @@ class Progress(BaseCallback):
         self.seen = 0
 
     def _on_training_start(self) -> None:
-        self.bar = tqdm(total=self.total, unit="step", unit_scale=True, dynamic_ncols=True)
+        # learn() may run in phases (critic warm-up, then PPO): one bar across them.
+        if not hasattr(self, "bar"):
+            self.bar = tqdm(total=self.total, unit="step", unit_scale=True, dynamic_ncols=True)
 
     def _on_step(self) -> bool:
         self.bar.update(self.model.num_timesteps - self.bar.n)
@@ -73,6 +75,8 @@ class Progress(BaseCallback):
 
     def _on_training_end(self) -> None:
         self.bar.update(self.model.num_timesteps - self.bar.n)
+
+    def close(self) -> None:
         self.bar.close()
         with self.curve_path.open("w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=["steps", "wall_s", "episodes", "success_rate", "mean_return", "median_duration_s"])
@@ -174,6 +178,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     ap.add_argument("--bc-samples", type=int, default=0, help="warm start: behaviour-clone SCA's decisions on this many states before PPO (0 = none)")
     ap.add_argument("--bc-epochs", type=int, default=10)
+    ap.add_argument("--critic-warmup", type=int, default=500_000, help="after a warm start: steps that train only the critic")
+    ap.add_argument("--clip-range", type=float, default=0.2)
     args = ap.parse_args(argv)
 
     torch.set_num_threads(args.threads)
@@ -195,6 +201,7 @@ def main(argv=None) -> dict:
         learning_rate=args.lr,
         gamma=args.gamma,
         ent_coef=args.ent_coef,
+        clip_range=args.clip_range,
         policy_kwargs=dict(net_arch=dict(pi=[128, 128], vf=[128, 128])),
         tensorboard_log=str(out / "tb"),
         seed=args.seed,
@@ -208,7 +215,19 @@ def main(argv=None) -> dict:
     progress = Progress(args.steps, out / "curve.csv")
     checkpoints = CheckpointCallback(max(1, args.checkpoint_every // env.num_envs), str(out / "checkpoints"), name_prefix=name)
     started = time.time()
-    model.learn(total_timesteps=args.steps, callback=CallbackList([progress, checkpoints]), tb_log_name=name)
+    callbacks = CallbackList([progress, checkpoints])
+    warmup = min(args.critic_warmup, args.steps) if warm_start else 0
+    if warmup:
+        # After a warm start the critic knows nothing: fit it first with the actor frozen,
+        # so the first policy updates do not follow noise away from the cloned policy.
+        actor = [*model.policy.mlp_extractor.policy_net.parameters(), *model.policy.action_net.parameters()]
+        for p in actor:
+            p.requires_grad_(False)
+        model.learn(total_timesteps=warmup, callback=callbacks, tb_log_name=name)
+        for p in actor:
+            p.requires_grad_(True)
+    model.learn(total_timesteps=args.steps - warmup, callback=callbacks, tb_log_name=name, reset_num_timesteps=not warmup)
+    progress.close()
     wall = time.time() - started
     model.save(out / "final.zip")
 
@@ -230,14 +249,16 @@ def main(argv=None) -> dict:
             "learning_rate": args.lr,
             "gamma": args.gamma,
             "gae_lambda": model.gae_lambda,
-            "clip_range": 0.2,
+            "clip_range": args.clip_range,
+            "critic_warmup_steps": warmup,
             "ent_coef": args.ent_coef,
         },
         "reward": {"step": -0.0001, "contained": "0.6 / N_TA", "escaped": "-1.2 / N_TA", "decision_period_s": 0.25},
         "wall_time_s": round(wall, 1),
         "steps_per_s": round(model.num_timesteps / wall, 1),
         "machine": f"{platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}",
-        "curve": progress.rows,
+        # At most ~200 points in the card; the full curve is DIR/curve.csv.
+        "curve": progress.rows[:: max(1, -(-len(progress.rows) // 200))],
     }
     if progress.rows:
         learning_curve(out / "curve.csv", out / "curve.svg", f"{name}: {training['mode']}, {training['steps']:,} steps")

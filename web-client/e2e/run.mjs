@@ -292,6 +292,9 @@ await test("admin: login, study from the shipped file, slot, participants in the
   await page.fill("input[name=password]", "correct horse battery");
   await page.getByRole("button", { name: "Log in" }).click();
   await page.getByText("Live rooms").waitFor();
+  // The shipped learned co-herders are listed with their cards' numbers.
+  await page.locator("table.models code", { hasText: "onnx:hs-drl" }).waitFor();
+  assert.ok((await page.locator("table.models").textContent()).includes("onnx:sp-drl"));
   await page.selectOption("#shipped", "human-aa.toml");
   await page.getByRole("button", { name: "Create study from shipped design" }).click();
   await page.getByText("Human with an artificial co-herder").waitFor();
@@ -307,10 +310,11 @@ await test("admin: login, study from the shipped file, slot, participants in the
     await waitFor(p, (s) => s.phase === "running", "practice running");
     ps.push(p);
   }
-  // A quick AA+AA room, opened by the admin, to have a finished trial to replay.
+  // A quick AA+AA room (the HS-DRL model beside SCA), opened by the admin, to have a
+  // finished trial to replay.
   const opened = await page.evaluate(async () => {
     const me = await (await fetch("/api/admin/me")).json();
-    const r = await fetch("/api/admin/rooms", { method: "POST", headers: { "content-type": "application/json", "x-csrf-token": me.csrf }, body: JSON.stringify({ kind: "aa-aa", trials: "3", countdown_s: 0, time_limit_s: 4 }) });
+    const r = await fetch("/api/admin/rooms", { method: "POST", headers: { "content-type": "application/json", "x-csrf-token": me.csrf }, body: JSON.stringify({ kind: "aa-aa", trials: "3", countdown_s: 0, time_limit_s: 4, policy: "onnx:hs-drl,sca" }) });
     return r.json();
   });
   // The live monitor shows the participants' rooms; watch one live.

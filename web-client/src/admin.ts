@@ -54,6 +54,7 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
       <details><summary>…or from a study file (TOML)</summary><textarea id="study-toml" rows="10" placeholder="name = ...&#10;seed = ...&#10;[[blocks]] ..."></textarea>
       <p><button id="create-toml">Create study from this file</button> <span class="error" id="study-error"></span></p></details>
       <div id="studies"></div></section>
+    <section><h2>Learned co-herders</h2><p>Name them in a study's <code>aa_conditions</code> as <code>policy = "onnx:NAME"</code>.</p><div id="models"></div></section>
     <section><h2>Live rooms</h2><div id="rooms"></div><canvas id="live" width="480" height="360" class="hidden"></canvas></section>
     <section><h2>Participants</h2><div id="participants"></div></section>
     <section><h2>Trials</h2><p>Export everything: <a href="/api/admin/export?format=tidy">tidy CSV</a> ·
@@ -134,6 +135,14 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
       ${ts.map((t) => `<tr><td>${t.trial_id}</td><td>${t.room_id}</td><td>${esc(t.condition_source)} #${t.condition_trial_id}</td><td>${esc(t.herders.join(", "))}</td><td>${esc(t.outcome)}</td>
         <td>${t.duration_s == null ? "" : t.duration_s.toFixed(1) + " s"}</td><td>${t.outcome === "running" ? "" : `<a href="/admin/replay/${t.trial_id}">replay</a>`}</td></tr>`).join("")}</table>`;
   };
+  const models = (await api("models")).data as any[];
+  const pct = (v: any) => (typeof v === "number" ? `${(v * 100).toFixed(0)} %` : "–");
+  const med = (v: any) => (typeof v === "number" ? `${v.toFixed(1)} s` : "–");
+  app.querySelector("#models")!.innerHTML = `<table class="models"><tr><th>policy</th><th>trained</th><th>steps</th><th>beside SCA: success / median</th><th>beside itself</th><th>SCA agreement</th><th>decision p99</th><th>SHA-256</th></tr>
+    ${models.map((m) => { const e = m.card.evaluation ?? {}; const ps = e.partner_sca ?? {}; const pf = e.partner_self ?? {};
+      return `<tr><td><code>${esc(m.policy)}</code></td><td>${esc(m.card.training?.mode)}</td><td>${(m.card.training?.steps ?? 0).toLocaleString()}</td>
+      <td>${pct(ps.success_rate)} / ${med(ps.median_completion_s)}</td><td>${pct(pf.success_rate)} / ${med(pf.median_completion_s)}</td><td>${pct(ps.sca_agreement)}</td>
+      <td>${m.decision_us.p99.toFixed(0)} µs</td><td><code>${esc(m.sha256.slice(0, 12))}</code></td></tr>`; }).join("")}</table>`;
   await loadStudies();
   await loadLive();
   setInterval(() => void loadLive(), 2000);
