@@ -135,7 +135,12 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
     let shipped = SHIPPED.iter().find(|s| s.0 == path);
     let bytes = match shipped {
         Some(s) => s.1.to_vec(),
-        None => std::fs::read(path).map_err(|e| format!("model {path}: {e}"))?,
+        None => std::fs::read(path).map_err(|e| {
+            let hint = if path.contains('/') || path.ends_with(".onnx") { String::new() } else {
+                format!(" (shipped models: {})", self::shipped().collect::<Vec<_>>().join(", "))
+            };
+            format!("model {path}: {e}{hint}")
+        })?,
     };
     let sha256 = hex::encode(Sha256::digest(&bytes));
     let key = format!("{path}\0{sha256}");

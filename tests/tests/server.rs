@@ -363,6 +363,8 @@ async fn an_onnx_policy_plays_in_a_room_and_is_recorded_with_its_hash() {
     let (code, e) = post(json!({ "kind": "aa-aa", "policy": "onnx:/no/such/model.onnx" })).await;
     assert_eq!(code, 400);
     assert!(e["error"].as_str().unwrap().contains("model /no/such/model.onnx: No such file"), "{e}");
+    let (_, e) = post(json!({ "kind": "aa-aa", "policy": "onnx:hs-drI" })).await;
+    assert!(e["error"].as_str().unwrap().contains("(shipped models: hs-drl, sp-drl)"), "{e}");
     let wrong = concat!(env!("CARGO_MANIFEST_DIR"), "/../sim/tests/fixtures/wrong-input.onnx");
     let (code, e) = post(json!({ "kind": "aa-aa", "policy": format!("onnx:{wrong}") })).await;
     assert_eq!(code, 400);
