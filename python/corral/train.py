@@ -110,7 +110,6 @@ def behaviour_cloning(model: MaskablePPO, env: Sb3VecEnv, samples: int, epochs: 
     policy = model.policy
     opt = torch.optim.Adam(policy.parameters(), lr=1e-3)
     n = len(x)
-    accuracy = 0.0
     for _ in tqdm(range(epochs), desc="behaviour cloning: fit", unit="epoch"):
         perm = torch.randperm(n)
         for i in range(0, n, 1024):

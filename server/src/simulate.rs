@@ -4,6 +4,7 @@ use crate::plot::write_birdseye_svg;
 use crate::trials::parse_trial_list;
 use anyhow::{Context, bail};
 use clap::Args;
+use crate::policies::Policy;
 use corral_sim::headless::{TrialSummary, artificial_world, run_trial};
 use corral_sim::world::HerderKind;
 use corral_sim::{DpmpParams, Outcome, SelectionParams, TargetSelector, World, WorldParams};
@@ -56,19 +57,17 @@ struct Summary {
     realtime_factor: f64,
 }
 
-/// Builds one selector per slot from `--policy` (one name for all, or one per slot).
-pub fn selectors(spec: &str, slots: usize, params: &SelectionParams) -> anyhow::Result<Vec<Box<dyn TargetSelector>>> {
-    let names: Vec<&str> = spec.split(',').map(str::trim).collect();
-    if names.len() != 1 && names.len() != slots {
-        bail!("--policy lists {} policies but the trial has {slots} herder slots; give one for all or one per slot", names.len());
+/// Resolves `--policy` once (models are read, checked and timed here, not per trial).
+pub fn resolve_policies(spec: &str) -> anyhow::Result<Vec<Policy>> {
+    spec.split(',').map(|name| Policy::resolve(name).map_err(anyhow::Error::msg)).collect()
+}
+
+/// One selector per slot from the resolved `--policy` (one for all, or one per slot).
+pub fn selectors(policies: &[Policy], slots: usize, params: &SelectionParams) -> anyhow::Result<Vec<Box<dyn TargetSelector>>> {
+    if policies.len() != 1 && policies.len() != slots {
+        bail!("--policy lists {} policies but the trial has {slots} herder slots; give one for all or one per slot", policies.len());
     }
-    (0..slots)
-        .map(|i| {
-            let name = names[if names.len() == 1 { 0 } else { i }];
-            let policy = crate::policies::Policy::resolve(name).map_err(anyhow::Error::msg)?;
-            Ok(policy.selector(params))
-        })
-        .collect()
+    Ok((0..slots).map(|i| policies[if policies.len() == 1 { 0 } else { i }].selector(params)).collect())
 }
 
 /// `params` with field `name` set to `value` (a number), through its serde form.
@@ -137,8 +136,9 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
     // Check the policy list against every trial before running any.
+    let policies = resolve_policies(&args.policy)?;
     for c in &conds {
-        selectors(&args.policy, c.herders.len(), &selection)?;
+        selectors(&policies, c.herders.len(), &selection)?;
     }
 
     let bar = ProgressBar::new(conds.len() as u64);
@@ -149,7 +149,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let mut wall = 0.0;
     for cond in conds {
         let time_limit = args.time_limit.unwrap_or(cond.trial_length_s);
-        let sel = selectors(&args.policy, cond.herders.len(), &selection)?;
+        let sel = selectors(&policies, cond.herders.len(), &selection)?;
         let world = artificial_world(cond, sel, &dpmp, &selection, &params, time_limit, args.seed);
         let started = Instant::now();
         let summary = match &args.out {
