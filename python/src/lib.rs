@@ -12,7 +12,10 @@ use corral_sim::{
     WorldParams, parse_conditions,
 };
 use numpy::ndarray::{Array1, Array2};
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use corral_sim::offline::{self, OfflineParams, OfflinePolicy, ScoredTrial, TrialRecord};
+use corral_sim::{Controller, HerderSetup, TrialSetup, World};
+use numpy::ndarray::Array3;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -330,12 +333,327 @@ fn layout<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
     py.import("json")?.call_method1("loads", (json,))
 }
 
+// ---- Offline analysis (`corral.analysis`): the 36 policies, DTW, single-herder runs ----
+
+fn offline_params(engagement_radius: f64, collinear_deg: f64, cz_radius: f64) -> OfflineParams {
+    OfflineParams { engagement_radius, collinear_deg, cz_radius }
+}
+
+/// A trial record from `herders (ticks, H, 2)`, `targets (ticks, T, 2)` and optionally
+/// `contained (ticks, T)`.
+fn trial_record(
+    herders: &PyReadonlyArray3<'_, f64>,
+    targets: &PyReadonlyArray3<'_, f64>,
+    contained: Option<&PyReadonlyArray2<'_, bool>>,
+) -> PyResult<TrialRecord> {
+    let (h, t) = (herders.as_array(), targets.as_array());
+    if h.shape()[2] != 2 || t.shape()[2] != 2 || h.shape()[0] != t.shape()[0] {
+        return Err(err(format!(
+            "herders (ticks, H, 2) and targets (ticks, T, 2) expected, got {:?} and {:?}",
+            h.shape(),
+            t.shape()
+        )));
+    }
+    let hv: Vec<f64> = h.iter().copied().collect();
+    let tv: Vec<f64> = t.iter().copied().collect();
+    let cv: Vec<bool> = match contained {
+        Some(c) => {
+            let c = c.as_array();
+            if c.shape() != [t.shape()[0], t.shape()[1]] {
+                return Err(err(format!("contained must be (ticks, T) = {:?}, got {:?}", &t.shape()[..2], c.shape())));
+            }
+            c.iter().copied().collect()
+        }
+        None => Vec::new(),
+    };
+    TrialRecord::from_xy(h.shape()[1], t.shape()[1], &hv, &tv, cv).map_err(err)
+}
+
+/// The 36 offline policies (SPEC §5.2) in canonical order, one dict each: `name`, `label`
+/// (table 5.1's wording), `timing`, `extremum`, `measure`, `collinear`.
+#[pyfunction]
+fn offline_policies<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+    let out = PyList::empty(py);
+    for p in OfflinePolicy::all() {
+        let d = PyDict::new(py);
+        d.set_item("name", p.name())?;
+        d.set_item("label", p.label())?;
+        d.set_item("timing", format!("{:?}", p.timing).to_lowercase())?;
+        d.set_item("extremum", format!("{:?}", p.extremum).to_lowercase())?;
+        d.set_item("measure", format!("{:?}", p.measure).to_lowercase())?;
+        d.set_item("collinear", p.collinear)?;
+        out.append(d)?;
+    }
+    Ok(out)
+}
+
+/// Herder `herder`'s engagement order: TAs in the order it first came within
+/// `engagement_radius` of them.
+#[pyfunction]
+#[pyo3(signature = (herders, targets, herder = 0, engagement_radius = 10.0))]
+fn engagement_order(
+    herders: PyReadonlyArray3<'_, f64>,
+    targets: PyReadonlyArray3<'_, f64>,
+    herder: usize,
+    engagement_radius: f64,
+) -> PyResult<Vec<usize>> {
+    let r = trial_record(&herders, &targets, None)?;
+    if herder >= r.n_herders() {
+        return Err(err(format!("herder {herder} out of range ({} herders)", r.n_herders())));
+    }
+    Ok(r.engagement_order(herder, engagement_radius))
+}
+
+/// Every offline policy's predicted order for herder `herder` of one trial: `{name: [TA, ...]}`.
+#[pyfunction]
+#[pyo3(signature = (herders, targets, contained = None, herder = 0, engagement_radius = 10.0, collinear_deg = 18.9, cz_radius = 4.0))]
+#[allow(clippy::too_many_arguments)]
+fn predict_orders<'py>(
+    py: Python<'py>,
+    herders: PyReadonlyArray3<'py, f64>,
+    targets: PyReadonlyArray3<'py, f64>,
+    contained: Option<PyReadonlyArray2<'py, bool>>,
+    herder: usize,
+    engagement_radius: f64,
+    collinear_deg: f64,
+    cz_radius: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let r = trial_record(&herders, &targets, contained.as_ref())?;
+    if herder >= r.n_herders() {
+        return Err(err(format!("herder {herder} out of range ({} herders)", r.n_herders())));
+    }
+    let params = offline_params(engagement_radius, collinear_deg, cz_radius);
+    let d = PyDict::new(py);
+    for p in OfflinePolicy::all() {
+        d.set_item(p.name(), offline::predict(p, &r, herder, &params))?;
+    }
+    Ok(d)
+}
+
+/// Scores the 36 policies over `trials`, each a tuple `(herders, targets, contained or None,
+/// herder, observed order or None)` (None: the record's engagement order). Returns
+/// `{"trials": n, "other": n, "policies": [{name, label, non_exclusive, exclusive}, ...]}`
+/// ranked as table 5.1, and `"predictions"`: per trial `{name: order}` and `"observed"`.
+#[pyfunction]
+#[pyo3(signature = (trials, engagement_radius = 10.0, collinear_deg = 18.9, cz_radius = 4.0))]
+#[allow(clippy::type_complexity)]
+fn score_offline<'py>(
+    py: Python<'py>,
+    trials: Vec<(
+        PyReadonlyArray3<'py, f64>,
+        PyReadonlyArray3<'py, f64>,
+        Option<PyReadonlyArray2<'py, bool>>,
+        usize,
+        Option<Vec<usize>>,
+    )>,
+    engagement_radius: f64,
+    collinear_deg: f64,
+    cz_radius: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let params = offline_params(engagement_radius, collinear_deg, cz_radius);
+    let mut records = Vec::with_capacity(trials.len());
+    for (h, t, c, herder, _) in &trials {
+        let r = trial_record(h, t, c.as_ref())?;
+        if *herder >= r.n_herders() {
+            return Err(err(format!("herder {herder} out of range ({} herders)", r.n_herders())));
+        }
+        records.push(r);
+    }
+    let policies = OfflinePolicy::all();
+    let wanted: Vec<(usize, Option<Vec<usize>>)> = trials.iter().map(|t| (t.3, t.4.clone())).collect();
+    let (scores, predictions, observed) = py.detach(|| {
+        let scored: Vec<ScoredTrial> = records
+            .iter()
+            .zip(wanted)
+            .map(|(r, (herder, observed))| ScoredTrial { record: r, herder, observed })
+            .collect();
+        let predictions = offline::predict_all(&policies, &scored, &params);
+        let observed: Vec<Vec<usize>> = scored
+            .iter()
+            .map(|t| {
+                t.observed.clone().unwrap_or_else(|| t.record.engagement_order(t.herder, params.engagement_radius))
+            })
+            .collect();
+        (offline::score_predictions(&policies, &predictions, &observed), predictions, observed)
+    });
+    let out = PyDict::new(py);
+    out.set_item("trials", scores.trials)?;
+    out.set_item("other", scores.other)?;
+    let ranked = PyList::empty(py);
+    for s in &scores.policies {
+        let d = PyDict::new(py);
+        d.set_item("name", s.policy.name())?;
+        d.set_item("label", s.policy.label())?;
+        d.set_item("non_exclusive", s.non_exclusive)?;
+        d.set_item("exclusive", s.exclusive)?;
+        ranked.append(d)?;
+    }
+    out.set_item("policies", ranked)?;
+    let preds = PyList::empty(py);
+    for per_trial in &predictions {
+        let d = PyDict::new(py);
+        for (p, order) in policies.iter().zip(per_trial) {
+            d.set_item(p.name(), order.clone())?;
+        }
+        preds.append(d)?;
+    }
+    out.set_item("predictions", preds)?;
+    out.set_item("observed", observed)?;
+    Ok(out)
+}
+
+/// DTW between `a (n, d)` and `b (m, d)`: the sum of Euclidean distances along the optimal
+/// alignment (appendix A.4, the `similaritymeasures.dtw` convention).
+#[pyfunction]
+fn dtw(py: Python<'_>, a: PyReadonlyArray2<'_, f64>, b: PyReadonlyArray2<'_, f64>) -> PyResult<f64> {
+    let (a, b) = (a.as_array(), b.as_array());
+    if a.shape()[1] != b.shape()[1] || a.shape()[1] == 0 {
+        return Err(err(format!(
+            "a (n, d) and b (m, d) with the same d > 0 expected, got {:?} and {:?}",
+            a.shape(),
+            b.shape()
+        )));
+    }
+    let dim = a.shape()[1];
+    let fa: Vec<f64> = a.iter().copied().collect();
+    let fb: Vec<f64> = b.iter().copied().collect();
+    Ok(py.detach(|| offline::dtw_flat(&fa, &fb, dim)))
+}
+
+/// `params` (as JSON) with the fields of the dict `overrides` replaced (unknown names are an error).
+fn with_overrides(
+    py: Python<'_>,
+    mut params: serde_json::Value,
+    overrides: Option<&Bound<'_, PyAny>>,
+    what: &str,
+) -> PyResult<serde_json::Value> {
+    let Some(o) = overrides else { return Ok(params) };
+    let json: String = py.import("json")?.call_method1("dumps", (o,))?.extract()?;
+    let o: serde_json::Value = serde_json::from_str(&json).map_err(err)?;
+    let (Some(base), Some(o)) = (params.as_object_mut(), o.as_object()) else {
+        return Err(err(format!("{what} overrides must be a dict")));
+    };
+    for (k, val) in o {
+        if !base.contains_key(k) {
+            return Err(err(format!(
+                "unknown {what} parameter `{k}` (known: {})",
+                base.keys().cloned().collect::<Vec<_>>().join(", ")
+            )));
+        }
+        base.insert(k.clone(), val.clone());
+    }
+    Ok(params)
+}
+
+/// Runs one trial of `conditions` (as in `VecEnv`: "A", "B", "C" or a path) row
+/// `trial_id` with an AA (policy `policy`) in the first herder slot only, with the DPMP
+/// parameters `dpmp` (a dict of overrides of the defaults — the row's own parameters are
+/// ignored), from `start` (x, y) and `heading_deg` (Unity yaw) when given, else the row's.
+/// Returns `{"herder": (ticks+1, 2), "targets": (ticks+1, T, 2), "contained": (ticks+1, T),
+/// "outcome", "duration_s", "path_length_m", "dpmp"}`: every tick from the start state on.
+#[pyfunction]
+#[pyo3(signature = (conditions, trial_id, dpmp = None, start = None, heading_deg = None, time_limit_s = None, policy = "sca", selection = None, seed = 0))]
+#[allow(clippy::too_many_arguments)]
+fn simulate_herder<'py>(
+    py: Python<'py>,
+    conditions: &str,
+    trial_id: u32,
+    dpmp: Option<Bound<'py, PyAny>>,
+    start: Option<(f64, f64)>,
+    heading_deg: Option<f64>,
+    time_limit_s: Option<f64>,
+    policy: &str,
+    selection: Option<Bound<'py, PyAny>>,
+    seed: u64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let world = WorldParams::default();
+    let rows = load_conditions(conditions, &world)?;
+    let cond = rows
+        .iter()
+        .find(|c| c.trial_id == trial_id)
+        .ok_or_else(|| err(format!("{conditions}: no trial {trial_id}")))?;
+    let first =
+        cond.herders.first().ok_or_else(|| err(format!("{conditions}: trial {trial_id} has no herder slot")))?;
+    let dpmp: DpmpParams = serde_json::from_value(with_overrides(
+        py,
+        serde_json::to_value(DpmpParams::default()).map_err(err)?,
+        dpmp.as_ref(),
+        "dpmp",
+    )?)
+    .map_err(err)?;
+    let selection: SelectionParams = serde_json::from_value(with_overrides(
+        py,
+        serde_json::to_value(SelectionParams::default()).map_err(err)?,
+        selection.as_ref(),
+        "selection",
+    )?)
+    .map_err(err)?;
+    let kind: PolicyKind = policy.parse().map_err(err)?;
+    let mut pos = first.pos;
+    if let Some((x, y)) = start {
+        (pos.x, pos.y) = (x, y);
+    }
+    let heading = heading_deg.map_or(first.heading, f64::to_radians);
+    let setup = TrialSetup {
+        herders: vec![HerderSetup {
+            pos,
+            heading,
+            controller: Controller::Artificial {
+                dpmp: dpmp.clone(),
+                selection: selection.clone(),
+                selector: Box::new(Heuristic::new(kind, &selection)),
+            },
+        }],
+        targets: cond.targets.clone(),
+        time_limit_s: time_limit_s.unwrap_or(cond.trial_length_s),
+        seed,
+    };
+    let n_t = cond.targets.len();
+    let (herder, targets, contained, outcome, duration, path) = py.detach(|| {
+        let mut w = World::new(setup, world);
+        let (mut herder, mut targets, mut contained) = (Vec::new(), Vec::new(), Vec::new());
+        let mut record = |w: &World| {
+            let h = w.herders()[0].pos;
+            herder.extend([h.x, h.y]);
+            for t in w.targets() {
+                targets.extend([t.pos.x, t.pos.y]);
+                contained.push(t.contained);
+            }
+        };
+        record(&w);
+        let outcome = loop {
+            let out = w.step();
+            record(&w);
+            if let Some(o) = out {
+                break o;
+            }
+        };
+        (herder, targets, contained, outcome, w.time(), w.path_lengths()[0])
+    });
+    let n = herder.len() / 2;
+    let d = PyDict::new(py);
+    d.set_item("herder", Array2::from_shape_vec((n, 2), herder).expect("n x 2").into_pyarray(py))?;
+    d.set_item("targets", Array3::from_shape_vec((n, n_t, 2), targets).expect("n x T x 2").into_pyarray(py))?;
+    d.set_item("contained", Array2::from_shape_vec((n, n_t), contained).expect("n x T").into_pyarray(py))?;
+    d.set_item("outcome", if outcome == Outcome::Contained { "contained" } else { "timeout" })?;
+    d.set_item("duration_s", duration)?;
+    d.set_item("path_length_m", path)?;
+    d.set_item("dpmp", py.import("json")?.call_method1("loads", (serde_json::to_string(&dpmp).map_err(err)?,))?)?;
+    Ok(d)
+}
+
 #[pymodule]
 fn _corral(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<VecEnv>()?;
     m.add_class::<OnnxPolicy>()?;
     m.add_function(wrap_pyfunction!(run_trials, m)?)?;
     m.add_function(wrap_pyfunction!(layout, m)?)?;
+    m.add_function(wrap_pyfunction!(offline_policies, m)?)?;
+    m.add_function(wrap_pyfunction!(engagement_order, m)?)?;
+    m.add_function(wrap_pyfunction!(predict_orders, m)?)?;
+    m.add_function(wrap_pyfunction!(score_offline, m)?)?;
+    m.add_function(wrap_pyfunction!(dtw, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate_herder, m)?)?;
     m.add("OBS_DIM", OBS_DIM)?;
     m.add("N_ACTIONS", N_ACTIONS)?;
     m.add("CARD_FORMAT", corral_sim::card::CARD_FORMAT)?;

@@ -22,6 +22,7 @@ pub mod env;
 pub mod geom;
 pub mod headless;
 pub mod observation;
+pub mod offline;
 #[cfg(feature = "onnx")]
 pub mod onnx;
 pub mod params;

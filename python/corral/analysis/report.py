@@ -1,0 +1,184 @@
+"""`python -m corral.analysis report EXPORT_DIR --out DIR`: every measure of the thesis on
+a whole study, per condition and per AA type, with figures and a summary table.
+
+Per herder of every trial: outcome, duration, path length (trimmed at the last influence),
+DTW/1000 error from the condition's mean *reference* path and coverage of its 90 % band,
+binary and weighted traces, and target-selection overlap with every human of the same
+condition (both conventions). The reference set of a condition is its human herders when
+it has at least two, else every herder (an all-AA study is compared with itself). Humans
+are scored against leave-one-group-out maps and means (their own participant/room left out);
+AAs against the whole human reference.
+
+Writes `herders.csv` (one row per herder), `summary.csv` / `summary.md` (per condition x
+AA type x herder kind, then overall), `policies.csv` (table 5.1 on the multi-target trials),
+`report.json`, and figures under `figures/` (PNG + SVG).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import data, figures, overlap, policies, traces
+from .trajectories import N_POINTS, band_halfwidth, coverage, human_path, mean_trajectory, path_length, resample
+from .similarity import dtw
+
+
+def _slug(s: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in s).strip("_")
+
+
+def _contained(t: data.Trial) -> bool:
+    if t.outcome:
+        return t.outcome == "contained"
+    return bool(t.contained[-1].all())
+
+
+def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12) -> dict:
+    out = Path(out)
+    figdir = out / "figures"
+    by_cond: dict[str, list[data.Trial]] = defaultdict(list)
+    for t in trials:
+        by_cond[t.condition].append(t)
+    rows = []
+    figs: list[str] = []
+    n_fig = 0
+    for cond, ts in sorted(by_cond.items(), key=lambda kv: kv[0]):
+        herders = []
+        for t in ts:
+            for h, k in enumerate(t.kinds):
+                path, tm = human_path(t, h)
+                herders.append({"trial": t, "h": h, "kind": k, "path": path, "time": tm,
+                                "res": resample(path, time=tm), "aa": (t.policies[h] if k == "artificial" else "human") or "artificial"})
+        humans = [x for x in herders if x["kind"] == "human"]
+        ref = humans if len(humans) >= 2 else herders
+        ref_label = "human" if ref is humans else "all herders"
+        groups = [x["trial"].group or x["trial"].key for x in ref]
+        counts = {id(x): traces.counts(x["path"]) for x in ref}
+        total = np.sum(list(counts.values()), axis=0) if ref else np.zeros(traces.SHAPE)
+        mean = mean_trajectory([x["res"] for x in ref]) if len(ref) >= 2 else None
+        hw = band_halfwidth([x["res"] for x in ref], mean) if mean is not None else None
+        for x in herders:
+            t = x["trial"]
+            in_ref = any(x is r for r in ref)
+            # Leave the herder's own group out of the maps and mean it is scored against.
+            if in_ref and len(set(groups)) > 1:
+                g = t.group or t.key
+                others = [r for r, gg in zip(ref, groups) if gg != g]
+                w = np.sqrt(total - np.sum([counts[id(r)] for r, gg in zip(ref, groups) if gg == g], axis=0))
+                m = mean_trajectory([r["res"] for r in others])
+                mhw = band_halfwidth([r["res"] for r in others], m) if len(others) >= 2 else hw
+            else:
+                w, m, mhw = np.sqrt(total), mean, hw
+            row = {
+                "condition": cond, "trial": t.key, "herder": x["h"], "kind": x["kind"], "herder_type": x["aa"],
+                "trial_aa_type": t.aa_type, "group": t.group, "n_targets": t.n_targets,
+                "contained": _contained(t), "duration_s": float(t.time[-1] - t.time[0]),
+                "path_length_m": path_length(x["path"]),
+                "error_m": dtw(x["res"], m) / N_POINTS if m is not None else np.nan,
+                "coverage": coverage(x["res"], m, mhw) if m is not None else np.nan,
+                "binary_trace": traces.binary_trace(x["path"], traces.binary_map(w)) if len(ref) >= 2 else np.nan,
+                "weighted_trace": traces.weighted_trace(x["path"], w) if len(ref) >= 2 else np.nan,
+                "reference": ref_label,
+            }
+            # Overlap with every human of the condition (not itself).
+            ov = [overlap.overlap(t.herder(x["h"]), t.targets, u["trial"].herder(u["h"]), u["trial"].targets)
+                  for u in humans if u is not x]
+            row["overlap_thesis"] = float(np.mean([o["thesis"] for o in ov])) if ov else np.nan
+            row["overlap_code"] = float(np.mean([o["code"] for o in ov])) if ov else np.nan
+            rows.append(row)
+        if n_fig < max_figures and herders:
+            n_fig += 1
+            stem = _slug(f"trajectories_{cond}")
+            aa_paths = [x["path"] for x in herders if x["kind"] == "artificial"]
+            hum_paths = [x["path"] for x in herders if x["kind"] == "human"]
+            figs += [str(p.relative_to(out)) for p in figures.trajectories(
+                figdir, stem, f"{cond}: {len(ts)} trials", hum_paths, aa_paths, ts[0].targets[0], mean, hw)]
+            stem = _slug(f"tracemap_{cond}")
+            figs += [str(p.relative_to(out)) for p in figures.trace_maps(
+                figdir, stem, cond, np.sqrt(total), traces.THRESHOLD, aa_paths if ref is humans else [])]
+    df = pd.DataFrame(rows)
+    return {"herders": df, "figures": figs}
+
+
+def summarise(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    agg = {
+        "trials": ("trial", "nunique"), "herders": ("trial", "size"), "contained": ("contained", "mean"),
+        "duration_s_median": ("duration_s", "median"), "path_length_m_mean": ("path_length_m", "mean"),
+        "path_length_m_sd": ("path_length_m", "std"), "error_m_mean": ("error_m", "mean"), "coverage_mean": ("coverage", "mean"),
+        "binary_trace_mean": ("binary_trace", "mean"), "binary_trace_sd": ("binary_trace", "std"),
+        "weighted_trace_mean": ("weighted_trace", "mean"), "overlap_thesis_mean": ("overlap_thesis", "mean"),
+        "overlap_code_mean": ("overlap_code", "mean"),
+    }
+    per = df.groupby(["condition", "trial_aa_type", "kind", "herder_type"], sort=True).agg(**agg).reset_index()
+    overall = df.groupby(["trial_aa_type", "kind", "herder_type"], sort=True).agg(**agg).reset_index()
+    return per, overall
+
+
+def _md(df: pd.DataFrame) -> str:
+    cols = list(df.columns)
+    fmt = lambda v: ("" if pd.isna(v) else f"{v:.3f}") if isinstance(v, float) else str(v)  # noqa: E731
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in df.itertuples(index=False)]
+    return "\n".join(lines)
+
+
+def report(path, out, max_figures: int = 12) -> dict:
+    """Runs everything on the export (or recordings) at `path`, writing into `out`."""
+    t0 = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    trials = data.load(path)
+    res = analyse(trials, out, max_figures)
+    df = res["herders"]
+    df.to_csv(out / "herders.csv", index=False)
+    per, overall = summarise(df)
+    per.to_csv(out / "summary.csv", index=False)
+    overall.to_csv(out / "summary_overall.csv", index=False)
+    figs = list(res["figures"])
+    pol = None
+    multi = [t for t in trials if t.n_targets >= 2]
+    if multi:
+        who = "human" if any(k == "human" for t in multi for k in t.kinds) else "artificial"
+        pol = policies.score(multi, herders=who)
+        pol["table"].to_csv(out / "policies.csv", index=False)
+        top = pol["table"][pol["table"]["non_excl_n"] + pol["table"]["excl_n"] > 0].head(15)
+        if len(top):
+            figs += [str(p.relative_to(out)) for p in figures.bars(
+                out / "figures", "policies", f"36 offline policies vs {pol['trials']} {who} engagement orders",
+                list(top["policy"]), {"non-exclusive": list(top["non_excl_p"]), "exclusive": list(top["excl_p"])},
+                "share of trials predicted exactly", (0, 1), horizontal=True)]
+    ov = df.dropna(subset=["overlap_code"])
+    if len(ov):
+        g = ov.groupby(["kind", "herder_type"]).agg(thesis=("overlap_thesis", "mean"), code=("overlap_code", "mean")).reset_index()
+        figs += [str(p.relative_to(out)) for p in figures.bars(
+            out / "figures", "overlap", "target-selection overlap with the humans of the same condition",
+            [f"{a} ({b})" for a, b in zip(g["kind"], g["herder_type"])],
+            {"thesis (one-hot / product)": list(g["thesis"]), "code (id / sum)": list(g["code"])}, "overlap", (0, 1.05))]
+    bt = df.dropna(subset=["binary_trace"])
+    if len(bt):
+        g = bt.groupby(["kind", "herder_type"]).agg(binary=("binary_trace", "mean"), coverage=("coverage", "mean")).reset_index()
+        figs += [str(p.relative_to(out)) for p in figures.bars(
+            out / "figures", "traces", "binary trace and band coverage (leave-one-group-out for humans)",
+            [f"{a} ({b})" for a, b in zip(g["kind"], g["herder_type"])],
+            {"binary trace": list(g["binary"]), "coverage": list(g["coverage"])}, "share", (0, 1.05))]
+    md = [f"# Corral analysis report\n\nSource: `{path}` · {len(trials)} trials · {len(df)} herder paths\n",
+          "Measures as in `python/corral/analysis` (docs/analysis.md): error = DTW/1000 from the mean reference path (m), "
+          "coverage of its 90 % band, binary/weighted traces (5 m bins, sqrt counts, threshold 10), overlap in the thesis' "
+          "and the published code's conventions.\n",
+          "## Overall (per AA type and herder kind)\n", _md(overall), "\n## Per condition\n", _md(per)]
+    if pol is not None:
+        md += [f"\n## 36 offline policies ({pol['trials']} engagement orders, table 5.1 layout; scoring took {pol['seconds'] * 1e3:.1f} ms)\n",
+               _md(pol["table"][["policy", "excl_n", "excl_p", "non_excl_n", "non_excl_p"]])]
+    md += ["\n## Figures\n"] + [f"![{f}]({f})" for f in figs if f.endswith(".png")]
+    (out / "summary.md").write_text("\n".join(md) + "\n")
+    summary = {"source": str(path), "trials": len(trials), "herders": len(df), "figures": figs,
+               "policies": None if pol is None else {k: pol[k] for k in ("trials", "other", "policies", "seconds")},
+               "seconds": time.perf_counter() - t0}
+    (out / "report.json").write_text(json.dumps(summary, indent=1, default=float))
+    return summary
