@@ -1,0 +1,249 @@
+"""corral.analysis: appendix A's cases, agreement with similaritymeasures, trace maps,
+overlap, the 36 offline policies through the bindings, the fit's plumbing, the loaders on
+the reference data, and the CLI."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import similaritymeasures as sm
+
+from corral.analysis import data, fit, overlap, policies, traces, trajectories
+from corral.analysis.similarity import dtw, dtw_numpy, frechet, hausdorff, measures
+
+ROOT = Path(__file__).resolve().parents[2]
+REF = ROOT / "reference-data"
+
+
+# ---------------------------------------------------------------- appendix A
+
+
+def test_table_a1_parallel_lines_and_concentric_arcs():
+    x = np.linspace(0, 10, 100)
+    a = np.column_stack([x, np.zeros(100)])
+    b = np.column_stack([x, np.full(100, 5.0)])
+    assert measures(a, b) == pytest.approx({"dtw": 500.0, "frechet": 5.0, "hausdorff": 5.0}, abs=1e-9)
+    th = np.linspace(0, np.pi, 100)
+    r1 = np.column_stack([3 * np.cos(th), 3 * np.sin(th)])
+    r2 = np.column_stack([5 * np.cos(th), 5 * np.sin(th)])
+    assert measures(r1, r2) == pytest.approx({"dtw": 200.0, "frechet": 2.0, "hausdorff": 2.0}, abs=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_agrees_with_similaritymeasures_on_random_curves(seed):
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(int(rng.integers(20, 80)), 2)).cumsum(axis=0)
+    b = rng.normal(size=(int(rng.integers(20, 80)), 2)).cumsum(axis=0)
+    ref_dtw, _ = sm.dtw(a, b)
+    assert dtw(a, b) == pytest.approx(ref_dtw, rel=1e-12)
+    assert dtw_numpy(a, b) == pytest.approx(ref_dtw, rel=1e-12)
+    assert frechet(a, b) == pytest.approx(sm.frechet_dist(a, b), rel=1e-12)
+    from scipy.spatial.distance import directed_hausdorff
+
+    assert hausdorff(a, b) == pytest.approx(max(directed_hausdorff(a, b)[0], directed_hausdorff(b, a)[0]), rel=1e-12)
+
+
+def test_dtw_is_not_the_root_sum_square_convention():
+    a = np.array([[0.0, 0.0], [1.0, 0.0]])
+    b = np.array([[0.0, 3.0], [1.0, 4.0]])
+    assert dtw(a, b) == pytest.approx(7.0)  # 3 + 4, not sqrt(9 + 16)
+
+
+# ---------------------------------------------------------------- ch. 4 preprocessing
+
+
+def test_trim_resample_band_and_coverage():
+    n = 300
+    herder = np.column_stack([np.linspace(-30, 0, n), np.zeros(n)])
+    ta = np.tile([[-9.0, 0.0]], (n, 1))[:, None, :]
+    # The herder is within 10 m of the TA from x = -19 on, to its end.
+    end = trajectories.last_influence_index(herder, ta)
+    assert herder[end, 0] == pytest.approx(0.0)
+    ta2 = np.tile([[-25.0, 0.0]], (n, 1))[:, None, :]
+    cut = trajectories.last_influence_index(herder, ta2)
+    assert herder[cut, 0] < -15 + 0.2 and herder[cut + 1, 0] >= -15
+    r = trajectories.resample(herder, 1000)
+    assert r.shape == (1000, 2) and r[0, 0] == -30 and r[-1, 0] == pytest.approx(0)
+    assert trajectories.path_length(r) == pytest.approx(30.0)
+    # Paths offset by +-1 m: the mean is the middle line, the SD of the (constant 1 m) distances is 0.
+    x = np.linspace(0, 50, 1000)
+    paths = [np.column_stack([x, np.full(1000, dy)]) for dy in (-1.0, 1.0, -3.0, 3.0)]
+    mean = trajectories.mean_trajectory(paths)
+    assert np.allclose(mean[:, 1], 0)
+    hw = trajectories.band_halfwidth(paths, mean)
+    assert hw == pytest.approx(1.645 * np.std([1.0] * 2000 + [3.0] * 2000))
+    assert trajectories.coverage(paths[0], mean, hw) == 1.0
+    assert trajectories.coverage(paths[2], mean, hw) == 0.0
+    half = np.column_stack([x, np.where(x < 25, 0.0, 10.0)])
+    assert trajectories.coverage(half, mean, 2.0) == pytest.approx(25 / (50 + 10), abs=0.02)
+    assert trajectories.error(paths[1], mean) == pytest.approx(1.0)
+
+
+# ---------------------------------------------------------------- trace maps
+
+
+def test_trace_maps_bins_threshold_and_leave_one_out():
+    assert traces.SHAPE == (24, 18)
+    # 200 samples in the bin [0, 5) x [0, 5): weight sqrt(200) > 10; 50 samples elsewhere: sqrt(50) < 10.
+    dense = np.full((200, 2), 2.5)
+    sparse = np.full((50, 2), -32.5)
+    w = traces.weighted_map([dense, sparse])
+    assert w[12, 9] == pytest.approx(np.sqrt(200)) and w[5, 2] == pytest.approx(np.sqrt(50))
+    b = traces.binary_map(w)
+    assert b.sum() == 1 and b[12, 9]
+    both = np.vstack([dense[:1], sparse[:1]])
+    assert traces.binary_trace(both, b) == 0.5
+    assert traces.weighted_trace(both, w) == pytest.approx((np.sqrt(200) + np.sqrt(50)) / 2)
+    # Leave-one-out: a path alone in its bins scores 0 against the others' map.
+    loo = traces.leave_one_out([dense, dense.copy(), sparse])
+    assert loo[0]["binary"] == 1.0 and loo[2]["binary"] == 0.0
+    grouped = traces.leave_one_out([dense, dense.copy(), sparse], groups=["a", "a", "b"])
+    assert grouped[0]["binary"] == 0.0, "the group's own samples are left out"
+    s = traces.surrogate_scores(dense[:3], [dense, dense.copy(), sparse], groups=["a", "b", "c"])
+    assert [x["binary"] for x in s] == [1.0, 1.0, 1.0]
+
+
+# ---------------------------------------------------------------- overlap
+
+
+def test_overlap_conventions():
+    n = 100
+    herder = np.column_stack([np.linspace(-40, 40, n), np.zeros(n)])
+    targets = np.tile([[-32.0, 0.0], [32.0, 0.0]], (n, 1, 1))
+    one = overlap.engagement_onehot(herder, targets)
+    ids = overlap.engagement_ids(herder, targets)
+    assert one.shape == (n, 2) and set(np.unique(ids)) == {0, 1, 2}
+    assert ids[0] == 1 and ids[-1] == 2 and ids[n // 2] == 0
+    assert overlap.overlap_thesis(one, one) == 1.0 and overlap.overlap_code(ids, ids) == 1.0
+    # A herder that engages the TAs in the other order.
+    back = herder[::-1]
+    o = overlap.overlap(herder, targets, back, targets)
+    assert o["code"] < 0.8, o
+    assert 1 - o["thesis"] == pytest.approx(dtw(one, overlap.engagement_onehot(back, targets)) / n**2)
+    assert o["thesis"] > o["code"], "the product of lengths normalises far more"
+
+
+# ---------------------------------------------------------------- the 36 policies (Rust)
+
+
+def _scene(order):
+    """A herder that visits three TAs (on a circle of radius 30) in `order`, one tick each."""
+    tas = np.array([[30.0, 0.0], [0.0, 30.0], [-30.0, 0.0]])
+    ticks = [np.array([[0.0, -40.0]])] + [tas[i : i + 1] * 1.05 for i in order]
+    herders = np.stack(ticks)
+    targets = np.tile(tas, (len(ticks), 1, 1))
+    return data.Trial(key=f"t{order}", condition="c#1", time=np.arange(len(ticks)) * 0.02, herders=herders,
+                      targets=targets, contained=np.zeros(targets.shape[:2], bool), kinds=["human"], policies=[None])
+
+
+def test_offline_policies_through_the_bindings():
+    ps = policies.policies()
+    assert len(ps) == 36 and len({p["name"] for p in ps}) == 36
+    assert sum(p["collinear"] for p in ps) == 18
+    t = _scene([0, 1, 2])
+    assert policies.engagement_order(t) == [0, 1, 2]
+    pred = policies.predict(t)
+    # From (0, -40) the TA at (30, 0) is closest (50 m) and (-30, 0) too; ties go to the lower index.
+    assert pred["initial-closest-distance"][0] == 0
+    assert pred["initial-furthest-cz"] == [0, 1, 2]  # all 30 m from the CZ: index order
+    # Successive closest distance: from each visited TA the next nearest.
+    assert pred["successive-closest-distance"] == [0, 1, 2]
+    res = policies.score([t, _scene([2, 1, 0]), _scene([1, 0, 2])])
+    assert res["trials"] == 3
+    tab = res["table"]
+    assert tab["excl_n"].sum() == 3, "each trial credited once"
+    sd = tab.set_index("name").loc["successive-closest-distance"]
+    assert sd["non_excl_n"] >= 1
+    assert res["observed"] == [[0, 1, 2], [2, 1, 0], [1, 0, 2]]
+
+
+def test_policy_scoring_on_the_recordings():
+    trials = data.load_recordings(REF / "recordings")
+    multi = [t for t in trials if t.n_targets >= 2]
+    res = policies.score(multi, herders="all")
+    # Only one multi-target recording is a full trial (the rest stop before any engagement).
+    assert res["trials"] == 1 and [0, 1, 2] in res["observed"]
+    assert len(res["table"]) == 37
+    hits = set(res["table"][res["table"]["non_excl_n"] == 1]["name"])
+    assert "successive-collinear-closest-angle" in hits, hits
+    assert res["seconds"] < 1.0
+
+
+# ---------------------------------------------------------------- loaders
+
+
+def test_loaders_read_the_reference_data():
+    trials = data.load(REF / "recordings")
+    assert len(trials) >= 8
+    hh = [t for t in trials if "session4234__trialIdentifier01" in t.key][0]
+    assert hh.herders.shape[1] == 1 and hh.n_targets == 3 and hh.kinds == ["human"]
+    assert hh.condition_trial_id == 1 and hh.group == "session4234"
+    haa = [t for t in trials if t.key.startswith("Model1HumanSensitivePlay")][0]
+    assert haa.kinds == ["human", "artificial"] and haa.aa_type == "hs-drl" and haa.n_targets == 5
+    means = data.load_mean_trajectories(REF / "mean-human-trajectories")
+    assert sorted(means) == list(range(6, 18)) and means[6].shape == (1000, 2)
+    cond = data.load_conditions(REF / "conditions" / "iniExperimentA.csv")
+    assert np.allclose(means[6][0], cond.loc[6, ["p1_x", "p1_z"]].to_numpy(float), atol=0.5)
+
+
+def _write_tidy(folder: Path, trial: data.Trial):
+    """A tidy export of one trial in the layout server/src/export.rs writes."""
+    rows = []
+    for k in range(len(trial.time)):
+        for h in range(trial.herders.shape[1]):
+            rows.append([1, 7, 0, 3, k, round(k * 0.02, 2), f"h{h}", trial.kinds[h], *trial.herders[k, h], 0, 0, 0, "", "", ""])
+        for i in range(trial.n_targets):
+            rows.append([1, 7, 0, 3, k, round(k * 0.02, 2), f"t{i}", "target", *trial.targets[k, i], "", 0, 0, "", "", str(bool(trial.contained[k, i])).lower()])
+    cols = "room_id,trial_id,trial_index,condition_trial_id,tick,time_s,agent,kind,x,y,heading_deg,vx,vy,keys,target,contained".split(",")
+    pd.DataFrame(rows, columns=cols).to_csv(folder / "ticks.csv", index=False)
+    (folder / "trials.csv").write_text(
+        "trial_id,room_id,trial_index,condition_source,condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,duration_s,ticks,herder_kinds,path_length_m,selection_order\n"
+        f"7,1,0,studies/x/iniExperimentB.csv,3,0,60,contained,,2026-01-01T00:00:00Z,1.0,3,{' '.join(trial.kinds)},1.0,0 1 2\n")
+
+
+def test_tidy_export_round_trip_and_report(tmp_path):
+    t = _scene([0, 1, 2])
+    _write_tidy(tmp_path, t)
+    (back,) = data.load(tmp_path)
+    assert np.allclose(back.herders, t.herders) and np.allclose(back.targets, t.targets)
+    assert back.condition == "iniExperimentB.csv#3" and back.outcome == "contained" and back.selection_order == [[0, 1, 2]]
+    from corral.analysis.report import report
+
+    s = report(tmp_path, tmp_path / "out", max_figures=1)
+    assert (tmp_path / "out" / "summary.md").is_file() and (tmp_path / "out" / "policies.csv").is_file()
+    assert any(f.endswith("trajectories_iniExperimentB_csv_3.png") for f in s["figures"])
+    assert s["policies"]["trials"] == 1
+
+
+# ---------------------------------------------------------------- fitting
+
+
+def test_simulation_against_a_mean_trajectory_and_one_slsqp_step():
+    means = data.load_mean_trajectories(REF / "mean-human-trajectories")
+    r = fit.sim_error(6, means[6])
+    assert r["outcome"] == "contained" and 0 < r["error_m"] < 10 and r["path_length_m"] > 20
+    # The heading convention matters: the condition's own heading gives another path.
+    r2 = fit.sim_error(6, means[6], start="condition")
+    assert r2["error_m"] != r["error_m"]
+    # The objective responds to the fitted parameters, and SLSQP moves them inside the bounds.
+    f0 = fit.objective([0.1, 0.4], ["c1", "c2"], fit.THESIS, 6, means[6])
+    f1 = fit.objective([0.8, 0.8], ["c1", "c2"], fit.THESIS, 6, means[6])
+    assert f0 != f1
+    runs = fit.fit_trial(6, means[6], ["c1", "c2"], [(0.1, 0.9), (0.1, 0.9)], np.array([[0.5, 0.5]]), fit.THESIS, maxiter=2)
+    assert len(runs) == 1 and all(0.1 <= v <= 0.9 for v in runs[0]["x"]) and runs[0]["nfev"] >= 3
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def test_cli_similarity(tmp_path):
+    x = np.linspace(0, 10, 100)
+    pd.DataFrame({"x": x, "y": 0.0}).to_csv(tmp_path / "a.csv", index=False)
+    pd.DataFrame({"x": x, "y": 5.0}).to_csv(tmp_path / "b.csv", index=False)
+    out = subprocess.run([sys.executable, "-m", "corral.analysis", "similarity", str(tmp_path / "a.csv"), str(tmp_path / "b.csv")],
+                         capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout) == pytest.approx({"dtw": 500.0, "frechet": 5.0, "hausdorff": 5.0})
