@@ -31,7 +31,7 @@ def cmd_similarity(a) -> None:
 def cmd_report(a) -> None:
     from .report import report
 
-    s = report(a.path, a.out, a.max_figures)
+    s = report(a.path, a.out, a.max_figures, a.include_interrupted)
     print(json.dumps({k: s[k] for k in ("trials", "herders", "seconds")} | {"out": str(a.out), "figures": len(s["figures"])}))
 
 
@@ -62,11 +62,17 @@ def _means(a):
 def cmd_simerror(a) -> None:
     from .fit import sim_error
 
-    rows = []
+    rows, items = [], []
     for tid, mean in sorted(_means(a).items()):
-        r = sim_error(tid, mean, start=a.start, trim=a.trim)
+        r = sim_error(tid, mean, json.loads(a.params) if a.params else None, start=a.start, trim=a.trim)
         rows.append({k: r[k] for k in ("trial_id", "error_m", "path_length_m", "outcome", "duration_s")})
+        items.append({"trial_id": tid, "mean": mean, "sim": r["path"], "target": r["target"], "error_m": r["error_m"]})
     df = pd.DataFrame(rows)
+    if a.figure:
+        from .figures import sim_vs_mean_grid
+
+        sim_vs_mean_grid(Path(a.figure).parent, Path(a.figure).stem,
+                         f"SCA simulation vs mean human path (start {a.start}): mean DTW/1000 {df['error_m'].mean():.2f} m", items)
     print(df.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     print(f"mean error {df['error_m'].mean():.3f} m (start {a.start}, trim {a.trim}); thesis: sim 4.84 m, 90th-percentile human 6.46 m")
 
@@ -96,6 +102,7 @@ def main(argv=None) -> None:
     s.add_argument("path", help="export folder (tidy/jsonl/unity), corral simulate --out folder, or recordings")
     s.add_argument("--out", required=True, type=Path)
     s.add_argument("--max-figures", type=int, default=12, help="conditions drawn (trajectories + trace maps)")
+    s.add_argument("--include-interrupted", action="store_true", help="keep trials that were interrupted")
     s.set_defaults(f=cmd_report)
     s = sub.add_parser("policies", help="the 36 offline policies scored on recorded engagement orders (table 5.1)")
     s.add_argument("path")
@@ -109,10 +116,12 @@ def main(argv=None) -> None:
         s = sub.add_parser(name, help=h)
         s.add_argument("--means", help="folder of MEAN_HUMAN_Trial_ID_*.csv (default: reference-data)")
         s.add_argument("--trials", help="comma-separated trial ids (default: all)")
-        s.add_argument("--start", default="mean-trajectory", choices=["mean-trajectory", "condition"])
+        s.add_argument("--start", default="mean-trajectory", choices=["mean-trajectory", "tangent-50-200", "condition"])
         s.set_defaults(f=f)
         if name == "simerror":
             s.add_argument("--trim", default="last-influence", choices=["last-influence", "drop-20%"])
+            s.add_argument("--figure", help="also draw every trial into FILE (.png and .svg beside it)")
+            s.add_argument("--params", help='thesis-named DPMP parameters as JSON, e.g. \'{"c1": 0.27}\' (default: the thesis values)')
         else:
             s.add_argument("--starts", type=int, default=10)
             s.add_argument("--seed", type=int, default=0)

@@ -54,18 +54,18 @@ def save(fig, out: Path, stem: str) -> list[Path]:
 
 
 def trajectories(out: Path, stem: str, title: str, humans: list[np.ndarray], aas: list[np.ndarray], targets0: np.ndarray,
-                 mean: np.ndarray | None = None, halfwidth: float | None = None, aa_label: str = "AA") -> list[Path]:
-    """Bird's-eye view: human paths (grey), their mean and 90 % band (blue), AA paths (red),
-    TA starts (green), herder starts (orange)."""
+                 means: list[tuple[np.ndarray, float]] = (), aa_label: str = "AA", mean_label: str = "mean") -> list[Path]:
+    """Bird's-eye view: human paths (grey), each mean path and its 90 % band (blue), AA
+    paths (red), TA starts (green), herder starts (orange)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 5.0), constrained_layout=True)
     _field(ax, title)
-    if mean is not None and halfwidth is not None:
-        ax.add_patch(plt.Polygon(band_polygon(mean, halfwidth), color=MEAN, alpha=0.18, lw=0, label=f"90 % band (±{halfwidth:.1f} m)"))
+    for i, (mean, hw) in enumerate(means):
+        ax.add_patch(plt.Polygon(band_polygon(mean, hw), color=MEAN, alpha=0.18, lw=0, label="90 % band" if i == 0 else None))
     for i, p in enumerate(humans):
         ax.plot(p[:, 0], p[:, 1], color=HUMAN, lw=0.8, alpha=0.7, label="human" if i == 0 else None)
-    if mean is not None:
-        ax.plot(mean[:, 0], mean[:, 1], color=MEAN, lw=2.0, label="mean human")
+    for i, (mean, hw) in enumerate(means):
+        ax.plot(mean[:, 0], mean[:, 1], color=MEAN, lw=2.0, label=f"{mean_label} (band ±{hw:.1f} m)" if i == 0 else None)
     for i, p in enumerate(aas):
         ax.plot(p[:, 0], p[:, 1], color=AA, lw=1.4, label=aa_label if i == 0 else None)
     ax.scatter(targets0[:, 0], targets0[:, 1], color=TA, s=30, zorder=5, label="TA start")
@@ -131,4 +131,30 @@ def bars(out: Path, stem: str, title: str, labels: list[str], series: dict[str, 
     ax.grid(alpha=0.3, axis="x" if horizontal else "y")
     if len(series) > 1:
         ax.legend(fontsize=8)
+    return save(fig, out, stem)
+
+
+def sim_vs_mean_grid(out: Path, stem: str, title: str, items: list[dict]) -> list[Path]:
+    """One small bird's-eye panel per trial: the mean human path (blue), the simulated path
+    (red), the TA's start (green); each titled with its DTW/1000 error. `items`: dicts with
+    trial_id, mean, sim, target, error_m."""
+    plt = _plt()
+    n = len(items)
+    cols = min(4, n)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), constrained_layout=True, squeeze=False)
+    for ax, it in zip(axes.flat, items):
+        _field(ax)
+        ax.plot(it["mean"][:, 0], it["mean"][:, 1], color=MEAN, lw=1.6, label="mean human")
+        ax.plot(it["sim"][:, 0], it["sim"][:, 1], color=AA, lw=1.2, label="simulation")
+        ax.scatter([it["target"][0]], [it["target"][1]], color=TA, s=18, zorder=5)
+        ax.scatter([it["mean"][0, 0]], [it["mean"][0, 1]], color=START, s=18, marker="s", zorder=5)
+        ax.set_title(f"trial {it['trial_id']}: {it['error_m']:.2f} m", fontsize=9)
+        ax.set_xlabel("")
+        ax.set_ylabel("")
+        ax.tick_params(labelsize=6)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    axes.flat[0].legend(loc="upper left", fontsize=6)
+    fig.suptitle(title, fontsize=10)
     return save(fig, out, stem)

@@ -8,9 +8,11 @@ choice for simulations: drop the last 20 % of samples) and resampled to 1,000 po
 
 Start conventions (`start`):
 - `condition`: the row's start position and heading (what a participant saw);
-- `mean-trajectory`: the row's start position, the heading of the mean human trajectory
-  between its 50th and 200th points (the thesis' footnote to ch. 4.1.4: "approximately
-  when the human HA starts moving").
+- `mean-trajectory`: the mean human trajectory's first point, heading from it to the first
+  point at least 1 m away (`corral simulate --start mean-trajectory`, the same rule);
+- `tangent-50-200`: the row's start position, the heading of the mean trajectory from its
+  50th to its 200th point (the thesis' footnote to ch. 4.1.4: "approximately when the
+  human HA starts moving").
 
 Fitting (ch. 4.1.4): the objective is the raw DTW sum between the simulated and the mean
 human path; SLSQP with finite-difference step 0.01 from several uniformly drawn starts;
@@ -71,16 +73,29 @@ def tangent_heading_deg(mean: np.ndarray, i0: int = 50, i1: int = 200) -> float:
     return math.degrees(math.atan2(d[0], d[1]))
 
 
+def trajectory_start(mean: np.ndarray, tangent_m: float = 1.0) -> tuple[tuple[float, float], float]:
+    """The first point and the heading (degrees) to the first point `tangent_m` away."""
+    d = np.linalg.norm(mean - mean[0], axis=1)
+    ahead = mean[int(np.argmax(d >= tangent_m))]
+    v = ahead - mean[0]
+    return (float(mean[0, 0]), float(mean[0, 1])), math.degrees(math.atan2(v[0], v[1]))
+
+
+START_CONVENTIONS = ("mean-trajectory", "tangent-50-200", "condition")
+
+
 def simulate(trial_id: int, params: dict | None = None, start: str = "mean-trajectory", mean: np.ndarray | None = None,
              conditions: Path = CONDITIONS_A, time_limit_s: float = 120.0, trim: str = "last-influence") -> dict:
     """One simulated trial: `path` (trimmed), `raw` (the binding's result)."""
     kw = {}
+    if start not in START_CONVENTIONS:
+        raise ValueError(f"start must be one of {START_CONVENTIONS}, not {start!r}")
+    if start != "condition" and mean is None:
+        raise ValueError(f"start={start!r} needs the mean trajectory")
     if start == "mean-trajectory":
-        if mean is None:
-            raise ValueError("start='mean-trajectory' needs the mean trajectory")
+        kw["start"], kw["heading_deg"] = trajectory_start(mean)
+    elif start == "tangent-50-200":
         kw["heading_deg"] = tangent_heading_deg(mean)
-    elif start != "condition":
-        raise ValueError(f"start must be condition or mean-trajectory, not {start!r}")
     raw = _ext().simulate_herder(str(conditions), int(trial_id), dpmp=dpmp_overrides(params or {}), time_limit_s=time_limit_s, **kw)
     h = raw["herder"]
     if trim == "last-influence":
@@ -103,6 +118,7 @@ def sim_error(trial_id: int, mean: np.ndarray, params: dict | None = None, **kw)
         "outcome": s["raw"]["outcome"],
         "duration_s": s["raw"]["duration_s"],
         "path": s["path"],
+        "target": s["raw"]["targets"][0, 0],
     }
 
 

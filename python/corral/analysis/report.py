@@ -40,6 +40,9 @@ def _contained(t: data.Trial) -> bool:
 
 
 def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12) -> dict:
+    """Per condition and herder slot (player position): the reference paths, their mean and
+    band, traces and overlaps; one row per herder; figures for the first `max_figures`
+    conditions."""
     out = Path(out)
     figdir = out / "figures"
     by_cond: dict[str, list[data.Trial]] = defaultdict(list)
@@ -55,53 +58,61 @@ def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12) -> dict:
                 path, tm = human_path(t, h)
                 herders.append({"trial": t, "h": h, "kind": k, "path": path, "time": tm,
                                 "res": resample(path, time=tm), "aa": (t.policies[h] if k == "artificial" else "human") or "artificial"})
-        humans = [x for x in herders if x["kind"] == "human"]
-        ref = humans if len(humans) >= 2 else herders
-        ref_label = "human" if ref is humans else "all herders"
-        groups = [x["trial"].group or x["trial"].key for x in ref]
-        counts = {id(x): traces.counts(x["path"]) for x in ref}
-        total = np.sum(list(counts.values()), axis=0) if ref else np.zeros(traces.SHAPE)
-        mean = mean_trajectory([x["res"] for x in ref]) if len(ref) >= 2 else None
-        hw = band_halfwidth([x["res"] for x in ref], mean) if mean is not None else None
-        for x in herders:
-            t = x["trial"]
-            in_ref = any(x is r for r in ref)
-            # Leave the herder's own group out of the maps and mean it is scored against.
-            if in_ref and len(set(groups)) > 1:
-                g = t.group or t.key
-                others = [r for r, gg in zip(ref, groups) if gg != g]
-                w = np.sqrt(total - np.sum([counts[id(r)] for r, gg in zip(ref, groups) if gg == g], axis=0))
-                m = mean_trajectory([r["res"] for r in others])
-                mhw = band_halfwidth([r["res"] for r in others], m) if len(others) >= 2 else hw
-            else:
-                w, m, mhw = np.sqrt(total), mean, hw
-            row = {
-                "condition": cond, "trial": t.key, "herder": x["h"], "kind": x["kind"], "herder_type": x["aa"],
-                "trial_aa_type": t.aa_type, "group": t.group, "n_targets": t.n_targets,
-                "contained": _contained(t), "duration_s": float(t.time[-1] - t.time[0]),
-                "path_length_m": path_length(x["path"]),
-                "error_m": dtw(x["res"], m) / N_POINTS if m is not None else np.nan,
-                "coverage": coverage(x["res"], m, mhw) if m is not None else np.nan,
-                "binary_trace": traces.binary_trace(x["path"], traces.binary_map(w)) if len(ref) >= 2 else np.nan,
-                "weighted_trace": traces.weighted_trace(x["path"], w) if len(ref) >= 2 else np.nan,
-                "reference": ref_label,
-            }
-            # Overlap with every human of the condition (not itself).
-            ov = [overlap.overlap(t.herder(x["h"]), t.targets, u["trial"].herder(u["h"]), u["trial"].targets)
-                  for u in humans if u is not x]
-            row["overlap_thesis"] = float(np.mean([o["thesis"] for o in ov])) if ov else np.nan
-            row["overlap_code"] = float(np.mean([o["code"] for o in ov])) if ov else np.nan
-            rows.append(row)
+        drawn = {"humans": [], "aas": [], "means": []}
+        for slot in sorted({x["h"] for x in herders}):
+            here = [x for x in herders if x["h"] == slot]
+            humans = [x for x in here if x["kind"] == "human"]
+            ref = humans if len(humans) >= 2 else here
+            ref_label = "human" if ref is humans else "all herders"
+            groups = [x["trial"].group or x["trial"].key for x in ref]
+            counts = {id(x): traces.counts(x["path"]) for x in ref}
+            total = np.sum(list(counts.values()), axis=0) if ref else np.zeros(traces.SHAPE)
+            mean = mean_trajectory([x["res"] for x in ref]) if len(ref) >= 2 else None
+            hw = band_halfwidth([x["res"] for x in ref], mean) if mean is not None else None
+            for x in here:
+                t = x["trial"]
+                in_ref = any(x is r for r in ref)
+                # Leave the herder's own group out of the maps and mean it is scored against.
+                if in_ref and len(set(groups)) > 1:
+                    g = t.group or t.key
+                    others = [r for r, gg in zip(ref, groups) if gg != g]
+                    w = np.sqrt(total - np.sum([counts[id(r)] for r, gg in zip(ref, groups) if gg == g], axis=0))
+                    m = mean_trajectory([r["res"] for r in others])
+                    mhw = band_halfwidth([r["res"] for r in others], m) if len(others) >= 2 else hw
+                else:
+                    w, m, mhw = np.sqrt(total), mean, hw
+                scored = len(ref) >= 2 and (not in_ref or len(set(groups)) > 1)
+                row = {
+                    "condition": cond, "slot": slot, "trial": t.key, "herder": x["h"], "kind": x["kind"], "herder_type": x["aa"],
+                    "trial_aa_type": t.aa_type, "group": t.group, "n_targets": t.n_targets, "outcome": t.outcome or "",
+                    "contained": _contained(t), "duration_s": float(t.time[-1] - t.time[0]),
+                    "path_length_m": path_length(x["path"]),
+                    "error_m": dtw(x["res"], m) / N_POINTS if scored else np.nan,
+                    "coverage": coverage(x["res"], m, mhw) if scored else np.nan,
+                    "binary_trace": traces.binary_trace(x["path"], traces.binary_map(w)) if scored else np.nan,
+                    "weighted_trace": traces.weighted_trace(x["path"], w) if scored else np.nan,
+                    "reference": ref_label,
+                }
+                # Overlap with every human of the same condition and slot (not itself).
+                ov = [overlap.overlap(t.herder(x["h"]), t.targets, u["trial"].herder(u["h"]), u["trial"].targets)
+                      for u in humans if u is not x]
+                row["overlap_thesis"] = float(np.mean([o["thesis"] for o in ov])) if ov else np.nan
+                row["overlap_code"] = float(np.mean([o["code"] for o in ov])) if ov else np.nan
+                rows.append(row)
+            drawn["humans"] += [x["path"] for x in here if x["kind"] == "human"]
+            drawn["aas"] += [x["path"] for x in here if x["kind"] == "artificial"]
+            if mean is not None:
+                drawn["means"].append((mean, hw))
+            if n_fig < max_figures and len(ref) >= 2:
+                stem = _slug(f"tracemap_{cond}_slot{slot}")
+                figs += [str(p.relative_to(out)) for p in figures.trace_maps(
+                    figdir, stem, f"{cond} slot {slot}", np.sqrt(total), traces.THRESHOLD,
+                    [x["path"] for x in here if x["kind"] == "artificial"] if ref is humans else [])]
         if n_fig < max_figures and herders:
             n_fig += 1
             stem = _slug(f"trajectories_{cond}")
-            aa_paths = [x["path"] for x in herders if x["kind"] == "artificial"]
-            hum_paths = [x["path"] for x in herders if x["kind"] == "human"]
             figs += [str(p.relative_to(out)) for p in figures.trajectories(
-                figdir, stem, f"{cond}: {len(ts)} trials", hum_paths, aa_paths, ts[0].targets[0], mean, hw)]
-            stem = _slug(f"tracemap_{cond}")
-            figs += [str(p.relative_to(out)) for p in figures.trace_maps(
-                figdir, stem, cond, np.sqrt(total), traces.THRESHOLD, aa_paths if ref is humans else [])]
+                figdir, stem, f"{cond}: {len(ts)} trials", drawn["humans"], drawn["aas"], ts[0].targets[0], drawn["means"])]
     df = pd.DataFrame(rows)
     return {"herders": df, "figures": figs}
 
@@ -115,7 +126,7 @@ def summarise(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
         "weighted_trace_mean": ("weighted_trace", "mean"), "overlap_thesis_mean": ("overlap_thesis", "mean"),
         "overlap_code_mean": ("overlap_code", "mean"),
     }
-    per = df.groupby(["condition", "trial_aa_type", "kind", "herder_type"], sort=True).agg(**agg).reset_index()
+    per = df.groupby(["condition", "slot", "trial_aa_type", "kind", "herder_type"], sort=True).agg(**agg).reset_index()
     overall = df.groupby(["trial_aa_type", "kind", "herder_type"], sort=True).agg(**agg).reset_index()
     return per, overall
 
@@ -128,12 +139,17 @@ def _md(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def report(path, out, max_figures: int = 12) -> dict:
-    """Runs everything on the export (or recordings) at `path`, writing into `out`."""
+def report(path, out, max_figures: int = 12, include_interrupted: bool = False) -> dict:
+    """Runs everything on the export (or recordings) at `path`, writing into `out`.
+    Interrupted trials (a participant left, the server stopped) are left out unless
+    `include_interrupted`."""
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     trials = data.load(path)
+    skipped = [t.key for t in trials if t.outcome == "interrupted"]
+    if not include_interrupted:
+        trials = [t for t in trials if t.outcome != "interrupted"]
     res = analyse(trials, out, max_figures)
     df = res["herders"]
     df.to_csv(out / "herders.csv", index=False)
@@ -167,8 +183,10 @@ def report(path, out, max_figures: int = 12) -> dict:
             out / "figures", "traces", "binary trace and band coverage (leave-one-group-out for humans)",
             [f"{a} ({b})" for a, b in zip(g["kind"], g["herder_type"])],
             {"binary trace": list(g["binary"]), "coverage": list(g["coverage"])}, "share", (0, 1.05))]
-    md = [f"# Corral analysis report\n\nSource: `{path}` · {len(trials)} trials · {len(df)} herder paths\n",
-          "Measures as in `python/corral/analysis` (docs/analysis.md): error = DTW/1000 from the mean reference path (m), "
+    md = [f"# Corral analysis report\n\nSource: `{path}` · {len(trials)} trials · {len(df)} herder paths"
+          + (f" · {len(skipped)} interrupted trials {'included' if include_interrupted else 'left out'}" if skipped else "") + "\n",
+          "Measures as in `python/corral/analysis` (docs/analysis.md), per condition and herder slot (player position): "
+          "error = DTW/1000 from the mean reference path (m), "
           "coverage of its 90 % band, binary/weighted traces (5 m bins, sqrt counts, threshold 10), overlap in the thesis' "
           "and the published code's conventions.\n",
           "## Overall (per AA type and herder kind)\n", _md(overall), "\n## Per condition\n", _md(per)]
