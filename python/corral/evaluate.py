@@ -35,7 +35,9 @@ def summarise(trials: list[dict], model_slots: list[list[int]], time_limit_s: fl
     }
 
 
-def evaluate(model: str, conditions: str = "C", time_limit_s: float = 300.0, seed: int = 0, progress: bool = True) -> dict:
+def evaluate(
+    model: str, conditions: str = "C", time_limit_s: float = 300.0, seed: int = 0, progress: bool = True, profile: str = "improved"
+) -> dict:
     m = f"onnx:{model}"
     pairings = {
         "partner_sca": [([m, "sca"], [0]), (["sca", m], [1])],
@@ -46,13 +48,14 @@ def evaluate(model: str, conditions: str = "C", time_limit_s: float = 300.0, see
     jobs = [(name, p, slots) for name, runs in pairings.items() for p, slots in runs]
     by_name: dict[str, tuple[list, list]] = {name: ([], []) for name in pairings}
     for name, policies, slots in tqdm(jobs, desc="evaluate", unit="pairing", disable=not progress):
-        trials = run_trials(policies, conditions=conditions, time_limit_s=time_limit_s, seed=seed)
+        trials = run_trials(policies, conditions=conditions, time_limit_s=time_limit_s, seed=seed, profile=profile)
         by_name[name][0].extend(trials)
         by_name[name][1].extend([slots] * len(trials))
     for name, (trials, slots) in by_name.items():
         results[name] = summarise(trials, slots, time_limit_s)
     results["conditions"] = conditions
     results["time_limit_s"] = time_limit_s
+    results["profile"] = profile
     return results
 
 
@@ -62,9 +65,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--conditions", default="C", help="A, B, C (shipped files) or a path")
     ap.add_argument("--time-limit", type=float, default=300.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--profile", default="improved", help="the model's rules: improved (the shipped models' training rules) or thesis")
     ap.add_argument("--write-card", action="store_true", help="store the results in the model's card under `evaluation`")
     args = ap.parse_args(argv)
-    results = evaluate(args.model, args.conditions, args.time_limit, args.seed)
+    results = evaluate(args.model, args.conditions, args.time_limit, args.seed, profile=args.profile)
     for name in ("partner_sca", "partner_self", "sca_with_sca"):
         r = results[name]
         agree = "" if r["sca_agreement"] is None else f"  SCA agreement {r['sca_agreement']:.1%}"

@@ -7,7 +7,7 @@ use clap::Args;
 use crate::policies::Policy;
 use corral_sim::headless::{TrialSummary, artificial_world, run_trial};
 use corral_sim::world::HerderKind;
-use corral_sim::{DpmpParams, Outcome, SelectionParams, TargetSelector, World, WorldParams};
+use corral_sim::{ModelParams, Outcome, Profile, SelectionParams, TargetSelector, World};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::io::{BufWriter, Write};
@@ -36,19 +36,96 @@ pub struct SimulateArgs {
     /// Brownian noise on TA velocity, m s^-1.5 (off by default, as in the thesis).
     #[arg(long, default_value_t = 0.0)]
     pub ta_noise: f64,
+    /// The model's rules: `thesis` (every rule as the thesis states it) or `improved`
+    /// (settling release and the project's other improvements; see docs/model.md).
+    #[arg(long, default_value = "thesis")]
+    pub profile: Profile,
     /// Override a model parameter: `dpmp.stop_margin=0.5`, `selection.release_settling=false`, `selection.collinear_deg=18.9`,
-    /// `world.ta_drag=0.25` (repeatable; names as in `corral-sim`'s `Params` types).
+    /// `world.ta_drag=0.25` (repeatable; names as in `corral-sim`'s `Params` types). Overrides win over a
+    /// condition file's own DPMP columns.
     #[arg(long = "set", value_name = "GROUP.NAME=VALUE")]
     pub set: Vec<String>,
+    /// Where each herder starts: `file` (the row's position and heading) or
+    /// `mean-trajectory` (single-herder rows: the first point of the trial's mean human
+    /// trajectory, heading along its tangent — the thesis' convention for comparing
+    /// simulated and human paths, ch. 4.1.4).
+    #[arg(long, default_value = "file", value_parser = ["file", "mean-trajectory"])]
+    pub start: String,
+    /// Folder of `MEAN_HUMAN_Trial_ID_NN.csv` files for `--start mean-trajectory`
+    /// (default: the thesis' iniExperimentA trajectories, embedded).
+    #[arg(long)]
+    pub mean_trajectories: Option<PathBuf>,
     /// Write a per-tick CSV and a bird's-eye SVG per trial into this folder.
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+/// Arguments of `corral conditions`: fresh random condition rows.
+#[derive(Args, Debug)]
+pub struct RandomConditionsArgs {
+    /// Rows to draw.
+    #[arg(long, default_value_t = 100)]
+    pub n: usize,
+    /// Seed (the same arguments give the same file).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Herders per row: `1`, `2` or `1-2`.
+    #[arg(long, default_value = "1-2")]
+    pub herders: String,
+    /// Targets per row: `3`, `1-5`, ...
+    #[arg(long, default_value = "1-5")]
+    pub targets: String,
+    /// `trial_length` of every row, s.
+    #[arg(long, default_value_t = 300.0)]
+    pub trial_length: f64,
+    /// Write the file here (default: stdout).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+fn range(flag: &str, s: &str, lo: usize, hi: usize) -> anyhow::Result<(usize, usize)> {
+    let parse = |v: &str| v.trim().parse::<usize>().with_context(|| format!("--{flag} `{s}`: expected N or A-B"));
+    let (a, b) = match s.split_once('-') {
+        Some((a, b)) => (parse(a)?, parse(b)?),
+        None => (parse(s)?, parse(s)?),
+    };
+    if a > b || a < lo || b > hi {
+        bail!("--{flag} `{s}`: must lie within {lo}-{hi}");
+    }
+    Ok((a, b))
+}
+
+/// Runs `corral conditions`.
+pub fn random_conditions(args: RandomConditionsArgs) -> anyhow::Result<()> {
+    if !(1..=100_000).contains(&args.n) {
+        bail!("--n must be in 1..=100000");
+    }
+    if !(args.trial_length > 0.0 && args.trial_length <= 3600.0) {
+        bail!("--trial-length must be in (0, 3600] s");
+    }
+    let spec = corral_sim::conditions::RandomSpec {
+        n: args.n,
+        seed: args.seed,
+        herders: range("herders", &args.herders, 1, 2)?,
+        targets: range("targets", &args.targets, 1, 5)?,
+        trial_length_s: args.trial_length,
+    };
+    let text = corral_sim::conditions::to_csv(&corral_sim::conditions::random_rows(&spec));
+    match &args.out {
+        Some(p) => std::fs::write(p, text).with_context(|| format!("cannot write {}", p.display()))?,
+        None => std::io::stdout().lock().write_all(text.as_bytes())?,
+    }
+    Ok(())
 }
 
 /// The closing line of `corral simulate`.
 #[derive(Serialize)]
 struct Summary {
     summary: bool,
+    /// The rule set, and every parameter the run used (overrides included).
+    profile: Profile,
+    model: ModelParams,
+    start: String,
     trials: usize,
     contained: usize,
     median_duration_s: Option<f64>,
@@ -70,28 +147,6 @@ pub fn selectors(policies: &[Policy], slots: usize, params: &SelectionParams) ->
     Ok((0..slots).map(|i| policies[if policies.len() == 1 { 0 } else { i }].selector(params)).collect())
 }
 
-/// `params` with field `name` set to `value` (a number), through its serde form.
-pub fn override_param<T: Serialize + serde::de::DeserializeOwned>(params: &T, name: &str, value: &str) -> anyhow::Result<T> {
-    let mut v = serde_json::to_value(params)?;
-    let obj = v.as_object_mut().context("parameters are not an object")?;
-    if !obj.contains_key(name) {
-        let known: Vec<&String> = obj.keys().collect();
-        bail!("unknown parameter `{name}`; known: {known:?}");
-    }
-    let new = if obj[name].is_boolean() {
-        match value {
-            "true" | "1" | "on" => serde_json::Value::Bool(true),
-            "false" | "0" | "off" => serde_json::Value::Bool(false),
-            _ => bail!("`{value}` for `{name}` is not true or false"),
-        }
-    } else {
-        let num: f64 = value.parse().with_context(|| format!("`{value}` for `{name}` is not a number"))?;
-        serde_json::json!(num)
-    };
-    obj.insert(name.to_string(), new);
-    Ok(serde_json::from_value(v)?)
-}
-
 /// Median of a list (None when empty).
 pub fn median(mut v: Vec<f64>) -> Option<f64> {
     if v.is_empty() {
@@ -107,26 +162,23 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let text = std::fs::read_to_string(&args.conditions)
         .with_context(|| format!("cannot read condition file {}", args.conditions.display()))?;
     let name = args.conditions.file_name().map_or_else(|| "conditions".into(), |n| n.to_string_lossy().to_string());
-    let mut params = WorldParams { ta_noise: args.ta_noise, ..WorldParams::default() };
-    let (mut dpmp, mut selection) = (DpmpParams::default(), SelectionParams::default());
+    let mut model = args.profile.params();
+    if args.ta_noise != 0.0 {
+        model.set("world.ta_noise", serde_json::json!(args.ta_noise)).map_err(anyhow::Error::msg)?;
+    }
     for s in &args.set {
         let (key, value) = s.split_once('=').with_context(|| format!("--set `{s}`: expected GROUP.NAME=VALUE"))?;
-        match key.split_once('.') {
-            Some(("world", name)) => params = override_param(&params, name, value)?,
-            Some(("dpmp", name)) => dpmp = override_param(&dpmp, name, value)?,
-            Some(("selection", name)) => selection = override_param(&selection, name, value)?,
-            _ => bail!("--set `{s}`: the group must be world, dpmp or selection"),
-        }
+        model.set_str(key.trim(), value).map_err(|e| anyhow::anyhow!("--set `{s}`: {e}"))?;
     }
-    let set = corral_sim::parse_conditions(&name, &text, &params)?;
+    let params = model.world.clone();
+    let mut set = corral_sim::parse_conditions(&name, &text, &params)?;
     let ids = match &args.trials {
         Some(s) => parse_trial_list(s).map_err(anyhow::Error::msg)?,
         None => set.trials.iter().map(|t| t.trial_id).collect(),
     };
-    let conds = ids
-        .iter()
-        .map(|&id| set.trial(id).with_context(|| format!("{name} has no trial {id}")))
-        .collect::<anyhow::Result<Vec<_>>>()?;
+    if let Some(id) = ids.iter().find(|&&id| set.trial(id).is_none()) {
+        bail!("{name} has no trial {id}");
+    }
     if let Some(t) = args.time_limit
         && !(t > 0.0 && t.is_finite())
     {
@@ -135,6 +187,13 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
+    if args.start == "mean-trajectory" {
+        for id in &ids {
+            apply_mean_trajectory_start(&mut set, *id, args.mean_trajectories.as_deref())?;
+        }
+    }
+    let conds: Vec<_> = ids.iter().map(|&id| set.trial(id).expect("checked above")).collect();
+    let selection = model.selection.clone();
     // Check the policy list against every trial before running any.
     let policies = resolve_policies(&args.policy)?;
     for c in &conds {
@@ -150,7 +209,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     for cond in conds {
         let time_limit = args.time_limit.unwrap_or(cond.trial_length_s);
         let sel = selectors(&policies, cond.herders.len(), &selection)?;
-        let world = artificial_world(cond, sel, &dpmp, &selection, &params, time_limit, args.seed);
+        let world = artificial_world(cond, sel, &model, time_limit, args.seed);
         let started = Instant::now();
         let summary = match &args.out {
             None => run_trial(cond.trial_id, world, |_| {}),
@@ -172,6 +231,9 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let contained: Vec<&TrialSummary> = summaries.iter().filter(|s| s.outcome == Outcome::Contained).collect();
     let summary = Summary {
         summary: true,
+        profile: model.profile,
+        model: model.clone(),
+        start: args.start.clone(),
         trials: summaries.len(),
         contained: contained.len(),
         median_duration_s: median(contained.iter().map(|s| s.duration_s).collect()),
@@ -181,6 +243,36 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     };
     serde_json::to_writer(&mut out, &summary)?;
     writeln!(out)?;
+    Ok(())
+}
+
+/// Puts the single herder of trial `id` at the start of its mean human trajectory,
+/// heading along the tangent there (`--start mean-trajectory`).
+fn apply_mean_trajectory_start(set: &mut corral_sim::ConditionSet, id: u32, dir: Option<&Path>) -> anyhow::Result<()> {
+    let file = format!("MEAN_HUMAN_Trial_ID_{id:02}.csv");
+    let text = match dir {
+        Some(d) => {
+            let path = d.join(&file);
+            std::fs::read_to_string(&path).with_context(|| format!("--start mean-trajectory: cannot read {}", path.display()))?
+        }
+        None => crate::conditions::mean_trajectory(id)
+            .with_context(|| {
+                format!(
+                    "--start mean-trajectory: no mean human trajectory for trial {id} (shipped: iniExperimentA trials {}); give --mean-trajectories DIR",
+                    crate::conditions::MEAN_TRAJECTORY_TRIALS.map(|t| t.to_string()).join(", ")
+                )
+            })?
+            .to_string(),
+    };
+    let points = corral_sim::conditions::parse_mean_trajectory(&file, &text)?;
+    let (pos, heading) = corral_sim::conditions::trajectory_start(&points, 1.0)
+        .with_context(|| format!("{file}: the trajectory never moves 1 m from its start"))?;
+    let row = set.trials.iter_mut().find(|t| t.trial_id == id).expect("trial ids are checked");
+    if row.herders.len() != 1 {
+        bail!("--start mean-trajectory: trial {id} has {} herders; the mean trajectories are single-herder paths", row.herders.len());
+    }
+    row.herders[0].pos = pos;
+    row.herders[0].heading = heading;
     Ok(())
 }
 

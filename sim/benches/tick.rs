@@ -4,7 +4,10 @@
 //! `cargo bench -p corral-sim --bench tick`
 
 use corral_sim::headless::{artificial_world, run_trial};
-use corral_sim::{DpmpParams, Heuristic, PolicyKind, SelectionParams, TargetSelector, TrialCondition, World, WorldParams, parse_conditions};
+use corral_sim::{
+    Heuristic, PolicyKind, Profile, TargetSelector, TrialCondition, World, WorldParams,
+    parse_conditions,
+};
 
 fn main() {
     divan::main();
@@ -12,14 +15,21 @@ fn main() {
 
 fn trial(id: u32) -> TrialCondition {
     let text = include_str!("../../reference-data/conditions/iniExperimentC.csv");
-    parse_conditions("iniExperimentC.csv", text, &WorldParams::default()).unwrap().trial(id).unwrap().clone()
+    parse_conditions("iniExperimentC.csv", text, &WorldParams::default())
+        .unwrap()
+        .trial(id)
+        .unwrap()
+        .clone()
 }
 
 fn world(cond: &TrialCondition) -> World {
-    let sel = SelectionParams::default();
-    let selectors: Vec<Box<dyn TargetSelector>> =
-        (0..cond.herders.len()).map(|_| Box::new(Heuristic::new(PolicyKind::Sca, &sel)) as Box<dyn TargetSelector>).collect();
-    artificial_world(cond, selectors, &DpmpParams::default(), &sel, &WorldParams::default(), 1.0e6, 0)
+    let model = Profile::Thesis.params();
+    let selectors: Vec<Box<dyn TargetSelector>> = (0..cond.herders.len())
+        .map(|_| {
+            Box::new(Heuristic::new(PolicyKind::Sca, &model.selection)) as Box<dyn TargetSelector>
+        })
+        .collect();
+    artificial_world(cond, selectors, &model, 1.0e6, 0)
 }
 
 /// One `World::step` from a mid-trial state (herders engaged, TAs moving), at tick 1000.
@@ -54,22 +64,29 @@ fn whole_trial_c3() -> u64 {
 #[divan::bench]
 fn env_step_20_worlds(bencher: divan::Bencher) {
     use corral_sim::env::{EnvConfig, Mode, VecEnv};
-    let world = WorldParams::default();
+    // The training profile (the shipped models were trained under it).
+    let model = Profile::Improved.params();
     let text = include_str!("../../reference-data/conditions/iniExperimentC.csv");
-    let conditions = parse_conditions("iniExperimentC.csv", text, &world).unwrap().trials;
+    let conditions = parse_conditions("iniExperimentC.csv", text, &model.world)
+        .unwrap()
+        .trials;
     let config = EnvConfig {
-        mode: Mode::HumanSensitive { partner: PolicyKind::Sca },
+        mode: Mode::HumanSensitive {
+            partner: PolicyKind::Sca,
+        },
         conditions,
         time_limit_s: 300.0,
         seed: 1,
-        world,
-        dpmp: DpmpParams::default(),
-        selection: SelectionParams::default(),
+        world: model.world,
+        dpmp: model.dpmp,
+        selection: model.selection,
         reward: corral_sim::RewardParams::default(),
     };
     let mut env = VecEnv::new(config, 20).unwrap();
-    bencher.counter(divan::counter::ItemsCount::new(20usize)).bench_local(|| {
-        let a = env.reference_actions();
-        env.step(&a).unwrap();
-    });
+    bencher
+        .counter(divan::counter::ItemsCount::new(20usize))
+        .bench_local(|| {
+            let a = env.reference_actions();
+            env.step(&a).unwrap();
+        });
 }

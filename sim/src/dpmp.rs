@@ -27,32 +27,79 @@ impl HeadingTerms {
     }
 }
 
-/// The goal point `x_c = x + c x/|x|`, clamped to the field shrunk by `goal_wall_margin`.
+/// The goal point `x_c = x + c x/|x|`, clamped into the field.
 ///
-/// **[decision]** A TA touching a wall cannot be got behind: a goal clamped between it
-/// and the CZ would press it into the wall (in a corner, for good). So for a TA touching
-/// a wall the goal lies `c` beside it *along* the wall, on the side away from the CZ
-/// (the other side when that is blocked): the herder then pushes it along the wall
-/// with less than the wall's push, which sets it free into the field.
+/// **[decision]** Away from the walls the goal is clamped to the field shrunk by
+/// `goal_wall_margin` (a goal outside would pin the herder against the wall). Near a wall
+/// a herder can only push a TA along it or off it if it gets as far out as the wall lets
+/// it, so on an axis where the TA is within `goal_wall_margin + ta_radius` of a wall the
+/// goal may go out to the herder's own clamp line (`herder_radius`): never on the field
+/// side of the TA, which would press it into the wall.
+///
+/// A TA touching a wall cannot be got behind. Against one wall the goal lies `c` beside
+/// it *along* the wall on the side away from the CZ, so the herder pushes it along the
+/// wall while the wall's push sets it free into the field. In a corner, or against a wall
+/// with no room on the far side, no herder position pushes it anywhere but into a wall:
+/// the goal then stands off `wall_standoff` from the corner along its longer wall, out of
+/// the TA's way, and the wall's push frees the TA (the earlier fallback, `c` on the CZ
+/// side, pressed the TA into the corner for good).
 pub fn goal_point(target: DVec2, p: &DpmpParams, w: &WorldParams) -> DVec2 {
-    let hx = w.half_width - p.goal_wall_margin;
-    let hy = w.half_depth - p.goal_wall_margin;
+    let near = p.goal_wall_margin + w.ta_radius;
+    let margin = |half: f64, v: f64| {
+        if half - v.abs() <= near {
+            w.herder_radius
+        } else {
+            p.goal_wall_margin
+        }
+    };
+    let hx = w.half_width - margin(w.half_width, target.x);
+    let hy = w.half_depth - margin(w.half_depth, target.y);
     let clamp = |g: DVec2| DVec2::new(g.x.clamp(-hx, hx), g.y.clamp(-hy, hy));
     let touch_x = target.x.abs() >= w.half_width - w.ta_radius;
     let touch_y = target.y.abs() >= w.half_depth - w.ta_radius;
-    if touch_x || touch_y {
-        // Along the wall touched (the x wall when in a corner).
-        let along = if touch_x { DVec2::Y } else { DVec2::X };
-        let s = if along.dot(target) >= 0.0 { 1.0 } else { -1.0 };
-        let away = clamp(target + along * (s * p.offset));
-        if (away - target).length() >= p.offset * 0.5 {
-            return away;
+    // The stand-off for a TA at the corner nearest it: on the longer wall, towards the
+    // CZ, on the herder's clamp line. One point per corner whether the TA touches one wall
+    // or both, so the herder does not hover between two (and pin the TA meanwhile); on
+    // the longer wall, so the TA's way out of the corner (diagonal, or straight off the
+    // other wall) does not run into the herder.
+    let standoff = || {
+        let corner = DVec2::new(
+            w.half_width.copysign(target.x),
+            w.half_depth.copysign(target.y),
+        );
+        let along = if w.half_width >= w.half_depth {
+            DVec2::X
+        } else {
+            DVec2::Y
+        };
+        let s = if along.dot(corner) >= 0.0 { -1.0 } else { 1.0 };
+        let inset = DVec2::new(
+            w.herder_radius.copysign(-corner.x),
+            w.herder_radius.copysign(-corner.y),
+        );
+        corner + inset + along * (s * p.wall_standoff)
+    };
+    match (touch_x, touch_y) {
+        (true, true) => standoff(),
+        (true, false) | (false, true) => {
+            let along = if touch_x { DVec2::Y } else { DVec2::X };
+            let s = if along.dot(target) >= 0.0 { 1.0 } else { -1.0 };
+            let away = clamp(target + along * (s * p.offset));
+            if (away - target).dot(along * s) >= p.offset * 0.5 {
+                return away;
+            }
+            standoff()
         }
-        return clamp(target - along * (s * p.offset));
+        (false, false) => {
+            let r = target.length();
+            let raw = if r > 1e-9 {
+                target + target * (p.offset / r)
+            } else {
+                target
+            };
+            clamp(raw)
+        }
     }
-    let r = target.length();
-    let raw = if r > 1e-9 { target + target * (p.offset / r) } else { target };
-    clamp(raw)
 }
 
 /// `zeta = 1 - sigmoid(eps - angle(x, y))`, the angle in degrees (fig. 4.2).
@@ -87,11 +134,17 @@ pub fn heading_terms(
     let to_goal = goal - pos;
     let goal_term = -p.k_g * heading_offset(h, to_goal) * ((-p.c1 * to_goal.length()).exp() + p.c2);
     let target_term = zeta(target, pos, p) * repeller(h, pos, target, p.k_t, p.c3, p.c4);
-    let mut obstacle_term = repeller(h, pos, DVec2::ZERO, p.k_o, p.c5, p.c6);
+    // The CZ centre (eq. 4.6, its own coupling), then every other TA and herder (eq. 6.2).
+    let mut obstacle_term = repeller(h, pos, DVec2::ZERO, p.k_cz, p.c5_cz, p.c6_cz);
     for o in obstacles {
         obstacle_term += repeller(h, pos, o, p.k_o, p.c5, p.c6);
     }
-    HeadingTerms { damping: -p.b * phi_rate, goal: goal_term, target: target_term, obstacles: obstacle_term }
+    HeadingTerms {
+        damping: -p.b * phi_rate,
+        goal: goal_term,
+        target: target_term,
+        obstacles: obstacle_term,
+    }
 }
 
 /// Repulsion on a TA at `ta` from herders at `herders` (eq. 3.1, summed, clamped).
@@ -107,7 +160,11 @@ pub fn repulsion(ta: DVec2, herders: impl Iterator<Item = DVec2>, w: &WorldParam
         }
     }
     let m = acc.length();
-    if m > w.repulsion_clamp { acc * (w.repulsion_clamp / m) } else { acc }
+    if m > w.repulsion_clamp {
+        acc * (w.repulsion_clamp / m)
+    } else {
+        acc
+    }
 }
 
 /// Where a TA at `pos` with velocity `vel` comes to rest if every herder stays where it

@@ -2,7 +2,7 @@
 //! the end, and summarise it (the data behind `corral simulate`).
 
 use crate::conditions::TrialCondition;
-use crate::params::{DpmpParams, SelectionParams, WorldParams};
+use crate::params::ModelParams;
 use crate::selection::TargetSelector;
 use crate::world::{Controller, Event, HerderSetup, Outcome, TrialSetup, World};
 use serde::{Deserialize, Serialize};
@@ -31,17 +31,20 @@ pub struct TrialSummary {
 }
 
 /// A world for `cond` with every herder slot an AA; `selectors[i]` drives slot `i`.
-/// The row's own DPMP parameters are used where it carries them, else `dpmp`.
+/// DPMP parameters by [`ModelParams::dpmp_for`]: the row's own columns where it carries
+/// them, the profile's elsewhere, explicit overrides on top.
 pub fn artificial_world(
     cond: &TrialCondition,
     selectors: Vec<Box<dyn TargetSelector>>,
-    dpmp: &DpmpParams,
-    selection: &SelectionParams,
-    params: &WorldParams,
+    model: &ModelParams,
     time_limit_s: f64,
     seed: u64,
 ) -> World {
-    assert_eq!(selectors.len(), cond.herders.len(), "one selector per herder slot");
+    assert_eq!(
+        selectors.len(),
+        cond.herders.len(),
+        "one selector per herder slot"
+    );
     let herders = cond
         .herders
         .iter()
@@ -50,13 +53,21 @@ pub fn artificial_world(
             pos: h.pos,
             heading: h.heading,
             controller: Controller::Artificial {
-                dpmp: cond.dpmp.clone().unwrap_or_else(|| dpmp.clone()),
-                selection: selection.clone(),
+                dpmp: model.dpmp_for(cond.dpmp.as_ref()),
+                selection: model.selection.clone(),
                 selector,
             },
         })
         .collect();
-    World::new(TrialSetup { herders, targets: cond.targets.clone(), time_limit_s, seed }, params.clone())
+    World::new(
+        TrialSetup {
+            herders,
+            targets: cond.targets.clone(),
+            time_limit_s,
+            seed,
+        },
+        model.world.clone(),
+    )
 }
 
 /// Runs `world` to its end, calling `on_tick` after every step (and once before the
@@ -92,7 +103,9 @@ pub fn run_trial(trial_id: u32, mut world: World, mut on_tick: impl FnMut(&World
         duration_s: world.time(),
         path_length_m: world.path_lengths().to_vec(),
         selection_order: order,
-        policies: (0..n_h).map(|h| world.selector_name(h).unwrap_or_else(|| "human".into())).collect(),
+        policies: (0..n_h)
+            .map(|h| world.selector_name(h).unwrap_or_else(|| "human".into()))
+            .collect(),
         ticks: world.tick(),
     }
 }

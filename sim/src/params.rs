@@ -1,5 +1,8 @@
-//! Every number of the model, in one place (SPEC §1–5). Defaults are the thesis' values;
-//! fields marked **[decision]** are choices the thesis leaves open (see SPEC.md).
+//! Every number of the model, in one place (SPEC §1–5). Defaults are the thesis' values
+//! and rules (the [`Profile::Thesis`] profile); fields marked **[decision]** are choices
+//! the thesis leaves open (see SPEC.md). [`Profile::Improved`] is the second named set of
+//! rules (faster, fewer idle herders), which a study or a run may choose; every trial
+//! records the profile it ran under.
 
 use serde::{Deserialize, Serialize};
 
@@ -45,6 +48,12 @@ pub struct WorldParams {
     /// A TA inside the CZ, not yet contained, whose predicted rest point lies this far
     /// inside the CZ edge is *settling*: it will come to rest in the CZ by itself, m. **[decision]**
     pub settle_margin: f64,
+    /// `false` (the thesis, SPEC §2): a TA is contained while it is inside the CZ and
+    /// slower than `contained_speed`, judged every tick, and a trial ends when all are
+    /// contained at the same tick. `true`: once contained it stays so until it leaves the
+    /// CZ (speeding up inside the CZ does not undo it). Either way, leaving the CZ after
+    /// having been contained is an escape. **[decision]**
+    pub containment_latches: bool,
 }
 
 impl Default for WorldParams {
@@ -68,6 +77,7 @@ impl Default for WorldParams {
             predict_dt: 0.1,
             predict_horizon: 30.0,
             settle_margin: 1.0,
+            containment_latches: false,
         }
     }
 }
@@ -104,8 +114,20 @@ pub struct DpmpParams {
     pub v0: f64,
     /// The goal point is clamped to the field shrunk by this much, m. **[decision]**
     pub goal_wall_margin: f64,
-    /// Stop while the target's predicted rest point lies this far inside the CZ edge, m. **[decision]**
+    /// Stop while the target's predicted rest point lies this far inside the CZ edge, m
+    /// (SPEC §4: "a margin of ~1 m inside R_C works"). **[decision]**
     pub stop_margin: f64,
+    /// Gain of the CZ-centre repeller `psi_C` (eq. 4.6; `k_czone` in the Unity files).
+    pub k_cz: f64,
+    /// Angular decay of `psi_C` (`c5` of eq. 4.6; `c6` in the Unity files).
+    pub c5_cz: f64,
+    /// Distance decay of `psi_C`, m^-1 (`c6` of eq. 4.6; `c7` in the Unity files).
+    pub c6_cz: f64,
+    /// A TA the herder cannot get behind (in a corner, or against a wall with no room
+    /// beside it) is left to the wall's push: the goal point stands off this far from the
+    /// corner along its longer wall, m. More than `influence_radius` plus the ~10 m a freed
+    /// TA coasts, so the herder does not press it back. **[decision]**
+    pub wall_standoff: f64,
 }
 
 impl Default for DpmpParams {
@@ -125,7 +147,11 @@ impl Default for DpmpParams {
             eps_deg: 5.0,
             v0: 5.0,
             goal_wall_margin: 1.0,
-            stop_margin: 1.5,
+            stop_margin: 1.0,
+            k_cz: 176.4,
+            c5_cz: 0.64,
+            c6_cz: 0.15,
+            wall_standoff: 20.0,
         }
     }
 }
@@ -144,13 +170,29 @@ pub struct SelectionParams {
     /// Table 6.1 step 3 drops a target "in the containment zone and stationary". With
     /// this on, a *settling* TA (see `WorldParams::settle_margin`) counts as stationary:
     /// the AA lets it coast to rest and moves on, and no policy picks it. Off = wait for
-    /// `contained` (speed < 0.1 m/s), which leaves the AA idle ~10 s per TA. **[decision]**
+    /// `contained` (speed < 0.1 m/s), the thesis' rule, which leaves the AA idle ~10 s
+    /// per TA. **[decision]**
     pub release_settling: bool,
+    /// Step 2's collinear group: `false` (the thesis) counts every uncontained TA within
+    /// `collinear_deg` of the selection; `true` only those not closer to another herder.
+    /// **[decision]**
+    pub collinear_own_only: bool,
+    /// Two AAs chasing one TA: the one further from it chooses afresh at its next
+    /// decision (table 6.1 keeps a target until it is contained, so both may chase it
+    /// while other TAs wait). **[decision]**
+    pub yield_shared_target: bool,
 }
 
 impl Default for SelectionParams {
     fn default() -> Self {
-        Self { decision_period: 0.25, pause_after_containment: 1.0, collinear_deg: 20.0, release_settling: true }
+        Self {
+            decision_period: 0.25,
+            pause_after_containment: 1.0,
+            collinear_deg: 20.0,
+            release_settling: false,
+            collinear_own_only: false,
+            yield_shared_target: false,
+        }
     }
 }
 
@@ -168,6 +210,234 @@ pub struct RewardParams {
 
 impl Default for RewardParams {
     fn default() -> Self {
-        Self { step: -0.0001, contained: 0.6, escaped: -1.2 }
+        Self {
+            step: -0.0001,
+            contained: 0.6,
+            escaped: -1.2,
+        }
+    }
+}
+
+/// A named set of the model's rules. Recorded with every trial (`simulate` output, the
+/// server's trial rows, model cards).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Profile {
+    /// Every rule as the thesis states it (SPEC §2, §4, table 6.1): the default for
+    /// `simulate`, analysis and replication.
+    #[default]
+    Thesis,
+    /// The thesis' model with the project's improvements: a *settling* TA releases its
+    /// herder and is not picked (`release_settling`), containment latches until the TA
+    /// leaves the CZ, the herder stops 1.5 m inside the CZ edge, the collinear rule
+    /// groups only the herder's own TAs, and of two AAs chasing one TA the further one
+    /// chooses another.
+    /// The shipped learned models were trained under it.
+    Improved,
+}
+
+impl Profile {
+    /// Both, thesis first.
+    pub const ALL: [Profile; 2] = [Profile::Thesis, Profile::Improved];
+
+    /// The lowercase name used in files, flags and logs.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Profile::Thesis => "thesis",
+            Profile::Improved => "improved",
+        }
+    }
+
+    /// The profile's parameters, no overrides.
+    pub fn params(self) -> ModelParams {
+        let mut m = ModelParams {
+            profile: self,
+            world: WorldParams::default(),
+            dpmp: DpmpParams::default(),
+            selection: SelectionParams::default(),
+            overrides: Vec::new(),
+        };
+        if self == Profile::Improved {
+            m.world.containment_latches = true;
+            m.dpmp.stop_margin = 1.5;
+            m.selection.release_settling = true;
+            m.selection.collinear_own_only = true;
+            m.selection.yield_shared_target = true;
+        }
+        m
+    }
+}
+
+impl std::fmt::Display for Profile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Profile {
+    type Err = ParamError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Profile::ALL
+            .into_iter()
+            .find(|p| p.as_str().eq_ignore_ascii_case(s.trim()))
+            .ok_or_else(|| {
+                ParamError(format!(
+                    "unknown profile `{s}`: expected thesis or improved"
+                ))
+            })
+    }
+}
+
+/// A parameter name or value that does not fit.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct ParamError(pub String);
+
+/// Everything a world and its AAs run with: a profile, its parameters, and the explicit
+/// overrides on top of them.
+///
+/// Precedence, lowest first: the profile's values; a condition row's own DPMP columns
+/// (the Unity files that carry them); explicit overrides (`corral simulate --set`, a
+/// study's `[parameters]`). An override is never silently lost to a file column.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelParams {
+    /// The named rule set these values started from.
+    pub profile: Profile,
+    /// Field, TA dynamics, trial rules.
+    pub world: WorldParams,
+    /// Navigation (rows without DPMP columns).
+    pub dpmp: DpmpParams,
+    /// Decision timing and policy thresholds.
+    pub selection: SelectionParams,
+    /// Explicit overrides `group.name = value`, in the order given.
+    #[serde(default)]
+    pub overrides: Vec<(String, serde_json::Value)>,
+}
+
+impl Default for ModelParams {
+    fn default() -> Self {
+        Profile::Thesis.params()
+    }
+}
+
+/// `params` with field `name` set to `value` through its serde form; the value must
+/// have the field's type (number or boolean).
+fn set_field<T: Serialize + serde::de::DeserializeOwned>(
+    params: &T,
+    group: &str,
+    name: &str,
+    value: &serde_json::Value,
+) -> Result<T, ParamError> {
+    let mut v = serde_json::to_value(params).map_err(|e| ParamError(e.to_string()))?;
+    let obj = v
+        .as_object_mut()
+        .ok_or_else(|| ParamError("parameters are not an object".into()))?;
+    let Some(old) = obj.get(name) else {
+        let known: Vec<&str> = obj.keys().map(String::as_str).collect();
+        return Err(ParamError(format!(
+            "unknown parameter `{group}.{name}`; known in {group}: {}",
+            known.join(", ")
+        )));
+    };
+    let ok = match old {
+        serde_json::Value::Bool(_) => value.is_boolean(),
+        serde_json::Value::Number(_) => value.as_f64().is_some_and(f64::is_finite),
+        _ => false,
+    };
+    if !ok {
+        let want = if old.is_boolean() {
+            "true or false"
+        } else {
+            "a finite number"
+        };
+        return Err(ParamError(format!(
+            "`{value}` for `{group}.{name}` is not {want}"
+        )));
+    }
+    obj.insert(name.to_string(), value.clone());
+    serde_json::from_value(v).map_err(|e| ParamError(format!("`{group}.{name}`: {e}")))
+}
+
+impl ModelParams {
+    /// Parses a value as given on a command line (`1.5`, `true`, `off`) for `key`.
+    pub fn parse_value(key: &str, value: &str) -> Result<serde_json::Value, ParamError> {
+        match value.trim() {
+            "true" | "on" => Ok(serde_json::Value::Bool(true)),
+            "false" | "off" => Ok(serde_json::Value::Bool(false)),
+            v => v
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .map(|x| serde_json::json!(x))
+                .ok_or_else(|| {
+                    ParamError(format!(
+                        "`{value}` for `{key}` is not a number or true/false"
+                    ))
+                }),
+        }
+    }
+
+    /// Applies and records the override `key = value` (`dpmp.k_g`, `world.ta_drag`,
+    /// `selection.release_settling`); a wrong name or type is an error and changes nothing.
+    pub fn set(&mut self, key: &str, value: serde_json::Value) -> Result<(), ParamError> {
+        let (group, name) = key.split_once('.').ok_or_else(|| {
+            ParamError(format!(
+                "`{key}`: expected GROUP.NAME (world, dpmp or selection)"
+            ))
+        })?;
+        match group {
+            "world" => self.world = set_field(&self.world, group, name, &value)?,
+            "dpmp" => self.dpmp = set_field(&self.dpmp, group, name, &value)?,
+            "selection" => self.selection = set_field(&self.selection, group, name, &value)?,
+            _ => {
+                return Err(ParamError(format!(
+                    "`{key}`: the group must be world, dpmp or selection"
+                )));
+            }
+        }
+        self.overrides.retain(|(k, _)| k != key);
+        self.overrides.push((key.to_string(), value));
+        Ok(())
+    }
+
+    /// `set` from text (`dpmp.k_g=10` split by the caller).
+    pub fn set_str(&mut self, key: &str, value: &str) -> Result<(), ParamError> {
+        let v = Self::parse_value(key, value)?;
+        self.set(key, v)
+    }
+
+    /// The DPMP parameters for a condition row: the row's own columns when it has them
+    /// (else the profile's), then every `dpmp.*` override on top.
+    pub fn dpmp_for(&self, row: Option<&DpmpParams>) -> DpmpParams {
+        let Some(row) = row else {
+            return self.dpmp.clone();
+        };
+        // The columns the Unity files carry come from the row; every other rule (stop
+        // margin, wall stand-off, ...) follows the profile.
+        let mut d = DpmpParams {
+            offset: row.offset,
+            b: row.b,
+            k_g: row.k_g,
+            c1: row.c1,
+            c2: row.c2,
+            k_t: row.k_t,
+            c3: row.c3,
+            c4: row.c4,
+            k_o: row.k_o,
+            c5: row.c5,
+            c6: row.c6,
+            k_cz: row.k_cz,
+            c5_cz: row.c5_cz,
+            c6_cz: row.c6_cz,
+            ..self.dpmp.clone()
+        };
+        for (key, value) in &self.overrides {
+            if let Some(name) = key.strip_prefix("dpmp.")
+                && let Ok(next) = set_field(&d, "dpmp", name, value)
+            {
+                d = next;
+            }
+        }
+        d
     }
 }

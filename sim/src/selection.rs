@@ -45,7 +45,11 @@ impl Scene<'_> {
 
     /// Indices of the TAs not contained.
     pub fn uncontained(&self) -> impl Iterator<Item = usize> + '_ {
-        self.targets.iter().enumerate().filter(|(_, t)| !t.contained).map(|(i, _)| i)
+        self.targets
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| !t.contained)
+            .map(|(i, _)| i)
     }
 }
 
@@ -129,12 +133,19 @@ pub struct Heuristic {
     collinear_rad: f64,
     /// Skip settling TAs (`SelectionParams::release_settling`).
     skip_settling: bool,
+    /// `SelectionParams::collinear_own_only`.
+    collinear_own_only: bool,
 }
 
 impl Heuristic {
     /// The policy `kind` with the thresholds of `params`.
     pub fn new(kind: PolicyKind, params: &SelectionParams) -> Self {
-        Self { kind, collinear_rad: params.collinear_deg.to_radians(), skip_settling: params.release_settling }
+        Self {
+            kind,
+            collinear_rad: params.collinear_deg.to_radians(),
+            skip_settling: params.release_settling,
+            collinear_own_only: params.collinear_own_only,
+        }
     }
 
     /// Step 1's ordering key: smaller is preferred.
@@ -168,7 +179,11 @@ impl TargetSelector for Heuristic {
 
     fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
         // TAs still to herd: not contained (nor settling, when those count as done).
-        let open = || scene.uncontained().filter(|&t| !(self.skip_settling && scene.targets[t].settling));
+        let open = || {
+            scene
+                .uncontained()
+                .filter(|&t| !(self.skip_settling && scene.targets[t].settling))
+        };
         // ... and not closer to another herder.
         let mine = |t: &usize| scene.distance_to_me(*t) <= scene.distance_to_others(*t);
         let selected = match current {
@@ -183,7 +198,8 @@ impl TargetSelector for Heuristic {
             return Some(selected);
         }
         // Step 2: among TAs collinear with the selection (seen from the CZ), the one
-        // furthest from the CZ goes first.
+        // furthest from the CZ goes first (all uncontained TAs, as table 6.1 says, or only
+        // this herder's own with `collinear_own_only`).
         // Inside the CZ a bearing means little: such TAs neither group nor get regrouped
         // (a target coasting through the centre is not dropped for a far one). [decision]
         let at = scene.targets[selected].pos;
@@ -193,7 +209,10 @@ impl TargetSelector for Heuristic {
         }
         let group = open().filter(|&t| {
             let p = scene.targets[t].pos;
-            t == selected || (mine(&t) && p.length() > cz && angular_distance(p, at) <= self.collinear_rad)
+            t == selected
+                || ((!self.collinear_own_only || mine(&t))
+                    && p.length() > cz
+                    && angular_distance(p, at) <= self.collinear_rad)
         });
         argmin(group, |t| -scene.targets[t].pos.length())
     }

@@ -5,9 +5,9 @@ use crate::geom::{direction, wrap};
 use crate::params::{DpmpParams, SelectionParams, WorldParams};
 use crate::selection::{Scene, TargetSelector};
 use glam::DVec2;
+use rand_core::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
-use rand_core::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 /// A target agent ("cow").
@@ -17,8 +17,8 @@ pub struct TargetAgent {
     pub pos: DVec2,
     /// Velocity, m/s.
     pub vel: DVec2,
-    /// Inside the CZ and (when it entered the state) slower than `contained_speed`;
-    /// cleared when it leaves the CZ (an escape).
+    /// Inside the CZ and slower than `contained_speed`: judged every tick (the thesis), or,
+    /// with `WorldParams::containment_latches`, kept from then until it leaves the CZ.
     pub contained: bool,
     /// Inside the CZ, not contained, and predicted to come to rest inside it with
     /// every herder where it is (`WorldParams::settle_margin`).
@@ -76,7 +76,11 @@ impl HumanInput {
         let right = f64::from(self.keys & keys::D != 0) - f64::from(self.keys & keys::A != 0);
         let (s, c) = self.yaw.sin_cos();
         let d = DVec2::new(s, c) * fwd + DVec2::new(c, -s) * right;
-        if d.length_squared() > 0.0 { d.normalize() * speed } else { DVec2::ZERO }
+        if d.length_squared() > 0.0 {
+            d.normalize() * speed
+        } else {
+            DVec2::ZERO
+        }
     }
 }
 
@@ -140,7 +144,11 @@ pub enum Event {
     /// A contained TA left the CZ.
     Escaped { target: usize },
     /// An AA's target selection changed.
-    TargetChanged { herder: usize, from: Option<usize>, to: Option<usize> },
+    TargetChanged {
+        herder: usize,
+        from: Option<usize>,
+        to: Option<usize>,
+    },
     /// An AA's selector failed at a decision and kept its last target (the message is in
     /// [`World::drain_selector_errors`]).
     SelectorFailed { herder: usize },
@@ -175,6 +183,8 @@ struct Artificial {
     pause_ticks: u64,
     /// `SelectionParams::release_settling`.
     release_settling: bool,
+    /// `SelectionParams::yield_shared_target`.
+    yield_shared: bool,
     /// The target dropped this tick by [`World::release_targets`], for the
     /// `TargetChanged` event `decide` emits.
     dropped: Option<usize>,
@@ -182,7 +192,10 @@ struct Artificial {
 
 impl Artificial {
     fn next_decision_tick(&self) -> u64 {
-        self.anchor + ((self.decisions as f64) * self.period_ticks - 1e-9).ceil().max(0.0) as u64
+        self.anchor
+            + ((self.decisions as f64) * self.period_ticks - 1e-9)
+                .ceil()
+                .max(0.0) as u64
     }
 }
 
@@ -199,6 +212,8 @@ pub struct World {
     artificial: Vec<Option<Artificial>>,
     /// `engaged[h * n_targets + t]`: herder `h` within engagement radius of TA `t`.
     engaged: Vec<bool>,
+    /// Per TA: contained at some tick since it last entered the CZ (leaving is an escape).
+    been_contained: Vec<bool>,
     /// Travelled distance per herder, m.
     path_length: Vec<f64>,
     outcome: Option<Outcome>,
@@ -224,7 +239,11 @@ impl World {
                     artificial.push(None);
                     HerderKind::Human
                 }
-                Controller::Artificial { dpmp, selection, selector } => {
+                Controller::Artificial {
+                    dpmp,
+                    selection,
+                    selector,
+                } => {
                     artificial.push(Some(Artificial {
                         dpmp,
                         selector,
@@ -235,16 +254,33 @@ impl World {
                         period_ticks: selection.decision_period / params.dt,
                         pause_ticks: (selection.pause_after_containment / params.dt).round() as u64,
                         release_settling: selection.release_settling,
+                        yield_shared: selection.yield_shared_target,
                         dropped: None,
                     }));
                     HerderKind::Artificial
                 }
             };
-            inputs.push(HumanInput { keys: 0, yaw: h.heading });
-            herders.push(Herder { kind, pos: h.pos, heading: wrap(h.heading), vel: DVec2::ZERO });
+            inputs.push(HumanInput {
+                keys: 0,
+                yaw: h.heading,
+            });
+            herders.push(Herder {
+                kind,
+                pos: h.pos,
+                heading: wrap(h.heading),
+                vel: DVec2::ZERO,
+            });
         }
-        let targets =
-            setup.targets.iter().map(|&pos| TargetAgent { pos, vel: DVec2::ZERO, contained: false, settling: false }).collect();
+        let targets = setup
+            .targets
+            .iter()
+            .map(|&pos| TargetAgent {
+                pos,
+                vel: DVec2::ZERO,
+                contained: false,
+                settling: false,
+            })
+            .collect();
         let mut w = Self {
             time_limit_ticks: (setup.time_limit_s / params.dt).round() as u64,
             params,
@@ -254,6 +290,7 @@ impl World {
             inputs,
             artificial,
             engaged: vec![false; n_h * n_t],
+            been_contained: vec![false; n_t],
             path_length: vec![0.0; n_h],
             outcome: None,
             events: Vec::new(),
@@ -305,11 +342,17 @@ impl World {
     }
     /// The current target of AA `h` (`None` for humans and idle AAs).
     pub fn current_target(&self, h: usize) -> Option<usize> {
-        self.artificial.get(h).and_then(|a| a.as_ref()).and_then(|a| a.target)
+        self.artificial
+            .get(h)
+            .and_then(|a| a.as_ref())
+            .and_then(|a| a.target)
     }
     /// The selector name of AA `h` (provenance).
     pub fn selector_name(&self, h: usize) -> Option<String> {
-        self.artificial.get(h).and_then(|a| a.as_ref()).map(|a| a.selector.name())
+        self.artificial
+            .get(h)
+            .and_then(|a| a.as_ref())
+            .map(|a| a.selector.name())
     }
     /// Distance travelled by each herder so far, m.
     pub fn path_lengths(&self) -> &[f64] {
@@ -338,7 +381,10 @@ impl World {
     }
 
     fn emit(&mut self, event: Event) {
-        self.events.push(TimedEvent { tick: self.tick, event });
+        self.events.push(TimedEvent {
+            tick: self.tick,
+            event,
+        });
     }
 
     /// Advances one tick of `dt`. Does nothing once the trial has ended.
@@ -354,7 +400,8 @@ impl World {
         self.scratch_pos.extend(self.herders.iter().map(|h| h.pos));
         for i in 0..self.targets.len() {
             let t = self.targets[i];
-            let mut acc = repulsion(t.pos, self.scratch_pos.iter().copied(), &self.params) - self.params.ta_drag * t.vel;
+            let mut acc = repulsion(t.pos, self.scratch_pos.iter().copied(), &self.params)
+                - self.params.ta_drag * t.vel;
             acc += self.wall_push(t.pos);
             let mut vel = t.vel + acc * dt;
             if self.params.ta_noise > 0.0 {
@@ -418,18 +465,41 @@ impl World {
     /// Whether the next `step` asks AA `h`'s selector (after [`World::release_targets`]);
     /// false for a human slot and once the trial has ended.
     pub fn decision_due(&self, h: usize) -> bool {
-        self.outcome.is_none() && self.artificial[h].as_ref().is_some_and(|aa| self.tick >= aa.next_decision_tick())
+        self.outcome.is_none()
+            && self.artificial[h]
+                .as_ref()
+                .is_some_and(|aa| self.tick >= aa.next_decision_tick())
     }
 
     /// Table 6.1 step 4 for every AA: ask the selector at each decision tick.
     fn decide(&mut self) {
         self.release_targets();
         for h in 0..self.herders.len() {
-            let Some(aa) = self.artificial[h].as_mut() else { continue };
+            // Another AA chasing the same TA from closer (`yield_shared_target`).
+            let shared = self.artificial[h]
+                .as_ref()
+                .and_then(|aa| aa.target.filter(|_| aa.yield_shared))
+                .is_some_and(|t| {
+                    let mine = (self.herders[h].pos - self.targets[t].pos).length();
+                    self.artificial.iter().enumerate().any(|(o, other)| {
+                        o != h
+                            && other.as_ref().is_some_and(|x| x.target == Some(t))
+                            && (self.herders[o].pos - self.targets[t].pos).length() < mine
+                    })
+                });
+            let Some(aa) = self.artificial[h].as_mut() else {
+                continue;
+            };
             let mut change = aa.dropped.take().map(|t| (Some(t), None));
             if self.tick >= aa.next_decision_tick() {
                 while aa.next_decision_tick() <= self.tick {
                     aa.decisions += 1;
+                }
+                if shared {
+                    // Choose afresh: the selector's "closer to another herder" rule now
+                    // steers this herder to a TA of its own, if there is one.
+                    let from = aa.target.take();
+                    change = Some((from, None));
                 }
                 let scene = Scene {
                     herders: &self.herders,
@@ -441,19 +511,30 @@ impl World {
                 let choice = aa.selector.choose(&scene, aa.target);
                 if let Some(message) = aa.selector.take_error() {
                     self.selector_errors.push((self.tick + 1, h, message));
-                    self.events.push(TimedEvent { tick: self.tick + 1, event: Event::SelectorFailed { herder: h } });
+                    self.events.push(TimedEvent {
+                        tick: self.tick + 1,
+                        event: Event::SelectorFailed { herder: h },
+                    });
                 }
                 // A selector may only pick an existing, uncontained TA.
-                let choice = choice.filter(|&t| t < self.targets.len() && !self.targets[t].contained);
+                let choice =
+                    choice.filter(|&t| t < self.targets.len() && !self.targets[t].contained);
                 if choice != aa.target {
                     let from = change.map_or(aa.target, |(f, _)| f);
                     change = Some((from, choice));
                     aa.target = choice;
                 }
             }
-            if let Some((from, to)) = change {
+            if let Some((from, to)) = change.filter(|(f, t)| f != t) {
                 // Stamped like every event: the tick count after this step.
-                self.events.push(TimedEvent { tick: self.tick + 1, event: Event::TargetChanged { herder: h, from, to } });
+                self.events.push(TimedEvent {
+                    tick: self.tick + 1,
+                    event: Event::TargetChanged {
+                        herder: h,
+                        from,
+                        to,
+                    },
+                });
             }
         }
     }
@@ -476,18 +557,41 @@ impl World {
             .enumerate()
             .filter(|(i, _)| *i != t)
             .map(|(_, ta)| ta.pos)
-            .chain(self.scratch_pos.iter().enumerate().filter(|(i, _)| *i != h).map(|(_, p)| *p));
-        let terms = heading_terms(me.pos, me.heading, aa.heading_rate, target.pos, others, &aa.dpmp, &self.params);
+            .chain(
+                self.scratch_pos
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| *i != h)
+                    .map(|(_, p)| *p),
+            );
+        let terms = heading_terms(
+            me.pos,
+            me.heading,
+            aa.heading_rate,
+            target.pos,
+            others,
+            &aa.dpmp,
+            &self.params,
+        );
         aa.heading_rate += terms.sum() * dt;
         let heading = wrap(me.heading + aa.heading_rate * dt);
         self.herders[h].heading = heading;
         let rest = predicted_rest_point(target.pos, target.vel, &self.scratch_pos, &self.params);
         let stop = rest.length() <= self.params.cz_radius - aa.dpmp.stop_margin;
-        if stop { DVec2::ZERO } else { direction(heading) * aa.dpmp.v0 }
+        if stop {
+            DVec2::ZERO
+        } else {
+            direction(heading) * aa.dpmp.v0
+        }
     }
 
     fn wall_push(&self, p: DVec2) -> DVec2 {
-        let (hx, hy, r, f) = (self.params.half_width, self.params.half_depth, self.params.ta_radius, self.params.wall_push);
+        let (hx, hy, r, f) = (
+            self.params.half_width,
+            self.params.half_depth,
+            self.params.ta_radius,
+            self.params.wall_push,
+        );
         let mut a = DVec2::ZERO;
         if p.x >= hx - r {
             a.x -= f;
@@ -536,11 +640,19 @@ impl World {
                 && !t.contained
                 && predicted_rest_point(t.pos, t.vel, &self.scratch_pos, &self.params).length()
                     <= r - self.params.settle_margin;
-            if !t.contained && inside && t.vel.length() < self.params.contained_speed {
+            let still = t.vel.length() < self.params.contained_speed;
+            let now = inside && (still || (self.params.containment_latches && t.contained));
+            if now && !t.contained {
                 self.targets[i].contained = true;
-                self.emit(Event::Contained { target: i });
-            } else if t.contained && !inside {
+                // One event per stay in the CZ (a TA that speeds up inside and slows again
+                // is contained again, not a second time).
+                if !std::mem::replace(&mut self.been_contained[i], true) {
+                    self.emit(Event::Contained { target: i });
+                }
+            } else if !now && t.contained {
                 self.targets[i].contained = false;
+            }
+            if !inside && std::mem::take(&mut self.been_contained[i]) {
                 self.emit(Event::Escaped { target: i });
             }
         }
