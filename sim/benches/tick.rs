@@ -4,10 +4,7 @@
 //! `cargo bench -p corral-sim --bench tick`
 
 use corral_sim::headless::{artificial_world, run_trial};
-use corral_sim::{
-    Heuristic, PolicyKind, Profile, TargetSelector, TrialCondition, World, WorldParams,
-    parse_conditions,
-};
+use corral_sim::{Heuristic, PolicyKind, Profile, TargetSelector, TrialCondition, World, WorldParams, parse_conditions};
 
 fn main() {
     divan::main();
@@ -15,19 +12,13 @@ fn main() {
 
 fn trial(id: u32) -> TrialCondition {
     let text = include_str!("../../reference-data/conditions/iniExperimentC.csv");
-    parse_conditions("iniExperimentC.csv", text, &WorldParams::default())
-        .unwrap()
-        .trial(id)
-        .unwrap()
-        .clone()
+    parse_conditions("iniExperimentC.csv", text, &WorldParams::default()).unwrap().trial(id).unwrap().clone()
 }
 
 fn world(cond: &TrialCondition) -> World {
     let model = Profile::Thesis.params();
     let selectors: Vec<Box<dyn TargetSelector>> = (0..cond.herders.len())
-        .map(|_| {
-            Box::new(Heuristic::new(PolicyKind::Sca, &model.selection)) as Box<dyn TargetSelector>
-        })
+        .map(|_| Box::new(Heuristic::new(PolicyKind::Sca, &model.selection)) as Box<dyn TargetSelector>)
         .collect();
     artificial_world(cond, selectors, &model, 1.0e6, 0)
 }
@@ -67,13 +58,9 @@ fn env_step_20_worlds(bencher: divan::Bencher) {
     // The training profile (the shipped models were trained under it).
     let model = Profile::Improved.params();
     let text = include_str!("../../reference-data/conditions/iniExperimentC.csv");
-    let conditions = parse_conditions("iniExperimentC.csv", text, &model.world)
-        .unwrap()
-        .trials;
+    let conditions = parse_conditions("iniExperimentC.csv", text, &model.world).unwrap().trials;
     let config = EnvConfig {
-        mode: Mode::HumanSensitive {
-            partner: PolicyKind::Sca,
-        },
+        mode: Mode::HumanSensitive { partner: PolicyKind::Sca },
         conditions,
         time_limit_s: 300.0,
         seed: 1,
@@ -83,10 +70,8 @@ fn env_step_20_worlds(bencher: divan::Bencher) {
         reward: corral_sim::RewardParams::default(),
     };
     let mut env = VecEnv::new(config, 20).unwrap();
-    bencher
-        .counter(divan::counter::ItemsCount::new(20usize))
-        .bench_local(|| {
-            let a = env.reference_actions();
-            env.step(&a).unwrap();
-        });
+    bencher.counter(divan::counter::ItemsCount::new(20usize)).bench_local(|| {
+        let a = env.reference_actions();
+        env.step(&a).unwrap();
+    });
 }

@@ -32,39 +32,16 @@ pub enum ConditionErrorKind {
     MissingValue(String),
     /// The field does not parse.
     #[error("`{value}` in `{column}` is not a {expected}")]
-    NotANumber {
-        column: String,
-        value: String,
-        expected: &'static str,
-    },
+    NotANumber { column: String, value: String, expected: &'static str },
     /// A TA starts inside the CZ (it would count as contained at once).
-    #[error(
-        "target {target} starts at ({x:.2}, {y:.2}), inside the containment zone (radius {radius} m)"
-    )]
-    TargetInsideCz {
-        target: usize,
-        x: f64,
-        y: f64,
-        radius: f64,
-    },
+    #[error("target {target} starts at ({x:.2}, {y:.2}), inside the containment zone (radius {radius} m)")]
+    TargetInsideCz { target: usize, x: f64, y: f64, radius: f64 },
     /// A start position outside the walls.
-    #[error(
-        "{what} starts at ({x:.2}, {y:.2}), outside the field (x in [-{hw}, {hw}], y in [-{hd}, {hd}])"
-    )]
-    OutsideField {
-        what: String,
-        x: f64,
-        y: f64,
-        hw: f64,
-        hd: f64,
-    },
+    #[error("{what} starts at ({x:.2}, {y:.2}), outside the field (x in [-{hw}, {hw}], y in [-{hd}, {hd}])")]
+    OutsideField { what: String, x: f64, y: f64, hw: f64, hd: f64 },
     /// `num_targets` (or herders) exceeds the slots the header provides.
     #[error("{count} {what} but the header has slots for {slots}")]
-    TooMany {
-        what: &'static str,
-        count: usize,
-        slots: usize,
-    },
+    TooMany { what: &'static str, count: usize, slots: usize },
     /// A count or time that makes no sense.
     #[error("{0}")]
     Invalid(String),
@@ -152,24 +129,8 @@ impl ConditionSet {
     }
 }
 
-const DPMP_COLUMNS: [&str; 16] = [
-    "offset",
-    "stop_dist",
-    "b",
-    "k_goal",
-    "c1",
-    "c2",
-    "k_targ",
-    "c3",
-    "c4",
-    "c5",
-    "k_czone",
-    "c6",
-    "c7",
-    "k_obs",
-    "c8",
-    "c9",
-];
+const DPMP_COLUMNS: [&str; 16] =
+    ["offset", "stop_dist", "b", "k_goal", "c1", "c2", "k_targ", "c3", "c4", "c5", "k_czone", "c6", "c7", "k_obs", "c8", "c9"];
 
 struct Row<'a> {
     file: &'a str,
@@ -189,41 +150,25 @@ impl Row<'_> {
         }
     }
     fn index(&self, name: &str) -> Result<usize, ConditionError> {
-        self.header
-            .get(name)
-            .copied()
-            .ok_or_else(|| ConditionError {
-                file: self.file.to_string(),
-                line: 1,
-                column: None,
-                column_name: None,
-                kind: ConditionErrorKind::MissingColumn(name.to_string()),
-            })
+        self.header.get(name).copied().ok_or_else(|| ConditionError {
+            file: self.file.to_string(),
+            line: 1,
+            column: None,
+            column_name: None,
+            kind: ConditionErrorKind::MissingColumn(name.to_string()),
+        })
     }
     fn raw_at(&self, i: usize, name: &str) -> Result<&str, ConditionError> {
         match self.fields.get(i).map(str::trim) {
             Some(s) if !s.is_empty() => Ok(s),
-            _ => Err(self.err(
-                Some((i, name)),
-                ConditionErrorKind::MissingValue(name.to_string()),
-            )),
+            _ => Err(self.err(Some((i, name)), ConditionErrorKind::MissingValue(name.to_string()))),
         }
     }
     fn f64_at(&self, i: usize, name: &str) -> Result<f64, ConditionError> {
         let s = self.raw_at(i, name)?;
-        s.parse::<f64>()
-            .ok()
-            .filter(|v| v.is_finite())
-            .ok_or_else(|| {
-                self.err(
-                    Some((i, name)),
-                    ConditionErrorKind::NotANumber {
-                        column: name.into(),
-                        value: s.into(),
-                        expected: "number",
-                    },
-                )
-            })
+        s.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
+            self.err(Some((i, name)), ConditionErrorKind::NotANumber { column: name.into(), value: s.into(), expected: "number" })
+        })
     }
     fn f64(&self, name: &str) -> Result<f64, ConditionError> {
         self.f64_at(self.index(name)?, name)
@@ -234,42 +179,21 @@ impl Row<'_> {
         s.parse::<usize>().map_err(|_| {
             self.err(
                 Some((i, name)),
-                ConditionErrorKind::NotANumber {
-                    column: name.into(),
-                    value: s.into(),
-                    expected: "whole number",
-                },
+                ConditionErrorKind::NotANumber { column: name.into(), value: s.into(), expected: "whole number" },
             )
         })
     }
 }
 
 /// Parses a condition file's text. `file` names it in errors and provenance.
-pub fn parse_conditions(
-    file: &str,
-    text: &str,
-    field: &WorldParams,
-) -> Result<ConditionSet, ConditionError> {
-    let mut rdr = csv::ReaderBuilder::new()
-        .flexible(true)
-        .has_headers(true)
-        .from_reader(text.as_bytes());
+pub fn parse_conditions(file: &str, text: &str, field: &WorldParams) -> Result<ConditionSet, ConditionError> {
+    let mut rdr = csv::ReaderBuilder::new().flexible(true).has_headers(true).from_reader(text.as_bytes());
     let csv_err = |e: csv::Error| {
         let line = e.position().map_or(1, |p| p.line());
-        ConditionError {
-            file: file.into(),
-            line,
-            column: None,
-            column_name: None,
-            kind: ConditionErrorKind::Csv(e.to_string()),
-        }
+        ConditionError { file: file.into(), line, column: None, column_name: None, kind: ConditionErrorKind::Csv(e.to_string()) }
     };
     let header_rec = rdr.headers().map_err(csv_err)?.clone();
-    let header: HashMap<String, usize> = header_rec
-        .iter()
-        .enumerate()
-        .map(|(i, h)| (h.trim().to_string(), i))
-        .collect();
+    let header: HashMap<String, usize> = header_rec.iter().enumerate().map(|(i, h)| (h.trim().to_string(), i)).collect();
     // Herder slots from the header: pK_x (player), haK_x or hK_x (artificial).
     let mut slots: Vec<Slot> = header
         .keys()
@@ -282,17 +206,11 @@ pub fn parse_conditions(
             } else {
                 ("p", true, rest.strip_prefix('p')?)
             };
-            Some(Slot {
-                k: k.parse().ok()?,
-                player,
-                prefix,
-            })
+            Some(Slot { k: k.parse().ok()?, player, prefix })
         })
         .collect();
     slots.sort_by_key(|s| (s.k, !s.player));
-    let target_slots = (1..)
-        .take_while(|k| header.contains_key(&format!("t{k}_x")))
-        .count();
+    let target_slots = (1..).take_while(|k| header.contains_key(&format!("t{k}_x"))).count();
     let mut trials = Vec::new();
     for rec in rdr.records() {
         let fields = rec.map_err(csv_err)?;
@@ -300,12 +218,7 @@ pub fn parse_conditions(
         if fields.iter().all(|f| f.trim().is_empty()) {
             continue;
         }
-        let row = Row {
-            file,
-            line,
-            header: &header,
-            fields: &fields,
-        };
+        let row = Row { file, line, header: &header, fields: &fields };
         trials.push(parse_row(&row, &slots, target_slots, field)?);
     }
     if trials.is_empty() {
@@ -317,10 +230,7 @@ pub fn parse_conditions(
             kind: ConditionErrorKind::Empty,
         });
     }
-    Ok(ConditionSet {
-        source: file.to_string(),
-        trials,
-    })
+    Ok(ConditionSet { source: file.to_string(), trials })
 }
 
 /// A herder slot of the header: `pK`, `haK` or `hK`.
@@ -330,26 +240,13 @@ struct Slot {
     prefix: &'static str,
 }
 
-fn parse_row(
-    row: &Row,
-    slots: &[Slot],
-    target_slots: usize,
-    field: &WorldParams,
-) -> Result<TrialCondition, ConditionError> {
+fn parse_row(row: &Row, slots: &[Slot], target_slots: usize, field: &WorldParams) -> Result<TrialCondition, ConditionError> {
     let trial_id = row.count("trial_id")? as u32;
-    let cond_info = row
-        .fields
-        .get(row.index("cond_info")?)
-        .unwrap_or("")
-        .trim()
-        .to_string();
+    let cond_info = row.fields.get(row.index("cond_info")?).unwrap_or("").trim().to_string();
     let trial_length_s = row.f64("trial_length")?;
     if trial_length_s <= 0.0 {
         let i = row.index("trial_length")?;
-        return Err(row.err(
-            Some((i, "trial_length")),
-            ConditionErrorKind::Invalid("trial_length must be positive".into()),
-        ));
+        return Err(row.err(Some((i, "trial_length")), ConditionErrorKind::Invalid("trial_length must be positive".into())));
     }
     let n_players = row.count("num_players")?;
     let n_aa = row.count("num_herder_agents")?;
@@ -358,49 +255,27 @@ fn parse_row(
     let aa_slots: Vec<&Slot> = slots.iter().filter(|s| !s.player).collect();
     let too_many = |col: &str, what, count, slots| {
         let i = row.index(col).unwrap_or(0);
-        row.err(
-            Some((i, col)),
-            ConditionErrorKind::TooMany { what, count, slots },
-        )
+        row.err(Some((i, col)), ConditionErrorKind::TooMany { what, count, slots })
     };
     if n_players > player_slots.len() {
-        return Err(too_many(
-            "num_players",
-            "players",
-            n_players,
-            player_slots.len(),
-        ));
+        return Err(too_many("num_players", "players", n_players, player_slots.len()));
     }
     if n_aa > aa_slots.len() {
-        return Err(too_many(
-            "num_herder_agents",
-            "artificial herders",
-            n_aa,
-            aa_slots.len(),
-        ));
+        return Err(too_many("num_herder_agents", "artificial herders", n_aa, aa_slots.len()));
     }
     if n_targets > target_slots {
         return Err(too_many("num_targets", "targets", n_targets, target_slots));
     }
     if n_players + n_aa == 0 {
         let i = row.index("num_players")?;
-        return Err(row.err(
-            Some((i, "num_players")),
-            ConditionErrorKind::Invalid("a trial needs at least one herder".into()),
-        ));
+        return Err(row.err(Some((i, "num_players")), ConditionErrorKind::Invalid("a trial needs at least one herder".into())));
     }
     let in_field = |p: DVec2| p.x.abs() <= field.half_width && p.y.abs() <= field.half_depth;
     let outside = |what: String, col: &str, p: DVec2| {
         let i = row.index(col).unwrap_or(0);
         row.err(
             Some((i, col)),
-            ConditionErrorKind::OutsideField {
-                what,
-                x: p.x,
-                y: p.y,
-                hw: field.half_width,
-                hd: field.half_depth,
-            },
+            ConditionErrorKind::OutsideField { what, x: p.x, y: p.y, hw: field.half_width, hd: field.half_depth },
         )
     };
     let mut herders = Vec::new();
@@ -412,12 +287,7 @@ fn parse_row(
         if !in_field(pos) {
             return Err(outside(format!("herder {pre}"), &cx, pos));
         }
-        herders.push(HerderStart {
-            slot: k,
-            player,
-            pos,
-            heading: row.f64(&ca)?.to_radians(),
-        });
+        herders.push(HerderStart { slot: k, player, pos, heading: row.f64(&ca)?.to_radians() });
     }
     herders.sort_by_key(|h| h.slot);
     let mut targets = Vec::new();
@@ -431,26 +301,13 @@ fn parse_row(
             let i = row.index(&cx)?;
             return Err(row.err(
                 Some((i, &cx)),
-                ConditionErrorKind::TargetInsideCz {
-                    target: k,
-                    x: pos.x,
-                    y: pos.y,
-                    radius: field.cz_radius,
-                },
+                ConditionErrorKind::TargetInsideCz { target: k, x: pos.x, y: pos.y, radius: field.cz_radius },
             ));
         }
         targets.push(pos);
     }
     let dpmp = parse_dpmp(row, n_targets, target_slots)?;
-    Ok(TrialCondition {
-        trial_id,
-        cond_info,
-        trial_length_s,
-        herders,
-        targets,
-        dpmp,
-        line: row.line,
-    })
+    Ok(TrialCondition { trial_id, cond_info, trial_length_s, herders, targets, dpmp, line: row.line })
 }
 
 /// The trailing DPMP block, if the header has it. The original columns map onto
@@ -459,26 +316,13 @@ fn parse_row(
 /// `k_czone, c6, c7` -> `k_cz, c5_cz, c6_cz`; obstacles (other TAs and herders, eq. 6.2)
 /// `k_obs, c8, c9` -> `k_o, c5, c6`; `offset`, `b` as named. `stop_dist` (undocumented,
 /// SPEC §4) and the file's `c5` (no term of the model reads it) are not used.
-fn parse_dpmp(
-    row: &Row,
-    n_targets: usize,
-    target_slots: usize,
-) -> Result<Option<DpmpParams>, ConditionError> {
+fn parse_dpmp(row: &Row, n_targets: usize, target_slots: usize) -> Result<Option<DpmpParams>, ConditionError> {
     let Some(&first) = row.header.get(DPMP_COLUMNS[0]) else {
         return Ok(None);
     };
     let unused = 2 * (target_slots - n_targets);
-    let trailing_empty = row
-        .fields
-        .iter()
-        .rev()
-        .take_while(|f| f.trim().is_empty())
-        .count();
-    let shift = if unused > 0 && trailing_empty == unused {
-        unused
-    } else {
-        0
-    };
+    let trailing_empty = row.fields.iter().rev().take_while(|f| f.trim().is_empty()).count();
+    let shift = if unused > 0 && trailing_empty == unused { unused } else { 0 };
     let mut v = [0.0; 16];
     for (j, name) in DPMP_COLUMNS.iter().enumerate() {
         let named = row.header.get(*name).copied().unwrap_or(first + j);
@@ -517,18 +361,11 @@ pub fn parse_ta_conditions(file: &str, text: &str) -> Result<Vec<(u32, usize)>, 
             line: i as u64 + 1,
             column: Some(col),
             column_name: Some(name.into()),
-            kind: ConditionErrorKind::NotANumber {
-                column: name.into(),
-                value: v.into(),
-                expected: "whole number",
-            },
+            kind: ConditionErrorKind::NotANumber { column: name.into(), value: v.into(), expected: "whole number" },
         };
         let a = it.next().unwrap_or("").trim();
         let b = it.next().unwrap_or("").trim();
-        out.push((
-            a.parse().map_err(|_| bad(1, "Trial", a))?,
-            b.parse().map_err(|_| bad(2, "TACondition", b))?,
-        ));
+        out.push((a.parse().map_err(|_| bad(1, "Trial", a))?, b.parse().map_err(|_| bad(2, "TACondition", b))?));
     }
     Ok(out)
 }
@@ -570,10 +407,7 @@ pub fn random_two_herder_rows(n: usize, seed: u64, trial_length_s: f64) -> Condi
             }
         })
         .collect();
-    ConditionSet {
-        source: format!("random-{n}-{seed}"),
-        trials,
-    }
+    ConditionSet { source: format!("random-{n}-{seed}"), trials }
 }
 
 #[cfg(test)]
@@ -582,18 +416,11 @@ mod random_tests {
     fn random_rows_are_reproducible_and_valid() {
         let a = super::random_two_herder_rows(200, 4, 300.0);
         assert_eq!(a, super::random_two_herder_rows(200, 4, 300.0));
-        assert_ne!(
-            a.trials,
-            super::random_two_herder_rows(200, 5, 300.0).trials
-        );
+        assert_ne!(a.trials, super::random_two_herder_rows(200, 5, 300.0).trials);
         for t in &a.trials {
             assert_eq!(t.herders.len(), 2);
             assert!((3..=5).contains(&t.targets.len()));
-            assert!(
-                t.targets
-                    .iter()
-                    .all(|p| p.length() >= 10.0 && p.x.abs() <= 40.0 && p.y.abs() <= 30.0)
-            );
+            assert!(t.targets.iter().all(|p| p.length() >= 10.0 && p.x.abs() <= 40.0 && p.y.abs() <= 30.0));
         }
     }
 }
@@ -601,60 +428,31 @@ mod random_tests {
 /// A mean human trajectory (`reference-data/mean-human-trajectories/`, columns
 /// `index, P1xpos, P1zpos`): its points on the plane, in order.
 pub fn parse_mean_trajectory(file: &str, text: &str) -> Result<Vec<DVec2>, ConditionError> {
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .from_reader(text.as_bytes());
-    let fail = |line: u64, kind| ConditionError {
-        file: file.into(),
-        line,
-        column: None,
-        column_name: None,
-        kind,
-    };
-    let header = rdr
-        .headers()
-        .map_err(|e| fail(1, ConditionErrorKind::Csv(e.to_string())))?
-        .clone();
+    let mut rdr = csv::ReaderBuilder::new().has_headers(true).from_reader(text.as_bytes());
+    let fail = |line: u64, kind| ConditionError { file: file.into(), line, column: None, column_name: None, kind };
+    let header = rdr.headers().map_err(|e| fail(1, ConditionErrorKind::Csv(e.to_string())))?.clone();
     let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| h.trim() == name)
-            .ok_or_else(|| fail(1, ConditionErrorKind::MissingColumn(name.into())))
+        header.iter().position(|h| h.trim() == name).ok_or_else(|| fail(1, ConditionErrorKind::MissingColumn(name.into())))
     };
     let (cx, cz) = (col("P1xpos")?, col("P1zpos")?);
     let mut points = Vec::new();
     for rec in rdr.records() {
-        let rec = rec.map_err(|e| {
-            fail(
-                e.position().map_or(0, |p| p.line()),
-                ConditionErrorKind::Csv(e.to_string()),
-            )
-        })?;
+        let rec = rec.map_err(|e| fail(e.position().map_or(0, |p| p.line()), ConditionErrorKind::Csv(e.to_string())))?;
         let line = rec.position().map_or(0, |p| p.line());
         let num = |i: usize, name: &str| {
             let v = rec.get(i).unwrap_or("").trim();
-            v.parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite())
-                .ok_or_else(|| ConditionError {
-                    file: file.into(),
-                    line,
-                    column: Some(i + 1),
-                    column_name: Some(name.into()),
-                    kind: ConditionErrorKind::NotANumber {
-                        column: name.into(),
-                        value: v.into(),
-                        expected: "number",
-                    },
-                })
+            v.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| ConditionError {
+                file: file.into(),
+                line,
+                column: Some(i + 1),
+                column_name: Some(name.into()),
+                kind: ConditionErrorKind::NotANumber { column: name.into(), value: v.into(), expected: "number" },
+            })
         };
         points.push(DVec2::new(num(cx, "P1xpos")?, num(cz, "P1zpos")?));
     }
     if points.len() < 2 {
-        return Err(fail(
-            1,
-            ConditionErrorKind::Invalid("a trajectory needs at least two points".into()),
-        ));
+        return Err(fail(1, ConditionErrorKind::Invalid("a trajectory needs at least two points".into())));
     }
     Ok(points)
 }
@@ -665,9 +463,7 @@ pub fn parse_mean_trajectory(file: &str, text: &str) -> Result<Vec<DVec2>, Condi
 /// `tangent_m` metres from it. `None` when the trajectory never moves that far.
 pub fn trajectory_start(points: &[DVec2], tangent_m: f64) -> Option<(DVec2, f64)> {
     let start = *points.first()?;
-    let ahead = points
-        .iter()
-        .find(|p| (**p - start).length() >= tangent_m)?;
+    let ahead = points.iter().find(|p| (**p - start).length() >= tangent_m)?;
     Some((start, crate::geom::bearing(*ahead - start)))
 }
 
@@ -694,8 +490,7 @@ pub fn random_rows(spec: &RandomSpec) -> ConditionSet {
     use rand_core::{Rng, SeedableRng};
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(spec.seed);
     let mut unit = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-    let pick =
-        |lo: usize, hi: usize, u: f64| lo + ((u * (hi - lo + 1) as f64) as usize).min(hi - lo);
+    let pick = |lo: usize, hi: usize, u: f64| lo + ((u * (hi - lo + 1) as f64) as usize).min(hi - lo);
     let trials = (0..spec.n)
         .map(|i| {
             let n_h = pick(spec.herders.0, spec.herders.1, unit());
@@ -726,32 +521,15 @@ pub fn random_rows(spec: &RandomSpec) -> ConditionSet {
             }
         })
         .collect();
-    ConditionSet {
-        source: format!("random-{}-{}", spec.n, spec.seed),
-        trials,
-    }
+    ConditionSet { source: format!("random-{}-{}", spec.n, spec.seed), trials }
 }
 
 /// Writes rows in the original iniData layout (player slots `pK`, up to two herders and
 /// five target slots; unused slots 0), readable by [`parse_conditions`] and by Unity.
 pub fn to_csv(set: &ConditionSet) -> String {
-    let slots = set
-        .trials
-        .iter()
-        .map(|t| t.herders.len())
-        .max()
-        .unwrap_or(1)
-        .max(1);
-    let tslots = set
-        .trials
-        .iter()
-        .map(|t| t.targets.len())
-        .max()
-        .unwrap_or(1)
-        .max(1);
-    let mut out = String::from(
-        "trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles",
-    );
+    let slots = set.trials.iter().map(|t| t.herders.len()).max().unwrap_or(1).max(1);
+    let tslots = set.trials.iter().map(|t| t.targets.len()).max().unwrap_or(1).max(1);
+    let mut out = String::from("trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles");
     for k in 1..=slots {
         out.push_str(&format!(",p{k}_x,p{k}_z,p{k}_ang"));
     }
@@ -760,22 +538,10 @@ pub fn to_csv(set: &ConditionSet) -> String {
     }
     out.push('\n');
     for t in &set.trials {
-        out.push_str(&format!(
-            "{},{},{},{},0,{},0",
-            t.trial_id,
-            t.cond_info,
-            t.trial_length_s,
-            t.herders.len(),
-            t.targets.len()
-        ));
+        out.push_str(&format!("{},{},{},{},0,{},0", t.trial_id, t.cond_info, t.trial_length_s, t.herders.len(), t.targets.len()));
         for k in 0..slots {
             match t.herders.get(k) {
-                Some(h) => out.push_str(&format!(
-                    ",{},{},{}",
-                    h.pos.x,
-                    h.pos.y,
-                    h.heading.to_degrees()
-                )),
+                Some(h) => out.push_str(&format!(",{},{},{}", h.pos.x, h.pos.y, h.heading.to_degrees())),
                 None => out.push_str(",0,0,0"),
             }
         }
@@ -794,29 +560,16 @@ mod generator_tests {
 
     #[test]
     fn random_rows_round_trip_through_the_file_format() {
-        let spec = RandomSpec {
-            n: 50,
-            seed: 3,
-            herders: (1, 2),
-            targets: (1, 5),
-            trial_length_s: 300.0,
-        };
+        let spec = RandomSpec { n: 50, seed: 3, herders: (1, 2), targets: (1, 5), trial_length_s: 300.0 };
         let set = random_rows(&spec);
         assert_eq!(set, random_rows(&spec));
-        let counts: Vec<(usize, usize)> = set
-            .trials
-            .iter()
-            .map(|t| (t.herders.len(), t.targets.len()))
-            .collect();
+        let counts: Vec<(usize, usize)> = set.trials.iter().map(|t| (t.herders.len(), t.targets.len())).collect();
         assert!(counts.iter().any(|c| c.0 == 1) && counts.iter().any(|c| c.0 == 2));
         assert!(counts.iter().any(|c| c.1 == 1) && counts.iter().any(|c| c.1 == 5));
         let back = parse_conditions("r.csv", &to_csv(&set), &WorldParams::default()).unwrap();
         assert_eq!(back.trials.len(), 50);
         for (a, b) in set.trials.iter().zip(&back.trials) {
-            assert_eq!(
-                (a.trial_id, a.herders.len(), a.targets.len()),
-                (b.trial_id, b.herders.len(), b.targets.len())
-            );
+            assert_eq!((a.trial_id, a.herders.len(), a.targets.len()), (b.trial_id, b.herders.len(), b.targets.len()));
             assert!((a.herders[0].pos - b.herders[0].pos).length() < 1e-9);
             assert!((a.herders[0].heading - b.herders[0].heading).abs() < 1e-9);
             assert!((a.targets[0] - b.targets[0]).length() < 1e-9);

@@ -46,11 +46,7 @@ impl HeadingTerms {
 pub fn goal_point(target: DVec2, p: &DpmpParams, w: &WorldParams) -> DVec2 {
     let near = p.goal_wall_margin + w.ta_radius;
     let margin = |half: f64, v: f64| {
-        if half - v.abs() <= near {
-            w.herder_radius
-        } else {
-            p.goal_wall_margin
-        }
+        if half - v.abs() <= near { w.herder_radius } else { p.goal_wall_margin }
     };
     let hx = w.half_width - margin(w.half_width, target.x);
     let hy = w.half_depth - margin(w.half_depth, target.y);
@@ -63,20 +59,10 @@ pub fn goal_point(target: DVec2, p: &DpmpParams, w: &WorldParams) -> DVec2 {
     // the longer wall, so the TA's way out of the corner (diagonal, or straight off the
     // other wall) does not run into the herder.
     let standoff = || {
-        let corner = DVec2::new(
-            w.half_width.copysign(target.x),
-            w.half_depth.copysign(target.y),
-        );
-        let along = if w.half_width >= w.half_depth {
-            DVec2::X
-        } else {
-            DVec2::Y
-        };
+        let corner = DVec2::new(w.half_width.copysign(target.x), w.half_depth.copysign(target.y));
+        let along = if w.half_width >= w.half_depth { DVec2::X } else { DVec2::Y };
         let s = if along.dot(corner) >= 0.0 { -1.0 } else { 1.0 };
-        let inset = DVec2::new(
-            w.herder_radius.copysign(-corner.x),
-            w.herder_radius.copysign(-corner.y),
-        );
+        let inset = DVec2::new(w.herder_radius.copysign(-corner.x), w.herder_radius.copysign(-corner.y));
         corner + inset + along * (s * p.wall_standoff)
     };
     match (touch_x, touch_y) {
@@ -92,11 +78,7 @@ pub fn goal_point(target: DVec2, p: &DpmpParams, w: &WorldParams) -> DVec2 {
         }
         (false, false) => {
             let r = target.length();
-            let raw = if r > 1e-9 {
-                target + target * (p.offset / r)
-            } else {
-                target
-            };
+            let raw = if r > 1e-9 { target + target * (p.offset / r) } else { target };
             clamp(raw)
         }
     }
@@ -139,12 +121,7 @@ pub fn heading_terms(
     for o in obstacles {
         obstacle_term += repeller(h, pos, o, p.k_o, p.c5, p.c6);
     }
-    HeadingTerms {
-        damping: -p.b * phi_rate,
-        goal: goal_term,
-        target: target_term,
-        obstacles: obstacle_term,
-    }
+    HeadingTerms { damping: -p.b * phi_rate, goal: goal_term, target: target_term, obstacles: obstacle_term }
 }
 
 /// Repulsion on a TA at `ta` from herders at `herders` (eq. 3.1, summed, clamped).
@@ -160,22 +137,13 @@ pub fn repulsion(ta: DVec2, herders: impl Iterator<Item = DVec2>, w: &WorldParam
         }
     }
     let m = acc.length();
-    if m > w.repulsion_clamp {
-        acc * (w.repulsion_clamp / m)
-    } else {
-        acc
-    }
+    if m > w.repulsion_clamp { acc * (w.repulsion_clamp / m) } else { acc }
 }
 
 /// Where a TA at `pos` with velocity `vel` comes to rest if every herder stays where it
 /// is: rolled forward with `WorldParams::predict_dt` while a herder is within reach, then the closed
 /// form of pure drag (`x + v / beta`). Walls are ignored (the CZ is far from them).
-pub fn predicted_rest_point(
-    mut pos: DVec2,
-    mut vel: DVec2,
-    herders: &[DVec2],
-    w: &WorldParams,
-) -> DVec2 {
+pub fn predicted_rest_point(mut pos: DVec2, mut vel: DVec2, herders: &[DVec2], w: &WorldParams) -> DVec2 {
     let h = w.predict_dt;
     let steps = (w.predict_horizon / h).ceil() as usize;
     let r2max = w.influence_radius * w.influence_radius;

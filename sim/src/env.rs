@@ -75,9 +75,7 @@ impl EnvConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {
     /// No condition row has two herders and at most five TAs.
-    #[error(
-        "no usable condition row: training needs rows with 2 herder slots and 1..=5 TAs (got {0} rows)"
-    )]
+    #[error("no usable condition row: training needs rows with 2 herder slots and 1..=5 TAs (got {0} rows)")]
     NoConditions(usize),
     /// `n_worlds` was zero.
     #[error("an environment needs at least one world")]
@@ -162,9 +160,7 @@ impl VecEnv {
             return Err(EnvError::NoWorlds);
         }
         let total = config.conditions.len();
-        config.conditions.retain(|c| {
-            c.herders.len() == 2 && (1..=observation::MAX_TARGETS).contains(&c.targets.len())
-        });
+        config.conditions.retain(|c| c.herders.len() == 2 && (1..=observation::MAX_TARGETS).contains(&c.targets.len()));
         if config.conditions.is_empty() {
             return Err(EnvError::NoConditions(total));
         }
@@ -173,16 +169,9 @@ impl VecEnv {
             Mode::HumanSensitive { .. } => 1,
         };
         let reference = Heuristic::new(PolicyKind::Sca, &config.selection);
-        let mut env = Self {
-            slots: Vec::with_capacity(n_worlds),
-            config,
-            per_world,
-            reference,
-        };
+        let mut env = Self { slots: Vec::with_capacity(n_worlds), config, per_world, reference };
         for w in 0..n_worlds {
-            let rng = Pcg64Mcg::seed_from_u64(
-                env.config.seed ^ (w as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-            );
+            let rng = Pcg64Mcg::seed_from_u64(env.config.seed ^ (w as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             let slot = env.new_episode(rng);
             env.slots.push(slot);
         }
@@ -225,46 +214,27 @@ impl VecEnv {
             Mode::SelfPlay => vec![external(0), external(1)],
             Mode::HumanSensitive { partner } => {
                 // Either slot, so the policy learns both starts.
-                let partner =
-                    Box::new(Heuristic::new(partner, &c.selection)) as Box<dyn TargetSelector>;
-                if rng.next_u64() & 1 == 0 {
-                    vec![external(0), partner]
-                } else {
-                    vec![partner, external(1)]
-                }
+                let partner = Box::new(Heuristic::new(partner, &c.selection)) as Box<dyn TargetSelector>;
+                if rng.next_u64() & 1 == 0 { vec![external(0), partner] } else { vec![partner, external(1)] }
             }
         };
         let mut world = artificial_world(cond, selectors, &c.model(), c.time_limit_s, world_seed);
         world.release_targets();
-        Slot {
-            world,
-            learned,
-            actions,
-            steps: 0,
-            ret: 0.0,
-            rng,
-        }
+        Slot { world, learned, actions, steps: 0, ret: 0.0, rng }
     }
 
     fn observe(&self, w: usize, obs: &mut Vec<Observation>, masks: &mut Vec<ActionMask>) {
         let slot = &self.slots[w];
         for &h in &slot.learned {
             let scene = scene(&slot.world, h);
-            obs.push(observation::encode(
-                &scene,
-                slot.world.current_target(h),
-                self.config.world.half_width,
-            ));
+            obs.push(observation::encode(&scene, slot.world.current_target(h), self.config.world.half_width));
             masks.push(observation::mask(&scene));
         }
     }
 
     /// The current observation and mask of every agent.
     pub fn observe_all(&self) -> (Vec<Observation>, Vec<ActionMask>) {
-        let (mut obs, mut masks) = (
-            Vec::with_capacity(self.n_agents()),
-            Vec::with_capacity(self.n_agents()),
-        );
+        let (mut obs, mut masks) = (Vec::with_capacity(self.n_agents()), Vec::with_capacity(self.n_agents()));
         for w in 0..self.slots.len() {
             self.observe(w, &mut obs, &mut masks);
         }
@@ -287,26 +257,17 @@ impl VecEnv {
     /// Whether each agent's action will be used by the next step (false while its
     /// herder pauses after a containment: the action is ignored then).
     pub fn decision_due(&self) -> Vec<bool> {
-        self.slots
-            .iter()
-            .flat_map(|s| s.learned.iter().map(|&h| s.world.decision_due(h)))
-            .collect()
+        self.slots.iter().flat_map(|s| s.learned.iter().map(|&h| s.world.decision_due(h))).collect()
     }
 
     /// Applies one action per agent and runs every world to its learned herders' next
     /// decision. An action outside the mask means "no target".
     pub fn step(&mut self, actions: &[usize]) -> Result<StepOut, EnvError> {
         if actions.len() != self.n_agents() {
-            return Err(EnvError::BadActions(format!(
-                "{} actions for {} agents",
-                actions.len(),
-                self.n_agents()
-            )));
+            return Err(EnvError::BadActions(format!("{} actions for {} agents", actions.len(), self.n_agents())));
         }
         if let Some(a) = actions.iter().find(|&&a| a >= N_ACTIONS) {
-            return Err(EnvError::BadActions(format!(
-                "action {a} out of range 0..{N_ACTIONS}"
-            )));
+            return Err(EnvError::BadActions(format!("action {a} out of range 0..{N_ACTIONS}")));
         }
         let n = self.n_agents();
         let mut out = StepOut {
@@ -379,13 +340,7 @@ impl VecEnv {
 }
 
 fn scene(world: &World, h: usize) -> Scene<'_> {
-    Scene {
-        herders: world.herders(),
-        targets: world.targets(),
-        me: h,
-        tick: world.tick(),
-        cz_radius: world.params().cz_radius,
-    }
+    Scene { herders: world.herders(), targets: world.targets(), me: h, tick: world.tick(), cz_radius: world.params().cz_radius }
 }
 
 #[cfg(test)]
@@ -435,23 +390,14 @@ mod tests {
 
     #[test]
     fn sca_actions_through_the_env_contain_every_target() {
-        let mut env = VecEnv::new(
-            config(Mode::HumanSensitive {
-                partner: PolicyKind::Sca,
-            }),
-            4,
-        )
-        .unwrap();
+        let mut env = VecEnv::new(config(Mode::HumanSensitive { partner: PolicyKind::Sca }), 4).unwrap();
         let eps = play_sca(&mut env, 8);
         let contained = eps.iter().filter(|e| e.contained).count();
         assert!(contained >= 7, "{eps:?}");
         // A full containment earns 0.6 minus the step costs.
         let e = eps.iter().find(|e| e.contained).unwrap();
         // Escapes cost twice what their re-containment earns back, so 0.6 is the ceiling.
-        assert!(
-            e.ret > 0.0 && e.ret <= 0.6 - 0.0001 * e.steps as f64 + 1e-9,
-            "{e:?}"
-        );
+        assert!(e.ret > 0.0 && e.ret <= 0.6 - 0.0001 * e.steps as f64 + 1e-9, "{e:?}");
     }
 
     #[test]
@@ -468,10 +414,7 @@ mod tests {
         let mut env = VecEnv::new(config(Mode::SelfPlay), 1).unwrap();
         assert!(env.step(&[0]).is_err());
         assert!(env.step(&[0, 6]).is_err());
-        assert!(matches!(
-            VecEnv::new(config(Mode::SelfPlay), 0),
-            Err(EnvError::NoWorlds)
-        ));
+        assert!(matches!(VecEnv::new(config(Mode::SelfPlay), 0), Err(EnvError::NoWorlds)));
         let mut c = config(Mode::SelfPlay);
         c.conditions.clear();
         assert!(matches!(VecEnv::new(c, 1), Err(EnvError::NoConditions(0))));

@@ -40,11 +40,7 @@ pub fn artificial_world(
     time_limit_s: f64,
     seed: u64,
 ) -> World {
-    assert_eq!(
-        selectors.len(),
-        cond.herders.len(),
-        "one selector per herder slot"
-    );
+    assert_eq!(selectors.len(), cond.herders.len(), "one selector per herder slot");
     let herders = cond
         .herders
         .iter()
@@ -59,15 +55,7 @@ pub fn artificial_world(
             },
         })
         .collect();
-    World::new(
-        TrialSetup {
-            herders,
-            targets: cond.targets.clone(),
-            time_limit_s,
-            seed,
-        },
-        model.world.clone(),
-    )
+    World::new(TrialSetup { herders, targets: cond.targets.clone(), time_limit_s, seed }, model.world.clone())
 }
 
 /// Runs `world` to its end, calling `on_tick` after every step (and once before the
@@ -103,9 +91,7 @@ pub fn run_trial(trial_id: u32, mut world: World, mut on_tick: impl FnMut(&World
         duration_s: world.time(),
         path_length_m: world.path_lengths().to_vec(),
         selection_order: order,
-        policies: (0..n_h)
-            .map(|h| world.selector_name(h).unwrap_or_else(|| "human".into()))
-            .collect(),
+        policies: (0..n_h).map(|h| world.selector_name(h).unwrap_or_else(|| "human".into())).collect(),
         ticks: world.tick(),
     }
 }

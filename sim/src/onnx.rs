@@ -26,10 +26,14 @@ pub enum ModelError {
     #[error("model card: {0}")]
     Card(String),
     /// The card's SHA-256 is not the model file's.
-    #[error("model card says sha256 {card} but the model file's is {file}: the card describes another model (re-export both together)")]
+    #[error(
+        "model card says sha256 {card} but the model file's is {file}: the card describes another model (re-export both together)"
+    )]
     Hash { card: String, file: String },
     /// The observation layout or action count does not match this build.
-    #[error("model was trained on observation layout {0}; this build encodes {LAYOUT_VERSION} with {OBS_DIM} features and {N_ACTIONS} actions")]
+    #[error(
+        "model was trained on observation layout {0}; this build encodes {LAYOUT_VERSION} with {OBS_DIM} features and {N_ACTIONS} actions"
+    )]
     Layout(String),
     /// The network's input or output shape is wrong.
     #[error("model shape: {0}")]
@@ -77,9 +81,8 @@ impl OnnxModel {
             }
             None => model.with_input_fact(0, f32::fact([1, OBS_DIM]).into()).map_err(onnx_err)?,
         };
-        let model = model
-            .into_optimized()
-            .map_err(|e| ModelError::Shape(format!("cannot run with input [batch, {OBS_DIM}]: {e:#}")))?;
+        let model =
+            model.into_optimized().map_err(|e| ModelError::Shape(format!("cannot run with input [batch, {OBS_DIM}]: {e:#}")))?;
         let out = model.output_fact(0).map_err(onnx_err)?;
         let dims: Vec<Option<i64>> = out.shape.iter().map(|d| d.to_i64().ok()).collect();
         if out.datum_type != f32::datum_type() || dims.len() != 2 || dims[1] != Some(N_ACTIONS as i64) {

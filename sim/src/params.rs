@@ -210,11 +210,7 @@ pub struct RewardParams {
 
 impl Default for RewardParams {
     fn default() -> Self {
-        Self {
-            step: -0.0001,
-            contained: 0.6,
-            escaped: -1.2,
-        }
+        Self { step: -0.0001, contained: 0.6, escaped: -1.2 }
     }
 }
 
@@ -280,11 +276,7 @@ impl std::str::FromStr for Profile {
         Profile::ALL
             .into_iter()
             .find(|p| p.as_str().eq_ignore_ascii_case(s.trim()))
-            .ok_or_else(|| {
-                ParamError(format!(
-                    "unknown profile `{s}`: expected thesis or improved"
-                ))
-            })
+            .ok_or_else(|| ParamError(format!("unknown profile `{s}`: expected thesis or improved")))
     }
 }
 
@@ -329,15 +321,10 @@ fn set_field<T: Serialize + serde::de::DeserializeOwned>(
     value: &serde_json::Value,
 ) -> Result<T, ParamError> {
     let mut v = serde_json::to_value(params).map_err(|e| ParamError(e.to_string()))?;
-    let obj = v
-        .as_object_mut()
-        .ok_or_else(|| ParamError("parameters are not an object".into()))?;
+    let obj = v.as_object_mut().ok_or_else(|| ParamError("parameters are not an object".into()))?;
     let Some(old) = obj.get(name) else {
         let known: Vec<&str> = obj.keys().map(String::as_str).collect();
-        return Err(ParamError(format!(
-            "unknown parameter `{group}.{name}`; known in {group}: {}",
-            known.join(", ")
-        )));
+        return Err(ParamError(format!("unknown parameter `{group}.{name}`; known in {group}: {}", known.join(", "))));
     };
     let ok = match old {
         serde_json::Value::Bool(_) => value.is_boolean(),
@@ -345,14 +332,8 @@ fn set_field<T: Serialize + serde::de::DeserializeOwned>(
         _ => false,
     };
     if !ok {
-        let want = if old.is_boolean() {
-            "true or false"
-        } else {
-            "a finite number"
-        };
-        return Err(ParamError(format!(
-            "`{value}` for `{group}.{name}` is not {want}"
-        )));
+        let want = if old.is_boolean() { "true or false" } else { "a finite number" };
+        return Err(ParamError(format!("`{value}` for `{group}.{name}` is not {want}")));
     }
     obj.insert(name.to_string(), value.clone());
     serde_json::from_value(v).map_err(|e| ParamError(format!("`{group}.{name}`: {e}")))
@@ -369,30 +350,21 @@ impl ModelParams {
                 .ok()
                 .filter(|x| x.is_finite())
                 .map(|x| serde_json::json!(x))
-                .ok_or_else(|| {
-                    ParamError(format!(
-                        "`{value}` for `{key}` is not a number or true/false"
-                    ))
-                }),
+                .ok_or_else(|| ParamError(format!("`{value}` for `{key}` is not a number or true/false"))),
         }
     }
 
     /// Applies and records the override `key = value` (`dpmp.k_g`, `world.ta_drag`,
     /// `selection.release_settling`); a wrong name or type is an error and changes nothing.
     pub fn set(&mut self, key: &str, value: serde_json::Value) -> Result<(), ParamError> {
-        let (group, name) = key.split_once('.').ok_or_else(|| {
-            ParamError(format!(
-                "`{key}`: expected GROUP.NAME (world, dpmp or selection)"
-            ))
-        })?;
+        let (group, name) =
+            key.split_once('.').ok_or_else(|| ParamError(format!("`{key}`: expected GROUP.NAME (world, dpmp or selection)")))?;
         match group {
             "world" => self.world = set_field(&self.world, group, name, &value)?,
             "dpmp" => self.dpmp = set_field(&self.dpmp, group, name, &value)?,
             "selection" => self.selection = set_field(&self.selection, group, name, &value)?,
             _ => {
-                return Err(ParamError(format!(
-                    "`{key}`: the group must be world, dpmp or selection"
-                )));
+                return Err(ParamError(format!("`{key}`: the group must be world, dpmp or selection")));
             }
         }
         self.overrides.retain(|(k, _)| k != key);

@@ -45,11 +45,7 @@ impl Scene<'_> {
 
     /// Indices of the TAs not contained.
     pub fn uncontained(&self) -> impl Iterator<Item = usize> + '_ {
-        self.targets
-            .iter()
-            .enumerate()
-            .filter(|(_, t)| !t.contained)
-            .map(|(i, _)| i)
+        self.targets.iter().enumerate().filter(|(_, t)| !t.contained).map(|(i, _)| i)
     }
 }
 
@@ -117,10 +113,7 @@ pub struct UnknownPolicy(pub String);
 impl FromStr for PolicyKind {
     type Err = UnknownPolicy;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::ALL
-            .into_iter()
-            .find(|k| k.as_str().eq_ignore_ascii_case(s.trim()))
-            .ok_or_else(|| UnknownPolicy(s.to_string()))
+        Self::ALL.into_iter().find(|k| k.as_str().eq_ignore_ascii_case(s.trim())).ok_or_else(|| UnknownPolicy(s.to_string()))
     }
 }
 
@@ -179,11 +172,7 @@ impl TargetSelector for Heuristic {
 
     fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
         // TAs still to herd: not contained (nor settling, when those count as done).
-        let open = || {
-            scene
-                .uncontained()
-                .filter(|&t| !(self.skip_settling && scene.targets[t].settling))
-        };
+        let open = || scene.uncontained().filter(|&t| !(self.skip_settling && scene.targets[t].settling));
         // ... and not closer to another herder.
         let mine = |t: &usize| scene.distance_to_me(*t) <= scene.distance_to_others(*t);
         let selected = match current {
@@ -210,9 +199,7 @@ impl TargetSelector for Heuristic {
         let group = open().filter(|&t| {
             let p = scene.targets[t].pos;
             t == selected
-                || ((!self.collinear_own_only || mine(&t))
-                    && p.length() > cz
-                    && angular_distance(p, at) <= self.collinear_rad)
+                || ((!self.collinear_own_only || mine(&t)) && p.length() > cz && angular_distance(p, at) <= self.collinear_rad)
         });
         argmin(group, |t| -scene.targets[t].pos.length())
     }

@@ -76,11 +76,7 @@ impl HumanInput {
         let right = f64::from(self.keys & keys::D != 0) - f64::from(self.keys & keys::A != 0);
         let (s, c) = self.yaw.sin_cos();
         let d = DVec2::new(s, c) * fwd + DVec2::new(c, -s) * right;
-        if d.length_squared() > 0.0 {
-            d.normalize() * speed
-        } else {
-            DVec2::ZERO
-        }
+        if d.length_squared() > 0.0 { d.normalize() * speed } else { DVec2::ZERO }
     }
 }
 
@@ -144,11 +140,7 @@ pub enum Event {
     /// A contained TA left the CZ.
     Escaped { target: usize },
     /// An AA's target selection changed.
-    TargetChanged {
-        herder: usize,
-        from: Option<usize>,
-        to: Option<usize>,
-    },
+    TargetChanged { herder: usize, from: Option<usize>, to: Option<usize> },
     /// An AA's selector failed at a decision and kept its last target (the message is in
     /// [`World::drain_selector_errors`]).
     SelectorFailed { herder: usize },
@@ -192,10 +184,7 @@ struct Artificial {
 
 impl Artificial {
     fn next_decision_tick(&self) -> u64 {
-        self.anchor
-            + ((self.decisions as f64) * self.period_ticks - 1e-9)
-                .ceil()
-                .max(0.0) as u64
+        self.anchor + ((self.decisions as f64) * self.period_ticks - 1e-9).ceil().max(0.0) as u64
     }
 }
 
@@ -239,11 +228,7 @@ impl World {
                     artificial.push(None);
                     HerderKind::Human
                 }
-                Controller::Artificial {
-                    dpmp,
-                    selection,
-                    selector,
-                } => {
+                Controller::Artificial { dpmp, selection, selector } => {
                     artificial.push(Some(Artificial {
                         dpmp,
                         selector,
@@ -260,27 +245,11 @@ impl World {
                     HerderKind::Artificial
                 }
             };
-            inputs.push(HumanInput {
-                keys: 0,
-                yaw: h.heading,
-            });
-            herders.push(Herder {
-                kind,
-                pos: h.pos,
-                heading: wrap(h.heading),
-                vel: DVec2::ZERO,
-            });
+            inputs.push(HumanInput { keys: 0, yaw: h.heading });
+            herders.push(Herder { kind, pos: h.pos, heading: wrap(h.heading), vel: DVec2::ZERO });
         }
-        let targets = setup
-            .targets
-            .iter()
-            .map(|&pos| TargetAgent {
-                pos,
-                vel: DVec2::ZERO,
-                contained: false,
-                settling: false,
-            })
-            .collect();
+        let targets =
+            setup.targets.iter().map(|&pos| TargetAgent { pos, vel: DVec2::ZERO, contained: false, settling: false }).collect();
         let mut w = Self {
             time_limit_ticks: (setup.time_limit_s / params.dt).round() as u64,
             params,
@@ -342,17 +311,11 @@ impl World {
     }
     /// The current target of AA `h` (`None` for humans and idle AAs).
     pub fn current_target(&self, h: usize) -> Option<usize> {
-        self.artificial
-            .get(h)
-            .and_then(|a| a.as_ref())
-            .and_then(|a| a.target)
+        self.artificial.get(h).and_then(|a| a.as_ref()).and_then(|a| a.target)
     }
     /// The selector name of AA `h` (provenance).
     pub fn selector_name(&self, h: usize) -> Option<String> {
-        self.artificial
-            .get(h)
-            .and_then(|a| a.as_ref())
-            .map(|a| a.selector.name())
+        self.artificial.get(h).and_then(|a| a.as_ref()).map(|a| a.selector.name())
     }
     /// Distance travelled by each herder so far, m.
     pub fn path_lengths(&self) -> &[f64] {
@@ -381,10 +344,7 @@ impl World {
     }
 
     fn emit(&mut self, event: Event) {
-        self.events.push(TimedEvent {
-            tick: self.tick,
-            event,
-        });
+        self.events.push(TimedEvent { tick: self.tick, event });
     }
 
     /// Advances one tick of `dt`. Does nothing once the trial has ended.
@@ -400,8 +360,7 @@ impl World {
         self.scratch_pos.extend(self.herders.iter().map(|h| h.pos));
         for i in 0..self.targets.len() {
             let t = self.targets[i];
-            let mut acc = repulsion(t.pos, self.scratch_pos.iter().copied(), &self.params)
-                - self.params.ta_drag * t.vel;
+            let mut acc = repulsion(t.pos, self.scratch_pos.iter().copied(), &self.params) - self.params.ta_drag * t.vel;
             acc += self.wall_push(t.pos);
             let mut vel = t.vel + acc * dt;
             if self.params.ta_noise > 0.0 {
@@ -465,10 +424,7 @@ impl World {
     /// Whether the next `step` asks AA `h`'s selector (after [`World::release_targets`]);
     /// false for a human slot and once the trial has ended.
     pub fn decision_due(&self, h: usize) -> bool {
-        self.outcome.is_none()
-            && self.artificial[h]
-                .as_ref()
-                .is_some_and(|aa| self.tick >= aa.next_decision_tick())
+        self.outcome.is_none() && self.artificial[h].as_ref().is_some_and(|aa| self.tick >= aa.next_decision_tick())
     }
 
     /// Table 6.1 step 4 for every AA: ask the selector at each decision tick.
@@ -476,17 +432,14 @@ impl World {
         self.release_targets();
         for h in 0..self.herders.len() {
             // Another AA chasing the same TA from closer (`yield_shared_target`).
-            let shared = self.artificial[h]
-                .as_ref()
-                .and_then(|aa| aa.target.filter(|_| aa.yield_shared))
-                .is_some_and(|t| {
-                    let mine = (self.herders[h].pos - self.targets[t].pos).length();
-                    self.artificial.iter().enumerate().any(|(o, other)| {
-                        o != h
-                            && other.as_ref().is_some_and(|x| x.target == Some(t))
-                            && (self.herders[o].pos - self.targets[t].pos).length() < mine
-                    })
-                });
+            let shared = self.artificial[h].as_ref().and_then(|aa| aa.target.filter(|_| aa.yield_shared)).is_some_and(|t| {
+                let mine = (self.herders[h].pos - self.targets[t].pos).length();
+                self.artificial.iter().enumerate().any(|(o, other)| {
+                    o != h
+                        && other.as_ref().is_some_and(|x| x.target == Some(t))
+                        && (self.herders[o].pos - self.targets[t].pos).length() < mine
+                })
+            });
             let Some(aa) = self.artificial[h].as_mut() else {
                 continue;
             };
@@ -511,14 +464,10 @@ impl World {
                 let choice = aa.selector.choose(&scene, aa.target);
                 if let Some(message) = aa.selector.take_error() {
                     self.selector_errors.push((self.tick + 1, h, message));
-                    self.events.push(TimedEvent {
-                        tick: self.tick + 1,
-                        event: Event::SelectorFailed { herder: h },
-                    });
+                    self.events.push(TimedEvent { tick: self.tick + 1, event: Event::SelectorFailed { herder: h } });
                 }
                 // A selector may only pick an existing, uncontained TA.
-                let choice =
-                    choice.filter(|&t| t < self.targets.len() && !self.targets[t].contained);
+                let choice = choice.filter(|&t| t < self.targets.len() && !self.targets[t].contained);
                 if choice != aa.target {
                     let from = change.map_or(aa.target, |(f, _)| f);
                     change = Some((from, choice));
@@ -527,14 +476,7 @@ impl World {
             }
             if let Some((from, to)) = change.filter(|(f, t)| f != t) {
                 // Stamped like every event: the tick count after this step.
-                self.events.push(TimedEvent {
-                    tick: self.tick + 1,
-                    event: Event::TargetChanged {
-                        herder: h,
-                        from,
-                        to,
-                    },
-                });
+                self.events.push(TimedEvent { tick: self.tick + 1, event: Event::TargetChanged { herder: h, from, to } });
             }
         }
     }
@@ -557,41 +499,18 @@ impl World {
             .enumerate()
             .filter(|(i, _)| *i != t)
             .map(|(_, ta)| ta.pos)
-            .chain(
-                self.scratch_pos
-                    .iter()
-                    .enumerate()
-                    .filter(|(i, _)| *i != h)
-                    .map(|(_, p)| *p),
-            );
-        let terms = heading_terms(
-            me.pos,
-            me.heading,
-            aa.heading_rate,
-            target.pos,
-            others,
-            &aa.dpmp,
-            &self.params,
-        );
+            .chain(self.scratch_pos.iter().enumerate().filter(|(i, _)| *i != h).map(|(_, p)| *p));
+        let terms = heading_terms(me.pos, me.heading, aa.heading_rate, target.pos, others, &aa.dpmp, &self.params);
         aa.heading_rate += terms.sum() * dt;
         let heading = wrap(me.heading + aa.heading_rate * dt);
         self.herders[h].heading = heading;
         let rest = predicted_rest_point(target.pos, target.vel, &self.scratch_pos, &self.params);
         let stop = rest.length() <= self.params.cz_radius - aa.dpmp.stop_margin;
-        if stop {
-            DVec2::ZERO
-        } else {
-            direction(heading) * aa.dpmp.v0
-        }
+        if stop { DVec2::ZERO } else { direction(heading) * aa.dpmp.v0 }
     }
 
     fn wall_push(&self, p: DVec2) -> DVec2 {
-        let (hx, hy, r, f) = (
-            self.params.half_width,
-            self.params.half_depth,
-            self.params.ta_radius,
-            self.params.wall_push,
-        );
+        let (hx, hy, r, f) = (self.params.half_width, self.params.half_depth, self.params.ta_radius, self.params.wall_push);
         let mut a = DVec2::ZERO;
         if p.x >= hx - r {
             a.x -= f;
@@ -638,8 +557,7 @@ impl World {
             let inside = t.pos.length() <= r;
             self.targets[i].settling = inside
                 && !t.contained
-                && predicted_rest_point(t.pos, t.vel, &self.scratch_pos, &self.params).length()
-                    <= r - self.params.settle_margin;
+                && predicted_rest_point(t.pos, t.vel, &self.scratch_pos, &self.params).length() <= r - self.params.settle_margin;
             let still = t.vel.length() < self.params.contained_speed;
             let now = inside && (still || (self.params.containment_latches && t.contained));
             if now && !t.contained {

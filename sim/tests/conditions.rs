@@ -30,7 +30,8 @@ fn shipped_files_load() {
     assert!(c.trials.iter().all(|t| t.herders.len() == 2 && (3..=5).contains(&t.targets.len())));
     let ta = parse_ta_conditions(
         "trialTAConditions.csv",
-        &std::fs::read_to_string(format!("{}/../reference-data/conditions/trialTAConditions.csv", env!("CARGO_MANIFEST_DIR"))).unwrap(),
+        &std::fs::read_to_string(format!("{}/../reference-data/conditions/trialTAConditions.csv", env!("CARGO_MANIFEST_DIR")))
+            .unwrap(),
     )
     .unwrap();
     for (id, n) in ta {
@@ -62,7 +63,8 @@ fn human_aa_files_have_the_aa_slot_and_its_parameters() {
     }
 }
 
-const GOOD: &str = "trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,t1_x,t1_z,t2_x,t2_z
+const GOOD: &str =
+    "trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,t1_x,t1_z,t2_x,t2_z
 1,NA,60,1,0,2,0,10,10,0,20,-10,-30,5
 ";
 
@@ -103,7 +105,10 @@ fn missing_value() {
 fn target_inside_cz() {
     let e = err(&GOOD.replace("-30,5", "1.5,-2"));
     assert!(matches!(e.kind, ConditionErrorKind::TargetInsideCz { target: 2, .. }), "{e}");
-    assert!(e.to_string().starts_with("bad.csv:2:13 (column `t2_x`): target 2 starts at (1.50, -2.00), inside the containment zone"), "{e}");
+    assert!(
+        e.to_string().starts_with("bad.csv:2:13 (column `t2_x`): target 2 starts at (1.50, -2.00), inside the containment zone"),
+        "{e}"
+    );
 }
 
 #[test]

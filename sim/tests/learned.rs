@@ -4,9 +4,7 @@
 use corral_sim::card::{ModelCard, card_path};
 use corral_sim::headless::{artificial_world, run_trial};
 use corral_sim::onnx::{ModelError, OnnxModel, OnnxSelector};
-use corral_sim::{
-    Event, Heuristic, Outcome, PolicyKind, Profile, TargetSelector, parse_conditions,
-};
+use corral_sim::{Event, Heuristic, Outcome, PolicyKind, Profile, TargetSelector, parse_conditions};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -15,8 +13,7 @@ const ROOT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 fn read(rel: &str) -> (Vec<u8>, String) {
     let path = format!("{ROOT}/{rel}");
     let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    let card =
-        std::fs::read_to_string(card_path(&path)).unwrap_or_else(|e| panic!("card of {path}: {e}"));
+    let card = std::fs::read_to_string(card_path(&path)).unwrap_or_else(|e| panic!("card of {path}: {e}"));
     (bytes, card)
 }
 
@@ -30,10 +27,7 @@ fn model(rel: &str) -> Arc<OnnxModel> {
 fn run_c(slots: &[Option<&Arc<OnnxModel>>]) -> Vec<(bool, f64)> {
     let model = Profile::Improved.params();
     let world = model.world.clone();
-    let text = std::fs::read_to_string(format!(
-        "{ROOT}/reference-data/conditions/iniExperimentC.csv"
-    ))
-    .unwrap();
+    let text = std::fs::read_to_string(format!("{ROOT}/reference-data/conditions/iniExperimentC.csv")).unwrap();
     let set = parse_conditions("iniExperimentC.csv", &text, &world).unwrap();
     let sel = model.selection.clone();
     set.trials
@@ -42,8 +36,7 @@ fn run_c(slots: &[Option<&Arc<OnnxModel>>]) -> Vec<(bool, f64)> {
             let selectors: Vec<Box<dyn TargetSelector>> = slots
                 .iter()
                 .map(|m| match m {
-                    Some(m) => Box::new(OnnxSelector::new((*m).clone(), world.half_width).unwrap())
-                        as Box<dyn TargetSelector>,
+                    Some(m) => Box::new(OnnxSelector::new((*m).clone(), world.half_width).unwrap()) as Box<dyn TargetSelector>,
                     None => Box::new(Heuristic::new(PolicyKind::Sca, &sel)),
                 })
                 .collect();
@@ -62,11 +55,7 @@ fn median_completion(runs: &[(bool, f64)]) -> f64 {
     let mut d: Vec<f64> = runs.iter().map(|r| if r.0 { r.1 } else { 300.0 }).collect();
     d.sort_by(f64::total_cmp);
     let n = d.len();
-    if n % 2 == 1 {
-        d[n / 2]
-    } else {
-        (d[n / 2 - 1] + d[n / 2]) / 2.0
-    }
+    if n % 2 == 1 { d[n / 2] } else { (d[n / 2 - 1] + d[n / 2]) / 2.0 }
 }
 
 #[test]
@@ -75,14 +64,8 @@ fn hs_drl_beside_sca_contains_every_ta_in_90_percent_of_experiment_c() {
     let mut runs = run_c(&[Some(&hs), None]);
     runs.extend(run_c(&[None, Some(&hs)]));
     let rate = success(&runs);
-    eprintln!(
-        "HS-DRL + SCA on iniExperimentC: success {rate:.3}, median {:.2} s",
-        median_completion(&runs)
-    );
-    assert!(
-        rate >= 0.9,
-        "HS-DRL beside SCA contained every TA in {rate:.3} of the trials (goal 0.9)"
-    );
+    eprintln!("HS-DRL + SCA on iniExperimentC: success {rate:.3}, median {:.2} s", median_completion(&runs));
+    assert!(rate >= 0.9, "HS-DRL beside SCA contained every TA in {rate:.3} of the trials (goal 0.9)");
 }
 
 /// The cards' evaluation numbers are what this simulator gives (python/corral/evaluate.py
@@ -96,24 +79,11 @@ fn both_shipped_models_score_what_their_cards_say() {
         with_sca.extend(run_c(&[None, Some(&m)]));
         let with_self = run_c(&[Some(&m), Some(&m)]);
         for (key, runs) in [("partner_sca", &with_sca), ("partner_self", &with_self)] {
-            let card_rate = eval[key]["success_rate"]
-                .as_f64()
-                .unwrap_or_else(|| panic!("{name}: card lacks {key}"));
+            let card_rate = eval[key]["success_rate"].as_f64().unwrap_or_else(|| panic!("{name}: card lacks {key}"));
             let card_median = eval[key]["median_completion_s"].as_f64().unwrap();
-            eprintln!(
-                "{name} {key}: success {:.4} median {:.2} s",
-                success(runs),
-                median_completion(runs)
-            );
-            assert!(
-                (success(runs) - card_rate).abs() < 1e-3,
-                "{name} {key}: card says {card_rate}, got {}",
-                success(runs)
-            );
-            assert!(
-                (median_completion(runs) - card_median).abs() < 0.02,
-                "{name} {key}: card says {card_median} s"
-            );
+            eprintln!("{name} {key}: success {:.4} median {:.2} s", success(runs), median_completion(runs));
+            assert!((success(runs) - card_rate).abs() < 1e-3, "{name} {key}: card says {card_rate}, got {}", success(runs));
+            assert!((median_completion(runs) - card_median).abs() < 0.02, "{name} {key}: card says {card_median} s");
         }
         assert_eq!(m.card().name, name);
         assert_eq!(m.card().observation.dim, corral_sim::observation::OBS_DIM);
@@ -135,18 +105,12 @@ fn broken_models_and_cards_are_refused_with_what_to_fix() {
     let mut other = card.clone();
     other.sha256 = "0".repeat(64);
     let e = refused(&bytes, &serde_json::to_string(&other).unwrap());
-    assert!(
-        matches!(e, ModelError::Hash { .. }) && e.to_string().contains("another model"),
-        "{e}"
-    );
+    assert!(matches!(e, ModelError::Hash { .. }) && e.to_string().contains("another model"), "{e}");
 
     let mut layout = card.clone();
     layout.observation.version = "corral-obs-v0".into();
     let e = refused(&bytes, &serde_json::to_string(&layout).unwrap());
-    assert!(
-        matches!(e, ModelError::Layout(_)) && e.to_string().contains("corral-obs-v0"),
-        "{e}"
-    );
+    assert!(matches!(e, ModelError::Layout(_)) && e.to_string().contains("corral-obs-v0"), "{e}");
 
     let e = refused(&bytes, "{ not json");
     assert!(matches!(e, ModelError::Card(_)), "{e}");
@@ -159,16 +123,10 @@ fn broken_models_and_cards_are_refused_with_what_to_fix() {
 
     let (b, c) = read("sim/tests/fixtures/wrong-input.onnx");
     let e = refused(&b, &c);
-    assert!(
-        matches!(e, ModelError::Shape(_)) && e.to_string().contains("45"),
-        "{e}"
-    );
+    assert!(matches!(e, ModelError::Shape(_)) && e.to_string().contains("45"), "{e}");
     let (b, c) = read("sim/tests/fixtures/wrong-output.onnx");
     let e = refused(&b, &c);
-    assert!(
-        matches!(e, ModelError::Shape(_)) && e.to_string().contains("logits"),
-        "{e}"
-    );
+    assert!(matches!(e, ModelError::Shape(_)) && e.to_string().contains("logits"), "{e}");
 
     // Trained on another field size: refused when the selector is made.
     let m = model("models/hs-drl.onnx");
@@ -188,43 +146,22 @@ fn a_failing_model_keeps_its_last_decision_and_the_tick_goes_on() {
     let m = OnnxModel::load(&b, &c).unwrap();
     let model = Profile::Thesis.params();
     let world = model.world.clone();
-    let text = std::fs::read_to_string(format!(
-        "{ROOT}/reference-data/conditions/iniExperimentC.csv"
-    ))
-    .unwrap();
+    let text = std::fs::read_to_string(format!("{ROOT}/reference-data/conditions/iniExperimentC.csv")).unwrap();
     let set = parse_conditions("iniExperimentC.csv", &text, &world).unwrap();
     let sel = model.selection.clone();
     // A row where slot 0 starts left of the CZ (x < 0): its every decision fails.
-    let cond = set
-        .trials
-        .iter()
-        .find(|c| c.herders[0].pos.x < 0.0)
-        .expect("a row with slot 0 at x < 0");
-    let selectors: Vec<Box<dyn TargetSelector>> = vec![
-        Box::new(OnnxSelector::new(m, world.half_width).unwrap()),
-        Box::new(Heuristic::new(PolicyKind::Sca, &sel)),
-    ];
+    let cond = set.trials.iter().find(|c| c.herders[0].pos.x < 0.0).expect("a row with slot 0 at x < 0");
+    let selectors: Vec<Box<dyn TargetSelector>> =
+        vec![Box::new(OnnxSelector::new(m, world.half_width).unwrap()), Box::new(Heuristic::new(PolicyKind::Sca, &sel))];
     let mut w = artificial_world(cond, selectors, &model, 20.0, 0);
     for _ in 0..100 {
         w.step();
     }
     let failures: Vec<_> = w.drain_selector_errors().collect();
-    assert!(
-        failures.len() >= 7,
-        "8 decisions in 2 s, all failing: {failures:?}"
-    );
-    assert!(
-        failures
-            .iter()
-            .all(|(_, h, m)| *h == 0 && m.contains("non-finite")),
-        "{failures:?}"
-    );
+    assert!(failures.len() >= 7, "8 decisions in 2 s, all failing: {failures:?}");
+    assert!(failures.iter().all(|(_, h, m)| *h == 0 && m.contains("non-finite")), "{failures:?}");
     let events: Vec<_> = w.drain_events().collect();
-    assert!(
-        events
-            .iter()
-            .any(|e| e.event == Event::SelectorFailed { herder: 0 })
-    );
+    assert!(events.iter().any(|e| e.event == Event::SelectorFailed { herder: 0 }));
     assert_eq!(w.current_target(0), None, "kept its last decision (none)");
     assert_eq!(w.tick(), 100, "the tick went on");
     assert!(Path::new(ROOT).exists());

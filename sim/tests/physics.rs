@@ -72,11 +72,7 @@ fn repulsion_adds_below_the_clamp_and_follows_eq_3_1() {
     w.step();
     // |a| = alpha_r |x - y| / |x - y|^2 = 20 / 5.
     assert!((w.targets()[0].vel.y - 20.0 / 5.0 * dt).abs() < 1e-12);
-    let mut w2 = world(
-        vec![human_at(DVec2::new(10.0, 5.0)), human_at(DVec2::new(15.0, 10.0))],
-        vec![DVec2::new(10.0, 10.0)],
-        p,
-    );
+    let mut w2 = world(vec![human_at(DVec2::new(10.0, 5.0)), human_at(DVec2::new(15.0, 10.0))], vec![DVec2::new(10.0, 10.0)], p);
     w2.step();
     let v = w2.targets()[0].vel;
     assert!((v.y - 4.0 * dt).abs() < 1e-12 && (v.x + 4.0 * dt).abs() < 1e-12, "{v:?}");

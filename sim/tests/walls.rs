@@ -1,9 +1,7 @@
 //! Walls and corners never trap a cow: one TA started in every corner, along every wall
 //! and near every corner on a wall, herded by one AA and by two, under both profiles.
 
-use corral_sim::{
-    Controller, HerderSetup, Heuristic, Outcome, PolicyKind, Profile, TrialSetup, World,
-};
+use corral_sim::{Controller, HerderSetup, Heuristic, Outcome, PolicyKind, Profile, TrialSetup, World};
 use glam::DVec2;
 
 /// Every corner, every wall's middle, and points on each wall 3 m from a corner.
@@ -39,15 +37,7 @@ fn run(profile: Profile, ta: DVec2, herders: &[DVec2]) -> (Outcome, f64, DVec2) 
             },
         })
         .collect();
-    let mut w = World::new(
-        TrialSetup {
-            herders: setups,
-            targets: vec![ta],
-            time_limit_s: 300.0,
-            seed: 0,
-        },
-        model.world.clone(),
-    );
+    let mut w = World::new(TrialSetup { herders: setups, targets: vec![ta], time_limit_s: 300.0, seed: 0 }, model.world.clone());
     let outcome = loop {
         if let Some(o) = w.step() {
             break o;
@@ -61,10 +51,7 @@ fn no_cow_stays_against_a_wall_or_in_a_corner() {
     let mut slowest = (0.0, DVec2::ZERO);
     for profile in Profile::ALL {
         for ta in wall_spots() {
-            for herders in [
-                vec![DVec2::new(0.0, 10.0)],
-                vec![DVec2::new(-20.0, 10.0), DVec2::new(20.0, -10.0)],
-            ] {
+            for herders in [vec![DVec2::new(0.0, 10.0)], vec![DVec2::new(-20.0, 10.0), DVec2::new(20.0, -10.0)]] {
                 let (outcome, t, at) = run(profile, ta, &herders);
                 assert_eq!(
                     outcome,
@@ -73,19 +60,12 @@ fn no_cow_stays_against_a_wall_or_in_a_corner() {
                     herders.len()
                 );
                 // The furthest spot is 75 m from the CZ; a free cow comes in well within 2 minutes.
-                assert!(
-                    t < 120.0,
-                    "{profile}: a TA from {ta:?} with {} herder(s) took {t:.1} s",
-                    herders.len()
-                );
+                assert!(t < 120.0, "{profile}: a TA from {ta:?} with {} herder(s) took {t:.1} s", herders.len());
                 if t > slowest.0 {
                     slowest = (t, ta);
                 }
             }
         }
     }
-    eprintln!(
-        "slowest wall start: {:.1} s from {:?}",
-        slowest.0, slowest.1
-    );
+    eprintln!("slowest wall start: {:.1} s from {:?}", slowest.0, slowest.1);
 }
