@@ -73,7 +73,7 @@ def trajectories(out: Path, stem: str, title: str, humans: list[np.ndarray], aas
     if starts:
         s = np.array(starts)
         ax.scatter(s[:, 0], s[:, 1], color=START, s=30, zorder=5, marker="s", label="herder start")
-    ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
+    ax.legend(loc="best", fontsize=7, framealpha=0.8)
     return save(fig, out, stem)
 
 
@@ -105,7 +105,7 @@ def bars(out: Path, stem: str, title: str, labels: list[str], series: dict[str, 
     plt = _plt()
     n = len(labels)
     k = max(len(series), 1)
-    size = (7.5, max(2.5, 0.28 * n * k + 1.2)) if horizontal else (max(5.0, 0.55 * n * k + 2), 3.8)
+    size = (7.5, max(2.5, 0.16 * n * k + 1.2)) if horizontal else (max(5.0, 0.55 * n * k + 2), 3.8)
     fig, ax = plt.subplots(figsize=size, constrained_layout=True)
     pos = np.arange(n)
     w = 0.8 / k

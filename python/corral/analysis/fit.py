@@ -146,6 +146,8 @@ def fit(means: dict[int, np.ndarray], n_starts: int = 10, seed: int = 0, stages=
     """The staged fit over every trial of `means` (trial id -> mean path). Returns per
     stage: per trial the per-start results and the median over starts; the median, mean,
     SD over trials; and the parameters after each stage."""
+    if not means:
+        raise ValueError("no mean trajectories to fit")
     rng = np.random.default_rng(seed)
     fixed = dict(THESIS if fixed is None else fixed)
     report = {"stages": [], "start": start, "n_starts": n_starts, "seed": seed}

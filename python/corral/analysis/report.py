@@ -175,7 +175,8 @@ def report(path, out, max_figures: int = 12, include_interrupted: bool = False) 
         figs += [str(p.relative_to(out)) for p in figures.bars(
             out / "figures", "overlap", "target-selection overlap with the humans of the same condition",
             [f"{a} ({b})" for a, b in zip(g["kind"], g["herder_type"])],
-            {"thesis (one-hot / product)": list(g["thesis"]), "code (id / sum)": list(g["code"])}, "overlap", (0, 1.05))]
+            {"thesis (one-hot / product)": list(g["thesis"]), "code (id / sum)": list(g["code"])}, "overlap",
+            (max(0.0, float(min(g["thesis"].min(), g["code"].min())) - 0.05), 1.0))]
     bt = df.dropna(subset=["binary_trace"])
     if len(bt):
         g = bt.groupby(["kind", "herder_type"]).agg(binary=("binary_trace", "mean"), coverage=("coverage", "mean")).reset_index()
