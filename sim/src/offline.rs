@@ -301,13 +301,7 @@ impl Events {
     }
 }
 
-fn predict_with(
-    policy: OfflinePolicy,
-    record: &TrialRecord,
-    h: usize,
-    params: &OfflineParams,
-    ev: &Events,
-) -> Vec<usize> {
+fn predict_with(policy: OfflinePolicy, record: &TrialRecord, h: usize, params: &OfflineParams, ev: &Events) -> Vec<usize> {
     let last = record.ticks() - 1;
     let mut remaining: Vec<usize> = (0..record.n_targets()).collect();
     let mut order = Vec::with_capacity(remaining.len());
@@ -337,21 +331,11 @@ fn argmin(items: impl Iterator<Item = usize>, mut key: impl FnMut(usize) -> f64)
     best.map(|(i, _)| i)
 }
 
-fn choose(
-    policy: OfflinePolicy,
-    rec: &TrialRecord,
-    h: usize,
-    tick: usize,
-    remaining: &[usize],
-    p: &OfflineParams,
-) -> usize {
+fn choose(policy: OfflinePolicy, rec: &TrialRecord, h: usize, tick: usize, remaining: &[usize], p: &OfflineParams) -> usize {
     let me = rec.herder(tick, h);
     let pos = |t: usize| rec.target(tick, t);
     let to_others = |t: usize| {
-        (0..rec.n_herders())
-            .filter(|&o| o != h)
-            .map(|o| (rec.herder(tick, o) - pos(t)).length())
-            .fold(f64::INFINITY, f64::min)
+        (0..rec.n_herders()).filter(|&o| o != h).map(|o| (rec.herder(tick, o) - pos(t)).length()).fold(f64::INFINITY, f64::min)
     };
     let mine = |t: usize| (me - pos(t)).length() <= to_others(t);
     let measure = |t: usize| match policy.measure {
@@ -365,8 +349,7 @@ fn choose(
     };
     let own = argmin(remaining.iter().copied().filter(|&t| mine(t)), key);
     // All closer to another herder: the one furthest from them.
-    let selected =
-        own.or_else(|| argmin(remaining.iter().copied(), |t| -to_others(t))).expect("remaining is not empty");
+    let selected = own.or_else(|| argmin(remaining.iter().copied(), |t| -to_others(t))).expect("remaining is not empty");
     if !policy.collinear {
         return selected;
     }
@@ -375,9 +358,10 @@ fn choose(
         return selected;
     }
     let thr = p.collinear_deg.to_radians();
-    let group = remaining.iter().copied().filter(|&t| {
-        t == selected || (mine(t) && pos(t).length() > p.cz_radius && angular_distance(pos(t), at) <= thr)
-    });
+    let group = remaining
+        .iter()
+        .copied()
+        .filter(|&t| t == selected || (mine(t) && pos(t).length() > p.cz_radius && angular_distance(pos(t), at) <= thr));
     argmin(group, |t| -pos(t).length()).unwrap_or(selected)
 }
 
@@ -441,15 +425,10 @@ pub fn score(policies: &[OfflinePolicy], trials: &[ScoredTrial], params: &Offlin
 }
 
 /// Scores given predictions `[trial][policy]` against observed orders `[trial]`.
-pub fn score_predictions(
-    policies: &[OfflinePolicy],
-    predictions: &[Vec<Vec<usize>>],
-    observed: &[Vec<usize>],
-) -> Scores {
+pub fn score_predictions(policies: &[OfflinePolicy], predictions: &[Vec<Vec<usize>>], observed: &[Vec<usize>]) -> Scores {
     let scored: Vec<usize> = (0..observed.len()).filter(|&i| !observed[i].is_empty()).collect();
     let hit = |i: usize, p: usize| matches(&predictions[i][p], &observed[i]);
-    let non_exclusive: Vec<usize> =
-        (0..policies.len()).map(|p| scored.iter().filter(|&&i| hit(i, p)).count()).collect();
+    let non_exclusive: Vec<usize> = (0..policies.len()).map(|p| scored.iter().filter(|&&i| hit(i, p)).count()).collect();
     let mut rank: Vec<usize> = (0..policies.len()).collect();
     rank.sort_by_key(|&p| std::cmp::Reverse(non_exclusive[p])); // stable: ties keep the given order
     let mut exclusive = vec![0; policies.len()];

@@ -77,11 +77,8 @@ fn initial_successive_and_dynamic_decide_at_different_ticks() {
     assert_eq!(predict(p("successive-closest-distance"), &r, 0, &params), vec![0, 2, 1]);
     assert_eq!(predict(p("dynamic-closest-distance"), &r, 0, &params), vec![0, 1, 2]);
     let observed = r.engagement_order(0, 10.0);
-    let hits: Vec<String> = OfflinePolicy::all()
-        .into_iter()
-        .filter(|&q| matches(&predict(q, &r, 0, &params), &observed))
-        .map(|q| q.name())
-        .collect();
+    let hits: Vec<String> =
+        OfflinePolicy::all().into_iter().filter(|&q| matches(&predict(q, &r, 0, &params), &observed)).map(|q| q.name()).collect();
     assert!(hits.contains(&"successive-closest-distance".to_string()), "{hits:?}");
     assert!(!hits.contains(&"initial-closest-distance".to_string()), "{hits:?}");
 }
@@ -97,8 +94,7 @@ fn the_co_herder_rule_leaves_the_other_herders_targets() {
     assert_eq!(predict(p("initial-furthest-distance"), &r, 0, &params), vec![0, 1]);
     assert_eq!(predict(p("initial-furthest-distance"), &r, 1, &params), vec![1, 0]);
     // Only the other herder's TAs left: the one furthest from it.
-    let r3 =
-        TrialRecord::new(2, 2, vec![v(0.0, 40.0), v(0.0, -40.0)], vec![v(0.0, -30.0), v(10.0, -20.0)], vec![]).unwrap();
+    let r3 = TrialRecord::new(2, 2, vec![v(0.0, 40.0), v(0.0, -40.0)], vec![v(0.0, -30.0), v(10.0, -20.0)], vec![]).unwrap();
     assert_eq!(predict(p("initial-closest-distance"), &r3, 0, &params), vec![1, 0]);
 }
 

@@ -39,7 +39,7 @@ def cmd_policies(a) -> None:
     from . import data, policies
     from .report import _md
 
-    trials = data.load(a.path)
+    trials = [t for t in data.load(a.path) if a.include_interrupted or t.outcome != "interrupted"]
     res = policies.score(trials, herders=a.herders, min_targets=a.min_targets, collinear_deg=a.collinear_deg)
     print(f"{res['trials']} engagement orders from {len(trials)} trials; scoring the 36 policies took {res['seconds'] * 1e3:.2f} ms\n")
     print(_md(res["table"][["policy", "excl_n", "excl_p", "non_excl_n", "non_excl_p"]]))
@@ -110,6 +110,7 @@ def main(argv=None) -> None:
     s.add_argument("--min-targets", type=int, default=2)
     s.add_argument("--collinear-deg", type=float, default=18.9)
     s.add_argument("--orders", action="store_true", help="print each observed order")
+    s.add_argument("--include-interrupted", action="store_true", help="keep trials that were interrupted")
     s.set_defaults(f=cmd_policies)
     for name, f, h in (("simerror", cmd_simerror, "simulated (SCA) vs mean human paths: DTW/1000 per trial"),
                        ("fit", cmd_fit, "SLSQP fit of the DPMP parameters to the mean human paths")):
