@@ -247,3 +247,21 @@ def test_cli_similarity(tmp_path):
     out = subprocess.run([sys.executable, "-m", "corral.analysis", "similarity", str(tmp_path / "a.csv"), str(tmp_path / "b.csv")],
                          capture_output=True, text=True, check=True)
     assert json.loads(out.stdout) == pytest.approx({"dtw": 500.0, "frechet": 5.0, "hausdorff": 5.0})
+
+
+def test_unity_export_puts_herders_back_in_slot_order(tmp_path):
+    """The Unity layout lists humans (p*) before AAs (hA*); trials.csv's herder_kinds give the slots."""
+    (tmp_path / "unity").mkdir()
+    cols = [f"p0{s}" for s in ("x", "y", "z", "xq", "yq", "zq", "wq")] + [f"hA0{s}" for s in ("x", "y", "z", "xq", "yq", "zq", "wq")]
+    cols += [f"t0{s}" for s in ("x", "y", "z", "xq", "yq", "zq", "wq", "xv", "yv", "zv", "ct", "run")] + ["cZxpos", "cZy", "cZz", "time"]
+    rows = [[1.0, 1, 2.0, 0, 0, 0, 1, -5.0, 1, -6.0, 0, 0, 0, 1, 10.0, 0.5, 10.0, 0, 0, 0, 1, 0, 0, 0, "False", "False", 0, 0.2, 0, 0.0],
+            [1.5, 1, 2.0, 0, 0, 0, 1, -5.5, 1, -6.0, 0, 0, 0, 1, 10.0, 0.5, 10.0, 0, 0, 0, 1, 0, 0, 0, "False", "False", 0, 0.2, 0, 0.02]]
+    pd.DataFrame(rows, columns=cols).to_csv(tmp_path / "unity" / "FirstPersonHerding_session4__trialIdentifier07_trialOrder01_trial9.csv", index=False)
+    (tmp_path / "trials.csv").write_text(
+        "trial_id,room_id,trial_index,condition_source,condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,duration_s,ticks,herder_kinds,path_length_m,selection_order\n"
+        "9,4,0,iniExperimentC.csv,7,0,60,timeout,,x,0.02,1,artificial human,0.5 0.5, | \n")
+    (t,) = data.load(tmp_path)
+    assert t.kinds == ["artificial", "human"] and t.key == "trial9" and t.condition == "iniExperimentC.csv#7"
+    assert np.allclose(t.herders[:, 0], [[-5.0, -6.0], [-5.5, -6.0]]), "slot 0 is the AA (hA0)"
+    assert np.allclose(t.herders[:, 1], [[1.0, 2.0], [1.5, 2.0]])
+    assert t.selection_order == [[], []]

@@ -135,6 +135,13 @@ def read_unity(path: Path, info: dict | None = None) -> Trial:
         source=str(path),
     )
     if info:  # a Corral Unity export: trials.csv knows more
+        slot_kinds = info.get("herder_kinds", "").split()
+        if len(slot_kinds) == len(kinds):
+            # The Unity layout lists humans first, then AAs; put the herders back in slot order.
+            order = [i for i, k in enumerate(slot_kinds) if k != "artificial"] + [i for i, k in enumerate(slot_kinds) if k == "artificial"]
+            slots = np.empty_like(trial.herders)
+            slots[:, order] = trial.herders
+            trial.herders = slots
         _apply_info(trial, info)
     return trial
 
