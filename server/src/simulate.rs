@@ -1,10 +1,10 @@
 //! `corral simulate`: headless trials with AAs in every herder slot.
 
 use crate::plot::write_birdseye_svg;
+use crate::policies::Policy;
 use crate::trials::parse_trial_list;
 use anyhow::{Context, bail};
 use clap::Args;
-use crate::policies::Policy;
 use corral_sim::headless::{TrialSummary, artificial_world, run_trial};
 use corral_sim::world::HerderKind;
 use corral_sim::{ModelParams, Outcome, Profile, SelectionParams, TargetSelector, World};
@@ -142,7 +142,10 @@ pub fn resolve_policies(spec: &str) -> anyhow::Result<Vec<Policy>> {
 /// One selector per slot from the resolved `--policy` (one for all, or one per slot).
 pub fn selectors(policies: &[Policy], slots: usize, params: &SelectionParams) -> anyhow::Result<Vec<Box<dyn TargetSelector>>> {
     if policies.len() != 1 && policies.len() != slots {
-        bail!("--policy lists {} policies but the trial has {slots} herder slots; give one for all or one per slot", policies.len());
+        bail!(
+            "--policy lists {} policies but the trial has {slots} herder slots; give one for all or one per slot",
+            policies.len()
+        );
     }
     Ok((0..slots).map(|i| policies[if policies.len() == 1 { 0 } else { i }].selector(params)).collect())
 }
@@ -269,7 +272,10 @@ fn apply_mean_trajectory_start(set: &mut corral_sim::ConditionSet, id: u32, dir:
         .with_context(|| format!("{file}: the trajectory never moves 1 m from its start"))?;
     let row = set.trials.iter_mut().find(|t| t.trial_id == id).expect("trial ids are checked");
     if row.herders.len() != 1 {
-        bail!("--start mean-trajectory: trial {id} has {} herders; the mean trajectories are single-herder paths", row.herders.len());
+        bail!(
+            "--start mean-trajectory: trial {id} has {} herders; the mean trajectories are single-herder paths",
+            row.herders.len()
+        );
     }
     row.herders[0].pos = pos;
     row.herders[0].heading = heading;

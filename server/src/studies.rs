@@ -49,6 +49,13 @@ pub struct StudyFile {
     /// Its length, s.
     #[serde(default = "thirty")]
     pub break_s: f64,
+    /// The model's rules for every room of the study: `thesis` (default) or `improved`.
+    #[serde(default)]
+    pub profile: Option<String>,
+    /// Parameter overrides for every room (`"dpmp.k_g" = 40`); they win over the
+    /// condition files' own DPMP columns.
+    #[serde(default)]
+    pub parameters: std::collections::BTreeMap<String, serde_json::Value>,
     /// Blocks in order: all solo blocks come before the paired ones.
     pub blocks: Vec<Block>,
 }
@@ -134,7 +141,21 @@ impl StudyFile {
         Ok(s)
     }
 
+    /// The study's model: its profile and parameter overrides.
+    pub fn model(&self) -> Result<corral_sim::ModelParams, String> {
+        let mut m = match &self.profile {
+            Some(p) => p.parse::<corral_sim::Profile>().map_err(|e| format!("profile: {e}"))?,
+            None => corral_sim::Profile::Thesis,
+        }
+        .params();
+        for (k, v) in &self.parameters {
+            m.set(k, v.clone()).map_err(|e| format!("parameters: {e}"))?;
+        }
+        Ok(m)
+    }
+
     fn validate(&self) -> Result<(), String> {
+        self.model()?;
         if !(0.0..=60.0).contains(&self.countdown_s) || !(0.0..=600.0).contains(&self.inter_trial_s) {
             return Err("countdown_s must be in [0, 60] and inter_trial_s in [0, 600]".into());
         }
@@ -177,7 +198,11 @@ impl StudyFile {
                 for id in parse_trial_list(&b.trials).map_err(|e| format!("{at}: {e}"))? {
                     let t = set.trial(id).ok_or_else(|| format!("{at}: {file} has no trial {id}"))?;
                     if t.herders.len() != herders {
-                        return Err(format!("{at}: trial {id} of {file} has {} herder slots, a {} block needs {herders}", t.herders.len(), b.mode));
+                        return Err(format!(
+                            "{at}: trial {id} of {file} has {} herder slots, a {} block needs {herders}",
+                            t.herders.len(),
+                            b.mode
+                        ));
                     }
                 }
             }
@@ -247,7 +272,11 @@ mod tests {
         for c in 0..3 {
             assert_eq!(a.iter().filter(|x| x.aa_condition == Some(c)).count(), 8, "condition {c}");
             for swap in [false, true] {
-                assert_eq!(a.iter().filter(|x| x.aa_condition == Some(c) && x.swap == swap).count(), 4, "condition {c} swap {swap}");
+                assert_eq!(
+                    a.iter().filter(|x| x.aa_condition == Some(c) && x.swap == swap).count(),
+                    4,
+                    "condition {c} swap {swap}"
+                );
             }
         }
         assert_eq!(a.iter().filter(|x| x.swap).count(), 12);
@@ -313,5 +342,68 @@ mod tests {
         for (name, text) in SHIPPED {
             StudyFile::parse(name, text).unwrap_or_else(|e| panic!("{e}"));
         }
+    }
+
+    /// The shipped time limits fit the task: SCA herders in every slot, under the
+    /// study's own profile and parameters, finish every trial of every block (both
+    /// player files) within the block's limit, with room to spare for people (the AA's
+    /// slowest trial takes at most 75 % of the limit).
+    #[test]
+    fn shipped_time_limits_fit_the_task() {
+        use corral_sim::headless::{artificial_world, run_trial};
+        use corral_sim::{Heuristic, Outcome, PolicyKind, TargetSelector};
+        for (name, text) in SHIPPED {
+            let study = StudyFile::parse(name, text).unwrap();
+            let model = study.model().unwrap();
+            for b in &study.blocks {
+                let limit = b.time_limit_s.unwrap_or_else(|| panic!("{name} block {}: no time_limit_s", b.name));
+                for player in ["1", "2"] {
+                    let file = b.conditions.replace("{player}", player);
+                    let set = crate::conditions::embedded(&file, &model.world).unwrap();
+                    for id in crate::trials::parse_trial_list(&b.trials).unwrap() {
+                        let cond = set.trial(id).unwrap();
+                        let sel: Vec<Box<dyn TargetSelector>> = (0..cond.herders.len())
+                            .map(|_| Box::new(Heuristic::new(PolicyKind::Sca, &model.selection)) as Box<dyn TargetSelector>)
+                            .collect();
+                        let s = run_trial(id, artificial_world(cond, sel, &model, limit, 0), |_| {});
+                        assert_eq!(
+                            s.outcome,
+                            Outcome::Contained,
+                            "{name} block {} ({file}) trial {id}: SCA timed out at {limit} s",
+                            b.name
+                        );
+                        assert!(
+                            s.duration_s <= 0.75 * limit,
+                            "{name} block {} ({file}) trial {id}: SCA needed {:.1} s of {limit} s",
+                            b.name,
+                            s.duration_s
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_study_names_its_profile_and_parameters() {
+        let base = SHIPPED[4].1;
+        let with =
+            base.replace("partner = \"aa\"", "partner = \"aa\"\nprofile = \"improved\"\nparameters = { \"dpmp.k_g\" = 40.0 }");
+        let s = StudyFile::parse("x.toml", &with).unwrap();
+        let m = s.model().unwrap();
+        assert_eq!(m.profile, corral_sim::Profile::Improved);
+        assert!(m.selection.release_settling);
+        assert_eq!(m.dpmp.k_g, 40.0);
+        // The override also wins over a condition file's own DPMP columns.
+        let set = crate::conditions::embedded("iniExperimentC-HumanAA-HumanPlayer1", &m.world).unwrap();
+        assert_eq!(m.dpmp_for(set.trials[0].dpmp.as_ref()).k_g, 40.0);
+        assert_eq!(StudyFile::parse("x.toml", base).unwrap().model().unwrap().profile, corral_sim::Profile::Thesis);
+        let e =
+            StudyFile::parse("x.toml", &base.replace("partner = \"aa\"", "partner = \"aa\"\nprofile = \"fast\"")).unwrap_err();
+        assert!(e.contains("unknown profile `fast`"), "{e}");
+        let e =
+            StudyFile::parse("x.toml", &base.replace("partner = \"aa\"", "partner = \"aa\"\nparameters = { \"dpmp.kg\" = 1 }"))
+                .unwrap_err();
+        assert!(e.contains("unknown parameter `kg` in `dpmp`"), "{e}");
     }
 }

@@ -96,7 +96,10 @@ fn bad_arguments_get_clear_errors() {
     std::fs::write(&broken, "trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,t1_x,t1_z\n1,x,60,1,0,1,0,1,2,0,0.5,0.5\n").unwrap();
     let out = corral().args(["simulate", "--conditions"]).arg(&broken).output().unwrap();
     let msg = String::from_utf8_lossy(&out.stderr);
-    assert!(msg.contains("broken.csv:2:11 (column `t1_x`): target 1 starts at (0.50, 0.50), inside the containment zone"), "{msg}");
+    assert!(
+        msg.contains("broken.csv:2:11 (column `t1_x`): target 1 starts at (0.50, 0.50), inside the containment zone"),
+        "{msg}"
+    );
 }
 
 fn repo(rel: &str) -> PathBuf {
@@ -125,7 +128,12 @@ fn an_onnx_policy_runs_beside_a_heuristic() {
     }
     // A missing model or a wrong one: a clear error, no output.
     let bad = |policy: String| {
-        let out = corral().args(["simulate", "--conditions"]).arg(conditions("iniExperimentC.csv")).args(["--policy", &policy]).output().unwrap();
+        let out = corral()
+            .args(["simulate", "--conditions"])
+            .arg(conditions("iniExperimentC.csv"))
+            .args(["--policy", &policy])
+            .output()
+            .unwrap();
         assert!(!out.status.success() && out.stdout.is_empty());
         String::from_utf8_lossy(&out.stderr).to_string()
     };
@@ -133,4 +141,84 @@ fn an_onnx_policy_runs_beside_a_heuristic() {
     let wrong = repo("sim/tests/fixtures/wrong-output.onnx");
     assert!(bad(format!("onnx:{}", wrong.display())).contains("must return float32 logits [batch, 6]"));
     assert!(bad("onnx:".into()).contains("needs a shipped model (hs-drl, sp-drl) or a path"));
+}
+
+fn summary_and_trials(args: &[&str]) -> (Vec<serde_json::Value>, serde_json::Value) {
+    let out = corral().arg("simulate").args(args).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut lines = json_lines(&out.stdout);
+    let summary = lines.pop().unwrap();
+    (lines, summary)
+}
+
+#[test]
+fn set_overrides_win_over_a_files_own_dpmp_columns_and_are_recorded() {
+    // The HumanAA files carry DPMP columns; --set must not be silently lost to them.
+    let file = conditions("iniExperimentC-HumanAA-HumanPlayer1.csv");
+    let file = file.to_str().unwrap();
+    let (base, s0) = summary_and_trials(&["--conditions", file, "--trials", "7", "--time-limit", "300"]);
+    let (low, s1) = summary_and_trials(&["--conditions", file, "--trials", "7", "--time-limit", "300", "--set", "dpmp.k_g=10"]);
+    assert_ne!(base[0]["duration_s"], low[0]["duration_s"], "k_g=10 changed nothing");
+    assert_eq!(s0["profile"], "thesis");
+    assert_eq!(s1["model"]["overrides"], serde_json::json!([["dpmp.k_g", 10.0]]));
+    assert_eq!(s1["model"]["dpmp"]["k_g"], 10.0);
+    let (_, s2) = summary_and_trials(&["--conditions", file, "--trials", "7", "--profile", "improved"]);
+    assert_eq!(s2["profile"], "improved");
+    assert_eq!(s2["model"]["selection"]["release_settling"], true);
+}
+
+#[test]
+fn mean_trajectory_start_moves_the_herder_to_the_humans_start() {
+    let file = conditions("iniExperimentA.csv");
+    let file = file.to_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (a, s) = summary_and_trials(&["--conditions", file, "--trials", "6", "--start", "mean-trajectory", "--out", out]);
+    assert_eq!(s["start"], "mean-trajectory");
+    assert_eq!(a[0]["outcome"], "contained");
+    let csv = std::fs::read_to_string(dir.path().join("trial_006.csv")).unwrap();
+    let first: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
+    // Tick 0 of herder h0: the first point of MEAN_HUMAN_Trial_ID_06 (42.60707, -22.93904).
+    assert_eq!(&first[..3], &["0", "0.00", "h0"]);
+    assert!(
+        (first[4].parse::<f64>().unwrap() - 42.6071).abs() < 1e-3 && (first[5].parse::<f64>().unwrap() + 22.9390).abs() < 1e-3
+    );
+    // Its heading is the tangent's, not the file's 88.9 degrees.
+    let heading: f64 = first[6].parse().unwrap();
+    assert!((heading - 88.95).abs() > 1.0, "heading {heading}");
+    // Trials without a mean trajectory, and two-herder rows, are refused with a reason.
+    let out = corral().args(["simulate", "--conditions", file, "--trials", "2", "--start", "mean-trajectory"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no mean human trajectory for trial 2"));
+    let c = conditions("iniExperimentC.csv");
+    let out = corral()
+        .args(["simulate", "--conditions", c.to_str().unwrap(), "--trials", "7", "--start", "mean-trajectory"])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("has 2 herders"), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn random_conditions_are_written_in_the_original_format_and_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("r.csv");
+    let generate = |seed: &str| {
+        let out = corral()
+            .args(["conditions", "--n", "12", "--seed", seed, "--herders", "1-2", "--targets", "1-5", "--out"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        std::fs::read_to_string(&path).unwrap()
+    };
+    let text = generate("4");
+    assert_eq!(text, generate("4"), "the same seed gives the same file");
+    assert!(text.starts_with("trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x"));
+    assert_eq!(text.lines().count(), 13);
+    let (trials, s) = summary_and_trials(&["--conditions", path.to_str().unwrap()]);
+    assert_eq!(trials.len(), 12);
+    assert_eq!(s["contained"], 12, "{s}");
+    let bad = corral().args(["conditions", "--herders", "3"]).output().unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--herders `3`: must lie within 1-2"));
 }

@@ -324,7 +324,7 @@ fn set_field<T: Serialize + serde::de::DeserializeOwned>(
     let obj = v.as_object_mut().ok_or_else(|| ParamError("parameters are not an object".into()))?;
     let Some(old) = obj.get(name) else {
         let known: Vec<&str> = obj.keys().map(String::as_str).collect();
-        return Err(ParamError(format!("unknown parameter `{group}.{name}`; known in {group}: {}", known.join(", "))));
+        return Err(ParamError(format!("unknown parameter `{name}` in `{group}`; known: {}", known.join(", "))));
     };
     let ok = match old {
         serde_json::Value::Bool(_) => value.is_boolean(),
