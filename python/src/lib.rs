@@ -462,17 +462,12 @@ fn score_offline<'py>(
     let policies = OfflinePolicy::all();
     let wanted: Vec<(usize, Option<Vec<usize>>)> = trials.iter().map(|t| (t.3, t.4.clone())).collect();
     let (scores, predictions, observed) = py.detach(|| {
-        let scored: Vec<ScoredTrial> = records
-            .iter()
-            .zip(wanted)
-            .map(|(r, (herder, observed))| ScoredTrial { record: r, herder, observed })
-            .collect();
+        let scored: Vec<ScoredTrial> =
+            records.iter().zip(wanted).map(|(r, (herder, observed))| ScoredTrial { record: r, herder, observed }).collect();
         let predictions = offline::predict_all(&policies, &scored, &params);
         let observed: Vec<Vec<usize>> = scored
             .iter()
-            .map(|t| {
-                t.observed.clone().unwrap_or_else(|| t.record.engagement_order(t.herder, params.engagement_radius))
-            })
+            .map(|t| t.observed.clone().unwrap_or_else(|| t.record.engagement_order(t.herder, params.engagement_radius)))
             .collect();
         (offline::score_predictions(&policies, &predictions, &observed), predictions, observed)
     });
@@ -508,11 +503,7 @@ fn score_offline<'py>(
 fn dtw(py: Python<'_>, a: PyReadonlyArray2<'_, f64>, b: PyReadonlyArray2<'_, f64>) -> PyResult<f64> {
     let (a, b) = (a.as_array(), b.as_array());
     if a.shape()[1] != b.shape()[1] || a.shape()[1] == 0 {
-        return Err(err(format!(
-            "a (n, d) and b (m, d) with the same d > 0 expected, got {:?} and {:?}",
-            a.shape(),
-            b.shape()
-        )));
+        return Err(err(format!("a (n, d) and b (m, d) with the same d > 0 expected, got {:?} and {:?}", a.shape(), b.shape())));
     }
     let dim = a.shape()[1];
     let fa: Vec<f64> = a.iter().copied().collect();
@@ -568,12 +559,8 @@ fn simulate_herder<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let world = WorldParams::default();
     let rows = load_conditions(conditions, &world)?;
-    let cond = rows
-        .iter()
-        .find(|c| c.trial_id == trial_id)
-        .ok_or_else(|| err(format!("{conditions}: no trial {trial_id}")))?;
-    let first =
-        cond.herders.first().ok_or_else(|| err(format!("{conditions}: trial {trial_id} has no herder slot")))?;
+    let cond = rows.iter().find(|c| c.trial_id == trial_id).ok_or_else(|| err(format!("{conditions}: no trial {trial_id}")))?;
+    let first = cond.herders.first().ok_or_else(|| err(format!("{conditions}: trial {trial_id} has no herder slot")))?;
     let dpmp: DpmpParams = serde_json::from_value(with_overrides(
         py,
         serde_json::to_value(DpmpParams::default()).map_err(err)?,

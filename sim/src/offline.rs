@@ -231,7 +231,8 @@ impl TrialRecord {
         contained: Vec<bool>,
     ) -> Result<Self, RecordError> {
         let pairs = |v: &[f64]| v.chunks_exact(2).map(|c| DVec2::new(c[0], c[1])).collect::<Vec<_>>();
-        if herders_xy.len() % 2 != 0 || targets_xy.len() % 2 != 0 {
+        let whole = |v: &[f64]| v.chunks_exact(2).remainder().is_empty();
+        if !whole(herders_xy) || !whole(targets_xy) {
             return Err(RecordError::Empty);
         }
         Self::new(n_herders, n_targets, pairs(herders_xy), pairs(targets_xy), contained)
@@ -454,7 +455,10 @@ pub fn score_predictions(policies: &[OfflinePolicy], predictions: &[Vec<Vec<usiz
 /// `similaritymeasures.dtw` convention). `O(len(a) * len(b))` time, `O(len(b))` memory.
 /// Infinite when either is empty.
 pub fn dtw_flat(a: &[f64], b: &[f64], dim: usize) -> f64 {
-    assert!(dim > 0 && a.len() % dim == 0 && b.len() % dim == 0, "sequences of {dim}-vectors");
+    assert!(
+        dim > 0 && a.chunks_exact(dim).remainder().is_empty() && b.chunks_exact(dim).remainder().is_empty(),
+        "sequences of {dim}-vectors"
+    );
     let (n, m) = (a.len() / dim, b.len() / dim);
     if n == 0 || m == 0 {
         return f64::INFINITY;
