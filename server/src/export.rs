@@ -60,6 +60,8 @@ pub struct TrialInfo {
     pub started_at: String,
     pub duration_s: Option<f64>,
     pub ticks: Option<i64>,
+    /// The model's parameters as the room recorded them (`profile`, `world`, `overrides`).
+    pub params: String,
 }
 
 /// One tick as stored: herders `[x, y, heading, vx, vy, keys, target]`, targets
@@ -79,7 +81,7 @@ pub struct ExportReport {
 
 async fn trials(pool: &SqlitePool, rooms: &[i64]) -> anyhow::Result<Vec<TrialInfo>> {
     let all: Vec<TrialInfo> = sqlx::query_as(
-        "SELECT id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, agents, outcome, end_reason, started_at, duration_s, ticks FROM trials ORDER BY id",
+        "SELECT id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, agents, outcome, end_reason, started_at, duration_s, ticks, params FROM trials ORDER BY id",
     )
     .fetch_all(pool)
     .await?;
@@ -228,7 +230,7 @@ pub async fn export(pool: &SqlitePool, rooms: &[i64], study: Option<i64>, format
 /// `trials.csv`: outcome, duration, path lengths and selection orders per herder.
 async fn write_trials(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> anyhow::Result<()> {
     let mut w = BufWriter::new(std::fs::File::create(out.join("trials.csv"))?);
-    writeln!(w, "trial_id,room_id,trial_index,condition_source,condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,duration_s,ticks,herder_kinds,path_length_m,selection_order")?;
+    writeln!(w, "trial_id,room_id,trial_index,condition_source,condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,duration_s,ticks,herder_kinds,path_length_m,selection_order,profile")?;
     for t in trials {
         // Path lengths from the logged positions.
         let mut last: Vec<Option<(f64, f64)>> = Vec::new();
@@ -266,9 +268,14 @@ async fn write_trials(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> an
             .map(|h| order.get(&h).map_or(String::new(), |o| o.iter().map(u64::to_string).collect::<Vec<_>>().join(" ")))
             .collect();
         let paths: Vec<String> = path.iter().map(|p| format!("{p:.3}")).collect();
+        // The rule set (`thesis`, `improved`); empty for trials logged before profiles.
+        let profile = serde_json::from_str::<serde_json::Value>(&t.params)
+            .ok()
+            .and_then(|v| v["profile"].as_str().map(str::to_string))
+            .unwrap_or_default();
         writeln!(
             w,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             t.id,
             t.room_id,
             t.trial_index,
@@ -283,7 +290,8 @@ async fn write_trials(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> an
             t.ticks.map_or(String::new(), |d| d.to_string()),
             herder_kinds(&t.agents).join(" "),
             paths.join(" "),
-            orders.join(" | ")
+            orders.join(" | "),
+            profile
         )?;
     }
     w.flush()?;
@@ -369,7 +377,8 @@ quaternion xq..wq), `t*` = targets (position, rotation, velocity xv..zv, `ct` = 
 `cZxpos, cZy, cZz` = containment zone, `time` = seconds. Plane y is Unity z.\n\n\
 ## trials.csv\ntrial_id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, outcome (contained | timeout |\n\
 interrupted), end_reason, started_at (UTC), duration_s, ticks (last tick), herder_kinds, path_length_m (per herder, space-separated),\n\
-selection_order (per herder `|`-separated: target indices in the order first engaged within 10 m).\n\n\
+selection_order (per herder `|`-separated: target indices in the order first engaged within 10 m), profile (the model's\n\
+rules the trial ran under: thesis | improved; see docs/model.md).\n\n\
 ## events.csv\nevent_id, room_id, trial_id, tick, at (UTC), kind (engagement_started, engagement_ended, contained, escaped, target_changed,\n\
 trial_started, trial_ended, trial_interrupted, seat_connected, seat_disconnected, seat_reconnected, paused, resumed, stall, room_opened,\n\
 room_finished), data (JSON).\n\n\

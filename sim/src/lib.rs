@@ -1,7 +1,8 @@
 //! `corral-sim`: the herding world of the thesis, pure and deterministic.
 //!
 //! # Layout
-//! - [`params`]: every number of the model (`WorldParams`, `DpmpParams`, `SelectionParams`).
+//! - [`params`]: every number of the model (`WorldParams`, `DpmpParams`, `SelectionParams`),
+//!   the named rule sets (`Profile`: thesis, improved) and their precedence (`ModelParams`).
 //! - [`geom`]: angles in the Unity convention (from +y, clockwise), wrapping, bearings.
 //! - [`world`]: `World` — field, target agents (eq. 3.1), herders, trial rules, events.
 //! - [`dpmp`]: the artificial herder's heading dynamics (eq. 6.1) and stopping rule.
@@ -30,6 +31,8 @@ pub mod selection;
 pub mod world;
 
 pub use conditions::{ConditionError, ConditionSet, TrialCondition, parse_conditions};
-pub use params::{DpmpParams, RewardParams, SelectionParams, WorldParams};
+pub use params::{DpmpParams, ModelParams, ParamError, Profile, RewardParams, SelectionParams, WorldParams};
 pub use selection::{Heuristic, PolicyKind, Scene, TargetSelector};
-pub use world::{Controller, Event, Herder, HerderKind, HerderSetup, HumanInput, Outcome, TargetAgent, TimedEvent, TrialSetup, World};
+pub use world::{
+    Controller, Event, Herder, HerderKind, HerderSetup, HumanInput, Outcome, TargetAgent, TimedEvent, TrialSetup, World,
+};
