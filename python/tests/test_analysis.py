@@ -265,3 +265,31 @@ def test_unity_export_puts_herders_back_in_slot_order(tmp_path):
     assert np.allclose(t.herders[:, 0], [[-5.0, -6.0], [-5.5, -6.0]]), "slot 0 is the AA (hA0)"
     assert np.allclose(t.herders[:, 1], [[1.0, 2.0], [1.5, 2.0]])
     assert t.selection_order == [[], []]
+
+
+def test_condition_summary_is_table_4_1s_row():
+    x = np.linspace(0, 60, 600)
+    humans = [np.column_stack([x, np.full(600, dy)]) for dy in (-2.0, -1.0, 0.0, 1.0, 2.0, 6.0)]
+    times = [np.linspace(0, 20 + i, 600) for i in range(6)]
+    sim = np.column_stack([x, np.full(600, 0.5)])
+    s = trajectories.condition_summary(humans, times, sim)
+    assert s["n"] == 6 and s["path_length_mean"] == pytest.approx(60.0)
+    assert s["navigation_time_mean_s"] == pytest.approx(22.5)
+    # The 90th-percentile human is the outlier 6 m out (mean at y = 1): error 5 m, outside the band.
+    assert s["comp_human_error_m"] == pytest.approx(5.0)
+    assert s["comp_human_coverage"] == 0.0
+    assert s["sim_error_m"] == pytest.approx(0.5) and s["sim_coverage"] == 1.0
+
+
+def test_simulate_out_folder(tmp_path):
+    """`corral simulate --out` writes trial_NNN.csv: tick,time,agent,kind,x,y,heading,vx,vy,current_target."""
+    lines = ["tick,time,agent,kind,x,y,heading,vx,vy,current_target"]
+    for k in range(3):
+        lines.append(f"{k},{k * 0.02:.2f},h0,aa,{20 - k},0,270,-5,0,0")
+        lines.append(f"{k},{k * 0.02:.2f},t0,target,{12 - 0.1 * k:.4f},0,,0,0,")
+    (tmp_path / "trial_004.csv").write_text("\n".join(lines) + "\n")
+    (t,) = data.load(tmp_path)
+    assert t.key == "trial_004" and t.condition_trial_id == 4 and t.kinds == ["artificial"]
+    assert np.allclose(t.herders[:, 0, 0], [20, 19, 18]) and np.allclose(t.targets[:, 0, 0], [12, 11.9, 11.8])
+    assert not t.contained.any()
+    assert policies.engagement_order(t) == [0]
