@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from . import data, figures, overlap, policies, traces
-from .trajectories import N_POINTS, band_halfwidth, coverage, human_path, mean_trajectory, path_length, resample
+from .trajectories import N_POINTS, band_halfwidth, condition_summary, coverage, human_path, mean_trajectory, path_length, resample
 from .similarity import dtw
 
 
@@ -49,6 +49,7 @@ def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12) -> dict:
     for t in trials:
         by_cond[t.condition].append(t)
     rows = []
+    table41 = []
     figs: list[str] = []
     n_fig = 0
     for cond, ts in sorted(by_cond.items(), key=lambda kv: kv[0]):
@@ -99,6 +100,14 @@ def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12) -> dict:
                 row["overlap_thesis"] = float(np.mean([o["thesis"] for o in ov])) if ov else np.nan
                 row["overlap_code"] = float(np.mean([o["code"] for o in ov])) if ov else np.nan
                 rows.append(row)
+            if len(humans) >= 2:  # table 4.1's row: humans vs the slot's first AA
+                aa = next((x for x in here if x["kind"] == "artificial"), None)
+                cs = condition_summary([x["path"] for x in humans], [x["time"] for x in humans], None if aa is None else aa["path"])
+                cs.pop("mean")
+                if aa is not None:
+                    cs["sim_navigation_time_s"] = float(aa["time"][-1] - aa["time"][0])
+                    cs["sim_type"] = aa["aa"]
+                table41.append({"condition": cond, "slot": slot, **cs})
             drawn["humans"] += [x["path"] for x in here if x["kind"] == "human"]
             drawn["aas"] += [x["path"] for x in here if x["kind"] == "artificial"]
             if mean is not None:
@@ -114,7 +123,7 @@ def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12) -> dict:
             figs += [str(p.relative_to(out)) for p in figures.trajectories(
                 figdir, stem, f"{cond}: {len(ts)} trials", drawn["humans"], drawn["aas"], ts[0].targets[0], drawn["means"])]
     df = pd.DataFrame(rows)
-    return {"herders": df, "figures": figs}
+    return {"herders": df, "figures": figs, "table41": pd.DataFrame(table41)}
 
 
 def summarise(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -157,6 +166,9 @@ def report(path, out, max_figures: int = 12, include_interrupted: bool = False) 
     per.to_csv(out / "summary.csv", index=False)
     overall.to_csv(out / "summary_overall.csv", index=False)
     figs = list(res["figures"])
+    t41 = res["table41"]
+    if len(t41):
+        t41.to_csv(out / "table41.csv", index=False)
     pol = None
     multi = [t for t in trials if t.n_targets >= 2]
     if multi:
@@ -191,6 +203,9 @@ def report(path, out, max_figures: int = 12, include_interrupted: bool = False) 
           "coverage of its 90 % band, binary/weighted traces (5 m bins, sqrt counts, threshold 10), overlap in the thesis' "
           "and the published code's conventions.\n",
           "## Overall (per AA type and herder kind)\n", _md(overall), "\n## Per condition\n", _md(per)]
+    if len(t41):
+        md += ["\n## Table 4.1 layout (conditions with at least two humans in a slot; 'comp' = the 90th-percentile human by error)\n",
+               _md(t41)]
     if pol is not None:
         md += [f"\n## 36 offline policies ({pol['trials']} engagement orders, table 5.1 layout; scoring took {pol['seconds'] * 1e3:.1f} ms)\n",
                _md(pol["table"][["policy", "excl_n", "excl_p", "non_excl_n", "non_excl_p"]])]
