@@ -190,33 +190,49 @@ def test_loaders_read_the_reference_data():
     assert np.allclose(means[6][0], cond.loc[6, ["p1_x", "p1_z"]].to_numpy(float), atol=0.5)
 
 
-def _write_tidy(folder: Path, trial: data.Trial):
-    """A tidy export of one trial in the layout server/src/export.rs writes."""
-    rows = []
-    for k in range(len(trial.time)):
-        for h in range(trial.herders.shape[1]):
-            rows.append([1, 7, 0, 3, k, round(k * 0.02, 2), f"h{h}", trial.kinds[h], *trial.herders[k, h], 0, 0, 0, "", "", ""])
-        for i in range(trial.n_targets):
-            rows.append([1, 7, 0, 3, k, round(k * 0.02, 2), f"t{i}", "target", *trial.targets[k, i], "", 0, 0, "", "", str(bool(trial.contained[k, i])).lower()])
+def _write_tidy(folder: Path, trials: list[data.Trial]):
+    """A tidy export in the layout server/src/export.rs writes: trial 7 + i in room 1 + i."""
+    rows, info = [], []
     cols = "room_id,trial_id,trial_index,condition_trial_id,tick,time_s,agent,kind,x,y,heading_deg,vx,vy,keys,target,contained".split(",")
+    for n, trial in enumerate(trials):
+        tid, room = 7 + n, 1 + n
+        for k in range(len(trial.time)):
+            for h in range(trial.herders.shape[1]):
+                rows.append([room, tid, 0, 3, k, round(k * 0.02, 2), f"h{h}", trial.kinds[h], *trial.herders[k, h], 0, 0, 0, "", "", ""])
+            for i in range(trial.n_targets):
+                rows.append([room, tid, 0, 3, k, round(k * 0.02, 2), f"t{i}", "target", *trial.targets[k, i], "", 0, 0, "", "",
+                             str(bool(trial.contained[k, i])).lower()])
+        info.append(f"{tid},{room},0,studies/x/iniExperimentB.csv,3,0,60,contained,,2026-01-01T00:00:00Z,1.0,3,"
+                    f"{' '.join(trial.kinds)},1.0,0 1 2\n")
     pd.DataFrame(rows, columns=cols).to_csv(folder / "ticks.csv", index=False)
     (folder / "trials.csv").write_text(
         "trial_id,room_id,trial_index,condition_source,condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,duration_s,ticks,herder_kinds,path_length_m,selection_order\n"
-        f"7,1,0,studies/x/iniExperimentB.csv,3,0,60,contained,,2026-01-01T00:00:00Z,1.0,3,{' '.join(trial.kinds)},1.0,0 1 2\n")
+        + "".join(info))
 
 
 def test_tidy_export_round_trip_and_report(tmp_path):
     t = _scene([0, 1, 2])
-    _write_tidy(tmp_path, t)
-    (back,) = data.load(tmp_path)
+    other = _scene([0, 1, 2])
+    other.herders = other.herders + np.array([0.0, 1.0])  # a second participant, 1 m to the north
+    _write_tidy(tmp_path, [t, other])
+    back, back2 = data.load(tmp_path)
     assert np.allclose(back.herders, t.herders) and np.allclose(back.targets, t.targets)
     assert back.condition == "iniExperimentB.csv#3" and back.outcome == "contained" and back.selection_order == [[0, 1, 2]]
+    assert back.group == "room1" and back2.group == "room2"
     from corral.analysis.report import report
 
     s = report(tmp_path, tmp_path / "out", max_figures=1)
     assert (tmp_path / "out" / "summary.md").is_file() and (tmp_path / "out" / "policies.csv").is_file()
     assert any(f.endswith("trajectories_iniExperimentB_csv_3.png") for f in s["figures"])
-    assert s["policies"]["trials"] == 1
+    assert s["policies"]["trials"] == 2
+    # Leave-one-group-out: each participant is scored against the other alone.
+    h = pd.read_csv(tmp_path / "out" / "herders.csv")
+    p0, _ = trajectories.human_path(back)
+    p1, _ = trajectories.human_path(back2)
+    expect = dtw(trajectories.resample(p0), trajectories.resample(p1)) / 1000
+    assert h["error_m"].tolist() == pytest.approx([expect, expect])
+    t41 = pd.read_csv(tmp_path / "out" / "table41.csv")
+    assert t41["n"].tolist() == [2] and t41["path_length_mean"][0] == pytest.approx(trajectories.path_length(p0))
 
 
 # ---------------------------------------------------------------- fitting
