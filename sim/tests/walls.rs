@@ -69,3 +69,42 @@ fn no_cow_stays_against_a_wall_or_in_a_corner() {
     }
     eprintln!("slowest wall start: {:.1} s from {:?}", slowest.0, slowest.1);
 }
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
+}
+
+/// Fresh random conditions (the sets of docs/model.md: `corral conditions --n 100 --seed 1
+/// --herders 1` and `--seed 2 --herders 2`, 1-5 TAs): every trial contained within 300 s
+/// and the slowest within 2.5x the set's median, under both profiles.
+#[test]
+fn random_conditions_are_all_contained_and_the_tail_is_short() {
+    use corral_sim::conditions::{RandomSpec, random_rows};
+    use corral_sim::headless::{artificial_world, run_trial};
+    for (seed, herders) in [(1, 1), (2, 2)] {
+        let set = random_rows(&RandomSpec { n: 100, seed, herders: (herders, herders), targets: (1, 5), trial_length_s: 300.0 });
+        for profile in Profile::ALL {
+            let model = profile.params();
+            let runs: Vec<_> = set
+                .trials
+                .iter()
+                .map(|c| {
+                    let sel = (0..c.herders.len())
+                        .map(|_| {
+                            Box::new(Heuristic::new(PolicyKind::Sca, &model.selection)) as Box<dyn corral_sim::TargetSelector>
+                        })
+                        .collect();
+                    run_trial(c.trial_id, artificial_world(c, sel, &model, 300.0, 0), |_| {})
+                })
+                .collect();
+            let stuck: Vec<u32> = runs.iter().filter(|r| r.outcome != Outcome::Contained).map(|r| r.trial_id).collect();
+            assert!(stuck.is_empty(), "{profile}, {herders} herder(s): trials {stuck:?} not contained within 300 s");
+            let d: Vec<f64> = runs.iter().map(|r| r.duration_s).collect();
+            let (m, max) = (median(d.clone()), d.iter().copied().fold(0.0, f64::max));
+            eprintln!("{profile}, {herders} herder(s): median {m:.1} s, max {max:.1} s ({:.2}x)", max / m);
+            assert!(max <= 2.5 * m, "{profile}, {herders} herder(s): slowest {max:.1} s > 2.5 x median {m:.1} s");
+        }
+    }
+}
