@@ -511,6 +511,24 @@ fn dtw(py: Python<'_>, a: PyReadonlyArray2<'_, f64>, b: PyReadonlyArray2<'_, f64
     Ok(py.detach(|| offline::dtw_flat(&fa, &fb, dim)))
 }
 
+/// Distance of each point of `points (n, 2)` to the polyline `path (m, 2)` (see
+/// `corral_sim::offline::distance_to_polyline`).
+#[pyfunction]
+fn distance_to_path<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    path: PyReadonlyArray2<'py, f64>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (p, q) = (points.as_array(), path.as_array());
+    if p.shape()[1] != 2 || q.shape()[1] != 2 {
+        return Err(err(format!("points (n, 2) and path (m, 2) expected, got {:?} and {:?}", p.shape(), q.shape())));
+    }
+    let pv: Vec<f64> = p.iter().copied().collect();
+    let qv: Vec<f64> = q.iter().copied().collect();
+    let d = py.detach(|| offline::distance_to_polyline_xy(&pv, &qv));
+    Ok(Array1::from(d).into_pyarray(py))
+}
+
 /// `params` (as JSON) with the fields of the dict `overrides` replaced (unknown names are an error).
 fn with_overrides(
     py: Python<'_>,
@@ -641,6 +659,7 @@ fn _corral(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(score_offline, m)?)?;
     m.add_function(wrap_pyfunction!(dtw, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_herder, m)?)?;
+    m.add_function(wrap_pyfunction!(distance_to_path, m)?)?;
     m.add("OBS_DIM", OBS_DIM)?;
     m.add("N_ACTIONS", N_ACTIONS)?;
     m.add("CARD_FORMAT", corral_sim::card::CARD_FORMAT)?;

@@ -309,3 +309,14 @@ def test_simulate_out_folder(tmp_path):
     assert np.allclose(t.herders[:, 0, 0], [20, 19, 18]) and np.allclose(t.targets[:, 0, 0], [12, 11.9, 11.8])
     assert not t.contained.any()
     assert policies.engagement_order(t) == [0]
+
+
+def test_distance_to_path_rust_and_numpy_agree():
+    from corral.analysis.trajectories import distance_to_path, distance_to_path_numpy
+
+    path = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
+    pts = np.array([[5.0, 3.0], [-4.0, 3.0], [12.0, 5.0], [10.0, 0.0]])
+    assert distance_to_path(pts, path).tolist() == pytest.approx([3.0, 5.0, 2.0, 0.0])
+    rng = np.random.default_rng(3)
+    p, q = rng.normal(size=(300, 2)) * 20, rng.normal(size=(200, 2)).cumsum(axis=0)
+    assert distance_to_path(p, q) == pytest.approx(distance_to_path_numpy(p, q), rel=1e-12)

@@ -490,6 +490,34 @@ pub fn dtw(a: &[DVec2], b: &[DVec2]) -> f64 {
     dtw_flat(&fa, &fb, 2)
 }
 
+/// Distance of each of `points` to the polyline `path` (to the nearest point of its
+/// segments: perpendicular where the foot falls on a segment, else to the nearer end). The
+/// band and coverage of ch. 3.2.3 use it. Infinite for an empty `path`.
+pub fn distance_to_polyline(points: &[DVec2], path: &[DVec2]) -> Vec<f64> {
+    points
+        .iter()
+        .map(|&p| {
+            if path.len() == 1 {
+                return (p - path[0]).length();
+            }
+            let mut best = f64::INFINITY;
+            for w in path.windows(2) {
+                let (a, ab) = (w[0], w[1] - w[0]);
+                let l2 = ab.length_squared();
+                let s = if l2 > 0.0 { ((p - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
+                best = best.min((p - (a + ab * s)).length_squared());
+            }
+            best.sqrt()
+        })
+        .collect()
+}
+
+/// [`distance_to_polyline`] on flat `x, y` pairs.
+pub fn distance_to_polyline_xy(points_xy: &[f64], path_xy: &[f64]) -> Vec<f64> {
+    let pairs = |v: &[f64]| v.chunks_exact(2).map(|c| DVec2::new(c[0], c[1])).collect::<Vec<_>>();
+    distance_to_polyline(&pairs(points_xy), &pairs(path_xy))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -515,5 +543,14 @@ mod tests {
         assert!((dtw(&a, &b) - 500.0).abs() < 1e-9);
         assert_eq!(dtw(&a, &a), 0.0);
         assert!(dtw(&a, &[]).is_infinite());
+    }
+
+    #[test]
+    fn distance_to_polyline_is_perpendicular_or_to_the_ends() {
+        let path = [DVec2::new(0.0, 0.0), DVec2::new(10.0, 0.0), DVec2::new(10.0, 10.0)];
+        let pts = [DVec2::new(5.0, 3.0), DVec2::new(-4.0, 3.0), DVec2::new(12.0, 5.0), DVec2::new(10.0, 0.0)];
+        let d = distance_to_polyline(&pts, &path);
+        assert_eq!(d, vec![3.0, 5.0, 2.0, 0.0]);
+        assert!(distance_to_polyline(&pts, &[]).iter().all(|x| x.is_infinite()));
     }
 }

@@ -31,7 +31,7 @@ def cmd_similarity(a) -> None:
 def cmd_report(a) -> None:
     from .report import report
 
-    s = report(a.path, a.out, a.max_figures, a.include_interrupted)
+    s = report(a.path, a.out, a.max_figures, a.include_interrupted, a.overlap_stride)
     print(json.dumps({k: s[k] for k in ("trials", "herders", "seconds")} | {"out": str(a.out), "figures": len(s["figures"])}))
 
 
@@ -103,6 +103,8 @@ def main(argv=None) -> None:
     s.add_argument("--out", required=True, type=Path)
     s.add_argument("--max-figures", type=int, default=12, help="conditions drawn (trajectories + trace maps)")
     s.add_argument("--include-interrupted", action="store_true", help="keep trials that were interrupted")
+    s.add_argument("--overlap-stride", type=int, default=1,
+                   help="engagement series keep every k-th tick (1 = 50 Hz, exact; 5 = 10 Hz, ~25x faster on long studies)")
     s.set_defaults(f=cmd_report)
     s = sub.add_parser("policies", help="the 36 offline policies scored on recorded engagement orders (table 5.1)")
     s.add_argument("path")

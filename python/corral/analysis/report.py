@@ -39,7 +39,7 @@ def _contained(t: data.Trial) -> bool:
     return bool(t.contained[-1].all())
 
 
-def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12) -> dict:
+def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12, overlap_stride: int = 1) -> dict:
     """Per condition and herder slot (player position): the reference paths, their mean and
     band, traces and overlaps; one row per herder; figures for the first `max_figures`
     conditions."""
@@ -50,6 +50,17 @@ def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12) -> dict:
         by_cond[t.condition].append(t)
     rows = []
     table41 = []
+    pair_cache: dict[tuple, dict] = {}
+
+    def pair_overlap(x, u) -> dict:
+        # DTW is symmetric: each unordered pair once. `overlap_stride` > 1 keeps every k-th tick.
+        key = tuple(sorted([(x["trial"].key, x["h"]), (u["trial"].key, u["h"])]))
+        if key not in pair_cache:
+            k = overlap_stride
+            pair_cache[key] = overlap.overlap(x["trial"].herder(x["h"])[::k], x["trial"].targets[::k],
+                                              u["trial"].herder(u["h"])[::k], u["trial"].targets[::k])
+        return pair_cache[key]
+
     figs: list[str] = []
     n_fig = 0
     for cond, ts in sorted(by_cond.items(), key=lambda kv: kv[0]):
@@ -95,8 +106,7 @@ def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12) -> dict:
                     "reference": ref_label,
                 }
                 # Overlap with every human of the same condition and slot (not itself).
-                ov = [overlap.overlap(t.herder(x["h"]), t.targets, u["trial"].herder(u["h"]), u["trial"].targets)
-                      for u in humans if u is not x]
+                ov = [pair_overlap(x, u) for u in humans if u is not x]
                 row["overlap_thesis"] = float(np.mean([o["thesis"] for o in ov])) if ov else np.nan
                 row["overlap_code"] = float(np.mean([o["code"] for o in ov])) if ov else np.nan
                 rows.append(row)
@@ -148,7 +158,7 @@ def _md(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def report(path, out, max_figures: int = 12, include_interrupted: bool = False) -> dict:
+def report(path, out, max_figures: int = 12, include_interrupted: bool = False, overlap_stride: int = 1) -> dict:
     """Runs everything on the export (or recordings) at `path`, writing into `out`.
     Interrupted trials (a participant left, the server stopped) are left out unless
     `include_interrupted`."""
@@ -159,7 +169,7 @@ def report(path, out, max_figures: int = 12, include_interrupted: bool = False) 
     skipped = [t.key for t in trials if t.outcome == "interrupted"]
     if not include_interrupted:
         trials = [t for t in trials if t.outcome != "interrupted"]
-    res = analyse(trials, out, max_figures)
+    res = analyse(trials, out, max_figures, overlap_stride)
     df = res["herders"]
     df.to_csv(out / "herders.csv", index=False)
     per, overall = summarise(df)

@@ -56,7 +56,20 @@ def mean_trajectory(paths: list[np.ndarray]) -> np.ndarray:
 
 def distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     """Distance of each point to the polyline `path` (perpendicular where the foot falls
-    on a segment, else to the nearer end)."""
+    on a segment, else to the nearer end). Rust when the extension has it, else numpy."""
+    try:
+        from .. import _corral
+
+        fast = _corral.distance_to_path
+    except (ImportError, AttributeError):
+        return distance_to_path_numpy(points, path)
+    return fast(np.ascontiguousarray(points, dtype=float), np.ascontiguousarray(path, dtype=float))
+
+
+def distance_to_path_numpy(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """`distance_to_path` in numpy only (O(n m) memory)."""
+    if len(path) == 1:
+        return np.linalg.norm(points - path[0], axis=1)
     a, b = path[:-1], path[1:]
     ab = b - a
     l2 = (ab**2).sum(axis=1)
