@@ -16,13 +16,14 @@ use axum_extra::extract::cookie::{Cookie, CookieJar, SameSite};
 use serde::Deserialize;
 use sqlx::SqlitePool;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Name of the session cookie.
 pub const COOKIE: &str = "corral_admin";
 /// Session lifetime.
 pub const SESSION_S: f64 = 8.0 * 3600.0;
-/// Failed logins allowed per account name in [`LOGIN_WINDOW`].
+/// Failed logins allowed per (address, account name) in [`LOGIN_WINDOW`] (the default of
+/// `Limits::login_failures_per_name`).
 pub const LOGIN_FAILURES: usize = 5;
 /// Window of the login rate limit.
 pub const LOGIN_WINDOW: Duration = Duration::from_secs(300);
@@ -78,7 +79,7 @@ impl FromRequestParts<Arc<App>> for AdminSession {
         .bind(token_hash(cookie.value()))
         .fetch_optional(&app.pool)
         .await
-        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, &e.to_string()))?;
+        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
         let Some((admin_id, name, csrf, expires)) = row else { return Err(err(StatusCode::UNAUTHORIZED, "log in first")) };
         if expires < unix_s() {
             return Err(err(StatusCode::UNAUTHORIZED, "your session has expired; log in again"));
@@ -101,49 +102,108 @@ pub struct Login {
     pub password: String,
 }
 
-/// Recent failed logins per account name.
-#[derive(Default)]
+/// Login attempts in flight or failed, per (address, name) and per address. An attempt
+/// is recorded when it is admitted, in the same step as the check (so concurrent
+/// guesses cannot exceed the budget), and given back when it succeeds. The budget is
+/// the caller's own address: a stranger elsewhere cannot lock an admin out.
 pub struct LoginLimiter {
-    failures: std::collections::HashMap<String, Vec<Instant>>,
+    per_name: crate::limits::Window<(std::net::IpAddr, String)>,
+    per_address: crate::limits::Window<std::net::IpAddr>,
+}
+
+impl Default for LoginLimiter {
+    fn default() -> Self {
+        Self { per_name: crate::limits::Window::new(LOGIN_WINDOW), per_address: crate::limits::Window::new(LOGIN_WINDOW) }
+    }
 }
 
 impl LoginLimiter {
-    fn blocked(&mut self, name: &str) -> bool {
-        let now = Instant::now();
-        let v = self.failures.entry(name.to_string()).or_default();
-        v.retain(|t| now.duration_since(*t) < LOGIN_WINDOW);
-        v.len() >= LOGIN_FAILURES
+    /// Admits an attempt (recording it) or says why not.
+    fn admit(&mut self, addr: std::net::IpAddr, name: &str, limits: &crate::limits::Limits) -> Result<(), &'static str> {
+        let key = (addr, name.to_string());
+        if self.per_name.count(&key) >= limits.login_failures_per_name {
+            return Err("too many failed logins for this name; wait five minutes");
+        }
+        if !self.per_address.try_take(&addr, limits.login_failures_per_address) {
+            return Err("too many failed logins from this address; wait five minutes");
+        }
+        if !self.per_name.try_take(&key, limits.login_failures_per_name) {
+            self.per_address.give_back(&addr);
+            return Err("too many failed logins for this name; wait five minutes");
+        }
+        Ok(())
     }
-    fn failed(&mut self, name: &str) {
-        self.failures.entry(name.to_string()).or_default().push(Instant::now());
+    /// The admitted attempt succeeded: it does not count.
+    fn succeeded(&mut self, addr: std::net::IpAddr, name: &str) {
+        self.per_name.give_back(&(addr, name.to_string()));
+        self.per_address.give_back(&addr);
     }
 }
 
-fn session_cookie(value: String, max_age_s: i64) -> Cookie<'static> {
+/// What unknown names are checked against, so that they cost the same work as real ones.
+static DUMMY_HASH: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
+    let salt = SaltString::generate(&mut OsRng);
+    Argon2::default().hash_password(b"no such admin, no such password", &salt).map(|h| h.to_string()).unwrap_or_default()
+});
+
+/// Computes the dummy hash ahead of the first login (on a blocking thread).
+pub async fn warm_up() {
+    let _ = tokio::task::spawn_blocking(|| DUMMY_HASH.len()).await;
+}
+
+/// Verifies a password on a blocking thread, at most [`crate::limits::ARGON2_CONCURRENCY`]
+/// at once (argon2 takes tens of ms of a core and ~19 MiB; never on the I/O threads).
+async fn verify(app: &App, hash: Option<String>, password: String) -> bool {
+    let Ok(_permit) = app.argon2.acquire().await else { return false };
+    let known = hash.is_some();
+    let hash = hash.unwrap_or_else(|| DUMMY_HASH.clone());
+    tokio::task::spawn_blocking(move || PasswordHash::new(&hash).is_ok_and(|h| Argon2::default().verify_password(password.as_bytes(), &h).is_ok()) && known)
+        .await
+        .unwrap_or(false)
+}
+
+fn session_cookie(value: String, max_age_s: i64, secure: bool) -> Cookie<'static> {
     Cookie::build((COOKIE, value))
         .http_only(true)
         .same_site(SameSite::Strict)
+        .secure(secure)
         .path("/")
         .max_age(time::Duration::seconds(max_age_s))
         .build()
 }
 
+/// Cookies are `Secure` when the server's public URL is HTTPS (`--public-url`).
+pub fn secure_cookies(app: &App) -> bool {
+    app.config.public_url.as_deref().is_some_and(|u| u.to_ascii_lowercase().starts_with("https://"))
+}
+
 /// `POST /api/admin/login`.
-pub async fn login(State(app): State<Arc<App>>, jar: CookieJar, body: Result<Json<Login>, axum::extract::rejection::JsonRejection>) -> Response {
+pub async fn login(
+    State(app): State<Arc<App>>,
+    peer: Option<axum::Extension<crate::limits::Peer>>,
+    jar: CookieJar,
+    body: Result<Json<Login>, axum::extract::rejection::JsonRejection>,
+) -> Response {
+    use crate::limits::{MAX_ADMIN_NAME_CHARS, MAX_PASSWORD_CHARS};
     let Ok(Json(form)) = body else { return err(StatusCode::BAD_REQUEST, "send {\"name\": ..., \"password\": ...}") };
-    if app.login_limiter.lock().unwrap().blocked(&form.name) {
-        audit(&app.pool, None, "login_rate_limited", serde_json::json!({ "name": form.name })).await;
-        return err(StatusCode::TOO_MANY_REQUESTS, "too many failed logins; wait five minutes");
+    // Bounded before anything is stored or hashed.
+    if form.name.chars().count() > MAX_ADMIN_NAME_CHARS || form.password.chars().count() > MAX_PASSWORD_CHARS {
+        return err(StatusCode::BAD_REQUEST, format!("names are at most {MAX_ADMIN_NAME_CHARS} characters, passwords at most {MAX_PASSWORD_CHARS}"));
+    }
+    let addr = crate::api::peer(&peer);
+    let admitted = app.login_limiter.lock().unwrap().admit(addr, &form.name, &app.config.limits);
+    if let Err(why) = admitted {
+        audit(&app.pool, None, "login_rate_limited", serde_json::json!({ "name": form.name, "address": addr.to_string() })).await;
+        return crate::api::too_many(LOGIN_WINDOW.as_secs(), why);
     }
     let row: Option<(i64, String)> = sqlx::query_as("SELECT id, password_hash FROM admins WHERE name = ?").bind(&form.name).fetch_optional(&app.pool).await.unwrap_or(None);
-    let ok = row.as_ref().is_some_and(|(_, hash)| {
-        PasswordHash::new(hash).is_ok_and(|h| Argon2::default().verify_password(form.password.as_bytes(), &h).is_ok())
-    });
-    let Some((admin_id, _)) = row.filter(|_| ok) else {
-        app.login_limiter.lock().unwrap().failed(&form.name);
-        audit(&app.pool, None, "login_failed", serde_json::json!({ "name": form.name })).await;
+    let (admin_id, hash) = row.map_or((None, None), |(id, h)| (Some(id), Some(h)));
+    let ok = verify(&app, hash, form.password).await;
+    let Some(admin_id) = admin_id.filter(|_| ok) else {
+        audit(&app.pool, None, "login_failed", serde_json::json!({ "name": form.name, "address": addr.to_string() })).await;
         return err(StatusCode::UNAUTHORIZED, "wrong name or password");
     };
+    app.login_limiter.lock().unwrap().succeeded(addr, &form.name);
     let token = new_token();
     let csrf = new_token();
     let _ = sqlx::query("INSERT INTO admin_sessions (token_hash, admin_id, csrf, created_at, expires_at) VALUES (?, ?, ?, ?, ?)")
@@ -155,7 +215,7 @@ pub async fn login(State(app): State<Arc<App>>, jar: CookieJar, body: Result<Jso
         .execute(&app.pool)
         .await;
     audit(&app.pool, Some(admin_id), "login", serde_json::json!({ "name": form.name })).await;
-    let jar = jar.add(session_cookie(token, SESSION_S as i64));
+    let jar = jar.add(session_cookie(token, SESSION_S as i64, secure_cookies(&app)));
     (jar, Json(serde_json::json!({ "name": form.name, "csrf": csrf }))).into_response()
 }
 
@@ -165,7 +225,7 @@ pub async fn logout(State(app): State<Arc<App>>, admin: AdminSession, jar: Cooki
         let _ = sqlx::query("DELETE FROM admin_sessions WHERE token_hash = ?").bind(token_hash(c.value())).execute(&app.pool).await;
     }
     audit(&app.pool, Some(admin.admin_id), "logout", serde_json::json!({})).await;
-    let jar = jar.add(session_cookie(String::new(), 0));
+    let jar = jar.add(session_cookie(String::new(), 0, secure_cookies(&app)));
     (jar, Json(serde_json::json!({ "ok": true }))).into_response()
 }
 

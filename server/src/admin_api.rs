@@ -3,7 +3,7 @@
 //! the export bundle as a zip. Every route needs an [`AdminSession`].
 
 use crate::admin::{AdminSession, audit, no_store};
-use crate::api::{RoomRequest, resolve};
+use crate::api::{Caller, RoomRequest, resolve};
 use crate::app::{App, json_error as err};
 use crate::export::{Format, export};
 use axum::Json;
@@ -16,8 +16,6 @@ use std::sync::Arc;
 
 /// `GET /api/admin/rooms`: every room's health, with its spectator token.
 pub async fn rooms(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
-    let spectators: std::collections::HashMap<i64, String> =
-        app.tokens.lock().unwrap().iter().filter(|(_, e)| e.herder.is_none()).map(|(t, e)| (e.room_id, t.clone())).collect();
     let mut rooms: Vec<serde_json::Value> = app
         .rooms
         .lock()
@@ -25,7 +23,7 @@ pub async fn rooms(State(app): State<Arc<App>>, _admin: AdminSession) -> Respons
         .values()
         .map(|h| {
             let mut v = serde_json::to_value(h.health.lock().unwrap().view()).unwrap_or_default();
-            v["spectator_token"] = serde_json::json!(spectators.get(&h.id));
+            v["spectator_token"] = serde_json::json!(app.spectator_token(h.id));
             v
         })
         .collect();
@@ -40,9 +38,15 @@ pub async fn open_room(State(app): State<Arc<App>>, admin: AdminSession, body: R
         Err(e) => return err(StatusCode::BAD_REQUEST, format!("bad room request: {}", e.body_text())),
     };
     let detail = serde_json::to_value(&req).unwrap_or_default();
-    match resolve(req, app.config.grace_s) {
+    // An admin may name a model file: it is read (once) on a blocking thread.
+    let defaults = app.room_defaults();
+    let resolved = tokio::task::spawn_blocking(move || resolve(req, defaults, Caller::Trusted)).await.unwrap_or_else(|e| Err(format!("resolving the room failed: {e}")));
+    match resolved {
         Ok(spec) => {
-            let opened = app.open_room(spec);
+            let opened = match app.open_room(spec) {
+                Ok(o) => o,
+                Err(full) => return full.response(),
+            };
             audit(&app.pool, Some(admin.admin_id), "room_opened", serde_json::json!({ "room_id": opened.room_id, "request": detail })).await;
             (StatusCode::CREATED, Json(opened)).into_response()
         }
@@ -52,6 +56,7 @@ pub async fn open_room(State(app): State<Arc<App>>, admin: AdminSession, body: R
 
 /// `GET /api/admin/trials`.
 pub async fn trials(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
+    #[allow(clippy::type_complexity)] // one row of the query
     let rows: Vec<(i64, i64, i64, String, i64, String, Option<f64>, Option<i64>, String)> = sqlx::query_as(
         "SELECT id, room_id, trial_index, condition_source, condition_trial_id, outcome, duration_s, ticks, agents FROM trials ORDER BY id DESC LIMIT 500",
     )
@@ -108,6 +113,7 @@ pub async fn trial(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): 
 
 /// `GET /api/admin/participants`: status, consent and demographics.
 pub async fn participants(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
+    #[allow(clippy::type_complexity)] // one row of the query
     let rows: Vec<(i64, String, String, Option<String>, String, Option<String>, Option<String>, Option<String>, Option<String>, String)> = sqlx::query_as(
         "SELECT id, flow, entry, prolific_pid, step, consent_at, demographics, outcome, completion_code, created_at FROM participants ORDER BY id DESC LIMIT 1000",
     )
@@ -226,7 +232,12 @@ pub async fn create_study(State(app): State<Arc<App>>, admin: AdminSession, body
         (None, Some(t)) => ("study.toml".to_string(), t),
         _ => return err(StatusCode::BAD_REQUEST, "give file or toml, not both"),
     };
-    let study = match crate::studies::StudyFile::parse(&source, &text) {
+    // A study may name model files: parsed (and they read, once) on a blocking thread.
+    let parsed = {
+        let (source, text) = (source.clone(), text.clone());
+        tokio::task::spawn_blocking(move || crate::studies::StudyFile::parse(&source, &text)).await.unwrap_or_else(|e| Err(format!("parsing failed: {e}")))
+    };
+    let study = match parsed {
         Ok(s) => s,
         Err(e) => return err(StatusCode::BAD_REQUEST, e),
     };

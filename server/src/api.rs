@@ -3,8 +3,10 @@
 use crate::app::App;
 use crate::conditions;
 use crate::room::{RoomSpec, SeatKind};
-use crate::trials::parse_trial_list;
+use crate::trials::parse_trial_list_max;
 use axum::extract::{Path, State, WebSocketUpgrade};
+use axum::Extension;
+use crate::limits::Peer;
 use axum::http::{StatusCode, header};
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
@@ -43,6 +45,11 @@ pub struct RoomRequest {
     pub break_every: Option<u32>,
     /// Its length, s (default 30).
     pub break_s: Option<f64>,
+    /// The model's rules: `thesis` (default) or `improved`.
+    pub profile: Option<String>,
+    /// Parameter overrides `{"dpmp.k_g": 40, "selection.release_settling": true}`; they
+    /// win over a condition file's own DPMP columns.
+    pub parameters: Option<std::collections::BTreeMap<String, serde_json::Value>>,
 }
 
 fn in_range(name: &str, v: Option<f64>, default: f64, lo: f64, hi: f64) -> Result<f64, String> {
@@ -53,35 +60,79 @@ fn in_range(name: &str, v: Option<f64>, default: f64, lo: f64, hi: f64) -> Resul
     Ok(v)
 }
 
-/// Validates a room request into a spec. Errors say what to change.
-pub fn resolve(req: RoomRequest, default_grace_s: f64) -> Result<RoomSpec, String> {
+/// Who asks for a room, and so what it may name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Caller {
+    /// The anonymous `POST /api/rooms`: shipped condition files, heuristics and shipped
+    /// models only.
+    Anonymous,
+    /// The anonymous API on a lab server (`--custom-rooms`): condition files sent with
+    /// the request too. Never a model file.
+    AnonymousCustom,
+    /// An admin, a study, the server's own flow or demo: anything, model files included
+    /// (which may read a file: call from a blocking thread).
+    Trusted,
+}
+
+/// The server-wide defaults a room request is resolved with.
+#[derive(Clone, Copy, Debug)]
+pub struct RoomDefaults {
+    /// Grace window for an empty human seat, s.
+    pub grace_s: f64,
+    /// A lobby nobody joins (and, for anonymous rooms, a room nobody watches) ends after
+    /// this long, s.
+    pub idle_s: f64,
+}
+
+/// At most 64 characters of something a client sent, for an error message.
+pub fn shown(s: &str) -> String {
+    if s.chars().count() <= 64 { s.to_string() } else { format!("{}…", s.chars().take(64).collect::<String>()) }
+}
+
+/// Validates a room request into a spec. Errors say what to change. Every list and
+/// file is bounded before it is expanded or parsed.
+pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Result<RoomSpec, String> {
+    use crate::limits::*;
     let (n_aa_default, seats_kind, default_file): (usize, &[bool], &str) = match req.kind.as_str() {
         "solo" => (0, &[true], "iniExperimentA"),
         "aa" => (1, &[false], "iniExperimentA"),
         "human-human" => (0, &[true, true], "iniExperimentC"),
         "human-aa" => (1, &[true, false], "iniExperimentC-HumanAA-HumanPlayer1"),
         "aa-aa" => (2, &[false, false], "iniExperimentC"),
-        other => return Err(format!("unknown room kind `{other}`: expected solo, aa, human-human, human-aa or aa-aa")),
+        other => return Err(format!("unknown room kind `{}`: expected solo, aa, human-human, human-aa or aa-aa", shown(other))),
     };
     let params = WorldParams::default();
     let conditions = match (&req.conditions_csv, &req.conditions) {
         (Some(_), Some(_)) => return Err("give conditions or conditions_csv, not both".into()),
-        (Some(csv), None) => parse_conditions("conditions.csv", csv, &params).map_err(|e| e.to_string())?,
+        (Some(_), None) if caller == Caller::Anonymous => {
+            return Err("conditions_csv is for admins here (POST /api/admin/rooms); name a shipped condition file with `conditions`".into());
+        }
+        (Some(csv), None) => {
+            if csv.len() > MAX_CONDITIONS_CSV_BYTES {
+                return Err(format!("conditions_csv has {} bytes; the limit is {MAX_CONDITIONS_CSV_BYTES}", csv.len()));
+            }
+            let rows = csv.lines().filter(|l| !l.trim().is_empty()).count().saturating_sub(1);
+            if rows > MAX_CONDITION_ROWS {
+                return Err(format!("conditions_csv has {rows} trials; the limit is {MAX_CONDITION_ROWS}"));
+            }
+            let c = parse_conditions("conditions.csv", csv, &params).map_err(|e| e.to_string())?;
+            if let Some(t) = c.trials.iter().find(|t| t.targets.len() > MAX_TARGETS_PER_TRIAL) {
+                return Err(format!("trial {} of conditions.csv has {} targets; the limit is {MAX_TARGETS_PER_TRIAL}", t.trial_id, t.targets.len()));
+            }
+            c
+        }
         (None, name) => {
             let name = name.as_deref().unwrap_or(default_file);
             conditions::embedded(name, &params).ok_or_else(|| {
                 let known: Vec<&str> = conditions::EMBEDDED.iter().map(|(n, _)| *n).collect();
-                format!("unknown condition file `{name}`; embedded: {}", known.join(", "))
+                format!("unknown condition file `{}`; embedded: {}", shown(name), known.join(", "))
             })?
         }
     };
     let trials = match &req.trials {
-        Some(t) => parse_trial_list(t)?,
-        None => conditions.trials.iter().map(|t| t.trial_id).collect(),
+        Some(t) => parse_trial_list_max(t, MAX_TRIALS_PER_ROOM)?,
+        None => conditions.trials.iter().map(|t| t.trial_id).take(MAX_TRIALS_PER_ROOM).collect(),
     };
-    if trials.len() > 1000 {
-        return Err("at most 1000 trials per room".into());
-    }
     for id in &trials {
         let t = conditions.trial(*id).ok_or_else(|| format!("{} has no trial {id}", conditions.source))?;
         if t.herders.len() != seats_kind.len() {
@@ -94,7 +145,11 @@ pub fn resolve(req: RoomRequest, default_grace_s: f64) -> Result<RoomSpec, Strin
             ));
         }
     }
-    let names: Vec<String> = req.policy.as_deref().unwrap_or("sca").split(',').map(|s| s.trim().to_string()).collect();
+    let policy = req.policy.as_deref().unwrap_or("sca");
+    if policy.len() > MAX_NAME_CHARS {
+        return Err(format!("policy has {} characters; the limit is {MAX_NAME_CHARS}", policy.len()));
+    }
+    let names: Vec<String> = policy.split(',').map(|s| s.trim().to_string()).collect();
     if names.len() != 1 && names.len() != n_aa_default {
         return Err(format!("policy lists {} policies but the room has {n_aa_default} AA seats", names.len()));
     }
@@ -105,12 +160,29 @@ pub fn resolve(req: RoomRequest, default_grace_s: f64) -> Result<RoomSpec, Strin
             seats.push(SeatKind::Human);
         } else {
             let name = &names[if names.len() == 1 { 0 } else { aa_i }];
-            let policy = crate::policies::Policy::resolve(name)?;
+            let policy = match caller {
+                Caller::Trusted => crate::policies::Policy::resolve(name)?,
+                Caller::Anonymous | Caller::AnonymousCustom => crate::policies::Policy::resolve_shipped(name)?,
+            };
             seats.push(SeatKind::Artificial { policy });
             aa_i += 1;
         }
     }
+    let mut model = match &req.profile {
+        Some(p) => p.parse::<corral_sim::Profile>().map_err(|e| e.to_string())?,
+        None => corral_sim::Profile::Thesis,
+    }
+    .params();
+    if let Some(params) = &req.parameters {
+        if params.len() > 64 {
+            return Err(format!("parameters has {} entries; the limit is 64", params.len()));
+        }
+        for (k, v) in params {
+            model.set(k, v.clone()).map_err(|e| format!("parameters: {e}"))?;
+        }
+    }
     Ok(RoomSpec {
+        model,
         kind: req.kind.clone(),
         conditions_source: conditions.source.clone(),
         conditions,
@@ -119,35 +191,33 @@ pub fn resolve(req: RoomRequest, default_grace_s: f64) -> Result<RoomSpec, Strin
         time_limit_s: req.time_limit_s.map(|t| in_range("time_limit_s", Some(t), 60.0, 0.02, 3600.0)).transpose()?,
         countdown_s: in_range("countdown_s", req.countdown_s, 3.0, 0.0, 60.0)?,
         inter_trial_s: in_range("inter_trial_s", req.inter_trial_s, 3.0, 0.0, 600.0)?,
-        grace_s: in_range("grace_s", req.grace_s, default_grace_s, 0.02, 3600.0)?,
+        grace_s: in_range("grace_s", req.grace_s, defaults.grace_s, 0.02, 3600.0)?,
         seed: req.seed.unwrap_or(0),
         repeat: req.repeat.unwrap_or(false),
         break_every: req.break_every.unwrap_or(0),
         break_s: in_range("break_s", req.break_s, 30.0, 0.0, 1800.0)?,
         study_id: None,
+        lobby_timeout_s: defaults.idle_s,
+        unwatched_end_s: (caller != Caller::Trusted).then_some(defaults.idle_s),
     })
 }
 
-/// The demo room: two SCA AAs herding iniExperimentC, over and over.
-pub fn demo_spec(grace_s: f64) -> RoomSpec {
+/// The demo room: two SCA AAs herding iniExperimentC, over and over (never ended for
+/// want of watchers).
+pub fn demo_spec(defaults: RoomDefaults) -> RoomSpec {
     resolve(
         RoomRequest { kind: "aa-aa".into(), repeat: Some(true), time_limit_s: Some(120.0), ..Default::default() },
-        grace_s,
+        defaults,
+        Caller::Trusted,
     )
     .expect("the demo spec is valid")
 }
 
-/// Every route.
+/// Every route. Bodies are bounded: 64 KiB, 2 MiB for the admin's.
 pub fn router(app: Arc<App>) -> Router {
-    let mut r = Router::new()
-        .route("/api/rooms", post(create_room).get(list_rooms))
-        .route("/api/rooms/{id}", get(room_detail))
-        .route("/ws", get(ws))
-        .route("/metrics", get(metrics))
-        .route("/demo", get(demo_page))
-        .route("/healthz", get(|| async { "ok" }))
-        .route("/join", get(crate::participants::join))
-        .route("/api/participants/{token}", get(crate::participants::get).post(crate::participants::post))
+    use axum::extract::DefaultBodyLimit;
+    use crate::limits::{MAX_ADMIN_BODY_BYTES, MAX_BODY_BYTES};
+    let admin = Router::new()
         .route("/api/admin/login", post(crate::admin::login))
         .route("/api/admin/logout", post(crate::admin::logout))
         .route("/api/admin/me", get(crate::admin::me))
@@ -160,7 +230,19 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/admin/export", get(crate::admin_api::export_zip))
         .route("/api/admin/studies", get(crate::admin_api::studies).post(crate::admin_api::create_study))
         .route("/api/admin/studies/{id}", get(crate::admin_api::study))
-        .route("/api/admin/studies/{id}/slots", post(crate::admin_api::create_slot));
+        .route("/api/admin/studies/{id}/slots", post(crate::admin_api::create_slot))
+        .layer(DefaultBodyLimit::max(MAX_ADMIN_BODY_BYTES));
+    let mut r = Router::new()
+        .route("/api/rooms", post(create_room).get(list_rooms))
+        .route("/api/rooms/{id}", get(room_detail))
+        .route("/ws", get(ws))
+        .route("/metrics", get(metrics))
+        .route("/demo", get(demo_page))
+        .route("/healthz", get(|| async { "ok" }))
+        .route("/join", get(crate::participants::join))
+        .route("/api/participants/{token}", get(crate::participants::get).post(crate::participants::post))
+        .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
+        .merge(admin);
     let web = app.config.web_dir.clone().filter(|d| d.join("index.html").is_file());
     match web {
         Some(dir) => {
@@ -184,17 +266,70 @@ fn open_rooms_allowed(app: &App) -> Result<(), Response> {
     }
 }
 
-async fn create_room(State(app): State<Arc<App>>, body: Result<Json<RoomRequest>, axum::extract::rejection::JsonRejection>) -> Response {
+/// The address of a request's connection (0.0.0.0 where the server was not started by
+/// [`crate::app::serve`]).
+pub fn peer(p: &Option<Extension<Peer>>) -> std::net::IpAddr {
+    p.as_ref().map_or(std::net::IpAddr::from([0, 0, 0, 0]), |Extension(p)| p.key())
+}
+
+/// 413 for a body over its limit, else 400 (a body that is not the request).
+pub fn rejection_status(e: &axum::extract::rejection::JsonRejection) -> StatusCode {
+    if e.status() == StatusCode::PAYLOAD_TOO_LARGE { StatusCode::PAYLOAD_TOO_LARGE } else { StatusCode::BAD_REQUEST }
+}
+
+/// A 429 with `Retry-After`.
+pub fn too_many(retry_after_s: u64, msg: impl Into<String>) -> Response {
+    let mut r = crate::app::json_error(StatusCode::TOO_MANY_REQUESTS, msg);
+    if let Ok(v) = header::HeaderValue::from_str(&retry_after_s.to_string()) {
+        r.headers_mut().insert(header::RETRY_AFTER, v);
+    }
+    r
+}
+
+async fn create_room(State(app): State<Arc<App>>, p: Option<Extension<Peer>>, body: Result<Json<RoomRequest>, axum::extract::rejection::JsonRejection>) -> Response {
     if let Err(e) = open_rooms_allowed(&app) {
         return e;
     }
     let req = match body {
         Ok(Json(r)) => r,
-        Err(e) => return bad_request(format!("bad room request: {}", e.body_text())),
+        Err(e) => return crate::app::json_error(rejection_status(&e), format!("bad room request: {}", e.body_text())),
     };
-    match resolve(req, app.config.grace_s) {
-        Ok(spec) => (StatusCode::CREATED, Json(app.open_room(spec))).into_response(),
-        Err(e) => bad_request(e),
+    // What only an admin may name: a condition file here (unless `--custom-rooms`), and a
+    // model file anywhere. Refused before anything is parsed or read.
+    if req.conditions_csv.is_some() && !app.config.custom_rooms {
+        return crate::app::json_error(StatusCode::FORBIDDEN, "condition files (conditions_csv) are sent by admins here (POST /api/admin/rooms); name a shipped one with `conditions`");
+    }
+    let names_a_file = req.policy.as_deref().is_some_and(|p| {
+        p.split(',').map(str::trim).any(|n| n.strip_prefix("onnx:").is_some_and(|m| !crate::policies::shipped().any(|s| s == m)))
+    });
+    if names_a_file {
+        let shipped: Vec<String> = crate::policies::shipped().map(|n| format!("onnx:{n}")).collect();
+        return crate::app::json_error(
+            StatusCode::FORBIDDEN,
+            format!("model files are named by an admin (POST /api/admin/rooms) or on the command line; anonymous rooms may use sca, scd, sa, sd, dcz, {}", shipped.join(", ")),
+        );
+    }
+    let caller = if app.config.custom_rooms { Caller::AnonymousCustom } else { Caller::Anonymous };
+    let spec = match resolve(req, app.room_defaults(), caller) {
+        Ok(spec) => spec,
+        Err(e) => return bad_request(e),
+    };
+    let limits = &app.config.limits;
+    let open = app.open_anonymous_rooms();
+    if open >= limits.max_anonymous_rooms {
+        return too_many(10, format!("{open} anonymous rooms are open, the limit is {}; try again later", limits.max_anonymous_rooms));
+    }
+    let addr = peer(&p);
+    {
+        let mut rl = app.room_limiter.lock().unwrap();
+        if !rl.try_take(&addr, limits.rooms_per_minute as usize) {
+            let after = rl.retry_after_s(&addr);
+            return too_many(after, format!("at most {} rooms a minute from one address; try again in {after} s", limits.rooms_per_minute));
+        }
+    }
+    match app.open_room_as(spec, crate::app::Opener::Anonymous) {
+        Ok(opened) => (StatusCode::CREATED, Json(opened)).into_response(),
+        Err(full) => full.response(),
     }
 }
 
@@ -237,19 +372,22 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
 }
 
 async fn ws(State(app): State<Arc<App>>, upgrade: WebSocketUpgrade) -> Response {
-    // Frames above 4 KiB are refused by the handler with a policy-violation close; the
-    // transport limit only bounds memory.
+    // The transport limit is well above the protocol's 4 KiB, so that an oversized frame
+    // gets the protocol's `frame_too_large` error (and a 1008 close) from the handler;
+    // the transport limit only bounds memory.
     // Small buffers: client frames are tiny, and a 128 KiB default read buffer is zeroed
     // on every read (it was a third of the server's CPU at 200 connections).
     upgrade
-        .max_message_size(64 * 1024)
-        .max_frame_size(64 * 1024)
+        .max_message_size(crate::limits::MAX_WS_TRANSPORT_BYTES)
+        .max_frame_size(crate::limits::MAX_WS_TRANSPORT_BYTES)
         .read_buffer_size(4096)
         .write_buffer_size(0)
         .on_upgrade(move |socket| crate::ws::connection(socket, app))
 }
 
-async fn demo_page(State(app): State<Arc<App>>) -> Html<String> {
-    let token = app.demo_token.lock().unwrap().clone().unwrap_or_default();
-    Html(include_str!("demo.html").replace("__DEMO_TOKEN__", &token))
+/// The public demo view: a read-only view of the demo room, named by the public token
+/// [`crate::app::DEMO_VIEW_TOKEN`] and capped in viewers; the room's own spectator token
+/// is never printed.
+async fn demo_page() -> Html<String> {
+    Html(include_str!("demo.html").replace("__DEMO_TOKEN__", crate::app::DEMO_VIEW_TOKEN))
 }

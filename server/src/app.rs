@@ -36,6 +36,13 @@ pub struct ServeConfig {
     pub open_rooms: bool,
     /// Make sure the demo study exists (`studies/demo.toml`) and send a bare `/join` to it.
     pub demo_study: bool,
+    /// The anonymous room API may also take condition files (`conditions_csv`): a lab
+    /// network, tests, the e2e run. Off: shipped condition files only.
+    pub custom_rooms: bool,
+    /// Bounds, caps and rate limits.
+    pub limits: crate::limits::Limits,
+    /// Where clients reach the server (`https://...` marks cookies `Secure`).
+    pub public_url: Option<String>,
 }
 
 impl Default for ServeConfig {
@@ -49,11 +56,18 @@ impl Default for ServeConfig {
             flow: crate::participants::FlowConfig::demo(),
             open_rooms: true,
             demo_study: false,
+            custom_rooms: false,
+            limits: crate::limits::Limits::default(),
+            public_url: None,
         }
     }
 }
 
-/// What a token opens.
+/// The public token of the demo room's read-only view (what `/demo` prints); the room's
+/// own spectator token stays with admins.
+pub const DEMO_VIEW_TOKEN: &str = "demo";
+
+/// What a token opens (kept by the SHA-256 of the token, never the token).
 #[derive(Clone, Debug)]
 pub struct TokenEntry {
     /// The room.
@@ -62,6 +76,33 @@ pub struct TokenEntry {
     pub herder: Option<u32>,
     /// A client holds this seat now.
     pub connected: bool,
+    /// Connections holding this spectator token now.
+    pub viewers: u32,
+}
+
+/// Who opens a room: what it is capped by, and how its seat tokens are made.
+#[derive(Clone, Debug)]
+pub enum Opener {
+    /// The anonymous room API (counted against `max_anonymous_rooms`).
+    Anonymous,
+    /// An admin or the server itself: random seat tokens, returned once.
+    Trusted,
+    /// The participant flow: seat `i` belongs to participant `owners[i]`, and its token is
+    /// derived (see [`App::seat_token`]) so that the database need not keep it.
+    Participants(Vec<i64>),
+}
+
+/// A room could not be opened: the server is at its room limit.
+#[derive(Debug)]
+pub struct Full(pub usize);
+
+impl Full {
+    /// 503 with `Retry-After`.
+    pub fn response(&self) -> axum::response::Response {
+        let mut r = json_error(axum::http::StatusCode::SERVICE_UNAVAILABLE, format!("the server runs its limit of {} rooms; try again in a minute", self.0));
+        r.headers_mut().insert(axum::http::header::RETRY_AFTER, axum::http::HeaderValue::from_static("60"));
+        r
+    }
 }
 
 /// Shared state of every handler.
@@ -74,16 +115,28 @@ pub struct App {
     pub pool: sqlx::SqlitePool,
     /// Metrics.
     pub metrics: Arc<Metrics>,
-    /// Rooms by id (finished ones stay, for their health).
+    /// Rooms by id (finished ones stay `finished_room_keep_s`, for their health).
     pub rooms: Mutex<HashMap<i64, RoomHandle>>,
-    /// Tokens -> seats.
+    /// SHA-256 of a token -> its seat.
     pub tokens: Mutex<HashMap<String, TokenEntry>>,
+    /// Rooms opened through the anonymous API.
+    pub anonymous_rooms: Mutex<std::collections::HashSet<i64>>,
+    /// Per-process key of derived tokens (participants' seats, spectators).
+    pub token_key: [u8; 32],
+    /// Anonymous rooms opened, per address.
+    pub room_limiter: Mutex<crate::limits::Window<std::net::IpAddr>>,
+    /// `/join` arrivals, per address.
+    pub join_limiter: Mutex<crate::limits::Window<std::net::IpAddr>>,
+    /// argon2 verifications at once.
+    pub argon2: tokio::sync::Semaphore,
+    /// The demo room, watchable through [`DEMO_VIEW_TOKEN`].
+    pub demo_room: Mutex<Option<i64>>,
+    /// Viewers of the public demo view now.
+    pub demo_viewers: std::sync::atomic::AtomicU32,
     /// Next free room id.
     pub next_room_id: AtomicI64,
     /// Shared with rooms.
     pub room_env: RoomEnv,
-    /// The demo room's spectator token.
-    pub demo_token: Mutex<Option<String>>,
     /// Room tasks, awaited at shutdown.
     pub room_tasks: Mutex<JoinSet<()>>,
     /// Flips on shutdown.
@@ -144,18 +197,68 @@ pub struct OpenedSeat {
 }
 
 impl App {
-    /// Opens a room: logs it, starts its task, hands out its tokens.
-    pub fn open_room(&self, spec: RoomSpec) -> OpenedRoom {
+    /// Opens a room for the server itself or an admin (see [`App::open_room_as`]).
+    pub fn open_room(&self, spec: RoomSpec) -> Result<OpenedRoom, Full> {
+        self.open_room_as(spec, Opener::Trusted)
+    }
+
+    /// A token derived from the process key: the same inputs give the same token for
+    /// as long as the process runs (its rooms do not outlive it), so neither the
+    /// database nor memory keeps it.
+    fn derived_token(&self, what: &str, a: i64, b: i64) -> String {
+        let mut h = sha2::Sha256::new();
+        h.update(self.token_key);
+        h.update(what.as_bytes());
+        h.update(a.to_le_bytes());
+        h.update(b.to_le_bytes());
+        hex::encode(&h.finalize()[..16])
+    }
+
+    /// The seat token of participant `participant` in room `room`.
+    pub fn seat_token(&self, participant: i64, room: i64) -> String {
+        self.derived_token("seat", participant, room)
+    }
+
+    /// The spectator token of room `room` (for admins' live view).
+    pub fn spectator_token(&self, room: i64) -> String {
+        self.derived_token("spectator", room, 0)
+    }
+
+    /// The server-wide room defaults.
+    pub fn room_defaults(&self) -> crate::api::RoomDefaults {
+        crate::api::RoomDefaults { grace_s: self.config.grace_s, idle_s: self.config.limits.room_idle_s }
+    }
+
+    /// Anonymous rooms not yet finished.
+    pub fn open_anonymous_rooms(&self) -> usize {
+        let anon = self.anonymous_rooms.lock().unwrap();
+        let rooms = self.rooms.lock().unwrap();
+        anon.iter().filter(|id| rooms.get(id).is_some_and(|h| !h.health.lock().unwrap().finished)).count()
+    }
+
+    /// Opens a room: logs it, starts its task, hands out its tokens (only their hashes
+    /// are kept). Refused when `max_rooms` rooms are running.
+    pub fn open_room_as(&self, spec: RoomSpec, opener: Opener) -> Result<OpenedRoom, Full> {
+        let mut rooms_guard = self.rooms.lock().unwrap();
+        let running = rooms_guard.values().filter(|h| !h.health.lock().unwrap().finished).count();
+        if running >= self.config.limits.max_rooms {
+            return Err(Full(self.config.limits.max_rooms));
+        }
         let id = self.next_room_id.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         let mut seats = Vec::new();
         let mut rows = Vec::new();
         let mut tokens = self.tokens.lock().unwrap();
+        let mut human_i = 0;
         for (i, s) in spec.seats.iter().enumerate() {
             match s {
                 room::SeatKind::Human => {
-                    let t = new_token();
+                    let t = match &opener {
+                        Opener::Participants(owners) => self.seat_token(owners.get(human_i).copied().unwrap_or(-1), id),
+                        _ => new_token(),
+                    };
+                    human_i += 1;
                     rows.push((i as u32, "human".to_string(), Some(token_hash(&t)), None));
-                    tokens.insert(t.clone(), TokenEntry { room_id: id, herder: Some(i as u32), connected: false });
+                    tokens.insert(token_hash(&t), TokenEntry { room_id: id, herder: Some(i as u32), connected: false, viewers: 0 });
                     seats.push(OpenedSeat { herder: i as u32, kind: "human", token: Some(t), policy: None });
                 }
                 room::SeatKind::Artificial { policy } => {
@@ -164,8 +267,8 @@ impl App {
                 }
             }
         }
-        let spectator = new_token();
-        tokens.insert(spectator.clone(), TokenEntry { room_id: id, herder: None, connected: false });
+        let spectator = self.spectator_token(id);
+        tokens.insert(token_hash(&spectator), TokenEntry { room_id: id, herder: None, connected: false, viewers: 0 });
         drop(tokens);
         self.store.send(StoreCmd::Room {
             id,
@@ -177,11 +280,44 @@ impl App {
         });
         let kind = spec.kind.clone();
         let (handle, task) = room::spawn(id, spec, self.room_env.clone());
-        self.rooms.lock().unwrap().insert(id, handle);
+        rooms_guard.insert(id, handle);
+        drop(rooms_guard);
+        if matches!(opener, Opener::Anonymous) {
+            self.anonymous_rooms.lock().unwrap().insert(id);
+        }
         self.room_tasks.lock().unwrap().spawn(async move {
             let _ = task.await;
         });
-        OpenedRoom { room_id: id, kind, seats, spectator_token: spectator, ws_path: "/ws" }
+        Ok(OpenedRoom { room_id: id, kind, seats, spectator_token: spectator, ws_path: "/ws" })
+    }
+
+    /// Forgets rooms finished more than `finished_room_keep_s` ago, with their tokens.
+    fn prune(&self, finished_since: &mut HashMap<i64, std::time::Instant>) {
+        let keep = Duration::from_secs_f64(self.config.limits.finished_room_keep_s.max(0.0));
+        let now = std::time::Instant::now();
+        let mut gone = Vec::new();
+        {
+            let rooms = self.rooms.lock().unwrap();
+            for (id, h) in rooms.iter() {
+                if h.health.lock().unwrap().finished {
+                    let since = *finished_since.entry(*id).or_insert(now);
+                    if now.duration_since(since) >= keep {
+                        gone.push(*id);
+                    }
+                }
+            }
+        }
+        if gone.is_empty() {
+            return;
+        }
+        let mut rooms = self.rooms.lock().unwrap();
+        for id in &gone {
+            rooms.remove(id);
+            finished_since.remove(id);
+        }
+        drop(rooms);
+        self.tokens.lock().unwrap().retain(|_, e| !gone.contains(&e.room_id));
+        self.anonymous_rooms.lock().unwrap().retain(|id| !gone.contains(id));
     }
 }
 
@@ -222,6 +358,69 @@ impl Drop for RoomRuntime {
     }
 }
 
+/// Accepts connections until `shutdown` resolves, then stops the rooms (`stop`), asks
+/// every connection to finish, and cuts what is left after the shutdown deadline.
+///
+/// Every connection is HTTP/1 with a header-read timeout: a client that opens a socket
+/// and sends nothing, or half a request, is closed after `header_read_timeout_s`
+/// (idle keep-alive connections too). Upgraded WebSockets leave this loop; they close
+/// themselves when the rooms stop.
+async fn accept_loop(listener: TcpListener, router: axum::Router, limits: &crate::limits::Limits, stop: watch::Sender<bool>, shutdown: impl Future<Output = ()> + Send + 'static) {
+    use hyper_util::rt::{TokioIo, TokioTimer};
+    let header_timeout = Duration::from_secs_f64(limits.header_read_timeout_s.max(0.1));
+    let deadline = Duration::from_secs_f64(limits.shutdown_deadline_s.max(0.0));
+    let (bye_tx, bye_rx) = watch::channel(false);
+    let mut conns = JoinSet::new();
+    tokio::pin!(shutdown);
+    loop {
+        let (tcp, addr) = tokio::select! {
+            r = listener.accept() => match r {
+                Ok(c) => c,
+                Err(e) => {
+                    // Out of file descriptors and the like: wait a moment, go on.
+                    tracing::warn!("accept failed: {e}");
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                }
+            },
+            _ = &mut shutdown => break,
+            Some(_) = conns.join_next(), if !conns.is_empty() => continue,
+        };
+        // Snapshots are small and latency-bound: no Nagle delay on any connection.
+        let _ = tcp.set_nodelay(true);
+        let peer = crate::limits::Peer(addr);
+        let svc = tower::ServiceExt::map_request(router.clone(), move |mut req: axum::http::Request<hyper::body::Incoming>| {
+            req.extensions_mut().insert(peer);
+            req.map(axum::body::Body::new)
+        });
+        let svc = hyper_util::service::TowerToHyperService::new(svc);
+        let mut bye = bye_rx.clone();
+        conns.spawn(async move {
+            let conn = hyper::server::conn::http1::Builder::new()
+                .timer(TokioTimer::new())
+                .header_read_timeout(header_timeout)
+                .serve_connection(TokioIo::new(tcp), svc)
+                .with_upgrades();
+            tokio::pin!(conn);
+            tokio::select! {
+                _ = conn.as_mut() => return,
+                _ = bye.changed() => conn.as_mut().graceful_shutdown(),
+            }
+            let _ = conn.await;
+        });
+    }
+    drop(listener);
+    // Rooms interrupt their trials now, whatever the clients do; sockets close.
+    let _ = stop.send(true);
+    let _ = bye_tx.send(true);
+    let n = conns.len();
+    if tokio::time::timeout(deadline, async { while conns.join_next().await.is_some() {} }).await.is_err() {
+        tracing::warn!("{} of {n} connection(s) still open after the {deadline:?} shutdown deadline: closed", conns.len());
+        conns.abort_all();
+        while conns.join_next().await.is_some() {}
+    }
+}
+
 /// Runs the server on `listener` until `shutdown` resolves.
 pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Future<Output = ()> + Send + 'static) -> anyhow::Result<()> {
     let pool = store::open(&config.db).await.with_context(|| format!("cannot open database {}", config.db.display()))?;
@@ -258,8 +457,14 @@ pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Fu
         metrics,
         rooms: Mutex::new(HashMap::new()),
         tokens: Mutex::new(HashMap::new()),
+        anonymous_rooms: Mutex::new(Default::default()),
+        token_key: rand::random(),
+        room_limiter: Mutex::new(crate::limits::Window::new(Duration::from_secs(60))),
+        join_limiter: Mutex::new(crate::limits::Window::new(Duration::from_secs(60))),
+        argon2: tokio::sync::Semaphore::new(crate::limits::ARGON2_CONCURRENCY),
+        demo_room: Mutex::new(None),
+        demo_viewers: Default::default(),
         room_env,
-        demo_token: Mutex::new(None),
         room_tasks: Mutex::new(JoinSet::new()),
         shutdown: stop_rx,
         flow: config.flow.clone(),
@@ -267,26 +472,35 @@ pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Fu
         login_limiter: Mutex::new(Default::default()),
         demo_study: Mutex::new(None),
     });
+    crate::admin::warm_up().await;
     if config.demo_study {
         *app.demo_study.lock().unwrap() = Some(ensure_demo_study(&app.pool).await?);
     }
     if config.demo_room {
-        let spec = crate::api::demo_spec(config.grace_s);
-        let opened = app.open_room(spec);
-        *app.demo_token.lock().unwrap() = Some(opened.spectator_token);
+        let mut spec = crate::api::demo_spec(app.room_defaults());
+        spec.unwatched_end_s = None;
+        let opened = app.open_room(spec).map_err(|f| anyhow::anyhow!("no room for the demo: limit {}", f.0))?;
+        *app.demo_room.lock().unwrap() = Some(opened.room_id);
     }
     let router = crate::api::router(app.clone());
     tracing::info!("listening on http://{}", listener.local_addr()?);
-    // Snapshots are small and latency-bound: no Nagle delay on any connection.
-    let listener = axum::serve::ListenerExt::tap_io(listener, |tcp: &mut tokio::net::TcpStream| {
-        let _ = tcp.set_nodelay(true);
-    });
-    axum::serve(listener, router)
-        .with_graceful_shutdown(async move {
-            shutdown.await;
-            let _ = stop_tx.send(true);
+    // The janitor: finished rooms and their tokens are forgotten after a while.
+    let janitor = {
+        let app = app.clone();
+        let mut stop = app.shutdown.clone();
+        tokio::spawn(async move {
+            let mut since = HashMap::new();
+            let mut every = tokio::time::interval(Duration::from_secs(1));
+            loop {
+                tokio::select! {
+                    _ = every.tick() => app.prune(&mut since),
+                    _ = stop.changed() => return,
+                }
+            }
         })
-        .await?;
+    };
+    accept_loop(listener, router, &config.limits, stop_tx, shutdown).await;
+    janitor.abort();
     // Rooms interrupt their trials and log it; then everything queued is committed.
     let mut tasks = std::mem::take(&mut *app.room_tasks.lock().unwrap());
     let _ = tokio::time::timeout(Duration::from_secs(5), async { while tasks.join_next().await.is_some() {} }).await;

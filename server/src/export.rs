@@ -310,6 +310,7 @@ async fn write_events(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> an
         r.dedup();
         r
     };
+    #[allow(clippy::type_complexity)] // one row of the query
     let events: Vec<(i64, i64, Option<i64>, Option<i64>, String, String, String)> =
         sqlx::query_as("SELECT id, room_id, trial_id, tick, at, kind, data FROM events ORDER BY id").fetch_all(pool).await?;
     for (id, room, trial, tick, at, kind, data) in events {
@@ -326,6 +327,7 @@ async fn write_events(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> an
 async fn write_participants(pool: &SqlitePool, study: Option<i64>, out: &Path) -> anyhow::Result<()> {
     let mut w = BufWriter::new(std::fs::File::create(out.join("participants.csv"))?);
     writeln!(w, "participant_id,flow,entry,prolific_pid,study_id,session_id,step,consent_at,age,gender,handedness,gaming,outcome,completion_code,created_at")?;
+    #[allow(clippy::type_complexity)] // one row of the query
     let rows: Vec<(i64, String, String, Option<String>, Option<String>, Option<String>, String, Option<String>, Option<String>, Option<String>, Option<String>, Option<String>, String)> = sqlx::query_as(
         "SELECT id, flow, entry, prolific_pid, study_id, session_id, step, consent_at, demographics, outcome, completion_code, comments, created_at FROM participants WHERE ? IS NULL OR corral_study = ? ORDER BY id",
     )

@@ -18,6 +18,7 @@
 //! - [`export`], [`import`], [`unity`]: the log as files (tidy CSV, Unity layout, JSON lines,
 //!   summary, events, participants, codebook) and original recordings back in.
 //! - [`conditions`]: the original condition files, embedded.
+//! - [`limits`]: bounds, caps and per-address rate limits (`docs/security.md`).
 
 pub mod admin;
 pub mod admin_api;
@@ -29,6 +30,7 @@ pub mod conditions;
 pub mod export;
 pub mod health;
 pub mod import;
+pub mod limits;
 pub mod metrics;
 pub mod participants;
 pub mod plot;

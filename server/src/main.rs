@@ -1,6 +1,7 @@
 //! The `corral` binary. See `lib.rs` for the layout.
 
 use clap::{Parser, Subcommand};
+use corral_server::limits::Limits;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -33,12 +34,53 @@ enum Command {
         /// Store writer batch interval, ms.
         #[arg(long, default_value_t = 250)]
         batch_ms: u64,
-        /// Only admins may open rooms (a study deployment); by default anyone may (demos, bots).
+        /// A study deployment: only admins open rooms (no anonymous `POST /api/rooms`), and
+        /// `/join` enters only studies an admin created (no bare `/join`, no demo study).
         #[arg(long)]
         closed_rooms: bool,
+        /// The anonymous room API also takes condition files (`conditions_csv`): for a lab
+        /// network, tests and load runs. By default: shipped condition files only.
+        #[arg(long)]
+        custom_rooms: bool,
+        /// Where clients reach the server, e.g. `https://corral.example.org` (an `https://`
+        /// URL marks the admin cookie `Secure`).
+        #[arg(long)]
+        public_url: Option<String>,
+        /// Rooms running at once, all kinds.
+        #[arg(long, default_value_t = Limits::default().max_rooms)]
+        max_rooms: usize,
+        /// Rooms open at once through the anonymous room API.
+        #[arg(long, default_value_t = Limits::default().max_anonymous_rooms)]
+        max_anonymous_rooms: usize,
+        /// Anonymous rooms one address may open per minute.
+        #[arg(long, default_value_t = Limits::default().rooms_per_minute)]
+        rooms_per_minute: u32,
+        /// `/join` arrivals one address may make per minute.
+        #[arg(long, default_value_t = Limits::default().joins_per_minute)]
+        joins_per_minute: u32,
+        /// Connections one spectator token may hold at once.
+        #[arg(long, default_value_t = Limits::default().spectators_per_token)]
+        spectators_per_token: u32,
+        /// Viewers of the public demo view at once.
+        #[arg(long, default_value_t = Limits::default().demo_viewers)]
+        demo_viewers: u32,
+        /// A lobby nobody joins (or an anonymous room nobody watches) ends after this long, s.
+        #[arg(long, default_value_t = Limits::default().room_idle_s)]
+        room_idle: f64,
+        /// A client must send a request's headers within this long, s.
+        #[arg(long, default_value_t = Limits::default().header_read_timeout_s)]
+        header_timeout: f64,
+        /// At shutdown, connections get this long to finish before they are cut, s.
+        #[arg(long, default_value_t = Limits::default().shutdown_deadline_s)]
+        shutdown_deadline: f64,
+        /// A consented participant unseen this long frees their place in a slot, s.
+        #[arg(long, default_value_t = Limits::default().participant_timeout_s)]
+        participant_timeout: f64,
     },
     /// Run trials headless with artificial herders in every slot; JSON lines on stdout.
     Simulate(corral_server::simulate::SimulateArgs),
+    /// Write fresh random condition rows in the original file format (robustness runs).
+    Conditions(corral_server::simulate::RandomConditionsArgs),
     /// Headless participants over real WebSockets, for tests and load runs.
     Bot(corral_server::bot::BotArgs),
     /// Write the log as files: ticks (tidy, unity or jsonl), trials, events, participants, codebook.
@@ -68,7 +110,28 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => corral_server::simulate::run(args),
-        Command::Serve { addr, db, grace, web, no_demo, batch_ms, closed_rooms } => runtime().and_then(|rt| {
+        Command::Conditions(args) => corral_server::simulate::random_conditions(args),
+        Command::Serve {
+            addr,
+            db,
+            grace,
+            web,
+            no_demo,
+            batch_ms,
+            closed_rooms,
+            custom_rooms,
+            public_url,
+            max_rooms,
+            max_anonymous_rooms,
+            rooms_per_minute,
+            joins_per_minute,
+            spectators_per_token,
+            demo_viewers,
+            room_idle,
+            header_timeout,
+            shutdown_deadline,
+            participant_timeout,
+        } => runtime().and_then(|rt| {
             rt.block_on(async {
                 tracing_subscriber::fmt()
                     .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
@@ -84,7 +147,23 @@ fn main() -> std::process::ExitCode {
                     demo_room: !no_demo,
                     batch_interval: Duration::from_millis(batch_ms.max(1)),
                     open_rooms: !closed_rooms,
-                    demo_study: true,
+                    // A study deployment has no demo study: a bare /join is refused.
+                    demo_study: !closed_rooms,
+                    custom_rooms,
+                    public_url,
+                    limits: Limits {
+                        max_rooms,
+                        max_anonymous_rooms,
+                        rooms_per_minute,
+                        joins_per_minute,
+                        spectators_per_token,
+                        demo_viewers,
+                        room_idle_s: room_idle,
+                        header_read_timeout_s: header_timeout,
+                        shutdown_deadline_s: shutdown_deadline,
+                        participant_timeout_s: participant_timeout,
+                        ..Limits::default()
+                    },
                     ..Default::default()
                 };
                 let shutdown = async {

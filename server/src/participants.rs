@@ -5,8 +5,8 @@
 //! resumes where the participant was. A participant reaches only their own record, by
 //! their own token.
 
-use crate::api::{RoomRequest, resolve};
-use crate::app::{App, db_error, json_error as err, new_token, token_hash, unix_s};
+use crate::api::{Caller, RoomRequest, resolve};
+use crate::app::{App, Opener, db_error, json_error as err, new_token, token_hash, unix_s};
 use crate::store::now_iso;
 use crate::studies::{Assignment, StudyFile};
 use axum::Json;
@@ -107,6 +107,8 @@ fn block_room(s: &StudyFile, kind: &str, conditions: &str, ids: &[u32], time_lim
         inter_trial_s: Some(s.inter_trial_s),
         break_every: Some(s.break_every),
         break_s: Some(s.break_s),
+        profile: s.profile.clone(),
+        parameters: (!s.parameters.is_empty()).then(|| s.parameters.clone()),
         ..RoomRequest::default()
     }
 }
@@ -174,7 +176,6 @@ struct Row {
     id: i64,
     step: String,
     room_id: Option<i64>,
-    seat_token: Option<String>,
     lobby_since: Option<f64>,
     outcome: Option<String>,
     completion_code: Option<String>,
@@ -185,21 +186,29 @@ struct Row {
     partner_id: Option<i64>,
 }
 
-const ROW_COLUMNS: &str = "id, step, room_id, seat_token, lobby_since, outcome, completion_code, corral_study, slot_id, assignment, block_index, partner_id";
+const ROW_COLUMNS: &str = "id, step, room_id, lobby_since, outcome, completion_code, corral_study, slot_id, assignment, block_index, partner_id";
 
 /// The participant's plan: their study's, or the demo flow.
 async fn plan(app: &App, row: &Row) -> Result<Plan, Response> {
-    let (Some(study), Some(a)) = (row.corral_study, &row.assignment) else { return Ok(Plan::from_demo(&app.flow)) };
+    let Some(study) = row.corral_study else { return Ok(Plan::from_demo(&app.flow)) };
     let s = load_study(app, study).await?;
-    let a: Assignment = serde_json::from_str(a).map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, format!("stored assignment: {e}")))?;
+    // Before consent a study participant has no assignment yet (it is given at consent):
+    // the plan is only read for the study's consent text then.
+    let a: Assignment = match &row.assignment {
+        Some(a) => serde_json::from_str(a).map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, format!("stored assignment: {e}")))?,
+        None => s.assignment(0),
+    };
     Ok(Plan::from_study(&s, &a))
 }
 
-/// A stored study, parsed.
+/// A stored study, parsed (on a blocking thread: it may name a model file, read once).
 pub async fn load_study(app: &App, id: i64) -> Result<StudyFile, Response> {
     let row: Option<(String, String)> = sqlx::query_as("SELECT source, file FROM studies WHERE id = ?").bind(id).fetch_optional(&app.pool).await.unwrap_or(None);
     let (source, file) = row.ok_or_else(|| err(StatusCode::NOT_FOUND, format!("no study {id}")))?;
-    StudyFile::parse(&source, &file).map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e))
+    tokio::task::spawn_blocking(move || StudyFile::parse(&source, &file))
+        .await
+        .unwrap_or_else(|e| Err(format!("parsing the study failed: {e}")))
+        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e))
 }
 
 /// What the client is told of its participant.
@@ -218,8 +227,15 @@ struct View {
 }
 
 async fn load(app: &App, token: &str) -> Result<Row, Response> {
-    sqlx::query_as::<_, Row>(&format!("SELECT {ROW_COLUMNS} FROM participants WHERE token_hash = ?"))
-    .bind(token_hash(token))
+    if token.len() > 64 {
+        return Err(err(StatusCode::NOT_FOUND, "unknown participant link; check the address you were given"));
+    }
+    let hash = token_hash(token);
+    sqlx::query_as::<_, Row>(&format!(
+        "SELECT {ROW_COLUMNS} FROM participants WHERE token_hash = ? OR id = (SELECT participant_id FROM participant_links WHERE token_hash = ?)"
+    ))
+    .bind(&hash)
+    .bind(&hash)
     .fetch_optional(&app.pool)
     .await
     .map_err(db_error)?
@@ -244,20 +260,27 @@ fn expect_step(row: &Row, step: &str) -> Result<(), Response> {
     Ok(())
 }
 
-/// Opens a room for `req` and returns (room id, the human seat tokens in order).
-fn open(app: &App, req: RoomRequest, study: Option<i64>) -> Result<(i64, Vec<String>), Response> {
-    let mut spec = resolve(req, app.config.grace_s).map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, format!("flow room: {e}")))?;
+/// Opens a room for `req` whose human seats belong to `owners` (in seat order); returns
+/// its id. The seat tokens are derived ([`App::seat_token`]): nothing stores them.
+async fn open(app: &App, req: RoomRequest, study: Option<i64>, owners: &[i64]) -> Result<i64, Response> {
+    let defaults = app.room_defaults();
+    // The server's own flow or an admin's study: trusted, and so resolved on a blocking
+    // thread (a study may name a model file).
+    let mut spec = tokio::task::spawn_blocking(move || resolve(req, defaults, Caller::Trusted))
+        .await
+        .unwrap_or_else(|e| Err(e.to_string()))
+        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, format!("flow room: {e}")))?;
     spec.study_id = study;
-    let opened = app.open_room(spec);
-    Ok((opened.room_id, opened.seats.into_iter().filter_map(|s| s.token).collect()))
+    let opened = app.open_room_as(spec, Opener::Participants(owners.to_vec())).map_err(|f| f.response())?;
+    Ok(opened.room_id)
 }
 
-async fn assign_room(app: &App, id: i64, step: &str, block: usize, room_id: i64, seat: &str) -> Result<(), Response> {
-    sqlx::query("UPDATE participants SET step = ?, block_index = ?, room_id = ?, seat_token = ?, lobby_since = NULL, updated_at = ? WHERE id = ?")
+async fn assign_room(app: &App, id: i64, step: &str, block: usize, room_id: i64) -> Result<(), Response> {
+    sqlx::query("UPDATE participants SET step = ?, block_index = ?, room_id = ?, seat_token_hash = ?, lobby_since = NULL, updated_at = ? WHERE id = ?")
         .bind(step)
         .bind(block as i64)
         .bind(room_id)
-        .bind(seat)
+        .bind(token_hash(&app.seat_token(id, room_id)))
         .bind(now_iso())
         .bind(id)
         .execute(&app.pool)
@@ -272,7 +295,7 @@ async fn finish(app: &App, id: i64, plan: &Plan, outcome: &str) -> Result<(), Re
         "no_partner" => &plan.codes.no_partner,
         _ => &plan.codes.interrupted,
     };
-    sqlx::query("UPDATE participants SET step = 'debrief', outcome = ?, completion_code = ?, room_id = NULL, seat_token = NULL, updated_at = ? WHERE id = ?")
+    sqlx::query("UPDATE participants SET step = 'debrief', outcome = ?, completion_code = ?, room_id = NULL, seat_token_hash = NULL, updated_at = ? WHERE id = ?")
         .bind(outcome)
         .bind(code)
         .bind(now_iso())
@@ -293,10 +316,19 @@ async fn advance(app: &App, row: &mut Row) -> Result<(), Response> {
             let h = h.health.lock().unwrap();
             (h.finished, h.end_reason.clone())
         });
+        // A room finished a while ago is no longer held in memory: its end is in the log.
+        let end = match end {
+            Some(e) => Some(e),
+            None => {
+                let logged: Option<(Option<String>,)> =
+                    sqlx::query_as("SELECT end_reason FROM rooms WHERE id = ? AND ended_at IS NOT NULL").bind(room_id).fetch_optional(&app.pool).await.map_err(db_error)?;
+                logged.map(|(r,)| (true, r))
+            }
+        };
         match end {
             Some((true, reason)) if reason.as_deref() == Some("all_trials_done") => next_block(app, row, &plan).await?,
             Some((true, _)) => finish(app, row.id, &plan, "interrupted").await?,
-            // The room is gone (a server restart): the session cannot go on.
+            // The room is gone without an end (a server restart): the session cannot go on.
             None => finish(app, row.id, &plan, "interrupted").await?,
             _ => {}
         }
@@ -319,13 +351,13 @@ async fn next_block(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
     let next = fresh.block_index as usize + 1;
     if fresh.step == "practice" {
         if let Some(req) = plan.solo.get(next) {
-            let (room, seats) = open(app, req.clone(), fresh.corral_study)?;
-            return assign_room(app, row.id, "practice", next, room, &seats[0]).await;
+            let room = open(app, req.clone(), fresh.corral_study, &[row.id]).await?;
+            return assign_room(app, row.id, "practice", next, room).await;
         }
         if plan.paired.is_empty() {
             return finish(app, row.id, plan, "completed").await;
         }
-        sqlx::query("UPDATE participants SET step = 'lobby', block_index = 0, room_id = NULL, seat_token = NULL, updated_at = ? WHERE id = ?")
+        sqlx::query("UPDATE participants SET step = 'lobby', block_index = 0, room_id = NULL, seat_token_hash = NULL, updated_at = ? WHERE id = ?")
             .bind(now_iso())
             .bind(row.id)
             .execute(&app.pool)
@@ -342,16 +374,19 @@ async fn next_block(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
         }
         return Ok(());
     };
-    let (room, seats) = open(app, req, fresh.corral_study)?;
     match fresh.partner_id {
-        None => assign_room(app, row.id, "trials", next, room, &seats[0]).await,
+        None => {
+            let room = open(app, req, fresh.corral_study, &[row.id]).await?;
+            assign_room(app, row.id, "trials", next, room).await
+        }
         Some(p) => {
             // Seats keep the pair's order: player 1 is `first`.
             let first: (i64,) = sqlx::query_as("SELECT MIN(id) FROM participants WHERE id IN (?, ?)").bind(row.id).bind(p).fetch_one(&app.pool).await.unwrap_or((row.id,));
             let (one, two) = if first.0 == row.id { (row.id, p) } else { (p, row.id) };
             let (one, two) = if plan.swap { (two, one) } else { (one, two) };
-            assign_room(app, one, "trials", next, room, &seats[0]).await?;
-            assign_room(app, two, "trials", next, room, &seats[1]).await
+            let room = open(app, req, fresh.corral_study, &[one, two]).await?;
+            assign_room(app, one, "trials", next, room).await?;
+            assign_room(app, two, "trials", next, room).await
         }
     }
 }
@@ -400,18 +435,18 @@ async fn pair(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
         let lead = reload(app, other).await?;
         let lead_plan = self::plan(app, &lead).await?;
         let req = lead_plan.paired_room(0, false).ok_or_else(|| err(StatusCode::INTERNAL_SERVER_ERROR, "no paired block"))?;
-        let (room, seats) = open(app, req, row.corral_study)?;
         let (one, two) = if lead_plan.swap { (row.id, other) } else { (other, row.id) };
-        assign_room(app, one, "trials", 0, room, &seats[0]).await?;
-        assign_room(app, two, "trials", 0, room, &seats[1]).await?;
+        let room = open(app, req, row.corral_study, &[one, two]).await?;
+        assign_room(app, one, "trials", 0, room).await?;
+        assign_room(app, two, "trials", 0, room).await?;
         for (a, b) in [(other, row.id), (row.id, other)] {
             sqlx::query("UPDATE participants SET partner_id = ? WHERE id = ?").bind(b).bind(a).execute(&app.pool).await.ok();
         }
     } else if with_aa_now || now - since >= plan.lobby_timeout_s {
         if with_aa_now || plan.lobby_fallback == "aa" {
             let req = plan.paired_room(0, true).ok_or_else(|| err(StatusCode::INTERNAL_SERVER_ERROR, "no paired block"))?;
-            let (room, seats) = open(app, req, row.corral_study)?;
-            assign_room(app, row.id, "trials", 0, room, &seats[0]).await?;
+            let room = open(app, req, row.corral_study, &[row.id]).await?;
+            assign_room(app, row.id, "trials", 0, room).await?;
         } else {
             finish(app, row.id, plan, "no_partner").await?;
         }
@@ -419,12 +454,12 @@ async fn pair(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
     Ok(())
 }
 
-fn view(plan: &Plan, row: &Row) -> View {
+fn view(app: &App, plan: &Plan, row: &Row) -> View {
     View {
         step: row.step.clone(),
         steps: &STEPS,
         consent_text: (row.step == "consent").then(|| plan.consent_text.clone()),
-        seat_token: row.seat_token.clone(),
+        seat_token: row.room_id.filter(|_| matches!(row.step.as_str(), "practice" | "trials")).map(|room| app.seat_token(row.id, room)),
         lobby_waited_s: row.lobby_since.filter(|_| row.step == "lobby").map(|s| unix_s() - s),
         lobby_timeout_s: plan.lobby_timeout_s,
         outcome: row.outcome.clone(),
@@ -447,7 +482,7 @@ pub async fn get(State(app): State<Arc<App>>, Path(token): Path<String>) -> Resp
         return e;
     }
     match plan(&app, &row).await {
-        Ok(p) => Json(view(&p, &row)).into_response(),
+        Ok(p) => Json(view(&app, &p, &row)).into_response(),
         Err(e) => e,
     }
 }
@@ -467,7 +502,7 @@ pub enum StepAnswer {
 pub async fn post(State(app): State<Arc<App>>, Path(token): Path<String>, body: Result<Json<StepAnswer>, axum::extract::rejection::JsonRejection>) -> Response {
     let Json(answer) = match body {
         Ok(b) => b,
-        Err(e) => return err(StatusCode::BAD_REQUEST, format!("bad answer: {}", e.body_text())),
+        Err(e) => return err(crate::api::rejection_status(&e), format!("bad answer: {}", e.body_text())),
     };
     let mut row = match load(&app, &token).await {
         Ok(r) => r,
@@ -480,7 +515,7 @@ pub async fn post(State(app): State<Arc<App>>, Path(token): Path<String>, body: 
         return e;
     }
     match plan(&app, &row).await {
-        Ok(p) => Json(view(&p, &row)).into_response(),
+        Ok(p) => Json(view(&app, &p, &row)).into_response(),
         Err(e) => e,
     }
 }
@@ -493,6 +528,9 @@ async fn answer_step(app: &App, row: &Row, answer: StepAnswer) -> Result<(), Res
             if !agree {
                 return Err(err(StatusCode::BAD_REQUEST, "taking part needs your consent; close this page if you do not wish to continue"));
             }
+            // The place in the slot and the study's assignment are taken now, not at the
+            // page load: a link opened and left takes nothing.
+            take_place(app, row).await?;
             sqlx::query("UPDATE participants SET consent_at = ? WHERE id = ?").bind(&now).bind(row.id).execute(&app.pool).await.ok();
             set_step(app, row.id, "demographics").await
         }
@@ -525,8 +563,8 @@ async fn answer_step(app: &App, row: &Row, answer: StepAnswer) -> Result<(), Res
             let plan = plan(app, row).await?;
             match plan.solo.first() {
                 Some(req) => {
-                    let (room, seats) = open(app, req.clone(), row.corral_study)?;
-                    assign_room(app, row.id, "practice", 0, room, &seats[0]).await
+                    let room = open(app, req.clone(), row.corral_study, &[row.id]).await?;
+                    assign_room(app, row.id, "practice", 0, room).await
                 }
                 None => set_step(app, row.id, "lobby").await,
             }
@@ -555,77 +593,154 @@ pub struct Entry {
     pub slot: Option<String>,
 }
 
-/// Which study and slot an arrival belongs to; refuses closed or full slots.
+/// Participants holding a place in `slot`: consented, and finished or seen within the
+/// participant timeout (`except` is not counted).
+async fn places_taken(app: &App, slot: i64, except: i64) -> Result<i64, Response> {
+    let since = unix_s() - app.config.limits.participant_timeout_s;
+    let (n,): (i64,) = sqlx::query_as(
+        "SELECT COUNT(*) FROM participants WHERE slot_id = ? AND id != ? AND consent_at IS NOT NULL AND (outcome IS NOT NULL OR last_seen > ?)",
+    )
+    .bind(slot)
+    .bind(except)
+    .bind(since)
+    .fetch_one(&app.pool)
+    .await
+    .map_err(db_error)?;
+    Ok(n)
+}
+
+/// A slot by id: open now and not full (counting places taken, not page loads).
+async fn check_slot(app: &App, slot: i64, except: i64) -> Result<(), Response> {
+    let row: Option<(f64, f64, i64)> = sqlx::query_as("SELECT starts_at, ends_at, capacity FROM slots WHERE id = ?").bind(slot).fetch_optional(&app.pool).await.map_err(db_error)?;
+    let (starts, ends, capacity) = row.ok_or_else(|| err(StatusCode::NOT_FOUND, "unknown slot link; check the address you were given"))?;
+    let now = unix_s();
+    if now < starts {
+        return Err(err(StatusCode::FORBIDDEN, format!("this session opens in {} minutes", ((starts - now) / 60.0).ceil())));
+    }
+    if now > ends {
+        return Err(err(StatusCode::FORBIDDEN, "this session has closed"));
+    }
+    if places_taken(app, slot, except).await? >= capacity {
+        return Err(err(StatusCode::FORBIDDEN, "this session is full"));
+    }
+    Ok(())
+}
+
+/// At consent: the slot still has a place, and the study's next assignment is given
+/// (once: a participant who has one keeps it). Under the lobby lock, so two consents
+/// cannot take the last place or the same session number.
+async fn take_place(app: &App, row: &Row) -> Result<(), Response> {
+    let _guard = app.lobby.lock().await;
+    if let Some(slot) = row.slot_id {
+        check_slot(app, slot, row.id).await?;
+    }
+    let Some(study) = row.corral_study else { return Ok(()) };
+    let fresh = reload(app, row.id).await?;
+    if fresh.assignment.is_some() {
+        return Ok(());
+    }
+    let s = load_study(app, study).await?;
+    let (k,): (i64,) = sqlx::query_as("SELECT COALESCE(MAX(session_index) + 1, 0) FROM participants WHERE corral_study = ?")
+        .bind(study)
+        .fetch_one(&app.pool)
+        .await
+        .map_err(db_error)?;
+    let assignment = serde_json::to_string(&s.assignment(k as u32)).unwrap_or_default();
+    sqlx::query("UPDATE participants SET session_index = ?, assignment = ?, last_seen = ? WHERE id = ?")
+        .bind(k)
+        .bind(assignment)
+        .bind(unix_s())
+        .bind(row.id)
+        .execute(&app.pool)
+        .await
+        .map_err(db_error)?;
+    Ok(())
+}
+
+/// Which study and slot an arrival belongs to; refuses unknown, closed or full slots and,
+/// on a closed server (`--closed-rooms`), anything but an admin's study.
 async fn study_of(app: &App, entry: &Entry) -> Result<(Option<i64>, Option<i64>), Response> {
+    let closed = !app.config.open_rooms;
+    let refuse_closed = || err(StatusCode::FORBIDDEN, "this server runs studies only: use the link your study gave you");
     if let Some(slot) = &entry.slot {
-        let row: Option<(i64, i64, f64, f64, i64)> = sqlx::query_as("SELECT id, study_id, starts_at, ends_at, capacity FROM slots WHERE link_token = ?")
-            .bind(slot)
-            .fetch_optional(&app.pool)
-            .await
-            .unwrap_or(None);
-        let (id, study, starts, ends, capacity) = row.ok_or_else(|| err(StatusCode::NOT_FOUND, "unknown slot link; check the address you were given"))?;
-        let now = unix_s();
-        if now < starts {
-            return Err(err(StatusCode::FORBIDDEN, format!("this session opens in {} minutes", ((starts - now) / 60.0).ceil())));
+        if slot.len() > 64 {
+            return Err(err(StatusCode::NOT_FOUND, "unknown slot link; check the address you were given"));
         }
-        if now > ends {
-            return Err(err(StatusCode::FORBIDDEN, "this session has closed"));
-        }
-        let (taken,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM participants WHERE slot_id = ?").bind(id).fetch_one(&app.pool).await.unwrap_or((0,));
-        if taken >= capacity {
-            return Err(err(StatusCode::FORBIDDEN, "this session is full"));
-        }
+        let row: Option<(i64, i64)> = sqlx::query_as("SELECT id, study_id FROM slots WHERE link_token = ?").bind(slot).fetch_optional(&app.pool).await.map_err(db_error)?;
+        let (id, study) = row.ok_or_else(|| err(StatusCode::NOT_FOUND, "unknown slot link; check the address you were given"))?;
+        check_slot(app, id, -1).await?;
         return Ok((Some(study), Some(id)));
     }
     if let Some(study) = entry.study {
-        load_study(app, study).await?;
-        return Ok((Some(study), None));
+        let made_by_admin: Option<(Option<i64>,)> = sqlx::query_as("SELECT created_by FROM studies WHERE id = ?").bind(study).fetch_optional(&app.pool).await.map_err(db_error)?;
+        match made_by_admin {
+            None => return Err(err(StatusCode::NOT_FOUND, format!("no study {study}"))),
+            Some((None,)) if closed => return Err(refuse_closed()),
+            Some(_) => return Ok((Some(study), None)),
+        }
+    }
+    if closed {
+        return Err(refuse_closed());
     }
     // A bare /join: the demo study, when the server runs one; else the built-in flow.
     Ok((*app.demo_study.lock().unwrap(), None))
 }
 
-/// The participant a link token or Prolific ID names, created on first arrival.
+/// The participant a Prolific ID names (same study), if they came before.
+async fn returning(app: &App, flow: &str, entry: &Entry) -> Result<Option<i64>, Response> {
+    let Some(pid) = &entry.prolific_pid else { return Ok(None) };
+    let existing: Option<(i64,)> = sqlx::query_as("SELECT id FROM participants WHERE flow = ? AND prolific_pid = ? AND study_id IS ?")
+        .bind(flow)
+        .bind(pid)
+        .bind(&entry.study_id)
+        .fetch_optional(&app.pool)
+        .await
+        .map_err(db_error)?;
+    Ok(existing.map(|(id,)| id))
+}
+
+/// The study (by link) an entry names without touching a slot's capacity.
+async fn flow_name_of(app: &App, entry: &Entry) -> Result<String, Response> {
+    let study = match (&entry.slot, entry.study) {
+        (Some(slot), _) => {
+            let r: Option<(i64,)> = sqlx::query_as("SELECT study_id FROM slots WHERE link_token = ?").bind(slot).fetch_optional(&app.pool).await.map_err(db_error)?;
+            r.map(|(s,)| s)
+        }
+        (None, Some(s)) => Some(s),
+        (None, None) => *app.demo_study.lock().unwrap(),
+    };
+    Ok(study.map_or_else(|| app.flow.name.clone(), |s| format!("study:{s}")))
+}
+
+/// The participant a link token or Prolific ID names, created on first arrival. A
+/// returning Prolific participant gets a new link to their own record (earlier links
+/// keep working, in every tab), even when the slot has filled since.
 pub async fn enter(app: &App, entry: &Entry) -> Result<String, Response> {
     let valid = |s: &Option<String>| s.as_deref().is_none_or(|v| !v.is_empty() && v.len() <= 64 && v.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'));
     if !valid(&entry.prolific_pid) || !valid(&entry.study_id) || !valid(&entry.session_id) {
         return Err(err(StatusCode::BAD_REQUEST, "PROLIFIC_PID, STUDY_ID and SESSION_ID must be short alphanumeric ids"));
     }
-    let (study, slot) = study_of(app, entry).await?;
     let token = new_token();
     let now = now_iso();
-    let entry_kind = if entry.prolific_pid.is_some() { "prolific" } else { "link" };
-    let flow = study.map_or_else(|| app.flow.name.clone(), |s| format!("study:{s}"));
-    if let Some(pid) = &entry.prolific_pid {
-        // The same Prolific participant coming back gets a fresh link to the same record.
-        let existing: Option<(i64,)> = sqlx::query_as("SELECT id FROM participants WHERE flow = ? AND prolific_pid = ? AND study_id IS ?")
-            .bind(&flow)
-            .bind(pid)
-            .bind(&entry.study_id)
-            .fetch_optional(&app.pool)
-            .await
-            .map_err(db_error)?;
-        if let Some((id,)) = existing {
-            sqlx::query("UPDATE participants SET token_hash = ?, updated_at = ? WHERE id = ?").bind(token_hash(&token)).bind(&now).bind(id).execute(&app.pool).await.ok();
+    if entry.prolific_pid.is_some() {
+        let flow = flow_name_of(app, entry).await?;
+        if let Some(id) = returning(app, &flow, entry).await? {
+            sqlx::query("INSERT INTO participant_links (token_hash, participant_id, created_at) VALUES (?, ?, ?)")
+                .bind(token_hash(&token))
+                .bind(id)
+                .bind(&now)
+                .execute(&app.pool)
+                .await
+                .map_err(db_error)?;
             return Ok(token);
         }
     }
-    // A study's sessions are numbered in arrival order; each gets its stored assignment.
-    let _guard = app.lobby.lock().await;
-    let (session, assignment) = match study {
-        Some(id) => {
-            let s = load_study(app, id).await?;
-            let (k,): (i64,) = sqlx::query_as("SELECT COALESCE(MAX(session_index) + 1, 0) FROM participants WHERE corral_study = ?")
-                .bind(id)
-                .fetch_one(&app.pool)
-                .await
-                .map_err(db_error)?;
-            (Some(k), Some(serde_json::to_string(&s.assignment(k as u32)).unwrap_or_default()))
-        }
-        None => (None, None),
-    };
+    let (study, slot) = study_of(app, entry).await?;
+    let entry_kind = if entry.prolific_pid.is_some() { "prolific" } else { "link" };
+    let flow = study.map_or_else(|| app.flow.name.clone(), |s| format!("study:{s}"));
+    // A study's session number and assignment are given at consent (`take_place`).
     sqlx::query(
-        "INSERT INTO participants (token_hash, flow, entry, prolific_pid, study_id, session_id, step, created_at, updated_at, corral_study, slot_id, session_index, assignment) VALUES (?, ?, ?, ?, ?, ?, 'consent', ?, ?, ?, ?, ?, ?)",
+        "INSERT INTO participants (token_hash, flow, entry, prolific_pid, study_id, session_id, step, created_at, updated_at, corral_study, slot_id) VALUES (?, ?, ?, ?, ?, ?, 'consent', ?, ?, ?, ?)",
     )
     .bind(token_hash(&token))
     .bind(&flow)
@@ -637,8 +752,6 @@ pub async fn enter(app: &App, entry: &Entry) -> Result<String, Response> {
     .bind(&now)
     .bind(study)
     .bind(slot)
-    .bind(session)
-    .bind(assignment)
     .execute(&app.pool)
     .await
     .map_err(db_error)?;
@@ -646,8 +759,17 @@ pub async fn enter(app: &App, entry: &Entry) -> Result<String, Response> {
 }
 
 /// `GET /join[?PROLIFIC_PID=..&STUDY_ID=..&SESSION_ID=..]`: a new (or returning Prolific)
-/// participant; redirects to their personal link `/p/{token}`.
-pub async fn join(State(app): State<Arc<App>>, Query(entry): Query<Entry>) -> Response {
+/// participant; redirects to their personal link `/p/{token}`. Rate-limited per address.
+pub async fn join(State(app): State<Arc<App>>, peer: Option<axum::Extension<crate::limits::Peer>>, Query(entry): Query<Entry>) -> Response {
+    let addr = crate::api::peer(&peer);
+    {
+        let limit = app.config.limits.joins_per_minute as usize;
+        let mut rl = app.join_limiter.lock().unwrap();
+        if !rl.try_take(&addr, limit) {
+            let after = rl.retry_after_s(&addr);
+            return crate::api::too_many(after, format!("at most {limit} arrivals a minute from one address; try again in {after} s"));
+        }
+    }
     match enter(&app, &entry).await {
         Ok(token) => Redirect::to(&format!("/p/{token}")).into_response(),
         Err(e) => e,

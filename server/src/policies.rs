@@ -55,6 +55,31 @@ pub fn shipped() -> impl Iterator<Item = &'static str> {
 }
 
 static MODELS: LazyLock<Mutex<HashMap<String, Arc<LoadedModel>>>> = LazyLock::new(Default::default);
+/// Model files already loaded, by the path they were named by: a file is read once per
+/// process (rooms and studies name it again and again; a changed file is picked up at
+/// the next start, and every trial records the SHA-256 of what played).
+static BY_PATH: LazyLock<Mutex<HashMap<String, Arc<LoadedModel>>>> = LazyLock::new(Default::default);
+
+/// Reads a file named for a model: a regular file (not a device, FIFO or socket: opened
+/// without blocking and checked), of at most `max` bytes.
+fn read_bounded(path: &str, max: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    let file = std::fs::OpenOptions::new().read(true).custom_flags(libc::O_NONBLOCK).open(path)?;
+    let meta = file.metadata()?;
+    if !meta.is_file() {
+        return Err(std::io::Error::other("not a regular file"));
+    }
+    if meta.len() > max {
+        return Err(std::io::Error::other(format!("{} bytes, over the limit of {max}", meta.len())));
+    }
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    file.take(max + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > max {
+        return Err(std::io::Error::other(format!("over the limit of {max} bytes")));
+    }
+    Ok(bytes)
+}
 
 impl Policy {
     /// Parses `sca`... or `onnx:PATH`, loading and checking the model.
@@ -68,6 +93,20 @@ impl Policy {
                 Ok(Policy::Onnx(m))
             }
             None => spec.parse::<PolicyKind>().map(Policy::Heuristic).map_err(|e| format!("{e}, or onnx:PATH")),
+        }
+    }
+
+    /// What an anonymous request may name: a heuristic or a shipped model. Never reads a
+    /// file, and a refusal says nothing about the file system.
+    pub fn resolve_shipped(spec: &str) -> Result<Self, String> {
+        let spec = spec.trim();
+        match spec.strip_prefix("onnx:") {
+            Some(name) if SHIPPED.iter().any(|s| s.0 == name) => Self::resolve(spec),
+            Some(_) => Err(format!(
+                "only the shipped models ({}) can be named here; model files are named by an admin (POST /api/admin/rooms) or on the command line",
+                shipped().map(|n| format!("onnx:{n}")).collect::<Vec<_>>().join(", ")
+            )),
+            None => spec.parse::<PolicyKind>().map(Policy::Heuristic).map_err(|e| format!("{}, or a shipped model", crate::api::shown(&e.to_string()))),
         }
     }
 
@@ -133,9 +172,14 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
         return Err(format!("onnx: needs a shipped model ({}) or a path, e.g. onnx:models/hs-drl.onnx", names.join(", ")));
     }
     let shipped = SHIPPED.iter().find(|s| s.0 == path);
+    if shipped.is_none()
+        && let Some(m) = BY_PATH.lock().expect("models").get(path)
+    {
+        return Ok(m.clone());
+    }
     let bytes = match shipped {
         Some(s) => s.1.to_vec(),
-        None => std::fs::read(path).map_err(|e| {
+        None => read_bounded(path, crate::limits::MAX_MODEL_BYTES).map_err(|e| {
             let hint = if path.contains('/') || path.ends_with(".onnx") { String::new() } else {
                 format!(" (shipped models: {})", self::shipped().collect::<Vec<_>>().join(", "))
             };
@@ -145,13 +189,17 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
     let sha256 = hex::encode(Sha256::digest(&bytes));
     let key = format!("{path}\0{sha256}");
     if let Some(m) = MODELS.lock().expect("models").get(&key) {
+        if shipped.is_none() {
+            BY_PATH.lock().expect("models").insert(path.to_string(), m.clone());
+        }
         return Ok(m.clone());
     }
     let card_json = match shipped {
         Some(s) => s.2.to_string(),
         None => {
             let card = card_path(path);
-            std::fs::read_to_string(&card).map_err(|e| format!("model card {card}: {e} (every model ships with its card)"))?
+            let bytes = read_bounded(&card, crate::limits::MAX_CARD_BYTES).map_err(|e| format!("model card {card}: {e} (every model ships with its card)"))?;
+            String::from_utf8(bytes).map_err(|_| format!("model card {card} is not UTF-8"))?
         }
     };
     let model = OnnxModel::load(&bytes, &card_json).map_err(|e| format!("model {path}: {e}"))?;
@@ -165,6 +213,9 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
     tracing::info!(path, sha256, p50_us = latency_us.0, p99_us = latency_us.1, "loaded ONNX policy");
     let loaded = Arc::new(LoadedModel { path: path.to_string(), sha256, model, latency_us });
     MODELS.lock().expect("models").insert(key, loaded.clone());
+    if shipped.is_none() {
+        BY_PATH.lock().expect("models").insert(path.to_string(), loaded.clone());
+    }
     Ok(loaded)
 }
 

@@ -13,7 +13,7 @@ use corral_protocol::{self as proto, HerderSlot, Phase, ServerMsg, TrialOutcome}
 use corral_sim::world::HerderKind;
 use corral_sim::{
     ConditionSet, Controller, Event, HerderSetup, HumanInput, Outcome,
-    SelectionParams, TrialSetup, World, WorldParams,
+    TrialSetup, World, WorldParams,
 };
 use serde::Serialize;
 use std::sync::atomic::{AtomicI64, Ordering};
@@ -67,6 +67,13 @@ pub struct RoomSpec {
     pub break_s: f64,
     /// The study the room runs for (participant rooms).
     pub study_id: Option<i64>,
+    /// The rules and parameters every trial runs with (recorded in each trial row).
+    pub model: corral_sim::ModelParams,
+    /// A lobby that does not fill ends after this long, s (`lobby_timeout`).
+    pub lobby_timeout_s: f64,
+    /// A room nobody is connected to (no seat, no spectator) ends after this long, s
+    /// (`abandoned`); None = never (admin rooms, the demo room).
+    pub unwatched_end_s: Option<f64>,
 }
 
 /// Messages to a room task.
@@ -100,6 +107,8 @@ pub struct RoomHandle {
     pub out: broadcast::Sender<Utf8Bytes>,
     /// Tick health, seats, current phase.
     pub health: Arc<Mutex<RoomHealth>>,
+    /// Turns true when the room has finished (connections to it are then closed).
+    pub done: watch::Receiver<bool>,
 }
 
 /// Shared pieces a room needs.
@@ -127,7 +136,8 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
     let n = spec.seats.len();
     let health = Arc::new(Mutex::new(RoomHealth::new(id, &spec)));
     let spec = Arc::new(spec);
-    let handle = RoomHandle { id, spec: spec.clone(), cmds: cmd_tx, out: out.clone(), health: health.clone() };
+    let (done_tx, done) = watch::channel(false);
+    let handle = RoomHandle { id, spec: spec.clone(), cmds: cmd_tx, out: out.clone(), health: health.clone(), done };
     let runtime = env.runtime.clone();
     let room = Room {
         id,
@@ -146,6 +156,10 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
         connected: vec![false; n],
         catch_up_trial: None,
         catch_up_phase: None,
+        watchers: 0,
+        lobby_ticks: 0,
+        unwatched_ticks: 0,
+        done: done_tx,
     };
     let task = runtime.spawn(room.run());
     (handle, task)
@@ -178,6 +192,13 @@ struct Room {
     connected: Vec<bool>,
     catch_up_trial: Option<Utf8Bytes>,
     catch_up_phase: Option<Utf8Bytes>,
+    /// Spectators connected.
+    watchers: usize,
+    /// Ticks spent in the lobby.
+    lobby_ticks: u64,
+    /// Ticks in a row with nobody connected.
+    unwatched_ticks: u64,
+    done: watch::Sender<bool>,
 }
 
 fn ticks(seconds: f64) -> u64 {
@@ -225,17 +246,14 @@ impl Room {
         }
         self.env.metrics.rooms.dec();
         self.health.lock().unwrap().finished = true;
+        let _ = self.done.send(true);
     }
 
     fn drain_commands(&mut self) {
         while let Ok(cmd) = self.cmds.try_recv() {
             match cmd {
                 RoomCmd::Input { herder, seq, keys, yaw } => {
-                    let h = herder as usize;
-                    if h < self.inputs.len() && yaw.is_finite() && seq > self.acks[h] {
-                        self.inputs[h] = HumanInput { keys: keys & 0x0f, yaw };
-                        self.acks[h] = seq;
-                    }
+                    apply_input(&mut self.inputs, &mut self.acks, herder, seq, keys, yaw);
                 }
                 RoomCmd::Join { herder, reply } => self.join(herder, reply),
                 RoomCmd::Leave { herder } => self.leave(herder),
@@ -253,7 +271,10 @@ impl Room {
                 self.event(None, if before { "seat_reconnected" } else { "seat_connected" }, serde_json::json!({ "herder": h }));
                 before
             }
-            None => false,
+            None => {
+                self.watchers += 1;
+                false
+            }
         };
         let welcome = ServerMsg::Welcome {
             version: proto::PROTOCOL_VERSION.into(),
@@ -274,7 +295,10 @@ impl Room {
     }
 
     fn leave(&mut self, herder: Option<u32>) {
-        let Some(h) = herder else { return };
+        let Some(h) = herder else {
+            self.watchers = self.watchers.saturating_sub(1);
+            return;
+        };
         let h = h as usize;
         self.connected[h] = false;
         self.inputs[h].keys = 0;
@@ -295,10 +319,29 @@ impl Room {
 
     fn tick(&mut self) {
         self.drain_commands();
+        // Nobody connected for too long (after the lobby, which has its own timeout): the
+        // room is abandoned.
+        if self.phase != Phase::Lobby && self.watchers == 0 && !self.connected.iter().any(|c| *c) {
+            self.unwatched_ticks += 1;
+        } else {
+            self.unwatched_ticks = 0;
+        }
+        if let Some(s) = self.spec.unwatched_end_s
+            && self.unwatched_ticks >= ticks(s).max(1)
+        {
+            self.stop("abandoned");
+            return;
+        }
         match self.phase {
             Phase::Lobby => {
                 if self.all_humans_connected() {
                     self.begin_countdown();
+                } else {
+                    self.lobby_ticks += 1;
+                    if self.lobby_ticks >= ticks(self.spec.lobby_timeout_s).max(1) {
+                        self.finish("lobby_timeout");
+                        return;
+                    }
                 }
             }
             Phase::Countdown => {
@@ -344,7 +387,7 @@ impl Room {
     fn prepare_trial(&mut self) {
         let cond = self.condition().clone();
         let seed = self.spec.seed.wrapping_add(self.run_pos as u64);
-        let sel = SelectionParams::default();
+        let sel = self.spec.model.selection.clone();
         let herders = cond
             .herders
             .iter()
@@ -355,7 +398,7 @@ impl Room {
                 controller: match seat {
                     SeatKind::Human => Controller::Human,
                     SeatKind::Artificial { policy } => Controller::Artificial {
-                        dpmp: cond.dpmp.clone().unwrap_or_default(),
+                        dpmp: self.spec.model.dpmp_for(cond.dpmp.as_ref()),
                         selection: sel.clone(),
                         selector: policy.selector(&sel),
                     },
@@ -363,7 +406,8 @@ impl Room {
             })
             .collect();
         let time_limit_s = self.spec.time_limit_s.unwrap_or(cond.trial_length_s);
-        let world = World::new(TrialSetup { herders, targets: cond.targets.clone(), time_limit_s, seed }, WorldParams::default());
+        let world =
+            World::new(TrialSetup { herders, targets: cond.targets.clone(), time_limit_s, seed }, self.spec.model.world.clone());
         for (i, h) in cond.herders.iter().enumerate() {
             self.inputs[i] = HumanInput { keys: 0, yaw: h.heading };
         }
@@ -388,7 +432,7 @@ impl Room {
                 SeatKind::Artificial { policy } => {
                     let mut a = serde_json::json!({
                         "herder": i, "kind": "artificial",
-                        "dpmp": cond.dpmp.clone().unwrap_or_default(), "selection": SelectionParams::default(),
+                        "dpmp": self.spec.model.dpmp_for(cond.dpmp.as_ref()), "selection": self.spec.model.selection,
                     });
                     if let (Some(a), serde_json::Value::Object(p)) = (a.as_object_mut(), policy.provenance()) {
                         a.extend(p);
@@ -408,7 +452,12 @@ impl Room {
             seed,
             time_limit_s,
             agents: serde_json::Value::Array(agents),
-            params: serde_json::to_value(WorldParams::default()).unwrap_or_default(),
+            // The world's parameters, the profile they came from and every override.
+            params: serde_json::json!({
+                "profile": self.spec.model.profile,
+                "world": self.spec.model.world,
+                "overrides": self.spec.model.overrides,
+            }),
             started_at: now_iso(),
         })));
         self.event(Some(id), "trial_started", serde_json::json!({ "trial_index": trial_index, "condition_trial_id": cond.trial_id }));
@@ -460,7 +509,7 @@ impl Room {
             self.phase = Phase::InterTrial;
             let done = self.run_pos as u32 + 1;
             let more = self.spec.repeat || (self.run_pos + 1) < self.spec.trials.len();
-            let is_break = self.spec.break_every > 0 && done % self.spec.break_every == 0 && more;
+            let is_break = self.spec.break_every > 0 && done.is_multiple_of(self.spec.break_every) && more;
             let pause = if is_break { self.spec.break_s } else { self.spec.inter_trial_s };
             self.phase_left = ticks(pause).max(1);
             self.phase_changed(is_break.then_some("break"));
@@ -614,6 +663,19 @@ impl Room {
         let trial_id = trial_id.or_else(|| self.trial.as_ref().filter(|t| t.logged).map(|t| t.id));
         self.env.store.send(StoreCmd::Event { room_id: self.id, trial_id, tick, kind: kind.into(), data, at: now_iso() });
     }
+}
+
+/// The room's input path: a client's input for `herder`, applied at the next tick if it
+/// is for a seat of the room, newer than the last one and finite (only the four movement
+/// bits are kept). Returns whether it was applied. Anything else is dropped.
+pub fn apply_input(inputs: &mut [HumanInput], acks: &mut [u32], herder: u32, seq: u32, keys: u8, yaw: f64) -> bool {
+    let h = herder as usize;
+    if h < inputs.len() && h < acks.len() && yaw.is_finite() && seq > acks[h] {
+        inputs[h] = HumanInput { keys: keys & 0x0f, yaw };
+        acks[h] = seq;
+        return true;
+    }
+    false
 }
 
 /// The field as clients need it.

@@ -23,7 +23,9 @@ fn error(code: ErrorCode, message: impl Into<String>, fatal: bool) -> Message {
 /// Sends a close frame and finishes the closing handshake: what the peer still sends
 /// is read and dropped (up to 1 s), so the close frame is not lost to a TCP reset.
 async fn close(socket: &mut WebSocket, code: u16, reason: &'static str) {
-    if socket.send(Message::Close(Some(CloseFrame { code, reason: Utf8Bytes::from_static(reason) }))).await.is_err() {
+    // Bounded: a client that reads nothing cannot hold the close (and its task) open.
+    let sent = tokio::time::timeout(Duration::from_secs(1), socket.send(Message::Close(Some(CloseFrame { code, reason: Utf8Bytes::from_static(reason) })))).await;
+    if !matches!(sent, Ok(Ok(()))) {
         return;
     }
     let _ = tokio::time::timeout(Duration::from_secs(1), async {
@@ -34,6 +36,12 @@ async fn close(socket: &mut WebSocket, code: u16, reason: &'static str) {
         }
     })
     .await;
+}
+
+/// Sends one message; a client that has not taken it within 5 s (it reads nothing, its
+/// buffers are full) is dropped rather than holding the connection's task.
+async fn send(socket: &mut WebSocket, m: Message) -> bool {
+    matches!(tokio::time::timeout(Duration::from_secs(5), socket.send(m)).await, Ok(Ok(())))
 }
 
 /// Counts messages per one-second window: over the limit they are dropped (throttled);
@@ -81,7 +89,8 @@ impl RateLimit {
 struct Seat {
     room_id: i64,
     herder: Option<u32>,
-    token: String,
+    /// SHA-256 of the token (None: the public demo view).
+    token_hash: Option<String>,
 }
 
 /// Serves one WebSocket until it closes.
@@ -94,10 +103,19 @@ pub async fn connection(mut socket: WebSocket, app: Arc<App>) {
         if let Some(h) = app.rooms.lock().unwrap().get(&seat.room_id) {
             let _ = h.cmds.try_send(RoomCmd::Leave { herder: seat.herder });
         }
-        if let Some(t) = app.tokens.lock().unwrap().get_mut(&seat.token)
-            && seat.herder.is_some()
-        {
-            t.connected = false;
+        match &seat.token_hash {
+            Some(hash) => {
+                if let Some(t) = app.tokens.lock().unwrap().get_mut(hash) {
+                    if seat.herder.is_some() {
+                        t.connected = false;
+                    } else {
+                        t.viewers = t.viewers.saturating_sub(1);
+                    }
+                }
+            }
+            None => {
+                app.demo_viewers.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+            }
         }
     }
     app.metrics.clients.dec();
@@ -112,41 +130,48 @@ enum Frame {
 
 async fn read_frame(socket: &mut WebSocket, app: &App, rate: &mut RateLimit, msg: Option<Result<Message, axum::Error>>) -> Frame {
     let Some(Ok(msg)) = msg else { return Frame::Closed };
-    let text = match msg {
-        Message::Text(t) => t,
-        Message::Binary(_) => {
-            app.metrics.client_errors.inc();
-            let _ = socket.send(error(ErrorCode::Malformed, "binary frames are not part of the protocol; send JSON text", false)).await;
-            return Frame::Skip;
-        }
-        Message::Close(_) => return Frame::Closed,
-        Message::Ping(_) | Message::Pong(_) => return Frame::Skip,
-    };
+    if matches!(msg, Message::Close(_)) {
+        return Frame::Closed;
+    }
+    // Every frame a client sends counts against the rate limit: text, binary, ping, pong.
     match rate.hit() {
         Rate::Ok => {}
         Rate::Throttled { warn } => {
             app.metrics.client_errors.inc();
             if warn {
                 let msg = format!("more than {} messages per second: messages are being dropped", proto::MAX_CLIENT_MESSAGES_PER_S);
-                let _ = socket.send(error(ErrorCode::RateLimited, msg, false)).await;
+                let _ = send(socket, error(ErrorCode::RateLimited, msg, false)).await;
             }
             return Frame::Skip;
         }
         Rate::Close => {
             app.metrics.client_errors.inc();
-            let _ = socket.send(error(ErrorCode::RateLimited, "message flood: closing the connection", true)).await;
+            let _ = send(socket, error(ErrorCode::RateLimited, "message flood: closing the connection", true)).await;
             close(socket, proto::CLOSE_POLICY_VIOLATION, "message flood").await;
             return Frame::Closed;
         }
     }
-    if text.len() > proto::MAX_CLIENT_FRAME_BYTES {
+    let len = match &msg {
+        Message::Text(t) => t.len(),
+        Message::Binary(b) => b.len(),
+        _ => 0,
+    };
+    if len > proto::MAX_CLIENT_FRAME_BYTES {
         app.metrics.client_errors.inc();
-        let msg = format!("frame of {} bytes; the limit is {}", text.len(), proto::MAX_CLIENT_FRAME_BYTES);
-        let _ = socket.send(error(ErrorCode::FrameTooLarge, msg, true)).await;
+        let msg = format!("frame of {len} bytes; the limit is {}", proto::MAX_CLIENT_FRAME_BYTES);
+        let _ = send(socket, error(ErrorCode::FrameTooLarge, msg, true)).await;
         close(socket, proto::CLOSE_POLICY_VIOLATION, "frame too large").await;
         return Frame::Closed;
     }
-    Frame::Text(text.to_string())
+    match msg {
+        Message::Text(t) => Frame::Text(t.to_string()),
+        Message::Binary(_) => {
+            app.metrics.client_errors.inc();
+            let _ = send(socket, error(ErrorCode::Malformed, "binary frames are not part of the protocol; send JSON text", false)).await;
+            Frame::Skip
+        }
+        _ => Frame::Skip,
+    }
 }
 
 async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLimit) -> Option<Seat> {
@@ -156,7 +181,7 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
         let msg = tokio::select! {
             m = socket.recv() => m,
             _ = &mut deadline => {
-                let _ = socket.send(error(ErrorCode::NotHello, "no hello within 10 s", true)).await;
+                let _ = send(socket, error(ErrorCode::NotHello, "no hello within 10 s", true)).await;
                 close(socket, proto::CLOSE_POLICY_VIOLATION, "no hello").await;
                 return None;
             }
@@ -170,49 +195,73 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
             Ok(ClientMsg::Hello { version, token }) => (version, token),
             Ok(_) => {
                 app.metrics.client_errors.inc();
-                let _ = socket.send(error(ErrorCode::NotHello, "the first message must be hello", false)).await;
+                let _ = send(socket, error(ErrorCode::NotHello, "the first message must be hello", false)).await;
                 continue;
             }
             Err(e) => {
                 app.metrics.client_errors.inc();
-                let _ = socket.send(error(e.code(), e.to_string(), false)).await;
+                let _ = send(socket, error(e.code(), e.to_string(), false)).await;
                 continue;
             }
         };
         if !proto::compatible(&version) {
             app.metrics.client_errors.inc();
             let msg = format!("client protocol {version}, server {}: reload the page to get the current client", proto::PROTOCOL_VERSION);
-            let _ = socket.send(error(ErrorCode::VersionMismatch, msg, true)).await;
+            let _ = send(socket, error(ErrorCode::VersionMismatch, msg, true)).await;
             close(socket, proto::CLOSE_POLICY_VIOLATION, "protocol version mismatch").await;
             return None;
         }
-        let refused = {
-            let mut tokens = app.tokens.lock().unwrap();
-            match tokens.get_mut(&token) {
-                None => Some((ErrorCode::UnknownToken, "unknown token")),
-                Some(entry) => {
-                    let finished = app.rooms.lock().unwrap().get(&entry.room_id).is_none_or(|h| h.health.lock().unwrap().finished);
-                    if finished {
-                        Some((ErrorCode::TokenInUse, "this room has finished"))
-                    } else if entry.herder.is_some() && entry.connected {
-                        Some((ErrorCode::TokenInUse, "this seat is already connected elsewhere"))
+        let finished = |room_id: i64| app.rooms.lock().unwrap().get(&room_id).is_none_or(|h| h.health.lock().unwrap().finished);
+        let limits = &app.config.limits;
+        let admitted: Result<Seat, (ErrorCode, String)> = if token == crate::app::DEMO_VIEW_TOKEN {
+            // The public, read-only view of the demo room, capped in viewers.
+            let demo = *app.demo_room.lock().unwrap();
+            match demo {
+                None => Err((ErrorCode::UnknownToken, "this server runs no demo room".to_string())),
+                Some(room_id) if finished(room_id) => Err((ErrorCode::TokenInUse, "this room has finished".to_string())),
+                Some(room_id) => {
+                    let n = app.demo_viewers.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                    if n >= limits.demo_viewers {
+                        app.demo_viewers.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
+                        Err((ErrorCode::TokenInUse, format!("the demo room has {} viewers, its limit; try again later", limits.demo_viewers)))
                     } else {
-                        if entry.herder.is_some() {
-                            entry.connected = true;
-                        }
-                        None
+                        Ok(Seat { room_id, herder: None, token_hash: None })
+                    }
+                }
+            }
+        } else {
+            let hash = crate::app::token_hash(&token);
+            let mut tokens = app.tokens.lock().unwrap();
+            match tokens.get_mut(&hash) {
+                None => Err((ErrorCode::UnknownToken, "unknown token".to_string())),
+                Some(entry) if finished(entry.room_id) => Err((ErrorCode::TokenInUse, "this room has finished".to_string())),
+                Some(entry) if entry.herder.is_some() => {
+                    if entry.connected {
+                        Err((ErrorCode::TokenInUse, "this seat is already connected elsewhere".to_string()))
+                    } else {
+                        entry.connected = true;
+                        Ok(Seat { room_id: entry.room_id, herder: entry.herder, token_hash: Some(hash) })
+                    }
+                }
+                Some(entry) => {
+                    if entry.viewers >= limits.spectators_per_token {
+                        Err((ErrorCode::TokenInUse, format!("this spectator token has {} connections, its limit", limits.spectators_per_token)))
+                    } else {
+                        entry.viewers += 1;
+                        Ok(Seat { room_id: entry.room_id, herder: None, token_hash: Some(hash) })
                     }
                 }
             }
         };
-        if let Some((code, msg)) = refused {
-            app.metrics.client_errors.inc();
-            let _ = socket.send(error(code, msg, true)).await;
-            close(socket, proto::CLOSE_POLICY_VIOLATION, "token refused").await;
-            return None;
+        match admitted {
+            Ok(seat) => return Some(seat),
+            Err((code, msg)) => {
+                app.metrics.client_errors.inc();
+                let _ = send(socket, error(code, msg, true)).await;
+                close(socket, proto::CLOSE_POLICY_VIOLATION, "token refused").await;
+                return None;
+            }
         }
-        let entry = app.tokens.lock().unwrap().get(&token).cloned()?;
-        return Some(Seat { room_id: entry.room_id, herder: entry.herder, token });
     }
 }
 
@@ -225,21 +274,32 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
         return;
     }
     let Ok(joined) = rx.await else { return };
-    if socket.send(Message::Text(joined.welcome.into())).await.is_err() {
+    if !send(socket, Message::Text(joined.welcome.into())).await {
         return;
     }
     for m in joined.catch_up {
-        if socket.send(Message::Text(m)).await.is_err() {
+        if !send(socket, Message::Text(m)).await {
             return;
         }
     }
     let mut ping = tokio::time::interval(Duration::from_secs(1));
     let mut last_rtt: Option<f64> = None;
     let mut shutdown = app.shutdown.clone();
+    let mut done = room.done.clone();
+    let finished_already = *done.borrow_and_update();
     loop {
         tokio::select! {
+            // The room finished (the flag turned, or the room task is gone): what it said
+            // last was broadcast before, so send what is queued and close.
+            _ = async { if !finished_already { let _ = done.changed().await; } } => {
+                while let Ok(bytes) = out.try_recv() {
+                    if !send(socket, Message::Text(bytes)).await { return }
+                }
+                close(socket, 1000, "room finished").await;
+                return;
+            },
             m = out.recv() => match m {
-                Ok(bytes) => if socket.send(Message::Text(bytes)).await.is_err() { return },
+                Ok(bytes) => if !send(socket, Message::Text(bytes)).await { return },
                 // A slow client skips snapshots rather than slowing the room.
                 Err(broadcast::error::RecvError::Lagged(_)) => continue,
                 Err(broadcast::error::RecvError::Closed) => {
@@ -249,7 +309,7 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
             },
             _ = ping.tick() => {
                 let msg = ServerMsg::Ping { server_time_ms: unix_ms(), last_rtt_ms: last_rtt };
-                if socket.send(Message::Text(msg.encode().into())).await.is_err() { return }
+                if !send(socket, Message::Text(msg.encode().into())).await { return }
             },
             _ = shutdown.changed() => {
                 close(socket, 1001, "server shutting down").await;
@@ -266,14 +326,14 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
                         Some(herder) => {
                             if !yaw.is_finite() {
                                 app.metrics.client_errors.inc();
-                                let _ = socket.send(error(ErrorCode::Malformed, "yaw must be a finite number", false)).await;
+                                let _ = send(socket, error(ErrorCode::Malformed, "yaw must be a finite number", false)).await;
                             } else if room.cmds.try_send(RoomCmd::Input { herder, seq, keys, yaw }).is_err() {
                                 app.metrics.client_errors.inc();
                             }
                         }
                         None => {
                             app.metrics.client_errors.inc();
-                            let _ = socket.send(error(ErrorCode::NotASeat, "spectators cannot send input", false)).await;
+                            let _ = send(socket, error(ErrorCode::NotASeat, "spectators cannot send input", false)).await;
                         }
                     },
                     Ok(ClientMsg::Pong { server_time_ms, client_time_ms }) => {
@@ -290,11 +350,11 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
                     }
                     Ok(ClientMsg::Hello { .. }) => {
                         app.metrics.client_errors.inc();
-                        let _ = socket.send(error(ErrorCode::NotHello, "already said hello", false)).await;
+                        let _ = send(socket, error(ErrorCode::NotHello, "already said hello", false)).await;
                     }
                     Err(e) => {
                         app.metrics.client_errors.inc();
-                        let _ = socket.send(error(e.code(), e.to_string(), false)).await;
+                        let _ = send(socket, error(e.code(), e.to_string(), false)).await;
                     }
                 }
             }

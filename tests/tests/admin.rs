@@ -151,11 +151,19 @@ async fn closed_rooms_and_participant_isolation() {
     let r = reqwest::Client::new().post(s.http("/api/rooms")).json(&json!({ "kind": "solo" })).send().await.unwrap();
     assert_eq!(r.status(), 403);
     assert_eq!(reqwest::get(s.http("/api/rooms")).await.unwrap().status(), 403);
-    // Two participants: each sees only their own record, and nothing of the other.
+    // Closed rooms close the flow too: participants enter only an admin's studies.
     let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let r = c.get(s.http("/join?PROLIFIC_PID=aaa")).send().await.unwrap();
+    assert_eq!(r.status(), 403, "no bare /join on a closed server");
+    corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
+    let admin = login(&s, "lab", "correct horse battery").await.unwrap();
+    let r = c.post(s.http("/api/admin/studies")).header("cookie", &admin.cookie).header("x-csrf-token", &admin.csrf).json(&json!({ "file": "human-aa.toml" })).send().await.unwrap();
+    assert_eq!(r.status(), 201);
+    let link = r.json::<Value>().await.unwrap()["link"].as_str().unwrap().to_string();
+    // Two participants: each sees only their own record, and nothing of the other.
     let tok = |r: reqwest::Response| r.headers()["location"].to_str().unwrap().trim_start_matches("/p/").to_string();
-    let a = tok(c.get(s.http("/join?PROLIFIC_PID=aaa")).send().await.unwrap());
-    let b = tok(c.get(s.http("/join?PROLIFIC_PID=bbb")).send().await.unwrap());
+    let a = tok(c.get(s.http(&format!("{link}&PROLIFIC_PID=aaa"))).send().await.unwrap());
+    let b = tok(c.get(s.http(&format!("{link}&PROLIFIC_PID=bbb"))).send().await.unwrap());
     let post = |t: &str, v: Value| c.post(s.http(&format!("/api/participants/{t}"))).json(&v).send();
     post(&a, json!({ "step": "consent", "agree": true })).await.unwrap();
     post(&a, json!({ "step": "demographics", "age": 40, "gender": "male", "handedness": "left", "gaming": "never" })).await.unwrap();

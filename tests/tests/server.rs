@@ -352,6 +352,19 @@ async fn an_onnx_policy_plays_in_a_room_and_is_recorded_with_its_hash() {
     let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/hs-drl.onnx");
     let sha = hex::encode(sha2::Sha256::digest(std::fs::read(model).unwrap()));
     let mut s = TestServer::start().await;
+    // Model files are named by admins only (anonymous callers get shipped models).
+    corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
+    let r = reqwest::Client::new().post(s.http("/api/admin/login")).json(&json!({ "name": "lab", "password": "correct horse battery" })).send().await.unwrap();
+    let cookie = r.headers()["set-cookie"].to_str().unwrap().split(';').next().unwrap().to_string();
+    let csrf = r.json::<serde_json::Value>().await.unwrap()["csrf"].as_str().unwrap().to_string();
+    let admin_post = |body: serde_json::Value| {
+        let url = s.http("/api/admin/rooms");
+        let (cookie, csrf) = (cookie.clone(), csrf.clone());
+        async move {
+            let r = reqwest::Client::new().post(url).header("cookie", cookie).header("x-csrf-token", csrf).json(&body).send().await.unwrap();
+            (r.status().as_u16(), r.json::<serde_json::Value>().await.unwrap())
+        }
+    };
     let post = |body: serde_json::Value| {
         let url = s.http("/api/rooms");
         async move {
@@ -359,7 +372,11 @@ async fn an_onnx_policy_plays_in_a_room_and_is_recorded_with_its_hash() {
             (r.status().as_u16(), r.json::<serde_json::Value>().await.unwrap())
         }
     };
+    let (code, e) = post(json!({ "kind": "aa-aa", "policy": "onnx:/no/such/model.onnx" })).await;
+    assert_eq!(code, 403);
+    assert!(e["error"].as_str().unwrap().contains("model files are named by an admin"), "{e}");
     // Refusals first: none of them opens a room.
+    let post = admin_post;
     let (code, e) = post(json!({ "kind": "aa-aa", "policy": "onnx:/no/such/model.onnx" })).await;
     assert_eq!(code, 400);
     assert!(e["error"].as_str().unwrap().contains("model /no/such/model.onnx: No such file"), "{e}");
@@ -375,7 +392,15 @@ async fn an_onnx_policy_plays_in_a_room_and_is_recorded_with_its_hash() {
     assert_eq!(code, 400);
     assert!(e["error"].as_str().unwrap().contains("non-finite logits"), "{e}");
 
-    let (code, room) = post(json!({
+    let anonymous = |body: serde_json::Value| {
+        let url = s.http("/api/rooms");
+        async move {
+            let r = reqwest::Client::new().post(url).json(&body).send().await.unwrap();
+            (r.status().as_u16(), r.json::<serde_json::Value>().await.unwrap())
+        }
+    };
+    // A shipped model is anyone's to name.
+    let (code, room) = anonymous(json!({
         "kind": "aa-aa", "conditions": "iniExperimentC", "trials": "1", "countdown_s": 0, "time_limit_s": 3,
         "policy": "onnx:hs-drl,sca",
     }))

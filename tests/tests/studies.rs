@@ -43,10 +43,23 @@ async fn a_shipped_design_a_slot_and_balanced_assignments() {
     let (code, slot) = post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "duration_s": 3600, "capacity": 2 })).await;
     assert_eq!(code, 201, "{slot}");
     let link = slot["link"].as_str().unwrap();
+    // Page loads take no place; a place is taken at consent.
     let p0 = join(&s, link).await.unwrap();
     let p1 = join(&s, &format!("{link}&PROLIFIC_PID=abc123&STUDY_ID=pro1&SESSION_ID=x")).await.unwrap();
+    let idle = join(&s, link).await.unwrap();
+    for p in [&p0, &p1] {
+        let v: Value = reqwest::get(s.http(&format!("/api/participants/{p}"))).await.unwrap().json().await.unwrap();
+        assert_eq!(v["step"], "consent");
+        assert!(v["consent_text"].as_str().unwrap().contains("artificial partner"), "the study's own consent text");
+        let r = reqwest::Client::new().post(s.http(&format!("/api/participants/{p}"))).json(&json!({ "step": "consent", "agree": true })).send().await.unwrap();
+        assert_eq!(r.status(), 200);
+    }
     let full = join(&s, link).await.unwrap_err();
     assert_eq!(full, (403, "this session is full".into()));
+    // The one who opened the link and waited finds it full at consent.
+    let r = reqwest::Client::new().post(s.http(&format!("/api/participants/{idle}"))).json(&json!({ "step": "consent", "agree": true })).send().await.unwrap();
+    assert_eq!(r.status(), 403);
+    assert_eq!(r.json::<Value>().await.unwrap()["error"], "this session is full");
     // A future slot is not open yet.
     let later = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64() + 3600.0;
     let (_, slot2) = post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "starts_at": later, "duration_s": 600, "capacity": 4 })).await;
@@ -55,11 +68,11 @@ async fn a_shipped_design_a_slot_and_balanced_assignments() {
     assert!(msg.contains("opens in 60 minutes"), "{msg}");
     // The study link works any time.
     let p2 = join(&s, &format!("/join?study={id}")).await.unwrap();
-    for p in [&p0, &p1, &p2] {
-        let v: Value = reqwest::get(s.http(&format!("/api/participants/{p}"))).await.unwrap().json().await.unwrap();
-        assert_eq!(v["step"], "consent");
-        assert!(v["consent_text"].as_str().unwrap().contains("artificial partner"), "the study's own consent text");
-    }
+    let v: Value = reqwest::get(s.http(&format!("/api/participants/{p2}"))).await.unwrap().json().await.unwrap();
+    assert_eq!(v["step"], "consent");
+    assert!(v["consent_text"].as_str().unwrap().contains("artificial partner"), "the study's own consent text");
+    let r = reqwest::Client::new().post(s.http(&format!("/api/participants/{p2}"))).json(&json!({ "step": "consent", "agree": true })).send().await.unwrap();
+    assert_eq!(r.status(), 200);
     // Assignments: computed once per arrival, stored, shown, balanced.
     let d: Value = reqwest::Client::new().get(s.http(&format!("/api/admin/studies/{id}"))).header("cookie", &a.0).send().await.unwrap().json().await.unwrap();
     let given = d["assignments"].as_array().unwrap();
@@ -71,9 +84,12 @@ async fn a_shipped_design_a_slot_and_balanced_assignments() {
     assert_eq!(d["slots"].as_array().unwrap().len(), 2);
     s.shutdown().await;
     let pool = s.pool().await;
-    let rows: Vec<(i64, Option<i64>, String)> = sqlx::query_as("SELECT session_index, slot_id, assignment FROM participants ORDER BY id").fetch_all(&pool).await.unwrap();
+    let rows: Vec<(i64, Option<i64>, String)> =
+        sqlx::query_as("SELECT session_index, slot_id, assignment FROM participants WHERE session_index IS NOT NULL ORDER BY id").fetch_all(&pool).await.unwrap();
     assert_eq!(rows.iter().map(|r| r.0).collect::<Vec<_>>(), vec![0, 1, 2]);
     assert!(rows[0].1.is_some() && rows[2].1.is_none());
+    let (unassigned,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM participants WHERE session_index IS NULL").fetch_one(&pool).await.unwrap();
+    assert_eq!(unassigned, 1, "the page load that never consented burnt no assignment");
 }
 
 const QUICK: &str = r#"

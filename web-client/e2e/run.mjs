@@ -23,7 +23,7 @@ function sql(query, ...args) {
   return JSON.parse(r.stdout);
 }
 
-const server = spawn(bin, ["serve", "--addr", "127.0.0.1:0", "--db", db, "--no-demo", "--web", path.resolve(here, "../dist")], { stdio: ["ignore", "pipe", "inherit"] });
+const server = spawn(bin, ["serve", "--addr", "127.0.0.1:0", "--db", db, "--no-demo", "--custom-rooms", "--web", path.resolve(here, "../dist")], { stdio: ["ignore", "pipe", "inherit"] });
 const base = await new Promise((resolve, reject) => {
   server.stdout.on("data", (d) => {
     const m = /http:\/\/([0-9.:]+)/.exec(String(d));

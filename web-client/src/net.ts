@@ -42,9 +42,10 @@ export class Connection {
       }
       this.onMessage(m);
     };
-    ws.onclose = () => {
+    ws.onclose = (ev) => {
       this.onStatus("closed");
-      if (!this.closedByUs) setTimeout(() => this.connect(), 1000);
+      // 1000: the room finished (nothing to come back to); anything else: reconnect.
+      if (!this.closedByUs && ev.code !== 1000) setTimeout(() => this.connect(), 1000);
     };
   }
 

@@ -29,7 +29,9 @@ impl TestServer {
     pub async fn start_with(f: impl FnOnce(&mut ServeConfig)) -> Self {
         let dir = tempfile::tempdir().unwrap();
         let db = dir.path().join("corral.db");
-        let mut config = ServeConfig { db: db.clone(), ..ServeConfig::default() };
+        // A lab server: the anonymous room API takes condition files (the tests send
+        // their own small ones); `hostile.rs` runs the default, shipped-files-only API.
+        let mut config = ServeConfig { db: db.clone(), custom_rooms: true, ..ServeConfig::default() };
         f(&mut config);
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
