@@ -320,3 +320,20 @@ def test_distance_to_path_rust_and_numpy_agree():
     rng = np.random.default_rng(3)
     p, q = rng.normal(size=(300, 2)) * 20, rng.normal(size=(200, 2)).cumsum(axis=0)
     assert distance_to_path(p, q) == pytest.approx(distance_to_path_numpy(p, q), rel=1e-12)
+
+
+def test_report_scores_single_target_trials_against_the_thesis_mean(tmp_path):
+    from corral.analysis.report import analyse
+
+    mean = data.load_mean_trajectories(REF / "mean-human-trajectories")[6]
+    n = len(mean)
+    ta = np.tile(mean[-1] + [1.0, 0.0], (n, 1))[:, None, :]  # within 10 m at the end: nothing trimmed
+    t = data.Trial(key="a", condition="iniExperimentA.csv#6", time=np.arange(n) * 0.02, herders=mean[:, None, :].copy(),
+                   targets=ta, contained=np.zeros((n, 1), bool), kinds=["human"], policies=[None], group="p1")
+    shifted = data.Trial(**{**t.__dict__, "key": "b", "group": "p2", "herders": t.herders + [0.0, 2.0]})
+    rows = analyse([t, shifted], tmp_path, max_figures=0)["herders"].set_index("trial")
+    assert rows.loc["a", "error_vs_thesis_mean_m"] == pytest.approx(0.0, abs=1e-9)
+    # 2 m off at every index; warping may only shorten that.
+    assert 1.0 < rows.loc["b", "error_vs_thesis_mean_m"] <= 2.0 + 1e-9
+    other = data.Trial(**{**t.__dict__, "condition": "iniExperimentB.csv#6"})
+    assert np.isnan(analyse([other], tmp_path, max_figures=0)["herders"]["error_vs_thesis_mean_m"][0])

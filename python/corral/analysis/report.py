@@ -39,11 +39,20 @@ def _contained(t: data.Trial) -> bool:
     return bool(t.contained[-1].all())
 
 
+PUBLISHED_MEANS = Path(__file__).resolve().parents[3] / "reference-data" / "mean-human-trajectories"
+
+
+def _published_means() -> dict[int, np.ndarray]:
+    return data.load_mean_trajectories(PUBLISHED_MEANS) if PUBLISHED_MEANS.is_dir() else {}
+
+
 def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12, overlap_stride: int = 1) -> dict:
     """Per condition and herder slot (player position): the reference paths, their mean and
     band, traces and overlaps; one row per herder; figures for the first `max_figures`
-    conditions."""
+    conditions. Single-herder iniExperimentA trials 6-17 are also scored against the
+    thesis' published mean human path (`error_vs_thesis_mean_m`)."""
     out = Path(out)
+    published = _published_means()
     figdir = out / "figures"
     by_cond: dict[str, list[data.Trial]] = defaultdict(list)
     for t in trials:
@@ -105,6 +114,9 @@ def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12, overlap_
                     "weighted_trace": traces.weighted_trace(x["path"], w) if scored else np.nan,
                     "reference": ref_label,
                 }
+                src, _, cid = cond.rpartition("#")
+                pm = published.get(int(cid)) if src == "iniExperimentA.csv" and cid.isdigit() and t.herders.shape[1] == 1 else None
+                row["error_vs_thesis_mean_m"] = dtw(x["res"], pm) / N_POINTS if pm is not None else np.nan
                 # Overlap with every human of the same condition and slot (not itself).
                 ov = [pair_overlap(x, u) for u in humans if u is not x]
                 row["overlap_thesis"] = float(np.mean([o["thesis"] for o in ov])) if ov else np.nan
@@ -143,7 +155,7 @@ def summarise(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
         "path_length_m_sd": ("path_length_m", "std"), "error_m_mean": ("error_m", "mean"), "coverage_mean": ("coverage", "mean"),
         "binary_trace_mean": ("binary_trace", "mean"), "binary_trace_sd": ("binary_trace", "std"),
         "weighted_trace_mean": ("weighted_trace", "mean"), "overlap_thesis_mean": ("overlap_thesis", "mean"),
-        "overlap_code_mean": ("overlap_code", "mean"),
+        "overlap_code_mean": ("overlap_code", "mean"), "error_vs_thesis_mean_m": ("error_vs_thesis_mean_m", "mean"),
     }
     per = df.groupby(["condition", "slot", "trial_aa_type", "kind", "herder_type"], sort=True).agg(**agg).reset_index()
     overall = df.groupby(["trial_aa_type", "kind", "herder_type"], sort=True).agg(**agg).reset_index()
