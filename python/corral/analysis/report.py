@@ -207,7 +207,7 @@ def report(path, out, max_figures: int = 12, include_interrupted: bool = False, 
     if len(ov):
         g = ov.groupby(["kind", "herder_type"]).agg(thesis=("overlap_thesis", "mean"), code=("overlap_code", "mean")).reset_index()
         figs += [str(p.relative_to(out)) for p in figures.bars(
-            out / "figures", "overlap", "target-selection overlap with the humans of the same condition",
+            out / "figures", "overlap", "overlap with the humans of the same condition and slot",
             [f"{a} ({b})" for a, b in zip(g["kind"], g["herder_type"])],
             {"thesis (one-hot / product)": list(g["thesis"]), "code (id / sum)": list(g["code"])}, "overlap",
             (max(0.0, float(min(g["thesis"].min(), g["code"].min())) - 0.05), 1.0))]
@@ -215,7 +215,7 @@ def report(path, out, max_figures: int = 12, include_interrupted: bool = False, 
     if len(bt):
         g = bt.groupby(["kind", "herder_type"]).agg(binary=("binary_trace", "mean"), coverage=("coverage", "mean")).reset_index()
         figs += [str(p.relative_to(out)) for p in figures.bars(
-            out / "figures", "traces", "binary trace and band coverage (leave-one-group-out for humans)",
+            out / "figures", "traces", "binary trace and band coverage (humans: leave-one-out)",
             [f"{a} ({b})" for a, b in zip(g["kind"], g["herder_type"])],
             {"binary trace": list(g["binary"]), "coverage": list(g["coverage"])}, "share", (0, 1.05))]
     md = [f"# Corral analysis report\n\nSource: `{path}` · {len(trials)} trials · {len(df)} herder paths"
