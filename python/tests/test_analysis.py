@@ -203,10 +203,10 @@ def _write_tidy(folder: Path, trials: list[data.Trial]):
                 rows.append([room, tid, 0, 3, k, round(k * 0.02, 2), f"t{i}", "target", *trial.targets[k, i], "", 0, 0, "", "",
                              str(bool(trial.contained[k, i])).lower()])
         info.append(f"{tid},{room},0,studies/x/iniExperimentB.csv,3,0,60,contained,,2026-01-01T00:00:00Z,1.0,3,"
-                    f"{' '.join(trial.kinds)},1.0,0 1 2\n")
+                    f"{' '.join(trial.kinds)},1.0,0 1 2,thesis\n")
     pd.DataFrame(rows, columns=cols).to_csv(folder / "ticks.csv", index=False)
     (folder / "trials.csv").write_text(
-        "trial_id,room_id,trial_index,condition_source,condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,duration_s,ticks,herder_kinds,path_length_m,selection_order\n"
+        "trial_id,room_id,trial_index,condition_source,condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,duration_s,ticks,herder_kinds,path_length_m,selection_order,profile\n"
         + "".join(info))
 
 
@@ -218,7 +218,7 @@ def test_tidy_export_round_trip_and_report(tmp_path):
     back, back2 = data.load(tmp_path)
     assert np.allclose(back.herders, t.herders) and np.allclose(back.targets, t.targets)
     assert back.condition == "iniExperimentB.csv#3" and back.outcome == "contained" and back.selection_order == [[0, 1, 2]]
-    assert back.group == "room1" and back2.group == "room2"
+    assert back.group == "room1" and back2.group == "room2" and back.profile == "thesis"
     from corral.analysis.report import report
 
     s = report(tmp_path, tmp_path / "out", max_figures=1)

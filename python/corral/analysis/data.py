@@ -50,6 +50,8 @@ class Trial:
     source: str = ""
     selection_order: list[list[int]] | None = None
     """Per herder, as the export's trials.csv wrote it (first engagement order)."""
+    profile: str = ""
+    """The model's rule set the trial ran under (`thesis`, `improved`), where the export says."""
 
     @property
     def n_targets(self) -> int:
@@ -200,6 +202,7 @@ def _apply_info(trial: Trial, d: dict) -> None:
     trial.policies = [
         (pols[i] if i < len(pols) and k == "artificial" else (None if k == "human" else "artificial")) for i, k in enumerate(trial.kinds)
     ]
+    trial.profile = d.get("profile", "") or ""
     order = d.get("selection_order", "")
     if order or "selection_order" in d:
         trial.selection_order = [[int(x) for x in part.split()] for part in order.split("|")] if order else [[] for _ in trial.kinds]

@@ -105,7 +105,7 @@ def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12, overlap_
                 scored = len(ref) >= 2 and (not in_ref or len(set(groups)) > 1)
                 row = {
                     "condition": cond, "slot": slot, "trial": t.key, "herder": x["h"], "kind": x["kind"], "herder_type": x["aa"],
-                    "trial_aa_type": t.aa_type, "group": t.group, "n_targets": t.n_targets, "outcome": t.outcome or "",
+                    "trial_aa_type": t.aa_type, "profile": t.profile, "group": t.group, "n_targets": t.n_targets, "outcome": t.outcome or "",
                     "contained": _contained(t), "duration_s": float(t.time[-1] - t.time[0]),
                     "path_length_m": path_length(x["path"]),
                     "error_m": dtw(x["res"], m) / N_POINTS if scored else np.nan,
