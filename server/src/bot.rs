@@ -84,11 +84,21 @@ impl BotController {
     pub fn control(&mut self, tick: u64, herders: &[proto::HerderState], targets: &[proto::TargetState], me: usize) -> (u8, f64) {
         let hs: Vec<Herder> = herders
             .iter()
-            .map(|h| Herder { kind: HerderKind::Human, pos: DVec2::new(h.x, h.y), heading: h.heading, vel: DVec2::new(h.vx, h.vy) })
+            .map(|h| Herder {
+                kind: HerderKind::Human,
+                pos: DVec2::new(h.x, h.y),
+                heading: h.heading,
+                vel: DVec2::new(h.vx, h.vy),
+            })
             .collect();
         let ts: Vec<TargetAgent> = targets
             .iter()
-            .map(|t| TargetAgent { pos: DVec2::new(t.x, t.y), vel: DVec2::new(t.vx, t.vy), contained: t.contained, settling: false })
+            .map(|t| TargetAgent {
+                pos: DVec2::new(t.x, t.y),
+                vel: DVec2::new(t.vx, t.vy),
+                contained: t.contained,
+                settling: false,
+            })
             .collect();
         if !self.started {
             self.phi = hs[me].heading;
@@ -104,7 +114,7 @@ impl BotController {
             self.resume = tick + 50;
         }
         if tick >= self.next_decision && tick >= self.resume {
-            let scene = Scene { herders: &hs, targets: &ts, me, tick, cz_radius: self.world.cz_radius };
+            let scene = Scene { herders: &hs, targets: &ts, me, tick, cz_radius: self.world.cz_radius, chasing: &[] };
             self.target = self.selector.choose(&scene, self.target).filter(|&t| t < ts.len());
             self.next_decision = tick + 12;
         }
@@ -112,9 +122,12 @@ impl BotController {
         let pos = hs[me].pos;
         let dt = self.world.dt;
         for _ in 0..steps {
-            let obstacles = ts.iter().enumerate().filter(|(i, _)| *i != t).map(|(_, x)| x.pos).chain(
-                hs.iter().enumerate().filter(|(i, _)| *i != me).map(|(_, h)| h.pos),
-            );
+            let obstacles = ts
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| *i != t)
+                .map(|(_, x)| x.pos)
+                .chain(hs.iter().enumerate().filter(|(i, _)| *i != me).map(|(_, h)| h.pos));
             let terms = heading_terms(pos, self.phi, self.rate, ts[t].pos, obstacles, &self.dpmp, &self.world);
             self.rate += terms.sum() * dt;
             self.phi = wrap(self.phi + self.rate * dt);
@@ -196,7 +209,10 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
                 if let Some(r) = last_rtt_ms {
                     report.rtt_ms.push(r);
                 }
-                let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64() * 1e3).unwrap_or(0.0);
+                let now = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs_f64() * 1e3)
+                    .unwrap_or(0.0);
                 let pong = ClientMsg::Pong { server_time_ms, client_time_ms: now }.encode();
                 let _ = ws.send(Message::Text(pong.into())).await;
             }

@@ -7,7 +7,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use corral_sim::headless::{TrialSummary, artificial_world, run_trial};
 use corral_sim::world::HerderKind;
-use corral_sim::{ModelParams, Outcome, Profile, SelectionParams, TargetSelector, World};
+use corral_sim::{ModelParams, Outcome, Profile, TargetSelector, World};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::io::{BufWriter, Write};
@@ -134,20 +134,43 @@ struct Summary {
     realtime_factor: f64,
 }
 
+/// A `--policy` entry: anything the server runs, or the planning co-herder `plan`
+/// (headless runs only for now: its rollouts take milliseconds, longer than a room's
+/// tick may wait).
+#[derive(Clone)]
+pub enum SimPolicy {
+    /// A heuristic or an ONNX model.
+    Server(Policy),
+    /// `plan` (sim::plan) with its settings.
+    Plan(corral_sim::plan::PlanParams),
+}
+
 /// Resolves `--policy` once (models are read, checked and timed here, not per trial).
-pub fn resolve_policies(spec: &str) -> anyhow::Result<Vec<Policy>> {
-    spec.split(',').map(|name| Policy::resolve(name).map_err(anyhow::Error::msg)).collect()
+pub fn resolve_policies(spec: &str) -> anyhow::Result<Vec<SimPolicy>> {
+    spec.split(',')
+        .map(|name| match name.trim() {
+            "plan" => Ok(SimPolicy::Plan(corral_sim::plan::PlanParams::default())),
+            name => Policy::resolve(name).map(SimPolicy::Server).map_err(anyhow::Error::msg),
+        })
+        .collect()
 }
 
 /// One selector per slot from the resolved `--policy` (one for all, or one per slot).
-pub fn selectors(policies: &[Policy], slots: usize, params: &SelectionParams) -> anyhow::Result<Vec<Box<dyn TargetSelector>>> {
+pub fn selectors(policies: &[SimPolicy], slots: usize, model: &ModelParams) -> anyhow::Result<Vec<Box<dyn TargetSelector>>> {
     if policies.len() != 1 && policies.len() != slots {
         bail!(
             "--policy lists {} policies but the trial has {slots} herder slots; give one for all or one per slot",
             policies.len()
         );
     }
-    Ok((0..slots).map(|i| policies[if policies.len() == 1 { 0 } else { i }].selector(params)).collect())
+    Ok((0..slots)
+        .map(|i| match &policies[if policies.len() == 1 { 0 } else { i }] {
+            SimPolicy::Server(p) => p.selector(&model.selection),
+            SimPolicy::Plan(params) => {
+                Box::new(corral_sim::plan::Planner::new(model.clone(), params.clone())) as Box<dyn TargetSelector>
+            }
+        })
+        .collect())
 }
 
 /// Median of a list (None when empty).
@@ -196,11 +219,10 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         }
     }
     let conds: Vec<_> = ids.iter().map(|&id| set.trial(id).expect("checked above")).collect();
-    let selection = model.selection.clone();
     // Check the policy list against every trial before running any.
     let policies = resolve_policies(&args.policy)?;
     for c in &conds {
-        selectors(&policies, c.herders.len(), &selection)?;
+        selectors(&policies, c.herders.len(), &model)?;
     }
 
     let bar = ProgressBar::new(conds.len() as u64);
@@ -211,7 +233,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let mut wall = 0.0;
     for cond in conds {
         let time_limit = args.time_limit.unwrap_or(cond.trial_length_s);
-        let sel = selectors(&policies, cond.herders.len(), &selection)?;
+        let sel = selectors(&policies, cond.herders.len(), &model)?;
         let world = artificial_world(cond, sel, &model, time_limit, args.seed);
         let started = Instant::now();
         let summary = match &args.out {

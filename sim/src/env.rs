@@ -340,7 +340,14 @@ impl VecEnv {
 }
 
 fn scene(world: &World, h: usize) -> Scene<'_> {
-    Scene { herders: world.herders(), targets: world.targets(), me: h, tick: world.tick(), cz_radius: world.params().cz_radius }
+    Scene {
+        herders: world.herders(),
+        targets: world.targets(),
+        me: h,
+        tick: world.tick(),
+        cz_radius: world.params().cz_radius,
+        chasing: &[],
+    }
 }
 
 #[cfg(test)]

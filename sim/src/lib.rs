@@ -9,6 +9,7 @@
 //! - [`selection`]: the `TargetSelector` trait and the heuristics SCA, SCD, SA, SD, DCZ.
 //! - [`conditions`]: the original condition files, with located errors.
 //! - [`headless`]: run a trial with AAs in every slot and summarise it.
+//! - [`plan`]: the planning selector `plan` (rollouts of every candidate on a copy of the field).
 //! - [`card`]: the JSON card shipped beside each ONNX model.
 //! - [`observation`]: what a learned policy sees (layout `corral-obs-v1`) and may do.
 //! - [`env`]: the vectorised training environment (one step = one 0.25 s decision).
@@ -27,6 +28,7 @@ pub mod offline;
 #[cfg(feature = "onnx")]
 pub mod onnx;
 pub mod params;
+pub mod plan;
 pub mod selection;
 pub mod world;
 

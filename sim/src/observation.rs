@@ -167,7 +167,7 @@ mod tests {
             TargetAgent { pos: DVec2::new(6.0, -12.0), vel: DVec2::ZERO, contained: false, settling: false },
             TargetAgent { pos: DVec2::new(0.0, 1.0), vel: DVec2::ZERO, contained: true, settling: false },
         ];
-        let scene = Scene { herders: &herders, targets: &targets, me: 1, tick: 0, cz_radius: 4.0 };
+        let scene = Scene { herders: &herders, targets: &targets, me: 1, tick: 0, cz_radius: 4.0, chasing: &[] };
         let o = encode(&scene, Some(0), 60.0);
         assert_eq!(&o[0..4], &[-1.0, 0.1, 0.1, -0.2]);
         assert_eq!(&o[4..9], &[0.5, 0.0, 0.1, -0.2, 1.0]);

@@ -24,6 +24,10 @@ pub struct Scene<'a> {
     pub tick: u64,
     /// Radius of the CZ, m.
     pub cz_radius: f64,
+    /// Each herder's current target as the world knows it (AAs; `None` for humans), or
+    /// empty where the caller does not know. Heuristics ignore it; a planner uses it to
+    /// predict the other herders.
+    pub chasing: &'a [Option<usize>],
 }
 
 impl Scene<'_> {
@@ -125,7 +129,7 @@ pub struct Heuristic {
     /// Collinear threshold, radians.
     collinear_rad: f64,
     /// Skip settling TAs (`SelectionParams::release_settling`).
-    skip_settling: bool,
+    pub(crate) skip_settling: bool,
     /// `SelectionParams::collinear_own_only`.
     collinear_own_only: bool,
 }

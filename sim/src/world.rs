@@ -212,6 +212,8 @@ pub struct World {
     rng: Pcg64Mcg,
     /// Scratch: herder positions at the start of the tick.
     scratch_pos: Vec<DVec2>,
+    /// Scratch: each herder's current target at a decision (`Scene::chasing`).
+    scratch_chasing: Vec<Option<usize>>,
 }
 
 impl World {
@@ -266,6 +268,7 @@ impl World {
             selector_errors: Vec::new(),
             rng: Pcg64Mcg::seed_from_u64(setup.seed),
             scratch_pos: Vec::with_capacity(n_h),
+            scratch_chasing: Vec::with_capacity(n_h),
         };
         // Engagements that hold at the start count from tick 0.
         w.update_engagement();
@@ -440,6 +443,8 @@ impl World {
                         && (self.herders[o].pos - self.targets[t].pos).length() < mine
                 })
             });
+            self.scratch_chasing.clear();
+            self.scratch_chasing.extend(self.artificial.iter().map(|a| a.as_ref().and_then(|a| a.target)));
             let Some(aa) = self.artificial[h].as_mut() else {
                 continue;
             };
@@ -454,12 +459,14 @@ impl World {
                     let from = aa.target.take();
                     change = Some((from, None));
                 }
+                self.scratch_chasing[h] = aa.target;
                 let scene = Scene {
                     herders: &self.herders,
                     targets: &self.targets,
                     me: h,
                     tick: self.tick,
                     cz_radius: self.params.cz_radius,
+                    chasing: &self.scratch_chasing,
                 };
                 let choice = aa.selector.choose(&scene, aa.target);
                 if let Some(message) = aa.selector.take_error() {

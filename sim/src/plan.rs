@@ -1,0 +1,167 @@
+//! `plan`: a planning target selector (issue 16). At a decision it tries every candidate
+//! TA on a copy of the field — this herder committed to the candidate until it is done,
+//! then SCA; every other herder SCA — runs the copy to the end of the trial (or a
+//! horizon) and picks the candidate that finishes soonest.
+//!
+//! Pure and deterministic like the rest of `sim`: a rollout is an ordinary [`World`]
+//! built from the [`Scene`]. What a scene does not show (the other herders' current
+//! targets and heading rates) the rollout assumes: SCA choosing afresh, rates zero.
+//! Replanning happens when the herder has no target and every `replan_s` otherwise
+//! (keep is the default: a switch needs a gain of `switch_gain_s`).
+
+use crate::params::ModelParams;
+use crate::selection::{Heuristic, PolicyKind, Scene, TargetSelector};
+use crate::world::{Controller, HerderSetup, Outcome, TrialSetup, World};
+use serde::{Deserialize, Serialize};
+
+/// How `plan` plans.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PlanParams {
+    /// A rollout stops after this much simulated time, s; unfinished rollouts are
+    /// ranked by TAs contained, then by the TAs' summed distance from the CZ.
+    pub horizon_s: f64,
+    /// With a target, look again this often, s (simulated time).
+    pub replan_s: f64,
+    /// Switch from the current target only for a rollout this much faster, s.
+    pub switch_gain_s: f64,
+}
+
+impl Default for PlanParams {
+    fn default() -> Self {
+        Self { horizon_s: 150.0, replan_s: 2.0, switch_gain_s: 1.0 }
+    }
+}
+
+/// Drives one slot of a rollout: the candidate until it is contained (or settling,
+/// when the rules release settling TAs), then SCA.
+struct Committed {
+    first: Option<usize>,
+    then: Heuristic,
+}
+
+impl TargetSelector for Committed {
+    fn name(&self) -> String {
+        "plan-rollout".into()
+    }
+    fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
+        if let Some(t) = self.first {
+            let ta = &scene.targets[t];
+            if !ta.contained && !(self.then.skip_settling && ta.settling) {
+                return Some(t);
+            }
+            self.first = None;
+        }
+        self.then.choose(scene, current)
+    }
+}
+
+/// The planning selector.
+pub struct Planner {
+    model: ModelParams,
+    params: PlanParams,
+    /// Tick of the last plan.
+    last_plan: Option<u64>,
+    /// Rollouts run so far (cost accounting).
+    rollouts: u64,
+}
+
+/// How a rollout ended, comparable: smaller is better.
+#[derive(Clone, Copy, Debug, PartialEq, PartialOrd)]
+struct Score {
+    /// Simulated seconds to the end (the horizon when unfinished).
+    time_s: f64,
+    /// TAs not contained at the end (0 when finished).
+    open: f64,
+    /// Their summed distance from the CZ, m.
+    spread: f64,
+}
+
+impl Planner {
+    /// A planner whose rollouts run under `model` (the rules of the trial it plays).
+    pub fn new(model: ModelParams, params: PlanParams) -> Self {
+        Self { model, params, last_plan: None, rollouts: 0 }
+    }
+
+    /// Rollouts run so far.
+    pub fn rollouts(&self) -> u64 {
+        self.rollouts
+    }
+
+    fn rollout(&mut self, scene: &Scene, candidate: usize) -> Score {
+        self.rollouts += 1;
+        let sel = &self.model.selection;
+        let herders = scene
+            .herders
+            .iter()
+            .enumerate()
+            .map(|(i, h)| {
+                let sca = Heuristic::new(PolicyKind::Sca, sel);
+                // Me: the candidate; the others: what they chase now (as far as the
+                // scene says), then SCA.
+                let first = if i == scene.me { Some(candidate) } else { scene.chasing.get(i).copied().flatten() };
+                let selector: Box<dyn TargetSelector> = Box::new(Committed { first, then: sca });
+                HerderSetup {
+                    pos: h.pos,
+                    heading: h.heading,
+                    controller: Controller::Artificial { dpmp: self.model.dpmp.clone(), selection: sel.clone(), selector },
+                }
+            })
+            .collect();
+        let targets = scene.targets.iter().map(|t| t.pos).collect();
+        let mut w =
+            World::new(TrialSetup { herders, targets, time_limit_s: self.params.horizon_s, seed: 0 }, self.model.world.clone());
+        for (i, t) in scene.targets.iter().enumerate() {
+            w.place_target(i, t.pos, t.vel);
+        }
+        let outcome = loop {
+            if let Some(o) = w.step() {
+                break o;
+            }
+            w.drain_events().for_each(drop);
+        };
+        let open: Vec<_> = w.targets().iter().filter(|t| !t.contained).collect();
+        match outcome {
+            Outcome::Contained => Score { time_s: w.time(), open: 0.0, spread: 0.0 },
+            Outcome::Timeout => {
+                Score { time_s: w.time(), open: open.len() as f64, spread: open.iter().map(|t| t.pos.length()).sum() }
+            }
+        }
+    }
+}
+
+impl TargetSelector for Planner {
+    fn name(&self) -> String {
+        "plan".into()
+    }
+
+    fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
+        let period = (self.params.replan_s / self.model.world.dt).round() as u64;
+        if current.is_some() && self.last_plan.is_some_and(|t| scene.tick < t + period) {
+            return current;
+        }
+        self.last_plan = Some(scene.tick);
+        let skip_settling = self.model.selection.release_settling;
+        let candidates: Vec<usize> = scene.uncontained().filter(|&t| !(skip_settling && scene.targets[t].settling)).collect();
+        if candidates.is_empty() {
+            return None;
+        }
+        let mut best: Option<(usize, Score)> = None;
+        let mut keep: Option<Score> = None;
+        for c in candidates {
+            let s = self.rollout(scene, c);
+            if Some(c) == current {
+                keep = Some(s);
+            }
+            if best.is_none_or(|(_, b)| s < b) {
+                best = Some((c, s));
+            }
+        }
+        let (pick, score) = best.expect("a candidate");
+        // Keep is the default: switch only for a clear gain.
+        match (current, keep) {
+            (Some(c), Some(k)) if k.open == score.open && k.time_s - score.time_s < self.params.switch_gain_s => Some(c),
+            _ => Some(pick),
+        }
+    }
+}
