@@ -8,7 +8,7 @@ use corral_sim::headless::{artificial_world, run_trial};
 use corral_sim::observation::{self, N_ACTIONS, OBS_DIM, ObservationLayout};
 use corral_sim::onnx::{OnnxModel, OnnxSelector};
 use corral_sim::{
-    DpmpParams, Heuristic, Outcome, PolicyKind, RewardParams, Scene, SelectionParams, TargetSelector, TrialCondition,
+    DpmpParams, Profile, Heuristic, Outcome, PolicyKind, RewardParams, Scene, SelectionParams, TargetSelector, TrialCondition,
     WorldParams, parse_conditions,
 };
 use numpy::ndarray::{Array1, Array2};
@@ -65,9 +65,21 @@ struct VecEnv {
 #[pymethods]
 impl VecEnv {
     #[new]
-    #[pyo3(signature = (mode, n_worlds, conditions = vec!["C".to_string()], seed = 0, time_limit_s = 300.0, partner = "sca"))]
-    fn new(mode: &str, n_worlds: usize, conditions: Vec<String>, seed: u64, time_limit_s: f64, partner: &str) -> PyResult<Self> {
-        let world = WorldParams::default();
+    /// `profile`: the model's rules ("improved", which the shipped models were trained
+    /// under, or "thesis").
+    #[pyo3(signature = (mode, n_worlds, conditions = vec!["C".to_string()], seed = 0, time_limit_s = 300.0, partner = "sca", profile = "improved"))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        mode: &str,
+        n_worlds: usize,
+        conditions: Vec<String>,
+        seed: u64,
+        time_limit_s: f64,
+        partner: &str,
+        profile: &str,
+    ) -> PyResult<Self> {
+        let model = profile.parse::<Profile>().map_err(err)?.params();
+        let world = model.world.clone();
         let mode = match mode {
             "sp" => Mode::SelfPlay,
             "hs" => Mode::HumanSensitive { partner: partner.parse::<PolicyKind>().map_err(err)? },
@@ -83,8 +95,8 @@ impl VecEnv {
             time_limit_s,
             seed,
             world,
-            dpmp: DpmpParams::default(),
-            selection: SelectionParams::default(),
+            dpmp: model.dpmp,
+            selection: model.selection,
             reward: RewardParams::default(),
         };
         let inner = SimVecEnv::new(config.clone(), n_worlds).map_err(err)?;
@@ -278,11 +290,19 @@ impl TargetSelector for Agreement {
 /// "scd", "sa", "sd", "dcz" or "onnx:PATH") and returns one dict per trial: outcome,
 /// duration, and per slot the share of decisions that agreed with SCA.
 #[pyfunction]
-#[pyo3(signature = (policies, conditions = "C", time_limit_s = 300.0, seed = 0))]
-fn run_trials<'py>(py: Python<'py>, policies: Vec<String>, conditions: &str, time_limit_s: f64, seed: u64) -> PyResult<Bound<'py, PyList>> {
-    let world = WorldParams::default();
+#[pyo3(signature = (policies, conditions = "C", time_limit_s = 300.0, seed = 0, profile = "improved"))]
+fn run_trials<'py>(
+    py: Python<'py>,
+    policies: Vec<String>,
+    conditions: &str,
+    time_limit_s: f64,
+    seed: u64,
+    profile: &str,
+) -> PyResult<Bound<'py, PyList>> {
+    let model = profile.parse::<Profile>().map_err(err)?.params();
+    let world = model.world.clone();
     let rows = load_conditions(conditions, &world)?;
-    let selection = SelectionParams::default();
+    let selection = model.selection.clone();
     let mut models = Vec::new();
     for p in &policies {
         models.push(match p.strip_prefix("onnx:") {
@@ -306,7 +326,7 @@ fn run_trials<'py>(py: Python<'py>, policies: Vec<String>, conditions: &str, tim
             tallies.push(tally.clone());
             selectors.push(Box::new(Agreement { inner, sca: Heuristic::new(PolicyKind::Sca, &selection), tally }));
         }
-        let w = artificial_world(cond, selectors, &DpmpParams::default(), &selection, &world, time_limit_s, seed);
+        let w = artificial_world(cond, selectors, &model, time_limit_s, seed);
         let s = py.detach(|| run_trial(cond.trial_id, w, |_| {}));
         let d = PyDict::new(py);
         d.set_item("trial_id", s.trial_id)?;
