@@ -152,7 +152,7 @@ pub async fn models(_admin: AdminSession) -> Response {
                 "policy": p.name(), "sha256": m.sha256, "decision_us": { "p50": m.latency_us.0, "p99": m.latency_us.1 },
                 "card": m.model.card(),
             })),
-            crate::policies::Policy::Heuristic(_) => None,
+            crate::policies::Policy::Heuristic(_) | crate::policies::Policy::Plan(_) => None,
         })
         .collect();
     no_store(Json(v).into_response())

@@ -41,6 +41,8 @@ pub enum Policy {
     Heuristic(PolicyKind),
     /// A learned target selector.
     Onnx(Arc<LoadedModel>),
+    /// The planning co-herder (`sim::plan`), run off the tick in rooms.
+    Plan(corral_sim::plan::PlanParams),
 }
 
 /// The models shipped in `models/`, embedded: (name, model, card).
@@ -85,11 +87,15 @@ impl Policy {
     /// Parses `sca`... or `onnx:PATH`, loading and checking the model.
     pub fn resolve(spec: &str) -> Result<Self, String> {
         let spec = spec.trim();
+        if spec == "plan" {
+            return Ok(Policy::Plan(corral_sim::plan::PlanParams::default()));
+        }
         match spec.strip_prefix("onnx:") {
             Some(path) => {
                 let m = load(path)?;
                 // The server's field: a model trained on another size is refused now, not mid-trial.
-                OnnxSelector::new(m.model.clone(), WorldParams::default().half_width).map_err(|e| format!("model {path}: {e}"))?;
+                OnnxSelector::new(m.model.clone(), WorldParams::default().half_width)
+                    .map_err(|e| format!("model {path}: {e}"))?;
                 Ok(Policy::Onnx(m))
             }
             None => spec.parse::<PolicyKind>().map(Policy::Heuristic).map_err(|e| format!("{e}, or onnx:PATH")),
@@ -106,7 +112,10 @@ impl Policy {
                 "only the shipped models ({}) can be named here; model files are named by an admin (POST /api/admin/rooms) or on the command line",
                 shipped().map(|n| format!("onnx:{n}")).collect::<Vec<_>>().join(", ")
             )),
-            None => spec.parse::<PolicyKind>().map(Policy::Heuristic).map_err(|e| format!("{}, or a shipped model", crate::api::shown(&e.to_string()))),
+            None => spec
+                .parse::<PolicyKind>()
+                .map(Policy::Heuristic)
+                .map_err(|e| format!("{}, or a shipped model", crate::api::shown(&e.to_string()))),
         }
     }
 
@@ -115,12 +124,22 @@ impl Policy {
         match self {
             Policy::Heuristic(k) => k.as_str().to_string(),
             Policy::Onnx(m) => format!("onnx:{}", m.path),
+            Policy::Plan(_) => "plan".into(),
         }
     }
 
-    /// A fresh selector for one trial on the server's field.
+    /// A fresh selector for one trial on the server's field (the thesis profile with
+    /// these selection parameters; see [`Policy::selector_for`]).
     pub fn selector(&self, selection: &SelectionParams) -> Box<dyn TargetSelector> {
+        self.selector_for(&corral_sim::ModelParams { selection: selection.clone(), ..Default::default() })
+    }
+
+    /// A fresh selector for one trial run under `model` (a planner's rollouts follow the
+    /// trial's own rules).
+    pub fn selector_for(&self, model: &corral_sim::ModelParams) -> Box<dyn TargetSelector> {
+        let selection = &model.selection;
         match self {
+            Policy::Plan(p) => Box::new(OffTickPlanner::new(model.clone(), p.clone())),
             Policy::Heuristic(k) => Box::new(Heuristic::new(*k, selection)),
             Policy::Onnx(m) => Box::new(
                 OnnxSelector::new(m.model.clone(), WorldParams::default().half_width).expect("field size checked in resolve"),
@@ -132,6 +151,7 @@ impl Policy {
     pub fn provenance(&self) -> serde_json::Value {
         match self {
             Policy::Heuristic(k) => serde_json::json!({ "policy": k.as_str() }),
+            Policy::Plan(p) => serde_json::json!({ "policy": "plan", "plan": p }),
             Policy::Onnx(m) => {
                 let card = m.model.card();
                 serde_json::json!({
@@ -154,6 +174,7 @@ impl PartialEq for Policy {
         match (self, other) {
             (Policy::Heuristic(a), Policy::Heuristic(b)) => a == b,
             (Policy::Onnx(a), Policy::Onnx(b)) => a.sha256 == b.sha256,
+            (Policy::Plan(a), Policy::Plan(b)) => a == b,
             _ => false,
         }
     }
@@ -180,7 +201,9 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
     let bytes = match shipped {
         Some(s) => s.1.to_vec(),
         None => read_bounded(path, crate::limits::MAX_MODEL_BYTES).map_err(|e| {
-            let hint = if path.contains('/') || path.ends_with(".onnx") { String::new() } else {
+            let hint = if path.contains('/') || path.ends_with(".onnx") {
+                String::new()
+            } else {
                 format!(" (shipped models: {})", self::shipped().collect::<Vec<_>>().join(", "))
             };
             format!("model {path}: {e}{hint}")
@@ -198,7 +221,8 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
         Some(s) => s.2.to_string(),
         None => {
             let card = card_path(path);
-            let bytes = read_bounded(&card, crate::limits::MAX_CARD_BYTES).map_err(|e| format!("model card {card}: {e} (every model ships with its card)"))?;
+            let bytes = read_bounded(&card, crate::limits::MAX_CARD_BYTES)
+                .map_err(|e| format!("model card {card}: {e} (every model ships with its card)"))?;
             String::from_utf8(bytes).map_err(|_| format!("model card {card} is not UTF-8"))?
         }
     };
@@ -234,4 +258,131 @@ fn time_decisions(model: &OnnxModel) -> Result<(f64, f64), String> {
     }
     times.sort_by(f64::total_cmp);
     Ok((times[100], times[197]))
+}
+
+/// `plan` in a room: the planner runs off the tick, on a thread of its own, from a copy
+/// of the scene. Until its answer arrives the herder keeps its last decision, so a tick
+/// never waits for a rollout; an answer later than [`PLAN_DEADLINE`] is dropped (and
+/// reported as a selector failure) and the next plan starts from the newer state.
+pub struct OffTickPlanner {
+    model: corral_sim::ModelParams,
+    params: corral_sim::plan::PlanParams,
+    planner: Option<corral_sim::plan::Planner>,
+    pending: Option<(std::sync::mpsc::Receiver<(corral_sim::plan::Planner, Option<usize>)>, Instant)>,
+    error: Option<String>,
+}
+
+/// The longest a room waits for a plan before it gives up on it.
+pub const PLAN_DEADLINE: std::time::Duration = std::time::Duration::from_secs(1);
+
+impl OffTickPlanner {
+    /// A planner for one trial under `model`.
+    pub fn new(model: corral_sim::ModelParams, params: corral_sim::plan::PlanParams) -> Self {
+        Self {
+            planner: Some(corral_sim::plan::Planner::new(model.clone(), params.clone())),
+            model,
+            params,
+            pending: None,
+            error: None,
+        }
+    }
+}
+
+impl TargetSelector for OffTickPlanner {
+    fn name(&self) -> String {
+        "plan".into()
+    }
+
+    fn choose(&mut self, scene: &corral_sim::Scene, current: Option<usize>) -> Option<usize> {
+        if let Some((rx, started)) = &self.pending {
+            match rx.try_recv() {
+                Ok((planner, choice)) => {
+                    self.planner = Some(planner);
+                    self.pending = None;
+                    // The world has moved on since: an answer that is now contained is no answer.
+                    return choice.filter(|&t| scene.targets.get(t).is_some_and(|ta| !ta.contained)).or(current);
+                }
+                Err(std::sync::mpsc::TryRecvError::Empty) if started.elapsed() < PLAN_DEADLINE => return current,
+                Err(_) => {
+                    self.pending = None;
+                    self.error =
+                        Some(format!("plan gave no answer within {} ms; kept the last decision", PLAN_DEADLINE.as_millis()));
+                    // The planner went with the thread; a fresh one with the same settings.
+                    self.planner = Some(corral_sim::plan::Planner::new(self.model.clone(), self.params.clone()));
+                    return current;
+                }
+            }
+        }
+        let Some(mut planner) = self.planner.take() else {
+            return current;
+        };
+        if !planner.due(scene.tick, current) {
+            self.planner = Some(planner);
+            return current;
+        }
+        planner.mark(scene.tick);
+        let (herders, targets, chasing) = (scene.herders.to_vec(), scene.targets.to_vec(), scene.chasing.to_vec());
+        let (me, tick, cz_radius) = (scene.me, scene.tick, scene.cz_radius);
+        let (tx, rx) = std::sync::mpsc::channel();
+        let spawned = std::thread::Builder::new().name("plan".into()).spawn(move || {
+            let scene = corral_sim::Scene { herders: &herders, targets: &targets, me, tick, cz_radius, chasing: &chasing };
+            let choice = planner.plan(&scene, current);
+            let _ = tx.send((planner, choice));
+        });
+        match spawned {
+            Ok(_) => self.pending = Some((rx, Instant::now())),
+            Err(e) => self.error = Some(format!("plan could not start a thread: {e}")),
+        }
+        current
+    }
+
+    fn take_error(&mut self) -> Option<String> {
+        self.error.take()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use corral_sim::headless::artificial_world;
+
+    /// `plan` in a room: every tick returns at once (the rollouts run on their own
+    /// thread), the herder acts on the plans when they arrive, and the trial finishes.
+    #[test]
+    fn plan_runs_off_the_tick() {
+        let model = corral_sim::Profile::Thesis.params();
+        let set = crate::conditions::embedded("iniExperimentC", &model.world).unwrap();
+        let cond = set.trial(3).unwrap();
+        let plan = Policy::resolve("plan").unwrap();
+        assert_eq!(plan.name(), "plan");
+        assert_eq!(plan.provenance()["plan"]["replan_s"], 2.0);
+        let sel = vec![plan.selector_for(&model), Policy::Heuristic(PolicyKind::Sca).selector_for(&model)];
+        let mut w = artificial_world(cond, sel, &model, 300.0, 0);
+        let (mut slowest, mut engaged, mut failed) = (std::time::Duration::ZERO, false, 0);
+        let outcome = loop {
+            let t = Instant::now();
+            let out = w.step();
+            slowest = slowest.max(t.elapsed());
+            for e in w.drain_events() {
+                match e.event {
+                    corral_sim::Event::EngagementStarted { herder: 0, .. } => engaged = true,
+                    corral_sim::Event::SelectorFailed { .. } => failed += 1,
+                    _ => {}
+                }
+            }
+            if let Some(o) = out {
+                break o;
+            }
+            // A room's pace, sped up: 0.3 ms of wall time per tick for the planner's thread.
+            std::thread::sleep(std::time::Duration::from_micros(300));
+        };
+        assert_eq!(outcome, corral_sim::Outcome::Contained);
+        assert_eq!(w.selector_name(0).as_deref(), Some("plan"));
+        assert!(engaged, "the planning herder engaged no TA");
+        assert_eq!(failed, 0, "a plan missed its deadline");
+        // A tick with a plan in flight costs a channel poll, one with a new plan a thread start.
+        assert!(slowest < std::time::Duration::from_millis(10), "a tick took {slowest:?}");
+        // Anonymous callers may not name it (its rollouts cost CPU).
+        assert!(Policy::resolve_shipped("plan").is_err());
+    }
 }

@@ -400,7 +400,7 @@ impl Room {
                     SeatKind::Artificial { policy } => Controller::Artificial {
                         dpmp: self.spec.model.dpmp_for(cond.dpmp.as_ref()),
                         selection: sel.clone(),
-                        selector: policy.selector(&sel),
+                        selector: policy.selector_for(&self.spec.model),
                     },
                 },
             })

@@ -130,17 +130,27 @@ impl Planner {
     }
 }
 
-impl TargetSelector for Planner {
-    fn name(&self) -> String {
-        "plan".into()
+impl Planner {
+    /// Whether a decision at `tick` with target `current` would plan (no target, or
+    /// `replan_s` since the last plan); otherwise `choose` keeps `current`.
+    pub fn due(&self, tick: u64, current: Option<usize>) -> bool {
+        let period = (self.params.replan_s / self.model.world.dt).round() as u64;
+        current.is_none() || self.last_plan.is_none_or(|t| tick >= t + period)
     }
 
-    fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
-        let period = (self.params.replan_s / self.model.world.dt).round() as u64;
-        if current.is_some() && self.last_plan.is_some_and(|t| scene.tick < t + period) {
-            return current;
-        }
-        self.last_plan = Some(scene.tick);
+    /// Marks a plan as started at `tick` (for `due`).
+    pub fn mark(&mut self, tick: u64) {
+        self.last_plan = Some(tick);
+    }
+
+    /// The settings.
+    pub fn params(&self) -> &PlanParams {
+        &self.params
+    }
+
+    /// Plans now, whatever the timer says: every candidate rolled out, the fastest taken
+    /// (the current target kept unless another is `switch_gain_s` faster).
+    pub fn plan(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
         let skip_settling = self.model.selection.release_settling;
         let candidates: Vec<usize> = scene.uncontained().filter(|&t| !(skip_settling && scene.targets[t].settling)).collect();
         if candidates.is_empty() {
@@ -163,5 +173,19 @@ impl TargetSelector for Planner {
             (Some(c), Some(k)) if k.open == score.open && k.time_s - score.time_s < self.params.switch_gain_s => Some(c),
             _ => Some(pick),
         }
+    }
+}
+
+impl TargetSelector for Planner {
+    fn name(&self) -> String {
+        "plan".into()
+    }
+
+    fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
+        if !self.due(scene.tick, current) {
+            return current;
+        }
+        self.mark(scene.tick);
+        self.plan(scene, current)
     }
 }
