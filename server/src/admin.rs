@@ -157,7 +157,16 @@ async fn verify(app: &App, hash: Option<String>, password: String) -> bool {
     let Ok(_permit) = app.argon2.acquire().await else { return false };
     let known = hash.is_some();
     let hash = hash.unwrap_or_else(|| DUMMY_HASH.clone());
-    tokio::task::spawn_blocking(move || PasswordHash::new(&hash).is_ok_and(|h| Argon2::default().verify_password(password.as_bytes(), &h).is_ok()) && known)
+    tokio::task::spawn_blocking(move || {
+        // Below the rooms: a login burst must not take a tick's core (raising a thread's
+        // niceness needs no privilege; the blocking pool's threads only do such work).
+        // SAFETY: setpriority on the calling thread (PRIO_PROCESS with its tid) has no
+        // memory effects.
+        unsafe {
+            libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, 10);
+        }
+        PasswordHash::new(&hash).is_ok_and(|h| Argon2::default().verify_password(password.as_bytes(), &h).is_ok()) && known
+    })
         .await
         .unwrap_or(false)
 }

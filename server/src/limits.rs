@@ -35,8 +35,9 @@ pub const MAX_PASSWORD_CHARS: usize = 1024;
 /// oversized frame gets the protocol's `frame_too_large` answer; beyond this the
 /// transport closes the connection (1009).
 pub const MAX_WS_TRANSPORT_BYTES: usize = 1024 * 1024;
-/// Concurrent argon2 verifications (each takes ~20 MiB and tens of ms of a core).
-pub const ARGON2_CONCURRENCY: usize = 2;
+/// Concurrent argon2 verifications (each takes ~19 MiB and tens of ms of a core; on a
+/// two-core machine two at once starved the rooms' threads: p99 lateness 25 ms).
+pub const ARGON2_CONCURRENCY: usize = 1;
 
 /// The tunable limits of `corral serve` (flags in `main.rs`).
 #[derive(Clone, Debug)]

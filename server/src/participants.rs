@@ -758,9 +758,40 @@ pub async fn enter(app: &App, entry: &Entry) -> Result<String, Response> {
     Ok(token)
 }
 
-/// `GET /join[?PROLIFIC_PID=..&STUDY_ID=..&SESSION_ID=..]`: a new (or returning Prolific)
-/// participant; redirects to their personal link `/p/{token}`. Rate-limited per address.
-pub async fn join(State(app): State<Arc<App>>, peer: Option<axum::Extension<crate::limits::Peer>>, Query(entry): Query<Entry>) -> Response {
+/// The cookie that brings a browser back to its own record when it opens the same link
+/// again (another tab, a lost personal link).
+pub const JOIN_COOKIE: &str = "corral_join";
+
+/// The record a browser's join cookie names, if it belongs to what `entry` names (the
+/// same study and slot, or the same bare flow).
+async fn same_link(app: &App, entry: &Entry, token: &str) -> Option<String> {
+    let row = load(app, token).await.ok()?;
+    let slot = match &entry.slot {
+        Some(link) => {
+            let r: Option<(i64,)> = sqlx::query_as("SELECT id FROM slots WHERE link_token = ?").bind(link).fetch_optional(&app.pool).await.ok()?;
+            Some(r?.0)
+        }
+        None => None,
+    };
+    let study = match (&entry.slot, entry.study) {
+        (Some(_), _) => row.corral_study,
+        (None, Some(s)) => Some(s),
+        (None, None) => *app.demo_study.lock().unwrap(),
+    };
+    // A finished record is not resumed: the next person at a shared lab computer starts afresh.
+    (row.slot_id == slot && row.corral_study == study && entry.prolific_pid.is_none() && row.step != "done").then(|| token.to_string())
+}
+
+/// `GET /join[?PROLIFIC_PID=..&STUDY_ID=..&SESSION_ID=..]`: a new (or returning)
+/// participant; redirects to their personal link `/p/{token}`. A browser that opens the
+/// same link again comes back to its own record (a cookie on `/join`); a returning
+/// Prolific participant is recognised by their ids. Rate-limited per address.
+pub async fn join(
+    State(app): State<Arc<App>>,
+    peer: Option<axum::Extension<crate::limits::Peer>>,
+    jar: axum_extra::extract::cookie::CookieJar,
+    Query(entry): Query<Entry>,
+) -> Response {
     let addr = crate::api::peer(&peer);
     {
         let limit = app.config.limits.joins_per_minute as usize;
@@ -770,8 +801,22 @@ pub async fn join(State(app): State<Arc<App>>, peer: Option<axum::Extension<crat
             return crate::api::too_many(after, format!("at most {limit} arrivals a minute from one address; try again in {after} s"));
         }
     }
+    if let Some(c) = jar.get(JOIN_COOKIE)
+        && let Some(token) = same_link(&app, &entry, c.value()).await
+    {
+        return Redirect::to(&format!("/p/{token}")).into_response();
+    }
     match enter(&app, &entry).await {
-        Ok(token) => Redirect::to(&format!("/p/{token}")).into_response(),
+        Ok(token) => {
+            let cookie = axum_extra::extract::cookie::Cookie::build((JOIN_COOKIE, token.clone()))
+                .http_only(true)
+                .same_site(axum_extra::extract::cookie::SameSite::Lax)
+                .secure(crate::admin::secure_cookies(&app))
+                .path("/join")
+                .max_age(time::Duration::hours(6))
+                .build();
+            (jar.add(cookie), Redirect::to(&format!("/p/{token}"))).into_response()
+        }
         Err(e) => e,
     }
 }

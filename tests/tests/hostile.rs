@@ -548,6 +548,14 @@ async fn study_links_count_places_not_page_loads() {
     }
     let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM participants WHERE prolific_pid = 'p0001'").fetch_one(&s.pool().await).await.unwrap();
     assert_eq!(n, 1, "one record");
+    // A browser that opens the same link again (its cookie) gets its own record back,
+    // full slot or not; a stranger's browser does not.
+    let nr = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let r = nr.get(s.http(&link)).header("cookie", format!("corral_join={}", loads[0])).send().await.unwrap();
+    assert_eq!(r.status(), 303);
+    assert_eq!(r.headers()["location"].to_str().unwrap(), format!("/p/{}", loads[0]));
+    let r = nr.get(s.http(&link)).header("cookie", "corral_join=0123456789abcdef0123456789abcdef").send().await.unwrap();
+    assert_eq!(r.status(), 403, "a made-up cookie is a new arrival, and the slot is full");
     // A consented participant who vanishes frees the place after the timeout.
     tokio::time::sleep(Duration::from_millis(2300)).await;
     let (code, e) = step(&s, &loads[1], json!({ "step": "consent", "agree": true })).await;
