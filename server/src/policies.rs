@@ -260,6 +260,9 @@ fn time_decisions(model: &OnnxModel) -> Result<(f64, f64), String> {
     Ok((times[100], times[197]))
 }
 
+/// Where a plan's answer arrives: the planner back, and its decision.
+type PlanAnswer = std::sync::mpsc::Receiver<(corral_sim::plan::Planner, Option<usize>)>;
+
 /// `plan` in a room: the planner runs off the tick, on a thread of its own, from a copy
 /// of the scene. Until its answer arrives the herder keeps its last decision, so a tick
 /// never waits for a rollout; an answer later than [`PLAN_DEADLINE`] is dropped (and
@@ -268,7 +271,7 @@ pub struct OffTickPlanner {
     model: corral_sim::ModelParams,
     params: corral_sim::plan::PlanParams,
     planner: Option<corral_sim::plan::Planner>,
-    pending: Option<(std::sync::mpsc::Receiver<(corral_sim::plan::Planner, Option<usize>)>, Instant)>,
+    pending: Option<(PlanAnswer, Instant)>,
     error: Option<String>,
 }
 
