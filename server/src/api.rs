@@ -371,7 +371,7 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
     ([(header::CONTENT_TYPE, "application/openmetrics-text; version=1.0.0; charset=utf-8")], app.metrics.render()).into_response()
 }
 
-async fn ws(State(app): State<Arc<App>>, upgrade: WebSocketUpgrade) -> Response {
+async fn ws(State(app): State<Arc<App>>, slot: Option<Extension<Arc<crate::limits::ConnSlot>>>, upgrade: WebSocketUpgrade) -> Response {
     // The transport limit is well above the protocol's 4 KiB, so that an oversized frame
     // gets the protocol's `frame_too_large` error (and a 1008 close) from the handler;
     // the transport limit only bounds memory.
@@ -382,7 +382,11 @@ async fn ws(State(app): State<Arc<App>>, upgrade: WebSocketUpgrade) -> Response 
         .max_frame_size(crate::limits::MAX_WS_TRANSPORT_BYTES)
         .read_buffer_size(4096)
         .write_buffer_size(0)
-        .on_upgrade(move |socket| crate::ws::connection(socket, app))
+        .on_upgrade(move |socket| async move {
+            // The connection keeps its place in its address's count while it lives.
+            let _slot = slot;
+            crate::ws::connection(socket, app).await
+        })
 }
 
 /// The public demo view: a read-only view of the demo room, named by the public token

@@ -371,6 +371,7 @@ async fn accept_loop(listener: TcpListener, router: axum::Router, limits: &crate
     let deadline = Duration::from_secs_f64(limits.shutdown_deadline_s.max(0.0));
     let (bye_tx, bye_rx) = watch::channel(false);
     let mut conns = JoinSet::new();
+    let per_address: crate::limits::ConnCounts = Default::default();
     tokio::pin!(shutdown);
     loop {
         let (tcp, addr) = tokio::select! {
@@ -389,8 +390,16 @@ async fn accept_loop(listener: TcpListener, router: axum::Router, limits: &crate
         // Snapshots are small and latency-bound: no Nagle delay on any connection.
         let _ = tcp.set_nodelay(true);
         let peer = crate::limits::Peer(addr);
+        // At most so many connections from one address (a WebSocket keeps its count
+        // for as long as it lives); more are closed at once.
+        let Some(slot) = crate::limits::ConnSlot::take(&per_address, peer.key(), limits.connections_per_address) else {
+            drop(tcp);
+            continue;
+        };
+        let slot = Arc::new(slot);
         let svc = tower::ServiceExt::map_request(router.clone(), move |mut req: axum::http::Request<hyper::body::Incoming>| {
             req.extensions_mut().insert(peer);
+            req.extensions_mut().insert(slot.clone());
             req.map(axum::body::Body::new)
         });
         let svc = hyper_util::service::TowerToHyperService::new(svc);

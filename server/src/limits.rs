@@ -71,6 +71,8 @@ pub struct Limits {
     pub login_failures_per_name: usize,
     /// Failed admin logins per address, any name, in the window.
     pub login_failures_per_address: usize,
+    /// Open connections (HTTP and WebSocket) from one address.
+    pub connections_per_address: usize,
 }
 
 impl Default for Limits {
@@ -89,6 +91,42 @@ impl Default for Limits {
             participant_timeout_s: 1800.0,
             login_failures_per_name: 5,
             login_failures_per_address: 20,
+            connections_per_address: 128,
+        }
+    }
+}
+
+/// Open connections per address.
+pub type ConnCounts = std::sync::Arc<std::sync::Mutex<HashMap<IpAddr, usize>>>;
+
+/// One connection's place in its address's count, given back when dropped (the HTTP
+/// connection ends, or the WebSocket it became closes).
+pub struct ConnSlot {
+    counts: ConnCounts,
+    key: IpAddr,
+}
+
+impl ConnSlot {
+    /// A place for one more connection from `key`, if it has fewer than `limit`.
+    pub fn take(counts: &ConnCounts, key: IpAddr, limit: usize) -> Option<Self> {
+        let mut c = counts.lock().unwrap();
+        let n = c.entry(key).or_insert(0);
+        if *n >= limit {
+            return None;
+        }
+        *n += 1;
+        Some(Self { counts: counts.clone(), key })
+    }
+}
+
+impl Drop for ConnSlot {
+    fn drop(&mut self) {
+        let mut c = self.counts.lock().unwrap();
+        if let Some(n) = c.get_mut(&self.key) {
+            *n = n.saturating_sub(1);
+            if *n == 0 {
+                c.remove(&self.key);
+            }
         }
     }
 }

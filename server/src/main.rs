@@ -76,6 +76,9 @@ enum Command {
         /// A consented participant unseen this long frees their place in a slot, s.
         #[arg(long, default_value_t = Limits::default().participant_timeout_s)]
         participant_timeout: f64,
+        /// Open connections (HTTP and WebSocket) from one address.
+        #[arg(long, default_value_t = Limits::default().connections_per_address)]
+        connections_per_address: usize,
     },
     /// Run trials headless with artificial herders in every slot; JSON lines on stdout.
     Simulate(corral_server::simulate::SimulateArgs),
@@ -131,6 +134,7 @@ fn main() -> std::process::ExitCode {
             header_timeout,
             shutdown_deadline,
             participant_timeout,
+            connections_per_address,
         } => runtime().and_then(|rt| {
             rt.block_on(async {
                 tracing_subscriber::fmt()
@@ -162,6 +166,7 @@ fn main() -> std::process::ExitCode {
                         header_read_timeout_s: header_timeout,
                         shutdown_deadline_s: shutdown_deadline,
                         participant_timeout_s: participant_timeout,
+                        connections_per_address,
                         ..Limits::default()
                     },
                     ..Default::default()

@@ -300,6 +300,7 @@ async fn slowloris_is_cut_and_shutdown_has_a_deadline() {
     let mut s = server(|c| {
         c.limits.header_read_timeout_s = 1.0;
         c.limits.shutdown_deadline_s = 2.0;
+        c.limits.connections_per_address = 8;
     })
     .await;
     let mut room = legit(&s).await;
@@ -317,6 +318,34 @@ async fn slowloris_is_cut_and_shutdown_has_a_deadline() {
         assert!(n == 0 || answer.starts_with("HTTP/1.1 408"), "{half:?}: {answer}");
         assert!(waited >= Duration::from_millis(900) && waited < Duration::from_secs(3), "{half:?} closed after {waited:?}");
     }
+    // At most 8 connections from one address (here): the ninth is closed at once, other
+    // addresses are not affected, and a place comes back when a connection ends.
+    let from = |ip: &str| {
+        let ip: std::net::Ipv4Addr = ip.parse().unwrap();
+        let addr = s.addr;
+        async move {
+            let sock = tokio::net::TcpSocket::new_v4().unwrap();
+            sock.bind(std::net::SocketAddr::from((ip, 0))).unwrap();
+            sock.connect(addr).await.unwrap()
+        }
+    };
+    let mut eight = Vec::new();
+    for _ in 0..8 {
+        eight.push(from("127.0.0.9").await);
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let mut ninth = from("127.0.0.9").await;
+    let mut buf = [0u8; 64];
+    let n = tokio::time::timeout(Duration::from_millis(500), ninth.read(&mut buf)).await.expect("closed at once").unwrap_or(0);
+    assert_eq!(n, 0, "the ninth connection from one address is closed");
+    assert_eq!(reqwest::get(s.http("/healthz")).await.unwrap().status(), 200, "another address is served");
+    drop(eight.pop());
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let mut again = from("127.0.0.9").await;
+    again.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").await.unwrap();
+    let n = tokio::time::timeout(Duration::from_millis(900), again.read(&mut buf)).await.expect("an answer").unwrap();
+    assert!(String::from_utf8_lossy(&buf[..n]).starts_with("HTTP/1.1 200"), "a place came back");
+    drop(eight);
     room.check(&s).await;
     // Shutdown with a stalled socket, a half-sent request and a WebSocket that never
     // answers the close: done within the deadline, the open trial interrupted and written.
