@@ -482,6 +482,7 @@ pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Fu
         demo_study: Mutex::new(None),
     });
     crate::admin::warm_up().await;
+    let _ = tokio::task::spawn_blocking(crate::policies::preload_shipped).await;
     if config.demo_study {
         *app.demo_study.lock().unwrap() = Some(ensure_demo_study(&app.pool).await?);
     }

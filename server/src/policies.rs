@@ -51,6 +51,16 @@ const SHIPPED: &[(&str, &[u8], &str)] = &[
     ("sp-drl", include_bytes!("../../models/sp-drl.onnx"), include_str!("../../models/sp-drl.card.json")),
 ];
 
+/// Loads and times the shipped models (call from a blocking thread, at start-up): a
+/// request that names one then costs a map lookup, never a load on an I/O thread.
+pub fn preload_shipped() {
+    for name in shipped() {
+        if let Err(e) = Policy::resolve(&format!("onnx:{name}")) {
+            tracing::warn!("shipped model {name}: {e}");
+        }
+    }
+}
+
 /// Names of the shipped models.
 pub fn shipped() -> impl Iterator<Item = &'static str> {
     SHIPPED.iter().map(|s| s.0)
@@ -193,9 +203,7 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
         return Err(format!("onnx: needs a shipped model ({}) or a path, e.g. onnx:models/hs-drl.onnx", names.join(", ")));
     }
     let shipped = SHIPPED.iter().find(|s| s.0 == path);
-    if shipped.is_none()
-        && let Some(m) = BY_PATH.lock().expect("models").get(path)
-    {
+    if let Some(m) = BY_PATH.lock().expect("models").get(path) {
         return Ok(m.clone());
     }
     let bytes = match shipped {
@@ -212,9 +220,7 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
     let sha256 = hex::encode(Sha256::digest(&bytes));
     let key = format!("{path}\0{sha256}");
     if let Some(m) = MODELS.lock().expect("models").get(&key) {
-        if shipped.is_none() {
-            BY_PATH.lock().expect("models").insert(path.to_string(), m.clone());
-        }
+        BY_PATH.lock().expect("models").insert(path.to_string(), m.clone());
         return Ok(m.clone());
     }
     let card_json = match shipped {
@@ -237,9 +243,7 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
     tracing::info!(path, sha256, p50_us = latency_us.0, p99_us = latency_us.1, "loaded ONNX policy");
     let loaded = Arc::new(LoadedModel { path: path.to_string(), sha256, model, latency_us });
     MODELS.lock().expect("models").insert(key, loaded.clone());
-    if shipped.is_none() {
-        BY_PATH.lock().expect("models").insert(path.to_string(), loaded.clone());
-    }
+    BY_PATH.lock().expect("models").insert(path.to_string(), loaded.clone());
     Ok(loaded)
 }
 
