@@ -163,7 +163,7 @@ async fn verify(app: &App, hash: Option<String>, password: String) -> bool {
         // SAFETY: setpriority on the calling thread (PRIO_PROCESS with its tid) has no
         // memory effects.
         unsafe {
-            libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, 10);
+            libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, 19);
         }
         PasswordHash::new(&hash).is_ok_and(|h| Argon2::default().verify_password(password.as_bytes(), &h).is_ok()) && known
     })

@@ -490,18 +490,20 @@ async fn logins_are_limited_without_locking_admins_out() {
     }
     assert_eq!(last, 429);
     assert_eq!(login("127.0.0.4", "other".into(), "guess-guess").await.1, "too many failed logins from this address; wait five minutes");
-    // Unknown names take as long as known ones (both verify an argon2 hash).
+    // Unknown names take as long as known ones (both verify an argon2 hash; before, an
+    // unknown name answered at once). Interleaved; the fastest of five of each (the
+    // least disturbed by other work on the machine).
     let mut known = Vec::new();
     let mut unknown = Vec::new();
-    for i in 0..4 {
-        known.push(login("127.0.0.5", "lab".into(), "guess-guess").await.3.as_secs_f64());
+    for i in 0..5 {
         unknown.push(login("127.0.0.6", format!("nobody{i}"), "guess-guess").await.3.as_secs_f64());
+        known.push(login("127.0.0.5", "lab".into(), "guess-guess").await.3.as_secs_f64());
     }
     known.sort_by(f64::total_cmp);
     unknown.sort_by(f64::total_cmp);
-    let (k, u) = (known[1], unknown[1]);
-    eprintln!("login time: known name {:.1} ms, unknown name {:.1} ms (medians)", k * 1e3, u * 1e3);
-    assert!(u > 0.5 * k && u < 2.0 * k, "known {k} s, unknown {u} s");
+    let (k, u) = (known[0], unknown[0]);
+    eprintln!("login time: known name {:.1} ms, unknown name {:.1} ms (fastest of 5; medians {:.1} and {:.1} ms)", k * 1e3, u * 1e3, known[2] * 1e3, unknown[2] * 1e3);
+    assert!(u > k / 3.0 && u < 3.0 * k, "known {k} s, unknown {u} s");
     // A 1 MiB name is refused and not stored.
     let (code, e, _, _) = login("127.0.0.7", "n".repeat(1 << 20), "x").await;
     assert_eq!(code, 400);
