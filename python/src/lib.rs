@@ -6,20 +6,23 @@ use corral_sim::card::card_path;
 use corral_sim::env::{EnvConfig, Mode, VecEnv as SimVecEnv};
 use corral_sim::headless::{artificial_world, run_trial};
 use corral_sim::observation::{self, N_ACTIONS, OBS_DIM, ObservationLayout};
+use corral_sim::offline::{self, OfflineParams, OfflinePolicy, ScoredTrial, TrialRecord};
 use corral_sim::onnx::{OnnxModel, OnnxSelector};
+use corral_sim::{Controller, HerderSetup, TrialSetup, World};
 use corral_sim::{
-    DpmpParams, Profile, Heuristic, Outcome, PolicyKind, RewardParams, Scene, SelectionParams, TargetSelector, TrialCondition,
+    DpmpParams, Heuristic, Outcome, PolicyKind, Profile, RewardParams, Scene, SelectionParams, TargetSelector, TrialCondition,
     WorldParams, parse_conditions,
 };
-use numpy::ndarray::{Array1, Array2};
-use corral_sim::offline::{self, OfflineParams, OfflinePolicy, ScoredTrial, TrialRecord};
-use corral_sim::{Controller, HerderSetup, TrialSetup, World};
 use numpy::ndarray::Array3;
+use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use std::sync::{Arc, Mutex};
+
+/// Observations and action masks, one row per agent.
+type ObsAndMasks<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<bool>>);
 
 fn err(e: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(e.to_string())
@@ -34,8 +37,10 @@ fn load_conditions(spec: &str, world: &WorldParams) -> PyResult<Vec<TrialConditi
         random if random.starts_with("random:") => {
             // random:N[:SEED]: fresh two-herder starts (training and validation episodes).
             let mut parts = random.split(':').skip(1);
-            let n: usize = parts.next().and_then(|n| n.parse().ok()).ok_or_else(|| err(format!("`{random}`: expected random:N[:SEED]")))?;
-            let seed: u64 = parts.next().map_or(Ok(0), |s| s.parse()).map_err(|_| err(format!("`{random}`: SEED must be an integer")))?;
+            let n: usize =
+                parts.next().and_then(|n| n.parse().ok()).ok_or_else(|| err(format!("`{random}`: expected random:N[:SEED]")))?;
+            let seed: u64 =
+                parts.next().map_or(Ok(0), |s| s.parse()).map_err(|_| err(format!("`{random}`: SEED must be an integer")))?;
             return Ok(corral_sim::conditions::random_two_herder_rows(n, seed, 300.0).trials);
         }
         path => (path, std::fs::read_to_string(path).map_err(|e| err(format!("{path}: {e}")))?),
@@ -131,7 +136,7 @@ impl VecEnv {
 
     /// Restarts every world (a new seed gives new episode draws).
     #[pyo3(signature = (seed = None))]
-    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<bool>>)> {
+    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<ObsAndMasks<'py>> {
         // A new seed, or the next in a fixed sequence: never the same episodes twice.
         self.config.seed = seed.unwrap_or_else(|| self.config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15));
         self.inner = SimVecEnv::new(self.config.clone(), self.n_worlds).map_err(err)?;
@@ -139,7 +144,7 @@ impl VecEnv {
     }
 
     /// Current observations `(n_agents, obs_dim)` and action masks `(n_agents, n_actions)`.
-    fn observe<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<bool>>)> {
+    fn observe<'py>(&self, py: Python<'py>) -> PyResult<ObsAndMasks<'py>> {
         let (obs, masks) = self.inner.observe_all();
         Ok((rows(py, &obs), rows(py, &masks)))
     }

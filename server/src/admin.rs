@@ -5,13 +5,13 @@
 
 use crate::app::{App, json_error as err, new_token, token_hash, unix_s};
 use crate::store::now_iso;
-use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString, rand_core::OsRng};
 use argon2::Argon2;
+use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString, rand_core::OsRng};
+use axum::Json;
 use axum::extract::{FromRequestParts, State};
 use axum::http::request::Parts;
 use axum::http::{Method, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use axum::Json;
 use axum_extra::extract::cookie::{Cookie, CookieJar, SameSite};
 use serde::Deserialize;
 use sqlx::SqlitePool;
@@ -37,14 +37,26 @@ pub async fn create_user(pool: &SqlitePool, name: &str, password: &str) -> anyho
         anyhow::bail!("the password must be at least 10 characters");
     }
     let salt = SaltString::generate(&mut OsRng);
-    let hash = Argon2::default().hash_password(password.as_bytes(), &salt).map_err(|e| anyhow::anyhow!("hashing: {e}"))?.to_string();
+    let hash =
+        Argon2::default().hash_password(password.as_bytes(), &salt).map_err(|e| anyhow::anyhow!("hashing: {e}"))?.to_string();
     let existed: Option<(i64,)> = sqlx::query_as("SELECT id FROM admins WHERE name = ?").bind(name).fetch_optional(pool).await?;
     if existed.is_some() {
         sqlx::query("UPDATE admins SET password_hash = ? WHERE name = ?").bind(&hash).bind(name).execute(pool).await?;
     } else {
-        sqlx::query("INSERT INTO admins (name, password_hash, created_at) VALUES (?, ?, ?)").bind(name).bind(&hash).bind(now_iso()).execute(pool).await?;
+        sqlx::query("INSERT INTO admins (name, password_hash, created_at) VALUES (?, ?, ?)")
+            .bind(name)
+            .bind(&hash)
+            .bind(now_iso())
+            .execute(pool)
+            .await?;
     }
-    audit(pool, None, if existed.is_some() { "admin_password_changed" } else { "admin_created" }, serde_json::json!({ "name": name })).await;
+    audit(
+        pool,
+        None,
+        if existed.is_some() { "admin_password_changed" } else { "admin_created" },
+        serde_json::json!({ "name": name }),
+    )
+    .await;
     Ok(existed.is_none())
 }
 
@@ -167,8 +179,8 @@ async fn verify(app: &App, hash: Option<String>, password: String) -> bool {
         }
         PasswordHash::new(&hash).is_ok_and(|h| Argon2::default().verify_password(password.as_bytes(), &h).is_ok()) && known
     })
-        .await
-        .unwrap_or(false)
+    .await
+    .unwrap_or(false)
 }
 
 fn session_cookie(value: String, max_age_s: i64, secure: bool) -> Cookie<'static> {
@@ -197,7 +209,10 @@ pub async fn login(
     let Ok(Json(form)) = body else { return err(StatusCode::BAD_REQUEST, "send {\"name\": ..., \"password\": ...}") };
     // Bounded before anything is stored or hashed.
     if form.name.chars().count() > MAX_ADMIN_NAME_CHARS || form.password.chars().count() > MAX_PASSWORD_CHARS {
-        return err(StatusCode::BAD_REQUEST, format!("names are at most {MAX_ADMIN_NAME_CHARS} characters, passwords at most {MAX_PASSWORD_CHARS}"));
+        return err(
+            StatusCode::BAD_REQUEST,
+            format!("names are at most {MAX_ADMIN_NAME_CHARS} characters, passwords at most {MAX_PASSWORD_CHARS}"),
+        );
     }
     let addr = crate::api::peer(&peer);
     let admitted = app.login_limiter.lock().unwrap().admit(addr, &form.name, &app.config.limits);
@@ -205,7 +220,11 @@ pub async fn login(
         audit(&app.pool, None, "login_rate_limited", serde_json::json!({ "name": form.name, "address": addr.to_string() })).await;
         return crate::api::too_many(LOGIN_WINDOW.as_secs(), why);
     }
-    let row: Option<(i64, String)> = sqlx::query_as("SELECT id, password_hash FROM admins WHERE name = ?").bind(&form.name).fetch_optional(&app.pool).await.unwrap_or(None);
+    let row: Option<(i64, String)> = sqlx::query_as("SELECT id, password_hash FROM admins WHERE name = ?")
+        .bind(&form.name)
+        .fetch_optional(&app.pool)
+        .await
+        .unwrap_or(None);
     let (admin_id, hash) = row.map_or((None, None), |(id, h)| (Some(id), Some(h)));
     let ok = verify(&app, hash, form.password).await;
     let Some(admin_id) = admin_id.filter(|_| ok) else {
@@ -231,7 +250,8 @@ pub async fn login(
 /// `POST /api/admin/logout`.
 pub async fn logout(State(app): State<Arc<App>>, admin: AdminSession, jar: CookieJar) -> Response {
     if let Some(c) = jar.get(COOKIE) {
-        let _ = sqlx::query("DELETE FROM admin_sessions WHERE token_hash = ?").bind(token_hash(c.value())).execute(&app.pool).await;
+        let _ =
+            sqlx::query("DELETE FROM admin_sessions WHERE token_hash = ?").bind(token_hash(c.value())).execute(&app.pool).await;
     }
     audit(&app.pool, Some(admin.admin_id), "logout", serde_json::json!({})).await;
     let jar = jar.add(session_cookie(String::new(), 0, secure_cookies(&app)));

@@ -32,7 +32,11 @@ pub async fn rooms(State(app): State<Arc<App>>, _admin: AdminSession) -> Respons
 }
 
 /// `POST /api/admin/rooms`: opens a room (same body as `POST /api/rooms`).
-pub async fn open_room(State(app): State<Arc<App>>, admin: AdminSession, body: Result<Json<RoomRequest>, axum::extract::rejection::JsonRejection>) -> Response {
+pub async fn open_room(
+    State(app): State<Arc<App>>,
+    admin: AdminSession,
+    body: Result<Json<RoomRequest>, axum::extract::rejection::JsonRejection>,
+) -> Response {
     let req = match body {
         Ok(Json(r)) => r,
         Err(e) => return err(StatusCode::BAD_REQUEST, format!("bad room request: {}", e.body_text())),
@@ -40,14 +44,22 @@ pub async fn open_room(State(app): State<Arc<App>>, admin: AdminSession, body: R
     let detail = serde_json::to_value(&req).unwrap_or_default();
     // An admin may name a model file: it is read (once) on a blocking thread.
     let defaults = app.room_defaults();
-    let resolved = tokio::task::spawn_blocking(move || resolve(req, defaults, Caller::Trusted)).await.unwrap_or_else(|e| Err(format!("resolving the room failed: {e}")));
+    let resolved = tokio::task::spawn_blocking(move || resolve(req, defaults, Caller::Trusted))
+        .await
+        .unwrap_or_else(|e| Err(format!("resolving the room failed: {e}")));
     match resolved {
         Ok(spec) => {
             let opened = match app.open_room(spec) {
                 Ok(o) => o,
                 Err(full) => return full.response(),
             };
-            audit(&app.pool, Some(admin.admin_id), "room_opened", serde_json::json!({ "room_id": opened.room_id, "request": detail })).await;
+            audit(
+                &app.pool,
+                Some(admin.admin_id),
+                "room_opened",
+                serde_json::json!({ "room_id": opened.room_id, "request": detail }),
+            )
+            .await;
             (StatusCode::CREATED, Json(opened)).into_response()
         }
         Err(e) => err(StatusCode::BAD_REQUEST, e),
@@ -76,17 +88,26 @@ pub async fn trials(State(app): State<Arc<App>>, _admin: AdminSession) -> Respon
 /// `GET /api/admin/trials/{id}`: the whole trial for the replay: every tick's herders and
 /// targets, and its events.
 pub async fn trial(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): Path<i64>) -> Response {
-    let meta: Option<(i64, String, i64, String, Option<f64>, String)> =
-        sqlx::query_as("SELECT room_id, condition_source, condition_trial_id, outcome, duration_s, agents FROM trials WHERE id = ?")
-            .bind(id)
-            .fetch_optional(&app.pool)
-            .await
-            .unwrap_or(None);
+    let meta: Option<(i64, String, i64, String, Option<f64>, String)> = sqlx::query_as(
+        "SELECT room_id, condition_source, condition_trial_id, outcome, duration_s, agents FROM trials WHERE id = ?",
+    )
+    .bind(id)
+    .fetch_optional(&app.pool)
+    .await
+    .unwrap_or(None);
     let Some((room, src, cond, outcome, dur, agents)) = meta else { return err(StatusCode::NOT_FOUND, format!("no trial {id}")) };
     let ticks: Vec<(i64, String, String)> =
-        sqlx::query_as("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick").bind(id).fetch_all(&app.pool).await.unwrap_or_default();
+        sqlx::query_as("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick")
+            .bind(id)
+            .fetch_all(&app.pool)
+            .await
+            .unwrap_or_default();
     let events: Vec<(Option<i64>, String, String)> =
-        sqlx::query_as("SELECT tick, kind, data FROM events WHERE trial_id = ? ORDER BY id").bind(id).fetch_all(&app.pool).await.unwrap_or_default();
+        sqlx::query_as("SELECT tick, kind, data FROM events WHERE trial_id = ? ORDER BY id")
+            .bind(id)
+            .fetch_all(&app.pool)
+            .await
+            .unwrap_or_default();
     // The tick rows are JSON already: splice them in without re-parsing.
     let mut body = format!(
         "{{\"trial_id\":{id},\"room_id\":{room},\"condition_source\":{},\"condition_trial_id\":{cond},\"outcome\":{},\"duration_s\":{},\"herders\":{},\"dt\":0.02,\"ticks\":[",
@@ -134,7 +155,10 @@ pub async fn participants(State(app): State<Arc<App>>, _admin: AdminSession) -> 
 /// `GET /api/admin/audit`.
 pub async fn audit_log(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
     let rows: Vec<(i64, Option<i64>, String, String, String)> =
-        sqlx::query_as("SELECT id, admin_id, at, action, detail FROM audit_log ORDER BY id DESC LIMIT 500").fetch_all(&app.pool).await.unwrap_or_default();
+        sqlx::query_as("SELECT id, admin_id, at, action, detail FROM audit_log ORDER BY id DESC LIMIT 500")
+            .fetch_all(&app.pool)
+            .await
+            .unwrap_or_default();
     let v: Vec<serde_json::Value> = rows
         .into_iter()
         .map(|(id, admin, at, action, detail)| serde_json::json!({ "id": id, "admin_id": admin, "at": at, "action": action, "detail": serde_json::from_str::<serde_json::Value>(&detail).unwrap_or_default() }))
@@ -197,11 +221,20 @@ pub async fn export_zip(State(app): State<Arc<App>>, admin: AdminSession, Query(
             return err(StatusCode::INTERNAL_SERVER_ERROR, "zip failed");
         }
     }
-    audit(&app.pool, Some(admin.admin_id), "export", serde_json::json!({ "format": q.format, "room": q.room, "study": q.study, "trials": report.trials })).await;
+    audit(
+        &app.pool,
+        Some(admin.admin_id),
+        "export",
+        serde_json::json!({ "format": q.format, "room": q.room, "study": q.study, "trials": report.trials }),
+    )
+    .await;
     let name = format!("corral-export-{}.zip", q.format.as_deref().unwrap_or("tidy"));
     no_store(
         (
-            [(header::CONTENT_TYPE, "application/zip".to_string()), (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{name}\""))],
+            [
+                (header::CONTENT_TYPE, "application/zip".to_string()),
+                (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{name}\"")),
+            ],
             buf.into_inner(),
         )
             .into_response(),
@@ -219,8 +252,14 @@ pub struct NewStudy {
 }
 
 /// `POST /api/admin/studies`.
-pub async fn create_study(State(app): State<Arc<App>>, admin: AdminSession, body: Result<Json<NewStudy>, axum::extract::rejection::JsonRejection>) -> Response {
-    let Ok(Json(req)) = body else { return err(StatusCode::BAD_REQUEST, "send {\"file\": \"human-aa.toml\"} or {\"toml\": \"...\"}") };
+pub async fn create_study(
+    State(app): State<Arc<App>>,
+    admin: AdminSession,
+    body: Result<Json<NewStudy>, axum::extract::rejection::JsonRejection>,
+) -> Response {
+    let Ok(Json(req)) = body else {
+        return err(StatusCode::BAD_REQUEST, "send {\"file\": \"human-aa.toml\"} or {\"toml\": \"...\"}");
+    };
     let (source, text) = match (req.file, req.toml) {
         (Some(f), None) => match crate::studies::SHIPPED.iter().find(|(n, _)| *n == f) {
             Some((n, t)) => (n.to_string(), t.to_string()),
@@ -235,7 +274,9 @@ pub async fn create_study(State(app): State<Arc<App>>, admin: AdminSession, body
     // A study may name model files: parsed (and they read, once) on a blocking thread.
     let parsed = {
         let (source, text) = (source.clone(), text.clone());
-        tokio::task::spawn_blocking(move || crate::studies::StudyFile::parse(&source, &text)).await.unwrap_or_else(|e| Err(format!("parsing failed: {e}")))
+        tokio::task::spawn_blocking(move || crate::studies::StudyFile::parse(&source, &text))
+            .await
+            .unwrap_or_else(|e| Err(format!("parsing failed: {e}")))
     };
     let study = match parsed {
         Ok(s) => s,
@@ -252,8 +293,15 @@ pub async fn create_study(State(app): State<Arc<App>>, admin: AdminSession, body
         .await
         .map(|r| r.last_insert_rowid());
     let Ok(id) = id else { return err(StatusCode::INTERNAL_SERVER_ERROR, "could not store the study") };
-    audit(&app.pool, Some(admin.admin_id), "study_created", serde_json::json!({ "study_id": id, "source": source, "name": study.name })).await;
-    (StatusCode::CREATED, Json(serde_json::json!({ "study_id": id, "name": study.name, "link": format!("/join?study={id}") }))).into_response()
+    audit(
+        &app.pool,
+        Some(admin.admin_id),
+        "study_created",
+        serde_json::json!({ "study_id": id, "source": source, "name": study.name }),
+    )
+    .await;
+    (StatusCode::CREATED, Json(serde_json::json!({ "study_id": id, "name": study.name, "link": format!("/join?study={id}") })))
+        .into_response()
 }
 
 /// `GET /api/admin/studies`.
@@ -287,7 +335,11 @@ pub async fn study(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): 
     .unwrap_or_default();
     let next = given.len() as u32;
     let slots: Vec<(i64, f64, f64, i64, String)> =
-        sqlx::query_as("SELECT id, starts_at, ends_at, capacity, link_token FROM slots WHERE study_id = ? ORDER BY starts_at").bind(id).fetch_all(&app.pool).await.unwrap_or_default();
+        sqlx::query_as("SELECT id, starts_at, ends_at, capacity, link_token FROM slots WHERE study_id = ? ORDER BY starts_at")
+            .bind(id)
+            .fetch_all(&app.pool)
+            .await
+            .unwrap_or_default();
     no_store(
         Json(serde_json::json!({
             "study_id": id,
@@ -315,7 +367,12 @@ pub struct NewSlot {
 }
 
 /// `POST /api/admin/studies/{id}/slots`.
-pub async fn create_slot(State(app): State<Arc<App>>, admin: AdminSession, Path(id): Path<i64>, body: Result<Json<NewSlot>, axum::extract::rejection::JsonRejection>) -> Response {
+pub async fn create_slot(
+    State(app): State<Arc<App>>,
+    admin: AdminSession,
+    Path(id): Path<i64>,
+    body: Result<Json<NewSlot>, axum::extract::rejection::JsonRejection>,
+) -> Response {
     let Ok(Json(req)) = body else { return err(StatusCode::BAD_REQUEST, "send {\"duration_s\": ..., \"capacity\": ...}") };
     if let Err(e) = crate::participants::load_study(&app, id).await {
         return e;
@@ -323,19 +380,29 @@ pub async fn create_slot(State(app): State<Arc<App>>, admin: AdminSession, Path(
     if !(req.duration_s > 0.0 && req.duration_s <= 30.0 * 86400.0) || req.capacity == 0 || req.capacity > 10_000 {
         return err(StatusCode::BAD_REQUEST, "duration_s must be in (0, 30 days] and capacity in 1..=10000");
     }
-    let starts = req.starts_at.unwrap_or_else(|| std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0));
+    let starts = req.starts_at.unwrap_or_else(|| {
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+    });
     let token = crate::app::new_token();
-    let r = sqlx::query("INSERT INTO slots (study_id, starts_at, ends_at, capacity, link_token, created_at) VALUES (?, ?, ?, ?, ?, ?)")
-        .bind(id)
-        .bind(starts)
-        .bind(starts + req.duration_s)
-        .bind(req.capacity as i64)
-        .bind(&token)
-        .bind(crate::store::now_iso())
-        .execute(&app.pool)
-        .await;
+    let r = sqlx::query(
+        "INSERT INTO slots (study_id, starts_at, ends_at, capacity, link_token, created_at) VALUES (?, ?, ?, ?, ?, ?)",
+    )
+    .bind(id)
+    .bind(starts)
+    .bind(starts + req.duration_s)
+    .bind(req.capacity as i64)
+    .bind(&token)
+    .bind(crate::store::now_iso())
+    .execute(&app.pool)
+    .await;
     let Ok(r) = r else { return err(StatusCode::INTERNAL_SERVER_ERROR, "could not store the slot") };
     let slot = r.last_insert_rowid();
-    audit(&app.pool, Some(admin.admin_id), "slot_created", serde_json::json!({ "study_id": id, "slot_id": slot, "capacity": req.capacity })).await;
+    audit(
+        &app.pool,
+        Some(admin.admin_id),
+        "slot_created",
+        serde_json::json!({ "study_id": id, "slot_id": slot, "capacity": req.capacity }),
+    )
+    .await;
     (StatusCode::CREATED, Json(serde_json::json!({ "slot_id": slot, "link": format!("/join?slot={token}") }))).into_response()
 }

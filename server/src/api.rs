@@ -2,11 +2,11 @@
 
 use crate::app::App;
 use crate::conditions;
+use crate::limits::Peer;
 use crate::room::{RoomSpec, SeatKind};
 use crate::trials::parse_trial_list_max;
-use axum::extract::{Path, State, WebSocketUpgrade};
 use axum::Extension;
-use crate::limits::Peer;
+use axum::extract::{Path, State, WebSocketUpgrade};
 use axum::http::{StatusCode, header};
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
@@ -105,7 +105,10 @@ pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Resu
     let conditions = match (&req.conditions_csv, &req.conditions) {
         (Some(_), Some(_)) => return Err("give conditions or conditions_csv, not both".into()),
         (Some(_), None) if caller == Caller::Anonymous => {
-            return Err("conditions_csv is for admins here (POST /api/admin/rooms); name a shipped condition file with `conditions`".into());
+            return Err(
+                "conditions_csv is for admins here (POST /api/admin/rooms); name a shipped condition file with `conditions`"
+                    .into(),
+            );
         }
         (Some(csv), None) => {
             if csv.len() > MAX_CONDITIONS_CSV_BYTES {
@@ -117,7 +120,11 @@ pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Resu
             }
             let c = parse_conditions("conditions.csv", csv, &params).map_err(|e| e.to_string())?;
             if let Some(t) = c.trials.iter().find(|t| t.targets.len() > MAX_TARGETS_PER_TRIAL) {
-                return Err(format!("trial {} of conditions.csv has {} targets; the limit is {MAX_TARGETS_PER_TRIAL}", t.trial_id, t.targets.len()));
+                return Err(format!(
+                    "trial {} of conditions.csv has {} targets; the limit is {MAX_TARGETS_PER_TRIAL}",
+                    t.trial_id,
+                    t.targets.len()
+                ));
             }
             c
         }
@@ -215,8 +222,8 @@ pub fn demo_spec(defaults: RoomDefaults) -> RoomSpec {
 
 /// Every route. Bodies are bounded: 64 KiB, 2 MiB for the admin's.
 pub fn router(app: Arc<App>) -> Router {
-    use axum::extract::DefaultBodyLimit;
     use crate::limits::{MAX_ADMIN_BODY_BYTES, MAX_BODY_BYTES};
+    use axum::extract::DefaultBodyLimit;
     let admin = Router::new()
         .route("/api/admin/login", post(crate::admin::login))
         .route("/api/admin/logout", post(crate::admin::logout))
@@ -246,7 +253,9 @@ pub fn router(app: Arc<App>) -> Router {
     let web = app.config.web_dir.clone().filter(|d| d.join("index.html").is_file());
     match web {
         Some(dir) => {
-            r = r.fallback_service(tower_http::services::ServeDir::new(&dir).fallback(tower_http::services::ServeFile::new(dir.join("index.html"))));
+            r = r.fallback_service(
+                tower_http::services::ServeDir::new(&dir).fallback(tower_http::services::ServeFile::new(dir.join("index.html"))),
+            );
         }
         None => r = r.route("/", get(demo_page)),
     }
@@ -262,7 +271,11 @@ fn open_rooms_allowed(app: &App) -> Result<(), Response> {
     if app.config.open_rooms {
         Ok(())
     } else {
-        Err((StatusCode::FORBIDDEN, Json(serde_json::json!({ "error": "rooms are opened by admins here (POST /api/admin/rooms)" }))).into_response())
+        Err((
+            StatusCode::FORBIDDEN,
+            Json(serde_json::json!({ "error": "rooms are opened by admins here (POST /api/admin/rooms)" })),
+        )
+            .into_response())
     }
 }
 
@@ -286,7 +299,11 @@ pub fn too_many(retry_after_s: u64, msg: impl Into<String>) -> Response {
     r
 }
 
-async fn create_room(State(app): State<Arc<App>>, p: Option<Extension<Peer>>, body: Result<Json<RoomRequest>, axum::extract::rejection::JsonRejection>) -> Response {
+async fn create_room(
+    State(app): State<Arc<App>>,
+    p: Option<Extension<Peer>>,
+    body: Result<Json<RoomRequest>, axum::extract::rejection::JsonRejection>,
+) -> Response {
     if let Err(e) = open_rooms_allowed(&app) {
         return e;
     }
@@ -297,7 +314,10 @@ async fn create_room(State(app): State<Arc<App>>, p: Option<Extension<Peer>>, bo
     // What only an admin may name: a condition file here (unless `--custom-rooms`), and a
     // model file anywhere. Refused before anything is parsed or read.
     if req.conditions_csv.is_some() && !app.config.custom_rooms {
-        return crate::app::json_error(StatusCode::FORBIDDEN, "condition files (conditions_csv) are sent by admins here (POST /api/admin/rooms); name a shipped one with `conditions`");
+        return crate::app::json_error(
+            StatusCode::FORBIDDEN,
+            "condition files (conditions_csv) are sent by admins here (POST /api/admin/rooms); name a shipped one with `conditions`",
+        );
     }
     let names_a_file = req.policy.as_deref().is_some_and(|p| {
         p.split(',').map(str::trim).any(|n| n.strip_prefix("onnx:").is_some_and(|m| !crate::policies::shipped().any(|s| s == m)))
@@ -306,7 +326,10 @@ async fn create_room(State(app): State<Arc<App>>, p: Option<Extension<Peer>>, bo
         let shipped: Vec<String> = crate::policies::shipped().map(|n| format!("onnx:{n}")).collect();
         return crate::app::json_error(
             StatusCode::FORBIDDEN,
-            format!("model files are named by an admin (POST /api/admin/rooms) or on the command line; anonymous rooms may use sca, scd, sa, sd, dcz, {}", shipped.join(", ")),
+            format!(
+                "model files are named by an admin (POST /api/admin/rooms) or on the command line; anonymous rooms may use sca, scd, sa, sd, dcz, {}",
+                shipped.join(", ")
+            ),
         );
     }
     let caller = if app.config.custom_rooms { Caller::AnonymousCustom } else { Caller::Anonymous };
@@ -317,14 +340,20 @@ async fn create_room(State(app): State<Arc<App>>, p: Option<Extension<Peer>>, bo
     let limits = &app.config.limits;
     let open = app.open_anonymous_rooms();
     if open >= limits.max_anonymous_rooms {
-        return too_many(10, format!("{open} anonymous rooms are open, the limit is {}; try again later", limits.max_anonymous_rooms));
+        return too_many(
+            10,
+            format!("{open} anonymous rooms are open, the limit is {}; try again later", limits.max_anonymous_rooms),
+        );
     }
     let addr = peer(&p);
     {
         let mut rl = app.room_limiter.lock().unwrap();
         if !rl.try_take(&addr, limits.rooms_per_minute as usize) {
             let after = rl.retry_after_s(&addr);
-            return too_many(after, format!("at most {} rooms a minute from one address; try again in {after} s", limits.rooms_per_minute));
+            return too_many(
+                after,
+                format!("at most {} rooms a minute from one address; try again in {after} s", limits.rooms_per_minute),
+            );
         }
     }
     match app.open_room_as(spec, crate::app::Opener::Anonymous) {
@@ -371,7 +400,11 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
     ([(header::CONTENT_TYPE, "application/openmetrics-text; version=1.0.0; charset=utf-8")], app.metrics.render()).into_response()
 }
 
-async fn ws(State(app): State<Arc<App>>, slot: Option<Extension<Arc<crate::limits::ConnSlot>>>, upgrade: WebSocketUpgrade) -> Response {
+async fn ws(
+    State(app): State<Arc<App>>,
+    slot: Option<Extension<Arc<crate::limits::ConnSlot>>>,
+    upgrade: WebSocketUpgrade,
+) -> Response {
     // The transport limit is well above the protocol's 4 KiB, so that an oversized frame
     // gets the protocol's `frame_too_large` error (and a 1008 close) from the handler;
     // the transport limit only bounds memory.

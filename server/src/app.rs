@@ -99,7 +99,10 @@ pub struct Full(pub usize);
 impl Full {
     /// 503 with `Retry-After`.
     pub fn response(&self) -> axum::response::Response {
-        let mut r = json_error(axum::http::StatusCode::SERVICE_UNAVAILABLE, format!("the server runs its limit of {} rooms; try again in a minute", self.0));
+        let mut r = json_error(
+            axum::http::StatusCode::SERVICE_UNAVAILABLE,
+            format!("the server runs its limit of {} rooms; try again in a minute", self.0),
+        );
         r.headers_mut().insert(axum::http::header::RETRY_AFTER, axum::http::HeaderValue::from_static("60"));
         r
     }
@@ -258,7 +261,8 @@ impl App {
                     };
                     human_i += 1;
                     rows.push((i as u32, "human".to_string(), Some(token_hash(&t)), None));
-                    tokens.insert(token_hash(&t), TokenEntry { room_id: id, herder: Some(i as u32), connected: false, viewers: 0 });
+                    tokens
+                        .insert(token_hash(&t), TokenEntry { room_id: id, herder: Some(i as u32), connected: false, viewers: 0 });
                     seats.push(OpenedSeat { herder: i as u32, kind: "human", token: Some(t), policy: None });
                 }
                 room::SeatKind::Artificial { policy } => {
@@ -323,7 +327,8 @@ impl App {
 
 /// The demo study's id, creating it from `studies/demo.toml` on first start.
 async fn ensure_demo_study(pool: &sqlx::SqlitePool) -> anyhow::Result<i64> {
-    let existing: Option<(i64,)> = sqlx::query_as("SELECT id FROM studies WHERE source = 'demo.toml' ORDER BY id LIMIT 1").fetch_optional(pool).await?;
+    let existing: Option<(i64,)> =
+        sqlx::query_as("SELECT id FROM studies WHERE source = 'demo.toml' ORDER BY id LIMIT 1").fetch_optional(pool).await?;
     if let Some((id,)) = existing {
         return Ok(id);
     }
@@ -365,7 +370,13 @@ impl Drop for RoomRuntime {
 /// and sends nothing, or half a request, is closed after `header_read_timeout_s`
 /// (idle keep-alive connections too). Upgraded WebSockets leave this loop; they close
 /// themselves when the rooms stop.
-async fn accept_loop(listener: TcpListener, router: axum::Router, limits: &crate::limits::Limits, stop: watch::Sender<bool>, shutdown: impl Future<Output = ()> + Send + 'static) {
+async fn accept_loop(
+    listener: TcpListener,
+    router: axum::Router,
+    limits: &crate::limits::Limits,
+    stop: watch::Sender<bool>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) {
     use hyper_util::rt::{TokioIo, TokioTimer};
     let header_timeout = Duration::from_secs_f64(limits.header_read_timeout_s.max(0.1));
     let deadline = Duration::from_secs_f64(limits.shutdown_deadline_s.max(0.0));
@@ -431,7 +442,11 @@ async fn accept_loop(listener: TcpListener, router: axum::Router, limits: &crate
 }
 
 /// Runs the server on `listener` until `shutdown` resolves.
-pub async fn serve(listener: TcpListener, config: ServeConfig, shutdown: impl Future<Output = ()> + Send + 'static) -> anyhow::Result<()> {
+pub async fn serve(
+    listener: TcpListener,
+    config: ServeConfig,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
     let pool = store::open(&config.db).await.with_context(|| format!("cannot open database {}", config.db.display()))?;
     let interrupted = store::recover(&pool).await?;
     if !interrupted.is_empty() {

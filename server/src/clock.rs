@@ -75,7 +75,11 @@ pub fn raise_priority() {
                 "real-time (SCHED_RR 10)"
             } else {
                 let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-                if libc::setpriority(libc::PRIO_PROCESS, tid, -10) == 0 { "nice -10" } else { "normal (no permission to raise it)" }
+                if libc::setpriority(libc::PRIO_PROCESS, tid, -10) == 0 {
+                    "nice -10"
+                } else {
+                    "normal (no permission to raise it)"
+                }
             }
         };
         static NOTED: std::sync::Once = std::sync::Once::new();

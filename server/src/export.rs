@@ -98,11 +98,16 @@ pub fn herder_kinds(agents: &str) -> Vec<String> {
 }
 
 /// Streams a trial's ticks in order.
-async fn for_each_tick(pool: &SqlitePool, trial: i64, mut f: impl FnMut(i64, Herders, Targets) -> anyhow::Result<()>) -> anyhow::Result<u64> {
+async fn for_each_tick(
+    pool: &SqlitePool,
+    trial: i64,
+    mut f: impl FnMut(i64, Herders, Targets) -> anyhow::Result<()>,
+) -> anyhow::Result<u64> {
     use futures_util::TryStreamExt;
-    let mut rows = sqlx::query_as::<_, (i64, String, String)>("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick")
-        .bind(trial)
-        .fetch(pool);
+    let mut rows =
+        sqlx::query_as::<_, (i64, String, String)>("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick")
+            .bind(trial)
+            .fetch(pool);
     let mut n = 0;
     while let Some((tick, h, t)) = rows.try_next().await? {
         let herders: Herders = serde_json::from_str(&h).with_context(|| format!("trial {trial} tick {tick}: bad herders"))?;
@@ -114,7 +119,13 @@ async fn for_each_tick(pool: &SqlitePool, trial: i64, mut f: impl FnMut(i64, Her
 }
 
 /// Writes the export bundle: every trial, or those of `rooms` and of `study`.
-pub async fn export(pool: &SqlitePool, rooms: &[i64], study: Option<i64>, format: Format, out: &Path) -> anyhow::Result<ExportReport> {
+pub async fn export(
+    pool: &SqlitePool,
+    rooms: &[i64],
+    study: Option<i64>,
+    format: Format,
+    out: &Path,
+) -> anyhow::Result<ExportReport> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut rooms = rooms.to_vec();
     if let Some(s) = study {
@@ -134,7 +145,10 @@ pub async fn export(pool: &SqlitePool, rooms: &[i64], study: Option<i64>, format
         Format::Tidy => {
             let path = out.join("ticks.csv");
             let mut w = BufWriter::with_capacity(1 << 20, std::fs::File::create(&path)?);
-            writeln!(w, "room_id,trial_id,trial_index,condition_trial_id,tick,time_s,agent,kind,x,y,heading_deg,vx,vy,keys,target,contained")?;
+            writeln!(
+                w,
+                "room_id,trial_id,trial_index,condition_trial_id,tick,time_s,agent,kind,x,y,heading_deg,vx,vy,keys,target,contained"
+            )?;
             for t in &trials {
                 let kinds = herder_kinds(&t.agents);
                 let mut rows = 0;
@@ -230,7 +244,10 @@ pub async fn export(pool: &SqlitePool, rooms: &[i64], study: Option<i64>, format
 /// `trials.csv`: outcome, duration, path lengths and selection orders per herder.
 async fn write_trials(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> anyhow::Result<()> {
     let mut w = BufWriter::new(std::fs::File::create(out.join("trials.csv"))?);
-    writeln!(w, "trial_id,room_id,trial_index,condition_source,condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,duration_s,ticks,herder_kinds,path_length_m,selection_order,profile")?;
+    writeln!(
+        w,
+        "trial_id,room_id,trial_index,condition_source,condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,duration_s,ticks,herder_kinds,path_length_m,selection_order,profile"
+    )?;
     for t in trials {
         // Path lengths from the logged positions.
         let mut last: Vec<Option<(f64, f64)>> = Vec::new();
@@ -250,10 +267,11 @@ async fn write_trials(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> an
         })
         .await?;
         // Selection order: TAs in the order each herder first engaged them.
-        let engaged: Vec<(String,)> = sqlx::query_as("SELECT data FROM events WHERE trial_id = ? AND kind = 'engagement_started' ORDER BY id")
-            .bind(t.id)
-            .fetch_all(pool)
-            .await?;
+        let engaged: Vec<(String,)> =
+            sqlx::query_as("SELECT data FROM events WHERE trial_id = ? AND kind = 'engagement_started' ORDER BY id")
+                .bind(t.id)
+                .fetch_all(pool)
+                .await?;
         let mut order: BTreeMap<u64, Vec<u64>> = BTreeMap::new();
         for (d,) in engaged {
             let v: serde_json::Value = serde_json::from_str(&d).unwrap_or_default();
@@ -326,7 +344,10 @@ async fn write_events(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> an
 
 async fn write_participants(pool: &SqlitePool, study: Option<i64>, out: &Path) -> anyhow::Result<()> {
     let mut w = BufWriter::new(std::fs::File::create(out.join("participants.csv"))?);
-    writeln!(w, "participant_id,flow,entry,prolific_pid,study_id,session_id,step,consent_at,age,gender,handedness,gaming,outcome,completion_code,created_at")?;
+    writeln!(
+        w,
+        "participant_id,flow,entry,prolific_pid,study_id,session_id,step,consent_at,age,gender,handedness,gaming,outcome,completion_code,created_at"
+    )?;
     #[allow(clippy::type_complexity)] // one row of the query
     let rows: Vec<(i64, String, String, Option<String>, Option<String>, Option<String>, String, Option<String>, Option<String>, Option<String>, Option<String>, Option<String>, String)> = sqlx::query_as(
         "SELECT id, flow, entry, prolific_pid, study_id, session_id, step, consent_at, demographics, outcome, completion_code, comments, created_at FROM participants WHERE ? IS NULL OR corral_study = ? ORDER BY id",

@@ -37,14 +37,17 @@ pub async fn import_file(pool: &SqlitePool, name: &str, text: &str) -> anyhow::R
     let mut tx = pool.begin().await?;
     let (room,): (i64,) = sqlx::query_as("SELECT COALESCE(MAX(id), 0) + 1 FROM rooms").fetch_one(&mut *tx).await?;
     let (trial,): (i64,) = sqlx::query_as("SELECT COALESCE(MAX(id), 0) + 1 FROM trials").fetch_one(&mut *tx).await?;
-    sqlx::query("INSERT INTO rooms (id, kind, spec, created_at, ended_at, end_reason) VALUES (?, 'imported', ?, ?, ?, 'imported')")
-        .bind(room)
-        .bind(serde_json::json!({ "source": name }).to_string())
-        .bind(&at)
-        .bind(&at)
-        .execute(&mut *tx)
-        .await?;
-    let agents: Vec<serde_json::Value> = rec.kinds.iter().enumerate().map(|(i, k)| serde_json::json!({ "herder": i, "kind": k })).collect();
+    sqlx::query(
+        "INSERT INTO rooms (id, kind, spec, created_at, ended_at, end_reason) VALUES (?, 'imported', ?, ?, ?, 'imported')",
+    )
+    .bind(room)
+    .bind(serde_json::json!({ "source": name }).to_string())
+    .bind(&at)
+    .bind(&at)
+    .execute(&mut *tx)
+    .await?;
+    let agents: Vec<serde_json::Value> =
+        rec.kinds.iter().enumerate().map(|(i, k)| serde_json::json!({ "herder": i, "kind": k })).collect();
     let (cond, order) = ids_from_name(name);
     let n = rec.herders.len();
     let all_in = rec.targets.last().is_some_and(|ts| !ts.is_empty() && ts.iter().all(|t| t.4));

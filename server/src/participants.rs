@@ -17,7 +17,8 @@ use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// The steps, in order.
-pub const STEPS: [&str; 9] = ["consent", "demographics", "instructions", "controls", "practice", "lobby", "trials", "debrief", "done"];
+pub const STEPS: [&str; 9] =
+    ["consent", "demographics", "instructions", "controls", "practice", "lobby", "trials", "debrief", "done"];
 
 /// What a participant goes through (the study design of the flow).
 #[derive(Clone, Debug, Serialize)]
@@ -144,7 +145,11 @@ impl Plan {
             aa_policy: a.aa_condition.and_then(|i| s.aa_conditions.get(i)).map_or_else(|| "sca".into(), |c| c.policy.clone()),
             lobby_timeout_s: s.lobby_timeout_s,
             lobby_fallback: s.lobby_fallback.clone(),
-            codes: CompletionCodes { completed: s.completion_codes.completed.clone(), no_partner: s.completion_codes.no_partner.clone(), interrupted: s.completion_codes.interrupted.clone() },
+            codes: CompletionCodes {
+                completed: s.completion_codes.completed.clone(),
+                no_partner: s.completion_codes.no_partner.clone(),
+                interrupted: s.completion_codes.interrupted.clone(),
+            },
             redirect: s.redirect.clone(),
             swap: a.swap,
         }
@@ -186,7 +191,8 @@ struct Row {
     partner_id: Option<i64>,
 }
 
-const ROW_COLUMNS: &str = "id, step, room_id, lobby_since, outcome, completion_code, corral_study, slot_id, assignment, block_index, partner_id";
+const ROW_COLUMNS: &str =
+    "id, step, room_id, lobby_since, outcome, completion_code, corral_study, slot_id, assignment, block_index, partner_id";
 
 /// The participant's plan: their study's, or the demo flow.
 async fn plan(app: &App, row: &Row) -> Result<Plan, Response> {
@@ -195,7 +201,9 @@ async fn plan(app: &App, row: &Row) -> Result<Plan, Response> {
     // Before consent a study participant has no assignment yet (it is given at consent):
     // the plan is only read for the study's consent text then.
     let a: Assignment = match &row.assignment {
-        Some(a) => serde_json::from_str(a).map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, format!("stored assignment: {e}")))?,
+        Some(a) => {
+            serde_json::from_str(a).map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, format!("stored assignment: {e}")))?
+        }
         None => s.assignment(0),
     };
     Ok(Plan::from_study(&s, &a))
@@ -203,7 +211,8 @@ async fn plan(app: &App, row: &Row) -> Result<Plan, Response> {
 
 /// A stored study, parsed (on a blocking thread: it may name a model file, read once).
 pub async fn load_study(app: &App, id: i64) -> Result<StudyFile, Response> {
-    let row: Option<(String, String)> = sqlx::query_as("SELECT source, file FROM studies WHERE id = ?").bind(id).fetch_optional(&app.pool).await.unwrap_or(None);
+    let row: Option<(String, String)> =
+        sqlx::query_as("SELECT source, file FROM studies WHERE id = ?").bind(id).fetch_optional(&app.pool).await.unwrap_or(None);
     let (source, file) = row.ok_or_else(|| err(StatusCode::NOT_FOUND, format!("no study {id}")))?;
     tokio::task::spawn_blocking(move || StudyFile::parse(&source, &file))
         .await
@@ -321,7 +330,11 @@ async fn advance(app: &App, row: &mut Row) -> Result<(), Response> {
             Some(e) => Some(e),
             None => {
                 let logged: Option<(Option<String>,)> =
-                    sqlx::query_as("SELECT end_reason FROM rooms WHERE id = ? AND ended_at IS NOT NULL").bind(room_id).fetch_optional(&app.pool).await.map_err(db_error)?;
+                    sqlx::query_as("SELECT end_reason FROM rooms WHERE id = ? AND ended_at IS NOT NULL")
+                        .bind(room_id)
+                        .fetch_optional(&app.pool)
+                        .await
+                        .map_err(db_error)?;
                 logged.map(|(r,)| (true, r))
             }
         };
@@ -381,7 +394,12 @@ async fn next_block(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
         }
         Some(p) => {
             // Seats keep the pair's order: player 1 is `first`.
-            let first: (i64,) = sqlx::query_as("SELECT MIN(id) FROM participants WHERE id IN (?, ?)").bind(row.id).bind(p).fetch_one(&app.pool).await.unwrap_or((row.id,));
+            let first: (i64,) = sqlx::query_as("SELECT MIN(id) FROM participants WHERE id IN (?, ?)")
+                .bind(row.id)
+                .bind(p)
+                .fetch_one(&app.pool)
+                .await
+                .unwrap_or((row.id,));
             let (one, two) = if first.0 == row.id { (row.id, p) } else { (p, row.id) };
             let (one, two) = if plan.swap { (two, one) } else { (one, two) };
             let room = open(app, req, fresh.corral_study, &[one, two]).await?;
@@ -410,7 +428,12 @@ async fn pair(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
     let since = match row.lobby_since {
         Some(s) => s,
         None => {
-            sqlx::query("UPDATE participants SET lobby_since = ? WHERE id = ?").bind(now).bind(row.id).execute(&app.pool).await.ok();
+            sqlx::query("UPDATE participants SET lobby_since = ? WHERE id = ?")
+                .bind(now)
+                .bind(row.id)
+                .execute(&app.pool)
+                .await
+                .ok();
             now
         }
     };
@@ -459,7 +482,10 @@ fn view(app: &App, plan: &Plan, row: &Row) -> View {
         step: row.step.clone(),
         steps: &STEPS,
         consent_text: (row.step == "consent").then(|| plan.consent_text.clone()),
-        seat_token: row.room_id.filter(|_| matches!(row.step.as_str(), "practice" | "trials")).map(|room| app.seat_token(row.id, room)),
+        seat_token: row
+            .room_id
+            .filter(|_| matches!(row.step.as_str(), "practice" | "trials"))
+            .map(|room| app.seat_token(row.id, room)),
         lobby_waited_s: row.lobby_since.filter(|_| row.step == "lobby").map(|s| unix_s() - s),
         lobby_timeout_s: plan.lobby_timeout_s,
         outcome: row.outcome.clone(),
@@ -499,7 +525,11 @@ pub enum StepAnswer {
 }
 
 /// `POST /api/participants/{token}`: answers the current step.
-pub async fn post(State(app): State<Arc<App>>, Path(token): Path<String>, body: Result<Json<StepAnswer>, axum::extract::rejection::JsonRejection>) -> Response {
+pub async fn post(
+    State(app): State<Arc<App>>,
+    Path(token): Path<String>,
+    body: Result<Json<StepAnswer>, axum::extract::rejection::JsonRejection>,
+) -> Response {
     let Json(answer) = match body {
         Ok(b) => b,
         Err(e) => return err(crate::api::rejection_status(&e), format!("bad answer: {}", e.body_text())),
@@ -526,18 +556,30 @@ async fn answer_step(app: &App, row: &Row, answer: StepAnswer) -> Result<(), Res
         StepAnswer::Consent { agree } => {
             expect_step(row, "consent")?;
             if !agree {
-                return Err(err(StatusCode::BAD_REQUEST, "taking part needs your consent; close this page if you do not wish to continue"));
+                return Err(err(
+                    StatusCode::BAD_REQUEST,
+                    "taking part needs your consent; close this page if you do not wish to continue",
+                ));
             }
             // The place in the slot and the study's assignment are taken now, not at the
             // page load: a link opened and left takes nothing.
             take_place(app, row).await?;
-            sqlx::query("UPDATE participants SET consent_at = ? WHERE id = ?").bind(&now).bind(row.id).execute(&app.pool).await.ok();
+            sqlx::query("UPDATE participants SET consent_at = ? WHERE id = ?")
+                .bind(&now)
+                .bind(row.id)
+                .execute(&app.pool)
+                .await
+                .ok();
             set_step(app, row.id, "demographics").await
         }
         StepAnswer::Demographics { age, gender, handedness, gaming } => {
             expect_step(row, "demographics")?;
             let one_of = |v: &str, name: &str, allowed: &[&str]| {
-                if allowed.contains(&v) { Ok(()) } else { Err(err(StatusCode::BAD_REQUEST, format!("{name} must be one of {}", allowed.join(", ")))) }
+                if allowed.contains(&v) {
+                    Ok(())
+                } else {
+                    Err(err(StatusCode::BAD_REQUEST, format!("{name} must be one of {}", allowed.join(", "))))
+                }
             };
             if !(18..=100).contains(&age) {
                 return Err(err(StatusCode::BAD_REQUEST, "age must be between 18 and 100"));
@@ -546,7 +588,12 @@ async fn answer_step(app: &App, row: &Row, answer: StepAnswer) -> Result<(), Res
             one_of(&handedness, "handedness", &["left", "right", "ambidextrous"])?;
             one_of(&gaming, "gaming", &["never", "less than monthly", "monthly", "weekly", "daily"])?;
             let d = serde_json::json!({ "age": age, "gender": gender, "handedness": handedness, "gaming": gaming });
-            sqlx::query("UPDATE participants SET demographics = ? WHERE id = ?").bind(d.to_string()).bind(row.id).execute(&app.pool).await.ok();
+            sqlx::query("UPDATE participants SET demographics = ? WHERE id = ?")
+                .bind(d.to_string())
+                .bind(row.id)
+                .execute(&app.pool)
+                .await
+                .ok();
             set_step(app, row.id, "instructions").await
         }
         StepAnswer::Instructions => {
@@ -555,11 +602,20 @@ async fn answer_step(app: &App, row: &Row, answer: StepAnswer) -> Result<(), Res
         }
         StepAnswer::Controls { keys, mouse_moved } => {
             expect_step(row, "controls")?;
-            let missing: Vec<&str> = ["w", "a", "s", "d"].into_iter().filter(|k| !keys.iter().any(|x| x.eq_ignore_ascii_case(k))).collect();
+            let missing: Vec<&str> =
+                ["w", "a", "s", "d"].into_iter().filter(|k| !keys.iter().any(|x| x.eq_ignore_ascii_case(k))).collect();
             if !missing.is_empty() || !mouse_moved {
-                return Err(err(StatusCode::BAD_REQUEST, format!("controls check not passed: keys missing {missing:?}, mouse moved: {mouse_moved}")));
+                return Err(err(
+                    StatusCode::BAD_REQUEST,
+                    format!("controls check not passed: keys missing {missing:?}, mouse moved: {mouse_moved}"),
+                ));
             }
-            sqlx::query("UPDATE participants SET controls_ok_at = ? WHERE id = ?").bind(&now).bind(row.id).execute(&app.pool).await.ok();
+            sqlx::query("UPDATE participants SET controls_ok_at = ? WHERE id = ?")
+                .bind(&now)
+                .bind(row.id)
+                .execute(&app.pool)
+                .await
+                .ok();
             let plan = plan(app, row).await?;
             match plan.solo.first() {
                 Some(req) => {
@@ -572,7 +628,12 @@ async fn answer_step(app: &App, row: &Row, answer: StepAnswer) -> Result<(), Res
         StepAnswer::Debrief { comments } => {
             expect_step(row, "debrief")?;
             let comments = comments.map(|c| c.chars().take(4000).collect::<String>());
-            sqlx::query("UPDATE participants SET comments = ? WHERE id = ?").bind(comments).bind(row.id).execute(&app.pool).await.ok();
+            sqlx::query("UPDATE participants SET comments = ? WHERE id = ?")
+                .bind(comments)
+                .bind(row.id)
+                .execute(&app.pool)
+                .await
+                .ok();
             set_step(app, row.id, "done").await
         }
     }
@@ -611,8 +672,13 @@ async fn places_taken(app: &App, slot: i64, except: i64) -> Result<i64, Response
 
 /// A slot by id: open now and not full (counting places taken, not page loads).
 async fn check_slot(app: &App, slot: i64, except: i64) -> Result<(), Response> {
-    let row: Option<(f64, f64, i64)> = sqlx::query_as("SELECT starts_at, ends_at, capacity FROM slots WHERE id = ?").bind(slot).fetch_optional(&app.pool).await.map_err(db_error)?;
-    let (starts, ends, capacity) = row.ok_or_else(|| err(StatusCode::NOT_FOUND, "unknown slot link; check the address you were given"))?;
+    let row: Option<(f64, f64, i64)> = sqlx::query_as("SELECT starts_at, ends_at, capacity FROM slots WHERE id = ?")
+        .bind(slot)
+        .fetch_optional(&app.pool)
+        .await
+        .map_err(db_error)?;
+    let (starts, ends, capacity) =
+        row.ok_or_else(|| err(StatusCode::NOT_FOUND, "unknown slot link; check the address you were given"))?;
     let now = unix_s();
     if now < starts {
         return Err(err(StatusCode::FORBIDDEN, format!("this session opens in {} minutes", ((starts - now) / 60.0).ceil())));
@@ -666,13 +732,21 @@ async fn study_of(app: &App, entry: &Entry) -> Result<(Option<i64>, Option<i64>)
         if slot.len() > 64 {
             return Err(err(StatusCode::NOT_FOUND, "unknown slot link; check the address you were given"));
         }
-        let row: Option<(i64, i64)> = sqlx::query_as("SELECT id, study_id FROM slots WHERE link_token = ?").bind(slot).fetch_optional(&app.pool).await.map_err(db_error)?;
+        let row: Option<(i64, i64)> = sqlx::query_as("SELECT id, study_id FROM slots WHERE link_token = ?")
+            .bind(slot)
+            .fetch_optional(&app.pool)
+            .await
+            .map_err(db_error)?;
         let (id, study) = row.ok_or_else(|| err(StatusCode::NOT_FOUND, "unknown slot link; check the address you were given"))?;
         check_slot(app, id, -1).await?;
         return Ok((Some(study), Some(id)));
     }
     if let Some(study) = entry.study {
-        let made_by_admin: Option<(Option<i64>,)> = sqlx::query_as("SELECT created_by FROM studies WHERE id = ?").bind(study).fetch_optional(&app.pool).await.map_err(db_error)?;
+        let made_by_admin: Option<(Option<i64>,)> = sqlx::query_as("SELECT created_by FROM studies WHERE id = ?")
+            .bind(study)
+            .fetch_optional(&app.pool)
+            .await
+            .map_err(db_error)?;
         match made_by_admin {
             None => return Err(err(StatusCode::NOT_FOUND, format!("no study {study}"))),
             Some((None,)) if closed => return Err(refuse_closed()),
@@ -689,13 +763,14 @@ async fn study_of(app: &App, entry: &Entry) -> Result<(Option<i64>, Option<i64>)
 /// The participant a Prolific ID names (same study), if they came before.
 async fn returning(app: &App, flow: &str, entry: &Entry) -> Result<Option<i64>, Response> {
     let Some(pid) = &entry.prolific_pid else { return Ok(None) };
-    let existing: Option<(i64,)> = sqlx::query_as("SELECT id FROM participants WHERE flow = ? AND prolific_pid = ? AND study_id IS ?")
-        .bind(flow)
-        .bind(pid)
-        .bind(&entry.study_id)
-        .fetch_optional(&app.pool)
-        .await
-        .map_err(db_error)?;
+    let existing: Option<(i64,)> =
+        sqlx::query_as("SELECT id FROM participants WHERE flow = ? AND prolific_pid = ? AND study_id IS ?")
+            .bind(flow)
+            .bind(pid)
+            .bind(&entry.study_id)
+            .fetch_optional(&app.pool)
+            .await
+            .map_err(db_error)?;
     Ok(existing.map(|(id,)| id))
 }
 
@@ -703,7 +778,11 @@ async fn returning(app: &App, flow: &str, entry: &Entry) -> Result<Option<i64>, 
 async fn flow_name_of(app: &App, entry: &Entry) -> Result<String, Response> {
     let study = match (&entry.slot, entry.study) {
         (Some(slot), _) => {
-            let r: Option<(i64,)> = sqlx::query_as("SELECT study_id FROM slots WHERE link_token = ?").bind(slot).fetch_optional(&app.pool).await.map_err(db_error)?;
+            let r: Option<(i64,)> = sqlx::query_as("SELECT study_id FROM slots WHERE link_token = ?")
+                .bind(slot)
+                .fetch_optional(&app.pool)
+                .await
+                .map_err(db_error)?;
             r.map(|(s,)| s)
         }
         (None, Some(s)) => Some(s),
@@ -716,7 +795,11 @@ async fn flow_name_of(app: &App, entry: &Entry) -> Result<String, Response> {
 /// returning Prolific participant gets a new link to their own record (earlier links
 /// keep working, in every tab), even when the slot has filled since.
 pub async fn enter(app: &App, entry: &Entry) -> Result<String, Response> {
-    let valid = |s: &Option<String>| s.as_deref().is_none_or(|v| !v.is_empty() && v.len() <= 64 && v.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'));
+    let valid = |s: &Option<String>| {
+        s.as_deref().is_none_or(|v| {
+            !v.is_empty() && v.len() <= 64 && v.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        })
+    };
     if !valid(&entry.prolific_pid) || !valid(&entry.study_id) || !valid(&entry.session_id) {
         return Err(err(StatusCode::BAD_REQUEST, "PROLIFIC_PID, STUDY_ID and SESSION_ID must be short alphanumeric ids"));
     }
@@ -768,7 +851,8 @@ async fn same_link(app: &App, entry: &Entry, token: &str) -> Option<String> {
     let row = load(app, token).await.ok()?;
     let slot = match &entry.slot {
         Some(link) => {
-            let r: Option<(i64,)> = sqlx::query_as("SELECT id FROM slots WHERE link_token = ?").bind(link).fetch_optional(&app.pool).await.ok()?;
+            let r: Option<(i64,)> =
+                sqlx::query_as("SELECT id FROM slots WHERE link_token = ?").bind(link).fetch_optional(&app.pool).await.ok()?;
             Some(r?.0)
         }
         None => None,
@@ -779,7 +863,8 @@ async fn same_link(app: &App, entry: &Entry, token: &str) -> Option<String> {
         (None, None) => *app.demo_study.lock().unwrap(),
     };
     // A finished record is not resumed: the next person at a shared lab computer starts afresh.
-    (row.slot_id == slot && row.corral_study == study && entry.prolific_pid.is_none() && row.step != "done").then(|| token.to_string())
+    (row.slot_id == slot && row.corral_study == study && entry.prolific_pid.is_none() && row.step != "done")
+        .then(|| token.to_string())
 }
 
 /// `GET /join[?PROLIFIC_PID=..&STUDY_ID=..&SESSION_ID=..]`: a new (or returning)
@@ -798,7 +883,10 @@ pub async fn join(
         let mut rl = app.join_limiter.lock().unwrap();
         if !rl.try_take(&addr, limit) {
             let after = rl.retry_after_s(&addr);
-            return crate::api::too_many(after, format!("at most {limit} arrivals a minute from one address; try again in {after} s"));
+            return crate::api::too_many(
+                after,
+                format!("at most {limit} arrivals a minute from one address; try again in {after} s"),
+            );
         }
     }
     if let Some(c) = jar.get(JOIN_COOKIE)

@@ -7,7 +7,8 @@ use plotters::prelude::*;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-const HERDER_COLOURS: [RGBColor; 4] = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
+const HERDER_COLOURS: [RGBColor; 4] =
+    [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(148, 103, 189), RGBColor(140, 86, 75)];
 const TARGET_COLOUR: RGBColor = RGBColor(44, 160, 44);
 
 /// Draws the paths in `tick_csv` (the `corral simulate` per-tick CSV) into an SVG.

@@ -4,23 +4,20 @@
 //! (lobby, countdown, run, inter-trial break; pause and resume on disconnects).
 
 use crate::clock::Clock;
-use crate::policies::Policy;
 use crate::health::RoomHealth;
 use crate::metrics::Metrics;
+use crate::policies::Policy;
 use crate::store::{HerderRow, Store, StoreCmd, TargetRow, TickRecord, TrialRow, now_iso};
 use axum::extract::ws::Utf8Bytes;
 use corral_protocol::{self as proto, HerderSlot, Phase, ServerMsg, TrialOutcome};
 use corral_sim::world::HerderKind;
-use corral_sim::{
-    ConditionSet, Controller, Event, HerderSetup, HumanInput, Outcome,
-    TrialSetup, World, WorldParams,
-};
+use corral_sim::{ConditionSet, Controller, Event, HerderSetup, HumanInput, Outcome, TrialSetup, World, WorldParams};
 use serde::Serialize;
 use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use std::time::Instant;
+use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
 /// Fixed step: 50 Hz.
 pub const TICK: Duration = Duration::from_millis(20);
@@ -460,7 +457,11 @@ impl Room {
             }),
             started_at: now_iso(),
         })));
-        self.event(Some(id), "trial_started", serde_json::json!({ "trial_index": trial_index, "condition_trial_id": cond.trial_id }));
+        self.event(
+            Some(id),
+            "trial_started",
+            serde_json::json!({ "trial_index": trial_index, "condition_trial_id": cond.trial_id }),
+        );
         let msg = ServerMsg::TrialStart {
             trial_index,
             n_trials: self.spec.trials.len() as u32,
@@ -540,11 +541,17 @@ impl Room {
         let id = trial.id;
         for e in events {
             let (kind, data) = match e.event {
-                Event::EngagementStarted { herder, target } => ("engagement_started", serde_json::json!({ "herder": herder, "target": target })),
-                Event::EngagementEnded { herder, target } => ("engagement_ended", serde_json::json!({ "herder": herder, "target": target })),
+                Event::EngagementStarted { herder, target } => {
+                    ("engagement_started", serde_json::json!({ "herder": herder, "target": target }))
+                }
+                Event::EngagementEnded { herder, target } => {
+                    ("engagement_ended", serde_json::json!({ "herder": herder, "target": target }))
+                }
                 Event::Contained { target } => ("contained", serde_json::json!({ "target": target })),
                 Event::Escaped { target } => ("escaped", serde_json::json!({ "target": target })),
-                Event::TargetChanged { herder, from, to } => ("target_changed", serde_json::json!({ "herder": herder, "from": from, "to": to })),
+                Event::TargetChanged { herder, from, to } => {
+                    ("target_changed", serde_json::json!({ "herder": herder, "from": from, "to": to }))
+                }
                 Event::TrialEnded { outcome } => ("trial_ended", serde_json::json!({ "outcome": outcome })),
                 Event::SelectorFailed { herder } => {
                     // Failures come in the same order as their events.

@@ -60,7 +60,14 @@ pub struct TrialRow {
 #[derive(Debug)]
 pub enum StoreCmd {
     /// A room was opened.
-    Room { id: i64, kind: String, study_id: Option<i64>, spec: serde_json::Value, seats: Vec<(u32, String, Option<String>, Option<String>)>, at: String },
+    Room {
+        id: i64,
+        kind: String,
+        study_id: Option<i64>,
+        spec: serde_json::Value,
+        seats: Vec<(u32, String, Option<String>, Option<String>)>,
+        at: String,
+    },
     /// A room ended.
     RoomEnded { id: i64, reason: String, at: String },
     /// A trial started.
@@ -131,19 +138,23 @@ pub async fn recover(pool: &SqlitePool) -> anyhow::Result<Vec<i64>> {
     .fetch_all(&mut *tx)
     .await?;
     for (id, room, ticks) in &open {
-        sqlx::query("UPDATE trials SET outcome = 'interrupted', end_reason = 'server_crash', ended_at = ?, ticks = ? WHERE id = ?")
-            .bind(&at)
-            .bind(ticks)
-            .bind(id)
-            .execute(&mut *tx)
-            .await?;
-        sqlx::query("INSERT INTO events (room_id, trial_id, tick, at, kind, data) VALUES (?, ?, NULL, ?, 'trial_interrupted', ?)")
-            .bind(room)
-            .bind(id)
-            .bind(&at)
-            .bind(serde_json::json!({"reason": "server_crash", "last_tick_logged": ticks}).to_string())
-            .execute(&mut *tx)
-            .await?;
+        sqlx::query(
+            "UPDATE trials SET outcome = 'interrupted', end_reason = 'server_crash', ended_at = ?, ticks = ? WHERE id = ?",
+        )
+        .bind(&at)
+        .bind(ticks)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query(
+            "INSERT INTO events (room_id, trial_id, tick, at, kind, data) VALUES (?, ?, NULL, ?, 'trial_interrupted', ?)",
+        )
+        .bind(room)
+        .bind(id)
+        .bind(&at)
+        .bind(serde_json::json!({"reason": "server_crash", "last_tick_logged": ticks}).to_string())
+        .execute(&mut *tx)
+        .await?;
     }
     sqlx::query("UPDATE rooms SET ended_at = ?, end_reason = 'server_crash' WHERE ended_at IS NULL")
         .bind(&at)
@@ -280,15 +291,17 @@ async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> sqlx::Result<u64> {
                 .await?;
             }
             StoreCmd::TrialEnded { id, outcome, reason, duration_s, ticks, at } => {
-                sqlx::query("UPDATE trials SET outcome = ?, end_reason = ?, duration_s = ?, ticks = ?, ended_at = ? WHERE id = ?")
-                    .bind(outcome)
-                    .bind(reason)
-                    .bind(duration_s)
-                    .bind(*ticks as i64)
-                    .bind(at)
-                    .bind(id)
-                    .execute(&mut *tx)
-                    .await?;
+                sqlx::query(
+                    "UPDATE trials SET outcome = ?, end_reason = ?, duration_s = ?, ticks = ?, ended_at = ? WHERE id = ?",
+                )
+                .bind(outcome)
+                .bind(reason)
+                .bind(duration_s)
+                .bind(*ticks as i64)
+                .bind(at)
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
             }
             StoreCmd::Event { room_id, trial_id, tick, kind, data, at } => {
                 sqlx::query("INSERT INTO events (room_id, trial_id, tick, at, kind, data) VALUES (?, ?, ?, ?, ?, ?)")

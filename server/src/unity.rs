@@ -44,11 +44,21 @@ fn tf(b: bool) -> &'static str {
 /// One tick as a Unity row (humans first, then AAs, as in [`header`]).
 pub fn row(kinds: &[String], hs: &Herders, ts: &Targets, time: f64) -> String {
     let mut out: Vec<String> = Vec::with_capacity(8 + 7 * hs.len() + 12 * ts.len());
-    let order = (0..hs.len()).filter(|&i| kinds.get(i).is_none_or(|k| k != "artificial")).chain((0..hs.len()).filter(|&i| kinds.get(i).is_some_and(|k| k == "artificial")));
+    let order = (0..hs.len())
+        .filter(|&i| kinds.get(i).is_none_or(|k| k != "artificial"))
+        .chain((0..hs.len()).filter(|&i| kinds.get(i).is_some_and(|k| k == "artificial")));
     for i in order {
         let h = &hs[i];
         let (s, c) = (h.2 / 2.0).sin_cos();
-        out.extend([h.0.to_string(), PLAYER_HEIGHT.to_string(), h.1.to_string(), "0".into(), s.to_string(), "0".into(), c.to_string()]);
+        out.extend([
+            h.0.to_string(),
+            PLAYER_HEIGHT.to_string(),
+            h.1.to_string(),
+            "0".into(),
+            s.to_string(),
+            "0".into(),
+            c.to_string(),
+        ]);
     }
     for t in ts {
         out.extend([t.0.to_string(), TARGET_HEIGHT.to_string(), t.1.to_string(), "0".into(), "0".into(), "0".into(), "1".into()]);
@@ -80,7 +90,8 @@ pub fn parse(name: &str, text: &str, dt: f64) -> anyhow::Result<Recording> {
     for (prefix, kind) in [("p", "human"), ("hA", "artificial")] {
         for i in 0.. {
             let Some(x) = col(&format!("{prefix}{i}x")) else { break };
-            let need = |s: &str| col(&format!("{prefix}{i}{s}")).with_context(|| format!("{name}: column {prefix}{i}{s} missing"));
+            let need =
+                |s: &str| col(&format!("{prefix}{i}{s}")).with_context(|| format!("{name}: column {prefix}{i}{s} missing"));
             herder_cols.push((x, need("z")?, need("yq")?, need("wq")?));
             kinds.push(kind.to_string());
         }
@@ -103,13 +114,19 @@ pub fn parse(name: &str, text: &str, dt: f64) -> anyhow::Result<Recording> {
         let f: Vec<&str> = line.split(',').collect();
         let num = |i: usize| -> anyhow::Result<f64> {
             let s = f.get(i).map(|s| s.trim()).unwrap_or("");
-            s.parse::<f64>().with_context(|| format!("{name}:{}: column {} (`{}`) is not a number", li + 2, header.get(i).unwrap_or(&"?"), s))
+            s.parse::<f64>()
+                .with_context(|| format!("{name}:{}: column {} (`{}`) is not a number", li + 2, header.get(i).unwrap_or(&"?"), s))
         };
         let flag = |i: usize| -> anyhow::Result<bool> {
             match f.get(i).map(|s| s.trim()) {
                 Some("True") | Some("true") | Some("1") => Ok(true),
                 Some("False") | Some("false") | Some("0") => Ok(false),
-                other => bail!("{name}:{}: column {} (`{}`) is not True/False", li + 2, header.get(i).unwrap_or(&"?"), other.unwrap_or("")),
+                other => bail!(
+                    "{name}:{}: column {} (`{}`) is not True/False",
+                    li + 2,
+                    header.get(i).unwrap_or(&"?"),
+                    other.unwrap_or("")
+                ),
             }
         };
         let prev = rec.herders.last().cloned();

@@ -24,7 +24,11 @@ fn error(code: ErrorCode, message: impl Into<String>, fatal: bool) -> Message {
 /// is read and dropped (up to 1 s), so the close frame is not lost to a TCP reset.
 async fn close(socket: &mut WebSocket, code: u16, reason: &'static str) {
     // Bounded: a client that reads nothing cannot hold the close (and its task) open.
-    let sent = tokio::time::timeout(Duration::from_secs(1), socket.send(Message::Close(Some(CloseFrame { code, reason: Utf8Bytes::from_static(reason) })))).await;
+    let sent = tokio::time::timeout(
+        Duration::from_secs(1),
+        socket.send(Message::Close(Some(CloseFrame { code, reason: Utf8Bytes::from_static(reason) }))),
+    )
+    .await;
     if !matches!(sent, Ok(Ok(()))) {
         return;
     }
@@ -139,7 +143,8 @@ async fn read_frame(socket: &mut WebSocket, app: &App, rate: &mut RateLimit, msg
         Rate::Throttled { warn } => {
             app.metrics.client_errors.inc();
             if warn {
-                let msg = format!("more than {} messages per second: messages are being dropped", proto::MAX_CLIENT_MESSAGES_PER_S);
+                let msg =
+                    format!("more than {} messages per second: messages are being dropped", proto::MAX_CLIENT_MESSAGES_PER_S);
                 let _ = send(socket, error(ErrorCode::RateLimited, msg, false)).await;
             }
             return Frame::Skip;
@@ -167,7 +172,9 @@ async fn read_frame(socket: &mut WebSocket, app: &App, rate: &mut RateLimit, msg
         Message::Text(t) => Frame::Text(t.to_string()),
         Message::Binary(_) => {
             app.metrics.client_errors.inc();
-            let _ = send(socket, error(ErrorCode::Malformed, "binary frames are not part of the protocol; send JSON text", false)).await;
+            let _ =
+                send(socket, error(ErrorCode::Malformed, "binary frames are not part of the protocol; send JSON text", false))
+                    .await;
             Frame::Skip
         }
         _ => Frame::Skip,
@@ -206,7 +213,10 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
         };
         if !proto::compatible(&version) {
             app.metrics.client_errors.inc();
-            let msg = format!("client protocol {version}, server {}: reload the page to get the current client", proto::PROTOCOL_VERSION);
+            let msg = format!(
+                "client protocol {version}, server {}: reload the page to get the current client",
+                proto::PROTOCOL_VERSION
+            );
             let _ = send(socket, error(ErrorCode::VersionMismatch, msg, true)).await;
             close(socket, proto::CLOSE_POLICY_VIOLATION, "protocol version mismatch").await;
             return None;
@@ -223,7 +233,10 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
                     let n = app.demo_viewers.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
                     if n >= limits.demo_viewers {
                         app.demo_viewers.fetch_sub(1, std::sync::atomic::Ordering::SeqCst);
-                        Err((ErrorCode::TokenInUse, format!("the demo room has {} viewers, its limit; try again later", limits.demo_viewers)))
+                        Err((
+                            ErrorCode::TokenInUse,
+                            format!("the demo room has {} viewers, its limit; try again later", limits.demo_viewers),
+                        ))
                     } else {
                         Ok(Seat { room_id, herder: None, token_hash: None })
                     }
@@ -245,7 +258,10 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
                 }
                 Some(entry) => {
                     if entry.viewers >= limits.spectators_per_token {
-                        Err((ErrorCode::TokenInUse, format!("this spectator token has {} connections, its limit", limits.spectators_per_token)))
+                        Err((
+                            ErrorCode::TokenInUse,
+                            format!("this spectator token has {} connections, its limit", limits.spectators_per_token),
+                        ))
                     } else {
                         entry.viewers += 1;
                         Ok(Seat { room_id: entry.room_id, herder: None, token_hash: Some(hash) })

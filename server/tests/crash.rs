@@ -65,21 +65,26 @@ async fn kill_9_mid_trial_then_restart() {
     let (id, outcome, reason, ticks): (i64, String, String, i64) =
         sqlx::query_as("SELECT id, outcome, end_reason, ticks FROM trials").fetch_one(&pool).await.unwrap();
     assert_eq!((outcome.as_str(), reason.as_str()), ("interrupted", "server_crash"));
-    let (n, min, max): (i64, i64, i64) =
-        sqlx::query_as("SELECT COUNT(*), MIN(tick), MAX(tick) FROM ticks WHERE trial_id = ?").bind(id).fetch_one(&pool).await.unwrap();
+    let (n, min, max): (i64, i64, i64) = sqlx::query_as("SELECT COUNT(*), MIN(tick), MAX(tick) FROM ticks WHERE trial_id = ?")
+        .bind(id)
+        .fetch_one(&pool)
+        .await
+        .unwrap();
     assert_eq!((min, n), (0, max + 1), "what survived is a gap-free prefix");
     assert_eq!(ticks, max, "the trial row records the last tick the log holds");
     // Lost: at most one writer batch (250 ms = 12.5 ticks) plus the transaction in flight.
     let lost = last_seen as i64 - max;
     assert!((0..=15).contains(&lost), "{lost} ticks lost (last seen {last_seen}, last logged {max})");
-    let (events,): (i64,) =
-        sqlx::query_as("SELECT COUNT(*) FROM events WHERE trial_id = ? AND kind = 'trial_interrupted' AND data LIKE '%server_crash%'")
-            .bind(id)
-            .fetch_one(&pool)
-            .await
-            .unwrap();
+    let (events,): (i64,) = sqlx::query_as(
+        "SELECT COUNT(*) FROM events WHERE trial_id = ? AND kind = 'trial_interrupted' AND data LIKE '%server_crash%'",
+    )
+    .bind(id)
+    .fetch_one(&pool)
+    .await
+    .unwrap();
     assert_eq!(events, 1);
-    let (open_rooms,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM rooms WHERE ended_at IS NULL").fetch_one(&pool).await.unwrap();
+    let (open_rooms,): (i64,) =
+        sqlx::query_as("SELECT COUNT(*) FROM rooms WHERE ended_at IS NULL").fetch_one(&pool).await.unwrap();
     assert_eq!(open_rooms, 0);
     // And the restarted server works: new rooms get fresh ids and tick.
     let r: serde_json::Value = http

@@ -114,5 +114,9 @@ proptest! {
 /// so this is a summary when run with `--test-threads 1`).
 #[test]
 fn zz_report() {
-    eprintln!("fuzz: {} frames decoded, {} inputs applied and stepped (by the properties finished so far)", DECODED.load(Ordering::Relaxed), APPLIED.load(Ordering::Relaxed));
+    eprintln!(
+        "fuzz: {} frames decoded, {} inputs applied and stepped (by the properties finished so far)",
+        DECODED.load(Ordering::Relaxed),
+        APPLIED.load(Ordering::Relaxed)
+    );
 }

@@ -12,7 +12,19 @@ async fn sigterm_finishes_within_the_deadline_whatever_clients_do() {
     let db = dir.path().join("corral.db");
     // A long header timeout, so that it is the shutdown deadline that cuts the slow client.
     let mut child = Command::new(env!("CARGO_BIN_EXE_corral"))
-        .args(["serve", "--addr", "127.0.0.1:0", "--no-demo", "--web", "no-such-dir", "--header-timeout", "120", "--shutdown-deadline", "2", "--db"])
+        .args([
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--no-demo",
+            "--web",
+            "no-such-dir",
+            "--header-timeout",
+            "120",
+            "--shutdown-deadline",
+            "2",
+            "--db",
+        ])
         .arg(&db)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -33,13 +45,17 @@ async fn sigterm_finishes_within_the_deadline_whatever_clients_do() {
     // A deaf spectator: says hello, then never reads.
     let (mut deaf, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/ws")).await.unwrap();
     use futures_util::SinkExt;
-    let hello = corral_protocol::ClientMsg::Hello { version: corral_protocol::PROTOCOL_VERSION.into(), token: room["spectator_token"].as_str().unwrap().into() };
+    let hello = corral_protocol::ClientMsg::Hello {
+        version: corral_protocol::PROTOCOL_VERSION.into(),
+        token: room["spectator_token"].as_str().unwrap().into(),
+    };
     deaf.send(tokio_tungstenite::tungstenite::Message::Text(hello.encode().into())).await.unwrap();
     // Slow clients: one byte of a request, and a request whose body never comes.
     let mut one = std::net::TcpStream::connect(&addr).unwrap();
     one.write_all(b"G").unwrap();
     let mut half = std::net::TcpStream::connect(&addr).unwrap();
-    half.write_all(b"POST /api/rooms HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{").unwrap();
+    half.write_all(b"POST /api/rooms HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 100\r\n\r\n{")
+        .unwrap();
     tokio::time::sleep(Duration::from_millis(1500)).await;
     let t = Instant::now();
     // SAFETY: signalling our own child process.
@@ -62,7 +78,8 @@ async fn sigterm_finishes_within_the_deadline_whatever_clients_do() {
     let (id, outcome, reason, ticks): (i64, String, String, i64) =
         sqlx::query_as("SELECT id, outcome, end_reason, ticks FROM trials").fetch_one(&pool).await.unwrap();
     assert_eq!((outcome.as_str(), reason.as_str()), ("interrupted", "server_shutdown"));
-    let (n, max): (i64, i64) = sqlx::query_as("SELECT COUNT(*), MAX(tick) FROM ticks WHERE trial_id = ?").bind(id).fetch_one(&pool).await.unwrap();
+    let (n, max): (i64, i64) =
+        sqlx::query_as("SELECT COUNT(*), MAX(tick) FROM ticks WHERE trial_id = ?").bind(id).fetch_one(&pool).await.unwrap();
     assert!(ticks > 50);
     assert_eq!((n, max), (ticks + 1, ticks), "every tick stepped is written");
 }

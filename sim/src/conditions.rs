@@ -15,6 +15,10 @@
 //!
 //! Parsing works on text, not files: the caller reads the file and passes its name.
 
+// A located error is large (file, line, column, name) but only ever built once, on the
+// way out of a load: not worth a box at every call site.
+#![allow(clippy::result_large_err)]
+
 use crate::params::{DpmpParams, WorldParams};
 use glam::DVec2;
 use serde::{Deserialize, Serialize};

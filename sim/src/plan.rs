@@ -47,7 +47,7 @@ impl TargetSelector for Committed {
     fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
         if let Some(t) = self.first {
             let ta = &scene.targets[t];
-            if !ta.contained && !(self.then.skip_settling && ta.settling) {
+            if !(ta.contained || (self.then.skip_settling && ta.settling)) {
                 return Some(t);
             }
             self.first = None;

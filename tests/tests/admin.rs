@@ -24,7 +24,12 @@ struct Admin {
 }
 
 async fn login(s: &TestServer, name: &str, password: &str) -> Result<Admin, (u16, String)> {
-    let r = reqwest::Client::new().post(s.http("/api/admin/login")).json(&json!({ "name": name, "password": password })).send().await.unwrap();
+    let r = reqwest::Client::new()
+        .post(s.http("/api/admin/login"))
+        .json(&json!({ "name": name, "password": password }))
+        .send()
+        .await
+        .unwrap();
     let status = r.status().as_u16();
     let set_cookie = r.headers().get("set-cookie").map(|v| v.to_str().unwrap().to_string());
     let body: Value = r.json().await.unwrap();
@@ -63,13 +68,25 @@ async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
         assert_eq!(r.status(), 401, "{path}");
     }
     // A participant's token opens nothing on the admin side.
-    let r = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap().get(s.http("/join")).send().await.unwrap();
+    let r = reqwest::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .unwrap()
+        .get(s.http("/join"))
+        .send()
+        .await
+        .unwrap();
     let ptoken = r.headers()["location"].to_str().unwrap().trim_start_matches("/p/").to_string();
     for cookie in [format!("corral_admin={ptoken}"), format!("corral_participant={ptoken}")] {
         let (code, _) = get(&s, "/api/admin/participants", Some(&cookie)).await;
         assert_eq!(code, 401);
     }
-    let r = c.get(s.http(&format!("/api/admin/participants?token={ptoken}"))).header("authorization", format!("Bearer {ptoken}")).send().await.unwrap();
+    let r = c
+        .get(s.http(&format!("/api/admin/participants?token={ptoken}")))
+        .header("authorization", format!("Bearer {ptoken}"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 401);
 
     // Wrong passwords, then the rate limit.
@@ -92,9 +109,23 @@ async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
     let body = json!({ "kind": "aa-aa", "trials": "3", "countdown_s": 0, "time_limit_s": 1 });
     let r = c.post(s.http("/api/admin/rooms")).header("cookie", &a.cookie).json(&body).send().await.unwrap();
     assert_eq!(r.status(), 403);
-    let r = c.post(s.http("/api/admin/rooms")).header("cookie", &a.cookie).header("x-csrf-token", "forged").json(&body).send().await.unwrap();
+    let r = c
+        .post(s.http("/api/admin/rooms"))
+        .header("cookie", &a.cookie)
+        .header("x-csrf-token", "forged")
+        .json(&body)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 403);
-    let r = c.post(s.http("/api/admin/rooms")).header("cookie", &a.cookie).header("x-csrf-token", &a.csrf).json(&body).send().await.unwrap();
+    let r = c
+        .post(s.http("/api/admin/rooms"))
+        .header("cookie", &a.cookie)
+        .header("x-csrf-token", &a.csrf)
+        .json(&body)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 201);
     let room: Value = r.json().await.unwrap();
     tokio::time::sleep(std::time::Duration::from_millis(1600)).await;
@@ -138,7 +169,8 @@ async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
     assert_eq!(e.0, 429, "{e:?}");
 
     s.shutdown().await;
-    let actions: Vec<(String,)> = sqlx::query_as("SELECT action FROM audit_log ORDER BY id").fetch_all(&s.pool().await).await.unwrap();
+    let actions: Vec<(String,)> =
+        sqlx::query_as("SELECT action FROM audit_log ORDER BY id").fetch_all(&s.pool().await).await.unwrap();
     let actions: Vec<&str> = actions.iter().map(|a| a.0.as_str()).collect();
     for want in ["admin_created", "login_failed", "login", "room_opened", "export", "logout", "login_rate_limited"] {
         assert!(actions.contains(&want), "{want} not in the audit log: {actions:?}");
@@ -157,7 +189,14 @@ async fn closed_rooms_and_participant_isolation() {
     assert_eq!(r.status(), 403, "no bare /join on a closed server");
     corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
     let admin = login(&s, "lab", "correct horse battery").await.unwrap();
-    let r = c.post(s.http("/api/admin/studies")).header("cookie", &admin.cookie).header("x-csrf-token", &admin.csrf).json(&json!({ "file": "human-aa.toml" })).send().await.unwrap();
+    let r = c
+        .post(s.http("/api/admin/studies"))
+        .header("cookie", &admin.cookie)
+        .header("x-csrf-token", &admin.csrf)
+        .json(&json!({ "file": "human-aa.toml" }))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 201);
     let link = r.json::<Value>().await.unwrap()["link"].as_str().unwrap().to_string();
     // Two participants: each sees only their own record, and nothing of the other.
@@ -166,7 +205,9 @@ async fn closed_rooms_and_participant_isolation() {
     let b = tok(c.get(s.http(&format!("{link}&PROLIFIC_PID=bbb"))).send().await.unwrap());
     let post = |t: &str, v: Value| c.post(s.http(&format!("/api/participants/{t}"))).json(&v).send();
     post(&a, json!({ "step": "consent", "agree": true })).await.unwrap();
-    post(&a, json!({ "step": "demographics", "age": 40, "gender": "male", "handedness": "left", "gaming": "never" })).await.unwrap();
+    post(&a, json!({ "step": "demographics", "age": 40, "gender": "male", "handedness": "left", "gaming": "never" }))
+        .await
+        .unwrap();
     let vb: Value = c.get(s.http(&format!("/api/participants/{b}"))).send().await.unwrap().json().await.unwrap();
     assert_eq!(vb["step"], "consent", "B is where B is");
     let text = c.get(s.http(&format!("/api/participants/{a}"))).send().await.unwrap().text().await.unwrap();

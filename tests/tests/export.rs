@@ -20,7 +20,11 @@ fn first_line(p: &Path) -> String {
 
 async fn ticks(pool: &sqlx::SqlitePool, trial: i64) -> Vec<(i64, serde_json::Value, serde_json::Value)> {
     let rows: Vec<(i64, String, String)> =
-        sqlx::query_as("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick").bind(trial).fetch_all(pool).await.unwrap();
+        sqlx::query_as("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick")
+            .bind(trial)
+            .fetch_all(pool)
+            .await
+            .unwrap();
     rows.into_iter().map(|(t, h, g)| (t, serde_json::from_str(&h).unwrap(), serde_json::from_str(&g).unwrap())).collect()
 }
 
@@ -47,7 +51,9 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
     assert_eq!(files.len(), 2);
     let ref_aa = reference("human-aa").into_iter().find(|p| first_line(p).contains("t4run")).unwrap();
     let ref_solo = reference("human-human").into_iter().find(|p| first_line(p).split(',').count() == 23).unwrap();
-    let by_room = |room: &serde_json::Value| files.iter().find(|f| f.to_str().unwrap().contains(&format!("session{}__", room["room_id"]))).unwrap().clone();
+    let by_room = |room: &serde_json::Value| {
+        files.iter().find(|f| f.to_str().unwrap().contains(&format!("session{}__", room["room_id"]))).unwrap().clone()
+    };
     assert_eq!(first_line(&by_room(&aa)), first_line(&ref_aa));
     assert_eq!(first_line(&by_room(&solo)), first_line(&ref_solo));
     for f in ["trials.csv", "events.csv", "participants.csv", "codebook.md"] {
@@ -61,11 +67,13 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
     // import(export(...)) reproduces every tick.
     let dir2 = tempfile::tempdir().unwrap();
     let pool2 = corral_server::store::open(&dir2.path().join("imported.db")).await.unwrap();
-    let orig_trials: Vec<(i64, i64)> = sqlx::query_as("SELECT id, room_id FROM trials ORDER BY id").fetch_all(&pool).await.unwrap();
+    let orig_trials: Vec<(i64, i64)> =
+        sqlx::query_as("SELECT id, room_id FROM trials ORDER BY id").fetch_all(&pool).await.unwrap();
     for (trial, room) in orig_trials {
         let f = files.iter().find(|f| f.to_str().unwrap().contains(&format!("session{room}__"))).unwrap();
         let name = f.file_name().unwrap().to_str().unwrap().to_string();
-        let (_, new_trial, rows) = corral_server::import::import_file(&pool2, &name, &std::fs::read_to_string(f).unwrap()).await.unwrap();
+        let (_, new_trial, rows) =
+            corral_server::import::import_file(&pool2, &name, &std::fs::read_to_string(f).unwrap()).await.unwrap();
         let (a, b) = (ticks(&pool, trial).await, ticks(&pool2, new_trial).await);
         assert_eq!(rows, a.len());
         assert_eq!(a.len(), b.len());
@@ -88,7 +96,15 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
 
     // Tidy: one row per agent per tick.
     let tidy = s.dir.path().join("tidy");
-    let r = corral_server::export::export(&pool, &[aa["room_id"].as_i64().unwrap()], None, corral_server::export::Format::Tidy, &tidy).await.unwrap();
+    let r = corral_server::export::export(
+        &pool,
+        &[aa["room_id"].as_i64().unwrap()],
+        None,
+        corral_server::export::Format::Tidy,
+        &tidy,
+    )
+    .await
+    .unwrap();
     let text = std::fs::read_to_string(tidy.join("ticks.csv")).unwrap();
     assert_eq!(text.lines().count() as u64, r.rows + 1);
     assert_eq!(r.rows, r.ticks * 7, "2 herders + 5 targets per tick");
@@ -106,7 +122,8 @@ async fn the_reference_recordings_import() {
     for f in reference("human-aa").into_iter().chain(reference("human-human")) {
         let text = std::fs::read_to_string(&f).unwrap();
         let name = f.file_name().unwrap().to_str().unwrap();
-        let (_, trial, rows) = corral_server::import::import_file(&pool, name, &text).await.unwrap_or_else(|e| panic!("{name}: {e:#}"));
+        let (_, trial, rows) =
+            corral_server::import::import_file(&pool, name, &text).await.unwrap_or_else(|e| panic!("{name}: {e:#}"));
         assert_eq!(rows, text.lines().filter(|l| !l.trim().is_empty()).count() - 1, "{name}");
         if rows == 0 {
             continue; // a header-only recording
@@ -119,7 +136,11 @@ async fn the_reference_recordings_import() {
         let first = &t[0].1[0];
         let (px, pz) = if header.contains(&"p0x") { (col("p0x"), col("p0z")) } else { (col("hA0x"), col("hA0z")) };
         assert_eq!((first[0].as_f64().unwrap(), first[1].as_f64().unwrap()), (px, pz), "{name}");
-        let (cond, _): (i64, String) = sqlx::query_as("SELECT condition_trial_id, condition_source FROM trials WHERE id = ?").bind(trial).fetch_one(&pool).await.unwrap();
+        let (cond, _): (i64, String) = sqlx::query_as("SELECT condition_trial_id, condition_source FROM trials WHERE id = ?")
+            .bind(trial)
+            .fetch_one(&pool)
+            .await
+            .unwrap();
         assert!(name.contains(&format!("trialIdentifier{cond:02}")), "{name}");
     }
     // A broken file is refused with its line and column, and nothing is written.
@@ -149,12 +170,27 @@ async fn an_hour_of_ticks_exports_quickly() {
     for tick in 0..180_000i64 {
         let f = tick as f64 * 0.001;
         let h = json!([[f, -f, 0.5, 5.0, 0.1, null, 2], [f + 1.0, f, 1.5, -5.0, 0.2, null, 3]]).to_string();
-        let t = json!([[f, 1.0, 0.1, 0.2, false], [2.0, f, 0.3, 0.1, false], [3.0, 3.0, 0.0, 0.0, true], [f, f, 1.0, 1.0, false], [-f, 4.0, 0.5, 0.5, false]]).to_string();
-        sqlx::query("INSERT INTO ticks (trial_id, tick, herders, targets) VALUES (1, ?, ?, ?)").bind(tick).bind(h).bind(t).execute(&mut *tx).await.unwrap();
+        let t = json!([
+            [f, 1.0, 0.1, 0.2, false],
+            [2.0, f, 0.3, 0.1, false],
+            [3.0, 3.0, 0.0, 0.0, true],
+            [f, f, 1.0, 1.0, false],
+            [-f, 4.0, 0.5, 0.5, false]
+        ])
+        .to_string();
+        sqlx::query("INSERT INTO ticks (trial_id, tick, herders, targets) VALUES (1, ?, ?, ?)")
+            .bind(tick)
+            .bind(h)
+            .bind(t)
+            .execute(&mut *tx)
+            .await
+            .unwrap();
     }
     tx.commit().await.unwrap();
     let started = std::time::Instant::now();
-    let r = corral_server::export::export(&pool, &[], None, corral_server::export::Format::Tidy, &dir.path().join("out")).await.unwrap();
+    let r = corral_server::export::export(&pool, &[], None, corral_server::export::Format::Tidy, &dir.path().join("out"))
+        .await
+        .unwrap();
     let secs = started.elapsed().as_secs_f64();
     println!("export of one hour (180000 ticks, {} rows): {secs:.2} s", r.rows);
     assert_eq!(r.rows, 180_000 * 7);

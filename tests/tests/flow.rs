@@ -71,7 +71,8 @@ impl P {
     /// Answers every step up to the practice and connects to the practice room.
     async fn through_controls(&self, s: &TestServer) -> common::Client {
         self.ok(json!({ "step": "consent", "agree": true })).await;
-        self.ok(json!({ "step": "demographics", "age": 30, "gender": "female", "handedness": "right", "gaming": "weekly" })).await;
+        self.ok(json!({ "step": "demographics", "age": 30, "gender": "female", "handedness": "right", "gaming": "weekly" }))
+            .await;
         self.ok(json!({ "step": "instructions" })).await;
         let v = self.ok(json!({ "step": "controls", "keys": ["w", "a", "s", "d"], "mouse_moved": true })).await;
         assert_eq!(v["step"], "practice");
@@ -119,8 +120,14 @@ async fn every_step_is_validated_and_stored() {
     // Unknown tokens get nothing; bad Prolific ids are refused.
     let r = reqwest::get(s.http("/api/participants/00000000000000000000000000000000")).await.unwrap();
     assert_eq!(r.status(), 404);
-    let r = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap()
-        .get(s.http("/join?PROLIFIC_PID=a%20b")).send().await.unwrap();
+    let r = reqwest::Client::builder()
+        .redirect(reqwest::redirect::Policy::none())
+        .build()
+        .unwrap()
+        .get(s.http("/join?PROLIFIC_PID=a%20b"))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 400);
     s.shutdown().await;
     let pool = s.pool().await;

@@ -66,7 +66,11 @@ struct Legit {
 }
 
 async fn legit(s: &TestServer) -> Legit {
-    let room = s.open_room(json!({ "kind": "aa-aa", "conditions": "iniExperimentC", "trials": "1", "countdown_s": 0, "time_limit_s": 600 })).await;
+    let room = s
+        .open_room(
+            json!({ "kind": "aa-aa", "conditions": "iniExperimentC", "trials": "1", "countdown_s": 0, "time_limit_s": 600 }),
+        )
+        .await;
     let (watcher, w) = Client::join(&s.ws_url(), room["spectator_token"].as_str().unwrap()).await;
     assert!(matches!(w, ServerMsg::Welcome { herder: None, .. }), "{w:?}");
     Legit { id: room["room_id"].as_i64().unwrap(), watcher }
@@ -77,8 +81,20 @@ impl Legit {
     /// is under 2 ms. Returns (ticks, p99 ms).
     async fn check(&mut self, s: &TestServer) -> (u64, f64) {
         assert_eq!(reqwest::get(s.http("/healthz")).await.unwrap().text().await.unwrap(), "ok", "the process is alive");
-        let t0 = self.watcher.until(3.0, |m| match m { ServerMsg::Snapshot { tick, phase: Phase::Running, .. } => Some(*tick), _ => None }).await;
-        let t1 = self.watcher.until(3.0, |m| match m { ServerMsg::Snapshot { tick, .. } if *tick >= t0 + 25 => Some(*tick), _ => None }).await;
+        let t0 = self
+            .watcher
+            .until(3.0, |m| match m {
+                ServerMsg::Snapshot { tick, phase: Phase::Running, .. } => Some(*tick),
+                _ => None,
+            })
+            .await;
+        let t1 = self
+            .watcher
+            .until(3.0, |m| match m {
+                ServerMsg::Snapshot { tick, .. } if *tick >= t0 + 25 => Some(*tick),
+                _ => None,
+            })
+            .await;
         assert!(t1 >= t0 + 25, "the room steps");
         // Lateness over at least 5 s of the room's life (the attack included), so that
         // the p99 is not just the first tick's.
@@ -102,11 +118,16 @@ impl Legit {
 /// After shutdown: every trial of the room has one row per tick stepped, no gaps.
 async fn complete_log(s: &TestServer, room: i64) {
     let pool = s.pool().await;
-    let trials: Vec<(i64, i64)> = sqlx::query_as("SELECT id, ticks FROM trials WHERE room_id = ?").bind(room).fetch_all(&pool).await.unwrap();
+    let trials: Vec<(i64, i64)> =
+        sqlx::query_as("SELECT id, ticks FROM trials WHERE room_id = ?").bind(room).fetch_all(&pool).await.unwrap();
     assert!(!trials.is_empty());
     for (id, ticks) in trials {
         let (n, min, max, distinct): (i64, i64, i64, i64) =
-            sqlx::query_as("SELECT COUNT(*), MIN(tick), MAX(tick), COUNT(DISTINCT tick) FROM ticks WHERE trial_id = ?").bind(id).fetch_one(&pool).await.unwrap();
+            sqlx::query_as("SELECT COUNT(*), MIN(tick), MAX(tick), COUNT(DISTINCT tick) FROM ticks WHERE trial_id = ?")
+                .bind(id)
+                .fetch_one(&pool)
+                .await
+                .unwrap();
         assert!(ticks > 0, "the trial ran: {ticks}");
         assert_eq!((n, min, max, distinct), (ticks + 1, 0, ticks, ticks + 1), "trial {id}: complete tick log");
     }
@@ -114,7 +135,12 @@ async fn complete_log(s: &TestServer, room: i64) {
 
 async fn admin(s: &TestServer) -> (String, String) {
     corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
-    let r = reqwest::Client::new().post(s.http("/api/admin/login")).json(&json!({ "name": "lab", "password": "correct horse battery" })).send().await.unwrap();
+    let r = reqwest::Client::new()
+        .post(s.http("/api/admin/login"))
+        .json(&json!({ "name": "lab", "password": "correct horse battery" }))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 200);
     let cookie = r.headers()["set-cookie"].to_str().unwrap().split(';').next().unwrap().to_string();
     let csrf = r.json::<Value>().await.unwrap()["csrf"].as_str().unwrap().to_string();
@@ -122,7 +148,14 @@ async fn admin(s: &TestServer) -> (String, String) {
 }
 
 async fn admin_post(s: &TestServer, a: &(String, String), path: &str, body: Value) -> (u16, Value) {
-    let r = reqwest::Client::new().post(s.http(path)).header("cookie", &a.0).header("x-csrf-token", &a.1).json(&body).send().await.unwrap();
+    let r = reqwest::Client::new()
+        .post(s.http(path))
+        .header("cookie", &a.0)
+        .header("x-csrf-token", &a.1)
+        .json(&body)
+        .send()
+        .await
+        .unwrap();
     (r.status().as_u16(), r.json().await.unwrap_or_default())
 }
 
@@ -185,12 +218,18 @@ async fn requests_are_bounded_before_they_are_expanded() {
     let (code, e) = post(&s, "/api/rooms", json!({ "kind": "solo", "conditions_csv": big })).await;
     assert_eq!(code, 413, "over the 64 KiB body: {e}");
     let rows: String = (1..=1001).map(|i| format!("{i},test,300,1,0,1,0,-30,-20,90,30,20\n")).collect();
-    let (code, e) = post(&s, "/api/rooms", json!({ "kind": "solo", "conditions_csv": format!("{head},t1_x,t1_z\n{rows}") })).await;
+    let (code, e) =
+        post(&s, "/api/rooms", json!({ "kind": "solo", "conditions_csv": format!("{head},t1_x,t1_z\n{rows}") })).await;
     assert_eq!(code, 400);
     assert!(error_of(&e).contains("conditions_csv has 1001 trials; the limit is 1000"), "{e}");
     let cows: String = (1..=65).map(|i| format!(",t{i}_x,t{i}_z")).collect();
     let at: String = (1..=65).map(|i| format!(",{},{}", -40 + i, 30)).collect();
-    let (code, e) = post(&s, "/api/rooms", json!({ "kind": "solo", "conditions_csv": format!("{head}{cows}\n1,t,300,1,0,65,0,-30,-20,90{at}\n") })).await;
+    let (code, e) = post(
+        &s,
+        "/api/rooms",
+        json!({ "kind": "solo", "conditions_csv": format!("{head}{cows}\n1,t,300,1,0,65,0,-30,-20,90{at}\n") }),
+    )
+    .await;
     assert_eq!(code, 400);
     assert!(error_of(&e).contains("has 65 targets; the limit is 64"), "{e}");
     let (code, e) = post(&s, "/api/rooms", json!({ "kind": "solo", "conditions_csv": common::TWO_PLAYER_ONE_TA })).await;
@@ -224,7 +263,8 @@ async fn anonymous_rooms_are_shipped_only_and_capped() {
     let (code, e) = post(&s, "/api/rooms", json!({ "kind": "aa-aa", "policy": "sca,onnx:/etc/passwd" })).await;
     assert_eq!((code, error_of(&e)), (403, answers[0].clone()));
     // Shipped conditions and policies open (2 more rooms: 3 a minute from one address).
-    let (code, r) = post(&s, "/api/rooms", json!({ "kind": "aa", "policy": "onnx:hs-drl", "trials": "1", "countdown_s": 0 })).await;
+    let (code, r) =
+        post(&s, "/api/rooms", json!({ "kind": "aa", "policy": "onnx:hs-drl", "trials": "1", "countdown_s": 0 })).await;
     assert_eq!(code, 201, "{r}");
     let (code, r) = post(&s, "/api/rooms", json!({ "kind": "solo", "conditions": "iniExperimentB" })).await;
     assert_eq!(code, 201, "{r}");
@@ -247,7 +287,13 @@ async fn anonymous_rooms_are_shipped_only_and_capped() {
     // An admin may name a model file: read on a blocking thread, bounded, a regular file only.
     let mut s = server(|_| {}).await;
     let a = admin(&s).await;
-    let (code, r) = admin_post(&s, &a, "/api/admin/rooms", json!({ "kind": "aa-aa", "conditions": "iniExperimentC", "trials": "1", "countdown_s": 0, "time_limit_s": 600 })).await;
+    let (code, r) = admin_post(
+        &s,
+        &a,
+        "/api/admin/rooms",
+        json!({ "kind": "aa-aa", "conditions": "iniExperimentC", "trials": "1", "countdown_s": 0, "time_limit_s": 600 }),
+    )
+    .await;
     assert_eq!(code, 201, "{r}");
     let (watcher, _) = Client::join(&s.ws_url(), r["spectator_token"].as_str().unwrap()).await;
     let mut room = Legit { id: r["room_id"].as_i64().unwrap(), watcher };
@@ -360,7 +406,11 @@ async fn slowloris_is_cut_and_shutdown_has_a_deadline() {
     assert!(took < Duration::from_secs(6), "shutdown took {took:?}");
     drop(deaf);
     complete_log(&s, room.id).await;
-    let (outcome, reason): (String, String) = sqlx::query_as("SELECT outcome, end_reason FROM trials WHERE room_id = ?").bind(room.id).fetch_one(&s.pool().await).await.unwrap();
+    let (outcome, reason): (String, String) = sqlx::query_as("SELECT outcome, end_reason FROM trials WHERE room_id = ?")
+        .bind(room.id)
+        .fetch_one(&s.pool().await)
+        .await
+        .unwrap();
     assert_eq!((outcome.as_str(), reason.as_str()), ("interrupted", "server_shutdown"));
 }
 
@@ -389,15 +439,23 @@ async fn rooms_end_close_and_forget() {
     };
     tokio::time::sleep(Duration::from_millis(1400)).await;
     let (_, l) = detail(&lobby["room_id"]).await;
-    assert_eq!((l["finished"].as_bool(), l["end_reason"].as_str()), (Some(true), Some("lobby_timeout")), "a lobby nobody joins ends: {l}");
+    assert_eq!(
+        (l["finished"].as_bool(), l["end_reason"].as_str()),
+        (Some(true), Some("lobby_timeout")),
+        "a lobby nobody joins ends: {l}"
+    );
     let (_, u) = detail(&unwatched["room_id"]).await;
     assert_eq!(u["end_reason"], "abandoned", "an anonymous room nobody watches ends: {u}");
     // Spectators are capped per token.
-    let short = s.open_room(json!({ "kind": "aa", "trials": "1", "countdown_s": 0, "time_limit_s": 0.5, "inter_trial_s": 0 })).await;
+    let short =
+        s.open_room(json!({ "kind": "aa", "trials": "1", "countdown_s": 0, "time_limit_s": 0.5, "inter_trial_s": 0 })).await;
     let (mut a, _) = Client::join(&s.ws_url(), short["spectator_token"].as_str().unwrap()).await;
     let (mut b, _) = Client::join(&s.ws_url(), short["spectator_token"].as_str().unwrap()).await;
     let (mut c, first) = Client::join(&s.ws_url(), short["spectator_token"].as_str().unwrap()).await;
-    assert!(matches!(&first, ServerMsg::Error { code: ErrorCode::TokenInUse, fatal: true, message } if message.contains("has 2 connections, its limit")), "{first:?}");
+    assert!(
+        matches!(&first, ServerMsg::Error { code: ErrorCode::TokenInUse, fatal: true, message } if message.contains("has 2 connections, its limit")),
+        "{first:?}"
+    );
     assert_eq!(c.until_closed().await.0, Some(CloseCode::Policy));
     // The finished room closes its sockets (1000) after its last word.
     for w in [&mut a, &mut b] {
@@ -425,7 +483,10 @@ async fn rooms_end_close_and_forget() {
     v2.input(1, 0.0).await;
     v2.until(2.0, |m| matches!(m, ServerMsg::Error { code: ErrorCode::NotASeat, .. }).then_some(())).await; // read-only
     let (_v3, w3) = Client::join(&s.ws_url(), "demo").await;
-    assert!(matches!(&w3, ServerMsg::Error { code: ErrorCode::TokenInUse, message, .. } if message.contains("2 viewers")), "{w3:?}");
+    assert!(
+        matches!(&w3, ServerMsg::Error { code: ErrorCode::TokenInUse, message, .. } if message.contains("2 viewers")),
+        "{w3:?}"
+    );
     room.check(&s).await;
     drop(room.watcher);
     s.shutdown().await;
@@ -489,7 +550,10 @@ async fn logins_are_limited_without_locking_admins_out() {
         last = login("127.0.0.4", format!("user{i}"), "guess-guess").await.0;
     }
     assert_eq!(last, 429);
-    assert_eq!(login("127.0.0.4", "other".into(), "guess-guess").await.1, "too many failed logins from this address; wait five minutes");
+    assert_eq!(
+        login("127.0.0.4", "other".into(), "guess-guess").await.1,
+        "too many failed logins from this address; wait five minutes"
+    );
     // Unknown names take as long as known ones (both verify an argon2 hash; before, an
     // unknown name answered at once). Interleaved; the fastest of five of each (the
     // least disturbed by other work on the machine).
@@ -502,13 +566,20 @@ async fn logins_are_limited_without_locking_admins_out() {
     known.sort_by(f64::total_cmp);
     unknown.sort_by(f64::total_cmp);
     let (k, u) = (known[0], unknown[0]);
-    eprintln!("login time: known name {:.1} ms, unknown name {:.1} ms (fastest of 5; medians {:.1} and {:.1} ms)", k * 1e3, u * 1e3, known[2] * 1e3, unknown[2] * 1e3);
+    eprintln!(
+        "login time: known name {:.1} ms, unknown name {:.1} ms (fastest of 5; medians {:.1} and {:.1} ms)",
+        k * 1e3,
+        u * 1e3,
+        known[2] * 1e3,
+        unknown[2] * 1e3
+    );
     assert!(u > k / 3.0 && u < 3.0 * k, "known {k} s, unknown {u} s");
     // A 1 MiB name is refused and not stored.
     let (code, e, _, _) = login("127.0.0.7", "n".repeat(1 << 20), "x").await;
     assert_eq!(code, 400);
     assert!(e.contains("names are at most 64 characters"), "{e}");
-    let (longest,): (i64,) = sqlx::query_as("SELECT COALESCE(MAX(LENGTH(detail)), 0) FROM audit_log").fetch_one(&s.pool().await).await.unwrap();
+    let (longest,): (i64,) =
+        sqlx::query_as("SELECT COALESCE(MAX(LENGTH(detail)), 0) FROM audit_log").fetch_one(&s.pool().await).await.unwrap();
     assert!(longest < 500, "audit rows stay small: {longest}");
     room.check(&s).await;
     drop(room.watcher);
@@ -517,7 +588,12 @@ async fn logins_are_limited_without_locking_admins_out() {
     // Without an https public URL the cookie is not marked Secure (plain-HTTP labs).
     let mut s = server(|_| {}).await;
     corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
-    let r = reqwest::Client::new().post(s.http("/api/admin/login")).json(&json!({ "name": "lab", "password": "correct horse battery" })).send().await.unwrap();
+    let r = reqwest::Client::new()
+        .post(s.http("/api/admin/login"))
+        .json(&json!({ "name": "lab", "password": "correct horse battery" }))
+        .send()
+        .await
+        .unwrap();
     assert!(!r.headers()["set-cookie"].to_str().unwrap().contains("Secure"));
     s.shutdown().await;
 }
@@ -550,7 +626,8 @@ async fn study_links_count_places_not_page_loads() {
     let a = admin(&s).await;
     let (_, st) = admin_post(&s, &a, "/api/admin/studies", json!({ "file": "human-aa.toml" })).await;
     let id = st["study_id"].as_i64().unwrap();
-    let (_, slot) = admin_post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "duration_s": 3600, "capacity": 2 })).await;
+    let (_, slot) =
+        admin_post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "duration_s": 3600, "capacity": 2 })).await;
     let link = slot["link"].as_str().unwrap().to_string();
     // Ten page loads of a 2-place slot, and bare study links: nothing is taken.
     let mut loads = Vec::new();
@@ -560,7 +637,15 @@ async fn study_links_count_places_not_page_loads() {
     for _ in 0..3 {
         join(&s, &format!("/join?study={id}")).await.unwrap();
     }
-    let d: Value = reqwest::Client::new().get(s.http(&format!("/api/admin/studies/{id}"))).header("cookie", &a.0).send().await.unwrap().json().await.unwrap();
+    let d: Value = reqwest::Client::new()
+        .get(s.http(&format!("/api/admin/studies/{id}")))
+        .header("cookie", &a.0)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     assert_eq!(d["assignments"].as_array().unwrap().len(), 0, "no assignment burnt by page loads");
     // A Prolific participant and one more take the two places at consent.
     let pro = format!("{link}&PROLIFIC_PID=p0001&STUDY_ID=pro&SESSION_ID=s1");
@@ -577,7 +662,10 @@ async fn study_links_count_places_not_page_loads() {
         let v: Value = reqwest::get(s.http(&format!("/api/participants/{t}"))).await.unwrap().json().await.unwrap();
         assert_eq!(v["step"], "demographics", "{v}");
     }
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM participants WHERE prolific_pid = 'p0001'").fetch_one(&s.pool().await).await.unwrap();
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM participants WHERE prolific_pid = 'p0001'")
+        .fetch_one(&s.pool().await)
+        .await
+        .unwrap();
     assert_eq!(n, 1, "one record");
     // A browser that opens the same link again (its cookie) gets its own record back,
     // full slot or not; a stranger's browser does not.
@@ -628,7 +716,8 @@ async fn seats_are_hashed_and_every_frame_is_answered() {
     let v2: Value = reqwest::get(s.http(&format!("/api/participants/{p}"))).await.unwrap().json().await.unwrap();
     assert_eq!(v2["seat_token"], seat.as_str(), "a reload gets the same seat back");
     let pool = s.pool().await;
-    let (plain, hashed): (Option<String>, Option<String>) = sqlx::query_as("SELECT seat_token, seat_token_hash FROM participants").fetch_one(&pool).await.unwrap();
+    let (plain, hashed): (Option<String>, Option<String>) =
+        sqlx::query_as("SELECT seat_token, seat_token_hash FROM participants").fetch_one(&pool).await.unwrap();
     use sha2::Digest;
     assert_eq!((plain, hashed), (None, Some(hex::encode(sha2::Sha256::digest(seat.as_bytes())))));
     drop(seat_client);
@@ -646,7 +735,10 @@ async fn seats_are_hashed_and_every_frame_is_answered() {
     }
     let (code, msgs) = f.until_closed().await;
     assert_eq!(code, Some(CloseCode::Policy));
-    assert!(msgs.iter().any(|m| matches!(m, ServerMsg::Error { code: ErrorCode::RateLimited, fatal: true, .. })), "closed for flooding");
+    assert!(
+        msgs.iter().any(|m| matches!(m, ServerMsg::Error { code: ErrorCode::RateLimited, fatal: true, .. })),
+        "closed for flooding"
+    );
     // A 100 KiB frame (text or binary) gets the documented error, then 1008.
     for big in [Message::Text("x".repeat(100 * 1024).into()), Message::Binary(vec![0u8; 100 * 1024].into())] {
         let (mut c, _) = Client::join(&s.ws_url(), &token).await;
@@ -663,6 +755,10 @@ async fn seats_are_hashed_and_every_frame_is_answered() {
     s.shutdown().await;
     complete_log(&s, room.id).await;
     let pool = s.pool().await;
-    let (seats,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM seats WHERE token_hash = ?").bind(hex::encode(sha2::Sha256::digest(seat.as_bytes()))).fetch_one(&pool).await.unwrap();
+    let (seats,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM seats WHERE token_hash = ?")
+        .bind(hex::encode(sha2::Sha256::digest(seat.as_bytes())))
+        .fetch_one(&pool)
+        .await
+        .unwrap();
     assert_eq!(seats, 1, "the seat is logged by its hash");
 }

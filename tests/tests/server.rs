@@ -2,10 +2,10 @@
 
 mod common;
 
-use futures_util::SinkExt;
 use common::{Client, ONE_PLAYER_ONE_TA, TWO_PLAYER_ONE_TA, TestServer, token};
 use corral_protocol::{ErrorCode, Phase, ServerMsg, TrialOutcome};
 use corral_server::bot::BotController;
+use futures_util::SinkExt;
 use serde_json::json;
 use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;
 
@@ -56,12 +56,18 @@ async fn a_bot_pair_completes_a_trial_and_every_tick_is_logged() {
     assert_eq!((n, min, max, distinct), (ticks + 1, 0, ticks, ticks + 1));
     // Keys were logged for the humans, and the TA ended contained.
     let (herders, targets): (String, String) =
-        sqlx::query_as("SELECT herders, targets FROM ticks WHERE trial_id = ? AND tick = ?").bind(id).bind(ticks).fetch_one(&pool).await.unwrap();
+        sqlx::query_as("SELECT herders, targets FROM ticks WHERE trial_id = ? AND tick = ?")
+            .bind(id)
+            .bind(ticks)
+            .fetch_one(&pool)
+            .await
+            .unwrap();
     let h: serde_json::Value = serde_json::from_str(&herders).unwrap();
     assert!(h[0][5].is_u64(), "keys logged for a human: {h}");
     let t: serde_json::Value = serde_json::from_str(&targets).unwrap();
     assert_eq!(t[0][4], true);
-    let events: Vec<(String,)> = sqlx::query_as("SELECT kind FROM events WHERE trial_id = ? ORDER BY id").bind(id).fetch_all(&pool).await.unwrap();
+    let events: Vec<(String,)> =
+        sqlx::query_as("SELECT kind FROM events WHERE trial_id = ? ORDER BY id").bind(id).fetch_all(&pool).await.unwrap();
     let kinds: Vec<&str> = events.iter().map(|e| e.0.as_str()).collect();
     for k in ["trial_started", "engagement_started", "contained", "trial_ended"] {
         assert!(kinds.contains(&k), "no {k} event in {kinds:?}");
@@ -105,8 +111,10 @@ async fn keys_move_the_herder_the_right_way_and_inputs_are_acknowledged() {
     s.shutdown().await;
     // The log agrees: keys W then S, the herder moved +x.
     let pool = s.pool().await;
-    let rows: Vec<(i64, String)> = sqlx::query_as("SELECT tick, herders FROM ticks ORDER BY tick").fetch_all(&pool).await.unwrap();
-    let keys: Vec<u64> = rows.iter().map(|(_, h)| serde_json::from_str::<serde_json::Value>(h).unwrap()[0][5].as_u64().unwrap()).collect();
+    let rows: Vec<(i64, String)> =
+        sqlx::query_as("SELECT tick, herders FROM ticks ORDER BY tick").fetch_all(&pool).await.unwrap();
+    let keys: Vec<u64> =
+        rows.iter().map(|(_, h)| serde_json::from_str::<serde_json::Value>(h).unwrap()[0][5].as_u64().unwrap()).collect();
     assert!(keys.contains(&1) && keys.contains(&4));
 }
 
@@ -141,7 +149,10 @@ async fn reconnect_inside_the_window_resumes() {
     tokio::time::sleep(std::time::Duration::from_millis(300)).await;
     let (b2, w) = Client::join(&s.ws_url(), &token(&room, 1)).await;
     assert!(matches!(w, ServerMsg::Welcome { herder: Some(1), resumed: true, .. }), "{w:?}");
-    a.until(3.0, |m| matches!(m, ServerMsg::PhaseChanged { phase: Phase::Running, reason: Some(r), .. } if r == "resumed").then_some(())).await;
+    a.until(3.0, |m| {
+        matches!(m, ServerMsg::PhaseChanged { phase: Phase::Running, reason: Some(r), .. } if r == "resumed").then_some(())
+    })
+    .await;
     let t_resumed = a.until(2.0, |m| match m {
         ServerMsg::Snapshot { phase: Phase::Running, tick, .. } => Some(*tick),
         _ => None,
@@ -152,10 +163,12 @@ async fn reconnect_inside_the_window_resumes() {
     drop(a);
     s.shutdown().await;
     let pool = s.pool().await;
-    let kinds: Vec<(String,)> = sqlx::query_as("SELECT kind FROM events WHERE kind IN ('seat_disconnected','paused','seat_reconnected','resumed') ORDER BY id")
-        .fetch_all(&pool)
-        .await
-        .unwrap();
+    let kinds: Vec<(String,)> = sqlx::query_as(
+        "SELECT kind FROM events WHERE kind IN ('seat_disconnected','paused','seat_reconnected','resumed') ORDER BY id",
+    )
+    .fetch_all(&pool)
+    .await
+    .unwrap();
     let kinds: Vec<&str> = kinds.iter().map(|k| k.0.as_str()).collect();
     assert_eq!(&kinds[..4], ["seat_disconnected", "paused", "seat_reconnected", "resumed"]);
 }
@@ -175,8 +188,10 @@ async fn outside_the_window_the_trial_is_interrupted() {
         _ => None,
     });
     assert_eq!(outcome.await, TrialOutcome::Interrupted);
-    a.until(2.0, |m| matches!(m, ServerMsg::PhaseChanged { phase: Phase::Finished, reason: Some(r), .. } if r == "grace_expired").then_some(()))
-        .await;
+    a.until(2.0, |m| {
+        matches!(m, ServerMsg::PhaseChanged { phase: Phase::Finished, reason: Some(r), .. } if r == "grace_expired").then_some(())
+    })
+    .await;
     // The seat cannot come back to a finished room.
     let (mut late, first) = Client::join(&s.ws_url(), &token(&room, 1)).await;
     assert!(matches!(first, ServerMsg::Error { code: ErrorCode::TokenInUse, fatal: true, .. }), "{first:?}");
@@ -256,7 +271,10 @@ async fn bad_input_gets_answers_and_the_room_keeps_ticking() {
     }
     let (code, msgs) = f.until_closed().await;
     assert_eq!(code, Some(CloseCode::Policy));
-    assert!(msgs.iter().any(|m| matches!(m, ServerMsg::Error { code: ErrorCode::RateLimited, fatal: false, .. })), "throttled first");
+    assert!(
+        msgs.iter().any(|m| matches!(m, ServerMsg::Error { code: ErrorCode::RateLimited, fatal: false, .. })),
+        "throttled first"
+    );
     assert!(msgs.iter().any(|m| matches!(m, ServerMsg::Error { code: ErrorCode::RateLimited, fatal: true, .. })), "then closed");
 
     // Through all of it the participant's room kept ticking at 50 Hz.
@@ -269,7 +287,15 @@ async fn bad_input_gets_answers_and_the_room_keeps_ticking() {
         .await;
     assert!(t3 - t2 >= 50, "the room still steps");
     let metrics = reqwest::get(s.http("/metrics")).await.unwrap().text().await.unwrap();
-    let errors: f64 = metrics.lines().find(|l| l.starts_with("corral_client_errors_total")).unwrap().split(' ').nth(1).unwrap().parse().unwrap();
+    let errors: f64 = metrics
+        .lines()
+        .find(|l| l.starts_with("corral_client_errors_total"))
+        .unwrap()
+        .split(' ')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
     assert!(errors >= 10.0, "{errors}");
     drop(p);
     s.shutdown().await;
@@ -293,7 +319,10 @@ async fn room_requests_are_validated() {
     let (_, e) = post(json!({ "kind": "human-aa", "policy": "best" })).await;
     assert!(e.contains("unknown policy `best`"), "{e}");
     let (_, e) = post(json!({ "kind": "solo", "conditions_csv": ONE_PLAYER_ONE_TA.replace("30,20\n", "1,1\n") })).await;
-    assert!(e.contains("conditions.csv:2:11 (column `t1_x`): target 1 starts at (1.00, 1.00), inside the containment zone"), "{e}");
+    assert!(
+        e.contains("conditions.csv:2:11 (column `t1_x`): target 1 starts at (1.00, 1.00), inside the containment zone"),
+        "{e}"
+    );
     let (_, e) = post(json!({ "kind": "solo", "trials": "99" })).await;
     assert!(e.contains("has no trial 99"), "{e}");
     let (_, e) = post(json!({ "kind": "solo", "countdown_s": -1 })).await;
@@ -314,7 +343,13 @@ async fn metrics_health_and_graceful_shutdown() {
     let id = room["room_id"].as_i64().unwrap();
     tokio::time::sleep(std::time::Duration::from_millis(1500)).await;
     let m = reqwest::get(s.http("/metrics")).await.unwrap().text().await.unwrap();
-    for name in ["corral_tick_lateness_seconds_bucket", "corral_rooms 2", "corral_clients", "corral_writer_backlog", "corral_tick_rows_written_total"] {
+    for name in [
+        "corral_tick_lateness_seconds_bucket",
+        "corral_rooms 2",
+        "corral_clients",
+        "corral_writer_backlog",
+        "corral_tick_rows_written_total",
+    ] {
         assert!(m.contains(name), "no {name} in /metrics:\n{m}");
     }
     let d: serde_json::Value = reqwest::get(s.http(&format!("/api/rooms/{id}"))).await.unwrap().json().await.unwrap();
@@ -333,7 +368,8 @@ async fn metrics_health_and_graceful_shutdown() {
     assert_eq!(rows.len(), 2, "the demo room's trial and ours");
     for (trial, room_id, outcome, reason, ticks) in rows {
         assert_eq!((outcome.as_str(), reason.as_str()), ("interrupted", "server_shutdown"));
-        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM ticks WHERE trial_id = ?").bind(trial).fetch_one(&pool).await.unwrap();
+        let (n,): (i64,) =
+            sqlx::query_as("SELECT COUNT(*) FROM ticks WHERE trial_id = ?").bind(trial).fetch_one(&pool).await.unwrap();
         if room_id == id {
             assert!(ticks > 50);
             assert_eq!(n, ticks + 1, "every tick stepped before the shutdown is written");
@@ -354,14 +390,26 @@ async fn an_onnx_policy_plays_in_a_room_and_is_recorded_with_its_hash() {
     let mut s = TestServer::start().await;
     // Model files are named by admins only (anonymous callers get shipped models).
     corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
-    let r = reqwest::Client::new().post(s.http("/api/admin/login")).json(&json!({ "name": "lab", "password": "correct horse battery" })).send().await.unwrap();
+    let r = reqwest::Client::new()
+        .post(s.http("/api/admin/login"))
+        .json(&json!({ "name": "lab", "password": "correct horse battery" }))
+        .send()
+        .await
+        .unwrap();
     let cookie = r.headers()["set-cookie"].to_str().unwrap().split(';').next().unwrap().to_string();
     let csrf = r.json::<serde_json::Value>().await.unwrap()["csrf"].as_str().unwrap().to_string();
     let admin_post = |body: serde_json::Value| {
         let url = s.http("/api/admin/rooms");
         let (cookie, csrf) = (cookie.clone(), csrf.clone());
         async move {
-            let r = reqwest::Client::new().post(url).header("cookie", cookie).header("x-csrf-token", csrf).json(&body).send().await.unwrap();
+            let r = reqwest::Client::new()
+                .post(url)
+                .header("cookie", cookie)
+                .header("x-csrf-token", csrf)
+                .json(&body)
+                .send()
+                .await
+                .unwrap();
             (r.status().as_u16(), r.json::<serde_json::Value>().await.unwrap())
         }
     };
@@ -420,9 +468,13 @@ async fn an_onnx_policy_plays_in_a_room_and_is_recorded_with_its_hash() {
     assert_eq!(agents[0]["model_sha256"], sha.as_str(), "{agents}");
     assert_eq!(agents[0]["model_name"], "hs-drl");
     assert_eq!(agents[1]["policy"], "sca");
-    let changes: Vec<(String,)> =
-        sqlx::query_as("SELECT data FROM events WHERE trial_id = ? AND kind = 'target_changed'").bind(id).fetch_all(&pool).await.unwrap();
+    let changes: Vec<(String,)> = sqlx::query_as("SELECT data FROM events WHERE trial_id = ? AND kind = 'target_changed'")
+        .bind(id)
+        .fetch_all(&pool)
+        .await
+        .unwrap();
     assert!(changes.iter().any(|(d,)| d.contains("\"herder\":0")), "the model chose a target: {changes:?}");
-    let (failed,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM events WHERE kind = 'selector_failed'").fetch_one(&pool).await.unwrap();
+    let (failed,): (i64,) =
+        sqlx::query_as("SELECT COUNT(*) FROM events WHERE kind = 'selector_failed'").fetch_one(&pool).await.unwrap();
     assert_eq!(failed, 0);
 }

@@ -10,14 +10,26 @@ use serde_json::{Value, json};
 
 async fn admin(s: &TestServer) -> (String, String) {
     corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
-    let r = reqwest::Client::new().post(s.http("/api/admin/login")).json(&json!({ "name": "lab", "password": "correct horse battery" })).send().await.unwrap();
+    let r = reqwest::Client::new()
+        .post(s.http("/api/admin/login"))
+        .json(&json!({ "name": "lab", "password": "correct horse battery" }))
+        .send()
+        .await
+        .unwrap();
     let cookie = r.headers()["set-cookie"].to_str().unwrap().split(';').next().unwrap().to_string();
     let csrf = r.json::<Value>().await.unwrap()["csrf"].as_str().unwrap().to_string();
     (cookie, csrf)
 }
 
 async fn post(s: &TestServer, a: &(String, String), path: &str, body: Value) -> (u16, Value) {
-    let r = reqwest::Client::new().post(s.http(path)).header("cookie", &a.0).header("x-csrf-token", &a.1).json(&body).send().await.unwrap();
+    let r = reqwest::Client::new()
+        .post(s.http(path))
+        .header("cookie", &a.0)
+        .header("x-csrf-token", &a.1)
+        .json(&body)
+        .send()
+        .await
+        .unwrap();
     (r.status().as_u16(), r.json().await.unwrap())
 }
 
@@ -39,8 +51,15 @@ async fn a_shipped_design_a_slot_and_balanced_assignments() {
     let id = st["study_id"].as_i64().unwrap();
     let (code, e) = post(&s, &a, "/api/admin/studies", json!({ "file": "nope.toml" })).await;
     assert_eq!(code, 400);
-    assert!(e["error"].as_str().unwrap().contains("shipped: demo.toml, single-target.toml, multi-target.toml, human-human.toml, human-aa.toml"), "{e}");
-    let (code, slot) = post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "duration_s": 3600, "capacity": 2 })).await;
+    assert!(
+        e["error"]
+            .as_str()
+            .unwrap()
+            .contains("shipped: demo.toml, single-target.toml, multi-target.toml, human-human.toml, human-aa.toml"),
+        "{e}"
+    );
+    let (code, slot) =
+        post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "duration_s": 3600, "capacity": 2 })).await;
     assert_eq!(code, 201, "{slot}");
     let link = slot["link"].as_str().unwrap();
     // Page loads take no place; a place is taken at consent.
@@ -51,18 +70,30 @@ async fn a_shipped_design_a_slot_and_balanced_assignments() {
         let v: Value = reqwest::get(s.http(&format!("/api/participants/{p}"))).await.unwrap().json().await.unwrap();
         assert_eq!(v["step"], "consent");
         assert!(v["consent_text"].as_str().unwrap().contains("artificial partner"), "the study's own consent text");
-        let r = reqwest::Client::new().post(s.http(&format!("/api/participants/{p}"))).json(&json!({ "step": "consent", "agree": true })).send().await.unwrap();
+        let r = reqwest::Client::new()
+            .post(s.http(&format!("/api/participants/{p}")))
+            .json(&json!({ "step": "consent", "agree": true }))
+            .send()
+            .await
+            .unwrap();
         assert_eq!(r.status(), 200);
     }
     let full = join(&s, link).await.unwrap_err();
     assert_eq!(full, (403, "this session is full".into()));
     // The one who opened the link and waited finds it full at consent.
-    let r = reqwest::Client::new().post(s.http(&format!("/api/participants/{idle}"))).json(&json!({ "step": "consent", "agree": true })).send().await.unwrap();
+    let r = reqwest::Client::new()
+        .post(s.http(&format!("/api/participants/{idle}")))
+        .json(&json!({ "step": "consent", "agree": true }))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 403);
     assert_eq!(r.json::<Value>().await.unwrap()["error"], "this session is full");
     // A future slot is not open yet.
     let later = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64() + 3600.0;
-    let (_, slot2) = post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "starts_at": later, "duration_s": 600, "capacity": 4 })).await;
+    let (_, slot2) =
+        post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "starts_at": later, "duration_s": 600, "capacity": 4 }))
+            .await;
     let (code, msg) = join(&s, slot2["link"].as_str().unwrap()).await.unwrap_err();
     assert_eq!(code, 403);
     assert!(msg.contains("opens in 60 minutes"), "{msg}");
@@ -71,10 +102,23 @@ async fn a_shipped_design_a_slot_and_balanced_assignments() {
     let v: Value = reqwest::get(s.http(&format!("/api/participants/{p2}"))).await.unwrap().json().await.unwrap();
     assert_eq!(v["step"], "consent");
     assert!(v["consent_text"].as_str().unwrap().contains("artificial partner"), "the study's own consent text");
-    let r = reqwest::Client::new().post(s.http(&format!("/api/participants/{p2}"))).json(&json!({ "step": "consent", "agree": true })).send().await.unwrap();
+    let r = reqwest::Client::new()
+        .post(s.http(&format!("/api/participants/{p2}")))
+        .json(&json!({ "step": "consent", "agree": true }))
+        .send()
+        .await
+        .unwrap();
     assert_eq!(r.status(), 200);
     // Assignments: computed once per arrival, stored, shown, balanced.
-    let d: Value = reqwest::Client::new().get(s.http(&format!("/api/admin/studies/{id}"))).header("cookie", &a.0).send().await.unwrap().json().await.unwrap();
+    let d: Value = reqwest::Client::new()
+        .get(s.http(&format!("/api/admin/studies/{id}")))
+        .header("cookie", &a.0)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     let given = d["assignments"].as_array().unwrap();
     assert_eq!(given.len(), 3);
     let conds: Vec<i64> = given.iter().map(|g| g["assignment"]["aa_condition"].as_i64().unwrap()).collect();
@@ -85,10 +129,14 @@ async fn a_shipped_design_a_slot_and_balanced_assignments() {
     s.shutdown().await;
     let pool = s.pool().await;
     let rows: Vec<(i64, Option<i64>, String)> =
-        sqlx::query_as("SELECT session_index, slot_id, assignment FROM participants WHERE session_index IS NOT NULL ORDER BY id").fetch_all(&pool).await.unwrap();
+        sqlx::query_as("SELECT session_index, slot_id, assignment FROM participants WHERE session_index IS NOT NULL ORDER BY id")
+            .fetch_all(&pool)
+            .await
+            .unwrap();
     assert_eq!(rows.iter().map(|r| r.0).collect::<Vec<_>>(), vec![0, 1, 2]);
     assert!(rows[0].1.is_some() && rows[2].1.is_none());
-    let (unassigned,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM participants WHERE session_index IS NULL").fetch_one(&pool).await.unwrap();
+    let (unassigned,): (i64,) =
+        sqlx::query_as("SELECT COUNT(*) FROM participants WHERE session_index IS NULL").fetch_one(&pool).await.unwrap();
     assert_eq!(unassigned, 1, "the page load that never consented burnt no assignment");
 }
 
@@ -136,7 +184,8 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
     let a = admin(&s).await;
     let (code, st) = post(&s, &a, "/api/admin/studies", json!({ "toml": QUICK })).await;
     assert_eq!(code, 201, "{st}");
-    let (code, bad) = post(&s, &a, "/api/admin/studies", json!({ "toml": QUICK.replace("trials = \"7-8\"", "trials = \"7-99\"") })).await;
+    let (code, bad) =
+        post(&s, &a, "/api/admin/studies", json!({ "toml": QUICK.replace("trials = \"7-8\"", "trials = \"7-99\"") })).await;
     assert_eq!(code, 400);
     assert!(bad["error"].as_str().unwrap().contains("has no trial 25"), "{bad}");
     let p = join(&s, st["link"].as_str().unwrap()).await.unwrap();
@@ -170,11 +219,17 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
         tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }
     assert_eq!(rooms_seen, vec!["practice", "practice", "trials"], "two solo blocks, then the paired block");
-    let v: Value = http.post(&url).json(&json!({ "step": "debrief", "comments": null })).send().await.unwrap().json().await.unwrap();
+    let v: Value =
+        http.post(&url).json(&json!({ "step": "debrief", "comments": null })).send().await.unwrap().json().await.unwrap();
     assert_eq!(v["completion_code"], "QUICK-OK");
     // The AA partner's policy is the participant's blinded condition: not on the socket.
     let mut paired = clients.pop().unwrap();
-    let herders = paired.until(5.0, |m| match m { ServerMsg::TrialStart { herders, .. } => Some(herders.clone()), _ => None }).await;
+    let herders = paired
+        .until(5.0, |m| match m {
+            ServerMsg::TrialStart { herders, .. } => Some(herders.clone()),
+            _ => None,
+        })
+        .await;
     assert!(herders.iter().any(|h| h.kind == HerderKind::Artificial), "{herders:?}");
     assert!(herders.iter().all(|h| h.policy.is_none()), "{herders:?}");
     drop(clients);
@@ -183,7 +238,8 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
     let pool = s.pool().await;
     let (assignment,): (String,) = sqlx::query_as("SELECT assignment FROM participants").fetch_one(&pool).await.unwrap();
     let a: Value = serde_json::from_str(&assignment).unwrap();
-    let trials: Vec<(String, i64)> = sqlx::query_as("SELECT condition_source, condition_trial_id FROM trials ORDER BY id").fetch_all(&pool).await.unwrap();
+    let trials: Vec<(String, i64)> =
+        sqlx::query_as("SELECT condition_source, condition_trial_id FROM trials ORDER BY id").fetch_all(&pool).await.unwrap();
     let expected: Vec<(String, i64)> = a["blocks"]
         .as_array()
         .unwrap()
@@ -194,12 +250,15 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
         })
         .collect();
     assert_eq!(trials, expected);
-    let kinds: Vec<(String, Option<i64>)> = sqlx::query_as("SELECT kind, study_id FROM rooms ORDER BY id").fetch_all(&pool).await.unwrap();
+    let kinds: Vec<(String, Option<i64>)> =
+        sqlx::query_as("SELECT kind, study_id FROM rooms ORDER BY id").fetch_all(&pool).await.unwrap();
     assert_eq!(kinds.iter().map(|k| k.0.as_str()).collect::<Vec<_>>(), vec!["solo", "solo", "human-aa"]);
     assert!(kinds.iter().all(|k| k.1 == st["study_id"].as_i64()), "every room is the study's");
     // `corral export --study` takes exactly the study's trials and participants.
     let out = s.dir.path().join("study-export");
-    let r = corral_server::export::export(&pool, &[], st["study_id"].as_i64(), corral_server::export::Format::Tidy, &out).await.unwrap();
+    let r = corral_server::export::export(&pool, &[], st["study_id"].as_i64(), corral_server::export::Format::Tidy, &out)
+        .await
+        .unwrap();
     assert_eq!(r.trials, 5);
     let people = std::fs::read_to_string(out.join("participants.csv")).unwrap();
     assert_eq!(people.lines().count(), 2);

@@ -133,7 +133,10 @@ impl Client {
                     let msg = ServerMsg::decode(&t).unwrap_or_else(|e| panic!("undecodable {t}: {e}"));
                     if let ServerMsg::Ping { server_time_ms, .. } = msg {
                         let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64() * 1e3;
-                        let _ = self.ws.send(Message::Text(ClientMsg::Pong { server_time_ms, client_time_ms: now }.encode().into())).await;
+                        let _ = self
+                            .ws
+                            .send(Message::Text(ClientMsg::Pong { server_time_ms, client_time_ms: now }.encode().into()))
+                            .await;
                         continue;
                     }
                     return Some(msg);
@@ -179,6 +182,7 @@ pub const TWO_PLAYER_ONE_TA: &str = "trial_id,cond_info,trial_length,num_players
 ";
 
 /// One player, one target.
-pub const ONE_PLAYER_ONE_TA: &str = "trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,t1_x,t1_z
+pub const ONE_PLAYER_ONE_TA: &str =
+    "trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,t1_x,t1_z
 1,test,300,1,0,1,0,-30,-20,90,30,20
 ";
