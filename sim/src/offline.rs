@@ -32,6 +32,7 @@
 //! Pure: no I/O. Arrays are tick-major: `herders[tick * n_herders + h]`.
 
 use crate::geom::angular_distance;
+use crate::selection::argmin;
 use glam::DVec2;
 use std::fmt;
 use std::str::FromStr;
@@ -318,18 +319,6 @@ fn predict_with(policy: OfflinePolicy, record: &TrialRecord, h: usize, params: &
         };
     }
     order
-}
-
-/// The first index minimising `key` (ties: the earlier one).
-fn argmin(items: impl Iterator<Item = usize>, mut key: impl FnMut(usize) -> f64) -> Option<usize> {
-    let mut best: Option<(usize, f64)> = None;
-    for i in items {
-        let k = key(i);
-        if best.is_none_or(|(_, b)| k < b) {
-            best = Some((i, k));
-        }
-    }
-    best.map(|(i, _)| i)
 }
 
 fn choose(policy: OfflinePolicy, rec: &TrialRecord, h: usize, tick: usize, remaining: &[usize], p: &OfflineParams) -> usize {

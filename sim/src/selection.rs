@@ -158,7 +158,7 @@ impl Heuristic {
 }
 
 /// The first index minimising `key` (ties go to the lower index: deterministic).
-fn argmin(items: impl Iterator<Item = usize>, mut key: impl FnMut(usize) -> f64) -> Option<usize> {
+pub(crate) fn argmin(items: impl Iterator<Item = usize>, mut key: impl FnMut(usize) -> f64) -> Option<usize> {
     let mut best: Option<(usize, f64)> = None;
     for i in items {
         let k = key(i);

@@ -443,8 +443,11 @@ impl World {
                         && (self.herders[o].pos - self.targets[t].pos).length() < mine
                 })
             });
-            self.scratch_chasing.clear();
-            self.scratch_chasing.extend(self.artificial.iter().map(|a| a.as_ref().and_then(|a| a.target)));
+            // What everyone chases (`Scene::chasing`), on decision ticks only.
+            if self.decision_due(h) {
+                self.scratch_chasing.clear();
+                self.scratch_chasing.extend(self.artificial.iter().map(|a| a.as_ref().and_then(|a| a.target)));
+            }
             let Some(aa) = self.artificial[h].as_mut() else {
                 continue;
             };

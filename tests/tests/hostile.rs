@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{Client, TestServer};
+use common::{Client, TestServer, admin_login as admin, admin_post};
 use corral_protocol::{ErrorCode, Phase, ServerMsg};
 use futures_util::SinkExt;
 use serde_json::{Value, json};
@@ -131,32 +131,6 @@ async fn complete_log(s: &TestServer, room: i64) {
         assert!(ticks > 0, "the trial ran: {ticks}");
         assert_eq!((n, min, max, distinct), (ticks + 1, 0, ticks, ticks + 1), "trial {id}: complete tick log");
     }
-}
-
-async fn admin(s: &TestServer) -> (String, String) {
-    corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
-    let r = reqwest::Client::new()
-        .post(s.http("/api/admin/login"))
-        .json(&json!({ "name": "lab", "password": "correct horse battery" }))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(r.status(), 200);
-    let cookie = r.headers()["set-cookie"].to_str().unwrap().split(';').next().unwrap().to_string();
-    let csrf = r.json::<Value>().await.unwrap()["csrf"].as_str().unwrap().to_string();
-    (cookie, csrf)
-}
-
-async fn admin_post(s: &TestServer, a: &(String, String), path: &str, body: Value) -> (u16, Value) {
-    let r = reqwest::Client::new()
-        .post(s.http(path))
-        .header("cookie", &a.0)
-        .header("x-csrf-token", &a.1)
-        .json(&body)
-        .send()
-        .await
-        .unwrap();
-    (r.status().as_u16(), r.json().await.unwrap_or_default())
 }
 
 /// Item 1: every list, file, name and body is bounded before it is expanded or read.

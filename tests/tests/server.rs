@@ -389,15 +389,7 @@ async fn an_onnx_policy_plays_in_a_room_and_is_recorded_with_its_hash() {
     let sha = hex::encode(sha2::Sha256::digest(std::fs::read(model).unwrap()));
     let mut s = TestServer::start().await;
     // Model files are named by admins only (anonymous callers get shipped models).
-    corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
-    let r = reqwest::Client::new()
-        .post(s.http("/api/admin/login"))
-        .json(&json!({ "name": "lab", "password": "correct horse battery" }))
-        .send()
-        .await
-        .unwrap();
-    let cookie = r.headers()["set-cookie"].to_str().unwrap().split(';').next().unwrap().to_string();
-    let csrf = r.json::<serde_json::Value>().await.unwrap()["csrf"].as_str().unwrap().to_string();
+    let (cookie, csrf) = common::admin_login(&s).await;
     let admin_post = |body: serde_json::Value| {
         let url = s.http("/api/admin/rooms");
         let (cookie, csrf) = (cookie.clone(), csrf.clone());

@@ -4,34 +4,9 @@
 
 mod common;
 
-use common::{Client, TestServer};
+use common::{Client, TestServer, admin_login as admin, admin_post as post};
 use corral_protocol::{HerderKind, ServerMsg};
 use serde_json::{Value, json};
-
-async fn admin(s: &TestServer) -> (String, String) {
-    corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
-    let r = reqwest::Client::new()
-        .post(s.http("/api/admin/login"))
-        .json(&json!({ "name": "lab", "password": "correct horse battery" }))
-        .send()
-        .await
-        .unwrap();
-    let cookie = r.headers()["set-cookie"].to_str().unwrap().split(';').next().unwrap().to_string();
-    let csrf = r.json::<Value>().await.unwrap()["csrf"].as_str().unwrap().to_string();
-    (cookie, csrf)
-}
-
-async fn post(s: &TestServer, a: &(String, String), path: &str, body: Value) -> (u16, Value) {
-    let r = reqwest::Client::new()
-        .post(s.http(path))
-        .header("cookie", &a.0)
-        .header("x-csrf-token", &a.1)
-        .json(&body)
-        .send()
-        .await
-        .unwrap();
-    (r.status().as_u16(), r.json().await.unwrap())
-}
 
 async fn join(s: &TestServer, link: &str) -> Result<String, (u16, String)> {
     let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();

@@ -186,3 +186,31 @@ pub const ONE_PLAYER_ONE_TA: &str =
     "trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,t1_x,t1_z
 1,test,300,1,0,1,0,-30,-20,90,30,20
 ";
+
+/// Creates the admin `lab` and logs in: (session cookie, CSRF token).
+pub async fn admin_login(s: &TestServer) -> (String, String) {
+    corral_server::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
+    let r = reqwest::Client::new()
+        .post(s.http("/api/admin/login"))
+        .json(&serde_json::json!({ "name": "lab", "password": "correct horse battery" }))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    let cookie = r.headers()["set-cookie"].to_str().unwrap().split(';').next().unwrap().to_string();
+    let csrf = r.json::<serde_json::Value>().await.unwrap()["csrf"].as_str().unwrap().to_string();
+    (cookie, csrf)
+}
+
+/// A change on an admin route with the session of [`admin_login`]: (status, JSON body or null).
+pub async fn admin_post(s: &TestServer, a: &(String, String), path: &str, body: serde_json::Value) -> (u16, serde_json::Value) {
+    let r = reqwest::Client::new()
+        .post(s.http(path))
+        .header("cookie", &a.0)
+        .header("x-csrf-token", &a.1)
+        .json(&body)
+        .send()
+        .await
+        .unwrap();
+    (r.status().as_u16(), r.json().await.unwrap_or_default())
+}
