@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 use ts_rs::TS;
 
 /// Version of this protocol, `major.minor`. Bump the major on any breaking change.
-pub const PROTOCOL_VERSION: &str = "1.0";
+pub const PROTOCOL_VERSION: &str = "1.1";
 
 /// Largest text frame a client may send, bytes; larger closes the connection (1008).
 pub const MAX_CLIENT_FRAME_BYTES: usize = 4096;
@@ -41,9 +41,11 @@ pub enum ClientMsg {
         /// The participant, bot or spectator token the room handed out.
         token: String,
     },
-    /// The held keys and body yaw from now on; applied at the server's next tick.
+    /// The held keys and body yaw for one tick: the room queues a seat's inputs and
+    /// applies exactly one per tick, in `seq` order (see `Snapshot::acks`).
     Input {
-        /// Increasing per connection-token; echoed back in `Snapshot::acks`.
+        /// Increasing per seat for the room's life (a new connection starts at
+        /// `Welcome::next_seq`); echoed back in `Snapshot::acks` when applied.
         seq: u32,
         /// Held keys ([`Keys`]).
         keys: Keys,
@@ -175,6 +177,9 @@ pub enum ServerMsg {
         field: FieldInfo,
         /// True when this token had been connected before (a reconnect).
         resumed: bool,
+        /// The `seq` this connection's first input must carry (at least): the seat's input
+        /// sequence continues across reconnects and reloads. 1 for a new seat.
+        next_seq: u32,
     },
     /// A trial is about to start (sent with the countdown).
     TrialStart {
@@ -202,8 +207,14 @@ pub enum ServerMsg {
         phase: Phase,
         /// Index of the current trial.
         trial_index: u32,
-        /// Per herder slot: the last input `seq` applied (0 = none yet).
+        /// Per herder slot: the `seq` of the input applied at this tick (0 = none yet this
+        /// trial). When a seat's queue ran empty the room repeated that input, and the ack
+        /// stays: replaying the inputs after the ack on this state is exactly what the room
+        /// will do.
         acks: Vec<u32>,
+        /// Per herder slot: inputs waiting in the room's queue after this tick (a client
+        /// keeps it shallow but not empty by running its input clock slightly ahead).
+        queued: Vec<u32>,
         /// Herders, by slot.
         herders: Vec<HerderState>,
         /// TAs.
@@ -246,6 +257,10 @@ pub enum ServerMsg {
         message: String,
         /// The server closes the connection after this message.
         fatal: bool,
+        /// The refusal may pass: a client should try again later (its seat is held by
+        /// another connection that is still alive). False when the seat is gone for good.
+        #[serde(default)]
+        retry: bool,
     },
 }
 

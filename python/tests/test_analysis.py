@@ -190,8 +190,62 @@ def test_loaders_read_the_reference_data():
     assert np.allclose(means[6][0], cond.loc[6, ["p1_x", "p1_z"]].to_numpy(float), atol=0.5)
 
 
-def _write_tidy(folder: Path, trials: list[data.Trial]):
-    """A tidy export in the layout server/src/export.rs writes: trial 7 + i in room 1 + i."""
+_TRIALS_V2 = ("trial_id,room_id,room_kind,room_purpose,study_id,block_index,block_name,block_kind,trial_index,condition_source,"
+              "condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,ended_at,duration_s,ticks,n_herders,n_targets,profile")
+_HERDERS_V2 = "trial_id,herder,kind,unity_column,participant_id,policy,model_name,model_sha256,parameters,path_length_m,n_engaged"
+# The codebook.json entries of the tick tables (server/src/codebook.rs).
+_TICK_DTYPES = {
+    "herder_ticks.csv": {"trial_id": "int64", "tick": "int64", "time_s": "float64", "herder": "int64", "x": "float64", "y": "float64",
+                         "heading_deg": "float64", "vx": "float64", "vy": "float64", "keys": "Int64", "target": "Int64"},
+    "target_ticks.csv": {"trial_id": "int64", "tick": "int64", "time_s": "float64", "target": "int64", "x": "float64", "y": "float64",
+                         "vx": "float64", "vy": "float64", "contained": "boolean"},
+}
+
+
+def _unity_columns(kinds):
+    n = {"p": 0, "hA": 0}
+    out = []
+    for k in kinds:
+        p = "hA" if k == "artificial" else "p"
+        out.append(f"{p}{n[p]}")
+        n[p] += 1
+    return out
+
+
+def _write_tidy(folder: Path, trials: list[data.Trial], aa_policies=None):
+    """A tidy export in the layout server/src/export.rs writes (schema corral-export/2):
+    trial 7 + i in room 1 + i, herder and target ticks in their own tables, per herder
+    slot a trial_herders.csv row, the engagement orders in selection.csv."""
+    hrows, trows, info, herders, sel = [], [], [], [], []
+    for n, trial in enumerate(trials):
+        tid, room = 7 + n, 1 + n
+        for k in range(len(trial.time)):
+            for h in range(trial.herders.shape[1]):
+                human = trial.kinds[h] == "human"
+                hrows.append([tid, k, k * 0.02, h, *trial.herders[k, h], 0.0, 0.0, 0.0, 0 if human else "", "" if human else 1])
+            for i in range(trial.n_targets):
+                trows.append([tid, k, k * 0.02, i, *trial.targets[k, i], 0.0, 0.0, "true" if trial.contained[k, i] else "false"])
+        info.append(f"{tid},{room},solo,public,,,,,0,studies/x/iniExperimentB.csv,3,0,60.0,contained,,2026-01-01T00:00:00Z,"
+                    f"2026-01-01T00:00:01Z,1.0,{len(trial.time) - 1},{len(trial.kinds)},{trial.n_targets},thesis\n")
+        for h, (kind, col) in enumerate(zip(trial.kinds, _unity_columns(trial.kinds))):
+            pol = (aa_policies or {}).get(h, "sca") if kind == "artificial" else ""
+            order = policies.engagement_order(trial, h)
+            herders.append(f"{tid},{h},{kind},{col},{'' if kind == 'artificial' else 40 + n},{pol},,,,1.0,{len(order)}\n")
+            sel += [f"{tid},{h},{j + 1},{c},{j}\n" for j, c in enumerate(order)]
+    hcols = list(_TICK_DTYPES["herder_ticks.csv"])
+    tcols = list(_TICK_DTYPES["target_ticks.csv"])
+    pd.DataFrame(hrows, columns=hcols).to_csv(folder / "herder_ticks.csv", index=False)
+    pd.DataFrame(trows, columns=tcols).to_csv(folder / "target_ticks.csv", index=False)
+    (folder / "trials.csv").write_text(_TRIALS_V2 + "\n" + "".join(info))
+    (folder / "trial_herders.csv").write_text(_HERDERS_V2 + "\n" + "".join(herders))
+    (folder / "selection.csv").write_text("trial_id,herder,order,target,tick\n" + "".join(sel))
+    tables = {name: {"row": "", "columns": [{"name": c, "type": "", "unit": "", "values": [], "meaning": "", "pandas_dtype": d}
+                                            for c, d in cols.items()]} for name, cols in _TICK_DTYPES.items()}
+    (folder / "codebook.json").write_text(json.dumps({"schema": "corral-export/2", "format": "tidy", "tables": tables}))
+
+
+def _write_tidy_v1(folder: Path, trials: list[data.Trial]):
+    """A tidy export of schema corral-export/1: one ticks.csv, list cells in trials.csv."""
     rows, info = [], []
     cols = "room_id,trial_id,trial_index,condition_trial_id,tick,time_s,agent,kind,x,y,heading_deg,vx,vy,keys,target,contained".split(",")
     for n, trial in enumerate(trials):
@@ -208,6 +262,44 @@ def _write_tidy(folder: Path, trials: list[data.Trial]):
     (folder / "trials.csv").write_text(
         "trial_id,room_id,trial_index,condition_source,condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,duration_s,ticks,herder_kinds,path_length_m,selection_order,profile\n"
         + "".join(info))
+
+
+def test_tidy_export_schema_1_still_loads(tmp_path):
+    t = _scene([0, 1, 2])
+    t.contained[-1] = True
+    _write_tidy_v1(tmp_path, [t])
+    assert data.schema(tmp_path) == 1
+    (back,) = data.load(tmp_path)
+    assert np.allclose(back.herders, t.herders) and np.allclose(back.targets, t.targets)
+    assert (back.contained == t.contained).all() and back.kinds == ["human"] and back.policies == [None]
+    assert back.condition == "iniExperimentB.csv#3" and back.outcome == "contained" and back.selection_order == [[0, 1, 2]]
+    assert back.group == "room1" and back.profile == "thesis"
+    with pytest.raises(FileNotFoundError, match="codebook.json"):
+        data.read_table(tmp_path, "trials")
+
+
+def test_tidy_export_schema_2_kinds_policies_selection_and_read_table(tmp_path):
+    """An AA in slot 0 and a human in slot 1: kinds and policies from trial_herders.csv,
+    the orders from selection.csv, contained from target_ticks.csv's true/false."""
+    t = _scene([2, 1, 0])
+    aa = _scene([0, 1, 2])
+    two = data.Trial(**{**t.__dict__, "herders": np.concatenate([aa.herders, t.herders], axis=1), "kinds": ["artificial", "human"],
+                        "policies": ["onnx:hs-drl", None]})
+    two.contained[-1, 1] = True
+    _write_tidy(tmp_path, [two], aa_policies={0: "onnx:hs-drl"})
+    assert data.schema(tmp_path) == 2
+    (back,) = data.load(tmp_path)
+    assert back.kinds == ["artificial", "human"] and back.policies == ["onnx:hs-drl", None] and back.aa_type == "onnx:hs-drl"
+    assert back.selection_order == [[0, 1, 2], [2, 1, 0]] and back.participants == [None, 40]
+    assert np.allclose(back.herders, two.herders) and (back.contained == two.contained).all()
+    assert np.allclose(back.time, np.arange(len(t.time)) * 0.02)
+    tt = data.read_table(tmp_path, "target_ticks")
+    assert str(tt.contained.dtype) == "boolean" and len(tt[tt.contained]) == 1
+    ht = data.read_table(tmp_path, "herder_ticks.csv")
+    assert str(ht["keys"].dtype) == "Int64" and ht["keys"].isna().sum() == len(t.time)
+    assert ht[ht.herder == 0]["target"].eq(1).all() and ht[ht.herder == 1]["target"].isna().all()
+    with pytest.raises(KeyError, match="participants.csv"):
+        data.read_table(tmp_path, "participants")
 
 
 def test_tidy_export_round_trip_and_report(tmp_path):
@@ -281,6 +373,38 @@ def test_unity_export_puts_herders_back_in_slot_order(tmp_path):
     assert np.allclose(t.herders[:, 0], [[-5.0, -6.0], [-5.5, -6.0]]), "slot 0 is the AA (hA0)"
     assert np.allclose(t.herders[:, 1], [[1.0, 2.0], [1.5, 2.0]])
     assert t.selection_order == [[], []]
+
+
+@pytest.mark.parametrize("layout", ["flat", "original"])
+def test_unity_export_schema_2_slots_policies_and_orders(tmp_path, layout):
+    """Schema 2: trial_herders.csv's unity_column says which slot each p*/hA* column is;
+    the original layout's files (no trial id in the name) match trials.csv by room,
+    trialIdentifier and trialOrder."""
+    cols = [f"p0{s}" for s in ("x", "y", "z", "xq", "yq", "zq", "wq")] + [f"hA0{s}" for s in ("x", "y", "z", "xq", "yq", "zq", "wq")]
+    cols += [f"t0{s}" for s in ("x", "y", "z", "xq", "yq", "zq", "wq", "xv", "yv", "zv", "ct", "run")] + ["cZxpos", "cZy", "cZz", "time"]
+    rows = [[1.0, 1, 2.0, 0, 0, 0, 1, -5.0, 1, -6.0, 0, 0, 0, 1, 10.0, 0.5, 10.0, 0, 0, 0, 1, 0, 0, 0, "False", "False", 0, 0.2, 0, 0.0],
+            [1.5, 1, 2.0, 0, 0, 0, 1, -5.5, 1, -6.0, 0, 0, 0, 1, 10.0, 0.5, 10.0, 0, 0, 0, 1, 0, 0, 0, "True", "True", 0, 0.2, 0, 0.02]]
+    if layout == "flat":
+        d, name = tmp_path / "unity", "FirstPersonHerding_session4__trialIdentifier07_trialOrder02_trial9.csv"
+    else:
+        d = tmp_path / "session4" / "HumanPlayer2" / "ExperimentData"
+        name = "Model1HumanSensitivePlay_FirstPersonHerding_session4__trialIdentifier07_trialOrder02_2026111_91011.csv"
+    d.mkdir(parents=True)
+    pd.DataFrame(rows, columns=cols).to_csv(d / name, index=False)
+    # A header-only file (a trial without ticks) is skipped.
+    (d / name.replace("07_trialOrder02", "08_trialOrder03").replace("trial9", "trial10")).write_text(",".join(cols[:14] + cols[-4:]) + "\n")
+    (tmp_path / "trials.csv").write_text(_TRIALS_V2 + "\n"
+                                         "9,4,human-aa,study,1,0,test,test,1,iniExperimentC.csv,7,0,60.0,timeout,,x,y,0.02,1,2,1,thesis\n")
+    (tmp_path / "trial_herders.csv").write_text(_HERDERS_V2 + "\n9,0,artificial,hA0,,onnx:hs-drl,hs-drl,ab12,{},0.5,1\n"
+                                                "9,1,human,p0,12,,,,,0.5,0\n")
+    (tmp_path / "selection.csv").write_text("trial_id,herder,order,target,tick\n9,0,1,0,1\n")
+    (tmp_path / "codebook.json").write_text(json.dumps({"schema": "corral-export/2", "format": "unity", "tables": {}}))
+    (t,) = data.load(tmp_path)
+    assert t.kinds == ["artificial", "human"] and t.key == "trial9" and t.condition == "iniExperimentC.csv#7"
+    assert t.policies == ["onnx:hs-drl", None] and t.participants == [None, 12] and t.outcome == "timeout"
+    assert np.allclose(t.herders[:, 0], [[-5.0, -6.0], [-5.5, -6.0]]), "slot 0 is the AA (hA0)"
+    assert np.allclose(t.herders[:, 1], [[1.0, 2.0], [1.5, 2.0]])
+    assert t.selection_order == [[0], []] and t.contained.tolist() == [[False], [True]]
 
 
 def test_condition_summary_is_table_4_1s_row():

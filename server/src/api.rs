@@ -50,6 +50,9 @@ pub struct RoomRequest {
     /// Parameter overrides `{"dpmp.k_g": 40, "selection.release_settling": true}`; they
     /// win over a condition file's own DPMP columns.
     pub parameters: Option<std::collections::BTreeMap<String, serde_json::Value>>,
+    /// The study block a participant room runs: set by the flow, never from a request body.
+    #[serde(skip)]
+    pub block: Option<crate::room::BlockInfo>,
 }
 
 fn in_range(name: &str, v: Option<f64>, default: f64, lo: f64, hi: f64) -> Result<f64, String> {
@@ -204,6 +207,10 @@ pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Resu
         break_every: req.break_every.unwrap_or(0),
         break_s: in_range("break_s", req.break_s, 30.0, 0.0, 1800.0)?,
         study_id: None,
+        block: req.block.clone(),
+        // An admin's or the server's own room, or one opened through the public API; the
+        // demo room and the participant flow say what theirs are for.
+        purpose: if caller == Caller::Trusted { "admin" } else { "public" }.into(),
         lobby_timeout_s: defaults.idle_s,
         unwatched_end_s: (caller != Caller::Trusted).then_some(defaults.idle_s),
     })
@@ -217,6 +224,7 @@ pub fn demo_spec(defaults: RoomDefaults) -> RoomSpec {
         defaults,
         Caller::Trusted,
     )
+    .map(|spec| RoomSpec { purpose: "demo".into(), ..spec })
     .expect("the demo spec is valid")
 }
 

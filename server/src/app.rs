@@ -3,13 +3,12 @@
 
 use crate::metrics::Metrics;
 use crate::room::{self, RoomEnv, RoomHandle, RoomSpec};
-use crate::store::{self, Store, StoreCmd, now_iso};
+use crate::store::{self, SeatRow, Store, StoreCmd, now_iso};
 use anyhow::Context;
 use sha2::Digest;
 use std::collections::HashMap;
 use std::future::Future;
 use std::path::PathBuf;
-use std::sync::atomic::AtomicI64;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::net::TcpListener;
@@ -76,6 +75,9 @@ pub struct TokenEntry {
     pub herder: Option<u32>,
     /// A client holds this seat now.
     pub connected: bool,
+    /// Which connection holds it, when it was last heard from, and how to close it (a
+    /// newer connection may take over a stale one).
+    pub holder: Option<crate::ws::SeatHolder>,
     /// Connections holding this spectator token now.
     pub viewers: u32,
 }
@@ -136,8 +138,8 @@ pub struct App {
     pub demo_room: Mutex<Option<i64>>,
     /// Viewers of the public demo view now.
     pub demo_viewers: std::sync::atomic::AtomicU32,
-    /// Next free room id.
-    pub next_room_id: AtomicI64,
+    /// Room ids (from the file's shared allocator).
+    pub room_ids: Arc<crate::store::IdAllocator>,
     /// Shared with rooms.
     pub room_env: RoomEnv,
     /// Room tasks, awaited at shutdown.
@@ -247,7 +249,10 @@ impl App {
         if running >= self.config.limits.max_rooms {
             return Err(Full(self.config.limits.max_rooms));
         }
-        let id = self.next_room_id.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let Some(id) = self.room_ids.take() else {
+            tracing::error!("no room id available: the database refuses writes");
+            return Err(Full(running));
+        };
         let mut seats = Vec::new();
         let mut rows = Vec::new();
         let mut tokens = self.tokens.lock().unwrap();
@@ -259,25 +264,46 @@ impl App {
                         Opener::Participants(owners) => self.seat_token(owners.get(human_i).copied().unwrap_or(-1), id),
                         _ => new_token(),
                     };
+                    let participant_id = match &opener {
+                        Opener::Participants(owners) => owners.get(human_i).copied(),
+                        _ => None,
+                    };
                     human_i += 1;
-                    rows.push((i as u32, "human".to_string(), Some(token_hash(&t)), None));
-                    tokens
-                        .insert(token_hash(&t), TokenEntry { room_id: id, herder: Some(i as u32), connected: false, viewers: 0 });
+                    rows.push(SeatRow {
+                        herder: i as u32,
+                        kind: "human".into(),
+                        token_hash: Some(token_hash(&t)),
+                        policy: None,
+                        participant_id,
+                    });
+                    tokens.insert(
+                        token_hash(&t),
+                        TokenEntry { room_id: id, herder: Some(i as u32), connected: false, holder: None, viewers: 0 },
+                    );
                     seats.push(OpenedSeat { herder: i as u32, kind: "human", token: Some(t), policy: None });
                 }
                 room::SeatKind::Artificial { policy } => {
-                    rows.push((i as u32, "artificial".to_string(), None, Some(policy.name())));
+                    rows.push(SeatRow {
+                        herder: i as u32,
+                        kind: "artificial".into(),
+                        token_hash: None,
+                        policy: Some(policy.name()),
+                        participant_id: None,
+                    });
                     seats.push(OpenedSeat { herder: i as u32, kind: "artificial", token: None, policy: Some(policy.name()) });
                 }
             }
         }
         let spectator = self.spectator_token(id);
-        tokens.insert(token_hash(&spectator), TokenEntry { room_id: id, herder: None, connected: false, viewers: 0 });
+        tokens
+            .insert(token_hash(&spectator), TokenEntry { room_id: id, herder: None, connected: false, holder: None, viewers: 0 });
         drop(tokens);
         self.store.send(StoreCmd::Room {
             id,
             kind: spec.kind.clone(),
             study_id: spec.study_id,
+            purpose: spec.purpose.clone(),
+            block: spec.block.clone(),
             spec: serde_json::to_value(&spec).unwrap_or_default(),
             seats: rows,
             at: now_iso(),
@@ -468,13 +494,13 @@ pub async fn serve(
     let room_env = RoomEnv {
         store: store.clone(),
         metrics: metrics.clone(),
-        next_trial_id: Arc::new(AtomicI64::new(store::next_id(&pool, "trials").await?)),
+        trial_ids: store::IdAllocator::new(pool.clone(), store::IdTable::Trials, 1000).await?,
         shutdown: stop_rx.clone(),
         clock: clock.clone(),
         runtime: room_runtime.handle(),
     };
     let app = Arc::new(App {
-        next_room_id: AtomicI64::new(store::next_id(&pool, "rooms").await?),
+        room_ids: store::IdAllocator::new(pool.clone(), store::IdTable::Rooms, 1000).await?,
         config: config.clone(),
         store: store.clone(),
         pool,

@@ -1,8 +1,13 @@
 //! `corral bot`: headless participants in real WebSocket connections. Each opens (or
 //! joins) a room, and herds with the DPMP model + SCA as its controller, over the wire:
-//! it sees only snapshots and sends only keys and yaw, like a browser. Prints per-room
-//! tick lateness (from the server), RTT, messages/s, missing tick rows and CPU.
+//! it sees only snapshots and sends only keys and yaw, like a browser — and runs the
+//! browser's netcode (`netcode.rs`: the input clock from a frame loop at `--fps`,
+//! prediction, adaptive interpolation), optionally through an in-process `netem` link.
+//! Prints per-room tick lateness (from the server), RTT, messages/s, missing tick rows
+//! and CPU, and what a participant would have seen: own-herder corrections, partner
+//! frozen frames and the longest freeze, input-to-server delay, starvations and skips.
 
+use crate::netcode;
 use clap::Args;
 use corral_protocol::{self as proto, ClientMsg, Phase, ServerMsg};
 use corral_sim::dpmp::{heading_terms, predicted_rest_point};
@@ -39,6 +44,16 @@ pub struct BotArgs {
     /// Trials, `1,4-6`.
     #[arg(long)]
     pub trials: Option<String>,
+    /// Frames per second of the simulated browser (inputs are sent from its frame loop).
+    #[arg(long, default_value_t = 60.0)]
+    pub fps: f64,
+    /// The bots' link to the server (an in-process `corral netem` when not clean).
+    #[command(flatten)]
+    pub link: crate::netem::Conditions,
+    /// Seconds of each trial's start left out of the netcode figures (the input clock and
+    /// the interpolation delay settle).
+    #[arg(long, default_value_t = 1.0)]
+    pub settle: f64,
 }
 
 /// The bot's own herding controller: SCA decisions every 0.25 s and DPMP heading
@@ -153,9 +168,55 @@ struct ConnReport {
     rtt_ms: Vec<f64>,
     trials_ended: u32,
     error: Option<String>,
+    /// Per drawn frame while running: the own-herder correction, m.
+    corrections: Vec<f64>,
+    /// Per drawn frame while running with a moving partner: drawn frozen or not.
+    partner_frames: u64,
+    partner_frozen: u64,
+    /// Longest run of frozen partner frames, ms.
+    longest_freeze_ms: f64,
+    /// Input sent -> applied by the room (ack seen minus half the round trip), ms.
+    input_delay_ms: Vec<f64>,
 }
 
-async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Counters>) -> ConnReport {
+/// The browser's netcode state of one connection.
+struct Client {
+    predictor: Option<netcode::Predictor>,
+    input_clock: netcode::InputClock,
+    buffer: netcode::SnapshotBuffer,
+    tick_clock: netcode::TickClock,
+    delay: netcode::AdaptiveDelay,
+    running_since: Option<Instant>,
+    partner_moving: bool,
+    last_partner: Option<(f64, f64)>,
+    freeze_started: Option<f64>,
+    frame_correction: f64,
+    last_frame_ms: f64,
+    sent: std::collections::VecDeque<(u32, f64)>,
+    last_ack: u32,
+}
+
+impl Client {
+    fn new() -> Self {
+        Self {
+            predictor: None,
+            input_clock: Default::default(),
+            buffer: Default::default(),
+            tick_clock: Default::default(),
+            delay: Default::default(),
+            running_since: None,
+            partner_moving: false,
+            last_partner: None,
+            freeze_started: None,
+            frame_correction: 0.0,
+            last_frame_ms: 0.0,
+            sent: Default::default(),
+            last_ack: 0,
+        }
+    }
+}
+
+async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Counters>, fps: f64, settle: f64) -> ConnReport {
     let mut report = ConnReport::default();
     let config = tokio_tungstenite::tungstenite::protocol::WebSocketConfig::default().read_buffer_size(8192).write_buffer_size(0);
     let (mut ws, _) = match tokio_tungstenite::connect_async_with_config(&ws_url, Some(config), true).await {
@@ -173,12 +234,43 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
     let mut me: Option<usize> = None;
     let mut ctrl = BotController::new();
     let mut seq = 0u32;
+    let mut steer = (0u8, 0.0f64);
+    let mut running = false;
+    let mut n_herders = 0usize;
+    let mut c = Client::new();
+    let t0 = Instant::now();
+    let now_ms = || t0.elapsed().as_secs_f64() * 1e3;
+    let mut frames = tokio::time::interval(Duration::from_secs_f64(1.0 / fps.clamp(1.0, 240.0)));
+    frames.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last_rtt = 0.0;
     loop {
         let left = until.saturating_duration_since(Instant::now());
         if left.is_zero() {
             break;
         }
-        let msg = match tokio::time::timeout(left, ws.next()).await {
+        let msg = tokio::select! {
+            m = tokio::time::timeout(left, ws.next()) => m,
+            _ = frames.tick() => {
+                // A frame: the inputs due (a burst after a slow frame), then the drawing.
+                let now = now_ms();
+                let n = c.input_clock.due(now);
+                if let (Some(_), true, Some(p)) = (me, running, c.predictor.as_mut()) {
+                    for _ in 0..n {
+                        seq += 1;
+                        let input = ClientMsg::Input { seq, keys: steer.0, yaw: steer.1 }.encode();
+                        if ws.send(Message::Text(input.into())).await.is_err() {
+                            break;
+                        }
+                        p.apply_local(netcode::PendingInput { seq, keys: steer.0, yaw: steer.1 });
+                        c.sent.push_back((seq, now));
+                        counters.inputs.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+                draw_frame(&mut c, &mut report, me, n_herders, running, now, settle);
+                continue;
+            }
+        };
+        let msg = match msg {
             Err(_) => break,
             Ok(None) => break,
             Ok(Some(Err(e))) => {
@@ -190,24 +282,73 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
         let Message::Text(text) = msg else { continue };
         counters.messages.fetch_add(1, Ordering::Relaxed);
         match ServerMsg::decode(&text) {
-            Ok(ServerMsg::Welcome { herder, .. }) => me = herder.map(|h| h as usize),
-            Ok(ServerMsg::TrialStart { .. }) => ctrl = BotController::new(),
+            Ok(ServerMsg::Welcome { herder, field, next_seq, .. }) => {
+                me = herder.map(|h| h as usize);
+                seq = next_seq.saturating_sub(1);
+                c.predictor = Some(netcode::Predictor::new(field));
+                c.input_clock.reset();
+            }
+            Ok(ServerMsg::TrialStart { herders, .. }) => {
+                ctrl = BotController::new();
+                n_herders = herders.len();
+                c.buffer.clear();
+                c.tick_clock.reset();
+                c.delay.reset();
+                c.input_clock.reset();
+                if let Some(p) = c.predictor.as_mut() {
+                    p.reset();
+                }
+            }
             Ok(ServerMsg::TrialEnd { .. }) => report.trials_ended += 1,
-            Ok(ServerMsg::Snapshot { tick, phase, herders, targets, .. }) => {
+            Ok(ServerMsg::Snapshot { tick, phase, herders, targets, acks, queued, .. }) => {
                 counters.snapshots.fetch_add(1, Ordering::Relaxed);
-                if let (Some(me), Phase::Running) = (me, phase) {
-                    let (k, yaw) = ctrl.control(tick, &herders, &targets, me);
-                    seq += 1;
-                    let input = ClientMsg::Input { seq, keys: k, yaw }.encode();
-                    if ws.send(Message::Text(input.into())).await.is_err() {
-                        break;
+                let now = now_ms();
+                let was_running = running;
+                running = phase == Phase::Running;
+                if running && !was_running {
+                    c.running_since = Some(Instant::now());
+                    c.input_clock.reset();
+                } else if !running {
+                    c.running_since = None;
+                }
+                n_herders = herders.len();
+                let values: Vec<f64> = herders.iter().flat_map(|h| [h.x, h.y, h.vx, h.vy]).collect();
+                c.buffer.push(tick, values);
+                let late = c.tick_clock.observe(tick, now);
+                c.delay.observe(late, now);
+                if let Some(me) = me {
+                    c.partner_moving = herders.iter().enumerate().any(|(i, h)| i != me && h.vx.hypot(h.vy) > 0.01);
+                    if let Some(p) = c.predictor.as_mut() {
+                        p.reconcile((herders[me].x, herders[me].y), acks[me]);
+                        c.frame_correction = c.frame_correction.max(p.last_error);
                     }
-                    counters.inputs.fetch_add(1, Ordering::Relaxed);
+                    if running {
+                        steer = ctrl.control(tick, &herders, &targets, me);
+                        if let Some(&q) = queued.get(me) {
+                            c.input_clock.observe_queue(q, now);
+                        }
+                        let ack = acks[me];
+                        if ack != c.last_ack {
+                            while let Some(&(s, at)) = c.sent.front() {
+                                if s > ack {
+                                    break;
+                                }
+                                c.sent.pop_front();
+                                if s == ack && settled(&c, settle) {
+                                    report.input_delay_ms.push(now - at - last_rtt / 2.0);
+                                }
+                            }
+                            c.last_ack = ack;
+                        }
+                    }
+                } else {
+                    c.partner_moving = herders.iter().any(|h| h.vx.hypot(h.vy) > 0.01);
                 }
             }
             Ok(ServerMsg::Ping { server_time_ms, last_rtt_ms }) => {
                 if let Some(r) = last_rtt_ms {
                     report.rtt_ms.push(r);
+                    last_rtt = r;
                 }
                 let now = std::time::SystemTime::now()
                     .duration_since(std::time::UNIX_EPOCH)
@@ -229,6 +370,44 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
     }
     let _ = ws.close(None).await;
     report
+}
+
+fn settled(c: &Client, settle: f64) -> bool {
+    c.running_since.is_some_and(|t| t.elapsed().as_secs_f64() >= settle)
+}
+
+/// One drawn frame: the own-herder correction since the last frame, and whether the
+/// partner (the first other herder) was drawn where it was in the frame before while
+/// the newest snapshot has it moving.
+fn draw_frame(c: &mut Client, r: &mut ConnReport, me: Option<usize>, n_herders: usize, running: bool, now: f64, settle: f64) {
+    let elapsed = (now - c.last_frame_ms) / 20.0;
+    c.last_frame_ms = now;
+    let delay = c.delay.advance(elapsed);
+    let drawn =
+        c.tick_clock.now(now).and_then(|t| c.buffer.sample_at(t - delay, netcode::EXTRAPOLATION_TICKS, 0.02)).and_then(|v| {
+            let other = (0..n_herders).find(|h| Some(*h) != me)?;
+            Some((*v.get(4 * other)?, *v.get(4 * other + 1)?))
+        });
+    let measured = running && settled(c, settle);
+    if measured {
+        if me.is_some() {
+            r.corrections.push(c.frame_correction);
+        }
+        if let (Some(p), true) = (drawn, c.partner_moving) {
+            r.partner_frames += 1;
+            if c.last_partner == Some(p) {
+                r.partner_frozen += 1;
+                let start = *c.freeze_started.get_or_insert(now);
+                r.longest_freeze_ms = r.longest_freeze_ms.max(now - start);
+            } else {
+                c.freeze_started = None;
+            }
+        }
+    } else {
+        c.freeze_started = None;
+    }
+    c.frame_correction = 0.0;
+    c.last_partner = drawn;
 }
 
 fn quantile(v: &mut [f64], q: f64) -> f64 {
@@ -268,6 +447,18 @@ struct Summary {
     missing_tick_rows: i64,
     connection_errors: usize,
     server_cpu_seconds_per_room_second: Option<f64>,
+    fps: f64,
+    link: crate::netem::Conditions,
+    correction_p50_cm: f64,
+    correction_p99_cm: f64,
+    correction_max_cm: f64,
+    frames_corrected_over_1cm_pct: f64,
+    partner_frozen_pct: f64,
+    longest_freeze_ms: f64,
+    input_delay_p50_ms: f64,
+    input_delay_p99_ms: f64,
+    input_starved_ticks: u64,
+    input_skipped: u64,
 }
 
 fn http_base(ws_url: &str) -> String {
@@ -283,7 +474,14 @@ async fn server_cpu(http: &reqwest::Client, base: &str) -> Option<f64> {
 /// Runs `corral bot`.
 pub async fn run(args: BotArgs) -> anyhow::Result<()> {
     let base = http_base(&args.url);
-    let ws_url = format!("{}/ws", args.url.trim_end_matches('/').trim_end_matches("/ws"));
+    let mut ws_url = format!("{}/ws", args.url.trim_end_matches('/').trim_end_matches("/ws"));
+    if !args.link.is_clean() {
+        // The bots reach the server through an in-process link with these conditions.
+        let host = ws_url.trim_start_matches("ws://").split('/').next().unwrap_or_default().to_string();
+        let upstream = tokio::net::lookup_host(&host).await?.next().ok_or_else(|| anyhow::anyhow!("cannot resolve {host}"))?;
+        let proxy = crate::netem::spawn("127.0.0.1:0", upstream, args.link, 1).await?;
+        ws_url = format!("ws://{proxy}/ws");
+    }
     let http = reqwest::Client::new();
     let mut rooms = Vec::new();
     for _ in 0..args.rooms {
@@ -311,7 +509,7 @@ pub async fn run(args: BotArgs) -> anyhow::Result<()> {
         let id = room["room_id"].as_i64().unwrap_or_default();
         for seat in room["seats"].as_array().into_iter().flatten() {
             if let Some(token) = seat["token"].as_str() {
-                let fut = run_bot(ws_url.clone(), token.to_string(), until, counters.clone());
+                let fut = run_bot(ws_url.clone(), token.to_string(), until, counters.clone(), args.fps, args.settle);
                 tasks.push((id, tokio::spawn(fut)));
             }
         }
@@ -335,6 +533,7 @@ pub async fn run(args: BotArgs) -> anyhow::Result<()> {
     // Let the writer commit the last batch before counting rows.
     tokio::time::sleep(Duration::from_millis(600)).await;
     let mut lines = Vec::new();
+    let (mut starved, mut skipped) = (0u64, 0u64);
     let mut all_rtt: Vec<f64> = reports.iter().flat_map(|(_, r)| r.rtt_ms.iter().copied()).collect();
     for room in &rooms {
         let id = room["room_id"].as_i64().unwrap_or_default();
@@ -357,6 +556,10 @@ pub async fn run(args: BotArgs) -> anyhow::Result<()> {
             };
             missing += expected - n;
         }
+        for seat in d["seats"].as_array().into_iter().flatten() {
+            starved += seat["input_starved"].as_u64().unwrap_or(0);
+            skipped += seat["input_skipped"].as_u64().unwrap_or(0);
+        }
         let lat = &d["lateness"];
         let line = RoomLine {
             room_id: id,
@@ -375,6 +578,10 @@ pub async fn run(args: BotArgs) -> anyhow::Result<()> {
     for e in errors.iter().take(5) {
         eprintln!("bot connection error: {e}");
     }
+    let mut corrections: Vec<f64> = reports.iter().flat_map(|(_, r)| r.corrections.iter().copied()).collect();
+    let over = corrections.iter().filter(|c| **c > 0.01).count() as f64 / corrections.len().max(1) as f64;
+    let (pf, pn) = reports.iter().fold((0, 0), |(f, n), (_, r)| (f + r.partner_frozen, n + r.partner_frames));
+    let mut delays: Vec<f64> = reports.iter().flat_map(|(_, r)| r.input_delay_ms.iter().copied()).collect();
     let summary = Summary {
         summary: true,
         rooms: rooms.len(),
@@ -392,6 +599,18 @@ pub async fn run(args: BotArgs) -> anyhow::Result<()> {
             (Some(a), Some(b)) if !rooms.is_empty() => Some((b - a) / wall / rooms.len() as f64),
             _ => None,
         },
+        fps: args.fps,
+        link: args.link,
+        correction_p50_cm: quantile(&mut corrections, 0.5) * 100.0,
+        correction_p99_cm: quantile(&mut corrections, 0.99) * 100.0,
+        correction_max_cm: corrections.iter().copied().fold(0.0, f64::max) * 100.0,
+        frames_corrected_over_1cm_pct: over * 100.0,
+        partner_frozen_pct: pf as f64 / pn.max(1) as f64 * 100.0,
+        longest_freeze_ms: reports.iter().map(|(_, r)| r.longest_freeze_ms).fold(0.0, f64::max),
+        input_delay_p50_ms: quantile(&mut delays, 0.5),
+        input_delay_p99_ms: quantile(&mut delays, 0.99),
+        input_starved_ticks: starved,
+        input_skipped: skipped,
     };
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())

@@ -1,8 +1,18 @@
-//! `corral export`: the log as files for analysis — tidy long CSV (one row per agent per
-//! tick), the original Unity column layout (one file per trial, so the lab's scripts run
-//! unchanged), JSON lines, a per-trial summary, events, participants, and a codebook with
-//! the schema version. `corral import` reads the Unity layout back (see `import`).
+//! `corral export`: the log as files for analysis, with fixed column types whatever the
+//! data (declared in `codebook.json` / `codebook.md`, see [`crate::codebook`]):
+//! - `trials.csv` (one row per trial: room, study block, condition, outcome),
+//!   `trial_herders.csv` (per trial and herder: kind, participant, policy, model and its
+//!   SHA-256, parameters, path length), `selection.csv` (per herder the cows in the order
+//!   first engaged), `participants.csv`, `participant_trials.csv` (one row per participant
+//!   × trial: condition, AA partner, outcome), `events.csv`;
+//! - the ticks: tidy (`herder_ticks.csv`, `target_ticks.csv`), JSON lines, or the original
+//!   Unity layout (one file per trial; `--layout original` for the original folders).
+//!
+//! What is exported: every room except the demo room, or the rooms named, or a study's;
+//! optionally a time range; participants only of the exported rooms (or study). Reading
+//! ticks is one pass per trial that feeds every output.
 
+use crate::codebook::{self, SCHEMA_VERSION as CODEBOOK_VERSION};
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use sqlx::SqlitePool;
@@ -11,17 +21,33 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// Version of the export layout; written into every bundle.
-pub const SCHEMA_VERSION: &str = "corral-export/1";
+pub const SCHEMA_VERSION: &str = CODEBOOK_VERSION;
+
+/// Influence distance of the engagement rule (and of Unity's `tKrun`), m.
+pub const ENGAGEMENT_RADIUS_M: f64 = 10.0;
 
 /// Output formats.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Format {
-    /// `ticks.csv`: one row per agent per tick.
+    /// `herder_ticks.csv` and `target_ticks.csv`: one row per herder / cow per tick.
     Tidy,
-    /// `unity/*.csv`: one file per trial in the original recording layout.
+    /// `unity/`: one file per trial in the original recording layout.
     Unity,
     /// `ticks.jsonl`: one JSON object per tick.
     Jsonl,
+}
+
+/// Folder layout of the Unity format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Default)]
+pub enum Layout {
+    /// `unity/FirstPersonHerding_session{room}__trialIdentifier…_trial{id}.csv`.
+    #[default]
+    Flat,
+    /// The original studies' folders: `session{room}/ExperimentData/` (human-human and
+    /// solo), `session{room}/HumanPlayer{seat}/ExperimentData/` (human-AA, file name
+    /// prefixed with the AA, e.g. `Model1HumanSensitivePlay_`), `{policy}/ExperimentData/`
+    /// (AA-AA simulations), files named as Unity named them.
+    Original,
 }
 
 /// Arguments of `corral export`.
@@ -33,15 +59,52 @@ pub struct ExportArgs {
     /// Only this study's rooms and participants.
     #[arg(long)]
     pub study: Option<i64>,
-    /// Only these rooms (repeatable); default: every room.
+    /// Only these rooms (repeatable); default: every room but the demo room.
     #[arg(long = "room")]
     pub rooms: Vec<i64>,
+    /// Only trials started at or after this time (RFC 3339, UTC, e.g. 2026-12-01T00:00:00Z).
+    #[arg(long)]
+    pub since: Option<String>,
+    /// Only trials started before this time (RFC 3339).
+    #[arg(long)]
+    pub until: Option<String>,
+    /// Also the always-on demo room (left out by default: it is not study data).
+    #[arg(long)]
+    pub include_demo: bool,
+    /// Unity layout: also trials that did not finish (running, interrupted); their files
+    /// are named `…_{outcome}.csv`.
+    #[arg(long)]
+    pub include_unfinished: bool,
     /// Layout of the tick data.
     #[arg(long, value_enum, default_value = "tidy")]
     pub format: Format,
+    /// Folder layout of `--format unity`.
+    #[arg(long, value_enum, default_value = "flat")]
+    pub layout: Layout,
     /// Folder to write into (created).
     #[arg(long)]
     pub out: PathBuf,
+}
+
+/// What to export.
+#[derive(Clone, Debug, Default)]
+pub struct ExportOptions {
+    /// Only these rooms (empty: all but the demo room).
+    pub rooms: Vec<i64>,
+    /// Only this study.
+    pub study: Option<i64>,
+    /// Trials started at or after (RFC 3339).
+    pub since: Option<String>,
+    /// Trials started before (RFC 3339).
+    pub until: Option<String>,
+    /// The demo room too.
+    pub include_demo: bool,
+    /// Unity: unfinished trials too.
+    pub include_unfinished: bool,
+    /// Tick layout.
+    pub format: Option<Format>,
+    /// Unity folders.
+    pub layout: Layout,
 }
 
 /// A trial row, as exported.
@@ -53,15 +116,29 @@ pub struct TrialInfo {
     pub condition_source: String,
     pub condition_trial_id: i64,
     pub seed: i64,
-    pub time_limit_s: f64,
+    pub time_limit_s: Option<f64>,
     pub agents: String,
     pub outcome: String,
     pub end_reason: Option<String>,
     pub started_at: String,
+    pub ended_at: Option<String>,
     pub duration_s: Option<f64>,
     pub ticks: Option<i64>,
     /// The model's parameters as the room recorded them (`profile`, `world`, `overrides`).
     pub params: String,
+    pub room_kind: String,
+    pub purpose: String,
+    pub study_id: Option<i64>,
+    pub block_index: Option<i64>,
+    pub block_name: Option<String>,
+    pub block_kind: Option<String>,
+}
+
+impl TrialInfo {
+    /// Finished as the task defines it: contained or timed out (imports: not_contained).
+    pub fn finished(&self) -> bool {
+        matches!(self.outcome.as_str(), "contained" | "timeout" | "not_contained")
+    }
 }
 
 /// One tick as stored: herders `[x, y, heading, vx, vy, keys, target]`, targets
@@ -76,16 +153,8 @@ pub struct ExportReport {
     pub trials: usize,
     pub ticks: u64,
     pub rows: u64,
+    pub participants: usize,
     pub files: Vec<String>,
-}
-
-async fn trials(pool: &SqlitePool, rooms: &[i64]) -> anyhow::Result<Vec<TrialInfo>> {
-    let all: Vec<TrialInfo> = sqlx::query_as(
-        "SELECT id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, agents, outcome, end_reason, started_at, duration_s, ticks, params FROM trials ORDER BY id",
-    )
-    .fetch_all(pool)
-    .await?;
-    Ok(all.into_iter().filter(|t| rooms.is_empty() || rooms.contains(&t.room_id)).collect())
 }
 
 /// Herder kinds of a trial (`human` / `artificial`) from its provenance.
@@ -97,28 +166,53 @@ pub fn herder_kinds(agents: &str) -> Vec<String> {
         .collect()
 }
 
-/// Streams a trial's ticks in order.
-async fn for_each_tick(
-    pool: &SqlitePool,
-    trial: i64,
-    mut f: impl FnMut(i64, Herders, Targets) -> anyhow::Result<()>,
-) -> anyhow::Result<u64> {
-    use futures_util::TryStreamExt;
-    let mut rows =
-        sqlx::query_as::<_, (i64, String, String)>("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick")
-            .bind(trial)
-            .fetch(pool);
-    let mut n = 0;
-    while let Some((tick, h, t)) = rows.try_next().await? {
-        let herders: Herders = serde_json::from_str(&h).with_context(|| format!("trial {trial} tick {tick}: bad herders"))?;
-        let targets: Targets = serde_json::from_str(&t).with_context(|| format!("trial {trial} tick {tick}: bad targets"))?;
-        f(tick, herders, targets)?;
-        n += 1;
+fn check_time(name: &str, v: &Option<String>) -> anyhow::Result<()> {
+    if let Some(t) = v {
+        time::OffsetDateTime::parse(t, &time::format_description::well_known::Rfc3339)
+            .with_context(|| format!("--{name} `{t}` is not an RFC 3339 time such as 2026-12-01T00:00:00Z"))?;
     }
-    Ok(n)
+    Ok(())
 }
 
-/// Writes the export bundle: every trial, or those of `rooms` and of `study`.
+/// The rooms selected, and the trials in them.
+async fn select(pool: &SqlitePool, o: &ExportOptions) -> anyhow::Result<Vec<TrialInfo>> {
+    check_time("since", &o.since)?;
+    check_time("until", &o.until)?;
+    if let Some(s) = o.study {
+        let (exists,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM studies WHERE id = ?").bind(s).fetch_one(pool).await?;
+        if exists == 0 {
+            bail!("no study {s}");
+        }
+    }
+    for r in &o.rooms {
+        let (exists,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM rooms WHERE id = ?").bind(r).fetch_one(pool).await?;
+        if exists == 0 {
+            bail!("no room {r}");
+        }
+    }
+    let all: Vec<TrialInfo> = sqlx::query_as(
+        "SELECT t.id, t.room_id, t.trial_index, t.condition_source, t.condition_trial_id, t.seed, t.time_limit_s, t.agents, t.outcome, \
+         t.end_reason, t.started_at, t.ended_at, t.duration_s, t.ticks, t.params, r.kind AS room_kind, r.purpose, r.study_id, \
+         r.block_index, r.block_name, r.block_kind FROM trials t JOIN rooms r ON r.id = t.room_id ORDER BY t.id",
+    )
+    .fetch_all(pool)
+    .await?;
+    let at = |s: &str| time::OffsetDateTime::parse(s, &time::format_description::well_known::Rfc3339).ok();
+    let since = o.since.as_deref().and_then(at);
+    let until = o.until.as_deref().and_then(at);
+    Ok(all
+        .into_iter()
+        .filter(|t| if o.rooms.is_empty() { o.include_demo || t.purpose != "demo" } else { o.rooms.contains(&t.room_id) })
+        .filter(|t| o.study.is_none_or(|s| t.study_id == Some(s)))
+        .filter(|t| {
+            let started = at(&t.started_at);
+            since.is_none_or(|s| started.is_some_and(|t| t >= s)) && until.is_none_or(|u| started.is_some_and(|t| t < u))
+        })
+        .collect())
+}
+
+/// Writes the export bundle: every trial (but the demo room's), or those of `rooms` and
+/// of `study`, in `format`.
 pub async fn export(
     pool: &SqlitePool,
     rooms: &[i64],
@@ -126,291 +220,563 @@ pub async fn export(
     format: Format,
     out: &Path,
 ) -> anyhow::Result<ExportReport> {
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut rooms = rooms.to_vec();
-    if let Some(s) = study {
-        let (exists,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM studies WHERE id = ?").bind(s).fetch_one(pool).await?;
-        if exists == 0 {
-            bail!("no study {s}");
-        }
-        let ids: Vec<(i64,)> = sqlx::query_as("SELECT id FROM rooms WHERE study_id = ?").bind(s).fetch_all(pool).await?;
-        rooms.extend(ids.into_iter().map(|r| r.0));
-        // A study with no rooms yet exports nothing, not everything.
-        rooms.push(-1);
-    }
-    let trials = trials(pool, &rooms).await?;
-    let mut report = ExportReport { trials: trials.len(), ..Default::default() };
-    let dt = corral_sim::WorldParams::default().dt;
-    match format {
-        Format::Tidy => {
-            let path = out.join("ticks.csv");
-            let mut w = BufWriter::with_capacity(1 << 20, std::fs::File::create(&path)?);
-            writeln!(
-                w,
-                "room_id,trial_id,trial_index,condition_trial_id,tick,time_s,agent,kind,x,y,heading_deg,vx,vy,keys,target,contained"
-            )?;
-            for t in &trials {
-                let kinds = herder_kinds(&t.agents);
-                let mut rows = 0;
-                report.ticks += for_each_tick(pool, t.id, |tick, hs, ts| {
-                    let time = tick as f64 * dt;
-                    for (i, h) in hs.iter().enumerate() {
-                        let kind = kinds.get(i).map_or("human", String::as_str);
-                        let keys = h.5.map_or(String::new(), |k| k.to_string());
-                        let target = h.6.map_or(String::new(), |k| k.to_string());
-                        writeln!(
-                            w,
-                            "{},{},{},{},{tick},{time:.2},h{i},{kind},{},{},{},{},{},{keys},{target},",
-                            t.room_id,
-                            t.id,
-                            t.trial_index,
-                            t.condition_trial_id,
-                            h.0,
-                            h.1,
-                            h.2.to_degrees(),
-                            h.3,
-                            h.4
-                        )?;
-                    }
-                    for (i, a) in ts.iter().enumerate() {
-                        writeln!(
-                            w,
-                            "{},{},{},{},{tick},{time:.2},t{i},target,{},{},,{},{},,,{}",
-                            t.room_id, t.id, t.trial_index, t.condition_trial_id, a.0, a.1, a.2, a.3, a.4
-                        )?;
-                    }
-                    rows += (hs.len() + ts.len()) as u64;
-                    Ok(())
-                })
-                .await?;
-                report.rows += rows;
-            }
-            w.flush()?;
-            report.files.push("ticks.csv".into());
-        }
-        Format::Jsonl => {
-            let path = out.join("ticks.jsonl");
-            let mut w = BufWriter::with_capacity(1 << 20, std::fs::File::create(&path)?);
-            for t in &trials {
-                report.ticks += for_each_tick(pool, t.id, |tick, hs, ts| {
-                    let v = serde_json::json!({ "trial_id": t.id, "tick": tick, "time_s": tick as f64 * dt, "herders": hs, "targets": ts });
-                    serde_json::to_writer(&mut w, &v)?;
-                    writeln!(w)?;
-                    Ok(())
-                })
-                .await?;
-            }
-            report.rows = report.ticks;
-            w.flush()?;
-            report.files.push("ticks.jsonl".into());
-        }
-        Format::Unity => {
-            let dir = out.join("unity");
-            std::fs::create_dir_all(&dir)?;
-            for t in &trials {
-                let kinds = herder_kinds(&t.agents);
-                let name = format!(
-                    "FirstPersonHerding_session{}__trialIdentifier{:02}_trialOrder{:02}_trial{}.csv",
-                    t.room_id,
-                    t.condition_trial_id,
-                    t.trial_index + 1,
-                    t.id
-                );
-                let mut w = BufWriter::new(std::fs::File::create(dir.join(&name))?);
-                let mut header_written = false;
-                report.ticks += for_each_tick(pool, t.id, |tick, hs, ts| {
-                    if !header_written {
-                        writeln!(w, "{}", crate::unity::header(&kinds, ts.len()))?;
-                        header_written = true;
-                    }
-                    writeln!(w, "{}", crate::unity::row(&kinds, &hs, &ts, tick as f64 * dt))?;
-                    Ok(())
-                })
-                .await?;
-                w.flush()?;
-                report.files.push(format!("unity/{name}"));
-            }
-            report.rows = report.ticks;
-        }
-    }
-    write_trials(pool, &trials, out).await?;
-    write_events(pool, &trials, out).await?;
-    write_participants(pool, study, out).await?;
-    write_codebook(out, format)?;
-    report.files.extend(["trials.csv", "events.csv", "participants.csv", "codebook.md"].map(String::from));
-    Ok(report)
+    let o = ExportOptions { rooms: rooms.to_vec(), study, format: Some(format), ..Default::default() };
+    export_with(pool, &o, out).await
 }
 
-/// `trials.csv`: outcome, duration, path lengths and selection orders per herder.
-async fn write_trials(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> anyhow::Result<()> {
-    let mut w = BufWriter::new(std::fs::File::create(out.join("trials.csv"))?);
-    writeln!(
-        w,
-        "trial_id,room_id,trial_index,condition_source,condition_trial_id,seed,time_limit_s,outcome,end_reason,started_at,duration_s,ticks,herder_kinds,path_length_m,selection_order,profile"
-    )?;
-    for t in trials {
-        // Path lengths from the logged positions.
-        let mut last: Vec<Option<(f64, f64)>> = Vec::new();
-        let mut path: Vec<f64> = Vec::new();
-        for_each_tick(pool, t.id, |_, hs, _| {
-            if last.len() < hs.len() {
-                last.resize(hs.len(), None);
-                path.resize(hs.len(), 0.0);
+/// A CSV writer that formats numbers the shortest way that reads back exactly.
+struct Csv {
+    w: BufWriter<std::fs::File>,
+    first: bool,
+    rows: u64,
+}
+
+impl Csv {
+    fn create(out: &Path, name: &str, table: &str) -> anyhow::Result<Self> {
+        let f = std::fs::File::create(out.join(name)).with_context(|| format!("cannot create {}", out.join(name).display()))?;
+        let mut c = Csv { w: BufWriter::with_capacity(1 << 20, f), first: true, rows: 0 };
+        let header = codebook::columns(table).iter().map(|c| c.name).collect::<Vec<_>>().join(",");
+        c.w.write_all(header.as_bytes())?;
+        c.w.write_all(b"\n")?;
+        Ok(c)
+    }
+    fn sep(&mut self) -> std::io::Result<()> {
+        if !self.first {
+            self.w.write_all(b",")?;
+        }
+        self.first = false;
+        Ok(())
+    }
+    fn int(&mut self, v: i64) -> std::io::Result<&mut Self> {
+        self.sep()?;
+        self.w.write_all(itoa::Buffer::new().format(v).as_bytes())?;
+        Ok(self)
+    }
+    fn opt_int(&mut self, v: Option<i64>) -> std::io::Result<&mut Self> {
+        match v {
+            Some(v) => self.int(v),
+            None => self.sep().map(|_| self),
+        }
+    }
+    fn num(&mut self, v: f64) -> std::io::Result<&mut Self> {
+        self.sep()?;
+        if v.is_finite() {
+            let mut b = ryu::Buffer::new();
+            let s = b.format_finite(v);
+            // ryu writes `1.0` / `1e-7`; both read back exactly everywhere.
+            self.w.write_all(s.as_bytes())?;
+        }
+        Ok(self)
+    }
+    fn opt_num(&mut self, v: Option<f64>) -> std::io::Result<&mut Self> {
+        match v {
+            Some(v) => self.num(v),
+            None => self.sep().map(|_| self),
+        }
+    }
+    fn boolean(&mut self, v: bool) -> std::io::Result<&mut Self> {
+        self.sep()?;
+        self.w.write_all(if v { b"true" } else { b"false" })?;
+        Ok(self)
+    }
+    fn opt_bool(&mut self, v: Option<bool>) -> std::io::Result<&mut Self> {
+        match v {
+            Some(v) => self.boolean(v),
+            None => self.sep().map(|_| self),
+        }
+    }
+    fn text(&mut self, s: &str) -> std::io::Result<&mut Self> {
+        self.sep()?;
+        if s.contains([',', '"', '\n', '\r']) {
+            self.w.write_all(b"\"")?;
+            self.w.write_all(s.replace('"', "\"\"").as_bytes())?;
+            self.w.write_all(b"\"")?;
+        } else {
+            self.w.write_all(s.as_bytes())?;
+        }
+        Ok(self)
+    }
+    fn opt_text(&mut self, s: Option<&str>) -> std::io::Result<&mut Self> {
+        match s {
+            Some(s) => self.text(s),
+            None => self.sep().map(|_| self),
+        }
+    }
+    fn end(&mut self) -> std::io::Result<()> {
+        self.w.write_all(b"\n")?;
+        self.first = true;
+        self.rows += 1;
+        Ok(())
+    }
+    fn finish(mut self) -> anyhow::Result<u64> {
+        self.w.flush()?;
+        Ok(self.rows)
+    }
+}
+
+/// Per trial, from its ticks: path lengths and the engagement order (per herder, the
+/// cows in the order each first became the nearest cow within 10 m — the rule of the
+/// thesis' analyses; see `codebook`).
+#[derive(Default)]
+struct TrialStats {
+    last: Vec<Option<(f64, f64)>>,
+    path: Vec<f64>,
+    /// Per herder: (target, first tick).
+    order: Vec<Vec<(usize, i64)>>,
+}
+
+impl TrialStats {
+    fn add(&mut self, tick: i64, hs: &Herders, ts: &Targets) {
+        if self.last.len() < hs.len() {
+            self.last.resize(hs.len(), None);
+            self.path.resize(hs.len(), 0.0);
+            self.order.resize(hs.len(), Vec::new());
+        }
+        for (i, h) in hs.iter().enumerate() {
+            if let Some((x, y)) = self.last[i] {
+                self.path[i] += ((h.0 - x).powi(2) + (h.1 - y).powi(2)).sqrt();
             }
-            for (i, h) in hs.iter().enumerate() {
-                if let Some((x, y)) = last[i] {
-                    path[i] += ((h.0 - x).powi(2) + (h.1 - y).powi(2)).sqrt();
+            self.last[i] = Some((h.0, h.1));
+            if let Some(t) = nearest_within(h.0, h.1, ts, ENGAGEMENT_RADIUS_M)
+                && !self.order[i].iter().any(|(o, _)| *o == t)
+            {
+                self.order[i].push((t, tick));
+            }
+        }
+    }
+}
+
+/// The nearest cow within `r` of (x, y), if any (ties: the lower index).
+pub fn nearest_within(x: f64, y: f64, ts: &Targets, r: f64) -> Option<usize> {
+    let mut best: Option<(usize, f64)> = None;
+    for (j, t) in ts.iter().enumerate() {
+        let d2 = (t.0 - x).powi(2) + (t.1 - y).powi(2);
+        if d2 < r * r && best.is_none_or(|(_, b)| d2 < b) {
+            best = Some((j, d2));
+        }
+    }
+    best.map(|(j, _)| j)
+}
+
+/// Policy, model name and hash, parameters of a herder slot from the trial's provenance.
+struct HerderInfo {
+    kind: String,
+    policy: Option<String>,
+    model: Option<String>,
+    model_sha256: Option<String>,
+    parameters: Option<String>,
+}
+
+fn herder_info(agents: &str) -> Vec<HerderInfo> {
+    serde_json::from_str::<Vec<serde_json::Value>>(agents)
+        .unwrap_or_default()
+        .iter()
+        .map(|a| {
+            let s = |k: &str| a[k].as_str().map(str::to_string);
+            let mut params = serde_json::Map::new();
+            for k in ["dpmp", "selection", "plan"] {
+                if !a[k].is_null() {
+                    params.insert(k.into(), a[k].clone());
                 }
-                last[i] = Some((h.0, h.1));
+            }
+            HerderInfo {
+                kind: s("kind").unwrap_or_else(|| "human".into()),
+                policy: s("policy"),
+                model: s("model_name"),
+                model_sha256: s("model_sha256"),
+                parameters: (!params.is_empty()).then(|| serde_json::Value::Object(params).to_string()),
+            }
+        })
+        .collect()
+}
+
+/// Unity column prefix of each herder slot: humans `p0, p1, …` then AAs `hA0, …`.
+pub fn unity_columns(kinds: &[String]) -> Vec<String> {
+    let (mut p, mut a) = (0, 0);
+    kinds
+        .iter()
+        .map(|k| {
+            if k == "artificial" {
+                a += 1;
+                format!("hA{}", a - 1)
+            } else {
+                p += 1;
+                format!("p{}", p - 1)
+            }
+        })
+        .collect()
+}
+
+/// Streams a trial's ticks in order: (tick, recorded time or None, herders, targets).
+async fn for_each_tick(
+    pool: &SqlitePool,
+    trial: i64,
+    mut f: impl FnMut(i64, Option<f64>, Herders, Targets) -> anyhow::Result<()>,
+) -> anyhow::Result<u64> {
+    use futures_util::TryStreamExt;
+    let mut rows = sqlx::query_as::<_, (i64, Option<f64>, String, String)>(
+        "SELECT tick, time_s, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick",
+    )
+    .bind(trial)
+    .fetch(pool);
+    let mut n = 0;
+    while let Some((tick, time, h, t)) = rows.try_next().await? {
+        let herders: Herders = serde_json::from_str(&h).with_context(|| format!("trial {trial} tick {tick}: bad herders"))?;
+        let targets: Targets = serde_json::from_str(&t).with_context(|| format!("trial {trial} tick {tick}: bad targets"))?;
+        f(tick, time, herders, targets)?;
+        n += 1;
+    }
+    Ok(n)
+}
+
+/// The Unity policy tag of the original human-AA file names.
+fn policy_tag(policy: &str) -> String {
+    match policy {
+        "onnx:hs-drl" => "Model1HumanSensitivePlay".into(),
+        "onnx:sp-drl" => "Model1SelfPlay".into(),
+        "sca" => "Heuristic".into(),
+        p => p.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect(),
+    }
+}
+
+/// Unity's file-name date and time (`2024228_95318`: no zero padding) of an RFC 3339 time.
+fn unity_stamp(at: &str) -> String {
+    time::OffsetDateTime::parse(at, &time::format_description::well_known::Rfc3339).map_or_else(
+        |_| "0_0".into(),
+        |t| format!("{}{}{}_{}{}{}", t.year(), u8::from(t.month()), t.day(), t.hour(), t.minute(), t.second()),
+    )
+}
+
+/// Where a trial's Unity file goes, relative to the export folder.
+fn unity_path(t: &TrialInfo, info: &[HerderInfo], layout: Layout) -> PathBuf {
+    let unfinished = if t.finished() { String::new() } else { format!("_{}", t.outcome) };
+    match layout {
+        Layout::Flat => PathBuf::from("unity").join(format!(
+            "FirstPersonHerding_session{}__trialIdentifier{:02}_trialOrder{:02}_trial{}{unfinished}.csv",
+            t.room_id,
+            t.condition_trial_id,
+            t.trial_index + 1,
+            t.id
+        )),
+        Layout::Original => {
+            let base = format!(
+                "FirstPersonHerding_session{}__trialIdentifier{:02}_trialOrder{:02}_{}{unfinished}.csv",
+                t.room_id,
+                t.condition_trial_id,
+                t.trial_index + 1,
+                unity_stamp(&t.started_at)
+            );
+            let humans: Vec<usize> = (0..info.len()).filter(|&i| info[i].kind != "artificial").collect();
+            let aa = info.iter().find(|h| h.kind == "artificial").and_then(|h| h.policy.clone());
+            match (humans.len(), aa) {
+                (0, aa) => PathBuf::from(policy_tag(aa.as_deref().unwrap_or("aa"))).join("ExperimentData").join(base),
+                (_, Some(aa)) => PathBuf::from(format!("session{}", t.room_id))
+                    .join(format!("HumanPlayer{}", humans[0] + 1))
+                    .join("ExperimentData")
+                    .join(format!("{}_{base}", policy_tag(&aa))),
+                (_, None) => PathBuf::from(format!("session{}", t.room_id)).join("ExperimentData").join(base),
+            }
+        }
+    }
+}
+
+/// Writes the export bundle for `o` into `out`.
+pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> anyhow::Result<ExportReport> {
+    let format = o.format.unwrap_or(Format::Tidy);
+    let mut trials = select(pool, o).await?;
+    if format == Format::Unity && !o.include_unfinished {
+        trials.retain(TrialInfo::finished);
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut report = ExportReport { trials: trials.len(), ..Default::default() };
+    let dt = corral_sim::WorldParams::default().dt;
+
+    let mut herder_ticks = None;
+    let mut target_ticks = None;
+    let mut jsonl = None;
+    match format {
+        Format::Tidy => {
+            herder_ticks = Some(Csv::create(out, "herder_ticks.csv", "herder_ticks")?);
+            target_ticks = Some(Csv::create(out, "target_ticks.csv", "target_ticks")?);
+            report.files.extend(["herder_ticks.csv".into(), "target_ticks.csv".into()]);
+        }
+        Format::Jsonl => {
+            jsonl = Some(BufWriter::with_capacity(1 << 20, std::fs::File::create(out.join("ticks.jsonl"))?));
+            report.files.push("ticks.jsonl".into());
+        }
+        Format::Unity => std::fs::create_dir_all(out.join("unity"))?,
+    }
+    let mut trials_csv = Csv::create(out, "trials.csv", "trials")?;
+    let mut herders_csv = Csv::create(out, "trial_herders.csv", "trial_herders")?;
+    let mut selection_csv = Csv::create(out, "selection.csv", "selection")?;
+    // Seat holders of the exported rooms.
+    let seat_rows: Vec<(i64, i64, Option<i64>)> =
+        sqlx::query_as("SELECT room_id, herder, participant_id FROM seats WHERE participant_id IS NOT NULL")
+            .fetch_all(pool)
+            .await?;
+    let seated: BTreeMap<(i64, i64), i64> = seat_rows.into_iter().filter_map(|(r, h, p)| p.map(|p| ((r, h), p))).collect();
+
+    let mut n_targets_of: BTreeMap<i64, usize> = BTreeMap::new();
+    for t in &trials {
+        let info = herder_info(&t.agents);
+        let kinds: Vec<String> = info.iter().map(|h| h.kind.clone()).collect();
+        let cols = unity_columns(&kinds);
+        let mut stats = TrialStats::default();
+        let mut n_targets = 0usize;
+        let mut unity = None;
+        let mut unity_prev: Option<(Herders, Targets)> = None;
+        let mut unity_header = false;
+        let unity_rel = (format == Format::Unity).then(|| unity_path(t, &info, o.layout));
+        if let Some(rel) = &unity_rel {
+            let path = out.join(rel);
+            if let Some(dir) = path.parent() {
+                std::fs::create_dir_all(dir)?;
+            }
+            unity = Some(BufWriter::with_capacity(1 << 18, std::fs::File::create(&path)?));
+        }
+        let n = for_each_tick(pool, t.id, |tick, recorded, hs, ts| {
+            let time = recorded.unwrap_or(tick as f64 * dt);
+            stats.add(tick, &hs, &ts);
+            n_targets = n_targets.max(ts.len());
+            if let Some(w) = herder_ticks.as_mut() {
+                for (i, h) in hs.iter().enumerate() {
+                    w.int(t.id)?
+                        .int(tick)?
+                        .num(time)?
+                        .int(i as i64)?
+                        .num(h.0)?
+                        .num(h.1)?
+                        .num(h.2.to_degrees())?
+                        .num(h.3)?
+                        .num(h.4)?;
+                    w.opt_int(h.5.map(i64::from))?.opt_int(h.6.map(i64::from))?.end()?;
+                }
+            }
+            if let Some(w) = target_ticks.as_mut() {
+                for (j, a) in ts.iter().enumerate() {
+                    w.int(t.id)?
+                        .int(tick)?
+                        .num(time)?
+                        .int(j as i64)?
+                        .num(a.0)?
+                        .num(a.1)?
+                        .num(a.2)?
+                        .num(a.3)?
+                        .boolean(a.4)?
+                        .end()?;
+                }
+            }
+            if let Some(w) = jsonl.as_mut() {
+                let v = serde_json::json!({ "trial_id": t.id, "tick": tick, "time_s": time, "herders": hs, "targets": ts });
+                serde_json::to_writer(&mut *w, &v)?;
+                writeln!(w)?;
+            }
+            if let Some(w) = unity.as_mut() {
+                if !unity_header {
+                    writeln!(w, "{}", crate::unity::header(&kinds, ts.len()))?;
+                    unity_header = true;
+                }
+                let run = crate::unity::run_flags(unity_prev.as_ref().map(|(h, t)| (h, t)), ts.len(), ENGAGEMENT_RADIUS_M);
+                writeln!(w, "{}", crate::unity::row(&kinds, &hs, &ts, &run, time))?;
+                unity_prev = Some((hs, ts));
             }
             Ok(())
         })
         .await?;
-        // Selection order: TAs in the order each herder first engaged them.
-        let engaged: Vec<(String,)> =
-            sqlx::query_as("SELECT data FROM events WHERE trial_id = ? AND kind = 'engagement_started' ORDER BY id")
-                .bind(t.id)
-                .fetch_all(pool)
-                .await?;
-        let mut order: BTreeMap<u64, Vec<u64>> = BTreeMap::new();
-        for (d,) in engaged {
-            let v: serde_json::Value = serde_json::from_str(&d).unwrap_or_default();
-            if let (Some(h), Some(ta)) = (v["herder"].as_u64(), v["target"].as_u64()) {
-                let o = order.entry(h).or_default();
-                if !o.contains(&ta) {
-                    o.push(ta);
-                }
+        report.ticks += n;
+        if let (Some(mut w), Some(rel)) = (unity, unity_rel) {
+            if !unity_header {
+                // A trial without ticks still gets a file with its header (its herders; no
+                // cow columns, as nothing says how many there were).
+                writeln!(w, "{}", crate::unity::header(&kinds, 0))?;
+            }
+            w.flush()?;
+            report.files.push(rel.display().to_string());
+        }
+        n_targets_of.insert(t.id, n_targets);
+        // trials.csv
+        let profile =
+            serde_json::from_str::<serde_json::Value>(&t.params).ok().and_then(|v| v["profile"].as_str().map(str::to_string));
+        let w = &mut trials_csv;
+        w.int(t.id)?.int(t.room_id)?.text(&t.room_kind)?.text(&t.purpose)?.opt_int(t.study_id)?.opt_int(t.block_index)?;
+        w.opt_text(t.block_name.as_deref())?.opt_text(t.block_kind.as_deref())?.int(t.trial_index)?.text(&t.condition_source)?;
+        w.int(t.condition_trial_id)?.int(t.seed)?.opt_num(t.time_limit_s)?.text(&t.outcome)?.opt_text(t.end_reason.as_deref())?;
+        w.text(&t.started_at)?.opt_text(t.ended_at.as_deref())?.opt_num(t.duration_s)?.opt_int(t.ticks)?;
+        w.int(info.len() as i64)?.int(n_targets as i64)?.opt_text(profile.as_deref())?.end()?;
+        // trial_herders.csv, selection.csv
+        for (i, h) in info.iter().enumerate() {
+            let w = &mut herders_csv;
+            w.int(t.id)?.int(i as i64)?.text(&h.kind)?.text(&cols[i])?.opt_int(seated.get(&(t.room_id, i as i64)).copied())?;
+            w.opt_text(h.policy.as_deref())?.opt_text(h.model.as_deref())?.opt_text(h.model_sha256.as_deref())?;
+            w.opt_text(h.parameters.as_deref())?.num(stats.path.get(i).copied().unwrap_or(0.0))?;
+            w.int(stats.order.get(i).map_or(0, Vec::len) as i64)?.end()?;
+            for (k, (target, tick)) in stats.order.get(i).into_iter().flatten().enumerate() {
+                selection_csv.int(t.id)?.int(i as i64)?.int(k as i64 + 1)?.int(*target as i64)?.int(*tick)?.end()?;
             }
         }
-        let orders: Vec<String> = (0..path.len() as u64)
-            .map(|h| order.get(&h).map_or(String::new(), |o| o.iter().map(u64::to_string).collect::<Vec<_>>().join(" ")))
-            .collect();
-        let paths: Vec<String> = path.iter().map(|p| format!("{p:.3}")).collect();
-        // The rule set (`thesis`, `improved`); empty for trials logged before profiles.
-        let profile = serde_json::from_str::<serde_json::Value>(&t.params)
-            .ok()
-            .and_then(|v| v["profile"].as_str().map(str::to_string))
-            .unwrap_or_default();
-        writeln!(
-            w,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            t.id,
-            t.room_id,
-            t.trial_index,
-            t.condition_source,
-            t.condition_trial_id,
-            t.seed,
-            t.time_limit_s,
-            t.outcome,
-            t.end_reason.clone().unwrap_or_default(),
-            t.started_at,
-            t.duration_s.map_or(String::new(), |d| d.to_string()),
-            t.ticks.map_or(String::new(), |d| d.to_string()),
-            herder_kinds(&t.agents).join(" "),
-            paths.join(" "),
-            orders.join(" | "),
-            profile
-        )?;
     }
-    w.flush()?;
-    Ok(())
-}
-
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+    if let Some(w) = herder_ticks {
+        report.rows += w.finish()?;
+    }
+    if let Some(w) = target_ticks {
+        report.rows += w.finish()?;
+    }
+    if let Some(mut w) = jsonl {
+        w.flush()?;
+        report.rows = report.ticks;
+    }
+    if format == Format::Unity {
+        report.rows = report.ticks;
+    }
+    trials_csv.finish()?;
+    herders_csv.finish()?;
+    selection_csv.finish()?;
+    write_events(pool, &trials, out).await?;
+    report.participants = write_participants(pool, o, &trials, out).await?;
+    codebook::write(out, &format!("{format:?}").to_lowercase())?;
+    report.files.extend(
+        [
+            "trials.csv",
+            "trial_herders.csv",
+            "selection.csv",
+            "events.csv",
+            "participants.csv",
+            "participant_trials.csv",
+            "codebook.md",
+            "codebook.json",
+        ]
+        .map(String::from),
+    );
+    Ok(report)
 }
 
 async fn write_events(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> anyhow::Result<()> {
-    let mut w = BufWriter::new(std::fs::File::create(out.join("events.csv"))?);
-    writeln!(w, "event_id,room_id,trial_id,tick,at,kind,data")?;
-    let rooms: Vec<i64> = {
-        let mut r: Vec<i64> = trials.iter().map(|t| t.room_id).collect();
-        r.dedup();
-        r
-    };
+    let mut w = Csv::create(out, "events.csv", "events")?;
+    let rooms: std::collections::BTreeSet<i64> = trials.iter().map(|t| t.room_id).collect();
+    use futures_util::TryStreamExt;
     #[allow(clippy::type_complexity)] // one row of the query
-    let events: Vec<(i64, i64, Option<i64>, Option<i64>, String, String, String)> =
-        sqlx::query_as("SELECT id, room_id, trial_id, tick, at, kind, data FROM events ORDER BY id").fetch_all(pool).await?;
-    for (id, room, trial, tick, at, kind, data) in events {
+    let mut events = sqlx::query_as::<_, (i64, i64, Option<i64>, Option<i64>, String, String, String)>(
+        "SELECT id, room_id, trial_id, tick, at, kind, data FROM events ORDER BY id",
+    )
+    .fetch(pool);
+    while let Some((id, room, trial, tick, at, kind, data)) = events.try_next().await? {
         if !rooms.contains(&room) {
             continue;
         }
-        let opt = |v: Option<i64>| v.map_or(String::new(), |v| v.to_string());
-        writeln!(w, "{id},{room},{},{},{at},{kind},{}", opt(trial), opt(tick), csv_field(&data))?;
+        w.int(id)?.int(room)?.opt_int(trial)?.opt_int(tick)?.text(&at)?.text(&kind)?.text(&data)?.end()?;
     }
-    w.flush()?;
+    w.finish()?;
     Ok(())
 }
 
-async fn write_participants(pool: &SqlitePool, study: Option<i64>, out: &Path) -> anyhow::Result<()> {
-    let mut w = BufWriter::new(std::fs::File::create(out.join("participants.csv"))?);
-    writeln!(
-        w,
-        "participant_id,flow,entry,prolific_pid,study_id,session_id,step,consent_at,age,gender,handedness,gaming,outcome,completion_code,created_at"
-    )?;
-    #[allow(clippy::type_complexity)] // one row of the query
-    let rows: Vec<(i64, String, String, Option<String>, Option<String>, Option<String>, String, Option<String>, Option<String>, Option<String>, Option<String>, Option<String>, String)> = sqlx::query_as(
-        "SELECT id, flow, entry, prolific_pid, study_id, session_id, step, consent_at, demographics, outcome, completion_code, comments, created_at FROM participants WHERE ? IS NULL OR corral_study = ? ORDER BY id",
+#[derive(sqlx::FromRow)]
+struct ParticipantRow {
+    id: i64,
+    corral_study: Option<i64>,
+    slot_id: Option<i64>,
+    session_index: Option<i64>,
+    assignment: Option<String>,
+    entry: String,
+    prolific_pid: Option<String>,
+    study_id: Option<String>,
+    session_id: Option<String>,
+    step: String,
+    consent_at: Option<String>,
+    demographics: Option<String>,
+    outcome: Option<String>,
+    completion_code: Option<String>,
+    comments: Option<String>,
+    created_at: String,
+}
+
+/// `participants.csv` and `participant_trials.csv`: participants who held a seat in an
+/// exported room, and with `--study` every participant of the study. Returns how many.
+async fn write_participants(pool: &SqlitePool, o: &ExportOptions, trials: &[TrialInfo], out: &Path) -> anyhow::Result<usize> {
+    let rooms: std::collections::BTreeSet<i64> = trials.iter().map(|t| t.room_id).collect();
+    let seats: Vec<(i64, i64, i64)> = sqlx::query_as(
+        "SELECT room_id, herder, participant_id FROM seats WHERE participant_id IS NOT NULL ORDER BY room_id, herder",
     )
-    .bind(study)
-    .bind(study)
     .fetch_all(pool)
     .await?;
-    for (id, flow, entry, pid, study, session, step, consent, demo, outcome, code, _comments, created) in rows {
-        let d: serde_json::Value = demo.as_deref().and_then(|d| serde_json::from_str(d).ok()).unwrap_or_default();
-        let s = |v: &serde_json::Value| match v {
-            serde_json::Value::Null => String::new(),
-            serde_json::Value::String(s) => csv_field(s),
-            other => other.to_string(),
-        };
-        let o = |v: Option<String>| csv_field(&v.unwrap_or_default());
-        writeln!(
-            w,
-            "{id},{flow},{entry},{},{},{},{step},{},{},{},{},{},{},{},{created}",
-            o(pid),
-            o(study),
-            o(session),
-            o(consent),
-            s(&d["age"]),
-            s(&d["gender"]),
-            s(&d["handedness"]),
-            s(&d["gaming"]),
-            o(outcome),
-            o(code)
-        )?;
+    let seats: Vec<(i64, i64, i64)> = seats.into_iter().filter(|(r, _, _)| rooms.contains(r)).collect();
+    let mut wanted: std::collections::BTreeSet<i64> = seats.iter().map(|s| s.2).collect();
+    let all: Vec<ParticipantRow> = sqlx::query_as(
+        "SELECT id, corral_study, slot_id, session_index, assignment, entry, prolific_pid, study_id, session_id, step, consent_at, \
+         demographics, outcome, completion_code, comments, created_at FROM participants ORDER BY id",
+    )
+    .fetch_all(pool)
+    .await?;
+    if let Some(s) = o.study {
+        wanted.extend(all.iter().filter(|p| p.corral_study == Some(s)).map(|p| p.id));
     }
-    w.flush()?;
-    Ok(())
-}
-
-fn write_codebook(out: &Path, format: Format) -> anyhow::Result<()> {
-    let text = format!(
-        "# Corral export codebook\n\nSchema: `{SCHEMA_VERSION}` · format: `{format:?}` · written {}\n\n\
-Units: metres on the plane (x, y; Unity's z is y), seconds, degrees for `heading_deg` (Unity yaw: from +y, clockwise),\n\
-m/s for velocities. Ticks are 0.02 s (50 Hz); tick 0 is the start state.\n\n\
-## ticks.csv (tidy)\n| column | meaning |\n|---|---|\n\
-| room_id | room the trial ran in |\n| trial_id | trial (see trials.csv) |\n| trial_index | position in the room's run, 0-based |\n\
-| condition_trial_id | trial_id in the condition file |\n| tick | tick, 0-based |\n| time_s | tick x 0.02 |\n\
-| agent | h0, h1 = herder slots; t0..t4 = target agents |\n| kind | human, artificial, target |\n| x, y | position, m |\n\
-| heading_deg | herder yaw, degrees |\n| vx, vy | velocity, m/s |\n| keys | held keys of a human (W=1, A=2, S=4, D=8) |\n\
-| target | the AA's current target (index of t*), empty when none |\n| contained | target in the CZ and at rest (true/false) |\n\n\
-## ticks.jsonl\nOne object per tick: `trial_id`, `tick`, `time_s`, `herders` [[x, y, heading_rad, vx, vy, keys, target]], `targets` [[x, y, vx, vy, contained]].\n\n\
-## unity/*.csv\nThe original FirstPersonHerding layout: `p*` = human players, `hA*` = artificial herders (x, y = height, z, rotation\n\
-quaternion xq..wq), `t*` = targets (position, rotation, velocity xv..zv, `ct` = contained, `run` = escaped since contained),\n\
-`cZxpos, cZy, cZz` = containment zone, `time` = seconds. Plane y is Unity z.\n\n\
-## trials.csv\ntrial_id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, outcome (contained | timeout |\n\
-interrupted), end_reason, started_at (UTC), duration_s, ticks (last tick), herder_kinds, path_length_m (per herder, space-separated),\n\
-selection_order (per herder `|`-separated: target indices in the order first engaged within 10 m), profile (the model's\n\
-rules the trial ran under: thesis | improved; see docs/model.md).\n\n\
-## events.csv\nevent_id, room_id, trial_id, tick, at (UTC), kind (engagement_started, engagement_ended, contained, escaped, target_changed,\n\
-trial_started, trial_ended, trial_interrupted, seat_connected, seat_disconnected, seat_reconnected, paused, resumed, stall, room_opened,\n\
-room_finished), data (JSON).\n\n\
-## participants.csv\nparticipant_id, flow, entry (link | prolific), prolific_pid, study_id, session_id, step, consent_at, age, gender,\n\
-handedness, gaming (video-game frequency), outcome, completion_code, created_at.\n",
-        crate::store::now_iso()
-    );
-    std::fs::write(out.join("codebook.md"), text)?;
-    Ok(())
+    // AA condition names per study.
+    let mut conditions: BTreeMap<i64, Vec<String>> = BTreeMap::new();
+    for p in all.iter().filter(|p| wanted.contains(&p.id)) {
+        if let Some(s) = p.corral_study
+            && !conditions.contains_key(&s)
+        {
+            let file: Option<(String,)> =
+                sqlx::query_as("SELECT file FROM studies WHERE id = ?").bind(s).fetch_optional(pool).await?;
+            let names = file
+                .and_then(|(f,)| crate::studies::StudyFile::parse("study", &f).ok())
+                .map(|sf| sf.aa_conditions.iter().map(|c| c.name.clone()).collect())
+                .unwrap_or_default();
+            conditions.insert(s, names);
+        }
+    }
+    let mut w = Csv::create(out, "participants.csv", "participants")?;
+    let mut by_id: BTreeMap<i64, (&ParticipantRow, Option<String>, Option<bool>)> = BTreeMap::new();
+    for p in all.iter().filter(|p| wanted.contains(&p.id)) {
+        let a: serde_json::Value = p.assignment.as_deref().and_then(|a| serde_json::from_str(a).ok()).unwrap_or_default();
+        let aa = a["aa_condition"].as_u64().and_then(|i| {
+            p.corral_study.and_then(|s| conditions.get(&s)).and_then(|c| c.get(i as usize)).cloned().or(Some(i.to_string()))
+        });
+        let swap = a["swap"].as_bool();
+        let d: serde_json::Value = p.demographics.as_deref().and_then(|d| serde_json::from_str(d).ok()).unwrap_or_default();
+        let field = |v: &serde_json::Value| match v {
+            serde_json::Value::Null => None,
+            serde_json::Value::String(s) => Some(s.clone()),
+            other => Some(other.to_string()),
+        };
+        w.int(p.id)?
+            .opt_int(p.corral_study)?
+            .opt_int(p.slot_id)?
+            .opt_int(p.session_index)?
+            .opt_text(aa.as_deref())?
+            .opt_bool(swap)?;
+        w.text(&p.entry)?
+            .opt_text(p.prolific_pid.as_deref())?
+            .opt_text(p.study_id.as_deref())?
+            .opt_text(p.session_id.as_deref())?;
+        w.text(&p.step)?
+            .opt_text(p.outcome.as_deref())?
+            .opt_text(p.completion_code.as_deref())?
+            .opt_text(p.consent_at.as_deref())?;
+        w.opt_text(field(&d["age"]).as_deref())?.opt_text(field(&d["gender"]).as_deref())?;
+        w.opt_text(field(&d["handedness"]).as_deref())?.opt_text(field(&d["gaming"]).as_deref())?;
+        w.opt_text(p.comments.as_deref())?.text(&p.created_at)?.end()?;
+        by_id.insert(p.id, (p, aa, swap));
+    }
+    let n = w.finish()? as usize;
+    // One row per participant x trial of the exported rooms.
+    let mut pt = Csv::create(out, "participant_trials.csv", "participant_trials")?;
+    for t in trials {
+        let info = herder_info(&t.agents);
+        for (room, herder, pid) in seats.iter().filter(|s| s.0 == t.room_id) {
+            let Some((p, aa, swap)) = by_id.get(pid) else { continue };
+            let partner = (0..info.len()).find(|&i| i as i64 != *herder);
+            let pinfo = partner.map(|i| &info[i]);
+            pt.int(*pid)?.int(t.id)?.int(*room)?.int(*herder)?.opt_int(p.corral_study)?.opt_int(p.session_index)?;
+            pt.opt_text(aa.as_deref())?.opt_bool(*swap)?.opt_int(t.block_index)?.opt_text(t.block_kind.as_deref())?;
+            pt.int(t.trial_index)?.text(&t.condition_source)?.int(t.condition_trial_id)?;
+            pt.opt_int(partner.map(|i| i as i64))?.opt_text(pinfo.map(|h| h.kind.as_str()))?;
+            pt.opt_text(pinfo.and_then(|h| h.policy.as_deref()))?.opt_text(pinfo.and_then(|h| h.model_sha256.as_deref()))?;
+            let partner_pid = partner.and_then(|i| seats.iter().find(|s| s.0 == t.room_id && s.1 == i as i64)).map(|s| s.2);
+            pt.opt_int(partner_pid)?.text(&t.outcome)?.opt_num(t.duration_s)?.end()?;
+        }
+    }
+    pt.finish()?;
+    Ok(n)
 }
 
 /// Runs `corral export`.
@@ -420,7 +786,17 @@ pub async fn run(args: ExportArgs) -> anyhow::Result<()> {
     }
     let pool = crate::store::open(&args.db).await?;
     let started = std::time::Instant::now();
-    let report = export(&pool, &args.rooms, args.study, args.format, &args.out).await?;
+    let o = ExportOptions {
+        rooms: args.rooms,
+        study: args.study,
+        since: args.since,
+        until: args.until,
+        include_demo: args.include_demo,
+        include_unfinished: args.include_unfinished,
+        format: Some(args.format),
+        layout: args.layout,
+    };
+    let report = export_with(&pool, &o, &args.out).await?;
     let mut v = serde_json::to_value(&report)?;
     v["seconds"] = serde_json::json!(started.elapsed().as_secs_f64());
     v["out"] = serde_json::json!(args.out.display().to_string());

@@ -1,4 +1,5 @@
-//! Per-room health: tick lateness (p50/p99/max), seats with RTT and clock offset,
+//! Per-room health: tick lateness (p50/p99/max), seats with RTT, clock offset and input
+//! queue (starvations, skips, depth),
 //! trials run — what `GET /api/rooms/{id}`, the bot and (later) the admin monitor show.
 
 use crate::room::{RoomSpec, SeatKind};
@@ -25,6 +26,12 @@ pub struct SeatHealth {
     pub rtt_ms: Option<f64>,
     /// Latest clock offset (client - server), ms.
     pub offset_ms: Option<f64>,
+    /// Ticks that found the seat's input queue empty (the last input was repeated).
+    pub input_starved: u64,
+    /// Inputs dropped unapplied (the queue ran past its bound).
+    pub input_skipped: u64,
+    /// Inputs queued after the latest tick.
+    pub input_queue: usize,
 }
 
 /// A trial the room has run.
@@ -100,6 +107,9 @@ impl RoomHealth {
                     joins: 0,
                     rtt_ms: None,
                     offset_ms: None,
+                    input_starved: 0,
+                    input_skipped: 0,
+                    input_queue: 0,
                 })
                 .collect(),
             trials: Vec::new(),
@@ -151,6 +161,15 @@ impl RoomHealth {
         if let Some(s) = self.seats.get_mut(h) {
             s.rtt_ms = Some(rtt_ms);
             s.offset_ms = Some(offset_ms);
+        }
+    }
+
+    /// Seat `h`'s input counters after a tick.
+    pub fn seat_inputs(&mut self, h: usize, starved: u64, skipped: u64, queue: usize) {
+        if let Some(s) = self.seats.get_mut(h) {
+            s.input_starved = starved;
+            s.input_skipped = skipped;
+            s.input_queue = queue;
         }
     }
 

@@ -73,6 +73,12 @@ pub struct Limits {
     pub login_failures_per_address: usize,
     /// Open connections (HTTP and WebSocket) from one address.
     pub connections_per_address: usize,
+    /// A WebSocket the server has heard nothing from (no pong, no input) for this long
+    /// is closed, s: a dead or deaf client releases its seat (the room pauses).
+    pub pong_timeout_s: f64,
+    /// A seat's connection silent for this long may be replaced by a newer connection
+    /// with the same token, s (a live one keeps the seat: `token_in_use`, retry).
+    pub stale_after_s: f64,
 }
 
 impl Default for Limits {
@@ -92,6 +98,8 @@ impl Default for Limits {
             login_failures_per_name: 5,
             login_failures_per_address: 20,
             connections_per_address: 128,
+            pong_timeout_s: 10.0,
+            stale_after_s: 3.0,
         }
     }
 }

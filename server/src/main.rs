@@ -86,6 +86,8 @@ enum Command {
     Conditions(corral_server::simulate::RandomConditionsArgs),
     /// Headless participants over real WebSockets, for tests and load runs.
     Bot(corral_server::bot::BotArgs),
+    /// A TCP proxy that adds one-way delay, in-order jitter and stalls (netcode tests).
+    Netem(corral_server::netem::NetemArgs),
     /// Write the log as files: ticks (tidy, unity or jsonl), trials, events, participants, codebook.
     Export(corral_server::export::ExportArgs),
     /// Read recordings in the original Unity layout into the database.
@@ -183,6 +185,7 @@ fn main() -> std::process::ExitCode {
             })
         }),
         Command::Bot(args) => runtime().and_then(|rt| rt.block_on(corral_server::bot::run(args))),
+        Command::Netem(args) => runtime().and_then(|rt| rt.block_on(corral_server::netem::run(args))),
         Command::Export(args) => runtime().and_then(|rt| rt.block_on(corral_server::export::run(args))),
         Command::Import(args) => runtime().and_then(|rt| rt.block_on(corral_server::import::run(args))),
         Command::Admin { command: AdminCommand::CreateUser { name, db } } => runtime().and_then(|rt| {

@@ -1,4 +1,5 @@
-//! Prometheus metrics (`/metrics`): tick lateness, rooms, clients, writer backlog.
+//! Prometheus metrics (`/metrics`): tick lateness, rooms, clients, writer backlog, input
+//! starvations and skips, silent and replaced connections.
 
 use prometheus_client::encoding::text::encode;
 use prometheus_client::metrics::counter::Counter;
@@ -26,6 +27,14 @@ pub struct Metrics {
     pub writer_lost: Counter,
     /// Time per writer transaction, s.
     pub writer_batch_seconds: Histogram,
+    /// Ticks that found a seat's input queue empty (the last input repeated), all rooms.
+    pub input_starved: Counter,
+    /// Inputs dropped unapplied because a seat's queue ran past its bound, all rooms.
+    pub input_skipped: Counter,
+    /// Connections closed for silence (no pong or other frame within the deadline).
+    pub silent_closed: Counter,
+    /// Seats taken over by a newer connection from a stale one.
+    pub seats_replaced: Counter,
     /// Client messages refused (malformed, unknown, rate limited, oversized, bad token).
     pub client_errors: Counter,
     /// CPU seconds used by this process (user + system), updated at each scrape.
@@ -53,6 +62,10 @@ impl Metrics {
             writer_lost: Counter::default(),
             writer_batch_seconds: Histogram::new([0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0]),
             client_errors: Counter::default(),
+            input_starved: Counter::default(),
+            input_skipped: Counter::default(),
+            silent_closed: Counter::default(),
+            seats_replaced: Counter::default(),
             process_cpu_seconds: Gauge::default(),
             registry: Registry::default(),
         };
@@ -65,6 +78,18 @@ impl Metrics {
         registry.register("corral_writer_lost", "Store commands that could not be written", m.writer_lost.clone());
         registry.register("corral_writer_batch_seconds", "Duration of each store transaction", m.writer_batch_seconds.clone());
         registry.register("corral_client_errors", "Client messages refused", m.client_errors.clone());
+        registry.register(
+            "corral_input_starved_ticks",
+            "Ticks a seat's input queue was empty (last input repeated)",
+            m.input_starved.clone(),
+        );
+        registry.register(
+            "corral_input_skipped",
+            "Inputs dropped because a seat's queue ran past its bound",
+            m.input_skipped.clone(),
+        );
+        registry.register("corral_silent_connections_closed", "Connections closed for missing pongs", m.silent_closed.clone());
+        registry.register("corral_seats_replaced", "Seats taken over from a stale connection", m.seats_replaced.clone());
         registry.register("corral_process_cpu_seconds", "CPU seconds used by the server process", m.process_cpu_seconds.clone());
         Self { registry, ..m }
     }

@@ -1,10 +1,11 @@
 //! A room: one task owning a `World`, stepping it at exactly 50 Hz locked to wall time,
-//! applying inputs at the next tick, fanning one serialised snapshot out to every
+//! applying each seat's queued inputs one per tick (`inputs.rs`), fanning one serialised snapshot out to every
 //! client, logging every tick through the store, and running the trial lifecycle
 //! (lobby, countdown, run, inter-trial break; pause and resume on disconnects).
 
 use crate::clock::Clock;
 use crate::health::RoomHealth;
+use crate::inputs::SeatInputs;
 use crate::metrics::Metrics;
 use crate::policies::Policy;
 use crate::store::{HerderRow, Store, StoreCmd, TargetRow, TickRecord, TrialRow, now_iso};
@@ -13,7 +14,6 @@ use corral_protocol::{self as proto, HerderSlot, Phase, ServerMsg, TrialOutcome}
 use corral_sim::world::HerderKind;
 use corral_sim::{ConditionSet, Controller, Event, HerderSetup, HumanInput, Outcome, TrialSetup, World, WorldParams};
 use serde::Serialize;
-use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use std::time::Instant;
@@ -30,6 +30,17 @@ pub enum SeatKind {
     Human,
     /// The server runs an AA with this policy.
     Artificial { policy: Policy },
+}
+
+/// The block of a study a participant room runs (recorded with the room).
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+pub struct BlockInfo {
+    /// Index of the block in the study file (or the demo flow's: 0 practice, 1 trials).
+    pub index: u32,
+    /// Its name in the study file.
+    pub name: String,
+    /// `practice` or `test`.
+    pub kind: String,
 }
 
 /// Everything a room runs, resolved and validated.
@@ -64,6 +75,12 @@ pub struct RoomSpec {
     pub break_s: f64,
     /// The study the room runs for (participant rooms).
     pub study_id: Option<i64>,
+    /// The study block it runs (participant rooms).
+    pub block: Option<BlockInfo>,
+    /// What the room is for: `public` (the anonymous API), `admin`, `demo` (the
+    /// always-on demo room), `study` (a study's participant room), `demo-flow` (the
+    /// built-in participant flow). Exports leave `demo` rooms out unless asked.
+    pub purpose: String,
     /// The rules and parameters every trial runs with (recorded in each trial row).
     pub model: corral_sim::ModelParams,
     /// A lobby that does not fill ends after this long, s (`lobby_timeout`).
@@ -75,12 +92,13 @@ pub struct RoomSpec {
 
 /// Messages to a room task.
 pub enum RoomCmd {
-    /// A client authenticated for `herder` (None = spectator).
-    Join { herder: Option<u32>, reply: oneshot::Sender<JoinReply> },
-    /// That client's connection ended.
-    Leave { herder: Option<u32> },
-    /// A participant's input.
-    Input { herder: u32, seq: u32, keys: u8, yaw: f64 },
+    /// A client authenticated for `herder` (None = spectator) on connection `conn`; a
+    /// seat's newer connection replaces the one before (its inputs and leave are ignored).
+    Join { herder: Option<u32>, conn: u64, reply: oneshot::Sender<JoinReply> },
+    /// Connection `conn` ended.
+    Leave { herder: Option<u32>, conn: u64 },
+    /// A participant's input, from connection `conn`.
+    Input { herder: u32, conn: u64, seq: u32, keys: u8, yaw: f64 },
 }
 
 /// What a joining client gets.
@@ -115,8 +133,8 @@ pub struct RoomEnv {
     pub store: Store,
     /// Process metrics.
     pub metrics: Arc<Metrics>,
-    /// Next free trial id.
-    pub next_trial_id: Arc<AtomicI64>,
+    /// Trial ids (from the file's shared allocator).
+    pub trial_ids: Arc<crate::store::IdAllocator>,
     /// Flips to true on server shutdown.
     pub shutdown: watch::Receiver<bool>,
     /// The 50 Hz beat.
@@ -145,11 +163,12 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
         cmds: cmd_rx,
         phase: Phase::Lobby,
         paused_from: Phase::Lobby,
+        paused_left: 0,
         phase_left: 0,
         run_pos: 0,
         trial: None,
-        inputs: vec![HumanInput::default(); n],
-        acks: vec![0; n],
+        inputs: vec![SeatInputs::new(HumanInput::default()); n],
+        conns: vec![None; n],
         connected: vec![false; n],
         catch_up_trial: None,
         catch_up_phase: None,
@@ -179,13 +198,17 @@ struct Room {
     phase: Phase,
     /// The phase a pause interrupted.
     paused_from: Phase,
+    /// What was left of that phase (a countdown or break resumes with it), ticks.
+    paused_left: u64,
     /// Ticks left of the countdown, break or grace window.
     phase_left: u64,
     /// Position in the run (counts up across repeats).
     run_pos: usize,
     trial: Option<ActiveTrial>,
-    inputs: Vec<HumanInput>,
-    acks: Vec<u32>,
+    /// Per seat: the input queue, what was applied, starvation and skip counts.
+    inputs: Vec<SeatInputs>,
+    /// Per seat: the connection that holds it (inputs from any other are dropped).
+    conns: Vec<Option<u64>>,
     connected: Vec<bool>,
     catch_up_trial: Option<Utf8Bytes>,
     catch_up_phase: Option<Utf8Bytes>,
@@ -249,23 +272,37 @@ impl Room {
     fn drain_commands(&mut self) {
         while let Ok(cmd) = self.cmds.try_recv() {
             match cmd {
-                RoomCmd::Input { herder, seq, keys, yaw } => {
-                    apply_input(&mut self.inputs, &mut self.acks, herder, seq, keys, yaw);
+                RoomCmd::Input { herder, conn, seq, keys, yaw } => {
+                    if self.conns.get(herder as usize).is_some_and(|c| *c == Some(conn)) {
+                        queue_input(&mut self.inputs, herder, seq, keys, yaw);
+                    }
                 }
-                RoomCmd::Join { herder, reply } => self.join(herder, reply),
-                RoomCmd::Leave { herder } => self.leave(herder),
+                RoomCmd::Join { herder, conn, reply } => self.join(herder, conn, reply),
+                RoomCmd::Leave { herder, conn } => self.leave(herder, conn),
             }
         }
     }
 
-    fn join(&mut self, herder: Option<u32>, reply: oneshot::Sender<JoinReply>) {
+    fn join(&mut self, herder: Option<u32>, conn: u64, reply: oneshot::Sender<JoinReply>) {
         let resumed = match herder {
             Some(h) => {
                 let h = h as usize;
                 let before = self.health.lock().unwrap().seats[h].joins > 0;
+                if self.connected[h] {
+                    // A newer connection took the seat from a stale one: what the old one
+                    // queued is dropped, the room goes on.
+                    self.inputs[h].release();
+                    self.event(None, "seat_replaced", serde_json::json!({ "herder": h }));
+                } else {
+                    self.event(
+                        None,
+                        if before { "seat_reconnected" } else { "seat_connected" },
+                        serde_json::json!({ "herder": h }),
+                    );
+                }
                 self.connected[h] = true;
+                self.conns[h] = Some(conn);
                 self.health.lock().unwrap().seat_joined(h);
-                self.event(None, if before { "seat_reconnected" } else { "seat_connected" }, serde_json::json!({ "herder": h }));
                 before
             }
             None => {
@@ -280,29 +317,37 @@ impl Room {
             n_trials: self.spec.trials.len() as u32,
             field: field_info(),
             resumed,
+            next_seq: herder.map_or(1, |h| self.inputs[h as usize].next_seq()),
         }
         .encode();
         let catch_up = self.catch_up_trial.iter().chain(self.catch_up_phase.iter()).cloned().collect();
         let _ = reply.send(JoinReply { welcome, catch_up });
         if self.phase == Phase::Paused && self.all_humans_connected() {
             self.phase = self.paused_from;
+            // A countdown or break goes on with what was left of it.
+            self.phase_left = self.paused_left;
             self.event(None, "resumed", serde_json::json!({}));
             self.phase_changed(Some("resumed"));
         }
     }
 
-    fn leave(&mut self, herder: Option<u32>) {
+    fn leave(&mut self, herder: Option<u32>, conn: u64) {
         let Some(h) = herder else {
             self.watchers = self.watchers.saturating_sub(1);
             return;
         };
         let h = h as usize;
+        if self.conns[h] != Some(conn) {
+            return; // a connection that was replaced by a newer one
+        }
+        self.conns[h] = None;
         self.connected[h] = false;
-        self.inputs[h].keys = 0;
+        self.inputs[h].release();
         self.health.lock().unwrap().seat_left(h);
         self.event(None, "seat_disconnected", serde_json::json!({ "herder": h }));
         if matches!(self.phase, Phase::Countdown | Phase::Running | Phase::InterTrial) {
             self.paused_from = self.phase;
+            self.paused_left = self.phase_left;
             self.phase = Phase::Paused;
             self.phase_left = ticks(self.spec.grace_s);
             self.event(None, "paused", serde_json::json!({ "herder": h, "grace_s": self.spec.grace_s }));
@@ -406,10 +451,15 @@ impl Room {
         let world =
             World::new(TrialSetup { herders, targets: cond.targets.clone(), time_limit_s, seed }, self.spec.model.world.clone());
         for (i, h) in cond.herders.iter().enumerate() {
-            self.inputs[i] = HumanInput { keys: 0, yaw: h.heading };
+            self.inputs[i].reset_trial(HumanInput { keys: 0, yaw: h.heading });
         }
-        self.acks.iter_mut().for_each(|a| *a = 0);
-        let id = self.env.next_trial_id.fetch_add(1, Ordering::SeqCst);
+        let Some(id) = self.env.trial_ids.take() else {
+            // The database refused two id blocks in a row: nothing can be logged.
+            tracing::error!("room {}: no trial id available (the database refuses writes); ending the room", self.id);
+            self.trial = None;
+            self.finish("store_unavailable");
+            return;
+        };
         self.trial = Some(ActiveTrial { id, world, logged: false });
     }
 
@@ -495,9 +545,20 @@ impl Room {
 
     fn step(&mut self) {
         let Some(trial) = self.trial.as_mut() else { return };
-        for (h, input) in self.inputs.iter().enumerate() {
-            trial.world.set_input(h, *input);
+        // Exactly one input per seat per tick: the next queued, or the last again.
+        let mut health = self.health.lock().unwrap();
+        for (h, seat) in self.inputs.iter_mut().enumerate() {
+            let (input, skipped) = seat.next_tick();
+            trial.world.set_input(h, input);
+            if seat.was_starved() {
+                self.env.metrics.input_starved.inc();
+            }
+            if skipped > 0 {
+                self.env.metrics.input_skipped.inc_by(skipped);
+            }
+            health.seat_inputs(h, seat.starved, seat.skipped, seat.depth());
         }
+        drop(health);
         let outcome = trial.world.step();
         self.log_tick();
         self.log_world_events();
@@ -648,7 +709,8 @@ impl Room {
             tick: w.tick(),
             phase: self.phase,
             trial_index: self.run_pos as u32,
-            acks: self.acks.clone(),
+            acks: self.inputs.iter().map(SeatInputs::ack).collect(),
+            queued: self.inputs.iter().map(|s| s.depth() as u32).collect(),
             herders: w
                 .herders()
                 .iter()
@@ -672,17 +734,11 @@ impl Room {
     }
 }
 
-/// The room's input path: a client's input for `herder`, applied at the next tick if it
-/// is for a seat of the room, newer than the last one and finite (only the four movement
-/// bits are kept). Returns whether it was applied. Anything else is dropped.
-pub fn apply_input(inputs: &mut [HumanInput], acks: &mut [u32], herder: u32, seq: u32, keys: u8, yaw: f64) -> bool {
-    let h = herder as usize;
-    if h < inputs.len() && h < acks.len() && yaw.is_finite() && seq > acks[h] {
-        inputs[h] = HumanInput { keys: keys & 0x0f, yaw };
-        acks[h] = seq;
-        return true;
-    }
-    false
+/// The room's input path: a client's input for `herder`, queued for the coming ticks if
+/// it is for a seat of the room, newer than every one before and finite (only the four
+/// movement bits are kept). Returns whether it was queued. Anything else is dropped.
+pub fn queue_input(inputs: &mut [SeatInputs], herder: u32, seq: u32, keys: u8, yaw: f64) -> bool {
+    inputs.get_mut(herder as usize).is_some_and(|s| s.push(seq, keys, yaw))
 }
 
 /// The field as clients need it.

@@ -56,6 +56,18 @@ pub struct TrialRow {
     pub started_at: String,
 }
 
+/// A seat of a new room, as logged (kept for ever: the seat history).
+#[derive(Clone, Debug)]
+pub struct SeatRow {
+    pub herder: u32,
+    /// `human` or `artificial`.
+    pub kind: String,
+    pub token_hash: Option<String>,
+    pub policy: Option<String>,
+    /// The participant who holds it (participant rooms).
+    pub participant_id: Option<i64>,
+}
+
 /// Everything the writer writes, in the order it was sent.
 #[derive(Debug)]
 pub enum StoreCmd {
@@ -64,8 +76,12 @@ pub enum StoreCmd {
         id: i64,
         kind: String,
         study_id: Option<i64>,
+        /// What the room is for: `public`, `admin`, `demo`, `study`, `demo-flow`.
+        purpose: String,
+        /// The study block it runs (participant rooms).
+        block: Option<crate::room::BlockInfo>,
         spec: serde_json::Value,
-        seats: Vec<(u32, String, Option<String>, Option<String>)>,
+        seats: Vec<SeatRow>,
         at: String,
     },
     /// A room ended.
@@ -122,8 +138,15 @@ pub async fn open(path: &Path) -> anyhow::Result<SqlitePool> {
         .synchronous(SqliteSynchronous::Normal)
         .busy_timeout(Duration::from_secs(10))
         .foreign_keys(true);
+    // Migrations on their own connection with foreign keys off, as SQLite's table rebuilds
+    // need (https://sqlite.org/lang_altertable.html#otheralter); each runs in a transaction.
+    {
+        use sqlx::Connection;
+        let mut conn = sqlx::SqliteConnection::connect_with(&opts.clone().foreign_keys(false)).await?;
+        sqlx::migrate!("../migrations").run_direct(&mut conn).await?;
+        conn.close().await?;
+    }
     let pool = SqlitePoolOptions::new().max_connections(4).connect_with(opts).await?;
-    sqlx::migrate!("../migrations").run(&pool).await?;
     Ok(pool)
 }
 
@@ -164,11 +187,106 @@ pub async fn recover(pool: &SqlitePool) -> anyhow::Result<Vec<i64>> {
     Ok(open.into_iter().map(|(id, _, _)| id).collect())
 }
 
-/// The next free id of `table` (ids are handed out by the server, so the tick path
-/// never waits for an insert to learn one).
-pub async fn next_id(pool: &SqlitePool, table: &str) -> anyhow::Result<i64> {
-    let (max,): (Option<i64>,) = sqlx::query_as(&format!("SELECT MAX(id) FROM {table}")).fetch_one(pool).await?;
-    Ok(max.unwrap_or(0) + 1)
+/// Tables whose ids the server hands out itself (so the tick path never waits for an
+/// insert to learn one).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum IdTable {
+    Rooms,
+    Trials,
+}
+
+impl IdTable {
+    fn name(self) -> &'static str {
+        match self {
+            IdTable::Rooms => "rooms",
+            IdTable::Trials => "trials",
+        }
+    }
+}
+
+/// Reserves `n` consecutive ids of `table` in the file's allocator (`id_blocks`) and
+/// returns the first. Every writer of the file — each server, `corral import` — takes its
+/// ids here, so none collides with another's. Never below the table's highest id (a row
+/// written by an older version). One statement: atomic under SQLite's write lock, also
+/// inside the caller's transaction.
+pub async fn reserve_ids<'e, E>(conn: E, table: IdTable, n: i64) -> sqlx::Result<i64>
+where
+    E: sqlx::Executor<'e, Database = Sqlite>,
+{
+    let t = table.name();
+    let (first,): (i64,) = sqlx::query_as(&format!(
+        "INSERT INTO id_blocks (name, next) VALUES ('{t}', (SELECT COALESCE(MAX(id), 0) + 1 FROM {t}) + ?1) \
+         ON CONFLICT(name) DO UPDATE SET next = MAX(next, (SELECT COALESCE(MAX(id), 0) + 1 FROM {t})) + ?1 \
+         RETURNING next - ?1"
+    ))
+    .bind(n)
+    .fetch_one(conn)
+    .await?;
+    Ok(first)
+}
+
+/// Hands out ids of one table from blocks reserved in the file ([`reserve_ids`]):
+/// [`IdAllocator::take`] never waits; a spare block is fetched in the background when
+/// half of the current one is used.
+pub struct IdAllocator {
+    pool: SqlitePool,
+    table: IdTable,
+    block: i64,
+    state: std::sync::Mutex<IdState>,
+    runtime: tokio::runtime::Handle,
+}
+
+struct IdState {
+    next: i64,
+    end: i64,
+    spare: Option<(i64, i64)>,
+    refilling: bool,
+}
+
+impl IdAllocator {
+    /// Reserves the first block (and a spare) of `table`.
+    pub async fn new(pool: SqlitePool, table: IdTable, block: i64) -> sqlx::Result<Arc<Self>> {
+        let first = reserve_ids(&pool, table, block).await?;
+        let spare = reserve_ids(&pool, table, block).await?;
+        Ok(Arc::new(IdAllocator {
+            pool,
+            table,
+            block,
+            state: std::sync::Mutex::new(IdState {
+                next: first,
+                end: first + block,
+                spare: Some((spare, spare + block)),
+                refilling: false,
+            }),
+            runtime: tokio::runtime::Handle::current(),
+        }))
+    }
+
+    /// The next id; None only if the database has refused two blocks in a row (the
+    /// caller reports it and starts nothing).
+    pub fn take(self: &Arc<Self>) -> Option<i64> {
+        let mut s = self.state.lock().unwrap();
+        if s.next >= s.end {
+            let (a, b) = s.spare.take()?;
+            (s.next, s.end) = (a, b);
+        }
+        let id = s.next;
+        s.next += 1;
+        if s.spare.is_none() && !s.refilling && s.end - s.next < self.block / 2 {
+            s.refilling = true;
+            let me = self.clone();
+            self.runtime.spawn(async move {
+                let got = reserve_ids(&me.pool, me.table, me.block).await;
+                let mut s = me.state.lock().unwrap();
+                s.refilling = false;
+                match got {
+                    Ok(first) => s.spare = Some((first, first + me.block)),
+                    Err(e) => tracing::error!("cannot reserve {} ids: {e}", me.table.name()),
+                }
+            });
+        }
+        Some(id)
+    }
 }
 
 /// Starts the writer task; it ends when every [`Store`] is dropped, after a last write.
@@ -245,24 +363,33 @@ async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> sqlx::Result<u64> {
         // Keep order: ticks gathered so far go in before the next other row.
         n_ticks += insert_ticks(&mut tx, &mut ticks).await?;
         match cmd {
-            StoreCmd::Room { id, kind, study_id, spec, seats, at } => {
-                sqlx::query("INSERT INTO rooms (id, kind, study_id, spec, created_at) VALUES (?, ?, ?, ?, ?)")
+            StoreCmd::Room { id, kind, study_id, purpose, block, spec, seats, at } => {
+                sqlx::query(
+                    "INSERT INTO rooms (id, kind, study_id, purpose, block_index, block_name, block_kind, spec, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                )
+                .bind(id)
+                .bind(kind)
+                .bind(study_id)
+                .bind(purpose)
+                .bind(block.as_ref().map(|b| b.index))
+                .bind(block.as_ref().map(|b| b.name.as_str()))
+                .bind(block.as_ref().map(|b| b.kind.as_str()))
+                .bind(spec.to_string())
+                .bind(at)
+                .execute(&mut *tx)
+                .await?;
+                for seat in seats {
+                    sqlx::query(
+                        "INSERT INTO seats (room_id, herder, kind, token_hash, policy, participant_id) VALUES (?, ?, ?, ?, ?, ?)",
+                    )
                     .bind(id)
-                    .bind(kind)
-                    .bind(study_id)
-                    .bind(spec.to_string())
-                    .bind(at)
+                    .bind(seat.herder)
+                    .bind(&seat.kind)
+                    .bind(&seat.token_hash)
+                    .bind(&seat.policy)
+                    .bind(seat.participant_id)
                     .execute(&mut *tx)
                     .await?;
-                for (herder, kind, hash, policy) in seats {
-                    sqlx::query("INSERT INTO seats (room_id, herder, kind, token_hash, policy) VALUES (?, ?, ?, ?, ?)")
-                        .bind(id)
-                        .bind(herder)
-                        .bind(kind)
-                        .bind(hash)
-                        .bind(policy)
-                        .execute(&mut *tx)
-                        .await?;
                 }
             }
             StoreCmd::RoomEnded { id, reason, at } => {

@@ -5,6 +5,7 @@
 //! once, in order, balanced, and stored with the participant.
 
 use crate::conditions;
+use crate::content::{Codes, Content, ContentFile, Design, Localized, Question, Texts};
 use crate::trials::parse_trial_list;
 use corral_sim::WorldParams;
 use rand_core::{Rng, SeedableRng};
@@ -30,13 +31,44 @@ pub struct StudyFile {
     /// After the wait: `aa` (the session's AA condition) or `end`.
     #[serde(default = "default_fallback")]
     pub lobby_fallback: String,
-    /// Consent text.
-    pub consent: String,
-    /// Completion codes.
+    /// Consent text (Markdown; the older spelling of `texts.consent`).
+    #[serde(default)]
+    pub consent: Option<Localized>,
+    /// Codes per ending (`completed`, `declined`, `no_partner`, `partner_lost`,
+    /// `disconnected`, `interrupted`); an ending without one shows none.
+    #[serde(default)]
     pub completion_codes: Codes,
-    /// Where to send participants at the end (`{code}` replaced).
+    /// Where to send Prolific participants at every ending (`{code}` replaced); lab-link
+    /// participants see their code instead.
     #[serde(default)]
     pub redirect: Option<String>,
+    /// Per ending, instead of `redirect`.
+    #[serde(default)]
+    pub redirects: std::collections::BTreeMap<String, String>,
+    /// Whom participants contact (shown on the consent page, the debrief and every refusal).
+    #[serde(default)]
+    pub contact: Option<String>,
+    /// The study's languages, the default first (`["en"]`); a participant gets the
+    /// browser's best match, or `?lang=` on the link.
+    #[serde(default)]
+    pub languages: Vec<String>,
+    /// How long a session takes, minutes (`{minutes}` in the texts; default: estimated).
+    #[serde(default)]
+    pub minutes: Option<u32>,
+    /// The pages' texts (Markdown; see `content::Texts`): built-in texts that suit the
+    /// design where one is left out.
+    #[serde(default)]
+    pub texts: Texts,
+    /// The pages' words (buttons, headings, the HUD) in other languages or other words.
+    #[serde(default)]
+    pub strings: std::collections::BTreeMap<String, Localized>,
+    /// Ask the thesis' demographic questions (age, gender, handedness, video games), each
+    /// with "prefer not to say" (default true); `questions` with the same id replace one.
+    #[serde(default = "yes")]
+    pub default_questions: bool,
+    /// More questionnaire items, after the default ones.
+    #[serde(default)]
+    pub questions: Vec<Question>,
     /// Countdown before each trial, s.
     #[serde(default = "three")]
     pub countdown_s: f64,
@@ -76,15 +108,6 @@ fn default_fallback() -> String {
 pub struct AaCondition {
     pub name: String,
     pub policy: String,
-}
-
-/// Completion codes by outcome.
-#[derive(Clone, Debug, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct Codes {
-    pub completed: String,
-    pub no_partner: String,
-    pub interrupted: String,
 }
 
 /// A block of trials.
@@ -154,8 +177,62 @@ impl StudyFile {
         Ok(m)
     }
 
+    /// The participant-facing content as the file gives it.
+    pub fn content_file(&self) -> ContentFile {
+        let mut texts = self.texts.clone();
+        if texts.consent.is_none() {
+            texts.consent = self.consent.clone();
+        }
+        ContentFile {
+            texts,
+            strings: self.strings.clone(),
+            questions: self.questions.clone(),
+            default_questions: self.default_questions,
+            codes: self.completion_codes.clone(),
+            redirect: self.redirect.clone(),
+            redirects: self.redirects.clone(),
+            contact: self.contact.clone(),
+            languages: self.languages.clone(),
+            minutes: self.minutes,
+        }
+    }
+
+    /// What the study's paired blocks are played with, for the default texts.
+    pub fn design(&self) -> Design {
+        if !self.blocks.iter().any(|b| b.mode == "paired") {
+            Design::Solo
+        } else if self.partner == "aa" {
+            Design::Artificial
+        } else {
+            Design::Human { aa_fallback: self.lobby_fallback == "aa" }
+        }
+    }
+
+    /// A rough length of a session, minutes (rounded up to 5): the pages, and per trial
+    /// the countdown, the pause after it and about half its time limit (at most 60 s).
+    pub fn estimated_minutes(&self) -> u32 {
+        let mut s = 300.0;
+        for b in &self.blocks {
+            let n = parse_trial_list(&b.trials).map(|v| v.len()).unwrap_or(0) as f64;
+            s += n * (self.countdown_s + self.inter_trial_s + 0.5 * b.time_limit_s.unwrap_or(60.0).min(60.0));
+            if self.break_every > 0 {
+                s += (n / f64::from(self.break_every)).floor() * self.break_s;
+            }
+        }
+        ((s / 60.0 / 5.0).ceil() * 5.0) as u32
+    }
+
+    /// The participant-facing content with every default filled in.
+    pub fn content(&self) -> Content {
+        self.content_file().resolve(self.design(), self.estimated_minutes(), self.lobby_timeout_s)
+    }
+
     fn validate(&self) -> Result<(), String> {
         self.model()?;
+        if self.consent.is_some() && self.texts.consent.is_some() {
+            return Err("give the consent text once: `consent` or `texts.consent`, not both".into());
+        }
+        self.content_file().validate()?;
         if !(0.0..=60.0).contains(&self.countdown_s) || !(0.0..=600.0).contains(&self.inter_trial_s) {
             return Err("countdown_s must be in [0, 60] and inter_trial_s in [0, 600]".into());
         }

@@ -2,7 +2,8 @@
 //! `p*` human players and `hA*` artificial herders: `x, y, z` (y = height) and a rotation
 //! quaternion `xq, yq, zq, wq`; `t*` targets: position, rotation, velocity `xv, yv, zv`,
 //! `ct` (contained) and `run`; then `cZxpos, cZy, cZz` and `time`. Plane y = Unity z; a
-//! yaw `a` is the quaternion `(0, sin a/2, 0, cos a/2)`.
+//! yaw `a` is the quaternion `(0, sin a/2, 0, cos a/2)`. `tKrun` is Unity's "a herder is
+//! within the 10 m influence distance" flag ([`run_flags`]).
 
 use crate::export::{Herders, Targets};
 use anyhow::{Context, bail};
@@ -41,8 +42,22 @@ fn tf(b: bool) -> &'static str {
     if b { "True" } else { "False" }
 }
 
-/// One tick as a Unity row (humans first, then AAs, as in [`header`]).
-pub fn row(kinds: &[String], hs: &Herders, ts: &Targets, time: f64) -> String {
+/// Unity's `tKrun` for each cow of a row: true while some herder was within `radius` of
+/// it in the previous row (Unity set the flag in the update before it logged the row; the
+/// reference recordings agree with this rule in every row). False in the first row.
+pub fn run_flags(prev: Option<(&Herders, &Targets)>, n_targets: usize, radius: f64) -> Vec<bool> {
+    (0..n_targets)
+        .map(|j| {
+            prev.is_some_and(|(hs, ts)| {
+                ts.get(j).is_some_and(|t| hs.iter().any(|h| (h.0 - t.0).powi(2) + (h.1 - t.1).powi(2) < radius * radius))
+            })
+        })
+        .collect()
+}
+
+/// One tick as a Unity row (humans first, then AAs, as in [`header`]); `run` from
+/// [`run_flags`].
+pub fn row(kinds: &[String], hs: &Herders, ts: &Targets, run: &[bool], time: f64) -> String {
     let mut out: Vec<String> = Vec::with_capacity(8 + 7 * hs.len() + 12 * ts.len());
     let order = (0..hs.len())
         .filter(|&i| kinds.get(i).is_none_or(|k| k != "artificial"))
@@ -60,9 +75,15 @@ pub fn row(kinds: &[String], hs: &Herders, ts: &Targets, time: f64) -> String {
             c.to_string(),
         ]);
     }
-    for t in ts {
+    for (j, t) in ts.iter().enumerate() {
         out.extend([t.0.to_string(), TARGET_HEIGHT.to_string(), t.1.to_string(), "0".into(), "0".into(), "0".into(), "1".into()]);
-        out.extend([t.2.to_string(), "0".into(), t.3.to_string(), tf(t.4).into(), "False".into()]);
+        out.extend([
+            t.2.to_string(),
+            "0".into(),
+            t.3.to_string(),
+            tf(t.4).into(),
+            tf(run.get(j).copied().unwrap_or(false)).into(),
+        ]);
     }
     out.extend(["0".into(), CZ_HEIGHT.to_string(), "0".into(), time.to_string()]);
     out.join(",")

@@ -2,6 +2,11 @@
 //! clock probes, and the defences against bad clients (malformed or oversized frames,
 //! floods, wrong tokens). Nothing a client sends can panic or stall its room: inputs go
 //! through a bounded queue with `try_send`.
+//!
+//! Sessions: a connection the server hears nothing from (no pong, no input) for
+//! `pong_timeout_s` is closed, which releases its seat and pauses the room like any
+//! disconnect; a newer connection with a seat's token takes the seat over from one that
+//! has been silent for `stale_after_s` (a live one keeps it: `token_in_use`, `retry`).
 
 use crate::app::App;
 use crate::room::RoomCmd;
@@ -9,15 +14,43 @@ use crate::store::{StoreCmd, now_iso};
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket};
 use corral_protocol::{self as proto, ClientMsg, ErrorCode, ServerMsg};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-use tokio::sync::{broadcast, oneshot};
+use tokio::sync::{Notify, broadcast, oneshot};
+
+/// Close code for a connection whose seat a newer connection took over (the client does
+/// not reconnect: another window or connection holds the seat now).
+pub const CLOSE_REPLACED: u16 = 4001;
+
+/// Close code for a connection silent past the pong deadline.
+pub const CLOSE_SILENT: u16 = 4002;
+
+/// Connection ids, unique for the process.
+static NEXT_CONN: AtomicU64 = AtomicU64::new(1);
+
+/// Milliseconds since the process's first call (a monotonic clock for `last_heard`).
+fn mono_ms() -> u64 {
+    static START: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
+    START.get_or_init(Instant::now).elapsed().as_millis() as u64
+}
+
+/// The connection that holds a seat, as its token entry keeps it.
+#[derive(Clone, Debug)]
+pub struct SeatHolder {
+    /// Its connection id (the room ignores inputs and leaves of any other).
+    pub conn: u64,
+    /// When it was last heard from ([`mono_ms`]).
+    pub last_heard: Arc<AtomicU64>,
+    /// Wakes it to close when a newer connection takes the seat.
+    pub kick: Arc<Notify>,
+}
 
 fn unix_ms() -> f64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64() * 1e3).unwrap_or(0.0)
 }
 
 fn error(code: ErrorCode, message: impl Into<String>, fatal: bool) -> Message {
-    Message::Text(ServerMsg::Error { code, message: message.into(), fatal }.encode().into())
+    Message::Text(ServerMsg::Error { code, message: message.into(), fatal, retry: false }.encode().into())
 }
 
 /// Sends a close frame and finishes the closing handshake: what the peer still sends
@@ -95,6 +128,25 @@ struct Seat {
     herder: Option<u32>,
     /// SHA-256 of the token (None: the public demo view).
     token_hash: Option<String>,
+    /// This connection's id.
+    conn: u64,
+    /// When it was last heard from (shared with the token entry for seats).
+    heard: Arc<AtomicU64>,
+    /// Notified when a newer connection took the seat.
+    kick: Arc<Notify>,
+}
+
+impl Seat {
+    fn new(room_id: i64, herder: Option<u32>, token_hash: Option<String>) -> Self {
+        Self {
+            room_id,
+            herder,
+            token_hash,
+            conn: NEXT_CONN.fetch_add(1, Ordering::Relaxed),
+            heard: Arc::new(AtomicU64::new(mono_ms())),
+            kick: Arc::new(Notify::new()),
+        }
+    }
 }
 
 /// Serves one WebSocket until it closes.
@@ -105,13 +157,17 @@ pub async fn connection(mut socket: WebSocket, app: Arc<App>) {
     if let Some(seat) = seat {
         run_seat(&mut socket, &app, &seat, &mut rate).await;
         if let Some(h) = app.rooms.lock().unwrap().get(&seat.room_id) {
-            let _ = h.cmds.try_send(RoomCmd::Leave { herder: seat.herder });
+            let _ = h.cmds.try_send(RoomCmd::Leave { herder: seat.herder, conn: seat.conn });
         }
         match &seat.token_hash {
             Some(hash) => {
                 if let Some(t) = app.tokens.lock().unwrap().get_mut(hash) {
                     if seat.herder.is_some() {
-                        t.connected = false;
+                        // Unless a newer connection took the seat over.
+                        if t.holder.as_ref().is_none_or(|h| h.conn == seat.conn) {
+                            t.connected = false;
+                            t.holder = None;
+                        }
                     } else {
                         t.viewers = t.viewers.saturating_sub(1);
                     }
@@ -221,6 +277,8 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
             close(socket, proto::CLOSE_POLICY_VIOLATION, "protocol version mismatch").await;
             return None;
         }
+        // Whether a refusal may pass (the seat is held by a live connection).
+        let mut retry = false;
         let finished = |room_id: i64| app.rooms.lock().unwrap().get(&room_id).is_none_or(|h| h.health.lock().unwrap().finished);
         let limits = &app.config.limits;
         let admitted: Result<Seat, (ErrorCode, String)> = if token == crate::app::DEMO_VIEW_TOKEN {
@@ -238,22 +296,39 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
                             format!("the demo room has {} viewers, its limit; try again later", limits.demo_viewers),
                         ))
                     } else {
-                        Ok(Seat { room_id, herder: None, token_hash: None })
+                        Ok(Seat::new(room_id, None, None))
                     }
                 }
             }
         } else {
             let hash = crate::app::token_hash(&token);
             let mut tokens = app.tokens.lock().unwrap();
+            let stale_ms = (limits.stale_after_s * 1e3) as u64;
             match tokens.get_mut(&hash) {
                 None => Err((ErrorCode::UnknownToken, "unknown token".to_string())),
                 Some(entry) if finished(entry.room_id) => Err((ErrorCode::TokenInUse, "this room has finished".to_string())),
                 Some(entry) if entry.herder.is_some() => {
-                    if entry.connected {
+                    let stale = entry
+                        .holder
+                        .as_ref()
+                        .is_none_or(|h| mono_ms().saturating_sub(h.last_heard.load(Ordering::Relaxed)) > stale_ms);
+                    if entry.connected && !stale {
+                        retry = true;
                         Err((ErrorCode::TokenInUse, "this seat is already connected elsewhere".to_string()))
                     } else {
+                        if entry.connected {
+                            // The seat's connection has gone silent (a dead network, a
+                            // page that stopped): this newer one takes the seat over.
+                            if let Some(old) = &entry.holder {
+                                old.kick.notify_one();
+                            }
+                            app.metrics.seats_replaced.inc();
+                        }
                         entry.connected = true;
-                        Ok(Seat { room_id: entry.room_id, herder: entry.herder, token_hash: Some(hash) })
+                        let seat = Seat::new(entry.room_id, entry.herder, Some(hash));
+                        entry.holder =
+                            Some(SeatHolder { conn: seat.conn, last_heard: seat.heard.clone(), kick: seat.kick.clone() });
+                        Ok(seat)
                     }
                 }
                 Some(entry) => {
@@ -264,7 +339,7 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
                         ))
                     } else {
                         entry.viewers += 1;
-                        Ok(Seat { room_id: entry.room_id, herder: None, token_hash: Some(hash) })
+                        Ok(Seat::new(entry.room_id, None, Some(hash)))
                     }
                 }
             }
@@ -273,7 +348,8 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
             Ok(seat) => return Some(seat),
             Err((code, msg)) => {
                 app.metrics.client_errors.inc();
-                let _ = send(socket, error(code, msg, true)).await;
+                let refusal = ServerMsg::Error { code, message: msg, fatal: true, retry };
+                let _ = send(socket, Message::Text(refusal.encode().into())).await;
                 close(socket, proto::CLOSE_POLICY_VIOLATION, "token refused").await;
                 return None;
             }
@@ -286,7 +362,7 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
     // Subscribe before joining so nothing between the welcome and the first read is lost.
     let mut out = room.out.subscribe();
     let (tx, rx) = oneshot::channel();
-    if room.cmds.send(RoomCmd::Join { herder: seat.herder, reply: tx }).await.is_err() {
+    if room.cmds.send(RoomCmd::Join { herder: seat.herder, conn: seat.conn, reply: tx }).await.is_err() {
         return;
     }
     let Ok(joined) = rx.await else { return };
@@ -303,8 +379,18 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
     let mut shutdown = app.shutdown.clone();
     let mut done = room.done.clone();
     let finished_already = *done.borrow_and_update();
+    let silent_ms = (app.config.limits.pong_timeout_s * 1e3) as u64;
+    seat.heard.store(mono_ms(), Ordering::Relaxed);
     loop {
         tokio::select! {
+            // A newer connection took this seat over.
+            _ = seat.kick.notified() => {
+                let _ = tokio::time::timeout(
+                    Duration::from_millis(200),
+                    socket.send(Message::Close(Some(CloseFrame { code: CLOSE_REPLACED, reason: Utf8Bytes::from_static("replaced by a newer connection") }))),
+                ).await;
+                return;
+            },
             // The room finished (the flag turned, or the room task is gone): what it said
             // last was broadcast before, so send what is queued and close.
             _ = async { if !finished_already { let _ = done.changed().await; } } => {
@@ -324,6 +410,16 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
                 }
             },
             _ = ping.tick() => {
+                // Nothing heard (no pong to the last pings, no input): the client is dead
+                // or deaf. Cut it without a closing handshake (it would not answer).
+                if mono_ms().saturating_sub(seat.heard.load(Ordering::Relaxed)) > silent_ms {
+                    app.metrics.silent_closed.inc();
+                    let _ = tokio::time::timeout(
+                        Duration::from_millis(200),
+                        socket.send(Message::Close(Some(CloseFrame { code: CLOSE_SILENT, reason: Utf8Bytes::from_static("no pong within the deadline") }))),
+                    ).await;
+                    return;
+                }
                 let msg = ServerMsg::Ping { server_time_ms: unix_ms(), last_rtt_ms: last_rtt };
                 if !send(socket, Message::Text(msg.encode().into())).await { return }
             },
@@ -332,6 +428,7 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
                 return;
             },
             m = socket.recv() => {
+                seat.heard.store(mono_ms(), Ordering::Relaxed);
                 let text = match read_frame(socket, app, rate, m).await {
                     Frame::Text(t) => t,
                     Frame::Skip => continue,
@@ -343,7 +440,7 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
                             if !yaw.is_finite() {
                                 app.metrics.client_errors.inc();
                                 let _ = send(socket, error(ErrorCode::Malformed, "yaw must be a finite number", false)).await;
-                            } else if room.cmds.try_send(RoomCmd::Input { herder, seq, keys, yaw }).is_err() {
+                            } else if room.cmds.try_send(RoomCmd::Input { herder, conn: seat.conn, seq, keys, yaw }).is_err() {
                                 app.metrics.client_errors.inc();
                             }
                         }

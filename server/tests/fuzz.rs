@@ -5,7 +5,8 @@
 //! Bounded in the normal run (a few seconds); `FUZZ_CASES=1000000` for a long run.
 
 use corral_protocol::{ClientMsg, MAX_CLIENT_FRAME_BYTES};
-use corral_server::room::apply_input;
+use corral_server::inputs::SeatInputs;
+use corral_server::room::queue_input;
 use corral_sim::{Controller, HerderSetup, HumanInput, TrialSetup, World, WorldParams};
 use proptest::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -76,27 +77,31 @@ proptest! {
 proptest! {
     #![proptest_config(ProptestConfig { cases: cases(100_000) / 10, failure_persistence: None, ..ProptestConfig::default() })]
 
-    /// The input path: sequences of decoded inputs (any herder, seq, keys, yaw) applied as a
-    /// room does and stepped: no panic, the world stays finite and the acks only grow.
+    /// The input path: sequences of decoded inputs (any herder, seq, keys, yaw) queued and
+    /// applied one per tick as a room does, and stepped: no panic, the world stays finite,
+    /// the acks only grow and name an input that was queued.
     #[test]
     fn the_room_input_path_never_panics(frames in proptest::collection::vec(
         (0u32..4, any::<u32>(), any::<u8>(), prop_oneof![any::<f64>(), Just(f64::NAN), Just(f64::INFINITY), Just(1e300), -10.0f64..10.0]), 1..20)) {
         let mut w = world();
-        let mut inputs = vec![HumanInput::default(); 2];
-        let mut acks = vec![0u32; 2];
+        let mut inputs = vec![SeatInputs::new(HumanInput::default()); 2];
+        let mut queued: Vec<Vec<u32>> = vec![Vec::new(); 2];
         for (herder, seq, keys, yaw) in frames {
             // Through the wire format first: what the server reads is what it decodes.
             let text = ClientMsg::Input { seq, keys, yaw }.encode();
             if let Ok(ClientMsg::Input { seq, keys, yaw }) = ClientMsg::decode(&text) {
-                let before = acks.clone();
-                if apply_input(&mut inputs, &mut acks, herder, seq, keys, yaw) {
-                    prop_assert!(yaw.is_finite() && (herder as usize) < 2 && seq > before[herder as usize]);
+                let before: Vec<u32> = inputs.iter().map(|s| s.next_seq()).collect();
+                if queue_input(&mut inputs, herder, seq, keys, yaw) {
+                    prop_assert!(yaw.is_finite() && (herder as usize) < 2 && seq >= before[herder as usize]);
+                    queued[herder as usize].push(seq);
                 }
-                prop_assert!(acks.iter().zip(&before).all(|(a, b)| a >= b));
             }
-            for (h, i) in inputs.iter().enumerate() {
+            for (h, seat) in inputs.iter_mut().enumerate() {
+                let ack = seat.ack();
+                let (i, _) = seat.next_tick();
                 prop_assert!(i.keys <= 0x0f && i.yaw.is_finite());
-                w.set_input(h, *i);
+                prop_assert!(seat.ack() >= ack && (seat.ack() == 0 || queued[h].contains(&seat.ack())));
+                w.set_input(h, i);
             }
             w.step();
             for h in w.herders() {

@@ -149,7 +149,18 @@ async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
     let bytes = r.bytes().await.unwrap();
     let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes.to_vec())).unwrap();
     let names: Vec<String> = (0..zip.len()).map(|i| zip.by_index(i).unwrap().name().unwrap().to_string()).collect();
-    for f in ["ticks.csv", "trials.csv", "events.csv", "participants.csv", "codebook.md"] {
+    for f in [
+        "herder_ticks.csv",
+        "target_ticks.csv",
+        "trials.csv",
+        "trial_herders.csv",
+        "selection.csv",
+        "events.csv",
+        "participants.csv",
+        "participant_trials.csv",
+        "codebook.md",
+        "codebook.json",
+    ] {
         assert!(names.contains(&f.to_string()), "{f} in {names:?}");
     }
     let (code, _) = get(&s, "/api/admin/export?format=xml", Some(&a.cookie)).await;

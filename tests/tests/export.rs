@@ -18,6 +18,14 @@ fn first_line(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap().lines().next().unwrap().to_string()
 }
 
+/// The trial and tick count of a new import.
+fn imported(r: corral_server::import::Imported) -> (i64, usize) {
+    match r {
+        corral_server::import::Imported::Trial { trial_id, ticks, .. } => (trial_id, ticks),
+        other => panic!("not a new trial: {other:?}"),
+    }
+}
+
 async fn ticks(pool: &sqlx::SqlitePool, trial: i64) -> Vec<(i64, serde_json::Value, serde_json::Value)> {
     let rows: Vec<(i64, String, String)> =
         sqlx::query_as("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick")
@@ -72,8 +80,8 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
     for (trial, room) in orig_trials {
         let f = files.iter().find(|f| f.to_str().unwrap().contains(&format!("session{room}__"))).unwrap();
         let name = f.file_name().unwrap().to_str().unwrap().to_string();
-        let (_, new_trial, rows) =
-            corral_server::import::import_file(&pool2, &name, &std::fs::read_to_string(f).unwrap()).await.unwrap();
+        let (new_trial, rows) =
+            imported(corral_server::import::import_file(&pool2, &name, &std::fs::read(f).unwrap()).await.unwrap());
         let (a, b) = (ticks(&pool, trial).await, ticks(&pool2, new_trial).await);
         assert_eq!(rows, a.len());
         assert_eq!(a.len(), b.len());
@@ -105,11 +113,21 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
     )
     .await
     .unwrap();
-    let text = std::fs::read_to_string(tidy.join("ticks.csv")).unwrap();
-    assert_eq!(text.lines().count() as u64, r.rows + 1);
+    let herders = std::fs::read_to_string(tidy.join("herder_ticks.csv")).unwrap();
+    let targets = std::fs::read_to_string(tidy.join("target_ticks.csv")).unwrap();
+    assert_eq!((herders.lines().count() + targets.lines().count()) as u64, r.rows + 2);
     assert_eq!(r.rows, r.ticks * 7, "2 herders + 5 targets per tick");
-    assert!(text.lines().nth(1).unwrap().contains(",0,0.00,h0,human,"));
-    assert!(text.contains(",h1,artificial,"));
+    assert_eq!(herders.lines().count() as u64, r.ticks * 2 + 1);
+    let trial = sqlx::query_as::<_, (i64,)>("SELECT id FROM trials WHERE room_id = ?")
+        .bind(aa["room_id"].as_i64().unwrap())
+        .fetch_one(&pool)
+        .await
+        .unwrap()
+        .0;
+    assert!(herders.lines().nth(1).unwrap().starts_with(&format!("{trial},0,0.0,0,")), "{}", herders.lines().nth(1).unwrap());
+    let kinds = std::fs::read_to_string(tidy.join("trial_herders.csv")).unwrap();
+    assert!(kinds.contains(&format!("{trial},0,human,p0,")), "{kinds}");
+    assert!(kinds.contains(&format!("{trial},1,artificial,hA0,,sca,")), "{kinds}");
     let jl = s.dir.path().join("jsonl");
     let r = corral_server::export::export(&pool, &[], None, corral_server::export::Format::Jsonl, &jl).await.unwrap();
     assert_eq!(std::fs::read_to_string(jl.join("ticks.jsonl")).unwrap().lines().count() as u64, r.ticks);
@@ -122,12 +140,15 @@ async fn the_reference_recordings_import() {
     for f in reference("human-aa").into_iter().chain(reference("human-human")) {
         let text = std::fs::read_to_string(&f).unwrap();
         let name = f.file_name().unwrap().to_str().unwrap();
-        let (_, trial, rows) =
-            corral_server::import::import_file(&pool, name, &text).await.unwrap_or_else(|e| panic!("{name}: {e:#}"));
-        assert_eq!(rows, text.lines().filter(|l| !l.trim().is_empty()).count() - 1, "{name}");
-        if rows == 0 {
-            continue; // a header-only recording
+        let got =
+            corral_server::import::import_file(&pool, name, text.as_bytes()).await.unwrap_or_else(|e| panic!("{name}: {e:#}"));
+        let data_rows = text.lines().filter(|l| !l.trim().is_empty()).count() - 1;
+        if data_rows == 0 {
+            assert_eq!(got, corral_server::import::Imported::NoRows, "{name}: a header-only recording");
+            continue;
         }
+        let (trial, rows) = imported(got);
+        assert_eq!(rows, data_rows, "{name}");
         // The first row's player position, Unity z as plane y.
         let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
         let row: Vec<&str> = text.lines().nth(1).unwrap().split(',').collect();
@@ -146,7 +167,7 @@ async fn the_reference_recordings_import() {
     // A broken file is refused with its line and column, and nothing is written.
     let bad = "p0x,p0y,p0z,p0xq,p0yq,p0zq,p0wq,cZxpos,cZy,cZz,time\n1,1,2,0,0,0,1,0,0.2,0,0.0\n1,1,oops,0,0,0,1,0,0.2,0,0.02\n";
     let before: (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trials").fetch_one(&pool).await.unwrap();
-    let e = corral_server::import::import_file(&pool, "bad.csv", bad).await.unwrap_err().to_string();
+    let e = corral_server::import::import_file(&pool, "bad.csv", bad.as_bytes()).await.unwrap_err().to_string();
     assert!(e.contains("bad.csv:3: column p0z (`oops`) is not a number"), "{e}");
     let after: (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trials").fetch_one(&pool).await.unwrap();
     assert_eq!(before, after);

@@ -90,8 +90,7 @@ async fn every_step_is_validated_and_stored() {
     let (code, v) = p.post(json!({ "step": "instructions" })).await;
     assert_eq!(code, 409);
     assert!(v["error"].as_str().unwrap().contains("you are at `consent`"), "{v}");
-    let (code, _) = p.post(json!({ "step": "consent", "agree": false })).await;
-    assert_eq!(code, 400);
+    assert_eq!((v["code"].as_str(), v["step"].as_str()), (Some("stale_step"), Some("consent")), "{v}");
     let (code, v) = p.post(json!({ "step": "consent", "agree": true, "extra": 1 })).await;
     assert_eq!(code, 400, "{v}");
     assert_eq!(p.get().await["step"], "consent");
@@ -147,7 +146,7 @@ async fn two_arrivals_are_paired_and_finish_with_the_completed_code() {
     })
     .await;
     let a = P::join(&s, "").await;
-    let b = P::join(&s, "").await;
+    let b = P::join(&s, "?PROLIFIC_PID=pb1&STUDY_ID=st&SESSION_ID=se").await;
     let _pa = a.through_controls(&s).await;
     let _pb = b.through_controls(&s).await;
     // Practice (0.5 s, nobody needs to play it) ends; both wait in the lobby, then pair.
@@ -165,8 +164,13 @@ async fn two_arrivals_are_paired_and_finish_with_the_completed_code() {
     let v = a.ok(json!({ "step": "debrief", "comments": "fun" })).await;
     assert_eq!(v["step"], "done");
     assert_eq!(v["completion_code"], "CORRAL-DONE");
-    assert_eq!(v["redirect"], "https://app.prolific.com/submissions/complete?cc=CORRAL-DONE");
+    // The redirect (Prolific's completion page) is for Prolific participants: a lab-link
+    // participant sees the code and stays.
+    assert!(v["redirect"].is_null(), "{v}");
     assert_eq!(b.until_step("debrief").await["outcome"], "completed");
+    let v = b.ok(json!({ "step": "debrief", "comments": null })).await;
+    assert_eq!(v["completion_code"], "CORRAL-DONE");
+    assert_eq!(v["redirect"], "https://app.prolific.com/submissions/complete?cc=CORRAL-DONE");
     s.shutdown().await;
 }
 
@@ -193,4 +197,195 @@ async fn a_lone_arrival_gets_the_fallback_after_the_timeout() {
     let v = p.ok(json!({ "step": "debrief", "comments": null })).await;
     assert_eq!(v["completion_code"], "CORRAL-NOPARTNER");
     s.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn i_do_not_agree_ends_with_its_own_code_and_takes_nothing() {
+    let mut s = TestServer::start_with(|c| {
+        let mut f = quick_flow("aa");
+        f.content.codes.declined = Some("CORRAL-NOCONSENT".into());
+        c.flow = f;
+    })
+    .await;
+    let p = P::join(&s, "?PROLIFIC_PID=dec1&STUDY_ID=st&SESSION_ID=se").await;
+    let v = p.ok(json!({ "step": "consent", "agree": false })).await;
+    assert_eq!((v["step"].as_str(), v["outcome"].as_str()), (Some("done"), Some("declined")), "{v}");
+    assert_eq!(v["completion_code"], "CORRAL-NOCONSENT");
+    assert_eq!(v["redirect"], "https://app.prolific.com/submissions/complete?cc=CORRAL-NOCONSENT");
+    assert!(v["ending_html"].as_str().unwrap().contains("not to take part"), "{v}");
+    // Nothing more can be answered.
+    let (code, v) = p.post(json!({ "step": "consent", "agree": true })).await;
+    assert_eq!(code, 409, "{v}");
+    s.shutdown().await;
+    let pool = s.pool().await;
+    let (outcome, consent, ended): (String, Option<String>, Option<String>) =
+        sqlx::query_as("SELECT outcome, consent_at, ended_at FROM participants").fetch_one(&pool).await.unwrap();
+    assert_eq!(outcome, "declined");
+    assert!(consent.is_none() && ended.is_some());
+}
+
+/// Every answer is stored in the same write as the step it advances: a write that fails
+/// is an error the participant is asked to retry, and nothing moved.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_failed_write_is_a_try_again_and_moves_nothing() {
+    let mut s = TestServer::start_with(|c| c.flow = quick_flow("aa")).await;
+    let p = P::join(&s, "").await;
+    p.ok(json!({ "step": "consent", "agree": true })).await;
+    let pool = s.pool().await;
+    sqlx::query(
+        "CREATE TRIGGER refuse_answers BEFORE UPDATE OF demographics ON participants BEGIN SELECT RAISE(ABORT, 'disk full'); END",
+    )
+    .execute(&pool)
+    .await
+    .unwrap();
+    let answers = json!({ "step": "demographics", "age": 30, "gender": "female", "handedness": "right", "gaming": "weekly" });
+    let (code, v) = p.post(answers.clone()).await;
+    assert_eq!(code, 503, "{v}");
+    assert_eq!(v["code"], "try_again", "{v}");
+    assert_eq!(p.get().await["step"], "demographics", "the step did not advance without its answer");
+    let (demo,): (Option<String>,) = sqlx::query_as("SELECT demographics FROM participants").fetch_one(&pool).await.unwrap();
+    assert!(demo.is_none());
+    // The same answer again, once the database takes it.
+    sqlx::query("DROP TRIGGER refuse_answers").execute(&pool).await.unwrap();
+    assert_eq!(p.ok(answers).await["step"], "instructions");
+    // The consent's write too: its place, assignment and step are one statement.
+    let q = P::join(&s, "").await;
+    sqlx::query(
+        "CREATE TRIGGER refuse_consent BEFORE UPDATE OF consent_at ON participants BEGIN SELECT RAISE(ABORT, 'disk full'); END",
+    )
+    .execute(&pool)
+    .await
+    .unwrap();
+    let (code, v) = q.post(json!({ "step": "consent", "agree": true })).await;
+    assert_eq!((code, v["code"].as_str()), (503, Some("try_again")), "{v}");
+    assert_eq!(q.get().await["step"], "consent");
+    sqlx::query("DROP TRIGGER refuse_consent").execute(&pool).await.unwrap();
+    s.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_partner_lost_for_good_and_a_dropped_participant_have_their_endings() {
+    let mut s = TestServer::start_with(|c| {
+        let mut f = quick_flow("end");
+        f.trials.conditions_csv = Some(TWO_PLAYER_ONE_TA.into());
+        f.trials.time_limit_s = Some(30.0);
+        f.trials.grace_s = Some(0.5);
+        f.lobby_timeout_s = 30.0;
+        c.flow = f;
+    })
+    .await;
+    let a = P::join(&s, "").await;
+    let b = P::join(&s, "").await;
+    let _pa = a.through_controls(&s).await;
+    let _pb = b.through_controls(&s).await;
+    let (va, vb) = tokio::join!(a.until_step("trials"), b.until_step("trials"));
+    let (mut ca, _) = common::Client::join(&s.ws_url(), va["seat_token"].as_str().unwrap()).await;
+    let (cb, _) = common::Client::join(&s.ws_url(), vb["seat_token"].as_str().unwrap()).await;
+    ca.until(5.0, |m| {
+        matches!(m, corral_protocol::ServerMsg::PhaseChanged { phase: corral_protocol::Phase::Running, .. }).then_some(())
+    })
+    .await;
+    drop(cb); // b's browser goes away and does not come back within the grace window
+    let d = a.until_step("debrief").await;
+    assert_eq!(d["outcome"], "partner_lost", "{d}");
+    assert!(d["ending_html"].as_str().unwrap().contains("partner lost their connection"), "{d}");
+    let v = a.ok(json!({ "step": "debrief", "comments": null })).await;
+    assert_eq!(v["completion_code"], "CORRAL-INTERRUPTED", "partner_lost has interrupted's code unless it has its own");
+    let d = b.until_step("debrief").await;
+    assert_eq!(d["outcome"], "disconnected", "{d}");
+    s.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_server_restart_ends_the_session_as_interrupted() {
+    let mut s = TestServer::start_with(|c| {
+        let mut f = quick_flow("aa");
+        f.practice.time_limit_s = Some(60.0);
+        c.flow = f;
+    })
+    .await;
+    let p = P::join(&s, "").await;
+    let _practice = p.through_controls(&s).await;
+    s.shutdown().await;
+    let db = s.db.clone();
+    let mut again = TestServer::start_with(|c| {
+        c.flow = quick_flow("aa");
+        c.db = db;
+    })
+    .await;
+    let p = P { base: again.http(""), token: p.token.clone(), http: p.http.clone() };
+    let d = p.until_step("debrief").await;
+    assert_eq!(d["outcome"], "interrupted", "{d}");
+    assert!(d["ending_html"].as_str().unwrap().contains("problem on our side"), "{d}");
+    assert_eq!(p.ok(json!({ "step": "debrief", "comments": null })).await["completion_code"], "CORRAL-INTERRUPTED");
+    again.shutdown().await;
+}
+
+/// One record per participant: the same browser opening the link again (a second click,
+/// the back button) comes back to it, as the same Prolific ids do.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn opening_the_link_again_resumes_the_same_record() {
+    let mut s = TestServer::start_with(|c| c.flow = quick_flow("aa")).await;
+    let http = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let r = http.get(s.http("/join")).send().await.unwrap();
+    let cookie = r.headers()["set-cookie"].to_str().unwrap().split(';').next().unwrap().to_string();
+    let first = r.headers()["location"].to_str().unwrap().to_string();
+    let p = P { base: s.http(""), token: first.trim_start_matches("/p/").into(), http: http.clone() };
+    p.ok(json!({ "step": "consent", "agree": true })).await;
+    for _ in 0..2 {
+        let r = http.get(s.http("/join")).header("cookie", &cookie).send().await.unwrap();
+        assert_eq!(r.headers()["location"].to_str().unwrap(), first, "the same record");
+    }
+    s.shutdown().await;
+    let pool = s.pool().await;
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM participants").fetch_one(&pool).await.unwrap();
+    assert_eq!(n, 1);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pages_carry_their_texts_and_questions() {
+    let mut s = TestServer::start_with(|c| {
+        let mut f = quick_flow("aa");
+        f.content.contact = Some("Dr Herd, herd@lab.example".into());
+        f.content.questions = vec![corral_server::content::Question {
+            id: "sleep".into(),
+            kind: "number".into(),
+            label: corral_server::content::Localized::One("Hours slept last night".into()),
+            help: None,
+            options: vec![],
+            min: Some(0.0),
+            max: Some(24.0),
+            integer: false,
+            max_length: None,
+            required: false,
+            prefer_not_to_say: true,
+        }];
+        c.flow = f;
+    })
+    .await;
+    let p = P::join(&s, "").await;
+    let v = p.get().await;
+    assert!(v["html"].as_str().unwrap().contains("<strong>What you will do.</strong>"), "{v}");
+    assert!(v["contact"].as_str().unwrap().contains("herd@lab.example"), "{v}");
+    assert_eq!(v["steps"][1], "demographics");
+    p.ok(json!({ "step": "consent", "agree": true })).await;
+    let v = p.get().await;
+    let ids: Vec<&str> = v["questions"].as_array().unwrap().iter().map(|q| q["id"].as_str().unwrap()).collect();
+    assert_eq!(ids, ["age", "gender", "handedness", "gaming", "sleep"]);
+    let base = json!({ "step": "demographics", "age": "prefer not to say", "gender": "prefer not to say", "handedness": "left", "gaming": "never" });
+    let mut bad = base.clone();
+    bad["sleep"] = json!(30);
+    let (code, e) = p.post(bad).await;
+    assert_eq!(code, 400, "{e}");
+    let mut good = base.clone();
+    good["sleep"] = json!(7.5);
+    assert_eq!(p.ok(good).await["step"], "instructions");
+    s.shutdown().await;
+    let pool = s.pool().await;
+    let (demo,): (String,) = sqlx::query_as("SELECT demographics FROM participants").fetch_one(&pool).await.unwrap();
+    let d: Value = serde_json::from_str(&demo).unwrap();
+    assert_eq!(
+        d,
+        json!({ "age": "prefer not to say", "gender": "prefer not to say", "handedness": "left", "gaming": "never", "sleep": 7.5 })
+    );
 }

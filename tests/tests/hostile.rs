@@ -427,7 +427,7 @@ async fn rooms_end_close_and_forget() {
     let (mut b, _) = Client::join(&s.ws_url(), short["spectator_token"].as_str().unwrap()).await;
     let (mut c, first) = Client::join(&s.ws_url(), short["spectator_token"].as_str().unwrap()).await;
     assert!(
-        matches!(&first, ServerMsg::Error { code: ErrorCode::TokenInUse, fatal: true, message } if message.contains("has 2 connections, its limit")),
+        matches!(&first, ServerMsg::Error { code: ErrorCode::TokenInUse, fatal: true, message, .. } if message.contains("has 2 connections, its limit")),
         "{first:?}"
     );
     assert_eq!(c.until_closed().await.0, Some(CloseCode::Policy));
@@ -720,7 +720,7 @@ async fn seats_are_hashed_and_every_frame_is_answered() {
         let (code, msgs) = c.until_closed().await;
         assert_eq!(code, Some(CloseCode::Policy));
         assert!(
-            msgs.iter().any(|m| matches!(m, ServerMsg::Error { code: ErrorCode::FrameTooLarge, fatal: true, message } if message.contains("102400 bytes; the limit is 4096"))),
+            msgs.iter().any(|m| matches!(m, ServerMsg::Error { code: ErrorCode::FrameTooLarge, fatal: true, message, .. } if message.contains("102400 bytes; the limit is 4096"))),
             "{msgs:?}"
         );
     }

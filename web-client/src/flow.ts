@@ -1,12 +1,38 @@
 // The participant flow at /p/{token}: every step is asked of and validated by the
-// server, so a reload anywhere comes back to the same step.
+// server, so a reload anywhere comes back to the same step. The words are the study's
+// (its texts in Markdown, rendered and sanitised by the server; its questionnaire; the
+// pages' words in the participant's language). Every refusal gets a page that says what
+// happened, what to do and whom to contact; a tab left behind says so in plain words.
 
 import { Game } from "./game";
+import { MOVE_CODES, fillKeys, keyLabel, learnKey, loadKeyLabels, notQwerty, type MoveCode } from "./keys";
 
-interface FlowView {
+export interface Question {
+  id: string;
+  type: "number" | "choice" | "text";
+  label: string;
+  help: string | null;
+  options: { value: string; label: string }[];
+  min: number | null;
+  max: number | null;
+  integer: boolean;
+  max_length: number;
+  required: boolean;
+  prefer_not_to_say: boolean;
+}
+
+export interface FlowView {
   step: string;
   steps: string[];
+  language: string;
+  languages: string[];
+  strings: Record<string, string>;
+  html: string | null;
   consent_text: string | null;
+  questions: Question[] | null;
+  break_html: string | null;
+  ending_html: string | null;
+  contact: string;
   seat_token: string | null;
   lobby_waited_s: number | null;
   lobby_timeout_s: number;
@@ -15,150 +41,396 @@ interface FlowView {
   redirect: string | null;
 }
 
-const esc = (s: string) => s.replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]!);
+const PNTS = "prefer not to say";
+
+export const esc = (s: string) => s.replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]!);
+
+/** Fills `{name}` in a page word. */
+export function fill(s: string, vars: Record<string, string | number> = {}): string {
+  return s.replace(/\{(\w+)\}/g, (m, k) => (k in vars ? String(vars[k]) : m));
+}
+
+/** English words for pages shown before the server has said anything (a broken link). */
+const FALLBACK: Record<string, string> = {
+  broken_title: "This link does not work",
+  broken_text: "The address you opened is incomplete or not one we know. Please open the link again from where you got it (for example the study page or your e-mail), making sure the whole address is copied.",
+  contact_none: "Questions or problems? Contact the researcher who gave you the link (on Prolific: send them a message there).",
+  error_title: "Something went wrong",
+  error_text: "The study could not continue because of a problem on our side. Please try again in a minute.",
+  offline: "The study's server cannot be reached. Check your internet connection and try again.",
+  reload: "Try again",
+};
+
+/** Renders one page of a study into `root`: the participant's pages, or (`preview`) the
+ * admin's preview of them, where nothing is sent. */
+export function renderPage(root: HTMLElement, v: FlowView, preview = false): void {
+  const s = (k: string, vars?: Record<string, string | number>) => fill(v.strings[k] ?? FALLBACK[k] ?? k, vars);
+  const html = (h: string | null) => fillKeys(h ?? "");
+  const progress = v.steps.includes(v.step) && !["debrief", "done"].includes(v.step)
+    ? s("progress", { n: v.steps.indexOf(v.step) + 1, total: v.steps.length - 2 }) : "";
+  const langs = v.languages.length > 1 && v.step === "consent"
+    ? `<label class="lang">${esc(s("language"))} <select name="language">${v.languages.map((l) => `<option${l === v.language ? " selected" : ""}>${esc(l)}</option>`).join("")}</select></label>` : "";
+  const page = (title: string, body: string) => {
+    root.innerHTML = `<main class="page" lang="${esc(v.language)}"><div class="top"><div class="progress">${esc(progress)}</div>${langs}</div>
+      <p class="notice hidden"></p><h1>${esc(title)}</h1>${body}<p class="error" role="alert"></p>
+      <p class="contact small">${esc(v.contact)}</p></main>`;
+  };
+  switch (v.step) {
+    case "consent":
+      page(s("consent_title"), `<div class="text">${html(v.html)}</div>
+        <form><label class="agree"><input type="checkbox" name="agree"> ${esc(s("agree_label"))}</label>
+        <p><button type="submit">${esc(s("continue"))}</button>
+        <button type="button" class="secondary" id="disagree">${esc(s("disagree"))}</button></p></form>
+        <div class="confirm hidden"><p>${esc(s("disagree_confirm"))}</p>
+        <p><button type="button" class="danger" id="disagree-yes">${esc(s("disagree_yes"))}</button>
+        <button type="button" class="secondary" id="disagree-back">${esc(s("back"))}</button></p></div>`);
+      break;
+    case "demographics":
+      page(s("questions_title"), `<div class="text">${html(v.html)}</div><form class="fields" novalidate>
+        ${(v.questions ?? []).map((q) => questionHtml(q, s)).join("")}
+        <p class="small">${esc(s("required_note"))}</p>
+        <p><button type="submit">${esc(s("continue"))}</button></p></form>`);
+      break;
+    case "instructions":
+      page(s("instructions_title"), `<div class="text">${html(v.html)}</div>
+        <form><button type="submit">${esc(s("understand"))}</button></form>`);
+      break;
+    case "controls":
+      page(s("controls_title"), `<p class="controls-text">${esc(fillKeys(s("controls_text")))}</p>
+        <p class="small controls-layout${notQwerty() ? "" : " hidden"}">${esc(s("controls_layout"))}</p>
+        <div class="keys">${MOVE_CODES.map((c) => `<kbd data-code="${c}">${esc(keyLabel(c))}</kbd>`).join("")}<span class="mouse-seen">${esc(s("mouse"))}</span></div>
+        <div class="check-box">${esc(s("controls_box"))}</div>
+        <form><button type="submit" disabled>${esc(s("continue"))}</button></form>`);
+      break;
+    case "lobby": {
+      const left = Math.max(0, v.lobby_timeout_s - (v.lobby_waited_s ?? 0));
+      page(s("lobby_title"), `<div class="text">${html(v.html)}</div><p class="lobby-wait">${esc(s("lobby_wait", { seconds: Math.ceil(left) }))}</p>`);
+      break;
+    }
+    case "practice":
+    case "trials":
+      page(s("break_title"), `<div class="text">${html(v.break_html)}</div>`);
+      break;
+    case "debrief":
+      page(s("debrief_title"), `<div class="ending">${html(v.ending_html)}</div><div class="text">${html(v.html)}</div>
+        <form><label>${esc(s("comments_label"))} <textarea name="comments" rows="3" maxlength="4000"></textarea></label>
+        <p><button type="submit">${esc(s("finish"))}</button></p></form>`);
+      break;
+    case "done": {
+      const code = v.completion_code
+        ? `<p>${esc(s("code_label"))}</p><p><span class="code">${esc(v.completion_code)}</span> <button type="button" class="copy secondary">${esc(s("copy"))}</button></p>` : "";
+      const next = v.redirect
+        ? `<p>${esc(s("redirecting"))} <a class="redirect" href="${esc(v.redirect)}">${esc(s("continue_link"))}</a></p>`
+        : `<p>${esc(s("close_page"))}</p>`;
+      page(v.outcome === "declined" ? s("declined_title") : s("done_title"), `<div class="ending">${html(v.ending_html)}</div>${code}${next}`);
+      break;
+    }
+  }
+  root.querySelector(".page")?.setAttribute("data-step", v.step);
+  if (preview) root.querySelectorAll<HTMLButtonElement | HTMLInputElement | HTMLSelectElement | HTMLTextAreaElement>("button, input, select, textarea").forEach((e) => (e.disabled = true));
+}
+
+function questionHtml(q: Question, s: (k: string) => string): string {
+  const star = q.required ? ' <span class="req" aria-hidden="true">*</span>' : "";
+  const help = q.help ? `<span class="help small">${esc(q.help)}</span>` : "";
+  const req = q.required ? " required" : "";
+  let input: string;
+  if (q.type === "choice") {
+    const opts = [...q.options, ...(q.prefer_not_to_say ? [{ value: PNTS, label: s("prefer_not_to_say") }] : [])];
+    input = `<select name="${esc(q.id)}"${req}><option value="">${esc(s("choose"))}</option>${opts.map((o) => `<option value="${esc(o.value)}">${esc(o.label)}</option>`).join("")}</select>`;
+  } else if (q.type === "number") {
+    const attrs = `${q.min !== null ? ` min="${q.min}"` : ""}${q.max !== null ? ` max="${q.max}"` : ""}${q.integer ? ' step="1"' : ' step="any"'}`;
+    input = `<input type="number" name="${esc(q.id)}"${attrs}${req}>`
+      + (q.prefer_not_to_say ? ` <label class="pnts"><input type="checkbox" data-pnts="${esc(q.id)}"> ${esc(s("prefer_not_to_say"))}</label>` : "");
+  } else {
+    input = q.max_length > 200
+      ? `<textarea name="${esc(q.id)}" rows="3" maxlength="${q.max_length}"${req}></textarea>`
+      : `<input type="text" name="${esc(q.id)}" maxlength="${q.max_length}"${req}>`;
+  }
+  return `<div class="question" data-question="${esc(q.id)}"><label><span class="label">${esc(q.label)}${star}</span> ${input}</label>${help}</div>`;
+}
+
+/** A page without a study behind it (a broken link, the server unreachable). */
+export function plainPage(root: HTMLElement, title: string, text: string, contact: string, retry?: () => void): void {
+  root.innerHTML = `<main class="page refused"><h1>${esc(title)}</h1><p>${esc(text)}</p>
+    ${retry ? `<p><button type="button" class="retry">${esc(FALLBACK.reload)}</button></p>` : ""}<p class="contact small">${esc(contact)}</p></main>`;
+  if (retry) root.querySelector<HTMLButtonElement>(".retry")!.onclick = retry;
+}
 
 export class Flow {
   private game: Game | null = null;
   private poll: number | null = null;
   private current: string | null = null;
+  private view: FlowView | null = null;
+  private notice: string | null = null;
+  private dormant = false;
+  private channel: BroadcastChannel | null = null;
+  private tabId = Math.random().toString(36).slice(2);
+  private keyListener: ((e: KeyboardEvent) => void) | null = null;
 
   constructor(private app: HTMLElement, private token: string, private wsUrl: string) {}
 
-  async refresh(): Promise<void> {
-    const r = await fetch(`/api/participants/${this.token}`);
-    const body = await r.json();
-    if (!r.ok) return this.page("Something is wrong", `<p>${esc(body.error)}</p>`);
-    this.show(body as FlowView);
+  /** Starts: claims this participant for this tab (others of the same browser step back),
+   * and comes back to the server whenever the page is shown again. */
+  start(): void {
+    void loadKeyLabels().then(() => this.view && this.current === "controls" && this.show(this.view, true));
+    if ("BroadcastChannel" in window) {
+      this.channel = new BroadcastChannel(`corral-participant-${this.token}`);
+      this.channel.onmessage = (ev) => {
+        if (ev.data?.type === "open" && ev.data.tab !== this.tabId) this.stepBack();
+      };
+      this.channel.postMessage({ type: "open", tab: this.tabId });
+    }
+    // Back/forward cache, a tab woken up: ask the server where we are.
+    window.addEventListener("pageshow", (e) => { if (e.persisted && !this.dormant) void this.refresh(); });
+    document.addEventListener("visibilitychange", () => {
+      if (document.visibilityState === "visible" && !this.dormant && !this.game) void this.refresh();
+    });
+    void this.refresh();
   }
 
-  private async answer(payload: Record<string, unknown>): Promise<string | null> {
-    const r = await fetch(`/api/participants/${this.token}`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(payload) });
-    const body = await r.json();
-    if (!r.ok) return body.error as string;
-    this.show(body as FlowView);
-    return null;
+  private s(k: string, vars?: Record<string, string | number>): string {
+    return fill(this.view?.strings[k] ?? FALLBACK[k] ?? k, vars);
   }
 
-  private page(title: string, html: string): void {
-    this.app.innerHTML = `<main class="page"><div class="progress"></div><h1>${esc(title)}</h1>${html}<p class="error"></p></main>`;
-  }
-
-  private progress(v: FlowView): void {
-    const el = this.app.querySelector(".progress");
-    if (el) el.textContent = `Step ${v.steps.indexOf(v.step) + 1} of ${v.steps.length}`;
-  }
-
-  private form(submit: () => Record<string, unknown> | string): void {
-    const form = this.app.querySelector("form")!;
-    form.onsubmit = async (e) => {
-      e.preventDefault();
-      const payload = submit();
-      const error = typeof payload === "string" ? payload : await this.answer(payload);
-      if (error) (this.app.querySelector(".error") as HTMLElement).textContent = error;
+  /** Another tab of this browser opened the study: this one stops and says so. */
+  private stepBack(): void {
+    this.dormant = true;
+    this.stopGame();
+    this.stopPoll();
+    this.current = null;
+    document.body.dataset.step = "elsewhere";
+    this.app.innerHTML = `<main class="page elsewhere"><h1>${esc(this.s("elsewhere_title"))}</h1><p>${esc(this.s("elsewhere_text"))}</p>
+      <p><button type="button" class="secondary" id="here">${esc(this.s("continue_here"))}</button></p>
+      <p class="contact small">${esc(this.view?.contact ?? FALLBACK.contact_none)}</p></main>`;
+    this.app.querySelector<HTMLButtonElement>("#here")!.onclick = () => {
+      this.dormant = false;
+      this.channel?.postMessage({ type: "open", tab: this.tabId });
+      void this.refresh();
     };
   }
 
-  private show(v: FlowView): void {
+  async refresh(): Promise<void> {
+    if (this.dormant) return;
+    let r: Response;
+    try {
+      r = await fetch(`/api/participants/${this.token}`, { cache: "no-store" });
+    } catch {
+      return this.trouble(this.s("offline"));
+    }
+    const body = await r.json().catch(() => ({}));
+    if (this.dormant) return;
+    if (r.status === 404) {
+      this.stopGame();
+      document.body.dataset.step = "broken";
+      return plainPage(this.app, this.s("broken_title"), this.s("broken_text"), this.view?.contact ?? FALLBACK.contact_none);
+    }
+    if (!r.ok) return this.trouble(this.s(body.code === "try_again" ? "try_again" : "error_text"));
+    this.show(body as FlowView);
+  }
+
+  /** The server could not answer: say so, keep what was on the page, offer a retry. */
+  private trouble(text: string): void {
+    if (this.view && this.current && this.current !== "practice" && this.current !== "trials") {
+      const e = this.app.querySelector<HTMLElement>(".error");
+      if (e) {
+        e.textContent = text;
+        return;
+      }
+    }
+    if (this.game) return; // the game shows its own connection state
+    document.body.dataset.step = "trouble";
+    plainPage(this.app, this.s("error_title"), text, this.view?.contact ?? FALLBACK.contact_none, () => void this.refresh());
+  }
+
+  /** Sends an answer; returns the words to show when it was not taken. */
+  private async answer(payload: Record<string, unknown>): Promise<string | null> {
+    let r: Response;
+    try {
+      r = await fetch(`/api/participants/${this.token}`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(payload) });
+    } catch {
+      return this.s("offline");
+    }
+    const body = await r.json().catch(() => ({}));
+    if (r.ok) {
+      this.show(body as FlowView);
+      return null;
+    }
+    switch (body.code) {
+      case "stale_step":
+        // Another tab (or a double click) moved on: show where we are, and why.
+        this.notice = this.s("stale");
+        await this.refresh();
+        return null;
+      case "try_again":
+        return this.s("try_again");
+      case "slot_full":
+      case "slot_closed":
+      case "slot_not_open":
+        this.stopGame();
+        plainPage(this.app, this.s(body.code === "slot_full" ? "full_title" : body.code === "slot_closed" ? "closed_title" : "not_open_title"),
+          this.s(body.code === "slot_full" ? "full_text" : body.code === "slot_closed" ? "closed_text" : "not_open_text", { minutes: body.minutes ?? "" }),
+          this.view?.contact ?? FALLBACK.contact_none);
+        document.body.dataset.step = "refused";
+        return null;
+      case "unknown_link":
+        await this.refresh();
+        return null;
+      default:
+        return r.status >= 500 ? this.s("try_again") : String(body.error ?? this.s("error_text"));
+    }
+  }
+
+  private form(submit: () => Record<string, unknown> | string): void {
+    const form = this.app.querySelector("form");
+    if (!form) return;
+    form.onsubmit = async (e) => {
+      e.preventDefault();
+      const button = form.querySelector<HTMLButtonElement>("button[type=submit]");
+      const payload = submit();
+      const err = this.app.querySelector(".error") as HTMLElement;
+      if (typeof payload === "string") {
+        err.textContent = payload;
+        return;
+      }
+      if (button) button.disabled = true;
+      const error = await this.answer(payload);
+      if (button && button.isConnected) button.disabled = false;
+      if (error) (this.app.querySelector(".error") as HTMLElement | null)?.replaceChildren(error);
+    };
+  }
+
+  private stopPoll(): void {
+    if (this.poll !== null) clearInterval(this.poll);
+    this.poll = null;
+  }
+
+  private stopGame(): void {
+    this.game?.stop();
+    this.game = null;
+    if (this.keyListener) window.removeEventListener("keydown", this.keyListener);
+    this.keyListener = null;
+  }
+
+  private show(v: FlowView, force = false): void {
     const stepChanged = v.step !== this.current;
+    this.view = v;
     this.current = v.step;
-    if (this.poll !== null && v.step !== "lobby") {
-      clearInterval(this.poll);
-      this.poll = null;
-    }
-    if (this.game && v.step !== "practice" && v.step !== "trials") {
-      this.game.stop();
-      this.game = null;
-    }
+    if (v.step !== "lobby") this.stopPoll();
+    if (this.game && v.step !== "practice" && v.step !== "trials") this.stopGame();
     document.body.dataset.step = v.step;
+    document.documentElement.lang = v.language;
+    if (v.step === "practice" || v.step === "trials") {
+      if (!this.game || stepChanged) {
+        this.stopGame();
+        this.game = new Game(this.app, this.wsUrl, v.seat_token!, { strings: v.strings, breakHtml: fillKeys(v.break_html ?? "") });
+        this.game.onFinished = () => setTimeout(() => void this.refresh(), 1500);
+        this.game.start();
+      }
+      return;
+    }
+    // A page the participant may be typing into is redrawn only when its step changed.
+    if (!stepChanged && !force && v.step !== "lobby") return;
+    renderPage(this.app, v);
+    if (this.notice) {
+      const n = this.app.querySelector<HTMLElement>(".notice")!;
+      n.textContent = this.notice;
+      n.classList.remove("hidden");
+      this.notice = null;
+    }
+    const lang = this.app.querySelector<HTMLSelectElement>("select[name=language]");
+    if (lang) lang.onchange = () => void this.answer({ step: "language", language: lang.value }).then(() => this.view && this.show(this.view, true));
     switch (v.step) {
-      case "consent":
-        this.page("Consent", `<p>${esc(v.consent_text ?? "")}</p>
-          <form><label><input type="checkbox" name="agree"> I have read this and agree to take part.</label>
-          <p><button type="submit">Continue</button></p></form>`);
+      case "consent": {
         this.form(() => {
           const ok = (this.app.querySelector("input[name=agree]") as HTMLInputElement).checked;
-          return ok ? { step: "consent", agree: true } : "Please tick the box to agree, or close this page.";
+          return ok ? { step: "consent", agree: true } : this.s("agree_needed");
         });
+        const confirm = this.app.querySelector<HTMLElement>(".confirm")!;
+        const form = this.app.querySelector<HTMLElement>("form")!;
+        this.app.querySelector<HTMLButtonElement>("#disagree")!.onclick = () => { confirm.classList.remove("hidden"); form.classList.add("hidden"); };
+        this.app.querySelector<HTMLButtonElement>("#disagree-back")!.onclick = () => { confirm.classList.add("hidden"); form.classList.remove("hidden"); };
+        this.app.querySelector<HTMLButtonElement>("#disagree-yes")!.onclick = async () => {
+          const e = await this.answer({ step: "consent", agree: false });
+          if (e) (this.app.querySelector(".error") as HTMLElement).textContent = e;
+        };
         break;
+      }
       case "demographics": {
-        const sel = (name: string, opts: string[]) =>
-          `<select name="${name}" required><option value="">—</option>${opts.map((o) => `<option>${o}</option>`).join("")}</select>`;
-        this.page("About you", `<form class="fields">
-          <label>Age <input type="number" name="age" min="18" max="100" required></label>
-          <label>Gender ${sel("gender", ["female", "male", "non-binary", "other", "prefer not to say"])}</label>
-          <label>Handedness ${sel("handedness", ["left", "right", "ambidextrous"])}</label>
-          <label>How often do you play video games? ${sel("gaming", ["never", "less than monthly", "monthly", "weekly", "daily"])}</label>
-          <p><button type="submit">Continue</button></p></form>`);
+        this.app.querySelectorAll<HTMLInputElement>("input[data-pnts]").forEach((box) => {
+          const input = this.app.querySelector<HTMLInputElement>(`input[name="${box.dataset.pnts}"]`)!;
+          box.onchange = () => { input.disabled = box.checked; if (box.checked) input.value = ""; };
+        });
         this.form(() => {
-          const f = (n: string) => (this.app.querySelector(`[name=${n}]`) as HTMLInputElement).value;
-          return { step: "demographics", age: Number(f("age")), gender: f("gender"), handedness: f("handedness"), gaming: f("gaming") };
+          const out: Record<string, unknown> = { step: "demographics" };
+          for (const q of v.questions ?? []) {
+            const box = this.app.querySelector<HTMLInputElement>(`input[data-pnts="${q.id}"]`);
+            const el = this.app.querySelector<HTMLInputElement>(`[name="${q.id}"]`)!;
+            let value: unknown = el.value.trim();
+            if (box?.checked) value = PNTS;
+            else if (value === "") value = null;
+            else if (q.type === "number") value = Number(value);
+            if (value === null && q.required) {
+              el.focus();
+              return `${this.s("required_note")} (${q.label})`;
+            }
+            if (value !== null) out[q.id] = value;
+          }
+          return out;
         });
         break;
       }
       case "instructions":
-        this.page("How to play", `<p>You will stand in a walled field, in first person. Your task: herd the cows into the
-          <b>red zone</b> in the middle. Cows move away from you when you come within about 10 m; walk behind a cow to push it towards the zone.</p>
-          <ul><li><b>W A S D</b> move you forward, left, back and right (5 m/s).</li>
-          <li>Click the view, then <b>move the mouse</b> to turn.</li>
-          <li>First a short practice alone, then trials with a partner (a person or an artificial herder, a red figure).</li></ul>
-          <form><button type="submit">I understand</button></form>`);
         this.form(() => ({ step: "instructions" }));
         break;
-      case "controls": {
-        this.page("Controls check", `<p>Press each of <b>W</b>, <b>A</b>, <b>S</b> and <b>D</b>, and move the mouse over this box.</p>
-          <div class="check-box">move the mouse here</div><p class="keys-seen"></p>
-          <form><button type="submit" disabled>Continue</button></form>`);
-        const seen = new Set<string>();
-        let mouse = false;
-        const button = this.app.querySelector("button")!;
-        const update = () => {
-          (this.app.querySelector(".keys-seen") as HTMLElement).textContent =
-            ["w", "a", "s", "d"].map((k) => (seen.has(k) ? `${k.toUpperCase()} ✓` : k.toUpperCase())).join("  ") + (mouse ? "   mouse ✓" : "   mouse");
-          button.disabled = !(seen.size === 4 && mouse);
-        };
-        const onKey = (e: KeyboardEvent) => {
-          const k = e.key.toLowerCase();
-          if (["w", "a", "s", "d"].includes(k)) seen.add(k);
-          update();
-        };
-        window.addEventListener("keydown", onKey);
-        this.app.querySelector(".check-box")!.addEventListener("mousemove", () => { mouse = true; update(); });
-        update();
-        this.form(() => {
-          window.removeEventListener("keydown", onKey);
-          return { step: "controls", keys: [...seen], mouse_moved: mouse };
-        });
+      case "controls":
+        this.controls();
         break;
-      }
-      case "practice":
-      case "trials":
-        if (!this.game || stepChanged) {
-          this.game?.stop();
-          this.game = new Game(this.app, this.wsUrl, v.seat_token!);
-          this.game.onFinished = () => setTimeout(() => void this.refresh(), 1500);
-          this.game.start();
-        }
-        break;
-      case "lobby": {
-        const left = Math.max(0, v.lobby_timeout_s - (v.lobby_waited_s ?? 0));
-        this.page("Finding you a partner", `<p>Please wait while we pair you with another participant.</p>
-          <p class="lobby-wait">Up to ${Math.ceil(left)} s more.</p>`);
+      case "lobby":
         if (this.poll === null) this.poll = window.setInterval(() => void this.refresh(), 1000);
         break;
-      }
       case "debrief":
-        this.page("Thank you", `<p>${v.outcome === "completed" ? "You finished all the trials." : v.outcome === "no_partner" ? "We could not find you a partner in time." : "The session ended early (a connection was lost)."}
-          The study looks at how people choose which cow to herd next, and how artificial partners can herd like people.</p>
-          <form><label>Anything you would like to tell us? <textarea name="comments" rows="3"></textarea></label>
-          <p><button type="submit">Finish</button></p></form>`);
         this.form(() => ({ step: "debrief", comments: (this.app.querySelector("textarea") as HTMLTextAreaElement).value || null }));
         break;
-      case "done":
-        this.page("All done", `<p>Your completion code:</p><p class="code">${esc(v.completion_code ?? "")}</p>
-          ${v.redirect ? `<p>Taking you back… <a href="${esc(v.redirect)}">continue</a></p>` : "<p>You can close this page.</p>"}`);
-        if (v.redirect) setTimeout(() => (location.href = v.redirect!), 3000);
+      case "done": {
+        const copy = this.app.querySelector<HTMLButtonElement>(".copy");
+        if (copy) copy.onclick = () => void navigator.clipboard?.writeText(v.completion_code ?? "").then(() => (copy.textContent = this.s("copied")));
+        if (v.redirect) setTimeout(() => { if (this.current === "done" && !this.dormant) location.href = v.redirect!; }, 5000);
         break;
+      }
     }
-    this.progress(v);
+  }
+
+  /** The controls check: the four movement keys by position (what the game reads), named
+   * as this keyboard names them, and the mouse. */
+  private controls(): void {
+    const seen = new Set<MoveCode>();
+    let mouse = false;
+    const button = this.app.querySelector<HTMLButtonElement>("form button")!;
+    const update = () => {
+      this.app.querySelectorAll<HTMLElement>("kbd[data-code]").forEach((k) => {
+        const c = k.dataset.code as MoveCode;
+        k.textContent = keyLabel(c);
+        k.classList.toggle("ok", seen.has(c));
+      });
+      (this.app.querySelector(".controls-text") as HTMLElement).textContent = fillKeys(this.s("controls_text"));
+      this.app.querySelector(".controls-layout")?.classList.toggle("hidden", !notQwerty());
+      this.app.querySelector(".mouse-seen")!.classList.toggle("ok", mouse);
+      button.disabled = !(seen.size === 4 && mouse);
+    };
+    if (this.keyListener) window.removeEventListener("keydown", this.keyListener);
+    this.keyListener = (e: KeyboardEvent) => {
+      learnKey(e);
+      if ((MOVE_CODES as readonly string[]).includes(e.code)) seen.add(e.code as MoveCode);
+      update();
+    };
+    window.addEventListener("keydown", this.keyListener);
+    this.app.querySelector(".check-box")!.addEventListener("mousemove", () => { mouse = true; update(); });
+    update();
+    this.form(() => {
+      if (this.keyListener) window.removeEventListener("keydown", this.keyListener);
+      this.keyListener = null;
+      return { step: "controls", keys: [...seen], mouse_moved: mouse };
+    });
   }
 }

@@ -3,10 +3,54 @@
 // rendering, the HUD and the debug overlay.
 
 import { Connection } from "./net";
-import { INTERPOLATION_DELAY_TICKS, SnapshotBuffer, TickClock } from "./interpolation";
-import { KEY_A, KEY_D, KEY_S, KEY_W, Predictor, velocity } from "./prediction";
+import { AdaptiveDelay, EXTRAPOLATION_TICKS, SnapshotBuffer, TickClock } from "./interpolation";
+import { InputClock, KEY_A, KEY_D, KEY_S, KEY_W, Predictor, velocity } from "./prediction";
 import type { FieldInfo, HerderSlot, Phase, ServerMsg } from "./protocol";
 import { FieldView } from "./scene";
+import { keysText, learnKey } from "./keys";
+
+/** What the participant's pages hand the trial screen: the study's words (in the
+ * participant's language) and its break text. */
+export interface HudOptions {
+  strings?: Record<string, string>;
+  /** Shown during the longer breaks (rendered HTML). */
+  breakHtml?: string;
+}
+
+/** The HUD's words in English (a study gives its own through [`HudOptions`]). */
+const HUD_WORDS: Record<string, string> = {
+  hud_trial: "Trial {k} of {n}",
+  hud_time: "Time left {time}",
+  hud_cows: "Cows in the zone: {k} of {n}",
+  hud_alone: "Alone",
+  hud_partner_aa: "Partner: artificial herder (blue)",
+  hud_partner_human: "Partner: connected (blue)",
+  hud_partner_away: "Partner: disconnected",
+  hud_hint: "Click to look around · {keys} to move",
+  hud_starting: "Starting in {s}",
+  hud_paused_partner: "Paused: your partner lost their connection.",
+  hud_paused: "Paused.",
+  hud_paused_wait: "Waiting {s} s for them to come back.",
+  hud_trial_done: "Trial complete.",
+  hud_time_up: "Time is up.",
+  hud_next: "Next trial in {s} s.",
+  hud_break: "Break: the next trial starts in {s} s.",
+  hud_waiting_partner: "Waiting for your partner to join…",
+  hud_all_done: "All trials done — thank you!",
+  hud_ended: "The session ended.",
+  seat_elsewhere: "This study is open in another tab, window or device. Please continue there. If you closed it, this page takes over within a few seconds.",
+  replaced: "This study was continued in another tab, window or device. Please continue there.",
+  connection_lost: "Connection lost — reconnecting…",
+  error_title: "Something went wrong",
+};
+
+const escHtml = (s: string) => s.replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]!);
+
+/** m:ss */
+function clock(s: number): string {
+  const t = Math.max(0, Math.ceil(s));
+  return `${Math.floor(t / 60)}:${String(t % 60).padStart(2, "0")}`;
+}
 
 const KEYS: Record<string, number> = { KeyW: KEY_W, KeyA: KEY_A, KeyS: KEY_S, KeyD: KEY_D };
 const MOUSE_RAD_PER_PX = 0.0025;
@@ -26,6 +70,25 @@ export interface GameState {
   frameMs: number[];
   lastOutcome: string | null;
   predictionErrorM: number;
+  /** Netcode measurements per drawn frame (the last few thousand; tests and the overlay). */
+  net: NetTrace;
+}
+
+/** Per frame: the own-herder correction drawn in it (m), whether the partner was drawn
+ * frozen (its drawn position unchanged while it moves), and counters. */
+export interface NetTrace {
+  corrections: number[];
+  partnerFrozen: boolean[];
+  frameAt: number[];
+  queue: number | null;
+  minQueue: number | null;
+  inputRate: number;
+  starvedSeen: number;
+  reconnects: number;
+  /** Interpolation delay now, ticks. */
+  delayTicks: number;
+  /** Snapshots buffered ahead of the drawn moment, ticks (negative: extrapolating). */
+  bufferTicks: number;
 }
 
 export class Game {
@@ -40,7 +103,13 @@ export class Game {
   private pitch = 0;
   private slots: HerderSlot[] = [];
   private nTargets = 0;
-  private lastLocalTick = performance.now();
+  private inputClock = new InputClock();
+  private delay = new AdaptiveDelay();
+  private prevAck = 0;
+  private prevTick = -1;
+  private lastFrame = performance.now();
+  private frameCorrection = 0;
+  private lastPartner: { x: number; y: number }[] = [];
   private phaseLeft: number | null = null;
   private reason: string | null = null;
   private waitingFor: number[] = [];
@@ -48,17 +117,24 @@ export class Game {
   readonly state: GameState = {
     phase: "connecting", herder: null, trialIndex: 0, nTrials: 0, tick: 0, resumed: false, own: null, yaw: 0,
     targets: [], others: [], frameMs: [], lastOutcome: null, predictionErrorM: 0,
+    net: { corrections: [], partnerFrozen: [], frameAt: [], queue: null, minQueue: null, inputRate: 1, starvedSeen: 0, reconnects: 0, delayTicks: 2, bufferTicks: 0 },
   };
   onFinished: (reason: string | null) => void = () => {};
   private abort = new AbortController();
   private stopped = false;
 
-  constructor(private root: HTMLElement, wsUrl: string, token: string) {
+  private timeLimit = 0;
+  private frameTimes: number[] = [];
+
+  constructor(private root: HTMLElement, wsUrl: string, token: string, private hud: HudOptions = {}) {
     this.conn = new Connection(wsUrl, token);
     this.conn.onMessage = (m) => this.onMessage(m);
     this.conn.onStatus = (s, d) => {
-      if (s === "refused") this.showOverlay(`The server refused this link: ${d}`);
-      else if (s === "closed" && this.state.phase !== "finished") this.showOverlay("Connection lost — reconnecting…");
+      // Said plainly, and never overwritten by "connection lost" once the seat is elsewhere.
+      if (s === "refused") this.showOverlay(`${escHtml(this.t("error_title"))}: ${escHtml(d ?? "")}`, "refused");
+      else if (s === "retrying") this.showOverlay(escHtml(this.t("seat_elsewhere")), "elsewhere");
+      else if (s === "closed" && d === "replaced") this.showOverlay(escHtml(this.t("replaced")), "replaced");
+      else if (s === "closed" && this.state.phase !== "finished" && this.overlayKind !== "elsewhere") this.showOverlay(escHtml(this.t("connection_lost")), "lost");
     };
     (window as unknown as { __corral: GameState }).__corral = this.state;
   }
@@ -69,10 +145,12 @@ export class Game {
         <canvas class="view"></canvas>
         <div class="hud">
           <div class="hud-trial"></div>
+          <div class="hud-time"></div>
+          <div class="hud-cows"></div>
           <div class="hud-partner"></div>
-          <div class="hud-hint">Click to look around · W A S D to move · F2 debug</div>
+          <div class="hud-hint"></div>
         </div>
-        <div class="countdown"></div>
+        <div class="countdown" aria-live="polite"></div>
         <div class="overlay hidden"></div>
         <pre class="debug hidden"></pre>
       </div>`;
@@ -93,6 +171,7 @@ export class Game {
   }
 
   private onKey(e: KeyboardEvent, down: boolean): void {
+    if (down) learnKey(e);
     if (e.code === "F2" && down) {
       this.debug = !this.debug;
       this.root.querySelector(".debug")!.classList.toggle("hidden", !this.debug);
@@ -117,17 +196,21 @@ export class Game {
           this.view.resize(window.innerWidth, window.innerHeight);
         }
         this.predictor = new Predictor(m.field);
+        this.inputClock.reset();
         this.hideOverlay();
         break;
       }
       case "trial_start": {
         this.slots = m.herders;
         this.nTargets = m.n_targets;
+        this.timeLimit = m.time_limit_s;
         this.state.trialIndex = m.trial_index;
         this.state.nTrials = m.n_trials;
         this.buffer.clear();
         this.clock.reset();
+        this.delay.reset();
         this.predictor?.reset();
+        this.inputClock.reset();
         this.view?.setCounts(m.n_targets, m.herders.length);
         this.renderHud();
         break;
@@ -143,15 +226,27 @@ export class Game {
         }
         const values: number[] = [];
         for (const t of m.targets) values.push(t.x, t.y, t.vx, t.vy);
-        for (const h of m.herders) values.push(h.x, h.y);
+        for (const h of m.herders) values.push(h.x, h.y, h.vx, h.vy);
+        this.newestOtherSpeed = m.herders.filter((_, i) => i !== this.state.herder).map((h) => Math.hypot(h.vx, h.vy));
         this.buffer.push({ tick: m.tick, values });
-        this.clock.observe(m.tick, performance.now());
+        this.delay.observe(this.clock.observe(m.tick, performance.now()), performance.now());
         const me = this.state.herder;
         if (me !== null && this.predictor) {
           const h = m.herders[me];
           if (this.predictor.position() === null) this.yaw = h.heading;
           this.predictor.reconcile({ x: h.x, y: h.y }, m.acks[me]);
           this.state.predictionErrorM = this.predictor.lastError;
+          this.frameCorrection = Math.max(this.frameCorrection, this.predictor.lastError);
+          // The room repeated our last input at this tick (its queue for us ran dry).
+          if (m.phase === "running" && m.acks[me] > 0 && m.acks[me] === this.prevAck && m.tick === this.prevTick + 1) this.state.net.starvedSeen++;
+          this.prevAck = m.acks[me];
+          this.prevTick = m.tick;
+          if (m.phase === "running" && m.queued) {
+            this.inputClock.observeQueue(m.queued[me], performance.now());
+            this.state.net.queue = m.queued[me];
+            this.state.net.minQueue = this.inputClock.minQueue();
+            this.state.net.inputRate = this.inputClock.rate;
+          }
         }
         this.renderHud();
         break;
@@ -174,16 +269,11 @@ export class Game {
     }
   }
 
-  /** The 50 Hz input loop runs inside the frame loop: one input per elapsed tick. */
+  /** The 50 Hz input loop runs inside the frame loop: one input per elapsed input tick
+   * (the room queues a burst and applies one per tick, so the prediction stays exact). */
   private localTicks(now: number): void {
-    const dtMs = (this.field?.dt ?? 0.02) * 1000;
-    let n = Math.floor((now - this.lastLocalTick) / dtMs);
-    if (n > 10) {
-      this.lastLocalTick = now - 10 * dtMs;
-      n = 10;
-    }
+    const n = this.inputClock.due(now);
     for (let i = 0; i < n; i++) {
-      this.lastLocalTick += dtMs;
       if (this.state.phase !== "running" || this.state.herder === null || !this.predictor) continue;
       const seq = this.conn.sendInput(this.keys, this.yaw);
       this.predictor.applyLocal({ seq, keys: this.keys, yaw: this.yaw });
@@ -205,13 +295,19 @@ export class Game {
     this.localTicks(now);
     if (this.view && this.field) {
       const renderTick = this.clock.now(now);
-      const values = renderTick === null ? null : this.buffer.sampleAt(renderTick - INTERPOLATION_DELAY_TICKS);
+      const delay = this.delay.advance((now - this.lastFrame) / (this.field.dt * 1000));
+      this.lastFrame = now;
+      // Every entity is [x, y, vx, vy]: across a gap, a few ticks along the velocity.
+      const values = renderTick === null ? null
+        : this.buffer.sampleAt(renderTick - delay, EXTRAPOLATION_TICKS, this.field.dt, (k) => (k % 4 < 2 ? k + 2 : -1));
+      this.state.net.delayTicks = delay;
+      this.state.net.bufferTicks = renderTick === null ? 0 : (this.buffer.newestTick() ?? 0) - (renderTick - delay);
       const nT = this.nTargets;
       if (values) {
         for (let i = 0; i < nT; i++) this.view.placeCow(i, values[4 * i], values[4 * i + 1], values[4 * i + 2], values[4 * i + 3]);
         const others: { x: number; y: number }[] = [];
         for (let h = 0; h < this.slots.length; h++) {
-          const x = values[4 * nT + 2 * h], y = values[4 * nT + 2 * h + 1];
+          const x = values[4 * nT + 4 * h], y = values[4 * nT + 4 * h + 1];
           this.view.placeHerder(h, x, y, h !== this.state.herder);
           if (h !== this.state.herder) others.push({ x, y });
         }
@@ -221,7 +317,7 @@ export class Game {
       // the keys held now, so a key press shows in the very next frame.
       const p = this.predictor?.position();
       if (p) {
-        const frac = this.state.phase === "running" ? Math.min(1, (now - this.lastLocalTick) / (this.field.dt * 1000)) : 0;
+        const frac = this.state.phase === "running" ? this.inputClock.fraction(now) : 0;
         const v = velocity(this.keys, this.yaw, this.field.human_speed);
         const x = p.x + v.x * this.field.dt * frac, y = p.y + v.y * this.field.dt * frac;
         this.state.own = { x, y };
@@ -229,12 +325,55 @@ export class Game {
       }
       this.state.yaw = this.yaw;
       this.view.render();
+      this.traceFrame(now);
     }
     const ft = performance.now() - started;
     this.state.frameMs.push(ft);
     if (this.state.frameMs.length > 600) this.state.frameMs.shift();
+    // Frame times (rAF), for the overlay's frame rate and interval p95: what is drawn,
+    // not only the JavaScript's share of a frame.
+    this.frameTimes.push(now);
+    while (this.frameTimes.length > 2 && this.frameTimes[0] < now - 2000) this.frameTimes.shift();
     if (this.debug) this.renderDebug(ft);
     requestAnimationFrame((t) => this.frame(t));
+  }
+
+  /** Records this frame's own correction and whether the partner was drawn frozen. */
+  private traceFrame(now: number): void {
+    const t = this.state.net;
+    const cap = 6000;
+    const moving = this.state.phase === "running";
+    let frozen = false;
+    if (moving && this.state.others.length && this.lastPartner.length === this.state.others.length) {
+      frozen = this.state.others.some((o, i) => o.x === this.lastPartner[i].x && o.y === this.lastPartner[i].y && this.partnerMoving(i));
+    }
+    this.lastPartner = this.state.others.map((o) => ({ ...o }));
+    if (moving) {
+      t.corrections.push(this.frameCorrection);
+      t.partnerFrozen.push(frozen);
+      t.frameAt.push(now);
+      if (t.corrections.length > cap) { t.corrections.shift(); t.partnerFrozen.shift(); t.frameAt.shift(); }
+    }
+    t.reconnects = this.conn.stats().reconnects;
+    this.frameCorrection = 0;
+  }
+
+  /** Whether other herder `i` (in `state.others` order) moves in the newest snapshot. */
+  private partnerMoving(i: number): boolean {
+    const v = this.newestOtherSpeed[i];
+    return v !== undefined && v > 0.01;
+  }
+  private newestOtherSpeed: number[] = [];
+
+  /** Frames drawn per second over the last 2 s, and the 95th percentile of the interval
+   * between them. */
+  private frameRateLine(): string {
+    const t = this.frameTimes;
+    if (t.length < 3) return "frames     –";
+    const gaps = t.slice(1).map((x, i) => x - t[i]).sort((a, b) => a - b);
+    const fps = (gaps.length * 1000) / (t[t.length - 1] - t[0]);
+    const p95 = gaps[Math.min(gaps.length - 1, Math.floor(gaps.length * 0.95))];
+    return `frames     ${fps.toFixed(1)} fps, interval p95 ${p95.toFixed(1)} ms`;
   }
 
   private renderDebug(ft: number): void {
@@ -246,50 +385,80 @@ export class Game {
       `snapshots  ${s.snapshotsPerS} /s\n` +
       `pred. err  ${(this.state.predictionErrorM * 100).toFixed(1)} cm\n` +
       `unacked    ${this.predictor?.unacknowledged() ?? 0}\n` +
-      `frame      ${ft.toFixed(2)} ms (mean ${mean.toFixed(2)})\n` +
+      `interp.    ${this.state.net.delayTicks.toFixed(1)} ticks behind, ${this.state.net.bufferTicks.toFixed(1)} buffered\n` +
+      `queue      ${this.state.net.queue ?? "–"} (min ${this.state.net.minQueue ?? "–"}, input clock ×${this.state.net.inputRate.toFixed(2)})\n` +
+      `corrected  ${this.state.net.corrections.filter((c) => c > 0.01).length} of ${this.state.net.corrections.length} frames > 1 cm\n` +
+      `starved    ${this.state.net.starvedSeen} ticks (our last input repeated)\n` +
+      `reconnects ${this.state.net.reconnects}\n` +
+      `${this.frameRateLine()}\n` +
+      `JS work    ${ft.toFixed(2)} ms a frame (mean ${mean.toFixed(2)})\n` +
       `tick       ${this.state.tick}`;
   }
 
+  /** A HUD word in the study's language. */
+  private t(k: string, vars: Record<string, string | number> = {}): string {
+    const w = this.hud.strings?.[k] ?? HUD_WORDS[k] ?? k;
+    return w.replace(/\{(\w+)\}/g, (m, v) => (v in vars ? String(vars[v]) : m));
+  }
+
+  /** The HUD: trial k of n, time left, cows in the zone, the partner; the countdown
+   * above the view's centre line (it hides no cow), the pause and break overlays. */
   private renderHud(): void {
     const q = (s: string) => this.root.querySelector(s) as HTMLElement;
-    q(".hud-trial").textContent = this.state.nTrials ? `Trial ${this.state.trialIndex + 1} of ${this.state.nTrials}` : "";
+    const n = this.state.nTrials;
+    q(".hud-trial").textContent = n ? this.t("hud_trial", { k: Math.min(this.state.trialIndex + 1, n), n }) : "";
+    const dt = this.field?.dt ?? 0.02;
+    const running = this.state.phase === "running" || this.state.phase === "paused";
+    const left = running ? this.timeLimit - this.state.tick * dt : this.timeLimit;
+    q(".hud-time").textContent = this.timeLimit > 0 ? this.t("hud_time", { time: clock(left) }) : "";
+    q(".hud-time").classList.toggle("low", running && left <= 10);
+    const inZone = this.state.targets.filter((t) => t.contained).length;
+    q(".hud-cows").textContent = this.nTargets ? this.t("hud_cows", { k: inZone, n: this.nTargets }) : "";
     const me = this.state.herder;
     const partner = this.slots.find((_, i) => i !== me);
-    let ptext = "Alone";
+    let ptext = this.t("hud_alone");
     if (partner) {
       const i = this.slots.indexOf(partner);
-      ptext = partner.kind === "artificial" ? "Partner: artificial herder" : this.waitingFor.includes(i) ? "Partner: disconnected" : "Partner: connected";
+      ptext = partner.kind === "artificial" ? this.t("hud_partner_aa") : this.waitingFor.includes(i) ? this.t("hud_partner_away") : this.t("hud_partner_human");
     }
     q(".hud-partner").textContent = ptext;
+    q(".hud-hint").textContent = `${this.t("hud_hint", { keys: keysText() })} · F2`;
     const cd = q(".countdown");
-    const left = this.phaseLeft ?? 0;
-    cd.textContent = this.state.phase === "countdown" ? String(Math.ceil(left)) : "";
+    const secs = Math.ceil(this.phaseLeft ?? 0);
+    cd.textContent = this.state.phase === "countdown" ? this.t("hud_starting", { s: secs }) : "";
+    const e = escHtml;
     switch (this.state.phase) {
       case "paused":
-        this.showOverlay(`Paused: ${this.reason === "seat_disconnected" ? "your partner lost their connection" : this.reason ?? ""}.<br>Waiting ${Math.ceil(left)} s for them to come back.`);
+        this.showOverlay(`${e(this.reason === "seat_disconnected" ? this.t("hud_paused_partner") : this.t("hud_paused"))}<br>${e(this.t("hud_paused_wait", { s: secs }))}`, "paused");
         break;
       case "inter_trial":
-        this.showOverlay(`Trial complete${this.state.lastOutcome === "timeout" ? " (time is up)" : ""}.<br>Next trial in ${Math.ceil(left)} s.`);
+        if (this.reason === "break") this.showOverlay(`<div class="break-text">${this.hud.breakHtml ?? ""}</div>${e(this.t("hud_break", { s: secs }))}`, "break");
+        else this.showOverlay(`${e(this.t("hud_trial_done"))}${this.state.lastOutcome === "timeout" ? " " + e(this.t("hud_time_up")) : ""}<br>${e(this.t("hud_next", { s: secs }))}`, "inter_trial");
         break;
       case "lobby":
-        this.showOverlay("Waiting for your partner to join…");
+        this.showOverlay(e(this.t("hud_waiting_partner")), "lobby");
         break;
       case "finished":
-        this.showOverlay(this.reason === "all_trials_done" ? "All trials done — thank you!" : `The session ended (${this.reason ?? "finished"}).`);
+        this.showOverlay(e(this.reason === "all_trials_done" ? this.t("hud_all_done") : this.t("hud_ended")), "finished");
         break;
       default:
         this.hideOverlay();
     }
   }
 
-  private showOverlay(html: string): void {
+  private overlayKind: string | null = null;
+
+  private showOverlay(html: string, kind = "message"): void {
     const o = this.root.querySelector(".overlay") as HTMLElement | null;
     if (!o) return;
+    this.overlayKind = kind;
+    o.dataset.kind = kind;
     o.innerHTML = html;
     o.classList.remove("hidden");
   }
 
   private hideOverlay(): void {
+    this.overlayKind = null;
     this.root.querySelector(".overlay")?.classList.add("hidden");
   }
 }

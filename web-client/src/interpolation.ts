@@ -1,5 +1,8 @@
-// Everything but the participant's own herder is drawn about two snapshots behind the
-// newest, interpolated between the two snapshots around that moment. Pure.
+// Everything but the participant's own herder is drawn a little behind the newest
+// snapshot, interpolated between the two snapshots around that moment. How far behind
+// follows the measured jitter of snapshot arrivals (`AdaptiveDelay`: 2–10 ticks); across
+// a gap (a stall) positions are extrapolated along their velocities for a few ticks
+// only, then held. Pure.
 
 export interface Sample { tick: number; values: number[] }
 
@@ -34,15 +37,23 @@ export class SnapshotBuffer {
     return this.samples.length;
   }
 
-  /** Values at fractional `tick`: linear between the neighbours; clamped at the ends. */
-  sampleAt(tick: number): number[] | null {
+  /** Values at fractional `tick`: linear between the neighbours; clamped at the ends.
+   * Past the newest, with `extrapolate` > 0 and `velocityOf(k)` naming the index of
+   * value k's rate (per second, -1: none), values move on along it for at most that
+   * many ticks of `dt` s. */
+  sampleAt(tick: number, extrapolate = 0, dt = 0.02, velocityOf: (k: number) => number = () => -1): number[] | null {
     const s = this.samples;
     if (!s.length) return null;
     if (tick <= s[0].tick) return s[0].values.slice();
     const last = s[s.length - 1];
     if (tick >= last.tick) {
       this.drawnTick = last.tick;
-      return last.values.slice();
+      const ahead = Math.min(tick - last.tick, extrapolate) * dt;
+      if (ahead <= 0) return last.values.slice();
+      return last.values.map((v, k) => {
+        const r = velocityOf(k);
+        return r >= 0 ? v + last.values[r] * ahead : v;
+      });
     }
     let i = 1;
     while (s[i].tick < tick) i++;
@@ -63,12 +74,18 @@ export class TickClock {
     this.offset = null;
   }
 
-  /** A snapshot of `tick` arrived at local time `nowMs`. */
-  observe(tick: number, nowMs: number): void {
+  /** A snapshot of `tick` arrived at local time `nowMs`; returns how late it was against
+   * the clock's estimate, ticks (0 for the earliest-looking arrivals). */
+  observe(tick: number, nowMs: number): number {
     const o = tick - nowMs / this.dtMs;
     // Follow the earliest-looking arrivals quickly, late (jittered) ones slowly.
-    if (this.offset === null || o > this.offset) this.offset = o;
-    else this.offset += (o - this.offset) * 0.02;
+    if (this.offset === null || o > this.offset) {
+      this.offset = o;
+      return 0;
+    }
+    const late = this.offset - o;
+    this.offset += (o - this.offset) * 0.02;
+    return late;
   }
 
   /** The server tick now, fractional. */
@@ -77,5 +94,47 @@ export class TickClock {
   }
 }
 
-/** How far behind the newest snapshot others are drawn, ticks. */
+/** How far behind the newest snapshot others are drawn at least, ticks. */
 export const INTERPOLATION_DELAY_TICKS = 2;
+/** ... and at most. */
+export const MAX_INTERPOLATION_DELAY_TICKS = 10;
+/** How far past the newest snapshot positions are extrapolated across a gap, ticks. */
+export const EXTRAPOLATION_TICKS = 4;
+
+/** The interpolation delay, following the jitter of snapshot arrivals: the 95th
+ * percentile of their lateness over the last `windowMs`, plus a tick, bounded to 2–10
+ * ticks. It grows quickly (the render slows by up to 25 %) and shrinks slowly (5 %), so
+ * drawn motion never jumps. */
+export class AdaptiveDelay {
+  private late: { at: number; ticks: number }[] = [];
+  /** The delay now, ticks. */
+  delay = INTERPOLATION_DELAY_TICKS;
+  constructor(private windowMs = 3000, private min = INTERPOLATION_DELAY_TICKS, private max = MAX_INTERPOLATION_DELAY_TICKS) {}
+
+  reset(): void {
+    this.late = [];
+    this.delay = this.min;
+  }
+
+  /** A snapshot arrived `lateTicks` late (`TickClock.observe`) at `nowMs`. */
+  observe(lateTicks: number, nowMs: number): void {
+    this.late.push({ at: nowMs, ticks: lateTicks });
+    while (this.late.length && this.late[0].at < nowMs - this.windowMs) this.late.shift();
+  }
+
+  /** The delay this frame wants, ticks. */
+  target(): number {
+    if (!this.late.length) return this.min;
+    const v = this.late.map((l) => l.ticks).sort((a, b) => a - b);
+    const p95 = v[Math.min(v.length - 1, Math.floor(0.95 * v.length))];
+    return Math.min(this.max, Math.max(this.min, p95 + 1));
+  }
+
+  /** Moves the delay towards the target over `elapsedTicks` of render time; returns it. */
+  advance(elapsedTicks: number): number {
+    const want = this.target();
+    const step = Math.max(0, elapsedTicks) * (want > this.delay ? 0.25 : 0.05);
+    this.delay += Math.max(-step, Math.min(step, want - this.delay));
+    return this.delay;
+  }
+}

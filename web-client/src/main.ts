@@ -2,7 +2,7 @@
 // partner; `/play?token=...` joins a seat handed out by the server (reloads resume it).
 
 import { adminApp } from "./admin";
-import { Flow } from "./flow";
+import { Flow, plainPage } from "./flow";
 import { Game } from "./game";
 import "./style.css";
 
@@ -30,7 +30,7 @@ async function openRoom(req: Record<string, unknown>): Promise<void> {
   const resp = await fetch("/api/rooms", { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(req) });
   const body = await resp.json();
   if (!resp.ok) {
-    app.innerHTML = `<main class="page"><h1>Could not start</h1><p>${body.error}</p></main>`;
+    plainPage(app, "Could not start", String(body.error ?? resp.statusText), "");
     return;
   }
   const seat = body.seats.find((s: { token: string | null }) => s.token);
@@ -48,9 +48,17 @@ function play(token: string): void {
 
 const params = new URLSearchParams(location.search);
 const token = params.get("token");
-const participant = /^\/p\/([0-9a-f]{32})$/.exec(location.pathname);
+// Any /p/ address is a participant's: a whole one opens their flow, a cut or mistyped
+// one gets a page that says so (never the public demo page).
+const participant = /^\/p\/([0-9a-fA-F]{32})\/?$/.exec(location.pathname);
 if (location.pathname.startsWith("/admin")) void adminApp(app);
-else if (participant) void new Flow(app, participant[1], wsUrl).refresh();
+else if (participant) new Flow(app, participant[1].toLowerCase(), wsUrl).start();
+else if (location.pathname === "/p" || location.pathname.startsWith("/p/")) {
+  document.body.dataset.step = "broken";
+  plainPage(app, "This link does not work",
+    "The address you opened is incomplete: a participant link ends in 32 letters and digits. Please open the link again from where you got it (for example the study page or your e-mail), making sure the whole address is copied.",
+    "Questions or problems? Contact the researcher who gave you the link (on Prolific: send them a message there).");
+}
 else if (location.pathname.startsWith("/play") && token) play(token);
 else if (location.pathname.startsWith("/play") && params.get("mode")) {
   const mode = params.get("mode");

@@ -1,52 +1,118 @@
 // The WebSocket connection: hello, typed messages, inputs with sequence numbers, pongs,
-// automatic reconnection with the same token (the server resumes the seat).
+// and reconnection with the same token (the server resumes the seat) that keeps trying,
+// with backoff, until the server says the seat is gone for good.
+//
+// - The seat's input sequence continues across reconnects and reloads: the first input
+//   of a connection carries the welcome's `next_seq` (the room drops anything older).
+// - A connection the server has sent nothing on for `silenceMs` (it sends 50 snapshots
+//   and a ping every second) is dead: it is closed and a new one opened.
+// - Gone for good: a close 1000 (the room finished), 4001 (a newer connection took the
+//   seat), or a fatal error without `retry` (unknown token, finished room, version).
 
 import { PROTOCOL_VERSION, type ClientMsg, type ServerMsg } from "./protocol";
 
-export interface NetStats { rttMs: number | null; snapshotsPerS: number; }
+export interface NetStats { rttMs: number | null; snapshotsPerS: number; reconnects: number; }
+
+/** Close codes the server uses (see ws.rs). */
+export const CLOSE_ROOM_FINISHED = 1000, CLOSE_REPLACED = 4001;
+
+/** Backoff before reconnect attempt `n` (0-based), ms: 250, 500, 1000, ... up to 5 s. */
+export function backoffMs(n: number): number {
+  return Math.min(5000, 250 * 2 ** Math.min(n, 5));
+}
 
 export class Connection {
   private ws: WebSocket | null = null;
   private seq = 0;
   private closedByUs = false;
+  private gone = false;
+  private attempts = 0;
+  private lastHeard = 0;
+  private watchdog: ReturnType<typeof setInterval> | null = null;
   private snapshotTimes: number[] = [];
   rttMs: number | null = null;
+  reconnects = 0;
   onMessage: (m: ServerMsg) => void = () => {};
-  onStatus: (s: "connecting" | "open" | "closed" | "refused", detail?: string) => void = () => {};
+  onStatus: (s: "connecting" | "open" | "closed" | "refused" | "retrying", detail?: string) => void = () => {};
 
-  constructor(private url: string, private token: string) {}
+  constructor(private url: string, private token: string, private silenceMs = 4000) {}
 
   connect(): void {
+    if (this.gone || this.closedByUs) return;
     this.onStatus("connecting");
     const ws = new WebSocket(this.url);
     this.ws = ws;
+    this.lastHeard = performance.now();
+    let refused: { retry: boolean; message: string } | null = null;
     ws.onopen = () => {
+      if (this.ws !== ws) return;
       this.send({ type: "hello", version: PROTOCOL_VERSION, token: this.token });
       this.onStatus("open");
     };
     ws.onmessage = (ev) => {
+      if (this.ws !== ws) return;
+      this.lastHeard = performance.now();
       const m = JSON.parse(ev.data as string) as ServerMsg;
       if (m.type === "ping") {
         this.rttMs = m.last_rtt_ms;
         this.send({ type: "pong", server_time_ms: m.server_time_ms, client_time_ms: Date.now() });
         return;
       }
+      if (m.type === "welcome") {
+        this.attempts = 0;
+        // The room's sequence for this seat continues: never send below it.
+        this.seq = Math.max(0, m.next_seq - 1);
+      }
       if (m.type === "snapshot") {
         const now = performance.now();
         this.snapshotTimes.push(now);
         while (this.snapshotTimes.length && this.snapshotTimes[0] < now - 1000) this.snapshotTimes.shift();
       }
-      if (m.type === "error" && m.fatal) {
-        this.closedByUs = true;
-        this.onStatus("refused", m.message);
-      }
+      if (m.type === "error" && m.fatal) refused = { retry: m.retry, message: m.message };
       this.onMessage(m);
     };
     ws.onclose = (ev) => {
-      this.onStatus("closed");
-      // 1000: the room finished (nothing to come back to); anything else: reconnect.
-      if (!this.closedByUs && ev.code !== 1000) setTimeout(() => this.connect(), 1000);
+      if (this.ws !== ws) return;
+      this.ws = null;
+      if (this.closedByUs) return;
+      const forGood = ev.code === CLOSE_ROOM_FINISHED || ev.code === CLOSE_REPLACED || (refused !== null && !refused.retry);
+      if (forGood) {
+        this.gone = true;
+        this.stopWatchdog();
+        if (refused) this.onStatus("refused", refused.message);
+        else this.onStatus("closed", ev.code === CLOSE_REPLACED ? "replaced" : "finished");
+        return;
+      }
+      this.onStatus(refused ? "retrying" : "closed", refused?.message);
+      const wait = backoffMs(this.attempts++);
+      this.reconnects++;
+      setTimeout(() => this.connect(), wait);
     };
+    this.startWatchdog();
+  }
+
+  private startWatchdog(): void {
+    if (this.watchdog !== null) return;
+    this.watchdog = setInterval(() => {
+      const ws = this.ws;
+      if (!ws || ws.readyState !== WebSocket.OPEN) return;
+      if (performance.now() - this.lastHeard > this.silenceMs) {
+        // Dead (a network that went away without a FIN): drop it and start over. The
+        // browser may take long to fire `close` on a dead socket, so do not wait for it.
+        ws.onclose = null;
+        ws.onmessage = null;
+        try { ws.close(); } catch { /* already closing */ }
+        this.ws = null;
+        this.onStatus("closed", "silent");
+        this.reconnects++;
+        setTimeout(() => this.connect(), backoffMs(this.attempts++));
+      }
+    }, 500);
+  }
+
+  private stopWatchdog(): void {
+    if (this.watchdog !== null) clearInterval(this.watchdog);
+    this.watchdog = null;
   }
 
   /** Sends an input; returns its sequence number. */
@@ -56,7 +122,7 @@ export class Connection {
     return this.seq;
   }
 
-  /** After a reconnect the server's ack for us restarts from what it had; keep counting up. */
+  /** The sequence number the next input will carry. */
   nextSeq(): number {
     return this.seq + 1;
   }
@@ -66,11 +132,12 @@ export class Connection {
   }
 
   stats(): NetStats {
-    return { rttMs: this.rttMs, snapshotsPerS: this.snapshotTimes.length };
+    return { rttMs: this.rttMs, snapshotsPerS: this.snapshotTimes.length, reconnects: this.reconnects };
   }
 
   close(): void {
     this.closedByUs = true;
+    this.stopWatchdog();
     this.ws?.close();
   }
 }

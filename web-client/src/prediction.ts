@@ -29,6 +29,75 @@ export function stepHerder(p: Pose, keys: number, yaw: number, f: FieldInfo): Po
   };
 }
 
+/** The client's 50 Hz input clock, run from the frame loop: how many input ticks are due
+ * at a frame (a slow frame sends a burst; the room queues them and applies one per tick).
+ * It runs slightly ahead of the room so the room's queue for this seat stays shallow but
+ * never empty: on the room's report of the queue depth (`Snapshot.queued`) it speeds up
+ * by `adjust` while the recent minimum depth is 0, slows down while it is above `high`.
+ * Pure: the caller passes the time. */
+export class InputClock {
+  private next: number | null = null;
+  private window: { at: number; depth: number }[] = [];
+  /** Input ticks per room tick (1 = 50 Hz). */
+  rate = 1;
+  constructor(
+    private dtMs = 20,
+    /** Most input ticks one frame may send (a longer hitch is not caught up). */
+    private maxBurst = 10,
+    /** The window the queue depth's minimum is taken over, ms. */
+    private windowMs = 1000,
+    /** Rate change while out of the band. */
+    private adjust = 0.02,
+    /** Slow down while the window's minimum depth is above this. */
+    private high = 2,
+  ) {}
+
+  /** Start again (a new trial, a reconnect). */
+  reset(): void {
+    this.next = null;
+    this.window = [];
+    this.rate = 1;
+  }
+
+  /** Input ticks due at local time `nowMs`. */
+  due(nowMs: number): number {
+    if (this.next === null) this.next = nowMs;
+    const step = this.dtMs / this.rate;
+    let n = 0;
+    while (this.next <= nowMs && n < this.maxBurst) {
+      this.next += step;
+      n++;
+    }
+    if (this.next <= nowMs) this.next = nowMs + step; // a hitch: not caught up
+    return n;
+  }
+
+  /** Fraction of the next input tick already elapsed at `nowMs` (for drawing). */
+  fraction(nowMs: number): number {
+    if (this.next === null) return 0;
+    const step = this.dtMs / this.rate;
+    return Math.min(1, Math.max(0, 1 - (this.next - nowMs) / step));
+  }
+
+  /** The room's queue depth for this seat after a tick, seen at local time `nowMs`. */
+  observeQueue(depth: number, nowMs: number): void {
+    this.window.push({ at: nowMs, depth });
+    while (this.window.length && this.window[0].at < nowMs - this.windowMs) this.window.shift();
+    if (this.window[0].at > nowMs - this.windowMs * 0.9) return; // not a full window yet
+    let min = Infinity;
+    for (const w of this.window) min = Math.min(min, w.depth);
+    this.rate = min < 1 ? 1 + this.adjust : min > this.high ? 1 - this.adjust : 1;
+  }
+
+  /** The recent minimum queue depth the rate follows. */
+  minQueue(): number | null {
+    if (!this.window.length) return null;
+    let min = Infinity;
+    for (const w of this.window) min = Math.min(min, w.depth);
+    return min;
+  }
+}
+
 /** Keeps the inputs the server has not acknowledged and replays them on its state. */
 export class Predictor {
   private pending: PendingInput[] = [];

@@ -1,6 +1,6 @@
 // The first-person 3D view (SPEC §3): grass, grey walls, the red translucent CZ, cows
 // (spherical black-and-white body, cubic head with horns) facing their motion, the
-// co-herder as a red capsule. Plane (x, y) maps to three.js (x, -z); yaw a (from +y,
+// co-herder as a blue capsule (blue, not the thesis' red: the zone is red). Plane (x, y) maps to three.js (x, -z); yaw a (from +y,
 // clockwise) is a rotation of -a about three's up axis.
 
 import * as THREE from "three";
@@ -82,9 +82,13 @@ function makeCow(i: number): THREE.Group {
   return g;
 }
 
+/** The co-herder's colour: blue, so that it never reads as part of the red zone (the
+ * thesis' build drew it red, like the zone). */
+export const CO_HERDER_COLOUR = 0x2a6fdb;
+
 function makeCoHerder(): THREE.Group {
   const g = new THREE.Group();
-  const capsule = new THREE.Mesh(new THREE.CapsuleGeometry(0.4, 1.0, 8, 16), new THREE.MeshLambertMaterial({ color: 0xd02020 }));
+  const capsule = new THREE.Mesh(new THREE.CapsuleGeometry(0.4, 1.0, 8, 16), new THREE.MeshLambertMaterial({ color: CO_HERDER_COLOUR }));
   capsule.position.y = 0.9;
   g.add(capsule);
   return g;

@@ -4,7 +4,14 @@ mean human trajectories (`reference-data/mean-human-trajectories/`).
 
 Everything becomes a `Trial`: per tick the time, every herder's and every TA's position on
 the plane (Unity `z` is the plane's `y`), and the TAs' contained flags, plus what is known
-of the trial (condition, herder kinds, AA type, participant/room group, outcome).
+of the trial (condition, herder kinds, AA policies, participants, room group, outcome,
+engagement order).
+
+Exports of schema `corral-export/2` (trials.csv, trial_herders.csv, selection.csv,
+herder_ticks.csv / target_ticks.csv, participants.csv, participant_trials.csv, events.csv,
+codebook.json) and of schema 1 (ticks.csv and trials.csv's list cells) both load.
+`read_table(folder, name)` reads any table of a schema 2 export with the pandas dtypes its
+codebook.json declares.
 """
 
 from __future__ import annotations
@@ -49,7 +56,12 @@ class Trial:
     condition_trial_id: int | None = None
     source: str = ""
     selection_order: list[list[int]] | None = None
-    """Per herder, as the export's trials.csv wrote it (first engagement order)."""
+    """Per herder, the export's engagement order (schema 2: selection.csv; schema 1:
+    trials.csv's `selection_order`): cows in the order each first became the herder's
+    nearest cow within 10 m."""
+    participants: list[int | None] = field(default_factory=list)
+    """Per herder: the participant in the seat (schema 2 exports of participant rooms),
+    None for AAs and unknown seats; empty where the source does not say."""
     profile: str = ""
     """The model's rule set the trial ran under (`thesis`, `improved`), where the export says."""
 
@@ -136,10 +148,14 @@ def read_unity(path: Path, info: dict | None = None) -> Trial:
         condition_trial_id=cond_id,
         source=str(path),
     )
-    if info:  # a Corral Unity export: trials.csv knows more
-        slot_kinds = info.get("herder_kinds", "").split()
-        if len(slot_kinds) == len(kinds):
-            # The Unity layout lists humans first, then AAs; put the herders back in slot order.
+    if info:  # a Corral Unity export: trials.csv / trial_herders.csv know more
+        # The Unity layout lists humans first, then AAs; put the herders back in slot order:
+        # by trial_herders.csv's unity_column (schema 2), else by the slots' kinds.
+        cols_of_slot = info.get("unity_columns") or []
+        slot_kinds = info.get("kinds") or []
+        if sorted(cols_of_slot) == sorted(herder_prefixes):
+            trial.herders = trial.herders[:, [herder_prefixes.index(c) for c in cols_of_slot]]
+        elif len(slot_kinds) == len(kinds):
             order = [i for i, k in enumerate(slot_kinds) if k != "artificial"] + [i for i, k in enumerate(slot_kinds) if k == "artificial"]
             slots = np.empty_like(trial.herders)
             slots[:, order] = trial.herders
@@ -163,72 +179,239 @@ def load_recordings(folder: Path) -> list[Trial]:
 
 # ---------------------------------------------------------------- Corral exports
 
+def codebook(folder) -> dict | None:
+    """`codebook.json` of an export (schema `corral-export/2` on), None where there is none
+    (schema 1 exports wrote only `codebook.md`)."""
+    p = Path(folder) / "codebook.json"
+    return json.loads(p.read_text()) if p.is_file() else None
 
-def _trials_info(folder: Path) -> dict[int, dict]:
-    """trials.csv rows by trial_id, plus the room kind from events.csv."""
-    info: dict[int, dict] = {}
-    tpath = folder / "trials.csv"
-    if not tpath.is_file():
-        return info
-    trials = pd.read_csv(tpath, dtype=str, keep_default_na=False)
+
+def schema(folder) -> int:
+    """The export's schema version: 2 (`codebook.json` says `corral-export/2`), or 1."""
+    cb = codebook(folder)
+    if cb is None:
+        return 1
+    m = re.search(r"/(\d+)$", str(cb.get("schema", "")))
+    return int(m.group(1)) if m else 1
+
+
+def _table_name(name: str) -> str:
+    name = str(name)
+    return name if name.endswith(".csv") else f"{name}.csv"
+
+
+def _codebook_columns(folder, name: str) -> list[dict]:
+    cb = codebook(folder)
+    if cb is None:
+        raise FileNotFoundError(f"{Path(folder) / 'codebook.json'}: no codebook.json (an export before corral-export/2?)")
+    t = cb["tables"].get(_table_name(name))
+    if t is None:
+        raise KeyError(f"{_table_name(name)} is not in {Path(folder) / 'codebook.json'} (tables: {', '.join(cb['tables'])})")
+    return t["columns"]
+
+
+def table_dtypes(folder, name: str) -> dict[str, str]:
+    """Column -> pandas dtype of table `name` (`trials` or `trials.csv`), as the folder's
+    `codebook.json` declares them."""
+    return {c["name"]: c["pandas_dtype"] for c in _codebook_columns(folder, name)}
+
+
+def table_na_values(folder, name: str) -> dict[str, list[str]]:
+    """`na_values` for `pd.read_csv` (with `keep_default_na=False`): an empty cell is
+    missing in a nullable column (type `…?`) and in a float one (a non-finite value is
+    written empty); in a non-nullable string column it is the empty string."""
+    return {c["name"]: [""] for c in _codebook_columns(folder, name) if c["type"].endswith("?") or c["type"].startswith("float")}
+
+
+def read_table(folder, name: str, columns: list[str] | None = None) -> pd.DataFrame:
+    """One table of an export (`read_table(folder, "target_ticks")`) with the dtypes its
+    `codebook.json` declares: `int64`, `Int64` (nullable ints: empty cell = <NA>),
+    `float64`, `boolean` (`true`/`false`), `string` (also timestamps, RFC 3339, and JSON
+    texts). So `df[df.contained]` works on target_ticks. The text "NA" stays "NA"; floats
+    read back exactly as written (pandas 3's parser, shortest decimals). `columns`: read
+    only these."""
+    folder = Path(folder)
+    dtypes = table_dtypes(folder, name)
+    na = table_na_values(folder, name)
+    path = folder / _table_name(name)
+    if columns is not None:
+        missing = [c for c in columns if c not in dtypes]
+        if missing:
+            raise KeyError(f"{path}: no column(s) {', '.join(missing)} in the codebook")
+        dtypes = {c: dtypes[c] for c in columns}
+        na = {c: v for c, v in na.items() if c in dtypes}
+    return pd.read_csv(path, dtype=dtypes, usecols=list(dtypes) if columns is not None else None, keep_default_na=False, na_values=na)
+
+
+def _str_table(path: Path) -> pd.DataFrame:
+    return pd.read_csv(path, dtype=str, keep_default_na=False)
+
+
+def _int_or_none(v) -> int | None:
+    s = str(v).strip()
+    return int(s) if s.lstrip("-").isdigit() else None
+
+
+def _room_kinds_from_events(folder: Path) -> dict[str, str]:
+    """Schema 1: a room's kind from its `room_opened` event."""
     room_kind: dict[str, str] = {}
     epath = folder / "events.csv"
     if epath.is_file():
-        ev = pd.read_csv(epath, dtype=str, keep_default_na=False)
+        ev = _str_table(epath)
         for _, r in ev[ev["kind"] == "room_opened"].iterrows():
             try:
                 room_kind[r["room_id"]] = json.loads(r["data"]).get("kind", "")
             except (json.JSONDecodeError, AttributeError):
                 pass
+    return room_kind
+
+
+def _trials_info(folder: Path) -> dict[int, dict]:
+    """What an export knows of each trial, by trial_id: trials.csv's row (as strings) plus
+    per herder slot `kinds`, `policies`, `unity_columns`, `participants` and the
+    `selection_order` (lists, or None where the export does not say).
+
+    Schema 2: from trial_herders.csv and selection.csv. Schema 1: trials.csv's list cells
+    `herder_kinds` ("human artificial"), `policies`, `selection_order` ("0 1 | 2"), and the
+    room kind from events.csv."""
+    info: dict[int, dict] = {}
+    tpath = folder / "trials.csv"
+    if not tpath.is_file():
+        return info
+    trials = _str_table(tpath)
+    v2 = (folder / "trial_herders.csv").is_file()
+    room_kind = {} if "room_kind" in trials.columns else _room_kinds_from_events(folder)
     for _, r in trials.iterrows():
         d = dict(r)
-        d["room_kind"] = room_kind.get(d.get("room_id", ""), "")
+        if "room_kind" not in trials.columns:
+            d["room_kind"] = room_kind.get(d.get("room_id", ""), "")
+        raw = dict(d)
+        d.update(kinds=None, policies=None, unity_columns=None, participants=None, selection_order=None)
+        if not v2:
+            kinds = raw.get("herder_kinds", "").split()
+            pols = raw.get("policies", "").split()
+            if kinds:
+                d["kinds"] = kinds
+                d["policies"] = [None if k == "human" else (pols[i] if i < len(pols) else "artificial") for i, k in enumerate(kinds)]
+            if "selection_order" in raw:
+                order = raw["selection_order"]
+                d["selection_order"] = [[int(x) for x in part.split()] for part in order.split("|")] if order.strip(" |") else [[] for _ in kinds]
         info[int(r["trial_id"])] = d
+    if v2:
+        th = _str_table(folder / "trial_herders.csv")
+        th["_h"] = th["herder"].astype(int)
+        for tid, g in th.groupby(th["trial_id"].astype(int), sort=False):
+            if tid not in info:
+                continue
+            g = g.sort_values("_h")
+            d = info[tid]
+            d["kinds"] = list(g["kind"])
+            d["policies"] = [None if k == "human" else (p or "artificial") for k, p in zip(g["kind"], g["policy"])]
+            d["unity_columns"] = list(g["unity_column"])
+            d["participants"] = [_int_or_none(p) for p in g["participant_id"]]
+            d["selection_order"] = [[] for _ in d["kinds"]]
+        spath = folder / "selection.csv"
+        if spath.is_file():
+            sel = pd.read_csv(spath, dtype="int64")
+            for (tid, h), g in sel.sort_values(["trial_id", "herder", "order"]).groupby(["trial_id", "herder"], sort=False):
+                d = info.get(int(tid))
+                if d is not None and d["selection_order"] is not None and int(h) < len(d["selection_order"]):
+                    d["selection_order"][int(h)] = [int(x) for x in g["target"]]
     return info
 
 
 def _apply_info(trial: Trial, d: dict) -> None:
     src = Path(d.get("condition_source", "") or "conditions").name
-    cid = d.get("condition_trial_id", "")
-    trial.condition_trial_id = int(cid) if str(cid).strip().lstrip("-").isdigit() else trial.condition_trial_id
+    cid = _int_or_none(d.get("condition_trial_id", ""))
+    trial.condition_trial_id = cid if cid is not None else trial.condition_trial_id
     trial.condition = f"{src}#{trial.condition_trial_id}"
     trial.outcome = d.get("outcome") or None
     trial.group = f"room{d.get('room_id', '')}"
-    kinds = d.get("herder_kinds", "").split()
+    kinds = d.get("kinds")
     if kinds and len(kinds) == len(trial.kinds):
-        trial.kinds = kinds
-    # The AA's policy: a `policies` column where the export has one, else unknown.
-    pols = d.get("policies", "").split()
-    trial.policies = [
-        (pols[i] if i < len(pols) and k == "artificial" else (None if k == "human" else "artificial")) for i, k in enumerate(trial.kinds)
-    ]
+        trial.kinds = list(kinds)
+        trial.policies = list(d["policies"])
+    else:
+        # What the export does not say: humans have no policy, AAs an unknown one.
+        trial.policies = [None if k == "human" else "artificial" for k in trial.kinds]
+    if d.get("participants") and len(d["participants"]) == len(trial.kinds):
+        trial.participants = list(d["participants"])
     trial.profile = d.get("profile", "") or ""
-    order = d.get("selection_order", "")
-    if order or "selection_order" in d:
-        trial.selection_order = [[int(x) for x in part.split()] for part in order.split("|")] if order else [[] for _ in trial.kinds]
+    if d.get("selection_order") is not None:
+        trial.selection_order = [list(o) for o in d["selection_order"]]
+
+
+def _grid(df: pd.DataFrame, ticks: np.ndarray, agent: str, values: list[str]) -> np.ndarray:
+    """(n ticks, agents, values) from rows (tick, agent, values...), agents in index order;
+    a missing row is NaN."""
+    agents = np.sort(df[agent].unique())
+    p = df.pivot(index="tick", columns=agent, values=values).reindex(ticks)
+    return np.stack([np.stack([p[(v, a)].to_numpy(float) for v in values], axis=1) for a in agents], axis=1)
 
 
 def load_tidy(folder: Path) -> list[Trial]:
-    """`corral export --format tidy`: ticks.csv, one row per agent per tick."""
+    """`corral export --format tidy`: herder_ticks.csv and target_ticks.csv, one row per
+    herder / cow per tick (schema 2), or ticks.csv, one row per agent per tick (schema 1)."""
     folder = Path(folder)
+    if not (folder / "herder_ticks.csv").is_file() and (folder / "ticks.csv").is_file():
+        return _load_tidy_v1(folder)
+    hdf = pd.read_csv(folder / "herder_ticks.csv", usecols=["trial_id", "tick", "time_s", "herder", "x", "y", "keys"],
+                      dtype={"trial_id": "int64", "tick": "int64", "time_s": "float64", "herder": "int64", "x": "float64",
+                             "y": "float64", "keys": "Int64"}, keep_default_na=False, na_values={"keys": [""]})
+    tdf = pd.read_csv(folder / "target_ticks.csv", usecols=["trial_id", "tick", "target", "x", "y", "contained"],
+                      dtype={"trial_id": "int64", "tick": "int64", "target": "int64", "x": "float64", "y": "float64", "contained": "boolean"},
+                      keep_default_na=False)
+    tdf["contained"] = tdf["contained"].to_numpy(bool)
+    info = _trials_info(folder)
+    targets_by_trial = dict(iter(tdf.groupby("trial_id", sort=True)))
+    out = []
+    for tid, h in hdf.groupby("trial_id", sort=True):
+        tid = int(tid)
+        t = targets_by_trial.get(tid, tdf.iloc[:0])
+        ticks = np.sort(h["tick"].unique())
+        time = h.drop_duplicates("tick").set_index("tick")["time_s"].reindex(ticks).to_numpy(float)
+        herders = _grid(h, ticks, "herder", ["x", "y"])
+        if len(t):
+            targets = _grid(t, ticks, "target", ["x", "y"])
+            contained = np.nan_to_num(_grid(t, ticks, "target", ["contained"])[:, :, 0], nan=0.0).astype(bool)
+        else:
+            targets, contained = np.zeros((len(ticks), 0, 2)), np.zeros((len(ticks), 0), bool)
+        # Without trial_herders.csv: a human has held keys (0 when none), an AA an empty cell.
+        slot_keys = h.groupby("herder")["keys"].apply(lambda k: k.notna().any())
+        kinds = ["human" if slot_keys[a] else "artificial" for a in np.sort(h["herder"].unique())]
+        trial = Trial(
+            key=f"trial{tid}",
+            condition=f"conditions#{tid}",
+            time=time,
+            herders=herders,
+            targets=targets,
+            contained=contained,
+            kinds=kinds,
+            policies=[None if k == "human" else "artificial" for k in kinds],
+            group=f"trial{tid}",
+            source=str(folder / "herder_ticks.csv"),
+        )
+        if tid in info:
+            _apply_info(trial, info[tid])
+        out.append(trial)
+    return out
+
+
+def _load_tidy_v1(folder: Path) -> list[Trial]:
+    """Schema 1's tidy export: ticks.csv (room_id, trial_id, ..., agent h0/t0, kind, ...)."""
     df = pd.read_csv(folder / "ticks.csv", dtype={"keys": str, "target": str, "contained": str}, keep_default_na=False)
     info = _trials_info(folder)
     out = []
     for tid, g in df.groupby("trial_id", sort=True):
         g = g.sort_values(["tick", "agent"], kind="stable")
         ticks = np.sort(g["tick"].unique())
-        n = len(ticks)
-        h = g[g["kind"] != "target"]
-        t = g[g["kind"] == "target"]
-        h_agents = sorted(h["agent"].unique(), key=lambda a: int(a[1:]))
-        t_agents = sorted(t["agent"].unique(), key=lambda a: int(a[1:]))
-        hp = h.pivot(index="tick", columns="agent", values=["x", "y"]).reindex(ticks)
-        tp = t.pivot(index="tick", columns="agent", values=["x", "y"]).reindex(ticks)
-        herders = np.stack([np.stack([hp[("x", a)], hp[("y", a)]], axis=1) for a in h_agents], axis=1).astype(float)
-        targets = np.stack([np.stack([tp[("x", a)], tp[("y", a)]], axis=1) for a in t_agents], axis=1).astype(float)
-        cflag = t.assign(c=_flag(t["contained"])).pivot(index="tick", columns="agent", values="c").reindex(ticks)
-        contained = np.stack([cflag[a].to_numpy(bool) for a in t_agents], axis=1)
-        kinds_row = h.drop_duplicates("agent").set_index("agent")["kind"]
+        h = g[g["kind"] != "target"].assign(slot=lambda x: x["agent"].str[1:].astype(int))
+        t = g[g["kind"] == "target"].assign(slot=lambda x: x["agent"].str[1:].astype(int), c=lambda x: _flag(x["contained"]))
+        herders = _grid(h, ticks, "slot", ["x", "y"])
+        targets = _grid(t, ticks, "slot", ["x", "y"])
+        contained = np.nan_to_num(_grid(t, ticks, "slot", ["c"])[:, :, 0], nan=0.0).astype(bool)
+        kinds_row = h.drop_duplicates("slot").set_index("slot")["kind"]
+        kinds = [kinds_row[a] for a in np.sort(h["slot"].unique())]
         trial = Trial(
             key=f"trial{tid}",
             condition=f"conditions#{int(g['condition_trial_id'].iloc[0])}",
@@ -236,8 +419,8 @@ def load_tidy(folder: Path) -> list[Trial]:
             herders=herders,
             targets=targets,
             contained=contained,
-            kinds=[kinds_row[a] for a in h_agents],
-            policies=[None if kinds_row[a] == "human" else "artificial" for a in h_agents],
+            kinds=kinds,
+            policies=[None if k == "human" else "artificial" for k in kinds],
             group=f"room{g['room_id'].iloc[0]}",
             condition_trial_id=int(g["condition_trial_id"].iloc[0]),
             source=str(folder / "ticks.csv"),
@@ -282,17 +465,33 @@ def load_jsonl(folder: Path) -> list[Trial]:
     return out
 
 
+_UNITY_TRIAL = re.compile(r"_trial(\d+)(?:_[a-z_]+)?$")
+_UNITY_NAME = re.compile(r"session(\d+)__trialIdentifier(\d+)_trialOrder(\d+)")
+
+
 def load_unity_export(folder: Path) -> list[Trial]:
-    """`corral export --format unity`: unity/*.csv (one per trial) and trials.csv."""
+    """`corral export --format unity`: one CSV per trial, under `unity/` (the flat layout,
+    `…_trial{id}.csv`) or in the original folders (`--layout original`: `session{room}/…`,
+    matched to trials.csv by room, trialIdentifier and trialOrder), with trials.csv and
+    trial_herders.csv beside them."""
     folder = Path(folder)
     info = _trials_info(folder)
+    by_name = {(_int_or_none(d.get("room_id")), _int_or_none(d.get("condition_trial_id")), (_int_or_none(d.get("trial_index")) or 0) + 1): tid
+               for tid, d in info.items()}
+    files = sorted((folder / "unity").rglob("*.csv")) if (folder / "unity").is_dir() else sorted(
+        p for p in folder.rglob("*.csv") if p.parent != folder)
     out = []
-    for p in sorted((folder / "unity").glob("*.csv")):
-        m = re.search(r"_trial(\d+)$", p.stem)
-        d = info.get(int(m.group(1))) if m else None
-        t = read_unity(p, d)
-        if m:
-            t.key = f"trial{m.group(1)}"
+    for p in files:
+        m = _UNITY_TRIAL.search(p.stem)
+        tid = int(m.group(1)) if m else None
+        if tid is None and (n := _UNITY_NAME.search(p.stem)):
+            tid = by_name.get(tuple(int(x) for x in n.groups()))
+        try:
+            t = read_unity(p, info.get(tid) if tid is not None else None)
+        except (ValueError, pd.errors.EmptyDataError):
+            continue  # a header-only file (a trial without ticks)
+        if tid is not None:
+            t.key = f"trial{tid}"
         out.append(t)
     return out
 
@@ -338,17 +537,17 @@ def load(path) -> list[Trial]:
     path = Path(path)
     if path.is_file():
         return [read_unity(path)]
-    if (path / "ticks.csv").is_file():
+    if (path / "herder_ticks.csv").is_file() or (path / "ticks.csv").is_file():
         return load_tidy(path)
     if (path / "ticks.jsonl").is_file():
         return load_jsonl(path)
-    if (path / "unity").is_dir():
+    if (path / "unity").is_dir() or (codebook(path) or {}).get("format") == "unity":
         return load_unity_export(path)
     if any(path.glob("trial_*.csv")):
         return load_simulate_out(path)
     trials = load_recordings(path)
     if not trials:
-        raise ValueError(f"{path}: no export (ticks.csv, ticks.jsonl, unity/), simulate output or recordings found")
+        raise ValueError(f"{path}: no export (herder_ticks.csv, ticks.csv, ticks.jsonl, unity/), simulate output or recordings found")
     return trials
 
 

@@ -1,7 +1,7 @@
 // Generated from the `corral-protocol` crate by ts-rs. Do not edit by hand:
 // run `UPDATE_TS=1 cargo test -p corral-protocol --release` after changing the Rust types.
 
-export const PROTOCOL_VERSION = "1.0";
+export const PROTOCOL_VERSION = "1.1";
 export const MAX_CLIENT_FRAME_BYTES = 4096;
 export const MAX_CLIENT_MESSAGES_PER_S = 200;
 /** Held movement keys, bit flags: W = 1, A = 2, S = 4, D = 8. */
@@ -17,7 +17,8 @@ version: string,
  */
 token: string, } | { "type": "input", 
 /**
- * Increasing per connection-token; echoed back in `Snapshot::acks`.
+ * Increasing per seat for the room's life (a new connection starts at
+ * `Welcome::next_seq`); echoed back in `Snapshot::acks` when applied.
  */
 seq: number, 
 /**
@@ -148,7 +149,12 @@ field: FieldInfo,
 /**
  * True when this token had been connected before (a reconnect).
  */
-resumed: boolean, } | { "type": "trial_start", 
+resumed: boolean, 
+/**
+ * The `seq` this connection's first input must carry (at least): the seat's input
+ * sequence continues across reconnects and reloads. 1 for a new seat.
+ */
+next_seq: number, } | { "type": "trial_start", 
 /**
  * 0-based index in the room's run.
  */
@@ -190,9 +196,17 @@ phase: Phase,
  */
 trial_index: number, 
 /**
- * Per herder slot: the last input `seq` applied (0 = none yet).
+ * Per herder slot: the `seq` of the input applied at this tick (0 = none yet this
+ * trial). When a seat's queue ran empty the room repeated that input, and the ack
+ * stays: replaying the inputs after the ack on this state is exactly what the room
+ * will do.
  */
 acks: Array<number>, 
+/**
+ * Per herder slot: inputs waiting in the room's queue after this tick (a client
+ * keeps it shallow but not empty by running its input clock slightly ahead).
+ */
+queued: Array<number>, 
 /**
  * Herders, by slot.
  */
@@ -252,7 +266,12 @@ message: string,
 /**
  * The server closes the connection after this message.
  */
-fatal: boolean, };
+fatal: boolean, 
+/**
+ * The refusal may pass: a client should try again later (its seat is held by
+ * another connection that is still alive). False when the seat is gone for good.
+ */
+retry: boolean, };
 
 export type ErrorCode = "malformed" | "unknown_type" | "version_mismatch" | "not_hello" | "unknown_token" | "token_in_use" | "not_a_seat" | "rate_limited" | "frame_too_large";
 

@@ -1,0 +1,371 @@
+//! The browser's netcode, in Rust, so that `corral bot` sees what a participant sees:
+//! the same client-side prediction (`web-client/src/prediction.ts`: `stepHerder`,
+//! `Predictor`, `InputClock`) and interpolation (`web-client/src/interpolation.ts`:
+//! `SnapshotBuffer`, `TickClock`, `AdaptiveDelay`). Keep the two in step: the same
+//! names, the same numbers. Pure: callers pass the time.
+
+use corral_protocol::FieldInfo;
+use std::collections::VecDeque;
+
+/// W, A, S, D bits.
+const KEY_W: u8 = 1;
+const KEY_A: u8 = 2;
+const KEY_S: u8 = 4;
+const KEY_D: u8 = 8;
+
+/// Velocity of held keys at `speed` (the server's rule: 5 m/s in any direction).
+pub fn velocity(keys: u8, yaw: f64, speed: f64) -> (f64, f64) {
+    let fwd = (keys & KEY_W != 0) as i32 as f64 - (keys & KEY_S != 0) as i32 as f64;
+    let right = (keys & KEY_D != 0) as i32 as f64 - (keys & KEY_A != 0) as i32 as f64;
+    let (s, c) = yaw.sin_cos();
+    let (x, y) = (s * fwd + c * right, c * fwd - s * right);
+    let n = x.hypot(y);
+    if n > 0.0 { (x / n * speed, y / n * speed) } else { (0.0, 0.0) }
+}
+
+/// One tick of a human herder: move, then clamp inside the walls.
+pub fn step_herder(p: (f64, f64), keys: u8, yaw: f64, f: &FieldInfo) -> (f64, f64) {
+    let v = velocity(keys, yaw, f.human_speed);
+    let (hx, hy) = (f.half_width - f.herder_radius, f.half_depth - f.herder_radius);
+    ((p.0 + v.0 * f.dt).clamp(-hx, hx), (p.1 + v.1 * f.dt).clamp(-hy, hy))
+}
+
+/// An input sent and not yet acknowledged.
+#[derive(Clone, Copy, Debug)]
+pub struct PendingInput {
+    pub seq: u32,
+    pub keys: u8,
+    pub yaw: f64,
+}
+
+/// Keeps the inputs the server has not acknowledged and replays them on its state.
+#[derive(Clone, Debug)]
+pub struct Predictor {
+    field: FieldInfo,
+    pending: VecDeque<PendingInput>,
+    server_ack: u32,
+    has_server: bool,
+    predicted: Option<(f64, f64)>,
+    /// Distance between the prediction before and after the last reconciliation, m.
+    pub last_error: f64,
+}
+
+impl Predictor {
+    pub fn new(field: FieldInfo) -> Self {
+        Self { field, pending: VecDeque::new(), server_ack: 0, has_server: false, predicted: None, last_error: 0.0 }
+    }
+
+    /// Forget everything (a new trial).
+    pub fn reset(&mut self) {
+        *self = Self::new(self.field.clone());
+    }
+
+    /// A local tick with this input (also sent to the server with the same seq).
+    pub fn apply_local(&mut self, input: PendingInput) {
+        self.pending.push_back(input);
+        if let Some(p) = self.predicted {
+            self.predicted = Some(step_herder(p, input.keys, input.yaw, &self.field));
+        }
+    }
+
+    /// The server's state of our herder after applying input `ack`; older acks are ignored.
+    pub fn reconcile(&mut self, pos: (f64, f64), ack: u32) {
+        if self.has_server && ack < self.server_ack {
+            return;
+        }
+        self.has_server = true;
+        self.server_ack = ack;
+        while self.pending.front().is_some_and(|i| i.seq <= ack) {
+            self.pending.pop_front();
+        }
+        let mut p = pos;
+        for i in &self.pending {
+            p = step_herder(p, i.keys, i.yaw, &self.field);
+        }
+        if let Some(q) = self.predicted {
+            self.last_error = (p.0 - q.0).hypot(p.1 - q.1);
+        }
+        self.predicted = Some(p);
+    }
+
+    /// Where our herder is now, as far as we know.
+    pub fn position(&self) -> Option<(f64, f64)> {
+        self.predicted
+    }
+}
+
+/// The 50 Hz input clock run from the frame loop, slightly ahead of the room so its
+/// queue for this seat stays shallow but never empty (see `InputClock` in prediction.ts).
+#[derive(Clone, Debug)]
+pub struct InputClock {
+    next: Option<f64>,
+    window: VecDeque<(f64, u32)>,
+    /// Input ticks per room tick.
+    pub rate: f64,
+    dt_ms: f64,
+    max_burst: u32,
+    window_ms: f64,
+    adjust: f64,
+    high: u32,
+}
+
+impl Default for InputClock {
+    fn default() -> Self {
+        Self {
+            next: None,
+            window: VecDeque::new(),
+            rate: 1.0,
+            dt_ms: 20.0,
+            max_burst: 10,
+            window_ms: 1000.0,
+            adjust: 0.02,
+            high: 2,
+        }
+    }
+}
+
+impl InputClock {
+    /// Start again (a new trial, a reconnect).
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+
+    /// Input ticks due at local time `now_ms`.
+    pub fn due(&mut self, now_ms: f64) -> u32 {
+        let next = self.next.get_or_insert(now_ms);
+        let step = self.dt_ms / self.rate;
+        let mut n = 0;
+        while *next <= now_ms && n < self.max_burst {
+            *next += step;
+            n += 1;
+        }
+        if *next <= now_ms {
+            *next = now_ms + step;
+        }
+        n
+    }
+
+    /// The room's queue depth for this seat after a tick, seen at `now_ms`.
+    pub fn observe_queue(&mut self, depth: u32, now_ms: f64) {
+        self.window.push_back((now_ms, depth));
+        while self.window.front().is_some_and(|w| w.0 < now_ms - self.window_ms) {
+            self.window.pop_front();
+        }
+        if self.window.front().is_some_and(|w| w.0 > now_ms - self.window_ms * 0.9) {
+            return;
+        }
+        let min = self.window.iter().map(|w| w.1).min().unwrap_or(0);
+        self.rate = if min < 1 {
+            1.0 + self.adjust
+        } else if min > self.high {
+            1.0 - self.adjust
+        } else {
+            1.0
+        };
+    }
+}
+
+/// A short history of snapshots by tick (see `SnapshotBuffer` in interpolation.ts).
+#[derive(Clone, Debug, Default)]
+pub struct SnapshotBuffer {
+    samples: VecDeque<(u64, Vec<f64>)>,
+    drawn_tick: Option<u64>,
+}
+
+const BUFFER_CAPACITY: usize = 32;
+
+impl SnapshotBuffer {
+    pub fn clear(&mut self) {
+        self.samples.clear();
+        self.drawn_tick = None;
+    }
+
+    /// Adds a snapshot; false when it was dropped (duplicate or too late).
+    pub fn push(&mut self, tick: u64, values: Vec<f64>) -> bool {
+        if !self.samples.is_empty() && self.drawn_tick.is_some_and(|d| tick <= d) {
+            return false;
+        }
+        let mut i = self.samples.len();
+        while i > 0 && self.samples[i - 1].0 > tick {
+            i -= 1;
+        }
+        if i > 0 && self.samples[i - 1].0 == tick {
+            return false;
+        }
+        self.samples.insert(i, (tick, values));
+        if self.samples.len() > BUFFER_CAPACITY {
+            self.samples.pop_front();
+        }
+        true
+    }
+
+    pub fn newest_tick(&self) -> Option<u64> {
+        self.samples.back().map(|s| s.0)
+    }
+
+    /// Values at fractional `tick`; past the newest, entities `[x, y, vx, vy]` move on
+    /// along their velocity for at most `extrapolate` ticks of `dt`.
+    pub fn sample_at(&mut self, tick: f64, extrapolate: f64, dt: f64) -> Option<Vec<f64>> {
+        let s = &self.samples;
+        let first = s.front()?;
+        if tick <= first.0 as f64 {
+            return Some(first.1.clone());
+        }
+        let last = s.back()?;
+        if tick >= last.0 as f64 {
+            self.drawn_tick = Some(last.0);
+            let ahead = (tick - last.0 as f64).min(extrapolate) * dt;
+            let v = &last.1;
+            return Some(
+                v.iter().enumerate().map(|(k, x)| if k % 4 < 2 && ahead > 0.0 { x + v[k + 2] * ahead } else { *x }).collect(),
+            );
+        }
+        let mut i = 1;
+        while (s[i].0 as f64) < tick {
+            i += 1;
+        }
+        let (a, b) = (&s[i - 1], &s[i]);
+        let t = (tick - a.0 as f64) / (b.0 - a.0) as f64;
+        self.drawn_tick = Some(a.0);
+        Some(a.1.iter().zip(&b.1).map(|(x, y)| x + (y - x) * t).collect())
+    }
+}
+
+/// Estimates the server's current tick from arrivals (see `TickClock`).
+#[derive(Clone, Debug, Default)]
+pub struct TickClock {
+    offset: Option<f64>,
+}
+
+impl TickClock {
+    pub fn reset(&mut self) {
+        self.offset = None;
+    }
+
+    /// A snapshot of `tick` arrived at `now_ms`; returns how late it was, ticks.
+    pub fn observe(&mut self, tick: u64, now_ms: f64) -> f64 {
+        let o = tick as f64 - now_ms / 20.0;
+        match self.offset {
+            Some(off) if o <= off => {
+                self.offset = Some(off + (o - off) * 0.02);
+                off - o
+            }
+            _ => {
+                self.offset = Some(o);
+                0.0
+            }
+        }
+    }
+
+    /// The server tick now, fractional.
+    pub fn now(&self, now_ms: f64) -> Option<f64> {
+        self.offset.map(|o| now_ms / 20.0 + o)
+    }
+}
+
+/// Fewest and most ticks others are drawn behind the newest snapshot.
+pub const MIN_DELAY_TICKS: f64 = 2.0;
+pub const MAX_DELAY_TICKS: f64 = 10.0;
+/// Ticks of extrapolation across a gap.
+pub const EXTRAPOLATION_TICKS: f64 = 4.0;
+
+/// The interpolation delay following the arrivals' jitter (see `AdaptiveDelay`).
+#[derive(Clone, Debug)]
+pub struct AdaptiveDelay {
+    late: VecDeque<(f64, f64)>,
+    /// The delay now, ticks.
+    pub delay: f64,
+    window_ms: f64,
+}
+
+impl Default for AdaptiveDelay {
+    fn default() -> Self {
+        Self { late: VecDeque::new(), delay: MIN_DELAY_TICKS, window_ms: 3000.0 }
+    }
+}
+
+impl AdaptiveDelay {
+    pub fn reset(&mut self) {
+        *self = Self::default();
+    }
+
+    pub fn observe(&mut self, late_ticks: f64, now_ms: f64) {
+        self.late.push_back((now_ms, late_ticks));
+        while self.late.front().is_some_and(|l| l.0 < now_ms - self.window_ms) {
+            self.late.pop_front();
+        }
+    }
+
+    pub fn target(&self) -> f64 {
+        if self.late.is_empty() {
+            return MIN_DELAY_TICKS;
+        }
+        let mut v: Vec<f64> = self.late.iter().map(|l| l.1).collect();
+        v.sort_by(f64::total_cmp);
+        let p95 = v[((0.95 * v.len() as f64).floor() as usize).min(v.len() - 1)];
+        (p95 + 1.0).clamp(MIN_DELAY_TICKS, MAX_DELAY_TICKS)
+    }
+
+    pub fn advance(&mut self, elapsed_ticks: f64) -> f64 {
+        let want = self.target();
+        let step = elapsed_ticks.max(0.0) * if want > self.delay { 0.25 } else { 0.05 };
+        self.delay += (want - self.delay).clamp(-step, step);
+        self.delay
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn field() -> FieldInfo {
+        FieldInfo { half_width: 60.0, half_depth: 45.0, cz_radius: 4.0, dt: 0.02, human_speed: 5.0, herder_radius: 0.5 }
+    }
+
+    /// The same cases as prediction.test.ts.
+    #[test]
+    fn replays_unacknowledged_inputs_like_the_browser() {
+        let mut p = Predictor::new(field());
+        p.reconcile((0.0, 0.0), 0);
+        for seq in 1..=10 {
+            p.apply_local(PendingInput { seq, keys: KEY_W, yaw: 0.0 });
+        }
+        assert!((p.position().unwrap().1 - 1.0).abs() < 1e-9);
+        p.reconcile((0.0, 0.4), 4);
+        assert!((p.position().unwrap().1 - 1.0).abs() < 1e-9 && p.last_error < 1e-9);
+        p.reconcile((0.0, 0.2), 2);
+        assert!((p.position().unwrap().1 - 1.0).abs() < 1e-9, "a late ack is ignored");
+        let v = velocity(KEY_W | KEY_D, 0.0, 5.0);
+        assert!((v.0.hypot(v.1) - 5.0).abs() < 1e-12 && v.0 > 0.0 && v.1 > 0.0);
+        let mut q = (59.0, 0.0);
+        for _ in 0..100 {
+            q = step_herder(q, KEY_W, std::f64::consts::FRAC_PI_2, &field());
+        }
+        assert_eq!(q.0, 59.5);
+    }
+
+    #[test]
+    fn interpolates_extrapolates_and_adapts() {
+        let mut b = SnapshotBuffer::default();
+        b.push(10, vec![0.0, 10.0, 50.0, 0.0]);
+        b.push(12, vec![2.0, 14.0, 50.0, 0.0]);
+        assert_eq!(b.sample_at(11.0, 0.0, 0.02).unwrap()[..2], [1.0, 12.0]);
+        assert_eq!(b.sample_at(14.0, 0.0, 0.02).unwrap()[0], 2.0, "held without extrapolation");
+        let e = b.sample_at(20.0, 4.0, 0.02).unwrap();
+        assert!((e[0] - (2.0 + 50.0 * 0.08)).abs() < 1e-9, "4 ticks along vx at most: {e:?}");
+        let mut c = TickClock::default();
+        assert_eq!(c.observe(100, 1000.0), 0.0);
+        assert!((c.observe(101, 1030.0) - 0.5).abs() < 1e-9, "10 ms late = half a tick");
+        let mut d = AdaptiveDelay::default();
+        for i in 0..150 {
+            d.observe(if i % 10 == 0 { 6.0 } else { 0.5 }, i as f64 * 20.0);
+        }
+        assert!((d.target() - 7.0).abs() < 1e-9);
+        for _ in 0..100 {
+            d.advance(1.0);
+        }
+        assert!((d.delay - 7.0).abs() < 1e-9);
+        let mut k = InputClock::default();
+        assert_eq!((0..=20).map(|i| k.due(i as f64 * 50.0)).sum::<u32>(), 51);
+    }
+}

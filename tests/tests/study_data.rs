@@ -1,0 +1,470 @@
+//! Study-grade data end to end: a human-AA study with two AA conditions and four
+//! participants (bots through the real flow: HTTP steps, real WebSockets, holding W) is
+//! exported; every participant × trial is linked to its condition, AA policy and model
+//! hash; `--room` exports only its participants; single- and two-herder exports have the
+//! same columns; the Unity layout round-trips the original recordings column by column;
+//! an import into the database of a running server loses nothing; a folder import with a
+//! header-only file works and a re-import is a no-op.
+//!
+//! The study export is left in `target/test-exports/study-data/` for the Python check
+//! (`python/tests/test_export.py`: the codebook's dtypes, the participant × trial table,
+//! engagement from Unity's `tKrun`), which scripts/test runs after these tests.
+
+mod common;
+
+use common::{Client, TestServer, admin_login as admin, admin_post as post};
+use corral_server::export::{ExportOptions, Format, export_with};
+use corral_server::import::{Imported, import_file};
+use serde_json::{Value, json};
+use sha2::Digest;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+const STUDY: &str = r#"
+name = "two co-herders"
+seed = 11
+partner = "aa"
+lobby_fallback = "aa"
+consent = "Test study."
+countdown_s = 0
+inter_trial_s = 0.1
+completion_codes = { completed = "TWO-OK", no_partner = "TWO-NP", interrupted = "TWO-INT" }
+
+[[aa_conditions]]
+name = "heuristic-sca"
+policy = "sca"
+
+[[aa_conditions]]
+name = "hs-drl"
+policy = "onnx:hs-drl"
+
+[[blocks]]
+name = "solo practice"
+kind = "practice"
+mode = "solo"
+conditions = "iniExperimentA"
+trials = "6"
+time_limit_s = 0.4
+
+[[blocks]]
+name = "test"
+kind = "test"
+mode = "paired"
+conditions = "iniExperimentC-HumanAA-HumanPlayer{player}"
+trials = "7-8"
+time_limit_s = 8
+"#;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+async fn join(base: &str, link: &str) -> String {
+    let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let r = c.get(format!("{base}{link}")).send().await.unwrap();
+    assert_eq!(r.status(), 303, "{link}");
+    r.headers()["location"].to_str().unwrap().trim_start_matches("/p/").to_string()
+}
+
+/// A bot in a seat: holds W, turning slowly, and answers pings, until the room closes.
+async fn hold_w(mut c: Client) {
+    let mut beat = tokio::time::interval(std::time::Duration::from_millis(20));
+    let mut yaw: f64 = 0.0;
+    loop {
+        tokio::select! {
+            _ = beat.tick() => {
+                yaw += 0.02;
+                c.seq += 1;
+                let m = corral_protocol::ClientMsg::Input { seq: c.seq, keys: 1, yaw };
+                if futures_util::SinkExt::send(&mut c.ws, tokio_tungstenite::tungstenite::Message::Text(m.encode().into())).await.is_err() {
+                    return;
+                }
+            }
+            m = c.next_msg() => if m.is_none() { return },
+        }
+    }
+}
+
+/// One participant through the flow, a bot in every room; returns the steps that had rooms.
+async fn participant(base: String, ws: String, link: String, pid: String) -> Vec<String> {
+    let p = join(&base, &format!("{link}&PROLIFIC_PID={pid}&STUDY_ID=prolific-study&SESSION_ID=sess-{pid}")).await;
+    let http = reqwest::Client::new();
+    let url = format!("{base}/api/participants/{p}");
+    let mut seen = Vec::new();
+    let mut bots = Vec::new();
+    let mut last_token = String::new();
+    for _ in 0..1200 {
+        let v: Value = http.get(&url).send().await.unwrap().json().await.unwrap();
+        let step = v["step"].as_str().unwrap_or("").to_string();
+        let answer = match step.as_str() {
+            "consent" => Some(json!({ "step": "consent", "agree": true })),
+            "demographics" => {
+                Some(json!({ "step": "demographics", "age": 30, "gender": "female", "handedness": "right", "gaming": "weekly" }))
+            }
+            "instructions" => Some(json!({ "step": "instructions" })),
+            "controls" => Some(json!({ "step": "controls", "keys": ["w", "a", "s", "d"], "mouse_moved": true })),
+            "debrief" => {
+                let r =
+                    http.post(&url).json(&json!({ "step": "debrief", "comments": format!("fun, {pid}") })).send().await.unwrap();
+                assert_eq!(r.status(), 200);
+                break;
+            }
+            _ => None,
+        };
+        if let Some(a) = answer {
+            let r = http.post(&url).json(&a).send().await.unwrap();
+            assert_eq!(r.status(), 200, "{step}: {}", r.text().await.unwrap());
+            continue;
+        }
+        if let Some(t) = v["seat_token"].as_str()
+            && t != last_token
+        {
+            last_token = t.to_string();
+            seen.push(step.clone());
+            let (c, _) = Client::join(&ws, t).await;
+            bots.push(tokio::spawn(hold_w(c)));
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    for b in bots {
+        b.abort();
+    }
+    seen
+}
+
+fn sha_of(path: &Path) -> String {
+    hex::encode(sha2::Sha256::digest(std::fs::read(path).unwrap()))
+}
+
+fn csv_rows(path: &Path) -> Vec<BTreeMap<String, String>> {
+    let mut r = csv::Reader::from_path(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let headers = r.headers().unwrap().clone();
+    r.records()
+        .map(|rec| headers.iter().zip(rec.unwrap().iter()).map(|(h, v)| (h.to_string(), v.to_string())).collect())
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_human_aa_study_exports_every_participant_trial_with_its_condition_and_agent() {
+    let mut s = TestServer::start().await;
+    let a = admin(&s).await;
+    let (code, st) = post(&s, &a, "/api/admin/studies", json!({ "toml": STUDY })).await;
+    assert_eq!(code, 201, "{st}");
+    let study = st["study_id"].as_i64().unwrap();
+    let link = st["link"].as_str().unwrap().to_string();
+    let mut tasks = Vec::new();
+    for i in 0..4 {
+        let (base, ws, link, pid) = (s.http(""), s.ws_url(), link.clone(), format!("BOT{i}"));
+        tasks.push(tokio::spawn(participant(base, ws, link, pid)));
+    }
+    for t in tasks {
+        assert_eq!(t.await.unwrap(), vec!["practice", "trials"], "a solo block, then the paired block");
+    }
+    s.shutdown().await;
+    let pool = s.pool().await;
+
+    // What each participant was assigned, from the database.
+    let rows: Vec<(i64, String)> = sqlx::query_as("SELECT id, assignment FROM participants WHERE corral_study = ? ORDER BY id")
+        .bind(study)
+        .fetch_all(&pool)
+        .await
+        .unwrap();
+    assert_eq!(rows.len(), 4);
+    let names = ["heuristic-sca", "hs-drl"];
+    let policies = ["sca", "onnx:hs-drl"];
+    let hs_sha = sha_of(&repo().join("models/hs-drl.onnx"));
+    let mut expected = Vec::new();
+    let mut per_condition = [0; 2];
+    for (id, assignment) in &rows {
+        let a: Value = serde_json::from_str(assignment).unwrap();
+        let c = a["aa_condition"].as_u64().unwrap() as usize;
+        per_condition[c] += 1;
+        expected.push(json!({
+            "participant_id": id, "aa_condition": names[c], "policy": policies[c],
+            "model_sha256": if c == 1 { json!(hs_sha) } else { Value::Null }, "trials": 3,
+        }));
+    }
+    assert_eq!(per_condition, [2, 2], "the between-subjects conditions are balanced");
+
+    // The export, left for the Python check.
+    let fixture = repo().join("target/test-exports/study-data");
+    let _ = std::fs::remove_dir_all(&fixture);
+    let tidy = fixture.join("tidy");
+    let o = ExportOptions { study: Some(study), format: Some(Format::Tidy), ..Default::default() };
+    let r = export_with(&pool, &o, &tidy).await.unwrap();
+    assert_eq!(r.trials, 12, "4 participants x (1 practice + 2 test)");
+    assert_eq!(r.participants, 4);
+    let u = ExportOptions { study: Some(study), format: Some(Format::Unity), ..Default::default() };
+    export_with(&pool, &u, &fixture.join("unity")).await.unwrap();
+    std::fs::write(fixture.join("expected.json"), serde_json::to_string_pretty(&json!({ "participants": expected })).unwrap())
+        .unwrap();
+
+    // The participant x trial table answers "who, in which condition, with which AA".
+    let pt = csv_rows(&tidy.join("participant_trials.csv"));
+    assert_eq!(pt.len(), 12);
+    for e in &expected {
+        let id = e["participant_id"].to_string();
+        let mine: Vec<_> = pt.iter().filter(|r| r["participant_id"] == id).collect();
+        assert_eq!(mine.len(), 3, "{id}");
+        for r in &mine {
+            assert_eq!(r["aa_condition"], e["aa_condition"].as_str().unwrap());
+            assert_eq!(r["study_id"], study.to_string());
+            if r["block_kind"] == "test" {
+                assert_eq!(r["partner_kind"], "artificial");
+                assert_eq!(r["partner_policy"], e["policy"].as_str().unwrap());
+                assert_eq!(r["partner_model_sha256"], e["model_sha256"].as_str().unwrap_or(""));
+            } else {
+                assert_eq!(r["block_kind"], "practice");
+                assert_eq!(r["partner_kind"], "");
+            }
+        }
+    }
+    let people = csv_rows(&tidy.join("participants.csv"));
+    assert_eq!(people.len(), 4);
+    for p in &people {
+        assert_eq!(p["corral_study_id"], study.to_string());
+        assert_eq!(p["prolific_study_id"], "prolific-study", "Prolific's STUDY_ID in its own column");
+        assert!(p["prolific_pid"].starts_with("BOT"));
+        assert_eq!(p["comments"], format!("fun, {}", p["prolific_pid"]), "debrief comments are exported");
+        assert_eq!(p["completion_code"], "TWO-OK");
+    }
+    // The seat history survives the end of the session: seats keep their participant.
+    let (seated,): (i64,) =
+        sqlx::query_as("SELECT COUNT(*) FROM seats WHERE participant_id IS NOT NULL").fetch_one(&pool).await.unwrap();
+    assert_eq!(seated, 8, "4 solo rooms + 4 human-AA rooms, one human seat each");
+
+    // --room: only the participant who sat in it.
+    let (room, pid): (i64, i64) =
+        sqlx::query_as("SELECT room_id, participant_id FROM seats WHERE participant_id IS NOT NULL ORDER BY room_id LIMIT 1")
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+    let one = s.dir.path().join("one-room");
+    export_with(&pool, &ExportOptions { rooms: vec![room], ..Default::default() }, &one).await.unwrap();
+    let people = csv_rows(&one.join("participants.csv"));
+    assert_eq!(people.len(), 1, "--room exports only its participants");
+    assert_eq!(people[0]["participant_id"], pid.to_string());
+    assert!(csv_rows(&one.join("participant_trials.csv")).iter().all(|r| r["participant_id"] == pid.to_string()));
+}
+
+/// Every CSV header of an export folder, by file.
+fn headers(dir: &Path) -> BTreeMap<String, String> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| {
+            let p = e.unwrap().path();
+            (p.extension()? == "csv").then(|| {
+                (
+                    p.file_name().unwrap().to_string_lossy().to_string(),
+                    std::fs::read_to_string(&p).unwrap().lines().next().unwrap().to_string(),
+                )
+            })
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn single_and_two_herder_exports_have_the_same_columns_and_types() {
+    let mut s = TestServer::start().await;
+    let solo = s.open_room(json!({ "kind": "solo", "trials": "1", "countdown_s": 0, "time_limit_s": 0.5 })).await;
+    let pair = s.open_room(json!({ "kind": "aa-aa", "trials": "3", "countdown_s": 0, "time_limit_s": 0.5 })).await;
+    let (mut c, _) = Client::join(&s.ws_url(), &common::token(&solo, 0)).await;
+    c.until(10.0, |m| matches!(m, corral_protocol::ServerMsg::TrialEnd { .. }).then_some(())).await;
+    tokio::time::sleep(std::time::Duration::from_millis(1500)).await;
+    s.shutdown().await;
+    let pool = s.pool().await;
+    let (a, b) = (s.dir.path().join("solo"), s.dir.path().join("pair"));
+    for (dir, room) in [(&a, &solo), (&b, &pair)] {
+        let o = ExportOptions { rooms: vec![room["room_id"].as_i64().unwrap()], ..Default::default() };
+        let r = export_with(&pool, &o, dir).await.unwrap();
+        assert_eq!(r.trials, 1);
+    }
+    assert_eq!(headers(&a), headers(&b));
+    // A boolean is true/false in every row; an empty cell only where the codebook allows one.
+    let book: Value = serde_json::from_str(&std::fs::read_to_string(a.join("codebook.json")).unwrap()).unwrap();
+    for dir in [&a, &b] {
+        for (file, table) in book["tables"].as_object().unwrap() {
+            let rows = csv_rows(&dir.join(file));
+            for col in table["columns"].as_array().unwrap() {
+                let (name, ty) = (col["name"].as_str().unwrap(), col["type"].as_str().unwrap());
+                for r in &rows {
+                    let v = &r[name];
+                    if v.is_empty() {
+                        assert!(ty.ends_with('?'), "{file}.{name} is {ty} but empty");
+                        continue;
+                    }
+                    match ty.trim_end_matches('?') {
+                        "int" => assert!(v.parse::<i64>().is_ok(), "{file}.{name} = {v}"),
+                        "float" => assert!(v.parse::<f64>().is_ok(), "{file}.{name} = {v}"),
+                        "bool" => assert!(v == "true" || v == "false", "{file}.{name} = {v}"),
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn reference_files() -> Vec<PathBuf> {
+    let mut v = Vec::new();
+    for d in ["human-aa", "human-human"] {
+        for e in std::fs::read_dir(repo().join("reference-data/recordings").join(d)).unwrap() {
+            v.push(e.unwrap().path());
+        }
+    }
+    v.sort();
+    v
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_unity_export_round_trips_the_original_recordings_column_by_column() {
+    let dir = tempfile::tempdir().unwrap();
+    let pool = corral_server::store::open(&dir.path().join("ref.db")).await.unwrap();
+    let mut by_trial = BTreeMap::new();
+    for f in reference_files() {
+        let name = f.file_name().unwrap().to_string_lossy().to_string();
+        if let Imported::Trial { trial_id, .. } = import_file(&pool, &name, &std::fs::read(&f).unwrap()).await.unwrap() {
+            by_trial.insert(trial_id, f);
+        }
+    }
+    assert!(by_trial.len() >= 8);
+    let out = dir.path().join("out");
+    export_with(&pool, &ExportOptions { format: Some(Format::Unity), ..Default::default() }, &out).await.unwrap();
+    let mut run_true = 0;
+    for (trial, original) in &by_trial {
+        let ours = std::fs::read_dir(out.join("unity"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.to_string_lossy().ends_with(&format!("_trial{trial}.csv")))
+            .unwrap_or_else(|| panic!("no file for trial {trial}"));
+        let (a, b) = (csv_rows(original), csv_rows(&ours));
+        let name = original.file_name().unwrap().to_string_lossy().to_string();
+        assert_eq!(a.len(), b.len(), "{name}: rows");
+        assert_eq!(
+            std::fs::read_to_string(original).unwrap().lines().next().unwrap().trim(),
+            std::fs::read_to_string(&ours).unwrap().lines().next().unwrap(),
+            "{name}: header"
+        );
+        for (i, (ra, rb)) in a.iter().zip(&b).enumerate() {
+            let num = |r: &BTreeMap<String, String>, k: &str| r[k].parse::<f64>().unwrap_or_else(|_| panic!("{name}:{i} {k}"));
+            for k in ra.keys() {
+                let at = format!("{name} row {i} column {k}: {} vs {}", ra[k], rb[k]);
+                let is_target = k.starts_with('t') && k != "time" && k[1..].starts_with(|c: char| c.is_ascii_digit());
+                let suffix =
+                    k.trim_start_matches(|c: char| c.is_ascii_alphabetic()).trim_start_matches(|c: char| c.is_ascii_digit());
+                match (is_target, suffix) {
+                    (true, "ct") => assert_eq!(ra[k], rb[k], "{at}"),
+                    (true, "run") => {
+                        run_true += usize::from(rb[k] == "True");
+                        assert_eq!(ra[k], rb[k], "{at}")
+                    }
+                    // Unity's cows are rigid bodies that roll and turn as they are pushed (any
+                    // rotation, up to 180 degrees): not part of the model; Corral writes the identity.
+                    (true, "xq" | "yq" | "zq") => assert!(num(rb, k) == 0.0, "{at}"),
+                    (true, "wq") => assert!(num(rb, k) == 1.0, "{at}"),
+                    (true, "y") => assert!((num(ra, k) - num(rb, k)).abs() < 1e-5, "{at}"),
+                    // Their height bobs by < 2e-6 m, vertical speed < 1e-4 m/s.
+                    (true, "yv") => assert!(num(ra, k).abs() < 1e-4 && num(rb, k) == 0.0, "{at}"),
+                    // A rotation and its negation are the same rotation.
+                    (false, "yq" | "wq") => {
+                        let (qa, qb) = (num(ra, k), num(rb, k));
+                        let w = if k.ends_with("yq") { k.replace("yq", "wq") } else { k.clone() };
+                        let sign = if (num(ra, &w) < 0.0) == (num(rb, &w) < 0.0) { 1.0 } else { -1.0 };
+                        assert!((qa - sign * qb).abs() < 1e-6, "{at}");
+                    }
+                    _ => assert!((num(ra, k) - num(rb, k)).abs() < 1e-6, "{at}"),
+                }
+            }
+        }
+    }
+    assert!(run_true > 1000, "tKrun is exercised ({run_true} True cells)");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_import_while_a_server_writes_to_the_same_file_loses_nothing() {
+    let mut s = TestServer::start().await;
+    let room =
+        s.open_room(json!({ "kind": "aa-aa", "trials": "3,4", "countdown_s": 0, "inter_trial_s": 0.1, "time_limit_s": 3 })).await;
+    // Meanwhile, every reference recording goes into the same file through its own pool.
+    let side = corral_server::store::open(&s.db).await.unwrap();
+    let mut imported = 0;
+    for f in reference_files() {
+        let name = f.file_name().unwrap().to_string_lossy().to_string();
+        if matches!(import_file(&side, &name, &std::fs::read(&f).unwrap()).await.unwrap(), Imported::Trial { .. }) {
+            imported += 1;
+        }
+    }
+    // And a second room opened after the import took ids.
+    let later = s.open_room(json!({ "kind": "aa-aa", "trials": "5", "countdown_s": 0, "time_limit_s": 1 })).await;
+    tokio::time::sleep(std::time::Duration::from_secs(7)).await;
+    let metrics = reqwest::get(s.http("/metrics")).await.unwrap().text().await.unwrap();
+    s.shutdown().await;
+    let lost =
+        metrics.lines().find(|l| l.starts_with("corral_writer_lost")).map(|l| l.split_whitespace().last().unwrap().to_string());
+    assert_eq!(lost.as_deref().unwrap_or("0"), "0", "no write lost");
+    let pool = s.pool().await;
+    for r in [&room, &later] {
+        let trials: Vec<(i64, String, Option<i64>, i64)> = sqlx::query_as(
+            "SELECT t.id, t.outcome, t.ticks, (SELECT COUNT(*) FROM ticks k WHERE k.trial_id = t.id) FROM trials t WHERE room_id = ?",
+        )
+        .bind(r["room_id"].as_i64().unwrap())
+        .fetch_all(&pool)
+        .await
+        .unwrap();
+        assert!(!trials.is_empty());
+        for (id, outcome, ticks, rows) in trials {
+            assert_ne!(outcome, "running", "trial {id}");
+            assert_eq!(ticks.unwrap() + 1, rows, "trial {id}: every tick of the live trial is there");
+        }
+    }
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM rooms WHERE purpose = 'imported'").fetch_one(&pool).await.unwrap();
+    assert_eq!(n, imported);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_folder_with_a_header_only_file_imports_and_again_is_a_no_op() {
+    let dir = tempfile::tempdir().unwrap();
+    let folder = dir.path().join("recordings");
+    std::fs::create_dir_all(folder.join("nested")).unwrap();
+    for (i, f) in reference_files().iter().enumerate() {
+        let to =
+            if i % 2 == 0 { folder.join(f.file_name().unwrap()) } else { folder.join("nested").join(f.file_name().unwrap()) };
+        std::fs::copy(f, to).unwrap();
+    }
+    let db = dir.path().join("corral.db");
+    let args = || corral_server::import::ImportArgs { db: db.clone(), files: vec![folder.clone()] };
+    corral_server::import::run(args()).await.unwrap();
+    let pool = corral_server::store::open(&db).await.unwrap();
+    let count = |q: &'static str| {
+        let pool = pool.clone();
+        async move { sqlx::query_as::<_, (i64,)>(q).fetch_one(&pool).await.unwrap().0 }
+    };
+    let files = reference_files().len() as i64;
+    assert_eq!(count("SELECT COUNT(*) FROM imports").await, files, "every file, the header-only one too");
+    let trials = count("SELECT COUNT(*) FROM trials").await;
+    assert_eq!(trials, files - 1, "a header-only file makes no trial");
+    let ticks = count("SELECT COUNT(*) FROM ticks").await;
+    // Imports take their outcome and times from the data.
+    let (outcome, limit, duration): (String, Option<f64>, f64) = sqlx::query_as(
+        "SELECT outcome, time_limit_s, duration_s FROM trials WHERE condition_source LIKE '%session1000__trialIdentifier05%'",
+    )
+    .fetch_one(&pool)
+    .await
+    .unwrap();
+    assert_eq!(outcome, "not_contained");
+    assert_eq!(limit, None, "the time limit is not known");
+    assert!((duration - (157.683 - 2.763052)).abs() < 1e-6, "{duration}");
+    // Again: nothing changes.
+    corral_server::import::run(args()).await.unwrap();
+    assert_eq!(count("SELECT COUNT(*) FROM trials").await, trials);
+    assert_eq!(count("SELECT COUNT(*) FROM ticks").await, ticks);
+    // A broken file among good ones: reported, the others still go in, nothing half-written.
+    std::fs::write(
+        folder.join("broken.csv"),
+        "p0x,p0y,p0z,p0xq,p0yq,p0zq,p0wq,cZxpos,cZy,cZz,time\n1,1,oops,0,0,0,1,0,0.2,0,0.0\n",
+    )
+    .unwrap();
+    let e = corral_server::import::run(args()).await.unwrap_err().to_string();
+    assert!(e.contains("1 of"), "{e}");
+    assert_eq!(count("SELECT COUNT(*) FROM trials").await, trials);
+}

@@ -1,0 +1,201 @@
+// The client's prediction and input clock against a simulated room that does what the
+// server does (server/src/inputs.rs): one queued input per tick, the last repeated when
+// the queue is empty, skipping past a bound; acks name the input applied. Through a
+// simulated network with one-way delay and in-order jitter (as TCP delivers), at 60 and
+// 20 frames per second. In the steady state the own herder is never corrected.
+
+import { describe, expect, it } from "vitest";
+import { InputClock, KEY_D, KEY_W, Predictor, stepHerder, type Pose } from "./prediction";
+import type { FieldInfo } from "./protocol";
+
+const field: FieldInfo = { half_width: 60, half_depth: 45, cz_radius: 4, dt: 0.02, human_speed: 5, herder_radius: 0.5 };
+const QUEUE_BOUND = 8;
+const MAX_REPEAT = 25;
+
+function rng(seed: number): () => number {
+  let a = seed >>> 0;
+  return () => {
+    a = (a + 0x6d2b79f5) >>> 0;
+    let t = a;
+    t = Math.imul(t ^ (t >>> 15), t | 1);
+    t ^= t + Math.imul(t ^ (t >>> 7), t | 61);
+    return ((t ^ (t >>> 14)) >>> 0) / 4294967296;
+  };
+}
+
+/** One direction of a TCP-like link: delay + gaussian jitter, never reordered; a stall
+ * holds one message (and so everything behind it) `stallMs` more. */
+class Link<T> {
+  private q: { at: number; m: T }[] = [];
+  private last = 0;
+  constructor(private delayMs: number, private jitterMs: number, private r: () => number, private stallProb = 0, private stallMs = 0) {}
+  send(now: number, m: T): void {
+    const g = Math.sqrt(-2 * Math.log(1 - this.r())) * Math.cos(2 * Math.PI * this.r());
+    let at = now + Math.max(0, this.delayMs + g * this.jitterMs);
+    if (this.r() < this.stallProb) at += this.stallMs;
+    at = Math.max(at, this.last);
+    this.last = at;
+    this.q.push({ at, m });
+  }
+  receive(now: number): T[] {
+    const out: T[] = [];
+    while (this.q.length && this.q[0].at <= now) out.push(this.q.shift()!.m);
+    return out;
+  }
+}
+
+interface Input { seq: number; keys: number; yaw: number }
+interface Snap { pos: Pose; ack: number; queued: number }
+
+/** The room's side of one seat, as server/src/inputs.rs and room.rs do it. */
+class Room {
+  pos: Pose = { x: 0, y: 0 };
+  private queue: Input[] = [];
+  private current: Input = { seq: 0, keys: 0, yaw: 0 };
+  private lastSeq = 0;
+  private repeats = 0;
+  starved = 0;
+  skipped = 0;
+  push(i: Input): void {
+    if (i.seq <= this.lastSeq) return;
+    this.lastSeq = i.seq;
+    this.queue.push(i);
+  }
+  tick(): Snap {
+    while (this.queue.length > QUEUE_BOUND + 1) {
+      this.queue.shift();
+      this.skipped++;
+    }
+    const next = this.queue.shift();
+    if (next) {
+      this.current = next;
+      this.repeats = 0;
+    } else if (this.current.seq > 0) {
+      this.starved++;
+      if (++this.repeats > MAX_REPEAT) this.current = { ...this.current, keys: 0 };
+    }
+    this.pos = stepHerder(this.pos, this.current.keys, this.current.yaw, field);
+    return { pos: this.pos, ack: this.current.seq, queued: this.queue.length };
+  }
+}
+
+interface Run { corrections: number[]; starved: number; skipped: number; maxQueue: number; inputDelayMs: number }
+
+/** `seconds` of play: frames at `fps`, the room's ticks at 50 Hz (another phase), a link
+ * each way. Returns the own-herder correction drawn in each frame after `warmupS`. */
+function play(fps: number, oneWayMs: number, jitterMs: number, seconds: number, seed = 1, warmupS = 3, stall = 0): Run {
+  const r = rng(seed);
+  const up = new Link<Input>(oneWayMs, jitterMs, r, stall, 200);
+  const down = new Link<Snap>(oneWayMs, jitterMs, r, stall, 200);
+  const room = new Room();
+  const pred = new Predictor(field);
+  const clock = new InputClock();
+  pred.reconcile({ x: 0, y: 0 }, 0);
+  let seq = 0;
+  const frameMs = 1000 / fps;
+  let nextFrame = 0;
+  let nextTick = 7.3;
+  const corrections: number[] = [];
+  const sentAt = new Map<number, number>();
+  const delays: number[] = [];
+  let frameCorrection = 0;
+  let maxQueue = 0;
+  let appliedSeq = 0;
+  for (let t = 0; t < seconds * 1000; t += 0.5) {
+    if (t >= nextTick) {
+      nextTick += 20;
+      for (const i of up.receive(t)) room.push(i);
+      const s = room.tick();
+      if (s.ack !== appliedSeq && sentAt.has(s.ack)) delays.push(t - sentAt.get(s.ack)!);
+      appliedSeq = s.ack;
+      maxQueue = t > warmupS * 1000 ? Math.max(maxQueue, s.queued) : maxQueue;
+      down.send(t, s);
+    }
+    if (t >= nextFrame) {
+      nextFrame += frameMs;
+      for (const s of down.receive(t)) {
+        pred.reconcile(s.pos, s.ack);
+        frameCorrection = Math.max(frameCorrection, pred.lastError);
+        clock.observeQueue(s.queued, t);
+      }
+      const n = clock.due(t);
+      for (let k = 0; k < n; k++) {
+        // Held keys change every 0.7 s; the yaw turns all the time (mouse look).
+        const phase = Math.floor(t / 700) % 3;
+        const keys = phase === 0 ? KEY_W : phase === 1 ? KEY_W | KEY_D : 0;
+        const input = { seq: ++seq, keys, yaw: t * 0.0011 };
+        sentAt.set(seq, t);
+        up.send(t, input);
+        pred.applyLocal(input);
+      }
+      if (t > warmupS * 1000) corrections.push(frameCorrection);
+      frameCorrection = 0;
+    }
+  }
+  delays.sort((a, b) => a - b);
+  return { corrections, starved: room.starved, skipped: room.skipped, maxQueue, inputDelayMs: delays[Math.floor(delays.length / 2)] };
+}
+
+const over1cm = (c: number[]) => c.filter((x) => x > 0.01).length / c.length;
+
+describe("prediction against a room that applies one input per tick", () => {
+  for (const fps of [60, 20]) {
+    it(`is never corrected on loopback at ${fps} fps`, () => {
+      const run = play(fps, 0.2, 0, 20);
+      expect(Math.max(...run.corrections)).toBeLessThan(1e-9);
+      expect(run.skipped).toBe(0);
+    });
+
+    it(`is corrected in under 1 % of frames at 150 ms ± 20 ms at ${fps} fps`, () => {
+      const run = play(fps, 75, 14, 40, 7, 8);
+      expect(over1cm(run.corrections)).toBeLessThan(0.01);
+      // The input clock keeps the room's queue shallow: input delay stays near the one-way delay.
+      expect(run.maxQueue).toBeLessThanOrEqual(QUEUE_BOUND);
+      expect(run.inputDelayMs).toBeLessThan(75 + 120);
+    });
+  }
+
+  it("corrects only around stalls, never by more than the stalled motion", () => {
+    const run = play(60, 75, 14, 40, 3, 8, 0.01);
+    // A 200 ms stall moves the room 10 ticks of the last input ahead (0.5 m at 5 m/s) at most.
+    expect(Math.max(...run.corrections)).toBeLessThan(0.5 + 1e-6);
+    expect(over1cm(run.corrections)).toBeLessThan(0.05);
+  });
+
+  it("would be corrected in most frames if the room kept only the newest input per tick", () => {
+    // The old room (one input per tick: the newest, acked) against the same client at 20 fps.
+    const pred = new Predictor(field);
+    pred.reconcile({ x: 0, y: 0 }, 0);
+    let pos = { x: 0, y: 0 }, seq = 0, ack = 0, newest: Input | null = null, bad = 0, frames = 0;
+    for (let t = 0; t < 5000; t += 50) {
+      for (let k = 0; k < (t % 100 === 0 ? 3 : 2); k++) {
+        newest = { seq: ++seq, keys: KEY_W, yaw: 0 };
+        pred.applyLocal(newest);
+      }
+      for (let k = 0; k < 2; k++) {
+        if (newest) ack = newest.seq;
+        pos = stepHerder(pos, KEY_W, 0, field);
+        pred.reconcile(pos, ack);
+        if (pred.lastError > 0.01) bad++;
+      }
+      frames++;
+    }
+    expect(bad / frames).toBeGreaterThan(0.3);
+  });
+});
+
+describe("InputClock", () => {
+  it("sends one input per 20 ms at any frame rate, caps a hitch, and speeds up on an empty queue", () => {
+    const c = new InputClock();
+    let n = 0;
+    for (let t = 0; t <= 1000; t += 50) n += c.due(t);
+    expect(n).toBe(51);
+    expect(c.due(3000)).toBe(10); // a 2 s hitch is not caught up
+    for (let t = 3000; t <= 4200; t += 20) c.observeQueue(0, t);
+    expect(c.rate).toBeGreaterThan(1);
+    for (let t = 4200; t <= 5400; t += 20) c.observeQueue(4, t);
+    expect(c.rate).toBeLessThan(1);
+    for (let t = 5400; t <= 6600; t += 20) c.observeQueue(1 + (t % 40 === 0 ? 1 : 0), t);
+    expect(c.rate).toBe(1);
+  });
+});
