@@ -3,8 +3,10 @@
 //! its inputs after the ack reproduces the room exactly (at any frame rate: a burst of
 //! inputs is spread over as many ticks, not collapsed into the newest).
 //!
-//! - An empty queue at a tick (the next input is late) repeats the input applied last,
-//!   for at most [`MAX_REPEAT_TICKS`], then stands still (keys released): a *starvation*.
+//! - An empty queue at a tick (the next input is late) repeats the input applied last
+//!   (held keys stay held until the next input, as they always have): a *starvation*,
+//!   counted once an input of the trial has been applied. A client that goes silent
+//!   is cut by the pong deadline (`ws.rs`), which releases its keys.
 //! - A queue longer than [`INPUT_QUEUE_BOUND`] after a tick drops its oldest inputs down
 //!   to the bound: a *skip* (input delay stays bounded after a stall's burst).
 //! - Sequence numbers increase for the room's life, across reconnects (a new connection
@@ -19,10 +21,6 @@ pub const INPUT_QUEUE_BOUND: usize = 8;
 /// Inputs a queue holds at most between ticks (a client sending into a paused room):
 /// arrivals beyond it push the oldest out (counted as skips).
 pub const INPUT_QUEUE_CAP: usize = 64;
-
-/// Ticks an input is repeated for when the next one is late; after that the herder
-/// stands still (keys released, yaw kept) until inputs arrive again. 25 ticks = 0.5 s.
-pub const MAX_REPEAT_TICKS: u32 = 25;
 
 /// One seat's queue, what it applied last, and its counters.
 #[derive(Clone, Debug)]
@@ -83,9 +81,6 @@ impl SeatInputs {
                 if self.ack > 0 {
                     self.starved += 1;
                     self.repeats += 1;
-                    if self.repeats > MAX_REPEAT_TICKS {
-                        self.current.keys = 0;
-                    }
                 }
             }
         }
@@ -166,14 +161,13 @@ mod tests {
     }
 
     #[test]
-    fn a_long_gap_stops_the_herder_and_a_deep_queue_skips_ahead() {
+    fn held_keys_stay_held_and_a_deep_queue_skips_ahead() {
         let mut s = SeatInputs::new(HumanInput::default());
         s.push(1, W, 0.0);
         s.next_tick();
-        for _ in 0..MAX_REPEAT_TICKS {
+        for _ in 0..100 {
             assert_eq!(s.next_tick().0.keys, W);
         }
-        assert_eq!(s.next_tick().0.keys, 0, "stands still after {MAX_REPEAT_TICKS} repeats");
         for seq in 2..=(2 + INPUT_QUEUE_BOUND as u32 + 4) {
             s.push(seq, W, 0.0);
         }

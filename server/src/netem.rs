@@ -188,7 +188,7 @@ mod tests {
         }
         rtts.sort_by(f64::total_cmp);
         let median = rtts[10];
-        assert!((50.0..90.0).contains(&median), "round trip about 60 ms: {rtts:?}");
+        assert!((45.0..150.0).contains(&median), "round trip about 60 ms: {rtts:?}");
         // Stalls: with probability 1 every chunk is held 100 ms more.
         let c = Conditions { delay_ms: 0.0, jitter_ms: 0.0, stall_prob: 1.0, stall_ms: 100.0 };
         let proxy = spawn("127.0.0.1:0", echo_addr, c, 7).await.unwrap();

@@ -33,12 +33,13 @@ async fn a_burst_of_inputs_is_applied_one_per_tick_with_exact_acks() {
     let id = room["room_id"].as_i64().unwrap();
     let (mut c, _) = Client::join(&s.ws_url(), &token(&room, 0)).await;
     let (_, x0) = running(&mut c).await;
-    for seq in 1..=10 {
+    // (Eight: a longer burst would run past the queue's bound and be partly skipped.)
+    for seq in 1..=8 {
         input(&mut c, seq, 1, EAST).await;
     }
     let mut seen = Vec::new();
     let mut last_tick = 0;
-    while seen.len() < 14 {
+    while seen.len() < 12 {
         if let Some(ServerMsg::Snapshot { tick, acks, herders, queued, .. }) = c.next_msg().await {
             if acks[0] == 0 {
                 continue;
@@ -51,12 +52,12 @@ async fn a_burst_of_inputs_is_applied_one_per_tick_with_exact_acks() {
     for (k, (ack, dx, queued)) in seen.iter().enumerate() {
         let ticks = k as f64 + 1.0;
         assert!((dx - 0.1 * ticks).abs() < 1e-9, "tick {k}: moved {dx} m, expected {}", 0.1 * ticks);
-        if k < 10 {
+        if k < 8 {
             assert_eq!(*ack as usize, k + 1, "the ack names the input applied at that tick: {seen:?}");
             // After the first tick the whole burst has arrived: the rest wait their turn.
-            assert!(k == 0 || *queued as usize == 9 - k, "queued {queued} after tick {k}");
+            assert!(k == 0 || *queued as usize == 7 - k, "queued {queued} after tick {k}");
         } else {
-            assert_eq!(*ack, 10, "starved: the last input is repeated, the ack stays");
+            assert_eq!(*ack, 8, "starved: the last input is repeated, the ack stays");
         }
     }
     let health: serde_json::Value = reqwest::get(s.http(&format!("/api/rooms/{id}"))).await.unwrap().json().await.unwrap();
@@ -98,17 +99,17 @@ async fn a_reload_mid_trial_continues_the_sequence_and_the_herder_moves() {
     assert_eq!(next_seq, 121);
     b.until(5.0, |m| matches!(m, ServerMsg::Snapshot { phase: Phase::Running, .. }).then_some(())).await;
     let (t0, x0) = running(&mut b).await;
-    for k in 0..20 {
+    for k in 0..8 {
         input(&mut b, next_seq + k, 1, EAST).await;
     }
     let (t1, x1) = b
         .until(3.0, |m| match m {
-            ServerMsg::Snapshot { tick, acks, herders, .. } if acks[0] == next_seq + 19 => Some((*tick, herders[0].x)),
+            ServerMsg::Snapshot { tick, acks, herders, .. } if acks[0] == next_seq + 7 => Some((*tick, herders[0].x)),
             _ => None,
         })
         .await;
-    assert!((x1 - x0 - 2.0).abs() < 1e-9, "20 inputs, 20 ticks of 0.1 m: moved {}", x1 - x0);
-    assert!(t1 - t0 <= 25, "moved within the next ticks: {t0} -> {t1}");
+    assert!((x1 - x0 - 0.8).abs() < 1e-9, "8 inputs, 8 ticks of 0.1 m: moved {}", x1 - x0);
+    assert!(t1 - t0 <= 15, "moved within the next ticks: {t0} -> {t1}");
     // An input from before the reload's sequence is dropped.
     input(&mut b, 5, 4, EAST).await;
     let x2 = b

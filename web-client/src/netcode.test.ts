@@ -10,7 +10,6 @@ import type { FieldInfo } from "./protocol";
 
 const field: FieldInfo = { half_width: 60, half_depth: 45, cz_radius: 4, dt: 0.02, human_speed: 5, herder_radius: 0.5 };
 const QUEUE_BOUND = 8;
-const MAX_REPEAT = 25;
 
 function rng(seed: number): () => number {
   let a = seed >>> 0;
@@ -53,7 +52,6 @@ class Room {
   private queue: Input[] = [];
   private current: Input = { seq: 0, keys: 0, yaw: 0 };
   private lastSeq = 0;
-  private repeats = 0;
   starved = 0;
   skipped = 0;
   push(i: Input): void {
@@ -69,10 +67,8 @@ class Room {
     const next = this.queue.shift();
     if (next) {
       this.current = next;
-      this.repeats = 0;
     } else if (this.current.seq > 0) {
       this.starved++;
-      if (++this.repeats > MAX_REPEAT) this.current = { ...this.current, keys: 0 };
     }
     this.pos = stepHerder(this.pos, this.current.keys, this.current.yaw, field);
     return { pos: this.pos, ack: this.current.seq, queued: this.queue.length };
