@@ -132,23 +132,54 @@ pub async fn trial(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): 
     no_store(([(header::CONTENT_TYPE, "application/json")], body).into_response())
 }
 
-/// `GET /api/admin/participants`: status, consent and demographics.
+/// `GET /api/admin/participants`: status, consent and answers, their ending and code, the
+/// room they last played in, and their study condition (session, AA condition, swap).
 pub async fn participants(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
-    #[allow(clippy::type_complexity)] // one row of the query
-    let rows: Vec<(i64, String, String, Option<String>, String, Option<String>, Option<String>, Option<String>, Option<String>, String)> = sqlx::query_as(
-        "SELECT id, flow, entry, prolific_pid, step, consent_at, demographics, outcome, completion_code, created_at FROM participants ORDER BY id DESC LIMIT 1000",
+    use sqlx::Row;
+    let rows = match sqlx::query(
+        "SELECT p.id, p.flow, p.entry, p.prolific_pid, p.step, p.consent_at, p.demographics, p.outcome, p.completion_code, p.created_at, \
+         p.ended_at, p.language, p.corral_study, p.session_index, p.assignment, \
+         COALESCE(p.room_id, (SELECT MAX(s.room_id) FROM seats s WHERE s.participant_id = p.id)) AS room \
+         FROM participants p ORDER BY p.id DESC LIMIT 1000",
     )
     .fetch_all(&app.pool)
     .await
-    .unwrap_or_default();
-    let v: Vec<serde_json::Value> = rows
-        .into_iter()
-        .map(|(id, flow, entry, pid, step, consent, demo, outcome, code, created)| {
-            serde_json::json!({ "participant_id": id, "flow": flow, "entry": entry, "prolific_pid": pid, "step": step, "consent_at": consent,
-                "demographics": demo.and_then(|d| serde_json::from_str::<serde_json::Value>(&d).ok()), "outcome": outcome,
-                "completion_code": code, "created_at": created })
-        })
-        .collect();
+    {
+        Ok(r) => r,
+        Err(e) => return err(StatusCode::INTERNAL_SERVER_ERROR, format!("database: {e}")),
+    };
+    // AA condition names, per study (each study file parsed once).
+    let mut names: std::collections::HashMap<i64, Vec<String>> = std::collections::HashMap::new();
+    let mut v = Vec::with_capacity(rows.len());
+    for r in rows {
+        let study: Option<i64> = r.try_get("corral_study").unwrap_or(None);
+        if let Some(id) = study
+            && !names.contains_key(&id)
+        {
+            let conditions = crate::participants::load_study(&app, id)
+                .await
+                .map(|s| s.aa_conditions.iter().map(|c| c.name.clone()).collect())
+                .unwrap_or_default();
+            names.insert(id, conditions);
+        }
+        let assignment: Option<serde_json::Value> =
+            r.try_get::<Option<String>, _>("assignment").ok().flatten().and_then(|a| serde_json::from_str(&a).ok());
+        let condition = assignment.as_ref().map(|a| {
+            let aa = a["aa_condition"]
+                .as_u64()
+                .and_then(|i| study.and_then(|s| names.get(&s)).and_then(|n| n.get(i as usize)).cloned());
+            serde_json::json!({ "session": a["session"], "aa_condition": aa, "swap": a["swap"] })
+        });
+        let get = |c: &str| r.try_get::<Option<String>, _>(c).ok().flatten();
+        v.push(serde_json::json!({
+            "participant_id": r.try_get::<i64, _>("id").unwrap_or_default(), "flow": get("flow"), "entry": get("entry"),
+            "prolific_pid": get("prolific_pid"), "step": get("step"), "consent_at": get("consent_at"),
+            "demographics": get("demographics").and_then(|d| serde_json::from_str::<serde_json::Value>(&d).ok()),
+            "outcome": get("outcome"), "completion_code": get("completion_code"), "created_at": get("created_at"),
+            "ended_at": get("ended_at"), "language": get("language"), "study_id": study,
+            "room_id": r.try_get::<Option<i64>, _>("room").unwrap_or(None), "condition": condition,
+        }));
+    }
     no_store(Json(v).into_response())
 }
 
@@ -352,6 +383,30 @@ pub async fn study(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): 
         }))
         .into_response(),
     )
+}
+
+/// Query of the preview route.
+#[derive(Deserialize)]
+pub struct PreviewQuery {
+    /// One of the study's languages (default: its first).
+    pub lang: Option<String>,
+}
+
+/// `GET /api/admin/studies/{id}/preview[?lang=fr]`: every page of the study as its
+/// participants see it (texts rendered, questions, codes, redirects), in order.
+pub async fn study_preview(
+    State(app): State<Arc<App>>,
+    _admin: AdminSession,
+    Path(id): Path<i64>,
+    Query(q): Query<PreviewQuery>,
+) -> Response {
+    match crate::participants::preview(&app, id, q.lang.as_deref()).await {
+        Ok(pages) => no_store(
+            Json(pages.into_iter().map(|(name, v)| serde_json::json!({ "page": name, "view": v })).collect::<Vec<_>>())
+                .into_response(),
+        ),
+        Err(e) => e,
+    }
 }
 
 /// A new slot.

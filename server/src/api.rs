@@ -245,6 +245,7 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/admin/export", get(crate::admin_api::export_zip))
         .route("/api/admin/studies", get(crate::admin_api::studies).post(crate::admin_api::create_study))
         .route("/api/admin/studies/{id}", get(crate::admin_api::study))
+        .route("/api/admin/studies/{id}/preview", get(crate::admin_api::study_preview))
         .route("/api/admin/studies/{id}/slots", post(crate::admin_api::create_slot))
         .layer(DefaultBodyLimit::max(MAX_ADMIN_BODY_BYTES));
     let mut r = Router::new()

@@ -9,11 +9,29 @@ use std::collections::BTreeMap;
 
 /// A text in one or more languages: `"..."` (the study's first language) or
 /// `{ en = "...", fr = "..." }`.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, PartialEq)]
 #[serde(untagged)]
 pub enum Localized {
     One(String),
     Many(BTreeMap<String, String>),
+}
+
+impl<'de> Deserialize<'de> for Localized {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            One(String),
+            Many(BTreeMap<String, String>),
+        }
+        match Raw::deserialize(d) {
+            Ok(Raw::One(s)) => Ok(Localized::One(s)),
+            Ok(Raw::Many(m)) => Ok(Localized::Many(m)),
+            Err(_) => Err(serde::de::Error::custom(
+                "a text is a string, or a table of strings by language: { en = \"...\", fr = \"...\" }",
+            )),
+        }
+    }
 }
 
 impl Localized {
@@ -148,11 +166,29 @@ impl Texts {
 
 /// One option of a choice question: its stored value, and a label per language
 /// (default: the value).
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, PartialEq)]
 #[serde(untagged)]
 pub enum Choice {
     Value(String),
     Labelled { value: String, label: Localized },
+}
+
+impl<'de> Deserialize<'de> for Choice {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Value(String),
+            Labelled { value: String, label: Localized },
+        }
+        match Raw::deserialize(d) {
+            Ok(Raw::Value(v)) => Ok(Choice::Value(v)),
+            Ok(Raw::Labelled { value, label }) => Ok(Choice::Labelled { value, label }),
+            Err(_) => Err(serde::de::Error::custom(
+                "an option is a string (its value, shown as it is), or { value = \"...\", label = \"...\" }",
+            )),
+        }
+    }
 }
 
 impl Choice {

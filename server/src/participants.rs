@@ -666,6 +666,57 @@ fn view(app: &App, plan: &Plan, row: &Row) -> View {
     }
 }
 
+/// Every page of a study as its participants see it in `lang` (the admin's preview): each
+/// step, the debrief after each ending that can happen, and the last page.
+pub async fn preview(app: &App, study: i64, lang: Option<&str>) -> Result<Vec<(String, View)>, Response> {
+    let s = load_study(app, study).await?;
+    let plan = Plan::from_study(&s, &s.assignment(0));
+    let c = &plan.content;
+    let lang = c.language(lang).to_string();
+    let row = |step: &str, outcome: Option<&str>| Row {
+        id: 0,
+        step: step.into(),
+        room_id: None,
+        lobby_since: Some(unix_s()),
+        outcome: outcome.map(str::to_string),
+        completion_code: outcome.and_then(|o| c.codes.of(o)).map(str::to_string),
+        corral_study: Some(study),
+        slot_id: None,
+        assignment: None,
+        block_index: 0,
+        partner_id: None,
+        entry: "prolific".into(),
+        language: Some(lang.clone()),
+    };
+    let mut endings = vec!["completed"];
+    if !plan.paired.is_empty() && plan.partner == "human" {
+        if plan.lobby_fallback == "end" {
+            endings.push("no_partner");
+        }
+        endings.push("partner_lost");
+    }
+    endings.extend(["disconnected", "interrupted"]);
+    let mut pages = Vec::new();
+    for step in plan.steps() {
+        match step {
+            "debrief" => {
+                for e in &endings {
+                    pages.push((format!("debrief ({e})"), view(app, &plan, &row(step, Some(e)))));
+                }
+            }
+            "done" => {
+                for e in ["completed", "declined"] {
+                    pages.push((format!("done ({e})"), view(app, &plan, &row(step, Some(e)))));
+                }
+            }
+            "practice" => pages.push(("break".into(), view(app, &plan, &row(step, None)))),
+            "trials" => {}
+            _ => pages.push((step.to_string(), view(app, &plan, &row(step, None)))),
+        }
+    }
+    Ok(pages)
+}
+
 /// `GET /api/participants/{token}`: where the participant is (advancing what the
 /// server decides).
 pub async fn get(State(app): State<Arc<App>>, Path(token): Path<String>) -> Response {

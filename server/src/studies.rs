@@ -337,6 +337,7 @@ pub const SHIPPED: [(&str, &str); 5] = [
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::content::Design;
 
     fn human_aa() -> StudyFile {
         StudyFile::parse("human-aa.toml", SHIPPED[4].1).unwrap()
@@ -412,6 +413,118 @@ mod tests {
         assert!(e.contains("has 1 herder slots, a paired block needs 2"), "{e}");
         let e = StudyFile::parse("x.toml", "name = 1").unwrap_err();
         assert!(e.starts_with("x.toml:"), "{e}");
+    }
+
+    /// The shipped designs' texts, reviewed against the thesis' procedure (ch. 3, 7, 8):
+    /// the partner is named as it is (another participant, or an artificial herder and
+    /// nothing more about it), nobody is told which trials are practice, no advice on how
+    /// to herd, no hypothesis in the debrief; the keys are the participant's own.
+    #[test]
+    fn shipped_texts_suit_their_design() {
+        use crate::content::TEXT_KEYS;
+        for (name, text) in SHIPPED {
+            let s = StudyFile::parse(name, text).unwrap();
+            let c = s.content();
+            let (consent, instructions, debrief) =
+                (c.text("consent", "en"), c.text("instructions", "en"), c.text("debrief", "en"));
+            for t in [&consent, &instructions, &debrief] {
+                let l = t.to_lowercase();
+                for word in
+                    ["hypothes", "expect", "predict", "human-like", "practice", "push", "behind the cow", "heuristic", "drl"]
+                {
+                    assert!(!l.contains(word), "{name}: `{word}` in {t}");
+                }
+            }
+            assert!(instructions.contains("{keys}") && !instructions.contains("W A S D"), "{name}: keys by layout");
+            match s.design() {
+                Design::Solo => assert!(!consent.contains("partner") && !instructions.contains("partner"), "{name}"),
+                Design::Human { aa_fallback: false } => {
+                    assert!(consent.contains("another participant") && !consent.contains("artificial"), "{name}")
+                }
+                Design::Human { aa_fallback: true } => {
+                    assert!(consent.contains("another participant") && consent.contains("artificial"), "{name}")
+                }
+                Design::Artificial => assert!(
+                    consent.contains("artificial partner")
+                        && !consent.contains("another participant")
+                        && debrief.contains("computer-controlled"),
+                    "{name}"
+                ),
+            }
+            assert!(
+                consent.contains("{minutes}") && c.html("consent", "en").contains(&format!("about {} minutes", c.minutes)),
+                "{name}"
+            );
+            for k in TEXT_KEYS {
+                assert!(!c.html(k, "en").trim().is_empty(), "{name}: page {k} is empty");
+            }
+            assert_eq!(c.questions.iter().map(|q| q.id.as_str()).collect::<Vec<_>>(), ["age", "gender", "handedness", "gaming"]);
+            assert!(c.questions.iter().all(|q| q.prefer_not_to_say), "{name}: every default question has prefer not to say");
+        }
+    }
+
+    #[test]
+    fn bad_content_says_what_is_wrong() {
+        let base = SHIPPED[1].1; // single-target
+        let with = |extra: &str| StudyFile::parse("x.toml", &format!("{extra}\n{base}")).unwrap_err();
+        let e = with("consent = \"a\"");
+        assert!(e.contains("give the consent text once"), "{e}");
+        let e = StudyFile::parse("x.toml", &base.replace("[texts]", "[texts]\nwelcome = \"hi\"")).unwrap_err();
+        assert!(e.contains("unknown field `welcome`"), "{e}");
+        let e = with("languages = [\"en\", \"fr\"]");
+        assert!(e.contains("texts.consent: the study has languages en, fr"), "{e}");
+        let e = with("redirect = \"javascript:alert(1)\"");
+        assert!(e.contains("redirect: `javascript:alert(1)` is not an http(s) address"), "{e}");
+        let e = with("redirects = { finished = \"https://x.org\" }");
+        assert!(e.contains("redirects.finished: no such ending"), "{e}");
+        let e = StudyFile::parse("x.toml", &base.replace("[texts]", "[strings]\ncontinu = \"Go\"\n\n[texts]")).unwrap_err();
+        assert!(e.contains("strings.continu: no such string"), "{e}");
+        let q = |body: &str| StudyFile::parse("x.toml", &format!("{base}\n[[questions]]\n{body}")).unwrap_err();
+        let e = q("id = \"mood\"\ntype = \"choice\"\nlabel = \"Mood\"\noptions = [\"good\"]");
+        assert!(e.contains("question `mood`: a choice question needs at least two options"), "{e}");
+        let e = q("id = \"Mood!\"\ntype = \"text\"\nlabel = \"Mood\"");
+        assert!(e.contains("an id is 1 to 32 of a-z"), "{e}");
+        let e = q("id = \"mood\"\ntype = \"slider\"\nlabel = \"Mood\"");
+        assert!(e.contains("type must be `number`, `choice` or `text`, not `slider`"), "{e}");
+        let e = q("id = \"n\"\ntype = \"number\"\nlabel = \"N\"\nmin = 5\nmax = 1");
+        assert!(e.contains("min 5 is above max 1"), "{e}");
+        let e = with("redirect = 5");
+        assert!(e.contains("invalid type: integer `5`, expected a string"), "{e}");
+        let e = StudyFile::parse("x.toml", &base.replace("[texts]", "[texts]\nlobby = 5")).unwrap_err();
+        assert!(e.contains("a text is a string, or a table of strings by language"), "{e}");
+        let e = StudyFile::parse("x.toml", &base.replace("CORRAL-A-DONE", "DONE CODE")).unwrap_err();
+        assert!(e.contains("completion_codes.completed: a code is 1 to 64"), "{e}");
+    }
+
+    #[test]
+    fn a_study_in_two_languages() {
+        let base = SHIPPED[1].1;
+        let mut fr = base.to_string();
+        // Every text and question in both languages; the pages' words fall back to English.
+        let texts = crate::content::TEXT_KEYS
+            .iter()
+            .map(|k| format!("{k} = {{ en = \"E {k}\", fr = \"F {k}\" }}"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let start = fr.find("[texts]").unwrap();
+        let end = fr.find("# Time limits").unwrap();
+        fr.replace_range(
+            start..end,
+            &format!("[texts]\n{texts}\n\n[strings]\ncontinue = {{ en = \"Continue\", fr = \"Continuer\" }}\n\n"),
+        );
+        let fr = format!(
+            "languages = [\"en\", \"fr\"]\ndefault_questions = false\n{fr}\n[[questions]]\nid = \"age\"\ntype = \"number\"\nlabel = {{ en = \"Age\", fr = \"Âge\" }}\nprefer_not_to_say = true\n"
+        );
+        let s = StudyFile::parse("x.toml", &fr).unwrap_or_else(|e| panic!("{e}"));
+        let c = s.content();
+        assert_eq!(c.html("consent", "fr"), "<p>F consent</p>\n");
+        assert_eq!(c.string("continue", "fr"), "Continuer");
+        assert_eq!(c.string("finish", "fr"), "Finish", "a word it leaves out stays English");
+        assert_eq!(c.questions_view("fr")[0]["label"], "Âge");
+        assert_eq!(c.pick_language(Some("fr-CA,fr;q=0.9")), "fr");
+        // Without the default questions' translation, it says so.
+        let e = StudyFile::parse("x.toml", &fr.replace("default_questions = false\n", "")).unwrap_err();
+        assert!(e.contains("the default questions are English only; give questions gender, handedness, gaming in fr"), "{e}");
     }
 
     #[test]

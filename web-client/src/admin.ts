@@ -3,11 +3,63 @@
 // which needs the session cookie; changes carry the CSRF token.
 
 import { drawBirdseye, type Frame } from "./birdseye";
+import { renderPage, type FlowView } from "./flow";
 import { PROTOCOL_VERSION, type ServerMsg } from "./protocol";
 
 const FIELD = { half_width: 60, half_depth: 45, cz_radius: 4 };
 let csrf = "";
 const esc = (s: unknown) => String(s ?? "").replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]!);
+
+/** A moment as date, time and time zone, in the admin's locale ("15 Dec 2026, 14:05 CET"). */
+function when(t: number | string | null | undefined): string {
+  if (t === null || t === undefined || t === "") return "";
+  const d = typeof t === "number" ? new Date(t * 1000) : new Date(t);
+  if (Number.isNaN(d.getTime())) return String(t);
+  return d.toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short", timeZoneName: "short" });
+}
+
+/** A link with a copy button. */
+function copyable(url: string, cls = ""): string {
+  return `<code class="${cls}">${esc(url)}</code><button type="button" class="copy-link" data-copy="${esc(url)}">copy</button>`;
+}
+
+function wireCopy(root: ParentNode): void {
+  root.querySelectorAll<HTMLButtonElement>("button.copy-link").forEach((b) => (b.onclick = async () => {
+    try {
+      await navigator.clipboard.writeText(b.dataset.copy ?? "");
+      b.textContent = "copied";
+    } catch {
+      // No clipboard here (an http page elsewhere than localhost): select the text instead.
+      const code = b.previousElementSibling;
+      if (code) window.getSelection()?.selectAllChildren(code);
+      b.textContent = "press Ctrl+C";
+    }
+    setTimeout(() => (b.textContent = "copy"), 2000);
+  }));
+}
+
+/** A study's pages as its participants see them, one at a time. */
+async function preview(div: HTMLElement, id: number, lang?: string): Promise<void> {
+  const r = await api(`studies/${id}/preview${lang ? `?lang=${encodeURIComponent(lang)}` : ""}`);
+  const tabs = div.querySelector(".preview-tabs") as HTMLElement;
+  const frame = div.querySelector(".preview-frame") as HTMLElement;
+  if (!r.ok) {
+    frame.textContent = r.data?.error ?? "no preview";
+    return;
+  }
+  const pages = r.data as { page: string; view: FlowView }[];
+  const langs = pages[0]?.view.languages ?? [];
+  tabs.innerHTML = (langs.length > 1 ? `<select class="preview-lang">${langs.map((l) => `<option${l === pages[0].view.language ? " selected" : ""}>${esc(l)}</option>`).join("")}</select> ` : "")
+    + pages.map((p, i) => `<button type="button" data-i="${i}">${esc(p.page)}</button>`).join("");
+  const show = (i: number) => {
+    tabs.querySelectorAll("button").forEach((b) => b.classList.toggle("on", b.dataset.i === String(i)));
+    renderPage(frame, pages[i].view, true);
+  };
+  tabs.querySelectorAll<HTMLButtonElement>("button").forEach((b) => (b.onclick = () => show(Number(b.dataset.i))));
+  const sel = tabs.querySelector<HTMLSelectElement>(".preview-lang");
+  if (sel) sel.onchange = () => void preview(div, id, sel.value);
+  show(0);
+}
 
 async function api(path: string, body?: unknown): Promise<{ ok: boolean; status: number; data: any }> {
   const r = await fetch(`/api/admin/${path}`, body === undefined ? {} : {
@@ -83,13 +135,23 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
     const rows = await Promise.all((r.data as any[]).map(async (s) => ({ s, d: (await api(`studies/${s.study_id}`)).data })));
     app.querySelector("#studies")!.innerHTML = rows.map(({ s, d }) => `
       <div class="study" data-study="${s.study_id}"><h3>${esc(s.name)} <small>#${s.study_id} · ${s.participants} participants</small></h3>
-      <p>Study link: <code>${esc(location.origin + s.link)}</code> · export this study: <a href="/api/admin/export?format=tidy&study=${s.study_id}">tidy</a> · <a href="/api/admin/export?format=unity&study=${s.study_id}">Unity</a></p>
-      <p>Slots: ${d.slots.map((sl: any) => `<code class="slot-link">${esc(location.origin + sl.link)}</code> (capacity ${sl.capacity}, until ${new Date(sl.ends_at * 1000).toLocaleTimeString()})`).join("<br>") || "none"}</p>
+      <p>Study link: ${copyable(location.origin + s.link, "study-link")} · export this study: <a href="/api/admin/export?format=tidy&study=${s.study_id}">tidy</a> · <a href="/api/admin/export?format=unity&study=${s.study_id}">Unity</a></p>
+      <p>Slots: ${d.slots.map((sl: any) => `${copyable(location.origin + sl.link, "slot-link")} (capacity ${sl.capacity}, ${esc(when(sl.starts_at))} to ${esc(when(sl.ends_at))})`).join("<br>") || "none"}</p>
+      <p class="small">Created ${esc(when(s.created_at))}. Redirects at the end apply to Prolific participants only; lab-link participants see their code.</p>
+      <details class="preview"><summary>Preview every page</summary><div class="preview-tabs"></div><div class="preview-frame"></div></details>
       <p><label>capacity <input type="number" class="cap" value="2" min="1"></label> <label>minutes <input type="number" class="mins" value="60" min="1"></label>
       <button class="add-slot">Schedule a slot (now)</button></p>
       <details><summary>Assignments (${d.assignments.length} given; next: ${d.upcoming.slice(0, 3).map((u: any) => `session ${u.session}: AA ${u.aa_condition ?? "–"}${u.swap ? ", swapped" : ""}`).join("; ")})</summary>
       <table><tr><th>session</th><th>participant</th><th>step</th><th>AA condition</th><th>swap</th><th>orders</th></tr>
       ${d.assignments.map((a: any) => `<tr><td>${a.session}</td><td>${a.participant_id}</td><td>${esc(a.step)}</td><td>${esc(d.design.aa_conditions[a.assignment.aa_condition]?.name ?? "–")}</td><td>${a.assignment.swap}</td><td>${a.assignment.blocks.map((b: any) => esc(b[1].join(" "))).join(" | ")}</td></tr>`).join("")}</table></details></div>`).join("");
+    wireCopy(app.querySelector("#studies")!);
+    app.querySelectorAll<HTMLDetailsElement>("details.preview").forEach((det) => det.addEventListener("toggle", () => {
+      const div = det.closest(".study") as HTMLElement;
+      if (det.open && !det.dataset.loaded) {
+        det.dataset.loaded = "1";
+        void preview(det, Number(div.dataset.study));
+      }
+    }));
     app.querySelectorAll<HTMLButtonElement>(".add-slot").forEach((b) => (b.onclick = async () => {
       const div = b.closest(".study") as HTMLElement;
       const cap = Number((div.querySelector(".cap") as HTMLInputElement).value);
@@ -100,14 +162,23 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
     }));
   };
   let watching: WebSocket | null = null;
-  const watch = (token: string) => {
+  let watchedRoom: number | null = null;
+  const unwatch = () => {
     watching?.close();
+    watching = null;
+    watchedRoom = null;
+    app.querySelector("#live")!.classList.add("hidden");
+  };
+  const watch = (token: string, room: number) => {
+    watching?.close();
+    watchedRoom = room;
     const cv = app.querySelector("#live") as HTMLCanvasElement;
     cv.classList.remove("hidden");
     const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
     watching = ws;
     let trails: [number, number][][] = [];
     ws.onopen = () => ws.send(JSON.stringify({ type: "hello", version: PROTOCOL_VERSION, token }));
+    ws.onclose = () => { if (watching === ws) unwatch(); };
     ws.onmessage = (ev) => {
       const m = JSON.parse(ev.data) as ServerMsg;
       if (m.type === "trial_start") trails = [];
@@ -121,15 +192,22 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
   const loadLive = async () => {
     const rooms = (await api("rooms")).data as any[];
     app.querySelector("#rooms")!.innerHTML = `<table class="rooms"><tr><th>room</th><th>kind</th><th>phase</th><th>trial</th><th>tick lateness p50 / p99 / max (ms)</th><th>seats (RTT)</th><th></th></tr>
-      ${rooms.map((r) => `<tr data-room="${r.room_id}"><td>${r.room_id}</td><td>${esc(r.kind)}</td><td>${esc(r.phase)}${r.end_reason ? ` (${esc(r.end_reason)})` : ""}</td><td>${r.trial_index + 1} / ${r.n_trials}</td>
+      ${rooms.map((r) => `<tr data-room="${r.room_id}"><td>${r.room_id}</td><td>${esc(r.kind)}</td><td>${esc(r.phase)}${r.end_reason ? ` (${esc(r.end_reason)})` : ""}</td><td>${r.finished ? `${r.n_trials} / ${r.n_trials}` : `${Math.min(r.trial_index + 1, r.n_trials)} / ${r.n_trials}`}</td>
         <td>${r.lateness.p50_ms.toFixed(2)} / ${r.lateness.p99_ms.toFixed(2)} / ${r.lateness.max_ms.toFixed(2)}</td>
         <td>${r.seats.map((s: any) => `${s.kind === "human" ? (s.connected ? "●" : "○") : "AA"} ${s.rtt_ms == null ? "" : s.rtt_ms.toFixed(1) + " ms"}`).join(", ")}</td>
         <td>${r.finished ? "" : `<button class="watch" data-token="${r.spectator_token}">watch</button>`}</td></tr>`).join("")}</table>`;
-    app.querySelectorAll<HTMLButtonElement>(".watch").forEach((b) => (b.onclick = () => watch(b.dataset.token!)));
+    app.querySelectorAll<HTMLButtonElement>(".watch").forEach((b) => (b.onclick = () => watch(b.dataset.token!, Number(b.closest("tr")!.dataset.room))));
+    // The live view only while there is something to show.
+    if (watchedRoom !== null && !rooms.some((r) => r.room_id === watchedRoom && !r.finished)) unwatch();
     const ps = (await api("participants")).data as any[];
-    app.querySelector("#participants")!.innerHTML = `<table><tr><th>id</th><th>flow</th><th>entry</th><th>step</th><th>consent</th><th>age</th><th>gender</th><th>hand</th><th>games</th><th>outcome</th></tr>
-      ${ps.map((p) => `<tr><td>${p.participant_id}</td><td>${esc(p.flow)}</td><td>${esc(p.entry)}${p.prolific_pid ? " " + esc(p.prolific_pid) : ""}</td><td>${esc(p.step)}</td><td>${p.consent_at ? "yes" : ""}</td>
-        <td>${esc(p.demographics?.age)}</td><td>${esc(p.demographics?.gender)}</td><td>${esc(p.demographics?.handedness)}</td><td>${esc(p.demographics?.gaming)}</td><td>${esc(p.outcome)}</td></tr>`).join("")}</table>`;
+    const std = ["age", "gender", "handedness", "gaming"];
+    const cond = (c: any) => (c ? `session ${c.session}${c.aa_condition ? ` · ${esc(c.aa_condition)}` : ""}${c.swap ? " · swapped" : ""}` : "");
+    app.querySelector("#participants")!.innerHTML = `<table class="participants"><tr><th>id</th><th>flow</th><th>entry</th><th>step</th><th>consent</th><th>age</th><th>gender</th><th>hand</th><th>games</th><th>other answers</th><th>condition</th><th>room</th><th>ending</th><th>code</th><th>started</th><th>ended</th></tr>
+      ${ps.map((p) => `<tr data-participant="${p.participant_id}"><td>${p.participant_id}</td><td>${esc(p.flow)}${p.language && p.language !== "en" ? ` (${esc(p.language)})` : ""}</td><td>${esc(p.entry)}${p.prolific_pid ? " " + esc(p.prolific_pid) : ""}</td><td>${esc(p.step)}</td><td>${p.consent_at ? "yes" : ""}</td>
+        <td>${esc(p.demographics?.age)}</td><td>${esc(p.demographics?.gender)}</td><td>${esc(p.demographics?.handedness)}</td><td>${esc(p.demographics?.gaming)}</td>
+        <td>${esc(Object.entries(p.demographics ?? {}).filter(([k]) => !std.includes(k)).map(([k, v]) => `${k}: ${v}`).join("; "))}</td>
+        <td>${cond(p.condition)}</td><td>${p.room_id ?? ""}</td><td>${esc(p.outcome)}</td><td>${p.completion_code ? `<code>${esc(p.completion_code)}</code>` : ""}</td>
+        <td>${esc(when(p.created_at))}</td><td>${esc(when(p.ended_at))}</td></tr>`).join("")}</table>`;
     const ts = (await api("trials")).data as any[];
     app.querySelector("#trials")!.innerHTML = `<table class="trials"><tr><th>trial</th><th>room</th><th>condition</th><th>herders</th><th>outcome</th><th>duration</th><th></th></tr>
       ${ts.map((t) => `<tr><td>${t.trial_id}</td><td>${t.room_id}</td><td>${esc(t.condition_source)} #${t.condition_trial_id}</td><td>${esc(t.herders.join(", "))}</td><td>${esc(t.outcome)}</td>
