@@ -54,6 +54,7 @@ pub const EVENT_KINDS: &[&str] = &[
     "seat_connected",
     "seat_disconnected",
     "seat_reconnected",
+    "seat_replaced",
     "paused",
     "resumed",
     "stall",
@@ -273,8 +274,8 @@ state. Types are fixed whatever the data: `int`, `float`, `bool` (`true`/`false`
 (height 1), z, rotation quaternion xq..wq (a yaw a is (0, sin a/2, 0, cos a/2)); `t*` = cows: position (height 0.5), rotation\n\
 (the identity: Unity's cows were rigid bodies that rolled and turned; Corral does not model it), velocity xv, yv (0), zv, `ct` = contained, `run` = a herder was\n\
 within the 10 m influence distance in the previous row (as Unity computed it); `cZxpos, cZy, cZz` = the zone; `time`, s.\n\
-`--layout original`: `session{room}/ExperimentData/`, `session{room}/HumanPlayer{seat}/ExperimentData/{AA}_…` for human-AA\n\
-(AA: Heuristic, Model1HumanSensitivePlay, Model1SelfPlay, or the policy), `{AA}/ExperimentData/` for AA-AA.\n",
+`--layout original`: `session{room}/ExperimentData/`, `session{room}/HumanPlayer{1|2}/ExperimentData/{AA}_…` for human-AA\n\
+(1|2: the HumanAA condition file played, i.e. the player swap; AA: Heuristic, Model1HumanSensitivePlay, Model1SelfPlay, or the policy), `{AA}/ExperimentData/` for AA-AA.\n",
     );
     std::fs::write(out.join("codebook.md"), md)?;
     let json = serde_json::json!({ "schema": SCHEMA_VERSION, "format": format, "tables": tables });

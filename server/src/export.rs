@@ -44,7 +44,7 @@ pub enum Layout {
     #[default]
     Flat,
     /// The original studies' folders: `session{room}/ExperimentData/` (human-human and
-    /// solo), `session{room}/HumanPlayer{seat}/ExperimentData/` (human-AA, file name
+    /// solo), `session{room}/HumanPlayer{1|2}/ExperimentData/` (human-AA, file name
     /// prefixed with the AA, e.g. `Model1HumanSensitivePlay_`), `{policy}/ExperimentData/`
     /// (AA-AA simulations), files named as Unity named them.
     Original,
@@ -407,24 +407,37 @@ pub fn unity_columns(kinds: &[String]) -> Vec<String> {
         .collect()
 }
 
-/// Streams a trial's ticks in order: (tick, recorded time or None, herders, targets).
+/// Ticks read per query: SQLite concatenates a chunk into one JSON text, so a chunk
+/// crosses from SQLite's thread in one message (row by row, the hand-over cost more than
+/// the reading).
+const TICK_CHUNK: i64 = 2000;
+
+/// Reads a trial's ticks in order: (tick, recorded time or None, herders, targets).
 async fn for_each_tick(
     pool: &SqlitePool,
     trial: i64,
     mut f: impl FnMut(i64, Option<f64>, Herders, Targets) -> anyhow::Result<()>,
 ) -> anyhow::Result<u64> {
-    use futures_util::TryStreamExt;
-    let mut rows = sqlx::query_as::<_, (i64, Option<f64>, String, String)>(
-        "SELECT tick, time_s, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick",
-    )
-    .bind(trial)
-    .fetch(pool);
     let mut n = 0;
-    while let Some((tick, time, h, t)) = rows.try_next().await? {
-        let herders: Herders = serde_json::from_str(&h).with_context(|| format!("trial {trial} tick {tick}: bad herders"))?;
-        let targets: Targets = serde_json::from_str(&t).with_context(|| format!("trial {trial} tick {tick}: bad targets"))?;
-        f(tick, time, herders, targets)?;
-        n += 1;
+    let mut from = i64::MIN;
+    loop {
+        let (chunk, last): (Option<String>, Option<i64>) = sqlx::query_as(
+            "SELECT '[' || group_concat('[' || tick || ',' || IFNULL(printf('%!.17g', time_s), 'null') || ',' || herders || ',' || targets || ']', ',' ORDER BY tick) || ']', MAX(tick) \
+             FROM (SELECT tick, time_s, herders, targets FROM ticks WHERE trial_id = ? AND tick > ? ORDER BY tick LIMIT ?)",
+        )
+        .bind(trial)
+        .bind(from)
+        .bind(TICK_CHUNK)
+        .fetch_one(pool)
+        .await?;
+        let (Some(chunk), Some(last)) = (chunk, last) else { break };
+        let rows: Vec<(i64, Option<f64>, Herders, Targets)> =
+            serde_json::from_str(&chunk).with_context(|| format!("trial {trial}: bad tick rows after tick {from}"))?;
+        for (tick, time, h, t) in rows {
+            f(tick, time, h, t)?;
+            n += 1;
+        }
+        from = last;
     }
     Ok(n)
 }
@@ -445,6 +458,18 @@ fn unity_stamp(at: &str) -> String {
         |_| "0_0".into(),
         |t| format!("{}{}{}_{}{}{}", t.year(), u8::from(t.month()), t.day(), t.hour(), t.minute(), t.second()),
     )
+}
+
+/// Player 1 or 2 of a human-AA trial: which of the original HumanAA condition files
+/// (`…-HumanPlayer1` / `…-HumanPlayer2`, the study's player swap) it ran, else the seat.
+fn human_player(t: &TrialInfo, seat: usize) -> usize {
+    if t.condition_source.contains("HumanPlayer2") {
+        2
+    } else if t.condition_source.contains("HumanPlayer1") {
+        1
+    } else {
+        seat + 1
+    }
 }
 
 /// Where a trial's Unity file goes, relative to the export folder.
@@ -471,7 +496,7 @@ fn unity_path(t: &TrialInfo, info: &[HerderInfo], layout: Layout) -> PathBuf {
             match (humans.len(), aa) {
                 (0, aa) => PathBuf::from(policy_tag(aa.as_deref().unwrap_or("aa"))).join("ExperimentData").join(base),
                 (_, Some(aa)) => PathBuf::from(format!("session{}", t.room_id))
-                    .join(format!("HumanPlayer{}", humans[0] + 1))
+                    .join(format!("HumanPlayer{}", human_player(t, humans[0])))
                     .join("ExperimentData")
                     .join(format!("{}_{base}", policy_tag(&aa))),
                 (_, None) => PathBuf::from(format!("session{}", t.room_id)).join("ExperimentData").join(base),

@@ -237,7 +237,8 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
     assert_eq!(r.trials, 5);
     let people = std::fs::read_to_string(out.join("participants.csv")).unwrap();
     assert_eq!(people.lines().count(), 2);
-    assert!(people.contains(",ambidextrous,monthly,completed,QUICK-OK,"), "{people}");
+    assert!(people.contains(",done,completed,QUICK-OK,"), "{people}");
+    assert!(people.contains(",25,other,ambidextrous,monthly,"), "{people}");
     let none = corral_server::export::export(&pool, &[], Some(999), corral_server::export::Format::Tidy, &out).await.unwrap_err();
     assert!(none.to_string().contains("no study 999"));
 }

@@ -468,3 +468,108 @@ async fn a_folder_with_a_header_only_file_imports_and_again_is_a_no_op() {
     assert!(e.contains("1 of"), "{e}");
     assert_eq!(count("SELECT COUNT(*) FROM trials").await, trials);
 }
+
+/// Every file below `dir`, relative to it.
+fn files_below(dir: &Path) -> Vec<String> {
+    fn walk(d: &Path, base: &Path, out: &mut Vec<String>) {
+        for e in std::fs::read_dir(d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() { walk(&p, base, out) } else { out.push(p.strip_prefix(base).unwrap().to_string_lossy().to_string()) }
+        }
+    }
+    let mut out = Vec::new();
+    walk(dir, dir, &mut out);
+    out.sort();
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_original_layout_names_sessions_players_and_policies_and_unfinished_trials_are_kept_apart() {
+    let mut s = TestServer::start().await;
+    let short = |kind: &str, extra: Value| {
+        let mut r = json!({ "kind": kind, "countdown_s": 0, "inter_trial_s": 0.1, "time_limit_s": 0.5 });
+        r.as_object_mut().unwrap().extend(extra.as_object().unwrap().clone());
+        r
+    };
+    let p1 = s.open_room(short("human-aa", json!({ "trials": "3" }))).await;
+    let p2 = s
+        .open_room(short(
+            "human-aa",
+            json!({ "trials": "4", "conditions": "iniExperimentC-HumanAA-HumanPlayer2", "policy": "onnx:hs-drl" }),
+        ))
+        .await;
+    let solo = s.open_room(short("solo", json!({ "trials": "1" }))).await;
+    let aa = s.open_room(short("aa-aa", json!({ "trials": "5", "policy": "onnx:sp-drl" }))).await;
+    // This one is still running at shutdown: interrupted.
+    let long = s.open_room(json!({ "kind": "aa-aa", "trials": "6", "countdown_s": 0, "time_limit_s": 60 })).await;
+    let mut bots = Vec::new();
+    for r in [&p1, &p2, &solo] {
+        bots.push(tokio::spawn(hold_w(Client::join(&s.ws_url(), &common::token(r, 0)).await.0)));
+    }
+    tokio::time::sleep(std::time::Duration::from_secs(3)).await;
+    s.shutdown().await;
+    for b in bots {
+        b.abort();
+    }
+    let pool = s.pool().await;
+    let id = |r: &Value| r["room_id"].as_i64().unwrap();
+    // A trial that never logged a tick (interrupted before its first).
+    sqlx::query("INSERT INTO trials (id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, agents, params, outcome, end_reason, started_at) VALUES (9999, ?, 1, 'iniExperimentC', 7, 0, 60, '[{\"herder\":0,\"kind\":\"artificial\",\"policy\":\"sca\"},{\"herder\":1,\"kind\":\"artificial\",\"policy\":\"sca\"}]', '{}', 'interrupted', 'server_shutdown', '2026-12-15T10:00:00Z')")
+        .bind(id(&long))
+        .execute(&pool)
+        .await
+        .unwrap();
+    let out = s.dir.path().join("original");
+    let o = ExportOptions { format: Some(Format::Unity), layout: corral_server::export::Layout::Original, ..Default::default() };
+    let r = export_with(&pool, &o, &out).await.unwrap();
+    assert_eq!(r.trials, 4, "finished trials only by default");
+    let files: Vec<String> = files_below(&out).into_iter().filter(|f| f.contains("FirstPersonHerding")).collect();
+    let has = |prefix: &str| files.iter().any(|f| f.starts_with(prefix));
+    assert!(
+        has(&format!(
+            "session{}/HumanPlayer1/ExperimentData/Heuristic_FirstPersonHerding_session{}__trialIdentifier03_trialOrder01_",
+            id(&p1),
+            id(&p1)
+        )),
+        "{files:?}"
+    );
+    assert!(
+        has(&format!(
+            "session{}/HumanPlayer2/ExperimentData/Model1HumanSensitivePlay_FirstPersonHerding_session{}__trialIdentifier04_trialOrder01_",
+            id(&p2),
+            id(&p2)
+        )),
+        "{files:?}"
+    );
+    assert!(
+        has(&format!(
+            "session{}/ExperimentData/FirstPersonHerding_session{}__trialIdentifier01_trialOrder01_",
+            id(&solo),
+            id(&solo)
+        )),
+        "{files:?}"
+    );
+    assert!(
+        has(&format!("Model1SelfPlay/ExperimentData/FirstPersonHerding_session{}__trialIdentifier05_trialOrder01_", id(&aa))),
+        "{files:?}"
+    );
+    assert_eq!(files.len(), 4, "{files:?}");
+    // With --include-unfinished: the interrupted trials too, under their own names, each
+    // with a header, the one without ticks too.
+    let all = s.dir.path().join("all");
+    let o = ExportOptions { include_unfinished: true, ..o };
+    let r = export_with(&pool, &o, &all).await.unwrap();
+    assert_eq!(r.trials, 6);
+    let files: Vec<String> = files_below(&all).into_iter().filter(|f| f.contains("FirstPersonHerding")).collect();
+    let unfinished: Vec<&String> = files.iter().filter(|f| f.ends_with("_interrupted.csv")).collect();
+    assert_eq!(unfinished.len(), 2, "{files:?}");
+    for f in &files {
+        let text = std::fs::read_to_string(all.join(f)).unwrap();
+        let header = text.lines().next().unwrap_or("");
+        assert!(header.starts_with("p0x,") || header.starts_with("hA0x,"), "{f}: {header}");
+    }
+    assert!(
+        unfinished.iter().any(|f| std::fs::read_to_string(all.join(f)).unwrap().lines().count() == 1),
+        "the trial without ticks is a header-only file"
+    );
+}
