@@ -15,7 +15,7 @@ function when(t: number | string | null | undefined): string {
   if (t === null || t === undefined || t === "") return "";
   const d = typeof t === "number" ? new Date(t * 1000) : new Date(t);
   if (Number.isNaN(d.getTime())) return String(t);
-  return d.toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short", timeZoneName: "short" });
+  return d.toLocaleString(undefined, { year: "numeric", month: "short", day: "numeric", hour: "2-digit", minute: "2-digit", timeZoneName: "short" });
 }
 
 /** A link with a copy button. */
@@ -141,7 +141,7 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
       <details class="preview"><summary>Preview every page</summary><div class="preview-tabs"></div><div class="preview-frame"></div></details>
       <p><label>capacity <input type="number" class="cap" value="2" min="1"></label> <label>minutes <input type="number" class="mins" value="60" min="1"></label>
       <button class="add-slot">Schedule a slot (now)</button></p>
-      <details><summary>Assignments (${d.assignments.length} given; next: ${d.upcoming.slice(0, 3).map((u: any) => `session ${u.session}: AA ${u.aa_condition ?? "–"}${u.swap ? ", swapped" : ""}`).join("; ")})</summary>
+      <details><summary>Assignments (${d.assignments.length} given; next: ${d.upcoming.slice(0, 3).map((u: any) => `session ${u.session}: AA ${esc(d.design.aa_conditions[u.aa_condition]?.name ?? "–")}${u.swap ? ", swapped" : ""}`).join("; ")})</summary>
       <table><tr><th>session</th><th>participant</th><th>step</th><th>AA condition</th><th>swap</th><th>orders</th></tr>
       ${d.assignments.map((a: any) => `<tr><td>${a.session}</td><td>${a.participant_id}</td><td>${esc(a.step)}</td><td>${esc(d.design.aa_conditions[a.assignment.aa_condition]?.name ?? "–")}</td><td>${a.assignment.swap}</td><td>${a.assignment.blocks.map((b: any) => esc(b[1].join(" "))).join(" | ")}</td></tr>`).join("")}</table></details></div>`).join("");
     wireCopy(app.querySelector("#studies")!);
