@@ -4,11 +4,21 @@ The Rust simulator (`corral-sim`) through PyO3: the same worlds, observation lay
 ONNX runtime (tract) as the game server.
 
 - `VecEnv`: many worlds stepped in one call; one step = one 0.25 s decision.
-- `envs`: the SB3 vectorised adapter, a Gymnasium env and a PettingZoo parallel env.
+- `envs`: a Gymnasium env (also `gymnasium.make("corral/Herding-v0")`, registered here) and
+  a PettingZoo parallel env; `sb3`: the SB3 vectorised adapter (`[train]` extra).
 - `OnnxPolicy`: a shipped policy run by tract, exactly as the server runs it.
 - `run_trials`: headless trials on a condition file with any policy per slot.
-- `python -m corral.train`, `python -m corral.evaluate`: PPO training and evaluation.
+- `python -m corral.train`, `python -m corral.evaluate`: PPO training and evaluation
+  (`pip install './python[train]'`); `corral.analysis`: the thesis' measures (`[analysis]`).
+
+Importing `corral` (or `corral.envs`) needs only the base install (numpy, Gymnasium,
+PettingZoo): torch, stable-baselines3, pandas and matplotlib are imported by the
+submodules that use them, when those are imported.
 """
+
+import importlib as _importlib
+
+import gymnasium as _gymnasium
 
 from ._corral import (
     CARD_FORMAT,
@@ -22,3 +32,19 @@ from ._corral import (
 )
 
 __all__ = ["CARD_FORMAT", "LAYOUT_VERSION", "N_ACTIONS", "OBS_DIM", "OnnxPolicy", "VecEnv", "layout", "run_trials"]
+
+# `gymnasium.make("corral/Herding-v0", partner="sca", conditions="C", ...)`; without importing
+# corral first: `gymnasium.make("corral:corral/Herding-v0")`. The entry point is a string,
+# so registering imports nothing. (Kept in step with `corral.envs.ENV_ID`.)
+if "corral/Herding-v0" not in _gymnasium.registry:
+    _gymnasium.register(id="corral/Herding-v0", entry_point="corral.envs:HerdingEnv")
+
+# Submodules on first use (`corral.envs.HerdingEnv` after a bare `import corral`); each
+# imports its own dependencies then, never here.
+_SUBMODULES = {"analysis", "envs", "evaluate", "export", "plots", "sb3", "throughput", "train"}
+
+
+def __getattr__(name: str):
+    if name in _SUBMODULES:
+        return _importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
