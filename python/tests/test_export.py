@@ -251,3 +251,33 @@ def test_the_loaders_read_the_tidy_and_unity_exports_alike(export, expected):
         assert len(humans) == 1 and humans[0] in expected, f"{key}: one participant per trial in this study"
         for kind, pol in zip(t.kinds, t.policies):
             assert pol == (expected[humans[0]]["policy"] if kind == "artificial" else None), key
+
+
+# ---------------------------------------------------------------- e. Parquet
+
+
+def test_the_parquet_export_holds_the_same_tables_with_the_codebook_types(export):
+    """`corral export --format parquet`: every tidy table as Parquet, read by pyarrow and
+    pandas, with the codebook's types, equal to the CSV tables row by row."""
+    import pyarrow as pa  # in python/requirements.txt
+    import pyarrow.parquet as pq
+
+    folder, tidy = export / "parquet", export / "tidy"
+    cb = json.loads((folder / "codebook.json").read_text())
+    assert cb["format"] == "parquet"
+    want = {n.replace(".csv", ".parquet") for n in TABLES | TICK_TABLES}
+    assert {p.name for p in folder.glob("*.parquet")} == want == set(cb["tables"])
+    arrow_type = {"int": pa.int64(), "float": pa.float64(), "bool": pa.bool_(), "string": pa.string(),
+                  "timestamp": pa.string(), "json": pa.string()}
+    for name, table in cb["tables"].items():
+        t = pq.read_table(folder / name)
+        cols = table["columns"]
+        assert t.schema.names == [c["name"] for c in cols], name
+        for c in cols:
+            field = t.schema.field(c["name"])
+            assert field.type == arrow_type[c["type"].rstrip("?")], (name, c["name"], field.type)
+            assert field.nullable == c["type"].endswith("?") or t.column(c["name"]).null_count == 0, (name, c["name"])
+        df = t.to_pandas().astype({c["name"]: c["pandas_dtype"] for c in cols})
+        csv = data.read_table(tidy, name.replace(".parquet", ".csv"))
+        assert len(df) == len(csv) > 0 or name in {"selection.parquet"}, name
+        pd.testing.assert_frame_equal(df.reset_index(drop=True), csv.reset_index(drop=True), check_dtype=True, obj=name)

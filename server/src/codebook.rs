@@ -250,11 +250,12 @@ state. Types are fixed whatever the data: `int`, `float`, `bool` (`true`/`false`
     );
     let mut tables = serde_json::Map::new();
     for (name, row, cols) in TABLES {
-        if (*name == "herder_ticks" || *name == "target_ticks") && format != "tidy" {
+        if (*name == "herder_ticks" || *name == "target_ticks") && format != "tidy" && format != "parquet" {
             continue;
         }
+        let ext = if format == "parquet" { "parquet" } else { "csv" };
         md.push_str(&format!(
-            "## {name}.csv\nOne row = {row}.\n\n| column | type | unit | values | meaning |\n|---|---|---|---|---|\n"
+            "## {name}.{ext}\nOne row = {row}.\n\n| column | type | unit | values | meaning |\n|---|---|---|---|---|\n"
         ));
         let mut jcols = Vec::new();
         for col in *cols {
@@ -264,7 +265,7 @@ state. Types are fixed whatever the data: `int`, `float`, `bool` (`true`/`false`
             jcols.push(v);
         }
         md.push('\n');
-        tables.insert(format!("{name}.csv"), serde_json::json!({ "row": row, "columns": jcols }));
+        tables.insert(format!("{name}.{ext}"), serde_json::json!({ "row": row, "columns": jcols }));
     }
     md.push_str(
         "## ticks.jsonl (format jsonl)\nOne object per tick: `trial_id`, `tick`, `time_s`, `herders` [[x, y, heading_rad, vx, vy, keys, target]],\n\

@@ -13,6 +13,7 @@
 //! ticks is one pass per trial that feeds every output.
 
 use crate::codebook::{self, SCHEMA_VERSION as CODEBOOK_VERSION};
+use crate::table::Table;
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use sqlx::SqlitePool;
@@ -35,6 +36,9 @@ pub enum Format {
     Unity,
     /// `ticks.jsonl`: one JSON object per tick.
     Jsonl,
+    /// Every table of the tidy format as Parquet (`herder_ticks.parquet`, `trials.parquet`,
+    /// ...; pandas/pyarrow, polars, DuckDB, R's arrow), with the codebook's types.
+    Parquet,
 }
 
 /// Folder layout of the Unity format.
@@ -222,96 +226,6 @@ pub async fn export(
 ) -> anyhow::Result<ExportReport> {
     let o = ExportOptions { rooms: rooms.to_vec(), study, format: Some(format), ..Default::default() };
     export_with(pool, &o, out).await
-}
-
-/// A CSV writer that formats numbers the shortest way that reads back exactly.
-struct Csv {
-    w: BufWriter<std::fs::File>,
-    first: bool,
-    rows: u64,
-}
-
-impl Csv {
-    fn create(out: &Path, name: &str, table: &str) -> anyhow::Result<Self> {
-        let f = std::fs::File::create(out.join(name)).with_context(|| format!("cannot create {}", out.join(name).display()))?;
-        let mut c = Csv { w: BufWriter::with_capacity(1 << 20, f), first: true, rows: 0 };
-        let header = codebook::columns(table).iter().map(|c| c.name).collect::<Vec<_>>().join(",");
-        c.w.write_all(header.as_bytes())?;
-        c.w.write_all(b"\n")?;
-        Ok(c)
-    }
-    fn sep(&mut self) -> std::io::Result<()> {
-        if !self.first {
-            self.w.write_all(b",")?;
-        }
-        self.first = false;
-        Ok(())
-    }
-    fn int(&mut self, v: i64) -> std::io::Result<&mut Self> {
-        self.sep()?;
-        self.w.write_all(itoa::Buffer::new().format(v).as_bytes())?;
-        Ok(self)
-    }
-    fn opt_int(&mut self, v: Option<i64>) -> std::io::Result<&mut Self> {
-        match v {
-            Some(v) => self.int(v),
-            None => self.sep().map(|_| self),
-        }
-    }
-    fn num(&mut self, v: f64) -> std::io::Result<&mut Self> {
-        self.sep()?;
-        if v.is_finite() {
-            let mut b = ryu::Buffer::new();
-            let s = b.format_finite(v);
-            // ryu writes `1.0` / `1e-7`; both read back exactly everywhere.
-            self.w.write_all(s.as_bytes())?;
-        }
-        Ok(self)
-    }
-    fn opt_num(&mut self, v: Option<f64>) -> std::io::Result<&mut Self> {
-        match v {
-            Some(v) => self.num(v),
-            None => self.sep().map(|_| self),
-        }
-    }
-    fn boolean(&mut self, v: bool) -> std::io::Result<&mut Self> {
-        self.sep()?;
-        self.w.write_all(if v { b"true" } else { b"false" })?;
-        Ok(self)
-    }
-    fn opt_bool(&mut self, v: Option<bool>) -> std::io::Result<&mut Self> {
-        match v {
-            Some(v) => self.boolean(v),
-            None => self.sep().map(|_| self),
-        }
-    }
-    fn text(&mut self, s: &str) -> std::io::Result<&mut Self> {
-        self.sep()?;
-        if s.contains([',', '"', '\n', '\r']) {
-            self.w.write_all(b"\"")?;
-            self.w.write_all(s.replace('"', "\"\"").as_bytes())?;
-            self.w.write_all(b"\"")?;
-        } else {
-            self.w.write_all(s.as_bytes())?;
-        }
-        Ok(self)
-    }
-    fn opt_text(&mut self, s: Option<&str>) -> std::io::Result<&mut Self> {
-        match s {
-            Some(s) => self.text(s),
-            None => self.sep().map(|_| self),
-        }
-    }
-    fn end(&mut self) -> std::io::Result<()> {
-        self.w.write_all(b"\n")?;
-        self.first = true;
-        self.rows += 1;
-        Ok(())
-    }
-    fn finish(mut self) -> anyhow::Result<u64> {
-        self.w.flush()?;
-        Ok(self.rows)
-    }
 }
 
 /// Per trial, from its ticks: path lengths and the engagement order (per herder, the
@@ -508,6 +422,7 @@ fn unity_path(t: &TrialInfo, info: &[HerderInfo], layout: Layout) -> PathBuf {
 /// Writes the export bundle for `o` into `out`.
 pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> anyhow::Result<ExportReport> {
     let format = o.format.unwrap_or(Format::Tidy);
+    let parquet = format == Format::Parquet;
     let mut trials = select(pool, o).await?;
     if format == Format::Unity && !o.include_unfinished {
         trials.retain(TrialInfo::finished);
@@ -520,10 +435,11 @@ pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> an
     let mut target_ticks = None;
     let mut jsonl = None;
     match format {
-        Format::Tidy => {
-            herder_ticks = Some(Csv::create(out, "herder_ticks.csv", "herder_ticks")?);
-            target_ticks = Some(Csv::create(out, "target_ticks.csv", "target_ticks")?);
-            report.files.extend(["herder_ticks.csv".into(), "target_ticks.csv".into()]);
+        Format::Tidy | Format::Parquet => {
+            let h = Table::create(out, "herder_ticks", parquet)?;
+            let t = Table::create(out, "target_ticks", parquet)?;
+            report.files.extend([h.file_name(), t.file_name()]);
+            (herder_ticks, target_ticks) = (Some(h), Some(t));
         }
         Format::Jsonl => {
             jsonl = Some(BufWriter::with_capacity(1 << 20, std::fs::File::create(out.join("ticks.jsonl"))?));
@@ -531,9 +447,9 @@ pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> an
         }
         Format::Unity => std::fs::create_dir_all(out.join("unity"))?,
     }
-    let mut trials_csv = Csv::create(out, "trials.csv", "trials")?;
-    let mut herders_csv = Csv::create(out, "trial_herders.csv", "trial_herders")?;
-    let mut selection_csv = Csv::create(out, "selection.csv", "selection")?;
+    let mut trials_csv = Table::create(out, "trials", parquet)?;
+    let mut herders_csv = Table::create(out, "trial_herders", parquet)?;
+    let mut selection_csv = Table::create(out, "selection", parquet)?;
     // Seat holders of the exported rooms.
     let seat_rows: Vec<(i64, i64, Option<i64>)> =
         sqlx::query_as("SELECT room_id, herder, participant_id FROM seats WHERE participant_id IS NOT NULL")
@@ -656,27 +572,19 @@ pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> an
     trials_csv.finish()?;
     herders_csv.finish()?;
     selection_csv.finish()?;
-    write_events(pool, &trials, out).await?;
-    report.participants = write_participants(pool, o, &trials, out).await?;
+    write_events(pool, &trials, out, parquet).await?;
+    report.participants = write_participants(pool, o, &trials, out, parquet).await?;
     codebook::write(out, &format!("{format:?}").to_lowercase())?;
-    report.files.extend(
-        [
-            "trials.csv",
-            "trial_herders.csv",
-            "selection.csv",
-            "events.csv",
-            "participants.csv",
-            "participant_trials.csv",
-            "codebook.md",
-            "codebook.json",
-        ]
-        .map(String::from),
-    );
+    let ext = if parquet { "parquet" } else { "csv" };
+    for t in ["trials", "trial_herders", "selection", "events", "participants", "participant_trials"] {
+        report.files.push(format!("{t}.{ext}"));
+    }
+    report.files.extend(["codebook.md", "codebook.json"].map(String::from));
     Ok(report)
 }
 
-async fn write_events(pool: &SqlitePool, trials: &[TrialInfo], out: &Path) -> anyhow::Result<()> {
-    let mut w = Csv::create(out, "events.csv", "events")?;
+async fn write_events(pool: &SqlitePool, trials: &[TrialInfo], out: &Path, parquet: bool) -> anyhow::Result<()> {
+    let mut w = Table::create(out, "events", parquet)?;
     let rooms: std::collections::BTreeSet<i64> = trials.iter().map(|t| t.room_id).collect();
     use futures_util::TryStreamExt;
     #[allow(clippy::type_complexity)] // one row of the query
@@ -716,7 +624,13 @@ struct ParticipantRow {
 
 /// `participants.csv` and `participant_trials.csv`: participants who held a seat in an
 /// exported room, and with `--study` every participant of the study. Returns how many.
-async fn write_participants(pool: &SqlitePool, o: &ExportOptions, trials: &[TrialInfo], out: &Path) -> anyhow::Result<usize> {
+async fn write_participants(
+    pool: &SqlitePool,
+    o: &ExportOptions,
+    trials: &[TrialInfo],
+    out: &Path,
+    parquet: bool,
+) -> anyhow::Result<usize> {
     let rooms: std::collections::BTreeSet<i64> = trials.iter().map(|t| t.room_id).collect();
     let seats: Vec<(i64, i64, i64)> = sqlx::query_as(
         "SELECT room_id, herder, participant_id FROM seats WHERE participant_id IS NOT NULL ORDER BY room_id, herder",
@@ -749,7 +663,7 @@ async fn write_participants(pool: &SqlitePool, o: &ExportOptions, trials: &[Tria
             conditions.insert(s, names);
         }
     }
-    let mut w = Csv::create(out, "participants.csv", "participants")?;
+    let mut w = Table::create(out, "participants", parquet)?;
     let mut by_id: BTreeMap<i64, (&ParticipantRow, Option<String>, Option<bool>)> = BTreeMap::new();
     for p in all.iter().filter(|p| wanted.contains(&p.id)) {
         let a: serde_json::Value = p.assignment.as_deref().and_then(|a| serde_json::from_str(a).ok()).unwrap_or_default();
@@ -784,7 +698,7 @@ async fn write_participants(pool: &SqlitePool, o: &ExportOptions, trials: &[Tria
     }
     let n = w.finish()? as usize;
     // One row per participant x trial of the exported rooms.
-    let mut pt = Csv::create(out, "participant_trials.csv", "participant_trials")?;
+    let mut pt = Table::create(out, "participant_trials", parquet)?;
     for t in trials {
         let info = herder_info(&t.agents);
         for (room, herder, pid) in seats.iter().filter(|s| s.0 == t.room_id) {

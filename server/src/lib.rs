@@ -48,6 +48,7 @@ pub mod room;
 pub mod simulate;
 pub mod store;
 pub mod studies;
+pub mod table;
 pub mod trials;
 pub mod unity;
 pub mod ws;

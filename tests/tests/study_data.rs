@@ -196,6 +196,9 @@ async fn a_human_aa_study_exports_every_participant_trial_with_its_condition_and
     assert_eq!(r.participants, 4);
     let u = ExportOptions { study: Some(study), format: Some(Format::Unity), ..Default::default() };
     export_with(&pool, &u, &fixture.join("unity")).await.unwrap();
+    let pq = ExportOptions { study: Some(study), format: Some(Format::Parquet), ..Default::default() };
+    let r = export_with(&pool, &pq, &fixture.join("parquet")).await.unwrap();
+    assert!(r.files.contains(&"herder_ticks.parquet".to_string()), "{:?}", r.files);
     std::fs::write(fixture.join("expected.json"), serde_json::to_string_pretty(&json!({ "participants": expected })).unwrap())
         .unwrap();
 
