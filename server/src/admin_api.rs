@@ -230,7 +230,8 @@ pub async fn export_zip(State(app): State<Arc<App>>, admin: AdminSession, Query(
         "tidy" => Format::Tidy,
         "unity" => Format::Unity,
         "jsonl" => Format::Jsonl,
-        other => return err(StatusCode::BAD_REQUEST, format!("unknown format `{other}`: tidy, unity or jsonl")),
+        "parquet" => Format::Parquet,
+        other => return err(StatusCode::BAD_REQUEST, format!("unknown format `{other}`: tidy, parquet, unity or jsonl")),
     };
     let Ok(dir) = tempfile::tempdir() else { return err(StatusCode::INTERNAL_SERVER_ERROR, "no temporary folder") };
     let rooms: Vec<i64> = q.room.into_iter().collect();
@@ -243,7 +244,9 @@ pub async fn export_zip(State(app): State<Arc<App>>, admin: AdminSession, Query(
         let mut zip = zip::ZipWriter::new(&mut buf);
         let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
         for f in &report.files {
-            let Ok(bytes) = std::fs::read(dir.path().join(f)) else { continue };
+            let Ok(bytes) = std::fs::read(dir.path().join(f)) else {
+                return err(StatusCode::INTERNAL_SERVER_ERROR, format!("export failed: cannot read back {f}"));
+            };
             if zip.start_file(f.as_str(), opts).is_err() || zip.write_all(&bytes).is_err() {
                 return err(StatusCode::INTERNAL_SERVER_ERROR, "zip failed");
             }

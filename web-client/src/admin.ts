@@ -109,7 +109,7 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
     <section><h2>Learned co-herders</h2><p>Name them in a study's <code>aa_conditions</code> as <code>policy = "onnx:NAME"</code>.</p><div id="models"></div></section>
     <section><h2>Live rooms</h2><div id="rooms"></div><canvas id="live" width="480" height="360" class="hidden"></canvas></section>
     <section><h2>Participants</h2><div id="participants"></div></section>
-    <section><h2>Trials</h2><p>Export everything: <a href="/api/admin/export?format=tidy">tidy CSV</a> ·
+    <section><h2>Trials</h2><p>Export everything: <a href="/api/admin/export?format=tidy">tidy CSV</a> · <a href="/api/admin/export?format=parquet">Parquet</a> ·
       <a href="/api/admin/export?format=unity">Unity layout</a> · <a href="/api/admin/export?format=jsonl">JSON lines</a> (zip, with codebook)</p>
       <div id="trials"></div></section>
   </main>`;
@@ -135,7 +135,7 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
     const rows = await Promise.all((r.data as any[]).map(async (s) => ({ s, d: (await api(`studies/${s.study_id}`)).data })));
     app.querySelector("#studies")!.innerHTML = rows.map(({ s, d }) => `
       <div class="study" data-study="${s.study_id}"><h3>${esc(s.name)} <small>#${s.study_id} · ${s.participants} participants</small></h3>
-      <p>Study link: ${copyable(location.origin + s.link, "study-link")} · export this study: <a href="/api/admin/export?format=tidy&study=${s.study_id}">tidy</a> · <a href="/api/admin/export?format=unity&study=${s.study_id}">Unity</a></p>
+      <p>Study link: ${copyable(location.origin + s.link, "study-link")} · export this study: <a href="/api/admin/export?format=tidy&study=${s.study_id}">tidy</a> · <a href="/api/admin/export?format=parquet&study=${s.study_id}">Parquet</a> · <a href="/api/admin/export?format=unity&study=${s.study_id}">Unity</a></p>
       <p>Slots: ${d.slots.map((sl: any) => `${copyable(location.origin + sl.link, "slot-link")} (capacity ${sl.capacity}, ${esc(when(sl.starts_at))} to ${esc(when(sl.ends_at))})`).join("<br>") || "none"}</p>
       <p class="small">Created ${esc(when(s.created_at))}. Redirects at the end apply to Prolific participants only; lab-link participants see their code.</p>
       <details class="preview"><summary>Preview every page</summary><div class="preview-tabs"></div><div class="preview-frame"></div></details>
