@@ -517,7 +517,7 @@ async fn the_original_layout_names_sessions_players_and_policies_and_unfinished_
     let pool = s.pool().await;
     let id = |r: &Value| r["room_id"].as_i64().unwrap();
     // A trial that never logged a tick (interrupted before its first).
-    sqlx::query("INSERT INTO trials (id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, agents, params, outcome, end_reason, started_at) VALUES (9999, ?, 1, 'iniExperimentC', 7, 0, 60, '[{\"herder\":0,\"kind\":\"artificial\",\"policy\":\"sca\"},{\"herder\":1,\"kind\":\"artificial\",\"policy\":\"sca\"}]', '{}', 'interrupted', 'server_shutdown', '2026-12-15T10:00:00Z')")
+    sqlx::query("INSERT INTO trials (id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, agents, params, outcome, end_reason, started_at) VALUES (9999, ?, 1, 'iniExperimentC', 7, 0, 60, '[{\"herder\":0,\"kind\":\"artificial\",\"policy\":\"sca\"},{\"herder\":1,\"kind\":\"artificial\",\"policy\":\"sca\"}]', '{}', 'interrupted', 'server_shutdown', '2099-01-01T10:00:00Z')")
         .bind(id(&long))
         .execute(&pool)
         .await
@@ -575,4 +575,15 @@ async fn the_original_layout_names_sessions_players_and_policies_and_unfinished_
         unfinished.iter().any(|f| std::fs::read_to_string(all.join(f)).unwrap().lines().count() == 1),
         "the trial without ticks is a header-only file"
     );
+    // Time ranges select by the trial's start, with the same rooms and participants rules.
+    let later = ExportOptions { since: Some("2099-01-01T09:59:00Z".into()), include_unfinished: true, ..o.clone() };
+    let r = export_with(&pool, &later, &s.dir.path().join("later")).await.unwrap();
+    assert_eq!(r.trials, 1, "only the trial started in 2099");
+    let earlier = ExportOptions { until: Some("2099-01-01T09:59:00Z".into()), ..o.clone() };
+    let r = export_with(&pool, &earlier, &s.dir.path().join("earlier")).await.unwrap();
+    assert_eq!(r.trials, 5);
+    let bad = ExportOptions { since: Some("yesterday".into()), ..o };
+    let e = export_with(&pool, &bad, &s.dir.path().join("bad")).await.unwrap_err().to_string();
+    assert!(e.contains("--since `yesterday` is not an RFC 3339 time"), "{e}");
+    assert!(!s.dir.path().join("bad").exists(), "a refused export writes nothing");
 }
