@@ -283,3 +283,66 @@ within the 10 m influence distance in the previous row (as Unity computed it); `
     std::fs::write(out.join("codebook.json"), serde_json::to_string_pretty(&json)?)?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The first string literal after each `marker` in `src`.
+    fn literals_after<'a>(src: &'a str, marker: &str) -> Vec<&'a str> {
+        src.match_indices(marker)
+            .filter_map(|(i, _)| {
+                let rest = &src[i + marker.len()..];
+                let start = rest.find('"')? + 1;
+                // Only a literal within the call's first line or two, not a later argument.
+                if rest[..start].contains(';') {
+                    return None;
+                }
+                let end = start + rest[start..].find('"')?;
+                Some(&rest[start..end])
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_event_kind_the_server_logs_is_in_the_codebook() {
+        let room = include_str!("room.rs");
+        let mut kinds: Vec<&str> = literals_after(room, "self.event(");
+        // World events mapped to their names: `Event::X { .. } => ("name", ...)`.
+        for (i, _) in room.match_indices("=> (\"") {
+            let rest = &room[i + 5..];
+            kinds.push(&rest[..rest.find('"').unwrap()]);
+        }
+        kinds.sort();
+        kinds.dedup();
+        assert!(kinds.len() >= 12, "the scan finds the server's events: {kinds:?}");
+        for k in kinds {
+            assert!(EVENT_KINDS.contains(&k), "event `{k}` (room.rs) is not in codebook::EVENT_KINDS");
+        }
+    }
+
+    #[test]
+    fn every_trial_outcome_is_in_the_codebook() {
+        use corral_protocol::TrialOutcome::*;
+        for o in [Contained, Timeout, Interrupted] {
+            let name = serde_json::to_value(o).unwrap();
+            assert!(OUTCOMES.contains(&name.as_str().unwrap()), "{name}");
+        }
+        assert!(OUTCOMES.contains(&"running") && OUTCOMES.contains(&"not_contained"));
+    }
+
+    #[test]
+    fn every_table_has_distinct_typed_columns() {
+        let types =
+            ["int", "int?", "float", "float?", "bool", "bool?", "string", "string?", "timestamp", "timestamp?", "json", "json?"];
+        for (name, _, cols) in TABLES {
+            let mut names: Vec<&str> = cols.iter().map(|c| c.name).collect();
+            names.sort();
+            names.dedup();
+            assert_eq!(names.len(), cols.len(), "{name}: a column twice");
+            for c in *cols {
+                assert!(types.contains(&c.ty), "{name}.{}: unknown type {}", c.name, c.ty);
+            }
+        }
+    }
+}
