@@ -470,7 +470,7 @@ impl Codes {
 pub const STRINGS: &[(&str, &str)] = &[
     ("progress", "Step {n} of {total}"),
     ("continue", "Continue"),
-    ("consent_title", "Information and consent"),
+    ("consent_title", "Consent"),
     ("agree_label", "I have read the information above and agree to take part."),
     ("agree_needed", "Please tick the box to agree, or choose “I do not agree”."),
     ("disagree", "I do not agree"),
@@ -773,7 +773,7 @@ games) and, if you came from Prolific, your Prolific ID. We do not ask for your 
 **Feeling unwell.** Some people get motion sickness in first-person games. If you feel unwell, stop and close the page.\n\n\
 **Questions.** {{contact}}"
         ),
-        "questions" => "A few questions about you.".into(),
+        "questions" => "Before the game, a few short questions.".into(),
         "instructions" => format!(
             "You see the field through the eyes of your herder. Your task: bring the cows into the **red zone** in the middle of the \
 field, as quickly as you can. A trial ends when every cow stands still inside the zone (or when the time is up).\n\n\

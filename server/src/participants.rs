@@ -1146,12 +1146,11 @@ pub async fn enter(app: &App, entry: &Entry) -> Result<String, Response> {
 
 /// The participant-facing content of a study (or of the built-in flow).
 async fn content_of(app: &App, study: Option<i64>) -> Content {
-    match study {
-        Some(id) => match load_study(app, id).await {
+    if let Some(id) = study {
+        match load_study(app, id).await {
             Ok(s) => return s.content(),
             Err(_) => tracing::warn!("study {id} could not be read for its texts"),
-        },
-        None => {}
+        }
     }
     Plan::from_demo(&app.flow).content
 }
