@@ -183,7 +183,12 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
             c("prolific_study_id", "string?", "", "Prolific's STUDY_ID"),
             c("prolific_session_id", "string?", "", "Prolific's SESSION_ID"),
             c("step", "string", "", "where they are (or stopped) in the flow"),
-            c("outcome", "string?", "", "how their session ended: completed, no_partner, interrupted, ..."),
+            c(
+                "outcome",
+                "string?",
+                "",
+                "how their session ended: completed, declined, no_partner, partner_lost, disconnected, interrupted (docs/studies.md)",
+            ),
             c("completion_code", "string?", "", "the code they were given"),
             c("consent_at", "timestamp?", "", "when they consented"),
             c("age", "string?", "", "as answered"),
