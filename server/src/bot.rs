@@ -431,34 +431,44 @@ struct RoomLine {
     missing_tick_rows: i64,
 }
 
-/// The closing summary.
+/// The closing summary (the last line `corral bot` prints).
 #[derive(Debug, Serialize)]
-struct Summary {
-    summary: bool,
-    rooms: usize,
-    connections: usize,
-    duration_s: f64,
-    messages_per_s: f64,
-    inputs_per_s: f64,
-    rtt_p50_ms: f64,
-    rtt_p99_ms: f64,
-    lateness_p99_ms_worst_room: f64,
-    lateness_max_ms: f64,
-    missing_tick_rows: i64,
-    connection_errors: usize,
-    server_cpu_seconds_per_room_second: Option<f64>,
-    fps: f64,
-    link: crate::netem::Conditions,
-    correction_p50_cm: f64,
-    correction_p99_cm: f64,
-    correction_max_cm: f64,
-    frames_corrected_over_1cm_pct: f64,
-    partner_frozen_pct: f64,
-    longest_freeze_ms: f64,
-    input_delay_p50_ms: f64,
-    input_delay_p99_ms: f64,
-    input_starved_ticks: u64,
-    input_skipped: u64,
+pub struct Summary {
+    pub summary: bool,
+    pub rooms: usize,
+    pub connections: usize,
+    pub duration_s: f64,
+    pub messages_per_s: f64,
+    pub inputs_per_s: f64,
+    pub rtt_p50_ms: f64,
+    pub rtt_p99_ms: f64,
+    pub lateness_p99_ms_worst_room: f64,
+    pub lateness_max_ms: f64,
+    pub missing_tick_rows: i64,
+    pub connection_errors: usize,
+    pub server_cpu_seconds_per_room_second: Option<f64>,
+    /// Frame rate of the simulated browsers.
+    pub fps: f64,
+    /// The bots' link.
+    pub link: crate::netem::Conditions,
+    /// Drawn frames measured (running, after the settling time), all bots.
+    pub frames_measured: usize,
+    /// Own-herder correction per drawn frame while running, cm.
+    pub correction_p50_cm: f64,
+    pub correction_p99_cm: f64,
+    pub correction_max_cm: f64,
+    /// Share of drawn frames with an own-herder correction over 1 cm, %.
+    pub frames_corrected_over_1cm_pct: f64,
+    /// Share of drawn frames with the partner moving in which it was drawn frozen, %.
+    pub partner_frozen_pct: f64,
+    /// Longest run of frozen partner frames, ms.
+    pub longest_freeze_ms: f64,
+    /// Input sent -> applied (the ack's arrival minus half the round trip), ms.
+    pub input_delay_p50_ms: f64,
+    pub input_delay_p99_ms: f64,
+    /// Starved ticks and skipped inputs over every seat (room health).
+    pub input_starved_ticks: u64,
+    pub input_skipped: u64,
 }
 
 fn http_base(ws_url: &str) -> String {
@@ -471,8 +481,15 @@ async fn server_cpu(http: &reqwest::Client, base: &str) -> Option<f64> {
     text.lines().find(|l| l.starts_with("corral_process_cpu_seconds "))?.split_whitespace().nth(1)?.parse().ok()
 }
 
-/// Runs `corral bot`.
+/// Runs `corral bot`: one JSON line per room, then the summary.
 pub async fn run(args: BotArgs) -> anyhow::Result<()> {
+    let summary = measure(args, true).await?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}
+
+/// Runs the bots and returns the summary (`print`: the per-room lines and a progress bar).
+pub async fn measure(args: BotArgs, print: bool) -> anyhow::Result<Summary> {
     let base = http_base(&args.url);
     let mut ws_url = format!("{}/ws", args.url.trim_end_matches('/').trim_end_matches("/ws"));
     if !args.link.is_clean() {
@@ -514,7 +531,7 @@ pub async fn run(args: BotArgs) -> anyhow::Result<()> {
             }
         }
     }
-    let bar = ProgressBar::new(args.duration.ceil() as u64);
+    let bar = if print { ProgressBar::new(args.duration.ceil() as u64) } else { ProgressBar::hidden() };
     bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} s  {msg}")?);
     while Instant::now() < until {
         tokio::time::sleep(Duration::from_millis(500)).await;
@@ -571,7 +588,9 @@ pub async fn run(args: BotArgs) -> anyhow::Result<()> {
             tick_rows: rows,
             missing_tick_rows: missing,
         };
-        println!("{}", serde_json::to_string(&line)?);
+        if print {
+            println!("{}", serde_json::to_string(&line)?);
+        }
         lines.push(line);
     }
     let errors: Vec<&String> = reports.iter().filter_map(|(_, r)| r.error.as_ref()).collect();
@@ -601,6 +620,7 @@ pub async fn run(args: BotArgs) -> anyhow::Result<()> {
         },
         fps: args.fps,
         link: args.link,
+        frames_measured: corrections.len(),
         correction_p50_cm: quantile(&mut corrections, 0.5) * 100.0,
         correction_p99_cm: quantile(&mut corrections, 0.99) * 100.0,
         correction_max_cm: corrections.iter().copied().fold(0.0, f64::max) * 100.0,
@@ -612,6 +632,5 @@ pub async fn run(args: BotArgs) -> anyhow::Result<()> {
         input_starved_ticks: starved,
         input_skipped: skipped,
     };
-    println!("{}", serde_json::to_string(&summary)?);
-    Ok(())
+    Ok(summary)
 }

@@ -15,8 +15,10 @@
 use corral_sim::HumanInput;
 use std::collections::VecDeque;
 
-/// Inputs that may wait after a tick; more are skipped (oldest first). 8 ticks = 160 ms.
-pub const INPUT_QUEUE_BOUND: usize = 8;
+/// Inputs that may wait after a tick; more are skipped (oldest first). 12 ticks = 240 ms:
+/// above what a 20 fps client's bursts plus 150 ms ± 20 ms of jitter queue, below what a
+/// stall's burst would add for long.
+pub const INPUT_QUEUE_BOUND: usize = 12;
 
 /// Inputs a queue holds at most between ticks (a client sending into a paused room):
 /// arrivals beyond it push the oldest out (counted as skips).

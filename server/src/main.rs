@@ -79,6 +79,12 @@ enum Command {
         /// Open connections (HTTP and WebSocket) from one address.
         #[arg(long, default_value_t = Limits::default().connections_per_address)]
         connections_per_address: usize,
+        /// A WebSocket silent this long (no pong, no input) is closed and its seat released, s.
+        #[arg(long, default_value_t = Limits::default().pong_timeout_s)]
+        pong_timeout: f64,
+        /// A seat's connection silent this long may be taken over by a newer one, s.
+        #[arg(long, default_value_t = Limits::default().stale_after_s)]
+        stale_after: f64,
     },
     /// Run trials headless with artificial herders in every slot; JSON lines on stdout.
     Simulate(corral_server::simulate::SimulateArgs),
@@ -137,6 +143,8 @@ fn main() -> std::process::ExitCode {
             shutdown_deadline,
             participant_timeout,
             connections_per_address,
+            pong_timeout,
+            stale_after,
         } => runtime().and_then(|rt| {
             rt.block_on(async {
                 tracing_subscriber::fmt()
@@ -169,6 +177,8 @@ fn main() -> std::process::ExitCode {
                         shutdown_deadline_s: shutdown_deadline,
                         participant_timeout_s: participant_timeout,
                         connections_per_address,
+                        pong_timeout_s: pong_timeout,
+                        stale_after_s: stale_after,
                         ..Limits::default()
                     },
                     ..Default::default()

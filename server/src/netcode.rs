@@ -117,7 +117,7 @@ impl Default for InputClock {
             rate: 1.0,
             dt_ms: 20.0,
             max_burst: 10,
-            window_ms: 1000.0,
+            window_ms: 2000.0,
             adjust: 0.02,
             high: 2,
         }
@@ -158,7 +158,7 @@ impl InputClock {
         self.rate = if min < 1 {
             1.0 + self.adjust
         } else if min > self.high {
-            1.0 - self.adjust
+            1.0 - (min - self.high).min(5) as f64 * self.adjust
         } else {
             1.0
         };

@@ -248,3 +248,29 @@ async fn a_disconnect_during_the_countdown_resumes_what_was_left() {
     drop(a);
     s.shutdown().await;
 }
+
+/// Two bots in a human-human room through the harness (150 ms round trip, σ 14 ms each
+/// way) with the browser's netcode at 20 frames a second: the own herder is (almost)
+/// never corrected, the partner (almost) never drawn frozen, and every tick is logged.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bots_through_the_harness_at_150_ms_are_not_corrected_and_see_the_partner_move() {
+    let mut s = TestServer::start().await;
+    let args = corral_server::bot::BotArgs {
+        url: format!("ws://{}", s.addr),
+        rooms: 1,
+        duration: 10.0,
+        kind: "human-human".into(),
+        conditions: None,
+        trials: None,
+        fps: 20.0,
+        link: corral_server::netem::Conditions { delay_ms: 75.0, jitter_ms: 14.0, stall_prob: 0.0, stall_ms: 200.0 },
+        settle: 2.0,
+    };
+    let r = corral_server::bot::measure(args, false).await.unwrap();
+    assert!((140.0..260.0).contains(&r.rtt_p50_ms), "the harness adds the round trip: {r:?}");
+    assert!(r.frames_measured > 200, "{r:?}");
+    assert!(r.frames_corrected_over_1cm_pct < 1.0, "{r:?}");
+    assert!(r.partner_frozen_pct < 1.0, "{r:?}");
+    assert_eq!((r.missing_tick_rows, r.connection_errors), (0, 0), "{r:?}");
+    s.shutdown().await;
+}

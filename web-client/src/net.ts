@@ -93,10 +93,16 @@ export class Connection {
 
   private startWatchdog(): void {
     if (this.watchdog !== null) return;
+    let lastCheck = performance.now();
     this.watchdog = setInterval(() => {
+      const now = performance.now();
+      // The page itself was frozen (a hitch, a debugger, a suspended tab): what arrived
+      // meanwhile has not been handled yet, so do not blame the network for it.
+      if (now - lastCheck > 2000) this.lastHeard = now;
+      lastCheck = now;
       const ws = this.ws;
       if (!ws || ws.readyState !== WebSocket.OPEN) return;
-      if (performance.now() - this.lastHeard > this.silenceMs) {
+      if (now - this.lastHeard > this.silenceMs) {
         // Dead (a network that went away without a FIN): drop it and start over. The
         // browser may take long to fire `close` on a dead socket, so do not wait for it.
         ws.onclose = null;

@@ -9,7 +9,7 @@ import { InputClock, KEY_D, KEY_W, Predictor, stepHerder, type Pose } from "./pr
 import type { FieldInfo } from "./protocol";
 
 const field: FieldInfo = { half_width: 60, half_depth: 45, cz_radius: 4, dt: 0.02, human_speed: 5, herder_radius: 0.5 };
-const QUEUE_BOUND = 8;
+const QUEUE_BOUND = 12;
 
 function rng(seed: number): () => number {
   let a = seed >>> 0;
@@ -187,11 +187,11 @@ describe("InputClock", () => {
     for (let t = 0; t <= 1000; t += 50) n += c.due(t);
     expect(n).toBe(51);
     expect(c.due(3000)).toBe(10); // a 2 s hitch is not caught up
-    for (let t = 3000; t <= 4200; t += 20) c.observeQueue(0, t);
+    for (let t = 3000; t <= 5200; t += 20) c.observeQueue(0, t);
     expect(c.rate).toBeGreaterThan(1);
-    for (let t = 4200; t <= 5400; t += 20) c.observeQueue(4, t);
+    for (let t = 5200; t <= 7400; t += 20) c.observeQueue(4, t);
     expect(c.rate).toBeLessThan(1);
-    for (let t = 5400; t <= 6600; t += 20) c.observeQueue(1 + (t % 40 === 0 ? 1 : 0), t);
+    for (let t = 7400; t <= 9600; t += 20) c.observeQueue(1 + (t % 40 === 0 ? 1 : 0), t);
     expect(c.rate).toBe(1);
   });
 });

@@ -33,7 +33,8 @@ export function stepHerder(p: Pose, keys: number, yaw: number, f: FieldInfo): Po
  * at a frame (a slow frame sends a burst; the room queues them and applies one per tick).
  * It runs slightly ahead of the room so the room's queue for this seat stays shallow but
  * never empty: on the room's report of the queue depth (`Snapshot.queued`) it speeds up
- * by `adjust` while the recent minimum depth is 0, slows down while it is above `high`.
+ * by `adjust` while the recent minimum depth is 0, slows down while it is above `high`
+ * (by `adjust` per input above it, at most five times that).
  * Pure: the caller passes the time. */
 export class InputClock {
   private next: number | null = null;
@@ -45,7 +46,7 @@ export class InputClock {
     /** Most input ticks one frame may send (a longer hitch is not caught up). */
     private maxBurst = 10,
     /** The window the queue depth's minimum is taken over, ms. */
-    private windowMs = 1000,
+    private windowMs = 2000,
     /** Rate change while out of the band. */
     private adjust = 0.02,
     /** Slow down while the window's minimum depth is above this. */
@@ -86,7 +87,8 @@ export class InputClock {
     if (this.window[0].at > nowMs - this.windowMs * 0.9) return; // not a full window yet
     let min = Infinity;
     for (const w of this.window) min = Math.min(min, w.depth);
-    this.rate = min < 1 ? 1 + this.adjust : min > this.high ? 1 - this.adjust : 1;
+    // Slower the deeper the queue (a stall's burst drains in seconds, not tens of them).
+    this.rate = min < 1 ? 1 + this.adjust : min > this.high ? 1 - Math.min(5, min - this.high) * this.adjust : 1;
   }
 
   /** The recent minimum queue depth the rate follows. */

@@ -1,0 +1,212 @@
+// Netcode in Chromium through the network-conditions harness (`corral netem`: 150 ms
+// round trip, σ 14 ms each way, in order): two pages in a human-human room, both walking,
+// at 60 and at 20 frames per second — own-herder corrections and partner frozen frames
+// measured per drawn frame; a reload mid-trial moves the herder in the next frames; a
+// silent page loses its seat within the pong deadline and the room pauses; a newer page
+// with the seat's token takes it over from a stale one. Run from web-client/ after
+// `npm run build` and a release build of the server: `node e2e/netcode.e2e.mjs`.
+
+import { chromium } from "playwright-core";
+import { spawn } from "node:child_process";
+import { mkdtempSync } from "node:fs";
+import { tmpdir } from "node:os";
+import path from "node:path";
+import assert from "node:assert/strict";
+
+const here = path.dirname(new URL(import.meta.url).pathname);
+const bin = path.resolve(here, "../../target/release/corral");
+const db = path.join(mkdtempSync(path.join(tmpdir(), "corral-netcode-")), "corral.db");
+const PONG_TIMEOUT_S = 3, STALE_AFTER_S = 1;
+const LINK = { delay: 75, jitter: 14 };
+
+function start(args, pattern) {
+  const p = spawn(bin, args, { stdio: ["ignore", "pipe", "inherit"] });
+  const addr = new Promise((resolve, reject) => {
+    p.stdout.on("data", (d) => {
+      const m = pattern.exec(String(d));
+      if (m) resolve(m[1]);
+    });
+    p.on("exit", (c) => reject(new Error(`${args[0]} exited ${c}`)));
+  });
+  return { p, addr };
+}
+const server = start(["serve", "--addr", "127.0.0.1:0", "--db", db, "--no-demo", "--custom-rooms", "--web", path.resolve(here, "../dist"),
+  "--pong-timeout", String(PONG_TIMEOUT_S), "--stale-after", String(STALE_AFTER_S)], /serving on http:\/\/([0-9.:]+)/);
+const direct = `http://${await server.addr}`;
+const netem = start(["netem", "--listen", "127.0.0.1:0", "--upstream", (await server.addr), "--delay-ms", String(LINK.delay),
+  "--jitter-ms", String(LINK.jitter)], /netem on ([0-9.:]+)/);
+const base = `http://${await netem.addr}`;
+
+async function openRoom(req) {
+  const r = await fetch(`${direct}/api/rooms`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(req) });
+  const body = await r.json();
+  assert.equal(r.status, 201, JSON.stringify(body));
+  return body;
+}
+const tokenOf = (room, h) => room.seats[h].token;
+const state = (page) => page.evaluate(() => window.__corral && JSON.parse(JSON.stringify(window.__corral)));
+async function waitFor(page, pred, what, ms = 20000) {
+  const t0 = Date.now();
+  for (;;) {
+    const s = await state(page);
+    if (s && pred(s)) return s;
+    if (Date.now() - t0 > ms) throw new Error(`timed out waiting for ${what}: ${JSON.stringify(s && { phase: s.phase, tick: s.tick, own: s.own })}`);
+    await page.waitForTimeout(50);
+  }
+}
+
+const browser = await chromium.launch({
+  executablePath: "/usr/bin/chromium",
+  args: ["--no-sandbox", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--disable-quic", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist",
+    "--disable-background-timer-throttling", "--disable-renderer-backgrounding", "--disable-backgrounding-occluded-windows"],
+});
+const results = {};
+let failed = false;
+async function test(name, fn) {
+  const t0 = Date.now();
+  try {
+    await fn();
+    console.log(`ok   ${name} (${((Date.now() - t0) / 1000).toFixed(1)} s)`);
+  } catch (e) {
+    failed = true;
+    console.log(`FAIL ${name}: ${e.stack || e}`);
+  }
+}
+/** A page; at `fps` < 60 its frame loop is paced by a requestAnimationFrame shim. */
+async function newPage(fps = 60) {
+  const ctx = await browser.newContext({ viewport: { width: 400, height: 225 } });
+  if (fps < 60) {
+    await ctx.addInitScript((ms) => {
+      window.requestAnimationFrame = (cb) => setTimeout(() => cb(performance.now()), ms);
+    }, 1000 / fps);
+  }
+  return ctx.newPage();
+}
+const press = (page, code, down) => page.evaluate(([c, d]) => window.dispatchEvent(new KeyboardEvent(d ? "keydown" : "keyup", { code: c })), [code, down]);
+
+// Two herders on long diagonals, far from the cow: they walk for the whole measurement.
+const WALK = `trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,p2_x,p2_z,p2_ang,t1_x,t1_z
+1,e2e,120,2,0,1,0,-55,-40,60,-55,40,120,45,0
+`;
+
+async function pair(fps) {
+  const room = await openRoom({ kind: "human-human", conditions_csv: WALK, countdown_s: 1, grace_s: 30 });
+  const a = await newPage(fps), b = await newPage(fps);
+  await a.goto(`${base}/play?token=${tokenOf(room, 0)}`);
+  await b.goto(`${base}/play?token=${tokenOf(room, 1)}`);
+  await waitFor(a, (s) => s.phase === "running" && s.others.length === 1, "running", 30000);
+  await waitFor(b, (s) => s.phase === "running" && s.others.length === 1, "running", 30000);
+  return { room, a, b };
+}
+
+function summarise(net) {
+  const c = net.corrections.slice().sort((x, y) => x - y);
+  const q = (p) => c[Math.min(c.length - 1, Math.floor(p * c.length))];
+  let longest = 0, from = null;
+  net.partnerFrozen.forEach((f, i) => {
+    if (f && from === null) from = i > 0 ? net.frameAt[i - 1] : net.frameAt[i];
+    if (!f) from = null;
+    if (f) longest = Math.max(longest, net.frameAt[i] - from);
+  });
+  return {
+    frames: c.length,
+    fps: c.length / ((net.frameAt[net.frameAt.length - 1] - net.frameAt[0]) / 1000),
+    correction_cm: [q(0.5), q(0.99), c[c.length - 1]].map((v) => +(v * 100).toFixed(2)),
+    over_1cm_pct: +(100 * c.filter((v) => v > 0.01).length / c.length).toFixed(2),
+    partner_frozen_pct: +(100 * net.partnerFrozen.filter(Boolean).length / net.partnerFrozen.length).toFixed(2),
+    longest_freeze_ms: Math.round(longest),
+    delay_ticks: +net.delayTicks.toFixed(1),
+    min_queue: net.minQueue,
+  };
+}
+
+for (const fps of [60, 20]) {
+  await test(`through the harness at 150 ms, ${fps} fps: the own herder is not corrected, the partner not frozen`, async () => {
+    const { a, b } = await pair(fps);
+    for (const p of [a, b]) await press(p, "KeyW", true);
+    await a.waitForTimeout(3000); // the input clock and the interpolation delay settle
+    for (const p of [a, b]) await p.evaluate(() => { const n = window.__corral.net; n.corrections.length = 0; n.partnerFrozen.length = 0; n.frameAt.length = 0; });
+    await a.waitForTimeout(10000);
+    const [sa, sb] = [await state(a), await state(b)];
+    assert.equal(sa.phase, "running");
+    const r = [summarise(sa.net), summarise(sb.net)];
+    results[`chromium_150ms_${fps}fps`] = r;
+    // The goals (< 1 % each, docs/netcode.md) hold for the bots through the same link
+    // (tests/tests/netcode.rs). Headless Chromium renders in software here and shares two
+    // cores: its main thread stalls for 100-300 ms at times, and each stall is a burst of
+    // starved ticks. So this bounds what a regression would break (before the input queue:
+    // 72-75 % of frames corrected > 5 cm at this round trip) and reports the figures.
+    for (const x of r) {
+      assert.ok(x.frames > 60, `frames drawn: ${JSON.stringify(x)}`);
+      assert.ok(x.over_1cm_pct < 15, `own corrections > 1 cm in under 15 % of frames: ${JSON.stringify(x)}`);
+      assert.ok(x.partner_frozen_pct < 15, `partner frozen in under 15 % of frames: ${JSON.stringify(x)}`);
+    }
+    await a.context().close();
+    await b.context().close();
+  });
+}
+
+await test("a reload mid-trial: the herder moves in the next frames", async () => {
+  const { a, b } = await pair(60);
+  await press(a, "KeyW", true);
+  await a.waitForTimeout(2500); // ~125 inputs into the trial
+  await press(a, "KeyW", false);
+  await a.reload();
+  const s = await waitFor(a, (s) => s.resumed && s.phase === "running" && s.own, "resumed after reload");
+  const before = (await state(b)).others[0];
+  await press(a, "KeyW", true);
+  const t0 = Date.now();
+  // The partner sees it move: the room took the new page's inputs.
+  const moved = await waitFor(b, (s) => Math.hypot(s.others[0].x - before.x, s.others[0].y - before.y) > 0.3, "partner sees the reloaded herder move", 3000);
+  results.reload_to_motion_ms = Date.now() - t0;
+  assert.ok(results.reload_to_motion_ms < 1500, `moved ${results.reload_to_motion_ms} ms after the key (150 ms round trip)`);
+  const own = (await state(a)).own;
+  assert.ok(Math.hypot(own.x - s.own.x, own.y - s.own.y) > 0.3, "and on its own screen");
+  assert.ok(moved);
+  await a.context().close();
+  await b.context().close();
+});
+
+await test("a silent page loses its seat within the pong deadline; the room pauses, and resumes when it is back", async () => {
+  const { a, b } = await pair(60);
+  const cdp = await b.context().newCDPSession(b);
+  await cdp.send("Debugger.enable");
+  await cdp.send("Debugger.pause"); // the page stops: no pongs, nothing read
+  const t0 = Date.now();
+  await waitFor(a, (s) => s.phase === "paused", "the room pauses", (PONG_TIMEOUT_S + 4) * 1000);
+  results.silent_to_pause_ms = Date.now() - t0;
+  assert.ok(results.silent_to_pause_ms < (PONG_TIMEOUT_S + 1.5) * 1000 + 300, `paused after ${results.silent_to_pause_ms} ms`);
+  await cdp.send("Debugger.resume");
+  await waitFor(b, (s) => s.phase === "running" && s.net.reconnects >= 1, "the page reconnects", 10000);
+  await waitFor(a, (s) => s.phase === "running", "the room resumes", 10000);
+  await a.context().close();
+  await b.context().close();
+});
+
+await test("a newer page with the seat's token takes it over from a stale one", async () => {
+  const { room, a, b } = await pair(60);
+  const cdp = await b.context().newCDPSession(b);
+  await cdp.send("Debugger.enable");
+  await cdp.send("Debugger.pause");
+  await a.waitForTimeout((STALE_AFTER_S + 0.8) * 1000);
+  const c = await newPage(60);
+  await c.goto(`${base}/play?token=${tokenOf(room, 1)}`);
+  const sc = await waitFor(c, (s) => s.resumed && s.phase === "running" && s.own, "the newer page holds the seat", 20000);
+  const before = (await state(a)).others[0];
+  await press(c, "KeyW", true);
+  await waitFor(a, (s) => Math.hypot(s.others[0].x - before.x, s.others[0].y - before.y) > 0.3, "the newer page steers", 5000);
+  await cdp.send("Debugger.resume");
+  // The stale page, back, is told (close 4001) and does not fight for the seat.
+  await b.waitForSelector("text=/continued in another|taken over by another/", { timeout: 10000 });
+  assert.equal((await state(b)).net.reconnects, 0, "the stale page did not reconnect");
+  assert.ok(sc.herder === 1);
+  for (const p of [a, b, c]) await p.context().close();
+});
+
+console.log(JSON.stringify(results, null, 1));
+await browser.close();
+netem.p.kill("SIGTERM");
+server.p.kill("SIGTERM");
+await new Promise((r) => server.p.on("exit", r));
+process.exit(failed ? 1 : 0);
