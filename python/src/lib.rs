@@ -31,9 +31,10 @@ fn err(e: impl std::fmt::Display) -> PyErr {
 /// The shipped condition files by their short names (`A`, `B`, `C`), `random:N[:SEED]`, or a path.
 fn load_conditions(spec: &str, world: &WorldParams) -> PyResult<Vec<TrialCondition>> {
     let (name, text) = match spec {
-        "A" => ("iniExperimentA.csv", include_str!("../../reference-data/conditions/iniExperimentA.csv").to_string()),
-        "B" => ("iniExperimentB.csv", include_str!("../../reference-data/conditions/iniExperimentB.csv").to_string()),
-        "C" => ("iniExperimentC.csv", include_str!("../../reference-data/conditions/iniExperimentC.csv").to_string()),
+        "A" | "B" | "C" => {
+            let (name, text) = corral_sim::shipped::condition_text(&format!("iniExperiment{spec}")).expect("shipped");
+            (name, text.to_string())
+        }
         random if random.starts_with("random:") => {
             // random:N[:SEED]: fresh two-herder starts (training and validation episodes).
             let mut parts = random.split(':').skip(1);

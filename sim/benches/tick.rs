@@ -11,7 +11,7 @@ fn main() {
 }
 
 fn trial(id: u32) -> TrialCondition {
-    let text = include_str!("../../reference-data/conditions/iniExperimentC.csv");
+    let text = corral_sim::shipped::condition_text("iniExperimentC").unwrap().1;
     parse_conditions("iniExperimentC.csv", text, &WorldParams::default()).unwrap().trial(id).unwrap().clone()
 }
 
@@ -57,7 +57,7 @@ fn env_step_20_worlds(bencher: divan::Bencher) {
     use corral_sim::env::{EnvConfig, Mode, VecEnv};
     // The training profile (the shipped models were trained under it).
     let model = Profile::Improved.params();
-    let text = include_str!("../../reference-data/conditions/iniExperimentC.csv");
+    let text = corral_sim::shipped::condition_text("iniExperimentC").unwrap().1;
     let conditions = parse_conditions("iniExperimentC.csv", text, &model.world).unwrap().trials;
     let config = EnvConfig {
         mode: Mode::HumanSensitive { partner: PolicyKind::Sca },

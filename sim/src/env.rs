@@ -357,7 +357,7 @@ mod tests {
 
     fn config(mode: Mode) -> EnvConfig {
         let world = WorldParams::default();
-        let text = include_str!("../../reference-data/conditions/iniExperimentC.csv");
+        let text = crate::shipped::condition_text("iniExperimentC").unwrap().1;
         let set = parse_conditions("iniExperimentC.csv", text, &world).unwrap();
         EnvConfig {
             mode,

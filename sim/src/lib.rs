@@ -30,6 +30,7 @@ pub mod onnx;
 pub mod params;
 pub mod plan;
 pub mod selection;
+pub mod shipped;
 pub mod world;
 
 pub use conditions::{ConditionError, ConditionSet, TrialCondition, parse_conditions};

@@ -262,7 +262,7 @@ fn decisions_every_quarter_second_and_a_one_second_pause_after_containment() {
 fn same_setup_same_bits() {
     let c = corral_sim::parse_conditions(
         "iniExperimentC.csv",
-        include_str!("../../reference-data/conditions/iniExperimentC.csv"),
+        corral_sim::shipped::condition_text("iniExperimentC").unwrap().1,
         &W(),
     )
     .unwrap();

@@ -7,7 +7,7 @@ use corral_sim::{Heuristic, Outcome, PolicyKind, Profile, TargetSelector, parse_
 
 fn run(profile: Profile, plan_slot: Option<usize>) -> Vec<TrialSummary> {
     let model = profile.params();
-    let text = include_str!("../../reference-data/conditions/iniExperimentC.csv");
+    let text = corral_sim::shipped::condition_text("iniExperimentC").unwrap().1;
     let set = parse_conditions("iniExperimentC.csv", text, &model.world).unwrap();
     set.trials
         .iter()
