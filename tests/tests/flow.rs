@@ -389,3 +389,117 @@ async fn pages_carry_their_texts_and_questions() {
         json!({ "age": "prefer not to say", "gender": "prefer not to say", "handedness": "left", "gaming": "never", "sleep": 7.5 })
     );
 }
+
+const PILOT: &str = r###"
+name = "pilot"
+seed = 3
+partner = "aa"
+contact = "Dr Herd, herd@lab.example"
+redirect = "https://app.prolific.com/submissions/complete?cc={code}"
+completion_codes = { completed = "P-OK", declined = "P-NO" }
+
+[texts]
+consent = "## Pilot\n\nWe pilot a **game**. <img src=x onerror=alert(1)>"
+
+[[questions]]
+id = "sleep"
+type = "choice"
+label = "Sleep?"
+options = ["badly", "well"]
+
+[[aa_conditions]]
+name = "sca"
+policy = "sca"
+
+[[blocks]]
+name = "practice"
+kind = "practice"
+mode = "solo"
+conditions = "iniExperimentA"
+trials = "1"
+time_limit_s = 0.3
+
+[[blocks]]
+name = "test"
+kind = "test"
+mode = "paired"
+conditions = "iniExperimentC-HumanAA-HumanPlayer{player}"
+trials = "7"
+time_limit_s = 0.3
+"###;
+
+/// The admin previews every page; the participants table says each one's ending, code,
+/// room and condition; a refused link is a page for a browser and JSON for a script.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_admin_previews_pages_and_sees_endings_and_refusals_are_pages() {
+    let mut s = TestServer::start().await;
+    let a = common::admin_login(&s).await;
+    let (code, st) = common::admin_post(&s, &a, "/api/admin/studies", json!({ "toml": PILOT })).await;
+    assert_eq!(code, 201, "{st}");
+    let id = st["study_id"].as_i64().unwrap();
+    let get = |path: String| {
+        let cookie = a.0.clone();
+        let url = s.http(&path);
+        async move { reqwest::Client::new().get(url).header("cookie", cookie).send().await.unwrap().json::<Value>().await.unwrap() }
+    };
+    let pages = get(format!("/api/admin/studies/{id}/preview")).await;
+    let names: Vec<&str> = pages.as_array().unwrap().iter().map(|p| p["page"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "consent",
+            "demographics",
+            "instructions",
+            "controls",
+            "break",
+            "lobby",
+            "debrief (completed)",
+            "debrief (disconnected)",
+            "debrief (interrupted)",
+            "done (completed)",
+            "done (declined)"
+        ]
+    );
+    let consent = pages[0]["view"]["html"].as_str().unwrap();
+    assert!(consent.contains("<h2>Pilot</h2>") && consent.contains("<strong>game</strong>"), "{consent}");
+    assert!(!consent.contains("<img") && consent.contains("&lt;img"), "raw HTML shown as text: {consent}");
+    assert_eq!(pages[1]["view"]["questions"][4]["id"], "sleep");
+    assert_eq!(pages[10]["view"]["completion_code"], "P-NO");
+    // Two participants: one declines, one (from Prolific) consents.
+    let no = P::join(&s, &format!("?study={id}")).await;
+    no.ok(json!({ "step": "consent", "agree": false })).await;
+    let yes = P::join(&s, &format!("?study={id}&PROLIFIC_PID=pp1&STUDY_ID=x&SESSION_ID=y")).await;
+    yes.ok(json!({ "step": "consent", "agree": true })).await;
+    let v = no.get().await;
+    assert!(v["redirect"].is_null(), "a lab-link participant stays on the page: {v}");
+    let ps = get("/api/admin/participants".into()).await;
+    let by = |pid: Option<&str>| ps.as_array().unwrap().iter().find(|p| p["prolific_pid"].as_str() == pid).unwrap().clone();
+    let declined = by(None);
+    assert_eq!(
+        (declined["outcome"].as_str(), declined["completion_code"].as_str()),
+        (Some("declined"), Some("P-NO")),
+        "{declined}"
+    );
+    assert!(declined["condition"].is_null() && declined["ended_at"].is_string(), "{declined}");
+    let consented = by(Some("pp1"));
+    assert_eq!(consented["condition"], json!({ "session": 0, "aa_condition": "sca", "swap": false }), "{consented}");
+    // Refusals: a page for a browser (with the study's contact), JSON for a script.
+    let http = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let (_, slot) =
+        common::admin_post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "duration_s": 600, "capacity": 1 })).await;
+    let link = slot["link"].as_str().unwrap().to_string();
+    let first = P::join(&s, &link.replace("/join", "")).await;
+    first.ok(json!({ "step": "consent", "agree": true })).await;
+    let r = http.get(s.http(&link)).header("accept", "text/html,application/xhtml+xml").send().await.unwrap();
+    assert_eq!(r.status(), 403);
+    assert!(r.headers()["content-type"].to_str().unwrap().starts_with("text/html"));
+    let page = r.text().await.unwrap();
+    assert!(page.contains("This session is full") && page.contains("herd@lab.example") && !page.contains("{\""), "{page}");
+    let r = http.get(s.http(&link)).send().await.unwrap();
+    assert_eq!(r.status(), 403);
+    assert_eq!(r.json::<Value>().await.unwrap(), json!({ "error": "this session is full", "code": "slot_full" }));
+    let r = http.get(s.http("/join?slot=nope")).header("accept", "text/html").send().await.unwrap();
+    assert_eq!(r.status(), 404);
+    assert!(r.text().await.unwrap().contains("This link does not work"));
+    s.shutdown().await;
+}
