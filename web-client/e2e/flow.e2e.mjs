@@ -97,7 +97,7 @@ async function createStudy(admin, toml, name) {
   return { id, link: `${base}/join?study=${id}`, locator: study };
 }
 
-const blocks = (practiceS, paired) => `
+const blocks = (practiceS, paired, moreSolo = false) => `
 [[blocks]]
 name = "practice"
 kind = "practice"
@@ -105,7 +105,15 @@ mode = "solo"
 conditions = "iniExperimentA"
 trials = "1"
 time_limit_s = ${practiceS}
-${paired ? `
+${moreSolo ? `
+[[blocks]]
+name = "more practice"
+kind = "practice"
+mode = "solo"
+conditions = "iniExperimentA"
+trials = "2"
+time_limit_s = 0.5
+` : ""}${paired ? `
 [[blocks]]
 name = "test"
 kind = "test"
@@ -153,7 +161,7 @@ prefer_not_to_say = true
 [[aa_conditions]]
 name = "sca"
 policy = "sca"
-${blocks(4, "iniExperimentC-HumanAA-HumanPlayer{player}")}`;
+${blocks(4, "iniExperimentC-HumanAA-HumanPlayer{player}", true)}`;
 
 const PAIRS = `name = "Pairs with a short lobby"
 seed = 6
@@ -258,8 +266,11 @@ await test("a study with its own texts and an extra question: admin preview, the
   const debug = await p.locator(".debug").textContent();
   assert.match(debug, /frames +\d+\.\d fps, interval p95 \d+\.\d ms/);
   await shot(p, "hud-running");
-  // The paired block with the artificial partner, then the debrief.
+  // The second solo block (a room of its own, the same step) and the paired block with
+  // the artificial partner, then the debrief.
   await untilStep(p, "debrief", 40000);
+  const rooms = sql("SELECT r.kind, COUNT(t.id) FROM rooms r JOIN seats s ON s.room_id = r.id JOIN participants p ON p.id = s.participant_id LEFT JOIN trials t ON t.room_id = r.id WHERE p.prolific_pid = 'PILOT1' GROUP BY r.id ORDER BY r.id");
+  assert.deepEqual(rooms, [["solo", 1], ["solo", 1], ["human-aa", 1]], "each block played in the browser");
   assert.ok((await p.locator(".ending").textContent()).includes("finished all the trials"));
   assert.ok((await p.locator(".text").textContent()).includes("Thanks for piloting our game"));
   await p.fill("textarea[name=comments]", "The zone was easy to see.");

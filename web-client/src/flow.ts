@@ -159,6 +159,7 @@ export function plainPage(root: HTMLElement, title: string, text: string, contac
 
 export class Flow {
   private game: Game | null = null;
+  private seat: string | null = null;
   private poll: number | null = null;
   private current: string | null = null;
   private view: FlowView | null = null;
@@ -308,6 +309,7 @@ export class Flow {
   private stopGame(): void {
     this.game?.stop();
     this.game = null;
+    this.seat = null;
     if (this.keyListener) window.removeEventListener("keydown", this.keyListener);
     this.keyListener = null;
   }
@@ -321,10 +323,15 @@ export class Flow {
     document.body.dataset.step = v.step;
     document.documentElement.lang = v.language;
     if (v.step === "practice" || v.step === "trials") {
-      if (!this.game || stepChanged) {
+      // A new room (the next block of the same step has its own seat) gets a new game.
+      if (!this.game || stepChanged || v.seat_token !== this.seat) {
         this.stopGame();
+        this.seat = v.seat_token;
         this.game = new Game(this.app, this.wsUrl, v.seat_token!, { strings: v.strings, breakHtml: fillKeys(v.break_html ?? "") });
         this.game.onFinished = () => setTimeout(() => void this.refresh(), 1500);
+        // A seat gone for good (its room finished, the server restarted): the server says
+        // where the participant is now.
+        this.game.onGone = () => setTimeout(() => void this.refresh(), 1000);
         this.game.start();
       }
       return;

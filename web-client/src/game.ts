@@ -120,6 +120,8 @@ export class Game {
     net: { corrections: [], partnerFrozen: [], frameAt: [], queue: null, minQueue: null, inputRate: 1, starvedSeen: 0, reconnects: 0, delayTicks: 2, bufferTicks: 0 },
   };
   onFinished: (reason: string | null) => void = () => {};
+  /** The seat is gone for good (refused, or taken over by another connection). */
+  onGone: () => void = () => {};
   private abort = new AbortController();
   private stopped = false;
 
@@ -131,9 +133,14 @@ export class Game {
     this.conn.onMessage = (m) => this.onMessage(m);
     this.conn.onStatus = (s, d) => {
       // Said plainly, and never overwritten by "connection lost" once the seat is elsewhere.
-      if (s === "refused") this.showOverlay(`${escHtml(this.t("error_title"))}: ${escHtml(d ?? "")}`, "refused");
-      else if (s === "retrying") this.showOverlay(escHtml(this.t("seat_elsewhere")), "elsewhere");
-      else if (s === "closed" && d === "replaced") this.showOverlay(escHtml(this.t("replaced")), "replaced");
+      if (s === "refused") {
+        this.showOverlay(`${escHtml(this.t("error_title"))}: ${escHtml(d ?? "")}`, "refused");
+        this.onGone();
+      } else if (s === "retrying") this.showOverlay(escHtml(this.t("seat_elsewhere")), "elsewhere");
+      else if (s === "closed" && d === "replaced") {
+        this.showOverlay(escHtml(this.t("replaced")), "replaced");
+        this.onGone();
+      }
       else if (s === "closed" && this.state.phase !== "finished" && this.overlayKind !== "elsewhere") this.showOverlay(escHtml(this.t("connection_lost")), "lost");
     };
     (window as unknown as { __corral: GameState }).__corral = this.state;
