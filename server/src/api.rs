@@ -266,6 +266,8 @@ pub fn router(app: Arc<App>) -> Router {
                 tower_http::services::ServeDir::new(&dir).fallback(tower_http::services::ServeFile::new(dir.join("index.html"))),
             );
         }
+        // The client built into the binary (`corral serve` from any directory).
+        None if app.config.embedded_web && crate::web::embedded() => r = r.fallback(crate::web::serve),
         None => r = r.route("/", get(demo_page)),
     }
     r.with_state(app)

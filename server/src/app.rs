@@ -24,6 +24,8 @@ pub struct ServeConfig {
     pub grace_s: f64,
     /// The built web client (served at `/` when it has an `index.html`).
     pub web_dir: Option<PathBuf>,
+    /// Without such a folder, serve the client embedded in the binary (`web.rs`).
+    pub embedded_web: bool,
     /// Open an AA+AA demo room at start-up, watchable at `/demo`.
     pub demo_room: bool,
     /// Store writer batch interval (at most this much is lost in a crash).
@@ -50,6 +52,7 @@ impl Default for ServeConfig {
             db: PathBuf::from("corral.db"),
             grace_s: 30.0,
             web_dir: None,
+            embedded_web: false,
             demo_room: false,
             batch_interval: Duration::from_millis(250),
             flow: crate::participants::FlowConfig::demo(),

@@ -21,6 +21,7 @@
 //! - [`policies`]: AA policies by name: heuristics and ONNX models (loaded once, timed).
 //! - [`export`], [`import`], [`unity`]: the log as files (tidy CSV, Unity layout, JSON lines,
 //!   summary, events, participants, codebook) and original recordings back in.
+//! - [`web`]: the web client embedded at build time (`build.rs`).
 //! - [`conditions`]: the original condition files, embedded.
 //! - [`limits`]: bounds, caps and per-address rate limits (`docs/security.md`).
 
@@ -51,4 +52,5 @@ pub mod studies;
 pub mod table;
 pub mod trials;
 pub mod unity;
+pub mod web;
 pub mod ws;

@@ -25,7 +25,8 @@ enum Command {
         /// Grace window for a disconnected participant, s.
         #[arg(long, default_value_t = 30.0)]
         grace: f64,
-        /// The built web client to serve at `/`.
+        /// The built web client to serve at `/` (without an `index.html` there: the client
+        /// embedded in the binary at build time).
         #[arg(long, default_value = "web-client/dist")]
         web: PathBuf,
         /// Do not open the AA+AA demo room.
@@ -158,6 +159,7 @@ fn main() -> std::process::ExitCode {
                     db,
                     grace_s: grace,
                     web_dir: Some(web),
+                    embedded_web: true,
                     demo_room: !no_demo,
                     batch_interval: Duration::from_millis(batch_ms.max(1)),
                     open_rooms: !closed_rooms,
