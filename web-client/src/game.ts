@@ -412,15 +412,24 @@ export class Game {
    * above the view's centre line (it hides no cow), the pause and break overlays. */
   private renderHud(): void {
     const q = (s: string) => this.root.querySelector(s) as HTMLElement;
+    // Written only when it changes: the HUD is redrawn 50 times a second.
+    const set = (sel: string, text: string) => {
+      if (this.hudText.get(sel) === text) return;
+      this.hudText.set(sel, text);
+      q(sel).textContent = text;
+    };
     const n = this.state.nTrials;
-    q(".hud-trial").textContent = n ? this.t("hud_trial", { k: Math.min(this.state.trialIndex + 1, n), n }) : "";
+    set(".hud-trial", n ? this.t("hud_trial", { k: Math.min(this.state.trialIndex + 1, n), n }) : "");
     const dt = this.field?.dt ?? 0.02;
     const running = this.state.phase === "running" || this.state.phase === "paused";
     const left = running ? this.timeLimit - this.state.tick * dt : this.timeLimit;
-    q(".hud-time").textContent = this.timeLimit > 0 ? this.t("hud_time", { time: clock(left) }) : "";
-    q(".hud-time").classList.toggle("low", running && left <= 10);
+    set(".hud-time", this.timeLimit > 0 ? this.t("hud_time", { time: clock(left) }) : "");
+    if (this.hudText.get("low") !== String(running && left <= 10)) {
+      this.hudText.set("low", String(running && left <= 10));
+      q(".hud-time").classList.toggle("low", running && left <= 10);
+    }
     const inZone = this.state.targets.filter((t) => t.contained).length;
-    q(".hud-cows").textContent = this.nTargets ? this.t("hud_cows", { k: inZone, n: this.nTargets }) : "";
+    set(".hud-cows", this.nTargets ? this.t("hud_cows", { k: inZone, n: this.nTargets }) : "");
     const me = this.state.herder;
     const partner = this.slots.find((_, i) => i !== me);
     let ptext = this.t("hud_alone");
@@ -428,11 +437,10 @@ export class Game {
       const i = this.slots.indexOf(partner);
       ptext = partner.kind === "artificial" ? this.t("hud_partner_aa") : this.waitingFor.includes(i) ? this.t("hud_partner_away") : this.t("hud_partner_human");
     }
-    q(".hud-partner").textContent = ptext;
-    q(".hud-hint").textContent = `${this.t("hud_hint", { keys: keysText() })} · F2`;
-    const cd = q(".countdown");
+    set(".hud-partner", ptext);
+    set(".hud-hint", `${this.t("hud_hint", { keys: keysText() })} · F2`);
     const secs = Math.ceil(this.phaseLeft ?? 0);
-    cd.textContent = this.state.phase === "countdown" ? this.t("hud_starting", { s: secs }) : "";
+    set(".countdown", this.state.phase === "countdown" ? this.t("hud_starting", { s: secs }) : "");
     const e = escHtml;
     switch (this.state.phase) {
       case "paused":
@@ -454,18 +462,24 @@ export class Game {
   }
 
   private overlayKind: string | null = null;
+  private overlayHtml: string | null = null;
+  private hudText = new Map<string, string>();
 
   private showOverlay(html: string, kind = "message"): void {
     const o = this.root.querySelector(".overlay") as HTMLElement | null;
     if (!o) return;
+    if (this.overlayKind === kind && this.overlayHtml === html && !o.classList.contains("hidden")) return;
     this.overlayKind = kind;
+    this.overlayHtml = html;
     o.dataset.kind = kind;
     o.innerHTML = html;
     o.classList.remove("hidden");
   }
 
   private hideOverlay(): void {
+    if (this.overlayKind === null) return;
     this.overlayKind = null;
+    this.overlayHtml = null;
     this.root.querySelector(".overlay")?.classList.add("hidden");
   }
 }
