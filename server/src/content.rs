@@ -873,7 +873,7 @@ impl Content {
     fn fill(&self, md: &str, lang: &str) -> String {
         md.replace("{minutes}", &self.minutes.to_string())
             .replace("{seconds}", &format!("{}", self.lobby_timeout_s.ceil() as i64))
-            .replace("{contact}", &self.contact_line(lang))
+            .replace("{contact}", &markdown_literal(&self.contact_line(lang)))
     }
 
     /// The questionnaire as the browser renders it, in `lang`.
@@ -908,6 +908,18 @@ impl Content {
         }
         Ok(serde_json::Value::Object(out))
     }
+}
+
+/// `s` as Markdown that renders as exactly `s` (an e-mail address with underscores stays one).
+fn markdown_literal(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        if matches!(c, '\\' | '`' | '*' | '_' | '[' | ']' | '<' | '>' | '#' | '!' | '|' | '~') {
+            out.push('\\');
+        }
+        out.push(c);
+    }
+    out
 }
 
 /// Markdown to HTML for participants: raw HTML is shown as text, images are dropped
@@ -989,6 +1001,14 @@ mod tests {
         assert!(!h.contains("<div") && h.contains("&lt;div onclick=x&gt;"), "{h}");
         assert!(h.contains("href=\"https://x.org\"") && !h.contains("javascript:") && h.contains("bad"), "{h}");
         assert!(!h.contains("<img") && h.contains("img"), "{h}");
+    }
+
+    #[test]
+    fn the_contact_is_shown_as_written() {
+        let f = ContentFile { contact: Some("Dr A_B, <a_b@lab.example>".into()), ..Default::default() };
+        let c = f.resolve(Design::Solo, 10, 60.0);
+        let h = c.html("debrief", "en");
+        assert!(h.contains("Dr A_B, &lt;a_b@lab.example&gt;"), "{h}");
     }
 
     #[test]

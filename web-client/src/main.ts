@@ -4,6 +4,7 @@
 import { adminApp } from "./admin";
 import { Flow, plainPage } from "./flow";
 import { Game } from "./game";
+import { keysText, loadKeyLabels } from "./keys";
 import "./style.css";
 
 const app = document.getElementById("app")!;
@@ -20,8 +21,9 @@ function landing(): void {
       </p>
       <p><a href="/join">Take part as a participant</a> (consent, a few questions, practice, then trials with a partner)</p>
       <p><a href="/demo">Watch two artificial herders (bird's-eye)</a></p>
-      <p class="small">Click the view to look around with the mouse; move with W, A, S, D.</p>
+      <p class="small">Click the view to look around with the mouse; move with <span class="move-keys">${keysText()}</span>.</p>
     </main>`;
+  void loadKeyLabels().then(() => app.querySelector(".move-keys")?.replaceChildren(keysText()));
   document.getElementById("solo")!.onclick = () => openRoom({ kind: "solo", trials: "1-5" });
   document.getElementById("aa")!.onclick = () => openRoom({ kind: "human-aa", trials: "7-12" });
 }
