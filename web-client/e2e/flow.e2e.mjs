@@ -3,7 +3,8 @@
 // texts and an extra question (and the admin's preview of it); a participant who does not
 // agree; a lobby that times out; a participant who comes back by the back button, by a
 // second click of the link and in a second tab (one record); AZERTY keys; broken and
-// refused links. Screenshots go to docs/screenshots/ (flow-*.png).
+// refused links. Screenshots (flow-*.png) go to e2e/screenshots/, or with
+// E2E_DOCS_SCREENSHOTS=1 to docs/screenshots/ (the ones the docs show).
 
 import { chromium } from "playwright-core";
 import { spawn, spawnSync } from "node:child_process";
@@ -14,7 +15,7 @@ import assert from "node:assert/strict";
 
 const here = path.dirname(new URL(import.meta.url).pathname);
 const bin = path.resolve(here, "../../target/release/corral");
-const shots = path.resolve(here, "../../docs/screenshots");
+const shots = process.env.E2E_DOCS_SCREENSHOTS ? path.resolve(here, "../../docs/screenshots") : path.join(here, "screenshots");
 mkdirSync(shots, { recursive: true });
 const shot = (page, name, opts = {}) => page.screenshot({ path: path.join(shots, `flow-${name}.png`), ...opts });
 const db = path.join(mkdtempSync(path.join(tmpdir(), "corral-flow-e2e-")), "corral.db");
