@@ -58,6 +58,8 @@ const browser = await chromium.launch({
 const results = {};
 let failed = false;
 async function test(name, fn) {
+  // E2E_ONLY=text runs only the tests whose name contains it (while debugging one).
+  if (process.env.E2E_ONLY && !name.includes(process.env.E2E_ONLY)) return;
   const t0 = Date.now();
   try {
     await fn();
@@ -191,8 +193,10 @@ await test("two browsers pair up and finish a trial together; pause overlay", as
   await b.goto(`${base}/play?token=${tokenOf(room, 1)}`);
   await waitFor(a, (s) => s.phase === "running", "running");
   await waitFor(b, (s) => s.phase === "running", "running");
-  // Player A walks the cow in, as a person would: push while it would stop short of the
-  // zone's centre, back off when it would coast past it.
+  // Player A walks the cow in, as a careful person would: push while it would stop well
+  // short of the zone's centre, back off when it would not. Stopping short is recoverable
+  // (push again); coasting past is not (the herder is on the wrong side), so the margin
+  // allows for the input delay of a queue kept one to two ticks deep and a loaded machine.
   const press = (page, code, down) => page.evaluate(([c, d]) => window.dispatchEvent(new KeyboardEvent(d ? "keydown" : "keyup", { code: c })), [code, down]);
   let held = null;
   const t0 = Date.now();
@@ -202,7 +206,7 @@ await test("two browsers pair up and finish a trial together; pause overlay", as
     const t = s.targets[0];
     const rest = t.x + t.vx / 0.2;
     const dist = Math.hypot(s.own.x - t.x, s.own.y - t.y);
-    const want = rest > 2.0 ? "KeyW" : dist < 10.5 ? "KeyS" : null;
+    const want = rest > 3.0 ? "KeyW" : dist < 10.5 ? "KeyS" : null;
     if (want !== held) {
       if (held) await press(a, held, false);
       if (want) await press(a, want, true);
