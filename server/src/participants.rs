@@ -397,10 +397,16 @@ async fn early_end(app: &App, participant: i64, room_id: i64, reason: Option<&st
     if !matches!(reason, Some("grace_expired" | "lobby_timeout" | "abandoned")) {
         return Ok("interrupted");
     }
-    // Who was away at the end: the seats' connections in memory, else the logged
-    // seat events (a room forgotten since).
+    // Who was away at the end: the room's seats as it finished (its health stops with
+    // it; the sockets it closes afterwards do not count), else the logged seat events (a
+    // room forgotten since).
     let mine = token_hash(&app.seat_token(participant, room_id));
-    let held = app.tokens.lock().unwrap().get(&mine).map(|t| t.connected);
+    let herder = app.tokens.lock().unwrap().get(&mine).and_then(|t| t.herder);
+    let held = herder.and_then(|h| {
+        let rooms = app.rooms.lock().unwrap();
+        let health = rooms.get(&room_id)?.health.lock().unwrap();
+        health.seats.get(h as usize).map(|s| s.connected)
+    });
     let me_connected = match held {
         Some(c) => c,
         None => {
@@ -468,7 +474,17 @@ async fn advance(app: &App, row: &mut Row) -> Result<(), Response> {
             Some((true, reason)) if reason.as_deref() == Some("all_trials_done") => next_block(app, row, &plan).await?,
             Some((true, reason)) => {
                 let outcome = early_end(app, row.id, room_id, reason.as_deref()).await?;
-                finish(app, row.id, &plan, outcome).await?
+                finish(app, row.id, &plan, outcome).await?;
+                // The partner who left is recorded now too (they may never come back).
+                if outcome == "partner_lost"
+                    && let Some(p) = row.partner_id
+                {
+                    let partner = reload(app, p).await?;
+                    if partner.room_id == Some(room_id) && partner.outcome.is_none() {
+                        let theirs = early_end(app, p, room_id, reason.as_deref()).await?;
+                        finish(app, p, &plan, theirs).await?;
+                    }
+                }
             }
             // The room is gone without an end (a server restart): the session cannot go on.
             None => finish(app, row.id, &plan, "interrupted").await?,

@@ -286,11 +286,26 @@ async fn a_partner_lost_for_good_and_a_dropped_participant_have_their_endings() 
     })
     .await;
     drop(cb); // b's browser goes away and does not come back within the grace window
+    // The room ends and closes a's socket too; only then does a's page ask (as a browser
+    // does, a moment after the end): the ending is what it was when the room ended.
+    ca.until(5.0, |m| {
+        matches!(m, corral_protocol::ServerMsg::PhaseChanged { phase: corral_protocol::Phase::Finished, .. }).then_some(())
+    })
+    .await;
+    tokio::time::sleep(std::time::Duration::from_millis(800)).await;
     let d = a.until_step("debrief").await;
     assert_eq!(d["outcome"], "partner_lost", "{d}");
     assert!(d["ending_html"].as_str().unwrap().contains("partner lost their connection"), "{d}");
     let v = a.ok(json!({ "step": "debrief", "comments": null })).await;
     assert_eq!(v["completion_code"], "CORRAL-INTERRUPTED", "partner_lost has interrupted's code unless it has its own");
+    // b's ending is recorded although b never came back to ask.
+    let pool = s.pool().await;
+    let (outcome,): (Option<String>,) =
+        sqlx::query_as("SELECT outcome FROM participants WHERE id = (SELECT MAX(id) FROM participants)")
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+    assert_eq!(outcome.as_deref(), Some("disconnected"));
     let d = b.until_step("debrief").await;
     assert_eq!(d["outcome"], "disconnected", "{d}");
     s.shutdown().await;

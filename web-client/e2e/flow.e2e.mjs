@@ -29,7 +29,7 @@ function sql(query, ...args) {
 
 const made = spawnSync(bin, ["admin", "create-user", "lab", "--db", db], { input: "correct horse battery\n", encoding: "utf8" });
 assert.equal(made.status, 0, made.stderr);
-const server = spawn(bin, ["serve", "--addr", "127.0.0.1:0", "--db", db, "--no-demo", "--web", path.resolve(here, "../dist")], { stdio: ["ignore", "pipe", "inherit"] });
+const server = spawn(bin, ["serve", "--addr", "127.0.0.1:0", "--db", db, "--no-demo", "--grace", "2", "--web", path.resolve(here, "../dist")], { stdio: ["ignore", "pipe", "inherit"] });
 const base = await new Promise((resolve, reject) => {
   server.stdout.on("data", (d) => {
     const m = /http:\/\/([0-9.:]+)/.exec(String(d));
@@ -175,6 +175,33 @@ contact = "Dr Ada Herd, herding-lab@uni.example"
 completion_codes = { completed = "PAIRS-OK", no_partner = "PAIRS-TIMEOUT", interrupted = "PAIRS-INT" }
 ${blocks(0.5, "iniExperimentC")}`;
 
+const TEAMS = `name = "Teams"
+seed = 8
+partner = "human"
+lobby_timeout_s = 60
+lobby_fallback = "end"
+countdown_s = 0
+inter_trial_s = 0.5
+contact = "Dr Ada Herd, herding-lab@uni.example"
+completion_codes = { completed = "TEAMS-OK", no_partner = "TEAMS-TIMEOUT", partner_lost = "TEAMS-PARTNER", interrupted = "TEAMS-INT" }
+
+[[blocks]]
+name = "practice"
+kind = "practice"
+mode = "solo"
+conditions = "iniExperimentA"
+trials = "1"
+time_limit_s = 0.5
+
+[[blocks]]
+name = "test"
+kind = "test"
+mode = "paired"
+conditions = "iniExperimentC"
+trials = "7"
+time_limit_s = 60
+`;
+
 const SOLO = `name = "Solo with a long practice"
 seed = 7
 countdown_s = 1
@@ -203,13 +230,14 @@ async function passControls(p, keys = { KeyW: "w", KeyA: "a", KeyS: "s", KeyD: "
 }
 
 let admin;
-let pilot, pairs, solo;
+let pilot, pairs, solo, teams;
 
 await test("a study with its own texts and an extra question: admin preview, then a participant from Prolific", async () => {
   admin = await adminPage();
   pilot = await createStudy(admin, PILOT, "Pilot with custom texts");
   pairs = await createStudy(admin, PAIRS, "Pairs with a short lobby");
   solo = await createStudy(admin, SOLO, "Solo with a long practice");
+  teams = await createStudy(admin, TEAMS, "Teams");
   // The admin previews every page of the study.
   await pilot.locator.locator("summary", { hasText: "Preview every page" }).click();
   const tabs = pilot.locator.locator(".preview-tabs button");
@@ -330,6 +358,39 @@ await test("a lobby that times out: the page says so, with the timeout code", as
   const rows = sql("SELECT outcome, completion_code FROM participants WHERE corral_study = ? AND entry = 'link'", pairs.id);
   assert.deepEqual(rows, [["no_partner", "PAIRS-TIMEOUT"]]);
   await p.context().close();
+});
+
+await test("a partner lost for good: the one left behind is told so, with the partner-lost code", async () => {
+  const arrive = async () => {
+    const p = await newPage();
+    await p.goto(teams.link);
+    await untilStep(p, "consent");
+    await p.check("input[name=agree]");
+    await p.getByRole("button", { name: "Continue" }).click();
+    await answerQuestions(p);
+    await p.getByRole("button", { name: "Continue" }).click();
+    await untilStep(p, "instructions");
+    await p.getByRole("button", { name: "I understand" }).click();
+    await passControls(p);
+    await p.getByRole("button", { name: "Continue" }).click();
+    return p;
+  };
+  const [a, b] = await Promise.all([arrive(), arrive()]);
+  for (const p of [a, b]) await waitFor(p, (s) => s.phase === "running" && s.others.length === 1, "paired trial", 40000);
+  const partnerText = await a.locator(".hud-partner").textContent();
+  assert.ok(partnerText.includes("Partner: connected"), partnerText);
+  await b.context().close(); // b's browser goes away for good
+  await waitFor(a, (s) => s.phase === "paused", "paused", 10000);
+  await a.locator(".overlay", { hasText: "your partner lost their connection" }).waitFor();
+  await untilStep(a, "debrief", 20000);
+  assert.ok((await a.locator(".ending").textContent()).includes("Your partner lost their connection and did not come back"));
+  await shot(a, "partner-lost");
+  await a.getByRole("button", { name: "Finish" }).click();
+  await untilStep(a, "done");
+  assert.equal(await a.locator(".code").textContent(), "TEAMS-PARTNER");
+  const rows = sql("SELECT outcome, completion_code FROM participants WHERE corral_study = ? ORDER BY id", teams.id);
+  assert.deepEqual(rows.map((r) => r[0]).sort(), ["disconnected", "partner_lost"], `both endings recorded (the one who left never came back): ${JSON.stringify(rows)}`);
+  await a.context().close();
 });
 
 await test("coming back: the back button, a second click of the link, a second tab — one record", async () => {
