@@ -1201,7 +1201,7 @@ async fn refusal_page(app: &App, entry: &Entry, refused: Response) -> Response {
         "slot_full" => ("full_title", "full_text"),
         "slot_not_open" => ("not_open_title", "not_open_text"),
         "slot_closed" => ("closed_title", "closed_text"),
-        "slot_unknown" => ("broken_title", "broken_text"),
+        "slot_unknown" | "broken_link" => ("broken_title", "broken_text"),
         "study_unknown" => ("unknown_study_title", "unknown_study_text"),
         "study_only" => ("study_only_title", "study_only_text"),
         "bad_ids" => ("refused_title", "bad_ids_text"),
@@ -1250,11 +1250,19 @@ pub async fn join(
     peer: Option<axum::Extension<crate::limits::Peer>>,
     jar: axum_extra::extract::cookie::CookieJar,
     headers: axum::http::HeaderMap,
-    Query(mut entry): Query<Entry>,
+    query: Result<Query<Entry>, axum::extract::rejection::QueryRejection>,
 ) -> Response {
     let addr = crate::api::peer(&peer);
     // A browser gets pages; a script (no `text/html` in Accept) gets JSON.
     let browser = headers.get(axum::http::header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|a| a.contains("text/html"));
+    // A link cut or mangled on the way (`?study=1x`): not a bare error line.
+    let mut entry = match query {
+        Ok(Query(e)) => e,
+        Err(e) => {
+            let refused = refuse(StatusCode::BAD_REQUEST, "broken_link", format!("this link is not whole: {}", e.body_text()));
+            return if browser { refusal_page(&app, &Entry::default(), refused).await } else { refused };
+        }
+    };
     if entry.lang.is_none() {
         entry.lang =
             headers.get(axum::http::header::ACCEPT_LANGUAGE).and_then(|v| v.to_str().ok()).map(|s| s.chars().take(200).collect());

@@ -516,5 +516,11 @@ async fn the_admin_previews_pages_and_sees_endings_and_refusals_are_pages() {
     let r = http.get(s.http("/join?slot=nope")).header("accept", "text/html").send().await.unwrap();
     assert_eq!(r.status(), 404);
     assert!(r.text().await.unwrap().contains("This link does not work"));
+    // A study link cut short in the middle of its number.
+    let r = http.get(s.http(&format!("/join?study={id}x"))).header("accept", "text/html").send().await.unwrap();
+    assert_eq!(r.status(), 400);
+    assert!(r.text().await.unwrap().contains("This link does not work"));
+    let r = http.get(s.http(&format!("/join?study={id}x"))).send().await.unwrap();
+    assert_eq!(r.json::<Value>().await.unwrap()["code"], "broken_link");
     s.shutdown().await;
 }
