@@ -202,6 +202,35 @@ trials = "7"
 time_limit_s = 60
 `;
 
+const keys = ["consent", "questions", "instructions", "lobby", "break", "debrief", "declined", "completed", "no_partner", "partner_lost", "disconnected", "interrupted"];
+const BILINGUAL = `name = "Bilingual"
+seed = 9
+languages = ["en", "fr"]
+default_questions = false
+completion_codes = { completed = "BI-OK" }
+
+[texts]
+${keys.map((k) => k === "consent"
+    ? `consent = { en = "**Welcome.** You will herd cows.", fr = "**Bienvenue.** Vous allez rassembler des vaches." }`
+    : `${k} = { en = "English ${k}", fr = "Français ${k}" }`).join("\n")}
+
+[strings]
+consent_title = { en = "Consent", fr = "Consentement" }
+continue = { en = "Continue", fr = "Continuer" }
+agree_label = { en = "I agree to take part.", fr = "J'accepte de participer." }
+disagree = { en = "I do not agree", fr = "Je refuse" }
+language = { en = "Language", fr = "Langue" }
+progress = { en = "Step {n} of {total}", fr = "Étape {n} sur {total}" }
+
+[[questions]]
+id = "age"
+type = "number"
+label = { en = "Age", fr = "Âge" }
+min = 18
+max = 100
+prefer_not_to_say = true
+${blocks(120, null)}`;
+
 const SOLO = `name = "Solo with a long practice"
 seed = 7
 countdown_s = 1
@@ -238,6 +267,7 @@ await test("a study with its own texts and an extra question: admin preview, the
   pairs = await createStudy(admin, PAIRS, "Pairs with a short lobby");
   solo = await createStudy(admin, SOLO, "Solo with a long practice");
   teams = await createStudy(admin, TEAMS, "Teams");
+  await createStudy(admin, BILINGUAL, "Bilingual");
   // The admin previews every page of the study.
   await pilot.locator.locator("summary", { hasText: "Preview every page" }).click();
   const tabs = pilot.locator.locator(".preview-tabs button");
@@ -312,6 +342,30 @@ await test("a study with its own texts and an extra question: admin preview, the
   const [[demo, outcome, code, comments]] = sql("SELECT demographics, outcome, completion_code, comments FROM participants WHERE prolific_pid = 'PILOT1'");
   assert.deepEqual(JSON.parse(demo), { age: 29, gender: "female", handedness: "right", gaming: "weekly", sleep: "prefer not to say" });
   assert.deepEqual([outcome, code, comments], ["completed", "PILOT-OK", "The zone was easy to see."]);
+  await p.context().close();
+});
+
+await test("a study in two languages: the browser's language, and a switch on the consent page", async () => {
+  const bi = await admin.locator(".study", { hasText: "Bilingual" }).getAttribute("data-study");
+  const p = await newPage({ locale: "fr-FR" });
+  await p.goto(`${base}/join?study=${bi}`);
+  await untilStep(p, "consent");
+  await p.getByRole("heading", { name: "Consentement" }).waitFor();
+  assert.ok((await p.locator(".text").innerHTML()).includes("<strong>Bienvenue.</strong>"));
+  assert.equal(await p.locator("html").getAttribute("lang"), "fr");
+  assert.equal(await p.locator(".progress").textContent(), "Étape 1 sur 5");
+  await shot(p, "french-consent");
+  await p.selectOption("select[name=language]", "en");
+  await p.getByRole("heading", { name: "Consent", exact: true }).waitFor();
+  assert.ok((await p.locator(".text").textContent()).includes("You will herd cows."));
+  await p.selectOption("select[name=language]", "fr");
+  await p.getByRole("heading", { name: "Consentement" }).waitFor();
+  await p.check("input[name=agree]");
+  await p.getByRole("button", { name: "Continuer" }).click();
+  await untilStep(p, "demographics");
+  assert.ok((await p.locator(".question").textContent()).includes("Âge"));
+  const [[lang]] = sql("SELECT language FROM participants WHERE corral_study = ?", Number(bi));
+  assert.equal(lang, "fr");
   await p.context().close();
 });
 
