@@ -27,7 +27,8 @@ fn main() {
         walk(&dist, &dist, &mut files);
     }
     files.sort();
-    let mut src = String::from("/// The built web client: (path under dist/, bytes).\npub static WEB_ASSETS: &[(&str, &[u8])] = &[\n");
+    let mut src =
+        String::from("/// The built web client: (path under dist/, bytes).\npub static WEB_ASSETS: &[(&str, &[u8])] = &[\n");
     for (rel, path) in &files {
         let abs = path.canonicalize().unwrap_or(path.clone());
         src.push_str(&format!("    ({rel:?}, include_bytes!({:?})),\n", abs.display().to_string()));

@@ -196,7 +196,10 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
             c("handedness", "string?", "", "as answered"),
             c("gaming", "string?", "", "video-game frequency, as answered"),
             c("comments", "string?", "", "debrief comments"),
+            c("answers", "json?", "", "every questionnaire answer by question id (the study's extra questions too)"),
+            c("language", "string?", "", "the language they took the study in"),
             c("created_at", "timestamp", "", "arrival (UTC)"),
+            c("ended_at", "timestamp?", "", "when their session ended (UTC)"),
         ],
     ),
     (

@@ -619,7 +619,9 @@ struct ParticipantRow {
     outcome: Option<String>,
     completion_code: Option<String>,
     comments: Option<String>,
+    language: Option<String>,
     created_at: String,
+    ended_at: Option<String>,
 }
 
 /// `participants.csv` and `participant_trials.csv`: participants who held a seat in an
@@ -641,7 +643,7 @@ async fn write_participants(
     let mut wanted: std::collections::BTreeSet<i64> = seats.iter().map(|s| s.2).collect();
     let all: Vec<ParticipantRow> = sqlx::query_as(
         "SELECT id, corral_study, slot_id, session_index, assignment, entry, prolific_pid, study_id, session_id, step, consent_at, \
-         demographics, outcome, completion_code, comments, created_at FROM participants ORDER BY id",
+         demographics, outcome, completion_code, comments, language, created_at, ended_at FROM participants ORDER BY id",
     )
     .fetch_all(pool)
     .await?;
@@ -693,7 +695,8 @@ async fn write_participants(
             .opt_text(p.consent_at.as_deref())?;
         w.opt_text(field(&d["age"]).as_deref())?.opt_text(field(&d["gender"]).as_deref())?;
         w.opt_text(field(&d["handedness"]).as_deref())?.opt_text(field(&d["gaming"]).as_deref())?;
-        w.opt_text(p.comments.as_deref())?.text(&p.created_at)?.end()?;
+        w.opt_text(p.comments.as_deref())?.opt_text(p.demographics.as_deref())?.opt_text(p.language.as_deref())?;
+        w.text(&p.created_at)?.opt_text(p.ended_at.as_deref())?.end()?;
         by_id.insert(p.id, (p, aa, swap));
     }
     let n = w.finish()? as usize;

@@ -167,7 +167,10 @@ async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
     assert_eq!(code, 200);
     let mut zip = zip::ZipArchive::new(std::io::Cursor::new(r.bytes().await.unwrap().to_vec())).unwrap();
     let names: Vec<String> = (0..zip.len()).map(|i| zip.by_index(i).unwrap().name().unwrap().to_string()).collect();
-    assert!(names.contains(&"herder_ticks.parquet".to_string()) && names.contains(&"participants.parquet".to_string()), "{names:?}");
+    assert!(
+        names.contains(&"herder_ticks.parquet".to_string()) && names.contains(&"participants.parquet".to_string()),
+        "{names:?}"
+    );
     let (code, _) = get(&s, "/api/admin/export?format=xml", Some(&a.cookie)).await;
     assert_eq!(code, 400);
 

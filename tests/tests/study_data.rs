@@ -230,6 +230,9 @@ async fn a_human_aa_study_exports_every_participant_trial_with_its_condition_and
         assert!(p["prolific_pid"].starts_with("BOT"));
         assert_eq!(p["comments"], format!("fun, {}", p["prolific_pid"]), "debrief comments are exported");
         assert_eq!(p["completion_code"], "TWO-OK");
+        let answers: Value = serde_json::from_str(&p["answers"]).unwrap();
+        assert_eq!(answers["gaming"], "weekly", "every answer, by question id: {answers}");
+        assert!(!p["ended_at"].is_empty(), "the session's end is exported");
     }
     // The seat history survives the end of the session: seats keep their participant.
     let (seated,): (i64,) =
