@@ -37,13 +37,19 @@ class LogitsNet(torch.nn.Module):
         return self.head(self.body(self.features(obs)))
 
 
+def logits_net(policy) -> torch.nn.Module:
+    """The network to export: an SB3 policy's actor, or a module that already maps
+    observations to logits (`corral.rllib.ActorLogits`, the actor of an RLlib module)."""
+    return LogitsNet(policy) if hasattr(policy, "action_net") else policy
+
+
 def card_path(model: Path) -> Path:
     return model.with_name(model.name.removesuffix(".onnx") + ".card.json")
 
 
 def export(policy, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None) -> dict:
     """Writes `path` (ONNX, opset `OPSET`) and its card; returns the card."""
-    net = LogitsNet(policy).to("cpu").eval()
+    net = logits_net(policy).to("cpu").eval()
     dummy = torch.zeros((2, OBS_DIM), dtype=torch.float32)
     path.parent.mkdir(parents=True, exist_ok=True)
     with torch.no_grad():
@@ -116,7 +122,7 @@ def verify(path: Path, policy, obs: np.ndarray, masks: np.ndarray) -> dict:
     import onnxruntime as ort
 
     onnx.checker.check_model(str(path))
-    net = LogitsNet(policy).to("cpu").eval()
+    net = logits_net(policy).to("cpu").eval()
     with torch.no_grad():
         t = net(torch.as_tensor(obs)).numpy()
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
