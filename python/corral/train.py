@@ -179,7 +179,14 @@ def main(argv=None) -> dict:
     ap.add_argument("--bc-epochs", type=int, default=10)
     ap.add_argument("--critic-warmup", type=int, default=500_000, help="after a warm start: steps that train only the critic")
     ap.add_argument("--clip-range", type=float, default=0.2)
+    ap.add_argument("--backend", choices=["sb3", "rllib"], default="sb3",
+                    help="sb3: MaskablePPO in this process; rllib: Ray RLlib PPO with env runners (corral.rllib, the [rllib] extra)")
+    ap.add_argument("--num-env-runners", type=int, default=2, help="--backend rllib: Ray env runners (processes, on any node of the cluster)")
     args = ap.parse_args(argv)
+    if args.backend == "rllib":
+        from .rllib import train as train_rllib
+
+        return train_rllib(args)
 
     torch.set_num_threads(args.threads)
     args.conditions = args.conditions or [f"random:50000:{args.seed}"]
