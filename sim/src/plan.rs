@@ -25,18 +25,22 @@ pub struct PlanParams {
     pub replan_s: f64,
     /// Switch from the current target only for a rollout this much faster, s.
     pub switch_gain_s: f64,
+    /// Targets planned ahead: 1 tries every candidate, then SCA; 2 every ordered pair of
+    /// candidates (the first is taken), then SCA.
+    pub depth: usize,
 }
 
 impl Default for PlanParams {
     fn default() -> Self {
-        Self { horizon_s: 150.0, replan_s: 2.0, switch_gain_s: 1.0 }
+        Self { horizon_s: 150.0, replan_s: 2.0, switch_gain_s: 1.0, depth: 1 }
     }
 }
 
-/// Drives one slot of a rollout: the candidate until it is contained (or settling,
-/// when the rules release settling TAs), then SCA.
+/// Drives one slot of a rollout: each planned TA in turn until it is contained (or
+/// settling, when the rules release settling TAs), then SCA.
 struct Committed {
-    first: Option<usize>,
+    /// Still to chase, in order (the next one last).
+    plan: Vec<usize>,
     then: Heuristic,
 }
 
@@ -45,12 +49,12 @@ impl TargetSelector for Committed {
         "plan-rollout".into()
     }
     fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
-        if let Some(t) = self.first {
+        while let Some(&t) = self.plan.last() {
             let ta = &scene.targets[t];
             if !(ta.contained || (self.then.skip_settling && ta.settling)) {
                 return Some(t);
             }
-            self.first = None;
+            self.plan.pop();
         }
         self.then.choose(scene, current)
     }
@@ -77,6 +81,12 @@ struct Score {
     spread: f64,
 }
 
+impl Score {
+    fn min_by(self, other: Score) -> Score {
+        if other < self { other } else { self }
+    }
+}
+
 impl Planner {
     /// A planner whose rollouts run under `model` (the rules of the trial it plays).
     pub fn new(model: ModelParams, params: PlanParams) -> Self {
@@ -88,7 +98,7 @@ impl Planner {
         self.rollouts
     }
 
-    fn rollout(&mut self, scene: &Scene, candidate: usize) -> Score {
+    fn rollout(&mut self, scene: &Scene, candidate: &[usize]) -> Score {
         self.rollouts += 1;
         let sel = &self.model.selection;
         let herders = scene
@@ -99,8 +109,12 @@ impl Planner {
                 let sca = Heuristic::new(PolicyKind::Sca, sel);
                 // Me: the candidate; the others: what they chase now (as far as the
                 // scene says), then SCA.
-                let first = if i == scene.me { Some(candidate) } else { scene.chasing.get(i).copied().flatten() };
-                let selector: Box<dyn TargetSelector> = Box::new(Committed { first, then: sca });
+                let plan = if i == scene.me {
+                    candidate.iter().rev().copied().collect()
+                } else {
+                    scene.chasing.get(i).copied().flatten().into_iter().collect()
+                };
+                let selector: Box<dyn TargetSelector> = Box::new(Committed { plan, then: sca });
                 HerderSetup {
                     pos: h.pos,
                     heading: h.heading,
@@ -158,8 +172,13 @@ impl Planner {
         }
         let mut best: Option<(usize, Score)> = None;
         let mut keep: Option<Score> = None;
-        for c in candidates {
-            let s = self.rollout(scene, c);
+        for &c in &candidates {
+            let mut s = self.rollout(scene, &[c]);
+            if self.params.depth >= 2 {
+                for &d in candidates.iter().filter(|&&d| d != c) {
+                    s = s.min_by(self.rollout(scene, &[c, d]));
+                }
+            }
             if Some(c) == current {
                 keep = Some(s);
             }
