@@ -1,7 +1,7 @@
 //! The `corral` binary. See `lib.rs` for the layout.
 
 use clap::{Parser, Subcommand};
-use corral_server::limits::Limits;
+use corral_server::core::limits::Limits;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -88,17 +88,17 @@ enum Command {
         stale_after: f64,
     },
     /// Run trials headless with artificial herders in every slot; JSON lines on stdout.
-    Simulate(corral_server::simulate::SimulateArgs),
+    Simulate(corral_server::cli::simulate::SimulateArgs),
     /// Write fresh random condition rows in the original file format (robustness runs).
-    Conditions(corral_server::simulate::RandomConditionsArgs),
+    Conditions(corral_server::cli::simulate::RandomConditionsArgs),
     /// Headless participants over real WebSockets, for tests and load runs.
-    Bot(corral_server::bot::BotArgs),
+    Bot(corral_server::cli::bot::BotArgs),
     /// A TCP proxy that adds one-way delay, in-order jitter and stalls (netcode tests).
-    Netem(corral_server::netem::NetemArgs),
+    Netem(corral_server::cli::netem::NetemArgs),
     /// Write the log as files: ticks (tidy, unity or jsonl), trials, events, participants, codebook.
-    Export(corral_server::export::ExportArgs),
+    Export(corral_server::files::export::ExportArgs),
     /// Read recordings in the original Unity layout into the database.
-    Import(corral_server::import::ImportArgs),
+    Import(corral_server::files::import::ImportArgs),
     /// Manage lab admin accounts.
     Admin {
         #[command(subcommand)]
@@ -121,8 +121,8 @@ enum AdminCommand {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Simulate(args) => corral_server::simulate::run(args),
-        Command::Conditions(args) => corral_server::simulate::random_conditions(args),
+        Command::Simulate(args) => corral_server::cli::simulate::run(args),
+        Command::Conditions(args) => corral_server::cli::simulate::random_conditions(args),
         Command::Serve {
             addr,
             db,
@@ -155,7 +155,7 @@ fn main() -> std::process::ExitCode {
                 let listener = tokio::net::TcpListener::bind(&addr).await.map_err(|e| anyhow::anyhow!("cannot listen on {addr}: {e}"))?;
                 let local = listener.local_addr()?;
                 println!("corral serving on http://{local}  (demo room: http://{local}/demo)");
-                let config = corral_server::app::ServeConfig {
+                let config = corral_server::http::state::ServeConfig {
                     db,
                     grace_s: grace,
                     web_dir: Some(web),
@@ -193,18 +193,18 @@ fn main() -> std::process::ExitCode {
                     }
                     eprintln!("shutting down: interrupting open trials, finishing writes…");
                 };
-                corral_server::app::serve(listener, config, shutdown).await
+                corral_server::http::state::serve(listener, config, shutdown).await
             })
         }),
-        Command::Bot(args) => runtime().and_then(|rt| rt.block_on(corral_server::bot::run(args))),
-        Command::Netem(args) => runtime().and_then(|rt| rt.block_on(corral_server::netem::run(args))),
-        Command::Export(args) => runtime().and_then(|rt| rt.block_on(corral_server::export::run(args))),
-        Command::Import(args) => runtime().and_then(|rt| rt.block_on(corral_server::import::run(args))),
+        Command::Bot(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::bot::run(args))),
+        Command::Netem(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::netem::run(args))),
+        Command::Export(args) => runtime().and_then(|rt| rt.block_on(corral_server::files::export::run(args))),
+        Command::Import(args) => runtime().and_then(|rt| rt.block_on(corral_server::files::import::run(args))),
         Command::Admin { command: AdminCommand::CreateUser { name, db } } => runtime().and_then(|rt| {
             rt.block_on(async {
-                let password = corral_server::admin::read_password()?;
-                let pool = corral_server::store::open(&db).await?;
-                let created = corral_server::admin::create_user(&pool, &name, &password).await?;
+                let password = corral_server::http::admin::read_password()?;
+                let pool = corral_server::db::store::open(&db).await?;
+                let created = corral_server::http::admin::create_user(&pool, &name, &password).await?;
                 println!("{} admin `{name}` in {}", if created { "created" } else { "new password for" }, db.display());
                 Ok(())
             })

@@ -5,8 +5,8 @@
 //! Bounded in the normal run (a few seconds); `FUZZ_CASES=1000000` for a long run.
 
 use corral_protocol::{ClientMsg, MAX_CLIENT_FRAME_BYTES};
-use corral_server::inputs::SeatInputs;
-use corral_server::room::queue_input;
+use corral_server::runtime::inputs::SeatInputs;
+use corral_server::runtime::room::queue_input;
 use corral_sim::{Controller, HerderSetup, HumanInput, TrialSetup, World, WorldParams};
 use proptest::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};

@@ -19,9 +19,9 @@ fn first_line(p: &Path) -> String {
 }
 
 /// The trial and tick count of a new import.
-fn imported(r: corral_server::import::Imported) -> (i64, usize) {
+fn imported(r: corral_server::files::import::Imported) -> (i64, usize) {
     match r {
-        corral_server::import::Imported::Trial { trial_id, ticks, .. } => (trial_id, ticks),
+        corral_server::files::import::Imported::Trial { trial_id, ticks, .. } => (trial_id, ticks),
         other => panic!("not a new trial: {other:?}"),
     }
 }
@@ -51,7 +51,7 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
     s.shutdown().await;
     let pool = s.pool().await;
     let out = s.dir.path().join("export");
-    let report = corral_server::export::export(&pool, &[], None, corral_server::export::Format::Unity, &out).await.unwrap();
+    let report = corral_server::files::export::export(&pool, &[], None, corral_server::files::export::Format::Unity, &out).await.unwrap();
     assert_eq!(report.trials, 2);
     // The Unity headers are the reference recordings' headers.
     let mut files: Vec<PathBuf> = std::fs::read_dir(out.join("unity")).unwrap().map(|e| e.unwrap().path()).collect();
@@ -67,21 +67,21 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
     for f in ["trials.csv", "events.csv", "participants.csv", "codebook.md"] {
         assert!(out.join(f).is_file(), "{f}");
     }
-    assert!(std::fs::read_to_string(out.join("codebook.md")).unwrap().contains(corral_server::export::SCHEMA_VERSION));
+    assert!(std::fs::read_to_string(out.join("codebook.md")).unwrap().contains(corral_server::files::export::SCHEMA_VERSION));
     let trials_csv = std::fs::read_to_string(out.join("trials.csv")).unwrap();
     assert_eq!(trials_csv.lines().count(), 3);
     assert!(trials_csv.lines().nth(1).unwrap().contains(",timeout,"));
 
     // import(export(...)) reproduces every tick.
     let dir2 = tempfile::tempdir().unwrap();
-    let pool2 = corral_server::store::open(&dir2.path().join("imported.db")).await.unwrap();
+    let pool2 = corral_server::db::store::open(&dir2.path().join("imported.db")).await.unwrap();
     let orig_trials: Vec<(i64, i64)> =
         sqlx::query_as("SELECT id, room_id FROM trials ORDER BY id").fetch_all(&pool).await.unwrap();
     for (trial, room) in orig_trials {
         let f = files.iter().find(|f| f.to_str().unwrap().contains(&format!("session{room}__"))).unwrap();
         let name = f.file_name().unwrap().to_str().unwrap().to_string();
         let (new_trial, rows) =
-            imported(corral_server::import::import_file(&pool2, &name, &std::fs::read(f).unwrap()).await.unwrap());
+            imported(corral_server::files::import::import_file(&pool2, &name, &std::fs::read(f).unwrap()).await.unwrap());
         let (a, b) = (ticks(&pool, trial).await, ticks(&pool2, new_trial).await);
         assert_eq!(rows, a.len());
         assert_eq!(a.len(), b.len());
@@ -104,11 +104,11 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
 
     // Tidy: one row per agent per tick.
     let tidy = s.dir.path().join("tidy");
-    let r = corral_server::export::export(
+    let r = corral_server::files::export::export(
         &pool,
         &[aa["room_id"].as_i64().unwrap()],
         None,
-        corral_server::export::Format::Tidy,
+        corral_server::files::export::Format::Tidy,
         &tidy,
     )
     .await
@@ -129,22 +129,22 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
     assert!(kinds.contains(&format!("{trial},0,human,p0,")), "{kinds}");
     assert!(kinds.contains(&format!("{trial},1,artificial,hA0,,sca,")), "{kinds}");
     let jl = s.dir.path().join("jsonl");
-    let r = corral_server::export::export(&pool, &[], None, corral_server::export::Format::Jsonl, &jl).await.unwrap();
+    let r = corral_server::files::export::export(&pool, &[], None, corral_server::files::export::Format::Jsonl, &jl).await.unwrap();
     assert_eq!(std::fs::read_to_string(jl.join("ticks.jsonl")).unwrap().lines().count() as u64, r.ticks);
 }
 
 #[tokio::test]
 async fn the_reference_recordings_import() {
     let dir = tempfile::tempdir().unwrap();
-    let pool = corral_server::store::open(&dir.path().join("ref.db")).await.unwrap();
+    let pool = corral_server::db::store::open(&dir.path().join("ref.db")).await.unwrap();
     for f in reference("human-aa").into_iter().chain(reference("human-human")) {
         let text = std::fs::read_to_string(&f).unwrap();
         let name = f.file_name().unwrap().to_str().unwrap();
         let got =
-            corral_server::import::import_file(&pool, name, text.as_bytes()).await.unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            corral_server::files::import::import_file(&pool, name, text.as_bytes()).await.unwrap_or_else(|e| panic!("{name}: {e:#}"));
         let data_rows = text.lines().filter(|l| !l.trim().is_empty()).count() - 1;
         if data_rows == 0 {
-            assert_eq!(got, corral_server::import::Imported::NoRows, "{name}: a header-only recording");
+            assert_eq!(got, corral_server::files::import::Imported::NoRows, "{name}: a header-only recording");
             continue;
         }
         let (trial, rows) = imported(got);
@@ -167,7 +167,7 @@ async fn the_reference_recordings_import() {
     // A broken file is refused with its line and column, and nothing is written.
     let bad = "p0x,p0y,p0z,p0xq,p0yq,p0zq,p0wq,cZxpos,cZy,cZz,time\n1,1,2,0,0,0,1,0,0.2,0,0.0\n1,1,oops,0,0,0,1,0,0.2,0,0.02\n";
     let before: (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trials").fetch_one(&pool).await.unwrap();
-    let e = corral_server::import::import_file(&pool, "bad.csv", bad.as_bytes()).await.unwrap_err().to_string();
+    let e = corral_server::files::import::import_file(&pool, "bad.csv", bad.as_bytes()).await.unwrap_err().to_string();
     assert!(e.contains("bad.csv:3: column p0z (`oops`) is not a number"), "{e}");
     let after: (i64,) = sqlx::query_as("SELECT COUNT(*) FROM trials").fetch_one(&pool).await.unwrap();
     assert_eq!(before, after);
@@ -182,7 +182,7 @@ async fn an_hour_of_ticks_exports_quickly() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let pool = corral_server::store::open(&dir.path().join("hour.db")).await.unwrap();
+    let pool = corral_server::db::store::open(&dir.path().join("hour.db")).await.unwrap();
     sqlx::query("INSERT INTO rooms (id, kind, spec, created_at) VALUES (1, 'aa-aa', '{}', 'now')").execute(&pool).await.unwrap();
     sqlx::query("INSERT INTO trials (id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, agents, params, started_at, outcome, ticks) VALUES (1, 1, 0, 'x', 1, 0, 3600, '[{\"kind\":\"artificial\"},{\"kind\":\"artificial\"}]', '{}', 'now', 'timeout', 179999)")
         .execute(&pool)
@@ -210,7 +210,7 @@ async fn an_hour_of_ticks_exports_quickly() {
     }
     tx.commit().await.unwrap();
     let started = std::time::Instant::now();
-    let r = corral_server::export::export(&pool, &[], None, corral_server::export::Format::Tidy, &dir.path().join("out"))
+    let r = corral_server::files::export::export(&pool, &[], None, corral_server::files::export::Format::Tidy, &dir.path().join("out"))
         .await
         .unwrap();
     let secs = started.elapsed().as_secs_f64();
@@ -218,7 +218,7 @@ async fn an_hour_of_ticks_exports_quickly() {
     assert_eq!(r.rows, 180_000 * 7);
     assert!(secs < 5.0, "{secs} s");
     let started = std::time::Instant::now();
-    let r = corral_server::export::export(&pool, &[], None, corral_server::export::Format::Parquet, &dir.path().join("pq"))
+    let r = corral_server::files::export::export(&pool, &[], None, corral_server::files::export::Format::Parquet, &dir.path().join("pq"))
         .await
         .unwrap();
     let secs = started.elapsed().as_secs_f64();

@@ -4,8 +4,8 @@
 mod common;
 
 use common::{ONE_PLAYER_ONE_TA, TWO_PLAYER_ONE_TA, TestServer};
-use corral_server::api::RoomRequest;
-use corral_server::participants::FlowConfig;
+use corral_server::http::routes::RoomRequest;
+use corral_server::http::participants::FlowConfig;
 use serde_json::{Value, json};
 
 /// A flow whose rooms end fast: one practice trial and one paired trial of 0.5 s each.
@@ -362,10 +362,10 @@ async fn pages_carry_their_texts_and_questions() {
     let mut s = TestServer::start_with(|c| {
         let mut f = quick_flow("aa");
         f.content.contact = Some("Dr Herd, herd@lab.example".into());
-        f.content.questions = vec![corral_server::content::Question {
+        f.content.questions = vec![corral_server::core::content::Question {
             id: "sleep".into(),
             kind: "number".into(),
-            label: corral_server::content::Localized::One("Hours slept last night".into()),
+            label: corral_server::core::content::Localized::One("Hours slept last night".into()),
             help: None,
             options: vec![],
             min: Some(0.0),

@@ -255,7 +255,7 @@ async fn a_disconnect_during_the_countdown_resumes_what_was_left() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bots_through_the_harness_at_150_ms_are_not_corrected_and_see_the_partner_move() {
     let mut s = TestServer::start().await;
-    let args = corral_server::bot::BotArgs {
+    let args = corral_server::cli::bot::BotArgs {
         url: format!("ws://{}", s.addr),
         rooms: 1,
         duration: 10.0,
@@ -263,10 +263,10 @@ async fn bots_through_the_harness_at_150_ms_are_not_corrected_and_see_the_partne
         conditions: None,
         trials: None,
         fps: 20.0,
-        link: corral_server::netem::Conditions { delay_ms: 75.0, jitter_ms: 14.0, stall_prob: 0.0, stall_ms: 200.0 },
+        link: corral_server::cli::netem::Conditions { delay_ms: 75.0, jitter_ms: 14.0, stall_prob: 0.0, stall_ms: 200.0 },
         settle: 2.0,
     };
-    let r = corral_server::bot::measure(args, false).await.unwrap();
+    let r = corral_server::cli::bot::measure(args, false).await.unwrap();
     assert!((140.0..260.0).contains(&r.rtt_p50_ms), "the harness adds the round trip: {r:?}");
     assert!(r.frames_measured > 200, "{r:?}");
     assert!(r.frames_corrected_over_1cm_pct < 1.0, "{r:?}");

@@ -4,7 +4,7 @@ mod common;
 
 use common::{Client, ONE_PLAYER_ONE_TA, TWO_PLAYER_ONE_TA, TestServer, token};
 use corral_protocol::{ErrorCode, Phase, ServerMsg, TrialOutcome};
-use corral_server::bot::BotController;
+use corral_server::cli::bot::BotController;
 use futures_util::SinkExt;
 use serde_json::json;
 use tokio_tungstenite::tungstenite::protocol::frame::coding::CloseCode;

@@ -231,7 +231,7 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
     assert!(kinds.iter().all(|k| k.1 == st["study_id"].as_i64()), "every room is the study's");
     // `corral export --study` takes exactly the study's trials and participants.
     let out = s.dir.path().join("study-export");
-    let r = corral_server::export::export(&pool, &[], st["study_id"].as_i64(), corral_server::export::Format::Tidy, &out)
+    let r = corral_server::files::export::export(&pool, &[], st["study_id"].as_i64(), corral_server::files::export::Format::Tidy, &out)
         .await
         .unwrap();
     assert_eq!(r.trials, 5);
@@ -239,6 +239,6 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
     assert_eq!(people.lines().count(), 2);
     assert!(people.contains(",done,completed,QUICK-OK,"), "{people}");
     assert!(people.contains(",25,other,ambidextrous,monthly,"), "{people}");
-    let none = corral_server::export::export(&pool, &[], Some(999), corral_server::export::Format::Tidy, &out).await.unwrap_err();
+    let none = corral_server::files::export::export(&pool, &[], Some(999), corral_server::files::export::Format::Tidy, &out).await.unwrap_err();
     assert!(none.to_string().contains("no study 999"));
 }

@@ -13,8 +13,8 @@
 mod common;
 
 use common::{Client, TestServer, admin_login as admin, admin_post as post};
-use corral_server::export::{ExportOptions, Format, export_with};
-use corral_server::import::{Imported, import_file};
+use corral_server::files::export::{ExportOptions, Format, export_with};
+use corral_server::files::import::{Imported, import_file};
 use serde_json::{Value, json};
 use sha2::Digest;
 use std::collections::BTreeMap;
@@ -325,7 +325,7 @@ fn reference_files() -> Vec<PathBuf> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_unity_export_round_trips_the_original_recordings_column_by_column() {
     let dir = tempfile::tempdir().unwrap();
-    let pool = corral_server::store::open(&dir.path().join("ref.db")).await.unwrap();
+    let pool = corral_server::db::store::open(&dir.path().join("ref.db")).await.unwrap();
     let mut by_trial = BTreeMap::new();
     for f in reference_files() {
         let name = f.file_name().unwrap().to_string_lossy().to_string();
@@ -392,7 +392,7 @@ async fn an_import_while_a_server_writes_to_the_same_file_loses_nothing() {
     let room =
         s.open_room(json!({ "kind": "aa-aa", "trials": "3,4", "countdown_s": 0, "inter_trial_s": 0.1, "time_limit_s": 3 })).await;
     // Meanwhile, every reference recording goes into the same file through its own pool.
-    let side = corral_server::store::open(&s.db).await.unwrap();
+    let side = corral_server::db::store::open(&s.db).await.unwrap();
     let mut imported = 0;
     for f in reference_files() {
         let name = f.file_name().unwrap().to_string_lossy().to_string();
@@ -438,9 +438,9 @@ async fn a_folder_with_a_header_only_file_imports_and_again_is_a_no_op() {
         std::fs::copy(f, to).unwrap();
     }
     let db = dir.path().join("corral.db");
-    let args = || corral_server::import::ImportArgs { db: db.clone(), files: vec![folder.clone()] };
-    corral_server::import::run(args()).await.unwrap();
-    let pool = corral_server::store::open(&db).await.unwrap();
+    let args = || corral_server::files::import::ImportArgs { db: db.clone(), files: vec![folder.clone()] };
+    corral_server::files::import::run(args()).await.unwrap();
+    let pool = corral_server::db::store::open(&db).await.unwrap();
     let count = |q: &'static str| {
         let pool = pool.clone();
         async move { sqlx::query_as::<_, (i64,)>(q).fetch_one(&pool).await.unwrap().0 }
@@ -461,7 +461,7 @@ async fn a_folder_with_a_header_only_file_imports_and_again_is_a_no_op() {
     assert_eq!(limit, None, "the time limit is not known");
     assert!((duration - (157.683 - 2.763052)).abs() < 1e-6, "{duration}");
     // Again: nothing changes.
-    corral_server::import::run(args()).await.unwrap();
+    corral_server::files::import::run(args()).await.unwrap();
     assert_eq!(count("SELECT COUNT(*) FROM trials").await, trials);
     assert_eq!(count("SELECT COUNT(*) FROM ticks").await, ticks);
     // A broken file among good ones: reported, the others still go in, nothing half-written.
@@ -470,7 +470,7 @@ async fn a_folder_with_a_header_only_file_imports_and_again_is_a_no_op() {
         "p0x,p0y,p0z,p0xq,p0yq,p0zq,p0wq,cZxpos,cZy,cZz,time\n1,1,oops,0,0,0,1,0,0.2,0,0.0\n",
     )
     .unwrap();
-    let e = corral_server::import::run(args()).await.unwrap_err().to_string();
+    let e = corral_server::files::import::run(args()).await.unwrap_err().to_string();
     assert!(e.contains("1 of"), "{e}");
     assert_eq!(count("SELECT COUNT(*) FROM trials").await, trials);
 }
@@ -526,7 +526,7 @@ async fn the_original_layout_names_sessions_players_and_policies_and_unfinished_
         .await
         .unwrap();
     let out = s.dir.path().join("original");
-    let o = ExportOptions { format: Some(Format::Unity), layout: corral_server::export::Layout::Original, ..Default::default() };
+    let o = ExportOptions { format: Some(Format::Unity), layout: corral_server::files::export::Layout::Original, ..Default::default() };
     let r = export_with(&pool, &o, &out).await.unwrap();
     assert_eq!(r.trials, 4, "finished trials only by default");
     let files: Vec<String> = files_below(&out).into_iter().filter(|f| f.contains("FirstPersonHerding")).collect();

@@ -1,12 +1,12 @@
 //! One exported table, written row by row as CSV or as Parquet, with the columns and
-//! types the codebook declares ([`crate::codebook`]): the export writes every table through
+//! types the codebook declares ([`crate::files::codebook`]): the export writes every table through
 //! this, so both formats hold the same values with the same types.
 //!
 //! Parquet: `int` → INT64, `float` → DOUBLE, `bool` → BOOLEAN, `string`, `timestamp`
 //! and `json` → BYTE_ARRAY (UTF8); `?` columns are OPTIONAL, the others REQUIRED. Rows go
 //! out in row groups of [`ROW_GROUP`] rows, Snappy-compressed.
 
-use crate::codebook::{self, Column};
+use crate::files::codebook::{self, Column};
 use anyhow::{Context, bail};
 use parquet::data_type::{BoolType, ByteArray, ByteArrayType, DoubleType, Int64Type};
 use parquet::file::properties::WriterProperties;

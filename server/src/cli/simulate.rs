@@ -1,8 +1,8 @@
 //! `corral simulate`: headless trials with AAs in every herder slot.
 
-use crate::plot::write_birdseye_svg;
-use crate::policies::Policy;
-use crate::trials::parse_trial_list;
+use crate::files::plot::write_birdseye_svg;
+use crate::core::policies::Policy;
+use crate::core::trials::parse_trial_list;
 use anyhow::{Context, bail};
 use clap::Args;
 use corral_sim::headless::{TrialSummary, artificial_world, run_trial};
@@ -280,11 +280,11 @@ fn apply_mean_trajectory_start(set: &mut corral_sim::ConditionSet, id: u32, dir:
             let path = d.join(&file);
             std::fs::read_to_string(&path).with_context(|| format!("--start mean-trajectory: cannot read {}", path.display()))?
         }
-        None => crate::conditions::mean_trajectory(id)
+        None => crate::core::conditions::mean_trajectory(id)
             .with_context(|| {
                 format!(
                     "--start mean-trajectory: no mean human trajectory for trial {id} (shipped: iniExperimentA trials {}); give --mean-trajectories DIR",
-                    crate::conditions::MEAN_TRAJECTORY_TRIALS.map(|t| t.to_string()).join(", ")
+                    crate::core::conditions::MEAN_TRAJECTORY_TRIALS.map(|t| t.to_string()).join(", ")
                 )
             })?
             .to_string(),

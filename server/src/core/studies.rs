@@ -4,9 +4,9 @@
 //! the practice and test orders, shuffled separately from a stored seed — is computed
 //! once, in order, balanced, and stored with the participant.
 
-use crate::conditions;
-use crate::content::{Codes, Content, ContentFile, Design, Localized, Question, Texts};
-use crate::trials::parse_trial_list;
+use crate::core::conditions;
+use crate::core::content::{Codes, Content, ContentFile, Design, Localized, Question, Texts};
+use crate::core::trials::parse_trial_list;
 use corral_sim::WorldParams;
 use rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -246,7 +246,7 @@ impl StudyFile {
             return Err(format!("lobby_fallback must be `aa` or `end`, not `{}`", self.lobby_fallback));
         }
         for c in &self.aa_conditions {
-            crate::policies::Policy::resolve(&c.policy).map_err(|e| format!("AA condition `{}`: {e}", c.name))?;
+            crate::core::policies::Policy::resolve(&c.policy).map_err(|e| format!("AA condition `{}`: {e}", c.name))?;
         }
         let needs_aa = self.partner == "aa" || self.lobby_fallback == "aa";
         let paired = self.blocks.iter().any(|b| b.mode == "paired");
@@ -327,17 +327,17 @@ fn shuffle(v: &mut [u32], seed: u64) {
 
 /// The study files that ship with Corral (the four designs of the thesis, ch. 3).
 pub const SHIPPED: [(&str, &str); 5] = [
-    ("demo.toml", include_str!("../../studies/demo.toml")),
-    ("single-target.toml", include_str!("../../studies/single-target.toml")),
-    ("multi-target.toml", include_str!("../../studies/multi-target.toml")),
-    ("human-human.toml", include_str!("../../studies/human-human.toml")),
-    ("human-aa.toml", include_str!("../../studies/human-aa.toml")),
+    ("demo.toml", include_str!("../../../studies/demo.toml")),
+    ("single-target.toml", include_str!("../../../studies/single-target.toml")),
+    ("multi-target.toml", include_str!("../../../studies/multi-target.toml")),
+    ("human-human.toml", include_str!("../../../studies/human-human.toml")),
+    ("human-aa.toml", include_str!("../../../studies/human-aa.toml")),
 ];
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::content::Design;
+    use crate::core::content::Design;
 
     fn human_aa() -> StudyFile {
         StudyFile::parse("human-aa.toml", SHIPPED[4].1).unwrap()
@@ -421,7 +421,7 @@ mod tests {
     /// to herd, no hypothesis in the debrief; the keys are the participant's own.
     #[test]
     fn shipped_texts_suit_their_design() {
-        use crate::content::TEXT_KEYS;
+        use crate::core::content::TEXT_KEYS;
         for (name, text) in SHIPPED {
             let s = StudyFile::parse(name, text).unwrap();
             let c = s.content();
@@ -501,7 +501,7 @@ mod tests {
         let base = SHIPPED[1].1;
         let mut fr = base.to_string();
         // Every text and question in both languages; the pages' words fall back to English.
-        let texts = crate::content::TEXT_KEYS
+        let texts = crate::core::content::TEXT_KEYS
             .iter()
             .map(|k| format!("{k} = {{ en = \"E {k}\", fr = \"F {k}\" }}"))
             .collect::<Vec<_>>()
@@ -549,8 +549,8 @@ mod tests {
                 let limit = b.time_limit_s.unwrap_or_else(|| panic!("{name} block {}: no time_limit_s", b.name));
                 for player in ["1", "2"] {
                     let file = b.conditions.replace("{player}", player);
-                    let set = crate::conditions::embedded(&file, &model.world).unwrap();
-                    for id in crate::trials::parse_trial_list(&b.trials).unwrap() {
+                    let set = crate::core::conditions::embedded(&file, &model.world).unwrap();
+                    for id in crate::core::trials::parse_trial_list(&b.trials).unwrap() {
                         let cond = set.trial(id).unwrap();
                         let sel: Vec<Box<dyn TargetSelector>> = (0..cond.herders.len())
                             .map(|_| Box::new(Heuristic::new(PolicyKind::Sca, &model.selection)) as Box<dyn TargetSelector>)
@@ -585,7 +585,7 @@ mod tests {
         assert!(m.selection.release_settling);
         assert_eq!(m.dpmp.k_g, 40.0);
         // The override also wins over a condition file's own DPMP columns.
-        let set = crate::conditions::embedded("iniExperimentC-HumanAA-HumanPlayer1", &m.world).unwrap();
+        let set = crate::core::conditions::embedded("iniExperimentC-HumanAA-HumanPlayer1", &m.world).unwrap();
         assert_eq!(m.dpmp_for(set.trials[0].dpmp.as_ref()).k_g, 40.0);
         assert_eq!(StudyFile::parse("x.toml", base).unwrap().model().unwrap().profile, corral_sim::Profile::Thesis);
         let e =

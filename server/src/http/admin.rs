@@ -3,8 +3,8 @@
 //! route takes an [`AdminSession`]; without a valid cookie it answers 401, and a change
 //! without the session's `X-CSRF-Token` answers 403.
 
-use crate::app::{App, json_error as err, new_token, token_hash, unix_s};
-use crate::store::now_iso;
+use crate::http::state::{App, json_error as err, new_token, token_hash, unix_s};
+use crate::db::store::now_iso;
 use argon2::Argon2;
 use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString, rand_core::OsRng};
 use axum::Json;
@@ -119,19 +119,19 @@ pub struct Login {
 /// guesses cannot exceed the budget), and given back when it succeeds. The budget is
 /// the caller's own address: a stranger elsewhere cannot lock an admin out.
 pub struct LoginLimiter {
-    per_name: crate::limits::Window<(std::net::IpAddr, String)>,
-    per_address: crate::limits::Window<std::net::IpAddr>,
+    per_name: crate::core::limits::Window<(std::net::IpAddr, String)>,
+    per_address: crate::core::limits::Window<std::net::IpAddr>,
 }
 
 impl Default for LoginLimiter {
     fn default() -> Self {
-        Self { per_name: crate::limits::Window::new(LOGIN_WINDOW), per_address: crate::limits::Window::new(LOGIN_WINDOW) }
+        Self { per_name: crate::core::limits::Window::new(LOGIN_WINDOW), per_address: crate::core::limits::Window::new(LOGIN_WINDOW) }
     }
 }
 
 impl LoginLimiter {
     /// Admits an attempt (recording it) or says why not.
-    fn admit(&mut self, addr: std::net::IpAddr, name: &str, limits: &crate::limits::Limits) -> Result<(), &'static str> {
+    fn admit(&mut self, addr: std::net::IpAddr, name: &str, limits: &crate::core::limits::Limits) -> Result<(), &'static str> {
         let key = (addr, name.to_string());
         if self.per_name.count(&key) >= limits.login_failures_per_name {
             return Err("too many failed logins for this name; wait five minutes");
@@ -163,7 +163,7 @@ pub async fn warm_up() {
     let _ = tokio::task::spawn_blocking(|| DUMMY_HASH.len()).await;
 }
 
-/// Verifies a password on a blocking thread, at most [`crate::limits::ARGON2_CONCURRENCY`]
+/// Verifies a password on a blocking thread, at most [`crate::core::limits::ARGON2_CONCURRENCY`]
 /// at once (argon2 takes tens of ms of a core and ~19 MiB; never on the I/O threads).
 async fn verify(app: &App, hash: Option<String>, password: String) -> bool {
     let Ok(_permit) = app.argon2.acquire().await else { return false };
@@ -201,11 +201,11 @@ pub fn secure_cookies(app: &App) -> bool {
 /// `POST /api/admin/login`.
 pub async fn login(
     State(app): State<Arc<App>>,
-    peer: Option<axum::Extension<crate::limits::Peer>>,
+    peer: Option<axum::Extension<crate::core::limits::Peer>>,
     jar: CookieJar,
     body: Result<Json<Login>, axum::extract::rejection::JsonRejection>,
 ) -> Response {
-    use crate::limits::{MAX_ADMIN_NAME_CHARS, MAX_PASSWORD_CHARS};
+    use crate::core::limits::{MAX_ADMIN_NAME_CHARS, MAX_PASSWORD_CHARS};
     let Ok(Json(form)) = body else { return err(StatusCode::BAD_REQUEST, "send {\"name\": ..., \"password\": ...}") };
     // Bounded before anything is stored or hashed.
     if form.name.chars().count() > MAX_ADMIN_NAME_CHARS || form.password.chars().count() > MAX_PASSWORD_CHARS {
@@ -214,11 +214,11 @@ pub async fn login(
             format!("names are at most {MAX_ADMIN_NAME_CHARS} characters, passwords at most {MAX_PASSWORD_CHARS}"),
         );
     }
-    let addr = crate::api::peer(&peer);
+    let addr = crate::http::routes::peer(&peer);
     let admitted = app.login_limiter.lock().unwrap().admit(addr, &form.name, &app.config.limits);
     if let Err(why) = admitted {
         audit(&app.pool, None, "login_rate_limited", serde_json::json!({ "name": form.name, "address": addr.to_string() })).await;
-        return crate::api::too_many(LOGIN_WINDOW.as_secs(), why);
+        return crate::http::routes::too_many(LOGIN_WINDOW.as_secs(), why);
     }
     let row: Option<(i64, String)> = sqlx::query_as("SELECT id, password_hash FROM admins WHERE name = ?")
         .bind(&form.name)

@@ -254,7 +254,7 @@ Units: metres on the plane (x, y; Unity's z is y), seconds, degrees, m/s. Ticks 
 state. Types are fixed whatever the data: `int`, `float`, `bool` (`true`/`false`), `string`, `timestamp` (RFC 3339 UTC),\n\
 `json`; `?` = may be empty. `codebook.json` has the same with pandas dtypes. Every table joins on `trial_id`,\n\
 `room_id`, `participant_id` (stable ids kept in the database for ever).\n\n",
-        crate::store::now_iso()
+        crate::db::store::now_iso()
     );
     let mut tables = serde_json::Map::new();
     for (name, row, cols) in TABLES {
@@ -314,7 +314,7 @@ mod tests {
 
     #[test]
     fn every_event_kind_the_server_logs_is_in_the_codebook() {
-        let room = include_str!("room.rs");
+        let room = include_str!("../runtime/room.rs");
         let mut kinds: Vec<&str> = literals_after(room, "self.event(");
         // World events mapped to their names: `Event::X { .. } => ("name", ...)`.
         for (i, _) in room.match_indices("=> (\"") {

@@ -3,12 +3,12 @@
 //! client, logging every tick through the store, and running the trial lifecycle
 //! (lobby, countdown, run, inter-trial break; pause and resume on disconnects).
 
-use crate::clock::Clock;
-use crate::health::RoomHealth;
-use crate::inputs::SeatInputs;
-use crate::metrics::Metrics;
-use crate::policies::Policy;
-use crate::store::{HerderRow, Store, StoreCmd, TargetRow, TickRecord, TrialRow, now_iso};
+use crate::runtime::clock::Clock;
+use crate::runtime::health::RoomHealth;
+use crate::runtime::inputs::SeatInputs;
+use crate::core::metrics::Metrics;
+use crate::core::policies::Policy;
+use crate::db::store::{HerderRow, Store, StoreCmd, TargetRow, TickRecord, TrialRow, now_iso};
 use axum::extract::ws::Utf8Bytes;
 use corral_protocol::{self as proto, HerderSlot, Phase, ServerMsg, TrialOutcome};
 use corral_sim::world::HerderKind;
@@ -134,7 +134,7 @@ pub struct RoomEnv {
     /// Process metrics.
     pub metrics: Arc<Metrics>,
     /// Trial ids (from the file's shared allocator).
-    pub trial_ids: Arc<crate::store::IdAllocator>,
+    pub trial_ids: Arc<crate::db::store::IdAllocator>,
     /// Flips to true on server shutdown.
     pub shutdown: watch::Receiver<bool>,
     /// The 50 Hz beat.

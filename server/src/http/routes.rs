@@ -1,10 +1,10 @@
 //! HTTP routes: rooms API, WebSocket endpoint, metrics, the demo page, the web client.
 
-use crate::app::App;
-use crate::conditions;
-use crate::limits::Peer;
-use crate::room::{RoomSpec, SeatKind};
-use crate::trials::parse_trial_list_max;
+use crate::http::state::App;
+use crate::core::conditions;
+use crate::core::limits::Peer;
+use crate::runtime::room::{RoomSpec, SeatKind};
+use crate::core::trials::parse_trial_list_max;
 use axum::Extension;
 use axum::extract::{Path, State, WebSocketUpgrade};
 use axum::http::{StatusCode, header};
@@ -52,7 +52,7 @@ pub struct RoomRequest {
     pub parameters: Option<std::collections::BTreeMap<String, serde_json::Value>>,
     /// The study block a participant room runs: set by the flow, never from a request body.
     #[serde(skip)]
-    pub block: Option<crate::room::BlockInfo>,
+    pub block: Option<crate::runtime::room::BlockInfo>,
 }
 
 fn in_range(name: &str, v: Option<f64>, default: f64, lo: f64, hi: f64) -> Result<f64, String> {
@@ -95,7 +95,7 @@ pub fn shown(s: &str) -> String {
 /// Validates a room request into a spec. Errors say what to change. Every list and
 /// file is bounded before it is expanded or parsed.
 pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Result<RoomSpec, String> {
-    use crate::limits::*;
+    use crate::core::limits::*;
     let (n_aa_default, seats_kind, default_file): (usize, &[bool], &str) = match req.kind.as_str() {
         "solo" => (0, &[true], "iniExperimentA"),
         "aa" => (1, &[false], "iniExperimentA"),
@@ -171,8 +171,8 @@ pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Resu
         } else {
             let name = &names[if names.len() == 1 { 0 } else { aa_i }];
             let policy = match caller {
-                Caller::Trusted => crate::policies::Policy::resolve(name)?,
-                Caller::Anonymous | Caller::AnonymousCustom => crate::policies::Policy::resolve_shipped(name)?,
+                Caller::Trusted => crate::core::policies::Policy::resolve(name)?,
+                Caller::Anonymous | Caller::AnonymousCustom => crate::core::policies::Policy::resolve_shipped(name)?,
             };
             seats.push(SeatKind::Artificial { policy });
             aa_i += 1;
@@ -230,23 +230,23 @@ pub fn demo_spec(defaults: RoomDefaults) -> RoomSpec {
 
 /// Every route. Bodies are bounded: 64 KiB, 2 MiB for the admin's.
 pub fn router(app: Arc<App>) -> Router {
-    use crate::limits::{MAX_ADMIN_BODY_BYTES, MAX_BODY_BYTES};
+    use crate::core::limits::{MAX_ADMIN_BODY_BYTES, MAX_BODY_BYTES};
     use axum::extract::DefaultBodyLimit;
     let admin = Router::new()
-        .route("/api/admin/login", post(crate::admin::login))
-        .route("/api/admin/logout", post(crate::admin::logout))
-        .route("/api/admin/me", get(crate::admin::me))
-        .route("/api/admin/rooms", get(crate::admin_api::rooms).post(crate::admin_api::open_room))
-        .route("/api/admin/trials", get(crate::admin_api::trials))
-        .route("/api/admin/trials/{id}", get(crate::admin_api::trial))
-        .route("/api/admin/participants", get(crate::admin_api::participants))
-        .route("/api/admin/audit", get(crate::admin_api::audit_log))
-        .route("/api/admin/models", get(crate::admin_api::models))
-        .route("/api/admin/export", get(crate::admin_api::export_zip))
-        .route("/api/admin/studies", get(crate::admin_api::studies).post(crate::admin_api::create_study))
-        .route("/api/admin/studies/{id}", get(crate::admin_api::study))
-        .route("/api/admin/studies/{id}/preview", get(crate::admin_api::study_preview))
-        .route("/api/admin/studies/{id}/slots", post(crate::admin_api::create_slot))
+        .route("/api/admin/login", post(crate::http::admin::login))
+        .route("/api/admin/logout", post(crate::http::admin::logout))
+        .route("/api/admin/me", get(crate::http::admin::me))
+        .route("/api/admin/rooms", get(crate::http::admin_api::rooms).post(crate::http::admin_api::open_room))
+        .route("/api/admin/trials", get(crate::http::admin_api::trials))
+        .route("/api/admin/trials/{id}", get(crate::http::admin_api::trial))
+        .route("/api/admin/participants", get(crate::http::admin_api::participants))
+        .route("/api/admin/audit", get(crate::http::admin_api::audit_log))
+        .route("/api/admin/models", get(crate::http::admin_api::models))
+        .route("/api/admin/export", get(crate::http::admin_api::export_zip))
+        .route("/api/admin/studies", get(crate::http::admin_api::studies).post(crate::http::admin_api::create_study))
+        .route("/api/admin/studies/{id}", get(crate::http::admin_api::study))
+        .route("/api/admin/studies/{id}/preview", get(crate::http::admin_api::study_preview))
+        .route("/api/admin/studies/{id}/slots", post(crate::http::admin_api::create_slot))
         .layer(DefaultBodyLimit::max(MAX_ADMIN_BODY_BYTES));
     let mut r = Router::new()
         .route("/api/rooms", post(create_room).get(list_rooms))
@@ -255,8 +255,8 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/metrics", get(metrics))
         .route("/demo", get(demo_page))
         .route("/healthz", get(|| async { "ok" }))
-        .route("/join", get(crate::participants::join))
-        .route("/api/participants/{token}", get(crate::participants::get).post(crate::participants::post))
+        .route("/join", get(crate::http::participants::join))
+        .route("/api/participants/{token}", get(crate::http::participants::get).post(crate::http::participants::post))
         .layer(DefaultBodyLimit::max(MAX_BODY_BYTES))
         .merge(admin);
     let web = app.config.web_dir.clone().filter(|d| d.join("index.html").is_file());
@@ -267,14 +267,14 @@ pub fn router(app: Arc<App>) -> Router {
             );
         }
         // The client built into the binary (`corral serve` from any directory).
-        None if app.config.embedded_web && crate::web::embedded() => r = r.fallback(crate::web::serve),
+        None if app.config.embedded_web && crate::http::web::embedded() => r = r.fallback(crate::http::web::serve),
         None => r = r.route("/", get(demo_page)),
     }
     r.with_state(app)
 }
 
 fn bad_request(msg: String) -> Response {
-    crate::app::json_error(StatusCode::BAD_REQUEST, msg)
+    crate::http::state::json_error(StatusCode::BAD_REQUEST, msg)
 }
 
 /// The open room API is for demos, bots and load runs; a study deployment closes it.
@@ -291,7 +291,7 @@ fn open_rooms_allowed(app: &App) -> Result<(), Response> {
 }
 
 /// The address of a request's connection (0.0.0.0 where the server was not started by
-/// [`crate::app::serve`]).
+/// [`crate::http::state::serve`]).
 pub fn peer(p: &Option<Extension<Peer>>) -> std::net::IpAddr {
     p.as_ref().map_or(std::net::IpAddr::from([0, 0, 0, 0]), |Extension(p)| p.key())
 }
@@ -303,7 +303,7 @@ pub fn rejection_status(e: &axum::extract::rejection::JsonRejection) -> StatusCo
 
 /// A 429 with `Retry-After`.
 pub fn too_many(retry_after_s: u64, msg: impl Into<String>) -> Response {
-    let mut r = crate::app::json_error(StatusCode::TOO_MANY_REQUESTS, msg);
+    let mut r = crate::http::state::json_error(StatusCode::TOO_MANY_REQUESTS, msg);
     if let Ok(v) = header::HeaderValue::from_str(&retry_after_s.to_string()) {
         r.headers_mut().insert(header::RETRY_AFTER, v);
     }
@@ -320,22 +320,22 @@ async fn create_room(
     }
     let req = match body {
         Ok(Json(r)) => r,
-        Err(e) => return crate::app::json_error(rejection_status(&e), format!("bad room request: {}", e.body_text())),
+        Err(e) => return crate::http::state::json_error(rejection_status(&e), format!("bad room request: {}", e.body_text())),
     };
     // What only an admin may name: a condition file here (unless `--custom-rooms`), and a
     // model file anywhere. Refused before anything is parsed or read.
     if req.conditions_csv.is_some() && !app.config.custom_rooms {
-        return crate::app::json_error(
+        return crate::http::state::json_error(
             StatusCode::FORBIDDEN,
             "condition files (conditions_csv) are sent by admins here (POST /api/admin/rooms); name a shipped one with `conditions`",
         );
     }
     let names_a_file = req.policy.as_deref().is_some_and(|p| {
-        p.split(',').map(str::trim).any(|n| n.strip_prefix("onnx:").is_some_and(|m| !crate::policies::shipped().any(|s| s == m)))
+        p.split(',').map(str::trim).any(|n| n.strip_prefix("onnx:").is_some_and(|m| !crate::core::policies::shipped().any(|s| s == m)))
     });
     if names_a_file {
-        let shipped: Vec<String> = crate::policies::shipped().map(|n| format!("onnx:{n}")).collect();
-        return crate::app::json_error(
+        let shipped: Vec<String> = crate::core::policies::shipped().map(|n| format!("onnx:{n}")).collect();
+        return crate::http::state::json_error(
             StatusCode::FORBIDDEN,
             format!(
                 "model files are named by an admin (POST /api/admin/rooms) or on the command line; anonymous rooms may use sca, scd, sa, sd, dcz, {}",
@@ -367,7 +367,7 @@ async fn create_room(
             );
         }
     }
-    match app.open_room_as(spec, crate::app::Opener::Anonymous) {
+    match app.open_room_as(spec, crate::http::state::Opener::Anonymous) {
         Ok(opened) => (StatusCode::CREATED, Json(opened)).into_response(),
         Err(full) => full.response(),
     }
@@ -413,7 +413,7 @@ async fn metrics(State(app): State<Arc<App>>) -> Response {
 
 async fn ws(
     State(app): State<Arc<App>>,
-    slot: Option<Extension<Arc<crate::limits::ConnSlot>>>,
+    slot: Option<Extension<Arc<crate::core::limits::ConnSlot>>>,
     upgrade: WebSocketUpgrade,
 ) -> Response {
     // The transport limit is well above the protocol's 4 KiB, so that an oversized frame
@@ -422,20 +422,20 @@ async fn ws(
     // Small buffers: client frames are tiny, and a 128 KiB default read buffer is zeroed
     // on every read (it was a third of the server's CPU at 200 connections).
     upgrade
-        .max_message_size(crate::limits::MAX_WS_TRANSPORT_BYTES)
-        .max_frame_size(crate::limits::MAX_WS_TRANSPORT_BYTES)
+        .max_message_size(crate::core::limits::MAX_WS_TRANSPORT_BYTES)
+        .max_frame_size(crate::core::limits::MAX_WS_TRANSPORT_BYTES)
         .read_buffer_size(4096)
         .write_buffer_size(0)
         .on_upgrade(move |socket| async move {
             // The connection keeps its place in its address's count while it lives.
             let _slot = slot;
-            crate::ws::connection(socket, app).await
+            crate::http::ws::connection(socket, app).await
         })
 }
 
 /// The public demo view: a read-only view of the demo room, named by the public token
-/// [`crate::app::DEMO_VIEW_TOKEN`] and capped in viewers; the room's own spectator token
+/// [`crate::http::state::DEMO_VIEW_TOKEN`] and capped in viewers; the room's own spectator token
 /// is never printed.
 async fn demo_page() -> Html<String> {
-    Html(include_str!("demo.html").replace("__DEMO_TOKEN__", crate::app::DEMO_VIEW_TOKEN))
+    Html(include_str!("demo.html").replace("__DEMO_TOKEN__", crate::http::state::DEMO_VIEW_TOKEN))
 }

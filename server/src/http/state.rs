@@ -1,9 +1,9 @@
 //! The server process: `serve` wires the store, rooms, HTTP routes and WebSockets, and
 //! shuts down gracefully (trials interrupted and logged, the writer flushed).
 
-use crate::metrics::Metrics;
-use crate::room::{self, RoomEnv, RoomHandle, RoomSpec};
-use crate::store::{self, SeatRow, Store, StoreCmd, now_iso};
+use crate::core::metrics::Metrics;
+use crate::runtime::room::{self, RoomEnv, RoomHandle, RoomSpec};
+use crate::db::store::{self, SeatRow, Store, StoreCmd, now_iso};
 use anyhow::Context;
 use sha2::Digest;
 use std::collections::HashMap;
@@ -31,7 +31,7 @@ pub struct ServeConfig {
     /// Store writer batch interval (at most this much is lost in a crash).
     pub batch_interval: Duration,
     /// What participants entering by `/join` go through.
-    pub flow: crate::participants::FlowConfig,
+    pub flow: crate::http::participants::FlowConfig,
     /// Anyone may open rooms and read their health (`/api/rooms`: demos, bots, load
     /// runs). Off for a study deployment: then only admins can.
     pub open_rooms: bool,
@@ -41,7 +41,7 @@ pub struct ServeConfig {
     /// network, tests, the e2e run. Off: shipped condition files only.
     pub custom_rooms: bool,
     /// Bounds, caps and rate limits.
-    pub limits: crate::limits::Limits,
+    pub limits: crate::core::limits::Limits,
     /// Where clients reach the server (`https://...` marks cookies `Secure`).
     pub public_url: Option<String>,
 }
@@ -55,11 +55,11 @@ impl Default for ServeConfig {
             embedded_web: false,
             demo_room: false,
             batch_interval: Duration::from_millis(250),
-            flow: crate::participants::FlowConfig::demo(),
+            flow: crate::http::participants::FlowConfig::demo(),
             open_rooms: true,
             demo_study: false,
             custom_rooms: false,
-            limits: crate::limits::Limits::default(),
+            limits: crate::core::limits::Limits::default(),
             public_url: None,
         }
     }
@@ -80,7 +80,7 @@ pub struct TokenEntry {
     pub connected: bool,
     /// Which connection holds it, when it was last heard from, and how to close it (a
     /// newer connection may take over a stale one).
-    pub holder: Option<crate::ws::SeatHolder>,
+    pub holder: Option<crate::http::ws::SeatHolder>,
     /// Connections holding this spectator token now.
     pub viewers: u32,
 }
@@ -132,9 +132,9 @@ pub struct App {
     /// Per-process key of derived tokens (participants' seats, spectators).
     pub token_key: [u8; 32],
     /// Anonymous rooms opened, per address.
-    pub room_limiter: Mutex<crate::limits::Window<std::net::IpAddr>>,
+    pub room_limiter: Mutex<crate::core::limits::Window<std::net::IpAddr>>,
     /// `/join` arrivals, per address.
-    pub join_limiter: Mutex<crate::limits::Window<std::net::IpAddr>>,
+    pub join_limiter: Mutex<crate::core::limits::Window<std::net::IpAddr>>,
     /// argon2 verifications at once.
     pub argon2: tokio::sync::Semaphore,
     /// The demo room, watchable through [`DEMO_VIEW_TOKEN`].
@@ -142,7 +142,7 @@ pub struct App {
     /// Viewers of the public demo view now.
     pub demo_viewers: std::sync::atomic::AtomicU32,
     /// Room ids (from the file's shared allocator).
-    pub room_ids: Arc<crate::store::IdAllocator>,
+    pub room_ids: Arc<crate::db::store::IdAllocator>,
     /// Shared with rooms.
     pub room_env: RoomEnv,
     /// Room tasks, awaited at shutdown.
@@ -150,11 +150,11 @@ pub struct App {
     /// Flips on shutdown.
     pub shutdown: watch::Receiver<bool>,
     /// The participant flow.
-    pub flow: crate::participants::FlowConfig,
+    pub flow: crate::http::participants::FlowConfig,
     /// Serialises lobby pairing.
     pub lobby: tokio::sync::Mutex<()>,
     /// Failed admin logins.
-    pub login_limiter: Mutex<crate::admin::LoginLimiter>,
+    pub login_limiter: Mutex<crate::http::admin::LoginLimiter>,
     /// The study a bare `/join` enters (the demo study), if any.
     pub demo_study: Mutex<Option<i64>>,
 }
@@ -233,8 +233,8 @@ impl App {
     }
 
     /// The server-wide room defaults.
-    pub fn room_defaults(&self) -> crate::api::RoomDefaults {
-        crate::api::RoomDefaults { grace_s: self.config.grace_s, idle_s: self.config.limits.room_idle_s }
+    pub fn room_defaults(&self) -> crate::http::routes::RoomDefaults {
+        crate::http::routes::RoomDefaults { grace_s: self.config.grace_s, idle_s: self.config.limits.room_idle_s }
     }
 
     /// Anonymous rooms not yet finished.
@@ -361,8 +361,8 @@ async fn ensure_demo_study(pool: &sqlx::SqlitePool) -> anyhow::Result<i64> {
     if let Some((id,)) = existing {
         return Ok(id);
     }
-    let (name, text) = crate::studies::SHIPPED[0];
-    let study = crate::studies::StudyFile::parse(name, text).map_err(anyhow::Error::msg)?;
+    let (name, text) = crate::core::studies::SHIPPED[0];
+    let study = crate::core::studies::StudyFile::parse(name, text).map_err(anyhow::Error::msg)?;
     let r = sqlx::query("INSERT INTO studies (name, source, file, seed, created_at) VALUES (?, ?, ?, ?, ?)")
         .bind(&study.name)
         .bind(name)
@@ -402,7 +402,7 @@ impl Drop for RoomRuntime {
 async fn accept_loop(
     listener: TcpListener,
     router: axum::Router,
-    limits: &crate::limits::Limits,
+    limits: &crate::core::limits::Limits,
     stop: watch::Sender<bool>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) {
@@ -411,7 +411,7 @@ async fn accept_loop(
     let deadline = Duration::from_secs_f64(limits.shutdown_deadline_s.max(0.0));
     let (bye_tx, bye_rx) = watch::channel(false);
     let mut conns = JoinSet::new();
-    let per_address: crate::limits::ConnCounts = Default::default();
+    let per_address: crate::core::limits::ConnCounts = Default::default();
     tokio::pin!(shutdown);
     loop {
         let (tcp, addr) = tokio::select! {
@@ -429,10 +429,10 @@ async fn accept_loop(
         };
         // Snapshots are small and latency-bound: no Nagle delay on any connection.
         let _ = tcp.set_nodelay(true);
-        let peer = crate::limits::Peer(addr);
+        let peer = crate::core::limits::Peer(addr);
         // At most so many connections from one address (a WebSocket keeps its count
         // for as long as it lives); more are closed at once.
-        let Some(slot) = crate::limits::ConnSlot::take(&per_address, peer.key(), limits.connections_per_address) else {
+        let Some(slot) = crate::core::limits::ConnSlot::take(&per_address, peer.key(), limits.connections_per_address) else {
             drop(tcp);
             continue;
         };
@@ -484,12 +484,12 @@ pub async fn serve(
     let metrics = Arc::new(Metrics::new());
     let (store, writer) = store::start_writer(pool.clone(), metrics.clone(), config.batch_interval);
     let (stop_tx, stop_rx) = watch::channel(false);
-    let clock = crate::clock::Clock::start();
+    let clock = crate::runtime::clock::Clock::start();
     let room_runtime = RoomRuntime(Some(
         tokio::runtime::Builder::new_multi_thread()
             .worker_threads(2)
             .thread_name("corral-room")
-            .on_thread_start(crate::clock::raise_priority)
+            .on_thread_start(crate::runtime::clock::raise_priority)
             .enable_time()
             .build()
             .context("cannot start the room runtime")?,
@@ -512,9 +512,9 @@ pub async fn serve(
         tokens: Mutex::new(HashMap::new()),
         anonymous_rooms: Mutex::new(Default::default()),
         token_key: rand::random(),
-        room_limiter: Mutex::new(crate::limits::Window::new(Duration::from_secs(60))),
-        join_limiter: Mutex::new(crate::limits::Window::new(Duration::from_secs(60))),
-        argon2: tokio::sync::Semaphore::new(crate::limits::ARGON2_CONCURRENCY),
+        room_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
+        join_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
+        argon2: tokio::sync::Semaphore::new(crate::core::limits::ARGON2_CONCURRENCY),
         demo_room: Mutex::new(None),
         demo_viewers: Default::default(),
         room_env,
@@ -525,18 +525,18 @@ pub async fn serve(
         login_limiter: Mutex::new(Default::default()),
         demo_study: Mutex::new(None),
     });
-    crate::admin::warm_up().await;
-    let _ = tokio::task::spawn_blocking(crate::policies::preload_shipped).await;
+    crate::http::admin::warm_up().await;
+    let _ = tokio::task::spawn_blocking(crate::core::policies::preload_shipped).await;
     if config.demo_study {
         *app.demo_study.lock().unwrap() = Some(ensure_demo_study(&app.pool).await?);
     }
     if config.demo_room {
-        let mut spec = crate::api::demo_spec(app.room_defaults());
+        let mut spec = crate::http::routes::demo_spec(app.room_defaults());
         spec.unwatched_end_s = None;
         let opened = app.open_room(spec).map_err(|f| anyhow::anyhow!("no room for the demo: limit {}", f.0))?;
         *app.demo_room.lock().unwrap() = Some(opened.room_id);
     }
-    let router = crate::api::router(app.clone());
+    let router = crate::http::routes::router(app.clone());
     tracing::info!("listening on http://{}", listener.local_addr()?);
     // The janitor: finished rooms and their tokens are forgotten after a while.
     let janitor = {

@@ -8,9 +8,9 @@
 //! disconnect; a newer connection with a seat's token takes the seat over from one that
 //! has been silent for `stale_after_s` (a live one keeps it: `token_in_use`, `retry`).
 
-use crate::app::App;
-use crate::room::RoomCmd;
-use crate::store::{StoreCmd, now_iso};
+use crate::http::state::App;
+use crate::runtime::room::RoomCmd;
+use crate::db::store::{StoreCmd, now_iso};
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket};
 use corral_protocol::{self as proto, ClientMsg, ErrorCode, ServerMsg};
 use std::sync::Arc;
@@ -281,7 +281,7 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
         let mut retry = false;
         let finished = |room_id: i64| app.rooms.lock().unwrap().get(&room_id).is_none_or(|h| h.health.lock().unwrap().finished);
         let limits = &app.config.limits;
-        let admitted: Result<Seat, (ErrorCode, String)> = if token == crate::app::DEMO_VIEW_TOKEN {
+        let admitted: Result<Seat, (ErrorCode, String)> = if token == crate::http::state::DEMO_VIEW_TOKEN {
             // The public, read-only view of the demo room, capped in viewers.
             let demo = *app.demo_room.lock().unwrap();
             match demo {
@@ -301,7 +301,7 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
                 }
             }
         } else {
-            let hash = crate::app::token_hash(&token);
+            let hash = crate::http::state::token_hash(&token);
             let mut tokens = app.tokens.lock().unwrap();
             let stale_ms = (limits.stale_after_s * 1e3) as u64;
             match tokens.get_mut(&hash) {

@@ -5,11 +5,11 @@
 //! resumes where the participant was. A participant reaches only their own record, by
 //! their own token.
 
-use crate::api::{Caller, RoomRequest, resolve};
-use crate::app::{App, Opener, json_error as err, new_token, token_hash, unix_s};
-use crate::content::{Codes, Content, ContentFile, Design, human_page};
-use crate::store::now_iso;
-use crate::studies::{Assignment, StudyFile};
+use crate::http::routes::{Caller, RoomRequest, resolve};
+use crate::http::state::{App, Opener, json_error as err, new_token, token_hash, unix_s};
+use crate::core::content::{Codes, Content, ContentFile, Design, human_page};
+use crate::db::store::now_iso;
+use crate::core::studies::{Assignment, StudyFile};
 use axum::Json;
 use axum::extract::{Path, Query, State};
 use axum::http::StatusCode;
@@ -103,7 +103,7 @@ struct Plan {
 fn block_room(s: &StudyFile, index: usize, kind: &str, conditions: &str, ids: &[u32]) -> RoomRequest {
     let b = &s.blocks[index];
     RoomRequest {
-        block: Some(crate::room::BlockInfo { index: index as u32, name: b.name.clone(), kind: b.kind.clone() }),
+        block: Some(crate::runtime::room::BlockInfo { index: index as u32, name: b.name.clone(), kind: b.kind.clone() }),
         kind: kind.into(),
         conditions: Some(conditions.into()),
         trials: Some(ids.iter().map(u32::to_string).collect::<Vec<_>>().join(",")),
@@ -129,11 +129,11 @@ impl Plan {
         Plan {
             content: content.resolve(design, minutes, f.lobby_timeout_s),
             solo: vec![RoomRequest {
-                block: Some(crate::room::BlockInfo { index: 0, name: "practice".into(), kind: "practice".into() }),
+                block: Some(crate::runtime::room::BlockInfo { index: 0, name: "practice".into(), kind: "practice".into() }),
                 ..f.practice.clone()
             }],
             paired: vec![RoomRequest {
-                block: Some(crate::room::BlockInfo { index: 1, name: "trials".into(), kind: "test".into() }),
+                block: Some(crate::runtime::room::BlockInfo { index: 1, name: "trials".into(), kind: "test".into() }),
                 ..f.trials.clone()
             }],
             partner: "human".into(),
@@ -373,7 +373,7 @@ async fn assign_seat(
     Ok(())
 }
 
-/// Ends the session with `outcome` (one of [`crate::content::ENDINGS`]) and its code;
+/// Ends the session with `outcome` (one of [`crate::core::content::ENDINGS`]) and its code;
 /// the debrief comes next.
 async fn finish(app: &App, id: i64, plan: &Plan, outcome: &str) -> Result<(), Response> {
     let code = plan.content.codes.of(outcome);
@@ -799,7 +799,7 @@ pub async fn post(
     body: Result<Json<serde_json::Value>, axum::extract::rejection::JsonRejection>,
 ) -> Response {
     let answer = match body
-        .map_err(|e| (crate::api::rejection_status(&e), e.body_text()))
+        .map_err(|e| (crate::http::routes::rejection_status(&e), e.body_text()))
         .and_then(|Json(v)| parse_answer(v).map_err(|e| (StatusCode::BAD_REQUEST, e)))
     {
         Ok(a) => a,
@@ -1247,12 +1247,12 @@ async fn same_link(app: &App, entry: &Entry, token: &str) -> Option<String> {
 /// Prolific participant is recognised by their ids. Rate-limited per address.
 pub async fn join(
     State(app): State<Arc<App>>,
-    peer: Option<axum::Extension<crate::limits::Peer>>,
+    peer: Option<axum::Extension<crate::core::limits::Peer>>,
     jar: axum_extra::extract::cookie::CookieJar,
     headers: axum::http::HeaderMap,
     query: Result<Query<Entry>, axum::extract::rejection::QueryRejection>,
 ) -> Response {
-    let addr = crate::api::peer(&peer);
+    let addr = crate::http::routes::peer(&peer);
     // A browser gets pages; a script (no `text/html` in Accept) gets JSON.
     let browser = headers.get(axum::http::header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|a| a.contains("text/html"));
     // A link cut or mangled on the way (`?study=1x`): not a bare error line.
@@ -1275,7 +1275,7 @@ pub async fn join(
                 None
             } else {
                 let after = rl.retry_after_s(&addr);
-                Some(crate::api::too_many(
+                Some(crate::http::routes::too_many(
                     after,
                     format!("at most {limit} arrivals a minute from one address; try again in {after} s"),
                 ))
@@ -1295,7 +1295,7 @@ pub async fn join(
             let cookie = axum_extra::extract::cookie::Cookie::build((JOIN_COOKIE, token.clone()))
                 .http_only(true)
                 .same_site(axum_extra::extract::cookie::SameSite::Lax)
-                .secure(crate::admin::secure_cookies(&app))
+                .secure(crate::http::admin::secure_cookies(&app))
                 .path("/join")
                 .max_age(time::Duration::hours(6))
                 .build();

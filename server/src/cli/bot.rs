@@ -7,7 +7,7 @@
 //! and CPU, and what a participant would have seen: own-herder corrections, partner
 //! frozen frames and the longest freeze, input-to-server delay, starvations and skips.
 
-use crate::netcode;
+use crate::cli::netcode;
 use clap::Args;
 use corral_protocol::{self as proto, ClientMsg, Phase, ServerMsg};
 use corral_sim::dpmp::{heading_terms, predicted_rest_point};
@@ -49,7 +49,7 @@ pub struct BotArgs {
     pub fps: f64,
     /// The bots' link to the server (an in-process `corral netem` when not clean).
     #[command(flatten)]
-    pub link: crate::netem::Conditions,
+    pub link: crate::cli::netem::Conditions,
     /// Seconds of each trial's start left out of the netcode figures (the input clock and
     /// the interpolation delay settle).
     #[arg(long, default_value_t = 1.0)]
@@ -450,7 +450,7 @@ pub struct Summary {
     /// Frame rate of the simulated browsers.
     pub fps: f64,
     /// The bots' link.
-    pub link: crate::netem::Conditions,
+    pub link: crate::cli::netem::Conditions,
     /// Drawn frames measured (running, after the settling time), all bots.
     pub frames_measured: usize,
     /// Own-herder correction per drawn frame while running, cm.
@@ -496,7 +496,7 @@ pub async fn measure(args: BotArgs, print: bool) -> anyhow::Result<Summary> {
         // The bots reach the server through an in-process link with these conditions.
         let host = ws_url.trim_start_matches("ws://").split('/').next().unwrap_or_default().to_string();
         let upstream = tokio::net::lookup_host(&host).await?.next().ok_or_else(|| anyhow::anyhow!("cannot resolve {host}"))?;
-        let proxy = crate::netem::spawn("127.0.0.1:0", upstream, args.link, 1).await?;
+        let proxy = crate::cli::netem::spawn("127.0.0.1:0", upstream, args.link, 1).await?;
         ws_url = format!("ws://{proxy}/ws");
     }
     let http = reqwest::Client::new();

@@ -5,7 +5,7 @@
 //! yaw `a` is the quaternion `(0, sin a/2, 0, cos a/2)`. `tKrun` is Unity's "a herder is
 //! within the 10 m influence distance" flag ([`run_flags`]).
 
-use crate::export::{Herders, Targets};
+use crate::files::export::{Herders, Targets};
 use anyhow::{Context, bail};
 
 const PLAYER_HEIGHT: f64 = 1.0;

@@ -2,10 +2,10 @@
 //! bird's-eye view), trials and their ticks (replay), participants, the audit log, and
 //! the export bundle as a zip. Every route needs an [`AdminSession`].
 
-use crate::admin::{AdminSession, audit, no_store};
-use crate::api::{Caller, RoomRequest, resolve};
-use crate::app::{App, json_error as err};
-use crate::export::{Format, export};
+use crate::http::admin::{AdminSession, audit, no_store};
+use crate::http::routes::{Caller, RoomRequest, resolve};
+use crate::http::state::{App, json_error as err};
+use crate::files::export::{Format, export};
 use axum::Json;
 use axum::extract::{Path, Query, State};
 use axum::http::{StatusCode, header};
@@ -79,7 +79,7 @@ pub async fn trials(State(app): State<Arc<App>>, _admin: AdminSession) -> Respon
         .into_iter()
         .map(|(id, room, idx, src, cond, outcome, dur, ticks, agents)| {
             serde_json::json!({ "trial_id": id, "room_id": room, "trial_index": idx, "condition_source": src, "condition_trial_id": cond,
-                "outcome": outcome, "duration_s": dur, "ticks": ticks, "herders": crate::export::herder_kinds(&agents) })
+                "outcome": outcome, "duration_s": dur, "ticks": ticks, "herders": crate::files::export::herder_kinds(&agents) })
         })
         .collect();
     no_store(Json(v).into_response())
@@ -114,7 +114,7 @@ pub async fn trial(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): 
         serde_json::json!(src),
         serde_json::json!(outcome),
         serde_json::json!(dur),
-        serde_json::json!(crate::export::herder_kinds(&agents))
+        serde_json::json!(crate::files::export::herder_kinds(&agents))
     );
     for (i, (t, h, g)) in ticks.iter().enumerate() {
         if i > 0 {
@@ -156,7 +156,7 @@ pub async fn participants(State(app): State<Arc<App>>, _admin: AdminSession) -> 
         if let Some(id) = study
             && !names.contains_key(&id)
         {
-            let conditions = crate::participants::load_study(&app, id)
+            let conditions = crate::http::participants::load_study(&app, id)
                 .await
                 .map(|s| s.aa_conditions.iter().map(|c| c.name.clone()).collect())
                 .unwrap_or_default();
@@ -200,14 +200,14 @@ pub async fn audit_log(State(app): State<Arc<App>>, _admin: AdminSession) -> Res
 /// The shipped learned policies with their cards (what `onnx:NAME` runs), for choosing
 /// AA conditions.
 pub async fn models(_admin: AdminSession) -> Response {
-    let v: Vec<serde_json::Value> = crate::policies::shipped()
-        .filter_map(|name| crate::policies::Policy::resolve(&format!("onnx:{name}")).ok())
+    let v: Vec<serde_json::Value> = crate::core::policies::shipped()
+        .filter_map(|name| crate::core::policies::Policy::resolve(&format!("onnx:{name}")).ok())
         .filter_map(|p| match p {
-            crate::policies::Policy::Onnx(ref m) => Some(serde_json::json!({
+            crate::core::policies::Policy::Onnx(ref m) => Some(serde_json::json!({
                 "policy": p.name(), "sha256": m.sha256, "decision_us": { "p50": m.latency_us.0, "p99": m.latency_us.1 },
                 "card": m.model.card(),
             })),
-            crate::policies::Policy::Heuristic(_) | crate::policies::Policy::Plan(_) => None,
+            crate::core::policies::Policy::Heuristic(_) | crate::core::policies::Policy::Plan(_) => None,
         })
         .collect();
     no_store(Json(v).into_response())
@@ -295,10 +295,10 @@ pub async fn create_study(
         return err(StatusCode::BAD_REQUEST, "send {\"file\": \"human-aa.toml\"} or {\"toml\": \"...\"}");
     };
     let (source, text) = match (req.file, req.toml) {
-        (Some(f), None) => match crate::studies::SHIPPED.iter().find(|(n, _)| *n == f) {
+        (Some(f), None) => match crate::core::studies::SHIPPED.iter().find(|(n, _)| *n == f) {
             Some((n, t)) => (n.to_string(), t.to_string()),
             None => {
-                let names: Vec<&str> = crate::studies::SHIPPED.iter().map(|(n, _)| *n).collect();
+                let names: Vec<&str> = crate::core::studies::SHIPPED.iter().map(|(n, _)| *n).collect();
                 return err(StatusCode::BAD_REQUEST, format!("no shipped study `{f}`; shipped: {}", names.join(", ")));
             }
         },
@@ -308,7 +308,7 @@ pub async fn create_study(
     // A study may name model files: parsed (and they read, once) on a blocking thread.
     let parsed = {
         let (source, text) = (source.clone(), text.clone());
-        tokio::task::spawn_blocking(move || crate::studies::StudyFile::parse(&source, &text))
+        tokio::task::spawn_blocking(move || crate::core::studies::StudyFile::parse(&source, &text))
             .await
             .unwrap_or_else(|e| Err(format!("parsing failed: {e}")))
     };
@@ -321,7 +321,7 @@ pub async fn create_study(
         .bind(&source)
         .bind(&text)
         .bind(study.seed as i64)
-        .bind(crate::store::now_iso())
+        .bind(crate::db::store::now_iso())
         .bind(admin.admin_id)
         .execute(&app.pool)
         .await
@@ -356,7 +356,7 @@ pub async fn studies(State(app): State<Arc<App>>, _admin: AdminSession) -> Respo
 /// `GET /api/admin/studies/{id}`: the design, the assignments given (and the next
 /// ones), the slots with their links.
 pub async fn study(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): Path<i64>) -> Response {
-    let s = match crate::participants::load_study(&app, id).await {
+    let s = match crate::http::participants::load_study(&app, id).await {
         Ok(s) => s,
         Err(e) => return e,
     };
@@ -403,7 +403,7 @@ pub async fn study_preview(
     Path(id): Path<i64>,
     Query(q): Query<PreviewQuery>,
 ) -> Response {
-    match crate::participants::preview(&app, id, q.lang.as_deref()).await {
+    match crate::http::participants::preview(&app, id, q.lang.as_deref()).await {
         Ok(pages) => no_store(
             Json(pages.into_iter().map(|(name, v)| serde_json::json!({ "page": name, "view": v })).collect::<Vec<_>>())
                 .into_response(),
@@ -432,7 +432,7 @@ pub async fn create_slot(
     body: Result<Json<NewSlot>, axum::extract::rejection::JsonRejection>,
 ) -> Response {
     let Ok(Json(req)) = body else { return err(StatusCode::BAD_REQUEST, "send {\"duration_s\": ..., \"capacity\": ...}") };
-    if let Err(e) = crate::participants::load_study(&app, id).await {
+    if let Err(e) = crate::http::participants::load_study(&app, id).await {
         return e;
     }
     if !(req.duration_s > 0.0 && req.duration_s <= 30.0 * 86400.0) || req.capacity == 0 || req.capacity > 10_000 {
@@ -441,7 +441,7 @@ pub async fn create_slot(
     let starts = req.starts_at.unwrap_or_else(|| {
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
     });
-    let token = crate::app::new_token();
+    let token = crate::http::state::new_token();
     let r = sqlx::query(
         "INSERT INTO slots (study_id, starts_at, ends_at, capacity, link_token, created_at) VALUES (?, ?, ?, ?, ?, ?)",
     )
@@ -450,7 +450,7 @@ pub async fn create_slot(
     .bind(starts + req.duration_s)
     .bind(req.capacity as i64)
     .bind(&token)
-    .bind(crate::store::now_iso())
+    .bind(crate::db::store::now_iso())
     .execute(&app.pool)
     .await;
     let Ok(r) = r else { return err(StatusCode::INTERNAL_SERVER_ERROR, "could not store the slot") };

@@ -2,7 +2,7 @@
 //! queue (starvations, skips, depth),
 //! trials run — what `GET /api/rooms/{id}`, the bot and (later) the admin monitor show.
 
-use crate::room::{RoomSpec, SeatKind};
+use crate::runtime::room::{RoomSpec, SeatKind};
 use corral_protocol::Phase;
 use serde::Serialize;
 use std::time::Duration;

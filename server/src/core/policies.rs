@@ -47,8 +47,8 @@ pub enum Policy {
 
 /// The models shipped in `models/`, embedded: (name, model, card).
 const SHIPPED: &[(&str, &[u8], &str)] = &[
-    ("hs-drl", include_bytes!("../../models/hs-drl.onnx"), include_str!("../../models/hs-drl.card.json")),
-    ("sp-drl", include_bytes!("../../models/sp-drl.onnx"), include_str!("../../models/sp-drl.card.json")),
+    ("hs-drl", include_bytes!("../../../models/hs-drl.onnx"), include_str!("../../../models/hs-drl.card.json")),
+    ("sp-drl", include_bytes!("../../../models/sp-drl.onnx"), include_str!("../../../models/sp-drl.card.json")),
 ];
 
 /// Loads and times the shipped models (call from a blocking thread, at start-up): a
@@ -125,7 +125,7 @@ impl Policy {
             None => spec
                 .parse::<PolicyKind>()
                 .map(Policy::Heuristic)
-                .map_err(|e| format!("{}, or a shipped model", crate::api::shown(&e.to_string()))),
+                .map_err(|e| format!("{}, or a shipped model", crate::http::routes::shown(&e.to_string()))),
         }
     }
 
@@ -208,7 +208,7 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
     }
     let bytes = match shipped {
         Some(s) => s.1.to_vec(),
-        None => read_bounded(path, crate::limits::MAX_MODEL_BYTES).map_err(|e| {
+        None => read_bounded(path, crate::core::limits::MAX_MODEL_BYTES).map_err(|e| {
             let hint = if path.contains('/') || path.ends_with(".onnx") {
                 String::new()
             } else {
@@ -227,7 +227,7 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
         Some(s) => s.2.to_string(),
         None => {
             let card = card_path(path);
-            let bytes = read_bounded(&card, crate::limits::MAX_CARD_BYTES)
+            let bytes = read_bounded(&card, crate::core::limits::MAX_CARD_BYTES)
                 .map_err(|e| format!("model card {card}: {e} (every model ships with its card)"))?;
             String::from_utf8(bytes).map_err(|_| format!("model card {card} is not UTF-8"))?
         }
@@ -358,7 +358,7 @@ mod tests {
     #[test]
     fn plan_runs_off_the_tick() {
         let model = corral_sim::Profile::Thesis.params();
-        let set = crate::conditions::embedded("iniExperimentC", &model.world).unwrap();
+        let set = crate::core::conditions::embedded("iniExperimentC", &model.world).unwrap();
         let cond = set.trial(3).unwrap();
         let plan = Policy::resolve("plan").unwrap();
         assert_eq!(plan.name(), "plan");

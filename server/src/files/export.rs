@@ -1,5 +1,5 @@
 //! `corral export`: the log as files for analysis, with fixed column types whatever the
-//! data (declared in `codebook.json` / `codebook.md`, see [`crate::codebook`]):
+//! data (declared in `codebook.json` / `codebook.md`, see [`crate::files::codebook`]):
 //! - `trials.csv` (one row per trial: room, study block, condition, outcome),
 //!   `trial_herders.csv` (per trial and herder: kind, participant, policy, model and its
 //!   SHA-256, parameters, path length), `selection.csv` (per herder the cows in the order
@@ -12,8 +12,8 @@
 //! optionally a time range; participants only of the exported rooms (or study). Reading
 //! ticks is one pass per trial that feeds every output.
 
-use crate::codebook::{self, SCHEMA_VERSION as CODEBOOK_VERSION};
-use crate::table::Table;
+use crate::files::codebook::{self, SCHEMA_VERSION as CODEBOOK_VERSION};
+use crate::files::table::Table;
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use sqlx::SqlitePool;
@@ -514,11 +514,11 @@ pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> an
             }
             if let Some(w) = unity.as_mut() {
                 if !unity_header {
-                    writeln!(w, "{}", crate::unity::header(&kinds, ts.len()))?;
+                    writeln!(w, "{}", crate::files::unity::header(&kinds, ts.len()))?;
                     unity_header = true;
                 }
-                let run = crate::unity::run_flags(unity_prev.as_ref().map(|(h, t)| (h, t)), ts.len(), ENGAGEMENT_RADIUS_M);
-                writeln!(w, "{}", crate::unity::row(&kinds, &hs, &ts, &run, time))?;
+                let run = crate::files::unity::run_flags(unity_prev.as_ref().map(|(h, t)| (h, t)), ts.len(), ENGAGEMENT_RADIUS_M);
+                writeln!(w, "{}", crate::files::unity::row(&kinds, &hs, &ts, &run, time))?;
                 unity_prev = Some((hs, ts));
             }
             Ok(())
@@ -529,7 +529,7 @@ pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> an
             if !unity_header {
                 // A trial without ticks still gets a file with its header (its herders; no
                 // cow columns, as nothing says how many there were).
-                writeln!(w, "{}", crate::unity::header(&kinds, 0))?;
+                writeln!(w, "{}", crate::files::unity::header(&kinds, 0))?;
             }
             w.flush()?;
             report.files.push(rel.display().to_string());
@@ -659,7 +659,7 @@ async fn write_participants(
             let file: Option<(String,)> =
                 sqlx::query_as("SELECT file FROM studies WHERE id = ?").bind(s).fetch_optional(pool).await?;
             let names = file
-                .and_then(|(f,)| crate::studies::StudyFile::parse("study", &f).ok())
+                .and_then(|(f,)| crate::core::studies::StudyFile::parse("study", &f).ok())
                 .map(|sf| sf.aa_conditions.iter().map(|c| c.name.clone()).collect())
                 .unwrap_or_default();
             conditions.insert(s, names);
@@ -726,7 +726,7 @@ pub async fn run(args: ExportArgs) -> anyhow::Result<()> {
     if !args.db.is_file() {
         bail!("no database at {}", args.db.display());
     }
-    let pool = crate::store::open(&args.db).await?;
+    let pool = crate::db::store::open(&args.db).await?;
     let started = std::time::Instant::now();
     let o = ExportOptions {
         rooms: args.rooms,

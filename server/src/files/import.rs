@@ -3,13 +3,13 @@
 //!
 //! Each file is one transaction, keyed by the SHA-256 of its bytes: importing it again is
 //! a no-op, a failed file leaves nothing behind and the others still go in. Ids come from
-//! the file's shared allocator ([`crate::store::reserve_ids`]), so a server may be writing
+//! the file's shared allocator ([`crate::db::store::reserve_ids`]), so a server may be writing
 //! to the same database meanwhile. Times are the recording's own (`time` per row, kept with
 //! each tick); the outcome is what the data shows: `contained` if every cow is contained
 //! in the last row, else `not_contained` (a recording does not say whether its trial timed
 //! out or was stopped); the time limit is not known.
 
-use crate::store::{IdTable, now_iso, reserve_ids};
+use crate::db::store::{IdTable, now_iso, reserve_ids};
 use anyhow::Context;
 use clap::Args;
 use sha2::Digest;
@@ -60,7 +60,7 @@ pub async fn import_file(pool: &SqlitePool, name: &str, bytes: &[u8]) -> anyhow:
     let text = std::str::from_utf8(bytes).with_context(|| format!("{name}: not UTF-8 text"))?;
     let dt = corral_sim::WorldParams::default().dt;
     // Parse before touching the database: a broken file changes nothing.
-    let rec = crate::unity::parse(name, text, dt)?;
+    let rec = crate::files::unity::parse(name, text, dt)?;
     let at = now_iso();
     let mut tx = pool.begin().await?;
     let seen: Option<(Option<i64>, Option<i64>)> =
@@ -183,7 +183,7 @@ fn expand(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
 /// Runs `corral import`: one JSON line per file; a file that cannot be imported is
 /// reported and the others still go in; the exit status says whether any failed.
 pub async fn run(args: ImportArgs) -> anyhow::Result<()> {
-    let pool = crate::store::open(&args.db).await?;
+    let pool = crate::db::store::open(&args.db).await?;
     let files = expand(&args.files)?;
     let bar = indicatif::ProgressBar::new(files.len() as u64);
     bar.set_style(

@@ -6,7 +6,7 @@
 //! `batch_interval` into one transaction, in order. A crash loses at most the batch
 //! being gathered.
 
-use crate::metrics::Metrics;
+use crate::core::metrics::Metrics;
 use serde::Serialize;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Sqlite, SqlitePool};
@@ -79,7 +79,7 @@ pub enum StoreCmd {
         /// What the room is for: `public`, `admin`, `demo`, `study`, `demo-flow`.
         purpose: String,
         /// The study block it runs (participant rooms).
-        block: Option<crate::room::BlockInfo>,
+        block: Option<crate::runtime::room::BlockInfo>,
         spec: serde_json::Value,
         seats: Vec<SeatRow>,
         at: String,

@@ -1,0 +1,9 @@
+//! The `corral` subcommands: `serve` (the composition root), `simulate`, `bot`, `netem`,
+//! `export`, `import`, `admin`. The only layer that uses `anyhow`.
+//!
+//! May import every layer below.
+
+pub mod bot;
+pub mod netcode;
+pub mod netem;
+pub mod simulate;
