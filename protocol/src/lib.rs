@@ -7,6 +7,9 @@
 //! - [`PROTOCOL_VERSION`]: `major.minor`; a client with another major version is refused.
 //! - [`typescript`]: the TypeScript bindings, generated from these types (ts-rs) into
 //!   `web-client/src/protocol/index.ts`; a test fails when that file is stale.
+//! - [`http`]: the JSON of the HTTP API the web client reads and sends (participant view,
+//!   room health, the admin's lists, the replay, refusals); its TypeScript is
+//!   [`http::typescript`], in `web-client/src/protocol/http.ts`, checked the same way.
 //!
 //! Wire format: JSON text frames, `{"type": "...", ...}`, snake_case. Positions in metres
 //! on the plane (x, y), angles in radians (Unity yaw: from +y, clockwise), times in s
@@ -14,6 +17,8 @@
 
 use serde::{Deserialize, Serialize};
 use ts_rs::TS;
+
+pub mod http;
 
 /// Version of this protocol, `major.minor`. Bump the major on any breaking change.
 pub const PROTOCOL_VERSION: &str = "1.1";
@@ -406,19 +411,29 @@ mod tests {
         assert!(!compatible("2.0") && !compatible("") && !compatible("0.9"));
     }
 
+    /// `web-client/src/protocol/{file}` must be `want` (written first under `UPDATE_TS`).
+    fn check_fresh(file: &str, want: &str) {
+        let path = format!("{}/../web-client/src/protocol/{file}", env!("CARGO_MANIFEST_DIR"));
+        if std::env::var_os("UPDATE_TS").is_some() {
+            std::fs::create_dir_all(std::path::Path::new(&path).parent().unwrap()).unwrap();
+            std::fs::write(&path, want).unwrap();
+        }
+        let have = std::fs::read_to_string(&path).unwrap_or_default();
+        assert!(
+            have == want,
+            "web-client/src/protocol/{file} is stale: run `UPDATE_TS=1 cargo test -p corral-protocol --release`"
+        );
+    }
+
     /// The committed TypeScript must be what the Rust types generate.
     #[test]
     fn typescript_bindings_are_fresh() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../web-client/src/protocol/index.ts");
-        let want = typescript();
-        if std::env::var_os("UPDATE_TS").is_some() {
-            std::fs::create_dir_all(std::path::Path::new(path).parent().unwrap()).unwrap();
-            std::fs::write(path, &want).unwrap();
-        }
-        let have = std::fs::read_to_string(path).unwrap_or_default();
-        assert!(
-            have == want,
-            "web-client/src/protocol/index.ts is stale: run `UPDATE_TS=1 cargo test -p corral-protocol --release`"
-        );
+        check_fresh("index.ts", &typescript());
+    }
+
+    /// The HTTP API's too.
+    #[test]
+    fn http_typescript_bindings_are_fresh() {
+        check_fresh("http.ts", &http::typescript());
     }
 }
