@@ -1,11 +1,17 @@
 """Environment steps per second of the vectorised environment, from Python.
 
     python -m corral.throughput [--worlds 20] [--seconds 5] [--mode hs]
+    python -m corral.throughput --backend rllib [--num-env-runners 2] [--worlds 16] [--seconds 20]
 
 One environment step = one agent's 0.25 s decision. The thesis trained on 20 parallel
 environments at 40x real time: 20 x 40 x 4 = 3,200 steps/s. Actions are random allowed
 ones, drawn in numpy (so the figure includes the Python side of a training loop, not the
 network).
+
+`--backend rllib` (the `[train]` and `[rllib]` extras) measures, in one run: the bare env
+as above, the SB3 path's MaskablePPO training, RLlib's env runners sampling with the PPO
+module choosing (masks applied), and RLlib PPO training with the same batch; then the
+ratios (`corral.rllib.compare_throughput`).
 """
 
 from __future__ import annotations
@@ -50,7 +56,17 @@ def main(argv=None) -> dict:
     ap.add_argument("--worlds", type=int, default=20)
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--mode", choices=["sp", "hs"], default="hs")
+    ap.add_argument("--backend", choices=["sb3", "rllib"], default="sb3",
+                    help="sb3: the bare vectorised env the SB3 path steps; rllib: it, SB3 training, RLlib sampling and RLlib training, in one run")
+    ap.add_argument("--num-env-runners", type=int, default=2, help="--backend rllib: Ray env runners")
     args = ap.parse_args(argv)
+    if args.backend == "rllib":
+        from .rllib import compare_throughput
+
+        per_runner = max(1, -(-args.worlds // args.num_env_runners))
+        r = compare_throughput(args.mode, args.num_env_runners, per_runner, args.seconds, args.worlds)
+        print(json.dumps(r))
+        return r
     r = measure(args.mode, args.worlds, args.seconds)
     print(json.dumps(r))
     return r

@@ -1,0 +1,543 @@
+"""Training on Ray RLlib (the `[rllib]` extra, with `[train]`): the same environment, PPO
+with the action mask, env runners on one machine or across a Ray cluster.
+
+    python -m corral.train --backend rllib --mode sp --num-env-runners 4 --steps 2000000 --out runs/sp-rllib
+
+- `HerdingMultiAgentEnv`: an RLlib `MultiAgentEnv` over the PettingZoo `HerdingParallelEnv`
+  (`sp`: both herders, one shared policy) or the Gymnasium `HerdingEnv` (`hs`: one learned
+  herder beside SCA). Each agent's observation is a dict, `observations` (the env's own
+  observation, whatever its layout and size) and `action_mask` (float32 0/1, from
+  `info["action_mask"]`), as RLlib's action-masking modules expect.
+- `MaskedPPOTorchRLModule`: RLlib's default PPO module (MLP actor and critic) on
+  `observations`, with the masked actions' logits set to the float minimum, for sampling
+  and in the loss; the value function ignores the mask.
+- `export_onnx`: the actor (encoder + pi head) to ONNX exactly like `corral.export` does
+  for SB3 (input `obs` float32 [batch, OBS_DIM], output unmasked `logits`, opset 18,
+  dynamic batch, the card beside it), so the server loads it like any other model; checked
+  torch = onnxruntime = tract (masked argmax outside the network).
+
+Ray: with `RAY_ADDRESS` set, training joins that cluster and spreads its env runners over
+its nodes (each node needs the corral package installed); otherwise it starts a local
+instance with one CPU per env runner plus one for the learner (docs/training.md, "Scaling out with Ray RLlib").
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import ray
+import torch
+from gymnasium import spaces
+from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.algorithms.ppo.torch.default_ppo_torch_rl_module import DefaultPPOTorchRLModule
+from ray.rllib.callbacks.callbacks import RLlibCallback
+from ray.rllib.core.columns import Columns
+from ray.rllib.core.models.base import ACTOR, ENCODER_OUT
+from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+from ray.rllib.env.multi_agent_env import MultiAgentEnv
+from ray.rllib.utils.metrics import ENV_RUNNER_RESULTS, NUM_AGENT_STEPS_SAMPLED_LIFETIME, NUM_ENV_STEPS_SAMPLED_LIFETIME
+from ray.rllib.utils.torch_utils import FLOAT_MIN
+from tqdm import tqdm
+
+from . import export as onnx_export
+from .envs import HerdingEnv, HerdingParallelEnv
+
+#: The one policy every learned herder of a world maps to (self-play shares it).
+POLICY_ID = "herder"
+MODES = ("hs", "sp")
+
+
+class HerdingMultiAgentEnv(MultiAgentEnv):
+    """Corral's environment as an RLlib `MultiAgentEnv`.
+
+    `config`: `mode` ("sp": both herders learned, the PettingZoo env; "hs": one learned
+    herder beside `partner`, the Gymnasium env), `conditions`, `time_limit_s`, `partner`,
+    `seed`. Under RLlib `config` is an `EnvContext`: each env (env runner `worker_index`,
+    sub-env `vector_index`) gets its own seed from `seed`, so no two draw the same starts.
+    """
+
+    def __init__(self, config: dict | None = None):
+        super().__init__()
+        config = config or {}
+        self.mode = config.get("mode", "sp")
+        if self.mode not in MODES:
+            raise ValueError(f"unknown mode {self.mode!r}: sp or hs")
+        worker = int(getattr(config, "worker_index", 0))
+        vector = int(getattr(config, "vector_index", 0))
+        seed = int(config.get("seed", 0)) + 100_003 * worker + 1_009 * vector
+        conditions = config.get("conditions", ("C",))
+        time_limit_s = float(config.get("time_limit_s", 300.0))
+        if self.mode == "sp":
+            self.env = HerdingParallelEnv(conditions=conditions, time_limit_s=time_limit_s, seed=seed)
+            self.possible_agents = list(self.env.possible_agents)
+            inner_obs = {a: self.env.observation_space(a) for a in self.possible_agents}
+            inner_act = {a: self.env.action_space(a) for a in self.possible_agents}
+        else:
+            self.env = HerdingEnv(conditions=conditions, partner=config.get("partner", "sca"), time_limit_s=time_limit_s, seed=seed)
+            self.possible_agents = ["herder_0"]
+            inner_obs = {"herder_0": self.env.observation_space}
+            inner_act = {"herder_0": self.env.action_space}
+        self.agents = []
+        self.observation_spaces = {
+            a: spaces.Dict({"observations": inner_obs[a], "action_mask": spaces.Box(0.0, 1.0, shape=(inner_act[a].n,), dtype=np.float32)})
+            for a in self.possible_agents
+        }
+        self.action_spaces = dict(inner_act)
+
+    @staticmethod
+    def _pack(obs, info) -> tuple[dict, dict]:
+        info = dict(info)
+        mask = np.asarray(info.pop("action_mask"), dtype=np.float32)
+        return {"observations": obs, "action_mask": mask}, info
+
+    def reset(self, *, seed=None, options=None):
+        self.agents = list(self.possible_agents)
+        if self.mode == "sp":
+            obs, infos = self.env.reset(seed=seed, options=options)
+            packed = {a: self._pack(obs[a], infos[a]) for a in self.agents}
+        else:
+            obs, info = self.env.reset(seed=seed, options=options)
+            packed = {"herder_0": self._pack(obs, info)}
+        return {a: p[0] for a, p in packed.items()}, {a: p[1] for a, p in packed.items()}
+
+    def step(self, action_dict):
+        if self.mode == "sp":
+            obs, rew, terms, truncs, infos = self.env.step(action_dict)
+        else:
+            o, r, te, tr, i = self.env.step(action_dict["herder_0"])
+            obs, rew, terms, truncs, infos = {"herder_0": o}, {"herder_0": r}, {"herder_0": te}, {"herder_0": tr}, {"herder_0": i}
+        packed = {a: self._pack(obs[a], infos[a]) for a in obs}
+        terms["__all__"] = all(terms[a] for a in self.possible_agents)
+        truncs["__all__"] = all(truncs[a] or terms[a] for a in self.possible_agents) and not terms["__all__"]
+        if terms["__all__"] or truncs["__all__"]:
+            self.agents = []
+        return {a: p[0] for a, p in packed.items()}, rew, terms, truncs, {a: p[1] for a, p in packed.items()}
+
+
+class MaskedPPOTorchRLModule(DefaultPPOTorchRLModule):
+    """RLlib's default PPO torch module on `obs["observations"]`, the logits of actions
+    that `obs["action_mask"]` forbids pushed to the float minimum (sampling, the PPO loss
+    and inference alike). The networks see only the observation: the exported ONNX maps
+    `obs` to unmasked logits, and the mask is applied outside, as for every model."""
+
+    def __init__(self, *, observation_space=None, action_space=None, **kwargs):
+        if not isinstance(observation_space, spaces.Dict) or set(observation_space.spaces) != {"observations", "action_mask"}:
+            raise ValueError(f"MaskedPPOTorchRLModule needs a Dict(observations, action_mask) observation space, got {observation_space}")
+        self.observation_space_with_mask = observation_space
+        super().__init__(observation_space=observation_space["observations"], action_space=action_space, **kwargs)
+
+    def setup(self):
+        super().setup()
+        # The networks are built for the bare observation; the module's space is the env's.
+        self.observation_space = self.observation_space_with_mask
+
+    @staticmethod
+    def _split(batch: dict) -> tuple[Any, dict]:
+        obs = batch[Columns.OBS]
+        if isinstance(obs, dict):
+            batch = dict(batch)
+            batch[Columns.OBS] = obs["observations"]
+            batch["action_mask"] = obs["action_mask"]
+        return batch["action_mask"], batch
+
+    @staticmethod
+    def _mask(out: dict, mask) -> dict:
+        out[Columns.ACTION_DIST_INPUTS] = out[Columns.ACTION_DIST_INPUTS] + torch.clamp(torch.log(mask), min=FLOAT_MIN)
+        return out
+
+    def _forward(self, batch, **kwargs):
+        mask, batch = self._split(batch)
+        return self._mask(super()._forward(batch, **kwargs), mask)
+
+    def _forward_train(self, batch, **kwargs):
+        mask, batch = self._split(batch)
+        return self._mask(super()._forward_train(batch, **kwargs), mask)
+
+    def compute_values(self, batch, embeddings=None):
+        _, batch = self._split(batch)
+        return super().compute_values(batch, embeddings)
+
+
+class ActorLogits(torch.nn.Module):
+    """The actor of a (Masked)PPO RLlib module: observation -> unmasked action logits."""
+
+    def __init__(self, module):
+        super().__init__()
+        self.encoder = getattr(module.encoder, "actor_encoder", None) or module.encoder
+        self.pi = module.pi
+
+    def forward(self, obs):
+        emb = self.encoder({Columns.OBS: obs})[ENCODER_OUT]
+        if isinstance(emb, dict):  # a shared actor-critic encoder
+            emb = emb[ACTOR]
+        return self.pi(emb)
+
+
+class HerdingMetrics(RLlibCallback):
+    """Per finished episode: contained (0/1) and its simulated duration, into the env
+    runners' metrics (`herding_success_rate`, `herding_duration_s`)."""
+
+    def on_episode_end(self, *, episode, metrics_logger=None, **kwargs):
+        infos = episode.get_infos(-1)
+        summary = next((i["episode"] for i in infos.values() if isinstance(i, dict) and "episode" in i), None)
+        if summary is not None and metrics_logger is not None:
+            metrics_logger.log_value("herding_success_rate", float(summary["contained"]), reduce="mean", window=100)
+            metrics_logger.log_value("herding_duration_s", float(summary["duration_s"]), reduce="mean", window=100)
+
+
+def model_config(hidden=(128, 128)) -> dict:
+    """The same network as the SB3 path: MLP 2x128 tanh, separate actor and critic."""
+    return {"fcnet_hiddens": list(hidden), "fcnet_activation": "tanh", "vf_share_layers": False, "head_fcnet_hiddens": []}
+
+
+def ppo_config(
+    mode: str,
+    *,
+    num_env_runners: int = 2,
+    envs_per_runner: int = 1,
+    conditions=("random:50000:0",),
+    time_limit_s: float = 300.0,
+    seed: int = 0,
+    train_batch: int = 4096,
+    minibatch: int = 512,
+    epochs: int = 5,
+    lr: float = 3e-4,
+    gamma: float = 0.995,
+    entropy: float = 0.01,
+    clip: float = 0.2,
+    hidden=(128, 128),
+) -> PPOConfig:
+    """RLlib's PPO on the new API stack: every agent maps to the one policy `herder`."""
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}: sp or hs")
+    return (
+        PPOConfig()
+        .environment(
+            HerdingMultiAgentEnv,
+            env_config={"mode": mode, "conditions": list(conditions), "time_limit_s": time_limit_s, "seed": seed, "partner": "sca"},
+        )
+        .framework("torch")
+        .env_runners(
+            num_env_runners=num_env_runners,
+            num_envs_per_env_runner=envs_per_runner,
+            num_cpus_per_env_runner=1,
+            rollout_fragment_length="auto",
+        )
+        .learners(num_learners=0)
+        .multi_agent(policies={POLICY_ID}, policy_mapping_fn=lambda agent_id, episode, **kw: POLICY_ID)
+        .rl_module(
+            rl_module_spec=MultiRLModuleSpec(
+                rl_module_specs={POLICY_ID: RLModuleSpec(module_class=MaskedPPOTorchRLModule, model_config=model_config(hidden))}
+            )
+        )
+        .training(
+            train_batch_size_per_learner=train_batch,
+            minibatch_size=min(minibatch, train_batch),
+            num_epochs=epochs,
+            lr=lr,
+            gamma=gamma,
+            lambda_=0.95,
+            entropy_coeff=entropy,
+            clip_param=clip,
+        )
+        .callbacks(HerdingMetrics)
+        .debugging(seed=seed)
+    )
+
+
+def init_ray(num_cpus: int | None = None, address: str | None = None, object_store_mb: int | None = None, temp_dir: str | None = None) -> bool:
+    """Joins the cluster at `address` / `RAY_ADDRESS`, or starts a local instance of
+    `num_cpus` CPUs (no dashboard, a 200 MB object store unless told). A no-op when Ray
+    is already initialised; returns whether it connected (the caller then shuts it down)."""
+    if ray.is_initialized():
+        return False
+    address = address or os.environ.get("RAY_ADDRESS")
+    # Env runners import corral: a local instance's workers inherit the driver's
+    # environment (PYTHONPATH included); on a cluster every node needs the package installed.
+    # One torch/BLAS thread per worker: each env runner is one CPU.
+    runtime_env = {"env_vars": {"OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}}
+    if address:
+        ray.init(address=address, runtime_env=runtime_env, log_to_driver=False)
+    else:
+        kwargs = {"_temp_dir": temp_dir} if temp_dir else {}
+        ray.init(
+            num_cpus=num_cpus,
+            include_dashboard=False,
+            object_store_memory=(object_store_mb or 200) * 1024 * 1024,
+            runtime_env=runtime_env,
+            log_to_driver=False,
+            **kwargs,
+        )
+    return True
+
+
+def module_of(algo):
+    """The trained `herder` RLModule (on the driver's local learner)."""
+    return algo.get_module(POLICY_ID)
+
+
+def export_onnx(algo_or_module, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None) -> dict:
+    """The actor to ONNX in the server's format (`corral.export`: obs -> logits, opset 18,
+    dynamic batch) with its card; returns the card."""
+    module = module_of(algo_or_module) if hasattr(algo_or_module, "get_module") else algo_or_module
+    return onnx_export.export(ActorLogits(module), Path(path), name, mode, training, evaluation)
+
+
+def verify_onnx(path: Path, algo_or_module, obs: np.ndarray, masks: np.ndarray) -> dict:
+    """torch (the RLlib module's own actor) = onnxruntime = tract, action for action."""
+    module = module_of(algo_or_module) if hasattr(algo_or_module, "get_module") else algo_or_module
+    return onnx_export.verify(Path(path), ActorLogits(module), obs, masks)
+
+
+def probe_observations(mode: str, conditions, seed: int, n_steps: int = 200) -> tuple[np.ndarray, np.ndarray]:
+    """Observations (and masks) the policy meets (SCA-driven rollouts of the env), plus
+    random ones with every action allowed, for the export check."""
+    from ._corral import VecEnv
+
+    env = VecEnv(mode, 4, list(conditions), seed=seed)
+    obs, masks = env.observe()
+    xs, ms = [obs], [masks]
+    for _ in range(n_steps):
+        obs, masks, *_ = env.step(env.reference_actions())
+        xs.append(obs)
+        ms.append(masks)
+    rng = np.random.default_rng(seed)
+    xs.append(rng.normal(0, 0.5, size=(256, obs.shape[1])).astype(np.float32))
+    ms.append(np.ones((256, masks.shape[1]), dtype=bool))
+    return np.concatenate(xs), np.concatenate(ms)
+
+
+def _steps(result: dict, mode: str) -> int:
+    """Agent decisions sampled so far (the SB3 path's `steps`: 2 per world step in self-play)."""
+    r = result.get(ENV_RUNNER_RESULTS, {})
+    agent = r.get(NUM_AGENT_STEPS_SAMPLED_LIFETIME)
+    if isinstance(agent, dict):
+        return int(sum(agent.values()))
+    if agent is not None:
+        return int(agent)
+    return int(r.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, 0)) * (2 if mode == "sp" else 1)
+
+
+def _row(result: dict, mode: str, start: float) -> dict:
+    r = result.get(ENV_RUNNER_RESULTS, {})
+
+    def num(key):
+        v = r.get(key)
+        return None if v is None or (isinstance(v, float) and np.isnan(v)) else round(float(v), 4)
+
+    return {
+        "iteration": int(result.get("training_iteration", 0)),
+        "steps": _steps(result, mode),
+        "env_steps": int(r.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, 0)),
+        "wall_s": round(time.time() - start, 1),
+        "success_rate": num("herding_success_rate"),
+        "mean_return": num("episode_return_mean"),
+        "mean_duration_s": num("herding_duration_s"),
+    }
+
+
+def train(args) -> dict:
+    """`python -m corral.train --backend rllib ...`: PPO on RLlib, then the ONNX export and
+    its check; returns the card. `args` is `corral.train`'s parsed command line."""
+    mode = args.mode
+    if getattr(args, "bc_samples", 0):
+        raise SystemExit("--bc-samples (behaviour-cloning warm start) is the SB3 backend's; not with --backend rllib")
+    torch.set_num_threads(getattr(args, "threads", 1))
+    seed = args.seed
+    conditions = args.conditions or [f"random:50000:{seed}"]
+    name = args.name or f"{mode}-drl"
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    runners = args.num_env_runners
+    envs_per_runner = max(1, -(-args.envs // max(1, runners)))
+    train_batch = max(64, min(args.n_steps * args.envs, args.steps))
+    started = init_ray(num_cpus=runners + 1)
+    config = ppo_config(
+        mode,
+        num_env_runners=runners,
+        envs_per_runner=envs_per_runner,
+        conditions=conditions,
+        time_limit_s=args.time_limit,
+        seed=seed,
+        train_batch=train_batch,
+        minibatch=args.batch_size,
+        epochs=args.epochs,
+        lr=args.lr,
+        gamma=args.gamma,
+        entropy=args.ent_coef,
+        clip=args.clip_range,
+    )
+    algo = config.build_algo()
+    rows: list[dict] = []
+    start = time.time()
+    try:
+        with tqdm(total=args.steps, unit="step", unit_scale=True, dynamic_ncols=True, desc=f"rllib ppo {mode}") as bar:
+            while True:
+                result = algo.train()
+                row = _row(result, mode, start)
+                rows.append(row)
+                bar.update(row["steps"] - bar.n)
+                bar.set_postfix(it=row["iteration"], success=row["success_rate"], ret=row["mean_return"], dur=row["mean_duration_s"])
+                if row["steps"] >= args.steps:
+                    break
+        wall = time.time() - start
+        algo.save(str((out / "rllib-checkpoint").resolve()))
+        steps = rows[-1]["steps"]
+        with (out / "curve.csv").open("w") as f:
+            f.write(",".join(rows[0]) + "\n")
+            f.writelines(",".join("" if v is None else str(v) for v in r.values()) + "\n" for r in rows)
+        training = {
+            "algorithm": f"PPO (Ray RLlib {ray.__version__}, new API stack; action mask on the logits)",
+            "policy": "MLP 2x128 tanh, separate actor and critic (RLlib DefaultPPOTorchRLModule)",
+            "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[mode],
+            "backend": "rllib",
+            "steps": steps,
+            "env_runners": runners,
+            "envs_per_env_runner": envs_per_runner,
+            "seed": seed,
+            "warm_start": None,
+            "conditions": list(conditions),
+            "time_limit_s": args.time_limit,
+            "hyperparameters": {
+                "train_batch_size": train_batch,
+                "minibatch_size": min(args.batch_size, train_batch),
+                "num_epochs": args.epochs,
+                "learning_rate": args.lr,
+                "gamma": args.gamma,
+                "lambda": 0.95,
+                "clip_param": args.clip_range,
+                "entropy_coeff": args.ent_coef,
+            },
+            "reward": {"step": -0.0001, "contained": "0.6 / N_TA", "escaped": "-1.2 / N_TA", "decision_period_s": 0.25},
+            "wall_time_s": round(wall, 1),
+            "steps_per_s": round(steps / wall, 1),
+            "machine": f"{platform.machine()}, Ray {ray.__version__}, torch {torch.__version__}",
+            "curve": rows[:: max(1, -(-len(rows) // 200))],
+            "selection": {"chosen": "final", "criterion": "the final policy (no checkpoint selection on the RLlib backend)"},
+        }
+        onnx_path = out / f"{name}.onnx"
+        card = export_onnx(algo, onnx_path, name, mode, training)
+        obs, masks = probe_observations(mode, conditions, seed)
+        diffs = verify_onnx(onnx_path, algo, obs, masks)
+    finally:
+        algo.stop()
+        if started:
+            ray.shutdown()
+    print(json.dumps({"model": str(onnx_path), "sha256": card["sha256"], "steps": steps, "wall_time_s": training["wall_time_s"], "check": diffs}))
+    return card
+
+
+def measure_throughput(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, seed: int = 0) -> dict:
+    """Env steps/s that RLlib's env runners sample (the PPO module choosing, masks applied):
+    `num_env_runners` remote runners of `envs_per_runner` envs each, for about `seconds`,
+    after one warm-up round. Ray must be initialised (`init_ray`)."""
+    config = ppo_config(mode, num_env_runners=num_env_runners, envs_per_runner=envs_per_runner, conditions=("A", "B", "C"), seed=seed)
+    algo = config.build_algo()
+    try:
+        group = algo.env_runner_group
+        group.foreach_env_runner(lambda r: r.sample(num_timesteps=500, random_actions=False), local_env_runner=False)
+        env_steps = agent_steps = 0
+        start = time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            counts = group.foreach_env_runner(
+                lambda r: [(ep.env_steps(), ep.agent_steps()) for ep in r.sample(num_timesteps=500, random_actions=False)],
+                local_env_runner=False,
+            )
+            for runner in counts:
+                env_steps += sum(e for e, _ in runner)
+                agent_steps += sum(a for _, a in runner)
+        wall = time.perf_counter() - start
+    finally:
+        algo.stop()
+    return {
+        "backend": "rllib",
+        "mode": mode,
+        "env_runners": num_env_runners,
+        "envs_per_env_runner": envs_per_runner,
+        "env_steps_per_s": round(env_steps / wall),
+        "agent_steps_per_s": round(agent_steps / wall),
+        "seconds": round(wall, 1),
+    }
+
+
+def measure_rllib_training(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, seed: int = 0, train_batch: int = 4096) -> dict:
+    """Agent steps/s of RLlib PPO training (sampling on the env runners, the update on the
+    driver's learner), over whole iterations for about `seconds` after one warm-up iteration."""
+    config = ppo_config(mode, num_env_runners=num_env_runners, envs_per_runner=envs_per_runner, conditions=("A", "B", "C"), seed=seed, train_batch=train_batch)
+    algo = config.build_algo()
+    try:
+        first = _steps(algo.train(), mode)
+        start = time.perf_counter()
+        while True:
+            last = _steps(algo.train(), mode)
+            if time.perf_counter() - start >= seconds:
+                break
+        wall = time.perf_counter() - start
+    finally:
+        algo.stop()
+    return {"backend": "rllib", "what": "PPO training", "mode": mode, "env_runners": num_env_runners, "envs_per_env_runner": envs_per_runner,
+            "train_batch": train_batch, "agent_steps_per_s": round((last - first) / wall), "seconds": round(wall, 1)}
+
+
+def measure_sb3_training(mode: str, worlds: int, seconds: float, seed: int = 0, n_steps: int = 256) -> dict:
+    """Agent steps/s of the SB3 path's training (`corral.train`'s MaskablePPO, the same
+    network and batch: n_steps x worlds per rollout, minibatches of 512, 5 epochs), one
+    process, one torch thread, over whole rollouts for about `seconds` after a warm-up one."""
+    from sb3_contrib import MaskablePPO
+
+    from .sb3 import Sb3VecEnv
+
+    torch.set_num_threads(1)
+    env = Sb3VecEnv(mode, worlds, ["A", "B", "C"], seed=seed)
+    model = MaskablePPO("MlpPolicy", env, n_steps=n_steps, batch_size=512, n_epochs=5, gamma=0.995, ent_coef=0.01, seed=seed, device="cpu",
+                        policy_kwargs=dict(net_arch=dict(pi=[128, 128], vf=[128, 128])), verbose=0)
+    rollout = n_steps * env.num_envs
+    model.learn(total_timesteps=rollout)
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        model.learn(total_timesteps=rollout, reset_num_timesteps=False)
+        steps += rollout
+    wall = time.perf_counter() - start
+    return {"backend": "sb3", "what": "PPO training", "mode": mode, "worlds": worlds, "train_batch": rollout, "agent_steps_per_s": round(steps / wall), "seconds": round(wall, 1)}
+
+
+def compare_throughput(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, worlds: int, seed: int = 0) -> dict:
+    """`python -m corral.throughput --backend rllib`: in one run, on one machine, the SB3
+    path (the bare vectorised env with random allowed actions, and MaskablePPO training)
+    against RLlib with `num_env_runners` env runners (their sampling with the PPO module
+    choosing, and PPO training); ratios RLlib / SB3."""
+    from .throughput import measure
+
+    bar = tqdm(total=4, desc="throughput", unit="measurement")
+    env = measure(mode, worlds, seconds, seed)
+    bar.update()
+    sb3 = measure_sb3_training(mode, worlds, seconds, seed)
+    bar.update()
+    started = init_ray(num_cpus=num_env_runners + 1)
+    try:
+        sample = measure_throughput(mode, num_env_runners, envs_per_runner, seconds, seed)
+        bar.update()
+        ppo = measure_rllib_training(mode, num_env_runners, envs_per_runner, seconds, seed, train_batch=sb3["train_batch"])
+        bar.update()
+    finally:
+        bar.close()
+        if started:
+            ray.shutdown()
+    return {
+        "mode": mode,
+        "cpus": os.cpu_count(),
+        "sb3_env": env,
+        "sb3_training": sb3,
+        "rllib_sampling": sample,
+        "rllib_training": ppo,
+        "ratio_sampling_vs_env": round(sample["agent_steps_per_s"] / env["steps_per_s"], 4),
+        "ratio_training": round(ppo["agent_steps_per_s"] / sb3["agent_steps_per_s"], 3),
+    }
