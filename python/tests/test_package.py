@@ -18,7 +18,7 @@ PACKAGE = PY / "corral"
 PYPROJECT = tomllib.loads((PY / "pyproject.toml").read_text())
 
 # What only the extras bring: none of it may be needed to import or run the environments.
-HEAVY = ["torch", "stable_baselines3", "sb3_contrib", "pandas", "matplotlib", "scipy", "tqdm", "onnx", "onnxruntime", "onnxscript", "tensorboard", "similaritymeasures"]
+HEAVY = ["torch", "stable_baselines3", "sb3_contrib", "pandas", "matplotlib", "scipy", "tqdm", "onnx", "onnxruntime", "onnxscript", "tensorboard", "similaritymeasures", "ray"]
 
 
 def python(code: str) -> subprocess.CompletedProcess:
@@ -78,6 +78,12 @@ except ModuleNotFoundError as e:
     assert e.name == "stable_baselines3", e
 else:
     raise AssertionError("Sb3VecEnv without stable-baselines3")
+try:
+    import corral.rllib
+except ModuleNotFoundError as e:
+    assert e.name == "ray", e
+else:
+    raise AssertionError("corral.rllib without ray")
 print("ok")
 """)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr
@@ -114,7 +120,9 @@ def test_the_base_install_is_the_environments_and_the_extras_the_rest():
     assert {"torch", "stable-baselines3", "sb3-contrib", "onnx", "onnxruntime", "tqdm", "tensorboard"} <= d["train"]
     assert {"pandas", "matplotlib", "scipy", "similaritymeasures"} <= d["analysis"]
     assert "pytest" in d["test"]
-    assert not {"ray"} & set().union(*d.values()), "RLlib is not a dependency yet"
+    # RLlib only in its own extra (used with [train], whose export and checks it shares).
+    assert d["rllib"] == {"ray"} and not {"ray"} & (d["base"] | d["train"] | d["analysis"] | d["test"])
+    assert "rllib" in {x.lower() for r in PYPROJECT["project"]["optional-dependencies"]["rllib"] for x in Requirement(r).extras}
 
 
 def _imports(files) -> set[str]:
@@ -134,8 +142,9 @@ def _imports(files) -> set[str]:
     [
         (["__init__.py", "envs.py", "throughput.py"], []),
         (["sb3.py", "train.py", "export.py", "evaluate.py", "plots.py"], ["train"]),
+        (["rllib.py"], ["train", "rllib"]),
         (["analysis"], ["analysis"]),
-        (["../tests"], ["train", "analysis", "test"]),
+        (["../tests"], ["train", "rllib", "analysis", "test"]),
     ],
 )
 def test_every_imported_library_is_declared(files, extras):
