@@ -193,7 +193,7 @@ fn main() -> std::process::ExitCode {
                     }
                     eprintln!("shutting down: interrupting open trials, finishing writes…");
                 };
-                corral_server::http::state::serve(listener, config, shutdown).await
+                corral_server::cli::serve::serve(listener, config, shutdown).await
             })
         }),
         Command::Bot(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::bot::run(args))),
@@ -202,9 +202,9 @@ fn main() -> std::process::ExitCode {
         Command::Import(args) => runtime().and_then(|rt| rt.block_on(corral_server::files::import::run(args))),
         Command::Admin { command: AdminCommand::CreateUser { name, db } } => runtime().and_then(|rt| {
             rt.block_on(async {
-                let password = corral_server::http::admin::read_password()?;
+                let password = corral_server::cli::admin::read_password()?;
                 let pool = corral_server::db::store::open(&db).await?;
-                let created = corral_server::http::admin::create_user(&pool, &name, &password).await?;
+                let created = corral_server::cli::admin::create_user(&pool, &name, &password).await?;
                 println!("{} admin `{name}` in {}", if created { "created" } else { "new password for" }, db.display());
                 Ok(())
             })

@@ -54,8 +54,8 @@ async fn get(s: &TestServer, path: &str, cookie: Option<&str>) -> (u16, reqwest:
 async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
     let mut s = TestServer::start().await;
     let pool = s.pool().await;
-    corral_server::http::admin::create_user(&pool, "lab", "correct horse battery").await.unwrap();
-    assert!(corral_server::http::admin::create_user(&pool, "x", "short").await.is_err(), "short passwords refused");
+    corral_server::cli::admin::create_user(&pool, "lab", "correct horse battery").await.unwrap();
+    assert!(corral_server::cli::admin::create_user(&pool, "x", "short").await.is_err(), "short passwords refused");
 
     // No login: every admin route is refused, reads and changes alike.
     for path in ROUTES_GET.iter().chain(&["/api/admin/export?format=tidy"]) {
@@ -206,7 +206,7 @@ async fn closed_rooms_and_participant_isolation() {
     let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
     let r = c.get(s.http("/join?PROLIFIC_PID=aaa")).send().await.unwrap();
     assert_eq!(r.status(), 403, "no bare /join on a closed server");
-    corral_server::http::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
+    corral_server::cli::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
     let admin = login(&s, "lab", "correct horse battery").await.unwrap();
     let r = c
         .post(s.http("/api/admin/studies"))

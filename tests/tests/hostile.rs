@@ -475,7 +475,7 @@ async fn logins_are_limited_without_locking_admins_out() {
     let _serial = SERIAL.lock().await;
     let mut s = server(|c| c.public_url = Some("https://corral.example.org".into())).await;
     let mut room = legit(&s).await;
-    corral_server::http::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
+    corral_server::cli::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
     let login = |from: &'static str, name: String, pw: &'static str| {
         let url = s.http("/api/admin/login");
         async move {
@@ -561,7 +561,7 @@ async fn logins_are_limited_without_locking_admins_out() {
     complete_log(&s, room.id).await;
     // Without an https public URL the cookie is not marked Secure (plain-HTTP labs).
     let mut s = server(|_| {}).await;
-    corral_server::http::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
+    corral_server::cli::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
     let r = reqwest::Client::new()
         .post(s.http("/api/admin/login"))
         .json(&json!({ "name": "lab", "password": "correct horse battery" }))

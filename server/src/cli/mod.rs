@@ -3,7 +3,9 @@
 //!
 //! May import every layer below.
 
+pub mod admin;
 pub mod bot;
 pub mod netcode;
 pub mod netem;
+pub mod serve;
 pub mod simulate;

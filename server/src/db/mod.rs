@@ -4,4 +4,6 @@
 //! May import: [`crate::core`], sqlx, tokio (the writer task). Not axum, nor the layers
 //! above.
 
+pub mod admin;
 pub mod store;
+pub mod studies;

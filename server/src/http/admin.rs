@@ -4,7 +4,6 @@
 //! without the session's `X-CSRF-Token` answers 403.
 
 use crate::http::state::{App, json_error as err, new_token, token_hash, unix_s};
-use crate::db::store::now_iso;
 use argon2::Argon2;
 use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString, rand_core::OsRng};
 use axum::Json;
@@ -28,47 +27,13 @@ pub const LOGIN_FAILURES: usize = 5;
 /// Window of the login rate limit.
 pub const LOGIN_WINDOW: Duration = Duration::from_secs(300);
 
-/// Creates (or re-keys) an admin account.
-pub async fn create_user(pool: &SqlitePool, name: &str, password: &str) -> anyhow::Result<bool> {
-    if name.trim().is_empty() || name.len() > 64 {
-        anyhow::bail!("the name must be 1 to 64 characters");
-    }
-    if password.chars().count() < 10 {
-        anyhow::bail!("the password must be at least 10 characters");
-    }
-    let salt = SaltString::generate(&mut OsRng);
-    let hash =
-        Argon2::default().hash_password(password.as_bytes(), &salt).map_err(|e| anyhow::anyhow!("hashing: {e}"))?.to_string();
-    let existed: Option<(i64,)> = sqlx::query_as("SELECT id FROM admins WHERE name = ?").bind(name).fetch_optional(pool).await?;
-    if existed.is_some() {
-        sqlx::query("UPDATE admins SET password_hash = ? WHERE name = ?").bind(&hash).bind(name).execute(pool).await?;
-    } else {
-        sqlx::query("INSERT INTO admins (name, password_hash, created_at) VALUES (?, ?, ?)")
-            .bind(name)
-            .bind(&hash)
-            .bind(now_iso())
-            .execute(pool)
-            .await?;
-    }
-    audit(
-        pool,
-        None,
-        if existed.is_some() { "admin_password_changed" } else { "admin_created" },
-        serde_json::json!({ "name": name }),
-    )
-    .await;
-    Ok(existed.is_none())
-}
-
 /// Appends to the audit log.
+/// A write that fails is logged with what it would have recorded (the request it audits
+/// has already happened or been refused, so it is not undone).
 pub async fn audit(pool: &SqlitePool, admin: Option<i64>, action: &str, detail: serde_json::Value) {
-    let _ = sqlx::query("INSERT INTO audit_log (admin_id, at, action, detail) VALUES (?, ?, ?, ?)")
-        .bind(admin)
-        .bind(now_iso())
-        .bind(action)
-        .bind(detail.to_string())
-        .execute(pool)
-        .await;
+    if let Err(e) = crate::db::admin::audit(pool, admin, action, &detail).await {
+        tracing::error!(action, admin, %detail, "the audit log could not be written: {e}");
+    }
 }
 
 /// A logged-in admin (the extractor of every admin route).
@@ -85,15 +50,11 @@ impl FromRequestParts<Arc<App>> for AdminSession {
     async fn from_request_parts(parts: &mut Parts, app: &Arc<App>) -> Result<Self, Self::Rejection> {
         let jar = CookieJar::from_headers(&parts.headers);
         let Some(cookie) = jar.get(COOKIE) else { return Err(err(StatusCode::UNAUTHORIZED, "log in first")) };
-        let row: Option<(i64, String, String, f64)> = sqlx::query_as(
-            "SELECT a.id, a.name, s.csrf, s.expires_at FROM admin_sessions s JOIN admins a ON a.id = s.admin_id WHERE s.token_hash = ?",
-        )
-        .bind(token_hash(cookie.value()))
-        .fetch_optional(&app.pool)
-        .await
-        .map_err(|e| err(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
-        let Some((admin_id, name, csrf, expires)) = row else { return Err(err(StatusCode::UNAUTHORIZED, "log in first")) };
-        if expires < unix_s() {
+        let row = crate::db::admin::session(&app.pool, &token_hash(cookie.value())).await.map_err(crate::http::error::response)?;
+        let Some(crate::db::admin::SessionRow { admin_id, name, csrf, expires_at }) = row else {
+            return Err(err(StatusCode::UNAUTHORIZED, "log in first"));
+        };
+        if expires_at < unix_s() {
             return Err(err(StatusCode::UNAUTHORIZED, "your session has expired; log in again"));
         }
         if !matches!(parts.method, Method::GET | Method::HEAD) {
@@ -220,12 +181,15 @@ pub async fn login(
         audit(&app.pool, None, "login_rate_limited", serde_json::json!({ "name": form.name, "address": addr.to_string() })).await;
         return crate::http::routes::too_many(LOGIN_WINDOW.as_secs(), why);
     }
-    let row: Option<(i64, String)> = sqlx::query_as("SELECT id, password_hash FROM admins WHERE name = ?")
-        .bind(&form.name)
-        .fetch_optional(&app.pool)
-        .await
-        .unwrap_or(None);
-    let (admin_id, hash) = row.map_or((None, None), |(id, h)| (Some(id), Some(h)));
+    let row = match crate::db::admin::credentials(&app.pool, &form.name).await {
+        Ok(row) => row,
+        Err(e) => {
+            // The attempt was not judged: it does not count against the budget.
+            app.login_limiter.lock().unwrap().succeeded(addr, &form.name);
+            return crate::http::error::response(e);
+        }
+    };
+    let (admin_id, hash) = row.map_or((None, None), |c| (Some(c.id), Some(c.password_hash)));
     let ok = verify(&app, hash, form.password).await;
     let Some(admin_id) = admin_id.filter(|_| ok) else {
         audit(&app.pool, None, "login_failed", serde_json::json!({ "name": form.name, "address": addr.to_string() })).await;
@@ -234,14 +198,9 @@ pub async fn login(
     app.login_limiter.lock().unwrap().succeeded(addr, &form.name);
     let token = new_token();
     let csrf = new_token();
-    let _ = sqlx::query("INSERT INTO admin_sessions (token_hash, admin_id, csrf, created_at, expires_at) VALUES (?, ?, ?, ?, ?)")
-        .bind(token_hash(&token))
-        .bind(admin_id)
-        .bind(&csrf)
-        .bind(now_iso())
-        .bind(unix_s() + SESSION_S)
-        .execute(&app.pool)
-        .await;
+    if let Err(e) = crate::db::admin::create_session(&app.pool, &token_hash(&token), admin_id, &csrf, unix_s() + SESSION_S).await {
+        return crate::http::error::response(e);
+    }
     audit(&app.pool, Some(admin_id), "login", serde_json::json!({ "name": form.name })).await;
     let jar = jar.add(session_cookie(token, SESSION_S as i64, secure_cookies(&app)));
     (jar, Json(serde_json::json!({ "name": form.name, "csrf": csrf }))).into_response()
@@ -250,8 +209,10 @@ pub async fn login(
 /// `POST /api/admin/logout`.
 pub async fn logout(State(app): State<Arc<App>>, admin: AdminSession, jar: CookieJar) -> Response {
     if let Some(c) = jar.get(COOKIE) {
-        let _ =
-            sqlx::query("DELETE FROM admin_sessions WHERE token_hash = ?").bind(token_hash(c.value())).execute(&app.pool).await;
+        // A session that cannot be deleted stays valid: say so rather than pretend.
+        if let Err(e) = crate::db::admin::delete_session(&app.pool, &token_hash(c.value())).await {
+            return crate::http::error::response(e);
+        }
     }
     audit(&app.pool, Some(admin.admin_id), "logout", serde_json::json!({})).await;
     let jar = jar.add(session_cookie(String::new(), 0, secure_cookies(&app)));
@@ -261,23 +222,6 @@ pub async fn logout(State(app): State<Arc<App>>, admin: AdminSession, jar: Cooki
 /// `GET /api/admin/me`: who is logged in, and the CSRF token to send with changes.
 pub async fn me(admin: AdminSession) -> Response {
     Json(serde_json::json!({ "name": admin.name, "csrf": admin.csrf })).into_response()
-}
-
-/// Reads a password: from a terminal without echo, else the first line of stdin.
-pub fn read_password() -> anyhow::Result<String> {
-    use std::io::IsTerminal;
-    if std::io::stdin().is_terminal() {
-        let p = rpassword::prompt_password("password: ")?;
-        let again = rpassword::prompt_password("again: ")?;
-        if p != again {
-            anyhow::bail!("the two passwords differ");
-        }
-        Ok(p)
-    } else {
-        let mut line = String::new();
-        std::io::stdin().read_line(&mut line)?;
-        Ok(line.trim_end_matches(['\n', '\r']).to_string())
-    }
 }
 
 /// Marks a response as not for caches (admin data).

@@ -7,6 +7,7 @@
 
 pub mod admin;
 pub mod admin_api;
+pub mod error;
 pub mod participants;
 pub mod routes;
 pub mod state;

@@ -1,17 +1,14 @@
-//! The server process: `serve` wires the store, rooms, HTTP routes and WebSockets, and
-//! shuts down gracefully (trials interrupted and logged, the writer flushed).
+//! The app state every handler shares: configuration, the room registry (open rooms,
+//! seat tokens, the demo room), limiters, and the store. `cli::serve` builds it.
 
 use crate::core::metrics::Metrics;
 use crate::runtime::room::{self, RoomEnv, RoomHandle, RoomSpec};
-use crate::db::store::{self, SeatRow, Store, StoreCmd, now_iso};
-use anyhow::Context;
+use crate::db::store::{SeatRow, Store, StoreCmd, now_iso};
 use sha2::Digest;
 use std::collections::HashMap;
-use std::future::Future;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tokio::task::JoinSet;
 
@@ -325,7 +322,7 @@ impl App {
     }
 
     /// Forgets rooms finished more than `finished_room_keep_s` ago, with their tokens.
-    fn prune(&self, finished_since: &mut HashMap<i64, std::time::Instant>) {
+    pub fn prune(&self, finished_since: &mut HashMap<i64, std::time::Instant>) {
         let keep = Duration::from_secs_f64(self.config.limits.finished_room_keep_s.max(0.0));
         let now = std::time::Instant::now();
         let mut gone = Vec::new();
@@ -352,217 +349,4 @@ impl App {
         self.tokens.lock().unwrap().retain(|_, e| !gone.contains(&e.room_id));
         self.anonymous_rooms.lock().unwrap().retain(|id| !gone.contains(id));
     }
-}
-
-/// The demo study's id, creating it from `studies/demo.toml` on first start.
-async fn ensure_demo_study(pool: &sqlx::SqlitePool) -> anyhow::Result<i64> {
-    let existing: Option<(i64,)> =
-        sqlx::query_as("SELECT id FROM studies WHERE source = 'demo.toml' ORDER BY id LIMIT 1").fetch_optional(pool).await?;
-    if let Some((id,)) = existing {
-        return Ok(id);
-    }
-    let (name, text) = crate::core::studies::SHIPPED[0];
-    let study = crate::core::studies::StudyFile::parse(name, text).map_err(anyhow::Error::msg)?;
-    let r = sqlx::query("INSERT INTO studies (name, source, file, seed, created_at) VALUES (?, ?, ?, ?, ?)")
-        .bind(&study.name)
-        .bind(name)
-        .bind(text)
-        .bind(study.seed as i64)
-        .bind(now_iso())
-        .execute(pool)
-        .await?;
-    Ok(r.last_insert_rowid())
-}
-
-/// The rooms' runtime; shut down without blocking however `serve` ends (a runtime may
-/// not be dropped normally inside another one).
-struct RoomRuntime(Option<tokio::runtime::Runtime>);
-
-impl RoomRuntime {
-    fn handle(&self) -> tokio::runtime::Handle {
-        self.0.as_ref().expect("room runtime").handle().clone()
-    }
-}
-
-impl Drop for RoomRuntime {
-    fn drop(&mut self) {
-        if let Some(rt) = self.0.take() {
-            rt.shutdown_background();
-        }
-    }
-}
-
-/// Accepts connections until `shutdown` resolves, then stops the rooms (`stop`), asks
-/// every connection to finish, and cuts what is left after the shutdown deadline.
-///
-/// Every connection is HTTP/1 with a header-read timeout: a client that opens a socket
-/// and sends nothing, or half a request, is closed after `header_read_timeout_s`
-/// (idle keep-alive connections too). Upgraded WebSockets leave this loop; they close
-/// themselves when the rooms stop.
-async fn accept_loop(
-    listener: TcpListener,
-    router: axum::Router,
-    limits: &crate::core::limits::Limits,
-    stop: watch::Sender<bool>,
-    shutdown: impl Future<Output = ()> + Send + 'static,
-) {
-    use hyper_util::rt::{TokioIo, TokioTimer};
-    let header_timeout = Duration::from_secs_f64(limits.header_read_timeout_s.max(0.1));
-    let deadline = Duration::from_secs_f64(limits.shutdown_deadline_s.max(0.0));
-    let (bye_tx, bye_rx) = watch::channel(false);
-    let mut conns = JoinSet::new();
-    let per_address: crate::core::limits::ConnCounts = Default::default();
-    tokio::pin!(shutdown);
-    loop {
-        let (tcp, addr) = tokio::select! {
-            r = listener.accept() => match r {
-                Ok(c) => c,
-                Err(e) => {
-                    // Out of file descriptors and the like: wait a moment, go on.
-                    tracing::warn!("accept failed: {e}");
-                    tokio::time::sleep(Duration::from_millis(50)).await;
-                    continue;
-                }
-            },
-            _ = &mut shutdown => break,
-            Some(_) = conns.join_next(), if !conns.is_empty() => continue,
-        };
-        // Snapshots are small and latency-bound: no Nagle delay on any connection.
-        let _ = tcp.set_nodelay(true);
-        let peer = crate::core::limits::Peer(addr);
-        // At most so many connections from one address (a WebSocket keeps its count
-        // for as long as it lives); more are closed at once.
-        let Some(slot) = crate::core::limits::ConnSlot::take(&per_address, peer.key(), limits.connections_per_address) else {
-            drop(tcp);
-            continue;
-        };
-        let slot = Arc::new(slot);
-        let svc = tower::ServiceExt::map_request(router.clone(), move |mut req: axum::http::Request<hyper::body::Incoming>| {
-            req.extensions_mut().insert(peer);
-            req.extensions_mut().insert(slot.clone());
-            req.map(axum::body::Body::new)
-        });
-        let svc = hyper_util::service::TowerToHyperService::new(svc);
-        let mut bye = bye_rx.clone();
-        conns.spawn(async move {
-            let conn = hyper::server::conn::http1::Builder::new()
-                .timer(TokioTimer::new())
-                .header_read_timeout(header_timeout)
-                .serve_connection(TokioIo::new(tcp), svc)
-                .with_upgrades();
-            tokio::pin!(conn);
-            tokio::select! {
-                _ = conn.as_mut() => return,
-                _ = bye.changed() => conn.as_mut().graceful_shutdown(),
-            }
-            let _ = conn.await;
-        });
-    }
-    drop(listener);
-    // Rooms interrupt their trials now, whatever the clients do; sockets close.
-    let _ = stop.send(true);
-    let _ = bye_tx.send(true);
-    let n = conns.len();
-    if tokio::time::timeout(deadline, async { while conns.join_next().await.is_some() {} }).await.is_err() {
-        tracing::warn!("{} of {n} connection(s) still open after the {deadline:?} shutdown deadline: closed", conns.len());
-        conns.abort_all();
-        while conns.join_next().await.is_some() {}
-    }
-}
-
-/// Runs the server on `listener` until `shutdown` resolves.
-pub async fn serve(
-    listener: TcpListener,
-    config: ServeConfig,
-    shutdown: impl Future<Output = ()> + Send + 'static,
-) -> anyhow::Result<()> {
-    let pool = store::open(&config.db).await.with_context(|| format!("cannot open database {}", config.db.display()))?;
-    let interrupted = store::recover(&pool).await?;
-    if !interrupted.is_empty() {
-        tracing::warn!("marked {} trial(s) left running by an earlier crash as interrupted: {interrupted:?}", interrupted.len());
-    }
-    let metrics = Arc::new(Metrics::new());
-    let (store, writer) = store::start_writer(pool.clone(), metrics.clone(), config.batch_interval);
-    let (stop_tx, stop_rx) = watch::channel(false);
-    let clock = crate::runtime::clock::Clock::start();
-    let room_runtime = RoomRuntime(Some(
-        tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .thread_name("corral-room")
-            .on_thread_start(crate::runtime::clock::raise_priority)
-            .enable_time()
-            .build()
-            .context("cannot start the room runtime")?,
-    ));
-    let room_env = RoomEnv {
-        store: store.clone(),
-        metrics: metrics.clone(),
-        trial_ids: store::IdAllocator::new(pool.clone(), store::IdTable::Trials, 1000).await?,
-        shutdown: stop_rx.clone(),
-        clock: clock.clone(),
-        runtime: room_runtime.handle(),
-    };
-    let app = Arc::new(App {
-        room_ids: store::IdAllocator::new(pool.clone(), store::IdTable::Rooms, 1000).await?,
-        config: config.clone(),
-        store: store.clone(),
-        pool,
-        metrics,
-        rooms: Mutex::new(HashMap::new()),
-        tokens: Mutex::new(HashMap::new()),
-        anonymous_rooms: Mutex::new(Default::default()),
-        token_key: rand::random(),
-        room_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
-        join_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
-        argon2: tokio::sync::Semaphore::new(crate::core::limits::ARGON2_CONCURRENCY),
-        demo_room: Mutex::new(None),
-        demo_viewers: Default::default(),
-        room_env,
-        room_tasks: Mutex::new(JoinSet::new()),
-        shutdown: stop_rx,
-        flow: config.flow.clone(),
-        lobby: tokio::sync::Mutex::new(()),
-        login_limiter: Mutex::new(Default::default()),
-        demo_study: Mutex::new(None),
-    });
-    crate::http::admin::warm_up().await;
-    let _ = tokio::task::spawn_blocking(crate::core::policies::preload_shipped).await;
-    if config.demo_study {
-        *app.demo_study.lock().unwrap() = Some(ensure_demo_study(&app.pool).await?);
-    }
-    if config.demo_room {
-        let mut spec = crate::http::routes::demo_spec(app.room_defaults());
-        spec.unwatched_end_s = None;
-        let opened = app.open_room(spec).map_err(|f| anyhow::anyhow!("no room for the demo: limit {}", f.0))?;
-        *app.demo_room.lock().unwrap() = Some(opened.room_id);
-    }
-    let router = crate::http::routes::router(app.clone());
-    tracing::info!("listening on http://{}", listener.local_addr()?);
-    // The janitor: finished rooms and their tokens are forgotten after a while.
-    let janitor = {
-        let app = app.clone();
-        let mut stop = app.shutdown.clone();
-        tokio::spawn(async move {
-            let mut since = HashMap::new();
-            let mut every = tokio::time::interval(Duration::from_secs(1));
-            loop {
-                tokio::select! {
-                    _ = every.tick() => app.prune(&mut since),
-                    _ = stop.changed() => return,
-                }
-            }
-        })
-    };
-    accept_loop(listener, router, &config.limits, stop_tx, shutdown).await;
-    janitor.abort();
-    // Rooms interrupt their trials and log it; then everything queued is committed.
-    let mut tasks = std::mem::take(&mut *app.room_tasks.lock().unwrap());
-    let _ = tokio::time::timeout(Duration::from_secs(5), async { while tasks.join_next().await.is_some() {} }).await;
-    store.flush().await;
-    clock.stop();
-    drop(room_runtime);
-    drop(store);
-    drop(app);
-    let _ = tokio::time::timeout(Duration::from_secs(5), writer).await;
-    Ok(())
 }

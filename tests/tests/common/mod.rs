@@ -2,7 +2,8 @@
 #![allow(dead_code)]
 
 use corral_protocol::{ClientMsg, PROTOCOL_VERSION, ServerMsg};
-use corral_server::http::state::{ServeConfig, serve};
+use corral_server::cli::serve::serve;
+use corral_server::http::state::ServeConfig;
 use futures_util::{SinkExt, StreamExt};
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -189,7 +190,7 @@ pub const ONE_PLAYER_ONE_TA: &str =
 
 /// Creates the admin `lab` and logs in: (session cookie, CSRF token).
 pub async fn admin_login(s: &TestServer) -> (String, String) {
-    corral_server::http::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
+    corral_server::cli::admin::create_user(&s.pool().await, "lab", "correct horse battery").await.unwrap();
     let r = reqwest::Client::new()
         .post(s.http("/api/admin/login"))
         .json(&serde_json::json!({ "name": "lab", "password": "correct horse battery" }))
