@@ -4,10 +4,13 @@
 
 use corral_sim::card::card_path;
 use corral_sim::env::{EnvConfig, Mode, VecEnv as SimVecEnv};
+use corral_sim::event_env::{EventEnv, Teacher, TimeReward};
 use corral_sim::headless::{artificial_world, run_trial};
+use corral_sim::observation::v2;
 use corral_sim::observation::{self, N_ACTIONS, OBS_DIM, ObservationLayout};
 use corral_sim::offline::{self, OfflineParams, OfflinePolicy, ScoredTrial, TrialRecord};
 use corral_sim::onnx::{OnnxModel, OnnxSelector};
+use corral_sim::plan::{PlanParams, Planner};
 use corral_sim::{Controller, HerderSetup, TrialSetup, World};
 use corral_sim::{
     DpmpParams, Heuristic, Outcome, PolicyKind, Profile, RewardParams, Scene, SelectionParams, TargetSelector, TrialCondition,
@@ -229,7 +232,7 @@ impl OnnxPolicy {
 
     /// Logits `(n, n_actions)` for observations `(n, obs_dim)`, one run per row.
     fn logits<'py>(&self, py: Python<'py>, obs: PyReadonlyArray2<'py, f32>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        let obs = observations(&obs)?;
+        let obs = observations(&obs, self.model.obs_dim())?;
         let out = py.detach(|| obs.iter().map(|o| self.model.logits(o)).collect::<Result<Vec<_>, _>>()).map_err(err)?;
         Ok(rows(py, &out))
     }
@@ -241,7 +244,7 @@ impl OnnxPolicy {
         obs: PyReadonlyArray2<'py, f32>,
         masks: PyReadonlyArray2<'py, bool>,
     ) -> PyResult<Bound<'py, PyArray1<i64>>> {
-        let obs = observations(&obs)?;
+        let obs = observations(&obs, self.model.obs_dim())?;
         let m = masks.as_array();
         if m.shape() != [obs.len(), N_ACTIONS] {
             return Err(err(format!("masks must be ({}, {N_ACTIONS}), got {:?}", obs.len(), m.shape())));
@@ -260,19 +263,22 @@ impl OnnxPolicy {
     }
 }
 
-fn observations(obs: &PyReadonlyArray2<'_, f32>) -> PyResult<Vec<[f32; OBS_DIM]>> {
+fn observations(obs: &PyReadonlyArray2<'_, f32>, dim: usize) -> PyResult<Vec<Vec<f32>>> {
     let a = obs.as_array();
-    if a.shape()[1] != OBS_DIM {
-        return Err(err(format!("observations must be (n, {OBS_DIM}), got {:?}", a.shape())));
+    if a.shape()[1] != dim {
+        return Err(err(format!("observations must be (n, {dim}) for this model's layout, got {:?}", a.shape())));
     }
-    Ok(a.rows().into_iter().map(|r| std::array::from_fn(|i| r[i])).collect())
+    Ok(a.rows().into_iter().map(|r| r.to_vec()).collect())
 }
 
 /// A selector that counts how often its choices equal SCA's on the same scene.
+/// Also counts at decision events only (the v2 clock's events: no target, an escape, the
+/// 2 s check), where a choice can matter; `tally` is (agree, all, agree at events, events).
 struct Agreement {
     inner: Box<dyn TargetSelector>,
     sca: Heuristic,
-    tally: Arc<Mutex<(u64, u64)>>,
+    clock: v2::EventClock,
+    tally: Arc<Mutex<[u64; 4]>>,
 }
 
 impl TargetSelector for Agreement {
@@ -280,11 +286,16 @@ impl TargetSelector for Agreement {
         self.inner.name()
     }
     fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
+        let event = self.clock.check(scene, current).is_some();
         let mine = self.inner.choose(scene, current);
         let sca = self.sca.choose(scene, current);
         let mut t = self.tally.lock().expect("tally");
-        t.0 += u64::from(mine == sca);
-        t.1 += 1;
+        t[0] += u64::from(mine == sca);
+        t[1] += 1;
+        if event {
+            t[2] += u64::from(mine == sca);
+            t[3] += 1;
+        }
         mine
     }
     fn take_error(&mut self) -> Option<String> {
@@ -313,6 +324,7 @@ fn run_trials<'py>(
     for p in &policies {
         models.push(match p.strip_prefix("onnx:") {
             Some(path) => Some(load_model(path)?),
+            None if p == "plan" => None,
             None => {
                 p.parse::<PolicyKind>().map_err(err)?;
                 None
@@ -325,12 +337,18 @@ fn run_trials<'py>(
         let mut selectors: Vec<Box<dyn TargetSelector>> = Vec::new();
         for (p, m) in policies.iter().zip(&models) {
             let inner: Box<dyn TargetSelector> = match m {
-                Some(m) => Box::new(OnnxSelector::new(m.clone(), world.half_width).map_err(err)?),
+                Some(m) => Box::new(OnnxSelector::with_dt(m.clone(), world.half_width, world.dt).map_err(err)?),
+                None if p == "plan" => Box::new(Planner::new(model.clone(), PlanParams::default())),
                 None => Box::new(Heuristic::new(p.parse().map_err(err)?, &selection)),
             };
-            let tally = Arc::new(Mutex::new((0, 0)));
+            let tally = Arc::new(Mutex::new([0; 4]));
             tallies.push(tally.clone());
-            selectors.push(Box::new(Agreement { inner, sca: Heuristic::new(PolicyKind::Sca, &selection), tally }));
+            selectors.push(Box::new(Agreement {
+                inner,
+                sca: Heuristic::new(PolicyKind::Sca, &selection),
+                clock: v2::EventClock::new(world.dt),
+                tally,
+            }));
         }
         let w = artificial_world(cond, selectors, &model, time_limit_s, seed);
         let s = py.detach(|| run_trial(cond.trial_id, w, |_| {}));
@@ -339,24 +357,173 @@ fn run_trials<'py>(
         d.set_item("contained", s.outcome == Outcome::Contained)?;
         d.set_item("duration_s", s.duration_s)?;
         d.set_item("policies", s.policies)?;
-        let agree: Vec<f64> = tallies
-            .iter()
-            .map(|t| {
-                let t = t.lock().expect("tally");
-                if t.1 == 0 { f64::NAN } else { t.0 as f64 / t.1 as f64 }
-            })
-            .collect();
+        let share = |a: u64, n: u64| if n == 0 { f64::NAN } else { a as f64 / n as f64 };
+        let agree: Vec<f64> = tallies.iter().map(|t| t.lock().map(|t| share(t[0], t[1])).expect("tally")).collect();
+        let at_events: Vec<f64> = tallies.iter().map(|t| t.lock().map(|t| share(t[2], t[3])).expect("tally")).collect();
+        let events: Vec<u64> = tallies.iter().map(|t| t.lock().map(|t| t[3]).expect("tally")).collect();
         d.set_item("sca_agreement", agree)?;
+        d.set_item("sca_agreement_events", at_events)?;
+        d.set_item("decision_events", events)?;
+        d.set_item("selection_order", s.selection_order)?;
         out.append(d)?;
     }
     Ok(out)
 }
 
-/// The observation layout this build encodes, as a dict (written into every card).
+/// An observation layout this build encodes, as a dict (written into every card):
+/// `corral-obs-v1` (the default) or `corral-obs-v2`.
 #[pyfunction]
-fn layout<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-    let json = serde_json::to_string(&ObservationLayout::current(WorldParams::default().half_width)).map_err(err)?;
+#[pyo3(signature = (version = observation::LAYOUT_VERSION))]
+fn layout<'py>(py: Python<'py>, version: &str) -> PyResult<Bound<'py, PyAny>> {
+    let hw = WorldParams::default().half_width;
+    let l = match version {
+        observation::LAYOUT_VERSION => ObservationLayout::current(hw),
+        v2::LAYOUT_VERSION => v2::layout(hw),
+        other => {
+            return Err(err(format!(
+                "unknown layout `{other}`: expected {} or {}",
+                observation::LAYOUT_VERSION,
+                v2::LAYOUT_VERSION
+            )));
+        }
+    };
+    let json = serde_json::to_string(&l).map_err(err)?;
     py.import("json")?.call_method1("loads", (json,))
+}
+
+/// The v2 training environment (`corral-obs-v2`, decisions at events): `sim::event_env`.
+///
+/// `step(actions)` returns a dict of numpy arrays — `obs`, `masks`, `deciding` (whose
+/// action the next step uses), `rewards`, `dt_s` (simulated seconds covered: discount
+/// with `gamma ** dt_s`), `terminated`, `truncated`, `final_obs` — and `episodes`.
+/// `teacher_actions("plan" | "sca")` labels the deciding rows (DAgger).
+#[pyclass(unsendable, module = "corral._corral")]
+struct EventVecEnv {
+    inner: EventEnv,
+    config: EnvConfig,
+    reward: TimeReward,
+    n_worlds: usize,
+}
+
+#[pymethods]
+impl EventVecEnv {
+    #[new]
+    #[pyo3(signature = (mode, n_worlds, conditions = vec!["C".to_string()], seed = 0, time_limit_s = 300.0, partner = "sca", profile = "improved", per_second = -1.0 / 60.0, contained = 0.1, escaped = -0.2))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        mode: &str,
+        n_worlds: usize,
+        conditions: Vec<String>,
+        seed: u64,
+        time_limit_s: f64,
+        partner: &str,
+        profile: &str,
+        per_second: f64,
+        contained: f64,
+        escaped: f64,
+    ) -> PyResult<Self> {
+        let model = profile.parse::<Profile>().map_err(err)?.params();
+        let world = model.world.clone();
+        let mode = match mode {
+            "sp" => Mode::SelfPlay,
+            "hs" => Mode::HumanSensitive { partner: partner.parse::<PolicyKind>().map_err(err)? },
+            other => return Err(err(format!("unknown mode `{other}`: expected sp or hs"))),
+        };
+        let mut rows = Vec::new();
+        for c in &conditions {
+            rows.extend(load_conditions(c, &world)?);
+        }
+        let config = EnvConfig {
+            mode,
+            conditions: rows,
+            time_limit_s,
+            seed,
+            world,
+            dpmp: model.dpmp,
+            selection: model.selection,
+            reward: RewardParams::default(),
+        };
+        let reward = TimeReward { per_second, contained, escaped };
+        let inner = EventEnv::new(config.clone(), reward.clone(), n_worlds).map_err(err)?;
+        Ok(Self { inner, config, reward, n_worlds })
+    }
+
+    #[getter]
+    fn n_agents(&self) -> usize {
+        self.inner.n_agents()
+    }
+
+    #[getter]
+    fn agents_per_world(&self) -> usize {
+        self.inner.agents_per_world()
+    }
+
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        v2::OBS_DIM
+    }
+
+    /// Restarts every world (a new seed gives new episode draws).
+    #[pyo3(signature = (seed = None))]
+    fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyDict>> {
+        self.config.seed = seed.unwrap_or_else(|| self.config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15));
+        self.inner = EventEnv::new(self.config.clone(), self.reward.clone(), self.n_worlds).map_err(err)?;
+        self.observe(py)
+    }
+
+    /// `obs`, `masks`, `deciding` of every row.
+    fn observe<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let (obs, masks, deciding) = self.inner.observe_all();
+        let d = PyDict::new(py);
+        d.set_item("obs", rows(py, &obs))?;
+        d.set_item("masks", rows(py, &masks))?;
+        d.set_item("deciding", Array1::from(deciding).into_pyarray(py))?;
+        Ok(d)
+    }
+
+    /// Applies the deciding rows' actions and runs to the next decision (see the class).
+    fn step<'py>(&mut self, py: Python<'py>, actions: PyReadonlyArray1<'py, i64>) -> PyResult<Bound<'py, PyDict>> {
+        let actions: Vec<usize> = actions
+            .as_array()
+            .iter()
+            .map(|&a| usize::try_from(a).map_err(|_| err(format!("action {a} out of range 0..{N_ACTIONS}"))))
+            .collect::<PyResult<_>>()?;
+        let out = py.detach(|| self.inner.step(&actions)).map_err(err)?;
+        let finals: Vec<[f32; v2::OBS_DIM]> = out.final_obs.iter().map(|o| o.unwrap_or([0.0; v2::OBS_DIM])).collect();
+        let episodes = PyList::empty(py);
+        for e in &out.episodes {
+            let d = PyDict::new(py);
+            d.set_item("world", e.world)?;
+            d.set_item("contained", e.contained)?;
+            d.set_item("duration_s", e.duration_s)?;
+            d.set_item("steps", e.steps)?;
+            d.set_item("return", e.ret)?;
+            episodes.append(d)?;
+        }
+        let d = PyDict::new(py);
+        d.set_item("obs", rows(py, &out.obs))?;
+        d.set_item("masks", rows(py, &out.masks))?;
+        d.set_item("deciding", Array1::from(out.deciding).into_pyarray(py))?;
+        d.set_item("rewards", Array1::from(out.rewards).into_pyarray(py))?;
+        d.set_item("dt_s", Array1::from(out.dt_s).into_pyarray(py))?;
+        d.set_item("terminated", Array1::from(out.terminated).into_pyarray(py))?;
+        d.set_item("truncated", Array1::from(out.truncated).into_pyarray(py))?;
+        d.set_item("final_obs", rows(py, &finals))?;
+        d.set_item("episodes", episodes)?;
+        Ok(d)
+    }
+
+    /// The teacher's ("plan" or "sca") choice for every deciding row, as actions (0 for
+    /// rows not deciding), on the scene each row sees.
+    fn teacher_actions<'py>(&mut self, py: Python<'py>, teacher: &str) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        let t = match teacher {
+            "plan" => Teacher::Plan,
+            "sca" => Teacher::Sca,
+            other => return Err(err(format!("unknown teacher `{other}`: expected plan or sca"))),
+        };
+        let a: Vec<i64> = py.detach(|| self.inner.teacher_actions(t)).into_iter().map(|a| a as i64).collect();
+        Ok(Array1::from(a).into_pyarray(py))
+    }
 }
 
 // ---- Offline analysis (`corral.analysis`): the 36 policies, DTW, single-herder runs ----
@@ -676,6 +843,7 @@ fn simulate_herder<'py>(
 #[pymodule]
 fn _corral(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<VecEnv>()?;
+    m.add_class::<EventVecEnv>()?;
     m.add_class::<OnnxPolicy>()?;
     m.add_function(wrap_pyfunction!(run_trials, m)?)?;
     m.add_function(wrap_pyfunction!(layout, m)?)?;
@@ -690,5 +858,7 @@ fn _corral(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("N_ACTIONS", N_ACTIONS)?;
     m.add("CARD_FORMAT", corral_sim::card::CARD_FORMAT)?;
     m.add("LAYOUT_VERSION", observation::LAYOUT_VERSION)?;
+    m.add("LAYOUT_VERSION_V2", v2::LAYOUT_VERSION)?;
+    m.add("OBS_DIM_V2", v2::OBS_DIM)?;
     Ok(())
 }

@@ -21,6 +21,7 @@ pub mod card;
 pub mod conditions;
 pub mod dpmp;
 pub mod env;
+pub mod event_env;
 pub mod geom;
 pub mod headless;
 pub mod observation;

@@ -12,7 +12,7 @@
 //! error for [`TargetSelector::take_error`]; the tick goes on.
 
 use crate::card::{CARD_FORMAT, ModelCard};
-use crate::observation::{self, LAYOUT_VERSION, N_ACTIONS, OBS_DIM, Observation, action_target, masked_argmax};
+use crate::observation::{self, LAYOUT_VERSION, N_ACTIONS, OBS_DIM, action_target, masked_argmax, v2};
 use crate::selection::{Scene, TargetSelector};
 use sha2::{Digest, Sha256};
 use std::sync::Arc;
@@ -32,7 +32,7 @@ pub enum ModelError {
     Hash { card: String, file: String },
     /// The observation layout or action count does not match this build.
     #[error(
-        "model was trained on observation layout {0}; this build encodes {LAYOUT_VERSION} with {OBS_DIM} features and {N_ACTIONS} actions"
+        "model was trained on observation layout {0}; this build encodes {LAYOUT_VERSION} ({OBS_DIM} features) and corral-obs-v2 (88 features), both with {N_ACTIONS} actions"
     )]
     Layout(String),
     /// The network's input or output shape is wrong.
@@ -45,10 +45,41 @@ pub enum ModelError {
 
 type Plan = Arc<TypedSimplePlan>;
 
+/// Which observation layout a model reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layout {
+    /// `corral-obs-v1`: decides at every 0.25 s decision tick.
+    V1,
+    /// `corral-obs-v2`: decides at events ([`v2::EventClock`]), keeps its target between.
+    V2,
+}
+
+const _: () = assert!(v2::OBS_DIM == 88, "the Layout error message names 88 features");
+
+impl Layout {
+    /// The layout a card's version names, if this build knows it.
+    pub fn from_version(version: &str) -> Option<Self> {
+        match version {
+            LAYOUT_VERSION => Some(Self::V1),
+            v2::LAYOUT_VERSION => Some(Self::V2),
+            _ => None,
+        }
+    }
+
+    /// Features of one observation.
+    pub fn dim(self) -> usize {
+        match self {
+            Self::V1 => OBS_DIM,
+            Self::V2 => v2::OBS_DIM,
+        }
+    }
+}
+
 /// A loaded, checked policy network.
 pub struct OnnxModel {
     plan: Plan,
     card: ModelCard,
+    layout: Layout,
 }
 
 impl OnnxModel {
@@ -63,9 +94,11 @@ impl OnnxModel {
             return Err(ModelError::Hash { card: card.sha256.clone(), file });
         }
         let obs = &card.observation;
-        if obs.version != LAYOUT_VERSION || obs.dim != OBS_DIM || obs.actions.len() != N_ACTIONS {
-            return Err(ModelError::Layout(format!("{} ({} features, {} actions)", obs.version, obs.dim, obs.actions.len())));
-        }
+        let layout =
+            Layout::from_version(&obs.version).filter(|l| l.dim() == obs.dim && obs.actions.len() == N_ACTIONS).ok_or_else(
+                || ModelError::Layout(format!("{} ({} features, {} actions)", obs.version, obs.dim, obs.actions.len())),
+            )?;
+        let dim = layout.dim();
         let onnx_err = |e: TractError| ModelError::Onnx(format!("{e:#}"));
         let model = tract_onnx::onnx().model_for_read(&mut std::io::Cursor::new(bytes)).map_err(onnx_err)?;
         // The declared input: rank 2, features last; the batch axis may be a symbol, which
@@ -74,15 +107,15 @@ impl OnnxModel {
         let model = match declared.shape.concretize() {
             Some(shape) => {
                 let last = shape.last().and_then(|d| d.to_i64().ok());
-                if shape.len() != 2 || last != Some(OBS_DIM as i64) {
-                    return Err(ModelError::Shape(format!("input is {shape:?}; the layout needs [batch, {OBS_DIM}]")));
+                if shape.len() != 2 || last != Some(dim as i64) {
+                    return Err(ModelError::Shape(format!("input is {shape:?}; the layout needs [batch, {dim}]")));
                 }
                 model.with_input_fact(0, declared.with_datum_type(f32::datum_type())).map_err(onnx_err)?
             }
-            None => model.with_input_fact(0, f32::fact([1, OBS_DIM]).into()).map_err(onnx_err)?,
+            None => model.with_input_fact(0, f32::fact([1, dim]).into()).map_err(onnx_err)?,
         };
         let model =
-            model.into_optimized().map_err(|e| ModelError::Shape(format!("cannot run with input [batch, {OBS_DIM}]: {e:#}")))?;
+            model.into_optimized().map_err(|e| ModelError::Shape(format!("cannot run with input [batch, {dim}]: {e:#}")))?;
         let out = model.output_fact(0).map_err(onnx_err)?;
         let dims: Vec<Option<i64>> = out.shape.iter().map(|d| d.to_i64().ok()).collect();
         if out.datum_type != f32::datum_type() || dims.len() != 2 || dims[1] != Some(N_ACTIONS as i64) {
@@ -92,7 +125,7 @@ impl OnnxModel {
             )));
         }
         let plan = model.into_runnable().map_err(onnx_err)?;
-        Ok(Arc::new(Self { plan, card }))
+        Ok(Arc::new(Self { plan, card, layout }))
     }
 
     /// The card it was loaded with.
@@ -100,9 +133,22 @@ impl OnnxModel {
         &self.card
     }
 
-    /// The logits for one observation.
-    pub fn logits(&self, obs: &Observation) -> Result<[f32; N_ACTIONS], String> {
-        let input = tract_ndarray::Array2::from_shape_vec((1, OBS_DIM), obs.to_vec()).map_err(|e| e.to_string())?;
+    /// The observation layout it reads.
+    pub fn layout(&self) -> Layout {
+        self.layout
+    }
+
+    /// Features of one observation ([`Layout::dim`]).
+    pub fn obs_dim(&self) -> usize {
+        self.layout.dim()
+    }
+
+    /// The logits for one observation (of [`OnnxModel::obs_dim`] features).
+    pub fn logits(&self, obs: &[f32]) -> Result<[f32; N_ACTIONS], String> {
+        if obs.len() != self.obs_dim() {
+            return Err(format!("observation of {} features; the model reads {}", obs.len(), self.obs_dim()));
+        }
+        let input = tract_ndarray::Array2::from_shape_vec((1, obs.len()), obs.to_vec()).map_err(|e| e.to_string())?;
         let out = self.plan.run(tvec!(Tensor::from(input).into())).map_err(|e| format!("{e:#}"))?;
         let view = out[0].to_plain_array_view::<f32>().map_err(|e| format!("{e:#}"))?;
         let mut logits = [0f32; N_ACTIONS];
@@ -116,7 +162,7 @@ impl OnnxModel {
     }
 
     /// The policy's action for one observation and mask (deterministic: masked argmax).
-    pub fn act(&self, obs: &Observation, mask: &observation::ActionMask) -> Result<usize, String> {
+    pub fn act(&self, obs: &[f32], mask: &observation::ActionMask) -> Result<usize, String> {
         Ok(masked_argmax(&self.logits(obs)?, mask))
     }
 }
@@ -130,20 +176,28 @@ pub struct OnnxSelector {
     half_width: f64,
     /// The last failure not yet taken by the world.
     error: Option<String>,
+    /// v2: when to decide.
+    clock: v2::EventClock,
 }
 
 impl OnnxSelector {
     /// A selector for a field of half width `half_width`; refused when the model was
     /// trained on another field size (its positions would be scaled differently).
     pub fn new(model: Arc<OnnxModel>, half_width: f64) -> Result<Self, ModelError> {
+        Self::with_dt(model, half_width, crate::params::WorldParams::default().dt)
+    }
+
+    /// [`OnnxSelector::new`] for a world ticking every `dt` s (a v2 model's clock).
+    pub fn with_dt(model: Arc<OnnxModel>, half_width: f64, dt: f64) -> Result<Self, ModelError> {
         let scale = model.card.observation.position_scale;
         if (scale - half_width).abs() > 1e-9 {
             return Err(ModelError::Layout(format!(
-                "{LAYOUT_VERSION} for a field of half width {scale} m, but this field's is {half_width} m"
+                "{} for a field of half width {scale} m, but this field's is {half_width} m",
+                model.card.observation.version
             )));
         }
         let name = format!("onnx:{}@{}", model.card.name, &model.card.sha256[..12.min(model.card.sha256.len())]);
-        Ok(Self { model, name, half_width, error: None })
+        Ok(Self { model, name, half_width, error: None, clock: v2::EventClock::new(dt) })
     }
 }
 
@@ -153,9 +207,22 @@ impl TargetSelector for OnnxSelector {
     }
 
     fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
-        let obs = observation::encode(scene, current, self.half_width);
-        match self.model.act(&obs, &observation::mask(scene)) {
-            Ok(action) => action_target(action),
+        let result = match self.model.layout {
+            Layout::V1 => {
+                let obs = observation::encode(scene, current, self.half_width);
+                self.model.act(&obs, &observation::mask(scene)).map(action_target)
+            }
+            Layout::V2 => {
+                // Between events a v2 policy keeps its target (no inference).
+                let Some(reason) = self.clock.check(scene, current) else {
+                    return current;
+                };
+                let (obs, slots) = v2::encode(scene, current, reason, self.half_width);
+                self.model.act(&obs, &v2::mask(scene, &slots)).map(|a| v2::action_target(a, &slots))
+            }
+        };
+        match result {
+            Ok(target) => target,
             Err(e) => {
                 self.error = Some(e);
                 current

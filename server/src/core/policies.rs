@@ -10,7 +10,7 @@
 //! is 20 ms).
 
 use corral_sim::card::card_path;
-use corral_sim::observation::{N_ACTIONS, OBS_DIM};
+use corral_sim::observation::N_ACTIONS;
 use corral_sim::onnx::{OnnxModel, OnnxSelector};
 use corral_sim::{Heuristic, PolicyKind, SelectionParams, TargetSelector, WorldParams};
 use sha2::{Digest, Sha256};
@@ -249,7 +249,8 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
 
 /// Times 200 decisions on varied observations: (median, p99) in µs.
 fn time_decisions(model: &OnnxModel) -> Result<(f64, f64), String> {
-    let mut obs = [0f32; OBS_DIM];
+    // As many features as the model's layout has (v1: 45, v2: 88).
+    let mut obs = vec![0f32; model.obs_dim()];
     let mask = [true; N_ACTIONS];
     let mut times = Vec::with_capacity(200);
     for i in 0..200 {
