@@ -4,7 +4,7 @@
 mod common;
 
 use common::{ONE_PLAYER_ONE_TA, TWO_PLAYER_ONE_TA, TestServer};
-use corral_server::http::routes::RoomRequest;
+use corral_server::core::rooms::RoomRequest;
 use corral_server::http::participants::FlowConfig;
 use serde_json::{Value, json};
 

@@ -172,7 +172,7 @@ pub async fn serve(
         *app.demo_study.lock().unwrap() = Some(crate::db::studies::ensure_demo_study(&app.pool).await?);
     }
     if config.demo_room {
-        let mut spec = crate::http::routes::demo_spec(app.room_defaults());
+        let mut spec = crate::core::rooms::demo_spec(app.room_defaults());
         spec.unwatched_end_s = None;
         let opened = app.open_room(spec).map_err(|f| anyhow::anyhow!("no room for the demo: limit {}", f.0))?;
         *app.demo_room.lock().unwrap() = Some(opened.room_id);
