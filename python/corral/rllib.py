@@ -484,7 +484,7 @@ def measure_rllib_training(mode: str, num_env_runners: int, envs_per_runner: int
     finally:
         algo.stop()
     return {"backend": "rllib", "what": "PPO training", "mode": mode, "env_runners": num_env_runners, "envs_per_env_runner": envs_per_runner,
-            "train_batch": train_batch, "agent_steps_per_s": round((last - first) / wall), "seconds": round(wall, 1)}
+            "train_batch_world_steps": train_batch, "agent_steps_per_s": round((last - first) / wall), "seconds": round(wall, 1)}
 
 
 def measure_sb3_training(mode: str, worlds: int, seconds: float, seed: int = 0, n_steps: int = 256) -> dict:
@@ -506,7 +506,7 @@ def measure_sb3_training(mode: str, worlds: int, seconds: float, seed: int = 0, 
         model.learn(total_timesteps=rollout, reset_num_timesteps=False)
         steps += rollout
     wall = time.perf_counter() - start
-    return {"backend": "sb3", "what": "PPO training", "mode": mode, "worlds": worlds, "train_batch": rollout, "agent_steps_per_s": round(steps / wall), "seconds": round(wall, 1)}
+    return {"backend": "sb3", "what": "PPO training", "mode": mode, "worlds": worlds, "train_batch_world_steps": n_steps * worlds, "agent_steps_per_s": round(steps / wall), "seconds": round(wall, 1)}
 
 
 def compare_throughput(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, worlds: int, seed: int = 0) -> dict:
@@ -525,7 +525,8 @@ def compare_throughput(mode: str, num_env_runners: int, envs_per_runner: int, se
     try:
         sample = measure_throughput(mode, num_env_runners, envs_per_runner, seconds, seed)
         bar.update()
-        ppo = measure_rllib_training(mode, num_env_runners, envs_per_runner, seconds, seed, train_batch=sb3["train_batch"])
+        # The same batch: SB3's rollout of n_steps per agent row is n_steps world steps of every world.
+        ppo = measure_rllib_training(mode, num_env_runners, envs_per_runner, seconds, seed, train_batch=sb3["train_batch_world_steps"])
         bar.update()
     finally:
         bar.close()
