@@ -6,6 +6,8 @@
 //! - [`geom`]: angles in the Unity convention (from +y, clockwise), wrapping, bearings.
 //! - [`world`]: `World` — field, target agents (eq. 3.1), herders, trial rules, events.
 //! - [`dpmp`]: the artificial herder's heading dynamics (eq. 6.1) and stopping rule.
+//! - [`controller`]: `AaController` — the artificial herder's decision clock and DPMP
+//!   step, run by `World` for every AA and by `corral bot` from the protocol's snapshots.
 //! - [`selection`]: the `TargetSelector` trait and the heuristics SCA, SCD, SA, SD, DCZ.
 //! - [`conditions`]: the original condition files, with located errors.
 //! - [`headless`]: run a trial with AAs in every slot and summarise it.
@@ -19,6 +21,7 @@
 
 pub mod card;
 pub mod conditions;
+pub mod controller;
 pub mod dpmp;
 pub mod env;
 pub mod event_env;
@@ -35,7 +38,10 @@ pub mod shipped;
 pub mod world;
 
 pub use conditions::{ConditionError, ConditionSet, TrialCondition, parse_conditions};
-pub use params::{DpmpParams, ModelParams, ParamError, Profile, RewardParams, SelectionParams, WorldParams};
+pub use controller::{AaController, DecisionClock, Steer};
+pub use params::{
+    DpmpParams, ModelParams, ParamError, Profile, RewardParams, SelectionParams, TICK_HZ, TICK_MS, TICK_S, TICK_US, WorldParams,
+};
 pub use selection::{Heuristic, PolicyKind, Scene, TargetSelector};
 pub use world::{
     Controller, Event, Herder, HerderKind, HerderSetup, HumanInput, Outcome, TargetAgent, TimedEvent, TrialSetup, World,

@@ -6,11 +6,21 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Ticks per second: the world's fixed step, the same for the server's rooms, headless
+/// runs and the clients' input clocks (SPEC §1).
+pub const TICK_HZ: u32 = 50;
+/// The tick length, s: `1 / TICK_HZ` (0.02), the default [`WorldParams::dt`].
+pub const TICK_S: f64 = 1.0 / TICK_HZ as f64;
+/// The tick length, ms (20).
+pub const TICK_MS: f64 = 1000.0 / TICK_HZ as f64;
+/// The tick length, µs (20 000): the server's beat.
+pub const TICK_US: u64 = 1_000_000 / TICK_HZ as u64;
+
 /// The field, the target agents' dynamics (eq. 3.1) and the trial rules.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct WorldParams {
-    /// Fixed step, s. 50 Hz everywhere: server and headless runs (SPEC §1).
+    /// Fixed step, s: [`TICK_S`] (50 Hz) everywhere, server and headless runs (SPEC §1).
     pub dt: f64,
     /// Half of the field's 120 m width (x in [-60, 60]), m (ch. 3.1.1).
     pub half_width: f64,
@@ -59,7 +69,7 @@ pub struct WorldParams {
 impl Default for WorldParams {
     fn default() -> Self {
         Self {
-            dt: 0.02,
+            dt: TICK_S,
             half_width: 60.0,
             half_depth: 45.0,
             cz_radius: 4.0,

@@ -1,7 +1,8 @@
 //! The herding world: field, TAs, herders, trial rules and events. One `step` = one tick.
 
-use crate::dpmp::{heading_terms, predicted_rest_point, repulsion};
-use crate::geom::{direction, wrap};
+use crate::controller::AaController;
+use crate::dpmp::{predicted_rest_point, repulsion};
+use crate::geom::wrap;
 use crate::params::{DpmpParams, SelectionParams, WorldParams};
 use crate::selection::{Scene, TargetSelector};
 use glam::DVec2;
@@ -157,22 +158,11 @@ pub struct TimedEvent {
     pub event: Event,
 }
 
-/// The model's private state of an AA.
+/// The model's private state of an AA: its controller (decision clock, heading rate,
+/// target), its selector and the selection rules `World` applies around them.
 struct Artificial {
-    dpmp: DpmpParams,
+    ctl: AaController,
     selector: Box<dyn TargetSelector>,
-    /// Heading rate `phi'`, rad/s.
-    heading_rate: f64,
-    /// Current target.
-    target: Option<usize>,
-    /// Decisions taken since `anchor`: the next falls at tick `anchor + ceil(k * period / dt)`.
-    decisions: u64,
-    /// Tick the decision clock restarted from (0, or the end of the last pause).
-    anchor: u64,
-    /// Decision period in ticks (fractional: 0.25 s = 12.5 ticks).
-    period_ticks: f64,
-    /// Pause after a containment, ticks.
-    pause_ticks: u64,
     /// `SelectionParams::release_settling`.
     release_settling: bool,
     /// `SelectionParams::yield_shared_target`.
@@ -180,12 +170,6 @@ struct Artificial {
     /// The target dropped this tick by [`World::release_targets`], for the
     /// `TargetChanged` event `decide` emits.
     dropped: Option<usize>,
-}
-
-impl Artificial {
-    fn next_decision_tick(&self) -> u64 {
-        self.anchor + ((self.decisions as f64) * self.period_ticks - 1e-9).ceil().max(0.0) as u64
-    }
 }
 
 /// The herding field and everyone in it. Pure: stepping it does no I/O and reads no clock.
@@ -232,14 +216,8 @@ impl World {
                 }
                 Controller::Artificial { dpmp, selection, selector } => {
                     artificial.push(Some(Artificial {
-                        dpmp,
+                        ctl: AaController::new(dpmp, &selection, params.dt),
                         selector,
-                        heading_rate: 0.0,
-                        target: None,
-                        decisions: 0,
-                        anchor: 0,
-                        period_ticks: selection.decision_period / params.dt,
-                        pause_ticks: (selection.pause_after_containment / params.dt).round() as u64,
                         release_settling: selection.release_settling,
                         yield_shared: selection.yield_shared_target,
                         dropped: None,
@@ -314,7 +292,7 @@ impl World {
     }
     /// The current target of AA `h` (`None` for humans and idle AAs).
     pub fn current_target(&self, h: usize) -> Option<usize> {
-        self.artificial.get(h).and_then(|a| a.as_ref()).and_then(|a| a.target)
+        self.artificial.get(h).and_then(|a| a.as_ref()).and_then(|a| a.ctl.target())
     }
     /// The selector name of AA `h` (provenance).
     pub fn selector_name(&self, h: usize) -> Option<String> {
@@ -383,7 +361,12 @@ impl World {
                     self.herders[h].heading = wrap(input.yaw);
                     input.velocity(self.params.human_speed)
                 }
-                true => self.artificial_velocity(h),
+                true => {
+                    let aa = self.artificial[h].as_mut().expect("artificial herder");
+                    let steer = aa.ctl.step(h, self.herders[h].heading, &self.scratch_pos, &self.targets, &self.params);
+                    self.herders[h].heading = steer.heading;
+                    steer.velocity
+                }
             };
             let old = self.herders[h].pos;
             let (pos, vel) = self.clamp_to_field(old + vel * dt, vel, self.params.herder_radius);
@@ -413,13 +396,10 @@ impl World {
     /// selector will see.
     pub fn release_targets(&mut self) {
         for aa in self.artificial.iter_mut().flatten() {
-            if let Some(t) = aa.target
+            if let Some(t) = aa.ctl.target()
                 && (self.targets[t].contained || (aa.release_settling && self.targets[t].settling))
             {
-                aa.target = None;
-                aa.dropped = Some(t);
-                aa.anchor = self.tick + aa.pause_ticks;
-                aa.decisions = 0;
+                aa.dropped = aa.ctl.release(self.tick);
             }
         }
     }
@@ -427,7 +407,7 @@ impl World {
     /// Whether the next `step` asks AA `h`'s selector (after [`World::release_targets`]);
     /// false for a human slot and once the trial has ended.
     pub fn decision_due(&self, h: usize) -> bool {
-        self.outcome.is_none() && self.artificial[h].as_ref().is_some_and(|aa| self.tick >= aa.next_decision_tick())
+        self.outcome.is_none() && self.artificial[h].as_ref().is_some_and(|aa| aa.ctl.decision_due(self.tick))
     }
 
     /// Table 6.1 step 4 for every AA: ask the selector at each decision tick.
@@ -435,34 +415,32 @@ impl World {
         self.release_targets();
         for h in 0..self.herders.len() {
             // Another AA chasing the same TA from closer (`yield_shared_target`).
-            let shared = self.artificial[h].as_ref().and_then(|aa| aa.target.filter(|_| aa.yield_shared)).is_some_and(|t| {
-                let mine = (self.herders[h].pos - self.targets[t].pos).length();
-                self.artificial.iter().enumerate().any(|(o, other)| {
-                    o != h
-                        && other.as_ref().is_some_and(|x| x.target == Some(t))
-                        && (self.herders[o].pos - self.targets[t].pos).length() < mine
-                })
-            });
+            let shared =
+                self.artificial[h].as_ref().and_then(|aa| aa.ctl.target().filter(|_| aa.yield_shared)).is_some_and(|t| {
+                    let mine = (self.herders[h].pos - self.targets[t].pos).length();
+                    self.artificial.iter().enumerate().any(|(o, other)| {
+                        o != h
+                            && other.as_ref().is_some_and(|x| x.ctl.target() == Some(t))
+                            && (self.herders[o].pos - self.targets[t].pos).length() < mine
+                    })
+                });
             // What everyone chases (`Scene::chasing`), on decision ticks only.
             if self.decision_due(h) {
                 self.scratch_chasing.clear();
-                self.scratch_chasing.extend(self.artificial.iter().map(|a| a.as_ref().and_then(|a| a.target)));
+                self.scratch_chasing.extend(self.artificial.iter().map(|a| a.as_ref().and_then(|a| a.ctl.target())));
             }
             let Some(aa) = self.artificial[h].as_mut() else {
                 continue;
             };
             let mut change = aa.dropped.take().map(|t| (Some(t), None));
-            if self.tick >= aa.next_decision_tick() {
-                while aa.next_decision_tick() <= self.tick {
-                    aa.decisions += 1;
-                }
+            if aa.ctl.decision_due(self.tick) {
+                let mut current = aa.ctl.target();
                 if shared {
                     // Choose afresh: the selector's "closer to another herder" rule now
                     // steers this herder to a TA of its own, if there is one.
-                    let from = aa.target.take();
-                    change = Some((from, None));
+                    change = Some((current.take(), None));
                 }
-                self.scratch_chasing[h] = aa.target;
+                self.scratch_chasing[h] = current;
                 let scene = Scene {
                     herders: &self.herders,
                     targets: &self.targets,
@@ -471,52 +449,24 @@ impl World {
                     cz_radius: self.params.cz_radius,
                     chasing: &self.scratch_chasing,
                 };
-                let choice = aa.selector.choose(&scene, aa.target);
+                let choice = aa.selector.choose(&scene, current);
                 if let Some(message) = aa.selector.take_error() {
                     self.selector_errors.push((self.tick + 1, h, message));
                     self.events.push(TimedEvent { tick: self.tick + 1, event: Event::SelectorFailed { herder: h } });
                 }
                 // A selector may only pick an existing, uncontained TA.
                 let choice = choice.filter(|&t| t < self.targets.len() && !self.targets[t].contained);
-                if choice != aa.target {
-                    let from = change.map_or(aa.target, |(f, _)| f);
+                if choice != current {
+                    let from = change.map_or(current, |(f, _)| f);
                     change = Some((from, choice));
-                    aa.target = choice;
                 }
+                aa.ctl.decided(self.tick, choice);
             }
             if let Some((from, to)) = change.filter(|(f, t)| f != t) {
                 // Stamped like every event: the tick count after this step.
                 self.events.push(TimedEvent { tick: self.tick + 1, event: Event::TargetChanged { herder: h, from, to } });
             }
         }
-    }
-
-    /// Heading dynamics (eq. 6.1) and speed (stopping rule) of AA `h`; returns its velocity.
-    fn artificial_velocity(&mut self, h: usize) -> DVec2 {
-        let dt = self.params.dt;
-        let aa = self.artificial[h].as_mut().expect("artificial herder");
-        let me = self.herders[h];
-        let Some(t) = aa.target else {
-            // No target: stand still, heading relaxes.
-            aa.heading_rate += -aa.dpmp.b * aa.heading_rate * dt;
-            self.herders[h].heading = wrap(me.heading + aa.heading_rate * dt);
-            return DVec2::ZERO;
-        };
-        let target = self.targets[t];
-        let others = self
-            .targets
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| *i != t)
-            .map(|(_, ta)| ta.pos)
-            .chain(self.scratch_pos.iter().enumerate().filter(|(i, _)| *i != h).map(|(_, p)| *p));
-        let terms = heading_terms(me.pos, me.heading, aa.heading_rate, target.pos, others, &aa.dpmp, &self.params);
-        aa.heading_rate += terms.sum() * dt;
-        let heading = wrap(me.heading + aa.heading_rate * dt);
-        self.herders[h].heading = heading;
-        let rest = predicted_rest_point(target.pos, target.vel, &self.scratch_pos, &self.params);
-        let stop = rest.length() <= self.params.cz_radius - aa.dpmp.stop_margin;
-        if stop { DVec2::ZERO } else { direction(heading) * aa.dpmp.v0 }
     }
 
     fn wall_push(&self, p: DVec2) -> DVec2 {

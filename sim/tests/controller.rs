@@ -1,0 +1,131 @@
+//! The artificial herder's controller (`corral_sim::controller`) as `World` runs it.
+//!
+//! - A fingerprint of every bit of AA-only trials (herder poses, TA states, events) over
+//!   the shipped condition files under both profiles, pinned when the controller moved out
+//!   of `World` (issue 10): the move changed no bit. A deliberate change of the model's
+//!   rules changes it; update the number then, saying why in the commit.
+//! - A lone `AaController`, fed the world's public state, steers exactly as the world's
+//!   own AA does (the controller is the whole of the AA: nothing else in `World` moves it).
+
+use corral_sim::headless::artificial_world;
+use corral_sim::{Event, Heuristic, PolicyKind, Profile, TargetSelector, World, parse_conditions};
+
+/// FNV-1a over 64-bit words.
+struct Fnv(u64);
+
+impl Fnv {
+    fn word(&mut self, w: u64) {
+        for b in w.to_le_bytes() {
+            self.0 ^= u64::from(b);
+            self.0 = self.0.wrapping_mul(0x100_0000_01b3);
+        }
+    }
+}
+
+fn fingerprint_world(w: &mut World, f: &mut Fnv) {
+    while w.outcome().is_none() {
+        w.step();
+        for h in w.herders() {
+            f.word(h.pos.x.to_bits());
+            f.word(h.pos.y.to_bits());
+            f.word(h.heading.to_bits());
+            f.word(h.vel.x.to_bits());
+            f.word(h.vel.y.to_bits());
+        }
+        for t in w.targets() {
+            f.word(t.pos.x.to_bits());
+            f.word(t.pos.y.to_bits());
+            f.word(t.vel.x.to_bits());
+            f.word(t.vel.y.to_bits());
+            f.word(u64::from(t.contained) | u64::from(t.settling) << 1);
+        }
+        let events: Vec<_> = w.drain_events().collect();
+        for e in events {
+            f.word(e.tick);
+            let code = match e.event {
+                Event::TargetChanged { herder, from, to } => {
+                    1 | (herder as u64) << 8 | from.map_or(0xff, |t| t as u64) << 16 | to.map_or(0xff, |t| t as u64) << 24
+                }
+                Event::Contained { target } => 2 | (target as u64) << 8,
+                Event::Escaped { target } => 3 | (target as u64) << 8,
+                Event::EngagementStarted { herder, target } => 4 | (herder as u64) << 8 | (target as u64) << 16,
+                Event::EngagementEnded { herder, target } => 5 | (herder as u64) << 8 | (target as u64) << 16,
+                Event::SelectorFailed { herder } => 6 | (herder as u64) << 8,
+                Event::TrialEnded { .. } => 7,
+            };
+            f.word(code);
+        }
+    }
+    f.word(w.tick());
+}
+
+/// Every trial of `files` (at most `per_file` of each), SCA in every slot, 120 s limit.
+fn fingerprint(profile: Profile, files: &[&str], per_file: usize) -> u64 {
+    let model = profile.params();
+    let mut f = Fnv(0xcbf2_9ce4_8422_2325);
+    for name in files {
+        let path = format!("{}/../reference-data/conditions/{name}", env!("CARGO_MANIFEST_DIR"));
+        let set = parse_conditions(name, &std::fs::read_to_string(path).unwrap(), &model.world).unwrap();
+        for c in set.trials.iter().take(per_file) {
+            let selectors = (0..c.herders.len())
+                .map(|_| Box::new(Heuristic::new(PolicyKind::Sca, &model.selection)) as Box<dyn TargetSelector>)
+                .collect();
+            let mut w = artificial_world(c, selectors, &model, 120.0, 7);
+            fingerprint_world(&mut w, &mut f);
+        }
+    }
+    f.0
+}
+
+const FILES: [&str; 3] = ["iniExperimentA.csv", "iniExperimentB.csv", "iniExperimentC.csv"];
+
+#[test]
+fn aa_trajectories_are_bit_for_bit_those_of_before_the_controller_moved() {
+    let thesis = fingerprint(Profile::Thesis, &FILES, usize::MAX);
+    let improved = fingerprint(Profile::Improved, &FILES, usize::MAX);
+    eprintln!("thesis {thesis:#018x} improved {improved:#018x}");
+    assert_eq!(thesis, 0x2733_7d6c_0bd3_ccc0, "thesis profile");
+    assert_eq!(improved, 0x4382_b21f_dc38_8ad4, "improved profile");
+}
+
+#[test]
+fn a_lone_controller_fed_the_worlds_state_steers_as_the_worlds_aa() {
+    use corral_sim::{AaController, HerderKind};
+    for profile in Profile::ALL {
+        let model = profile.params();
+        let name = "iniExperimentC.csv";
+        let path = format!("{}/../reference-data/conditions/{name}", env!("CARGO_MANIFEST_DIR"));
+        let set = parse_conditions(name, &std::fs::read_to_string(path).unwrap(), &model.world).unwrap();
+        let mut walked = 0;
+        for c in set.trials.iter().take(6) {
+            let selectors = (0..c.herders.len())
+                .map(|_| Box::new(Heuristic::new(PolicyKind::Sca, &model.selection)) as Box<dyn TargetSelector>)
+                .collect();
+            let mut w = artificial_world(c, selectors, &model, 120.0, 0);
+            let mut lone: Vec<AaController> = (0..c.herders.len())
+                .map(|_| AaController::new(model.dpmp_for(c.dpmp.as_ref()), &model.selection, model.world.dt))
+                .collect();
+            while w.outcome().is_none() {
+                let before: Vec<_> = w.herders().iter().map(|h| (h.pos, h.heading)).collect();
+                let positions: Vec<_> = before.iter().map(|b| b.0).collect();
+                let tick = w.tick();
+                w.step();
+                for (h, ctl) in lone.iter_mut().enumerate() {
+                    assert_eq!(w.herders()[h].kind, HerderKind::Artificial);
+                    // The target it moved towards this tick is the one it holds after it.
+                    ctl.decided(tick, w.current_target(h));
+                    let s = ctl.step(h, before[h].1, &positions, w.targets(), w.params());
+                    let got = w.herders()[h];
+                    assert_eq!(s.heading.to_bits(), got.heading.to_bits(), "{profile} trial {} tick {tick} herder {h}", c.trial_id);
+                    let moved = got.pos != before[h].0;
+                    assert!(!moved || s.walking, "{profile} trial {} tick {tick} herder {h}", c.trial_id);
+                    if !s.walking {
+                        assert_eq!(got.vel, glam::DVec2::ZERO);
+                    }
+                    walked += usize::from(s.walking);
+                }
+            }
+        }
+        assert!(walked > 1000, "{profile}: the AAs walked ({walked} herder-ticks)");
+    }
+}
