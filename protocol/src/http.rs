@@ -52,10 +52,23 @@ impl ApiError {
     }
 }
 
-/// Why the participant flow refused a request.
+/// Which refusal it is: the server's error kinds (`bad_request` ... `internal`), and the
+/// participant flow's own refusals, each of which its pages explain in plain words.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, TS)]
 #[serde(rename_all = "snake_case")]
 pub enum RefusalCode {
+    /// The request or file is malformed or out of bounds (400).
+    BadRequest,
+    /// No such thing (404).
+    NotFound,
+    /// It exists but is in another state (409).
+    Conflict,
+    /// Not allowed for this caller (403).
+    Forbidden,
+    /// Over a rate or capacity limit (429, with `Retry-After`).
+    TooMany,
+    /// A failure on the server's side (500).
+    Internal,
     /// No participant has this link.
     UnknownLink,
     /// No slot has this link.
@@ -74,6 +87,10 @@ pub enum RefusalCode {
     StudyOnly,
     /// The answer is not the step's, or not valid.
     BadAnswer,
+    /// The controls check was not passed (a movement key or the mouse missing).
+    Controls,
+    /// Prolific ids that are not short alphanumeric ids.
+    BadIds,
     /// The answer is for another step than the current one (`step`).
     StaleStep,
     /// The database failed: nothing was saved, try again.
@@ -216,9 +233,9 @@ pub struct RoomDetail {
     pub health: RoomHealthView,
     /// Per trial, what the log holds.
     pub logged: Vec<LoggedTrial>,
-    /// Tick rows waiting for the writer.
+    /// Store commands waiting for the writer (the `corral_writer_backlog` gauge).
     #[ts(type = "number")]
-    pub writer_backlog: u64,
+    pub writer_backlog: i64,
 }
 
 /// `GET /api/admin/rooms`: a room's health with its spectator token (the live view).
@@ -638,7 +655,7 @@ pub struct ReplayTarget(pub f64, pub f64, pub f64, pub f64, pub bool);
 pub struct ReplayTick(
     /// World tick.
     #[ts(type = "number")]
-    pub u64,
+    pub i64,
     /// Herders ([`ReplayHerder`]s), as logged.
     #[ts(as = "Vec<ReplayHerder>")]
     pub Box<RawValue>,

@@ -23,7 +23,7 @@ step?: string,
  */
 minutes?: number, };
 
-export type RefusalCode = "unknown_link" | "slot_unknown" | "study_unknown" | "broken_link" | "slot_full" | "slot_closed" | "slot_not_open" | "study_only" | "bad_answer" | "stale_step" | "try_again";
+export type RefusalCode = "bad_request" | "not_found" | "conflict" | "forbidden" | "too_many" | "internal" | "unknown_link" | "slot_unknown" | "study_unknown" | "broken_link" | "slot_full" | "slot_closed" | "slot_not_open" | "study_only" | "bad_answer" | "controls" | "bad_ids" | "stale_step" | "try_again";
 
 export type OpenedRoom = { 
 /**
@@ -201,7 +201,7 @@ export type RoomDetail = {
  */
 logged: Array<LoggedTrial>, 
 /**
- * Tick rows waiting for the writer.
+ * Store commands waiting for the writer (the `corral_writer_backlog` gauge).
  */
 writer_backlog: number, 
 /**
