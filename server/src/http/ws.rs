@@ -7,12 +7,17 @@
 //! `pong_timeout_s` is closed, which releases its seat and pauses the room like any
 //! disconnect; a newer connection with a seat's token takes the seat over from one that
 //! has been silent for `stale_after_s` (a live one keeps it: `token_in_use`, `retry`).
+//!
+//! The connection is generic over its socket (anything that is a `Sink` and a `Stream`
+//! of [`Message`]s, as in axum's testing-websockets example): the route hands it axum's
+//! [`axum::extract::ws::WebSocket`], the unit tests below a pair of channels.
 
 use crate::http::state::App;
 use crate::runtime::room::RoomCmd;
 use crate::db::store::{StoreCmd, now_iso};
-use axum::extract::ws::{CloseFrame, Message, Utf8Bytes, WebSocket};
+use axum::extract::ws::{CloseFrame, Message, Utf8Bytes};
 use corral_protocol::{self as proto, ClientMsg, ErrorCode, ServerMsg};
+use futures_util::{Sink, SinkExt, Stream, StreamExt};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -55,7 +60,7 @@ fn error(code: ErrorCode, message: impl Into<String>, fatal: bool) -> Message {
 
 /// Sends a close frame and finishes the closing handshake: what the peer still sends
 /// is read and dropped (up to 1 s), so the close frame is not lost to a TCP reset.
-async fn close(socket: &mut WebSocket, code: u16, reason: &'static str) {
+async fn close<S: Socket<E>, E>(socket: &mut S, code: u16, reason: &'static str) {
     // Bounded: a client that reads nothing cannot hold the close (and its task) open.
     let sent = tokio::time::timeout(
         Duration::from_secs(1),
@@ -66,7 +71,7 @@ async fn close(socket: &mut WebSocket, code: u16, reason: &'static str) {
         return;
     }
     let _ = tokio::time::timeout(Duration::from_secs(1), async {
-        while let Some(Ok(m)) = socket.recv().await {
+        while let Some(Ok(m)) = socket.next().await {
             if matches!(m, Message::Close(_)) {
                 break;
             }
@@ -77,14 +82,15 @@ async fn close(socket: &mut WebSocket, code: u16, reason: &'static str) {
 
 /// Sends one message; a client that has not taken it within 5 s (it reads nothing, its
 /// buffers are full) is dropped rather than holding the connection's task.
-async fn send(socket: &mut WebSocket, m: Message) -> bool {
+async fn send<S: Socket<E>, E>(socket: &mut S, m: Message) -> bool {
     matches!(tokio::time::timeout(Duration::from_secs(5), socket.send(m)).await, Ok(Ok(())))
 }
 
 /// Counts messages per one-second window: over the limit they are dropped (throttled);
-/// a second window over the limit in a row, or twice the limit in one, closes.
+/// a second window over the limit in a row, or twice the limit in one, closes. Windows
+/// run on tokio's clock (the monotonic clock, which tests may pause).
 struct RateLimit {
-    window: Instant,
+    window: tokio::time::Instant,
     count: u32,
     over_last_window: bool,
     warned: bool,
@@ -98,10 +104,10 @@ enum Rate {
 
 impl RateLimit {
     fn new() -> Self {
-        Self { window: Instant::now(), count: 0, over_last_window: false, warned: false }
+        Self { window: tokio::time::Instant::now(), count: 0, over_last_window: false, warned: false }
     }
     fn hit(&mut self) -> Rate {
-        let now = Instant::now();
+        let now = tokio::time::Instant::now();
         if now.duration_since(self.window) >= Duration::from_secs(1) {
             self.over_last_window = self.count > proto::MAX_CLIENT_MESSAGES_PER_S;
             self.window = now;
@@ -149,8 +155,29 @@ impl Seat {
     }
 }
 
+/// What a connection runs on: a sink of the frames it sends and a stream of those it
+/// reads (axum's `WebSocket`, or channels in tests). `E` is the stream's error type; a
+/// read error ends the connection like a close.
+pub trait Socket<E>: Sink<Message> + Stream<Item = Result<Message, E>> + Unpin {}
+
+impl<T, E> Socket<E> for T where T: Sink<Message> + Stream<Item = Result<Message, E>> + Unpin {}
+
+/// A room's pre-encoded broadcast frame (UTF-8 JSON from [`ServerMsg::encode`]) as a text
+/// message. The bytes are shared, not copied (a clone is a reference count); the check
+/// that they are UTF-8 only reads them. It cannot fail for what rooms send; were it to, the text is sent repaired
+/// rather than not at all.
+fn broadcast_text(bytes: bytes::Bytes) -> Message {
+    match Utf8Bytes::try_from(bytes.clone()) {
+        Ok(text) => Message::Text(text),
+        Err(e) => {
+            tracing::error!("a room broadcast frame is not UTF-8: {e}");
+            Message::Text(String::from_utf8_lossy(&bytes).into_owned().into())
+        }
+    }
+}
+
 /// Serves one WebSocket until it closes.
-pub async fn connection(mut socket: WebSocket, app: Arc<App>) {
+pub async fn connection<S: Socket<E>, E>(mut socket: S, app: Arc<App>) {
     app.metrics.clients.inc();
     let mut rate = RateLimit::new();
     let seat = authenticate(&mut socket, &app, &mut rate).await;
@@ -188,7 +215,7 @@ enum Frame {
     Closed,
 }
 
-async fn read_frame(socket: &mut WebSocket, app: &App, rate: &mut RateLimit, msg: Option<Result<Message, axum::Error>>) -> Frame {
+async fn read_frame<S: Socket<E>, E>(socket: &mut S, app: &App, rate: &mut RateLimit, msg: Option<Result<Message, E>>) -> Frame {
     let Some(Ok(msg)) = msg else { return Frame::Closed };
     if matches!(msg, Message::Close(_)) {
         return Frame::Closed;
@@ -237,12 +264,12 @@ async fn read_frame(socket: &mut WebSocket, app: &App, rate: &mut RateLimit, msg
     }
 }
 
-async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLimit) -> Option<Seat> {
+async fn authenticate<S: Socket<E>, E>(socket: &mut S, app: &Arc<App>, rate: &mut RateLimit) -> Option<Seat> {
     let deadline = tokio::time::sleep(Duration::from_secs(10));
     tokio::pin!(deadline);
     loop {
         let msg = tokio::select! {
-            m = socket.recv() => m,
+            m = socket.next() => m,
             _ = &mut deadline => {
                 let _ = send(socket, error(ErrorCode::NotHello, "no hello within 10 s", true)).await;
                 close(socket, proto::CLOSE_POLICY_VIOLATION, "no hello").await;
@@ -357,7 +384,7 @@ async fn authenticate(socket: &mut WebSocket, app: &Arc<App>, rate: &mut RateLim
     }
 }
 
-async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mut RateLimit) {
+async fn run_seat<S: Socket<E>, E>(socket: &mut S, app: &Arc<App>, seat: &Seat, rate: &mut RateLimit) {
     let Some(room) = app.rooms.lock().unwrap().get(&seat.room_id).cloned() else { return };
     // Subscribe before joining so nothing between the welcome and the first read is lost.
     let mut out = room.out.subscribe();
@@ -370,7 +397,7 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
         return;
     }
     for m in joined.catch_up {
-        if !send(socket, Message::Text(m)).await {
+        if !send(socket, broadcast_text(m)).await {
             return;
         }
     }
@@ -395,13 +422,13 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
             // last was broadcast before, so send what is queued and close.
             _ = async { if !finished_already { let _ = done.changed().await; } } => {
                 while let Ok(bytes) = out.try_recv() {
-                    if !send(socket, Message::Text(bytes)).await { return }
+                    if !send(socket, broadcast_text(bytes)).await { return }
                 }
                 close(socket, 1000, "room finished").await;
                 return;
             },
             m = out.recv() => match m {
-                Ok(bytes) => if !send(socket, Message::Text(bytes)).await { return },
+                Ok(bytes) => if !send(socket, broadcast_text(bytes)).await { return },
                 // A slow client skips snapshots rather than slowing the room.
                 Err(broadcast::error::RecvError::Lagged(_)) => continue,
                 Err(broadcast::error::RecvError::Closed) => {
@@ -427,7 +454,7 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
                 close(socket, 1001, "server shutting down").await;
                 return;
             },
-            m = socket.recv() => {
+            m = socket.next() => {
                 seat.heard.store(mono_ms(), Ordering::Relaxed);
                 let text = match read_frame(socket, app, rate, m).await {
                     Frame::Text(t) => t,
@@ -472,5 +499,416 @@ async fn run_seat(socket: &mut WebSocket, app: &Arc<App>, seat: &Seat, rate: &mu
                 }
             }
         }
+    }
+}
+
+/// The connection over channels (as in axum's testing-websockets example), against a real
+/// [`App`]: a SQLite file, the store writer, the 50 Hz clock and real room tasks.
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::metrics::Metrics;
+    use crate::db::store::{self, IdAllocator, IdTable};
+    use crate::core::rooms::{Caller, RoomRequest, resolve};
+    use crate::http::state::{App, ServeConfig};
+    use crate::runtime::clock::Clock;
+    use crate::runtime::room::RoomEnv;
+    use std::collections::HashMap;
+    use std::convert::Infallible;
+    use std::pin::Pin;
+    use std::sync::Mutex;
+    use std::task::{Context, Poll};
+    use tokio::sync::{mpsc, watch};
+
+    const LIMIT: u32 = proto::MAX_CLIENT_MESSAGES_PER_S;
+
+    /// The server's end of a connection: frames it sends go to the test, frames the
+    /// test sends come out of the stream; the test dropping its sender is the peer going.
+    struct Pipe {
+        out: mpsc::UnboundedSender<Message>,
+        inc: mpsc::UnboundedReceiver<Message>,
+    }
+
+    impl Sink<Message> for Pipe {
+        type Error = mpsc::error::SendError<Message>;
+        fn poll_ready(self: Pin<&mut Self>, _: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
+            Poll::Ready(Ok(()))
+        }
+        fn start_send(self: Pin<&mut Self>, m: Message) -> Result<(), Self::Error> {
+            self.out.send(m)
+        }
+        fn poll_flush(self: Pin<&mut Self>, _: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
+            Poll::Ready(Ok(()))
+        }
+        fn poll_close(self: Pin<&mut Self>, _: &mut Context<'_>) -> Poll<Result<(), Self::Error>> {
+            Poll::Ready(Ok(()))
+        }
+    }
+
+    impl Stream for Pipe {
+        type Item = Result<Message, Infallible>;
+        fn poll_next(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Option<Self::Item>> {
+            self.inc.poll_recv(cx).map(|m| m.map(Ok))
+        }
+    }
+
+    /// An [`App`] as `serve` wires it (rooms tick on the test's runtime).
+    struct Harness {
+        app: Arc<App>,
+        /// Held: dropping it would read as the server shutting down.
+        _stop: watch::Sender<bool>,
+        _dir: tempfile::TempDir,
+    }
+
+    impl Drop for Harness {
+        fn drop(&mut self) {
+            self.app.room_env.clock.stop();
+        }
+    }
+
+    async fn harness() -> Harness {
+        let dir = tempfile::tempdir().unwrap();
+        let config = ServeConfig { db: dir.path().join("corral.db"), ..ServeConfig::default() };
+        let pool = store::open(&config.db).await.unwrap();
+        let metrics = Arc::new(Metrics::new());
+        let (store, _writer) = store::start_writer(pool.clone(), metrics.clone(), config.batch_interval);
+        let (stop, shutdown) = watch::channel(false);
+        let room_env = RoomEnv {
+            store: store.clone(),
+            metrics: metrics.clone(),
+            trial_ids: IdAllocator::new(pool.clone(), IdTable::Trials, 1000).await.unwrap(),
+            shutdown: shutdown.clone(),
+            clock: Clock::start(),
+            runtime: tokio::runtime::Handle::current(),
+        };
+        let app = Arc::new(App {
+            room_ids: IdAllocator::new(pool.clone(), IdTable::Rooms, 1000).await.unwrap(),
+            config: config.clone(),
+            store,
+            pool,
+            metrics,
+            rooms: Mutex::new(HashMap::new()),
+            tokens: Mutex::new(HashMap::new()),
+            anonymous_rooms: Mutex::new(Default::default()),
+            token_key: rand::random(),
+            room_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
+            join_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
+            argon2: tokio::sync::Semaphore::new(crate::core::limits::ARGON2_CONCURRENCY),
+            demo_room: Mutex::new(None),
+            demo_viewers: Default::default(),
+            room_env,
+            room_tasks: Mutex::new(tokio::task::JoinSet::new()),
+            shutdown,
+            flow: config.flow.clone(),
+            lobby: tokio::sync::Mutex::new(()),
+            login_limiter: Mutex::new(Default::default()),
+            demo_study: Mutex::new(None),
+        });
+        Harness { app, _stop: stop, _dir: dir }
+    }
+
+    /// Opens a solo room (one human seat, no countdown); returns its seat token.
+    fn solo_room(app: &App) -> String {
+        let req = RoomRequest { kind: "solo".into(), countdown_s: Some(0.0), ..Default::default() };
+        let spec = resolve(req, app.room_defaults(), Caller::Trusted).unwrap();
+        let opened = app.open_room(spec).unwrap();
+        opened.seats[0].token.clone().unwrap()
+    }
+
+    /// The token table as (hash, room, herder, connected, held, viewers), sorted.
+    fn tokens(app: &App) -> Vec<(String, i64, Option<u32>, bool, bool, u32)> {
+        let mut v: Vec<_> = app
+            .tokens
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|(k, e)| (k.clone(), e.room_id, e.herder, e.connected, e.holder.is_some(), e.viewers))
+            .collect();
+        v.sort();
+        v
+    }
+
+    /// The test's end of a connection.
+    struct Client {
+        tx: mpsc::UnboundedSender<Message>,
+        rx: mpsc::UnboundedReceiver<Message>,
+        task: tokio::task::JoinHandle<()>,
+    }
+
+    fn connect(app: &Arc<App>) -> Client {
+        let (tx, inc) = mpsc::unbounded_channel();
+        let (out, rx) = mpsc::unbounded_channel();
+        let task = tokio::spawn(connection(Pipe { out, inc }, app.clone()));
+        Client { tx, rx, task }
+    }
+
+    fn is_broadcast(m: &ServerMsg) -> bool {
+        matches!(
+            m,
+            ServerMsg::Snapshot { .. }
+                | ServerMsg::PhaseChanged { .. }
+                | ServerMsg::TrialStart { .. }
+                | ServerMsg::TrialEnd { .. }
+                | ServerMsg::Ping { .. }
+        )
+    }
+
+    impl Client {
+        fn send(&self, m: Message) {
+            self.tx.send(m).expect("the connection still reads");
+        }
+        fn say(&self, m: &ClientMsg) {
+            self.send(Message::Text(m.encode().into()));
+        }
+        fn hello(&self, token: &str) {
+            self.say(&ClientMsg::Hello { version: proto::PROTOCOL_VERSION.into(), token: token.into() });
+        }
+        fn ping_frame(&self) {
+            self.send(Message::Ping(bytes::Bytes::from_static(b"p")));
+        }
+        fn pong_msg(&self) {
+            self.say(&ClientMsg::Pong { server_time_ms: 0.0, client_time_ms: 0.0 });
+        }
+
+        /// The next frame the server sent (None: it dropped its end).
+        async fn frame(&mut self) -> Option<Message> {
+            tokio::time::timeout(Duration::from_secs(30), self.rx.recv()).await.expect("the server said nothing for 30 s")
+        }
+
+        /// The next frame, which must be a server message.
+        async fn msg(&mut self) -> ServerMsg {
+            match self.frame().await {
+                Some(Message::Text(t)) => ServerMsg::decode(&t).unwrap(),
+                other => panic!("expected a server message, got {other:?}"),
+            }
+        }
+
+        /// The next message that is not a room broadcast or a clock probe.
+        async fn reply(&mut self) -> ServerMsg {
+            loop {
+                let m = self.msg().await;
+                if !is_broadcast(&m) {
+                    return m;
+                }
+            }
+        }
+
+        /// The next reply, which must be an error: (code, fatal).
+        async fn error(&mut self) -> (ErrorCode, bool) {
+            match self.reply().await {
+                ServerMsg::Error { code, fatal, .. } => (code, fatal),
+                other => panic!("expected an error, got {other:?}"),
+            }
+        }
+
+        /// The next frame must be a close with `code` and `reason`; answers it and waits
+        /// for the connection to end, with nothing sent after the close.
+        async fn closed(mut self, code: u16, reason: &str) {
+            match self.frame().await {
+                Some(Message::Close(Some(f))) => assert_eq!((f.code, f.reason.as_str()), (code, reason)),
+                other => panic!("expected a close ({code} {reason}), got {other:?}"),
+            }
+            // The closing handshake (the server drains what it still reads until then).
+            self.send(Message::Close(None));
+            tokio::time::timeout(Duration::from_secs(5), &mut self.task).await.expect("the connection ends").unwrap();
+            assert!(self.rx.recv().await.is_none(), "nothing after the close");
+        }
+    }
+
+    /// No hello: `not_hello` (fatal) and a 1008 close, 10 s after the connection opened,
+    /// whatever else came before.
+    #[tokio::test]
+    async fn no_hello_is_closed_at_the_deadline() {
+        let h = harness().await;
+        tokio::time::pause();
+        let start = tokio::time::Instant::now();
+        let mut c = connect(&h.app);
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        // Something else first is refused and does not restart the deadline.
+        c.pong_msg();
+        assert_eq!(c.error().await, (ErrorCode::NotHello, false));
+        assert_eq!(start.elapsed(), Duration::from_secs(5));
+        assert_eq!(c.error().await, (ErrorCode::NotHello, true));
+        let waited = start.elapsed();
+        assert!(waited >= Duration::from_secs(10) && waited < Duration::from_millis(10_100), "closed after {waited:?}");
+        c.closed(proto::CLOSE_POLICY_VIOLATION, "no hello").await;
+        assert_eq!(h.app.metrics.clients.get(), 0);
+    }
+
+    /// A wrong token: `unknown_token` (fatal, no retry) and a 1008 close; no seat, token
+    /// entry or viewer count changes, and the seat still admits its own token.
+    #[tokio::test]
+    async fn a_wrong_token_is_refused_and_changes_nothing() {
+        let h = harness().await;
+        let token = solo_room(&h.app);
+        let before = tokens(&h.app);
+        let errors = h.app.metrics.client_errors.get();
+        let mut c = connect(&h.app);
+        c.hello("0123456789abcdef0123456789abcdef");
+        match c.msg().await {
+            ServerMsg::Error { code, fatal, retry, message } => {
+                assert_eq!((code, fatal, retry), (ErrorCode::UnknownToken, true, false));
+                assert_eq!(message, "unknown token");
+            }
+            other => panic!("expected a refusal, got {other:?}"),
+        }
+        c.closed(proto::CLOSE_POLICY_VIOLATION, "token refused").await;
+        assert_eq!(tokens(&h.app), before);
+        assert_eq!(h.app.metrics.client_errors.get(), errors + 1);
+        assert_eq!(h.app.metrics.clients.get(), 0);
+        assert_eq!(h.app.demo_viewers.load(Ordering::SeqCst), 0);
+        let room = h.app.rooms.lock().unwrap().values().next().unwrap().clone();
+        assert_eq!(room.health.lock().unwrap().seats[0].joins, 0);
+
+        let mut c = connect(&h.app);
+        c.hello(&token);
+        assert!(matches!(c.msg().await, ServerMsg::Welcome { herder: Some(0), resumed: false, next_seq: 1, .. }));
+        assert_eq!(h.app.metrics.client_errors.get(), errors + 1);
+    }
+
+    /// Bad frames: broken JSON, unknown types and binary frames are refused (`malformed`,
+    /// `unknown_type`; not fatal) and the connection lives on, before and after hello; a
+    /// frame over the protocol's 4 KiB is `frame_too_large` (fatal) and a 1008 close.
+    #[tokio::test]
+    async fn bad_frames_are_refused_and_oversized_ones_close() {
+        let h = harness().await;
+        let token = solo_room(&h.app);
+        let mut c = connect(&h.app);
+        c.send(Message::Text("not json".into()));
+        assert_eq!(c.error().await, (ErrorCode::Malformed, false));
+        c.send(Message::Text(r#"{"type":"dance"}"#.into()));
+        assert_eq!(c.error().await, (ErrorCode::UnknownType, false));
+        c.send(Message::Binary(bytes::Bytes::from_static(b"\x01\x02\x03")));
+        assert_eq!(c.error().await, (ErrorCode::Malformed, false));
+        // Exactly the limit is not too large (only broken).
+        c.send(Message::Text(" ".repeat(proto::MAX_CLIENT_FRAME_BYTES).into()));
+        assert_eq!(c.error().await, (ErrorCode::Malformed, false));
+        c.hello(&token);
+        assert!(matches!(c.msg().await, ServerMsg::Welcome { herder: Some(0), .. }));
+
+        c.send(Message::Text("{\"type\":\"input\"".into()));
+        assert_eq!(c.error().await, (ErrorCode::Malformed, false));
+        c.hello(&token);
+        assert_eq!(c.error().await, (ErrorCode::NotHello, false));
+        c.send(Message::Binary(vec![0; 16].into()));
+        assert_eq!(c.error().await, (ErrorCode::Malformed, false));
+        c.send(Message::Text("x".repeat(proto::MAX_CLIENT_FRAME_BYTES + 1).into()));
+        assert_eq!(c.error().await, (ErrorCode::FrameTooLarge, true));
+        c.closed(proto::CLOSE_POLICY_VIOLATION, "frame too large").await;
+        // The seat is free again.
+        let hash = crate::http::state::token_hash(&token);
+        let entry = h.app.tokens.lock().unwrap()[&hash].clone();
+        assert!(!entry.connected && entry.holder.is_none());
+    }
+
+    /// The message rate: up to the limit a second passes (every frame counts, pings
+    /// too); over it, one `rate_limited` warning and the excess dropped; twice the limit
+    /// in a second closes (`rate_limited`, fatal, 1008 "message flood").
+    #[tokio::test]
+    async fn a_flood_is_throttled_then_closed() {
+        let h = harness().await;
+        tokio::time::pause();
+        let mut c = connect(&h.app);
+        // A window at the limit: all read (the last one answered).
+        for _ in 0..LIMIT - 1 {
+            c.ping_frame();
+        }
+        c.pong_msg();
+        assert_eq!(c.error().await, (ErrorCode::NotHello, false));
+        tokio::time::advance(Duration::from_secs(1)).await;
+        // The next window: at the limit still read; over it one warning, then dropped.
+        for _ in 0..LIMIT - 1 {
+            c.ping_frame();
+        }
+        c.pong_msg();
+        assert_eq!(c.error().await, (ErrorCode::NotHello, false));
+        c.ping_frame();
+        assert_eq!(c.error().await, (ErrorCode::RateLimited, false));
+        c.pong_msg(); // dropped: no answer
+        for _ in 0..LIMIT - 2 {
+            c.ping_frame();
+        }
+        // The frame after twice the limit closes.
+        c.ping_frame();
+        assert_eq!(c.error().await, (ErrorCode::RateLimited, true));
+        c.closed(proto::CLOSE_POLICY_VIOLATION, "message flood").await;
+    }
+
+    /// A second window in a row over the limit closes at its first frame over it.
+    #[tokio::test]
+    async fn two_windows_over_the_limit_close() {
+        let h = harness().await;
+        tokio::time::pause();
+        let mut c = connect(&h.app);
+        for _ in 0..LIMIT {
+            c.ping_frame();
+        }
+        c.pong_msg();
+        assert_eq!(c.error().await, (ErrorCode::RateLimited, false));
+        tokio::time::advance(Duration::from_secs(1)).await;
+        for _ in 0..LIMIT - 1 {
+            c.ping_frame();
+        }
+        c.pong_msg();
+        assert_eq!(c.error().await, (ErrorCode::NotHello, false));
+        c.ping_frame();
+        assert_eq!(c.error().await, (ErrorCode::RateLimited, true));
+        c.closed(proto::CLOSE_POLICY_VIOLATION, "message flood").await;
+    }
+
+    /// The normal path: hello, welcome, inputs applied one per tick and acknowledged in
+    /// the snapshots, clock probes answered (the round trip comes back in the next ping
+    /// and in the seat's health); the peer going away frees the seat.
+    #[tokio::test]
+    async fn hello_welcome_inputs_acked() {
+        let h = harness().await;
+        let token = solo_room(&h.app);
+        let mut c = connect(&h.app);
+        c.hello(&token);
+        let room_id = match c.msg().await {
+            ServerMsg::Welcome { herder: Some(0), resumed: false, next_seq: 1, version, room_id, .. } => {
+                assert_eq!(version, proto::PROTOCOL_VERSION);
+                room_id
+            }
+            other => panic!("expected a welcome, got {other:?}"),
+        };
+        let room = h.app.rooms.lock().unwrap()[&room_id].clone();
+        for seq in 1..=5 {
+            c.say(&ClientMsg::Input { seq, keys: 1, yaw: 0.5 });
+        }
+        let mut last_ack = 0;
+        let mut pinged = None;
+        let mut rtt = None;
+        while last_ack < 5 || rtt.is_none() {
+            match c.msg().await {
+                ServerMsg::Snapshot { acks, .. } => {
+                    assert!(acks[0] >= last_ack, "acks go up: {last_ack} then {}", acks[0]);
+                    last_ack = acks[0];
+                }
+                ServerMsg::Ping { server_time_ms, last_rtt_ms } => {
+                    if pinged.is_some() {
+                        rtt = last_rtt_ms;
+                    } else {
+                        assert_eq!(last_rtt_ms, None);
+                        pinged = Some(server_time_ms);
+                        c.say(&ClientMsg::Pong { server_time_ms, client_time_ms: unix_ms() });
+                    }
+                }
+                ServerMsg::Error { code, message, .. } => panic!("refused: {code:?} {message}"),
+                _ => {}
+            }
+        }
+        assert_eq!(last_ack, 5);
+        assert!(rtt.is_some_and(|r| (0.0..60_000.0).contains(&r)));
+        assert_eq!(room.health.lock().unwrap().seats[0].rtt_ms, rtt);
+        assert_eq!(h.app.metrics.client_errors.get(), 0);
+        let hash = crate::http::state::token_hash(&token);
+        assert!(h.app.tokens.lock().unwrap()[&hash].connected);
+
+        drop(c.tx);
+        tokio::time::timeout(Duration::from_secs(5), c.task).await.expect("the connection ends").unwrap();
+        let entry = h.app.tokens.lock().unwrap()[&hash].clone();
+        assert!(!entry.connected && entry.holder.is_none());
+        assert_eq!(h.app.metrics.clients.get(), 0);
     }
 }

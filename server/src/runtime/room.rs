@@ -9,7 +9,7 @@ use crate::runtime::inputs::SeatInputs;
 use crate::core::metrics::Metrics;
 use crate::core::policies::Policy;
 use crate::db::store::{HerderRow, Store, StoreCmd, TargetRow, TickRecord, TrialRow, now_iso};
-use axum::extract::ws::Utf8Bytes;
+use bytes::Bytes;
 use corral_protocol::{self as proto, HerderSlot, Phase, ServerMsg, TrialOutcome};
 use corral_sim::world::HerderKind;
 use corral_sim::{ConditionSet, Controller, Event, HerderSetup, HumanInput, Outcome, TrialSetup, World, WorldParams};
@@ -106,7 +106,7 @@ pub struct JoinReply {
     /// `Welcome`, already encoded.
     pub welcome: String,
     /// The current trial's `TrialStart` and the latest `PhaseChanged`, to catch up.
-    pub catch_up: Vec<Utf8Bytes>,
+    pub catch_up: Vec<Bytes>,
 }
 
 /// What the rest of the server holds of a room.
@@ -118,8 +118,8 @@ pub struct RoomHandle {
     pub spec: Arc<RoomSpec>,
     /// Commands in.
     pub cmds: mpsc::Sender<RoomCmd>,
-    /// Room-wide messages out (the same bytes to every client).
-    pub out: broadcast::Sender<Utf8Bytes>,
+    /// Room-wide messages out, encoded once (UTF-8 JSON; the same bytes to every client).
+    pub out: broadcast::Sender<Bytes>,
     /// Tick health, seats, current phase.
     pub health: Arc<Mutex<RoomHealth>>,
     /// Turns true when the room has finished (connections to it are then closed).
@@ -193,7 +193,7 @@ struct Room {
     spec: Arc<RoomSpec>,
     env: RoomEnv,
     health: Arc<Mutex<RoomHealth>>,
-    out: broadcast::Sender<Utf8Bytes>,
+    out: broadcast::Sender<Bytes>,
     cmds: mpsc::Receiver<RoomCmd>,
     phase: Phase,
     /// The phase a pause interrupted.
@@ -210,8 +210,8 @@ struct Room {
     /// Per seat: the connection that holds it (inputs from any other are dropped).
     conns: Vec<Option<u64>>,
     connected: Vec<bool>,
-    catch_up_trial: Option<Utf8Bytes>,
-    catch_up_phase: Option<Utf8Bytes>,
+    catch_up_trial: Option<Bytes>,
+    catch_up_phase: Option<Bytes>,
     /// Spectators connected.
     watchers: usize,
     /// Ticks spent in the lobby.
@@ -535,7 +535,7 @@ impl Room {
             time_limit_s,
             countdown_s: self.spec.countdown_s,
         };
-        let bytes = Utf8Bytes::from(msg.encode());
+        let bytes = Bytes::from(msg.encode());
         self.catch_up_trial = Some(bytes.clone());
         let _ = self.out.send(bytes);
         self.phase = Phase::Countdown;
@@ -657,7 +657,7 @@ impl Room {
         }
         self.health.lock().unwrap().trial_ended(id, outcome_s, ticks);
         let msg = ServerMsg::TrialEnd { trial_index: self.run_pos as u32, outcome, duration_s };
-        let _ = self.out.send(Utf8Bytes::from(msg.encode()));
+        let _ = self.out.send(Bytes::from(msg.encode()));
     }
 
     fn finish(&mut self, reason: &str) {
@@ -690,7 +690,7 @@ impl Room {
             _ => None,
         };
         let msg = ServerMsg::PhaseChanged { phase: self.phase, reason: reason.map(str::to_string), waiting_for, seconds_left };
-        let bytes = Utf8Bytes::from(msg.encode());
+        let bytes = Bytes::from(msg.encode());
         self.catch_up_phase = Some(bytes.clone());
         let _ = self.out.send(bytes);
         let mut h = self.health.lock().unwrap();
@@ -724,7 +724,7 @@ impl Room {
             phase_left_s,
         };
         // One serialisation; every receiver shares the same bytes.
-        let _ = self.out.send(Utf8Bytes::from(msg.encode()));
+        let _ = self.out.send(Bytes::from(msg.encode()));
     }
 
     fn event(&self, trial_id: Option<i64>, kind: &str, data: serde_json::Value) {
