@@ -1,5 +1,5 @@
 // A participant's trial screen: input capture (pointer lock, W/A/S/D, mouse yaw and
-// pitch), the 50 Hz local input loop with prediction, interpolation of everyone else,
+// pitch), the local input loop (one input per room tick) with prediction, interpolation of everyone else,
 // rendering, the HUD and the debug overlay.
 
 import { Connection } from "./net";
@@ -97,13 +97,14 @@ export class Game {
   private field: FieldInfo | null = null;
   private predictor: Predictor | null = null;
   private buffer = new SnapshotBuffer();
-  private clock = new TickClock();
+  /** From the welcome on (the room's tick length is in its `FieldInfo`). */
+  private clock: TickClock | null = null;
   private keys = 0;
   private yaw = 0;
   private pitch = 0;
   private slots: HerderSlot[] = [];
   private nTargets = 0;
-  private inputClock = new InputClock();
+  private inputClock: InputClock | null = null;
   private delay = new AdaptiveDelay();
   private prevAck = 0;
   private prevTick = -1;
@@ -203,7 +204,9 @@ export class Game {
           this.view.resize(window.innerWidth, window.innerHeight);
         }
         this.predictor = new Predictor(m.field);
-        this.inputClock.reset();
+        const tickMs = m.field.dt * 1000;
+        this.clock ??= new TickClock(tickMs);
+        this.inputClock = new InputClock(tickMs);
         this.hideOverlay();
         break;
       }
@@ -214,10 +217,10 @@ export class Game {
         this.state.trialIndex = m.trial_index;
         this.state.nTrials = m.n_trials;
         this.buffer.clear();
-        this.clock.reset();
+        this.clock?.reset();
         this.delay.reset();
         this.predictor?.reset();
-        this.inputClock.reset();
+        this.inputClock?.reset();
         this.view?.setCounts(m.n_targets, m.herders.length);
         this.renderHud();
         break;
@@ -236,7 +239,7 @@ export class Game {
         for (const h of m.herders) values.push(h.x, h.y, h.vx, h.vy);
         this.newestOtherSpeed = m.herders.filter((_, i) => i !== this.state.herder).map((h) => Math.hypot(h.vx, h.vy));
         this.buffer.push({ tick: m.tick, values });
-        this.delay.observe(this.clock.observe(m.tick, performance.now()), performance.now());
+        if (this.clock) this.delay.observe(this.clock.observe(m.tick, performance.now()), performance.now());
         const me = this.state.herder;
         if (me !== null && this.predictor) {
           const h = m.herders[me];
@@ -248,7 +251,7 @@ export class Game {
           if (m.phase === "running" && m.acks[me] > 0 && m.acks[me] === this.prevAck && m.tick === this.prevTick + 1) this.state.net.starvedSeen++;
           this.prevAck = m.acks[me];
           this.prevTick = m.tick;
-          if (m.phase === "running" && m.queued) {
+          if (m.phase === "running" && m.queued && this.inputClock) {
             this.inputClock.observeQueue(m.queued[me], performance.now());
             this.state.net.queue = m.queued[me];
             this.state.net.minQueue = this.inputClock.minQueue();
@@ -276,10 +279,10 @@ export class Game {
     }
   }
 
-  /** The 50 Hz input loop runs inside the frame loop: one input per elapsed input tick
+  /** The input loop runs inside the frame loop: one input per elapsed input tick
    * (the room queues a burst and applies one per tick, so the prediction stays exact). */
   private localTicks(now: number): void {
-    const n = this.inputClock.due(now);
+    const n = this.inputClock?.due(now) ?? 0;
     for (let i = 0; i < n; i++) {
       if (this.state.phase !== "running" || this.state.herder === null || !this.predictor) continue;
       const seq = this.conn.sendInput(this.keys, this.yaw);
@@ -301,7 +304,7 @@ export class Game {
     const started = performance.now();
     this.localTicks(now);
     if (this.view && this.field) {
-      const renderTick = this.clock.now(now);
+      const renderTick = this.clock?.now(now) ?? null;
       const delay = this.delay.advance((now - this.lastFrame) / (this.field.dt * 1000));
       this.lastFrame = now;
       // Every entity is [x, y, vx, vy]: across a gap, a few ticks along the velocity.
@@ -324,7 +327,7 @@ export class Game {
       // the keys held now, so a key press shows in the very next frame.
       const p = this.predictor?.position();
       if (p) {
-        const frac = this.state.phase === "running" ? this.inputClock.fraction(now) : 0;
+        const frac = this.state.phase === "running" ? (this.inputClock?.fraction(now) ?? 0) : 0;
         const v = velocity(this.keys, this.yaw, this.field.human_speed);
         const x = p.x + v.x * this.field.dt * frac, y = p.y + v.y * this.field.dt * frac;
         this.state.own = { x, y };
@@ -420,7 +423,7 @@ export class Game {
     };
     const n = this.state.nTrials;
     set(".hud-trial", n ? this.t("hud_trial", { k: Math.min(this.state.trialIndex + 1, n), n }) : "");
-    const dt = this.field?.dt ?? 0.02;
+    const dt = this.field?.dt ?? 0; // no welcome yet: no tick has run
     const running = this.state.phase === "running" || this.state.phase === "paused";
     const left = running ? this.timeLimit - this.state.tick * dt : this.timeLimit;
     set(".hud-time", this.timeLimit > 0 ? this.t("hud_time", { time: clock(left) }) : "");

@@ -40,8 +40,8 @@ export class SnapshotBuffer {
   /** Values at fractional `tick`: linear between the neighbours; clamped at the ends.
    * Past the newest, with `extrapolate` > 0 and `velocityOf(k)` naming the index of
    * value k's rate (per second, -1: none), values move on along it for at most that
-   * many ticks of `dt` s. */
-  sampleAt(tick: number, extrapolate = 0, dt = 0.02, velocityOf: (k: number) => number = () => -1): number[] | null {
+   * many ticks of `dt` s (the room's tick, `FieldInfo.dt`; needed only to extrapolate). */
+  sampleAt(tick: number, extrapolate = 0, dt = 0, velocityOf: (k: number) => number = () => -1): number[] | null {
     const s = this.samples;
     if (!s.length) return null;
     if (tick <= s[0].tick) return s[0].values.slice();
@@ -68,7 +68,8 @@ export class SnapshotBuffer {
  * render tick advances smoothly between snapshots. */
 export class TickClock {
   private offset: number | null = null; // tick - now / dt
-  constructor(private dtMs = 20) {}
+  /** `dtMs`: the room's tick, ms (`FieldInfo.dt` × 1000, from the welcome). */
+  constructor(private dtMs: number) {}
 
   reset(): void {
     this.offset = null;

@@ -4,8 +4,8 @@
 //
 // - The seat's input sequence continues across reconnects and reloads: the first input
 //   of a connection carries the welcome's `next_seq` (the room drops anything older).
-// - A connection the server has sent nothing on for `silenceMs` (it sends 50 snapshots
-//   and a ping every second) is dead: it is closed and a new one opened.
+// - A connection the server has sent nothing on for `silenceMs` (it sends a snapshot
+//   every tick and a ping every second) is dead: it is closed and a new one opened.
 // - Gone for good: a close 1000 (the room finished), 4001 (a newer connection took the
 //   seat), or a fatal error without `retry` (unknown token, finished room, version).
 

@@ -85,7 +85,7 @@ function play(fps: number, oneWayMs: number, jitterMs: number, seconds: number, 
   const down = new Link<Snap>(oneWayMs, jitterMs, r, stall, 200);
   const room = new Room();
   const pred = new Predictor(field);
-  const clock = new InputClock();
+  const clock = new InputClock(field.dt * 1000);
   pred.reconcile({ x: 0, y: 0 }, 0);
   let seq = 0;
   const frameMs = 1000 / fps;
@@ -182,7 +182,7 @@ describe("prediction against a room that applies one input per tick", () => {
 
 describe("InputClock", () => {
   it("sends one input per 20 ms at any frame rate, caps a hitch, and speeds up on an empty queue", () => {
-    const c = new InputClock();
+    const c = new InputClock(20);
     let n = 0;
     for (let t = 0; t <= 1000; t += 50) n += c.due(t);
     expect(n).toBe(51);

@@ -29,7 +29,7 @@ export function stepHerder(p: Pose, keys: number, yaw: number, f: FieldInfo): Po
   };
 }
 
-/** The client's 50 Hz input clock, run from the frame loop: how many input ticks are due
+/** The client's input clock (one input per room tick of `FieldInfo.dt`), run from the frame loop: how many input ticks are due
  * at a frame (a slow frame sends a burst; the room queues them and applies one per tick).
  * It runs slightly ahead of the room so the room's queue for this seat stays shallow but
  * never empty: on the room's report of the queue depth (`Snapshot.queued`) it speeds up
@@ -39,10 +39,11 @@ export function stepHerder(p: Pose, keys: number, yaw: number, f: FieldInfo): Po
 export class InputClock {
   private next: number | null = null;
   private window: { at: number; depth: number }[] = [];
-  /** Input ticks per room tick (1 = 50 Hz). */
+  /** Input ticks per room tick (1 = the room's rate). */
   rate = 1;
   constructor(
-    private dtMs = 20,
+    /** The room's tick, ms (`FieldInfo.dt` × 1000, from the welcome). */
+    private dtMs: number,
     /** Most input ticks one frame may send (a longer hitch is not caught up). */
     private maxBurst = 10,
     /** The window the queue depth's minimum is taken over, ms. */
