@@ -435,12 +435,15 @@ def train(args) -> dict:
     return card
 
 
-def measure_throughput(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, seed: int = 0) -> dict:
+def measure_throughput(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, seed: int = 0, algo=None) -> dict:
     """Env steps/s that RLlib's env runners sample (the PPO module choosing, masks applied):
     `num_env_runners` remote runners of `envs_per_runner` envs each, for about `seconds`,
-    after one warm-up round. Ray must be initialised (`init_ray`)."""
-    config = ppo_config(mode, num_env_runners=num_env_runners, envs_per_runner=envs_per_runner, conditions=("A", "B", "C"), seed=seed)
-    algo = config.build_algo()
+    after one warm-up round. Ray must be initialised (`init_ray`). With `algo` (built from
+    `ppo_config` with those settings), its runners are measured and it is left running."""
+    own = algo is None
+    if own:
+        config = ppo_config(mode, num_env_runners=num_env_runners, envs_per_runner=envs_per_runner, conditions=("A", "B", "C"), seed=seed)
+        algo = config.build_algo()
     try:
         group = algo.env_runner_group
         group.foreach_env_runner(lambda r: r.sample(num_timesteps=500, random_actions=False), local_env_runner=False)
@@ -456,12 +459,15 @@ def measure_throughput(mode: str, num_env_runners: int, envs_per_runner: int, se
                 agent_steps += sum(a for _, a in runner)
         wall = time.perf_counter() - start
     finally:
-        algo.stop()
+        if own:
+            algo.stop()
     return {
         "backend": "rllib",
         "mode": mode,
         "env_runners": num_env_runners,
         "envs_per_env_runner": envs_per_runner,
+        "env_steps": env_steps,
+        "agent_steps": agent_steps,
         "env_steps_per_s": round(env_steps / wall),
         "agent_steps_per_s": round(agent_steps / wall),
         "seconds": round(wall, 1),

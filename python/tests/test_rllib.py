@@ -77,7 +77,7 @@ def test_the_multi_agent_env_in_hs_mode_is_the_gymnasium_env_beside_sca():
         rllib.HerdingMultiAgentEnv({"mode": "xx"})
 
 
-def test_env_runners_only_take_allowed_actions(local_ray):
+def test_env_runners_only_take_allowed_actions_and_their_throughput_is_measured(local_ray):
     # Two remote env runners sample with the (untrained, near-uniform) PPO module: without
     # the mask on the logits it would pick absent or contained TAs all the time.
     config = rllib.ppo_config("sp", num_env_runners=2, conditions=[COND], time_limit_s=20.0, train_batch=256, minibatch=128, epochs=1)
@@ -96,8 +96,11 @@ def test_env_runners_only_take_allowed_actions(local_ray):
             return taken, forbidden, masked
 
         counts = algo.env_runner_group.foreach_env_runner(check, local_env_runner=False)
+        # The same runners, measured as `python -m corral.throughput --backend rllib` does.
+        speed = rllib.measure_throughput("sp", num_env_runners=2, envs_per_runner=1, seconds=0.5, algo=algo)
     finally:
         algo.stop()
+    assert speed["env_runners"] == 2 and speed["env_steps_per_s"] > 0 and speed["agent_steps"] == 2 * speed["env_steps"] >= 2 * 2 * 500
     assert len(counts) == 2
     taken, forbidden, masked = map(sum, zip(*counts))
     # Random starts of 3-5 TAs in 5 slots: about one forbidden action per decision, so a
@@ -135,8 +138,3 @@ def test_train_with_the_rllib_backend_exports_a_model_like_the_others(local_ray,
     # The simulator (the server's loader: card format, layout, SHA-256) runs it as a policy.
     rows = corral.run_trials([f"onnx:{onnx_path}", "sca"], conditions="random:2:7", time_limit_s=5.0)
     assert len(rows) == 2 and rows[0]["policies"][0] == f"onnx:{mode}-drl@{card['sha256'][:12]}"
-
-
-def test_throughput_under_rllib_is_measured(local_ray):
-    r = rllib.measure_throughput("hs", num_env_runners=2, envs_per_runner=2, seconds=0.5)
-    assert r["env_runners"] == 2 and r["env_steps_per_s"] > 0 and r["agent_steps_per_s"] == r["env_steps_per_s"]
