@@ -7,88 +7,20 @@ use crate::runtime::clock::Clock;
 use crate::runtime::health::RoomHealth;
 use crate::runtime::inputs::SeatInputs;
 use crate::core::metrics::Metrics;
-use crate::core::policies::Policy;
+use crate::core::phase::{Ending, PhaseMachine, Presence, Schedule, Step, Timings};
+use crate::core::rooms::{RoomSpec, SeatKind};
 use crate::db::store::{HerderRow, Store, StoreCmd, TargetRow, TickRecord, TrialRow, now_iso};
 use bytes::Bytes;
 use corral_protocol::{self as proto, HerderSlot, Phase, ServerMsg, TrialOutcome};
 use corral_sim::world::HerderKind;
-use corral_sim::{ConditionSet, Controller, Event, HerderSetup, HumanInput, Outcome, TrialSetup, World, WorldParams};
-use serde::Serialize;
+use corral_sim::{Controller, Event, HerderSetup, HumanInput, Outcome, TrialSetup, World, WorldParams};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use std::time::Instant;
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 
-/// Fixed step: 50 Hz.
-pub const TICK: Duration = Duration::from_millis(20);
-
-/// How one herder slot is filled.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
-pub enum SeatKind {
-    /// A participant connects with a token.
-    Human,
-    /// The server runs an AA with this policy.
-    Artificial { policy: Policy },
-}
-
-/// The block of a study a participant room runs (recorded with the room).
-#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
-pub struct BlockInfo {
-    /// Index of the block in the study file (or the demo flow's: 0 practice, 1 trials).
-    pub index: u32,
-    /// Its name in the study file.
-    pub name: String,
-    /// `practice` or `test`.
-    pub kind: String,
-}
-
-/// Everything a room runs, resolved and validated.
-#[derive(Clone, Debug, Serialize)]
-pub struct RoomSpec {
-    /// `solo`, `aa`, `human-human`, `human-aa`, `aa-aa`.
-    pub kind: String,
-    /// The condition file.
-    #[serde(skip)]
-    pub conditions: ConditionSet,
-    /// Its name.
-    pub conditions_source: String,
-    /// Condition `trial_id`s in the order they are run.
-    pub trials: Vec<u32>,
-    /// Per herder slot.
-    pub seats: Vec<SeatKind>,
-    /// Overrides the files' `trial_length`, s.
-    pub time_limit_s: Option<f64>,
-    /// Countdown before each trial, s.
-    pub countdown_s: f64,
-    /// Break between trials, s.
-    pub inter_trial_s: f64,
-    /// How long an empty human seat is waited for, s.
-    pub grace_s: f64,
-    /// Seed of trial `i` is `seed + i`.
-    pub seed: u64,
-    /// Start again from the first trial after the last (demo and load rooms).
-    pub repeat: bool,
-    /// A longer break after every this many trials (0 = none).
-    pub break_every: u32,
-    /// Length of that break, s.
-    pub break_s: f64,
-    /// The study the room runs for (participant rooms).
-    pub study_id: Option<i64>,
-    /// The study block it runs (participant rooms).
-    pub block: Option<BlockInfo>,
-    /// What the room is for: `public` (the anonymous API), `admin`, `demo` (the
-    /// always-on demo room), `study` (a study's participant room), `demo-flow` (the
-    /// built-in participant flow). Exports leave `demo` rooms out unless asked.
-    pub purpose: String,
-    /// The rules and parameters every trial runs with (recorded in each trial row).
-    pub model: corral_sim::ModelParams,
-    /// A lobby that does not fill ends after this long, s (`lobby_timeout`).
-    pub lobby_timeout_s: f64,
-    /// A room nobody is connected to (no seat, no spectator) ends after this long, s
-    /// (`abandoned`); None = never (admin rooms, the demo room).
-    pub unwatched_end_s: Option<f64>,
-}
+/// Fixed step: [`corral_sim::TICK_US`] (50 Hz).
+pub const TICK: Duration = Duration::from_micros(corral_sim::TICK_US);
 
 /// Messages to a room task.
 pub enum RoomCmd {
@@ -154,6 +86,17 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
     let (done_tx, done) = watch::channel(false);
     let handle = RoomHandle { id, spec: spec.clone(), cmds: cmd_tx, out: out.clone(), health: health.clone(), done };
     let runtime = env.runtime.clone();
+    let machine = PhaseMachine::new(
+        Schedule { n_trials: spec.trials.len(), repeat: spec.repeat, break_every: spec.break_every },
+        Timings {
+            countdown: ticks(spec.countdown_s),
+            inter_trial: ticks(spec.inter_trial_s),
+            long_break: ticks(spec.break_s),
+            grace: ticks(spec.grace_s),
+            lobby_timeout: ticks(spec.lobby_timeout_s),
+            unwatched_end: spec.unwatched_end_s.map(ticks),
+        },
+    );
     let room = Room {
         id,
         spec,
@@ -161,11 +104,7 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
         health,
         out,
         cmds: cmd_rx,
-        phase: Phase::Lobby,
-        paused_from: Phase::Lobby,
-        paused_left: 0,
-        phase_left: 0,
-        run_pos: 0,
+        machine,
         trial: None,
         inputs: vec![SeatInputs::new(HumanInput::default()); n],
         conns: vec![None; n],
@@ -173,8 +112,6 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
         catch_up_trial: None,
         catch_up_phase: None,
         watchers: 0,
-        lobby_ticks: 0,
-        unwatched_ticks: 0,
         done: done_tx,
     };
     let task = runtime.spawn(room.run());
@@ -195,15 +132,8 @@ struct Room {
     health: Arc<Mutex<RoomHealth>>,
     out: broadcast::Sender<Bytes>,
     cmds: mpsc::Receiver<RoomCmd>,
-    phase: Phase,
-    /// The phase a pause interrupted.
-    paused_from: Phase,
-    /// What was left of that phase (a countdown or break resumes with it), ticks.
-    paused_left: u64,
-    /// Ticks left of the countdown, break or grace window.
-    phase_left: u64,
-    /// Position in the run (counts up across repeats).
-    run_pos: usize,
+    /// Lobby, countdown, trial, pause, break, finished: when each begins and ends.
+    machine: PhaseMachine,
     trial: Option<ActiveTrial>,
     /// Per seat: the input queue, what was applied, starvation and skip counts.
     inputs: Vec<SeatInputs>,
@@ -214,10 +144,6 @@ struct Room {
     catch_up_phase: Option<Bytes>,
     /// Spectators connected.
     watchers: usize,
-    /// Ticks spent in the lobby.
-    lobby_ticks: u64,
-    /// Ticks in a row with nobody connected.
-    unwatched_ticks: u64,
     done: watch::Sender<bool>,
 }
 
@@ -238,9 +164,9 @@ impl Room {
         let mut shutdown = self.env.shutdown.clone();
         'run: loop {
             tokio::select! {
-                r = beats.changed() => if r.is_err() { self.stop("server_shutdown"); break },
+                r = beats.changed() => if r.is_err() { self.stop(Ending::ServerShutdown); break },
                 _ = shutdown.changed() => {
-                    self.stop("server_shutdown");
+                    self.stop(Ending::ServerShutdown);
                     break;
                 }
             }
@@ -259,7 +185,7 @@ impl Room {
                 self.health.lock().unwrap().record_lateness(late);
                 self.tick();
                 self.env.metrics.ticks.inc();
-                if self.phase == Phase::Finished {
+                if self.machine.phase() == Phase::Finished {
                     break 'run;
                 }
             }
@@ -322,10 +248,8 @@ impl Room {
         .encode();
         let catch_up = self.catch_up_trial.iter().chain(self.catch_up_phase.iter()).cloned().collect();
         let _ = reply.send(JoinReply { welcome, catch_up });
-        if self.phase == Phase::Paused && self.all_humans_connected() {
-            self.phase = self.paused_from;
-            // A countdown or break goes on with what was left of it.
-            self.phase_left = self.paused_left;
+        // A countdown, trial or break goes on with what was left of it.
+        if self.all_humans_connected() && self.machine.all_back() {
             self.event(None, "resumed", serde_json::json!({}));
             self.phase_changed(Some("resumed"));
         }
@@ -345,11 +269,7 @@ impl Room {
         self.inputs[h].release();
         self.health.lock().unwrap().seat_left(h);
         self.event(None, "seat_disconnected", serde_json::json!({ "herder": h }));
-        if matches!(self.phase, Phase::Countdown | Phase::Running | Phase::InterTrial) {
-            self.paused_from = self.phase;
-            self.paused_left = self.phase_left;
-            self.phase = Phase::Paused;
-            self.phase_left = ticks(self.spec.grace_s);
+        if self.machine.seat_left() {
             self.event(None, "paused", serde_json::json!({ "herder": h, "grace_s": self.spec.grace_s }));
             self.phase_changed(Some("seat_disconnected"));
         }
@@ -361,74 +281,38 @@ impl Room {
 
     fn tick(&mut self) {
         self.drain_commands();
-        // Nobody connected for too long (after the lobby, which has its own timeout): the
-        // room is abandoned.
-        if self.phase != Phase::Lobby && self.watchers == 0 && !self.connected.iter().any(|c| *c) {
-            self.unwatched_ticks += 1;
-        } else {
-            self.unwatched_ticks = 0;
-        }
-        if let Some(s) = self.spec.unwatched_end_s
-            && self.unwatched_ticks >= ticks(s).max(1)
-        {
-            self.stop("abandoned");
-            return;
-        }
-        match self.phase {
-            Phase::Lobby => {
-                if self.all_humans_connected() {
-                    self.begin_countdown();
-                } else {
-                    self.lobby_ticks += 1;
-                    if self.lobby_ticks >= ticks(self.spec.lobby_timeout_s).max(1) {
-                        self.finish("lobby_timeout");
-                        return;
-                    }
-                }
+        let presence = Presence {
+            all_humans: self.all_humans_connected(),
+            anyone: self.watchers > 0 || self.connected.iter().any(|c| *c),
+        };
+        let in_progress = self.machine.trial_in_progress();
+        match self.machine.tick(presence) {
+            Step::Wait => {}
+            Step::LobbyFilled => self.begin_countdown(),
+            Step::Started => {
+                self.log_tick();
+                self.phase_changed(None);
             }
-            Phase::Countdown => {
-                self.phase_left = self.phase_left.saturating_sub(1);
-                if self.phase_left == 0 {
-                    self.phase = Phase::Running;
-                    self.log_tick();
-                    self.phase_changed(None);
-                }
+            Step::Run => self.step(),
+            Step::NextTrial => {
+                self.prepare_trial();
+                self.begin_countdown();
             }
-            Phase::Running => self.step(),
-            Phase::Paused => {
-                self.phase_left = self.phase_left.saturating_sub(1);
-                if self.phase_left == 0 {
-                    self.end_trial(TrialOutcome::Interrupted, Some("grace_expired"));
-                    self.finish("grace_expired");
-                    return;
-                }
-            }
-            Phase::InterTrial => {
-                self.phase_left = self.phase_left.saturating_sub(1);
-                if self.phase_left == 0 {
-                    self.run_pos += 1;
-                    if self.run_pos >= self.spec.trials.len() && !self.spec.repeat {
-                        self.finish("all_trials_done");
-                        return;
-                    }
-                    self.prepare_trial();
-                    self.begin_countdown();
-                }
-            }
-            Phase::Finished => return,
+            Step::End(why) => return self.ended(why, in_progress),
+            Step::Done => return,
         }
         self.broadcast_snapshot();
     }
 
     fn condition(&self) -> &corral_sim::TrialCondition {
-        let id = self.spec.trials[self.run_pos % self.spec.trials.len()];
+        let id = self.spec.trials[self.machine.run_pos() % self.spec.trials.len()];
         self.spec.conditions.trial(id).expect("trial ids are validated when the room is made")
     }
 
     /// Builds the world of the trial at `run_pos` (not yet logged).
     fn prepare_trial(&mut self) {
         let cond = self.condition().clone();
-        let seed = self.spec.seed.wrapping_add(self.run_pos as u64);
+        let seed = self.spec.seed.wrapping_add(self.machine.run_pos() as u64);
         let sel = self.spec.model.selection.clone();
         let herders = cond
             .herders
@@ -457,7 +341,7 @@ impl Room {
             // The database refused two id blocks in a row: nothing can be logged.
             tracing::error!("room {}: no trial id available (the database refuses writes); ending the room", self.id);
             self.trial = None;
-            self.finish("store_unavailable");
+            self.stop(Ending::StoreUnavailable);
             return;
         };
         self.trial = Some(ActiveTrial { id, world, logged: false });
@@ -465,8 +349,8 @@ impl Room {
 
     fn begin_countdown(&mut self) {
         let cond = self.condition().clone();
-        let trial_index = self.run_pos as u32;
-        let seed = self.spec.seed.wrapping_add(self.run_pos as u64);
+        let trial_index = self.machine.run_pos() as u32;
+        let seed = self.spec.seed.wrapping_add(self.machine.run_pos() as u64);
         let time_limit_s = self.spec.time_limit_s.unwrap_or(cond.trial_length_s);
         let Some(trial) = self.trial.as_mut() else { return };
         let agents: Vec<serde_json::Value> = self
@@ -538,8 +422,7 @@ impl Room {
         let bytes = Bytes::from(msg.encode());
         self.catch_up_trial = Some(bytes.clone());
         let _ = self.out.send(bytes);
-        self.phase = Phase::Countdown;
-        self.phase_left = ticks(self.spec.countdown_s).max(1);
+        self.machine.begin_countdown();
         self.phase_changed(None);
     }
 
@@ -568,12 +451,7 @@ impl Room {
                 Outcome::Timeout => TrialOutcome::Timeout,
             };
             self.end_trial(outcome, None);
-            self.phase = Phase::InterTrial;
-            let done = self.run_pos as u32 + 1;
-            let more = self.spec.repeat || (self.run_pos + 1) < self.spec.trials.len();
-            let is_break = self.spec.break_every > 0 && done.is_multiple_of(self.spec.break_every) && more;
-            let pause = if is_break { self.spec.break_s } else { self.spec.inter_trial_s };
-            self.phase_left = ticks(pause).max(1);
+            let is_break = self.machine.trial_ended();
             self.phase_changed(is_break.then_some("break"));
         }
     }
@@ -592,7 +470,7 @@ impl Room {
             })
             .collect();
         let targets = w.targets().iter().map(|t| TargetRow(t.pos.x, t.pos.y, t.vel.x, t.vel.y, t.contained)).collect();
-        self.env.store.send(StoreCmd::Tick(TickRecord { trial_id: trial.id, tick: w.tick(), herders, targets }));
+        self.env.store.send(StoreCmd::Tick(TickRecord { trial_id: trial.id, tick: w.tick(), herders, targets, time_s: None }));
     }
 
     fn log_world_events(&mut self) {
@@ -656,24 +534,28 @@ impl Room {
             self.event(Some(id), "trial_interrupted", serde_json::json!({ "reason": reason, "ticks": ticks }));
         }
         self.health.lock().unwrap().trial_ended(id, outcome_s, ticks);
-        let msg = ServerMsg::TrialEnd { trial_index: self.run_pos as u32, outcome, duration_s };
+        let msg = ServerMsg::TrialEnd { trial_index: self.machine.run_pos() as u32, outcome, duration_s };
         let _ = self.out.send(Bytes::from(msg.encode()));
     }
 
-    fn finish(&mut self, reason: &str) {
+    /// The room ended (the machine is finished): the trial in progress is recorded as
+    /// interrupted, then the room's end.
+    fn ended(&mut self, why: Ending, in_progress: bool) {
+        let reason = why.reason();
+        if why.interrupts(in_progress) {
+            self.end_trial(TrialOutcome::Interrupted, Some(reason));
+        }
         self.health.lock().unwrap().end_reason = Some(reason.to_string());
-        self.phase = Phase::Finished;
         self.phase_changed(Some(reason));
         self.env.store.send(StoreCmd::RoomEnded { id: self.id, reason: reason.into(), at: now_iso() });
         self.event(None, "room_finished", serde_json::json!({ "reason": reason }));
     }
 
     /// Server shutdown: the running trial is interrupted and the room closed.
-    fn stop(&mut self, reason: &str) {
-        if matches!(self.phase, Phase::Countdown | Phase::Running | Phase::Paused) {
-            self.end_trial(TrialOutcome::Interrupted, Some(reason));
-        }
-        self.finish(reason);
+    fn stop(&mut self, why: Ending) {
+        let in_progress = self.machine.trial_in_progress();
+        self.machine.end(why);
+        self.ended(why, in_progress);
     }
 
     fn phase_changed(&mut self, reason: Option<&str>) {
@@ -685,30 +567,24 @@ impl Room {
             .filter(|(i, s)| **s == SeatKind::Human && !self.connected[*i])
             .map(|(i, _)| i as u32)
             .collect();
-        let seconds_left = match self.phase {
-            Phase::Countdown | Phase::Paused | Phase::InterTrial => Some(self.phase_left as f64 * TICK.as_secs_f64()),
-            _ => None,
-        };
-        let msg = ServerMsg::PhaseChanged { phase: self.phase, reason: reason.map(str::to_string), waiting_for, seconds_left };
+        let seconds_left = self.machine.ticks_left().map(|t| t as f64 * TICK.as_secs_f64());
+        let msg = ServerMsg::PhaseChanged { phase: self.machine.phase(), reason: reason.map(str::to_string), waiting_for, seconds_left };
         let bytes = Bytes::from(msg.encode());
         self.catch_up_phase = Some(bytes.clone());
         let _ = self.out.send(bytes);
         let mut h = self.health.lock().unwrap();
-        h.phase = self.phase;
-        h.trial_index = self.run_pos as u32;
+        h.phase = self.machine.phase();
+        h.trial_index = self.machine.run_pos() as u32;
     }
 
     fn broadcast_snapshot(&mut self) {
         let Some(trial) = self.trial.as_ref() else { return };
         let w = &trial.world;
-        let phase_left_s = match self.phase {
-            Phase::Countdown | Phase::Paused | Phase::InterTrial => Some(self.phase_left as f64 * TICK.as_secs_f64()),
-            _ => None,
-        };
+        let phase_left_s = self.machine.ticks_left().map(|t| t as f64 * TICK.as_secs_f64());
         let msg = ServerMsg::Snapshot {
             tick: w.tick(),
-            phase: self.phase,
-            trial_index: self.run_pos as u32,
+            phase: self.machine.phase(),
+            trial_index: self.machine.run_pos() as u32,
             acks: self.inputs.iter().map(SeatInputs::ack).collect(),
             queued: self.inputs.iter().map(|s| s.depth() as u32).collect(),
             herders: w
