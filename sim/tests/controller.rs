@@ -116,7 +116,12 @@ fn a_lone_controller_fed_the_worlds_state_steers_as_the_worlds_aa() {
                     ctl.decided(tick, w.current_target(h));
                     let s = ctl.step(h, before[h].1, &positions, w.targets(), w.params());
                     let got = w.herders()[h];
-                    assert_eq!(s.heading.to_bits(), got.heading.to_bits(), "{profile} trial {} tick {tick} herder {h}", c.trial_id);
+                    assert_eq!(
+                        s.heading.to_bits(),
+                        got.heading.to_bits(),
+                        "{profile} trial {} tick {tick} herder {h}",
+                        c.trial_id
+                    );
                     let moved = got.pos != before[h].0;
                     assert!(!moved || s.walking, "{profile} trial {} tick {tick} herder {h}", c.trial_id);
                     if !s.walking {

@@ -10,10 +10,11 @@
 use crate::cli::netcode;
 use clap::Args;
 use corral_protocol::{self as proto, ClientMsg, Phase, ServerMsg};
-use corral_sim::dpmp::{heading_terms, predicted_rest_point};
-use corral_sim::geom::wrap;
 use corral_sim::world::{HerderKind, keys};
-use corral_sim::{DpmpParams, Herder, Heuristic, PolicyKind, Scene, SelectionParams, TargetAgent, TargetSelector, WorldParams};
+use corral_sim::{
+    AaController, DpmpParams, Herder, Heuristic, PolicyKind, Scene, SelectionParams, TICK_HZ, TICK_MS, TICK_S, TargetAgent,
+    TargetSelector, WorldParams,
+};
 use futures_util::{SinkExt, StreamExt};
 use glam::DVec2;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -56,18 +57,15 @@ pub struct BotArgs {
     pub settle: f64,
 }
 
-/// The bot's own herding controller: SCA decisions every 0.25 s and DPMP heading
-/// dynamics integrated at the snapshot rate; walks (W) unless the stopping rule holds.
+/// The bot's herding controller: the server's AA controller
+/// ([`corral_sim::AaController`]: SCA decisions on the same 12.5-tick clock, the same
+/// pause after a contained target, the same DPMP step) run from the snapshots; it walks
+/// (W) unless the stopping rule holds and faces the controller's heading.
 pub struct BotController {
     selector: Heuristic,
-    dpmp: DpmpParams,
+    ctl: AaController,
     world: WorldParams,
     phi: f64,
-    rate: f64,
-    target: Option<usize>,
-    next_decision: u64,
-    resume: u64,
-    started: bool,
     last_tick: Option<u64>,
 }
 
@@ -81,16 +79,12 @@ impl BotController {
     /// A controller for a new trial.
     pub fn new() -> Self {
         let sel = SelectionParams::default();
+        let world = WorldParams::default();
         Self {
             selector: Heuristic::new(PolicyKind::Sca, &sel),
-            dpmp: DpmpParams::default(),
-            world: WorldParams::default(),
+            ctl: AaController::new(DpmpParams::default(), &sel, world.dt),
+            world,
             phi: 0.0,
-            rate: 0.0,
-            target: None,
-            next_decision: 0,
-            resume: 0,
-            started: false,
             last_tick: None,
         }
     }
@@ -115,42 +109,35 @@ impl BotController {
                 settling: false,
             })
             .collect();
-        if !self.started {
-            self.phi = hs[me].heading;
-            self.started = true;
-        }
-        // Integrate over the ticks since the last snapshot (snapshots can be skipped).
-        let steps = self.last_tick.map_or(1, |l| tick.saturating_sub(l).clamp(1, 50));
+        // The ticks since the last snapshot (snapshots can be skipped): one controller
+        // step each, on this snapshot's state.
+        let steps = match self.last_tick {
+            None => {
+                self.phi = hs[me].heading;
+                1
+            }
+            Some(l) => tick.saturating_sub(l).clamp(1, TICK_HZ as u64),
+        };
         self.last_tick = Some(tick);
-        if let Some(t) = self.target
+        // Table 6.1 step 3, then step 4, as the server's AAs.
+        if let Some(t) = self.ctl.target()
             && ts.get(t).is_none_or(|t| t.contained)
         {
-            self.target = None;
-            self.resume = tick + 50;
+            self.ctl.release(tick);
         }
-        if tick >= self.next_decision && tick >= self.resume {
+        if self.ctl.decision_due(tick) {
             let scene = Scene { herders: &hs, targets: &ts, me, tick, cz_radius: self.world.cz_radius, chasing: &[] };
-            self.target = self.selector.choose(&scene, self.target).filter(|&t| t < ts.len());
-            self.next_decision = tick + 12;
-        }
-        let Some(t) = self.target else { return (0, self.phi) };
-        let pos = hs[me].pos;
-        let dt = self.world.dt;
-        for _ in 0..steps {
-            let obstacles = ts
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| *i != t)
-                .map(|(_, x)| x.pos)
-                .chain(hs.iter().enumerate().filter(|(i, _)| *i != me).map(|(_, h)| h.pos));
-            let terms = heading_terms(pos, self.phi, self.rate, ts[t].pos, obstacles, &self.dpmp, &self.world);
-            self.rate += terms.sum() * dt;
-            self.phi = wrap(self.phi + self.rate * dt);
+            let choice = self.selector.choose(&scene, self.ctl.target()).filter(|&t| t < ts.len() && !ts[t].contained);
+            self.ctl.decided(tick, choice);
         }
         let positions: Vec<DVec2> = hs.iter().map(|h| h.pos).collect();
-        let rest = predicted_rest_point(ts[t].pos, ts[t].vel, &positions, &self.world);
-        let stop = rest.length() <= self.world.cz_radius - self.dpmp.stop_margin;
-        (if stop { 0 } else { keys::W }, self.phi)
+        let mut walking = false;
+        for _ in 0..steps {
+            let s = self.ctl.step(me, self.phi, &positions, &ts, &self.world);
+            self.phi = s.heading;
+            walking = s.walking;
+        }
+        (if walking { keys::W } else { 0 }, self.phi)
     }
 }
 
@@ -380,11 +367,11 @@ fn settled(c: &Client, settle: f64) -> bool {
 /// partner (the first other herder) was drawn where it was in the frame before while
 /// the newest snapshot has it moving.
 fn draw_frame(c: &mut Client, r: &mut ConnReport, me: Option<usize>, n_herders: usize, running: bool, now: f64, settle: f64) {
-    let elapsed = (now - c.last_frame_ms) / 20.0;
+    let elapsed = (now - c.last_frame_ms) / TICK_MS;
     c.last_frame_ms = now;
     let delay = c.delay.advance(elapsed);
     let drawn =
-        c.tick_clock.now(now).and_then(|t| c.buffer.sample_at(t - delay, netcode::EXTRAPOLATION_TICKS, 0.02)).and_then(|v| {
+        c.tick_clock.now(now).and_then(|t| c.buffer.sample_at(t - delay, netcode::EXTRAPOLATION_TICKS, TICK_S)).and_then(|v| {
             let other = (0..n_herders).find(|h| Some(*h) != me)?;
             Some((*v.get(4 * other)?, *v.get(4 * other + 1)?))
         });

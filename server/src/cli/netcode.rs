@@ -5,6 +5,7 @@
 //! names, the same numbers. Pure: callers pass the time.
 
 use corral_protocol::FieldInfo;
+use corral_sim::TICK_MS;
 use std::collections::VecDeque;
 
 /// W, A, S, D bits.
@@ -115,7 +116,7 @@ impl Default for InputClock {
             next: None,
             window: VecDeque::new(),
             rate: 1.0,
-            dt_ms: 20.0,
+            dt_ms: TICK_MS,
             max_burst: 10,
             window_ms: 2000.0,
             adjust: 0.02,
@@ -244,7 +245,7 @@ impl TickClock {
 
     /// A snapshot of `tick` arrived at `now_ms`; returns how late it was, ticks.
     pub fn observe(&mut self, tick: u64, now_ms: f64) -> f64 {
-        let o = tick as f64 - now_ms / 20.0;
+        let o = tick as f64 - now_ms / TICK_MS;
         match self.offset {
             Some(off) if o <= off => {
                 self.offset = Some(off + (o - off) * 0.02);
@@ -259,7 +260,7 @@ impl TickClock {
 
     /// The server tick now, fractional.
     pub fn now(&self, now_ms: f64) -> Option<f64> {
-        self.offset.map(|o| now_ms / 20.0 + o)
+        self.offset.map(|o| now_ms / TICK_MS + o)
     }
 }
 
@@ -317,9 +318,10 @@ impl AdaptiveDelay {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use corral_sim::TICK_S;
 
     fn field() -> FieldInfo {
-        FieldInfo { half_width: 60.0, half_depth: 45.0, cz_radius: 4.0, dt: 0.02, human_speed: 5.0, herder_radius: 0.5 }
+        FieldInfo { half_width: 60.0, half_depth: 45.0, cz_radius: 4.0, dt: TICK_S, human_speed: 5.0, herder_radius: 0.5 }
     }
 
     /// The same cases as prediction.test.ts.
@@ -349,16 +351,16 @@ mod tests {
         let mut b = SnapshotBuffer::default();
         b.push(10, vec![0.0, 10.0, 50.0, 0.0]);
         b.push(12, vec![2.0, 14.0, 50.0, 0.0]);
-        assert_eq!(b.sample_at(11.0, 0.0, 0.02).unwrap()[..2], [1.0, 12.0]);
-        assert_eq!(b.sample_at(14.0, 0.0, 0.02).unwrap()[0], 2.0, "held without extrapolation");
-        let e = b.sample_at(20.0, 4.0, 0.02).unwrap();
+        assert_eq!(b.sample_at(11.0, 0.0, TICK_S).unwrap()[..2], [1.0, 12.0]);
+        assert_eq!(b.sample_at(14.0, 0.0, TICK_S).unwrap()[0], 2.0, "held without extrapolation");
+        let e = b.sample_at(20.0, 4.0, TICK_S).unwrap();
         assert!((e[0] - (2.0 + 50.0 * 0.08)).abs() < 1e-9, "4 ticks along vx at most: {e:?}");
         let mut c = TickClock::default();
         assert_eq!(c.observe(100, 1000.0), 0.0);
         assert!((c.observe(101, 1030.0) - 0.5).abs() < 1e-9, "10 ms late = half a tick");
         let mut d = AdaptiveDelay::default();
         for i in 0..150 {
-            d.observe(if i % 10 == 0 { 6.0 } else { 0.5 }, i as f64 * 20.0);
+            d.observe(if i % 10 == 0 { 6.0 } else { 0.5 }, i as f64 * TICK_MS);
         }
         assert!((d.target() - 7.0).abs() < 1e-9);
         for _ in 0..100 {

@@ -8,8 +8,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
 
-/// Microseconds per tick.
-pub const TICK_US: u64 = 20_000;
+/// Microseconds per tick ([`corral_sim::TICK_US`]).
+pub const TICK_US: u64 = corral_sim::TICK_US;
 
 /// A handle on the beat.
 #[derive(Clone)]
