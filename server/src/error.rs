@@ -78,3 +78,18 @@ impl<T> Context<T> for std::result::Result<T, std::io::Error> {
         self.map_err(|e| Error::io(what, e))
     }
 }
+
+/// A Parquet file that could not be written: [`Error::Format`].
+impl<T> Context<T> for std::result::Result<T, parquet::errors::ParquetError> {
+    fn context(self, what: impl fmt::Display) -> Result<T> {
+        self.map_err(|e| Error::format(what, e))
+    }
+}
+
+/// JSON that could not be encoded or decoded (or written: its I/O failures too):
+/// [`Error::Format`].
+impl<T> Context<T> for std::result::Result<T, serde_json::Error> {
+    fn context(self, what: impl fmt::Display) -> Result<T> {
+        self.map_err(|e| Error::format(what, e))
+    }
+}

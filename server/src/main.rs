@@ -96,9 +96,9 @@ enum Command {
     /// A TCP proxy that adds one-way delay, in-order jitter and stalls (netcode tests).
     Netem(corral_server::cli::netem::NetemArgs),
     /// Write the log as files: ticks (tidy, unity or jsonl), trials, events, participants, codebook.
-    Export(corral_server::files::export::ExportArgs),
+    Export(corral_server::cli::export::ExportArgs),
     /// Read recordings in the original Unity layout into the database.
-    Import(corral_server::files::import::ImportArgs),
+    Import(corral_server::cli::import::ImportArgs),
     /// Manage lab admin accounts.
     Admin {
         #[command(subcommand)]
@@ -198,8 +198,8 @@ fn main() -> std::process::ExitCode {
         }),
         Command::Bot(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::bot::run(args))),
         Command::Netem(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::netem::run(args))),
-        Command::Export(args) => runtime().and_then(|rt| rt.block_on(corral_server::files::export::run(args))),
-        Command::Import(args) => runtime().and_then(|rt| rt.block_on(corral_server::files::import::run(args))),
+        Command::Export(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::export::run(args))),
+        Command::Import(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::import::run(args))),
         Command::Admin { command: AdminCommand::CreateUser { name, db } } => runtime().and_then(|rt| {
             rt.block_on(async {
                 let password = corral_server::cli::admin::read_password()?;

@@ -438,8 +438,8 @@ async fn a_folder_with_a_header_only_file_imports_and_again_is_a_no_op() {
         std::fs::copy(f, to).unwrap();
     }
     let db = dir.path().join("corral.db");
-    let args = || corral_server::files::import::ImportArgs { db: db.clone(), files: vec![folder.clone()] };
-    corral_server::files::import::run(args()).await.unwrap();
+    let args = || corral_server::cli::import::ImportArgs { db: db.clone(), files: vec![folder.clone()] };
+    corral_server::cli::import::run(args()).await.unwrap();
     let pool = corral_server::db::store::open(&db).await.unwrap();
     let count = |q: &'static str| {
         let pool = pool.clone();
@@ -461,7 +461,7 @@ async fn a_folder_with_a_header_only_file_imports_and_again_is_a_no_op() {
     assert_eq!(limit, None, "the time limit is not known");
     assert!((duration - (157.683 - 2.763052)).abs() < 1e-6, "{duration}");
     // Again: nothing changes.
-    corral_server::files::import::run(args()).await.unwrap();
+    corral_server::cli::import::run(args()).await.unwrap();
     assert_eq!(count("SELECT COUNT(*) FROM trials").await, trials);
     assert_eq!(count("SELECT COUNT(*) FROM ticks").await, ticks);
     // A broken file among good ones: reported, the others still go in, nothing half-written.
@@ -470,7 +470,7 @@ async fn a_folder_with_a_header_only_file_imports_and_again_is_a_no_op() {
         "p0x,p0y,p0z,p0xq,p0yq,p0zq,p0wq,cZxpos,cZy,cZz,time\n1,1,oops,0,0,0,1,0,0.2,0,0.0\n",
     )
     .unwrap();
-    let e = corral_server::files::import::run(args()).await.unwrap_err().to_string();
+    let e = corral_server::cli::import::run(args()).await.unwrap_err().to_string();
     assert!(e.contains("1 of"), "{e}");
     assert_eq!(count("SELECT COUNT(*) FROM trials").await, trials);
 }

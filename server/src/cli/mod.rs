@@ -5,6 +5,8 @@
 
 pub mod admin;
 pub mod bot;
+pub mod export;
+pub mod import;
 pub mod netcode;
 pub mod netem;
 pub mod serve;

@@ -7,7 +7,8 @@
 //! being gathered.
 
 use crate::core::metrics::Metrics;
-use serde::Serialize;
+use crate::{Error, Result};
+use serde::{Deserialize, Serialize};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Sqlite, SqlitePool};
 use std::path::Path;
@@ -20,16 +21,23 @@ pub fn now_iso() -> String {
     time::OffsetDateTime::now_utc().format(&time::format_description::well_known::Rfc3339).unwrap_or_default()
 }
 
-/// One herder of a logged tick.
-#[derive(Clone, Debug, Serialize)]
+/// One herder of a logged tick: `[x, y, heading, vx, vy, keys, target]` (m, rad, m/s;
+/// `keys` the human's held keys, `target` the AA's current cow). The one layout of a
+/// herder in a tick row, as the writer, the export, `corral import` and the replay read
+/// and write it (a JSON array in `ticks.herders`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HerderRow(pub f64, pub f64, pub f64, pub f64, pub f64, pub Option<u8>, pub Option<u8>);
 
-/// One TA of a logged tick.
-#[derive(Clone, Debug, Serialize)]
+/// One TA (cow) of a logged tick: `[x, y, vx, vy, contained]` (a JSON array in
+/// `ticks.targets`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TargetRow(pub f64, pub f64, pub f64, pub f64, pub bool);
 
-/// A tick of a trial, as logged.
-#[derive(Clone, Debug)]
+/// A tick of a trial, as logged: one row of `ticks`. Written by the store writer (live
+/// trials) and by `corral import` (recordings), read by the export
+/// ([`crate::db::export::tick_chunk`]); deserializes from the JSON array
+/// `[trial_id, tick, herders, targets, time_s]`.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
 pub struct TickRecord {
     /// The trial.
     pub trial_id: i64,
@@ -39,6 +47,8 @@ pub struct TickRecord {
     pub herders: Vec<HerderRow>,
     /// TAs: x, y, vx, vy, contained.
     pub targets: Vec<TargetRow>,
+    /// The time a recording gave this tick, s (imports); None: `tick` × dt (live trials).
+    pub time_s: Option<f64>,
 }
 
 /// A new trial row.
@@ -79,7 +89,7 @@ pub enum StoreCmd {
         /// What the room is for: `public`, `admin`, `demo`, `study`, `demo-flow`.
         purpose: String,
         /// The study block it runs (participant rooms).
-        block: Option<crate::runtime::room::BlockInfo>,
+        block: Option<crate::core::rooms::BlockInfo>,
         spec: serde_json::Value,
         seats: Vec<SeatRow>,
         at: String,
@@ -123,13 +133,15 @@ impl Store {
     pub async fn flush(&self) {
         let (tx, rx) = oneshot::channel();
         if self.send(StoreCmd::Flush(tx)) {
+            // An error here means the writer stopped, which `send` has already counted
+            // as lost: there is nothing left to wait for.
             let _ = rx.await;
         }
     }
 }
 
 /// Opens (creating if needed) the SQLite file in WAL mode and applies the migrations.
-pub async fn open(path: &Path) -> anyhow::Result<SqlitePool> {
+pub async fn open(path: &Path) -> Result<SqlitePool> {
     let opts = SqliteConnectOptions::new()
         .filename(path)
         .create_if_missing(true)
@@ -143,7 +155,7 @@ pub async fn open(path: &Path) -> anyhow::Result<SqlitePool> {
     {
         use sqlx::Connection;
         let mut conn = sqlx::SqliteConnection::connect_with(&opts.clone().foreign_keys(false)).await?;
-        sqlx::migrate!("../migrations").run_direct(&mut conn).await?;
+        sqlx::migrate!("../migrations").run_direct(&mut conn).await.map_err(sqlx::Error::from)?;
         conn.close().await?;
     }
     let pool = SqlitePoolOptions::new().max_connections(4).connect_with(opts).await?;
@@ -152,7 +164,7 @@ pub async fn open(path: &Path) -> anyhow::Result<SqlitePool> {
 
 /// After a crash: every trial still `running` is marked interrupted, with an event;
 /// rooms left open are closed. Returns the trials so marked.
-pub async fn recover(pool: &SqlitePool) -> anyhow::Result<Vec<i64>> {
+pub async fn recover(pool: &SqlitePool) -> Result<Vec<i64>> {
     let at = now_iso();
     let mut tx = pool.begin().await?;
     let open: Vec<(i64, i64, i64)> = sqlx::query_as(
@@ -303,6 +315,7 @@ pub fn start_writer(pool: SqlitePool, metrics: Arc<Metrics>, batch_interval: Dur
                 cmd = rx.recv() => match cmd {
                     Some(StoreCmd::Flush(done)) => {
                         write_batch(&pool, &mut batch, &metrics).await;
+                        // The caller may have stopped waiting; the batch is written either way.
                         let _ = done.send(());
                         continue;
                     }
@@ -351,7 +364,7 @@ async fn write_batch(pool: &SqlitePool, batch: &mut Vec<StoreCmd>, metrics: &Met
 }
 
 /// Writes a batch in one transaction; returns the number of tick rows.
-async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> sqlx::Result<u64> {
+async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> Result<u64> {
     let mut tx = pool.begin().await?;
     let mut ticks: Vec<&TickRecord> = Vec::new();
     let mut n_ticks = 0;
@@ -361,7 +374,8 @@ async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> sqlx::Result<u64> {
             continue;
         }
         // Keep order: ticks gathered so far go in before the next other row.
-        n_ticks += insert_ticks(&mut tx, &mut ticks).await?;
+        n_ticks += insert_ticks(&mut tx, &ticks).await?;
+        ticks.clear();
         match cmd {
             StoreCmd::Room { id, kind, study_id, purpose, block, spec, seats, at } => {
                 sqlx::query(
@@ -454,24 +468,36 @@ async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> sqlx::Result<u64> {
             StoreCmd::Tick(_) | StoreCmd::Flush(_) => {}
         }
     }
-    n_ticks += insert_ticks(&mut tx, &mut ticks).await?;
+    n_ticks += insert_ticks(&mut tx, &ticks).await?;
     tx.commit().await?;
     Ok(n_ticks)
 }
 
-/// Multi-row inserts of 500 ticks (4 parameters each, well under SQLite's limit).
-async fn insert_ticks(tx: &mut sqlx::Transaction<'_, Sqlite>, ticks: &mut Vec<&TickRecord>) -> sqlx::Result<u64> {
-    let n = ticks.len() as u64;
-    for chunk in ticks.chunks(500) {
-        let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new("INSERT INTO ticks (trial_id, tick, herders, targets) ");
-        qb.push_values(chunk, |mut b, t| {
-            b.push_bind(t.trial_id)
-                .push_bind(t.tick as i64)
-                .push_bind(serde_json::to_string(&t.herders).unwrap_or_default())
-                .push_bind(serde_json::to_string(&t.targets).unwrap_or_default());
+/// Ticks per multi-row insert (5 parameters each, well under SQLite's limit).
+const TICK_INSERT_ROWS: usize = 500;
+
+/// Writes tick rows in multi-row inserts, inside the caller's transaction: the one tick
+/// write of the writer and of `corral import`. Returns the rows written.
+pub(crate) async fn insert_ticks(tx: &mut sqlx::Transaction<'_, Sqlite>, ticks: &[&TickRecord]) -> Result<u64> {
+    for chunk in ticks.chunks(TICK_INSERT_ROWS) {
+        let rows = chunk
+            .iter()
+            .map(|t| {
+                let encode = |what: &str, r: serde_json::Result<String>| {
+                    r.map_err(|e| Error::format(format!("trial {} tick {}: {what}", t.trial_id, t.tick), e))
+                };
+                Ok((
+                    t,
+                    encode("herders", serde_json::to_string(&t.herders))?,
+                    encode("targets", serde_json::to_string(&t.targets))?,
+                ))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new("INSERT INTO ticks (trial_id, tick, herders, targets, time_s) ");
+        qb.push_values(rows, |mut b, (t, herders, targets)| {
+            b.push_bind(t.trial_id).push_bind(t.tick as i64).push_bind(herders).push_bind(targets).push_bind(t.time_s);
         });
         qb.build().execute(&mut **tx).await?;
     }
-    ticks.clear();
-    Ok(n)
+    Ok(ticks.len() as u64)
 }

@@ -247,7 +247,8 @@ pub fn pandas_dtype(ty: &str) -> &'static str {
 }
 
 /// Writes `codebook.md` and `codebook.json` into `out`.
-pub fn write(out: &Path, format: &str) -> anyhow::Result<()> {
+pub fn write(out: &Path, format: &str) -> crate::Result<()> {
+    use crate::error::Context;
     let mut md = format!(
         "# Corral export codebook\n\nSchema `{SCHEMA_VERSION}` · tick format `{format}` · written {}\n\n\
 Units: metres on the plane (x, y; Unity's z is y), seconds, degrees, m/s. Ticks are 0.02 s (50 Hz); tick 0 is the start\n\
@@ -268,7 +269,7 @@ state. Types are fixed whatever the data: `int`, `float`, `bool` (`true`/`false`
         let mut jcols = Vec::new();
         for col in *cols {
             md.push_str(&format!("| {} | {} | {} | {} | {} |\n", col.name, col.ty, col.unit, col.values.join(", "), col.meaning));
-            let mut v = serde_json::to_value(col)?;
+            let mut v = serde_json::to_value(col).context("codebook.json")?;
             v["pandas_dtype"] = serde_json::json!(pandas_dtype(col.ty));
             jcols.push(v);
         }
@@ -286,9 +287,12 @@ within the 10 m influence distance in the previous row (as Unity computed it); `
 `--layout original`: `session{room}/ExperimentData/`, `session{room}/HumanPlayer{1|2}/ExperimentData/{AA}_…` for human-AA\n\
 (1|2: the HumanAA condition file played, i.e. the player swap; AA: Heuristic, Model1HumanSensitivePlay, Model1SelfPlay, or the policy), `{AA}/ExperimentData/` for AA-AA.\n",
     );
-    std::fs::write(out.join("codebook.md"), md)?;
+    let path = out.join("codebook.md");
+    std::fs::write(&path, md).context(format_args!("cannot write {}", path.display()))?;
     let json = serde_json::json!({ "schema": SCHEMA_VERSION, "format": format, "tables": tables });
-    std::fs::write(out.join("codebook.json"), serde_json::to_string_pretty(&json)?)?;
+    let path = out.join("codebook.json");
+    let text = serde_json::to_string_pretty(&json).context("codebook.json")?;
+    std::fs::write(&path, text).context(format_args!("cannot write {}", path.display()))?;
     Ok(())
 }
 

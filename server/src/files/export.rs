@@ -12,14 +12,19 @@
 //! optionally a time range; participants only of the exported rooms (or study). Reading
 //! ticks is one pass per trial that feeds every output.
 
+use crate::db::Pool;
+use crate::db::export::{ParticipantRow, SeatHolder};
+use crate::db::store::{HerderRow, TargetRow};
+use crate::error::Context;
 use crate::files::codebook::{self, SCHEMA_VERSION as CODEBOOK_VERSION};
 use crate::files::table::Table;
-use anyhow::{Context, bail};
-use clap::{Args, ValueEnum};
-use sqlx::SqlitePool;
+use crate::{Error, Result};
+use clap::ValueEnum;
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+
+pub use crate::db::export::TrialInfo;
 
 /// Version of the export layout; written into every bundle.
 pub const SCHEMA_VERSION: &str = CODEBOOK_VERSION;
@@ -54,42 +59,6 @@ pub enum Layout {
     Original,
 }
 
-/// Arguments of `corral export`.
-#[derive(Args, Debug)]
-pub struct ExportArgs {
-    /// The SQLite file.
-    #[arg(long, default_value = "./corral.db")]
-    pub db: PathBuf,
-    /// Only this study's rooms and participants.
-    #[arg(long)]
-    pub study: Option<i64>,
-    /// Only these rooms (repeatable); default: every room but the demo room.
-    #[arg(long = "room")]
-    pub rooms: Vec<i64>,
-    /// Only trials started at or after this time (RFC 3339, UTC, e.g. 2026-12-01T00:00:00Z).
-    #[arg(long)]
-    pub since: Option<String>,
-    /// Only trials started before this time (RFC 3339).
-    #[arg(long)]
-    pub until: Option<String>,
-    /// Also the always-on demo room (left out by default: it is not study data).
-    #[arg(long)]
-    pub include_demo: bool,
-    /// Unity layout: also trials that did not finish (running, interrupted); their files
-    /// are named `…_{outcome}.csv`.
-    #[arg(long)]
-    pub include_unfinished: bool,
-    /// Layout of the tick data.
-    #[arg(long, value_enum, default_value = "tidy")]
-    pub format: Format,
-    /// Folder layout of `--format unity`.
-    #[arg(long, value_enum, default_value = "flat")]
-    pub layout: Layout,
-    /// Folder to write into (created).
-    #[arg(long)]
-    pub out: PathBuf,
-}
-
 /// What to export.
 #[derive(Clone, Debug, Default)]
 pub struct ExportOptions {
@@ -111,46 +80,6 @@ pub struct ExportOptions {
     pub layout: Layout,
 }
 
-/// A trial row, as exported.
-#[derive(sqlx::FromRow, Debug, Clone)]
-pub struct TrialInfo {
-    pub id: i64,
-    pub room_id: i64,
-    pub trial_index: i64,
-    pub condition_source: String,
-    pub condition_trial_id: i64,
-    pub seed: i64,
-    pub time_limit_s: Option<f64>,
-    pub agents: String,
-    pub outcome: String,
-    pub end_reason: Option<String>,
-    pub started_at: String,
-    pub ended_at: Option<String>,
-    pub duration_s: Option<f64>,
-    pub ticks: Option<i64>,
-    /// The model's parameters as the room recorded them (`profile`, `world`, `overrides`).
-    pub params: String,
-    pub room_kind: String,
-    pub purpose: String,
-    pub study_id: Option<i64>,
-    pub block_index: Option<i64>,
-    pub block_name: Option<String>,
-    pub block_kind: Option<String>,
-}
-
-impl TrialInfo {
-    /// Finished as the task defines it: contained or timed out (imports: not_contained).
-    pub fn finished(&self) -> bool {
-        matches!(self.outcome.as_str(), "contained" | "timeout" | "not_contained")
-    }
-}
-
-/// One tick as stored: herders `[x, y, heading, vx, vy, keys, target]`, targets
-/// `[x, y, vx, vy, contained]`.
-pub type Herders = Vec<(f64, f64, f64, f64, f64, Option<u8>, Option<u8>)>;
-/// See [`Herders`].
-pub type Targets = Vec<(f64, f64, f64, f64, bool)>;
-
 /// What an export wrote.
 #[derive(Debug, Default, serde::Serialize)]
 pub struct ExportReport {
@@ -170,37 +99,29 @@ pub fn herder_kinds(agents: &str) -> Vec<String> {
         .collect()
 }
 
-fn check_time(name: &str, v: &Option<String>) -> anyhow::Result<()> {
+fn check_time(name: &str, v: &Option<String>) -> Result<()> {
     if let Some(t) = v {
         time::OffsetDateTime::parse(t, &time::format_description::well_known::Rfc3339)
-            .with_context(|| format!("--{name} `{t}` is not an RFC 3339 time such as 2026-12-01T00:00:00Z"))?;
+            .map_err(|e| Error::invalid(format!("--{name} `{t}` is not an RFC 3339 time such as 2026-12-01T00:00:00Z: {e}")))?;
     }
     Ok(())
 }
 
 /// The rooms selected, and the trials in them.
-async fn select(pool: &SqlitePool, o: &ExportOptions) -> anyhow::Result<Vec<TrialInfo>> {
+async fn select(pool: &Pool, o: &ExportOptions) -> Result<Vec<TrialInfo>> {
     check_time("since", &o.since)?;
     check_time("until", &o.until)?;
-    if let Some(s) = o.study {
-        let (exists,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM studies WHERE id = ?").bind(s).fetch_one(pool).await?;
-        if exists == 0 {
-            bail!("no study {s}");
+    if let Some(s) = o.study
+        && !crate::db::export::study_exists(pool, s).await?
+    {
+        return Err(Error::NotFound(format!("no study {s}")));
+    }
+    for &r in &o.rooms {
+        if !crate::db::export::room_exists(pool, r).await? {
+            return Err(Error::NotFound(format!("no room {r}")));
         }
     }
-    for r in &o.rooms {
-        let (exists,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM rooms WHERE id = ?").bind(r).fetch_one(pool).await?;
-        if exists == 0 {
-            bail!("no room {r}");
-        }
-    }
-    let all: Vec<TrialInfo> = sqlx::query_as(
-        "SELECT t.id, t.room_id, t.trial_index, t.condition_source, t.condition_trial_id, t.seed, t.time_limit_s, t.agents, t.outcome, \
-         t.end_reason, t.started_at, t.ended_at, t.duration_s, t.ticks, t.params, r.kind AS room_kind, r.purpose, r.study_id, \
-         r.block_index, r.block_name, r.block_kind FROM trials t JOIN rooms r ON r.id = t.room_id ORDER BY t.id",
-    )
-    .fetch_all(pool)
-    .await?;
+    let all = crate::db::export::trials(pool).await?;
     let at = |s: &str| time::OffsetDateTime::parse(s, &time::format_description::well_known::Rfc3339).ok();
     let since = o.since.as_deref().and_then(at);
     let until = o.until.as_deref().and_then(at);
@@ -217,13 +138,7 @@ async fn select(pool: &SqlitePool, o: &ExportOptions) -> anyhow::Result<Vec<Tria
 
 /// Writes the export bundle: every trial (but the demo room's), or those of `rooms` and
 /// of `study`, in `format`.
-pub async fn export(
-    pool: &SqlitePool,
-    rooms: &[i64],
-    study: Option<i64>,
-    format: Format,
-    out: &Path,
-) -> anyhow::Result<ExportReport> {
+pub async fn export(pool: &Pool, rooms: &[i64], study: Option<i64>, format: Format, out: &Path) -> Result<ExportReport> {
     let o = ExportOptions { rooms: rooms.to_vec(), study, format: Some(format), ..Default::default() };
     export_with(pool, &o, out).await
 }
@@ -240,7 +155,7 @@ struct TrialStats {
 }
 
 impl TrialStats {
-    fn add(&mut self, tick: i64, hs: &Herders, ts: &Targets) {
+    fn add(&mut self, tick: i64, hs: &[HerderRow], ts: &[TargetRow]) {
         if self.last.len() < hs.len() {
             self.last.resize(hs.len(), None);
             self.path.resize(hs.len(), 0.0);
@@ -261,7 +176,7 @@ impl TrialStats {
 }
 
 /// The nearest cow within `r` of (x, y), if any (ties: the lower index).
-pub fn nearest_within(x: f64, y: f64, ts: &Targets, r: f64) -> Option<usize> {
+pub fn nearest_within(x: f64, y: f64, ts: &[TargetRow], r: f64) -> Option<usize> {
     let mut best: Option<(usize, f64)> = None;
     for (j, t) in ts.iter().enumerate() {
         let d2 = (t.0 - x).powi(2) + (t.1 - y).powi(2);
@@ -321,34 +236,23 @@ pub fn unity_columns(kinds: &[String]) -> Vec<String> {
         .collect()
 }
 
-/// Ticks read per query: SQLite concatenates a chunk into one JSON text, so a chunk
-/// crosses from SQLite's thread in one message (row by row, the hand-over cost more than
-/// the reading).
+/// Ticks read per query (one message from SQLite's thread, see
+/// [`crate::db::export::tick_chunk`]).
 const TICK_CHUNK: i64 = 2000;
 
 /// Reads a trial's ticks in order: (tick, recorded time or None, herders, targets).
 async fn for_each_tick(
-    pool: &SqlitePool,
+    pool: &Pool,
     trial: i64,
-    mut f: impl FnMut(i64, Option<f64>, Herders, Targets) -> anyhow::Result<()>,
-) -> anyhow::Result<u64> {
+    mut f: impl FnMut(i64, Option<f64>, Vec<HerderRow>, Vec<TargetRow>) -> Result<()>,
+) -> Result<u64> {
     let mut n = 0;
     let mut from = i64::MIN;
     loop {
-        let (chunk, last): (Option<String>, Option<i64>) = sqlx::query_as(
-            "SELECT '[' || group_concat('[' || tick || ',' || IFNULL(printf('%!.17g', time_s), 'null') || ',' || herders || ',' || targets || ']', ',' ORDER BY tick) || ']', MAX(tick) \
-             FROM (SELECT tick, time_s, herders, targets FROM ticks WHERE trial_id = ? AND tick > ? ORDER BY tick LIMIT ?)",
-        )
-        .bind(trial)
-        .bind(from)
-        .bind(TICK_CHUNK)
-        .fetch_one(pool)
-        .await?;
-        let (Some(chunk), Some(last)) = (chunk, last) else { break };
-        let rows: Vec<(i64, Option<f64>, Herders, Targets)> =
-            serde_json::from_str(&chunk).with_context(|| format!("trial {trial}: bad tick rows after tick {from}"))?;
-        for (tick, time, h, t) in rows {
-            f(tick, time, h, t)?;
+        let rows = crate::db::export::tick_chunk(pool, trial, from, TICK_CHUNK).await?;
+        let Some(last) = rows.last().map(|r| r.tick as i64) else { break };
+        for r in rows {
+            f(r.tick as i64, r.time_s, r.herders, r.targets)?;
             n += 1;
         }
         from = last;
@@ -420,14 +324,14 @@ fn unity_path(t: &TrialInfo, info: &[HerderInfo], layout: Layout) -> PathBuf {
 }
 
 /// Writes the export bundle for `o` into `out`.
-pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> anyhow::Result<ExportReport> {
+pub async fn export_with(pool: &Pool, o: &ExportOptions, out: &Path) -> Result<ExportReport> {
     let format = o.format.unwrap_or(Format::Tidy);
     let parquet = format == Format::Parquet;
     let mut trials = select(pool, o).await?;
     if format == Format::Unity && !o.include_unfinished {
         trials.retain(TrialInfo::finished);
     }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::create_dir_all(out).context(format_args!("cannot create {}", out.display()))?;
     let mut report = ExportReport { trials: trials.len(), ..Default::default() };
     let dt = corral_sim::WorldParams::default().dt;
 
@@ -442,20 +346,22 @@ pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> an
             (herder_ticks, target_ticks) = (Some(h), Some(t));
         }
         Format::Jsonl => {
-            jsonl = Some(BufWriter::with_capacity(1 << 20, std::fs::File::create(out.join("ticks.jsonl"))?));
+            let path = out.join("ticks.jsonl");
+            let f = std::fs::File::create(&path).context(format_args!("cannot create {}", path.display()))?;
+            jsonl = Some((BufWriter::with_capacity(1 << 20, f), path));
             report.files.push("ticks.jsonl".into());
         }
-        Format::Unity => std::fs::create_dir_all(out.join("unity"))?,
+        Format::Unity => {
+            let dir = out.join("unity");
+            std::fs::create_dir_all(&dir).context(format_args!("cannot create {}", dir.display()))?
+        }
     }
     let mut trials_csv = Table::create(out, "trials", parquet)?;
     let mut herders_csv = Table::create(out, "trial_herders", parquet)?;
     let mut selection_csv = Table::create(out, "selection", parquet)?;
     // Seat holders of the exported rooms.
-    let seat_rows: Vec<(i64, i64, Option<i64>)> =
-        sqlx::query_as("SELECT room_id, herder, participant_id FROM seats WHERE participant_id IS NOT NULL")
-            .fetch_all(pool)
-            .await?;
-    let seated: BTreeMap<(i64, i64), i64> = seat_rows.into_iter().filter_map(|(r, h, p)| p.map(|p| ((r, h), p))).collect();
+    let seat_rows = crate::db::export::seat_holders(pool).await?;
+    let seated: BTreeMap<(i64, i64), i64> = seat_rows.iter().map(|s| ((s.room_id, s.herder), s.participant_id)).collect();
 
     let mut n_targets_of: BTreeMap<i64, usize> = BTreeMap::new();
     for t in &trials {
@@ -465,15 +371,16 @@ pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> an
         let mut stats = TrialStats::default();
         let mut n_targets = 0usize;
         let mut unity = None;
-        let mut unity_prev: Option<(Herders, Targets)> = None;
+        let mut unity_prev: Option<(Vec<HerderRow>, Vec<TargetRow>)> = None;
         let mut unity_header = false;
         let unity_rel = (format == Format::Unity).then(|| unity_path(t, &info, o.layout));
         if let Some(rel) = &unity_rel {
             let path = out.join(rel);
             if let Some(dir) = path.parent() {
-                std::fs::create_dir_all(dir)?;
+                std::fs::create_dir_all(dir).context(format_args!("cannot create {}", dir.display()))?;
             }
-            unity = Some(BufWriter::with_capacity(1 << 18, std::fs::File::create(&path)?));
+            let f = std::fs::File::create(&path).context(format_args!("cannot create {}", path.display()))?;
+            unity = Some((BufWriter::with_capacity(1 << 18, f), path));
         }
         let n = for_each_tick(pool, t.id, |tick, recorded, hs, ts| {
             let time = recorded.unwrap_or(tick as f64 * dt);
@@ -507,31 +414,32 @@ pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> an
                         .end()?;
                 }
             }
-            if let Some(w) = jsonl.as_mut() {
+            if let Some((w, path)) = jsonl.as_mut() {
                 let v = serde_json::json!({ "trial_id": t.id, "tick": tick, "time_s": time, "herders": hs, "targets": ts });
-                serde_json::to_writer(&mut *w, &v)?;
-                writeln!(w)?;
+                serde_json::to_writer(&mut *w, &v).context(path.display())?;
+                writeln!(w).context(path.display())?;
             }
-            if let Some(w) = unity.as_mut() {
+            if let Some((w, path)) = unity.as_mut() {
                 if !unity_header {
-                    writeln!(w, "{}", crate::files::unity::header(&kinds, ts.len()))?;
+                    writeln!(w, "{}", crate::files::unity::header(&kinds, ts.len())).context(path.display())?;
                     unity_header = true;
                 }
-                let run = crate::files::unity::run_flags(unity_prev.as_ref().map(|(h, t)| (h, t)), ts.len(), ENGAGEMENT_RADIUS_M);
-                writeln!(w, "{}", crate::files::unity::row(&kinds, &hs, &ts, &run, time))?;
+                let prev = unity_prev.as_ref().map(|(h, t)| (h.as_slice(), t.as_slice()));
+                let run = crate::files::unity::run_flags(prev, ts.len(), ENGAGEMENT_RADIUS_M);
+                writeln!(w, "{}", crate::files::unity::row(&kinds, &hs, &ts, &run, time)).context(path.display())?;
                 unity_prev = Some((hs, ts));
             }
             Ok(())
         })
         .await?;
         report.ticks += n;
-        if let (Some(mut w), Some(rel)) = (unity, unity_rel) {
+        if let (Some((mut w, path)), Some(rel)) = (unity, unity_rel) {
             if !unity_header {
                 // A trial without ticks still gets a file with its header (its herders; no
                 // cow columns, as nothing says how many there were).
-                writeln!(w, "{}", crate::files::unity::header(&kinds, 0))?;
+                writeln!(w, "{}", crate::files::unity::header(&kinds, 0)).context(path.display())?;
             }
-            w.flush()?;
+            w.flush().context(path.display())?;
             report.files.push(rel.display().to_string());
         }
         n_targets_of.insert(t.id, n_targets);
@@ -562,8 +470,8 @@ pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> an
     if let Some(w) = target_ticks {
         report.rows += w.finish()?;
     }
-    if let Some(mut w) = jsonl {
-        w.flush()?;
+    if let Some((mut w, path)) = jsonl {
+        w.flush().context(path.display())?;
         report.rows = report.ticks;
     }
     if format == Format::Unity {
@@ -573,7 +481,7 @@ pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> an
     herders_csv.finish()?;
     selection_csv.finish()?;
     write_events(pool, &trials, out, parquet).await?;
-    report.participants = write_participants(pool, o, &trials, out, parquet).await?;
+    report.participants = write_participants(pool, o, &trials, &seat_rows, out, parquet).await?;
     codebook::write(out, &format!("{format:?}").to_lowercase())?;
     let ext = if parquet { "parquet" } else { "csv" };
     for t in ["trials", "trial_herders", "selection", "events", "participants", "participant_trials"] {
@@ -583,70 +491,42 @@ pub async fn export_with(pool: &SqlitePool, o: &ExportOptions, out: &Path) -> an
     Ok(report)
 }
 
-async fn write_events(pool: &SqlitePool, trials: &[TrialInfo], out: &Path, parquet: bool) -> anyhow::Result<()> {
+async fn write_events(pool: &Pool, trials: &[TrialInfo], out: &Path, parquet: bool) -> Result<()> {
     let mut w = Table::create(out, "events", parquet)?;
     let rooms: std::collections::BTreeSet<i64> = trials.iter().map(|t| t.room_id).collect();
-    use futures_util::TryStreamExt;
-    #[allow(clippy::type_complexity)] // one row of the query
-    let mut events = sqlx::query_as::<_, (i64, i64, Option<i64>, Option<i64>, String, String, String)>(
-        "SELECT id, room_id, trial_id, tick, at, kind, data FROM events ORDER BY id",
-    )
-    .fetch(pool);
-    while let Some((id, room, trial, tick, at, kind, data)) = events.try_next().await? {
-        if !rooms.contains(&room) {
-            continue;
+    crate::db::export::for_each_event(pool, |e| {
+        if rooms.contains(&e.room_id) {
+            w.int(e.id)?
+                .int(e.room_id)?
+                .opt_int(e.trial_id)?
+                .opt_int(e.tick)?
+                .text(&e.at)?
+                .text(&e.kind)?
+                .text(&e.data)?
+                .end()?;
         }
-        w.int(id)?.int(room)?.opt_int(trial)?.opt_int(tick)?.text(&at)?.text(&kind)?.text(&data)?.end()?;
-    }
+        Ok(())
+    })
+    .await?;
     w.finish()?;
     Ok(())
-}
-
-#[derive(sqlx::FromRow)]
-struct ParticipantRow {
-    id: i64,
-    corral_study: Option<i64>,
-    slot_id: Option<i64>,
-    session_index: Option<i64>,
-    assignment: Option<String>,
-    entry: String,
-    prolific_pid: Option<String>,
-    study_id: Option<String>,
-    session_id: Option<String>,
-    step: String,
-    consent_at: Option<String>,
-    demographics: Option<String>,
-    outcome: Option<String>,
-    completion_code: Option<String>,
-    comments: Option<String>,
-    language: Option<String>,
-    created_at: String,
-    ended_at: Option<String>,
 }
 
 /// `participants.csv` and `participant_trials.csv`: participants who held a seat in an
 /// exported room, and with `--study` every participant of the study. Returns how many.
 async fn write_participants(
-    pool: &SqlitePool,
+    pool: &Pool,
     o: &ExportOptions,
     trials: &[TrialInfo],
+    seats: &[SeatHolder],
     out: &Path,
     parquet: bool,
-) -> anyhow::Result<usize> {
+) -> Result<usize> {
     let rooms: std::collections::BTreeSet<i64> = trials.iter().map(|t| t.room_id).collect();
-    let seats: Vec<(i64, i64, i64)> = sqlx::query_as(
-        "SELECT room_id, herder, participant_id FROM seats WHERE participant_id IS NOT NULL ORDER BY room_id, herder",
-    )
-    .fetch_all(pool)
-    .await?;
-    let seats: Vec<(i64, i64, i64)> = seats.into_iter().filter(|(r, _, _)| rooms.contains(r)).collect();
+    let seats: Vec<(i64, i64, i64)> =
+        seats.iter().filter(|s| rooms.contains(&s.room_id)).map(|s| (s.room_id, s.herder, s.participant_id)).collect();
     let mut wanted: std::collections::BTreeSet<i64> = seats.iter().map(|s| s.2).collect();
-    let all: Vec<ParticipantRow> = sqlx::query_as(
-        "SELECT id, corral_study, slot_id, session_index, assignment, entry, prolific_pid, study_id, session_id, step, consent_at, \
-         demographics, outcome, completion_code, comments, language, created_at, ended_at FROM participants ORDER BY id",
-    )
-    .fetch_all(pool)
-    .await?;
+    let all: Vec<ParticipantRow> = crate::db::export::participants(pool).await?;
     if let Some(s) = o.study {
         wanted.extend(all.iter().filter(|p| p.corral_study == Some(s)).map(|p| p.id));
     }
@@ -656,10 +536,9 @@ async fn write_participants(
         if let Some(s) = p.corral_study
             && !conditions.contains_key(&s)
         {
-            let file: Option<(String,)> =
-                sqlx::query_as("SELECT file FROM studies WHERE id = ?").bind(s).fetch_optional(pool).await?;
-            let names = file
-                .and_then(|(f,)| crate::core::studies::StudyFile::parse("study", &f).ok())
+            let names = crate::db::export::study_file(pool, s)
+                .await?
+                .and_then(|f| crate::core::studies::StudyFile::parse("study", &f).ok())
                 .map(|sf| sf.aa_conditions.iter().map(|c| c.name.clone()).collect())
                 .unwrap_or_default();
             conditions.insert(s, names);
@@ -719,29 +598,4 @@ async fn write_participants(
     }
     pt.finish()?;
     Ok(n)
-}
-
-/// Runs `corral export`.
-pub async fn run(args: ExportArgs) -> anyhow::Result<()> {
-    if !args.db.is_file() {
-        bail!("no database at {}", args.db.display());
-    }
-    let pool = crate::db::store::open(&args.db).await?;
-    let started = std::time::Instant::now();
-    let o = ExportOptions {
-        rooms: args.rooms,
-        study: args.study,
-        since: args.since,
-        until: args.until,
-        include_demo: args.include_demo,
-        include_unfinished: args.include_unfinished,
-        format: Some(args.format),
-        layout: args.layout,
-    };
-    let report = export_with(&pool, &o, &args.out).await?;
-    let mut v = serde_json::to_value(&report)?;
-    v["seconds"] = serde_json::json!(started.elapsed().as_secs_f64());
-    v["out"] = serde_json::json!(args.out.display().to_string());
-    println!("{v}");
-    Ok(())
 }

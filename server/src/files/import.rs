@@ -1,35 +1,24 @@
 //! `corral import`: recordings in the original Unity layout into the database, as
 //! trials of an `imported` room, so old data can be replayed and analysed beside new.
 //!
-//! Each file is one transaction, keyed by the SHA-256 of its bytes: importing it again is
-//! a no-op, a failed file leaves nothing behind and the others still go in. Ids come from
-//! the file's shared allocator ([`crate::db::store::reserve_ids`]), so a server may be writing
-//! to the same database meanwhile. Times are the recording's own (`time` per row, kept with
+//! Each file is one transaction ([`crate::db::import`]), keyed by the SHA-256 of its
+//! bytes: importing it again is a no-op, a failed file leaves nothing behind and the
+//! others still go in. Ids come from the file's shared allocator
+//! ([`crate::db::store::reserve_ids`]), so a server may be writing to the same database
+//! meanwhile. Times are the recording's own (`time` per row, kept with
 //! each tick); the outcome is what the data shows: `contained` if every cow is contained
 //! in the last row, else `not_contained` (a recording does not say whether its trial timed
 //! out or was stopped); the time limit is not known.
 
-use crate::db::store::{IdTable, now_iso, reserve_ids};
-use anyhow::Context;
-use clap::Args;
+use crate::db::Pool;
+use crate::db::import::NewImport;
+use crate::{Error, Result};
 use sha2::Digest;
-use sqlx::{QueryBuilder, Sqlite, SqlitePool};
-use std::path::{Path, PathBuf};
+
+pub use crate::db::import::Imported;
 
 /// Largest recording file read (an hour at 50 Hz of five cows and two herders is ~60 MB).
 pub const MAX_RECORDING_BYTES: u64 = 256 << 20;
-
-/// Arguments of `corral import`.
-#[derive(Args, Debug)]
-pub struct ImportArgs {
-    /// The SQLite file (created if missing). A running server may be using it.
-    #[arg(long, default_value = "./corral.db")]
-    pub db: PathBuf,
-    /// Recording files (original FirstPersonHerding CSV layout) or folders of them
-    /// (every `*.csv` below, in name order).
-    #[arg(required = true)]
-    pub files: Vec<PathBuf>,
-}
 
 /// `trialIdentifierNN` and `trialOrderNN` from an original file name.
 fn ids_from_name(name: &str) -> (i64, i64) {
@@ -42,47 +31,15 @@ fn ids_from_name(name: &str) -> (i64, i64) {
     (grab("trialIdentifier").unwrap_or(0), grab("trialOrder").map_or(0, |o: i64| (o - 1).max(0)))
 }
 
-/// What importing one file did.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-#[serde(tag = "status", rename_all = "snake_case")]
-pub enum Imported {
-    /// A new trial.
-    Trial { room_id: i64, trial_id: i64, ticks: usize },
-    /// A header without rows: recorded (so it is not read again), no trial.
-    NoRows,
-    /// This file (same bytes) was imported before.
-    AlreadyImported { room_id: Option<i64>, trial_id: Option<i64> },
-}
-
-/// Imports one recording in one transaction.
-pub async fn import_file(pool: &SqlitePool, name: &str, bytes: &[u8]) -> anyhow::Result<Imported> {
+/// Imports one recording in one transaction ([`crate::db::import::insert`]). A file
+/// that is not a recording is [`crate::Error::Invalid`], naming the file (and the line and
+/// column), and writes nothing.
+pub async fn import_file(pool: &Pool, name: &str, bytes: &[u8]) -> Result<Imported> {
     let sha = hex::encode(sha2::Sha256::digest(bytes));
-    let text = std::str::from_utf8(bytes).with_context(|| format!("{name}: not UTF-8 text"))?;
+    let text = std::str::from_utf8(bytes).map_err(|e| Error::invalid(format!("{name}: not UTF-8 text: {e}")))?;
     let dt = corral_sim::WorldParams::default().dt;
     // Parse before touching the database: a broken file changes nothing.
     let rec = crate::files::unity::parse(name, text, dt)?;
-    let at = now_iso();
-    let mut tx = pool.begin().await?;
-    let seen: Option<(Option<i64>, Option<i64>)> =
-        sqlx::query_as("SELECT room_id, trial_id FROM imports WHERE sha256 = ?").bind(&sha).fetch_optional(&mut *tx).await?;
-    if let Some((room_id, trial_id)) = seen {
-        return Ok(Imported::AlreadyImported { room_id, trial_id });
-    }
-    let n = rec.herders.len();
-    if n == 0 {
-        sqlx::query(
-            "INSERT INTO imports (sha256, file_name, room_id, trial_id, rows, imported_at) VALUES (?, ?, NULL, NULL, 0, ?)",
-        )
-        .bind(&sha)
-        .bind(name)
-        .bind(&at)
-        .execute(&mut *tx)
-        .await?;
-        tx.commit().await?;
-        return Ok(Imported::NoRows);
-    }
-    let room = reserve_ids(&mut *tx, IdTable::Rooms, 1).await?;
-    let trial = reserve_ids(&mut *tx, IdTable::Trials, 1).await?;
     let kind = if rec.kinds.iter().all(|k| k == "human") {
         if rec.kinds.len() == 1 { "solo" } else { "human-human" }
     } else if rec.kinds.iter().all(|k| k == "artificial") {
@@ -90,136 +47,108 @@ pub async fn import_file(pool: &SqlitePool, name: &str, bytes: &[u8]) -> anyhow:
     } else {
         "human-aa"
     };
-    sqlx::query(
-        "INSERT INTO rooms (id, kind, purpose, spec, created_at, ended_at, end_reason) VALUES (?, 'imported', 'imported', ?, ?, ?, 'imported')",
-    )
-    .bind(room)
-    .bind(serde_json::json!({ "source": name, "sha256": sha, "recorded_kind": kind }).to_string())
-    .bind(&at)
-    .bind(&at)
-    .execute(&mut *tx)
-    .await?;
-    for (i, k) in rec.kinds.iter().enumerate() {
-        sqlx::query("INSERT INTO seats (room_id, herder, kind) VALUES (?, ?, ?)")
-            .bind(room)
-            .bind(i as i64)
-            .bind(k)
-            .execute(&mut *tx)
-            .await?;
-    }
-    let agents: Vec<serde_json::Value> =
-        rec.kinds.iter().enumerate().map(|(i, k)| serde_json::json!({ "herder": i, "kind": k })).collect();
     let (cond, order) = ids_from_name(name);
     let all_in = rec.targets.last().is_some_and(|ts| !ts.is_empty() && ts.iter().all(|t| t.4));
     let duration = rec.times.last().copied().unwrap_or(0.0) - rec.times.first().copied().unwrap_or(0.0);
-    sqlx::query(
-        "INSERT INTO trials (id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, agents, params, outcome, end_reason, started_at, ended_at, duration_s, ticks) VALUES (?, ?, ?, ?, ?, 0, NULL, ?, '{}', ?, 'imported', ?, ?, ?, ?)",
+    let rows = rec.herders.into_iter().zip(rec.targets).zip(rec.times).map(|((h, t), time)| (h, t, time)).collect();
+    crate::db::import::insert(
+        pool,
+        NewImport {
+            sha256: sha,
+            file_name: name.to_string(),
+            recorded_kind: kind.to_string(),
+            kinds: rec.kinds,
+            condition_trial_id: cond,
+            trial_index: order,
+            outcome: if all_in { "contained" } else { "not_contained" }.to_string(),
+            duration_s: duration,
+            rows,
+        },
     )
-    .bind(trial)
-    .bind(room)
-    .bind(order)
-    .bind(name)
-    .bind(cond)
-    .bind(serde_json::Value::Array(agents).to_string())
-    .bind(if all_in { "contained" } else { "not_contained" })
-    .bind(&at)
-    .bind(&at)
-    .bind(duration)
-    .bind(n.saturating_sub(1) as i64)
-    .execute(&mut *tx)
-    .await?;
-    let rows: Vec<(usize, String, String, f64)> = rec
-        .herders
-        .iter()
-        .zip(&rec.targets)
-        .zip(&rec.times)
-        .enumerate()
-        .map(|(tick, ((hs, ts), time))| Ok((tick, serde_json::to_string(hs)?, serde_json::to_string(ts)?, *time)))
-        .collect::<anyhow::Result<_>>()?;
-    for chunk in rows.chunks(400) {
-        let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new("INSERT INTO ticks (trial_id, tick, herders, targets, time_s) ");
-        qb.push_values(chunk, |mut b, (tick, h, t, time)| {
-            b.push_bind(trial).push_bind(*tick as i64).push_bind(h).push_bind(t).push_bind(time);
-        });
-        qb.build().execute(&mut *tx).await?;
-    }
-    sqlx::query("INSERT INTO imports (sha256, file_name, room_id, trial_id, rows, imported_at) VALUES (?, ?, ?, ?, ?, ?)")
-        .bind(&sha)
-        .bind(name)
-        .bind(room)
-        .bind(trial)
-        .bind(n as i64)
-        .bind(&at)
-        .execute(&mut *tx)
-        .await?;
-    tx.commit().await?;
-    Ok(Imported::Trial { room_id: room, trial_id: trial, ticks: n })
+    .await
 }
 
-/// The files named: files as given, folders walked for `*.csv` (sorted).
-fn expand(paths: &[PathBuf]) -> anyhow::Result<Vec<PathBuf>> {
-    fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> anyhow::Result<()> {
-        let mut entries: Vec<PathBuf> = std::fs::read_dir(dir)
-            .with_context(|| format!("cannot read {}", dir.display()))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .collect();
-        entries.sort();
-        for p in entries {
-            if p.is_dir() {
-                walk(&p, out)?;
-            } else if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv")) {
-                out.push(p);
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A fresh database file under the temporary folder, removed on drop.
+    struct TempDb(std::path::PathBuf);
+
+    impl TempDb {
+        fn new(name: &str) -> Self {
+            let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
+            TempDb(std::env::temp_dir().join(format!("corral-{name}-{}-{nanos}.db", std::process::id())))
+        }
+    }
+
+    impl Drop for TempDb {
+        fn drop(&mut self) {
+            for ext in ["", "-wal", "-shm"] {
+                match std::fs::remove_file(format!("{}{ext}", self.0.display())) {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                        eprintln!("cannot remove {}{ext}: {e}", self.0.display())
+                    }
+                    _ => {}
+                }
             }
         }
-        Ok(())
     }
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() { walk(p, &mut out)? } else { out.push(p.clone()) }
-    }
-    Ok(out)
-}
 
-/// Runs `corral import`: one JSON line per file; a file that cannot be imported is
-/// reported and the others still go in; the exit status says whether any failed.
-pub async fn run(args: ImportArgs) -> anyhow::Result<()> {
-    let pool = crate::db::store::open(&args.db).await?;
-    let files = expand(&args.files)?;
-    let bar = indicatif::ProgressBar::new(files.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} files {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    let mut failed = 0;
-    for f in &files {
-        let name = f.file_name().map_or_else(|| f.display().to_string(), |n| n.to_string_lossy().to_string());
-        let result = match std::fs::metadata(f) {
-            Ok(m) if m.len() > MAX_RECORDING_BYTES => {
-                Err(anyhow::anyhow!("{name}: {} bytes; the limit is {MAX_RECORDING_BYTES}", m.len()))
-            }
-            Ok(_) => match std::fs::read(f) {
-                Ok(bytes) => import_file(&pool, &name, &bytes).await,
-                Err(e) => Err(anyhow::anyhow!("cannot read {}: {e}", f.display())),
-            },
-            Err(e) => Err(anyhow::anyhow!("cannot read {}: {e}", f.display())),
-        };
-        let line = match result {
-            Ok(r) => {
-                let mut v = serde_json::to_value(&r)?;
-                v["file"] = serde_json::json!(name);
-                v
-            }
-            Err(e) => {
-                failed += 1;
-                serde_json::json!({ "file": name, "status": "failed", "error": format!("{e:#}") })
-            }
-        };
-        bar.suspend(|| println!("{line}"));
-        bar.inc(1);
+    async fn counts(pool: &Pool) -> [i64; 5] {
+        let mut out = [0; 5];
+        for (i, t) in ["rooms", "seats", "trials", "ticks", "imports"].iter().enumerate() {
+            let (n,): (i64,) = sqlx::query_as(&format!("SELECT COUNT(*) FROM {t}")).fetch_one(pool).await.unwrap();
+            out[i] = n;
+        }
+        out
     }
-    bar.finish_and_clear();
-    if failed > 0 {
-        anyhow::bail!("{failed} of {} files could not be imported (see above); the others are in", files.len());
+
+    const HEADER: &str =
+        "p0x,p0y,p0z,p0xq,p0yq,p0zq,p0wq,t0x,t0y,t0z,t0xq,t0yq,t0zq,t0wq,t0xv,t0yv,t0zv,t0ct,t0run,cZxpos,cZy,cZz,time";
+
+    #[tokio::test]
+    async fn a_broken_recording_is_invalid_names_its_file_and_line_and_writes_nothing() {
+        let db = TempDb::new("import");
+        let pool = crate::db::store::open(&db.0).await.unwrap();
+        let good = format!(
+            "{HEADER}\n1,1,2,0,0,0,1,5,0.5,6,0,0,0,1,0,0,0,False,False,0,0.2,0,0.0\n1.5,1,2,0,0,0,1,5,0.5,6,0,0,0,1,0,0,0,True,True,0,0.2,0,0.02\n"
+        );
+        let got = import_file(&pool, "good.csv", good.as_bytes()).await.unwrap();
+        assert!(matches!(got, Imported::Trial { ticks: 2, .. }), "{got:?}");
+        let before = counts(&pool).await;
+        assert_eq!(before, [1, 1, 1, 2, 1]);
+        let broken = [
+            (
+                "number.csv",
+                format!(
+                    "{HEADER}\n1,1,2,0,0,0,1,5,0.5,6,0,0,0,1,0,0,0,False,False,0,0.2,0,0.0\n1,1,oops,0,0,0,1,5,0.5,6,0,0,0,1,0,0,0,False,False,0,0.2,0,0.02\n"
+                ),
+                "number.csv:3: column p0z (`oops`) is not a number",
+            ),
+            (
+                "flag.csv",
+                format!("{HEADER}\n1,1,2,0,0,0,1,5,0.5,6,0,0,0,1,0,0,0,maybe,False,0,0.2,0,0.0\n"),
+                "flag.csv:2: column t0ct (`maybe`) is not True/False",
+            ),
+            ("column.csv", "p0x,p0y,p0xq,p0yq,time\n1,1,0,0,0\n".to_string(), "column.csv: column p0z missing"),
+            ("empty.csv", String::new(), "empty.csv: empty file"),
+        ];
+        for (name, text, want) in broken {
+            match import_file(&pool, name, text.as_bytes()).await {
+                Err(Error::Invalid(msg)) => assert!(msg.contains(want), "{name}: {msg}"),
+                other => panic!("{name}: {other:?}"),
+            }
+            assert_eq!(counts(&pool).await, before, "{name}: nothing written");
+        }
+        match import_file(&pool, "latin1.csv", b"p0x,\xff\n").await {
+            Err(Error::Invalid(msg)) => assert!(msg.starts_with("latin1.csv: not UTF-8 text"), "{msg}"),
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(counts(&pool).await, before);
+        // The same good bytes again: a no-op.
+        let again = import_file(&pool, "good-copy.csv", good.as_bytes()).await.unwrap();
+        assert!(matches!(again, Imported::AlreadyImported { trial_id: Some(_), .. }), "{again:?}");
+        assert_eq!(counts(&pool).await, before);
     }
-    Ok(())
 }

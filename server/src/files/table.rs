@@ -6,13 +6,14 @@
 //! and `json` → BYTE_ARRAY (UTF8); `?` columns are OPTIONAL, the others REQUIRED. Rows go
 //! out in row groups of [`ROW_GROUP`] rows, Snappy-compressed.
 
+use crate::error::Context;
 use crate::files::codebook::{self, Column};
-use anyhow::{Context, bail};
+use crate::{Error, Result};
 use parquet::data_type::{BoolType, ByteArray, ByteArrayType, DoubleType, Int64Type};
 use parquet::file::properties::WriterProperties;
 use parquet::file::writer::SerializedFileWriter;
 use std::io::{BufWriter, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Rows per Parquet row group.
@@ -30,6 +31,8 @@ enum Cell<'a> {
 /// A table being written.
 pub struct Table {
     name: &'static str,
+    /// The file, for error messages.
+    path: PathBuf,
     columns: &'static [Column],
     col: usize,
     rows: u64,
@@ -85,23 +88,25 @@ fn parquet_schema(table: &str, columns: &[Column]) -> String {
 
 impl Table {
     /// Creates `{table}.csv` or `{table}.parquet` in `out`, for a table of the codebook.
-    pub fn create(out: &Path, table: &'static str, parquet: bool) -> anyhow::Result<Self> {
+    pub fn create(out: &Path, table: &'static str, parquet: bool) -> Result<Self> {
         let columns = codebook::columns(table);
         if columns.is_empty() {
-            bail!("no table {table} in the codebook");
+            return Err(Error::format(table, "no such table in the codebook"));
         }
         let file_name = format!("{table}.{}", if parquet { "parquet" } else { "csv" });
         let path = out.join(&file_name);
-        let f = std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+        let f = std::fs::File::create(&path).context(format_args!("cannot create {}", path.display()))?;
         let sink = if parquet {
-            let schema = Arc::new(parquet::schema::parser::parse_message_type(&parquet_schema(table, columns))?);
+            let schema =
+                Arc::new(parquet::schema::parser::parse_message_type(&parquet_schema(table, columns)).context(path.display())?);
             let props = Arc::new(
                 WriterProperties::builder()
                     .set_compression(parquet::basic::Compression::SNAPPY)
                     .set_created_by(format!("corral {}", codebook::SCHEMA_VERSION))
                     .build(),
             );
-            let writer = SerializedFileWriter::new(BufWriter::with_capacity(1 << 20, f), schema, props)?;
+            let writer =
+                SerializedFileWriter::new(BufWriter::with_capacity(1 << 20, f), schema, props).context(path.display())?;
             Sink::Parquet(Box::new(ParquetSink {
                 writer,
                 buffers: columns.iter().map(|c| Buffer::for_type(c.ty)).collect(),
@@ -109,11 +114,11 @@ impl Table {
             }))
         } else {
             let mut w = BufWriter::with_capacity(1 << 20, f);
-            w.write_all(columns.iter().map(|c| c.name).collect::<Vec<_>>().join(",").as_bytes())?;
-            w.write_all(b"\n")?;
+            w.write_all(columns.iter().map(|c| c.name).collect::<Vec<_>>().join(",").as_bytes()).context(path.display())?;
+            w.write_all(b"\n").context(path.display())?;
             Sink::Csv(w)
         };
-        Ok(Table { name: table, columns, col: 0, rows: 0, sink })
+        Ok(Table { name: table, path, columns, col: 0, rows: 0, sink })
     }
 
     /// The file name written.
@@ -121,31 +126,37 @@ impl Table {
         format!("{}.{}", self.name, if matches!(self.sink, Sink::Parquet(_)) { "parquet" } else { "csv" })
     }
 
-    fn cell(&mut self, v: Cell<'_>) -> anyhow::Result<&mut Self> {
+    fn cell(&mut self, v: Cell<'_>) -> Result<&mut Self> {
         let Some(column) = self.columns.get(self.col) else {
-            bail!("{}: more cells than the {} columns", self.name, self.columns.len());
+            return Err(Error::format(self.name, format_args!("more cells than the {} columns", self.columns.len())));
         };
         let nullable = column.ty.ends_with('?');
         if matches!(v, Cell::Null) && !nullable {
-            bail!("{}.{}: empty, but the codebook says {}", self.name, column.name, column.ty);
+            return Err(Error::format(
+                format_args!("{}.{}", self.name, column.name),
+                format_args!("empty, but the codebook says {}", column.ty),
+            ));
         }
         match &mut self.sink {
             Sink::Csv(w) => {
-                if self.col > 0 {
-                    w.write_all(b",")?;
-                }
-                match v {
-                    Cell::Int(i) => w.write_all(itoa::Buffer::new().format(i).as_bytes())?,
-                    Cell::Float(x) if x.is_finite() => w.write_all(ryu::Buffer::new().format_finite(x).as_bytes())?,
-                    Cell::Float(_) | Cell::Null => {}
-                    Cell::Bool(b) => w.write_all(if b { b"true" } else { b"false" })?,
-                    Cell::Text(s) if s.contains([',', '"', '\n', '\r']) => {
-                        w.write_all(b"\"")?;
-                        w.write_all(s.replace('"', "\"\"").as_bytes())?;
-                        w.write_all(b"\"")?;
+                let written = (|| {
+                    if self.col > 0 {
+                        w.write_all(b",")?;
                     }
-                    Cell::Text(s) => w.write_all(s.as_bytes())?,
-                }
+                    match v {
+                        Cell::Int(i) => w.write_all(itoa::Buffer::new().format(i).as_bytes()),
+                        Cell::Float(x) if x.is_finite() => w.write_all(ryu::Buffer::new().format_finite(x).as_bytes()),
+                        Cell::Float(_) | Cell::Null => Ok(()),
+                        Cell::Bool(b) => w.write_all(if b { b"true" } else { b"false" }),
+                        Cell::Text(s) if s.contains([',', '"', '\n', '\r']) => {
+                            w.write_all(b"\"")?;
+                            w.write_all(s.replace('"', "\"\"").as_bytes())?;
+                            w.write_all(b"\"")
+                        }
+                        Cell::Text(s) => w.write_all(s.as_bytes()),
+                    }
+                })();
+                written.context(self.path.display())?;
             }
             Sink::Parquet(p) => {
                 let def = i16::from(!matches!(v, Cell::Null) && !matches!(v, Cell::Float(x) if !x.is_finite()));
@@ -155,7 +166,7 @@ impl Table {
                         if let Cell::Int(i) = v {
                             vals.push(i);
                         } else if def == 1 {
-                            bail!("{name}: not an {ty}");
+                            return Err(Error::format(name, format_args!("not an {ty}")));
                         }
                         defs.push(def);
                     }
@@ -163,10 +174,10 @@ impl Table {
                         match v {
                             Cell::Float(x) if x.is_finite() => vals.push(x),
                             Cell::Float(_) | Cell::Null => {}
-                            _ => bail!("{name}: not a {ty}"),
+                            _ => return Err(Error::format(name, format_args!("not a {ty}"))),
                         }
                         if def == 0 && !nullable {
-                            bail!("{name}: not finite, but the codebook says {ty}");
+                            return Err(Error::format(name, format_args!("not finite, but the codebook says {ty}")));
                         }
                         defs.push(def);
                     }
@@ -174,7 +185,7 @@ impl Table {
                         if let Cell::Bool(b) = v {
                             vals.push(b);
                         } else if def == 1 {
-                            bail!("{name}: not a {ty}");
+                            return Err(Error::format(name, format_args!("not a {ty}")));
                         }
                         defs.push(def);
                     }
@@ -182,7 +193,7 @@ impl Table {
                         if let Cell::Text(s) = v {
                             vals.push(ByteArray::from(s.as_bytes().to_vec()));
                         } else if def == 1 {
-                            bail!("{name}: not a {ty}");
+                            return Err(Error::format(name, format_args!("not a {ty}")));
                         }
                         defs.push(def);
                     }
@@ -193,44 +204,47 @@ impl Table {
         Ok(self)
     }
 
-    pub fn int(&mut self, v: i64) -> anyhow::Result<&mut Self> {
+    pub fn int(&mut self, v: i64) -> Result<&mut Self> {
         self.cell(Cell::Int(v))
     }
-    pub fn opt_int(&mut self, v: Option<i64>) -> anyhow::Result<&mut Self> {
+    pub fn opt_int(&mut self, v: Option<i64>) -> Result<&mut Self> {
         self.cell(v.map_or(Cell::Null, Cell::Int))
     }
-    pub fn num(&mut self, v: f64) -> anyhow::Result<&mut Self> {
+    pub fn num(&mut self, v: f64) -> Result<&mut Self> {
         self.cell(Cell::Float(v))
     }
-    pub fn opt_num(&mut self, v: Option<f64>) -> anyhow::Result<&mut Self> {
+    pub fn opt_num(&mut self, v: Option<f64>) -> Result<&mut Self> {
         self.cell(v.map_or(Cell::Null, Cell::Float))
     }
-    pub fn boolean(&mut self, v: bool) -> anyhow::Result<&mut Self> {
+    pub fn boolean(&mut self, v: bool) -> Result<&mut Self> {
         self.cell(Cell::Bool(v))
     }
-    pub fn opt_bool(&mut self, v: Option<bool>) -> anyhow::Result<&mut Self> {
+    pub fn opt_bool(&mut self, v: Option<bool>) -> Result<&mut Self> {
         self.cell(v.map_or(Cell::Null, Cell::Bool))
     }
-    pub fn text(&mut self, s: &str) -> anyhow::Result<&mut Self> {
+    pub fn text(&mut self, s: &str) -> Result<&mut Self> {
         self.cell(Cell::Text(s))
     }
-    pub fn opt_text(&mut self, s: Option<&str>) -> anyhow::Result<&mut Self> {
+    pub fn opt_text(&mut self, s: Option<&str>) -> Result<&mut Self> {
         self.cell(s.map_or(Cell::Null, Cell::Text))
     }
 
     /// Ends the row; it must have every column.
-    pub fn end(&mut self) -> anyhow::Result<()> {
+    pub fn end(&mut self) -> Result<()> {
         if self.col != self.columns.len() {
-            bail!("{}: a row of {} cells; the table has {} columns", self.name, self.col, self.columns.len());
+            return Err(Error::format(
+                self.name,
+                format_args!("a row of {} cells; the table has {} columns", self.col, self.columns.len()),
+            ));
         }
         self.col = 0;
         self.rows += 1;
         match &mut self.sink {
-            Sink::Csv(w) => w.write_all(b"\n")?,
+            Sink::Csv(w) => w.write_all(b"\n").context(self.path.display())?,
             Sink::Parquet(p) => {
                 p.buffered += 1;
                 if p.buffered >= ROW_GROUP {
-                    p.flush_group()?;
+                    p.flush_group().context(self.path.display())?;
                 }
             }
         }
@@ -238,13 +252,14 @@ impl Table {
     }
 
     /// Writes what is buffered and closes the file; returns the rows written.
-    pub fn finish(self) -> anyhow::Result<u64> {
+    pub fn finish(self) -> Result<u64> {
+        let path = self.path.display();
         match self.sink {
-            Sink::Csv(mut w) => w.flush()?,
+            Sink::Csv(mut w) => w.flush().context(path)?,
             Sink::Parquet(mut p) => {
-                p.flush_group()?;
-                let mut inner = p.writer.into_inner()?;
-                inner.flush()?;
+                p.flush_group().context(&path)?;
+                let mut inner = p.writer.into_inner().context(&path)?;
+                inner.flush().context(path)?;
             }
         }
         Ok(self.rows)
@@ -252,7 +267,7 @@ impl Table {
 }
 
 impl ParquetSink {
-    fn flush_group(&mut self) -> anyhow::Result<()> {
+    fn flush_group(&mut self) -> parquet::errors::Result<()> {
         if self.buffered == 0 {
             return Ok(());
         }
@@ -287,5 +302,41 @@ impl ParquetSink {
         rg.close()?;
         self.buffered = 0;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_row_against_the_codebook_is_a_format_error_naming_the_column() {
+        let dir = std::env::temp_dir().join(format!("corral-table-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for parquet in [false, true] {
+            let mut t = Table::create(&dir, "selection", parquet).unwrap();
+            // selection: trial_id, herder, order, target, tick — every one an int.
+            match t.int(1).and_then(|t| t.opt_int(None)) {
+                Err(Error::Format { context, message }) => {
+                    assert_eq!(context, "selection.herder");
+                    assert!(message.contains("empty, but the codebook says int"), "{message}");
+                }
+                other => panic!("{:?}", other.map(|_| ())),
+            }
+            let mut t = Table::create(&dir, "selection", parquet).unwrap();
+            t.int(1).unwrap();
+            match t.end() {
+                Err(Error::Format { context, message }) => {
+                    assert_eq!(context, "selection");
+                    assert!(message.contains("a row of 1 cells"), "{message}");
+                }
+                other => panic!("{other:?}"),
+            }
+        }
+        match Table::create(&dir, "no_such_table", false) {
+            Err(Error::Format { context, .. }) => assert_eq!(context, "no_such_table"),
+            other => panic!("{:?}", other.map(|t| t.file_name())),
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

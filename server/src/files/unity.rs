@@ -5,8 +5,8 @@
 //! yaw `a` is the quaternion `(0, sin a/2, 0, cos a/2)`. `tKrun` is Unity's "a herder is
 //! within the 10 m influence distance" flag ([`run_flags`]).
 
-use crate::files::export::{Herders, Targets};
-use anyhow::{Context, bail};
+use crate::db::store::{HerderRow, TargetRow};
+use crate::{Error, Result};
 
 const PLAYER_HEIGHT: f64 = 1.0;
 const TARGET_HEIGHT: f64 = 0.5;
@@ -45,7 +45,7 @@ fn tf(b: bool) -> &'static str {
 /// Unity's `tKrun` for each cow of a row: true while some herder was within `radius` of
 /// it in the previous row (Unity set the flag in the update before it logged the row; the
 /// reference recordings agree with this rule in every row). False in the first row.
-pub fn run_flags(prev: Option<(&Herders, &Targets)>, n_targets: usize, radius: f64) -> Vec<bool> {
+pub fn run_flags(prev: Option<(&[HerderRow], &[TargetRow])>, n_targets: usize, radius: f64) -> Vec<bool> {
     (0..n_targets)
         .map(|j| {
             prev.is_some_and(|(hs, ts)| {
@@ -57,7 +57,7 @@ pub fn run_flags(prev: Option<(&Herders, &Targets)>, n_targets: usize, radius: f
 
 /// One tick as a Unity row (humans first, then AAs, as in [`header`]); `run` from
 /// [`run_flags`].
-pub fn row(kinds: &[String], hs: &Herders, ts: &Targets, run: &[bool], time: f64) -> String {
+pub fn row(kinds: &[String], hs: &[HerderRow], ts: &[TargetRow], run: &[bool], time: f64) -> String {
     let mut out: Vec<String> = Vec::with_capacity(8 + 7 * hs.len() + 12 * ts.len());
     let order = (0..hs.len())
         .filter(|&i| kinds.get(i).is_none_or(|k| k != "artificial"))
@@ -94,25 +94,29 @@ pub struct Recording {
     /// `human` / `artificial` per herder, in file order.
     pub kinds: Vec<String>,
     /// Per row.
-    pub herders: Vec<Herders>,
+    pub herders: Vec<Vec<HerderRow>>,
     /// Per row.
-    pub targets: Vec<Targets>,
+    pub targets: Vec<Vec<TargetRow>>,
     /// `time` per row, s.
     pub times: Vec<f64>,
 }
 
-/// Parses a recording; herder velocities come from position differences over `dt`.
-pub fn parse(name: &str, text: &str, dt: f64) -> anyhow::Result<Recording> {
+/// Parses a recording; herder velocities come from position differences over `dt`. A
+/// malformed file is [`Error::Invalid`], its message naming the file, and the line and
+/// column where there is one.
+pub fn parse(name: &str, text: &str, dt: f64) -> Result<Recording> {
     let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().with_context(|| format!("{name}: empty file"))?.split(',').map(str::trim).collect();
+    let header: Vec<&str> =
+        lines.next().ok_or_else(|| Error::invalid(format!("{name}: empty file")))?.split(',').map(str::trim).collect();
     let col = |n: &str| header.iter().position(|h| *h == n);
     let mut herder_cols = Vec::new();
     let mut kinds = Vec::new();
     for (prefix, kind) in [("p", "human"), ("hA", "artificial")] {
         for i in 0.. {
             let Some(x) = col(&format!("{prefix}{i}x")) else { break };
-            let need =
-                |s: &str| col(&format!("{prefix}{i}{s}")).with_context(|| format!("{name}: column {prefix}{i}{s} missing"));
+            let need = |s: &str| {
+                col(&format!("{prefix}{i}{s}")).ok_or_else(|| Error::invalid(format!("{name}: column {prefix}{i}{s} missing")))
+            };
             herder_cols.push((x, need("z")?, need("yq")?, need("wq")?));
             kinds.push(kind.to_string());
         }
@@ -120,12 +124,12 @@ pub fn parse(name: &str, text: &str, dt: f64) -> anyhow::Result<Recording> {
     let mut target_cols = Vec::new();
     for i in 0.. {
         let Some(x) = col(&format!("t{i}x")) else { break };
-        let need = |s: &str| col(&format!("t{i}{s}")).with_context(|| format!("{name}: column t{i}{s} missing"));
+        let need = |s: &str| col(&format!("t{i}{s}")).ok_or_else(|| Error::invalid(format!("{name}: column t{i}{s} missing")));
         target_cols.push((x, need("z")?, need("xv")?, need("zv")?, need("ct")?));
     }
-    let time_col = col("time").with_context(|| format!("{name}: column time missing"))?;
+    let time_col = col("time").ok_or_else(|| Error::invalid(format!("{name}: column time missing")))?;
     if herder_cols.is_empty() {
-        bail!("{name}: no player (p0x) or artificial herder (hA0x) columns");
+        return Err(Error::invalid(format!("{name}: no player (p0x) or artificial herder (hA0x) columns")));
     }
     let mut rec = Recording { kinds, herders: Vec::new(), targets: Vec::new(), times: Vec::new() };
     for (li, line) in lines.enumerate() {
@@ -133,25 +137,31 @@ pub fn parse(name: &str, text: &str, dt: f64) -> anyhow::Result<Recording> {
             continue;
         }
         let f: Vec<&str> = line.split(',').collect();
-        let num = |i: usize| -> anyhow::Result<f64> {
+        let num = |i: usize| -> Result<f64> {
             let s = f.get(i).map(|s| s.trim()).unwrap_or("");
-            s.parse::<f64>()
-                .with_context(|| format!("{name}:{}: column {} (`{}`) is not a number", li + 2, header.get(i).unwrap_or(&"?"), s))
+            s.parse::<f64>().map_err(|e| {
+                Error::invalid(format!(
+                    "{name}:{}: column {} (`{}`) is not a number: {e}",
+                    li + 2,
+                    header.get(i).unwrap_or(&"?"),
+                    s
+                ))
+            })
         };
-        let flag = |i: usize| -> anyhow::Result<bool> {
+        let flag = |i: usize| -> Result<bool> {
             match f.get(i).map(|s| s.trim()) {
                 Some("True") | Some("true") | Some("1") => Ok(true),
                 Some("False") | Some("false") | Some("0") => Ok(false),
-                other => bail!(
+                other => Err(Error::invalid(format!(
                     "{name}:{}: column {} (`{}`) is not True/False",
                     li + 2,
                     header.get(i).unwrap_or(&"?"),
                     other.unwrap_or("")
-                ),
+                ))),
             }
         };
         let prev = rec.herders.last().cloned();
-        let mut hs: Herders = Vec::new();
+        let mut hs: Vec<HerderRow> = Vec::new();
         for (k, &(x, z, yq, wq)) in herder_cols.iter().enumerate() {
             let (px, py) = (num(x)?, num(z)?);
             let yaw = corral_sim::geom::wrap(2.0 * num(yq)?.atan2(num(wq)?));
@@ -159,11 +169,11 @@ pub fn parse(name: &str, text: &str, dt: f64) -> anyhow::Result<Recording> {
                 Some(p) => ((px - p[k].0) / dt, (py - p[k].1) / dt),
                 None => (0.0, 0.0),
             };
-            hs.push((px, py, yaw, vx, vy, None, None));
+            hs.push(HerderRow(px, py, yaw, vx, vy, None, None));
         }
-        let mut ts: Targets = Vec::new();
+        let mut ts: Vec<TargetRow> = Vec::new();
         for &(x, z, xv, zv, ct) in &target_cols {
-            ts.push((num(x)?, num(z)?, num(xv)?, num(zv)?, flag(ct)?));
+            ts.push(TargetRow(num(x)?, num(z)?, num(xv)?, num(zv)?, flag(ct)?));
         }
         rec.herders.push(hs);
         rec.targets.push(ts);

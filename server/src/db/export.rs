@@ -1,0 +1,218 @@
+//! The reads of `corral export` (and of the admin export): trials with their room, tick
+//! rows in chunks, events, seat holders, participants, study files. Rows are
+//! [`sqlx::FromRow`] structs; the tick layout is [`crate::db::store::TickRecord`].
+
+use crate::db::Pool;
+use crate::db::store::TickRecord;
+use crate::{Error, Result};
+
+/// A trial row with its room, as exported.
+#[derive(sqlx::FromRow, Debug, Clone)]
+pub struct TrialInfo {
+    pub id: i64,
+    pub room_id: i64,
+    pub trial_index: i64,
+    pub condition_source: String,
+    pub condition_trial_id: i64,
+    pub seed: i64,
+    pub time_limit_s: Option<f64>,
+    pub agents: String,
+    pub outcome: String,
+    pub end_reason: Option<String>,
+    pub started_at: String,
+    pub ended_at: Option<String>,
+    pub duration_s: Option<f64>,
+    pub ticks: Option<i64>,
+    /// The model's parameters as the room recorded them (`profile`, `world`, `overrides`).
+    pub params: String,
+    pub room_kind: String,
+    pub purpose: String,
+    pub study_id: Option<i64>,
+    pub block_index: Option<i64>,
+    pub block_name: Option<String>,
+    pub block_kind: Option<String>,
+}
+
+impl TrialInfo {
+    /// Finished as the task defines it: contained or timed out (imports: not_contained).
+    pub fn finished(&self) -> bool {
+        matches!(self.outcome.as_str(), "contained" | "timeout" | "not_contained")
+    }
+}
+
+/// An event row.
+#[derive(sqlx::FromRow, Debug, Clone)]
+pub struct EventRow {
+    pub id: i64,
+    pub room_id: i64,
+    pub trial_id: Option<i64>,
+    pub tick: Option<i64>,
+    pub at: String,
+    pub kind: String,
+    /// JSON.
+    pub data: String,
+}
+
+/// A seat some participant held.
+#[derive(sqlx::FromRow, Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SeatHolder {
+    pub room_id: i64,
+    pub herder: i64,
+    pub participant_id: i64,
+}
+
+/// A participant row, as exported.
+#[derive(sqlx::FromRow, Debug, Clone)]
+pub struct ParticipantRow {
+    pub id: i64,
+    pub corral_study: Option<i64>,
+    pub slot_id: Option<i64>,
+    pub session_index: Option<i64>,
+    /// JSON: `session`, `aa_condition`, `swap`.
+    pub assignment: Option<String>,
+    pub entry: String,
+    pub prolific_pid: Option<String>,
+    pub study_id: Option<String>,
+    pub session_id: Option<String>,
+    pub step: String,
+    pub consent_at: Option<String>,
+    /// JSON.
+    pub demographics: Option<String>,
+    pub outcome: Option<String>,
+    pub completion_code: Option<String>,
+    pub comments: Option<String>,
+    pub language: Option<String>,
+    pub created_at: String,
+    pub ended_at: Option<String>,
+}
+
+/// Whether study `id` exists.
+pub async fn study_exists(pool: &Pool, id: i64) -> Result<bool> {
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM studies WHERE id = ?").bind(id).fetch_one(pool).await?;
+    Ok(n > 0)
+}
+
+/// Whether room `id` exists.
+pub async fn room_exists(pool: &Pool, id: i64) -> Result<bool> {
+    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM rooms WHERE id = ?").bind(id).fetch_one(pool).await?;
+    Ok(n > 0)
+}
+
+/// Every trial with its room, in id order.
+pub async fn trials(pool: &Pool) -> Result<Vec<TrialInfo>> {
+    Ok(sqlx::query_as(
+        "SELECT t.id, t.room_id, t.trial_index, t.condition_source, t.condition_trial_id, t.seed, t.time_limit_s, t.agents, t.outcome, \
+         t.end_reason, t.started_at, t.ended_at, t.duration_s, t.ticks, t.params, r.kind AS room_kind, r.purpose, r.study_id, \
+         r.block_index, r.block_name, r.block_kind FROM trials t JOIN rooms r ON r.id = t.room_id ORDER BY t.id",
+    )
+    .fetch_all(pool)
+    .await?)
+}
+
+/// Up to `limit` ticks of `trial` after tick `after`, in order (empty: no more). SQLite
+/// concatenates the chunk into one JSON text, so it crosses from SQLite's thread in one
+/// message (row by row, the hand-over cost more than the reading).
+pub async fn tick_chunk(pool: &Pool, trial: i64, after: i64, limit: i64) -> Result<Vec<TickRecord>> {
+    let (chunk,): (Option<String>,) = sqlx::query_as(
+        "SELECT '[' || group_concat('[' || trial_id || ',' || tick || ',' || herders || ',' || targets || ',' || IFNULL(printf('%!.17g', time_s), 'null') || ']', ',' ORDER BY tick) || ']' \
+         FROM (SELECT trial_id, tick, time_s, herders, targets FROM ticks WHERE trial_id = ? AND tick > ? ORDER BY tick LIMIT ?)",
+    )
+    .bind(trial)
+    .bind(after)
+    .bind(limit)
+    .fetch_one(pool)
+    .await?;
+    let Some(chunk) = chunk else { return Ok(Vec::new()) };
+    serde_json::from_str(&chunk).map_err(|e| Error::format(format!("trial {trial}: tick rows after tick {after}"), e))
+}
+
+/// Every event in id order, handed to `f` one at a time (streamed: the events table may
+/// be large).
+pub async fn for_each_event(pool: &Pool, mut f: impl FnMut(EventRow) -> Result<()>) -> Result<()> {
+    use futures_util::TryStreamExt;
+    let mut events =
+        sqlx::query_as::<_, EventRow>("SELECT id, room_id, trial_id, tick, at, kind, data FROM events ORDER BY id").fetch(pool);
+    while let Some(e) = events.try_next().await? {
+        f(e)?;
+    }
+    Ok(())
+}
+
+/// Every seat a participant held, by room and herder.
+pub async fn seat_holders(pool: &Pool) -> Result<Vec<SeatHolder>> {
+    Ok(sqlx::query_as(
+        "SELECT room_id, herder, participant_id FROM seats WHERE participant_id IS NOT NULL ORDER BY room_id, herder",
+    )
+    .fetch_all(pool)
+    .await?)
+}
+
+/// Every participant, in id order.
+pub async fn participants(pool: &Pool) -> Result<Vec<ParticipantRow>> {
+    Ok(sqlx::query_as(
+        "SELECT id, corral_study, slot_id, session_index, assignment, entry, prolific_pid, study_id, session_id, step, consent_at, \
+         demographics, outcome, completion_code, comments, language, created_at, ended_at FROM participants ORDER BY id",
+    )
+    .fetch_all(pool)
+    .await?)
+}
+
+/// The study file (TOML) of study `id`, if there is one.
+pub async fn study_file(pool: &Pool, id: i64) -> Result<Option<String>> {
+    let file: Option<(String,)> = sqlx::query_as("SELECT file FROM studies WHERE id = ?").bind(id).fetch_optional(pool).await?;
+    Ok(file.map(|(f,)| f))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::db::store::{HerderRow, TargetRow};
+
+    #[tokio::test]
+    async fn tick_rows_read_back_as_they_were_written() {
+        let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
+        let path = std::env::temp_dir().join(format!("corral-ticks-{}-{nanos}.db", std::process::id()));
+        let pool = crate::db::store::open(&path).await.unwrap();
+        sqlx::query("INSERT INTO rooms (id, kind, purpose, spec, created_at) VALUES (1, 'solo', 'admin', '{}', 'now')")
+            .execute(&pool)
+            .await
+            .unwrap();
+        sqlx::query(
+            "INSERT INTO trials (id, room_id, trial_index, condition_source, condition_trial_id, seed, agents, params, started_at) \
+             VALUES (7, 1, 0, 'x', 1, 0, '[]', '{}', 'now')",
+        )
+        .execute(&pool)
+        .await
+        .unwrap();
+        // Live ticks (no recorded time) and imported ones (with one), odd numbers included.
+        let ticks: Vec<TickRecord> = (0..5u64)
+            .map(|k| TickRecord {
+                trial_id: 7,
+                tick: k,
+                herders: vec![
+                    HerderRow(0.1 * k as f64, -1.0 / 3.0, std::f64::consts::PI, 1e-300, -0.0, Some(3), None),
+                    HerderRow(2.5, 1e6, 0.0, 0.0, 0.0, None, Some(k as u8)),
+                ],
+                targets: vec![TargetRow(1.0, 2.0, 3.0, 4.0, k % 2 == 0)],
+                time_s: (k >= 2).then_some(0.1 + k as f64 / 3.0),
+            })
+            .collect();
+        let mut tx = pool.begin().await.unwrap();
+        let n = crate::db::store::insert_ticks(&mut tx, &ticks.iter().collect::<Vec<_>>()).await.unwrap();
+        tx.commit().await.unwrap();
+        assert_eq!(n, 5);
+        let first = tick_chunk(&pool, 7, i64::MIN, 3).await.unwrap();
+        let rest = tick_chunk(&pool, 7, first.last().unwrap().tick as i64, 3).await.unwrap();
+        assert_eq!(first.len(), 3);
+        assert_eq!([first, rest].concat(), ticks);
+        assert!(tick_chunk(&pool, 7, 4, 3).await.unwrap().is_empty());
+        assert!(tick_chunk(&pool, 8, i64::MIN, 3).await.unwrap().is_empty());
+        pool.close().await;
+        for ext in ["", "-wal", "-shm"] {
+            match std::fs::remove_file(format!("{}{ext}", path.display())) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => panic!("cannot remove {}{ext}: {e}", path.display()),
+                _ => {}
+            }
+        }
+    }
+}
