@@ -23,15 +23,30 @@ import gymnasium as _gymnasium
 from ._corral import (
     CARD_FORMAT,
     LAYOUT_VERSION,
+    LAYOUT_VERSION_V2,
     N_ACTIONS,
     OBS_DIM,
+    OBS_DIM_V2,
+    EventVecEnv,
     OnnxPolicy,
     VecEnv,
     layout,
     run_trials,
 )
 
-__all__ = ["CARD_FORMAT", "LAYOUT_VERSION", "N_ACTIONS", "OBS_DIM", "OnnxPolicy", "VecEnv", "layout", "run_trials"]
+__all__ = [
+    "CARD_FORMAT",
+    "LAYOUT_VERSION",
+    "LAYOUT_VERSION_V2",
+    "N_ACTIONS",
+    "OBS_DIM",
+    "OBS_DIM_V2",
+    "EventVecEnv",
+    "OnnxPolicy",
+    "VecEnv",
+    "layout",
+    "run_trials",
+]
 
 # `gymnasium.make("corral/Herding-v0", partner="sca", conditions="C", ...)`; without importing
 # corral first: `gymnasium.make("corral:corral/Herding-v0")`. The entry point is a string,
@@ -41,7 +56,7 @@ if "corral/Herding-v0" not in _gymnasium.registry:
 
 # Submodules on first use (`corral.envs.HerdingEnv` after a bare `import corral`); each
 # imports its own dependencies then, never here.
-_SUBMODULES = {"analysis", "envs", "evaluate", "export", "plots", "sb3", "throughput", "train"}
+_SUBMODULES = {"analysis", "envs", "evaluate", "export", "plots", "sb3", "throughput", "train", "train_v2"}
 
 
 def __getattr__(name: str):

@@ -7,7 +7,10 @@ slot in turn: beside the SCA heuristic AA (partner = SCA), beside itself (partne
 self), and SCA beside SCA for reference. Reports, per pairing, the success rate (every
 TA contained within the time limit), the median completion time (timeouts count as the
 limit) and how often the model's decisions equal what SCA would have chosen on the same
-scene. Runs in the Rust simulator with the model run by tract (the server's path).
+scene: at every 0.25 s decision tick (`sca_agreement`, mostly "keep the current target")
+and at decision events only (`sca_agreement_events`: no target, an escape, the 2 s
+check, the moments a `corral-obs-v2` model decides). Runs in the Rust simulator with the
+model run by tract (the server's path); v1 and v2 models alike.
 """
 
 from __future__ import annotations
@@ -26,12 +29,17 @@ from .export import card_path
 def summarise(trials: list[dict], model_slots: list[list[int]], time_limit_s: float) -> dict:
     durations = [t["duration_s"] if t["contained"] else time_limit_s for t in trials]
     agreement = [t["sca_agreement"][s] for t, slots in zip(trials, model_slots) for s in slots]
+    # Pooled over the trials' events (each event counts once).
+    ev = [(t["sca_agreement_events"][s], t["decision_events"][s]) for t, slots in zip(trials, model_slots) for s in slots]
+    n_ev = sum(n for _, n in ev)
     return {
         "trials": len(trials),
         "success_rate": round(sum(t["contained"] for t in trials) / len(trials), 4),
         "median_completion_s": round(statistics.median(durations), 2),
         "mean_completion_s": round(statistics.fmean(durations), 2),
         "sca_agreement": round(statistics.fmean(agreement), 4) if agreement else None,
+        "sca_agreement_events": round(sum(a * n for a, n in ev if n) / n_ev, 4) if n_ev else None,
+        "decision_events": n_ev,
     }
 
 
@@ -71,7 +79,7 @@ def main(argv=None) -> dict:
     results = evaluate(args.model, args.conditions, args.time_limit, args.seed, profile=args.profile)
     for name in ("partner_sca", "partner_self", "sca_with_sca"):
         r = results[name]
-        agree = "" if r["sca_agreement"] is None else f"  SCA agreement {r['sca_agreement']:.1%}"
+        agree = "" if r["sca_agreement"] is None else f"  SCA agreement {r['sca_agreement']:.1%} (at events {r['sca_agreement_events']:.1%})"
         print(f"{name:>13}: {r['trials']:3d} trials  success {r['success_rate']:.1%}  median {r['median_completion_s']:.1f} s{agree}")
     if args.write_card:
         path = card_path(Path(args.model))

@@ -155,7 +155,18 @@ def select_checkpoint(model: MaskablePPO, out: Path, name: str, args) -> dict:
 
 
 def main(argv=None) -> dict:
+    # `--layout v2`: the issue-16 problem (corral-obs-v2, decisions at events, DAgger of
+    # `plan` + PPO per second): corral.train_v2 takes the remaining options.
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--layout", choices=["v1", "v2"], default="v1")
+    known, rest = pre.parse_known_args(argv)
+    if known.layout == "v2":
+        from .train_v2 import main as main_v2
+
+        return main_v2(rest)
     ap = argparse.ArgumentParser(prog="python -m corral.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--layout", choices=["v1", "v2"], default="v1",
+                    help="v1: the SB3 MaskablePPO path below (corral-obs-v1); v2: python -m corral.train_v2 (see its --help)")
     ap.add_argument("--mode", choices=["sp", "hs"], required=True)
     ap.add_argument("--steps", type=int, default=1_000_000, help="environment steps (agent decisions) to train for")
     ap.add_argument("--envs", type=int, default=16, help="worlds stepped together (self-play has 2 agents per world)")

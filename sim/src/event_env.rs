@@ -113,6 +113,8 @@ struct Slot {
     tick: Option<TickState>,
     ret: f64,
     rng: Pcg64Mcg,
+    /// The episode's condition row index and world seed.
+    setup: (usize, u64),
 }
 
 /// What one [`EventEnv::step`] returns, one row per agent.
@@ -195,9 +197,17 @@ impl EventEnv {
         &self.slots[w].world
     }
 
+    /// How world `w`'s episode was built: the condition row (index into the usable
+    /// rows), the world seed and the learned herders' slots (to replay it elsewhere).
+    pub fn episode_setup(&self, w: usize) -> (usize, u64, Vec<usize>) {
+        let s = &self.slots[w];
+        (s.setup.0, s.setup.1, s.agents.iter().map(|a| a.herder).collect())
+    }
+
     fn new_episode(&self, mut rng: Pcg64Mcg) -> Slot {
         let c = &self.config;
-        let cond: &TrialCondition = &c.conditions[(rng.next_u64() % c.conditions.len() as u64) as usize];
+        let row = (rng.next_u64() % c.conditions.len() as u64) as usize;
+        let cond: &TrialCondition = &c.conditions[row];
         let world_seed = rng.next_u64();
         let dt = c.world.dt;
         let mut agents = Vec::new();
@@ -235,7 +245,7 @@ impl EventEnv {
         let mut world = artificial_world(cond, selectors, &c.model(), c.time_limit_s, world_seed);
         world.release_targets();
         let tick = Some(TickState::new(&world));
-        Slot { world, agents, partner, tick, ret: 0.0, rng }
+        Slot { world, agents, partner, tick, ret: 0.0, rng, setup: (row, world_seed) }
     }
 
     /// Plays the world on to the next decision of one of its learned herders, or to the

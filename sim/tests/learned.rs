@@ -69,7 +69,8 @@ fn hs_drl_beside_sca_contains_every_ta_in_90_percent_of_experiment_c() {
 }
 
 /// The cards' evaluation numbers are what this simulator gives (python/corral/evaluate.py
-/// wrote them through the same Rust path).
+/// wrote them through the same Rust path): a model that regressed (or a simulator change
+/// that moved it) fails here until it is re-evaluated.
 #[test]
 fn both_shipped_models_score_what_their_cards_say() {
     for name in ["hs-drl", "sp-drl"] {
@@ -86,7 +87,7 @@ fn both_shipped_models_score_what_their_cards_say() {
             assert!((median_completion(runs) - card_median).abs() < 0.02, "{name} {key}: card says {card_median} s");
         }
         assert_eq!(m.card().name, name);
-        assert_eq!(m.card().observation.dim, corral_sim::observation::OBS_DIM);
+        assert_eq!(m.card().observation.dim, m.obs_dim(), "{name}: the card's layout is the network's");
     }
 }
 
@@ -165,4 +166,30 @@ fn a_failing_model_keeps_its_last_decision_and_the_tick_goes_on() {
     assert_eq!(w.current_target(0), None, "kept its last decision (none)");
     assert_eq!(w.tick(), 100, "the tick went on");
     assert!(Path::new(ROOT).exists());
+}
+
+/// The shipped models are the `corral-obs-v2` ones (issue 16) and hold what replaced the
+/// v1 models: HS-DRL beside SCA 48/48 and SP-DRL beside itself 24/24, each with a median
+/// under the v1 model's (61.90 s and 69.82 s on this simulator).
+#[test]
+fn the_shipped_models_are_v2_and_beat_the_v1_models_they_replaced() {
+    let hs = model("models/hs-drl.onnx");
+    let sp = model("models/sp-drl.onnx");
+    for m in [&hs, &sp] {
+        assert_eq!(m.layout(), corral_sim::onnx::Layout::V2, "{}", m.card().name);
+    }
+    let mut with_sca = run_c(&[Some(&hs), None]);
+    with_sca.extend(run_c(&[None, Some(&hs)]));
+    let sp_self = run_c(&[Some(&sp), Some(&sp)]);
+    eprintln!(
+        "hs-drl + SCA: {:.3}, median {:.2} s; sp-drl + sp-drl: {:.3}, median {:.2} s",
+        success(&with_sca),
+        median_completion(&with_sca),
+        success(&sp_self),
+        median_completion(&sp_self)
+    );
+    assert_eq!(success(&with_sca), 1.0);
+    assert!(median_completion(&with_sca) < 61.90);
+    assert_eq!(success(&sp_self), 1.0);
+    assert!(median_completion(&sp_self) < 69.82);
 }

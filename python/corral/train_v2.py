@@ -1,0 +1,522 @@
+"""Train a `corral-obs-v2` target-selection policy (issue 16): DAgger distillation of the
+planning co-herder `plan`, then PPO fine-tuning with a per-second discount.
+
+    python -m corral.train_v2 --mode hs --out runs/v2-hs            # DAgger + PPO
+    python -m corral.train_v2 --mode sp --out runs/v2-sp
+    python -m corral.train_v2 --mode hs --out runs/v2-scratch --dagger-rounds 0 --critic-warmup 0   # PPO from scratch
+    python -m corral.train_v2 --mode hs --out runs/v2-hs --resume   # go on from DIR/state.pt
+
+(also `python -m corral.train --layout v2 ...`). The environment is `sim::event_env`
+(through `corral._corral.EventVecEnv`): a learned herder decides at events only (no
+target, an escape, the 2 s "keep or switch" check), each step reports the simulated
+seconds it covered (`dt_s`), and the reward is in time (-1/60 per simulated second, +0.1
+per containment, -0.2 per escape, divided by the number of TAs).
+
+1. DAgger: round 0 rolls in with `plan` itself, later rounds with the learner (masked
+   argmax); `plan` labels every state visited (its decision on that very scene); the
+   actor is fitted on the aggregate (cross-entropy, masked logits).
+2. Critic warm-up: value regression on the learner's own rollouts, actor frozen.
+3. PPO (clipped, large batches): per-row transitions from one decision to the row's
+   next, advantages by GAE with `gamma ** dt_s` per transition (a discount per second of
+   simulated time, not per step).
+
+Every candidate (the DAgger result, each PPO checkpoint) is exported and played, as the
+server plays it (tract), on the validation starts only (`random:48:SEED+1000`: neither
+training nor evaluation rows); the best mean completion time is shipped. `DIR/state.pt`
+holds everything to resume (weights, optimisers, DAgger data, the phase reached,
+candidates). Writes `DIR/curve.csv` (validation success and completion vs PPO steps),
+`DIR/curve.svg`, `DIR/candidates/*.onnx`, and `DIR/NAME.onnx` with its card, checked
+torch = onnxruntime = tract.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from ._corral import CARD_FORMAT, LAYOUT_VERSION_V2, N_ACTIONS, OBS_DIM_V2, EventVecEnv, OnnxPolicy, layout, run_trials
+
+OPSET = 18
+
+
+class Net(nn.Module):
+    """Actor and critic, separate MLPs (2 x 128, tanh) over the 88 v2 features. The
+    per-TA slots are sorted (nearest open TA first), so a plain MLP sees them in a
+    stable order."""
+
+    def __init__(self, hidden: int = 128):
+        super().__init__()
+        self.actor = nn.Sequential(nn.Linear(OBS_DIM_V2, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, N_ACTIONS))
+        self.critic = nn.Sequential(nn.Linear(OBS_DIM_V2, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, 1))
+        with torch.no_grad():
+            self.actor[-1].weight.mul_(0.01)
+
+    @staticmethod
+    def masked(logits: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
+        return logits.masked_fill(~masks, -1e9)
+
+
+def masked_argmax(logits: np.ndarray, masks: np.ndarray) -> np.ndarray:
+    """The server's rule: highest allowed logit, ties to the lowest action."""
+    return np.where(masks, logits, -np.inf).argmax(axis=1)
+
+
+def act(net: Net, obs: np.ndarray, masks: np.ndarray, sample: bool, rng: np.random.Generator):
+    with torch.no_grad():
+        o = torch.as_tensor(obs)
+        m = torch.as_tensor(masks)
+        logits = Net.masked(net.actor(o), m)
+        value = net.critic(o).squeeze(1).numpy()
+        if sample:
+            probs = torch.softmax(logits, 1).numpy().astype(np.float64)
+            probs /= probs.sum(1, keepdims=True)
+            u = rng.random((len(probs), 1))
+            a = (probs.cumsum(1) < u).sum(1).clip(0, N_ACTIONS - 1)
+        else:
+            a = masked_argmax(logits.numpy(), masks)
+        logp = torch.log_softmax(logits, 1).numpy()[np.arange(len(a)), a]
+    return a.astype(np.int64), logp, value
+
+
+# ---------------------------------------------------------------- export and checks
+
+
+def card_path(model: Path) -> Path:
+    return model.with_name(model.name.removesuffix(".onnx") + ".card.json")
+
+
+def export(net: Net, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None) -> dict:
+    import onnx
+
+    actor = net.actor.to("cpu").eval()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with torch.no_grad():
+        torch.onnx.export(
+            actor,
+            (torch.zeros((2, OBS_DIM_V2)),),
+            str(path),
+            input_names=["obs"],
+            output_names=["logits"],
+            dynamic_shapes=({0: torch.export.Dim("batch")},),
+            opset_version=OPSET,
+            dynamo=True,
+            external_data=False,
+            verbose=False,
+        )
+    opset = next(o.version for o in onnx.load(str(path)).opset_import if o.domain in ("", "ai.onnx"))
+    card = {
+        "format": CARD_FORMAT,
+        "name": name,
+        "mode": mode,
+        "observation": layout(LAYOUT_VERSION_V2),
+        "input": "obs",
+        "output": "logits",
+        "opset": opset,
+        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "training": training,
+        "evaluation": evaluation or {},
+    }
+    card_path(path).write_text(json.dumps(card, indent=2) + "\n")
+    return card
+
+
+def verify(path: Path, net: Net, obs: np.ndarray, masks: np.ndarray) -> dict:
+    """torch = onnxruntime = tract on `obs`: the same masked-argmax action everywhere
+    (raises otherwise); returns the largest logit differences."""
+    import onnx
+    import onnxruntime as ort
+
+    onnx.checker.check_model(str(path))
+    with torch.no_grad():
+        t = net.actor(torch.as_tensor(obs)).numpy()
+    o = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(["logits"], {"obs": obs})[0]
+    tract = OnnxPolicy(str(path))
+    r = tract.logits(obs)
+    acts = [masked_argmax(t, masks), masked_argmax(o, masks), tract.act(obs, masks)]
+    for a, label in zip(acts[1:], ("onnxruntime", "tract")):
+        bad = np.flatnonzero(a != acts[0])
+        if bad.size:
+            raise AssertionError(f"{label} disagrees with torch on {bad.size} of {len(obs)} observations")
+    return {
+        "observations": int(len(obs)),
+        "max_abs_logit_diff_onnxruntime": float(np.abs(t - o).max()),
+        "max_abs_logit_diff_tract": float(np.abs(t - r).max()),
+        "actions_equal": True,
+    }
+
+
+def validate(path: Path, mode: str, conditions: str, time_limit_s: float, profile: str = "improved") -> dict:
+    """Plays an exported model as the server would (tract) on `conditions`: beside SCA in
+    each slot (hs) or beside itself (sp)."""
+    m = f"onnx:{path}"
+    runs = [[m, "sca"], ["sca", m]] if mode == "hs" else [[m, m]]
+    trials = [t for p in runs for t in run_trials(p, conditions=conditions, time_limit_s=time_limit_s, profile=profile)]
+    d = [t["duration_s"] if t["contained"] else time_limit_s for t in trials]
+    return {
+        "trials": len(trials),
+        "success_rate": round(sum(t["contained"] for t in trials) / len(trials), 4),
+        "median_completion_s": round(statistics.median(d), 2),
+        "mean_completion_s": round(statistics.fmean(d), 2),
+    }
+
+
+# ---------------------------------------------------------------- DAgger
+
+
+def dagger_round(env: EventVecEnv, net: Net, labels: int, beta: float, rng, teacher: str, bar) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
+    """Visits `labels` decision states, acting with the teacher with probability `beta`
+    (per decision) and with the learner otherwise; the teacher labels every one."""
+    d = env.observe()
+    xs, ms, ys, eps = [], [], [], []
+    n = 0
+    while n < labels:
+        dec = d["deciding"]
+        target = env.teacher_actions(teacher)
+        mine, _, _ = act(net, d["obs"], d["masks"], sample=False, rng=rng)
+        xs.append(d["obs"][dec])
+        ms.append(d["masks"][dec])
+        ys.append(target[dec])
+        use_teacher = rng.random(len(target)) < beta
+        a = np.where(use_teacher, target, mine)
+        d = env.step(a)
+        eps += d["episodes"]
+        n += int(dec.sum())
+        bar.update(int(dec.sum()))
+    return np.concatenate(xs), np.concatenate(ms), np.concatenate(ys), eps
+
+
+def fit_actor(net: Net, x, m, y, epochs: int, lr: float, seed: int) -> float:
+    g = torch.Generator().manual_seed(seed)
+    opt = torch.optim.Adam(net.actor.parameters(), lr=lr)
+    x, m, y = torch.as_tensor(x), torch.as_tensor(m), torch.as_tensor(y)
+    for _ in range(epochs):
+        perm = torch.randperm(len(x), generator=g)
+        for i in range(0, len(x), 512):
+            idx = perm[i : i + 512]
+            loss = nn.functional.cross_entropy(Net.masked(net.actor(x[idx]), m[idx]), y[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    with torch.no_grad():
+        return float((Net.masked(net.actor(x), m).argmax(1) == y).float().mean())
+
+
+# ---------------------------------------------------------------- PPO with gamma ** dt
+
+
+def rollout(env: EventVecEnv, net: Net, decisions: int, rng, state: dict) -> dict:
+    """At least `decisions` transitions (one per decision of a row, to that row's next
+    decision or the episode's end): obs, mask, action, logp, value, reward, dt, terminal,
+    next value, successor index (the same row's next transition, -1 if none)."""
+    d = state.get("last") or env.observe()
+    buf = {k: [] for k in ("obs", "mask", "act", "logp", "val", "rew", "dt", "term", "next_val", "succ")}
+    pend: dict[int, int] = {}
+    eps = []
+    n = 0
+
+    def close(i, next_val, term):
+        buf["next_val"][i] = next_val
+        buf["term"][i] = term
+
+    while True:
+        dec = d["deciding"]
+        a, logp, val = act(net, d["obs"], d["masks"], sample=True, rng=rng)
+        for r in np.flatnonzero(dec):
+            if r in pend:  # the row's previous transition ends at this decision
+                close(pend[r], float(val[r]), False)
+                buf["succ"][pend[r]] = len(buf["obs"])
+            pend[r] = len(buf["obs"])
+            for k, v in (("obs", d["obs"][r]), ("mask", d["masks"][r]), ("act", a[r]), ("logp", logp[r]), ("val", val[r])):
+                buf[k].append(v)
+            buf["rew"].append(0.0)
+            buf["dt"].append(0.0)
+            buf["term"].append(False)
+            buf["next_val"].append(0.0)
+            buf["succ"].append(-1)
+            n += 1
+        if n >= decisions:
+            break
+        d = env.step(a)
+        for r, i in pend.items():
+            buf["rew"][i] += float(d["rewards"][r])
+            buf["dt"][i] += float(d["dt_s"][r])
+        ended = np.flatnonzero(d["terminated"] | d["truncated"])
+        if ended.size:
+            with torch.no_grad():
+                fv = net.critic(torch.as_tensor(d["final_obs"][ended])).squeeze(1).numpy()
+            for r, v in zip(ended, fv):
+                if r in pend:
+                    close(pend.pop(r), 0.0 if d["terminated"][r] else float(v), bool(d["terminated"][r]))
+        eps += d["episodes"]
+    # Open transitions at the end: bootstrap from the row's own value estimate of now.
+    for r, i in pend.items():
+        buf["next_val"][i] = float(buf["val"][i])
+    # The rows that decide now act at the start of the next rollout (their transitions
+    # there start afresh): keep the env's current state for it.
+    state["last"] = d
+    out = {k: np.asarray(v) for k, v in buf.items()}
+    open_rows = np.array(sorted(pend.values()), dtype=np.int64)
+    out["open"] = np.zeros(len(out["obs"]), dtype=bool)
+    out["open"][open_rows] = True
+    out["episodes"] = eps
+    return out
+
+
+def advantages(b: dict, gamma_s: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    g = gamma_s ** b["dt"]
+    delta = b["rew"] + g * b["next_val"] * (~b["term"]) - b["val"]
+    adv = np.zeros_like(delta)
+    for i in range(len(delta) - 1, -1, -1):
+        s = b["succ"][i]
+        adv[i] = delta[i] + (g[i] * lam * adv[s] if s >= 0 and not b["term"][i] else 0.0)
+    return adv, adv + b["val"]
+
+
+def ppo_update(net: Net, opt_actor, opt_critic, b: dict, adv, ret, args, actor_on: bool, seed: int) -> dict:
+    keep = ~b["open"]
+    o = torch.as_tensor(b["obs"][keep], dtype=torch.float32)
+    m = torch.as_tensor(b["mask"][keep])
+    a = torch.as_tensor(b["act"][keep])
+    old = torch.as_tensor(b["logp"][keep], dtype=torch.float32)
+    A = torch.as_tensor(adv[keep], dtype=torch.float32)
+    A = (A - A.mean()) / (A.std() + 1e-8)
+    R = torch.as_tensor(ret[keep], dtype=torch.float32)
+    g = torch.Generator().manual_seed(seed)
+    stats = {"clip_frac": 0.0, "value_loss": 0.0, "kl": 0.0}
+    n = len(o)
+    for _ in range(args.ppo_epochs):
+        perm = torch.randperm(n, generator=g)
+        for i in range(0, n, args.minibatch):
+            idx = perm[i : i + args.minibatch]
+            vloss = ((net.critic(o[idx]).squeeze(1) - R[idx]) ** 2).mean()
+            opt_critic.zero_grad()
+            vloss.backward()
+            nn.utils.clip_grad_norm_(net.critic.parameters(), 0.5)
+            opt_critic.step()
+            stats["value_loss"] = float(vloss.detach())
+            if actor_on:
+                logp = torch.log_softmax(Net.masked(net.actor(o[idx]), m[idx]), 1).gather(1, a[idx, None]).squeeze(1)
+                ratio = torch.exp(logp - old[idx])
+                loss = -torch.min(ratio * A[idx], ratio.clamp(1 - args.clip, 1 + args.clip) * A[idx]).mean()
+                opt_actor.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(net.actor.parameters(), 0.5)
+                opt_actor.step()
+                stats["clip_frac"] = float(((ratio - 1).abs() > args.clip).float().mean())
+                stats["kl"] = float((old[idx] - logp).mean())
+    return stats
+
+
+# ---------------------------------------------------------------- the run
+
+
+def save_state(out: Path, st: dict) -> None:
+    tmp = out / "state.pt.tmp"
+    torch.save(st, tmp)
+    tmp.replace(out / "state.pt")
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(prog="python -m corral.train_v2", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--mode", choices=["sp", "hs"], required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--name", default=None, help="model name (default: sp-drl / hs-drl)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--envs", type=int, default=16, help="worlds stepped together")
+    ap.add_argument("--conditions", nargs="+", default=None, help="training starts (default random:50000:SEED)")
+    ap.add_argument("--validation", default=None, help="checkpoint selection starts (default random:48:SEED+1000; never the evaluation file)")
+    ap.add_argument("--time-limit", type=float, default=300.0)
+    ap.add_argument("--teacher", choices=["plan", "sca"], default="plan")
+    ap.add_argument("--dagger-rounds", type=int, default=4, help="0: no distillation (PPO from scratch)")
+    ap.add_argument("--dagger-labels", type=int, default=12_000, help="teacher labels per DAgger round")
+    ap.add_argument("--dagger-epochs", type=int, default=15)
+    ap.add_argument("--critic-warmup", type=int, default=40_000, help="decisions of value-only training before PPO moves the actor")
+    ap.add_argument("--ppo-steps", type=int, default=200_000, help="PPO decisions (after the warm-up)")
+    ap.add_argument("--rollout", type=int, default=8192, help="decisions per PPO update (large batches)")
+    ap.add_argument("--minibatch", type=int, default=2048)
+    ap.add_argument("--ppo-epochs", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=3e-5, help="actor learning rate in PPO")
+    ap.add_argument("--critic-lr", type=float, default=3e-4)
+    ap.add_argument("--clip", type=float, default=0.1)
+    ap.add_argument("--gamma", type=float, default=0.99, help="discount per simulated second")
+    ap.add_argument("--lam", type=float, default=0.95, help="GAE lambda per decision")
+    ap.add_argument("--validate-every", type=int, default=50_000, help="PPO decisions between validated checkpoints")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--resume", action="store_true", help="go on from DIR/state.pt")
+    args = ap.parse_args(argv)
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    args.conditions = args.conditions or [f"random:50000:{args.seed}"]
+    args.validation = args.validation or f"random:48:{args.seed + 1000}"
+    name = args.name or f"{args.mode}-drl"
+    out: Path = args.out
+    (out / "candidates").mkdir(parents=True, exist_ok=True)
+    env = EventVecEnv(args.mode, args.envs, args.conditions, seed=args.seed, time_limit_s=args.time_limit)
+    net = Net()
+    opt_actor = torch.optim.Adam(net.actor.parameters(), lr=args.lr)
+    opt_critic = torch.optim.Adam(net.critic.parameters(), lr=args.critic_lr)
+    rng = np.random.default_rng(args.seed)
+    st = {"phase": "dagger", "round": 0, "ppo_steps": 0, "data": None, "candidates": [], "curve": [], "dagger": [], "wall_s": 0.0}
+    if args.resume and (out / "state.pt").exists():
+        st = torch.load(out / "state.pt", weights_only=False)
+        net.load_state_dict(st["net"])
+        opt_actor.load_state_dict(st["opt_actor"])
+        opt_critic.load_state_dict(st["opt_critic"])
+        rng = np.random.default_rng(st["rng"])
+        env.reset(st["env_seed"])
+        print(f"resumed: phase {st['phase']}, round {st['round']}, PPO decisions {st['ppo_steps']}")
+    started = time.time() - st["wall_s"]
+
+    def checkpoint():
+        st.update(net=net.state_dict(), opt_actor=opt_actor.state_dict(), opt_critic=opt_critic.state_dict(),
+                  rng=int(rng.integers(2**63)), env_seed=int(rng.integers(2**63)), wall_s=time.time() - started)
+        save_state(out, st)
+
+    def candidate(label: str, steps: int):
+        path = out / "candidates" / f"{name}-{label}.onnx"
+        export(net, path, name, args.mode, {"candidate": label})
+        r = validate(path, args.mode, args.validation, args.time_limit)
+        row = {"label": label, "ppo_steps": steps, "path": str(path), "state": {k: v.clone() for k, v in net.state_dict().items()}, **r}
+        st["candidates"].append(row)
+        st["curve"].append({"ppo_steps": steps, "wall_s": round(time.time() - started, 1), **r})
+        tqdm.write(f"{label}: validation success {r['success_rate']:.3f}, median {r['median_completion_s']:.1f} s, mean {r['mean_completion_s']:.1f} s")
+
+    # 1. DAgger.
+    if st["phase"] == "dagger":
+        data = st["data"]
+        while st["round"] < args.dagger_rounds:
+            k = st["round"]
+            beta = 1.0 if k == 0 else 0.0
+            with tqdm(total=args.dagger_labels, desc=f"DAgger round {k} (beta {beta})", unit="label", unit_scale=True) as bar:
+                x, m, y, eps = dagger_round(env, net, args.dagger_labels, beta, rng, args.teacher, bar)
+            data = (x, m, y) if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, (x, m, y)))
+            acc = fit_actor(net, *data, epochs=args.dagger_epochs, lr=1e-3, seed=args.seed + k)
+            roll = {"round": k, "beta": beta, "labels": int(len(data[0])), "train_accuracy": round(acc, 4),
+                    "episodes": len(eps), "success_rate": round(float(np.mean([e["contained"] for e in eps])), 4) if eps else None,
+                    "median_duration_s": round(float(np.median([e["duration_s"] for e in eps])), 2) if eps else None}
+            st["dagger"].append(roll)
+            tqdm.write(json.dumps(roll))
+            st["round"] += 1
+            st["data"] = data
+            checkpoint()
+        st["phase"] = "warmup"
+        st["data"] = None
+        env.reset(int(rng.integers(2**63)))
+        candidate("dagger" if args.dagger_rounds else "init", 0)
+        checkpoint()
+
+    # 2. Critic warm-up, 3. PPO.
+    rstate: dict = {}
+    total = args.critic_warmup + args.ppo_steps
+    done = st.get("warmup_steps", 0) + st["ppo_steps"]
+    next_val = (st["ppo_steps"] // args.validate_every + 1) * args.validate_every
+    with tqdm(total=total, initial=done, desc="critic warm-up + PPO", unit="decision", unit_scale=True) as bar:
+        while st.get("warmup_steps", 0) < args.critic_warmup or st["ppo_steps"] < args.ppo_steps:
+            actor_on = st.get("warmup_steps", 0) >= args.critic_warmup
+            b = rollout(env, net, args.rollout, rng, rstate)
+            adv, ret = advantages(b, args.gamma, args.lam)
+            stats = ppo_update(net, opt_actor, opt_critic, b, adv, ret, args, actor_on, seed=args.seed + done)
+            n = len(b["obs"])
+            done += n
+            if actor_on:
+                st["ppo_steps"] += n
+            else:
+                st["warmup_steps"] = st.get("warmup_steps", 0) + n
+            eps = b["episodes"]
+            bar.update(n)
+            if eps:
+                bar.set_postfix(success=f"{np.mean([e['contained'] for e in eps]):.2f}", dur=f"{np.median([e['duration_s'] for e in eps]):.0f}s",
+                                v=f"{stats['value_loss']:.3f}", clip=f"{stats['clip_frac']:.2f}")
+            if actor_on and st["ppo_steps"] >= next_val:
+                candidate(f"ppo{st['ppo_steps']}", st["ppo_steps"])
+                next_val += args.validate_every
+                checkpoint()
+    if not st["candidates"] or st["candidates"][-1]["ppo_steps"] != st["ppo_steps"]:
+        candidate(f"ppo{st['ppo_steps']}", st["ppo_steps"])
+    st["phase"] = "done"
+    checkpoint()
+    wall = time.time() - started
+
+    # Selection on the validation starts only.
+    best = min(st["candidates"], key=lambda c: (c["mean_completion_s"], -c["ppo_steps"]))
+    net.load_state_dict(best["state"])
+    with (out / "curve.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["ppo_steps", "wall_s", "trials", "success_rate", "median_completion_s", "mean_completion_s"])
+        w.writeheader()
+        w.writerows(st["curve"])
+    curve_svg(out / "curve.csv", out / "curve.svg", f"{name} (v2): validation starts vs PPO decisions")
+    training = {
+        "algorithm": "DAgger distillation of `plan`, then PPO (clipped, per-second discount)" if args.dagger_rounds else "PPO from scratch",
+        "trainer": "python/corral/train_v2.py (own PPO: SB3 has no per-step discount)",
+        "policy": "MLP 2x128 tanh, separate actor and critic; sorted TA slots",
+        "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[args.mode],
+        "environment": "sim::event_env: decisions at events (no target, escape, 2 s check), keep by default",
+        "reward": {"per_second": -1 / 60, "contained": "0.1 / N_TA", "escaped": "-0.2 / N_TA"},
+        "seed": args.seed,
+        "worlds": args.envs,
+        "conditions": args.conditions,
+        "time_limit_s": args.time_limit,
+        "dagger": {"teacher": args.teacher, "rounds": st["dagger"], "labels_per_round": args.dagger_labels, "epochs": args.dagger_epochs},
+        "hyperparameters": {k: getattr(args, k) for k in ("critic_warmup", "ppo_steps", "rollout", "minibatch", "ppo_epochs", "lr", "critic_lr", "clip", "gamma", "lam")},
+        "ppo_decisions": st["ppo_steps"],
+        "wall_time_s": round(wall, 1),
+        "machine": f"{platform.machine()}, {torch.get_num_threads()} torch thread(s), torch {torch.__version__}",
+        "curve": st["curve"],
+        "selection": {
+            "validation": args.validation,
+            "criterion": "lowest mean completion time on the validation starts (timeouts count as the limit)",
+            "candidates": [{k: v for k, v in c.items() if k != "state"} for c in st["candidates"]],
+            "chosen": best["label"],
+        },
+    }
+    onnx_path = out / f"{name}.onnx"
+    card = export(net, onnx_path, name, args.mode, training)
+    d = env.observe()
+    probe = np.concatenate([d["obs"], rng.normal(0, 0.5, size=(256, OBS_DIM_V2)).astype(np.float32)])
+    pm = np.concatenate([d["masks"], np.ones((256, N_ACTIONS), dtype=bool)])
+    check = verify(onnx_path, net, probe, pm)
+    card["training"]["export_check"] = check
+    card_path(onnx_path).write_text(json.dumps(card, indent=2) + "\n")
+    print(json.dumps({"model": str(onnx_path), "sha256": card["sha256"], "chosen": best["label"], "wall_time_s": training["wall_time_s"], "check": check}))
+    return card
+
+
+def curve_svg(curve_csv: Path, out_svg: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(csv.DictReader(curve_csv.open()))
+    x = [int(r["ppo_steps"]) / 1e3 for r in rows]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), constrained_layout=True)
+    axes[0].plot(x, [float(r["success_rate"]) for r in rows], "o-", lw=1.2, color="#b22222")
+    axes[0].set_ylim(-0.02, 1.02)
+    axes[0].set_title("validation trials with every TA contained", fontsize=10)
+    axes[1].plot(x, [float(r["median_completion_s"]) for r in rows], "o-", lw=1.2, color="#b22222", label="median")
+    axes[1].plot(x, [float(r["mean_completion_s"]) for r in rows], "s--", lw=1.0, color="#555555", label="mean")
+    axes[1].set_title("validation completion time, s", fontsize=10)
+    axes[1].legend(fontsize=8)
+    for ax in axes:
+        ax.set_xlabel("PPO decisions (thousands)")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=11)
+    fig.savefig(out_svg)
+    plt.close(fig)
+    return out_svg
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,56 @@
+"""The v2 problem (issue 16): the event-driven environment, the teacher labels, and a
+short DAgger + PPO run that exports a v2 model (checked torch = onnxruntime = tract)
+and resumes from its state."""
+
+import json
+
+import numpy as np
+
+import corral
+from corral.train_v2 import main
+
+
+def test_event_env_decides_at_events_and_reports_time():
+    env = corral.EventVecEnv("sp", 4, ["C"], seed=5)
+    d = env.observe()
+    assert d["obs"].shape == (8, corral.OBS_DIM_V2)
+    assert d["deciding"].tolist() == [True, False] * 4, "slot 0 of each world first"
+    total_dt, steps, episodes = 0.0, 0, []
+    while len(episodes) < 4:
+        a = env.teacher_actions("plan")
+        dec = d["deciding"]
+        assert (a[~dec] == 0).all()
+        assert d["masks"][np.flatnonzero(dec), a[dec]].all(), "plan's labels are allowed actions"
+        d = env.step(a)
+        assert (d["dt_s"] >= 0).all() and (d["dt_s"] <= 2.0 + 1e-3).all()
+        # Reward in time: -dt/60 plus shaping.
+        shaping = d["rewards"] + d["dt_s"] / 60.0
+        assert np.all(np.isclose(shaping, 0, atol=1e-5) | (np.abs(shaping) > 1e-3))
+        total_dt += float(d["dt_s"][0])
+        steps += 1
+        episodes += d["episodes"]
+    assert all(e["contained"] for e in episodes)
+    # Far fewer decisions than one per 0.25 s.
+    assert all(e["steps"] < e["duration_s"] / 0.25 / 2 for e in episodes), episodes
+
+
+def test_a_short_v2_run_exports_a_checked_model_and_resumes(tmp_path):
+    args = ["--mode", "hs", "--out", str(tmp_path), "--envs", "4", "--dagger-rounds", "1", "--dagger-labels", "300",
+            "--dagger-epochs", "2", "--critic-warmup", "300", "--ppo-steps", "600", "--rollout", "300", "--minibatch", "128",
+            "--validate-every", "600", "--validation", "random:4:9"]
+    card = main(args)
+    assert card["observation"]["version"] == corral.LAYOUT_VERSION_V2 and card["observation"]["dim"] == corral.OBS_DIM_V2
+    on_disk = json.loads((tmp_path / "hs-drl.card.json").read_text())
+    assert on_disk["sha256"] == card["sha256"]
+    assert on_disk["training"]["export_check"]["actions_equal"]
+    assert on_disk["training"]["dagger"]["rounds"][0]["labels"] >= 300
+    labels = [c["label"] for c in on_disk["training"]["selection"]["candidates"]]
+    assert labels[0] == "dagger" and on_disk["training"]["selection"]["chosen"] in labels
+    assert on_disk["training"]["selection"]["validation"] == "random:4:9"
+    trials = corral.run_trials([f"onnx:{tmp_path / 'hs-drl.onnx'}", "sca"], conditions="C", time_limit_s=60.0)
+    assert len(trials) == 24 and all(len(t["sca_agreement_events"]) == 2 for t in trials)
+    first = on_disk["training"]["ppo_decisions"]
+    # Resume: the state is picked up (no DAgger again), PPO goes on to the new total.
+    again = main([*args[:-6], "--ppo-steps", "1200", "--validate-every", "600", "--validation", "random:4:9", "--resume"])
+    assert again["training"]["ppo_decisions"] >= 1200 > first
+    assert len(again["training"]["dagger"]["rounds"]) == 1
