@@ -4,6 +4,7 @@
 //! themselves (buttons, headings, the HUD) — each with a default that suits the study's
 //! design when the study file leaves it out. Also the human pages a refused link gets.
 
+use corral_protocol::http::{ChoiceView, QuestionKind, QuestionView};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -877,20 +878,32 @@ impl Content {
     }
 
     /// The questionnaire as the browser renders it, in `lang`.
-    pub fn questions_view(&self, lang: &str) -> Vec<serde_json::Value> {
+    pub fn questions_view(&self, lang: &str) -> Vec<QuestionView> {
         let d = &self.languages[0];
         self.questions
             .iter()
-            .map(|q| {
-                serde_json::json!({
-                    "id": q.id, "type": q.kind, "label": q.label.get(lang, d), "help": q.help.as_ref().map(|h| h.get(lang, d)),
-                    "options": q.options.iter().map(|o| match o {
-                        Choice::Value(v) => serde_json::json!({ "value": v, "label": v }),
-                        Choice::Labelled { value, label } => serde_json::json!({ "value": value, "label": label.get(lang, d) }),
-                    }).collect::<Vec<_>>(),
-                    "min": q.min, "max": q.max, "integer": q.integer, "max_length": q.max_length.unwrap_or(500),
-                    "required": q.required, "prefer_not_to_say": q.prefer_not_to_say,
-                })
+            .map(|q| QuestionView {
+                id: q.id.clone(),
+                // A study file's types are checked when it is read (`validate`).
+                kind: QuestionKind::parse(&q.kind).unwrap_or(QuestionKind::Text),
+                label: q.label.get(lang, d).to_string(),
+                help: q.help.as_ref().map(|h| h.get(lang, d).to_string()),
+                options: q
+                    .options
+                    .iter()
+                    .map(|o| match o {
+                        Choice::Value(v) => ChoiceView { value: v.clone(), label: v.clone() },
+                        Choice::Labelled { value, label } => {
+                            ChoiceView { value: value.clone(), label: label.get(lang, d).to_string() }
+                        }
+                    })
+                    .collect(),
+                min: q.min,
+                max: q.max,
+                integer: q.integer,
+                max_length: q.max_length.unwrap_or(500),
+                required: q.required,
+                prefer_not_to_say: q.prefer_not_to_say,
             })
             .collect()
     }
@@ -960,16 +973,9 @@ fn esc(s: &str) -> String {
 }
 
 /// A whole page for a browser: a refused link or a broken one (what happened, what to
-/// do, whom to contact), never JSON.
-pub fn human_page(
-    status: axum::http::StatusCode,
-    title: &str,
-    text: &str,
-    contact: &str,
-    lang: &str,
-) -> axum::response::Response {
-    use axum::response::IntoResponse;
-    let body = format!(
+/// do, whom to contact), never JSON. Every text is escaped.
+pub fn refusal_html(title: &str, text: &str, contact: &str, lang: &str) -> String {
+    format!(
         "<!doctype html><html lang=\"{}\"><head><meta charset=\"utf-8\"><meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">\
 <title>{t}</title><style>body{{margin:0;background:#111;font:16px/1.5 system-ui,sans-serif}}main{{max-width:40rem;margin:0 auto;padding:3rem 1.5rem;\
 background:#fafaf7;color:#222;min-height:100vh;box-sizing:border-box}}h1{{margin-top:0}}.contact{{color:#555}}</style></head>\
@@ -978,13 +984,7 @@ background:#fafaf7;color:#222;min-height:100vh;box-sizing:border-box}}h1{{margin
         t = esc(title),
         x = esc(text),
         c = esc(contact),
-    );
-    (
-        status,
-        [(axum::http::header::CONTENT_TYPE, "text/html; charset=utf-8"), (axum::http::header::CACHE_CONTROL, "no-store")],
-        body,
     )
-        .into_response()
 }
 
 #[cfg(test)]

@@ -6,8 +6,11 @@
 
 pub mod conditions;
 pub mod content;
+pub mod flow;
 pub mod limits;
 pub mod metrics;
+pub mod phase;
 pub mod policies;
+pub mod rooms;
 pub mod studies;
 pub mod trials;

@@ -10,5 +10,8 @@ pub type Pool = sqlx::SqlitePool;
 pub mod admin;
 pub mod export;
 pub mod import;
+pub mod lab;
+pub mod participants;
+pub mod rooms;
 pub mod store;
 pub mod studies;

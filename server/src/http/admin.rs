@@ -12,8 +12,7 @@ use axum::http::request::Parts;
 use axum::http::{Method, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum_extra::extract::cookie::{Cookie, CookieJar, SameSite};
-use serde::Deserialize;
-use sqlx::SqlitePool;
+use crate::db::Pool;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -30,7 +29,7 @@ pub const LOGIN_WINDOW: Duration = Duration::from_secs(300);
 /// Appends to the audit log.
 /// A write that fails is logged with what it would have recorded (the request it audits
 /// has already happened or been refused, so it is not undone).
-pub async fn audit(pool: &SqlitePool, admin: Option<i64>, action: &str, detail: serde_json::Value) {
+pub async fn audit(pool: &Pool, admin: Option<i64>, action: &str, detail: serde_json::Value) {
     if let Err(e) = crate::db::admin::audit(pool, admin, action, &detail).await {
         tracing::error!(action, admin, %detail, "the audit log could not be written: {e}");
     }
@@ -68,12 +67,7 @@ impl FromRequestParts<Arc<App>> for AdminSession {
 }
 
 /// Login form.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Login {
-    pub name: String,
-    pub password: String,
-}
+pub use corral_protocol::http::LoginRequest as Login;
 
 /// Login attempts in flight or failed, per (address, name) and per address. An attempt
 /// is recorded when it is admitted, in the same step as the check (so concurrent
@@ -203,7 +197,7 @@ pub async fn login(
     }
     audit(&app.pool, Some(admin_id), "login", serde_json::json!({ "name": form.name })).await;
     let jar = jar.add(session_cookie(token, SESSION_S as i64, secure_cookies(&app)));
-    (jar, Json(serde_json::json!({ "name": form.name, "csrf": csrf }))).into_response()
+    (jar, Json(corral_protocol::http::AdminMe { name: form.name, csrf })).into_response()
 }
 
 /// `POST /api/admin/logout`.
@@ -216,12 +210,12 @@ pub async fn logout(State(app): State<Arc<App>>, admin: AdminSession, jar: Cooki
     }
     audit(&app.pool, Some(admin.admin_id), "logout", serde_json::json!({})).await;
     let jar = jar.add(session_cookie(String::new(), 0, secure_cookies(&app)));
-    (jar, Json(serde_json::json!({ "ok": true }))).into_response()
+    (jar, Json(corral_protocol::http::LoggedOut { ok: true })).into_response()
 }
 
 /// `GET /api/admin/me`: who is logged in, and the CSRF token to send with changes.
 pub async fn me(admin: AdminSession) -> Response {
-    Json(serde_json::json!({ "name": admin.name, "csrf": admin.csrf })).into_response()
+    Json(corral_protocol::http::AdminMe { name: admin.name, csrf: admin.csrf }).into_response()
 }
 
 /// Marks a response as not for caches (admin data).

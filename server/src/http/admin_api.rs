@@ -3,31 +3,29 @@
 //! the export bundle as a zip. Every route needs an [`AdminSession`].
 
 use crate::http::admin::{AdminSession, audit, no_store};
-use crate::http::routes::{Caller, RoomRequest, resolve};
+use crate::core::rooms::{Caller, RoomRequest, resolve};
 use crate::http::state::{App, json_error as err};
 use crate::files::export::{Format, export};
 use axum::Json;
 use axum::extract::{Path, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
+use corral_protocol::http as api;
 use serde::Deserialize;
+use serde_json::value::RawValue;
 use std::io::Write;
 use std::sync::Arc;
 
 /// `GET /api/admin/rooms`: every room's health, with its spectator token.
 pub async fn rooms(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
-    let mut rooms: Vec<serde_json::Value> = app
+    let mut rooms: Vec<api::AdminRoom> = app
         .rooms
         .lock()
         .unwrap()
         .values()
-        .map(|h| {
-            let mut v = serde_json::to_value(h.health.lock().unwrap().view()).unwrap_or_default();
-            v["spectator_token"] = serde_json::json!(app.spectator_token(h.id));
-            v
-        })
+        .map(|h| api::AdminRoom { health: h.health.lock().unwrap().view(), spectator_token: app.spectator_token(h.id) })
         .collect();
-    rooms.sort_by_key(|v| -v["room_id"].as_i64().unwrap_or(0));
+    rooms.sort_by_key(|r| -r.health.room_id);
     no_store(Json(rooms).into_response())
 }
 
@@ -68,18 +66,22 @@ pub async fn open_room(
 
 /// `GET /api/admin/trials`.
 pub async fn trials(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
-    #[allow(clippy::type_complexity)] // one row of the query
-    let rows: Vec<(i64, i64, i64, String, i64, String, Option<f64>, Option<i64>, String)> = sqlx::query_as(
-        "SELECT id, room_id, trial_index, condition_source, condition_trial_id, outcome, duration_s, ticks, agents FROM trials ORDER BY id DESC LIMIT 500",
-    )
-    .fetch_all(&app.pool)
-    .await
-    .unwrap_or_default();
-    let v: Vec<serde_json::Value> = rows
+    let rows = match crate::db::lab::trials(&app.pool).await {
+        Ok(rows) => rows,
+        Err(e) => return e.into_response(),
+    };
+    let v: Vec<api::TrialSummary> = rows
         .into_iter()
-        .map(|(id, room, idx, src, cond, outcome, dur, ticks, agents)| {
-            serde_json::json!({ "trial_id": id, "room_id": room, "trial_index": idx, "condition_source": src, "condition_trial_id": cond,
-                "outcome": outcome, "duration_s": dur, "ticks": ticks, "herders": crate::files::export::herder_kinds(&agents) })
+        .map(|t| api::TrialSummary {
+            trial_id: t.id,
+            room_id: t.room_id,
+            trial_index: t.trial_index,
+            condition_source: t.condition_source,
+            condition_trial_id: t.condition_trial_id,
+            outcome: t.outcome,
+            duration_s: t.duration_s,
+            ticks: t.ticks,
+            herders: crate::files::export::herder_kinds(&t.agents),
         })
         .collect();
     no_store(Json(v).into_response())
@@ -88,71 +90,55 @@ pub async fn trials(State(app): State<Arc<App>>, _admin: AdminSession) -> Respon
 /// `GET /api/admin/trials/{id}`: the whole trial for the replay: every tick's herders and
 /// targets, and its events.
 pub async fn trial(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): Path<i64>) -> Response {
-    let meta: Option<(i64, String, i64, String, Option<f64>, String)> = sqlx::query_as(
-        "SELECT room_id, condition_source, condition_trial_id, outcome, duration_s, agents FROM trials WHERE id = ?",
-    )
-    .bind(id)
-    .fetch_optional(&app.pool)
-    .await
-    .unwrap_or(None);
-    let Some((room, src, cond, outcome, dur, agents)) = meta else { return err(StatusCode::NOT_FOUND, format!("no trial {id}")) };
-    let ticks: Vec<(i64, String, String)> =
-        sqlx::query_as("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick")
-            .bind(id)
-            .fetch_all(&app.pool)
-            .await
-            .unwrap_or_default();
-    let events: Vec<(Option<i64>, String, String)> =
-        sqlx::query_as("SELECT tick, kind, data FROM events WHERE trial_id = ? ORDER BY id")
-            .bind(id)
-            .fetch_all(&app.pool)
-            .await
-            .unwrap_or_default();
-    // The tick rows are JSON already: splice them in without re-parsing.
-    let mut body = format!(
-        "{{\"trial_id\":{id},\"room_id\":{room},\"condition_source\":{},\"condition_trial_id\":{cond},\"outcome\":{},\"duration_s\":{},\"herders\":{},\"dt\":0.02,\"ticks\":[",
-        serde_json::json!(src),
-        serde_json::json!(outcome),
-        serde_json::json!(dur),
-        serde_json::json!(crate::files::export::herder_kinds(&agents))
-    );
-    for (i, (t, h, g)) in ticks.iter().enumerate() {
-        if i > 0 {
-            body.push(',');
+    let (meta, ticks, events) = match crate::db::lab::replay(&app.pool, id).await {
+        Ok(Some(found)) => found,
+        Ok(None) => return err(StatusCode::NOT_FOUND, format!("no trial {id}")),
+        Err(e) => return e.into_response(),
+    };
+    // The tick rows are JSON already: passed through without re-parsing (checked to be JSON).
+    let mut rows = Vec::with_capacity(ticks.len());
+    for crate::db::lab::TickJson { tick: t, herders: h, targets: g } in ticks {
+        match (RawValue::from_string(h), RawValue::from_string(g)) {
+            (Ok(h), Ok(g)) => rows.push(api::ReplayTick(t, h, g)),
+            _ => return err(StatusCode::INTERNAL_SERVER_ERROR, format!("tick {t} of trial {id} is not JSON in the log")),
         }
-        body.push_str(&format!("[{t},{h},{g}]"));
     }
-    body.push_str("],\"events\":");
-    let ev: Vec<serde_json::Value> = events
-        .into_iter()
-        .map(|(t, k, d)| serde_json::json!({ "tick": t, "kind": k, "data": serde_json::from_str::<serde_json::Value>(&d).unwrap_or_default() }))
-        .collect();
-    body.push_str(&serde_json::to_string(&ev).unwrap_or_else(|_| "[]".into()));
-    body.push('}');
-    no_store(([(header::CONTENT_TYPE, "application/json")], body).into_response())
+    let field = crate::runtime::room::field_info();
+    let replay = api::TrialReplay {
+        trial_id: id,
+        room_id: meta.room_id,
+        condition_source: meta.condition_source,
+        condition_trial_id: meta.condition_trial_id,
+        outcome: meta.outcome,
+        duration_s: meta.duration_s,
+        herders: crate::files::export::herder_kinds(&meta.agents),
+        dt: field.dt,
+        field,
+        ticks: rows,
+        events: events
+            .into_iter()
+            .map(|e| api::ReplayEvent {
+                tick: e.tick,
+                kind: e.kind,
+                data: serde_json::from_str::<serde_json::Value>(&e.data).unwrap_or_default(),
+            })
+            .collect(),
+    };
+    no_store(Json(replay).into_response())
 }
 
 /// `GET /api/admin/participants`: status, consent and answers, their ending and code, the
 /// room they last played in, and their study condition (session, AA condition, swap).
 pub async fn participants(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
-    use sqlx::Row;
-    let rows = match sqlx::query(
-        "SELECT p.id, p.flow, p.entry, p.prolific_pid, p.step, p.consent_at, p.demographics, p.outcome, p.completion_code, p.created_at, \
-         p.ended_at, p.language, p.corral_study, p.session_index, p.assignment, \
-         COALESCE(p.room_id, (SELECT MAX(s.room_id) FROM seats s WHERE s.participant_id = p.id)) AS room \
-         FROM participants p ORDER BY p.id DESC LIMIT 1000",
-    )
-    .fetch_all(&app.pool)
-    .await
-    {
-        Ok(r) => r,
-        Err(e) => return err(StatusCode::INTERNAL_SERVER_ERROR, format!("database: {e}")),
+    let rows = match crate::db::lab::participants(&app.pool).await {
+        Ok(rows) => rows,
+        Err(e) => return e.into_response(),
     };
     // AA condition names, per study (each study file parsed once).
     let mut names: std::collections::HashMap<i64, Vec<String>> = std::collections::HashMap::new();
     let mut v = Vec::with_capacity(rows.len());
     for r in rows {
-        let study: Option<i64> = r.try_get("corral_study").unwrap_or(None);
+        let study = r.corral_study;
         if let Some(id) = study
             && !names.contains_key(&id)
         {
@@ -162,37 +148,48 @@ pub async fn participants(State(app): State<Arc<App>>, _admin: AdminSession) -> 
                 .unwrap_or_default();
             names.insert(id, conditions);
         }
-        let assignment: Option<serde_json::Value> =
-            r.try_get::<Option<String>, _>("assignment").ok().flatten().and_then(|a| serde_json::from_str(&a).ok());
-        let condition = assignment.as_ref().map(|a| {
-            let aa = a["aa_condition"]
-                .as_u64()
-                .and_then(|i| study.and_then(|s| names.get(&s)).and_then(|n| n.get(i as usize)).cloned());
-            serde_json::json!({ "session": a["session"], "aa_condition": aa, "swap": a["swap"] })
+        let assignment: Option<api::Assignment> = r.assignment.as_deref().and_then(|a| serde_json::from_str(a).ok());
+        let condition = assignment.map(|a| api::ParticipantCondition {
+            session: a.session,
+            aa_condition: a.aa_condition.and_then(|i| study.and_then(|s| names.get(&s)).and_then(|n| n.get(i)).cloned()),
+            swap: a.swap,
         });
-        let get = |c: &str| r.try_get::<Option<String>, _>(c).ok().flatten();
-        v.push(serde_json::json!({
-            "participant_id": r.try_get::<i64, _>("id").unwrap_or_default(), "flow": get("flow"), "entry": get("entry"),
-            "prolific_pid": get("prolific_pid"), "step": get("step"), "consent_at": get("consent_at"),
-            "demographics": get("demographics").and_then(|d| serde_json::from_str::<serde_json::Value>(&d).ok()),
-            "outcome": get("outcome"), "completion_code": get("completion_code"), "created_at": get("created_at"),
-            "ended_at": get("ended_at"), "language": get("language"), "study_id": study,
-            "room_id": r.try_get::<Option<i64>, _>("room").unwrap_or(None), "condition": condition,
-        }));
+        v.push(api::ParticipantRow {
+            participant_id: r.id,
+            flow: r.flow,
+            entry: r.entry,
+            prolific_pid: r.prolific_pid,
+            step: r.step,
+            consent_at: r.consent_at,
+            demographics: r.demographics.as_deref().and_then(|d| serde_json::from_str(d).ok()),
+            outcome: r.outcome,
+            completion_code: r.completion_code,
+            created_at: r.created_at,
+            ended_at: r.ended_at,
+            language: r.language,
+            study_id: study,
+            room_id: r.room,
+            condition,
+        });
     }
     no_store(Json(v).into_response())
 }
 
 /// `GET /api/admin/audit`.
 pub async fn audit_log(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
-    let rows: Vec<(i64, Option<i64>, String, String, String)> =
-        sqlx::query_as("SELECT id, admin_id, at, action, detail FROM audit_log ORDER BY id DESC LIMIT 500")
-            .fetch_all(&app.pool)
-            .await
-            .unwrap_or_default();
-    let v: Vec<serde_json::Value> = rows
+    let rows = match crate::db::lab::audit_log(&app.pool).await {
+        Ok(rows) => rows,
+        Err(e) => return e.into_response(),
+    };
+    let v: Vec<api::AuditEntry> = rows
         .into_iter()
-        .map(|(id, admin, at, action, detail)| serde_json::json!({ "id": id, "admin_id": admin, "at": at, "action": action, "detail": serde_json::from_str::<serde_json::Value>(&detail).unwrap_or_default() }))
+        .map(|a| api::AuditEntry {
+            id: a.id,
+            admin_id: a.admin_id,
+            at: a.at,
+            action: a.action,
+            detail: serde_json::from_str::<serde_json::Value>(&a.detail).unwrap_or_default(),
+        })
         .collect();
     no_store(Json(v).into_response())
 }
@@ -200,13 +197,19 @@ pub async fn audit_log(State(app): State<Arc<App>>, _admin: AdminSession) -> Res
 /// The shipped learned policies with their cards (what `onnx:NAME` runs), for choosing
 /// AA conditions.
 pub async fn models(_admin: AdminSession) -> Response {
-    let v: Vec<serde_json::Value> = crate::core::policies::shipped()
+    let v: Vec<api::ModelView> = crate::core::policies::shipped()
         .filter_map(|name| crate::core::policies::Policy::resolve(&format!("onnx:{name}")).ok())
         .filter_map(|p| match p {
-            crate::core::policies::Policy::Onnx(ref m) => Some(serde_json::json!({
-                "policy": p.name(), "sha256": m.sha256, "decision_us": { "p50": m.latency_us.0, "p99": m.latency_us.1 },
-                "card": m.model.card(),
-            })),
+            crate::core::policies::Policy::Onnx(ref m) => {
+                let card = m.model.card();
+                Some(api::ModelView {
+                    policy: p.name(),
+                    sha256: m.sha256.clone(),
+                    decision_us: api::DecisionTimes { p50: m.latency_us.0, p99: m.latency_us.1 },
+                    summary: api::ModelSummary::of(&card.training, &card.evaluation),
+                    card: serde_json::to_value(card).unwrap_or_default(),
+                })
+            }
             crate::core::policies::Policy::Heuristic(_) | crate::core::policies::Policy::Plan(_) => None,
         })
         .collect();
@@ -276,14 +279,7 @@ pub async fn export_zip(State(app): State<Arc<App>>, admin: AdminSession, Query(
 }
 
 /// A new study: a shipped design by file name, or a whole study file.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct NewStudy {
-    /// One of the shipped designs (`human-aa.toml`, ...).
-    pub file: Option<String>,
-    /// Or a study file's text (TOML).
-    pub toml: Option<String>,
-}
+pub use corral_protocol::http::NewStudy;
 
 /// `POST /api/admin/studies`.
 pub async fn create_study(
@@ -316,17 +312,10 @@ pub async fn create_study(
         Ok(s) => s,
         Err(e) => return err(StatusCode::BAD_REQUEST, e),
     };
-    let id = sqlx::query("INSERT INTO studies (name, source, file, seed, created_at, created_by) VALUES (?, ?, ?, ?, ?, ?)")
-        .bind(&study.name)
-        .bind(&source)
-        .bind(&text)
-        .bind(study.seed as i64)
-        .bind(crate::db::store::now_iso())
-        .bind(admin.admin_id)
-        .execute(&app.pool)
-        .await
-        .map(|r| r.last_insert_rowid());
-    let Ok(id) = id else { return err(StatusCode::INTERNAL_SERVER_ERROR, "could not store the study") };
+    let id = match crate::db::lab::create_study(&app.pool, &study.name, &source, &text, study.seed, admin.admin_id).await {
+        Ok(id) => id,
+        Err(e) => return e.into_response(),
+    };
     audit(
         &app.pool,
         Some(admin.admin_id),
@@ -334,21 +323,26 @@ pub async fn create_study(
         serde_json::json!({ "study_id": id, "source": source, "name": study.name }),
     )
     .await;
-    (StatusCode::CREATED, Json(serde_json::json!({ "study_id": id, "name": study.name, "link": format!("/join?study={id}") })))
+    (StatusCode::CREATED, Json(api::StudyCreated { study_id: id, name: study.name, link: format!("/join?study={id}") }))
         .into_response()
 }
 
 /// `GET /api/admin/studies`.
 pub async fn studies(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
-    let rows: Vec<(i64, String, String, String, i64)> = sqlx::query_as(
-        "SELECT s.id, s.name, s.source, s.created_at, (SELECT COUNT(*) FROM participants p WHERE p.corral_study = s.id) FROM studies s ORDER BY s.id DESC",
-    )
-    .fetch_all(&app.pool)
-    .await
-    .unwrap_or_default();
-    let v: Vec<serde_json::Value> = rows
+    let rows = match crate::db::lab::studies(&app.pool).await {
+        Ok(rows) => rows,
+        Err(e) => return e.into_response(),
+    };
+    let v: Vec<api::StudySummary> = rows
         .into_iter()
-        .map(|(id, name, source, at, n)| serde_json::json!({ "study_id": id, "name": name, "source": source, "created_at": at, "participants": n, "link": format!("/join?study={id}") }))
+        .map(|s| api::StudySummary {
+            link: format!("/join?study={}", s.id),
+            study_id: s.id,
+            name: s.name,
+            source: s.source,
+            created_at: s.created_at,
+            participants: s.participants,
+        })
         .collect();
     no_store(Json(v).into_response())
 }
@@ -360,30 +354,38 @@ pub async fn study(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): 
         Ok(s) => s,
         Err(e) => return e,
     };
-    let given: Vec<(i64, i64, String, String)> = sqlx::query_as(
-        "SELECT id, session_index, step, assignment FROM participants WHERE corral_study = ? AND session_index IS NOT NULL ORDER BY session_index",
-    )
-    .bind(id)
-    .fetch_all(&app.pool)
-    .await
-    .unwrap_or_default();
+    let (given, slots) = match crate::db::lab::study_sessions(&app.pool, id).await {
+        Ok(found) => found,
+        Err(e) => return e.into_response(),
+    };
     let next = given.len() as u32;
-    let slots: Vec<(i64, f64, f64, i64, String)> =
-        sqlx::query_as("SELECT id, starts_at, ends_at, capacity, link_token FROM slots WHERE study_id = ? ORDER BY starts_at")
-            .bind(id)
-            .fetch_all(&app.pool)
-            .await
-            .unwrap_or_default();
     no_store(
-        Json(serde_json::json!({
-            "study_id": id,
-            "design": s,
-            "assignments": given.iter().map(|(p, k, step, a)| serde_json::json!({ "participant_id": p, "session": k, "step": step,
-                "assignment": serde_json::from_str::<serde_json::Value>(a).unwrap_or_default() })).collect::<Vec<_>>(),
-            "upcoming": (next..next + 6).map(|k| s.assignment(k)).collect::<Vec<_>>(),
-            "slots": slots.iter().map(|(sid, st, en, cap, tok)| serde_json::json!({ "slot_id": sid, "starts_at": st, "ends_at": en, "capacity": cap, "link": format!("/join?slot={tok}") })).collect::<Vec<_>>(),
-            "link": format!("/join?study={id}"),
-        }))
+        Json(api::StudyDetail {
+            study_id: id,
+            design: serde_json::to_value(&s).unwrap_or_default(),
+            aa_conditions: s.aa_conditions.clone(),
+            assignments: given
+                .into_iter()
+                .map(|g| api::GivenAssignment {
+                    participant_id: g.id,
+                    session: g.session_index,
+                    step: g.step,
+                    assignment: serde_json::from_str(&g.assignment).ok(),
+                })
+                .collect(),
+            upcoming: (next..next + 6).map(|k| s.assignment(k)).collect(),
+            slots: slots
+                .into_iter()
+                .map(|t| api::SlotView {
+                    slot_id: t.id,
+                    starts_at: t.starts_at,
+                    ends_at: t.ends_at,
+                    capacity: t.capacity,
+                    link: format!("/join?slot={}", t.link_token),
+                })
+                .collect(),
+            link: format!("/join?study={id}"),
+        })
         .into_response(),
     )
 }
@@ -405,24 +407,14 @@ pub async fn study_preview(
 ) -> Response {
     match crate::http::participants::preview(&app, id, q.lang.as_deref()).await {
         Ok(pages) => no_store(
-            Json(pages.into_iter().map(|(name, v)| serde_json::json!({ "page": name, "view": v })).collect::<Vec<_>>())
-                .into_response(),
+            Json(pages.into_iter().map(|(page, view)| api::PreviewPage { page, view }).collect::<Vec<_>>()).into_response(),
         ),
         Err(e) => e,
     }
 }
 
 /// A new slot.
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct NewSlot {
-    /// Start, unix seconds (default: now).
-    pub starts_at: Option<f64>,
-    /// Length, s.
-    pub duration_s: f64,
-    /// Participants it takes.
-    pub capacity: u32,
-}
+pub use corral_protocol::http::NewSlot;
 
 /// `POST /api/admin/studies/{id}/slots`.
 pub async fn create_slot(
@@ -442,19 +434,10 @@ pub async fn create_slot(
         std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
     });
     let token = crate::http::state::new_token();
-    let r = sqlx::query(
-        "INSERT INTO slots (study_id, starts_at, ends_at, capacity, link_token, created_at) VALUES (?, ?, ?, ?, ?, ?)",
-    )
-    .bind(id)
-    .bind(starts)
-    .bind(starts + req.duration_s)
-    .bind(req.capacity as i64)
-    .bind(&token)
-    .bind(crate::db::store::now_iso())
-    .execute(&app.pool)
-    .await;
-    let Ok(r) = r else { return err(StatusCode::INTERNAL_SERVER_ERROR, "could not store the slot") };
-    let slot = r.last_insert_rowid();
+    let slot = match crate::db::lab::create_slot(&app.pool, id, starts, starts + req.duration_s, req.capacity, &token).await {
+        Ok(slot) => slot,
+        Err(e) => return e.into_response(),
+    };
     audit(
         &app.pool,
         Some(admin.admin_id),
@@ -462,5 +445,5 @@ pub async fn create_slot(
         serde_json::json!({ "study_id": id, "slot_id": slot, "capacity": req.capacity }),
     )
     .await;
-    (StatusCode::CREATED, Json(serde_json::json!({ "slot_id": slot, "link": format!("/join?slot={token}") }))).into_response()
+    (StatusCode::CREATED, Json(api::SlotCreated { slot_id: slot, link: format!("/join?slot={token}") })).into_response()
 }

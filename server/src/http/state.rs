@@ -2,7 +2,8 @@
 //! seat tokens, the demo room), limiters, and the store. `cli::serve` builds it.
 
 use crate::core::metrics::Metrics;
-use crate::runtime::room::{self, RoomEnv, RoomHandle, RoomSpec};
+use crate::core::rooms::{RoomSpec, SeatKind};
+use crate::runtime::room::{self, RoomEnv, RoomHandle};
 use crate::db::store::{SeatRow, Store, StoreCmd, now_iso};
 use sha2::Digest;
 use std::collections::HashMap;
@@ -117,7 +118,7 @@ pub struct App {
     /// The store writer.
     pub store: Store,
     /// The pool (reads: room detail, exports).
-    pub pool: sqlx::SqlitePool,
+    pub pool: crate::db::Pool,
     /// Metrics.
     pub metrics: Arc<Metrics>,
     /// Rooms by id (finished ones stay `finished_room_keep_s`, for their health).
@@ -164,12 +165,7 @@ pub fn unix_s() -> f64 {
 /// A JSON error answer: `{"error": msg}` with `status`.
 pub fn json_error(status: axum::http::StatusCode, msg: impl Into<String>) -> axum::response::Response {
     use axum::response::IntoResponse;
-    (status, axum::Json(serde_json::json!({ "error": msg.into() }))).into_response()
-}
-
-/// A database failure as a 500 answer.
-pub fn db_error(e: sqlx::Error) -> axum::response::Response {
-    json_error(axum::http::StatusCode::INTERNAL_SERVER_ERROR, format!("database: {e}"))
+    (status, axum::Json(corral_protocol::http::ApiError::new(msg))).into_response()
 }
 
 /// A fresh random token (128 bits, hex).
@@ -182,24 +178,8 @@ pub fn token_hash(token: &str) -> String {
     hex::encode(sha2::Sha256::digest(token.as_bytes()))
 }
 
-/// A room as opened: its id and the tokens of its seats.
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct OpenedRoom {
-    pub room_id: i64,
-    pub kind: String,
-    pub seats: Vec<OpenedSeat>,
-    pub spectator_token: String,
-    pub ws_path: &'static str,
-}
-
-/// A seat of an opened room.
-#[derive(Clone, Debug, serde::Serialize)]
-pub struct OpenedSeat {
-    pub herder: u32,
-    pub kind: &'static str,
-    pub token: Option<String>,
-    pub policy: Option<String>,
-}
+/// A room as opened: its id and the tokens of its seats (what `POST /api/rooms` answers).
+pub use corral_protocol::http::{OpenedRoom, OpenedSeat};
 
 impl App {
     /// Opens a room for the server itself or an admin (see [`App::open_room_as`]).
@@ -230,8 +210,8 @@ impl App {
     }
 
     /// The server-wide room defaults.
-    pub fn room_defaults(&self) -> crate::http::routes::RoomDefaults {
-        crate::http::routes::RoomDefaults { grace_s: self.config.grace_s, idle_s: self.config.limits.room_idle_s }
+    pub fn room_defaults(&self) -> crate::core::rooms::RoomDefaults {
+        crate::core::rooms::RoomDefaults { grace_s: self.config.grace_s, idle_s: self.config.limits.room_idle_s }
     }
 
     /// Anonymous rooms not yet finished.
@@ -259,7 +239,7 @@ impl App {
         let mut human_i = 0;
         for (i, s) in spec.seats.iter().enumerate() {
             match s {
-                room::SeatKind::Human => {
+                SeatKind::Human => {
                     let t = match &opener {
                         Opener::Participants(owners) => self.seat_token(owners.get(human_i).copied().unwrap_or(-1), id),
                         _ => new_token(),
@@ -280,9 +260,14 @@ impl App {
                         token_hash(&t),
                         TokenEntry { room_id: id, herder: Some(i as u32), connected: false, holder: None, viewers: 0 },
                     );
-                    seats.push(OpenedSeat { herder: i as u32, kind: "human", token: Some(t), policy: None });
+                    seats.push(OpenedSeat {
+                        herder: i as u32,
+                        kind: corral_protocol::HerderKind::Human,
+                        token: Some(t),
+                        policy: None,
+                    });
                 }
-                room::SeatKind::Artificial { policy } => {
+                SeatKind::Artificial { policy } => {
                     rows.push(SeatRow {
                         herder: i as u32,
                         kind: "artificial".into(),
@@ -290,7 +275,12 @@ impl App {
                         policy: Some(policy.name()),
                         participant_id: None,
                     });
-                    seats.push(OpenedSeat { herder: i as u32, kind: "artificial", token: None, policy: Some(policy.name()) });
+                    seats.push(OpenedSeat {
+                        herder: i as u32,
+                        kind: corral_protocol::HerderKind::Artificial,
+                        token: None,
+                        policy: Some(policy.name()),
+                    });
                 }
             }
         }
@@ -318,7 +308,7 @@ impl App {
         self.room_tasks.lock().unwrap().spawn(async move {
             let _ = task.await;
         });
-        Ok(OpenedRoom { room_id: id, kind, seats, spectator_token: spectator, ws_path: "/ws" })
+        Ok(OpenedRoom { room_id: id, kind, seats, spectator_token: spectator, ws_path: "/ws".into() })
     }
 
     /// Forgets rooms finished more than `finished_room_keep_s` ago, with their tokens.
