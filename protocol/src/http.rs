@@ -388,6 +388,7 @@ pub enum StepAnswer {
 
 /// `POST /api/admin/login`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+#[serde(deny_unknown_fields)]
 pub struct LoginRequest {
     /// Account name.
     pub name: String,
@@ -651,7 +652,7 @@ pub struct ReplayTarget(pub f64, pub f64, pub f64, pub f64, pub bool);
 
 /// One logged tick of a replay: `[tick, herders, targets]`. The rows are the logged JSON
 /// as stored, passed through without parsing.
-#[derive(Debug, Serialize, TS)]
+#[derive(Debug, Serialize, Deserialize, TS)]
 pub struct ReplayTick(
     /// World tick.
     #[ts(type = "number")]
@@ -677,7 +678,7 @@ pub struct ReplayEvent {
 }
 
 /// `GET /api/admin/trials/{id}`: the whole trial for the replay.
-#[derive(Debug, Serialize, TS)]
+#[derive(Debug, Serialize, Deserialize, TS)]
 pub struct TrialReplay {
     /// Its id.
     #[ts(type = "number")]
