@@ -102,13 +102,8 @@ fn default_fallback() -> String {
     "aa".into()
 }
 
-/// An AA condition: a name and a policy.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct AaCondition {
-    pub name: String,
-    pub policy: String,
-}
+/// An AA condition: a name and a policy (shown to admins as is: a protocol type).
+pub use corral_protocol::http::AaCondition;
 
 /// A block of trials.
 #[derive(Clone, Debug, Deserialize, Serialize)]
@@ -143,18 +138,8 @@ fn thirty() -> f64 {
     30.0
 }
 
-/// One session's assignment, stored and shown.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct Assignment {
-    /// 0-based session number within the study.
-    pub session: u32,
-    /// The AA condition (index into `aa_conditions`), when there are any.
-    pub aa_condition: Option<usize>,
-    /// Player 1 and 2 swapped (the `{player}` files and the pair's seats).
-    pub swap: bool,
-    /// Per block: (condition file, trial ids in the order they are run).
-    pub blocks: Vec<(String, Vec<u32>)>,
-}
+/// One session's assignment, stored and shown (to admins as is: a protocol type).
+pub use corral_protocol::http::Assignment;
 
 impl StudyFile {
     /// Parses and validates a study file; errors say what is wrong and where.

@@ -2,48 +2,14 @@
 //! queue (starvations, skips, depth),
 //! trials run — what `GET /api/rooms/{id}`, the bot and (later) the admin monitor show.
 
-use crate::runtime::room::{RoomSpec, SeatKind};
-use corral_protocol::Phase;
-use serde::Serialize;
+use crate::core::rooms::{RoomSpec, SeatKind};
+pub use corral_protocol::http::{Lateness, RoomHealthView, SeatHealth, TrialHealth};
+use corral_protocol::{HerderKind, Phase};
 use std::time::Duration;
 
 /// Lateness histogram resolution and range: 50 µs buckets up to 200 ms.
 const BUCKET_US: u64 = 50;
 const BUCKETS: usize = 4000;
-
-/// One seat.
-#[derive(Clone, Debug, Serialize)]
-pub struct SeatHealth {
-    /// Herder slot.
-    pub herder: u32,
-    /// `human` or `artificial`.
-    pub kind: &'static str,
-    /// A client holds it now.
-    pub connected: bool,
-    /// Times a client joined it (more than 1 = reconnects).
-    pub joins: u32,
-    /// Latest round trip, ms.
-    pub rtt_ms: Option<f64>,
-    /// Latest clock offset (client - server), ms.
-    pub offset_ms: Option<f64>,
-    /// Ticks that found the seat's input queue empty (the last input was repeated).
-    pub input_starved: u64,
-    /// Inputs dropped unapplied (the queue ran past its bound).
-    pub input_skipped: u64,
-    /// Inputs queued after the latest tick.
-    pub input_queue: usize,
-}
-
-/// A trial the room has run.
-#[derive(Clone, Debug, Serialize)]
-pub struct TrialHealth {
-    /// Trial id.
-    pub trial_id: i64,
-    /// Outcome.
-    pub outcome: String,
-    /// Ticks stepped.
-    pub ticks: u64,
-}
 
 /// The health of one room.
 #[derive(Clone, Debug)]
@@ -63,30 +29,6 @@ pub struct RoomHealth {
     ticks: u64,
 }
 
-/// Lateness summary, ms.
-#[derive(Clone, Debug, Serialize)]
-pub struct Lateness {
-    pub p50_ms: f64,
-    pub p99_ms: f64,
-    pub max_ms: f64,
-    pub ticks: u64,
-}
-
-/// The JSON form.
-#[derive(Clone, Debug, Serialize)]
-pub struct RoomHealthView {
-    pub room_id: i64,
-    pub kind: String,
-    pub phase: Phase,
-    pub trial_index: u32,
-    pub n_trials: u32,
-    pub finished: bool,
-    pub end_reason: Option<String>,
-    pub lateness: Lateness,
-    pub seats: Vec<SeatHealth>,
-    pub trials: Vec<TrialHealth>,
-}
-
 impl RoomHealth {
     /// Fresh health for a room about to start.
     pub fn new(room_id: i64, spec: &RoomSpec) -> Self {
@@ -102,7 +44,7 @@ impl RoomHealth {
                 .enumerate()
                 .map(|(i, s)| SeatHealth {
                     herder: i as u32,
-                    kind: if *s == SeatKind::Human { "human" } else { "artificial" },
+                    kind: if *s == SeatKind::Human { HerderKind::Human } else { HerderKind::Artificial },
                     connected: false,
                     joins: 0,
                     rtt_ms: None,
@@ -178,7 +120,7 @@ impl RoomHealth {
         self.trials.push(TrialHealth { trial_id, outcome: outcome.into(), ticks });
     }
 
-    /// The JSON form.
+    /// The JSON form (`GET /api/rooms`, the admin's monitor).
     pub fn view(&self) -> RoomHealthView {
         RoomHealthView {
             room_id: self.room_id,
