@@ -237,7 +237,7 @@ mod tests {
         c.restart(14);
         assert_eq!(c, once);
 
-        let mut a = AaController::new(DpmpParams::default(), &SelectionParams::default(), 0.02);
+        let mut a = AaController::new(DpmpParams::default(), &SelectionParams::default(), WorldParams::default().dt);
         a.decided(0, Some(2));
         assert_eq!(a.release(40), Some(2));
         let once = a.clone();
