@@ -8,7 +8,7 @@
 
 use crate::core::metrics::Metrics;
 use crate::{Error, Result};
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{QueryBuilder, Sqlite, SqlitePool};
 use std::path::Path;
@@ -22,16 +22,15 @@ pub fn now_iso() -> String {
 }
 
 /// One herder of a logged tick: `[x, y, heading, vx, vy, keys, target]` (m, rad, m/s;
-/// `keys` the human's held keys, `target` the AA's current cow). The one layout of a
-/// herder in a tick row, as the writer, the export, `corral import` and the replay read
-/// and write it (a JSON array in `ticks.herders`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct HerderRow(pub f64, pub f64, pub f64, pub f64, pub f64, pub Option<u8>, pub Option<u8>);
+/// `keys` the human's held keys, `target` the AA's current cow), a JSON array in
+/// `ticks.herders`. The one layout of a herder in a tick row: the writer, the export,
+/// `corral import` and the replay (which sends the stored rows as they are, typed for the
+/// web client as [`corral_protocol::http::ReplayHerder`]) all use this one type.
+pub use corral_protocol::http::ReplayHerder as HerderRow;
 
-/// One TA (cow) of a logged tick: `[x, y, vx, vy, contained]` (a JSON array in
-/// `ticks.targets`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct TargetRow(pub f64, pub f64, pub f64, pub f64, pub bool);
+/// One TA (cow) of a logged tick: `[x, y, vx, vy, contained]`, a JSON array in
+/// `ticks.targets`; the replay's [`corral_protocol::http::ReplayTarget`].
+pub use corral_protocol::http::ReplayTarget as TargetRow;
 
 /// A tick of a trial, as logged: one row of `ticks`. Written by the store writer (live
 /// trials) and by `corral import` (recordings), read by the export

@@ -240,7 +240,10 @@ pub async fn export_zip(State(app): State<Arc<App>>, admin: AdminSession, Query(
     let rooms: Vec<i64> = q.room.into_iter().collect();
     let report = match export(&app.pool, &rooms, q.study, format, dir.path()).await {
         Ok(r) => r,
-        Err(e) => return err(StatusCode::INTERNAL_SERVER_ERROR, format!("export failed: {e:#}")),
+        // No such study or room, or a bad time: the caller's; a file that could not be
+        // encoded: ours.
+        Err(e @ crate::Error::Format { .. }) => return err(StatusCode::INTERNAL_SERVER_ERROR, format!("export failed: {e}")),
+        Err(e) => return err(e.status(), format!("export failed: {e}")),
     };
     let mut buf = std::io::Cursor::new(Vec::new());
     {
