@@ -89,6 +89,11 @@ impl BotController {
         }
     }
 
+    /// The AA controller it runs (decision clock, heading rate, target).
+    pub fn controller(&self) -> &AaController {
+        &self.ctl
+    }
+
     /// Keys and yaw for herder `me` after this snapshot.
     pub fn control(&mut self, tick: u64, herders: &[proto::HerderState], targets: &[proto::TargetState], me: usize) -> (u8, f64) {
         let hs: Vec<Herder> = herders
@@ -620,4 +625,77 @@ pub async fn measure(args: BotArgs, print: bool) -> anyhow::Result<Summary> {
         input_skipped: skipped,
     };
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use corral_sim::{Controller, HerderSetup, HumanInput, TrialSetup, World};
+
+    fn states(w: &World) -> (Vec<proto::HerderState>, Vec<proto::TargetState>) {
+        let h = w
+            .herders()
+            .iter()
+            .map(|h| proto::HerderState { x: h.pos.x, y: h.pos.y, heading: h.heading, vx: h.vel.x, vy: h.vel.y })
+            .collect();
+        let t = w
+            .targets()
+            .iter()
+            .map(|t| proto::TargetState { x: t.pos.x, y: t.pos.y, vx: t.vel.x, vy: t.vel.y, contained: t.contained })
+            .collect();
+        (h, t)
+    }
+
+    /// A bot driving a human slot of a real world from its states, as over the wire:
+    /// it decides on the server AAs' 12.5-tick clock, pauses 1 s after a contained target,
+    /// and herds both TAs in.
+    #[test]
+    fn the_bot_decides_on_the_aa_clock_and_herds() {
+        let setup = TrialSetup {
+            herders: vec![HerderSetup { pos: DVec2::new(-25.0, 10.0), heading: 0.0, controller: Controller::Human }],
+            targets: vec![DVec2::new(-15.0, 12.0), DVec2::new(18.0, -10.0)],
+            time_limit_s: 240.0,
+            seed: 0,
+        };
+        let mut w = World::new(setup, WorldParams::default());
+        let mut bot = BotController::new();
+        let (mut decisions, mut releases) = (Vec::new(), Vec::new());
+        let mut walked = 0;
+        while w.outcome().is_none() {
+            let tick = w.tick();
+            let (hs, ts) = states(&w);
+            let (before, held) = (bot.controller().clock().next_tick(), bot.controller().target());
+            let (keys, yaw) = bot.control(tick, &hs, &ts, 0);
+            let after = bot.controller().clock().next_tick();
+            if held.is_some() && bot.controller().target().is_none() && after == tick + 50 {
+                releases.push(tick);
+            } else if after != before {
+                decisions.push(tick);
+            }
+            walked += usize::from(keys == keys::W);
+            w.set_input(0, HumanInput { keys, yaw });
+            w.step();
+        }
+        assert_eq!(w.outcome(), Some(corral_sim::Outcome::Contained), "the bot herds both TAs in");
+        assert_eq!(decisions[..8], [0, 13, 25, 38, 50, 63, 75, 88], "every 12.5 ticks from the start");
+        assert_eq!(releases.len(), 1, "one release (the first TA contained; the second ends the trial)");
+        let r = releases[0];
+        let next = decisions.iter().find(|&&d| d > r).copied();
+        assert_eq!(next, Some(r + 50), "the first decision after a release is 1 s later");
+        assert!(walked > 500, "it walks ({walked} ticks)");
+    }
+
+    /// Snapshots can be skipped: a late one still gets the decision, and the clock keeps
+    /// its beat.
+    #[test]
+    fn skipped_snapshots_keep_the_beat() {
+        let h = proto::HerderState { x: -25.0, y: 10.0, heading: 0.0, vx: 0.0, vy: 0.0 };
+        let t = proto::TargetState { x: -15.0, y: 12.0, vx: 0.0, vy: 0.0, contained: false };
+        let mut bot = BotController::new();
+        bot.control(0, std::slice::from_ref(&h), std::slice::from_ref(&t), 0);
+        assert_eq!(bot.controller().target(), Some(0));
+        assert_eq!(bot.controller().clock().next_tick(), 13);
+        bot.control(30, std::slice::from_ref(&h), std::slice::from_ref(&t), 0);
+        assert_eq!(bot.controller().clock().next_tick(), 38);
+    }
 }
