@@ -1,11 +1,15 @@
-// The bird's-eye view of the field, for the admin's live monitor and replay.
+// The bird's-eye view of the field, for the admin's live monitor and replay. The field
+// (its size, the CZ) is the server's: a room's `welcome`, a replay's `field`.
+
+import type { FieldInfo } from "./protocol";
 
 export interface Frame {
   herders: { x: number; y: number; heading: number }[];
   targets: { x: number; y: number; contained: boolean }[];
 }
 
-export interface Field { half_width: number; half_depth: number; cz_radius: number }
+/** What the view needs of the field. */
+export type Field = Pick<FieldInfo, "half_width" | "half_depth" | "cz_radius">;
 
 const HERDER_COLOURS = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b"];
 

@@ -5,45 +5,13 @@
 // happened, what to do and whom to contact; a tab left behind says so in plain words.
 
 import { Game } from "./game";
+import { esc } from "./html";
 import { MOVE_CODES, fillKeys, keyLabel, learnKey, loadKeyLabels, notQwerty, type MoveCode } from "./keys";
+import type { ApiError, FlowAnswer, FlowView, QuestionView, QuestionnaireAnswer } from "./protocol";
 
-export interface Question {
-  id: string;
-  type: "number" | "choice" | "text";
-  label: string;
-  help: string | null;
-  options: { value: string; label: string }[];
-  min: number | null;
-  max: number | null;
-  integer: boolean;
-  max_length: number;
-  required: boolean;
-  prefer_not_to_say: boolean;
-}
-
-export interface FlowView {
-  step: string;
-  steps: string[];
-  language: string;
-  languages: string[];
-  strings: Record<string, string>;
-  html: string | null;
-  consent_text: string | null;
-  questions: Question[] | null;
-  break_html: string | null;
-  ending_html: string | null;
-  contact: string;
-  seat_token: string | null;
-  lobby_waited_s: number | null;
-  lobby_timeout_s: number;
-  outcome: string | null;
-  completion_code: string | null;
-  redirect: string | null;
-}
+export type { FlowView };
 
 const PNTS = "prefer not to say";
-
-export const esc = (s: string) => s.replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]!);
 
 /** Fills `{name}` in a page word. */
 export function fill(s: string, vars: Record<string, string | number> = {}): string {
@@ -130,7 +98,7 @@ export function renderPage(root: HTMLElement, v: FlowView, preview = false): voi
   if (preview) root.querySelectorAll<HTMLButtonElement | HTMLInputElement | HTMLSelectElement | HTMLTextAreaElement>("button, input, select, textarea").forEach((e) => (e.disabled = true));
 }
 
-function questionHtml(q: Question, s: (k: string) => string): string {
+function questionHtml(q: QuestionView, s: (k: string) => string): string {
   const star = q.required ? ' <span class="req" aria-hidden="true">*</span>' : "";
   const help = q.help ? `<span class="help small">${esc(q.help)}</span>` : "";
   const req = q.required ? " required" : "";
@@ -219,14 +187,14 @@ export class Flow {
     } catch {
       return this.trouble(this.s("offline"));
     }
-    const body = await r.json().catch(() => ({}));
+    const body: unknown = await r.json().catch(() => null);
     if (this.dormant) return;
     if (r.status === 404) {
       this.stopGame();
       document.body.dataset.step = "broken";
       return plainPage(this.app, this.s("broken_title"), this.s("broken_text"), this.view?.contact ?? FALLBACK.contact_none);
     }
-    if (!r.ok) return this.trouble(this.s(body.code === "try_again" ? "try_again" : "error_text"));
+    if (!r.ok) return this.trouble(this.s((body as ApiError | null)?.code === "try_again" ? "try_again" : "error_text"));
     this.show(body as FlowView);
   }
 
@@ -245,19 +213,20 @@ export class Flow {
   }
 
   /** Sends an answer; returns the words to show when it was not taken. */
-  private async answer(payload: Record<string, unknown>): Promise<string | null> {
+  private async answer(payload: FlowAnswer): Promise<string | null> {
     let r: Response;
     try {
       r = await fetch(`/api/participants/${this.token}`, { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(payload) });
     } catch {
       return this.s("offline");
     }
-    const body = await r.json().catch(() => ({}));
+    const body: unknown = await r.json().catch(() => null);
     if (r.ok) {
       this.show(body as FlowView);
       return null;
     }
-    switch (body.code) {
+    const refusal: ApiError = (body as ApiError | null) ?? { error: r.statusText };
+    switch (refusal.code) {
       case "stale_step":
         // Another tab (or a double click) moved on: show where we are, and why.
         this.notice = this.s("stale");
@@ -269,8 +238,8 @@ export class Flow {
       case "slot_closed":
       case "slot_not_open":
         this.stopGame();
-        plainPage(this.app, this.s(body.code === "slot_full" ? "full_title" : body.code === "slot_closed" ? "closed_title" : "not_open_title"),
-          this.s(body.code === "slot_full" ? "full_text" : body.code === "slot_closed" ? "closed_text" : "not_open_text", { minutes: body.minutes ?? "" }),
+        plainPage(this.app, this.s(refusal.code === "slot_full" ? "full_title" : refusal.code === "slot_closed" ? "closed_title" : "not_open_title"),
+          this.s(refusal.code === "slot_full" ? "full_text" : refusal.code === "slot_closed" ? "closed_text" : "not_open_text", { minutes: refusal.minutes ?? "" }),
           this.view?.contact ?? FALLBACK.contact_none);
         document.body.dataset.step = "refused";
         return null;
@@ -278,11 +247,11 @@ export class Flow {
         await this.refresh();
         return null;
       default:
-        return r.status >= 500 ? this.s("try_again") : String(body.error ?? this.s("error_text"));
+        return r.status >= 500 ? this.s("try_again") : refusal.error || this.s("error_text");
     }
   }
 
-  private form(submit: () => Record<string, unknown> | string): void {
+  private form(submit: () => FlowAnswer | string): void {
     const form = this.app.querySelector("form");
     if (!form) return;
     form.onsubmit = async (e) => {
@@ -369,11 +338,11 @@ export class Flow {
           box.onchange = () => { input.disabled = box.checked; if (box.checked) input.value = ""; };
         });
         this.form(() => {
-          const out: Record<string, unknown> = { step: "demographics" };
+          const out: QuestionnaireAnswer = { step: "demographics" };
           for (const q of v.questions ?? []) {
             const box = this.app.querySelector<HTMLInputElement>(`input[data-pnts="${q.id}"]`);
             const el = this.app.querySelector<HTMLInputElement>(`[name="${q.id}"]`)!;
-            let value: unknown = el.value.trim();
+            let value: string | number | null = el.value.trim();
             if (box?.checked) value = PNTS;
             else if (value === "") value = null;
             else if (q.type === "number") value = Number(value);

@@ -7,12 +7,13 @@ import { AdaptiveDelay, EXTRAPOLATION_TICKS, SnapshotBuffer, TickClock } from ".
 import { InputClock, KEY_A, KEY_D, KEY_S, KEY_W, Predictor, velocity } from "./prediction";
 import type { FieldInfo, HerderSlot, Phase, ServerMsg } from "./protocol";
 import { FieldView } from "./scene";
+import { esc } from "./html";
 import { keysText, learnKey } from "./keys";
 
 /** What the participant's pages hand the trial screen: the study's words (in the
  * participant's language) and its break text. */
 export interface HudOptions {
-  strings?: Record<string, string>;
+  strings?: { [key in string]?: string };
   /** Shown during the longer breaks (rendered HTML). */
   breakHtml?: string;
 }
@@ -43,8 +44,6 @@ const HUD_WORDS: Record<string, string> = {
   connection_lost: "Connection lost — reconnecting…",
   error_title: "Something went wrong",
 };
-
-const escHtml = (s: string) => s.replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]!);
 
 /** m:ss */
 function clock(s: number): string {
@@ -135,14 +134,14 @@ export class Game {
     this.conn.onStatus = (s, d) => {
       // Said plainly, and never overwritten by "connection lost" once the seat is elsewhere.
       if (s === "refused") {
-        this.showOverlay(`${escHtml(this.t("error_title"))}: ${escHtml(d ?? "")}`, "refused");
+        this.showOverlay(`${esc(this.t("error_title"))}: ${esc(d ?? "")}`, "refused");
         this.onGone();
-      } else if (s === "retrying") this.showOverlay(escHtml(this.t("seat_elsewhere")), "elsewhere");
+      } else if (s === "retrying") this.showOverlay(esc(this.t("seat_elsewhere")), "elsewhere");
       else if (s === "closed" && d === "replaced") {
-        this.showOverlay(escHtml(this.t("replaced")), "replaced");
+        this.showOverlay(esc(this.t("replaced")), "replaced");
         this.onGone();
       }
-      else if (s === "closed" && this.state.phase !== "finished" && this.overlayKind !== "elsewhere") this.showOverlay(escHtml(this.t("connection_lost")), "lost");
+      else if (s === "closed" && this.state.phase !== "finished" && this.overlayKind !== "elsewhere") this.showOverlay(esc(this.t("connection_lost")), "lost");
     };
     (window as unknown as { __corral: GameState }).__corral = this.state;
   }
@@ -444,7 +443,7 @@ export class Game {
     set(".hud-hint", `${this.t("hud_hint", { keys: keysText() })} · F2`);
     const secs = Math.ceil(this.phaseLeft ?? 0);
     set(".countdown", this.state.phase === "countdown" ? this.t("hud_starting", { s: secs }) : "");
-    const e = escHtml;
+    const e = esc;
     switch (this.state.phase) {
       case "paused":
         this.showOverlay(`${e(this.reason === "seat_disconnected" ? this.t("hud_paused_partner") : this.t("hud_paused"))}<br>${e(this.t("hud_paused_wait", { s: secs }))}`, "paused");

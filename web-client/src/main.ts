@@ -1,10 +1,12 @@
 // The participant app. `/play`: a demo without a study — alone, or with an artificial
 // partner; `/play?token=...` joins a seat handed out by the server (reloads resume it).
 
-import { adminApp } from "./admin";
+import { adminApp } from "./admin/main";
 import { Flow, plainPage } from "./flow";
 import { Game } from "./game";
 import { keysText, loadKeyLabels } from "./keys";
+import type { ApiError, OpenedRoom } from "./protocol";
+import { esc } from "./html";
 import "./style.css";
 
 const app = document.getElementById("app")!;
@@ -21,7 +23,7 @@ function landing(): void {
       </p>
       <p><a href="/join">Take part as a participant</a> (consent, a few questions, practice, then trials with a partner)</p>
       <p><a href="/demo">Watch two artificial herders (bird's-eye)</a></p>
-      <p class="small">Click the view to look around with the mouse; move with <span class="move-keys">${keysText()}</span>.</p>
+      <p class="small">Click the view to look around with the mouse; move with <span class="move-keys">${esc(keysText())}</span>.</p>
     </main>`;
   void loadKeyLabels().then(() => app.querySelector(".move-keys")?.replaceChildren(keysText()));
   document.getElementById("solo")!.onclick = () => openRoom({ kind: "solo", trials: "1-5" });
@@ -30,17 +32,21 @@ function landing(): void {
 
 async function openRoom(req: Record<string, unknown>): Promise<void> {
   const resp = await fetch("/api/rooms", { method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(req) });
-  const body = await resp.json();
+  const body: unknown = await resp.json().catch(() => null);
   if (!resp.ok) {
-    plainPage(app, "Could not start", String(body.error ?? resp.statusText), "");
+    plainPage(app, "Could not start", (body as ApiError | null)?.error || resp.statusText, "");
     return;
   }
-  const seat = body.seats.find((s: { token: string | null }) => s.token);
+  const token = (body as OpenedRoom).seats.find((s) => s.token)?.token;
+  if (!token) {
+    plainPage(app, "Could not start", "The room has no seat for a participant.", "");
+    return;
+  }
   const url = new URL(location.href);
   url.pathname = "/play";
-  url.searchParams.set("token", seat.token);
+  url.searchParams.set("token", token);
   history.replaceState(null, "", url);
-  play(seat.token);
+  play(token);
 }
 
 function play(token: string): void {

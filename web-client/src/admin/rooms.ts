@@ -1,0 +1,56 @@
+// The live rooms screen: every room's health (phase, trial, tick lateness, seats with
+// RTT) and a live bird's-eye view of one, watched as a spectator over the WebSocket.
+
+import { drawBirdseye, type Frame } from "../birdseye";
+import { esc } from "../html";
+import { PROTOCOL_VERSION, type AdminRoom, type ClientMsg, type FieldInfo, type ServerMsg } from "../protocol";
+
+/** The rooms table, as HTML. */
+export function roomsTable(rooms: AdminRoom[]): string {
+  const ms = (v: number) => v.toFixed(2);
+  return `<table class="rooms"><tr><th>room</th><th>kind</th><th>phase</th><th>trial</th><th>tick lateness p50 / p99 / max (ms)</th><th>seats (RTT)</th><th></th></tr>
+      ${rooms.map((r) => `<tr data-room="${r.room_id}"><td>${r.room_id}</td><td>${esc(r.kind)}</td><td>${esc(r.phase)}${r.end_reason ? ` (${esc(r.end_reason)})` : ""}</td><td>${r.finished ? `${r.n_trials} / ${r.n_trials}` : `${Math.min(r.trial_index + 1, r.n_trials)} / ${r.n_trials}`}</td>
+        <td>${ms(r.lateness.p50_ms)} / ${ms(r.lateness.p99_ms)} / ${ms(r.lateness.max_ms)}</td>
+        <td>${r.seats.map((s) => `${s.kind === "human" ? (s.connected ? "●" : "○") : "AA"} ${s.rtt_ms === null ? "" : s.rtt_ms.toFixed(1) + " ms"}`).join(", ")}</td>
+        <td>${r.finished ? "" : `<button class="watch" data-token="${esc(r.spectator_token)}">watch</button>`}</td></tr>`).join("")}</table>`;
+}
+
+/** The live view of one room on `canvas`; the field is the one the room's `welcome` names. */
+export class LiveView {
+  private ws: WebSocket | null = null;
+  /** The room watched. */
+  room: number | null = null;
+
+  constructor(private canvas: HTMLCanvasElement) {}
+
+  watch(token: string, room: number): void {
+    this.ws?.close();
+    this.room = room;
+    this.canvas.classList.remove("hidden");
+    const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
+    this.ws = ws;
+    let field: FieldInfo | null = null;
+    let trails: [number, number][][] = [];
+    const send = (m: ClientMsg) => ws.send(JSON.stringify(m));
+    ws.onopen = () => send({ type: "hello", version: PROTOCOL_VERSION, token });
+    ws.onclose = () => { if (this.ws === ws) this.stop(); };
+    ws.onmessage = (ev) => {
+      const m = JSON.parse(String(ev.data)) as ServerMsg;
+      if (m.type === "welcome") field = m.field;
+      if (m.type === "trial_start") trails = [];
+      if (m.type === "ping") send({ type: "pong", server_time_ms: m.server_time_ms, client_time_ms: Date.now() });
+      if (m.type === "snapshot" && field) {
+        if (m.phase === "running") m.herders.forEach((h, i) => (trails[i] = trails[i] ?? []).push([h.x, h.y]));
+        const frame: Frame = { herders: m.herders, targets: m.targets };
+        drawBirdseye(this.canvas, field, frame, trails);
+      }
+    };
+  }
+
+  stop(): void {
+    this.ws?.close();
+    this.ws = null;
+    this.room = null;
+    this.canvas.classList.add("hidden");
+  }
+}

@@ -1,0 +1,96 @@
+// The admin screens render the server's typed data; whatever a participant, a study file
+// or a model card says reaches the page as text, never as markup.
+
+import { describe, expect, it } from "vitest";
+import type { AdminRoom, ModelView, ParticipantRow, StudyDetail, StudySummary, TrialReplay } from "../protocol";
+import { modelsTable } from "./models";
+import { participantsTable } from "./participants";
+import { replayHtml, tickFrame } from "./replay";
+import { roomsTable } from "./rooms";
+import { studyHtml } from "./studies";
+
+const EVIL = `<img src=x onerror="alert(1)">`;
+const SAFE = "&lt;img src=x onerror=&quot;alert(1)&quot;&gt;";
+
+/** No element but the screen's own: the hostile tag never appears as markup. */
+const inert = (html: string) => {
+  expect(html).not.toContain("<img");
+  expect(html).toContain(SAFE);
+};
+
+const participant = (over: Partial<ParticipantRow> = {}): ParticipantRow => ({
+  participant_id: 7, flow: "study", entry: "prolific", prolific_pid: "P-1", step: "done", consent_at: "2026-12-15T09:00:00Z",
+  demographics: { age: 30, gender: "female", handedness: "right", gaming: "weekly" }, outcome: "completed",
+  completion_code: "C0DE", created_at: "2026-12-15T09:00:00Z", ended_at: null, language: "fr", study_id: 1, room_id: 12,
+  condition: { session: 3, aa_condition: "HS-DRL", swap: true }, ...over,
+});
+
+describe("participants screen", () => {
+  it("shows each participant's answers, condition and code", () => {
+    const html = participantsTable([participant()]);
+    expect(html).toContain('data-participant="7"');
+    expect(html).toContain("<td>30</td><td>female</td><td>right</td><td>weekly</td>");
+    expect(html).toContain("session 3 · HS-DRL · swapped");
+    expect(html).toContain("<code>C0DE</code>");
+    expect(html).toContain("study (fr)");
+  });
+  it("escapes everything a participant typed or a study named", () => {
+    inert(participantsTable([participant({
+      prolific_pid: EVIL, step: EVIL, outcome: EVIL, completion_code: EVIL, language: EVIL,
+      demographics: { age: EVIL, comments: EVIL, nested: { x: EVIL } }, condition: { session: 0, aa_condition: EVIL, swap: false },
+    })]));
+  });
+});
+
+describe("studies screen", () => {
+  const summary: StudySummary = { study_id: 4, name: EVIL, source: "study.toml", created_at: "2026-12-15T09:00:00Z", participants: 2, link: "/join?study=4" };
+  const detail: StudyDetail = {
+    study_id: 4, design: { name: EVIL }, aa_conditions: [{ name: EVIL, policy: "sca" }, { name: "learned", policy: "onnx:hs-drl" }],
+    assignments: [{ participant_id: 9, session: 0, step: EVIL, assignment: { session: 0, aa_condition: 0, swap: false, blocks: [["iniExperimentC", [3, 1, 2]]] } }],
+    upcoming: [{ session: 1, aa_condition: 1, swap: true, blocks: [] }, { session: 2, aa_condition: null, swap: false, blocks: [] }],
+    slots: [{ slot_id: 1, starts_at: 1_800_000_000, ends_at: 1_800_003_600, capacity: 2, link: `/join?slot="${EVIL}` }], link: "/join?study=4",
+  };
+  it("names each assignment's AA condition from the study's own list", () => {
+    const html = studyHtml(summary, detail, "https://lab.example");
+    expect(html).toContain("session 1: AA learned, swapped; session 2: AA –");
+    expect(html).toContain("<td>3 1 2</td>");
+    expect(html).toContain('data-copy="https://lab.example/join?study=4"');
+  });
+  it("escapes the study's name, its conditions' names, steps and links", () => {
+    const html = studyHtml(summary, detail, "https://lab.example");
+    inert(html);
+    expect(html).not.toContain(`slot="<`);
+  });
+});
+
+describe("rooms, models and replay screens", () => {
+  it("escape what the server passes on", () => {
+    const room: AdminRoom = {
+      room_id: 3, kind: EVIL, phase: "running", trial_index: 0, n_trials: 2, finished: false, end_reason: EVIL,
+      lateness: { p50_ms: 0.05, p99_ms: 0.1, max_ms: 1.25, ticks: 100 }, trials: [], spectator_token: `"${EVIL}`,
+      seats: [{ herder: 0, kind: "human", connected: true, joins: 1, rtt_ms: 12.34, offset_ms: 0, input_starved: 0, input_skipped: 0, input_queue: 1 }],
+    };
+    const html = roomsTable([room]);
+    inert(html);
+    expect(html).toContain("● 12.3 ms");
+    expect(html).toContain("0.05 / 0.10 / 1.25");
+    const model: ModelView = {
+      policy: EVIL, sha256: "ab".repeat(32), decision_us: { p50: 40, p99: 95.4 }, card: {},
+      summary: { training_mode: EVIL, training_steps: 6000640, partner_sca: { trials: 48, success_rate: 1, median_completion_s: 61.9, sca_agreement: 0.9194 }, partner_self: null },
+    };
+    const m = modelsTable([model]);
+    inert(m);
+    expect(m).toContain("100 % / 61.9 s");
+    expect(m).toContain("– / –");
+    expect(m).toContain("95 µs");
+  });
+  it("replay: the header escapes, and a logged tick becomes a frame", () => {
+    const t: TrialReplay = {
+      trial_id: 5, room_id: 3, condition_source: EVIL, condition_trial_id: 7, outcome: "contained", duration_s: 61.9, herders: ["human", "artificial"],
+      dt: 0.02, field: { half_width: 60, half_depth: 45, cz_radius: 4, dt: 0.02, human_speed: 5, herder_radius: 0.5 },
+      ticks: [[0, [[1, 2, 0.5, 0, 0, 1, null]], [[3, 4, 0, 0, true]]]], events: [{ tick: 1, kind: EVIL, data: { note: EVIL } }],
+    };
+    inert(replayHtml(t));
+    expect(tickFrame(t.ticks[0])).toEqual({ herders: [{ x: 1, y: 2, heading: 0.5 }], targets: [{ x: 3, y: 4, contained: true }] });
+  });
+});
