@@ -173,6 +173,13 @@ async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
     );
     let (code, _) = get(&s, "/api/admin/export?format=xml", Some(&a.cookie)).await;
     assert_eq!(code, 400);
+    // No such study or room: 404, saying which.
+    let (code, r) = get(&s, "/api/admin/export?format=tidy&study=999", Some(&a.cookie)).await;
+    assert_eq!(code, 404);
+    assert!(r.text().await.unwrap().contains("no study 999"));
+    let (code, r) = get(&s, "/api/admin/export?format=tidy&room=999999", Some(&a.cookie)).await;
+    assert_eq!(code, 404);
+    assert!(r.text().await.unwrap().contains("no room 999999"));
 
     // Logout ends the session.
     let r = c.post(s.http("/api/admin/logout")).header("cookie", &a.cookie).header("x-csrf-token", &a.csrf).send().await.unwrap();
