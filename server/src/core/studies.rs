@@ -505,7 +505,7 @@ mod tests {
         assert_eq!(c.html("consent", "fr"), "<p>F consent</p>\n");
         assert_eq!(c.string("continue", "fr"), "Continuer");
         assert_eq!(c.string("finish", "fr"), "Finish", "a word it leaves out stays English");
-        assert_eq!(c.questions_view("fr")[0]["label"], "Âge");
+        assert_eq!(c.questions_view("fr")[0].label, "Âge");
         assert_eq!(c.pick_language(Some("fr-CA,fr;q=0.9")), "fr");
         // Without the default questions' translation, it says so.
         let e = StudyFile::parse("x.toml", &fr.replace("default_questions = false\n", "")).unwrap_err();
