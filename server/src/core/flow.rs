@@ -436,7 +436,7 @@ mod tests {
 
     /// A study of `blocks` (TOML `[[blocks]]` tables), with `head` before them.
     fn study(head: &str, blocks: &[(&str, &str)]) -> StudyFile {
-        let mut t = format!("name = \"test\"\n{head}\n");
+        let mut t = format!("name = \"test\"\nseed = 1\n{head}\n");
         for (i, (kind, mode)) in blocks.iter().enumerate() {
             let conditions = if *mode == "solo" { "iniExperimentA" } else { "iniExperimentC" };
             t += &format!(
@@ -627,7 +627,7 @@ mod tests {
         assert!(
             matches!(with("gender", "robot".into()), Err(Refused::Bad(e)) if e.starts_with("gender must be one of female, male"))
         );
-        assert!(matches!(with("age", "prefer_not_to_say".into()), Ok(Accepted::Demographics(_))));
+        assert!(matches!(with("age", crate::core::content::PREFER_NOT_TO_SAY.into()), Ok(Accepted::Demographics(_))));
     }
 
     #[test]
