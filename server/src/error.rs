@@ -53,16 +53,18 @@ impl Error {
         Error::Format { context: context.to_string(), message: message.to_string() }
     }
 
-    /// The stable code a client matches on.
-    pub fn code(&self) -> &'static str {
+    /// The stable code a client matches on (one of the protocol's, so the web client's
+    /// generated `RefusalCode` names it).
+    pub fn code(&self) -> corral_protocol::http::RefusalCode {
+        use corral_protocol::http::RefusalCode;
         match self {
-            Error::Invalid(_) => "bad_request",
-            Error::NotFound(_) => "not_found",
-            Error::Conflict(_) => "conflict",
-            Error::Forbidden(_) => "forbidden",
-            Error::TooMany { .. } => "too_many",
-            Error::Db(_) => "try_again",
-            Error::Io { .. } | Error::Format { .. } => "internal",
+            Error::Invalid(_) => RefusalCode::BadRequest,
+            Error::NotFound(_) => RefusalCode::NotFound,
+            Error::Conflict(_) => RefusalCode::Conflict,
+            Error::Forbidden(_) => RefusalCode::Forbidden,
+            Error::TooMany { .. } => RefusalCode::TooMany,
+            Error::Db(_) => RefusalCode::TryAgain,
+            Error::Io { .. } | Error::Format { .. } => RefusalCode::Internal,
         }
     }
 }

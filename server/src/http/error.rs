@@ -1,5 +1,5 @@
 //! [`crate::Error`] as an HTTP answer: a status for its kind and the JSON body every
-//! refusal has, `{"error": message, "code": code}`.
+//! refusal has, `{"error": message, "code": code}` (`corral_protocol::http::ApiError`).
 
 use crate::Error;
 use axum::Json;
@@ -36,7 +36,7 @@ impl IntoResponse for Error {
             }
             _ => self.to_string(),
         };
-        let mut r = (status, Json(serde_json::json!({ "error": message, "code": self.code() }))).into_response();
+        let mut r = (status, Json(corral_protocol::http::ApiError::coded(self.code(), message))).into_response();
         if let Error::TooMany { retry_after_s, .. } = self {
             r.headers_mut().insert(header::RETRY_AFTER, HeaderValue::from(retry_after_s));
         }
