@@ -111,10 +111,12 @@ pub async fn trials(pool: &Pool) -> Result<Vec<TrialInfo>> {
 
 /// Up to `limit` ticks of `trial` after tick `after`, in order (empty: no more). SQLite
 /// concatenates the chunk into one JSON text, so it crosses from SQLite's thread in one
-/// message (row by row, the hand-over cost more than the reading).
+/// message (row by row, the hand-over cost more than the reading). A recorded time is
+/// written with `quote`, which gives the stored double exactly (`printf('%!.17g')` was
+/// off by an ulp at times, and printed a missing time as 0.0).
 pub async fn tick_chunk(pool: &Pool, trial: i64, after: i64, limit: i64) -> Result<Vec<TickRecord>> {
     let (chunk,): (Option<String>,) = sqlx::query_as(
-        "SELECT '[' || group_concat('[' || trial_id || ',' || tick || ',' || herders || ',' || targets || ',' || IFNULL(printf('%!.17g', time_s), 'null') || ']', ',' ORDER BY tick) || ']' \
+        "SELECT '[' || group_concat('[' || trial_id || ',' || tick || ',' || herders || ',' || targets || ',' || CASE WHEN time_s IS NULL THEN 'null' ELSE quote(time_s) END || ']', ',' ORDER BY tick) || ']' \
          FROM (SELECT trial_id, tick, time_s, herders, targets FROM ticks WHERE trial_id = ? AND tick > ? ORDER BY tick LIMIT ?)",
     )
     .bind(trial)
