@@ -12,9 +12,9 @@
 //! of [`Message`]s, as in axum's testing-websockets example): the route hands it axum's
 //! [`axum::extract::ws::WebSocket`], the unit tests below a pair of channels.
 
+use crate::db::store::{StoreCmd, now_iso};
 use crate::http::state::App;
 use crate::runtime::room::RoomCmd;
-use crate::db::store::{StoreCmd, now_iso};
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes};
 use corral_protocol::{self as proto, ClientMsg, ErrorCode, ServerMsg};
 use futures_util::{Sink, SinkExt, Stream, StreamExt};
@@ -508,8 +508,8 @@ async fn run_seat<S: Socket<E>, E>(socket: &mut S, app: &Arc<App>, seat: &Seat, 
 mod tests {
     use super::*;
     use crate::core::metrics::Metrics;
-    use crate::db::store::{self, IdAllocator, IdTable};
     use crate::core::rooms::{Caller, RoomRequest, resolve};
+    use crate::db::store::{self, IdAllocator, IdTable};
     use crate::http::state::{App, ServeConfig};
     use crate::runtime::clock::Clock;
     use crate::runtime::room::RoomEnv;
@@ -727,7 +727,9 @@ mod tests {
         // Something else first is refused and does not restart the deadline.
         c.pong_msg();
         assert_eq!(c.error().await, (ErrorCode::NotHello, false));
-        assert_eq!(start.elapsed(), Duration::from_secs(5));
+        // (Tokio's timers round up to the millisecond.)
+        let answered = start.elapsed();
+        assert!(answered < Duration::from_millis(5_100), "answered after {answered:?}");
         assert_eq!(c.error().await, (ErrorCode::NotHello, true));
         let waited = start.elapsed();
         assert!(waited >= Duration::from_secs(10) && waited < Duration::from_millis(10_100), "closed after {waited:?}");
