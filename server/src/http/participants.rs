@@ -699,7 +699,14 @@ pub const JOIN_COOKIE: &str = "corral_join";
 async fn same_link(app: &App, entry: &Entry, token: &str) -> Option<String> {
     let row = load(app, token).await.ok()?;
     let slot = match &entry.slot {
-        Some(link) => Some(db::slot_by_link(&app.pool, link).await.ok()??.id),
+        // A failed read is logged; the browser then goes on as a new arrival.
+        Some(link) => match db::slot_by_link(&app.pool, link).await {
+            Ok(s) => Some(s?.id),
+            Err(e) => {
+                tracing::warn!("a join cookie's slot could not be read: {e}");
+                return None;
+            }
+        },
         None => None,
     };
     let study = match (&entry.slot, entry.study) {
