@@ -104,7 +104,14 @@ async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
     let models: Vec<Value> = r.json().await.unwrap();
     let names: Vec<&str> = models.iter().map(|m| m["policy"].as_str().unwrap()).collect();
     assert_eq!(names, ["onnx:hs-drl", "onnx:sp-drl"]);
-    assert!(models.iter().all(|m| m["card"]["sha256"] == m["sha256"] && m["card"]["observation"]["dim"] == 45));
+    // The shipped models are the event-decision ones (`corral-obs-v2`), their cards naming the file.
+    use corral_sim::observation::v2;
+    assert!(
+        models.iter().all(|m| m["card"]["sha256"] == m["sha256"]
+            && m["card"]["observation"]["version"] == v2::LAYOUT_VERSION
+            && m["card"]["observation"]["dim"] == v2::OBS_DIM),
+        "{models:?}"
+    );
     // A change without the CSRF token is refused; with it, it goes through.
     let body = json!({ "kind": "aa-aa", "trials": "3", "countdown_s": 0, "time_limit_s": 1 });
     let r = c.post(s.http("/api/admin/rooms")).header("cookie", &a.cookie).json(&body).send().await.unwrap();
