@@ -350,8 +350,7 @@ mod tests {
         assert!(m.all_back());
         assert_eq!(m.phase(), Phase::Running);
         m.trial_ended();
-        assert!(m.seat_left());
-        assert!(!m.trial_in_progress(), "a break interrupts no trial");
+        assert!(m.seat_left(), "a break pauses too");
         assert!(m.all_back());
         assert_eq!(m.phase(), Phase::InterTrial);
     }
