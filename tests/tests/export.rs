@@ -51,7 +51,8 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
     s.shutdown().await;
     let pool = s.pool().await;
     let out = s.dir.path().join("export");
-    let report = corral_server::files::export::export(&pool, &[], None, corral_server::files::export::Format::Unity, &out).await.unwrap();
+    let report =
+        corral_server::files::export::export(&pool, &[], None, corral_server::files::export::Format::Unity, &out).await.unwrap();
     assert_eq!(report.trials, 2);
     // The Unity headers are the reference recordings' headers.
     let mut files: Vec<PathBuf> = std::fs::read_dir(out.join("unity")).unwrap().map(|e| e.unwrap().path()).collect();
@@ -129,7 +130,8 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
     assert!(kinds.contains(&format!("{trial},0,human,p0,")), "{kinds}");
     assert!(kinds.contains(&format!("{trial},1,artificial,hA0,,sca,")), "{kinds}");
     let jl = s.dir.path().join("jsonl");
-    let r = corral_server::files::export::export(&pool, &[], None, corral_server::files::export::Format::Jsonl, &jl).await.unwrap();
+    let r =
+        corral_server::files::export::export(&pool, &[], None, corral_server::files::export::Format::Jsonl, &jl).await.unwrap();
     assert_eq!(std::fs::read_to_string(jl.join("ticks.jsonl")).unwrap().lines().count() as u64, r.ticks);
 }
 
@@ -140,8 +142,9 @@ async fn the_reference_recordings_import() {
     for f in reference("human-aa").into_iter().chain(reference("human-human")) {
         let text = std::fs::read_to_string(&f).unwrap();
         let name = f.file_name().unwrap().to_str().unwrap();
-        let got =
-            corral_server::files::import::import_file(&pool, name, text.as_bytes()).await.unwrap_or_else(|e| panic!("{name}: {e:#}"));
+        let got = corral_server::files::import::import_file(&pool, name, text.as_bytes())
+            .await
+            .unwrap_or_else(|e| panic!("{name}: {e:#}"));
         let data_rows = text.lines().filter(|l| !l.trim().is_empty()).count() - 1;
         if data_rows == 0 {
             assert_eq!(got, corral_server::files::import::Imported::NoRows, "{name}: a header-only recording");
@@ -210,17 +213,29 @@ async fn an_hour_of_ticks_exports_quickly() {
     }
     tx.commit().await.unwrap();
     let started = std::time::Instant::now();
-    let r = corral_server::files::export::export(&pool, &[], None, corral_server::files::export::Format::Tidy, &dir.path().join("out"))
-        .await
-        .unwrap();
+    let r = corral_server::files::export::export(
+        &pool,
+        &[],
+        None,
+        corral_server::files::export::Format::Tidy,
+        &dir.path().join("out"),
+    )
+    .await
+    .unwrap();
     let secs = started.elapsed().as_secs_f64();
     println!("export of one hour (180000 ticks, {} rows): {secs:.2} s", r.rows);
     assert_eq!(r.rows, 180_000 * 7);
     assert!(secs < 5.0, "{secs} s");
     let started = std::time::Instant::now();
-    let r = corral_server::files::export::export(&pool, &[], None, corral_server::files::export::Format::Parquet, &dir.path().join("pq"))
-        .await
-        .unwrap();
+    let r = corral_server::files::export::export(
+        &pool,
+        &[],
+        None,
+        corral_server::files::export::Format::Parquet,
+        &dir.path().join("pq"),
+    )
+    .await
+    .unwrap();
     let secs = started.elapsed().as_secs_f64();
     println!("parquet export of one hour ({} rows): {secs:.2} s", r.rows);
     assert_eq!(r.rows, 180_000 * 7);

@@ -231,14 +231,22 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
     assert!(kinds.iter().all(|k| k.1 == st["study_id"].as_i64()), "every room is the study's");
     // `corral export --study` takes exactly the study's trials and participants.
     let out = s.dir.path().join("study-export");
-    let r = corral_server::files::export::export(&pool, &[], st["study_id"].as_i64(), corral_server::files::export::Format::Tidy, &out)
-        .await
-        .unwrap();
+    let r = corral_server::files::export::export(
+        &pool,
+        &[],
+        st["study_id"].as_i64(),
+        corral_server::files::export::Format::Tidy,
+        &out,
+    )
+    .await
+    .unwrap();
     assert_eq!(r.trials, 5);
     let people = std::fs::read_to_string(out.join("participants.csv")).unwrap();
     assert_eq!(people.lines().count(), 2);
     assert!(people.contains(",done,completed,QUICK-OK,"), "{people}");
     assert!(people.contains(",25,other,ambidextrous,monthly,"), "{people}");
-    let none = corral_server::files::export::export(&pool, &[], Some(999), corral_server::files::export::Format::Tidy, &out).await.unwrap_err();
+    let none = corral_server::files::export::export(&pool, &[], Some(999), corral_server::files::export::Format::Tidy, &out)
+        .await
+        .unwrap_err();
     assert!(none.to_string().contains("no study 999"));
 }

@@ -526,7 +526,11 @@ async fn the_original_layout_names_sessions_players_and_policies_and_unfinished_
         .await
         .unwrap();
     let out = s.dir.path().join("original");
-    let o = ExportOptions { format: Some(Format::Unity), layout: corral_server::files::export::Layout::Original, ..Default::default() };
+    let o = ExportOptions {
+        format: Some(Format::Unity),
+        layout: corral_server::files::export::Layout::Original,
+        ..Default::default()
+    };
     let r = export_with(&pool, &o, &out).await.unwrap();
     assert_eq!(r.trials, 4, "finished trials only by default");
     let files: Vec<String> = files_below(&out).into_iter().filter(|f| f.contains("FirstPersonHerding")).collect();

@@ -15,7 +15,13 @@ pub async fn create_user(pool: &sqlx::SqlitePool, name: &str, password: &str) ->
     let hash =
         Argon2::default().hash_password(password.as_bytes(), &salt).map_err(|e| anyhow::anyhow!("hashing: {e}"))?.to_string();
     let created = crate::db::admin::set_password(pool, name, &hash).await?;
-    crate::http::admin::audit(pool, None, if created { "admin_created" } else { "admin_password_changed" }, serde_json::json!({ "name": name })).await;
+    crate::http::admin::audit(
+        pool,
+        None,
+        if created { "admin_created" } else { "admin_password_changed" },
+        serde_json::json!({ "name": name }),
+    )
+    .await;
     Ok(created)
 }
 
@@ -35,4 +41,3 @@ pub fn read_password() -> anyhow::Result<String> {
         Ok(line.trim_end_matches(['\n', '\r']).to_string())
     }
 }
-

@@ -1,8 +1,8 @@
 //! `corral simulate`: headless trials with AAs in every herder slot.
 
-use crate::files::plot::write_birdseye_svg;
 use crate::core::policies::Policy;
 use crate::core::trials::parse_trial_list;
+use crate::files::plot::write_birdseye_svg;
 use anyhow::{Context, bail};
 use clap::Args;
 use corral_sim::headless::{TrialSummary, artificial_world, run_trial};

@@ -287,4 +287,3 @@ pub fn demo_spec(defaults: RoomDefaults) -> RoomSpec {
     .map(|spec| RoomSpec { purpose: "demo".into(), ..spec })
     .expect("the demo spec is valid")
 }
-

@@ -13,7 +13,11 @@ pub fn parse_trial_list(s: &str) -> Result<Vec<u32>, String> {
 /// anything is expanded: `0-4294967295` is refused without allocating.
 pub fn parse_trial_list_max(s: &str, max: usize) -> Result<Vec<u32>, String> {
     if s.len() > crate::core::limits::MAX_TRIAL_LIST_CHARS {
-        return Err(format!("the trial list has {} characters; the limit is {}", s.len(), crate::core::limits::MAX_TRIAL_LIST_CHARS));
+        return Err(format!(
+            "the trial list has {} characters; the limit is {}",
+            s.len(),
+            crate::core::limits::MAX_TRIAL_LIST_CHARS
+        ));
     }
     let mut out = Vec::new();
     let too_many = |n: u64| format!("the trial list names {n} trials or more; the limit is {max}");

@@ -25,7 +25,8 @@ pub struct Credentials {
 /// transaction). True when it was created.
 pub async fn set_password(pool: &SqlitePool, name: &str, hash: &str) -> Result<bool> {
     let mut tx = pool.begin().await?;
-    let existed: Option<(i64,)> = sqlx::query_as("SELECT id FROM admins WHERE name = ?").bind(name).fetch_optional(&mut *tx).await?;
+    let existed: Option<(i64,)> =
+        sqlx::query_as("SELECT id FROM admins WHERE name = ?").bind(name).fetch_optional(&mut *tx).await?;
     if existed.is_some() {
         sqlx::query("UPDATE admins SET password_hash = ? WHERE name = ?").bind(hash).bind(name).execute(&mut *tx).await?;
     } else {

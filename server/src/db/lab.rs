@@ -72,7 +72,8 @@ pub async fn replay(pool: &Pool, id: i64) -> Result<Option<(TrialMeta, Vec<TickJ
         .bind(id)
         .fetch_all(&mut *tx)
         .await?;
-    let events = sqlx::query_as("SELECT tick, kind, data FROM events WHERE trial_id = ? ORDER BY id").bind(id).fetch_all(&mut *tx).await?;
+    let events =
+        sqlx::query_as("SELECT tick, kind, data FROM events WHERE trial_id = ? ORDER BY id").bind(id).fetch_all(&mut *tx).await?;
     tx.commit().await?;
     Ok(Some((meta, ticks, events)))
 }
@@ -123,7 +124,9 @@ pub struct AuditLine {
 
 /// The latest 500 audit entries.
 pub async fn audit_log(pool: &Pool) -> Result<Vec<AuditLine>> {
-    Ok(sqlx::query_as("SELECT id, admin_id, at, action, detail FROM audit_log ORDER BY id DESC LIMIT 500").fetch_all(pool).await?)
+    Ok(sqlx::query_as("SELECT id, admin_id, at, action, detail FROM audit_log ORDER BY id DESC LIMIT 500")
+        .fetch_all(pool)
+        .await?)
 }
 
 /// Stores a study file an admin created; its id.
@@ -189,10 +192,11 @@ pub async fn study_sessions(pool: &Pool, study: i64) -> Result<(Vec<GivenLine>, 
     .bind(study)
     .fetch_all(&mut *tx)
     .await?;
-    let slots = sqlx::query_as("SELECT id, starts_at, ends_at, capacity, link_token FROM slots WHERE study_id = ? ORDER BY starts_at")
-        .bind(study)
-        .fetch_all(&mut *tx)
-        .await?;
+    let slots =
+        sqlx::query_as("SELECT id, starts_at, ends_at, capacity, link_token FROM slots WHERE study_id = ? ORDER BY starts_at")
+            .bind(study)
+            .fetch_all(&mut *tx)
+            .await?;
     tx.commit().await?;
     Ok((given, slots))
 }

@@ -21,4 +21,3 @@ pub async fn ensure_demo_study(pool: &sqlx::SqlitePool) -> crate::Result<i64> {
         .await?;
     Ok(r.last_insert_rowid())
 }
-

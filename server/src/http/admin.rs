@@ -3,6 +3,7 @@
 //! route takes an [`AdminSession`]; without a valid cookie it answers 401, and a change
 //! without the session's `X-CSRF-Token` answers 403.
 
+use crate::db::Pool;
 use crate::http::state::{App, json_error as err, new_token, token_hash, unix_s};
 use argon2::Argon2;
 use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString, rand_core::OsRng};
@@ -12,7 +13,6 @@ use axum::http::request::Parts;
 use axum::http::{Method, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum_extra::extract::cookie::{Cookie, CookieJar, SameSite};
-use crate::db::Pool;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -49,7 +49,8 @@ impl FromRequestParts<Arc<App>> for AdminSession {
     async fn from_request_parts(parts: &mut Parts, app: &Arc<App>) -> Result<Self, Self::Rejection> {
         let jar = CookieJar::from_headers(&parts.headers);
         let Some(cookie) = jar.get(COOKIE) else { return Err(err(StatusCode::UNAUTHORIZED, "log in first")) };
-        let row = crate::db::admin::session(&app.pool, &token_hash(cookie.value())).await.map_err(crate::http::error::response)?;
+        let row =
+            crate::db::admin::session(&app.pool, &token_hash(cookie.value())).await.map_err(crate::http::error::response)?;
         let Some(crate::db::admin::SessionRow { admin_id, name, csrf, expires_at }) = row else {
             return Err(err(StatusCode::UNAUTHORIZED, "log in first"));
         };
@@ -80,7 +81,10 @@ pub struct LoginLimiter {
 
 impl Default for LoginLimiter {
     fn default() -> Self {
-        Self { per_name: crate::core::limits::Window::new(LOGIN_WINDOW), per_address: crate::core::limits::Window::new(LOGIN_WINDOW) }
+        Self {
+            per_name: crate::core::limits::Window::new(LOGIN_WINDOW),
+            per_address: crate::core::limits::Window::new(LOGIN_WINDOW),
+        }
     }
 }
 
@@ -192,7 +196,8 @@ pub async fn login(
     app.login_limiter.lock().unwrap().succeeded(addr, &form.name);
     let token = new_token();
     let csrf = new_token();
-    if let Err(e) = crate::db::admin::create_session(&app.pool, &token_hash(&token), admin_id, &csrf, unix_s() + SESSION_S).await {
+    if let Err(e) = crate::db::admin::create_session(&app.pool, &token_hash(&token), admin_id, &csrf, unix_s() + SESSION_S).await
+    {
         return crate::http::error::response(e);
     }
     audit(&app.pool, Some(admin_id), "login", serde_json::json!({ "name": form.name })).await;

@@ -2,10 +2,10 @@
 //! bird's-eye view), trials and their ticks (replay), participants, the audit log, and
 //! the export bundle as a zip. Every route needs an [`AdminSession`].
 
-use crate::http::admin::{AdminSession, audit, no_store};
 use crate::core::rooms::{Caller, RoomRequest, resolve};
-use crate::http::state::{App, json_error as err};
 use crate::files::export::{Format, export};
+use crate::http::admin::{AdminSession, audit, no_store};
+use crate::http::state::{App, json_error as err};
 use axum::Json;
 use axum::extract::{Path, Query, State};
 use axum::http::{StatusCode, header};

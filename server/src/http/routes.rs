@@ -1,8 +1,8 @@
 //! HTTP routes: rooms API, WebSocket endpoint, metrics, the demo page, the web client.
 
-use crate::http::state::App;
 use crate::core::limits::Peer;
 use crate::core::rooms::{Caller, RoomRequest, resolve};
+use crate::http::state::App;
 use axum::Extension;
 use axum::extract::{Path, State, WebSocketUpgrade};
 use axum::http::{StatusCode, header};
@@ -114,7 +114,9 @@ async fn create_room(
         );
     }
     let names_a_file = req.policy.as_deref().is_some_and(|p| {
-        p.split(',').map(str::trim).any(|n| n.strip_prefix("onnx:").is_some_and(|m| !crate::core::policies::shipped().any(|s| s == m)))
+        p.split(',')
+            .map(str::trim)
+            .any(|n| n.strip_prefix("onnx:").is_some_and(|m| !crate::core::policies::shipped().any(|s| s == m)))
     });
     if names_a_file {
         let shipped: Vec<String> = crate::core::policies::shipped().map(|n| format!("onnx:{n}")).collect();

@@ -3,8 +3,8 @@
 
 use crate::core::metrics::Metrics;
 use crate::core::rooms::{RoomSpec, SeatKind};
-use crate::runtime::room::{self, RoomEnv, RoomHandle};
 use crate::db::store::{SeatRow, Store, StoreCmd, now_iso};
+use crate::runtime::room::{self, RoomEnv, RoomHandle};
 use sha2::Digest;
 use std::collections::HashMap;
 use std::path::PathBuf;

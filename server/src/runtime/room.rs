@@ -3,13 +3,13 @@
 //! client, logging every tick through the store, and running the trial lifecycle
 //! (lobby, countdown, run, inter-trial break; pause and resume on disconnects).
 
-use crate::runtime::clock::Clock;
-use crate::runtime::health::RoomHealth;
-use crate::runtime::inputs::SeatInputs;
 use crate::core::metrics::Metrics;
 use crate::core::phase::{Ending, PhaseMachine, Presence, Schedule, Step, Timings};
 use crate::core::rooms::{RoomSpec, SeatKind};
 use crate::db::store::{HerderRow, Store, StoreCmd, TargetRow, TickRecord, TrialRow, now_iso};
+use crate::runtime::clock::Clock;
+use crate::runtime::health::RoomHealth;
+use crate::runtime::inputs::SeatInputs;
 use bytes::Bytes;
 use corral_protocol::{self as proto, HerderSlot, Phase, ServerMsg, TrialOutcome};
 use corral_sim::world::HerderKind;
@@ -281,10 +281,8 @@ impl Room {
 
     fn tick(&mut self) {
         self.drain_commands();
-        let presence = Presence {
-            all_humans: self.all_humans_connected(),
-            anyone: self.watchers > 0 || self.connected.iter().any(|c| *c),
-        };
+        let presence =
+            Presence { all_humans: self.all_humans_connected(), anyone: self.watchers > 0 || self.connected.iter().any(|c| *c) };
         let in_progress = self.machine.trial_in_progress();
         match self.machine.tick(presence) {
             Step::Wait => {}
@@ -568,7 +566,12 @@ impl Room {
             .map(|(i, _)| i as u32)
             .collect();
         let seconds_left = self.machine.ticks_left().map(|t| t as f64 * TICK.as_secs_f64());
-        let msg = ServerMsg::PhaseChanged { phase: self.machine.phase(), reason: reason.map(str::to_string), waiting_for, seconds_left };
+        let msg = ServerMsg::PhaseChanged {
+            phase: self.machine.phase(),
+            reason: reason.map(str::to_string),
+            waiting_for,
+            seconds_left,
+        };
         let bytes = Bytes::from(msg.encode());
         self.catch_up_phase = Some(bytes.clone());
         let _ = self.out.send(bytes);
