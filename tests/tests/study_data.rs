@@ -202,6 +202,16 @@ async fn a_human_aa_study_exports_every_participant_trial_with_its_condition_and
     std::fs::write(fixture.join("expected.json"), serde_json::to_string_pretty(&json!({ "participants": expected })).unwrap())
         .unwrap();
 
+    // A live trial's ticks carry their time: tick x the tick length (the writer stores no
+    // time for them; the export derives it, and once wrote 0 for every one).
+    let ticks = csv_rows(&tidy.join("herder_ticks.csv"));
+    assert!(ticks.len() > 1000, "{} tick rows", ticks.len());
+    for r in ticks.iter().step_by(97) {
+        let (tick, time): (u64, f64) = (r["tick"].parse().unwrap(), r["time_s"].parse().unwrap());
+        assert_eq!(time, tick as f64 * corral_sim::TICK_S, "tick {tick}: {r:?}");
+    }
+    assert!(ticks.iter().any(|r| r["tick"] != "0"), "ticks after the start state are exported");
+
     // The participant x trial table answers "who, in which condition, with which AA".
     let pt = csv_rows(&tidy.join("participant_trials.csv"));
     assert_eq!(pt.len(), 12);
