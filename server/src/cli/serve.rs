@@ -9,7 +9,7 @@ use crate::runtime::room::RoomEnv;
 use anyhow::Context;
 use std::collections::HashMap;
 use std::future::Future;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
@@ -143,29 +143,7 @@ pub async fn serve(
         clock: clock.clone(),
         runtime: room_runtime.handle(),
     };
-    let app = Arc::new(App {
-        room_ids: store::IdAllocator::new(pool.clone(), store::IdTable::Rooms, 1000).await?,
-        config: config.clone(),
-        store: store.clone(),
-        pool,
-        metrics,
-        rooms: Mutex::new(HashMap::new()),
-        tokens: Mutex::new(HashMap::new()),
-        anonymous_rooms: Mutex::new(Default::default()),
-        token_key: rand::random(),
-        room_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
-        join_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
-        argon2: tokio::sync::Semaphore::new(crate::core::limits::ARGON2_CONCURRENCY),
-        demo_room: Mutex::new(None),
-        demo_viewers: Default::default(),
-        room_env,
-        room_tasks: Mutex::new(JoinSet::new()),
-        shutdown: stop_rx,
-        flow: config.flow.clone(),
-        lobby: tokio::sync::Mutex::new(()),
-        login_limiter: Mutex::new(Default::default()),
-        demo_study: Mutex::new(None),
-    });
+    let app = App::new(config.clone(), pool, room_env).await?;
     crate::http::admin::warm_up().await;
     let _ = tokio::task::spawn_blocking(crate::core::policies::preload_shipped).await;
     if config.demo_study {

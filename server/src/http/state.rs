@@ -182,6 +182,34 @@ pub fn token_hash(token: &str) -> String {
 pub use corral_protocol::http::{OpenedRoom, OpenedSeat};
 
 impl App {
+    /// The state of a server on `pool`, its rooms running in `room_env` (whose
+    /// `shutdown` they all watch); no room open yet.
+    pub async fn new(config: ServeConfig, pool: crate::db::Pool, room_env: RoomEnv) -> crate::Result<Arc<Self>> {
+        Ok(Arc::new(App {
+            room_ids: crate::db::store::IdAllocator::new(pool.clone(), crate::db::store::IdTable::Rooms, 1000).await?,
+            flow: config.flow.clone(),
+            config,
+            store: room_env.store.clone(),
+            pool,
+            metrics: room_env.metrics.clone(),
+            rooms: Mutex::new(HashMap::new()),
+            tokens: Mutex::new(HashMap::new()),
+            anonymous_rooms: Mutex::new(Default::default()),
+            token_key: rand::random(),
+            room_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
+            join_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
+            argon2: tokio::sync::Semaphore::new(crate::core::limits::ARGON2_CONCURRENCY),
+            demo_room: Mutex::new(None),
+            demo_viewers: Default::default(),
+            shutdown: room_env.shutdown.clone(),
+            room_env,
+            room_tasks: Mutex::new(JoinSet::new()),
+            lobby: tokio::sync::Mutex::new(()),
+            login_limiter: Mutex::new(Default::default()),
+            demo_study: Mutex::new(None),
+        }))
+    }
+
     /// Opens a room for the server itself or an admin (see [`App::open_room_as`]).
     pub fn open_room(&self, spec: RoomSpec) -> Result<OpenedRoom, Full> {
         self.open_room_as(spec, Opener::Trusted)

@@ -513,10 +513,8 @@ mod tests {
     use crate::http::state::{App, ServeConfig};
     use crate::runtime::clock::Clock;
     use crate::runtime::room::RoomEnv;
-    use std::collections::HashMap;
     use std::convert::Infallible;
     use std::pin::Pin;
-    use std::sync::Mutex;
     use std::task::{Context, Poll};
     use tokio::sync::{mpsc, watch};
 
@@ -581,29 +579,7 @@ mod tests {
             clock: Clock::start(),
             runtime: tokio::runtime::Handle::current(),
         };
-        let app = Arc::new(App {
-            room_ids: IdAllocator::new(pool.clone(), IdTable::Rooms, 1000).await.unwrap(),
-            config: config.clone(),
-            store,
-            pool,
-            metrics,
-            rooms: Mutex::new(HashMap::new()),
-            tokens: Mutex::new(HashMap::new()),
-            anonymous_rooms: Mutex::new(Default::default()),
-            token_key: rand::random(),
-            room_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
-            join_limiter: Mutex::new(crate::core::limits::Window::new(Duration::from_secs(60))),
-            argon2: tokio::sync::Semaphore::new(crate::core::limits::ARGON2_CONCURRENCY),
-            demo_room: Mutex::new(None),
-            demo_viewers: Default::default(),
-            room_env,
-            room_tasks: Mutex::new(tokio::task::JoinSet::new()),
-            shutdown,
-            flow: config.flow.clone(),
-            lobby: tokio::sync::Mutex::new(()),
-            login_limiter: Mutex::new(Default::default()),
-            demo_study: Mutex::new(None),
-        });
+        let app = App::new(config, pool, room_env).await.unwrap();
         Harness { app, _stop: stop, _dir: dir }
     }
 
