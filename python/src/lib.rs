@@ -13,8 +13,8 @@ use corral_sim::onnx::{OnnxModel, OnnxSelector};
 use corral_sim::plan::{PlanParams, Planner};
 use corral_sim::{Controller, HerderSetup, TrialSetup, World};
 use corral_sim::{
-    DpmpParams, Heuristic, Outcome, PolicyKind, Profile, RewardParams, Scene, SelectionParams, TargetSelector, TrialCondition,
-    WorldParams, parse_conditions,
+    DpmpParams, Heuristic, ModelParams, Outcome, PolicyKind, Profile, RewardParams, Scene, SelectionParams, TargetSelector,
+    TrialCondition, WorldParams, parse_conditions,
 };
 use numpy::ndarray::Array3;
 use numpy::ndarray::{Array1, Array2};
@@ -303,6 +303,38 @@ impl TargetSelector for Agreement {
     }
 }
 
+/// A herder slot's policy as `run_trials` and `play_trials` name it: a heuristic ("sca",
+/// "scd", "sa", "sd", "dcz"), "plan", or "onnx:PATH" (the model loaded and checked once).
+enum SlotPolicy {
+    Heuristic(PolicyKind),
+    Plan,
+    Onnx(Arc<OnnxModel>),
+}
+
+fn slot_policies(policies: &[String]) -> PyResult<Vec<SlotPolicy>> {
+    policies
+        .iter()
+        .map(|p| {
+            Ok(match p.strip_prefix("onnx:") {
+                Some(path) => SlotPolicy::Onnx(load_model(path)?),
+                None if p == "plan" => SlotPolicy::Plan,
+                None => SlotPolicy::Heuristic(p.parse::<PolicyKind>().map_err(err)?),
+            })
+        })
+        .collect()
+}
+
+impl SlotPolicy {
+    /// A fresh selector for one trial under `model`'s rules.
+    fn selector(&self, model: &ModelParams) -> PyResult<Box<dyn TargetSelector>> {
+        Ok(match self {
+            Self::Onnx(m) => Box::new(OnnxSelector::with_dt(m.clone(), model.world.half_width, model.world.dt).map_err(err)?),
+            Self::Plan => Box::new(Planner::new(model.clone(), PlanParams::default())),
+            Self::Heuristic(kind) => Box::new(Heuristic::new(*kind, &model.selection)),
+        })
+    }
+}
+
 /// Runs every row of `conditions` once with `policies[i]` in herder slot i ("sca",
 /// "scd", "sa", "sd", "dcz" or "onnx:PATH") and returns one dict per trial: outcome,
 /// duration, and per slot the share of decisions that agreed with SCA.
@@ -320,27 +352,13 @@ fn run_trials<'py>(
     let world = model.world.clone();
     let rows = load_conditions(conditions, &world)?;
     let selection = model.selection.clone();
-    let mut models = Vec::new();
-    for p in &policies {
-        models.push(match p.strip_prefix("onnx:") {
-            Some(path) => Some(load_model(path)?),
-            None if p == "plan" => None,
-            None => {
-                p.parse::<PolicyKind>().map_err(err)?;
-                None
-            }
-        });
-    }
+    let slots = slot_policies(&policies)?;
     let out = PyList::empty(py);
     for cond in rows.iter().filter(|c| c.herders.len() == policies.len()) {
         let mut tallies = Vec::new();
         let mut selectors: Vec<Box<dyn TargetSelector>> = Vec::new();
-        for (p, m) in policies.iter().zip(&models) {
-            let inner: Box<dyn TargetSelector> = match m {
-                Some(m) => Box::new(OnnxSelector::with_dt(m.clone(), world.half_width, world.dt).map_err(err)?),
-                None if p == "plan" => Box::new(Planner::new(model.clone(), PlanParams::default())),
-                None => Box::new(Heuristic::new(p.parse().map_err(err)?, &selection)),
-            };
+        for slot in &slots {
+            let inner = slot.selector(&model)?;
             let tally = Arc::new(Mutex::new([0; 4]));
             tallies.push(tally.clone());
             selectors.push(Box::new(Agreement {
@@ -365,6 +383,89 @@ fn run_trials<'py>(
         d.set_item("sca_agreement_events", at_events)?;
         d.set_item("decision_events", events)?;
         d.set_item("selection_order", s.selection_order)?;
+        out.append(d)?;
+    }
+    Ok(out)
+}
+
+/// The longest trial `play_trials` runs, s: it keeps every tick (a bound on time and memory).
+const PLAY_MAX_S: f64 = 3600.0;
+
+/// Plays rows of `conditions` ("A", "B", "C" or a path) with `policies[i]` in herder slot i
+/// (the names of `run_trials`: "sca", ..., "plan", "onnx:PATH"), under `profile`'s rules,
+/// each trial to containment or `time_limit_s` (at most 3600 s). `trial_ids`: the rows to
+/// play (one or several; an id that is not in the file, or whose row has another number of
+/// herder slots, is an error), None: every row with `len(policies)` slots. Returns one dict
+/// per trial: `trial_id`, `outcome` ("contained" / "timeout"), `contained`, `duration_s`,
+/// `ticks`, `policies` (the selectors' names), `selection_order`, `path_length_m`, and every
+/// tick from the start state on: `time` (ticks+1,), `herders` (ticks+1, H, 2; slot h's
+/// path is `herders[:, h]`), `targets` (ticks+1, T, 2), `target_contained` (ticks+1, T).
+#[pyfunction]
+#[pyo3(signature = (policies, conditions = "C", trial_ids = None, time_limit_s = 300.0, seed = 0, profile = "improved"))]
+fn play_trials<'py>(
+    py: Python<'py>,
+    policies: Vec<String>,
+    conditions: &str,
+    trial_ids: Option<Vec<u32>>,
+    time_limit_s: f64,
+    seed: u64,
+    profile: &str,
+) -> PyResult<Bound<'py, PyList>> {
+    if !(time_limit_s > 0.0 && time_limit_s <= PLAY_MAX_S) {
+        return Err(err(format!("time_limit_s must be in (0, {PLAY_MAX_S}] s, got {time_limit_s}")));
+    }
+    let model = profile.parse::<Profile>().map_err(err)?.params();
+    let rows = load_conditions(conditions, &model.world)?;
+    let chosen: Vec<&TrialCondition> = match &trial_ids {
+        None => rows.iter().filter(|c| c.herders.len() == policies.len()).collect(),
+        Some(ids) => ids
+            .iter()
+            .map(|id| {
+                let c = rows.iter().find(|c| c.trial_id == *id).ok_or_else(|| err(format!("{conditions}: no trial {id}")))?;
+                if c.herders.len() != policies.len() {
+                    return Err(err(format!(
+                        "{conditions}: trial {id} has {} herder slots, {} policies given",
+                        c.herders.len(),
+                        policies.len()
+                    )));
+                }
+                Ok(c)
+            })
+            .collect::<PyResult<_>>()?,
+    };
+    let slots = slot_policies(&policies)?;
+    let out = PyList::empty(py);
+    for cond in chosen {
+        let selectors = slots.iter().map(|s| s.selector(&model)).collect::<PyResult<Vec<_>>>()?;
+        let w = artificial_world(cond, selectors, &model, time_limit_s, seed);
+        let (n_h, n_t) = (cond.herders.len(), cond.targets.len());
+        let (mut time, mut herders, mut targets, mut contained) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let s = py.detach(|| {
+            run_trial(cond.trial_id, w, |w| {
+                time.push(w.time());
+                for h in w.herders() {
+                    herders.extend([h.pos.x, h.pos.y]);
+                }
+                for t in w.targets() {
+                    targets.extend([t.pos.x, t.pos.y]);
+                    contained.push(t.contained);
+                }
+            })
+        });
+        let n = time.len();
+        let d = PyDict::new(py);
+        d.set_item("trial_id", s.trial_id)?;
+        d.set_item("outcome", if s.outcome == Outcome::Contained { "contained" } else { "timeout" })?;
+        d.set_item("contained", s.outcome == Outcome::Contained)?;
+        d.set_item("duration_s", s.duration_s)?;
+        d.set_item("ticks", s.ticks)?;
+        d.set_item("policies", s.policies)?;
+        d.set_item("selection_order", s.selection_order)?;
+        d.set_item("path_length_m", s.path_length_m)?;
+        d.set_item("time", Array1::from(time).into_pyarray(py))?;
+        d.set_item("herders", Array3::from_shape_vec((n, n_h, 2), herders).expect("n x H x 2").into_pyarray(py))?;
+        d.set_item("targets", Array3::from_shape_vec((n, n_t, 2), targets).expect("n x T x 2").into_pyarray(py))?;
+        d.set_item("target_contained", Array2::from_shape_vec((n, n_t), contained).expect("n x T").into_pyarray(py))?;
         out.append(d)?;
     }
     Ok(out)
@@ -846,6 +947,7 @@ fn _corral(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<EventVecEnv>()?;
     m.add_class::<OnnxPolicy>()?;
     m.add_function(wrap_pyfunction!(run_trials, m)?)?;
+    m.add_function(wrap_pyfunction!(play_trials, m)?)?;
     m.add_function(wrap_pyfunction!(layout, m)?)?;
     m.add_function(wrap_pyfunction!(offline_policies, m)?)?;
     m.add_function(wrap_pyfunction!(engagement_order, m)?)?;
