@@ -42,6 +42,19 @@ struct Committed {
     /// Still to chase, in order (the next one last).
     plan: Vec<usize>,
     then: Heuristic,
+    /// What the last decision returned.
+    last: Option<usize>,
+    /// Whether a target taken away ends the plan: yes for the others (SCA chooses
+    /// afresh); not for the planning herder itself, which in the world replans at once and
+    /// (its rollouts unchanged) takes the same TA again.
+    yields: bool,
+}
+
+impl Committed {
+    fn done(&self, scene: &Scene, t: usize) -> bool {
+        let ta = &scene.targets[t];
+        ta.contained || (self.then.skip_settling && ta.settling)
+    }
 }
 
 impl TargetSelector for Committed {
@@ -49,14 +62,21 @@ impl TargetSelector for Committed {
         "plan-rollout".into()
     }
     fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
+        // Asked afresh while the last choice is still to herd: the world took it away
+        // (the shared-target rule: another AA chases it from closer). A heuristic herder
+        // chooses again, so its plan is over and SCA goes on from here.
+        if self.yields && current.is_none() && self.last.is_some_and(|t| !self.done(scene, t)) {
+            self.plan.clear();
+        }
         while let Some(&t) = self.plan.last() {
-            let ta = &scene.targets[t];
-            if !(ta.contained || (self.then.skip_settling && ta.settling)) {
+            if !self.done(scene, t) {
+                self.last = Some(t);
                 return Some(t);
             }
             self.plan.pop();
         }
-        self.then.choose(scene, current)
+        self.last = self.then.choose(scene, current);
+        self.last
     }
 }
 
@@ -114,7 +134,8 @@ impl Planner {
                 } else {
                     scene.chasing.get(i).copied().flatten().into_iter().collect()
                 };
-                let selector: Box<dyn TargetSelector> = Box::new(Committed { plan, then: sca });
+                let selector: Box<dyn TargetSelector> =
+                    Box::new(Committed { plan, then: sca, last: None, yields: i != scene.me });
                 HerderSetup {
                     pos: h.pos,
                     heading: h.heading,
