@@ -51,7 +51,7 @@ OPSET = 18
 
 
 class Net(nn.Module):
-    """Actor and critic, separate MLPs (2 x 128, tanh) over the 88 v2 features. The
+    """Actor and critic, separate MLPs (2 x `hidden`, tanh) over the 88 v2 features. The
     per-TA slots are sorted (nearest open TA first), so a plain MLP sees them in a
     stable order."""
 
@@ -352,6 +352,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--gamma", type=float, default=0.99, help="discount per simulated second")
     ap.add_argument("--lam", type=float, default=0.95, help="GAE lambda per decision")
     ap.add_argument("--validate-every", type=int, default=50_000, help="PPO decisions between validated checkpoints")
+    ap.add_argument("--hidden", type=int, default=128, help="units per hidden layer (2 layers, actor and critic alike)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--resume", action="store_true", help="go on from DIR/state.pt")
     args = ap.parse_args(argv)
@@ -364,11 +365,14 @@ def main(argv=None) -> dict:
     out: Path = args.out
     (out / "candidates").mkdir(parents=True, exist_ok=True)
     env = EventVecEnv(args.mode, args.envs, args.conditions, seed=args.seed, time_limit_s=args.time_limit)
-    net = Net()
+    if args.resume and (out / "state.pt").exists():
+        # The network's size is the run's: a resumed run keeps it whatever --hidden says.
+        args.hidden = int(torch.load(out / "state.pt", weights_only=False).get("hidden", 128))
+    net = Net(args.hidden)
     opt_actor = torch.optim.Adam(net.actor.parameters(), lr=args.lr)
     opt_critic = torch.optim.Adam(net.critic.parameters(), lr=args.critic_lr)
     rng = np.random.default_rng(args.seed)
-    st = {"phase": "dagger", "round": 0, "ppo_steps": 0, "data": None, "candidates": [], "curve": [], "dagger": [], "wall_s": 0.0}
+    st = {"hidden": args.hidden, "phase": "dagger", "round": 0, "ppo_steps": 0, "data": None, "candidates": [], "curve": [], "dagger": [], "wall_s": 0.0}
     if args.resume and (out / "state.pt").exists():
         st = torch.load(out / "state.pt", weights_only=False)
         net.load_state_dict(st["net"])
@@ -460,7 +464,7 @@ def main(argv=None) -> dict:
     training = {
         "algorithm": "DAgger distillation of `plan`, then PPO (clipped, per-second discount)" if args.dagger_rounds else "PPO from scratch",
         "trainer": "python/corral/train_v2.py (own PPO: SB3 has no per-step discount)",
-        "policy": "MLP 2x128 tanh, separate actor and critic; sorted TA slots",
+        "policy": f"MLP 2x{args.hidden} tanh, separate actor and critic; sorted TA slots",
         "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[args.mode],
         "environment": "sim::event_env: decisions at events (no target, escape, 2 s check), keep by default",
         "reward": {"per_second": -1 / 60, "contained": "0.1 / N_TA", "escaped": "-0.2 / N_TA"},

@@ -35,7 +35,7 @@ def test_event_env_decides_at_events_and_reports_time():
 
 
 def test_a_short_v2_run_exports_a_checked_model_and_resumes(tmp_path):
-    args = ["--mode", "hs", "--out", str(tmp_path), "--envs", "4", "--dagger-rounds", "1", "--dagger-labels", "300",
+    args = ["--mode", "hs", "--hidden", "32", "--out", str(tmp_path), "--envs", "4", "--dagger-rounds", "1", "--dagger-labels", "300",
             "--dagger-epochs", "2", "--critic-warmup", "300", "--ppo-steps", "600", "--rollout", "300", "--minibatch", "128",
             "--validate-every", "600", "--validation", "random:4:9"]
     card = main(args)
@@ -47,10 +47,13 @@ def test_a_short_v2_run_exports_a_checked_model_and_resumes(tmp_path):
     labels = [c["label"] for c in on_disk["training"]["selection"]["candidates"]]
     assert labels[0] == "dagger" and on_disk["training"]["selection"]["chosen"] in labels
     assert on_disk["training"]["selection"]["validation"] == "random:4:9"
+    assert on_disk["training"]["policy"].startswith("MLP 2x32 ")
     trials = corral.run_trials([f"onnx:{tmp_path / 'hs-drl.onnx'}", "sca"], conditions="C", time_limit_s=60.0)
     assert len(trials) == 24 and all(len(t["sca_agreement_events"]) == 2 for t in trials)
     first = on_disk["training"]["ppo_decisions"]
     # Resume: the state is picked up (no DAgger again), PPO goes on to the new total.
-    again = main([*args[:-6], "--ppo-steps", "1200", "--validate-every", "600", "--validation", "random:4:9", "--resume"])
+    # The network keeps its size whatever --hidden says now.
+    again = main([*args[:-6], "--ppo-steps", "1200", "--validate-every", "600", "--validation", "random:4:9", "--resume", "--hidden", "64"])
     assert again["training"]["ppo_decisions"] >= 1200 > first
+    assert again["training"]["policy"].startswith("MLP 2x32 ")
     assert len(again["training"]["dagger"]["rounds"]) == 1
