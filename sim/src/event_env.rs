@@ -58,7 +58,8 @@ impl Default for TimeReward {
 pub enum Teacher {
     /// The SCA heuristic.
     Sca,
-    /// The planning co-herder `plan` ([`Planner::plan`], default settings).
+    /// The planning co-herder `plan` ([`Planner::plan`], default settings; in self-play
+    /// its partner is modelled as a planner too: `others_yield` false).
     Plan,
 }
 
@@ -166,7 +167,10 @@ impl EventEnv {
             Mode::HumanSensitive { .. } => 1,
         };
         let sca = Heuristic::new(PolicyKind::Sca, &config.selection);
-        let planner = Planner::new(config.model(), PlanParams::default());
+        // The teacher's model of the partner: SCA beside a heuristic, a planner like
+        // itself in self-play (it keeps a TA the shared-target rule takes away).
+        let others_yield = matches!(config.mode, Mode::HumanSensitive { .. });
+        let planner = Planner::new(config.model(), PlanParams { others_yield, ..PlanParams::default() });
         let mut env = Self { slots: Vec::with_capacity(n_worlds), config, reward, per_world, sca, planner };
         for w in 0..n_worlds {
             let rng = Pcg64Mcg::seed_from_u64(env.config.seed ^ (w as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));

@@ -28,11 +28,15 @@ pub struct PlanParams {
     /// Targets planned ahead: 1 tries every candidate, then SCA; 2 every ordered pair of
     /// candidates (the first is taken), then SCA.
     pub depth: usize,
+    /// How the other herders are modelled when the shared-target rule takes their TA
+    /// away: true, they choose afresh (heuristic AAs do); false, they take it again
+    /// (planning herders do: self-play of `plan`).
+    pub others_yield: bool,
 }
 
 impl Default for PlanParams {
     fn default() -> Self {
-        Self { horizon_s: 150.0, replan_s: 2.0, switch_gain_s: 1.0, depth: 1 }
+        Self { horizon_s: 150.0, replan_s: 2.0, switch_gain_s: 1.0, depth: 1, others_yield: true }
     }
 }
 
@@ -44,9 +48,9 @@ struct Committed {
     then: Heuristic,
     /// What the last decision returned.
     last: Option<usize>,
-    /// Whether a target taken away ends the plan: yes for the others (SCA chooses
-    /// afresh); not for the planning herder itself, which in the world replans at once and
-    /// (its rollouts unchanged) takes the same TA again.
+    /// Whether a target taken away ends the plan: for the others as
+    /// [`PlanParams::others_yield`] says; never for the planning herder itself, which in
+    /// the world replans at once and (its rollouts unchanged) takes the same TA again.
     yields: bool,
 }
 
@@ -135,7 +139,7 @@ impl Planner {
                     scene.chasing.get(i).copied().flatten().into_iter().collect()
                 };
                 let selector: Box<dyn TargetSelector> =
-                    Box::new(Committed { plan, then: sca, last: None, yields: i != scene.me });
+                    Box::new(Committed { plan, then: sca, last: None, yields: i != scene.me && self.params.others_yield });
                 HerderSetup {
                     pos: h.pos,
                     heading: h.heading,
