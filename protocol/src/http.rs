@@ -152,6 +152,53 @@ pub struct SeatHealth {
     pub input_skipped: u64,
     /// Inputs queued after the latest tick.
     pub input_queue: usize,
+    /// An artificial seat's decision times, measured in the server (absent for humans).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[ts(optional)]
+    pub decisions: Option<DecisionHealth>,
+}
+
+/// How long an artificial herder takes to decide, timed in the server around its target
+/// selector over the room's life (every trial): the world asks it at every 0.25 s
+/// decision tick, inside the room's tick.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+pub struct DecisionHealth {
+    /// Calls at decision ticks.
+    #[ts(type = "number")]
+    pub calls: u64,
+    /// Calls that did the policy's work, the ones timed below: every call of a heuristic
+    /// and of `plan` (its on-tick work: a poll for the plan's answer or a plan's start),
+    /// a learned policy's inferences only (a `corral-obs-v2` model keeps its target
+    /// without one between its decision events).
+    #[ts(type = "number")]
+    pub decisions: u64,
+    /// Their median, µs (upper edge of its bucket, each at most 3 % wide).
+    pub p50_us: f64,
+    /// Their 99th percentile, µs (the same bound).
+    pub p99_us: f64,
+    /// The slowest, µs.
+    pub max_us: f64,
+    /// `plan`: its plans, run off the tick on a thread of their own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[ts(optional)]
+    pub plan: Option<PlanHealth>,
+}
+
+/// `plan`'s plans, each timed on its own thread.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+pub struct PlanHealth {
+    /// Plans finished (in time or not).
+    #[ts(type = "number")]
+    pub plans: u64,
+    /// Their median, ms.
+    pub p50_ms: f64,
+    /// Their 99th percentile, ms.
+    pub p99_ms: f64,
+    /// The longest, ms.
+    pub max_ms: f64,
+    /// Plans whose answer missed the 1 s deadline (dropped; the herder kept its target).
+    #[ts(type = "number")]
+    pub missed: u64,
 }
 
 /// A trial a room has run.
@@ -813,6 +860,8 @@ pub fn typescript() -> String {
         OpenedRoom::decl(),
         OpenedSeat::decl(),
         SeatHealth::decl(),
+        DecisionHealth::decl(),
+        PlanHealth::decl(),
         TrialHealth::decl(),
         Lateness::decl(),
         RoomHealthView::decl(),

@@ -178,6 +178,8 @@ pub struct OnnxSelector {
     error: Option<String>,
     /// v2: when to decide.
     clock: v2::EventClock,
+    /// Inferences run ([`TargetSelector::inferences`]).
+    inferences: u64,
 }
 
 impl OnnxSelector {
@@ -197,7 +199,7 @@ impl OnnxSelector {
             )));
         }
         let name = format!("onnx:{}@{}", model.card.name, &model.card.sha256[..12.min(model.card.sha256.len())]);
-        Ok(Self { model, name, half_width, error: None, clock: v2::EventClock::new(dt) })
+        Ok(Self { model, name, half_width, error: None, clock: v2::EventClock::new(dt), inferences: 0 })
     }
 }
 
@@ -210,6 +212,7 @@ impl TargetSelector for OnnxSelector {
         let result = match self.model.layout {
             Layout::V1 => {
                 let obs = observation::encode(scene, current, self.half_width);
+                self.inferences += 1;
                 self.model.act(&obs, &observation::mask(scene)).map(action_target)
             }
             Layout::V2 => {
@@ -218,6 +221,7 @@ impl TargetSelector for OnnxSelector {
                     return current;
                 };
                 let (obs, slots) = v2::encode(scene, current, reason, self.half_width);
+                self.inferences += 1;
                 self.model.act(&obs, &v2::mask(scene, &slots)).map(|a| v2::action_target(a, &slots))
             }
         };
@@ -232,5 +236,9 @@ impl TargetSelector for OnnxSelector {
 
     fn take_error(&mut self) -> Option<String> {
         self.error.take()
+    }
+
+    fn inferences(&self) -> Option<u64> {
+        Some(self.inferences)
     }
 }

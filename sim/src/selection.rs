@@ -65,6 +65,13 @@ pub trait TargetSelector: Send {
     fn take_error(&mut self) -> Option<String> {
         None
     }
+    /// How many times `choose` has run the policy itself (a network's inference), for a
+    /// selector that skips that work on some calls (a `corral-obs-v2` model between its
+    /// decision events); `None` where every call decides. A plain count: whoever times
+    /// the calls (the server) tells the two kinds apart by it.
+    fn inferences(&self) -> Option<u64> {
+        None
+    }
 }
 
 /// The five heuristic policies of ch. 6.1.1.

@@ -154,8 +154,13 @@ impl TargetSelector for Timed {
     }
     fn choose(&mut self, scene: &corral_sim::Scene, current: Option<usize>) -> Option<usize> {
         let event = self.clock.check(scene, current).is_some();
+        let before = self.inner.inferences();
         let t = std::time::Instant::now();
         let c = self.inner.choose(scene, current);
+        // A model counts an inference exactly at its events (what the server's timing reads).
+        if let (Some(a), Some(b)) = (before, self.inner.inferences()) {
+            assert_eq!(b - a, u64::from(event || !self.only_events), "inferences at tick {}", scene.tick);
+        }
         if event || !self.only_events {
             self.times.lock().unwrap().push(t.elapsed().as_secs_f64() * 1e6);
         }

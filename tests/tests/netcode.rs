@@ -265,6 +265,8 @@ async fn bots_through_the_harness_at_150_ms_are_not_corrected_and_see_the_partne
         fps: 20.0,
         link: corral_server::cli::netem::Conditions { delay_ms: 75.0, jitter_ms: 14.0, stall_prob: 0.0, stall_ms: 200.0 },
         settle: 2.0,
+        policies: Vec::new(),
+        admin: None,
     };
     let r = corral_server::cli::bot::measure(args, false).await.unwrap();
     assert!((140.0..260.0).contains(&r.rtt_p50_ms), "the harness adds the round trip: {r:?}");

@@ -5,7 +5,9 @@
 //! prediction, adaptive interpolation), optionally through an in-process `netem` link.
 //! Prints per-room tick lateness (from the server), RTT, messages/s, missing tick rows
 //! and CPU, and what a participant would have seen: own-herder corrections, partner
-//! frozen frames and the longest freeze, input-to-server delay, starvations and skips.
+//! frozen frames and the longest freeze, input-to-server delay, starvations and skips;
+//! and, for rooms with artificial herders (`--policy`, in turn), each AA's decision time
+//! as the server measured it, with the rooms' lateness by policy.
 
 use crate::cli::netcode;
 use clap::Args;
@@ -55,6 +57,15 @@ pub struct BotArgs {
     /// the interpolation delay settle).
     #[arg(long, default_value_t = 1.0)]
     pub settle: f64,
+    /// The AA policy of the rooms' artificial seats (`--kind human-aa`); repeated, the
+    /// rooms take them in turn (`--policy sca --policy onnx:hs-drl --policy plan`), and
+    /// the summary compares them (`by_policy`).
+    #[arg(long = "policy")]
+    pub policies: Vec<String>,
+    /// Open the rooms as this admin (`POST /api/admin/rooms`; the password is read from
+    /// stdin or a prompt, as `corral admin create-user` reads it): needed for `plan`.
+    #[arg(long)]
+    pub admin: Option<String>,
 }
 
 /// The bot's herding controller: the server's AA controller
@@ -410,10 +421,24 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
     v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
 }
 
+/// An artificial seat's decision times in a room's line.
+#[derive(Debug, Serialize)]
+struct AaLine {
+    herder: u32,
+    #[serde(flatten)]
+    times: proto::http::DecisionHealth,
+}
+
 /// One room's line of the report.
 #[derive(Debug, Serialize)]
 struct RoomLine {
     room_id: i64,
+    /// The AA policy the room was opened with (`--policy`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    policy: Option<String>,
+    /// Its artificial seats' decision times (the server's health).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    decisions: Vec<AaLine>,
     trials_ended: u32,
     lateness_p50_ms: f64,
     lateness_p99_ms: f64,
@@ -461,6 +486,98 @@ pub struct Summary {
     /// Starved ticks and skipped inputs over every seat (room health).
     pub input_starved_ticks: u64,
     pub input_skipped: u64,
+    /// Rooms with artificial seats, by AA policy (`--policy`): decision times and lateness.
+    pub by_policy: Vec<PolicyLine>,
+}
+
+/// The rooms of one AA policy in the summary: decision times of their artificial seats
+/// (median of the rooms' medians, the worst room's p99 and max) and the rooms' tick
+/// lateness (the same way), so policies compare within one run.
+#[derive(Debug, Serialize)]
+pub struct PolicyLine {
+    pub policy: String,
+    pub rooms: usize,
+    /// `choose` calls at decision ticks, and those that did the policy's work (timed).
+    pub calls: u64,
+    pub decisions: u64,
+    pub decision_p50_us: f64,
+    pub decision_p99_us: f64,
+    pub decision_max_us: f64,
+    /// `plan`: plans finished, their duration off the tick, and deadlines missed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plans: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plan_p50_ms: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plan_p99_ms: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plan_max_ms: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plans_missed: Option<u64>,
+    pub lateness_p50_ms: f64,
+    pub lateness_p99_ms: f64,
+    pub lateness_max_ms: f64,
+}
+
+/// The summary's lines by policy, from the rooms' lines.
+fn by_policy(lines: &[RoomLine]) -> Vec<PolicyLine> {
+    let mut names: Vec<&str> = Vec::new();
+    for l in lines.iter().filter(|l| !l.decisions.is_empty()) {
+        let name = l.policy.as_deref().unwrap_or("sca");
+        if !names.contains(&name) {
+            names.push(name);
+        }
+    }
+    let median = |mut v: Vec<f64>| quantile(&mut v, 0.5);
+    let worst = |v: Vec<f64>| v.into_iter().fold(f64::NAN, f64::max);
+    names
+        .into_iter()
+        .map(|name| {
+            let rooms: Vec<&RoomLine> =
+                lines.iter().filter(|l| !l.decisions.is_empty() && l.policy.as_deref().unwrap_or("sca") == name).collect();
+            let aas: Vec<&proto::http::DecisionHealth> =
+                rooms.iter().flat_map(|l| l.decisions.iter().map(|a| &a.times)).collect();
+            let plans: Vec<&proto::http::PlanHealth> = aas.iter().filter_map(|a| a.plan.as_ref()).collect();
+            let of_plans = |f: fn(&proto::http::PlanHealth) -> f64| {
+                (!plans.is_empty()).then(|| plans.iter().map(|p| f(p)).collect::<Vec<_>>())
+            };
+            PolicyLine {
+                policy: name.to_string(),
+                rooms: rooms.len(),
+                calls: aas.iter().map(|a| a.calls).sum(),
+                decisions: aas.iter().map(|a| a.decisions).sum(),
+                decision_p50_us: median(aas.iter().map(|a| a.p50_us).collect()),
+                decision_p99_us: worst(aas.iter().map(|a| a.p99_us).collect()),
+                decision_max_us: worst(aas.iter().map(|a| a.max_us).collect()),
+                plans: (!plans.is_empty()).then(|| plans.iter().map(|p| p.plans).sum()),
+                plan_p50_ms: of_plans(|p| p.p50_ms).map(median),
+                plan_p99_ms: of_plans(|p| p.p99_ms).map(worst),
+                plan_max_ms: of_plans(|p| p.max_ms).map(worst),
+                plans_missed: (!plans.is_empty()).then(|| plans.iter().map(|p| p.missed).sum()),
+                lateness_p50_ms: median(rooms.iter().map(|l| l.lateness_p50_ms).collect()),
+                lateness_p99_ms: worst(rooms.iter().map(|l| l.lateness_p99_ms).collect()),
+                lateness_max_ms: worst(rooms.iter().map(|l| l.lateness_max_ms).collect()),
+            }
+        })
+        .collect()
+}
+
+/// Logs in as admin `name`: the session cookie and its CSRF token.
+async fn admin_login(http: &reqwest::Client, base: &str, name: &str) -> anyhow::Result<(String, String)> {
+    let password = crate::cli::admin::read_password()?;
+    let resp = http
+        .post(format!("{base}/api/admin/login"))
+        .json(&serde_json::json!({ "name": name, "password": password }))
+        .send()
+        .await?;
+    let status = resp.status();
+    let cookie =
+        resp.headers().get("set-cookie").and_then(|v| v.to_str().ok()).and_then(|v| v.split(';').next()).map(str::to_string);
+    let body: serde_json::Value = resp.json().await?;
+    match (status.is_success(), cookie, body["csrf"].as_str()) {
+        (true, Some(cookie), Some(csrf)) => Ok((cookie, csrf.to_string())),
+        _ => anyhow::bail!("admin login refused: {}", body["error"]),
+    }
 }
 
 fn http_base(ws_url: &str) -> String {
@@ -492,16 +609,34 @@ pub async fn measure(args: BotArgs, print: bool) -> anyhow::Result<Summary> {
         ws_url = format!("ws://{proxy}/ws");
     }
     let http = reqwest::Client::new();
+    let admin = match &args.admin {
+        Some(name) => Some(admin_login(&http, &base, name).await?),
+        None => None,
+    };
     let mut rooms = Vec::new();
-    for _ in 0..args.rooms {
+    let mut policies = Vec::new();
+    for i in 0..args.rooms {
         let mut req = serde_json::json!({ "kind": args.kind, "repeat": true, "countdown_s": 1.0, "inter_trial_s": 1.0 });
+        let policy = (!args.policies.is_empty()).then(|| args.policies[i % args.policies.len()].clone());
+        if let Some(p) = &policy {
+            req["policy"] = p.clone().into();
+        }
+        policies.push(policy);
         if let Some(c) = &args.conditions {
             req["conditions"] = c.clone().into();
         }
         if let Some(t) = &args.trials {
             req["trials"] = t.clone().into();
         }
-        let resp = http.post(format!("{base}/api/rooms")).json(&req).send().await?;
+        let resp = match &admin {
+            Some((cookie, csrf)) => {
+                http.post(format!("{base}/api/admin/rooms")).header("cookie", cookie).header("x-csrf-token", csrf)
+            }
+            None => http.post(format!("{base}/api/rooms")),
+        }
+        .json(&req)
+        .send()
+        .await?;
         let status = resp.status();
         let body: serde_json::Value = resp.json().await?;
         if !status.is_success() {
@@ -544,7 +679,7 @@ pub async fn measure(args: BotArgs, print: bool) -> anyhow::Result<Summary> {
     let mut lines = Vec::new();
     let (mut starved, mut skipped) = (0u64, 0u64);
     let mut all_rtt: Vec<f64> = reports.iter().flat_map(|(_, r)| r.rtt_ms.iter().copied()).collect();
-    for room in &rooms {
+    for (room, policy) in rooms.iter().zip(&policies) {
         let id = room["room_id"].as_i64().unwrap_or_default();
         let d: serde_json::Value = http.get(format!("{base}/api/rooms/{id}")).send().await?.json().await?;
         let ended: std::collections::HashMap<i64, u64> = d["trials"]
@@ -565,13 +700,19 @@ pub async fn measure(args: BotArgs, print: bool) -> anyhow::Result<Summary> {
             };
             missing += expected - n;
         }
+        let mut decisions = Vec::new();
         for seat in d["seats"].as_array().into_iter().flatten() {
             starved += seat["input_starved"].as_u64().unwrap_or(0);
             skipped += seat["input_skipped"].as_u64().unwrap_or(0);
+            if let Some(times) = seat.get("decisions").and_then(|t| serde_json::from_value(t.clone()).ok()) {
+                decisions.push(AaLine { herder: seat["herder"].as_u64().unwrap_or(0) as u32, times });
+            }
         }
         let lat = &d["lateness"];
         let line = RoomLine {
             room_id: id,
+            policy: policy.clone(),
+            decisions,
             trials_ended: ended.len() as u32,
             lateness_p50_ms: lat["p50_ms"].as_f64().unwrap_or(f64::NAN),
             lateness_p99_ms: lat["p99_ms"].as_f64().unwrap_or(f64::NAN),
@@ -623,6 +764,7 @@ pub async fn measure(args: BotArgs, print: bool) -> anyhow::Result<Summary> {
         input_delay_p99_ms: quantile(&mut delays, 0.99),
         input_starved_ticks: starved,
         input_skipped: skipped,
+        by_policy: by_policy(&lines),
     };
     Ok(summary)
 }

@@ -6,6 +6,7 @@
 
 pub mod conditions;
 pub mod content;
+pub mod decisions;
 pub mod flow;
 pub mod limits;
 pub mod metrics;

@@ -157,6 +157,20 @@ impl Policy {
         }
     }
 
+    /// [`Policy::selector_for`], each decision timed into `stats` (a room's seat; `plan`
+    /// also times its plans on their thread and counts the missed ones there).
+    pub fn timed_selector_for(
+        &self,
+        model: &corral_sim::ModelParams,
+        stats: &crate::core::decisions::SharedStats,
+    ) -> Box<dyn TargetSelector> {
+        let inner = match self {
+            Policy::Plan(p) => Box::new(OffTickPlanner::new(model.clone(), p.clone()).timed(stats.clone())),
+            _ => self.selector_for(model),
+        };
+        Box::new(crate::core::decisions::Timed::new(inner, stats.clone()))
+    }
+
     /// What a trial row records about this policy.
     pub fn provenance(&self) -> serde_json::Value {
         match self {
@@ -278,6 +292,8 @@ pub struct OffTickPlanner {
     planner: Option<corral_sim::plan::Planner>,
     pending: Option<(PlanAnswer, Instant)>,
     error: Option<String>,
+    /// Where each plan's duration (timed on its thread) and each missed deadline go.
+    stats: Option<crate::core::decisions::SharedStats>,
 }
 
 /// The longest a room waits for a plan before it gives up on it.
@@ -292,7 +308,15 @@ impl OffTickPlanner {
             params,
             pending: None,
             error: None,
+            stats: None,
         }
+    }
+
+    /// The same, timing each plan on its thread into `stats` and counting there the
+    /// plans that missed the deadline.
+    pub fn timed(mut self, stats: crate::core::decisions::SharedStats) -> Self {
+        self.stats = Some(stats);
+        self
     }
 }
 
@@ -313,6 +337,9 @@ impl TargetSelector for OffTickPlanner {
                 Err(std::sync::mpsc::TryRecvError::Empty) if started.elapsed() < PLAN_DEADLINE => return current,
                 Err(_) => {
                     self.pending = None;
+                    if let Some(s) = &self.stats {
+                        s.lock().expect("decision stats").plan_missed();
+                    }
                     self.error =
                         Some(format!("plan gave no answer within {} ms; kept the last decision", PLAN_DEADLINE.as_millis()));
                     // The planner went with the thread; a fresh one with the same settings.
@@ -332,9 +359,14 @@ impl TargetSelector for OffTickPlanner {
         let (herders, targets, chasing) = (scene.herders.to_vec(), scene.targets.to_vec(), scene.chasing.to_vec());
         let (me, tick, cz_radius) = (scene.me, scene.tick, scene.cz_radius);
         let (tx, rx) = std::sync::mpsc::channel();
+        let stats = self.stats.clone();
         let spawned = std::thread::Builder::new().name("plan".into()).spawn(move || {
             let scene = corral_sim::Scene { herders: &herders, targets: &targets, me, tick, cz_radius, chasing: &chasing };
+            let started = Instant::now();
             let choice = planner.plan(&scene, current);
+            if let Some(s) = &stats {
+                s.lock().expect("decision stats").record_plan(started.elapsed());
+            }
             let _ = tx.send((planner, choice));
         });
         match spawned {

@@ -1,7 +1,8 @@
 //! Per-room health: tick lateness (p50/p99/max), seats with RTT, clock offset and input
 //! queue (starvations, skips, depth),
-//! trials run — what `GET /api/rooms/{id}`, the bot and (later) the admin monitor show.
+//! trials run, each artificial seat's decision times (`core::decisions`) — what `GET /api/rooms/{id}`, the bot and (later) the admin monitor show.
 
+use crate::core::decisions::SharedStats;
 use crate::core::rooms::{RoomSpec, SeatKind};
 pub use corral_protocol::http::{Lateness, RoomHealthView, SeatHealth, TrialHealth};
 use corral_protocol::{HerderKind, Phase};
@@ -27,6 +28,8 @@ pub struct RoomHealth {
     lateness: Vec<u32>,
     lateness_max_us: u64,
     ticks: u64,
+    /// Per seat: an artificial seat's decision times (its selectors record into them).
+    decisions: Vec<Option<SharedStats>>,
 }
 
 impl RoomHealth {
@@ -52,8 +55,10 @@ impl RoomHealth {
                     input_starved: 0,
                     input_skipped: 0,
                     input_queue: 0,
+                    decisions: None,
                 })
                 .collect(),
+            decisions: spec.seats.iter().map(|s| (*s != SeatKind::Human).then(SharedStats::default)).collect(),
             trials: Vec::new(),
             finished: false,
             end_reason: None,
@@ -85,6 +90,11 @@ impl RoomHealth {
             }
         }
         self.lateness_max_us as f64 / 1000.0
+    }
+
+    /// Where seat `h`'s selectors record their decision times (artificial seats).
+    pub fn decision_stats(&self, h: usize) -> Option<SharedStats> {
+        self.decisions.get(h).cloned().flatten()
     }
 
     /// A client joined seat `h`.
@@ -136,7 +146,12 @@ impl RoomHealth {
                 max_ms: self.lateness_max_us as f64 / 1000.0,
                 ticks: self.ticks,
             },
-            seats: self.seats.clone(),
+            seats: self
+                .seats
+                .iter()
+                .zip(&self.decisions)
+                .map(|(s, d)| SeatHealth { decisions: d.as_ref().map(|d| d.lock().expect("decision stats").view()), ..s.clone() })
+                .collect(),
             trials: self.trials.clone(),
         }
     }

@@ -312,11 +312,16 @@ impl Room {
         let cond = self.condition().clone();
         let seed = self.spec.seed.wrapping_add(self.machine.run_pos() as u64);
         let sel = self.spec.model.selection.clone();
+        let stats: Vec<_> = {
+            let health = self.health.lock().unwrap();
+            (0..self.spec.seats.len()).map(|i| health.decision_stats(i)).collect()
+        };
         let herders = cond
             .herders
             .iter()
             .zip(&self.spec.seats)
-            .map(|(h, seat)| HerderSetup {
+            .enumerate()
+            .map(|(i, (h, seat))| HerderSetup {
                 pos: h.pos,
                 heading: h.heading,
                 controller: match seat {
@@ -324,7 +329,11 @@ impl Room {
                     SeatKind::Artificial { policy } => Controller::Artificial {
                         dpmp: self.spec.model.dpmp_for(cond.dpmp.as_ref()),
                         selection: sel.clone(),
-                        selector: policy.selector_for(&self.spec.model),
+                        // Timed into the seat's health (`core::decisions`).
+                        selector: match &stats[i] {
+                            Some(stats) => policy.timed_selector_for(&self.spec.model, stats),
+                            None => policy.selector_for(&self.spec.model),
+                        },
                     },
                 },
             })

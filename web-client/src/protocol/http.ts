@@ -101,7 +101,62 @@ input_skipped: number,
 /**
  * Inputs queued after the latest tick.
  */
-input_queue: number, };
+input_queue: number, 
+/**
+ * An artificial seat's decision times, measured in the server (absent for humans).
+ */
+decisions?: DecisionHealth, };
+
+export type DecisionHealth = { 
+/**
+ * Calls at decision ticks.
+ */
+calls: number, 
+/**
+ * Calls that did the policy's work, the ones timed below: every call of a heuristic
+ * and of `plan` (its on-tick work: a poll for the plan's answer or a plan's start),
+ * a learned policy's inferences only (a `corral-obs-v2` model keeps its target
+ * without one between its decision events).
+ */
+decisions: number, 
+/**
+ * Their median, µs (upper edge of its bucket, each at most 3 % wide).
+ */
+p50_us: number, 
+/**
+ * Their 99th percentile, µs (the same bound).
+ */
+p99_us: number, 
+/**
+ * The slowest, µs.
+ */
+max_us: number, 
+/**
+ * `plan`: its plans, run off the tick on a thread of their own.
+ */
+plan?: PlanHealth, };
+
+export type PlanHealth = { 
+/**
+ * Plans finished (in time or not).
+ */
+plans: number, 
+/**
+ * Their median, ms.
+ */
+p50_ms: number, 
+/**
+ * Their 99th percentile, ms.
+ */
+p99_ms: number, 
+/**
+ * The longest, ms.
+ */
+max_ms: number, 
+/**
+ * Plans whose answer missed the 1 s deadline (dropped; the herder kept its target).
+ */
+missed: number, };
 
 export type TrialHealth = { 
 /**
