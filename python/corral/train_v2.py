@@ -174,37 +174,55 @@ def validate(path: Path, mode: str, conditions: str, time_limit_s: float, profil
 # ---------------------------------------------------------------- DAgger
 
 
-def dagger_round(env: EventVecEnv, net: Net, labels: int, beta: float, rng, teacher: str, bar) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
+def dagger_round(env: EventVecEnv, net: Net, labels: int, beta: float, rng, teacher: str, bar) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list]:
     """Visits `labels` decision states, acting with the teacher with probability `beta`
-    (per decision) and with the learner otherwise; the teacher labels every one."""
+    (per decision) and with the learner otherwise; the teacher labels every one, with its
+    choice and what each action costs by it (s; `EventVecEnv.teacher_labels`)."""
     d = env.observe()
-    xs, ms, ys, eps = [], [], [], []
+    xs, ms, ys, cs, eps = [], [], [], [], []
     n = 0
     while n < labels:
         dec = d["deciding"]
-        target = env.teacher_actions(teacher)
+        target, costs = env.teacher_labels(teacher)
         mine, _, _ = act(net, d["obs"], d["masks"], sample=False, rng=rng)
         xs.append(d["obs"][dec])
         ms.append(d["masks"][dec])
         ys.append(target[dec])
+        cs.append(costs[dec])
         use_teacher = rng.random(len(target)) < beta
         a = np.where(use_teacher, target, mine)
         d = env.step(a)
         eps += d["episodes"]
         n += int(dec.sum())
         bar.update(int(dec.sum()))
-    return np.concatenate(xs), np.concatenate(ms), np.concatenate(ys), eps
+    return np.concatenate(xs), np.concatenate(ms), np.concatenate(ys), np.concatenate(cs), eps
 
 
-def fit_actor(net: Net, x, m, y, epochs: int, lr: float, seed: int) -> float:
+def soft_targets(costs: np.ndarray, temperature_s: float) -> np.ndarray:
+    """The teacher's costs as a distribution over actions: `softmax(-(cost - cheapest) /
+    temperature_s)`; forbidden actions (infinite cost) get 0. Actions within a fraction of
+    a second of the best share the mass; a choice that costs seconds more gets almost none."""
+    regret = costs - costs.min(axis=1, keepdims=True)
+    w = np.exp(-np.minimum(regret / temperature_s, 80.0)) * np.isfinite(costs)
+    return (w / w.sum(axis=1, keepdims=True)).astype(np.float32)
+
+
+def fit_actor(net: Net, x, m, y, epochs: int, lr: float, seed: int, costs=None, temperature_s: float = 1.0) -> float:
+    """Fits the actor to the teacher: cross-entropy on its choices (`costs` None), or on
+    the soft targets of its costs (cost-sensitive: a near-tie is a small mistake)."""
     g = torch.Generator().manual_seed(seed)
     opt = torch.optim.Adam(net.actor.parameters(), lr=lr)
     x, m, y = torch.as_tensor(x), torch.as_tensor(m), torch.as_tensor(y)
+    q = None if costs is None else torch.as_tensor(soft_targets(costs, temperature_s))
     for _ in range(epochs):
         perm = torch.randperm(len(x), generator=g)
         for i in range(0, len(x), 512):
             idx = perm[i : i + 512]
-            loss = nn.functional.cross_entropy(Net.masked(net.actor(x[idx]), m[idx]), y[idx])
+            logits = Net.masked(net.actor(x[idx]), m[idx])
+            if q is None:
+                loss = nn.functional.cross_entropy(logits, y[idx])
+            else:
+                loss = -(q[idx] * torch.log_softmax(logits, 1)).sum(1).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -341,6 +359,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--dagger-rounds", type=int, default=4, help="0: no distillation (PPO from scratch)")
     ap.add_argument("--dagger-labels", type=int, default=12_000, help="teacher labels per DAgger round")
     ap.add_argument("--dagger-epochs", type=int, default=15)
+    ap.add_argument("--dagger-loss", choices=["ce", "soft"], default="ce",
+                    help="ce: cross-entropy on the teacher's choices; soft: on softmax(-regret / --dagger-temperature) of its rollout costs")
+    ap.add_argument("--dagger-temperature", type=float, default=1.0, help="seconds of regret per e-fold (--dagger-loss soft)")
     ap.add_argument("--critic-warmup", type=int, default=40_000, help="decisions of value-only training before PPO moves the actor")
     ap.add_argument("--ppo-steps", type=int, default=200_000, help="PPO decisions (after the warm-up)")
     ap.add_argument("--rollout", type=int, default=8192, help="decisions per PPO update (large batches)")
@@ -404,9 +425,12 @@ def main(argv=None) -> dict:
             k = st["round"]
             beta = 1.0 if k == 0 else 0.0
             with tqdm(total=args.dagger_labels, desc=f"DAgger round {k} (beta {beta})", unit="label", unit_scale=True) as bar:
-                x, m, y, eps = dagger_round(env, net, args.dagger_labels, beta, rng, args.teacher, bar)
-            data = (x, m, y) if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, (x, m, y)))
-            acc = fit_actor(net, *data, epochs=args.dagger_epochs, lr=1e-3, seed=args.seed + k)
+                x, m, y, c, eps = dagger_round(env, net, args.dagger_labels, beta, rng, args.teacher, bar)
+            # (A state saved before the costs were kept holds 3 arrays: its rounds go on with choices only.)
+            data = (x, m, y, c) if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, (x, m, y, c)))
+            soft = args.dagger_loss == "soft" and len(data) == 4
+            acc = fit_actor(net, *data[:3], epochs=args.dagger_epochs, lr=1e-3, seed=args.seed + k,
+                            costs=data[3] if soft else None, temperature_s=args.dagger_temperature)
             roll = {"round": k, "beta": beta, "labels": int(len(data[0])), "train_accuracy": round(acc, 4),
                     "episodes": len(eps), "success_rate": round(float(np.mean([e["contained"] for e in eps])), 4) if eps else None,
                     "median_duration_s": round(float(np.median([e["duration_s"] for e in eps])), 2) if eps else None}
@@ -472,7 +496,8 @@ def main(argv=None) -> dict:
         "worlds": args.envs,
         "conditions": args.conditions,
         "time_limit_s": args.time_limit,
-        "dagger": {"teacher": args.teacher, "rounds": st["dagger"], "labels_per_round": args.dagger_labels, "epochs": args.dagger_epochs},
+        "dagger": {"teacher": args.teacher, "rounds": st["dagger"], "labels_per_round": args.dagger_labels, "epochs": args.dagger_epochs,
+                   "loss": args.dagger_loss, **({"temperature_s": args.dagger_temperature} if args.dagger_loss == "soft" else {})},
         "hyperparameters": {k: getattr(args, k) for k in ("critic_warmup", "ppo_steps", "rollout", "minibatch", "ppo_epochs", "lr", "critic_lr", "clip", "gamma", "lam")},
         "ppo_decisions": st["ppo_steps"],
         "wall_time_s": round(wall, 1),

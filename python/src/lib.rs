@@ -617,13 +617,35 @@ impl EventVecEnv {
     /// The teacher's ("plan" or "sca") choice for every deciding row, as actions (0 for
     /// rows not deciding), on the scene each row sees.
     fn teacher_actions<'py>(&mut self, py: Python<'py>, teacher: &str) -> PyResult<Bound<'py, PyArray1<i64>>> {
-        let t = match teacher {
-            "plan" => Teacher::Plan,
-            "sca" => Teacher::Sca,
-            other => return Err(err(format!("unknown teacher `{other}`: expected plan or sca"))),
-        };
+        let t = parse_teacher(teacher)?;
         let a: Vec<i64> = py.detach(|| self.inner.teacher_actions(t)).into_iter().map(|a| a as i64).collect();
         Ok(Array1::from(a).into_pyarray(py))
+    }
+
+    /// `teacher_actions`, and what every action costs by the teacher, s (float32, rows x
+    /// actions): for "plan" each TA's rollout cost (`Planner::plan_with_costs`), for
+    /// "sca" 0 for its choice and 1 otherwise; `inf` where the mask forbids and on rows
+    /// not deciding. One set of rollouts gives both.
+    #[allow(clippy::type_complexity)]
+    fn teacher_labels<'py>(
+        &mut self,
+        py: Python<'py>,
+        teacher: &str,
+    ) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray2<f32>>)> {
+        let t = parse_teacher(teacher)?;
+        let (a, c) = py.detach(|| self.inner.teacher_labels(t));
+        let a: Vec<i64> = a.into_iter().map(|a| a as i64).collect();
+        let rows = c.len();
+        let c = Array2::from_shape_vec((rows, N_ACTIONS), c.into_iter().flatten().collect()).map_err(err)?;
+        Ok((Array1::from(a).into_pyarray(py), c.into_pyarray(py)))
+    }
+}
+
+fn parse_teacher(name: &str) -> PyResult<Teacher> {
+    match name {
+        "plan" => Ok(Teacher::Plan),
+        "sca" => Ok(Teacher::Sca),
+        other => Err(err(format!("unknown teacher `{other}`: expected plan or sca"))),
     }
 }
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 import corral
-from corral.train_v2 import main
+from corral.train_v2 import main, soft_targets
 
 
 def test_event_env_decides_at_events_and_reports_time():
@@ -34,8 +34,38 @@ def test_event_env_decides_at_events_and_reports_time():
     assert all(e["steps"] < e["duration_s"] / 0.25 / 2 for e in episodes), episodes
 
 
+def test_plan_labels_carry_costs_and_soft_targets_follow_them():
+    env = corral.EventVecEnv("hs", 3, ["C"], seed=2)
+    seen = 0
+    for _ in range(10):
+        d = env.observe()
+        a, c = env.teacher_labels("plan")
+        assert c.shape == (3, corral.N_ACTIONS) and c.dtype == np.float32
+        assert (a == env.teacher_actions("plan")).all()
+        dec = d["deciding"]
+        assert np.isinf(c[~dec]).all()
+        assert (np.isfinite(c[dec]) == d["masks"][dec]).all(), "a cost exactly where the mask allows"
+        q = soft_targets(c[dec], 1.0)
+        assert np.allclose(q.sum(1), 1.0) and (q[~d["masks"][dec]] == 0).all()
+        rows = np.flatnonzero(dec)
+        # The teacher's pick is (up to ties) the cheapest, so the most likely soft target.
+        assert (c[rows, a[rows]] <= c[rows].min(1) + 1e-3).all()
+        assert (q[np.arange(len(rows)), a[rows]] >= q.max(1) - 1e-6).all()
+        # A near-zero temperature is the teacher's choice alone.
+        assert (soft_targets(c[dec], 1e-4).argmax(1) == np.where(np.isclose(c[dec], c[dec].min(1, keepdims=True)), 1, 0).argmax(1)).all()
+        seen += int(dec.sum())
+        env.step(a)
+    assert seen >= 6
+    try:
+        env.teacher_labels("nobody")
+    except ValueError as e:
+        assert "expected plan or sca" in str(e)
+    else:
+        raise AssertionError("an unknown teacher was accepted")
+
+
 def test_a_short_v2_run_exports_a_checked_model_and_resumes(tmp_path):
-    args = ["--mode", "hs", "--hidden", "32", "--out", str(tmp_path), "--envs", "4", "--dagger-rounds", "1", "--dagger-labels", "300",
+    args = ["--mode", "hs", "--hidden", "32", "--dagger-loss", "soft", "--out", str(tmp_path), "--envs", "4", "--dagger-rounds", "1", "--dagger-labels", "300",
             "--dagger-epochs", "2", "--critic-warmup", "300", "--ppo-steps", "600", "--rollout", "300", "--minibatch", "128",
             "--validate-every", "600", "--validation", "random:4:9"]
     card = main(args)
@@ -48,6 +78,7 @@ def test_a_short_v2_run_exports_a_checked_model_and_resumes(tmp_path):
     assert labels[0] == "dagger" and on_disk["training"]["selection"]["chosen"] in labels
     assert on_disk["training"]["selection"]["validation"] == "random:4:9"
     assert on_disk["training"]["policy"].startswith("MLP 2x32 ")
+    assert on_disk["training"]["dagger"]["loss"] == "soft" and on_disk["training"]["dagger"]["temperature_s"] == 1.0
     trials = corral.run_trials([f"onnx:{tmp_path / 'hs-drl.onnx'}", "sca"], conditions="C", time_limit_s=60.0)
     assert len(trials) == 24 and all(len(t["sca_agreement_events"]) == 2 for t in trials)
     first = on_disk["training"]["ppo_decisions"]

@@ -307,12 +307,24 @@ impl EventEnv {
     /// The teacher's choice for every deciding row, as an action of that row's slots (0
     /// for rows not deciding).
     pub fn teacher_actions(&mut self, teacher: Teacher) -> Vec<usize> {
+        self.teacher_labels(teacher).0
+    }
+
+    /// [`EventEnv::teacher_actions`], and per agent what each action costs by the
+    /// teacher, s: `plan`'s rollout cost of the action's TA
+    /// ([`Planner::plan_with_costs`]; an allowed action `plan` did not roll out costs
+    /// the dearest rollout + 10 s); SCA's choice 0 and its alternatives 1. Actions the mask
+    /// forbids, and every action of a row not deciding, are infinite.
+    pub fn teacher_labels(&mut self, teacher: Teacher) -> (Vec<usize>, Vec<[f32; N_ACTIONS]>) {
         let cz = self.config.world.cz_radius;
         let mut out = Vec::with_capacity(self.n_agents());
+        let mut costs = Vec::with_capacity(self.n_agents());
         for slot in &self.slots {
             for a in &slot.agents {
+                let mut cost = [f32::INFINITY; N_ACTIONS];
                 if a.reason.is_none() {
                     out.push(0);
+                    costs.push(cost);
                     continue;
                 }
                 let scene = Scene {
@@ -323,15 +335,30 @@ impl EventEnv {
                     cz_radius: cz,
                     chasing: &a.chasing,
                 };
-                let choice = match teacher {
-                    Teacher::Sca => self.sca.choose(&scene, a.current),
-                    Teacher::Plan => self.planner.plan(&scene, a.current),
+                let (choice, rolled) = match teacher {
+                    Teacher::Sca => (self.sca.choose(&scene, a.current), Vec::new()),
+                    Teacher::Plan => self.planner.plan_with_costs(&scene, a.current),
                 };
                 let action = v2::target_action(choice, &a.slots);
-                out.push(if a.mask[action] { action } else { observation::masked_argmax(&[0.0; N_ACTIONS], &a.mask) });
+                let action = if a.mask[action] { action } else { observation::masked_argmax(&[0.0; N_ACTIONS], &a.mask) };
+                let dearest = rolled.iter().map(|&(_, c)| c).fold(0.0, f64::max);
+                for (k, c) in cost.iter_mut().enumerate() {
+                    if !a.mask[k] {
+                        continue;
+                    }
+                    let target = v2::action_target(k, &a.slots);
+                    *c = match teacher {
+                        Teacher::Sca => f32::from(u8::from(k != action)),
+                        Teacher::Plan => {
+                            rolled.iter().find(|&&(t, _)| Some(t) == target).map_or(dearest + 10.0, |&(_, c)| c) as f32
+                        }
+                    };
+                }
+                out.push(action);
+                costs.push(cost);
             }
         }
-        out
+        (out, costs)
     }
 
     /// Applies the deciding rows' actions (others are ignored) and runs every world to
@@ -503,6 +530,37 @@ mod tests {
             done.extend(out.episodes);
         }
         (done, ret, steps)
+    }
+
+    /// `plan`'s labels come with a cost per action: finite exactly where the mask allows,
+    /// the teacher's pick a cheapest one, and the ones it did not pick dearer by what
+    /// their rollouts said (not all equal).
+    #[test]
+    fn plan_labels_come_with_costs_and_the_pick_is_a_cheapest() {
+        let mut env = EventEnv::new(config(Mode::HumanSensitive { partner: PolicyKind::Sca }), TimeReward::default(), 2).unwrap();
+        let (mut checked, mut spread) = (0, 0.0f32);
+        for _ in 0..40 {
+            let (_, masks, deciding) = env.observe_all();
+            let (actions, costs) = env.teacher_labels(Teacher::Plan);
+            assert_eq!(actions, env.teacher_actions(Teacher::Plan), "the same rollouts, the same picks");
+            for r in 0..actions.len() {
+                if !deciding[r] {
+                    assert!(costs[r].iter().all(|c| c.is_infinite()));
+                    continue;
+                }
+                for k in 0..N_ACTIONS {
+                    assert_eq!(costs[r][k].is_finite(), masks[r][k], "row {r} action {k}: {:?}", costs[r]);
+                }
+                let min = costs[r].iter().copied().fold(f32::INFINITY, f32::min);
+                assert!(costs[r][actions[r]] <= min + 1e-3, "row {r}: picked {} of {:?}", actions[r], costs[r]);
+                let max = costs[r].iter().copied().filter(|c| c.is_finite()).fold(0.0, f32::max);
+                spread = spread.max(max - min);
+                checked += 1;
+            }
+            env.step(&actions).unwrap();
+        }
+        assert!(checked >= 20, "{checked} decisions checked");
+        assert!(spread > 1.0, "every candidate cost the same: {spread}");
     }
 
     #[test]

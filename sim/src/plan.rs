@@ -190,13 +190,24 @@ impl Planner {
     /// Plans now, whatever the timer says: every candidate rolled out, the fastest taken
     /// (the current target kept unless another is `switch_gain_s` faster).
     pub fn plan(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
+        self.plan_with_costs(scene, current).0
+    }
+
+    /// [`Planner::plan`], and what each candidate TA cost in its rollout, s: the simulated
+    /// time to the end (unfinished at the horizon: + [`OPEN_COST_S`] per TA left open),
+    /// plus `switch_gain_s` for every candidate but the current target (the keep rule as
+    /// a cost). The pick is, up to ties, a cheapest candidate; the costs are what a
+    /// learner distilling `plan` is taught with (issue 16).
+    pub fn plan_with_costs(&mut self, scene: &Scene, current: Option<usize>) -> (Option<usize>, Vec<(usize, f64)>) {
         let skip_settling = self.model.selection.release_settling;
         let candidates: Vec<usize> = scene.uncontained().filter(|&t| !(skip_settling && scene.targets[t].settling)).collect();
         if candidates.is_empty() {
-            return None;
+            return (None, Vec::new());
         }
         let mut best: Option<(usize, Score)> = None;
         let mut keep: Option<Score> = None;
+        let mut costs = Vec::with_capacity(candidates.len());
+        let keeping = current.is_some_and(|c| candidates.contains(&c));
         for &c in &candidates {
             let mut s = self.rollout(scene, &[c]);
             if self.params.depth >= 2 {
@@ -204,6 +215,8 @@ impl Planner {
                     s = s.min_by(self.rollout(scene, &[c, d]));
                 }
             }
+            let switch = if keeping && Some(c) != current { self.params.switch_gain_s } else { 0.0 };
+            costs.push((c, s.time_s + OPEN_COST_S * s.open + switch));
             if Some(c) == current {
                 keep = Some(s);
             }
@@ -213,12 +226,17 @@ impl Planner {
         }
         let (pick, score) = best.expect("a candidate");
         // Keep is the default: switch only for a clear gain.
-        match (current, keep) {
-            (Some(c), Some(k)) if k.open == score.open && k.time_s - score.time_s < self.params.switch_gain_s => Some(c),
-            _ => Some(pick),
-        }
+        let choice = match (current, keep) {
+            (Some(c), Some(k)) if k.open == score.open && k.time_s - score.time_s < self.params.switch_gain_s => c,
+            _ => pick,
+        };
+        (Some(choice), costs)
     }
 }
+
+/// The cost of a TA still open when a rollout reaches its horizon, s (in
+/// [`Planner::plan_with_costs`]).
+pub const OPEN_COST_S: f64 = 60.0;
 
 impl TargetSelector for Planner {
     fn name(&self) -> String {
