@@ -296,6 +296,26 @@ pub struct OffTickPlanner {
     stats: Option<crate::core::decisions::SharedStats>,
 }
 
+/// Drops the calling thread to ordinary scheduling (`SCHED_OTHER`, nice at least 0). A
+/// plan's thread is started from a tick thread and would inherit its real-time priority
+/// (`runtime::clock::raise_priority`): rollouts of tens of ms at that priority share the
+/// cores round-robin with the tick threads and made every room's ticks late (measured:
+/// tick lateness p99 78 ms beside `plan` rooms, 0.4–3 ms without; docs/netcode.md).
+pub fn normal_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: these calls change only the calling thread's scheduling attributes.
+    unsafe {
+        let param = libc::sched_param { sched_priority: 0 };
+        libc::sched_setscheduler(0, libc::SCHED_OTHER, &param);
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        *libc::__errno_location() = 0;
+        let nice = libc::getpriority(libc::PRIO_PROCESS, tid);
+        if nice < 0 && *libc::__errno_location() == 0 {
+            libc::setpriority(libc::PRIO_PROCESS, tid, 0);
+        }
+    }
+}
+
 /// The longest a room waits for a plan before it gives up on it.
 pub const PLAN_DEADLINE: std::time::Duration = std::time::Duration::from_secs(1);
 
@@ -361,6 +381,7 @@ impl TargetSelector for OffTickPlanner {
         let (tx, rx) = std::sync::mpsc::channel();
         let stats = self.stats.clone();
         let spawned = std::thread::Builder::new().name("plan".into()).spawn(move || {
+            normal_priority();
             let scene = corral_sim::Scene { herders: &herders, targets: &targets, me, tick, cz_radius, chasing: &chasing };
             let started = Instant::now();
             let choice = planner.plan(&scene, current);
@@ -424,5 +445,34 @@ mod tests {
         assert!(slowest < std::time::Duration::from_millis(10), "a tick took {slowest:?}");
         // Anonymous callers may not name it (its rollouts cost CPU).
         assert!(Policy::resolve_shipped("plan").is_err());
+    }
+
+    /// A plan's thread leaves the tick thread's real-time priority behind (where this
+    /// machine lets a thread take it at all, as `corral serve`'s tick threads do).
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn plan_threads_run_at_ordinary_priority() {
+        std::thread::spawn(|| {
+            let param = libc::sched_param { sched_priority: 10 };
+            // SAFETY: the calling thread's own scheduling.
+            if unsafe { libc::sched_setscheduler(0, libc::SCHED_RR, &param) } != 0 {
+                eprintln!("no permission for SCHED_RR here: nothing to check");
+                return;
+            }
+            // What a plan's thread would inherit, then what it runs at.
+            let inherited = std::thread::spawn(|| unsafe { libc::sched_getscheduler(0) }).join().unwrap();
+            assert_eq!(inherited, libc::SCHED_RR, "threads inherit the tick thread's policy");
+            let (policy, nice) = std::thread::spawn(|| {
+                normal_priority();
+                let tid = unsafe { libc::syscall(libc::SYS_gettid) } as libc::id_t;
+                unsafe { (libc::sched_getscheduler(0), libc::getpriority(libc::PRIO_PROCESS, tid)) }
+            })
+            .join()
+            .unwrap();
+            assert_eq!(policy, libc::SCHED_OTHER);
+            assert!(nice >= 0, "nice {nice}");
+        })
+        .join()
+        .unwrap();
     }
 }
