@@ -149,7 +149,9 @@ impl OnnxModel {
             return Err(format!("observation of {} features; the model reads {}", obs.len(), self.obs_dim()));
         }
         let input = tract_ndarray::Array2::from_shape_vec((1, obs.len()), obs.to_vec()).map_err(|e| e.to_string())?;
-        let out = self.plan.run(tvec!(Tensor::from(input).into())).map_err(|e| format!("{e:#}"))?;
+        let out = self.plan.run(tvec!(Tensor::from(input).into()));
+        clear_upper_state();
+        let out = out.map_err(|e| format!("{e:#}"))?;
         let view = out[0].to_plain_array_view::<f32>().map_err(|e| format!("{e:#}"))?;
         let mut logits = [0f32; N_ACTIONS];
         for (l, v) in logits.iter_mut().zip(view.iter()) {
@@ -164,6 +166,24 @@ impl OnnxModel {
     /// The policy's action for one observation and mask (deterministic: masked argmax).
     pub fn act(&self, obs: &[f32], mask: &observation::ActionMask) -> Result<usize, String> {
         Ok(masked_argmax(&self.logits(obs)?, mask))
+    }
+}
+
+/// Clears the upper halves of the vector registers after tract's kernels: left dirty,
+/// they slow every later SSE instruction of the thread (the simulation's own code) and of
+/// the threads it starts, which inherit the state (a room's `plan` thread ran its
+/// rollouts 20 times slower beside learned-model rooms).
+fn clear_upper_state() {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx")]
+        fn zeroupper() {
+            std::arch::x86_64::_mm256_zeroupper();
+        }
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU has AVX (checked just above).
+            unsafe { zeroupper() }
+        }
     }
 }
 
