@@ -209,3 +209,37 @@ fn decision_times_of_the_shipped_models_and_plan() {
         }
     }
 }
+
+/// An inference leaves the thread's simulation code as fast as before: tract's kernels
+/// leave the vector registers' upper halves dirty unless `OnnxModel` clears them, and
+/// every later SSE instruction of the thread (and of the threads it starts) then runs
+/// slower (in the server, `plan`'s rollouts beside learned-model rooms: 71 ms against
+/// 3 ms). The fastest of five 200-tick runs of a world of two SCA herders, before and
+/// after one inference on the same thread.
+#[test]
+fn an_inference_leaves_the_simulation_as_fast_as_before() {
+    let m = model("models/hs-drl.onnx");
+    let p = Profile::Thesis.params();
+    let text = corral_sim::shipped::condition_text("iniExperimentC").unwrap().1;
+    let set = parse_conditions("iniExperimentC.csv", text, &p.world).unwrap();
+    let fastest = || {
+        (0..5)
+            .map(|_| {
+                let sel: Vec<Box<dyn TargetSelector>> =
+                    (0..2).map(|_| Box::new(Heuristic::new(PolicyKind::Sca, &p.selection)) as Box<dyn TargetSelector>).collect();
+                let mut w = artificial_world(&set.trials[0], sel, &p, 300.0, 0);
+                let t = std::time::Instant::now();
+                for _ in 0..200 {
+                    w.step();
+                }
+                t.elapsed()
+            })
+            .min()
+            .unwrap()
+    };
+    let before = fastest();
+    let obs = vec![0.1f32; m.obs_dim()];
+    m.act(&obs, &[true; corral_sim::observation::N_ACTIONS]).unwrap();
+    let after = fastest();
+    assert!(after < before * 2, "200 ticks took {before:?} before an inference and {after:?} after");
+}
