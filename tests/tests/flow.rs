@@ -183,7 +183,14 @@ async fn a_lone_arrival_gets_the_fallback_after_the_timeout() {
     p.until_step("lobby").await;
     let v = p.until_step("trials").await;
     let rooms: Vec<Value> = reqwest::get(s.http("/api/rooms")).await.unwrap().json().await.unwrap();
-    assert!(rooms.iter().any(|r| r["kind"] == "human-aa"), "fallback room with an AA");
+    let aa = rooms.iter().find(|r| r["kind"] == "human-aa").expect("fallback room with an AA");
+    // Its AA's decision times would tell the participant's condition: admins only.
+    let seats = aa["seats"].as_array().unwrap();
+    assert!(seats.iter().any(|s| s["kind"] == "artificial"), "{aa}");
+    assert!(seats.iter().all(|s| s.get("decisions").is_none_or(Value::is_null)), "{aa}");
+    let id = aa["room_id"].as_i64().unwrap();
+    let one: Value = reqwest::get(s.http(&format!("/api/rooms/{id}"))).await.unwrap().json().await.unwrap();
+    assert!(one["seats"].as_array().unwrap().iter().all(|s| s.get("decisions").is_none_or(Value::is_null)), "{one}");
     let (_c, _) = common::Client::join(&s.ws_url(), v["seat_token"].as_str().unwrap()).await;
     assert_eq!(p.until_step("debrief").await["outcome"], "completed");
     s.shutdown().await;

@@ -162,8 +162,20 @@ async fn list_rooms(State(app): State<Arc<App>>) -> Response {
     if let Err(e) = open_rooms_allowed(&app) {
         return e;
     }
-    let rooms: Vec<_> = app.rooms.lock().unwrap().values().map(|h| h.health.lock().unwrap().view()).collect();
+    let rooms: Vec<_> = app.rooms.lock().unwrap().values().map(anonymous_view).collect();
     Json(rooms).into_response()
+}
+
+/// A room's health as an anonymous caller sees it. A participant's room (a study's, or the
+/// demo flow's) comes without its AA seats' decision times: `plan`'s plans or a model's
+/// inference times would tell which policy, the between-subjects condition, the AA plays.
+/// Admins see them (`GET /api/admin/rooms`).
+fn anonymous_view(h: &crate::runtime::room::RoomHandle) -> corral_protocol::http::RoomHealthView {
+    let mut view = h.health.lock().unwrap().view();
+    if matches!(h.spec.purpose.as_str(), "study" | "demo-flow") {
+        view.seats.iter_mut().for_each(|s| s.decisions = None);
+    }
+    view
 }
 
 async fn room_detail(State(app): State<Arc<App>>, Path(id): Path<i64>) -> Response {
@@ -171,7 +183,7 @@ async fn room_detail(State(app): State<Arc<App>>, Path(id): Path<i64>) -> Respon
         return e;
     }
     let view = match app.rooms.lock().unwrap().get(&id) {
-        Some(h) => h.health.lock().unwrap().view(),
+        Some(h) => anonymous_view(h),
         None => {
             return (StatusCode::NOT_FOUND, Json(corral_protocol::http::ApiError::new(format!("no room {id}")))).into_response();
         }
