@@ -1,17 +1,30 @@
 // The live rooms screen: every room's health (phase, trial, tick lateness, seats with
-// RTT) and a live bird's-eye view of one, watched as a spectator over the WebSocket.
+// RTT, each AA's decision times) and a live bird's-eye view of one, watched as a spectator
+// over the WebSocket.
 
 import { drawBirdseye, type Frame } from "../birdseye";
 import { esc } from "../html";
-import { PROTOCOL_VERSION, type AdminRoom, type ClientMsg, type FieldInfo, type ServerMsg } from "../protocol";
+import { PROTOCOL_VERSION, type AdminRoom, type ClientMsg, type DecisionHealth, type FieldInfo, type ServerMsg } from "../protocol";
+
+/** An artificial seat: "AA" and its decision p50 / p99 (µs) once it has decided; for
+ * `plan` also its plans (ms) and, marked, the plans that missed their deadline. */
+export function aaSeat(d: DecisionHealth | undefined): string {
+  if (!d || d.decisions === 0) return "AA";
+  const us = (v: number) => (v < 100 ? v.toFixed(1) : v.toFixed(0));
+  const p = d.plan;
+  const plan = p && p.plans > 0
+    ? `, plans ${p.p50_ms.toFixed(1)} / ${p.p99_ms.toFixed(1)} ms${p.missed > 0 ? ` <strong class="error">${p.missed} late</strong>` : ""}`
+    : "";
+  return `AA <span title="decision p50 / p99: ${d.decisions} timed of ${d.calls} calls">${us(d.p50_us)} / ${us(d.p99_us)} µs</span>${plan}`;
+}
 
 /** The rooms table, as HTML. */
 export function roomsTable(rooms: AdminRoom[]): string {
   const ms = (v: number) => v.toFixed(2);
-  return `<table class="rooms"><tr><th>room</th><th>kind</th><th>phase</th><th>trial</th><th>tick lateness p50 / p99 / max (ms)</th><th>seats (RTT)</th><th></th></tr>
+  return `<table class="rooms"><tr><th>room</th><th>kind</th><th>phase</th><th>trial</th><th>tick lateness p50 / p99 / max (ms)</th><th>seats (RTT; AA decision p50 / p99)</th><th></th></tr>
       ${rooms.map((r) => `<tr data-room="${r.room_id}"><td>${r.room_id}</td><td>${esc(r.kind)}</td><td>${esc(r.phase)}${r.end_reason ? ` (${esc(r.end_reason)})` : ""}</td><td>${r.finished ? `${r.n_trials} / ${r.n_trials}` : `${Math.min(r.trial_index + 1, r.n_trials)} / ${r.n_trials}`}</td>
         <td>${ms(r.lateness.p50_ms)} / ${ms(r.lateness.p99_ms)} / ${ms(r.lateness.max_ms)}</td>
-        <td>${r.seats.map((s) => `${s.kind === "human" ? (s.connected ? "●" : "○") : "AA"} ${s.rtt_ms === null ? "" : s.rtt_ms.toFixed(1) + " ms"}`).join(", ")}</td>
+        <td>${r.seats.map((s) => `${s.kind === "human" ? `${s.connected ? "●" : "○"} ${s.rtt_ms === null ? "" : s.rtt_ms.toFixed(1) + " ms"}` : aaSeat(s.decisions)}`).join(", ")}</td>
         <td>${r.finished ? "" : `<button class="watch" data-token="${esc(r.spectator_token)}">watch</button>`}</td></tr>`).join("")}</table>`;
 }
 

@@ -74,6 +74,16 @@ describe("rooms, models and replay screens", () => {
     inert(html);
     expect(html).toContain("● 12.3 ms");
     expect(html).toContain("0.05 / 0.10 / 1.25");
+    // Each AA seat shows its decision times, and `plan` its plans, late ones marked.
+    const seat = room.seats[0];
+    const aa = (decisions: AdminRoom["seats"][number]["decisions"]) =>
+      roomsTable([{ ...room, kind: "aa-aa", seats: [{ ...seat, kind: "artificial", rtt_ms: null, decisions }] }]);
+    expect(aa(undefined)).toContain("<td>AA</td>");
+    expect(aa({ calls: 30, decisions: 0, p50_us: 0, p99_us: 0, max_us: 0 })).toContain("<td>AA</td>");
+    expect(aa({ calls: 320, decisions: 61, p50_us: 24.83, p99_us: 402.2, max_us: 410 })).toContain("AA <span title=\"decision p50 / p99: 61 timed of 320 calls\">24.8 / 402 µs</span></td>");
+    const planned = aa({ calls: 320, decisions: 320, p50_us: 1.0, p99_us: 77.8, max_us: 301, plan: { plans: 236, p50_ms: 5.83, p99_ms: 38.2, max_ms: 38.2, missed: 2 } });
+    expect(planned).toContain("1.0 / 77.8 µs</span>, plans 5.8 / 38.2 ms <strong class=\"error\">2 late</strong>");
+    expect(aa({ calls: 320, decisions: 320, p50_us: 1.0, p99_us: 77.8, max_us: 301, plan: { plans: 236, p50_ms: 5.83, p99_ms: 38.2, max_ms: 38.2, missed: 0 } })).not.toContain("late</strong>");
     const model: ModelView = {
       policy: EVIL, sha256: "ab".repeat(32), decision_us: { p50: 40, p99: 95.4 }, card: {},
       summary: { training_mode: EVIL, training_steps: 6000640, partner_sca: { trials: 48, success_rate: 1, median_completion_s: 61.9, sca_agreement: 0.9194 }, partner_self: null },
