@@ -47,10 +47,12 @@ def card_path(model: Path) -> Path:
     return model.with_name(model.name.removesuffix(".onnx") + ".card.json")
 
 
-def export(policy, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None) -> dict:
-    """Writes `path` (ONNX, opset `OPSET`) and its card; returns the card."""
+def export(policy, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None,
+           obs_dim: int = OBS_DIM, observation: dict | None = None) -> dict:
+    """Writes `path` (ONNX, opset `OPSET`) and its card; returns the card. `obs_dim` and
+    `observation` (the card's layout, default the v1 one) name another layout's input."""
     net = logits_net(policy).to("cpu").eval()
-    dummy = torch.zeros((2, OBS_DIM), dtype=torch.float32)
+    dummy = torch.zeros((2, obs_dim), dtype=torch.float32)
     path.parent.mkdir(parents=True, exist_ok=True)
     with torch.no_grad():
         torch.onnx.export(  # torch.export-based exporter (onnxscript)
@@ -69,7 +71,7 @@ def export(policy, path: Path, name: str, mode: str, training: dict, evaluation:
         "format": CARD_FORMAT,
         "name": name,
         "mode": mode,
-        "observation": layout(),
+        "observation": observation or layout(),
         "input": "obs",
         "output": "logits",
         "opset": exported_opset(path),

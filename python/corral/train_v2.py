@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import json
 import platform
 import statistics
@@ -45,9 +44,10 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from ._corral import CARD_FORMAT, LAYOUT_VERSION_V2, N_ACTIONS, OBS_DIM_V2, EventVecEnv, OnnxPolicy, layout, run_trials
+from . import export as onnx_export
+from ._corral import LAYOUT_VERSION_V2, N_ACTIONS, OBS_DIM_V2, EventVecEnv, OnnxPolicy, layout, run_trials
 
-OPSET = 18
+card_path = onnx_export.card_path
 
 
 class Net(nn.Module):
@@ -92,43 +92,9 @@ def act(net: Net, obs: np.ndarray, masks: np.ndarray, sample: bool, rng: np.rand
 # ---------------------------------------------------------------- export and checks
 
 
-def card_path(model: Path) -> Path:
-    return model.with_name(model.name.removesuffix(".onnx") + ".card.json")
-
-
 def export(net: Net, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None) -> dict:
-    import onnx
-
-    actor = net.actor.to("cpu").eval()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with torch.no_grad():
-        torch.onnx.export(
-            actor,
-            (torch.zeros((2, OBS_DIM_V2)),),
-            str(path),
-            input_names=["obs"],
-            output_names=["logits"],
-            dynamic_shapes=({0: torch.export.Dim("batch")},),
-            opset_version=OPSET,
-            dynamo=True,
-            external_data=False,
-            verbose=False,
-        )
-    opset = next(o.version for o in onnx.load(str(path)).opset_import if o.domain in ("", "ai.onnx"))
-    card = {
-        "format": CARD_FORMAT,
-        "name": name,
-        "mode": mode,
-        "observation": layout(LAYOUT_VERSION_V2),
-        "input": "obs",
-        "output": "logits",
-        "opset": opset,
-        "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-        "training": training,
-        "evaluation": evaluation or {},
-    }
-    card_path(path).write_text(json.dumps(card, indent=2) + "\n")
-    return card
+    """The actor as a v2 model with its card (`corral.export`)."""
+    return onnx_export.export(net.actor, path, name, mode, training, evaluation, obs_dim=OBS_DIM_V2, observation=layout(LAYOUT_VERSION_V2))
 
 
 def verify(path: Path, net: Net, obs: np.ndarray, masks: np.ndarray) -> dict:
