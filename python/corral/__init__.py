@@ -5,7 +5,8 @@ ONNX runtime (tract) as the game server.
 
 - `VecEnv`: many worlds stepped in one call; one step = one 0.25 s decision.
 - `envs`: a Gymnasium env (also `gymnasium.make("corral/Herding-v0")`, registered here) and
-  a PettingZoo parallel env; `sb3`: the SB3 vectorised adapter (`[train]` extra).
+  a PettingZoo parallel env, and their v2 counterparts (decisions at events,
+  `gymnasium.make("corral/HerdingEvents-v0")`); `sb3`: the SB3 vectorised adapter (`[train]` extra).
 - `OnnxPolicy`: a shipped policy run by tract, exactly as the server runs it.
 - `run_trials`: headless trials on a condition file with any policy per slot.
 - `python -m corral.train`, `python -m corral.evaluate`: PPO training and evaluation
@@ -53,6 +54,9 @@ __all__ = [
 # so registering imports nothing. (Kept in step with `corral.envs.ENV_ID`.)
 if "corral/Herding-v0" not in _gymnasium.registry:
     _gymnasium.register(id="corral/Herding-v0", entry_point="corral.envs:HerdingEnv")
+# The v2 problem (decisions at events, corral-obs-v2): `corral.envs.EventHerdingEnv`.
+if "corral/HerdingEvents-v0" not in _gymnasium.registry:
+    _gymnasium.register(id="corral/HerdingEvents-v0", entry_point="corral.envs:EventHerdingEnv")
 
 # Submodules on first use (`corral.envs.HerdingEnv` after a bare `import corral`); each
 # imports its own dependencies then, never here.

@@ -156,17 +156,20 @@ def select_checkpoint(model: MaskablePPO, out: Path, name: str, args) -> dict:
 
 def main(argv=None) -> dict:
     # `--layout v2`: the issue-16 problem (corral-obs-v2, decisions at events, DAgger of
-    # `plan` + PPO per second): corral.train_v2 takes the remaining options.
+    # `plan` + PPO per second): corral.train_v2 takes the remaining options, unless
+    # `--backend rllib` (RLlib PPO on the v2 envs, the options below).
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--layout", choices=["v1", "v2"], default="v1")
+    pre.add_argument("--backend", choices=["sb3", "rllib"], default="sb3")
     known, rest = pre.parse_known_args(argv)
-    if known.layout == "v2":
+    if known.layout == "v2" and known.backend != "rllib":
         from .train_v2 import main as main_v2
 
         return main_v2(rest)
     ap = argparse.ArgumentParser(prog="python -m corral.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--layout", choices=["v1", "v2"], default="v1",
-                    help="v1: the SB3 MaskablePPO path below (corral-obs-v1); v2: python -m corral.train_v2 (see its --help)")
+                    help="v1: the SB3 MaskablePPO path below (corral-obs-v1); v2: python -m corral.train_v2 (see its --help), "
+                         "or with --backend rllib RLlib PPO on the v2 envs (corral-obs-v2, decisions at events)")
     ap.add_argument("--mode", choices=["sp", "hs"], required=True)
     ap.add_argument("--steps", type=int, default=1_000_000, help="environment steps (agent decisions) to train for")
     ap.add_argument("--envs", type=int, default=16, help="worlds stepped together (self-play has 2 agents per world)")
@@ -182,8 +185,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--batch-size", type=int, default=512)
     ap.add_argument("--epochs", type=int, default=5)
     ap.add_argument("--lr", type=float, default=3e-4)
-    ap.add_argument("--gamma", type=float, default=0.995)
-    ap.add_argument("--ent-coef", type=float, default=0.01)
+    ap.add_argument("--gamma", type=float, default=None,
+                    help="discount: per 0.25 s step for v1 (default 0.995), per simulated second for v2 with --backend rllib (default 0.99)")
+    ap.add_argument("--ent-coef", type=float, default=None, help="entropy bonus (default 0.01; v2 with --backend rllib: 0)")
     ap.add_argument("--checkpoint-every", type=int, default=250_000, help="environment steps between checkpoints")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     ap.add_argument("--bc-samples", type=int, default=0, help="warm start: behaviour-clone SCA's decisions on this many states before PPO (0 = none)")
@@ -193,11 +197,17 @@ def main(argv=None) -> dict:
     ap.add_argument("--backend", choices=["sb3", "rllib"], default="sb3",
                     help="sb3: MaskablePPO in this process; rllib: Ray RLlib PPO with env runners (corral.rllib, the [rllib] extra)")
     ap.add_argument("--num-env-runners", type=int, default=2, help="--backend rllib: Ray env runners (processes, on any node of the cluster)")
+    ap.add_argument("--init", type=Path, default=None,
+                    help="--backend rllib --layout v2: start from a corral.train_v2 run's weights (DIR/state.pt: DAgger/PPO actor and critic)")
     args = ap.parse_args(argv)
     if args.backend == "rllib":
         from .rllib import train as train_rllib
 
         return train_rllib(args)
+    if args.init is not None:
+        ap.error("--init is for --backend rllib --layout v2")
+    args.gamma = 0.995 if args.gamma is None else args.gamma
+    args.ent_coef = 0.01 if args.ent_coef is None else args.ent_coef
 
     torch.set_num_threads(args.threads)
     args.conditions = args.conditions or [f"random:50000:{args.seed}"]

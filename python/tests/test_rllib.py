@@ -1,7 +1,9 @@
 """Ray RLlib (corral.rllib, the `[rllib]` extra): the environment as an RLlib multi-agent
 env, PPO with the action mask on a local Ray instance with 2 env runners, both modes
-through `python -m corral.train --backend rllib`, and the exported ONNX checked
-torch = onnxruntime = tract and loaded by the simulator like any other model.
+and both layouts through `python -m corral.train --backend rllib [--layout v2]`, and the
+exported ONNX checked torch = onnxruntime = tract and loaded by the simulator like any
+other model. v2: one herder observes per step, GAE discounts each transition by
+`gamma ** dt_s`, a train_v2 network can start the module (`--init`).
 
 CI installs ray (python/requirements.txt): without it this module fails, it never skips.
 """
@@ -20,7 +22,7 @@ from gymnasium.error import ResetNeeded
 import corral
 from corral import rllib
 from corral import train as train_cli
-from corral.envs import HerdingEnv, HerdingParallelEnv
+from corral.envs import EventHerdingParallelEnv, HerdingEnv, HerdingParallelEnv
 from corral.export import masked_argmax
 
 COND = "random:100:3"
@@ -138,3 +140,157 @@ def test_train_with_the_rllib_backend_exports_a_model_like_the_others(local_ray,
     # The simulator (the server's loader: card format, layout, SHA-256) runs it as a policy.
     rows = corral.run_trials([f"onnx:{onnx_path}", "sca"], conditions="random:2:7", time_limit_s=5.0)
     assert len(rows) == 2 and rows[0]["policies"][0] == f"onnx:{mode}-drl@{card['sha256'][:12]}"
+
+
+# ---------------------------------------------------------------- v2: decisions at events
+
+
+def test_the_v2_multi_agent_env_gives_each_herder_only_its_own_decisions():
+    # Self-play on the event env: one herder observes (and acts) per step, each gets its
+    # reward and dt_s summed since its previous decision, both get the last observation.
+    env = rllib.HerdingMultiAgentEnv({"mode": "sp", "layout": "v2", "conditions": [COND], "time_limit_s": 300.0, "seed": 4})
+    ref = EventHerdingParallelEnv(conditions=COND, seed=4)
+    for a in env.possible_agents:
+        assert env.observation_spaces[a]["observations"] == ref.observation_space(a)
+        assert env.observation_spaces[a]["observations"].shape == (corral.OBS_DIM_V2,)
+    obs, infos = env.reset(seed=9)
+    robs, rinfos = ref.reset(seed=9)
+    assert list(obs) == ["herder_0"] and np.array_equal(obs["herder_0"]["observations"], robs["herder_0"])
+    returns = {a: 0.0 for a in env.possible_agents}
+    for _ in range(2000):
+        acts = env.env.teacher_actions("sca")
+        assert list(acts) == list(obs), "the deciding herder is the one observed"
+        obs, rew, terms, truncs, infos = env.step(acts)
+        robs, rrew, *_ = ref.step(acts)
+        if terms["__all__"] or truncs["__all__"]:
+            break
+        assert len(obs) == 1 and set(rew) <= set(obs) and set(infos) == set(obs) and set(terms) == set(obs) | {"__all__"}
+        for a in obs:
+            assert env.observation_spaces[a].contains(obs[a]) and infos[a]["deciding"]
+            assert np.array_equal(obs[a]["observations"], robs[a]) and rew.get(a, 0.0) == rrew[a]
+        for a, r in rew.items():
+            returns[a] += r
+    assert terms["__all__"] and set(obs) == set(env.possible_agents) == set(rew)
+    ep = infos["herder_0"]["episode"]
+    for a in env.possible_agents:
+        returns[a] += rew[a]
+        assert abs(returns[a] - ep["return"]) < 1e-4, "each herder's rewards sum to the team's return"
+    with pytest.raises(ValueError, match="unknown layout"):
+        rllib.HerdingMultiAgentEnv({"mode": "sp", "layout": "v3"})
+
+
+def test_per_second_value_targets_are_train_v2s_advantages():
+    # One herder's chain of 12 transitions: RLlib's layout (values with the bootstrap
+    # step appended, terminal / truncated flags on the last real step) against train_v2.
+    from corral.train_v2 import advantages
+
+    rng = np.random.default_rng(0)
+    n = 12
+    values = rng.normal(size=n + 1).astype(np.float32)
+    rewards = np.append(rng.normal(size=n), 0.0).astype(np.float32)
+    dt = np.append(rng.choice([0.0, 0.25, 1.3, 2.0], size=n), 0.0).astype(np.float32)
+    for terminal in (True, False):
+        flags = np.zeros(n + 1, dtype=np.float32)
+        flags[n - 1] = 1.0
+        zero = np.zeros(n + 1, dtype=np.float32)
+        got = rllib.per_second_value_targets(values, rewards, flags if terminal else zero, zero if terminal else flags, 0.99 ** dt, 0.95)
+        b = {"rew": rewards[:n].astype(np.float64), "dt": dt[:n].astype(np.float64), "val": values[:n].astype(np.float64),
+             "next_val": np.append(values[1:n], 0.0 if terminal else values[n]).astype(np.float64),
+             "term": np.arange(n) == n - 1 if terminal else np.zeros(n, dtype=bool),
+             "succ": np.append(np.arange(1, n), -1)}
+        _, ret = advantages(b, 0.99, 0.95)
+        assert np.allclose(got[:n], ret, atol=1e-5), terminal
+    # A fixed gamma (every dt_s = 1 s) is RLlib's own GAE.
+    from ray.rllib.utils.postprocessing.value_predictions import compute_value_targets
+
+    flags = np.zeros(n + 1, dtype=np.float32)
+    flags[n - 1] = 1.0
+    ones = np.full(n + 1, 0.99, dtype=np.float32)
+    assert np.allclose(rllib.per_second_value_targets(values, rewards, flags, 0 * flags, ones, 0.95),
+                       compute_value_targets(values, rewards, flags, 0 * flags, 0.99, 0.95), atol=1e-5)
+
+
+def _shaping_values():
+    # What a transition's reward may hold beyond -dt_s/60: containments and escapes.
+    return np.unique([(0.1 * c - 0.2 * e) / n for n in range(1, 6) for c in range(6) for e in range(4)])
+
+
+def test_the_v2_learner_discounts_each_transition_by_its_own_seconds_and_starts_from_train_v2(local_ray, tmp_path, monkeypatch):
+    from corral.train_v2 import Net
+
+    config = rllib.ppo_config("sp", layout="v2", num_env_runners=2, conditions=[COND], time_limit_s=60.0, train_batch=512, minibatch=256, epochs=1)
+    algo = config.build_algo()
+    seen = []
+    real = rllib.per_second_value_targets
+
+    def spy(values, rewards, terminateds, truncateds, discounts, lambda_):
+        seen.append((rewards.copy(), discounts.copy()))
+        return real(values, rewards, terminateds, truncateds, discounts, lambda_)
+
+    monkeypatch.setattr(rllib, "per_second_value_targets", spy)
+    try:
+        learner = algo.learner_group._learner
+        names = [type(c).__name__ for c in learner._learner_connector.connectors]
+        assert names[-1] == "PerSecondGAE" and "GeneralAdvantageEstimation" not in names
+        algo.train()
+        # --init: a train_v2 network (state.pt) becomes the module, on the learner and the runners.
+        torch = pytest.importorskip("torch")
+        torch.manual_seed(3)
+        net = Net(128)
+        torch.save({"net": net.state_dict(), "hidden": 128, "phase": "done", "ppo_steps": 7, "dagger": [{}, {}]}, tmp_path / "state.pt")
+        summary = rllib.load_train_v2_state(algo, tmp_path / "state.pt")
+        probe, _ = rllib.probe_observations("sp", [COND], seed=2, n_steps=20, layout_version="v2")
+        with torch.no_grad():
+            want = net.actor(torch.as_tensor(probe)).numpy()
+            want_v = net.critic(torch.as_tensor(probe)).squeeze(1).numpy()
+            lm = learner.module[rllib.POLICY_ID]
+            got_v = lm.compute_values({"obs": {"observations": torch.as_tensor(probe), "action_mask": torch.ones(len(probe), 6)}}).numpy()
+        remote = algo.env_runner_group.foreach_env_runner(
+            lambda r: rllib.ActorLogits(r.module[rllib.POLICY_ID])(torch.as_tensor(probe)).detach().numpy(), local_env_runner=False)
+    finally:
+        algo.stop()
+    assert summary["dagger_rounds"] == 2 and summary["ppo_steps"] == 7
+    assert np.abs(got_v - want_v).max() < 1e-5 and len(remote) == 2
+    assert all(np.abs(r - want).max() < 1e-5 for r in remote)
+    assert len(seen) == 1
+    rewards, discounts = seen[0]
+    dt = np.log(discounts) / np.log(0.99)
+    # At most a few seconds: the 2 s check (a little more where the partner's events interleave).
+    assert len(rewards) >= 512 and dt.min() > -1e-4 and dt.max() < 5.0
+    assert len(np.unique(np.round(dt, 3))) > 3, "the discount differs with each transition's length"
+    # The reward (from the batch) and the seconds (from the infos) are the same
+    # transition's: -1/60 per second plus containment/escape shaping, nothing else.
+    residual = rewards + dt / 60.0
+    near = np.abs(residual[:, None] - _shaping_values()[None, :]).min(axis=1)
+    assert near.max() < 2e-4, residual[near >= 2e-4]
+    assert (np.abs(residual) < 2e-4).mean() > 0.8
+
+
+# Two PPO iterations of 512 decisions each, on the v2 envs.
+@pytest.mark.parametrize("mode", ["hs", "sp"])
+def test_train_v2_with_the_rllib_backend_exports_a_v2_model(local_ray, tmp_path, mode):
+    out = tmp_path / mode
+    card = train_cli.main([
+        "--backend", "rllib", "--layout", "v2", "--num-env-runners", "2", "--mode", mode, "--out", str(out), "--seed", "5",
+        "--steps", "1024", "--envs", "2", "--n-steps", "256", "--batch-size", "256", "--epochs", "1",
+        "--conditions", COND, "--time-limit", "60",
+    ])
+    onnx_path = out / f"{mode}-drl.onnx"
+    assert json.loads((out / f"{mode}-drl.card.json").read_text()) == card
+    assert card["observation"] == corral.layout(corral.LAYOUT_VERSION_V2) and card["mode"] == mode
+    t = card["training"]
+    assert t["backend"] == "rllib" and t["layout"] == "v2" and "PerSecondGAE" in t["algorithm"]
+    assert t["hyperparameters"]["gamma"] == 0.99 and t["hyperparameters"]["entropy_coeff"] == 0.0
+    assert t["reward"]["per_second"] == pytest.approx(-1 / 60)
+    assert len(t["curve"]) == 2 and t["steps"] >= 1024 and t["export_check"]["onnxruntime_vs_tract"] < 1e-4
+    sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    assert [(i.name, i.shape[1]) for i in sess.get_inputs()] == [("obs", corral.OBS_DIM_V2)]
+    obs, masks = rllib.probe_observations(mode, [COND], seed=1, n_steps=40, layout_version="v2")
+    logits = sess.run(["logits"], {"obs": obs})[0]
+    tract = corral.OnnxPolicy(str(onnx_path))
+    assert np.array_equal(masked_argmax(logits, masks), tract.act(obs, masks))
+    # The simulator plays it as a v2 model (decisions at events) beside SCA and beside itself.
+    m = f"onnx:{onnx_path}"
+    rows = corral.run_trials([m, "sca"], conditions="random:2:7", time_limit_s=20.0)
+    rows += corral.run_trials([m, m], conditions="random:2:7", time_limit_s=20.0)
+    assert len(rows) == 4 and rows[0]["policies"][0] == f"onnx:{mode}-drl@{card['sha256'][:12]}"
