@@ -669,14 +669,14 @@ def train(args) -> dict:
     return card
 
 
-def measure_throughput(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, seed: int = 0, algo=None) -> dict:
+def measure_throughput(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, seed: int = 0, algo=None, layout: str = "v1") -> dict:
     """Env steps/s that RLlib's env runners sample (the PPO module choosing, masks applied):
     `num_env_runners` remote runners of `envs_per_runner` envs each, for about `seconds`,
     after one warm-up round. Ray must be initialised (`init_ray`). With `algo` (built from
     `ppo_config` with those settings), its runners are measured and it is left running."""
     own = algo is None
     if own:
-        config = ppo_config(mode, num_env_runners=num_env_runners, envs_per_runner=envs_per_runner, conditions=("A", "B", "C"), seed=seed)
+        config = ppo_config(mode, layout=layout, num_env_runners=num_env_runners, envs_per_runner=envs_per_runner, conditions=("A", "B", "C"), seed=seed)
         algo = config.build_algo()
     try:
         group = algo.env_runner_group
@@ -698,6 +698,7 @@ def measure_throughput(mode: str, num_env_runners: int, envs_per_runner: int, se
     return {
         "backend": "rllib",
         "mode": mode,
+        "layout": layout,
         "env_runners": num_env_runners,
         "envs_per_env_runner": envs_per_runner,
         "env_steps": env_steps,
@@ -708,10 +709,12 @@ def measure_throughput(mode: str, num_env_runners: int, envs_per_runner: int, se
     }
 
 
-def measure_rllib_training(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, seed: int = 0, train_batch: int = 4096) -> dict:
+def measure_rllib_training(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, seed: int = 0, train_batch: int = 4096,
+                           layout: str = "v1", minibatch: int = 512, epochs: int = 5) -> dict:
     """Agent steps/s of RLlib PPO training (sampling on the env runners, the update on the
     driver's learner), over whole iterations for about `seconds` after one warm-up iteration."""
-    config = ppo_config(mode, num_env_runners=num_env_runners, envs_per_runner=envs_per_runner, conditions=("A", "B", "C"), seed=seed, train_batch=train_batch)
+    config = ppo_config(mode, layout=layout, num_env_runners=num_env_runners, envs_per_runner=envs_per_runner, conditions=("A", "B", "C"), seed=seed,
+                        train_batch=train_batch, minibatch=minibatch, epochs=epochs)
     algo = config.build_algo()
     try:
         first = _steps(algo.train(), mode)
@@ -723,8 +726,9 @@ def measure_rllib_training(mode: str, num_env_runners: int, envs_per_runner: int
         wall = time.perf_counter() - start
     finally:
         algo.stop()
-    return {"backend": "rllib", "what": "PPO training", "mode": mode, "env_runners": num_env_runners, "envs_per_env_runner": envs_per_runner,
-            "train_batch_world_steps": train_batch, "agent_steps_per_s": round((last - first) / wall), "seconds": round(wall, 1)}
+    return {"backend": "rllib", "what": "PPO training", "mode": mode, "layout": layout, "env_runners": num_env_runners, "envs_per_env_runner": envs_per_runner,
+            "train_batch_world_steps": train_batch, "minibatch": minibatch, "epochs": epochs,
+            "agent_steps_per_s": round((last - first) / wall), "seconds": round(wall, 1)}
 
 
 def measure_sb3_training(mode: str, worlds: int, seconds: float, seed: int = 0, n_steps: int = 256) -> dict:
@@ -749,13 +753,53 @@ def measure_sb3_training(mode: str, worlds: int, seconds: float, seed: int = 0, 
     return {"backend": "sb3", "what": "PPO training", "mode": mode, "worlds": worlds, "train_batch_world_steps": n_steps * worlds, "agent_steps_per_s": round(steps / wall), "seconds": round(wall, 1)}
 
 
-def compare_throughput(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, worlds: int, seed: int = 0) -> dict:
+def measure_train_v2_training(mode: str, worlds: int, seconds: float, seed: int = 0, rollout: int = 8192, minibatch: int = 2048, epochs: int = 4) -> dict:
+    """Agent decisions/s of `corral.train_v2`'s own PPO (its `rollout`, `advantages` with
+    `gamma ** dt_s` and `ppo_update`, the 2x128 tanh actor and critic, one process, one
+    torch thread) on `worlds` worlds of the event env, over whole updates for about
+    `seconds` after a warm-up one."""
+    from argparse import Namespace
+
+    from . import train_v2
+    from ._corral import EventVecEnv
+
+    torch.set_num_threads(1)
+    torch.manual_seed(seed)
+    env = EventVecEnv(mode, worlds, ["A", "B", "C"], seed=seed)
+    net = train_v2.Net(128)
+    opt_actor = torch.optim.Adam(net.actor.parameters(), lr=3e-4)
+    opt_critic = torch.optim.Adam(net.critic.parameters(), lr=3e-4)
+    args = Namespace(ppo_epochs=epochs, minibatch=minibatch, clip=0.2)
+    rng = np.random.default_rng(seed)
+    state: dict = {}
+
+    def update() -> int:
+        b = train_v2.rollout(env, net, rollout, rng, state)
+        adv, ret = train_v2.advantages(b, 0.99, 0.95)
+        train_v2.ppo_update(net, opt_actor, opt_critic, b, adv, ret, args, actor_on=True, seed=seed)
+        return len(b["obs"])
+
+    update()
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        steps += update()
+    wall = time.perf_counter() - start
+    return {"backend": "train_v2", "what": "PPO training", "mode": mode, "layout": "v2", "worlds": worlds, "rollout_decisions": rollout,
+            "minibatch": minibatch, "epochs": epochs, "agent_steps_per_s": round(steps / wall), "seconds": round(wall, 1)}
+
+
+def compare_throughput(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, worlds: int, seed: int = 0, layout: str = "v1") -> dict:
     """`python -m corral.throughput --backend rllib`: in one run, on one machine, the SB3
     path (the bare vectorised env with random allowed actions, and MaskablePPO training)
     against RLlib with `num_env_runners` env runners (their sampling with the PPO module
-    choosing, and PPO training); ratios RLlib / SB3."""
-    from .throughput import measure
+    choosing, and PPO training); ratios RLlib / SB3. `layout` v2: the event env
+    (`corral.throughput.measure_v2`) and `corral.train_v2`'s own PPO in place of SB3's,
+    against RLlib PPO on the v2 envs with the per-second GAE, with train_v2's batch
+    (8,192 decisions, minibatches of 2,048, 4 epochs); counted in agent decisions."""
+    from .throughput import measure, measure_v2
 
+    if layout == "v2":
+        return _compare_throughput_v2(mode, num_env_runners, envs_per_runner, seconds, worlds, seed, measure_v2)
     bar = tqdm(total=4, desc="throughput", unit="measurement")
     env = measure(mode, worlds, seconds, seed)
     bar.update()
@@ -781,4 +825,34 @@ def compare_throughput(mode: str, num_env_runners: int, envs_per_runner: int, se
         "rllib_training": ppo,
         "ratio_sampling_vs_env": round(sample["agent_steps_per_s"] / env["steps_per_s"], 4),
         "ratio_training": round(ppo["agent_steps_per_s"] / sb3["agent_steps_per_s"], 3),
+    }
+
+
+def _compare_throughput_v2(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, worlds: int, seed: int, measure_v2) -> dict:
+    bar = tqdm(total=4, desc="throughput (v2)", unit="measurement")
+    env = measure_v2(mode, worlds, seconds, seed)
+    bar.update()
+    own = measure_train_v2_training(mode, worlds, seconds, seed)
+    bar.update()
+    started = init_ray(num_cpus=num_env_runners + 1)
+    try:
+        sample = measure_throughput(mode, num_env_runners, envs_per_runner, seconds, seed, layout="v2")
+        bar.update()
+        ppo = measure_rllib_training(mode, num_env_runners, envs_per_runner, seconds, seed, train_batch=own["rollout_decisions"], layout="v2",
+                                     minibatch=own["minibatch"], epochs=own["epochs"])
+        bar.update()
+    finally:
+        bar.close()
+        if started:
+            ray.shutdown()
+    return {
+        "mode": mode,
+        "layout": "v2",
+        "cpus": os.cpu_count(),
+        "event_env": env,
+        "train_v2_training": own,
+        "rllib_sampling": sample,
+        "rllib_training": ppo,
+        "ratio_sampling_vs_env": round(sample["agent_steps_per_s"] / env["decisions_per_s"], 4),
+        "ratio_training": round(ppo["agent_steps_per_s"] / own["agent_steps_per_s"], 3),
     }
