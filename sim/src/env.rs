@@ -347,6 +347,7 @@ fn scene(world: &World, h: usize) -> Scene<'_> {
         tick: world.tick(),
         cz_radius: world.params().cz_radius,
         chasing: &[],
+        controllers: &[],
     }
 }
 

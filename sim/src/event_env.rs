@@ -327,6 +327,10 @@ impl EventEnv {
                     costs.push(cost);
                     continue;
                 }
+                // The world's controllers before this tick's decisions: `plan` rolls out
+                // from the full state (the herders before this one in the tick decide
+                // again there, as the world will).
+                let controllers: Vec<_> = (0..slot.world.herders().len()).map(|h| slot.world.controller(h).cloned()).collect();
                 let scene = Scene {
                     herders: slot.world.herders(),
                     targets: slot.world.targets(),
@@ -334,10 +338,15 @@ impl EventEnv {
                     tick: slot.world.tick(),
                     cz_radius: cz,
                     chasing: &a.chasing,
+                    controllers: &controllers,
                 };
                 let (choice, rolled) = match teacher {
                     Teacher::Sca => (self.sca.choose(&scene, a.current), Vec::new()),
-                    Teacher::Plan => self.planner.plan_with_costs(&scene, a.current),
+                    Teacher::Plan => {
+                        // The learner keeps its target between its decisions.
+                        self.planner.set_follows_sca(false);
+                        self.planner.plan_with_costs(&scene, a.current)
+                    }
                 };
                 let action = v2::target_action(choice, &a.slots);
                 let action = if a.mask[action] { action } else { observation::masked_argmax(&[0.0; N_ACTIONS], &a.mask) };
@@ -416,6 +425,7 @@ impl EventEnv {
                         tick: slot.world.tick(),
                         cz_radius: cz,
                         chasing: &chasing,
+                        controllers: &[],
                     };
                     let (o, _) = v2::encode(&scene, slot.world.current_target(h), v2::Reason::Periodic, hw);
                     out.final_obs.push(Some(o));
@@ -477,7 +487,7 @@ fn process(
             st.targets[h] = None;
         }
         let current = st.targets[h];
-        let scene = Scene { herders, targets, me: h, tick: world.tick(), cz_radius: cz, chasing: &st.targets };
+        let scene = Scene { herders, targets, me: h, tick: world.tick(), cz_radius: cz, chasing: &st.targets, controllers: &[] };
         if let Some(a) = agents.iter_mut().find(|a| a.herder == h) {
             if let Some(reason) = a.clock.check(&scene, current) {
                 let (obs, slots) = v2::encode(&scene, current, reason, half_width);

@@ -406,7 +406,8 @@ mod tests {
             TargetAgent { pos: DVec2::new(6.0, -12.0), vel: DVec2::ZERO, contained: false, settling: false },
             TargetAgent { pos: DVec2::new(0.0, 1.0), vel: DVec2::ZERO, contained: true, settling: false },
         ];
-        let scene = Scene { herders: &herders, targets: &targets, me: 1, tick: 0, cz_radius: 4.0, chasing: &[] };
+        let scene =
+            Scene { herders: &herders, targets: &targets, me: 1, tick: 0, cz_radius: 4.0, chasing: &[], controllers: &[] };
         let o = encode(&scene, Some(0), 60.0);
         assert_eq!(&o[0..4], &[-1.0, 0.1, 0.1, -0.2]);
         assert_eq!(&o[4..9], &[0.5, 0.0, 0.1, -0.2, 1.0]);
@@ -436,7 +437,8 @@ mod tests {
             TargetAgent { pos: DVec2::new(20.0, 0.0), vel: DVec2::new(1.0, 0.0), contained: false, settling: false },
         ];
         let chasing = [Some(2), Some(0)];
-        let scene = Scene { herders: &herders, targets: &targets, me: 0, tick: 0, cz_radius: 4.0, chasing: &chasing };
+        let scene =
+            Scene { herders: &herders, targets: &targets, me: 0, tick: 0, cz_radius: 4.0, chasing: &chasing, controllers: &[] };
         let (o, slots) = v2::encode(&scene, Some(2), v2::Reason::Periodic, 60.0);
         let l = v2::layout(60.0);
         assert_eq!(l.features.len(), v2::OBS_DIM);
@@ -468,7 +470,10 @@ mod tests {
         let at = |tick: u64, t: &[TargetAgent]| {
             let t = t.to_vec();
             move |clock: &mut v2::EventClock, cur| {
-                clock.check(&Scene { herders: &herders, targets: &t, me: 0, tick, cz_radius: 4.0, chasing: &[] }, cur)
+                clock.check(
+                    &Scene { herders: &herders, targets: &t, me: 0, tick, cz_radius: 4.0, chasing: &[], controllers: &[] },
+                    cur,
+                )
             }
         };
         assert_eq!(at(0, &targets)(&mut clock, None), Some(v2::Reason::NoTarget));

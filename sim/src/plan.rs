@@ -32,11 +32,16 @@ pub struct PlanParams {
     /// away: true, they choose afresh (heuristic AAs do); false, they take it again
     /// (planning herders do: self-play of `plan`).
     pub others_yield: bool,
+    /// Besides every candidate TA, roll out SCA itself for this herder (its choices from
+    /// now on, switches included). When that rollout is the fastest, the herder follows
+    /// SCA until the next plan (asking it at every decision tick) instead of committing
+    /// to one TA; so a plan is never worse than SCA by its own rollouts.
+    pub follow_sca: bool,
 }
 
 impl Default for PlanParams {
     fn default() -> Self {
-        Self { horizon_s: 150.0, replan_s: 2.0, switch_gain_s: 1.0, depth: 1, others_yield: true }
+        Self { horizon_s: 150.0, replan_s: 2.0, switch_gain_s: 1.0, depth: 1, others_yield: true, follow_sca: true }
     }
 }
 
@@ -92,6 +97,11 @@ pub struct Planner {
     last_plan: Option<u64>,
     /// Rollouts run so far (cost accounting).
     rollouts: u64,
+    /// SCA for this herder: the `follow_sca` option, and what the herder does between
+    /// plans while the last plan chose it.
+    sca: Heuristic,
+    /// The last plan chose to follow SCA.
+    following_sca: bool,
 }
 
 /// How a rollout ended, comparable: smaller is better.
@@ -114,7 +124,27 @@ impl Score {
 impl Planner {
     /// A planner whose rollouts run under `model` (the rules of the trial it plays).
     pub fn new(model: ModelParams, params: PlanParams) -> Self {
-        Self { model, params, last_plan: None, rollouts: 0 }
+        let sca = Heuristic::new(PolicyKind::Sca, &model.selection);
+        Self { model, params, last_plan: None, rollouts: 0, sca, following_sca: false }
+    }
+
+    /// Whether the last plan chose to follow SCA (until the next plan).
+    pub fn follows_sca(&self) -> bool {
+        self.following_sca
+    }
+
+    /// Sets whether the herder follows SCA now (what a plan compares against when it
+    /// weighs going on as now): a caller that uses one planner for several herders, or
+    /// whose herder keeps its target between plans whatever the planner says (a learner
+    /// distilling it), sets it before each plan.
+    pub fn set_follows_sca(&mut self, on: bool) {
+        self.following_sca = on;
+    }
+
+    /// A decision between plans: SCA's choice while the last plan follows SCA, otherwise
+    /// the current target kept.
+    pub fn between(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
+        if self.following_sca { self.sca.choose(scene, current) } else { current }
     }
 
     /// Rollouts run so far.
@@ -122,24 +152,36 @@ impl Planner {
         self.rollouts
     }
 
+    /// One rollout: this herder chases `candidate`'s TAs in turn, then SCA (an empty
+    /// `candidate`: SCA from now on, from its current target).
     fn rollout(&mut self, scene: &Scene, candidate: &[usize]) -> Score {
         self.rollouts += 1;
         let sel = &self.model.selection;
+        // A scene with the controllers is rolled out from the world's full state; one
+        // without them from positions and velocities (heading rates zero, clocks fresh).
+        let full = scene.controllers.len() == scene.herders.len();
         let herders = scene
             .herders
             .iter()
             .enumerate()
             .map(|(i, h)| {
                 let sca = Heuristic::new(PolicyKind::Sca, sel);
-                // Me: the candidate; the others: what they chase now (as far as the
-                // scene says), then SCA.
-                let plan = if i == scene.me {
-                    candidate.iter().rev().copied().collect()
+                let known = full && scene.controllers[i].is_some();
+                let plain_sca = if i == scene.me { candidate.is_empty() } else { known && self.params.others_yield };
+                let selector: Box<dyn TargetSelector> = if plain_sca {
+                    // A heuristic AA as the world runs it (or me following SCA): SCA from
+                    // its own controller's target, the shared-target rule and all.
+                    Box::new(sca)
                 } else {
-                    scene.chasing.get(i).copied().flatten().into_iter().collect()
+                    // Me: the candidate; the others: what they chase now (as far as the
+                    // scene says), then SCA.
+                    let plan = if i == scene.me {
+                        candidate.iter().rev().copied().collect()
+                    } else {
+                        scene.chasing.get(i).copied().flatten().into_iter().collect()
+                    };
+                    Box::new(Committed { plan, then: sca, last: None, yields: i != scene.me && self.params.others_yield })
                 };
-                let selector: Box<dyn TargetSelector> =
-                    Box::new(Committed { plan, then: sca, last: None, yields: i != scene.me && self.params.others_yield });
                 HerderSetup {
                     pos: h.pos,
                     heading: h.heading,
@@ -150,9 +192,14 @@ impl Planner {
         let targets = scene.targets.iter().map(|t| t.pos).collect();
         let mut w =
             World::new(TrialSetup { herders, targets, time_limit_s: self.params.horizon_s, seed: 0 }, self.model.world.clone());
-        for (i, t) in scene.targets.iter().enumerate() {
-            w.place_target(i, t.pos, t.vel);
+        if full {
+            w.resume_from(scene);
+        } else {
+            for (i, t) in scene.targets.iter().enumerate() {
+                w.place_target(i, t.pos, t.vel);
+            }
         }
+        let start = w.time();
         let outcome = loop {
             if let Some(o) = w.step() {
                 break o;
@@ -160,18 +207,17 @@ impl Planner {
             w.drain_events().for_each(drop);
         };
         let open: Vec<_> = w.targets().iter().filter(|t| !t.contained).collect();
+        let time_s = w.time() - start;
         match outcome {
-            Outcome::Contained => Score { time_s: w.time(), open: 0.0, spread: 0.0 },
-            Outcome::Timeout => {
-                Score { time_s: w.time(), open: open.len() as f64, spread: open.iter().map(|t| t.pos.length()).sum() }
-            }
+            Outcome::Contained => Score { time_s, open: 0.0, spread: 0.0 },
+            Outcome::Timeout => Score { time_s, open: open.len() as f64, spread: open.iter().map(|t| t.pos.length()).sum() },
         }
     }
 }
 
 impl Planner {
     /// Whether a decision at `tick` with target `current` would plan (no target, or
-    /// `replan_s` since the last plan); otherwise `choose` keeps `current`.
+    /// `replan_s` since the last plan); otherwise `choose` decides by [`Planner::between`].
     pub fn due(&self, tick: u64, current: Option<usize>) -> bool {
         let period = (self.params.replan_s / self.model.world.dt).round() as u64;
         current.is_none() || self.last_plan.is_none_or(|t| tick >= t + period)
@@ -225,12 +271,35 @@ impl Planner {
             }
         }
         let (pick, score) = best.expect("a candidate");
-        // Keep is the default: switch only for a clear gain.
-        let choice = match (current, keep) {
-            (Some(c), Some(k)) if k.open == score.open && k.time_s - score.time_s < self.params.switch_gain_s => c,
-            _ => pick,
+        // SCA itself as one more option: its choice now, and SCA's from then on.
+        let sca = self.params.follow_sca.then(|| {
+            let s = self.rollout(scene, &[]);
+            (self.sca.choose(scene, current), s)
+        });
+        // What going on as now costs: SCA while following it, else the current target.
+        let now = if self.following_sca { sca.map(|(_, s)| s).or(keep) } else { keep };
+        let sca_best = sca.filter(|&(_, s)| s < score);
+        let best_score = sca_best.map_or(score, |(_, s)| s);
+        // Keep is the default: change only for a clear gain.
+        let stay = current.is_some()
+            && now.is_some_and(|k| k.open == best_score.open && k.time_s - best_score.time_s < self.params.switch_gain_s);
+        let choice = if stay {
+            if self.following_sca { sca.and_then(|(t, _)| t) } else { current }
+        } else if let Some((t, _)) = sca_best {
+            self.following_sca = true;
+            t
+        } else {
+            self.following_sca = false;
+            Some(pick)
         };
-        (Some(choice), costs)
+        if let Some((Some(t), s)) = sca {
+            // SCA's choice costs at most what following SCA costs.
+            let switch = if keeping && Some(t) != current { self.params.switch_gain_s } else { 0.0 };
+            if let Some(c) = costs.iter_mut().find(|(c, _)| *c == t) {
+                c.1 = c.1.min(s.time_s + OPEN_COST_S * s.open + switch);
+            }
+        }
+        (choice.or(Some(pick)), costs)
     }
 }
 
@@ -245,7 +314,7 @@ impl TargetSelector for Planner {
 
     fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
         if !self.due(scene.tick, current) {
-            return current;
+            return self.between(scene, current);
         }
         self.mark(scene.tick);
         self.plan(scene, current)

@@ -4,6 +4,7 @@
 //! (a decision every 0.25 s, a 1 s pause after its target is contained) and step 3 of
 //! table 6.1 (a contained target is dropped); a selector implements steps 1 and 2.
 
+use crate::controller::AaController;
 use crate::geom::angular_distance;
 use crate::params::SelectionParams;
 use crate::world::{Herder, TargetAgent};
@@ -28,6 +29,10 @@ pub struct Scene<'a> {
     /// empty where the caller does not know. Heuristics ignore it; a planner uses it to
     /// predict the other herders.
     pub chasing: &'a [Option<usize>],
+    /// Each AA's controller (decision clock, heading rate, target) as the world holds it
+    /// at this decision (`None` for humans), or empty where the caller does not know. A
+    /// planner rolls the world out from it ([`crate::World::resume_from`]).
+    pub controllers: &'a [Option<AaController>],
 }
 
 impl Scene<'_> {

@@ -198,6 +198,8 @@ pub struct World {
     scratch_pos: Vec<DVec2>,
     /// Scratch: each herder's current target at a decision (`Scene::chasing`).
     scratch_chasing: Vec<Option<usize>>,
+    /// Scratch: each AA's controller at a decision (`Scene::controllers`).
+    scratch_ctl: Vec<Option<AaController>>,
 }
 
 impl World {
@@ -247,6 +249,7 @@ impl World {
             rng: Pcg64Mcg::seed_from_u64(setup.seed),
             scratch_pos: Vec::with_capacity(n_h),
             scratch_chasing: Vec::with_capacity(n_h),
+            scratch_ctl: Vec::with_capacity(n_h),
         };
         // Engagements that hold at the start count from tick 0.
         w.update_engagement();
@@ -257,6 +260,38 @@ impl World {
     pub fn place_target(&mut self, i: usize, pos: DVec2, vel: DVec2) {
         self.targets[i].pos = pos;
         self.targets[i].vel = vel;
+    }
+
+    /// Goes on from `scene`, the state of another world at one of its decisions (a
+    /// planner's rollout): its tick, its TAs (velocities and flags included), its herders,
+    /// and each AA's controller (decision clock, heading rate, target) where the scene
+    /// carries one and this world's slot is an AA too. This world keeps its own
+    /// selectors, and its time limit now counts from the scene's tick. Stepped from here
+    /// with the same selectors it goes on as the other world would (the herder deciding
+    /// in the scene is asked again at once; the herders before it in that tick are not).
+    pub fn resume_from(&mut self, scene: &Scene) {
+        self.time_limit_ticks += scene.tick;
+        self.tick = scene.tick;
+        for (i, t) in scene.targets.iter().enumerate().take(self.targets.len()) {
+            self.targets[i] = *t;
+            self.been_contained[i] = t.contained;
+        }
+        for (h, s) in scene.herders.iter().enumerate().take(self.herders.len()) {
+            self.herders[h] = Herder { kind: self.herders[h].kind, ..*s };
+        }
+        for (h, ctl) in scene.controllers.iter().enumerate().take(self.herders.len()) {
+            if let (Some(ctl), Some(aa)) = (ctl, self.artificial[h].as_mut()) {
+                aa.ctl = ctl.clone();
+            }
+        }
+        self.engaged.iter_mut().for_each(|e| *e = false);
+        self.update_engagement();
+        self.events.clear();
+    }
+
+    /// AA `h`'s controller (`None` for a human slot).
+    pub fn controller(&self, h: usize) -> Option<&AaController> {
+        self.artificial.get(h).and_then(|a| a.as_ref()).map(|a| &a.ctl)
     }
 
     /// Sets a human herder's input for the next ticks (until replaced). Ignored for AAs.
@@ -428,6 +463,8 @@ impl World {
             if self.decision_due(h) {
                 self.scratch_chasing.clear();
                 self.scratch_chasing.extend(self.artificial.iter().map(|a| a.as_ref().and_then(|a| a.ctl.target())));
+                self.scratch_ctl.clear();
+                self.scratch_ctl.extend(self.artificial.iter().map(|a| a.as_ref().map(|a| a.ctl.clone())));
             }
             let Some(aa) = self.artificial[h].as_mut() else {
                 continue;
@@ -448,6 +485,7 @@ impl World {
                     tick: self.tick,
                     cz_radius: self.params.cz_radius,
                     chasing: &self.scratch_chasing,
+                    controllers: &self.scratch_ctl,
                 };
                 let choice = aa.selector.choose(&scene, current);
                 if let Some(message) = aa.selector.take_error() {

@@ -128,7 +128,7 @@ fn ta(x: f64, y: f64) -> TargetAgent {
     TargetAgent { pos: DVec2::new(x, y), vel: DVec2::ZERO, contained: false, settling: false }
 }
 fn pick(kind: PolicyKind, herders: &[Herder], targets: &[TargetAgent], current: Option<usize>) -> Option<usize> {
-    let scene = Scene { herders, targets, me: 0, tick: 0, cz_radius: 4.0, chasing: &[] };
+    let scene = Scene { herders, targets, me: 0, tick: 0, cz_radius: 4.0, chasing: &[], controllers: &[] };
     Heuristic::new(kind, &SelectionParams::default()).choose(&scene, current)
 }
 
@@ -200,7 +200,7 @@ fn settling_tas_count_as_done_only_when_configured() {
     let me = [herder(DVec2::new(30.0, 0.0))];
     let mut tas = [ta(1.0, 0.0), ta(-30.0, 0.0)];
     tas[0].settling = true;
-    let scene = Scene { herders: &me, targets: &tas, me: 0, tick: 0, cz_radius: 4.0, chasing: &[] };
+    let scene = Scene { herders: &me, targets: &tas, me: 0, tick: 0, cz_radius: 4.0, chasing: &[], controllers: &[] };
     // The thesis' rule (the default): a settling TA is not yet done.
     assert_eq!(pick(PolicyKind::Sca, &me, &tas, None), Some(0));
     let improved = corral_sim::Profile::Improved.params().selection;

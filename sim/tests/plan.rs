@@ -10,9 +10,20 @@ fn run(profile: Profile, plan_slot: Option<usize>) -> Vec<TrialSummary> {
 }
 
 fn run_with(profile: Profile, plan_slot: Option<usize>, params: &PlanParams) -> Vec<TrialSummary> {
+    run_on(profile, plan_slot, params, None)
+}
+
+/// The rows of iniExperimentC, or with `random = Some((n, seed))` fresh random starts
+/// (`random_two_herder_rows`, as training and validation use).
+fn run_on(profile: Profile, plan_slot: Option<usize>, params: &PlanParams, random: Option<(usize, u64)>) -> Vec<TrialSummary> {
     let model = profile.params();
-    let text = corral_sim::shipped::condition_text("iniExperimentC").unwrap().1;
-    let set = parse_conditions("iniExperimentC.csv", text, &model.world).unwrap();
+    let set = match random {
+        Some((n, seed)) => corral_sim::conditions::random_two_herder_rows(n, seed, 300.0),
+        None => {
+            let text = corral_sim::shipped::condition_text("iniExperimentC").unwrap().1;
+            parse_conditions("iniExperimentC.csv", text, &model.world).unwrap()
+        }
+    };
     set.trials
         .iter()
         .map(|c| {
@@ -54,22 +65,128 @@ fn plan_beside_sca_beats_an_sca_pair() {
 
 /// Measurement, not a check: `plan` beside SCA on iniExperimentC under the settings in
 /// `CORRAL_PLAN` (JSON, `PlanParams`' fields, defaults for the rest) and the profile in
-/// `CORRAL_PROFILE` (default `improved`, the learned models' rules):
+/// `CORRAL_PROFILE` (default `improved`, the learned models' rules), on iniExperimentC or,
+/// with `CORRAL_CONDITIONS=random:N:SEED`, on N random starts (to choose settings on
+/// starts that are not the evaluation file):
 /// `CORRAL_PLAN='{"depth":2}' cargo test --release -p corral-sim --test plan settings -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn settings() {
     let params: PlanParams = serde_json::from_str(&std::env::var("CORRAL_PLAN").unwrap_or_else(|_| "{}".into())).unwrap();
     let profile: Profile = std::env::var("CORRAL_PROFILE").unwrap_or_else(|_| "improved".into()).parse().unwrap();
-    let sca = median(&run(profile, None));
-    let mut with_plan = run_with(profile, Some(0), &params);
-    with_plan.extend(run_with(profile, Some(1), &params));
+    let random = std::env::var("CORRAL_CONDITIONS").ok().map(|spec| {
+        let parts: Vec<&str> = spec.split(':').collect();
+        assert!(parts.len() == 3 && parts[0] == "random", "CORRAL_CONDITIONS: expected random:N:SEED, got `{spec}`");
+        (parts[1].parse().expect("N"), parts[2].parse().expect("SEED"))
+    });
+    let sca = median(&run_on(profile, None, &params, random));
+    let mut with_plan = run_on(profile, Some(0), &params, random);
+    with_plan.extend(run_on(profile, Some(1), &params, random));
+    if std::env::var_os("CORRAL_VERBOSE").is_some() {
+        let pair = run_on(profile, None, &params, random);
+        for (i, r) in with_plan.iter().enumerate() {
+            let p = &pair[i % pair.len()];
+            eprintln!(
+                "row {:2} plan in slot {}: {:6.2} s (SCA + SCA {:6.2} s)",
+                i % pair.len(),
+                i / pair.len(),
+                r.duration_s,
+                p.duration_s
+            );
+        }
+    }
     let contained = with_plan.iter().filter(|r| r.outcome == Outcome::Contained).count();
     let mean = with_plan.iter().map(|r| r.duration_s).sum::<f64>() / with_plan.len() as f64;
     eprintln!(
-        "{} {params:?}: SCA + SCA median {sca:.2} s; plan + SCA {contained}/{} contained, median {:.2} s, mean {mean:.2} s",
+        "{} {} {params:?}: SCA + SCA median {sca:.2} s; plan + SCA {contained}/{} contained, median {:.2} s, mean {mean:.2} s",
         profile.as_str(),
+        random.map_or("iniExperimentC".to_string(), |(n, seed)| format!("random:{n}:{seed}")),
         with_plan.len(),
         median(&with_plan)
     );
+}
+
+/// Where a fork leaves its result: ticks it ran, and its TAs at the end.
+type ForkResult = std::sync::Arc<std::sync::Mutex<Option<(u64, Vec<corral_sim::TargetAgent>)>>>;
+
+/// SCA that, at its `at`-th decision, also forks the world from the scene it is shown
+/// (`World::resume_from`, SCA for every herder) and runs the fork to the end.
+struct Forking {
+    sca: Heuristic,
+    model: corral_sim::ModelParams,
+    decisions: usize,
+    at: usize,
+    fork: ForkResult,
+}
+
+impl TargetSelector for Forking {
+    fn name(&self) -> String {
+        "sca".into()
+    }
+    fn choose(&mut self, scene: &corral_sim::Scene, current: Option<usize>) -> Option<usize> {
+        self.decisions += 1;
+        if self.decisions == self.at {
+            assert_eq!(scene.controllers.len(), scene.herders.len(), "the world's scene carries its controllers");
+            let herders = scene
+                .herders
+                .iter()
+                .map(|h| corral_sim::HerderSetup {
+                    pos: h.pos,
+                    heading: h.heading,
+                    controller: corral_sim::Controller::Artificial {
+                        dpmp: self.model.dpmp.clone(),
+                        selection: self.model.selection.clone(),
+                        selector: Box::new(Heuristic::new(PolicyKind::Sca, &self.model.selection)),
+                    },
+                })
+                .collect();
+            let setup = corral_sim::TrialSetup {
+                herders,
+                targets: scene.targets.iter().map(|t| t.pos).collect(),
+                time_limit_s: 300.0,
+                seed: 0,
+            };
+            let mut w = corral_sim::World::new(setup, self.model.world.clone());
+            w.resume_from(scene);
+            while w.step().is_none() {}
+            *self.fork.lock().unwrap() = Some((w.tick() - scene.tick, w.targets().to_vec()));
+        }
+        self.sca.choose(scene, current)
+    }
+}
+
+/// A world resumed from a scene (its controllers included) goes on exactly as the world
+/// it came from: `plan`'s rollouts predict what SCA herders will do, tick for tick.
+#[test]
+fn a_world_resumed_from_a_scene_goes_on_as_the_original() {
+    for profile in [Profile::Improved, Profile::Thesis] {
+        let model = profile.params();
+        let text = corral_sim::shipped::condition_text("iniExperimentC").unwrap().1;
+        let set = parse_conditions("iniExperimentC.csv", text, &model.world).unwrap();
+        for (row, at, slot) in [(0, 40, 0), (5, 97, 1), (11, 150, 0), (20, 13, 1)] {
+            let fork = std::sync::Arc::new(std::sync::Mutex::new(None));
+            let sel: Vec<Box<dyn TargetSelector>> = (0..2)
+                .map(|i| {
+                    let sca = Heuristic::new(PolicyKind::Sca, &model.selection);
+                    if i == slot {
+                        Box::new(Forking { sca, model: model.clone(), decisions: 0, at, fork: fork.clone() })
+                            as Box<dyn TargetSelector>
+                    } else {
+                        Box::new(sca)
+                    }
+                })
+                .collect();
+            let mut w = artificial_world(&set.trials[row], sel, &model, 300.0, 0);
+            let mut fork_tick = None;
+            while w.step().is_none() {
+                if fork_tick.is_none() && fork.lock().unwrap().is_some() {
+                    fork_tick = Some(w.tick() - 1);
+                }
+            }
+            let (ticks, targets) = fork.lock().unwrap().clone().expect("the fork ran");
+            let from = fork_tick.expect("forked before the end");
+            assert_eq!(from + ticks, w.tick(), "{profile:?} row {row}: the fork ended on another tick");
+            assert_eq!(targets, w.targets().to_vec(), "{profile:?} row {row}: the fork's TAs ended elsewhere");
+        }
+    }
 }

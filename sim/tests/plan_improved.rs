@@ -1,7 +1,7 @@
 //! `plan` beside SCA on iniExperimentC under the `improved` profile (the learned models'
-//! rules), every row in each slot. The issue asks for a median of at most 54 s (10 % under
-//! SCA + SCA); measured 55.98 s against 59.62 s (6 % under), so the test holds it to
-//! 48/48 contained and 5 % under, which it meets. Prints the figures (`--nocapture`).
+//! rules), every row in each slot. The issue asks for 48/48 contained and a median of at
+//! most 54 s, 10 % under SCA + SCA (measured: 53.47 s against 59.62 s). Prints the figures
+//! (`--nocapture`).
 
 use corral_sim::headless::{TrialSummary, artificial_world, run_trial};
 use corral_sim::plan::{PlanParams, Planner};
@@ -45,5 +45,6 @@ fn plan_beside_sca_under_the_improved_rules() {
     let m = median(&with_plan);
     eprintln!("iniExperimentC (improved): SCA + SCA median {sca:.2} s; plan + SCA {contained}/48 contained, median {m:.2} s");
     assert_eq!(contained, 48, "plan + SCA left TAs out");
-    assert!(m <= 0.95 * sca, "plan + SCA median {m:.2} s is not 5 % under SCA + SCA {sca:.2} s");
+    assert!(m <= 54.0, "plan + SCA median {m:.2} s is over 54 s");
+    assert!(m <= 0.9 * sca, "plan + SCA median {m:.2} s is not 10 % under SCA + SCA {sca:.2} s");
 }

@@ -142,7 +142,8 @@ impl BotController {
             self.ctl.release(tick);
         }
         if self.ctl.decision_due(tick) {
-            let scene = Scene { herders: &hs, targets: &ts, me, tick, cz_radius: self.world.cz_radius, chasing: &[] };
+            let scene =
+                Scene { herders: &hs, targets: &ts, me, tick, cz_radius: self.world.cz_radius, chasing: &[], controllers: &[] };
             let choice = self.selector.choose(&scene, self.ctl.target()).filter(|&t| t < ts.len() && !ts[t].contained);
             self.ctl.decided(tick, choice);
         }

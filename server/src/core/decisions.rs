@@ -253,7 +253,8 @@ mod tests {
         let stats = SharedStats::default();
         let mut t = Timed::new(Box::new(EveryThird(0, 0)), stats.clone());
         let (herders, targets) = (Vec::new(), Vec::new());
-        let scene = Scene { herders: &herders, targets: &targets, me: 0, tick: 0, cz_radius: 1.0, chasing: &[] };
+        let scene =
+            Scene { herders: &herders, targets: &targets, me: 0, tick: 0, cz_radius: 1.0, chasing: &[], controllers: &[] };
         for _ in 0..9 {
             assert_eq!(t.choose(&scene, Some(1)), Some(1));
         }

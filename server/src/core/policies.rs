@@ -283,7 +283,8 @@ fn time_decisions(model: &OnnxModel) -> Result<(f64, f64), String> {
 type PlanAnswer = std::sync::mpsc::Receiver<(corral_sim::plan::Planner, Option<usize>)>;
 
 /// `plan` in a room: the planner runs off the tick, on a thread of its own, from a copy
-/// of the scene. Until its answer arrives the herder keeps its last decision, so a tick
+/// of the scene (the world's full state: controllers included). Until its answer arrives
+/// the herder goes on as the last plan said (keeps its target, or follows SCA), so a tick
 /// never waits for a rollout; an answer later than [`PLAN_DEADLINE`] is dropped (and
 /// reported as a selector failure) and the next plan starts from the newer state.
 pub struct OffTickPlanner {
@@ -294,6 +295,10 @@ pub struct OffTickPlanner {
     error: Option<String>,
     /// Where each plan's duration (timed on its thread) and each missed deadline go.
     stats: Option<crate::core::decisions::SharedStats>,
+    /// While a plan is in flight: whether the last plan follows SCA
+    /// (`PlanParams::follow_sca`), and SCA to ask then.
+    following_sca: bool,
+    sca: Heuristic,
 }
 
 /// Drops the calling thread to ordinary scheduling (`SCHED_OTHER`, nice at least 0). A
@@ -324,11 +329,13 @@ impl OffTickPlanner {
     pub fn new(model: corral_sim::ModelParams, params: corral_sim::plan::PlanParams) -> Self {
         Self {
             planner: Some(corral_sim::plan::Planner::new(model.clone(), params.clone())),
+            sca: Heuristic::new(PolicyKind::Sca, &model.selection),
             model,
             params,
             pending: None,
             error: None,
             stats: None,
+            following_sca: false,
         }
     }
 
@@ -349,12 +356,15 @@ impl TargetSelector for OffTickPlanner {
         if let Some((rx, started)) = &self.pending {
             match rx.try_recv() {
                 Ok((planner, choice)) => {
+                    self.following_sca = planner.follows_sca();
                     self.planner = Some(planner);
                     self.pending = None;
                     // The world has moved on since: an answer that is now contained is no answer.
                     return choice.filter(|&t| scene.targets.get(t).is_some_and(|ta| !ta.contained)).or(current);
                 }
-                Err(std::sync::mpsc::TryRecvError::Empty) if started.elapsed() < PLAN_DEADLINE => return current,
+                Err(std::sync::mpsc::TryRecvError::Empty) if started.elapsed() < PLAN_DEADLINE => {
+                    return if self.following_sca { self.sca.choose(scene, current) } else { current };
+                }
                 Err(_) => {
                     self.pending = None;
                     if let Some(s) = &self.stats {
@@ -363,8 +373,10 @@ impl TargetSelector for OffTickPlanner {
                     self.error =
                         Some(format!("plan gave no answer within {} ms; kept the last decision", PLAN_DEADLINE.as_millis()));
                     // The planner went with the thread; a fresh one with the same settings.
-                    self.planner = Some(corral_sim::plan::Planner::new(self.model.clone(), self.params.clone()));
-                    return current;
+                    let mut planner = corral_sim::plan::Planner::new(self.model.clone(), self.params.clone());
+                    planner.set_follows_sca(self.following_sca);
+                    self.planner = Some(planner);
+                    return if self.following_sca { self.sca.choose(scene, current) } else { current };
                 }
             }
         }
@@ -372,17 +384,27 @@ impl TargetSelector for OffTickPlanner {
             return current;
         };
         if !planner.due(scene.tick, current) {
+            let choice = planner.between(scene, current);
             self.planner = Some(planner);
-            return current;
+            return choice;
         }
         planner.mark(scene.tick);
-        let (herders, targets, chasing) = (scene.herders.to_vec(), scene.targets.to_vec(), scene.chasing.to_vec());
+        let (herders, targets, chasing, controllers) =
+            (scene.herders.to_vec(), scene.targets.to_vec(), scene.chasing.to_vec(), scene.controllers.to_vec());
         let (me, tick, cz_radius) = (scene.me, scene.tick, scene.cz_radius);
         let (tx, rx) = std::sync::mpsc::channel();
         let stats = self.stats.clone();
         let spawned = std::thread::Builder::new().name("plan".into()).spawn(move || {
             normal_priority();
-            let scene = corral_sim::Scene { herders: &herders, targets: &targets, me, tick, cz_radius, chasing: &chasing };
+            let scene = corral_sim::Scene {
+                herders: &herders,
+                targets: &targets,
+                me,
+                tick,
+                cz_radius,
+                chasing: &chasing,
+                controllers: &controllers,
+            };
             let started = Instant::now();
             let choice = planner.plan(&scene, current);
             if let Some(s) = &stats {
