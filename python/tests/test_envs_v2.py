@@ -176,3 +176,13 @@ def test_same_seed_same_episodes():
 
     a = run(5)
     assert same(a, run(5)) and not same(a, run(6))
+
+
+def test_the_event_envs_throughput_is_measured_in_decisions():
+    from corral.throughput import main, measure_v2
+
+    r = measure_v2("sp", 2, 0.2)
+    # Self-play: one herder of each world decides per step.
+    assert r["agents"] == 4 and r["layout"] == "v2" and r["simulated_s_per_wall_s"] > 0
+    assert 0.8 * 2 * r["env_steps_per_s"] <= r["decisions_per_s"] <= 2 * r["env_steps_per_s"] + 1
+    assert main(["--layout", "v2", "--mode", "hs", "--worlds", "2", "--seconds", "0.2"])["decisions_per_s"] > 0
