@@ -47,6 +47,7 @@ from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.algorithms.ppo.torch.ppo_torch_learner import PPOTorchLearner
 from ray.rllib.algorithms.ppo.torch.default_ppo_torch_rl_module import DefaultPPOTorchRLModule
 from ray.rllib.callbacks.callbacks import RLlibCallback
+from ray.rllib.connectors.common.numpy_to_tensor import NumpyToTensor
 from ray.rllib.connectors.learner import GeneralAdvantageEstimation
 from ray.rllib.core.columns import Columns
 from ray.rllib.core.models.base import ACTOR, ENCODER_OUT
@@ -310,8 +311,6 @@ class PerSecondGAE(GeneralAdvantageEstimation):
             mb[Postprocessing.ADVANTAGES] = (adv - adv.mean()) / max(1e-4, adv.std())
             mb[Postprocessing.VALUE_TARGETS] = targets
         if self._numpy_to_tensor_connector is None:
-            from ray.rllib.connectors.common.numpy_to_tensor import NumpyToTensor
-
             self._numpy_to_tensor_connector = NumpyToTensor(as_learner_connector=True, device=device)
         tensors = self._numpy_to_tensor_connector(
             rl_module=rl_module,

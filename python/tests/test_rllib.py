@@ -216,6 +216,8 @@ def _shaping_values():
 
 
 def test_the_v2_learner_discounts_each_transition_by_its_own_seconds_and_starts_from_train_v2(local_ray, tmp_path, monkeypatch):
+    import torch
+
     from corral.train_v2 import Net
 
     config = rllib.ppo_config("sp", layout="v2", num_env_runners=2, conditions=[COND], time_limit_s=60.0, train_batch=512, minibatch=256, epochs=1)
@@ -234,7 +236,6 @@ def test_the_v2_learner_discounts_each_transition_by_its_own_seconds_and_starts_
         assert names[-1] == "PerSecondGAE" and "GeneralAdvantageEstimation" not in names
         algo.train()
         # --init: a train_v2 network (state.pt) becomes the module, on the learner and the runners.
-        torch = pytest.importorskip("torch")
         torch.manual_seed(3)
         net = Net(128)
         torch.save({"net": net.state_dict(), "hidden": 128, "phase": "done", "ppo_steps": 7, "dagger": [{}, {}]}, tmp_path / "state.pt")
