@@ -79,25 +79,27 @@ def test_the_multi_agent_env_in_hs_mode_is_the_gymnasium_env_beside_sca():
         rllib.HerdingMultiAgentEnv({"mode": "xx"})
 
 
+def sampled_actions(runner, timesteps: int) -> tuple[int, int, int]:
+    """On an env runner: actions taken, of them forbidden by their mask, masked actions seen."""
+    taken = forbidden = masked = 0
+    for ep in runner.sample(num_timesteps=timesteps, random_actions=False):
+        for agent, sa in ep.agent_episodes.items():
+            acts = np.asarray(sa.get_actions())
+            obs = sa.get_observations()  # one more than actions: the last is after the last action
+            masks = np.asarray(obs["action_mask"] if isinstance(obs, dict) else [o["action_mask"] for o in obs])[: len(acts)]
+            taken += len(acts)
+            forbidden += int((masks[np.arange(len(acts)), acts] == 0).sum())
+            masked += int((masks == 0).sum())
+    return taken, forbidden, masked
+
+
 def test_env_runners_only_take_allowed_actions_and_their_throughput_is_measured(local_ray):
     # Two remote env runners sample with the (untrained, near-uniform) PPO module: without
     # the mask on the logits it would pick absent or contained TAs all the time.
     config = rllib.ppo_config("sp", num_env_runners=2, conditions=[COND], time_limit_s=20.0, train_batch=256, minibatch=128, epochs=1)
     algo = config.build_algo()
     try:
-        def check(runner):
-            taken = forbidden = masked = 0
-            for ep in runner.sample(num_timesteps=200, random_actions=False):
-                for agent, sa in ep.agent_episodes.items():
-                    acts = np.asarray(sa.get_actions())
-                    obs = sa.get_observations()  # one more than actions: the last is after the last action
-                    masks = np.asarray(obs["action_mask"] if isinstance(obs, dict) else [o["action_mask"] for o in obs])[: len(acts)]
-                    taken += len(acts)
-                    forbidden += int((masks[np.arange(len(acts)), acts] == 0).sum())
-                    masked += int((masks == 0).sum())
-            return taken, forbidden, masked
-
-        counts = algo.env_runner_group.foreach_env_runner(check, local_env_runner=False)
+        counts = algo.env_runner_group.foreach_env_runner(lambda r: sampled_actions(r, 200), local_env_runner=False)
         # The same runners, measured as `python -m corral.throughput --backend rllib` does.
         speed = rllib.measure_throughput("sp", num_env_runners=2, envs_per_runner=1, seconds=0.5, algo=algo)
     finally:
@@ -248,9 +250,12 @@ def test_the_v2_learner_discounts_each_transition_by_its_own_seconds_and_starts_
             got_v = lm.compute_values({"obs": {"observations": torch.as_tensor(probe), "action_mask": torch.ones(len(probe), 6)}}).numpy()
         remote = algo.env_runner_group.foreach_env_runner(
             lambda r: rllib.ActorLogits(r.module[rllib.POLICY_ID])(torch.as_tensor(probe)).detach().numpy(), local_env_runner=False)
+        # v2 masks forbid "none" while a TA is left: the runners never take a forbidden action.
+        taken, forbidden, masked = map(sum, zip(*algo.env_runner_group.foreach_env_runner(lambda r: sampled_actions(r, 100), local_env_runner=False)))
     finally:
         algo.stop()
     assert summary["dagger_rounds"] == 2 and summary["ppo_steps"] == 7
+    assert taken >= 2 * 100 and masked >= taken and forbidden == 0
     assert np.abs(got_v - want_v).max() < 1e-5 and len(remote) == 2
     assert all(np.abs(r - want).max() < 1e-5 for r in remote)
     assert len(seen) == 1
