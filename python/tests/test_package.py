@@ -100,7 +100,7 @@ import corral, importlib
 importlib.reload(corral)  # registering again is a no-op, not a second spec
 print(len([k for k in gymnasium.registry if k.startswith("corral/")]))
 """)
-    assert r.returncode == 0 and r.stdout.split() == ["1"], r.stderr
+    assert r.returncode == 0 and r.stdout.split() == ["2"], r.stderr  # corral/Herding-v0 and corral/HerdingEvents-v0
 
 
 def _name(req: str) -> str:
