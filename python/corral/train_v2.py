@@ -342,6 +342,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--hidden", type=int, default=128, help="units per hidden layer (2 layers, actor and critic alike)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--resume", action="store_true", help="go on from DIR/state.pt")
+    ap.add_argument("--init", type=Path, default=None,
+                    help="start from another run's state.pt (the candidate its selection chose, actor and critic) instead of "
+                         "distilling: no DAgger; critic warm-up and PPO in this run's mode (e.g. HS fine-tuned from an SP run)")
     args = ap.parse_args(argv)
 
     torch.set_num_threads(args.threads)
@@ -355,11 +358,24 @@ def main(argv=None) -> dict:
     if args.resume and (out / "state.pt").exists():
         # The network's size is the run's: a resumed run keeps it whatever --hidden says.
         args.hidden = int(torch.load(out / "state.pt", weights_only=False).get("hidden", 128))
+    init = None
+    if args.init is not None and not (args.resume and (out / "state.pt").exists()):
+        src = torch.load(args.init, weights_only=False)
+        cands = src.get("candidates") or []
+        chosen = min(cands, key=lambda c: (c["mean_completion_s"], -c["ppo_steps"])) if cands else None
+        args.hidden = int(src.get("hidden", 128))
+        args.dagger_rounds = 0
+        init = {"state": str(args.init), "candidate": chosen["label"] if chosen else "last",
+                "weights": chosen["state"] if chosen else src["net"]}
     net = Net(args.hidden)
+    if init is not None:
+        net.load_state_dict(init.pop("weights"))
+        print(f"initialised from {init['state']} ({init['candidate']})")
     opt_actor = torch.optim.Adam(net.actor.parameters(), lr=args.lr)
     opt_critic = torch.optim.Adam(net.critic.parameters(), lr=args.critic_lr)
     rng = np.random.default_rng(args.seed)
-    st = {"hidden": args.hidden, "phase": "dagger", "round": 0, "ppo_steps": 0, "data": None, "candidates": [], "curve": [], "dagger": [], "wall_s": 0.0}
+    st = {"hidden": args.hidden, "phase": "dagger", "round": 0, "ppo_steps": 0, "data": None, "candidates": [], "curve": [], "dagger": [], "wall_s": 0.0,
+          "init": init}
     if args.resume and (out / "state.pt").exists():
         st = torch.load(out / "state.pt", weights_only=False)
         net.load_state_dict(st["net"])
@@ -452,7 +468,10 @@ def main(argv=None) -> dict:
         w.writerows(st["curve"])
     curve_svg(out / "curve.csv", out / "curve.svg", f"{name} (v2): validation starts vs PPO decisions")
     training = {
-        "algorithm": "DAgger distillation of `plan`, then PPO (clipped, per-second discount)" if args.dagger_rounds else "PPO from scratch",
+        "algorithm": ("DAgger distillation of `plan`, then PPO (clipped, per-second discount)" if st["dagger"]
+                      else "PPO (clipped, per-second discount) from another run's weights" if init or st.get("init")
+                      else "PPO from scratch"),
+        **({"init": init or st.get("init")} if init or st.get("init") else {}),
         "trainer": "python/corral/train_v2.py (own PPO: SB3 has no per-step discount)",
         "policy": f"MLP 2x{args.hidden} tanh, separate actor and critic; sorted TA slots",
         "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[args.mode],

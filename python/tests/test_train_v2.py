@@ -5,6 +5,7 @@ and resumes from its state."""
 import json
 
 import numpy as np
+import torch
 
 import corral
 from corral.train_v2 import main, soft_targets
@@ -88,3 +89,23 @@ def test_a_short_v2_run_exports_a_checked_model_and_resumes(tmp_path):
     assert again["training"]["ppo_decisions"] >= 1200 > first
     assert again["training"]["policy"].startswith("MLP 2x32 ")
     assert len(again["training"]["dagger"]["rounds"]) == 1
+
+
+def test_init_starts_from_another_runs_chosen_candidate(tmp_path):
+    src = tmp_path / "sp"
+    main(["--mode", "sp", "--hidden", "32", "--out", str(src), "--envs", "4", "--dagger-rounds", "1", "--dagger-labels", "200",
+          "--dagger-epochs", "1", "--critic-warmup", "0", "--ppo-steps", "300", "--rollout", "300", "--minibatch", "128",
+          "--validate-every", "300", "--validation", "random:2:9"])
+    state = torch.load(src / "state.pt", weights_only=False)
+    chosen = min(state["candidates"], key=lambda c: (c["mean_completion_s"], -c["ppo_steps"]))
+    out = tmp_path / "hs"
+    card = main(["--mode", "hs", "--out", str(out), "--envs", "4", "--init", str(src / "state.pt"), "--critic-warmup", "0",
+                 "--ppo-steps", "300", "--rollout", "300", "--minibatch", "128", "--validate-every", "300", "--validation", "random:2:9"])
+    t = card["training"]
+    # No distillation; the network is the source's (its size too), from the candidate its selection chose.
+    assert t["dagger"]["rounds"] == [] and t["init"] == {"state": str(src / "state.pt"), "candidate": chosen["label"]}
+    assert t["policy"].startswith("MLP 2x32 ") and t["algorithm"].startswith("PPO") and "another run" in t["algorithm"]
+    first = json.loads((out / "hs-drl.card.json").read_text())["training"]["selection"]["candidates"][0]
+    assert first["label"] == "init"
+    cand = torch.load(out / "state.pt", weights_only=False)["candidates"][0]["state"]
+    assert all(torch.equal(cand[k], chosen["state"][k]) for k in chosen["state"])
