@@ -439,6 +439,7 @@ mod tests {
         let plan = Policy::resolve("plan").unwrap();
         assert_eq!(plan.name(), "plan");
         assert_eq!(plan.provenance()["plan"]["replan_s"], 2.0);
+        assert_eq!(plan.provenance()["plan"]["follow_sca"], true);
         let sel = vec![plan.selector_for(&model), Policy::Heuristic(PolicyKind::Sca).selector_for(&model)];
         let mut w = artificial_world(cond, sel, &model, 300.0, 0);
         let (mut slowest, mut engaged, mut failed) = (std::time::Duration::ZERO, false, 0);
