@@ -499,10 +499,13 @@ _TRAIN_V2_LAYERS = {
 def load_train_v2_state(algo, path) -> dict:
     """Starts the `herder` module from a `corral.train_v2` run's weights (`DIR/state.pt`:
     its actor and critic, the same 2 x hidden tanh MLPs), on the learner and every env
-    runner, so RLlib can scale out the PPO fine-tuning of a distilled policy. Returns a
-    summary for the card."""
+    runner, so RLlib can scale out the PPO fine-tuning of a distilled policy: the checkpoint
+    the run's selection chose (`train_v2.chosen_weights`, as `train_v2 --init`), or its last
+    weights when it holds no candidates. Returns a summary for the card."""
+    from .train_v2 import chosen_weights
+
     st = torch.load(path, weights_only=False, map_location="cpu")
-    net = st["net"]
+    label, net = chosen_weights(st)
     weights = {f"{k}.{p}": net[f"{v}.{p}"].clone() for k, v in _TRAIN_V2_LAYERS.items() for p in ("weight", "bias")}
 
     def load(module):
@@ -523,7 +526,7 @@ def load_train_v2_state(algo, path) -> dict:
     # Straight into every env runner's module (local and remote), synchronously: a weight
     # sync from the learner is skipped by runners that already hold its sequence number.
     algo.env_runner_group.foreach_env_runner(lambda runner: load(runner.module[POLICY_ID]), local_env_runner=True)
-    return {"from": str(path), "phase": st.get("phase"), "ppo_steps": st.get("ppo_steps"),
+    return {"from": str(path), "candidate": label, "phase": st.get("phase"), "ppo_steps": st.get("ppo_steps"),
             "dagger_rounds": len(st.get("dagger") or []), "hidden": int(st.get("hidden", 128))}
 
 

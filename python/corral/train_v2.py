@@ -67,6 +67,22 @@ class Net(nn.Module):
         return logits.masked_fill(~masks, -1e9)
 
 
+def best_candidate(candidates: list[dict]) -> dict:
+    """The selection rule: the lowest mean completion time on the validation starts, ties
+    to the later checkpoint."""
+    return min(candidates, key=lambda c: (c["mean_completion_s"], -c["ppo_steps"]))
+
+
+def chosen_weights(state: dict) -> tuple[str, dict]:
+    """A run's `state.pt` (loaded): the candidate its selection chooses and its weights, or
+    ("last", the last weights) for a state without candidates."""
+    cands = state.get("candidates") or []
+    if not cands:
+        return "last", state["net"]
+    best = best_candidate(cands)
+    return best["label"], best["state"]
+
+
 def masked_argmax(logits: np.ndarray, masks: np.ndarray) -> np.ndarray:
     """The server's rule: highest allowed logit, ties to the lowest action."""
     return np.where(masks, logits, -np.inf).argmax(axis=1)
@@ -361,12 +377,10 @@ def main(argv=None) -> dict:
     init = None
     if args.init is not None and not (args.resume and (out / "state.pt").exists()):
         src = torch.load(args.init, weights_only=False)
-        cands = src.get("candidates") or []
-        chosen = min(cands, key=lambda c: (c["mean_completion_s"], -c["ppo_steps"])) if cands else None
+        label, weights = chosen_weights(src)
         args.hidden = int(src.get("hidden", 128))
         args.dagger_rounds = 0
-        init = {"state": str(args.init), "candidate": chosen["label"] if chosen else "last",
-                "weights": chosen["state"] if chosen else src["net"]}
+        init = {"state": str(args.init), "candidate": label, "weights": weights}
     net = Net(args.hidden)
     if init is not None:
         net.load_state_dict(init.pop("weights"))
@@ -460,7 +474,7 @@ def main(argv=None) -> dict:
     wall = time.time() - started
 
     # Selection on the validation starts only.
-    best = min(st["candidates"], key=lambda c: (c["mean_completion_s"], -c["ppo_steps"]))
+    best = best_candidate(st["candidates"])
     net.load_state_dict(best["state"])
     with (out / "curve.csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=["ppo_steps", "wall_s", "trials", "success_rate", "median_completion_s", "mean_completion_s"])
