@@ -800,19 +800,21 @@ def compare_throughput(mode: str, num_env_runners: int, envs_per_runner: int, se
     (8,192 decisions, minibatches of 2,048, 4 epochs); counted in agent decisions."""
     from .throughput import measure, measure_v2
 
-    if layout == "v2":
-        return _compare_throughput_v2(mode, num_env_runners, envs_per_runner, seconds, worlds, seed, measure_v2)
-    bar = tqdm(total=4, desc="throughput", unit="measurement")
-    env = measure(mode, worlds, seconds, seed)
+    v2 = layout == "v2"
+    bar = tqdm(total=4, desc="throughput (v2)" if v2 else "throughput", unit="measurement")
+    env = measure_v2(mode, worlds, seconds, seed) if v2 else measure(mode, worlds, seconds, seed)
     bar.update()
-    sb3 = measure_sb3_training(mode, worlds, seconds, seed)
+    own = measure_train_v2_training(mode, worlds, seconds, seed) if v2 else measure_sb3_training(mode, worlds, seconds, seed)
     bar.update()
+    # The same batch: train_v2's rollout, minibatch and epochs (v2); SB3's rollout of n_steps
+    # per agent row, n_steps world steps of every world (v1).
+    batch = dict(train_batch=own["rollout_decisions"], layout="v2", minibatch=own["minibatch"], epochs=own["epochs"]) if v2 \
+        else dict(train_batch=own["train_batch_world_steps"])
     started = init_ray(num_cpus=num_env_runners + 1)
     try:
-        sample = measure_throughput(mode, num_env_runners, envs_per_runner, seconds, seed)
+        sample = measure_throughput(mode, num_env_runners, envs_per_runner, seconds, seed, **({"layout": "v2"} if v2 else {}))
         bar.update()
-        # The same batch: SB3's rollout of n_steps per agent row is n_steps world steps of every world.
-        ppo = measure_rllib_training(mode, num_env_runners, envs_per_runner, seconds, seed, train_batch=sb3["train_batch_world_steps"])
+        ppo = measure_rllib_training(mode, num_env_runners, envs_per_runner, seconds, seed, **batch)
         bar.update()
     finally:
         bar.close()
@@ -820,41 +822,12 @@ def compare_throughput(mode: str, num_env_runners: int, envs_per_runner: int, se
             ray.shutdown()
     return {
         "mode": mode,
+        **({"layout": "v2"} if v2 else {}),
         "cpus": os.cpu_count(),
-        "sb3_env": env,
-        "sb3_training": sb3,
+        ("event_env" if v2 else "sb3_env"): env,
+        ("train_v2_training" if v2 else "sb3_training"): own,
         "rllib_sampling": sample,
         "rllib_training": ppo,
-        "ratio_sampling_vs_env": round(sample["agent_steps_per_s"] / env["steps_per_s"], 4),
-        "ratio_training": round(ppo["agent_steps_per_s"] / sb3["agent_steps_per_s"], 3),
-    }
-
-
-def _compare_throughput_v2(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, worlds: int, seed: int, measure_v2) -> dict:
-    bar = tqdm(total=4, desc="throughput (v2)", unit="measurement")
-    env = measure_v2(mode, worlds, seconds, seed)
-    bar.update()
-    own = measure_train_v2_training(mode, worlds, seconds, seed)
-    bar.update()
-    started = init_ray(num_cpus=num_env_runners + 1)
-    try:
-        sample = measure_throughput(mode, num_env_runners, envs_per_runner, seconds, seed, layout="v2")
-        bar.update()
-        ppo = measure_rllib_training(mode, num_env_runners, envs_per_runner, seconds, seed, train_batch=own["rollout_decisions"], layout="v2",
-                                     minibatch=own["minibatch"], epochs=own["epochs"])
-        bar.update()
-    finally:
-        bar.close()
-        if started:
-            ray.shutdown()
-    return {
-        "mode": mode,
-        "layout": "v2",
-        "cpus": os.cpu_count(),
-        "event_env": env,
-        "train_v2_training": own,
-        "rllib_sampling": sample,
-        "rllib_training": ppo,
-        "ratio_sampling_vs_env": round(sample["agent_steps_per_s"] / env["decisions_per_s"], 4),
+        "ratio_sampling_vs_env": round(sample["agent_steps_per_s"] / env["decisions_per_s" if v2 else "steps_per_s"], 4),
         "ratio_training": round(ppo["agent_steps_per_s"] / own["agent_steps_per_s"], 3),
     }
