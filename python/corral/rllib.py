@@ -485,20 +485,19 @@ def probe_observations(mode: str, conditions, seed: int, n_steps: int = 200, lay
     return np.concatenate(xs), np.concatenate(ms)
 
 
-#: train_v2's `Net` (actor, critic: Linear-Tanh-Linear-Tanh-Linear) -> the RLlib module's layers.
-_TRAIN_V2_LAYERS = {
-    "encoder.actor_encoder.net.mlp.0": "actor.0",
-    "encoder.actor_encoder.net.mlp.2": "actor.2",
-    "pi.net.mlp.0": "actor.4",
-    "encoder.critic_encoder.net.mlp.0": "critic.0",
-    "encoder.critic_encoder.net.mlp.2": "critic.2",
-    "vf.net.mlp.0": "critic.4",
-}
+def train_v2_layers(layers: int = 2) -> dict[str, str]:
+    """RLlib's module names for a `train_v2.Net` of `layers` hidden layers: encoder
+    layers 0, 2, ... and the heads (`Net`'s Linear layers sit at 0, 2, ..., 2 * layers)."""
+    out = {}
+    for side, enc, head in (("actor", "actor_encoder", "pi"), ("critic", "critic_encoder", "vf")):
+        out.update({f"encoder.{enc}.net.mlp.{2 * i}": f"{side}.{2 * i}" for i in range(layers)})
+        out[f"{head}.net.mlp.0"] = f"{side}.{2 * layers}"
+    return out
 
 
 def load_train_v2_state(algo, path) -> dict:
     """Starts the `herder` module from a `corral.train_v2` run's weights (`DIR/state.pt`:
-    its actor and critic, the same 2 x hidden tanh MLPs), on the learner and every env
+    its actor and critic, the same layers x hidden tanh MLPs), on the learner and every env
     runner, so RLlib can scale out the PPO fine-tuning of a distilled policy: the checkpoint
     the run's selection chose (`train_v2.chosen_weights`, as `train_v2 --init`), or its last
     weights when it holds no candidates. Returns a summary for the card."""
@@ -506,7 +505,8 @@ def load_train_v2_state(algo, path) -> dict:
 
     st = torch.load(path, weights_only=False, map_location="cpu")
     label, net = chosen_weights(st)
-    weights = {f"{k}.{p}": net[f"{v}.{p}"].clone() for k, v in _TRAIN_V2_LAYERS.items() for p in ("weight", "bias")}
+    names = train_v2_layers(int(st.get("layers", 2)))
+    weights = {f"{k}.{p}": net[f"{v}.{p}"].clone() for k, v in names.items() for p in ("weight", "bias")}
 
     def load(module):
         # An env runner's (inference-only) module has the actor alone: load what it has.
@@ -527,7 +527,7 @@ def load_train_v2_state(algo, path) -> dict:
     # sync from the learner is skipped by runners that already hold its sequence number.
     algo.env_runner_group.foreach_env_runner(lambda runner: load(runner.module[POLICY_ID]), local_env_runner=True)
     return {"from": str(path), "candidate": label, "phase": st.get("phase"), "ppo_steps": st.get("ppo_steps"),
-            "dagger_rounds": len(st.get("dagger") or []), "hidden": int(st.get("hidden", 128))}
+            "dagger_rounds": len(st.get("dagger") or []), "hidden": int(st.get("hidden", 128)), "layers": int(st.get("layers", 2))}
 
 
 def _steps(result: dict, mode: str) -> int:
@@ -573,9 +573,10 @@ def train(args) -> dict:
     torch.set_num_threads(getattr(args, "threads", 1))
     gamma = default_gamma(lay) if getattr(args, "gamma", None) is None else args.gamma
     entropy = (0.0 if v2 else 0.01) if getattr(args, "ent_coef", None) is None else args.ent_coef
-    hidden = 128
+    hidden, layers = 128, 2
     if init is not None:
-        hidden = int(torch.load(init, weights_only=False, map_location="cpu").get("hidden", 128))
+        src = torch.load(init, weights_only=False, map_location="cpu")
+        hidden, layers = int(src.get("hidden", 128)), int(src.get("layers", 2))
     seed = args.seed
     conditions = args.conditions or [f"random:50000:{seed}"]
     name = args.name or f"{mode}-drl"
@@ -600,7 +601,7 @@ def train(args) -> dict:
         gamma=gamma,
         entropy=entropy,
         clip=args.clip_range,
-        hidden=(hidden, hidden),
+        hidden=(hidden,) * layers,
     )
     algo = config.build_algo()
     warm_start = load_train_v2_state(algo, init) if init is not None else None
@@ -625,7 +626,7 @@ def train(args) -> dict:
         per_s = "; GAE with gamma ** dt_s per transition (PerSecondGAE)" if v2 else ""
         training = {
             "algorithm": f"PPO (Ray RLlib {ray.__version__}, new API stack; action mask on the logits{per_s})",
-            "policy": f"MLP 2x{hidden} tanh, separate actor and critic (RLlib DefaultPPOTorchRLModule)",
+            "policy": f"MLP {layers}x{hidden} tanh, separate actor and critic (RLlib DefaultPPOTorchRLModule)",
             "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[mode],
             "backend": "rllib",
             "layout": lay,

@@ -51,14 +51,23 @@ card_path = onnx_export.card_path
 
 
 class Net(nn.Module):
-    """Actor and critic, separate MLPs (2 x `hidden`, tanh) over the 88 v2 features. The
-    per-TA slots are sorted (nearest open TA first), so a plain MLP sees them in a
-    stable order."""
+    """Actor and critic, separate MLPs (`layers` x `hidden`, tanh) over the 88 v2
+    features. The per-TA slots are sorted (nearest open TA first), so a plain MLP sees
+    them in a stable order."""
 
-    def __init__(self, hidden: int = 128):
+    def __init__(self, hidden: int = 128, layers: int = 2):
         super().__init__()
-        self.actor = nn.Sequential(nn.Linear(OBS_DIM_V2, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, N_ACTIONS))
-        self.critic = nn.Sequential(nn.Linear(OBS_DIM_V2, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(), nn.Linear(hidden, 1))
+
+        def mlp(out: int) -> nn.Sequential:
+            mods: list[nn.Module] = []
+            width = OBS_DIM_V2
+            for _ in range(layers):
+                mods += [nn.Linear(width, hidden), nn.Tanh()]
+                width = hidden
+            return nn.Sequential(*mods, nn.Linear(width, out))
+
+        self.actor = mlp(N_ACTIONS)
+        self.critic = mlp(1)
         with torch.no_grad():
             self.actor[-1].weight.mul_(0.01)
 
@@ -189,13 +198,28 @@ def soft_targets(costs: np.ndarray, temperature_s: float) -> np.ndarray:
     return (w / w.sum(axis=1, keepdims=True)).astype(np.float32)
 
 
-def fit_actor(net: Net, x, m, y, epochs: int, lr: float, seed: int, costs=None, temperature_s: float = 1.0) -> float:
+REGRET_CAP_S = 30.0
+
+
+def regret_table(costs: np.ndarray) -> np.ndarray:
+    """Seconds each action costs over the teacher's best (forbidden actions 0: the mask
+    already rules them out), capped at `REGRET_CAP_S` so that a rollout that ends in a
+    timeout does not outweigh everything else."""
+    regret = costs - costs.min(axis=1, keepdims=True)
+    return np.where(np.isfinite(regret), np.minimum(regret, REGRET_CAP_S), 0.0).astype(np.float32)
+
+
+def fit_actor(net: Net, x, m, y, epochs: int, lr: float, seed: int, costs=None, temperature_s: float = 1.0, expected_regret: bool = False) -> float:
     """Fits the actor to the teacher: cross-entropy on its choices (`costs` None), or on
-    the soft targets of its costs (cost-sensitive: a near-tie is a small mistake)."""
+    the soft targets of its costs (cost-sensitive: a near-tie is a small mistake); with
+    `expected_regret`, plus the policy's expected regret in units of `temperature_s`
+    (`sum_a pi(a) * regret(a) / T`): a decision where the wrong TA costs 10 s weighs ten
+    times one where it costs 1 s, and one where every TA costs the same weighs nothing."""
     g = torch.Generator().manual_seed(seed)
     opt = torch.optim.Adam(net.actor.parameters(), lr=lr)
     x, m, y = torch.as_tensor(x), torch.as_tensor(m), torch.as_tensor(y)
     q = None if costs is None else torch.as_tensor(soft_targets(costs, temperature_s))
+    r = torch.as_tensor(regret_table(costs)) / temperature_s if expected_regret and costs is not None else None
     for _ in range(epochs):
         perm = torch.randperm(len(x), generator=g)
         for i in range(0, len(x), 512):
@@ -205,6 +229,8 @@ def fit_actor(net: Net, x, m, y, epochs: int, lr: float, seed: int, costs=None, 
                 loss = nn.functional.cross_entropy(logits, y[idx])
             else:
                 loss = -(q[idx] * torch.log_softmax(logits, 1)).sum(1).mean()
+            if r is not None:
+                loss = loss + (torch.softmax(logits, 1) * r[idx]).sum(1).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -341,9 +367,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--dagger-rounds", type=int, default=4, help="0: no distillation (PPO from scratch)")
     ap.add_argument("--dagger-labels", type=int, default=12_000, help="teacher labels per DAgger round")
     ap.add_argument("--dagger-epochs", type=int, default=15)
-    ap.add_argument("--dagger-loss", choices=["ce", "soft"], default="ce",
-                    help="ce: cross-entropy on the teacher's choices; soft: on softmax(-regret / --dagger-temperature) of its rollout costs")
-    ap.add_argument("--dagger-temperature", type=float, default=1.0, help="seconds of regret per e-fold (--dagger-loss soft)")
+    ap.add_argument("--dagger-loss", choices=["ce", "soft", "regret"], default="ce",
+                    help="ce: cross-entropy on the teacher's choices; soft: on softmax(-regret / --dagger-temperature) of its rollout costs; "
+                         "regret: soft plus the policy's expected regret / --dagger-temperature")
+    ap.add_argument("--dagger-temperature", type=float, default=1.0, help="seconds of regret per e-fold (--dagger-loss soft, regret)")
     ap.add_argument("--critic-warmup", type=int, default=40_000, help="decisions of value-only training before PPO moves the actor")
     ap.add_argument("--ppo-steps", type=int, default=200_000, help="PPO decisions (after the warm-up)")
     ap.add_argument("--rollout", type=int, default=8192, help="decisions per PPO update (large batches)")
@@ -355,7 +382,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--gamma", type=float, default=0.99, help="discount per simulated second")
     ap.add_argument("--lam", type=float, default=0.95, help="GAE lambda per decision")
     ap.add_argument("--validate-every", type=int, default=50_000, help="PPO decisions between validated checkpoints")
-    ap.add_argument("--hidden", type=int, default=128, help="units per hidden layer (2 layers, actor and critic alike)")
+    ap.add_argument("--hidden", type=int, default=128, help="units per hidden layer (actor and critic alike)")
+    ap.add_argument("--layers", type=int, default=2, help="hidden layers (actor and critic alike)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--resume", action="store_true", help="go on from DIR/state.pt")
     ap.add_argument("--init", type=Path, default=None,
@@ -372,23 +400,24 @@ def main(argv=None) -> dict:
     (out / "candidates").mkdir(parents=True, exist_ok=True)
     env = EventVecEnv(args.mode, args.envs, args.conditions, seed=args.seed, time_limit_s=args.time_limit)
     if args.resume and (out / "state.pt").exists():
-        # The network's size is the run's: a resumed run keeps it whatever --hidden says.
-        args.hidden = int(torch.load(out / "state.pt", weights_only=False).get("hidden", 128))
+        # The network's size is the run's: a resumed run keeps it whatever --hidden / --layers say.
+        saved = torch.load(out / "state.pt", weights_only=False)
+        args.hidden, args.layers = int(saved.get("hidden", 128)), int(saved.get("layers", 2))
     init = None
     if args.init is not None and not (args.resume and (out / "state.pt").exists()):
         src = torch.load(args.init, weights_only=False)
         label, weights = chosen_weights(src)
-        args.hidden = int(src.get("hidden", 128))
+        args.hidden, args.layers = int(src.get("hidden", 128)), int(src.get("layers", 2))
         args.dagger_rounds = 0
         init = {"state": str(args.init), "candidate": label, "weights": weights}
-    net = Net(args.hidden)
+    net = Net(args.hidden, args.layers)
     if init is not None:
         net.load_state_dict(init.pop("weights"))
         print(f"initialised from {init['state']} ({init['candidate']})")
     opt_actor = torch.optim.Adam(net.actor.parameters(), lr=args.lr)
     opt_critic = torch.optim.Adam(net.critic.parameters(), lr=args.critic_lr)
     rng = np.random.default_rng(args.seed)
-    st = {"hidden": args.hidden, "phase": "dagger", "round": 0, "ppo_steps": 0, "data": None, "candidates": [], "curve": [], "dagger": [], "wall_s": 0.0,
+    st = {"hidden": args.hidden, "layers": args.layers, "phase": "dagger", "round": 0, "ppo_steps": 0, "data": None, "candidates": [], "curve": [], "dagger": [], "wall_s": 0.0,
           "init": init}
     if args.resume and (out / "state.pt").exists():
         st = torch.load(out / "state.pt", weights_only=False)
@@ -424,9 +453,10 @@ def main(argv=None) -> dict:
                 x, m, y, c, eps = dagger_round(env, net, args.dagger_labels, beta, rng, args.teacher, bar)
             # (A state saved before the costs were kept holds 3 arrays: its rounds go on with choices only.)
             data = (x, m, y, c) if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, (x, m, y, c)))
-            soft = args.dagger_loss == "soft" and len(data) == 4
+            soft = args.dagger_loss in ("soft", "regret") and len(data) == 4
             acc = fit_actor(net, *data[:3], epochs=args.dagger_epochs, lr=1e-3, seed=args.seed + k,
-                            costs=data[3] if soft else None, temperature_s=args.dagger_temperature)
+                            costs=data[3] if soft else None, temperature_s=args.dagger_temperature,
+                            expected_regret=args.dagger_loss == "regret")
             roll = {"round": k, "beta": beta, "labels": int(len(data[0])), "train_accuracy": round(acc, 4),
                     "episodes": len(eps), "success_rate": round(float(np.mean([e["contained"] for e in eps])), 4) if eps else None,
                     "median_duration_s": round(float(np.median([e["duration_s"] for e in eps])), 2) if eps else None}
@@ -487,7 +517,7 @@ def main(argv=None) -> dict:
                       else "PPO from scratch"),
         **({"init": init or st.get("init")} if init or st.get("init") else {}),
         "trainer": "python/corral/train_v2.py (own PPO: SB3 has no per-step discount)",
-        "policy": f"MLP 2x{args.hidden} tanh, separate actor and critic; sorted TA slots",
+        "policy": f"MLP {args.layers}x{args.hidden} tanh, separate actor and critic; sorted TA slots",
         "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[args.mode],
         "environment": "sim::event_env: decisions at events (no target, escape, 2 s check), keep by default",
         "reward": {"per_second": -1 / 60, "contained": "0.1 / N_TA", "escaped": "-0.2 / N_TA"},
@@ -496,7 +526,8 @@ def main(argv=None) -> dict:
         "conditions": args.conditions,
         "time_limit_s": args.time_limit,
         "dagger": {"teacher": args.teacher, "rounds": st["dagger"], "labels_per_round": args.dagger_labels, "epochs": args.dagger_epochs,
-                   "loss": args.dagger_loss, **({"temperature_s": args.dagger_temperature} if args.dagger_loss == "soft" else {})},
+                   "loss": args.dagger_loss, **({"temperature_s": args.dagger_temperature} if args.dagger_loss in ("soft", "regret") else {}),
+                   **({"regret_cap_s": REGRET_CAP_S} if args.dagger_loss == "regret" else {})},
         "hyperparameters": {k: getattr(args, k) for k in ("critic_warmup", "ppo_steps", "rollout", "minibatch", "ppo_epochs", "lr", "critic_lr", "clip", "gamma", "lam")},
         "ppo_decisions": st["ppo_steps"],
         "wall_time_s": round(wall, 1),

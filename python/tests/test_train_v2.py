@@ -8,7 +8,7 @@ import numpy as np
 import torch
 
 import corral
-from corral.train_v2 import main, soft_targets
+from corral.train_v2 import REGRET_CAP_S, Net, fit_actor, main, regret_table, soft_targets
 
 
 def test_event_env_decides_at_events_and_reports_time():
@@ -109,3 +109,47 @@ def test_init_starts_from_another_runs_chosen_candidate(tmp_path):
     assert first["label"] == "init"
     cand = torch.load(out / "state.pt", weights_only=False)["candidates"][0]["state"]
     assert all(torch.equal(cand[k], chosen["state"][k]) for k in chosen["state"])
+
+
+def test_expected_regret_loss_weighs_decisions_by_what_they_cost():
+    costs = np.array([[np.inf, 50.0, 50.5, 400.0], [np.inf, 20.0, 20.0, 20.0]], dtype=np.float32)
+    r = regret_table(costs)
+    assert r.tolist()[0] == [0.0, 0.0, 0.5, REGRET_CAP_S] and r[1].tolist() == [0.0, 0.0, 0.0, 0.0]
+    # Two kinds of state: one where slot 1 is right by 10 s, one where every TA ties (the
+    # teacher's label there is arbitrary). With the regret term the costly one is learned
+    # at least as well and the policy's expected regret is lower than with soft targets alone.
+    rng = np.random.default_rng(0)
+    n = 2000
+    x = rng.normal(size=(n, corral.OBS_DIM_V2)).astype(np.float32)
+    m = np.zeros((n, corral.N_ACTIONS), dtype=bool)
+    m[:, 1:3] = True
+    stake = x[:, 0] > 0
+    c = np.full((n, corral.N_ACTIONS), np.inf, dtype=np.float32)
+    c[:, 1] = 30.0
+    c[:, 2] = np.where(stake, 40.0, 30.0)
+    # Where the stake is low, the teacher's pick follows an unrelated feature.
+    flip = ~stake & (x[:, 1] > 0)
+    c[flip, 1] = 30.01
+    y = c.argmin(1)
+    out = {}
+    for er in (False, True):
+        torch.manual_seed(0)
+        net = Net(16, 1)
+        fit_actor(net, x, m, y, epochs=3, lr=1e-3, seed=0, costs=c, temperature_s=1.0, expected_regret=er)
+        with torch.no_grad():
+            p = torch.softmax(Net.masked(net.actor(torch.as_tensor(x)), torch.as_tensor(m)), 1).numpy()
+        out[er] = float((p * regret_table(c)).sum(1).mean())
+    assert out[True] < out[False], out
+
+
+def test_a_deeper_net_with_the_regret_loss_trains_exports_and_resumes(tmp_path):
+    args = ["--mode", "hs", "--hidden", "16", "--layers", "3", "--dagger-loss", "regret", "--out", str(tmp_path), "--envs", "4",
+            "--dagger-rounds", "1", "--dagger-labels", "200", "--dagger-epochs", "1", "--critic-warmup", "0", "--ppo-steps", "300",
+            "--rollout", "300", "--minibatch", "128", "--validate-every", "300", "--validation", "random:2:9"]
+    card = main(args)
+    t = card["training"]
+    assert t["policy"].startswith("MLP 3x16 ") and t["dagger"]["loss"] == "regret" and t["dagger"]["regret_cap_s"] == REGRET_CAP_S
+    assert t["export_check"]["actions_equal"]
+    again = main([*args[:-8], "--ppo-steps", "600", "--rollout", "300", "--minibatch", "128", "--validate-every", "300",
+                  "--validation", "random:2:9", "--resume", "--layers", "2"])
+    assert again["training"]["policy"].startswith("MLP 3x16 "), "a resumed run keeps its depth"
