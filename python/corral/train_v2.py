@@ -364,6 +364,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--validation", default=None, help="checkpoint selection starts (default random:48:SEED+1000; never the evaluation file)")
     ap.add_argument("--time-limit", type=float, default=300.0)
     ap.add_argument("--teacher", choices=["plan", "sca"], default="plan")
+    ap.add_argument("--teacher-plan", default=None,
+                    help='the teacher plan\'s settings as JSON (PlanParams), e.g. \'{"samples": 4, "rollout_noise": 0.02}\': each candidate judged over 4 nearby futures')
     ap.add_argument("--dagger-rounds", type=int, default=4, help="0: no distillation (PPO from scratch)")
     ap.add_argument("--dagger-labels", type=int, default=12_000, help="teacher labels per DAgger round")
     ap.add_argument("--dagger-epochs", type=int, default=15)
@@ -399,6 +401,8 @@ def main(argv=None) -> dict:
     out: Path = args.out
     (out / "candidates").mkdir(parents=True, exist_ok=True)
     env = EventVecEnv(args.mode, args.envs, args.conditions, seed=args.seed, time_limit_s=args.time_limit)
+    if args.teacher_plan is not None:
+        env.teacher_plan = args.teacher_plan
     if args.resume and (out / "state.pt").exists():
         # The network's size is the run's: a resumed run keeps it whatever --hidden / --layers say.
         saved = torch.load(out / "state.pt", weights_only=False)
@@ -427,6 +431,9 @@ def main(argv=None) -> dict:
         rng = np.random.default_rng(st["rng"])
         env.reset(st["env_seed"])
         print(f"resumed: phase {st['phase']}, round {st['round']}, PPO decisions {st['ppo_steps']}")
+        if st.get("teacher_plan"):
+            env.teacher_plan = st["teacher_plan"]  # the run's teacher, whatever --teacher-plan says now
+    st["teacher_plan"] = env.teacher_plan
     started = time.time() - st["wall_s"]
 
     def checkpoint():
@@ -525,7 +532,7 @@ def main(argv=None) -> dict:
         "worlds": args.envs,
         "conditions": args.conditions,
         "time_limit_s": args.time_limit,
-        "dagger": {"teacher": args.teacher, "rounds": st["dagger"], "labels_per_round": args.dagger_labels, "epochs": args.dagger_epochs,
+        "dagger": {"teacher": args.teacher, **({"teacher_plan": json.loads(env.teacher_plan)} if args.teacher == "plan" else {}), "rounds": st["dagger"], "labels_per_round": args.dagger_labels, "epochs": args.dagger_epochs,
                    "loss": args.dagger_loss, **({"temperature_s": args.dagger_temperature} if args.dagger_loss in ("soft", "regret") else {}),
                    **({"regret_cap_s": REGRET_CAP_S} if args.dagger_loss == "regret" else {})},
         "hyperparameters": {k: getattr(args, k) for k in ("critic_warmup", "ppo_steps", "rollout", "minibatch", "ppo_epochs", "lr", "critic_lr", "clip", "gamma", "lam")},

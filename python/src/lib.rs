@@ -568,8 +568,28 @@ impl EventVecEnv {
     #[pyo3(signature = (seed = None))]
     fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyDict>> {
         self.config.seed = seed.unwrap_or_else(|| self.config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15));
+        let plan = self.inner.teacher_plan().clone();
         self.inner = EventEnv::new(self.config.clone(), self.reward.clone(), self.n_worlds).map_err(err)?;
+        self.inner.set_teacher_plan(plan);
         self.observe(py)
+    }
+
+    /// The teacher `plan`'s settings, as JSON (`PlanParams`; `others_yield` is the mode's).
+    #[getter]
+    fn get_teacher_plan(&self) -> PyResult<String> {
+        serde_json::to_string(self.inner.teacher_plan()).map_err(err)
+    }
+
+    /// Sets the teacher `plan`'s settings from JSON (fields left out keep their defaults;
+    /// an unknown field is refused), e.g. `{"samples": 4, "rollout_noise": 0.5}`.
+    #[setter]
+    fn set_teacher_plan(&mut self, json: &str) -> PyResult<()> {
+        let params: PlanParams = serde_json::from_str(json).map_err(|e| err(format!("teacher_plan: {e}")))?;
+        if params.samples == 0 || params.samples > 64 || !(0.0..=10.0).contains(&params.rollout_noise) {
+            return Err(err("teacher_plan: samples must be 1..=64 and rollout_noise 0..=10"));
+        }
+        self.inner.set_teacher_plan(params);
+        Ok(())
     }
 
     /// `obs`, `masks`, `deciding` of every row.

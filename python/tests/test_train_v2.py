@@ -153,3 +153,33 @@ def test_a_deeper_net_with_the_regret_loss_trains_exports_and_resumes(tmp_path):
     again = main([*args[:-8], "--ppo-steps", "600", "--rollout", "300", "--minibatch", "128", "--validate-every", "300",
                   "--validation", "random:2:9", "--resume", "--layers", "2"])
     assert again["training"]["policy"].startswith("MLP 3x16 "), "a resumed run keeps its depth"
+
+
+def test_the_teacher_plan_settings_are_set_checked_and_kept_across_reset():
+    exact = corral.EventVecEnv("hs", 3, ["C"], seed=4)
+    noisy = corral.EventVecEnv("hs", 3, ["C"], seed=4)
+    assert json.loads(exact.teacher_plan)["samples"] == 1
+    noisy.teacher_plan = json.dumps({"samples": 3, "rollout_noise": 0.05})
+    twin = corral.EventVecEnv("hs", 3, ["C"], seed=4)
+    twin.teacher_plan = noisy.teacher_plan
+    p = json.loads(noisy.teacher_plan)
+    assert p["samples"] == 3 and p["rollout_noise"] == 0.05 and p["others_yield"] is True, "others_yield stays the mode's"
+    differ = 0
+    for _ in range(6):
+        (_, ce), (_, cn), (_, ct) = exact.teacher_labels("plan"), noisy.teacher_labels("plan"), twin.teacher_labels("plan")
+        assert np.array_equal(cn, ct), "noisy rollouts are deterministic"
+        differ += int(not np.array_equal(ce, cn))
+        a = exact.teacher_actions("sca")
+        for e in (exact, noisy, twin):
+            e.step(a)
+    assert differ > 0, "the noise changed no cost"
+    for bad, msg in (('{"sample": 3}', "unknown field"), ('{"samples": 0}', "samples must be"), ('{"rollout_noise": 99}', "rollout_noise"), ("[", "teacher_plan")):
+        try:
+            noisy.teacher_plan = bad
+        except ValueError as e:
+            assert msg in str(e), str(e)
+        else:
+            raise AssertionError(f"{bad} was accepted")
+    assert json.loads(noisy.teacher_plan)["samples"] == 3, "a refused setting changes nothing"
+    noisy.reset(1)
+    assert json.loads(noisy.teacher_plan)["samples"] == 3, "reset keeps the teacher"

@@ -181,6 +181,18 @@ impl EventEnv {
         Ok(env)
     }
 
+    /// `plan`'s settings as the teacher ([`Teacher::Plan`]); `others_yield` stays the
+    /// mode's (SCA beside a heuristic, a planner like itself in self-play).
+    pub fn set_teacher_plan(&mut self, params: PlanParams) {
+        let others_yield = matches!(self.config.mode, Mode::HumanSensitive { .. });
+        self.planner = Planner::new(self.config.model(), PlanParams { others_yield, ..params });
+    }
+
+    /// The teacher's `plan` settings.
+    pub fn teacher_plan(&self) -> &PlanParams {
+        self.planner.params()
+    }
+
     /// Learned agents per world.
     pub fn agents_per_world(&self) -> usize {
         self.per_world

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 /// How `plan` plans.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct PlanParams {
     /// A rollout stops after this much simulated time, s; unfinished rollouts are
     /// ranked by TAs contained, then by the TAs' summed distance from the CZ.
@@ -37,11 +37,28 @@ pub struct PlanParams {
     /// SCA until the next plan (asking it at every decision tick) instead of committing
     /// to one TA; so a plan is never worse than SCA by its own rollouts.
     pub follow_sca: bool,
+    /// Rollouts per candidate, their scores averaged: with `rollout_noise` a candidate is
+    /// judged by how it does over several nearby futures instead of the one exact future
+    /// (a teacher whose choices a learner, which does not see that future, can follow).
+    pub samples: usize,
+    /// The TAs' velocity noise in the rollouts (the world's `ta_noise`, m/s per sqrt(s));
+    /// 0: rollouts are the exact future. Rollout `k` of a plan at tick `t` draws from a
+    /// seed made of `t` and `k`, so plans stay deterministic.
+    pub rollout_noise: f64,
 }
 
 impl Default for PlanParams {
     fn default() -> Self {
-        Self { horizon_s: 150.0, replan_s: 2.0, switch_gain_s: 1.0, depth: 1, others_yield: true, follow_sca: true }
+        Self {
+            horizon_s: 150.0,
+            replan_s: 2.0,
+            switch_gain_s: 1.0,
+            depth: 1,
+            others_yield: true,
+            follow_sca: true,
+            samples: 1,
+            rollout_noise: 0.0,
+        }
     }
 }
 
@@ -152,9 +169,24 @@ impl Planner {
         self.rollouts
     }
 
-    /// One rollout: this herder chases `candidate`'s TAs in turn, then SCA (an empty
-    /// `candidate`: SCA from now on, from its current target).
+    /// [`PlanParams::samples`] rollouts of `candidate`, their scores averaged.
     fn rollout(&mut self, scene: &Scene, candidate: &[usize]) -> Score {
+        let n = self.params.samples.max(1);
+        if n == 1 {
+            return self.rollout_once(scene, candidate, 0);
+        }
+        let mut sum = Score { time_s: 0.0, open: 0.0, spread: 0.0 };
+        for k in 0..n {
+            let s = self.rollout_once(scene, candidate, k as u64);
+            sum = Score { time_s: sum.time_s + s.time_s, open: sum.open + s.open, spread: sum.spread + s.spread };
+        }
+        let n = n as f64;
+        Score { time_s: sum.time_s / n, open: sum.open / n, spread: sum.spread / n }
+    }
+
+    /// One rollout: this herder chases `candidate`'s TAs in turn, then SCA (an empty
+    /// `candidate`: SCA from now on, from its current target); `k` picks the noise.
+    fn rollout_once(&mut self, scene: &Scene, candidate: &[usize], k: u64) -> Score {
         self.rollouts += 1;
         let sel = &self.model.selection;
         // A scene with the controllers is rolled out from the world's full state; one
@@ -190,8 +222,13 @@ impl Planner {
             })
             .collect();
         let targets = scene.targets.iter().map(|t| t.pos).collect();
-        let mut w =
-            World::new(TrialSetup { herders, targets, time_limit_s: self.params.horizon_s, seed: 0 }, self.model.world.clone());
+        let mut world = self.model.world.clone();
+        let mut seed = 0;
+        if self.params.rollout_noise > 0.0 {
+            world.ta_noise = self.params.rollout_noise;
+            seed = scene.tick.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ k.wrapping_add(1).wrapping_mul(0xD1B5_4A32_D192_ED03);
+        }
+        let mut w = World::new(TrialSetup { herders, targets, time_limit_s: self.params.horizon_s, seed }, world);
         if full {
             w.resume_from(scene);
         } else {

@@ -207,3 +207,22 @@ fn a_world_resumed_from_a_scene_goes_on_as_the_original() {
         }
     }
 }
+
+/// Noisy rollouts (`samples`, `rollout_noise`) stay deterministic — the same trial twice
+/// gives the same ticks — and change what `plan` sees (judged over several nearby
+/// futures, it does not play the exact-future plan's trial); a misspelt setting is
+/// refused rather than ignored.
+#[test]
+fn noisy_rollouts_are_deterministic_and_settings_are_checked() {
+    let noisy = PlanParams { samples: 3, rollout_noise: 0.05, ..PlanParams::default() };
+    let rows = |p: &PlanParams| run_on(Profile::Improved, Some(0), p, Some((4, 77)));
+    let a = rows(&noisy);
+    let b = rows(&noisy);
+    assert_eq!(a.iter().map(|r| r.duration_s).collect::<Vec<_>>(), b.iter().map(|r| r.duration_s).collect::<Vec<_>>());
+    let exact = rows(&PlanParams::default());
+    assert_ne!(a.iter().map(|r| r.duration_s).collect::<Vec<_>>(), exact.iter().map(|r| r.duration_s).collect::<Vec<_>>());
+    let e = serde_json::from_str::<PlanParams>(r#"{"sample": 3}"#).unwrap_err().to_string();
+    assert!(e.contains("unknown field `sample`"), "{e}");
+    let p: PlanParams = serde_json::from_str(r#"{"samples": 3}"#).unwrap();
+    assert_eq!(p, PlanParams { samples: 3, ..PlanParams::default() });
+}

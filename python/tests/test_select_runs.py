@@ -1,0 +1,45 @@
+"""`corral.select_runs`: every candidate of every run played on one fresh set of starts,
+ranked by train_v2's rule (all contained, then the lowest mean)."""
+
+import csv
+import shutil
+
+import pytest
+
+from conftest import MODELS
+from corral.select_runs import main, rank
+
+
+def test_rank_puts_every_trial_contained_first_then_the_lowest_mean():
+    rows = [
+        {"model": "a", "success_rate": 1.0, "mean_completion_s": 61.0, "median_completion_s": 55.0},
+        {"model": "b", "success_rate": 0.99, "mean_completion_s": 50.0, "median_completion_s": 50.0},
+        {"model": "c", "success_rate": 1.0, "mean_completion_s": 60.0, "median_completion_s": 58.0},
+    ]
+    assert [r["model"] for r in rank(rows)] == ["c", "a", "b"]
+
+
+def test_runs_and_files_are_played_on_the_same_starts_and_ranked(tmp_path):
+    run = tmp_path / "run"
+    (run / "candidates").mkdir(parents=True)
+    for name in ("hs-drl", "sp-drl"):
+        for ext in (".onnx", ".card.json"):
+            shutil.copy(MODELS / f"{name}{ext}", run / "candidates" / f"{name}{ext}")
+    out = tmp_path / "sel.csv"
+    rows = main(["--mode", "hs", "--validation", "random:3:9", str(run), str(MODELS / "hs-drl.onnx"), "--out", str(out)])
+    assert len(rows) == 3 and all(r["trials"] == 6 for r in rows)
+    assert rows == rank(rows)
+    # The same model as a run's candidate and as a file: the same figures.
+    same = [r for r in rows if r["model"].endswith("hs-drl.onnx")]
+    assert len(same) == 2 and same[0]["mean_completion_s"] == same[1]["mean_completion_s"]
+    with out.open() as f:
+        assert [r["model"] for r in csv.DictReader(f)] == [r["model"] for r in rows]
+
+
+def test_the_evaluation_file_and_missing_runs_are_refused(tmp_path):
+    with pytest.raises(SystemExit, match="random:N:SEED"):
+        main(["--mode", "hs", "--validation", "C", str(MODELS / "hs-drl.onnx")])
+    with pytest.raises(SystemExit, match="no candidates"):
+        main(["--mode", "hs", "--validation", "random:2:1", str(tmp_path)])
+    with pytest.raises(SystemExit, match="neither"):
+        main(["--mode", "hs", "--validation", "random:2:1", str(tmp_path / "nothing.onnx")])
