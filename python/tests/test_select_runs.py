@@ -43,3 +43,25 @@ def test_the_evaluation_file_and_missing_runs_are_refused(tmp_path):
         main(["--mode", "hs", "--validation", "random:2:1", str(tmp_path)])
     with pytest.raises(SystemExit, match="neither"):
         main(["--mode", "hs", "--validation", "random:2:1", str(tmp_path / "nothing.onnx")])
+
+
+def test_ship_copies_the_chosen_model_with_its_runs_record_and_the_selection(tmp_path):
+    import hashlib
+    import json
+
+    run = tmp_path / "run"
+    (run / "candidates").mkdir(parents=True)
+    shutil.copy(MODELS / "hs-drl.onnx", run / "candidates" / "hs-drl-ppo1.onnx")
+    cand = json.loads((MODELS / "hs-drl.card.json").read_text())
+    cand["training"] = {"candidate": "ppo1"}
+    (run / "candidates" / "hs-drl-ppo1.card.json").write_text(json.dumps(cand))
+    shutil.copy(MODELS / "hs-drl.card.json", run / "hs-drl.card.json")
+    to = tmp_path / "models"
+    main(["--mode", "hs", "--validation", "random:2:3", str(run), "--ship", str(to)])
+    card = json.loads((to / "hs-drl.card.json").read_text())
+    assert card["sha256"] == hashlib.sha256((to / "hs-drl.onnx").read_bytes()).hexdigest()
+    t = card["training"]
+    assert t["candidate"] == "ppo1" and "dagger" in t, "the run's training record, and which of its candidates"
+    a = t["selection"]["across_runs"]
+    assert a["validation"] == "random:2:3" and a["chosen"].endswith("hs-drl-ppo1.onnx") and a["candidates"] == 1
+    assert t["export_check"]["actions_equal"] and card["evaluation"] == {}
