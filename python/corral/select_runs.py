@@ -96,6 +96,9 @@ def ship(rows: list[dict], to: Path, validation: str, mode: str) -> dict:
         shutil.copyfile(src, dst)
     card["sha256"] = hashlib.sha256(dst.read_bytes()).hexdigest()
     sel = card["training"].setdefault("selection", {})
+    if "candidate" in card["training"]:
+        # The run chose on its own starts; this one was chosen across runs.
+        sel["run_chosen"], sel["chosen"] = sel.get("chosen"), card["training"]["candidate"]
     sel["across_runs"] = {
         "tool": "python -m corral.select_runs",
         "validation": validation,

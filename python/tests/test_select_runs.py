@@ -55,7 +55,9 @@ def test_ship_copies_the_chosen_model_with_its_runs_record_and_the_selection(tmp
     cand = json.loads((MODELS / "hs-drl.card.json").read_text())
     cand["training"] = {"candidate": "ppo1"}
     (run / "candidates" / "hs-drl-ppo1.card.json").write_text(json.dumps(cand))
-    shutil.copy(MODELS / "hs-drl.card.json", run / "hs-drl.card.json")
+    rec = json.loads((MODELS / "hs-drl.card.json").read_text())
+    rec["training"] = {k: v for k, v in rec["training"].items() if k != "candidate"} | {"selection": {"chosen": "ppo9"}}
+    (run / "hs-drl.card.json").write_text(json.dumps(rec))
     to = tmp_path / "models"
     main(["--mode", "hs", "--validation", "random:2:3", str(run), "--ship", str(to)])
     card = json.loads((to / "hs-drl.card.json").read_text())
@@ -65,3 +67,4 @@ def test_ship_copies_the_chosen_model_with_its_runs_record_and_the_selection(tmp
     a = t["selection"]["across_runs"]
     assert a["validation"] == "random:2:3" and a["chosen"].endswith("hs-drl-ppo1.onnx") and a["candidates"] == 1
     assert t["export_check"]["actions_equal"] and card["evaluation"] == {}
+    assert t["selection"]["chosen"] == "ppo1" and t["selection"]["run_chosen"] == "ppo9"

@@ -170,7 +170,8 @@ fn a_failing_model_keeps_its_last_decision_and_the_tick_goes_on() {
 
 /// The shipped models are the `corral-obs-v2` ones (issue 16) and hold what replaced the
 /// v1 models: HS-DRL beside SCA 48/48 and SP-DRL beside itself 24/24, each with a median
-/// under the v1 model's (61.90 s and 69.82 s on this simulator).
+/// under the v1 model's (61.90 s and 69.82 s on this simulator); HS-DRL beside SCA also
+/// under an SCA pair's (58.91 s against 59.62 s since the regret-distilled HS-DRL).
 #[test]
 fn the_shipped_models_are_v2_and_beat_the_v1_models_they_replaced() {
     let hs = model("models/hs-drl.onnx");
@@ -188,8 +189,15 @@ fn the_shipped_models_are_v2_and_beat_the_v1_models_they_replaced() {
         success(&sp_self),
         median_completion(&sp_self)
     );
+    let sca_pair = run_c(&[None, None]);
     assert_eq!(success(&with_sca), 1.0);
     assert!(median_completion(&with_sca) < 61.90);
+    assert!(
+        median_completion(&with_sca) < median_completion(&sca_pair),
+        "HS-DRL + SCA {:.2} s, SCA + SCA {:.2} s",
+        median_completion(&with_sca),
+        median_completion(&sca_pair)
+    );
     assert_eq!(success(&sp_self), 1.0);
     assert!(median_completion(&sp_self) < 69.82);
 }
