@@ -145,7 +145,8 @@ await test("keys move the herder the right way, logged by the server; a reload r
   assert.ok(Math.abs(last[1] - first[1]) < 1e-9, "no drift in y");
   // Reload mid-trial: same seat, same trial, the world went on.
   await page.reload();
-  const s2 = await waitFor(page, (s) => s.resumed && s.phase === "running" && s.tick > s1.tick, "resumed after reload");
+  // The own herder is drawn from the first frame after the resumed state arrives: wait for it.
+  const s2 = await waitFor(page, (s) => s.resumed && s.phase === "running" && s.tick > s1.tick && s.own, "resumed after reload");
   assert.equal(s2.trialIndex, s1.trialIndex);
   assert.ok(Math.abs(s2.own.x - last[0]) < 0.5, "resumed where it was");
   const ev = sql("SELECT COUNT(*) FROM events WHERE kind = 'seat_reconnected'");
