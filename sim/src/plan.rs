@@ -172,9 +172,6 @@ impl Planner {
     /// [`PlanParams::samples`] rollouts of `candidate`, their scores averaged.
     fn rollout(&mut self, scene: &Scene, candidate: &[usize]) -> Score {
         let n = self.params.samples.max(1);
-        if n == 1 {
-            return self.rollout_once(scene, candidate, 0);
-        }
         let mut sum = Score { time_s: 0.0, open: 0.0, spread: 0.0 };
         for k in 0..n {
             let s = self.rollout_once(scene, candidate, k as u64);
