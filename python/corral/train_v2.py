@@ -152,7 +152,12 @@ def validate(path: Path, mode: str, conditions: str, time_limit_s: float, profil
     each slot (hs) or beside itself (sp)."""
     m = f"onnx:{path}"
     runs = [[m, "sca"], ["sca", m]] if mode == "hs" else [[m, m]]
-    trials = [t for p in runs for t in run_trials(p, conditions=conditions, time_limit_s=time_limit_s, profile=profile)]
+    return score([t for p in runs for t in run_trials(p, conditions=conditions, time_limit_s=time_limit_s, profile=profile)], time_limit_s)
+
+
+def score(trials: list[dict], time_limit_s: float) -> dict:
+    """Trials as `validate` counts them: the share contained, median and mean completion
+    time with timeouts counted as the limit."""
     d = [t["duration_s"] if t["contained"] else time_limit_s for t in trials]
     return {
         "trials": len(trials),

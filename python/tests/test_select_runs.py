@@ -56,7 +56,8 @@ def test_ship_copies_the_chosen_model_with_its_runs_record_and_the_selection(tmp
     cand["training"] = {"candidate": "ppo1"}
     (run / "candidates" / "hs-drl-ppo1.card.json").write_text(json.dumps(cand))
     rec = json.loads((MODELS / "hs-drl.card.json").read_text())
-    rec["training"] = {k: v for k, v in rec["training"].items() if k != "candidate"} | {"selection": {"chosen": "ppo9"}}
+    # A train_v2 run's record (whatever the shipped model's own record is).
+    rec["training"] = {"algorithm": "DAgger distillation of `plan`, then PPO", "dagger": {"rounds": []}, "selection": {"chosen": "ppo9"}}
     (run / "hs-drl.card.json").write_text(json.dumps(rec))
     to = tmp_path / "models"
     main(["--mode", "hs", "--validation", "random:2:3", str(run), "--ship", str(to)])
