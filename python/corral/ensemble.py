@@ -35,7 +35,7 @@ from tqdm import tqdm
 
 from ._corral import N_ACTIONS, OBS_DIM_V2, run_trials
 from .export import card_path
-from .train_v2 import Net, export, score, validate, verify
+from .train_v2 import Net, export, mlp_from_onnx, score, validate, verify
 
 
 class Ensemble(nn.Module):
@@ -108,37 +108,6 @@ def digest(path: Path) -> str:
     if not path.is_file():
         raise SystemExit(f"{path}: no such model file")
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def mlp_from_onnx(path: Path) -> nn.Sequential:
-    """The actor of a model exported from an `nn.Sequential` of Linear and Tanh layers (a
-    shipped model, a distilled one: no run behind it), rebuilt from the file's weights.
-    Anything else (another graph, another input width) is refused."""
-    import onnx
-    from onnx import numpy_helper
-
-    m = onnx.load(str(path))
-    init = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
-    mods: list[nn.Module] = []
-    for k, node in enumerate(m.graph.node):
-        attrs = {a.name: onnx.helper.get_attribute_value(a) for a in node.attribute}
-        if node.op_type == "Gemm" and k % 2 == 0 and attrs.get("transB") == 1 and not attrs.get("transA") \
-                and attrs.get("alpha", 1.0) == 1.0 and attrs.get("beta", 1.0) == 1.0 and len(node.input) == 3 \
-                and node.input[1] in init and node.input[2] in init:
-            w, b = init[node.input[1]], init[node.input[2]]
-            lin = nn.Linear(w.shape[1], w.shape[0])
-            with torch.no_grad():
-                lin.weight.copy_(torch.from_numpy(w.copy()))
-                lin.bias.copy_(torch.from_numpy(b.copy()))
-            mods.append(lin)
-        elif node.op_type == "Tanh" and k % 2 == 1:
-            mods.append(nn.Tanh())
-        else:
-            raise SystemExit(f"{path}: not a plain MLP (node {k}: {node.op_type}); name a train_v2 candidate instead")
-    lins = [x for x in mods if isinstance(x, nn.Linear)]
-    if not lins or isinstance(mods[-1], nn.Tanh) or lins[0].in_features != OBS_DIM_V2 or lins[-1].out_features != N_ACTIONS:
-        raise SystemExit(f"{path}: not a {OBS_DIM_V2} -> {N_ACTIONS} MLP")
-    return nn.Sequential(*mods).eval()
 
 
 def member(path: Path) -> tuple[nn.Module, dict]:

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import platform
 import statistics
@@ -90,6 +91,37 @@ def chosen_weights(state: dict) -> tuple[str, dict]:
         return "last", state["net"]
     best = best_candidate(cands)
     return best["label"], best["state"]
+
+
+def mlp_from_onnx(path: Path) -> nn.Sequential:
+    """The actor of a model exported from an `nn.Sequential` of Linear and Tanh layers (a
+    shipped model, a distilled one: no run behind it), rebuilt from the file's weights.
+    Anything else (another graph, another input width) is refused."""
+    import onnx
+    from onnx import numpy_helper
+
+    m = onnx.load(str(path))
+    init = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+    mods: list[nn.Module] = []
+    for k, node in enumerate(m.graph.node):
+        attrs = {a.name: onnx.helper.get_attribute_value(a) for a in node.attribute}
+        if node.op_type == "Gemm" and k % 2 == 0 and attrs.get("transB") == 1 and not attrs.get("transA") \
+                and attrs.get("alpha", 1.0) == 1.0 and attrs.get("beta", 1.0) == 1.0 and len(node.input) == 3 \
+                and node.input[1] in init and node.input[2] in init:
+            w, b = init[node.input[1]], init[node.input[2]]
+            lin = nn.Linear(w.shape[1], w.shape[0])
+            with torch.no_grad():
+                lin.weight.copy_(torch.from_numpy(w.copy()))
+                lin.bias.copy_(torch.from_numpy(b.copy()))
+            mods.append(lin)
+        elif node.op_type == "Tanh" and k % 2 == 1:
+            mods.append(nn.Tanh())
+        else:
+            raise SystemExit(f"{path}: not a plain MLP (node {k}: {node.op_type}); name a train_v2 candidate instead")
+    lins = [x for x in mods if isinstance(x, nn.Linear)]
+    if not lins or isinstance(mods[-1], nn.Tanh) or lins[0].in_features != OBS_DIM_V2 or lins[-1].out_features != N_ACTIONS:
+        raise SystemExit(f"{path}: not a {OBS_DIM_V2} -> {N_ACTIONS} MLP")
+    return nn.Sequential(*mods).eval()
 
 
 def masked_argmax(logits: np.ndarray, masks: np.ndarray) -> np.ndarray:
@@ -371,9 +403,11 @@ def main(argv=None) -> dict:
     ap.add_argument("--teacher", choices=["plan", "sca"], default="plan")
     ap.add_argument("--teacher-plan", default=None,
                     help='the teacher plan\'s settings as JSON (PlanParams), e.g. \'{"samples": 4, "rollout_noise": 0.02}\': each candidate judged over 4 nearby futures')
-    ap.add_argument("--dagger-rounds", type=int, default=4, help="0: no distillation (PPO from scratch)")
+    ap.add_argument("--dagger-rounds", type=int, default=None,
+                    help="0: no distillation (PPO from scratch); default 4, or 0 with --init (then every round is on-policy)")
     ap.add_argument("--dagger-labels", type=int, default=12_000, help="teacher labels per DAgger round")
     ap.add_argument("--dagger-epochs", type=int, default=15)
+    ap.add_argument("--dagger-lr", type=float, default=1e-3, help="Adam's learning rate when the actor is fitted to the teacher")
     ap.add_argument("--dagger-loss", choices=["ce", "soft", "regret"], default="ce",
                     help="ce: cross-entropy on the teacher's choices; soft: on softmax(-regret / --dagger-temperature) of its rollout costs; "
                          "regret: soft plus the policy's expected regret / --dagger-temperature")
@@ -394,8 +428,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--resume", action="store_true", help="go on from DIR/state.pt")
     ap.add_argument("--init", type=Path, default=None,
-                    help="start from another run's state.pt (the candidate its selection chose, actor and critic) instead of "
-                         "distilling: no DAgger; critic warm-up and PPO in this run's mode (e.g. HS fine-tuned from an SP run)")
+                    help="start from another run's state.pt (the candidate its selection chose, actor and critic), or from a "
+                         "plain-MLP model with its card (a shipped one: its actor; a fresh critic). No DAgger unless "
+                         "--dagger-rounds says (then on-policy rounds from those weights); critic warm-up and PPO in this "
+                         "run's mode (e.g. HS fine-tuned from an SP run)")
     args = ap.parse_args(argv)
 
     torch.set_num_threads(args.threads)
@@ -414,15 +450,30 @@ def main(argv=None) -> dict:
         args.hidden, args.layers = int(saved.get("hidden", 128)), int(saved.get("layers", 2))
     init = None
     if args.init is not None and not (args.resume and (out / "state.pt").exists()):
-        src = torch.load(args.init, weights_only=False)
-        label, weights = chosen_weights(src)
-        args.hidden, args.layers = int(src.get("hidden", 128)), int(src.get("layers", 2))
-        args.dagger_rounds = 0
-        init = {"state": str(args.init), "candidate": label, "weights": weights}
+        if args.init.suffix == ".onnx":
+            if not card_path(args.init).exists():
+                raise SystemExit(f"--init {args.init}: a model needs its card beside it ({card_path(args.init).name})")
+            actor = mlp_from_onnx(args.init)
+            lins = [m for m in actor if isinstance(m, nn.Linear)]
+            args.hidden, args.layers = lins[0].out_features, len(lins) - 1
+            if any(m.out_features != args.hidden for m in lins[:-1]):
+                raise SystemExit(f"--init {args.init}: hidden layers of different widths")
+            fresh = Net(args.hidden, args.layers).state_dict()
+            weights = fresh | {f"actor.{k}": v for k, v in actor.state_dict().items()}
+            digest = hashlib.sha256(args.init.read_bytes()).hexdigest()
+            init = {"model": str(args.init), "sha256": digest, "weights": weights}
+        else:
+            src = torch.load(args.init, weights_only=False)
+            label, weights = chosen_weights(src)
+            args.hidden, args.layers = int(src.get("hidden", 128)), int(src.get("layers", 2))
+            init = {"state": str(args.init), "candidate": label, "weights": weights}
+        args.dagger_rounds = args.dagger_rounds or 0
+    elif args.dagger_rounds is None:
+        args.dagger_rounds = 4
     net = Net(args.hidden, args.layers)
     if init is not None:
         net.load_state_dict(init.pop("weights"))
-        print(f"initialised from {init['state']} ({init['candidate']})")
+        print(f"initialised from {init.get('state') or init['model']}" + (f" ({init['candidate']})" if "candidate" in init else ""))
     opt_actor = torch.optim.Adam(net.actor.parameters(), lr=args.lr)
     opt_critic = torch.optim.Adam(net.critic.parameters(), lr=args.critic_lr)
     rng = np.random.default_rng(args.seed)
@@ -460,13 +511,14 @@ def main(argv=None) -> dict:
         data = st["data"]
         while st["round"] < args.dagger_rounds:
             k = st["round"]
-            beta = 1.0 if k == 0 else 0.0
+            # Round 0 rolls in with the teacher, unless the learner starts trained (--init).
+            beta = 1.0 if k == 0 and not st.get("init") else 0.0
             with tqdm(total=args.dagger_labels, desc=f"DAgger round {k} (beta {beta})", unit="label", unit_scale=True) as bar:
                 x, m, y, c, eps = dagger_round(env, net, args.dagger_labels, beta, rng, args.teacher, bar)
             # (A state saved before the costs were kept holds 3 arrays: its rounds go on with choices only.)
             data = (x, m, y, c) if data is None else tuple(np.concatenate([a, b]) for a, b in zip(data, (x, m, y, c)))
             soft = args.dagger_loss in ("soft", "regret") and len(data) == 4
-            acc = fit_actor(net, *data[:3], epochs=args.dagger_epochs, lr=1e-3, seed=args.seed + k,
+            acc = fit_actor(net, *data[:3], epochs=args.dagger_epochs, lr=args.dagger_lr, seed=args.seed + k,
                             costs=data[3] if soft else None, temperature_s=args.dagger_temperature,
                             expected_regret=args.dagger_loss == "regret")
             roll = {"round": k, "beta": beta, "labels": int(len(data[0])), "train_accuracy": round(acc, 4),
@@ -524,8 +576,10 @@ def main(argv=None) -> dict:
         w.writerows(st["curve"])
     curve_svg(out / "curve.csv", out / "curve.svg", f"{name} (v2): validation starts vs PPO decisions")
     training = {
-        "algorithm": ("DAgger distillation of `plan`, then PPO (clipped, per-second discount)" if st["dagger"]
-                      else "PPO (clipped, per-second discount) from another run's weights" if init or st.get("init")
+        "algorithm": ("DAgger of `plan` from another model's weights (on-policy rounds), then PPO (clipped, per-second discount)"
+                      if st["dagger"] and (init or st.get("init"))
+                      else "DAgger distillation of `plan`, then PPO (clipped, per-second discount)" if st["dagger"]
+                      else "PPO (clipped, per-second discount) from another run's or model's weights" if init or st.get("init")
                       else "PPO from scratch"),
         **({"init": init or st.get("init")} if init or st.get("init") else {}),
         "trainer": "python/corral/train_v2.py (own PPO: SB3 has no per-step discount)",
@@ -537,7 +591,7 @@ def main(argv=None) -> dict:
         "worlds": args.envs,
         "conditions": args.conditions,
         "time_limit_s": args.time_limit,
-        "dagger": {"teacher": args.teacher, **({"teacher_plan": json.loads(env.teacher_plan)} if args.teacher == "plan" else {}), "rounds": st["dagger"], "labels_per_round": args.dagger_labels, "epochs": args.dagger_epochs,
+        "dagger": {"teacher": args.teacher, **({"teacher_plan": json.loads(env.teacher_plan)} if args.teacher == "plan" else {}), "rounds": st["dagger"], "labels_per_round": args.dagger_labels, "epochs": args.dagger_epochs, "lr": args.dagger_lr,
                    "loss": args.dagger_loss, **({"temperature_s": args.dagger_temperature} if args.dagger_loss in ("soft", "regret") else {}),
                    **({"regret_cap_s": REGRET_CAP_S} if args.dagger_loss == "regret" else {})},
         "hyperparameters": {k: getattr(args, k) for k in ("critic_warmup", "ppo_steps", "rollout", "minibatch", "ppo_epochs", "lr", "critic_lr", "clip", "gamma", "lam")},

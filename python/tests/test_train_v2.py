@@ -5,9 +5,11 @@ and resumes from its state."""
 import json
 
 import numpy as np
+import pytest
 import torch
 
 import corral
+from conftest import MODELS
 from corral.train_v2 import REGRET_CAP_S, Net, fit_actor, main, regret_table, soft_targets
 
 
@@ -109,6 +111,31 @@ def test_init_starts_from_another_runs_chosen_candidate(tmp_path):
     assert first["label"] == "init"
     cand = torch.load(out / "state.pt", weights_only=False)["candidates"][0]["state"]
     assert all(torch.equal(cand[k], chosen["state"][k]) for k in chosen["state"])
+
+
+def test_init_from_a_model_file_starts_from_its_actor_and_its_dagger_rounds_are_on_policy(tmp_path):
+    import onnxruntime as ort
+
+    model = MODELS / "hs-drl.onnx"
+    base = ["--mode", "hs", "--envs", "4", "--init", str(model), "--critic-warmup", "0", "--ppo-steps", "0", "--validation", "random:2:9"]
+    # No rounds: the exported start is the model itself (same logits, any observation).
+    card = main([*base, "--out", str(tmp_path / "same")])
+    t = card["training"]
+    assert t["init"]["model"] == str(model) and len(t["init"]["sha256"]) == 64 and t["dagger"]["rounds"] == []
+    assert t["policy"].startswith("MLP 2x256 ") and "model's weights" in t["algorithm"]
+    obs = np.random.default_rng(1).normal(0, 0.5, size=(64, corral.OBS_DIM_V2)).astype(np.float32)
+    logits = [ort.InferenceSession(str(p)).run(None, {"obs": obs})[0] for p in (model, tmp_path / "same" / "hs-drl.onnx")]
+    np.testing.assert_allclose(logits[0], logits[1], atol=1e-5)
+    # With rounds: every one rolls in with the learner (beta 0), at the given learning rate.
+    card = main([*base, "--out", str(tmp_path / "tuned"), "--dagger-rounds", "1", "--dagger-labels", "60", "--dagger-epochs", "1",
+                 "--dagger-lr", "3e-4", "--dagger-loss", "regret"])
+    t = card["training"]
+    assert [r["beta"] for r in t["dagger"]["rounds"]] == [0.0] and t["dagger"]["lr"] == 3e-4
+    assert t["algorithm"].startswith("DAgger of `plan` from another model's weights")
+    # A file that is not a model with its card is refused with a message.
+    (tmp_path / "bare.onnx").write_bytes(model.read_bytes())
+    with pytest.raises(SystemExit, match="needs its card"):
+        main([*base[:5], str(tmp_path / "bare.onnx"), "--out", str(tmp_path / "bare")])
 
 
 def test_expected_regret_loss_weighs_decisions_by_what_they_cost():
