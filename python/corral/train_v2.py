@@ -124,6 +124,13 @@ def mlp_from_onnx(path: Path) -> nn.Sequential:
     return nn.Sequential(*mods).eval()
 
 
+def model_init(path: Path) -> dict:
+    """What a run started from model `path` records of it: the file, its SHA-256 and its
+    card's training record (so a chain of fine-tunes keeps its whole lineage)."""
+    card = json.loads(card_path(path).read_text())
+    return {"model": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "training": card.get("training", {})}
+
+
 def masked_argmax(logits: np.ndarray, masks: np.ndarray) -> np.ndarray:
     """The server's rule: highest allowed logit, ties to the lowest action."""
     return np.where(masks, logits, -np.inf).argmax(axis=1)
@@ -460,8 +467,7 @@ def main(argv=None) -> dict:
                 raise SystemExit(f"--init {args.init}: hidden layers of different widths")
             fresh = Net(args.hidden, args.layers).state_dict()
             weights = fresh | {f"actor.{k}": v for k, v in actor.state_dict().items()}
-            digest = hashlib.sha256(args.init.read_bytes()).hexdigest()
-            init = {"model": str(args.init), "sha256": digest, "weights": weights}
+            init = {**model_init(args.init), "weights": weights}
         else:
             src = torch.load(args.init, weights_only=False)
             label, weights = chosen_weights(src)

@@ -122,6 +122,7 @@ def test_init_from_a_model_file_starts_from_its_actor_and_its_dagger_rounds_are_
     card = main([*base, "--out", str(tmp_path / "same")])
     t = card["training"]
     assert t["init"]["model"] == str(model) and len(t["init"]["sha256"]) == 64 and t["dagger"]["rounds"] == []
+    assert t["init"]["training"] == json.loads((MODELS / "hs-drl.card.json").read_text())["training"], "the start's lineage"
     assert t["policy"].startswith("MLP 2x256 ") and "model's weights" in t["algorithm"]
     obs = np.random.default_rng(1).normal(0, 0.5, size=(64, corral.OBS_DIM_V2)).astype(np.float32)
     logits = [ort.InferenceSession(str(p)).run(None, {"obs": obs})[0] for p in (model, tmp_path / "same" / "hs-drl.onnx")]
