@@ -52,8 +52,11 @@ def candidates(paths: list[Path]) -> list[Path]:
 
 
 def rank(rows: list[dict]) -> list[dict]:
-    """The rule (`CRITERION`): every trial contained first, then the lowest mean, then the lowest median."""
-    return sorted(rows, key=lambda r: (-r["success_rate"], r["mean_completion_s"], r["median_completion_s"]))
+    """The rule (`CRITERION`): a candidate that contains every trial first, then the lowest
+    mean, then the lowest median. Among candidates that each miss some trial, the share
+    missed is no key of its own: the mean already counts each timeout as the limit, and on
+    thousands of starts a one-trial difference in the share would outvote seconds of mean."""
+    return sorted(rows, key=lambda r: (r["success_rate"] < 1.0, r["mean_completion_s"], r["median_completion_s"]))
 
 
 def run_card(model: Path) -> dict:

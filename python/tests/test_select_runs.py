@@ -17,6 +17,13 @@ def test_rank_puts_every_trial_contained_first_then_the_lowest_mean():
         {"model": "c", "success_rate": 1.0, "mean_completion_s": 60.0, "median_completion_s": 58.0},
     ]
     assert [r["model"] for r in rank(rows)] == ["c", "a", "b"]
+    # Where none contains every trial, the mean decides (it counts each timeout as the
+    # limit), not a one-trial difference in the share contained.
+    rows = [
+        {"model": "d", "success_rate": 0.9971, "mean_completion_s": 61.99, "median_completion_s": 58.74},
+        {"model": "e", "success_rate": 0.996, "mean_completion_s": 61.10, "median_completion_s": 57.70},
+    ]
+    assert [r["model"] for r in rank(rows)] == ["e", "d"]
 
 
 def test_runs_and_files_are_played_on_the_same_starts_and_ranked(tmp_path):
