@@ -30,7 +30,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .export import card_path
-from .train_v2 import model_init, validate
+from .train_v2 import validate
 
 CRITERION = "every trial contained, then the lowest mean completion time (timeouts count as the limit), then the lowest median"
 
@@ -111,12 +111,6 @@ def ship(rows: list[dict], to: Path, validation: str, mode: str) -> dict:
         "chosen": str(src),
         "leading": rows[:10],
     }
-    init = card["training"].get("init") or {}
-    if "model" in init and "training" not in init and card_path(Path(init["model"])).exists():
-        # A run that recorded only its start's file (train_v2 before `model_init`): the
-        # start's own record, if the file is still the one the run started from.
-        if hashlib.sha256(Path(init["model"]).read_bytes()).hexdigest() == init.get("sha256"):
-            init["training"] = model_init(Path(init["model"]))["training"]
     card["evaluation"] = {}  # the evaluation file's figures: `python -m corral.evaluate DST --write-card`
     card["training"].pop("export_check", None)
     card_path(dst).write_text(json.dumps(card, indent=2) + "\n")
