@@ -194,28 +194,76 @@ await test("two browsers pair up and finish a trial together; pause overlay", as
   await b.goto(`${base}/play?token=${tokenOf(room, 1)}`);
   await waitFor(a, (s) => s.phase === "running", "running");
   await waitFor(b, (s) => s.phase === "running", "running");
-  // Player A walks the cow in, as a careful person would: push while it would stop well
-  // short of the zone's centre, back off when it would not. Stopping short is recoverable
-  // (push again); coasting past is not (the herder is on the wrong side), so the margin
-  // allows for the input delay of a queue kept one to two ticks deep and a loaded machine.
+  // Player A walks the cow in, as a careful person would, with W/A/S/D at a fixed yaw:
+  // stand just outside the cow's 10 m influence radius on the far side from the zone,
+  // step in while it would stop short of the zone, step out when it would not, and walk
+  // round it (outside the radius) when it has come to rest on the wrong side. The
+  // repulsion is 20 / d m/s^2 inside the radius (2 m/s^2 at its edge), so every moment
+  // spent inside is velocity the cow coasts on (5 s per m/s): a page that stalls with a
+  // key held keeps walking (the room repeats the last input until the next one arrives),
+  // so a stall can push the cow through the zone. Walking round and pushing back, as a
+  // person would, is what makes this hold on a loaded machine. The cow is read from the
+  // newest snapshot (the server's state).
   const press = (page, code, down) => page.evaluate(([c, d]) => window.dispatchEvent(new KeyboardEvent(d ? "keydown" : "keyup", { code: c })), [code, down]);
-  let held = null;
+  const held = new Set();
+  const setKeys = async (want) => {
+    for (const k of [...held]) if (!want.includes(k)) { await press(a, k, false); held.delete(k); }
+    for (const k of want) if (!held.has(k)) { await press(a, k, true); held.add(k); }
+  };
+  // The keys whose walking direction (prediction.ts `velocity`) is closest to (dx, dy).
+  const keysToward = (dx, dy, yaw) => {
+    const f = [Math.sin(yaw), Math.cos(yaw)], r = [Math.cos(yaw), -Math.sin(yaw)];
+    let best = [], bestDot = -Infinity;
+    for (const fw of [-1, 0, 1]) for (const rt of [-1, 0, 1]) {
+      if (!fw && !rt) continue;
+      const x = f[0] * fw + r[0] * rt, y = f[1] * fw + r[1] * rt;
+      const dot = (x * dx + y * dy) / Math.hypot(x, y);
+      if (dot > bestDot) { bestDot = dot; best = [...(fw > 0 ? ["KeyW"] : fw < 0 ? ["KeyS"] : []), ...(rt > 0 ? ["KeyD"] : rt < 0 ? ["KeyA"] : [])]; }
+    }
+    return best;
+  };
   const t0 = Date.now();
+  let pushes = 0, lastMode = null;
   for (;;) {
     const s = await state(a);
-    if (s.lastOutcome || Date.now() - t0 > 40000) break;
-    const t = s.targets[0];
-    const rest = t.x + t.vx / 0.2;
-    const dist = Math.hypot(s.own.x - t.x, s.own.y - t.y);
-    const want = rest > 3.0 ? "KeyW" : dist < 10.5 ? "KeyS" : null;
-    if (want !== held) {
-      if (held) await press(a, held, false);
-      if (want) await press(a, want, true);
-      held = want;
+    if (s.lastOutcome || Date.now() - t0 > 70000) break;
+    const t = s.targets[0], me = s.own;
+    const rest = [t.x + t.vx / 0.2, t.y + t.vy / 0.2], restR = Math.hypot(...rest);
+    const rel = [me.x - t.x, me.y - t.y], dist = Math.hypot(...rel);
+    // The stand-off point: behind where the cow would stop, seen from the zone's centre.
+    const u = [rest[0] / (restR || 1), rest[1] / (restR || 1)];
+    const g = [t.x + u[0] * 10.3, t.y + u[1] * 10.3], toG = [g[0] - me.x, g[1] - me.y];
+    let mode, dir = null;
+    if (restR <= 3) {
+      mode = "out"; // it will stop in the zone: leave the radius and stand
+      if (dist < 10.6) dir = rel;
+    } else if (Math.hypot(...toG) > 0.7) {
+      // Walk there, round the cow outside the radius (along the circle, outwards inside it).
+      mode = "round";
+      const tan = [-rel[1] / dist, rel[0] / dist];
+      const side = tan[0] * toG[0] + tan[1] * toG[1] >= 0 ? 1 : -1;
+      const out = dist < 10.6 ? 2 : 0;
+      dir = dist < 12.5 ? [side * tan[0] + out * rel[0] / dist, side * tan[1] + out * rel[1] / dist] : toG;
+    } else if (dist >= 10.0) {
+      // A short step in: the cow flees the herder standing there and so leaves the radius
+      // by itself, which bounds the push whatever the page's delay.
+      mode = "push";
+      pushes++;
+      await setKeys(keysToward(-rel[0], -rel[1], s.yaw));
+      await a.waitForTimeout(100);
+      await setKeys([]);
+      continue;
+    } else {
+      mode = "out";
+      dir = rel;
     }
+    const want = dir ? keysToward(dir[0], dir[1], s.yaw) : [];
+    if (process.env.E2E_TRACE && mode !== lastMode) console.log(JSON.stringify({ t: Date.now() - t0, tick: s.tick, cow: [t.x, t.y, t.vx, t.vy], own: [me.x, me.y], rest, dist, mode, want, pushes }));
+    lastMode = mode;
+    await setKeys(want);
     await a.waitForTimeout(40);
   }
-  if (held) await press(a, held, false);
+  await setKeys([]);
   const endA = await waitFor(a, (s) => s.lastOutcome, "trial end", 40000);
   const endB = await waitFor(b, (s) => s.lastOutcome, "trial end", 5000);
   assert.equal(endA.lastOutcome, "contained");
@@ -322,6 +370,7 @@ await test("admin: login, study from the shipped file, slot, participants in the
     const r = await fetch("/api/admin/rooms", { method: "POST", headers: { "content-type": "application/json", "x-csrf-token": me.csrf }, body: JSON.stringify({ kind: "aa-aa", trials: "3", countdown_s: 0, time_limit_s: 4, policy: "onnx:hs-drl,sca" }) });
     return r.json();
   });
+  assert.ok(opened.room_id, `the AA+AA room: ${JSON.stringify(opened)}`);
   // The live monitor shows the participants' rooms; watch one live.
   await page.waitForFunction(() => document.querySelectorAll("table.rooms tr[data-room]").length >= 3, null, { timeout: 10000 });
   // (The participants' browsers render in software here; close them before screenshots.

@@ -5,9 +5,9 @@
 //!
 //! Models are loaded once per file content (keyed by SHA-256) and shared by every room.
 //! Loading checks the card and shapes (in `sim`) and then times the model here: a model
-//! whose 99th-percentile decision takes longer than [`MAX_DECISION_US`] is refused, so
-//! a decision inside the tick stays bounded (a decision falls every 12.5 ticks; the tick
-//! is 20 ms).
+//! whose 99th-percentile decision (in the best of a few timing rounds: a busy machine
+//! only adds time) takes longer than [`MAX_DECISION_US`] is refused, so a decision
+//! inside the tick stays bounded (a decision falls every 12.5 ticks; the tick is 20 ms).
 
 use corral_sim::card::card_path;
 use corral_sim::observation::N_ACTIONS;
@@ -264,19 +264,45 @@ fn load(path: &str) -> Result<Arc<LoadedModel>, String> {
 /// Times 200 decisions on varied observations: (median, p99) in µs.
 fn time_decisions(model: &OnnxModel) -> Result<(f64, f64), String> {
     // As many features as the model's layout has (v1: 45, v2: 88).
-    let mut obs = vec![0f32; model.obs_dim()];
     let mask = [true; N_ACTIONS];
-    let mut times = Vec::with_capacity(200);
-    for i in 0..200 {
-        for (j, o) in obs.iter_mut().enumerate() {
-            *o = (((i * 31 + j * 17) % 200) as f32 / 100.0) - 1.0;
+    timed_rounds(model.obs_dim(), |obs| {
+        model.act(obs, &mask).map(|_| ()).map_err(|e| format!("model refused a test observation: {e}"))
+    })
+}
+
+/// Rounds of timing at most; a round's p99 under the bound ends it.
+const TIMING_ROUNDS: usize = 5;
+
+/// Times `act` on 200 varied observations of `dim` features, up to [`TIMING_ROUNDS`]
+/// times: (median, p99) in µs of the round with the lowest p99, the first one under
+/// [`MAX_DECISION_US`] ending it. Another process taking the core only ever adds time (a
+/// busy machine at start-up once put a 14 µs model's p99 at 3 ms and refused a shipped
+/// model), so the model's own cost is the best round; a model slow in every round is slow.
+fn timed_rounds(dim: usize, mut act: impl FnMut(&[f32]) -> Result<(), String>) -> Result<(f64, f64), String> {
+    let mut obs = vec![0f32; dim];
+    let mut best: Option<(f64, f64)> = None;
+    for _ in 0..TIMING_ROUNDS {
+        let mut times = Vec::with_capacity(200);
+        for i in 0..200 {
+            for (j, o) in obs.iter_mut().enumerate() {
+                *o = (((i * 31 + j * 17) % 200) as f32 / 100.0) - 1.0;
+            }
+            let t = Instant::now();
+            act(&obs)?;
+            times.push(t.elapsed().as_secs_f64() * 1e6);
         }
-        let t = Instant::now();
-        model.act(&obs, &mask).map_err(|e| format!("model refused a test observation: {e}"))?;
-        times.push(t.elapsed().as_secs_f64() * 1e6);
+        times.sort_by(f64::total_cmp);
+        let round = (times[100], times[197]);
+        if best.is_none_or(|b| round.1 < b.1) {
+            best = Some(round);
+        }
+        if round.1 <= MAX_DECISION_US {
+            break;
+        }
+        // A fresh time slice for the next round.
+        std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    times.sort_by(f64::total_cmp);
-    Ok((times[100], times[197]))
+    Ok(best.expect("at least one round"))
 }
 
 /// Where a plan's answer arrives: the planner back, and its decision.
@@ -428,6 +454,43 @@ impl TargetSelector for OffTickPlanner {
 mod tests {
     use super::*;
     use corral_sim::headless::artificial_world;
+
+    /// Spins for `us` microseconds (a decision that slow).
+    fn spin(us: u64) {
+        let t = Instant::now();
+        while t.elapsed() < std::time::Duration::from_micros(us) {}
+    }
+
+    #[test]
+    fn a_round_slowed_by_another_process_is_retimed_and_a_slow_model_still_refused() {
+        // Slow calls in the first round only (as when another process took the core):
+        // the first round's p99 is over the bound, the next round's is the model's own.
+        let mut calls = 0;
+        let (p50, p99) = timed_rounds(4, |_| {
+            calls += 1;
+            if calls <= 4 {
+                spin(2_500);
+            }
+            Ok(())
+        })
+        .unwrap();
+        assert!(p99 < MAX_DECISION_US && p50 < MAX_DECISION_US, "{p50} / {p99}");
+        assert_eq!(calls, 400, "stops at the first round under the bound");
+        // Slow in every round: its best round is still over the bound.
+        let mut calls = 0;
+        let (_, p99) = timed_rounds(4, |_| {
+            calls += 1;
+            if calls % 200 < 4 {
+                spin(2_500);
+            }
+            Ok(())
+        })
+        .unwrap();
+        assert!(p99 > MAX_DECISION_US, "{p99}");
+        assert_eq!(calls, 200 * TIMING_ROUNDS);
+        // A refusal of the model's own is passed on.
+        assert!(timed_rounds(4, |_| Err("no".into())).is_err());
+    }
 
     /// `plan` in a room: every tick returns at once (the rollouts run on their own
     /// thread), the herder acts on the plans when they arrive, and the trial finishes.
