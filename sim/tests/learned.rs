@@ -171,9 +171,10 @@ fn a_failing_model_keeps_its_last_decision_and_the_tick_goes_on() {
 /// The shipped models are the `corral-obs-v2` ones (issue 16) and hold what replaced the
 /// v1 models: HS-DRL beside SCA 48/48 and SP-DRL beside itself 24/24, each with a median
 /// under the v1 model's (61.90 s and 69.82 s on this simulator); HS-DRL beside SCA also
-/// under an SCA pair's and under the single regret-distilled model it replaced (57.70 s
-/// since the HS-DRL distilled from an ensemble of students; that model 58.91 s; SCA + SCA
-/// 59.62 s); SP-DRL beside itself within the issue's 60 s (57.88 s).
+/// under an SCA pair's and under the network distilled from 32 students that it replaced
+/// (57.28 s since the ensemble of six on-policy fine-tunes; that network 57.70 s, the
+/// regret-distilled one before it 58.91 s; SCA + SCA 59.62 s); SP-DRL beside itself within
+/// the issue's 60 s (57.88 s).
 #[test]
 fn the_shipped_models_are_v2_and_beat_the_v1_models_they_replaced() {
     let hs = model("models/hs-drl.onnx");
@@ -201,8 +202,8 @@ fn the_shipped_models_are_v2_and_beat_the_v1_models_they_replaced() {
         median_completion(&sca_pair)
     );
     assert!(
-        median_completion(&with_sca) < 58.91,
-        "HS-DRL + SCA {:.2} s: no better than the regret-distilled model it replaced",
+        median_completion(&with_sca) < 57.70,
+        "HS-DRL + SCA {:.2} s: no better than the distilled network it replaced",
         median_completion(&with_sca)
     );
     assert_eq!(success(&sp_self), 1.0);

@@ -273,11 +273,17 @@ fn time_decisions(model: &OnnxModel) -> Result<(f64, f64), String> {
 /// Rounds of timing at most; a round's p99 under the bound ends it.
 const TIMING_ROUNDS: usize = 5;
 
-/// Times `act` on 200 varied observations of `dim` features, up to [`TIMING_ROUNDS`]
-/// times: (median, p99) in µs of the round with the lowest p99, the first one under
-/// [`MAX_DECISION_US`] ending it. Another process taking the core only ever adds time (a
-/// busy machine at start-up once put a 14 µs model's p99 at 3 ms and refused a shipped
-/// model), so the model's own cost is the best round; a model slow in every round is slow.
+/// Calls per observation; its time is the fastest of them.
+const TIMING_REPEATS: usize = 3;
+
+/// Times `act` on 200 varied observations of `dim` features (each observation's time the
+/// fastest of [`TIMING_REPEATS`] calls), up to [`TIMING_ROUNDS`] times: (median, p99) in
+/// µs of the round with the lowest p99, the first one under [`MAX_DECISION_US`] ending it.
+/// Another process taking the core only ever adds time (a busy machine at start-up once
+/// put a 14 µs model's p99 at 3 ms and refused a shipped model), so the model's own cost
+/// is the fastest call and the best round: a preemption would have to hit every call of
+/// one observation, in enough observations of every round. A model slow in every call is
+/// slow.
 fn timed_rounds(dim: usize, mut act: impl FnMut(&[f32]) -> Result<(), String>) -> Result<(f64, f64), String> {
     let mut obs = vec![0f32; dim];
     let mut best: Option<(f64, f64)> = None;
@@ -287,9 +293,13 @@ fn timed_rounds(dim: usize, mut act: impl FnMut(&[f32]) -> Result<(), String>) -
             for (j, o) in obs.iter_mut().enumerate() {
                 *o = (((i * 31 + j * 17) % 200) as f32 / 100.0) - 1.0;
             }
-            let t = Instant::now();
-            act(&obs)?;
-            times.push(t.elapsed().as_secs_f64() * 1e6);
+            let mut fastest = f64::INFINITY;
+            for _ in 0..TIMING_REPEATS {
+                let t = Instant::now();
+                act(&obs)?;
+                fastest = fastest.min(t.elapsed().as_secs_f64() * 1e6);
+            }
+            times.push(fastest);
         }
         times.sort_by(f64::total_cmp);
         let round = (times[100], times[197]);
@@ -464,30 +474,44 @@ mod tests {
     #[test]
     fn a_round_slowed_by_another_process_is_retimed_and_a_slow_model_still_refused() {
         // Slow calls in the first round only (as when another process took the core):
-        // the first round's p99 is over the bound, the next round's is the model's own.
+        // four observations slow in every call put the first round's p99 over the bound;
+        // the next round's is the model's own.
+        let per_round = 200 * TIMING_REPEATS;
         let mut calls = 0;
         let (p50, p99) = timed_rounds(4, |_| {
             calls += 1;
-            if calls <= 4 {
+            if calls <= 4 * TIMING_REPEATS {
                 spin(2_500);
             }
             Ok(())
         })
         .unwrap();
         assert!(p99 < MAX_DECISION_US && p50 < MAX_DECISION_US, "{p50} / {p99}");
-        assert_eq!(calls, 400, "stops at the first round under the bound");
-        // Slow in every round: its best round is still over the bound.
+        assert_eq!(calls, 2 * per_round, "stops at the first round under the bound");
+        // One slow call of an observation (a preemption) is not its time.
         let mut calls = 0;
         let (_, p99) = timed_rounds(4, |_| {
             calls += 1;
-            if calls % 200 < 4 {
+            if calls % TIMING_REPEATS == 0 {
+                spin(2_500);
+            }
+            Ok(())
+        })
+        .unwrap();
+        assert!(p99 < MAX_DECISION_US, "{p99}");
+        assert_eq!(calls, per_round);
+        // Slow in every call of a few observations of every round: still over the bound.
+        let mut calls = 0;
+        let (_, p99) = timed_rounds(4, |_| {
+            calls += 1;
+            if calls % per_round < 4 * TIMING_REPEATS {
                 spin(2_500);
             }
             Ok(())
         })
         .unwrap();
         assert!(p99 > MAX_DECISION_US, "{p99}");
-        assert_eq!(calls, 200 * TIMING_ROUNDS);
+        assert_eq!(calls, per_round * TIMING_ROUNDS);
         // A refusal of the model's own is passed on.
         assert!(timed_rounds(4, |_| Err("no".into())).is_err());
     }
