@@ -116,13 +116,22 @@ def test_init_starts_from_another_runs_chosen_candidate(tmp_path):
 def test_init_from_a_model_file_starts_from_its_actor_and_its_dagger_rounds_are_on_policy(tmp_path):
     import onnxruntime as ort
 
-    model = MODELS / "hs-drl.onnx"
+    from corral.export import card_path
+    from corral.train_v2 import export
+
+    # A plain-MLP model with its card, as a distilled network or a run's export is.
+    torch.manual_seed(3)
+    net = Net(256, 2)
+    with torch.no_grad():
+        net.actor[-1].weight.normal_(0, 1.0)
+    model = tmp_path / "models" / "hs-drl.onnx"
+    export(net, model, "hs-drl", "hs", {"algorithm": "distilled", "seed": 3})
     base = ["--mode", "hs", "--envs", "4", "--init", str(model), "--critic-warmup", "0", "--ppo-steps", "0", "--validation", "random:2:9"]
     # No rounds: the exported start is the model itself (same logits, any observation).
     card = main([*base, "--out", str(tmp_path / "same")])
     t = card["training"]
     assert t["init"]["model"] == str(model) and len(t["init"]["sha256"]) == 64 and t["dagger"]["rounds"] == []
-    assert t["init"]["training"] == json.loads((MODELS / "hs-drl.card.json").read_text())["training"], "the start's lineage"
+    assert t["init"]["training"] == json.loads(card_path(model).read_text())["training"], "the start's lineage"
     assert t["policy"].startswith("MLP 2x256 ") and "model's weights" in t["algorithm"]
     obs = np.random.default_rng(1).normal(0, 0.5, size=(64, corral.OBS_DIM_V2)).astype(np.float32)
     logits = [ort.InferenceSession(str(p)).run(None, {"obs": obs})[0] for p in (model, tmp_path / "same" / "hs-drl.onnx")]
@@ -137,6 +146,9 @@ def test_init_from_a_model_file_starts_from_its_actor_and_its_dagger_rounds_are_
     (tmp_path / "bare.onnx").write_bytes(model.read_bytes())
     with pytest.raises(SystemExit, match="needs its card"):
         main([*base[:5], str(tmp_path / "bare.onnx"), "--out", str(tmp_path / "bare")])
+    # The shipped HS-DRL is an ensemble (corral.ensemble), not one MLP: refused, with what to name instead.
+    with pytest.raises(SystemExit, match="not a plain MLP.*train_v2 candidate"):
+        main([*base[:5], str(MODELS / "hs-drl.onnx"), "--out", str(tmp_path / "ens")])
 
 
 def test_expected_regret_loss_weighs_decisions_by_what_they_cost():
