@@ -35,7 +35,7 @@ from tqdm import tqdm
 
 from ._corral import N_ACTIONS, OBS_DIM_V2, run_trials
 from .export import card_path
-from .train_v2 import Net, export, mlp_from_onnx, score, validate, verify
+from .train_v2 import Net, build_net, export, mlp_from_onnx, score, validate, verify
 
 
 class Ensemble(nn.Module):
@@ -64,8 +64,42 @@ class Ensemble(nn.Module):
                 self.biases.append(nn.Parameter(torch.stack([ls[k].bias.detach()[None, :] for ls in lins]), requires_grad=False))
             self.shape.append((len(members), len(lins[0])))
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        total = None
+    @classmethod
+    def shaped(cls, members: list[tuple[int, int]]) -> "Ensemble":
+        """An ensemble of fresh members of these (hidden, layers), to load a state into."""
+        return cls([Net(h, k).actor for h, k in members])
+
+    def member_shapes(self) -> list[tuple[int, int]]:
+        """(hidden, layers) of every member, in the order `actors` gives them."""
+        out = []
+        i = 0
+        for g, layers in self.shape:
+            out += [(int(self.weights[i].shape[2]), layers - 1)] * g
+            i += layers
+        return out
+
+    def actors(self) -> list[nn.Sequential]:
+        """The members as separate tanh MLPs (copies of the current weights), grouped by
+        shape as the ensemble holds them: `Ensemble(e.actors())` computes what `e` does."""
+        out = []
+        i = 0
+        for g, layers in self.shape:
+            for j in range(g):
+                mods: list[nn.Module] = []
+                for k in range(layers):
+                    w = self.weights[i + k][j].detach().T
+                    lin = nn.Linear(w.shape[1], w.shape[0])
+                    with torch.no_grad():
+                        lin.weight.copy_(w)
+                        lin.bias.copy_(self.biases[i + k][j, 0].detach())
+                    mods += [lin] if k == layers - 1 else [lin, nn.Tanh()]
+                out.append(nn.Sequential(*mods))
+            i += layers
+        return out
+
+    def member_logits(self, obs: torch.Tensor) -> torch.Tensor:
+        """Every member's logits, (members, batch, actions), in the order `actors` gives."""
+        outs = []
         i = 0
         for g, layers in self.shape:
             x = obs[None].expand(g, -1, -1)
@@ -74,9 +108,70 @@ class Ensemble(nn.Module):
                 if k < layers - 1:
                     x = torch.tanh(x)
             i += layers
-            s = x.sum(0)
-            total = s if total is None else total + s
-        return total / self.n
+            outs.append(x)
+        return torch.cat(outs, 0)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.member_logits(obs).mean(0)
+
+
+def is_ensemble_model(path: Path) -> bool:
+    """Whether model `path` is an ensemble as this tool exports it (a fine-tune of one by
+    `train_v2 --init` too): its layers are matrix products with stacked (3-D) weights."""
+    import onnx
+
+    g = onnx.load(str(path)).graph
+    stacked = {i.name for i in g.initializer if len(i.dims) == 3}
+    return any(n.op_type == "MatMul" and any(x in stacked for x in n.input) for n in g.node)
+
+
+def ensemble_from_onnx(path: Path) -> Ensemble:
+    """An ensemble model (this tool's export, or a `train_v2 --init` fine-tune of one; its
+    card beside it) rebuilt from its own file: the stacked weight and bias of every layer
+    of every group of members, in graph order. The rebuilt module is checked against
+    onnxruntime on random observations; anything else is refused."""
+    import onnx
+    import onnxruntime as ort
+    from onnx import numpy_helper
+
+    m = onnx.load(str(path))
+    init = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+    weights, biases = [], []
+    for node in m.graph.node:
+        stacked = [init[x] for x in node.input if x in init and init[x].ndim == 3]
+        if node.op_type == "MatMul" and len(stacked) == 1:
+            weights.append(stacked[0])
+        elif node.op_type == "Add" and len(stacked) == 1:
+            biases.append(stacked[0])
+    if not weights or len(weights) != len(biases):
+        raise SystemExit(f"{path}: not a corral.ensemble model (no stacked layers found)")
+    # Groups: a layer whose input width is the observation's starts one.
+    members: list[tuple[int, int]] = []
+    k = 0
+    while k < len(weights):
+        if weights[k].shape[1] != OBS_DIM_V2:
+            raise SystemExit(f"{path}: not a corral.ensemble model (a group starts {weights[k].shape[1]} wide)")
+        j = k
+        while j < len(weights) and not (weights[j].shape[2] == N_ACTIONS and (j + 1 == len(weights) or weights[j + 1].shape[1] == OBS_DIM_V2)):
+            j += 1
+        if j == len(weights):
+            raise SystemExit(f"{path}: not a corral.ensemble model (a group without its output layer)")
+        members += [(int(weights[k].shape[2]) if j > k else N_ACTIONS, j - k)] * weights[k].shape[0]
+        k = j + 1
+    ens = Ensemble.shaped(members)
+    with torch.no_grad():
+        for p, a in zip(ens.weights, weights):
+            p.copy_(torch.from_numpy(a.copy()))
+        for p, a in zip(ens.biases, biases):
+            p.copy_(torch.from_numpy(a.copy()))
+    ens.eval()
+    probe = np.random.default_rng(0).normal(0, 0.7, size=(64, OBS_DIM_V2)).astype(np.float32)
+    ref = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(["logits"], {"obs": probe})[0]
+    with torch.no_grad():
+        got = ens(torch.from_numpy(probe)).numpy()
+    if not np.allclose(got, ref, atol=1e-4):
+        raise SystemExit(f"{path}: rebuilt ensemble differs from the file (max logit difference {np.abs(got - ref).max():.2g})")
+    return ens
 
 
 #: What the server allows a model's decision at load, p99 (`MAX_DECISION_US` in
@@ -117,9 +212,15 @@ def member(path: Path) -> tuple[nn.Module, dict]:
     if path.parent.name != "candidates":
         if not card_path(path).exists():
             raise SystemExit(f"{path}: not a train_v2 candidate (expected RUN/candidates/NAME-LABEL.onnx) nor a model with its card")
+        card = json.loads(card_path(path).read_text())
+        if is_ensemble_model(path):
+            ens = ensemble_from_onnx(path)
+            shapes = ens.member_shapes()
+            info = {"file": str(path), "run": None, "label": card.get("name"), "members": len(shapes),
+                    "hidden": shapes[0][0], "layers": shapes[0][1], "sha256": digest(path), "algorithm": card["training"]["algorithm"]}
+            return ens, info
         actor = mlp_from_onnx(path)
         lins = [x for x in actor if isinstance(x, nn.Linear)]
-        card = json.loads(card_path(path).read_text())
         info = {"file": str(path), "run": None, "label": card.get("name"), "hidden": lins[0].out_features, "layers": len(lins) - 1,
                 "sha256": digest(path), "algorithm": card.get("training", {}).get("algorithm")}
         return actor, info
@@ -132,7 +233,7 @@ def member(path: Path) -> tuple[nn.Module, dict]:
     found = [c for c in st.get("candidates") or [] if c["label"] == label]
     if not found:
         raise SystemExit(f"{path}: no candidate `{label}` in {state_file}")
-    net = Net(hidden=st.get("hidden", 128), layers=st.get("layers", 2))
+    net = build_net(st.get("hidden", 128), st.get("layers", 2), st.get("members"))
     net.load_state_dict(found[0]["state"])
     net.eval()
     info = {
@@ -143,7 +244,14 @@ def member(path: Path) -> tuple[nn.Module, dict]:
         "layers": st.get("layers", 2),
         "sha256": digest(path),
     }
+    if st.get("members"):
+        info["members"] = len(st["members"])
     return net.actor, info
+
+
+def flatten(actors) -> list[nn.Sequential]:
+    """Members as single MLPs: an ensemble named as a member joins with each of its own."""
+    return [m for a in actors for m in (a.actors() if isinstance(a, Ensemble) else [a])]
 
 
 def sca_baseline(mode: str, conditions: str, time_limit_s: float) -> dict:
@@ -192,7 +300,8 @@ def main(argv=None) -> dict:
     if len({digest(p) for p in args.members}) != len(args.members):
         raise SystemExit("a member is named twice (the same file, or a copy of it)")
     actors, infos = zip(*(member(p) for p in args.members))
-    ens = Ensemble(list(actors)).eval()
+    mlps = flatten(actors)
+    ens = Ensemble(mlps).eval()
     name = args.name or f"{args.mode}-drl"
     runs = {}
     for i in infos:
@@ -205,7 +314,7 @@ def main(argv=None) -> dict:
     training = {
         "algorithm": "ensemble of train_v2 candidates (mean of logits)",
         "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[args.mode],
-        "policy": f"{len(infos)} MLPs (" + ", ".join(sorted({f"{i['layers']}x{i['hidden']}" for i in infos})) + " tanh), logits averaged",
+        "policy": f"{len(mlps)} MLPs (" + ", ".join(sorted({f"{k}x{h}" for h, k in ens.member_shapes()})) + " tanh), logits averaged",
         "tool": "python -m corral.ensemble",
         "members": list(infos),
         **({"from_selection": {"csv": str(args.selection), "top": args.top}} if args.selection is not None else {}),
@@ -231,7 +340,7 @@ def main(argv=None) -> dict:
         for k, r in rows.items():
             print(f"{r['mean_completion_s']:7.2f} {r['median_completion_s']:7.2f} {r['success_rate']:6.3f}  {k}")
     card_path(args.out).write_text(json.dumps(card, indent=2) + "\n")
-    print(json.dumps({"model": str(args.out), "sha256": card["sha256"], "members": len(infos)}))
+    print(json.dumps({"model": str(args.out), "sha256": card["sha256"], "members": len(mlps)}))
     return card
 
 

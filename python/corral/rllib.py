@@ -576,6 +576,9 @@ def train(args) -> dict:
     hidden, layers = 128, 2
     if init is not None:
         src = torch.load(init, weights_only=False, map_location="cpu")
+        if src.get("members"):
+            raise SystemExit(f"--init {init}: its actor is an ensemble of {len(src['members'])} MLPs (train_v2 --init an ensemble); "
+                             "RLlib's module is one MLP: name a plain-MLP run's state.pt")
         hidden, layers = int(src.get("hidden", 128)), int(src.get("layers", 2))
     seed = args.seed
     conditions = args.conditions or [f"random:50000:{seed}"]

@@ -77,6 +77,18 @@ class Net(nn.Module):
         return logits.masked_fill(~masks, -1e9)
 
 
+def build_net(hidden: int, layers: int, members: list | None = None) -> Net:
+    """A `Net`; with `members` ((hidden, layers) each) its actor is a `corral.ensemble`
+    ensemble of that many MLPs, trained as one (the mean of their logits is the policy)."""
+    net = Net(hidden, layers)
+    if members:
+        from .ensemble import Ensemble
+
+        net.actor = Ensemble.shaped([tuple(m) for m in members])
+        net.actor.requires_grad_(True)
+    return net
+
+
 def best_candidate(candidates: list[dict]) -> dict:
     """The selection rule: the lowest mean completion time on the validation starts, ties
     to the later checkpoint."""
@@ -253,12 +265,16 @@ def regret_table(costs: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(regret), np.minimum(regret, REGRET_CAP_S), 0.0).astype(np.float32)
 
 
-def fit_actor(net: Net, x, m, y, epochs: int, lr: float, seed: int, costs=None, temperature_s: float = 1.0, expected_regret: bool = False) -> float:
+def fit_actor(net: Net, x, m, y, epochs: int, lr: float, seed: int, costs=None, temperature_s: float = 1.0, expected_regret: bool = False,
+              per_member: bool = False) -> float:
     """Fits the actor to the teacher: cross-entropy on its choices (`costs` None), or on
     the soft targets of its costs (cost-sensitive: a near-tie is a small mistake); with
     `expected_regret`, plus the policy's expected regret in units of `temperature_s`
     (`sum_a pi(a) * regret(a) / T`): a decision where the wrong TA costs 10 s weighs ten
-    times one where it costs 1 s, and one where every TA costs the same weighs nothing."""
+    times one where it costs 1 s, and one where every TA costs the same weighs nothing.
+    With `per_member` (an ensemble actor) each member is fitted to the labels on its own
+    (the mean of the members' losses), as the members of a deep ensemble are trained,
+    rather than their averaged logits; the returned accuracy is the ensemble's."""
     g = torch.Generator().manual_seed(seed)
     opt = torch.optim.Adam(net.actor.parameters(), lr=lr)
     x, m, y = torch.as_tensor(x), torch.as_tensor(m), torch.as_tensor(y)
@@ -268,13 +284,20 @@ def fit_actor(net: Net, x, m, y, epochs: int, lr: float, seed: int, costs=None, 
         perm = torch.randperm(len(x), generator=g)
         for i in range(0, len(x), 512):
             idx = perm[i : i + 512]
-            logits = Net.masked(net.actor(x[idx]), m[idx])
-            if q is None:
-                loss = nn.functional.cross_entropy(logits, y[idx])
+            if per_member:
+                z = net.actor.member_logits(x[idx])  # (members, batch, actions): each member's rows
+                k = z.shape[0]
+                logits = Net.masked(z.reshape(-1, z.shape[2]), m[idx].repeat(k, 1))
+                yy, qq, rr = y[idx].repeat(k), None if q is None else q[idx].repeat(k, 1), None if r is None else r[idx].repeat(k, 1)
             else:
-                loss = -(q[idx] * torch.log_softmax(logits, 1)).sum(1).mean()
-            if r is not None:
-                loss = loss + (torch.softmax(logits, 1) * r[idx]).sum(1).mean()
+                logits = Net.masked(net.actor(x[idx]), m[idx])
+                yy, qq, rr = y[idx], None if q is None else q[idx], None if r is None else r[idx]
+            if qq is None:
+                loss = nn.functional.cross_entropy(logits, yy)
+            else:
+                loss = -(qq * torch.log_softmax(logits, 1)).sum(1).mean()
+            if rr is not None:
+                loss = loss + (torch.softmax(logits, 1) * rr).sum(1).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -419,6 +442,9 @@ def main(argv=None) -> dict:
                     help="ce: cross-entropy on the teacher's choices; soft: on softmax(-regret / --dagger-temperature) of its rollout costs; "
                          "regret: soft plus the policy's expected regret / --dagger-temperature")
     ap.add_argument("--dagger-temperature", type=float, default=1.0, help="seconds of regret per e-fold (--dagger-loss soft, regret)")
+    ap.add_argument("--ensemble-fit", choices=["joint", "members"], default="joint",
+                    help="an ensemble actor (--init an ensemble model): DAgger fits the mean of the members' logits, the policy that "
+                         "plays (joint), or each member to the labels on its own (members; on shared labels the members grow alike)")
     ap.add_argument("--critic-warmup", type=int, default=40_000, help="decisions of value-only training before PPO moves the actor")
     ap.add_argument("--ppo-steps", type=int, default=200_000, help="PPO decisions (after the warm-up)")
     ap.add_argument("--rollout", type=int, default=8192, help="decisions per PPO update (large batches)")
@@ -451,15 +477,28 @@ def main(argv=None) -> dict:
     env = EventVecEnv(args.mode, args.envs, args.conditions, seed=args.seed, time_limit_s=args.time_limit)
     if args.teacher_plan is not None:
         env.teacher_plan = args.teacher_plan
+    members = None  # an ensemble actor's members, (hidden, layers) each
     if args.resume and (out / "state.pt").exists():
         # The network's size is the run's: a resumed run keeps it whatever --hidden / --layers say.
         saved = torch.load(out / "state.pt", weights_only=False)
         args.hidden, args.layers = int(saved.get("hidden", 128)), int(saved.get("layers", 2))
+        members = saved.get("members")
     init = None
     if args.init is not None and not (args.resume and (out / "state.pt").exists()):
-        if args.init.suffix == ".onnx":
-            if not card_path(args.init).exists():
-                raise SystemExit(f"--init {args.init}: a model needs its card beside it ({card_path(args.init).name})")
+        from .ensemble import ensemble_from_onnx, is_ensemble_model
+
+        if args.init.suffix == ".onnx" and not card_path(args.init).exists():
+            raise SystemExit(f"--init {args.init}: a model needs its card beside it ({card_path(args.init).name})")
+        if args.init.suffix == ".onnx" and is_ensemble_model(args.init):
+            # A corral.ensemble model: its members fine-tuned together (DAgger rolls in with
+            # the ensemble, the policy that plays); the critic is one MLP of the first's size.
+            ens = ensemble_from_onnx(args.init)
+            members = ens.member_shapes()
+            args.hidden, args.layers = members[0]
+            fresh = build_net(args.hidden, args.layers, members).state_dict()
+            weights = fresh | {f"actor.{k}": v for k, v in ens.state_dict().items()}
+            init = {**model_init(args.init), "weights": weights}
+        elif args.init.suffix == ".onnx":
             actor = mlp_from_onnx(args.init)
             lins = [m for m in actor if isinstance(m, nn.Linear)]
             args.hidden, args.layers = lins[0].out_features, len(lins) - 1
@@ -472,18 +511,19 @@ def main(argv=None) -> dict:
             src = torch.load(args.init, weights_only=False)
             label, weights = chosen_weights(src)
             args.hidden, args.layers = int(src.get("hidden", 128)), int(src.get("layers", 2))
+            members = src.get("members")
             init = {"state": str(args.init), "candidate": label, "weights": weights}
         args.dagger_rounds = args.dagger_rounds or 0
     elif args.dagger_rounds is None:
         args.dagger_rounds = 4
-    net = Net(args.hidden, args.layers)
+    net = build_net(args.hidden, args.layers, members)
     if init is not None:
         net.load_state_dict(init.pop("weights"))
         print(f"initialised from {init.get('state') or init['model']}" + (f" ({init['candidate']})" if "candidate" in init else ""))
     opt_actor = torch.optim.Adam(net.actor.parameters(), lr=args.lr)
     opt_critic = torch.optim.Adam(net.critic.parameters(), lr=args.critic_lr)
     rng = np.random.default_rng(args.seed)
-    st = {"hidden": args.hidden, "layers": args.layers, "phase": "dagger", "round": 0, "ppo_steps": 0, "data": None, "candidates": [], "curve": [], "dagger": [], "wall_s": 0.0,
+    st = {"hidden": args.hidden, "layers": args.layers, "members": members, "phase": "dagger", "round": 0, "ppo_steps": 0, "data": None, "candidates": [], "curve": [], "dagger": [], "wall_s": 0.0,
           "init": init}
     if args.resume and (out / "state.pt").exists():
         st = torch.load(out / "state.pt", weights_only=False)
@@ -496,6 +536,8 @@ def main(argv=None) -> dict:
         if st.get("teacher_plan"):
             env.teacher_plan = st["teacher_plan"]  # the run's teacher, whatever --teacher-plan says now
     st["teacher_plan"] = env.teacher_plan
+    if st.get("members"):  # how an ensemble's members are fitted is the run's, whatever --ensemble-fit says on resume
+        args.ensemble_fit = st.setdefault("ensemble_fit", args.ensemble_fit)
     started = time.time() - st["wall_s"]
 
     def checkpoint():
@@ -526,7 +568,7 @@ def main(argv=None) -> dict:
             soft = args.dagger_loss in ("soft", "regret") and len(data) == 4
             acc = fit_actor(net, *data[:3], epochs=args.dagger_epochs, lr=args.dagger_lr, seed=args.seed + k,
                             costs=data[3] if soft else None, temperature_s=args.dagger_temperature,
-                            expected_regret=args.dagger_loss == "regret")
+                            expected_regret=args.dagger_loss == "regret", per_member=bool(st.get("members")) and args.ensemble_fit == "members")
             roll = {"round": k, "beta": beta, "labels": int(len(data[0])), "train_accuracy": round(acc, 4),
                     "episodes": len(eps), "success_rate": round(float(np.mean([e["contained"] for e in eps])), 4) if eps else None,
                     "median_duration_s": round(float(np.median([e["duration_s"] for e in eps])), 2) if eps else None}
@@ -589,7 +631,9 @@ def main(argv=None) -> dict:
                       else "PPO from scratch"),
         **({"init": init or st.get("init")} if init or st.get("init") else {}),
         "trainer": "python/corral/train_v2.py (own PPO: SB3 has no per-step discount)",
-        "policy": f"MLP {args.layers}x{args.hidden} tanh, separate actor and critic; sorted TA slots",
+        "policy": (f"ensemble of {len(members)} MLPs (" + ", ".join(sorted({f"{k}x{h}" for h, k in members})) + " tanh), logits averaged, "
+                   f"fitted as one; a {args.layers}x{args.hidden} critic; sorted TA slots" if members
+                   else f"MLP {args.layers}x{args.hidden} tanh, separate actor and critic; sorted TA slots"),
         "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[args.mode],
         "environment": "sim::event_env: decisions at events (no target, escape, 2 s check), keep by default",
         "reward": {"per_second": -1 / 60, "contained": "0.1 / N_TA", "escaped": "-0.2 / N_TA"},
@@ -598,7 +642,7 @@ def main(argv=None) -> dict:
         "conditions": args.conditions,
         "time_limit_s": args.time_limit,
         "dagger": {"teacher": args.teacher, **({"teacher_plan": json.loads(env.teacher_plan)} if args.teacher == "plan" else {}), "rounds": st["dagger"], "labels_per_round": args.dagger_labels, "epochs": args.dagger_epochs, "lr": args.dagger_lr,
-                   "loss": args.dagger_loss, **({"temperature_s": args.dagger_temperature} if args.dagger_loss in ("soft", "regret") else {}),
+                   "loss": args.dagger_loss, **({"ensemble_fit": args.ensemble_fit} if members else {}), **({"temperature_s": args.dagger_temperature} if args.dagger_loss in ("soft", "regret") else {}),
                    **({"regret_cap_s": REGRET_CAP_S} if args.dagger_loss == "regret" else {})},
         "hyperparameters": {k: getattr(args, k) for k in ("critic_warmup", "ppo_steps", "rollout", "minibatch", "ppo_epochs", "lr", "critic_lr", "clip", "gamma", "lam")},
         "ppo_decisions": st["ppo_steps"],

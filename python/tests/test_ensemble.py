@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from corral._corral import N_ACTIONS, OBS_DIM_V2, OnnxPolicy
-from corral.ensemble import main
+from corral.ensemble import ensemble_from_onnx, main
 from corral.train_v2 import Net, export
 
 
@@ -146,9 +146,19 @@ def test_a_model_outside_a_run_joins_from_its_own_weights(tmp_path):
     first = card["training"]["members"][0]
     assert first["run"] is None and first["hidden"] == 12 and first["layers"] == 2 and first["algorithm"] == "distilled"
     assert first["sha256"] == hashlib.sha256(shipped.read_bytes()).hexdigest()
-    # An ensemble is not a plain MLP: it cannot join another one that way.
-    with pytest.raises(SystemExit, match="not a plain MLP"):
-        main(["--mode", "hs", "--out", str(tmp_path / "e2.onnx"), str(out), str(cand)])
+    # An ensemble model named as a member joins with each of its own members: here the mean
+    # of three MLPs (the two in `out` and `cand` again), rebuilt from `out`'s file.
+    card = main(["--mode", "hs", "--out", str(tmp_path / "e2.onnx"), str(out), str(cand)])
+    three = np.mean([OnnxPolicy(str(m)).logits(obs) for m in (shipped, cand, cand)], axis=0)
+    np.testing.assert_allclose(OnnxPolicy(str(tmp_path / "e2.onnx")).logits(obs), three, atol=1e-4)
+    assert card["training"]["policy"].startswith("3 MLPs (1x16, 2x12 tanh)")
+    assert card["training"]["members"][0]["members"] == 2
+    rebuilt = ensemble_from_onnx(out)
+    assert rebuilt.member_shapes() == [(12, 2), (16, 1)]
+    with torch.no_grad():
+        np.testing.assert_allclose(rebuilt(torch.from_numpy(obs)).numpy(), mean, atol=1e-4)
+    with pytest.raises(SystemExit, match="not a corral.ensemble model"):
+        ensemble_from_onnx(shipped)
     bare = tmp_path / "bare" / "hs-drl.onnx"
     bare.parent.mkdir()
     bare.write_bytes(shipped.read_bytes())

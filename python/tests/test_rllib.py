@@ -300,3 +300,14 @@ def test_train_v2_with_the_rllib_backend_exports_a_v2_model(local_ray, tmp_path,
     rows = corral.run_trials([m, "sca"], conditions="random:2:7", time_limit_s=20.0)
     rows += corral.run_trials([m, m], conditions="random:2:7", time_limit_s=20.0)
     assert len(rows) == 4 and rows[0]["policies"][0] == f"onnx:{mode}-drl@{card['sha256'][:12]}"
+
+
+def test_an_ensemble_run_is_refused_as_rllib_init_with_a_message(tmp_path):
+    """A train_v2 run started from an ensemble has an ensemble actor; RLlib's module is one
+    MLP: refused before Ray starts, and nothing is written."""
+    torch = pytest.importorskip("torch")
+    torch.save({"net": {}, "hidden": 16, "layers": 1, "members": [(16, 1), (16, 1)], "phase": "done"}, tmp_path / "state.pt")
+    with pytest.raises(SystemExit, match="ensemble of 2 MLPs"):
+        train_cli.main(["--backend", "rllib", "--layout", "v2", "--mode", "hs", "--out", str(tmp_path / "out"),
+                        "--init", str(tmp_path / "state.pt"), "--steps", "256", "--conditions", COND])
+    assert not (tmp_path / "out").exists()

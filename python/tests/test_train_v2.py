@@ -9,8 +9,7 @@ import pytest
 import torch
 
 import corral
-from conftest import MODELS
-from corral.train_v2 import REGRET_CAP_S, Net, fit_actor, main, regret_table, soft_targets
+from corral.train_v2 import REGRET_CAP_S, Net, export, fit_actor, main, regret_table, soft_targets
 
 
 def test_event_env_decides_at_events_and_reports_time():
@@ -117,7 +116,6 @@ def test_init_from_a_model_file_starts_from_its_actor_and_its_dagger_rounds_are_
     import onnxruntime as ort
 
     from corral.export import card_path
-    from corral.train_v2 import export
 
     # A plain-MLP model with its card, as a distilled network or a run's export is.
     torch.manual_seed(3)
@@ -146,9 +144,82 @@ def test_init_from_a_model_file_starts_from_its_actor_and_its_dagger_rounds_are_
     (tmp_path / "bare.onnx").write_bytes(model.read_bytes())
     with pytest.raises(SystemExit, match="needs its card"):
         main([*base[:5], str(tmp_path / "bare.onnx"), "--out", str(tmp_path / "bare")])
-    # The shipped HS-DRL is an ensemble (corral.ensemble), not one MLP: refused, with what to name instead.
-    with pytest.raises(SystemExit, match="not a plain MLP.*train_v2 candidate"):
-        main([*base[:5], str(MODELS / "hs-drl.onnx"), "--out", str(tmp_path / "ens")])
+
+
+def test_init_from_an_ensemble_fine_tunes_its_members_together_and_resumes(tmp_path):
+    """The shipped HS-DRL is an ensemble (corral.ensemble): `--init` it and DAgger rolls in
+    with the ensemble and fits the mean of its members' logits; the run exports an ensemble
+    of the same members, which resumes, and which corral.ensemble rebuilds from its file."""
+    import onnxruntime as ort
+
+    from corral.ensemble import ensemble_from_onnx
+    from corral.ensemble import main as ensemble_main
+    from corral.export import card_path
+
+    members = []
+    for seed, (hidden, layers) in enumerate([(16, 2), (16, 2), (8, 1)]):
+        torch.manual_seed(seed)
+        net = Net(hidden, layers)
+        with torch.no_grad():
+            net.actor[-1].weight.normal_(0, 1.0)
+        members.append(tmp_path / "m" / f"{seed}" / "hs-drl.onnx")
+        export(net, members[-1], "hs-drl", "hs", {"algorithm": "distilled", "seed": seed})
+    start = tmp_path / "ens" / "hs-drl.onnx"
+    ensemble_main(["--mode", "hs", "--out", str(start), *map(str, members)])
+    base = ["--mode", "hs", "--envs", "4", "--init", str(start), "--critic-warmup", "0", "--ppo-steps", "0", "--validation", "random:2:9",
+            "--dagger-labels", "60", "--dagger-epochs", "2", "--dagger-lr", "1e-2", "--dagger-loss", "regret"]
+    card = main([*base, "--out", str(tmp_path / "tuned"), "--dagger-rounds", "1"])
+    t = card["training"]
+    assert t["policy"].startswith("ensemble of 3 MLPs (1x8, 2x16 tanh), logits averaged, fitted as one")
+    assert t["init"]["model"] == str(start) and t["init"]["training"] == json.loads(card_path(start).read_text())["training"]
+    assert [r["beta"] for r in t["dagger"]["rounds"]] == [0.0], "on-policy: the ensemble rolls in"
+    out = tmp_path / "tuned" / "hs-drl.onnx"
+    obs = np.random.default_rng(2).normal(0, 0.7, size=(128, corral.OBS_DIM_V2)).astype(np.float32)
+    before, after = (ort.InferenceSession(str(p)).run(None, {"obs": obs})[0] for p in (start, out))
+    assert np.abs(after - before).max() > 1e-3, "the members moved"
+    rebuilt = ensemble_from_onnx(out)
+    assert rebuilt.member_shapes() == [(16, 2), (16, 2), (8, 1)]
+    with torch.no_grad():
+        np.testing.assert_allclose(rebuilt(torch.from_numpy(obs)).numpy(), after, atol=1e-4)
+    # Resumed (without --init: the state knows its members) for PPO on the ensemble actor.
+    card = main(["--mode", "hs", "--envs", "4", "--validation", "random:2:9", "--out", str(tmp_path / "tuned"), "--resume",
+                 "--critic-warmup", "0", "--ppo-steps", "300", "--rollout", "300", "--minibatch", "128", "--validate-every", "300"])
+    t = card["training"]
+    assert t["ppo_decisions"] >= 300 and len(t["dagger"]["rounds"]) == 1 and t["policy"].startswith("ensemble of 3 MLPs")
+    assert ensemble_from_onnx(tmp_path / "tuned" / "hs-drl.onnx").member_shapes() == [(16, 2), (16, 2), (8, 1)]
+    # A fine-tuned ensemble is an ensemble again: a further run starts from its file.
+    card = main([*base[:5], str(tmp_path / "tuned" / "hs-drl.onnx"), *base[6:], "--out", str(tmp_path / "again"), "--dagger-rounds", "1"])
+    assert card["training"]["policy"].startswith("ensemble of 3 MLPs") and card["training"]["init"]["model"] == str(tmp_path / "tuned" / "hs-drl.onnx")
+    # Its candidate joins another ensemble as its three members (the run's state.pt has them).
+    cand = tmp_path / "tuned" / "candidates" / "hs-drl-dagger.onnx"
+    both = ensemble_main(["--mode", "hs", "--out", str(tmp_path / "both.onnx"), str(cand), str(members[0])])
+    assert both["training"]["policy"].startswith("4 MLPs")
+
+
+def test_an_ensembles_members_are_fitted_each_on_its_own_or_jointly():
+    """Per member (--ensemble-fit members): every member alone learns the labels; jointly
+    (the default) only their mean is fitted (a member may stay wrong where the others carry it)."""
+    from corral.train_v2 import build_net
+
+    rng = np.random.default_rng(0)
+    n = 1500
+    x = rng.normal(size=(n, corral.OBS_DIM_V2)).astype(np.float32)
+    m = np.ones((n, corral.N_ACTIONS), dtype=bool)
+    y = np.where(x[:, 0] > 0, 1, 2)
+    accs = {}
+    for per_member in (True, False):
+        torch.manual_seed(1)
+        net = build_net(16, 1, [(16, 1), (16, 1), (8, 2)])
+        with torch.no_grad():  # the third member starts wrong: it prefers action 3 everywhere
+            net.actor.biases[-1][0, 0, 3] = 5.0
+        acc = fit_actor(net, x, m, y, epochs=40, lr=1e-2, seed=0, per_member=per_member)
+        with torch.no_grad():
+            z = net.actor.member_logits(torch.as_tensor(x)).numpy()
+        accs[per_member] = (acc, [(zk.argmax(1) == y).mean() for zk in z])
+    acc, members = accs[True]
+    assert acc > 0.95 and min(members) > 0.9, accs
+    assert accs[False][0] > 0.9, "jointly the mean learns the labels too"
+    assert min(accs[False][1]) < min(members), "but a member is left further from them"
 
 
 def test_expected_regret_loss_weighs_decisions_by_what_they_cost():
