@@ -211,7 +211,7 @@ def test_an_ensembles_members_are_fitted_each_on_its_own_or_jointly():
         torch.manual_seed(1)
         net = build_net(16, 1, [(16, 1), (16, 1), (8, 2)])
         with torch.no_grad():  # the third member starts wrong: it prefers action 3 everywhere
-            net.actor.biases[-1][0, 0, 3] = 5.0
+            net.actor.biases[-1][0, 0, 3] = 2.0
         acc = fit_actor(net, x, m, y, epochs=40, lr=1e-2, seed=0, per_member=per_member)
         with torch.no_grad():
             z = net.actor.member_logits(torch.as_tensor(x)).numpy()
