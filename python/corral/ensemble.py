@@ -53,7 +53,6 @@ class Ensemble(nn.Module):
             if not all(isinstance(m, (nn.Linear, nn.Tanh)) for m in a) or len(lin) * 2 - 1 != len(a):
                 raise ValueError("a member is not a tanh MLP (Linear, Tanh, ..., Linear)")
             groups.setdefault(tuple(m.weight.shape for m in lin), []).append(a)
-        self.n = len(actors)
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         self.shape: list[tuple[int, int]] = []  # (members, layers) per group
