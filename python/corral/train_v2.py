@@ -26,7 +26,9 @@ training nor evaluation rows); the best mean completion time is shipped. `DIR/st
 holds everything to resume (weights, optimisers, DAgger data, the phase reached,
 candidates). Writes `DIR/curve.csv` (validation success and completion vs PPO steps),
 `DIR/curve.svg`, `DIR/candidates/*.onnx`, and `DIR/NAME.onnx` with its card, checked
-torch = onnxruntime = tract.
+torch = onnxruntime = tract. When its DAgger phase ends a run writes its own labels to
+`DIR/dagger-data.npz`; `--dagger-data A B ...` starts a run's aggregate with earlier
+runs' labels (same mode, teacher and teacher settings, checked), as DAgger aggregates.
 """
 
 from __future__ import annotations
@@ -420,6 +422,64 @@ def save_state(out: Path, st: dict) -> None:
     tmp.replace(out / "state.pt")
 
 
+#: A run's own DAgger labels (`DIR/dagger-data.npz`), written when its DAgger phase ends.
+DATA_FILE = "dagger-data.npz"
+DATA_FORMAT = "corral-dagger-data-1"
+
+
+def save_dagger_data(path: Path, data: tuple, meta: dict) -> Path:
+    """Writes DAgger labels (observations, masks, the teacher's choices and, where kept,
+    what each action costs) with what they are labels of (`meta`: layout, mode, teacher
+    and its settings), so that later runs can aggregate them (`--dagger-data`)."""
+    arrays = dict(zip(("obs", "masks", "labels", "costs"), data))
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays, meta=np.array(json.dumps({"format": DATA_FORMAT, "labels": int(len(data[0])), **meta})))
+    tmp.replace(path)
+    return path
+
+
+def load_dagger_data(paths: list[Path], expect: dict) -> tuple[tuple, list[dict]]:
+    """Earlier runs' DAgger labels (their `dagger-data.npz`, or run directories holding
+    one), checked to be labels of the same problem as this run's (`expect`: layout, mode,
+    teacher and its settings) and well formed (shapes, a teacher's choice the mask
+    allows, a finite cost for every allowed action); refused with a message otherwise. Returns
+    the labels concatenated, and one record per file (path, sha256, labels)."""
+    parts, sources, seen = [], [], set()
+    for given in paths:
+        f = given / DATA_FILE if given.is_dir() else given
+        if not f.is_file():
+            raise SystemExit(f"--dagger-data {given}: no such file" + (f" (no {DATA_FILE} in the directory: its DAgger phase has not ended?)" if given.is_dir() else ""))
+        digest = hashlib.sha256(f.read_bytes()).hexdigest()
+        if digest in seen:
+            raise SystemExit(f"--dagger-data {given}: named twice (the same labels would count double)")
+        seen.add(digest)
+        try:
+            with np.load(f, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+            meta = json.loads(str(arrays.pop("meta")))
+        except (OSError, ValueError, KeyError) as e:
+            raise SystemExit(f"--dagger-data {given}: not a train_v2 {DATA_FILE} ({e})") from None
+        if not isinstance(meta, dict) or meta.get("format") != DATA_FORMAT:
+            raise SystemExit(f"--dagger-data {given}: not a train_v2 {DATA_FILE} (format {meta.get('format') if isinstance(meta, dict) else meta!r})")
+        for k, v in expect.items():
+            if meta.get(k) != v:
+                raise SystemExit(f"--dagger-data {given}: labels of another problem ({k} {meta.get(k)!r}, this run's {v!r})")
+        x, m, y, c = (arrays.get(k) for k in ("obs", "masks", "labels", "costs"))
+        if x is None or m is None or y is None or c is None:
+            raise SystemExit(f"--dagger-data {given}: obs, masks, labels and costs expected, found {sorted(arrays)}")
+        n = len(x)
+        if x.shape != (n, OBS_DIM_V2) or x.dtype != np.float32 or m.shape != (n, N_ACTIONS) or m.dtype != bool or y.shape != (n,) or y.dtype.kind not in "iu":
+            raise SystemExit(f"--dagger-data {given}: malformed arrays (obs {x.shape} {x.dtype}, masks {m.shape} {m.dtype}, labels {y.shape} {y.dtype}; "
+                             f"expected (n, {OBS_DIM_V2}) float32, (n, {N_ACTIONS}) bool, (n,) int)")
+        if not np.isfinite(x).all() or ((y < 0) | (y >= N_ACTIONS)).any() or not m[np.arange(n), np.clip(y, 0, N_ACTIONS - 1)].all():
+            raise SystemExit(f"--dagger-data {given}: an observation that is not finite, or a label the mask forbids")
+        if c.shape != (n, N_ACTIONS) or c.dtype != np.float32 or not np.isfinite(c[m]).all():
+            raise SystemExit(f"--dagger-data {given}: malformed costs ({c.shape}; finite wherever the mask allows)")
+        parts.append((x, m, y.astype(np.int64), c))
+        sources.append({"file": str(f), "sha256": digest, "labels": int(n), "run": meta.get("run")})
+    return tuple(np.concatenate(a) for a in zip(*parts)), sources
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(prog="python -m corral.train_v2", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mode", choices=["sp", "hs"], required=True)
@@ -436,6 +496,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--dagger-rounds", type=int, default=None,
                     help="0: no distillation (PPO from scratch); default 4, or 0 with --init (then every round is on-policy)")
     ap.add_argument("--dagger-labels", type=int, default=12_000, help="teacher labels per DAgger round")
+    ap.add_argument("--dagger-data", type=Path, nargs="+", default=None,
+                    help="earlier runs' DAgger labels (their DIR/dagger-data.npz, or DIR) of the same mode and teacher, aggregated with this "
+                         "run's from its first round on (DAgger's aggregate across runs); each run writes only its own labels")
     ap.add_argument("--dagger-epochs", type=int, default=15)
     ap.add_argument("--dagger-lr", type=float, default=1e-3, help="Adam's learning rate when the actor is fitted to the teacher")
     ap.add_argument("--dagger-loss", choices=["ce", "soft", "regret"], default="ce",
@@ -538,6 +601,20 @@ def main(argv=None) -> dict:
     st["teacher_plan"] = env.teacher_plan
     if st.get("members"):  # how an ensemble's members are fitted is the run's, whatever --ensemble-fit says on resume
         args.ensemble_fit = st.setdefault("ensemble_fit", args.ensemble_fit)
+    # What this run's labels are labels of: an earlier run's aggregate only if the same.
+    problem = {"layout": LAYOUT_VERSION_V2, "mode": args.mode, "teacher": args.teacher,
+               "teacher_plan": json.loads(env.teacher_plan) if args.teacher == "plan" else None}
+    if args.dagger_data is not None:
+        if "data_from" in st or st["phase"] != "dagger" or st["round"] > 0:
+            given = sorted(str(q / DATA_FILE if q.is_dir() else q) for q in args.dagger_data)
+            if given != sorted(d["file"] for d in st.get("data_from", [])):
+                raise SystemExit("--dagger-data: a resumed run keeps the labels it started with; name the same files, or none")
+        elif args.dagger_rounds < 1:
+            raise SystemExit("--dagger-data needs --dagger-rounds 1 or more: the labels are aggregated with the run's own rounds")
+        else:
+            st["data"], st["data_from"] = load_dagger_data(args.dagger_data, problem)
+            st["labels_loaded"] = int(len(st["data"][0]))
+            print(f"--dagger-data: {st['labels_loaded']} labels from {len(st['data_from'])} file(s)")
     started = time.time() - st["wall_s"]
 
     def checkpoint():
@@ -577,6 +654,10 @@ def main(argv=None) -> dict:
             st["round"] += 1
             st["data"] = data
             checkpoint()
+        if data is not None and len(data) == 4 and len(data[0]) > st.get("labels_loaded", 0):
+            # The run's own labels (not those it loaded), for later runs to aggregate.
+            k0 = st.get("labels_loaded", 0)
+            save_dagger_data(out / DATA_FILE, tuple(d[k0:] for d in data), {**problem, "run": str(out), "seed": args.seed, "conditions": args.conditions})
         st["phase"] = "warmup"
         st["data"] = None
         env.reset(int(rng.integers(2**63)))
@@ -641,7 +722,8 @@ def main(argv=None) -> dict:
         "worlds": args.envs,
         "conditions": args.conditions,
         "time_limit_s": args.time_limit,
-        "dagger": {"teacher": args.teacher, **({"teacher_plan": json.loads(env.teacher_plan)} if args.teacher == "plan" else {}), "rounds": st["dagger"], "labels_per_round": args.dagger_labels, "epochs": args.dagger_epochs, "lr": args.dagger_lr,
+        "dagger": {"teacher": args.teacher, **({"teacher_plan": json.loads(env.teacher_plan)} if args.teacher == "plan" else {}), "rounds": st["dagger"], "labels_per_round": args.dagger_labels,
+                   **({"data_from": st["data_from"]} if st.get("data_from") else {}), "epochs": args.dagger_epochs, "lr": args.dagger_lr,
                    "loss": args.dagger_loss, **({"ensemble_fit": args.ensemble_fit} if members else {}), **({"temperature_s": args.dagger_temperature} if args.dagger_loss in ("soft", "regret") else {}),
                    **({"regret_cap_s": REGRET_CAP_S} if args.dagger_loss == "regret" else {})},
         "hyperparameters": {k: getattr(args, k) for k in ("critic_warmup", "ppo_steps", "rollout", "minibatch", "ppo_epochs", "lr", "critic_lr", "clip", "gamma", "lam")},

@@ -112,6 +112,54 @@ def test_init_starts_from_another_runs_chosen_candidate(tmp_path):
     assert all(torch.equal(cand[k], chosen["state"][k]) for k in chosen["state"])
 
 
+def test_a_runs_dagger_labels_are_written_and_a_later_run_aggregates_them(tmp_path):
+    """DAgger aggregates: a run writes its own labels (DIR/dagger-data.npz) and a later run
+    of the same problem starts its aggregate with them; labels of another problem, a
+    broken file or the same file twice are refused before anything is trained."""
+    base = ["--mode", "hs", "--hidden", "16", "--envs", "3", "--dagger-rounds", "1", "--dagger-labels", "150", "--dagger-epochs", "1",
+            "--critic-warmup", "0", "--ppo-steps", "0", "--validation", "random:2:9"]
+    first = main([*base, "--out", str(tmp_path / "a"), "--seed", "1"])
+    with np.load(tmp_path / "a" / "dagger-data.npz") as z:
+        n_a = len(z["obs"])
+        meta = json.loads(str(z["meta"]))
+        assert z["obs"].shape == (n_a, corral.OBS_DIM_V2) and z["costs"].shape == (n_a, corral.N_ACTIONS)
+        assert z["masks"][np.arange(n_a), z["labels"]].all(), "the teacher's choices are allowed actions"
+    assert n_a == first["training"]["dagger"]["rounds"][0]["labels"] >= 150
+    assert meta["mode"] == "hs" and meta["teacher"] == "plan" and meta["layout"] == corral.LAYOUT_VERSION_V2 and meta["labels"] == n_a
+
+    card = main([*base, "--out", str(tmp_path / "b"), "--seed", "2", "--dagger-data", str(tmp_path / "a")])
+    d = card["training"]["dagger"]
+    assert d["data_from"] == [{"file": str(tmp_path / "a" / "dagger-data.npz"), "sha256": d["data_from"][0]["sha256"], "labels": n_a, "run": str(tmp_path / "a")}]
+    own = d["rounds"][0]["labels"] - n_a
+    assert own >= 150, "the round fitted the loaded labels and its own"
+    with np.load(tmp_path / "b" / "dagger-data.npz") as z:
+        assert len(z["obs"]) == own, "a run writes only its own labels (a third run names both files)"
+    third = main([*base, "--out", str(tmp_path / "c"), "--seed", "3", "--dagger-data", str(tmp_path / "a"), str(tmp_path / "b" / "dagger-data.npz")])
+    assert [x["labels"] for x in third["training"]["dagger"]["data_from"]] == [n_a, own]
+
+    def refused(extra, match):
+        with pytest.raises(SystemExit, match=match):
+            main([*base, "--out", str(tmp_path / "refused"), *extra])
+        assert not (tmp_path / "refused" / "state.pt").exists(), "nothing was trained"
+
+    refused(["--mode", "sp", "--dagger-data", str(tmp_path / "a")], "labels of another problem")
+    refused(["--teacher", "sca", "--dagger-data", str(tmp_path / "a")], "labels of another problem")
+    refused(["--teacher-plan", '{"samples": 2, "rollout_noise": 0.02}', "--dagger-data", str(tmp_path / "a")], "labels of another problem")
+    refused(["--dagger-data", str(tmp_path / "a"), str(tmp_path / "a" / "dagger-data.npz")], "named twice")
+    refused(["--dagger-data", str(tmp_path / "nowhere")], "no such file")
+    refused(["--dagger-rounds", "0", "--dagger-data", str(tmp_path / "a")], "needs --dagger-rounds 1 or more")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    refused(["--dagger-data", str(tmp_path / "junk.npz")], "not a train_v2 dagger-data.npz")
+    with np.load(tmp_path / "a" / "dagger-data.npz") as z:
+        good = {k: z[k] for k in z.files}
+    np.savez(tmp_path / "narrow.npz", **{**good, "obs": good["obs"][:, :10]})
+    refused(["--dagger-data", str(tmp_path / "narrow.npz")], "malformed arrays")
+    wrong = good["labels"].copy()
+    wrong[0] = int(np.flatnonzero(~good["masks"][0])[0])
+    np.savez(tmp_path / "forbidden.npz", **{**good, "labels": wrong})
+    refused(["--dagger-data", str(tmp_path / "forbidden.npz")], "a label the mask forbids")
+
+
 def test_init_from_a_model_file_starts_from_its_actor_and_its_dagger_rounds_are_on_policy(tmp_path):
     import onnxruntime as ort
 
