@@ -11,6 +11,10 @@ scene: at every 0.25 s decision tick (`sca_agreement`, mostly "keep the current 
 and at decision events only (`sca_agreement_events`: no target, an escape, the 2 s
 check, the moments a `corral-obs-v2` model decides). Runs in the Rust simulator with the
 model run by tract (the server's path); v1 and v2 models alike.
+
+`--ci N` adds a 95 % interval of each median (`median_ci95_s`): N bootstrap resamples of
+the file's rows, each row's trials (the model in either slot) drawn together, so the
+interval says how far a file of that many starts resolves a median.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import json
 import statistics
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from ._corral import run_trials
@@ -43,8 +48,25 @@ def summarise(trials: list[dict], model_slots: list[list[int]], time_limit_s: fl
     }
 
 
+def median_ci(runs: list[list[float]], resamples: int, seed: int = 0) -> list[float]:
+    """A 95 % percentile-bootstrap interval of the median of every trial in `runs` (one
+    list of completion times per run of the same rows, in row order): the rows are
+    resampled with replacement and a row's trials in every run go together."""
+    rows = len(runs[0])
+    if rows == 0 or any(len(r) != rows for r in runs):
+        raise ValueError("every run needs one trial per row of the same rows")
+    if resamples < 1:
+        raise ValueError("at least one resample")
+    d = np.array(runs, dtype=np.float64).T  # (rows, runs)
+    pick = np.random.default_rng(seed).integers(0, rows, size=(resamples, rows))
+    meds = np.median(d[pick].reshape(resamples, -1), axis=1)
+    lo, hi = np.percentile(meds, [2.5, 97.5])
+    return [round(float(lo), 2), round(float(hi), 2)]
+
+
 def evaluate(
-    model: str, conditions: str = "C", time_limit_s: float = 300.0, seed: int = 0, progress: bool = True, profile: str = "improved"
+    model: str, conditions: str = "C", time_limit_s: float = 300.0, seed: int = 0, progress: bool = True, profile: str = "improved",
+    ci_resamples: int = 0,
 ) -> dict:
     m = f"onnx:{model}"
     pairings = {
@@ -55,12 +77,18 @@ def evaluate(
     results = {}
     jobs = [(name, p, slots) for name, runs in pairings.items() for p, slots in runs]
     by_name: dict[str, tuple[list, list]] = {name: ([], []) for name in pairings}
+    runs: dict[str, list[list[float]]] = {name: [] for name in pairings}  # completion times per run, row order
     for name, policies, slots in tqdm(jobs, desc="evaluate", unit="pairing", disable=not progress):
         trials = run_trials(policies, conditions=conditions, time_limit_s=time_limit_s, seed=seed, profile=profile)
         by_name[name][0].extend(trials)
         by_name[name][1].extend([slots] * len(trials))
+        runs[name].append([t["duration_s"] if t["contained"] else time_limit_s for t in trials])
     for name, (trials, slots) in by_name.items():
         results[name] = summarise(trials, slots, time_limit_s)
+        if ci_resamples:
+            results[name]["median_ci95_s"] = median_ci(runs[name], ci_resamples, seed)
+    if ci_resamples:
+        results["median_ci"] = {"method": "percentile bootstrap over the file's rows (a row's trials together)", "resamples": ci_resamples, "seed": seed}
     results["conditions"] = conditions
     results["time_limit_s"] = time_limit_s
     results["profile"] = profile
@@ -74,13 +102,17 @@ def main(argv=None) -> dict:
     ap.add_argument("--time-limit", type=float, default=300.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--profile", default="improved", help="the model's rules: improved (the shipped models' training rules) or thesis")
+    ap.add_argument("--ci", type=int, default=0, metavar="N", help="a 95%% interval of each median from N bootstrap resamples of the rows (e.g. 10000)")
     ap.add_argument("--write-card", action="store_true", help="store the results in the model's card under `evaluation`")
     args = ap.parse_args(argv)
-    results = evaluate(args.model, args.conditions, args.time_limit, args.seed, profile=args.profile)
+    if args.ci < 0:
+        raise SystemExit("--ci: a number of resamples, 0 for none")
+    results = evaluate(args.model, args.conditions, args.time_limit, args.seed, profile=args.profile, ci_resamples=args.ci)
     for name in ("partner_sca", "partner_self", "sca_with_sca"):
         r = results[name]
         agree = "" if r["sca_agreement"] is None else f"  SCA agreement {r['sca_agreement']:.1%} (at events {r['sca_agreement_events']:.1%})"
-        print(f"{name:>13}: {r['trials']:3d} trials  success {r['success_rate']:.1%}  median {r['median_completion_s']:.1f} s{agree}")
+        ci = f" (95% CI {r['median_ci95_s'][0]:.1f}-{r['median_ci95_s'][1]:.1f})" if "median_ci95_s" in r else ""
+        print(f"{name:>13}: {r['trials']:3d} trials  success {r['success_rate']:.1%}  median {r['median_completion_s']:.1f} s{ci}{agree}")
     if args.write_card:
         path = card_path(Path(args.model))
         card = json.loads(path.read_text())
