@@ -2,15 +2,11 @@
 //! queue (starvations, skips, depth),
 //! trials run, each artificial seat's decision times (`core::decisions`) — what `GET /api/rooms/{id}`, the bot and (later) the admin monitor show.
 
-use crate::core::decisions::SharedStats;
+use crate::core::decisions::{Histogram, SharedStats};
 use crate::core::rooms::{RoomSpec, SeatKind};
 pub use corral_protocol::http::{Lateness, RoomHealthView, SeatHealth, TrialHealth};
 use corral_protocol::{HerderKind, Phase};
 use std::time::Duration;
-
-/// Lateness histogram resolution and range: 50 µs buckets up to 200 ms.
-const BUCKET_US: u64 = 50;
-const BUCKETS: usize = 4000;
 
 /// The health of one room.
 #[derive(Clone, Debug)]
@@ -25,9 +21,9 @@ pub struct RoomHealth {
     pub finished: bool,
     /// Why the room finished (`all_trials_done`, `grace_expired`, `server_shutdown`).
     pub end_reason: Option<String>,
-    lateness: Vec<u32>,
-    lateness_max_us: u64,
-    ticks: u64,
+    /// Tick lateness: the bounded histogram of `core::decisions` (buckets ≤ 3 % wide,
+    /// the worst kept exactly).
+    lateness: Histogram,
     /// Per seat: an artificial seat's decision times (its selectors record into them).
     decisions: Vec<Option<SharedStats>>,
 }
@@ -62,34 +58,19 @@ impl RoomHealth {
             trials: Vec::new(),
             finished: false,
             end_reason: None,
-            lateness: vec![0; BUCKETS],
-            lateness_max_us: 0,
-            ticks: 0,
+            lateness: Histogram::default(),
         }
     }
 
     /// One tick ran `late` after its deadline.
     pub fn record_lateness(&mut self, late: Duration) {
-        let us = late.as_micros() as u64;
-        self.lateness[((us / BUCKET_US) as usize).min(BUCKETS - 1)] += 1;
-        self.lateness_max_us = self.lateness_max_us.max(us);
-        self.ticks += 1;
+        self.lateness.record(late);
     }
 
+    /// The `q` quantile of tick lateness, ms: the upper edge of its bucket (a bound, not
+    /// an underestimate), never above the worst.
     fn quantile_ms(&self, q: f64) -> f64 {
-        if self.ticks == 0 {
-            return 0.0;
-        }
-        let want = (q * self.ticks as f64).ceil().max(1.0) as u64;
-        let mut seen = 0u64;
-        for (i, &c) in self.lateness.iter().enumerate() {
-            seen += c as u64;
-            if seen >= want {
-                // Upper edge of the bucket: a bound, not an underestimate.
-                return ((i as u64 + 1) * BUCKET_US) as f64 / 1000.0;
-            }
-        }
-        self.lateness_max_us as f64 / 1000.0
+        self.lateness.quantile_ns(q) as f64 / 1e6
     }
 
     /// Where seat `h`'s selectors record their decision times (artificial seats).
@@ -143,8 +124,8 @@ impl RoomHealth {
             lateness: Lateness {
                 p50_ms: self.quantile_ms(0.5),
                 p99_ms: self.quantile_ms(0.99),
-                max_ms: self.lateness_max_us as f64 / 1000.0,
-                ticks: self.ticks,
+                max_ms: self.lateness.max_ns() as f64 / 1e6,
+                ticks: self.lateness.count(),
             },
             seats: self
                 .seats
@@ -154,5 +135,27 @@ impl RoomHealth {
                 .collect(),
             trials: self.trials.clone(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::rooms::{RoomDefaults, demo_spec};
+
+    #[test]
+    fn lateness_quantiles_bound_the_ticks_and_keep_the_worst() {
+        let mut h = RoomHealth::new(1, &demo_spec(RoomDefaults { grace_s: 30.0, idle_s: 60.0 }));
+        assert_eq!((h.view().lateness.p99_ms, h.view().lateness.ticks), (0.0, 0));
+        for _ in 0..98 {
+            h.record_lateness(Duration::from_micros(300));
+        }
+        h.record_lateness(Duration::from_millis(12));
+        h.record_lateness(Duration::from_secs(9)); // past the histogram's range: the worst is still exact
+        let l = h.view().lateness;
+        assert_eq!(l.ticks, 100);
+        assert!(l.p50_ms >= 0.3 && l.p50_ms <= 0.3 * 1.04, "{l:?}");
+        assert!(l.p99_ms >= 12.0 && l.p99_ms <= 12.0 * 1.04, "{l:?}");
+        assert_eq!(l.max_ms, 9000.0);
     }
 }
