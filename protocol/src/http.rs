@@ -840,6 +840,9 @@ pub struct ModelView {
     pub sha256: String,
     /// Decision time, measured at load.
     pub decision_us: DecisionTimes,
+    /// A `corral-obs-v2` model's keep-or-switch period between events, s (its card's);
+    /// `null` for a v1 model, which decides at every 0.25 s decision tick.
+    pub decision_period_s: Option<f64>,
     /// The model card, whole.
     pub card: Json,
     /// What the admin's table shows of it.

@@ -33,9 +33,9 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from ._corral import N_ACTIONS, OBS_DIM_V2, run_trials
+from ._corral import DECISION_PERIOD_S, N_ACTIONS, OBS_DIM_V2, check_decision_period, run_trials
 from .export import card_path
-from .train_v2 import Net, build_net, export, mlp_from_onnx, score, validate, verify
+from .train_v2 import Net, build_net, card_period, export, mlp_from_onnx, score, validate, verify
 
 
 class Ensemble(nn.Module):
@@ -216,12 +216,13 @@ def member(path: Path) -> tuple[nn.Module, dict]:
             ens = ensemble_from_onnx(path)
             shapes = ens.member_shapes()
             info = {"file": str(path), "run": None, "label": card.get("name"), "members": len(shapes),
-                    "hidden": shapes[0][0], "layers": shapes[0][1], "sha256": digest(path), "algorithm": card["training"]["algorithm"]}
+                    "hidden": shapes[0][0], "layers": shapes[0][1], "sha256": digest(path), "algorithm": card["training"]["algorithm"],
+                    "decision_period_s": card_period(path)}
             return ens, info
         actor = mlp_from_onnx(path)
         lins = [x for x in actor if isinstance(x, nn.Linear)]
         info = {"file": str(path), "run": None, "label": card.get("name"), "hidden": lins[0].out_features, "layers": len(lins) - 1,
-                "sha256": digest(path), "algorithm": card.get("training", {}).get("algorithm")}
+                "sha256": digest(path), "algorithm": card.get("training", {}).get("algorithm"), "decision_period_s": card_period(path)}
         return actor, info
     run = path.parent.parent
     state_file = run / "state.pt"
@@ -242,6 +243,7 @@ def member(path: Path) -> tuple[nn.Module, dict]:
         "hidden": st.get("hidden", 128),
         "layers": st.get("layers", 2),
         "sha256": digest(path),
+        "decision_period_s": float(st.get("decision_period_s", DECISION_PERIOD_S)),
     }
     if st.get("members"):
         info["members"] = len(st["members"])
@@ -269,6 +271,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--name", default=None, help="model name (default: hs-drl / sp-drl)")
     ap.add_argument("--validation", default=None, help="random:N:SEED: play the ensemble, each member and SCA + SCA there")
     ap.add_argument("--time-limit", type=float, default=300.0)
+    ap.add_argument("--decision-period", type=float, default=None,
+                    help="the ensemble's keep-or-switch period, s (written into its card); default the members' (they must agree)")
     args = ap.parse_args(argv)
     if args.validation is not None:
         parts = args.validation.split(":")
@@ -299,6 +303,15 @@ def main(argv=None) -> dict:
     if len({digest(p) for p in args.members}) != len(args.members):
         raise SystemExit("a member is named twice (the same file, or a copy of it)")
     actors, infos = zip(*(member(p) for p in args.members))
+    periods = sorted({i["decision_period_s"] for i in infos})
+    if args.decision_period is None and len(periods) > 1:
+        raise SystemExit(f"the members were trained with different keep-or-switch periods ({', '.join(f'{p:g} s' for p in periods)}): "
+                         "name the ensemble's with --decision-period")
+    period = args.decision_period if args.decision_period is not None else periods[0]
+    try:
+        check_decision_period(period)
+    except ValueError as e:
+        raise SystemExit(f"--decision-period: {e}") from None
     mlps = flatten(actors)
     ens = Ensemble(mlps).eval()
     name = args.name or f"{args.mode}-drl"
@@ -321,7 +334,7 @@ def main(argv=None) -> dict:
     }
 
     holder = SimpleNamespace(actor=ens)  # train_v2.export and verify take a net with `.actor`
-    card = export(holder, args.out, name, args.mode, training)
+    card = export(holder, args.out, name, args.mode, training, decision_period_s=period)
     rng = np.random.default_rng(0)
     probe = rng.normal(0, 0.5, size=(512, OBS_DIM_V2)).astype(np.float32)
     masks = rng.random((512, N_ACTIONS)) < 0.6

@@ -211,7 +211,8 @@ class EventHerdingEnv(gym.Env):
     Gymnasium env over `EventVecEnv` (one world).
 
     One step = from one decision of the learned herder to its next (an event: no target,
-    an escape, the 2 s "keep or switch" check) or to the episode's end; the reward is
+    an escape, the periodic "keep or switch" check, every `decision_period_s`: 2 s unless
+    told) or to the episode's end; the reward is
     everything the team earned meanwhile (-1/60 per simulated second and the shaping),
     `info["dt_s"]` the simulated seconds it covered (discount with `gamma ** dt_s`),
     `info["action_mask"]` the allowed actions (int8). The step that ends an episode
@@ -221,12 +222,13 @@ class EventHerdingEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, conditions=("C",), partner: str = "sca", time_limit_s: float = 300.0, seed: int = 0, render_mode=None):
+    def __init__(self, conditions=("C",), partner: str = "sca", time_limit_s: float = 300.0, seed: int = 0, render_mode=None,
+                 decision_period_s: float = 2.0):
         _check_render_mode(self, render_mode)
         self.render_mode = None
         self.observation_space = observation_space_v2()
         self.action_space = action_space()
-        self._args = dict(conditions=_condition_list(conditions), time_limit_s=time_limit_s, partner=partner)
+        self._args = dict(conditions=_condition_list(conditions), time_limit_s=time_limit_s, partner=partner, decision_period_s=decision_period_s)
         self._rust = EventVecEnv("hs", 1, seed=seed, **self._args)
         self._mask = np.ones(N_ACTIONS, dtype=bool)
         self._needs_reset = True

@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ._corral import run_trials
-from .export import card_path
+from ._corral import LAYOUT_VERSION_V2, run_trials
+from .export import card_path, decision_period
 
 
 def summarise(trials: list[dict], model_slots: list[list[int]], time_limit_s: float) -> dict:
@@ -75,7 +75,7 @@ def evaluate(
         "sca_with_sca": [(["sca", "sca"], [])],
     }
     results = {}
-    jobs = [(name, p, slots) for name, runs in pairings.items() for p, slots in runs]
+    jobs = [(name, p, slots) for name, plays in pairings.items() for p, slots in plays]
     by_name: dict[str, tuple[list, list]] = {name: ([], []) for name in pairings}
     runs: dict[str, list[list[float]]] = {name: [] for name in pairings}  # completion times per run, row order
     for name, policies, slots in tqdm(jobs, desc="evaluate", unit="pairing", disable=not progress):
@@ -92,6 +92,10 @@ def evaluate(
     results["conditions"] = conditions
     results["time_limit_s"] = time_limit_s
     results["profile"] = profile
+    # The figures hold for the keep-or-switch period the card names now (corral.retime changes it).
+    card = json.loads(card_path(Path(model)).read_text())
+    if card.get("observation", {}).get("version") == LAYOUT_VERSION_V2:
+        results["decision_period_s"] = decision_period(card)
     return results
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ._corral import CARD_FORMAT, N_ACTIONS, OBS_DIM, OnnxPolicy, layout
+from ._corral import CARD_FORMAT, DECISION_PERIOD_S, N_ACTIONS, OBS_DIM, OnnxPolicy, layout
 
 #: The opset every model is exported with (torch's exporter; tract 0.23 and onnxruntime read it).
 OPSET = 18
@@ -45,6 +45,12 @@ def logits_net(policy) -> torch.nn.Module:
 
 def card_path(model: Path) -> Path:
     return model.with_name(model.name.removesuffix(".onnx") + ".card.json")
+
+
+def decision_period(card: dict) -> float:
+    """The keep-or-switch period a v2 card names, s ([`DECISION_PERIOD_S`] where it names
+    none, as the simulator reads it)."""
+    return float(card.get("observation", {}).get("decision_period_s") or DECISION_PERIOD_S)
 
 
 def export(policy, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None,

@@ -8,7 +8,7 @@ planning co-herder `plan`, then PPO fine-tuning with a per-second discount.
 
 (also `python -m corral.train --layout v2 ...`). The environment is `sim::event_env`
 (through `corral._corral.EventVecEnv`): a learned herder decides at events only (no
-target, an escape, the 2 s "keep or switch" check), each step reports the simulated
+target, an escape, the periodic "keep or switch" check: every 2 s, or `--decision-period`), each step reports the simulated
 seconds it covered (`dt_s`), and the reward is in time (-1/60 per simulated second, +0.1
 per containment, -0.2 per escape, divided by the number of TAs).
 
@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import csv
 import hashlib
+import io
 import json
 import platform
 import statistics
@@ -48,7 +49,7 @@ from torch import nn
 from tqdm import tqdm
 
 from . import export as onnx_export
-from ._corral import LAYOUT_VERSION_V2, N_ACTIONS, OBS_DIM_V2, EventVecEnv, OnnxPolicy, layout, run_trials
+from ._corral import DECISION_PERIOD_S, LAYOUT_VERSION_V2, check_decision_period, N_ACTIONS, OBS_DIM_V2, EventVecEnv, OnnxPolicy, layout, run_trials
 
 card_path = onnx_export.card_path
 
@@ -170,9 +171,17 @@ def act(net: Net, obs: np.ndarray, masks: np.ndarray, sample: bool, rng: np.rand
 # ---------------------------------------------------------------- export and checks
 
 
-def export(net: Net, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None) -> dict:
-    """The actor as a v2 model with its card (`corral.export`)."""
-    return onnx_export.export(net.actor, path, name, mode, training, evaluation, obs_dim=OBS_DIM_V2, observation=layout(LAYOUT_VERSION_V2))
+def export(net: Net, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None,
+           decision_period_s: float = DECISION_PERIOD_S) -> dict:
+    """The actor as a v2 model with its card (`corral.export`); the card names the
+    "keep or switch" period the model was trained with, which the server then uses."""
+    observation = {**layout(LAYOUT_VERSION_V2), "decision_period_s": decision_period_s}
+    return onnx_export.export(net.actor, path, name, mode, training, evaluation, obs_dim=OBS_DIM_V2, observation=observation)
+
+
+def card_period(path: Path) -> float:
+    """The "keep or switch" period a v2 model's card names (2 s where it names none)."""
+    return onnx_export.decision_period(json.loads(card_path(path).read_text()))
 
 
 def verify(path: Path, net: Net, obs: np.ndarray, masks: np.ndarray) -> dict:
@@ -409,7 +418,7 @@ def ppo_update(net: Net, opt_actor, opt_critic, b: dict, adv, ret, args, actor_o
                 nn.utils.clip_grad_norm_(net.actor.parameters(), 0.5)
                 opt_actor.step()
                 stats["clip_frac"] = float(((ratio - 1).abs() > args.clip).float().mean())
-                stats["kl"] = float((old[idx] - logp).mean())
+                stats["kl"] = float((old[idx] - logp).mean().detach())
     return stats
 
 
@@ -428,9 +437,10 @@ DATA_FORMAT = "corral-dagger-data-1"
 
 
 def save_dagger_data(path: Path, data: tuple, meta: dict) -> Path:
-    """Writes DAgger labels (observations, masks, the teacher's choices and, where kept,
-    what each action costs) with what they are labels of (`meta`: layout, mode, teacher
-    and its settings), so that later runs can aggregate them (`--dagger-data`)."""
+    """Writes DAgger labels (observations, masks, the teacher's choices and what each
+    action costs) with what they are labels of (`meta`: layout, mode, teacher and its
+    settings; the run's keep-or-switch period for the record), so that later runs can
+    aggregate them (`--dagger-data`)."""
     arrays = dict(zip(("obs", "masks", "labels", "costs"), data))
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez_compressed(tmp, **arrays, meta=np.array(json.dumps({"format": DATA_FORMAT, "labels": int(len(data[0])), **meta})))
@@ -449,12 +459,13 @@ def load_dagger_data(paths: list[Path], expect: dict) -> tuple[tuple, list[dict]
         f = given / DATA_FILE if given.is_dir() else given
         if not f.is_file():
             raise SystemExit(f"--dagger-data {given}: no such file" + (f" (no {DATA_FILE} in the directory: its DAgger phase has not ended?)" if given.is_dir() else ""))
-        digest = hashlib.sha256(f.read_bytes()).hexdigest()
+        raw = f.read_bytes()  # read once: hashed, then loaded from the same bytes
+        digest = hashlib.sha256(raw).hexdigest()
         if digest in seen:
             raise SystemExit(f"--dagger-data {given}: named twice (the same labels would count double)")
         seen.add(digest)
         try:
-            with np.load(f, allow_pickle=False) as z:
+            with np.load(io.BytesIO(raw), allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
             meta = json.loads(str(arrays.pop("meta")))
         except (OSError, ValueError, KeyError) as e:
@@ -490,6 +501,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--conditions", nargs="+", default=None, help="training starts (default random:50000:SEED)")
     ap.add_argument("--validation", default=None, help="checkpoint selection starts (default random:48:SEED+1000; never the evaluation file)")
     ap.add_argument("--time-limit", type=float, default=300.0)
+    ap.add_argument("--decision-period", type=float, default=None,
+                    help="seconds between the learned herder's periodic keep-or-switch checks (0.25 to 30; written into the card, "
+                         "which the server follows); default 2, or the --init model's card's")
     ap.add_argument("--teacher", choices=["plan", "sca"], default="plan")
     ap.add_argument("--teacher-plan", default=None,
                     help='the teacher plan\'s settings as JSON (PlanParams), e.g. \'{"samples": 4, "rollout_noise": 0.02}\': each candidate judged over 4 nearby futures')
@@ -537,17 +551,30 @@ def main(argv=None) -> dict:
     name = args.name or f"{args.mode}-drl"
     out: Path = args.out
     (out / "candidates").mkdir(parents=True, exist_ok=True)
-    env = EventVecEnv(args.mode, args.envs, args.conditions, seed=args.seed, time_limit_s=args.time_limit)
+    # A resumed run's state, read once (it holds the DAgger data: it can be large).
+    saved = torch.load(out / "state.pt", weights_only=False) if args.resume and (out / "state.pt").exists() else None
+    if saved is not None:
+        # The period is the run's: a resumed run keeps it (refused if --decision-period says another).
+        saved_period = float(saved.get("decision_period_s", DECISION_PERIOD_S))
+        if args.decision_period is not None and args.decision_period != saved_period:
+            raise SystemExit(f"--decision-period {args.decision_period}: this run trains with {saved_period} s; a resumed run keeps it")
+        args.decision_period = saved_period
+    elif args.decision_period is None:
+        args.decision_period = card_period(args.init) if args.init is not None and args.init.suffix == ".onnx" and card_path(args.init).exists() else DECISION_PERIOD_S
+    try:
+        check_decision_period(args.decision_period)
+    except ValueError as e:
+        raise SystemExit(f"--decision-period: {e}") from None
+    env = EventVecEnv(args.mode, args.envs, args.conditions, seed=args.seed, time_limit_s=args.time_limit, decision_period_s=args.decision_period)
     if args.teacher_plan is not None:
         env.teacher_plan = args.teacher_plan
     members = None  # an ensemble actor's members, (hidden, layers) each
-    if args.resume and (out / "state.pt").exists():
+    if saved is not None:
         # The network's size is the run's: a resumed run keeps it whatever --hidden / --layers say.
-        saved = torch.load(out / "state.pt", weights_only=False)
         args.hidden, args.layers = int(saved.get("hidden", 128)), int(saved.get("layers", 2))
         members = saved.get("members")
     init = None
-    if args.init is not None and not (args.resume and (out / "state.pt").exists()):
+    if args.init is not None and saved is None:
         from .ensemble import ensemble_from_onnx, is_ensemble_model
 
         if args.init.suffix == ".onnx" and not card_path(args.init).exists():
@@ -586,10 +613,10 @@ def main(argv=None) -> dict:
     opt_actor = torch.optim.Adam(net.actor.parameters(), lr=args.lr)
     opt_critic = torch.optim.Adam(net.critic.parameters(), lr=args.critic_lr)
     rng = np.random.default_rng(args.seed)
-    st = {"hidden": args.hidden, "layers": args.layers, "members": members, "phase": "dagger", "round": 0, "ppo_steps": 0, "data": None, "candidates": [], "curve": [], "dagger": [], "wall_s": 0.0,
+    st = {"hidden": args.hidden, "layers": args.layers, "members": members, "decision_period_s": args.decision_period, "phase": "dagger", "round": 0, "ppo_steps": 0, "data": None, "candidates": [], "curve": [], "dagger": [], "wall_s": 0.0,
           "init": init}
-    if args.resume and (out / "state.pt").exists():
-        st = torch.load(out / "state.pt", weights_only=False)
+    if saved is not None:
+        st = saved
         net.load_state_dict(st["net"])
         opt_actor.load_state_dict(st["opt_actor"])
         opt_critic.load_state_dict(st["opt_critic"])
@@ -624,7 +651,7 @@ def main(argv=None) -> dict:
 
     def candidate(label: str, steps: int):
         path = out / "candidates" / f"{name}-{label}.onnx"
-        export(net, path, name, args.mode, {"candidate": label})
+        export(net, path, name, args.mode, {"candidate": label}, decision_period_s=args.decision_period)
         r = validate(path, args.mode, args.validation, args.time_limit)
         row = {"label": label, "ppo_steps": steps, "path": str(path), "state": {k: v.clone() for k, v in net.state_dict().items()}, **r}
         st["candidates"].append(row)
@@ -657,7 +684,8 @@ def main(argv=None) -> dict:
         if data is not None and len(data) == 4 and len(data[0]) > st.get("labels_loaded", 0):
             # The run's own labels (not those it loaded), for later runs to aggregate.
             k0 = st.get("labels_loaded", 0)
-            save_dagger_data(out / DATA_FILE, tuple(d[k0:] for d in data), {**problem, "run": str(out), "seed": args.seed, "conditions": args.conditions})
+            save_dagger_data(out / DATA_FILE, tuple(d[k0:] for d in data), {**problem, "run": str(out), "seed": args.seed, "conditions": args.conditions,
+                                                                                 "decision_period_s": args.decision_period})
         st["phase"] = "warmup"
         st["data"] = None
         env.reset(int(rng.integers(2**63)))
@@ -716,7 +744,8 @@ def main(argv=None) -> dict:
                    f"fitted as one; a {args.layers}x{args.hidden} critic; sorted TA slots" if members
                    else f"MLP {args.layers}x{args.hidden} tanh, separate actor and critic; sorted TA slots"),
         "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[args.mode],
-        "environment": "sim::event_env: decisions at events (no target, escape, 2 s check), keep by default",
+        "environment": f"sim::event_env: decisions at events (no target, escape, {args.decision_period:g} s check), keep by default",
+        "decision_period_s": args.decision_period,
         "reward": {"per_second": -1 / 60, "contained": "0.1 / N_TA", "escaped": "-0.2 / N_TA"},
         "seed": args.seed,
         "worlds": args.envs,
@@ -739,7 +768,7 @@ def main(argv=None) -> dict:
         },
     }
     onnx_path = out / f"{name}.onnx"
-    card = export(net, onnx_path, name, args.mode, training)
+    card = export(net, onnx_path, name, args.mode, training, decision_period_s=args.decision_period)
     d = env.observe()
     probe = np.concatenate([d["obs"], rng.normal(0, 0.5, size=(256, OBS_DIM_V2)).astype(np.float32)])
     pm = np.concatenate([d["masks"], np.ones((256, N_ACTIONS), dtype=bool)])

@@ -256,6 +256,12 @@ impl OnnxPolicy {
         Ok(Array1::from(out).into_pyarray(py))
     }
 
+    /// A v2 model's keep-or-switch period, s (its card's, else 2); `None` for a v1 model.
+    #[getter]
+    fn decision_period_s(&self) -> Option<f64> {
+        self.model.decision_period_s()
+    }
+
     /// The model's card, as a dict.
     fn card<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let json = serde_json::to_string(self.model.card()).map_err(err)?;
@@ -273,7 +279,8 @@ fn observations(obs: &PyReadonlyArray2<'_, f32>, dim: usize) -> PyResult<Vec<Vec
 
 /// A selector that counts how often its choices equal SCA's on the same scene.
 /// Also counts at decision events only (the v2 clock's events: no target, an escape, the
-/// 2 s check), where a choice can matter; `tally` is (agree, all, agree at events, events).
+/// periodic check, at the slot's model's period or else 2 s), where a choice can matter;
+/// `tally` is (agree, all, agree at events, events).
 struct Agreement {
     inner: Box<dyn TargetSelector>,
     sca: Heuristic,
@@ -325,6 +332,16 @@ fn slot_policies(policies: &[String]) -> PyResult<Vec<SlotPolicy>> {
 }
 
 impl SlotPolicy {
+    /// The period of the "keep or switch" check agreement at events is counted at: a v2
+    /// model's own, else [`v2::DECISION_PERIOD_S`].
+    fn decision_period_s(&self) -> f64 {
+        match self {
+            Self::Onnx(m) => m.decision_period_s(),
+            _ => None,
+        }
+        .unwrap_or(v2::DECISION_PERIOD_S)
+    }
+
     /// A fresh selector for one trial under `model`'s rules.
     fn selector(&self, model: &ModelParams) -> PyResult<Box<dyn TargetSelector>> {
         Ok(match self {
@@ -364,7 +381,7 @@ fn run_trials<'py>(
             selectors.push(Box::new(Agreement {
                 inner,
                 sca: Heuristic::new(PolicyKind::Sca, &selection),
-                clock: v2::EventClock::new(world.dt),
+                clock: v2::EventClock::with_period(world.dt, slot.decision_period_s()),
                 tally,
             }));
         }
@@ -471,6 +488,13 @@ fn play_trials<'py>(
     Ok(out)
 }
 
+/// `period_s` if a v2 model may check "keep or switch" that often (0.25 to 30 s), else a
+/// ValueError saying so: the bounds the server applies to a card.
+#[pyfunction]
+fn check_decision_period(period_s: f64) -> PyResult<f64> {
+    v2::check_period(period_s).map_err(err)
+}
+
 /// An observation layout this build encodes, as a dict (written into every card):
 /// `corral-obs-v1` (the default) or `corral-obs-v2`.
 #[pyfunction]
@@ -509,7 +533,7 @@ struct EventVecEnv {
 #[pymethods]
 impl EventVecEnv {
     #[new]
-    #[pyo3(signature = (mode, n_worlds, conditions = vec!["C".to_string()], seed = 0, time_limit_s = 300.0, partner = "sca", profile = "improved", per_second = -1.0 / 60.0, contained = 0.1, escaped = -0.2))]
+    #[pyo3(signature = (mode, n_worlds, conditions = vec!["C".to_string()], seed = 0, time_limit_s = 300.0, partner = "sca", profile = "improved", per_second = -1.0 / 60.0, contained = 0.1, escaped = -0.2, decision_period_s = v2::DECISION_PERIOD_S))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         mode: &str,
@@ -522,6 +546,7 @@ impl EventVecEnv {
         per_second: f64,
         contained: f64,
         escaped: f64,
+        decision_period_s: f64,
     ) -> PyResult<Self> {
         let model = profile.parse::<Profile>().map_err(err)?.params();
         let world = model.world.clone();
@@ -545,8 +570,14 @@ impl EventVecEnv {
             reward: RewardParams::default(),
         };
         let reward = TimeReward { per_second, contained, escaped };
-        let inner = EventEnv::new(config.clone(), reward.clone(), n_worlds).map_err(err)?;
+        let inner = EventEnv::with_period(config.clone(), reward.clone(), n_worlds, decision_period_s).map_err(err)?;
         Ok(Self { inner, config, reward, n_worlds })
+    }
+
+    /// The learned herders' "keep or switch" period, s (write it into the card).
+    #[getter]
+    fn decision_period_s(&self) -> f64 {
+        self.inner.decision_period_s()
     }
 
     #[getter]
@@ -569,7 +600,8 @@ impl EventVecEnv {
     fn reset<'py>(&mut self, py: Python<'py>, seed: Option<u64>) -> PyResult<Bound<'py, PyDict>> {
         self.config.seed = seed.unwrap_or_else(|| self.config.seed.wrapping_add(0x9E37_79B9_7F4A_7C15));
         let plan = self.inner.teacher_plan().clone();
-        self.inner = EventEnv::new(self.config.clone(), self.reward.clone(), self.n_worlds).map_err(err)?;
+        let period = self.inner.decision_period_s();
+        self.inner = EventEnv::with_period(self.config.clone(), self.reward.clone(), self.n_worlds, period).map_err(err)?;
         self.inner.set_teacher_plan(plan);
         self.observe(py)
     }
@@ -991,6 +1023,7 @@ fn _corral(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_trials, m)?)?;
     m.add_function(wrap_pyfunction!(play_trials, m)?)?;
     m.add_function(wrap_pyfunction!(layout, m)?)?;
+    m.add_function(wrap_pyfunction!(check_decision_period, m)?)?;
     m.add_function(wrap_pyfunction!(offline_policies, m)?)?;
     m.add_function(wrap_pyfunction!(engagement_order, m)?)?;
     m.add_function(wrap_pyfunction!(predict_orders, m)?)?;
@@ -1004,5 +1037,6 @@ fn _corral(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("LAYOUT_VERSION", observation::LAYOUT_VERSION)?;
     m.add("LAYOUT_VERSION_V2", v2::LAYOUT_VERSION)?;
     m.add("OBS_DIM_V2", v2::OBS_DIM)?;
+    m.add("DECISION_PERIOD_S", v2::DECISION_PERIOD_S)?;
     Ok(())
 }

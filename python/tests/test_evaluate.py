@@ -38,3 +38,20 @@ def test_evaluate_reports_an_interval_around_each_median_and_writes_it_to_the_ca
     assert "95% CI" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="--ci"):
         main([str(model), "--ci", "-1"])
+
+
+def test_the_figures_name_the_period_they_were_measured_at(tmp_path):
+    from corral.retime import retime
+
+    model = tmp_path / "hs-drl.onnx"
+    model.write_bytes((MODELS / "hs-drl.onnx").read_bytes())
+    (tmp_path / "hs-drl.card.json").write_text((MODELS / "hs-drl.card.json").read_text())
+    shipped = json.loads((MODELS / "hs-drl.card.json").read_text())["evaluation"]
+    at_1 = main([str(model), "--conditions", "C"])
+    assert at_1["decision_period_s"] == shipped["decision_period_s"] == 1.0
+    assert at_1["partner_sca"]["median_completion_s"] == shipped["partner_sca"]["median_completion_s"]
+    retime(model, 2.0)
+    at_2 = main([str(model), "--conditions", "C"])
+    assert at_2["decision_period_s"] == 2.0
+    assert at_2["partner_sca"]["decision_events"] < at_1["partner_sca"]["decision_events"]
+    assert at_2["partner_sca"]["median_completion_s"] != at_1["partner_sca"]["median_completion_s"]

@@ -83,6 +83,9 @@ pub enum EnvError {
     /// The action array had the wrong length or an action out of range.
     #[error("{0}")]
     BadActions(String),
+    /// The v2 "keep or switch" period is out of bounds ([`crate::observation::v2::check_period`]).
+    #[error("{0}")]
+    BadPeriod(String),
 }
 
 /// The action a learned herder's selector returns when asked, set from outside.

@@ -1,6 +1,7 @@
 //! The v2 training environment (issue 16): like [`crate::env::VecEnv`] many worlds
 //! stepped in one call, but a learned herder decides at *events* only
-//! ([`v2::EventClock`]: no target, an escape, the 2 s "keep or switch" check) and keeps
+//! ([`v2::EventClock`]: no target, an escape, the periodic "keep or switch" check, every
+//! 2 s unless [`EventEnv::with_period`] says otherwise) and keeps
 //! its target at every other 0.25 s decision tick, exactly as a `corral-obs-v2` model
 //! does in the server ([`crate::onnx::OnnxSelector`]). One environment step runs every
 //! world to the next event of any of its learned herders.
@@ -149,11 +150,22 @@ pub struct EventEnv {
     per_world: usize,
     sca: Heuristic,
     planner: Planner,
+    /// The learned herders' "keep or switch" period, s.
+    period_s: f64,
 }
 
 impl EventEnv {
-    /// `n_worlds` worlds, each at the first decision of its first episode.
-    pub fn new(mut config: EnvConfig, reward: TimeReward, n_worlds: usize) -> Result<Self, EnvError> {
+    /// `n_worlds` worlds, each at the first decision of its first episode; the learned
+    /// herders check every [`v2::DECISION_PERIOD_S`].
+    pub fn new(config: EnvConfig, reward: TimeReward, n_worlds: usize) -> Result<Self, EnvError> {
+        Self::with_period(config, reward, n_worlds, v2::DECISION_PERIOD_S)
+    }
+
+    /// [`EventEnv::new`] with the learned herders' "keep or switch" check every
+    /// `period_s` s (a model trained here runs with that period in its card); refused
+    /// outside [`v2::check_period`]'s bounds.
+    pub fn with_period(mut config: EnvConfig, reward: TimeReward, n_worlds: usize, period_s: f64) -> Result<Self, EnvError> {
+        let period_s = v2::check_period(period_s).map_err(EnvError::BadPeriod)?;
         if n_worlds == 0 {
             return Err(EnvError::NoWorlds);
         }
@@ -171,7 +183,7 @@ impl EventEnv {
         // itself in self-play (it keeps a TA the shared-target rule takes away).
         let others_yield = matches!(config.mode, Mode::HumanSensitive { .. });
         let planner = Planner::new(config.model(), PlanParams { others_yield, ..PlanParams::default() });
-        let mut env = Self { slots: Vec::with_capacity(n_worlds), config, reward, per_world, sca, planner };
+        let mut env = Self { slots: Vec::with_capacity(n_worlds), config, reward, per_world, sca, planner, period_s };
         for w in 0..n_worlds {
             let rng = Pcg64Mcg::seed_from_u64(env.config.seed ^ (w as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             let slot = env.new_episode(rng);
@@ -191,6 +203,11 @@ impl EventEnv {
     /// The teacher's `plan` settings.
     pub fn teacher_plan(&self) -> &PlanParams {
         self.planner.params()
+    }
+
+    /// The learned herders' "keep or switch" period, s.
+    pub fn decision_period_s(&self) -> f64 {
+        self.period_s
     }
 
     /// Learned agents per world.
@@ -232,7 +249,7 @@ impl EventEnv {
             agents.push(Agent {
                 herder: h,
                 answer: a.clone(),
-                clock: v2::EventClock::new(dt),
+                clock: v2::EventClock::with_period(dt, self.period_s),
                 reason: None,
                 chasing: Vec::new(),
                 current: None,

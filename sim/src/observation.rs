@@ -54,6 +54,11 @@ pub struct ObservationLayout {
     pub velocity_scale: f64,
     /// Number of actions, and what each means.
     pub actions: Vec<String>,
+    /// `corral-obs-v2` only: the "keep or switch" check comes this often, s of simulated
+    /// time ([`v2::EventClock`]); absent means [`v2::DECISION_PERIOD_S`] (cards written
+    /// before the setting existed). [`v2::check_period`] bounds it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decision_period_s: Option<f64>,
 }
 
 impl ObservationLayout {
@@ -75,6 +80,7 @@ impl ObservationLayout {
             position_scale: half_width,
             velocity_scale: VELOCITY_SCALE,
             actions,
+            decision_period_s: None,
         }
     }
 }
@@ -177,8 +183,26 @@ pub mod v2 {
     pub const TA_FEATURES: usize = 14;
     /// Length of an observation.
     pub const OBS_DIM: usize = GLOBAL + MAX_TARGETS * TA_FEATURES;
-    /// The "keep or switch" check comes this often, s of simulated time.
+    /// The "keep or switch" check comes this often, s of simulated time, unless the
+    /// model's card says otherwise ([`super::ObservationLayout::decision_period_s`]).
     pub const DECISION_PERIOD_S: f64 = 2.0;
+    /// The shortest check period a card may name, s: the world's decision tick (a check
+    /// comes only at one).
+    pub const MIN_PERIOD_S: f64 = 0.25;
+    /// The longest check period a card may name, s.
+    pub const MAX_PERIOD_S: f64 = 30.0;
+
+    /// `period_s` if it is a usable check period ([`MIN_PERIOD_S`] ..= [`MAX_PERIOD_S`]),
+    /// else a message saying what is allowed.
+    pub fn check_period(period_s: f64) -> Result<f64, String> {
+        if period_s.is_finite() && (MIN_PERIOD_S..=MAX_PERIOD_S).contains(&period_s) {
+            Ok(period_s)
+        } else {
+            Err(format!(
+                "decision_period_s {period_s} is not a usable keep-or-switch period: it must be {MIN_PERIOD_S} to {MAX_PERIOD_S} s"
+            ))
+        }
+    }
 
     /// One observation.
     pub type Observation = [f32; OBS_DIM];
@@ -205,9 +229,20 @@ pub mod v2 {
     }
 
     impl EventClock {
-        /// A clock for a world ticking every `dt` s.
+        /// A clock for a world ticking every `dt` s, checking every [`DECISION_PERIOD_S`].
         pub fn new(dt: f64) -> Self {
-            Self { period_ticks: (DECISION_PERIOD_S / dt).round().max(1.0) as u64, last: None, contained: Vec::new() }
+            Self::with_period(dt, DECISION_PERIOD_S)
+        }
+
+        /// A clock for a world ticking every `dt` s, checking every `period_s` s (bound it
+        /// with [`check_period`] first).
+        pub fn with_period(dt: f64, period_s: f64) -> Self {
+            Self { period_ticks: (period_s / dt).round().max(1.0) as u64, last: None, contained: Vec::new() }
+        }
+
+        /// Ticks between two periodic checks.
+        pub fn period_ticks(&self) -> u64 {
+            self.period_ticks
         }
 
         /// Whether the policy decides at this decision tick, and why.
@@ -376,6 +411,7 @@ pub mod v2 {
             position_scale: half_width,
             velocity_scale: VELOCITY_SCALE,
             actions,
+            decision_period_s: Some(DECISION_PERIOD_S),
         }
     }
 }
@@ -483,5 +519,16 @@ mod tests {
         targets[0].contained = false;
         assert_eq!(at(113, &targets)(&mut clock, Some(1)), Some(v2::Reason::Escape));
         assert_eq!(at(125, &targets)(&mut clock, Some(1)), None);
+        // A 1 s period: the check comes at 50 ticks of 20 ms.
+        let mut fast = v2::EventClock::with_period(0.02, 1.0);
+        assert_eq!((fast.period_ticks(), clock.period_ticks()), (50, 100));
+        assert_eq!(at(0, &targets)(&mut fast, None), Some(v2::Reason::NoTarget));
+        assert_eq!(at(49, &targets)(&mut fast, Some(1)), None, "keep until 1 s");
+        assert_eq!(at(50, &targets)(&mut fast, Some(1)), Some(v2::Reason::Periodic));
+        assert_eq!(at(100, &targets)(&mut fast, Some(1)), Some(v2::Reason::Periodic));
+        assert!(v2::check_period(0.25).is_ok() && v2::check_period(30.0).is_ok());
+        assert!(
+            v2::check_period(0.2).is_err() && v2::check_period(f64::NAN).is_err() && v2::check_period(f64::INFINITY).is_err()
+        );
     }
 }

@@ -80,6 +80,7 @@ pub struct OnnxModel {
     plan: Plan,
     card: ModelCard,
     layout: Layout,
+    decision_period_s: Option<f64>,
 }
 
 impl OnnxModel {
@@ -98,6 +99,16 @@ impl OnnxModel {
             Layout::from_version(&obs.version).filter(|l| l.dim() == obs.dim && obs.actions.len() == N_ACTIONS).ok_or_else(
                 || ModelError::Layout(format!("{} ({} features, {} actions)", obs.version, obs.dim, obs.actions.len())),
             )?;
+        let decision_period_s = match (layout, obs.decision_period_s) {
+            (Layout::V1, None) => None,
+            (Layout::V1, Some(_)) => {
+                return Err(ModelError::Card(format!(
+                    "decision_period_s applies to {} only; a {LAYOUT_VERSION} model decides at every decision tick",
+                    v2::LAYOUT_VERSION
+                )));
+            }
+            (Layout::V2, p) => Some(v2::check_period(p.unwrap_or(v2::DECISION_PERIOD_S)).map_err(ModelError::Card)?),
+        };
         let dim = layout.dim();
         let onnx_err = |e: TractError| ModelError::Onnx(format!("{e:#}"));
         let model = tract_onnx::onnx().model_for_read(&mut std::io::Cursor::new(bytes)).map_err(onnx_err)?;
@@ -125,7 +136,13 @@ impl OnnxModel {
             )));
         }
         let plan = model.into_runnable().map_err(onnx_err)?;
-        Ok(Arc::new(Self { plan, card, layout }))
+        Ok(Arc::new(Self { plan, card, layout, decision_period_s }))
+    }
+
+    /// A v2 model's "keep or switch" period, s (its card's, else
+    /// [`v2::DECISION_PERIOD_S`]); `None` for a v1 model.
+    pub fn decision_period_s(&self) -> Option<f64> {
+        self.decision_period_s
     }
 
     /// The card it was loaded with.
@@ -209,7 +226,8 @@ impl OnnxSelector {
         Self::with_dt(model, half_width, crate::params::WorldParams::default().dt)
     }
 
-    /// [`OnnxSelector::new`] for a world ticking every `dt` s (a v2 model's clock).
+    /// [`OnnxSelector::new`] for a world ticking every `dt` s (a v2 model's clock, checking
+    /// every [`OnnxModel::decision_period_s`]).
     pub fn with_dt(model: Arc<OnnxModel>, half_width: f64, dt: f64) -> Result<Self, ModelError> {
         let scale = model.card.observation.position_scale;
         if (scale - half_width).abs() > 1e-9 {
@@ -219,7 +237,8 @@ impl OnnxSelector {
             )));
         }
         let name = format!("onnx:{}@{}", model.card.name, &model.card.sha256[..12.min(model.card.sha256.len())]);
-        Ok(Self { model, name, half_width, error: None, clock: v2::EventClock::new(dt), inferences: 0 })
+        let clock = v2::EventClock::with_period(dt, model.decision_period_s.unwrap_or(v2::DECISION_PERIOD_S));
+        Ok(Self { model, name, half_width, error: None, clock, inferences: 0 })
     }
 }
 

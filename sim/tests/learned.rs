@@ -172,9 +172,10 @@ fn a_failing_model_keeps_its_last_decision_and_the_tick_goes_on() {
 /// v1 models: HS-DRL beside SCA 48/48 and SP-DRL beside itself 24/24, each with a median
 /// under the v1 model's (61.90 s and 69.82 s on this simulator); HS-DRL beside SCA also
 /// under an SCA pair's and under the network distilled from 32 students that it replaced
-/// (57.28 s since the ensemble of six on-policy fine-tunes; that network 57.70 s, the
-/// regret-distilled one before it 58.91 s; SCA + SCA 59.62 s); SP-DRL beside itself within
-/// the issue's 60 s (57.88 s).
+/// (the ensemble of six on-policy fine-tunes: 57.28 s with the 2 s keep-or-switch check,
+/// 56.86 s with the 1 s check its card now names; that network 57.70 s, the
+/// regret-distilled one before it 58.91 s; SCA + SCA 59.62 s) and within the issue's 57 s;
+/// SP-DRL beside itself within the issue's 60 s (57.88 s, the 2 s check).
 #[test]
 fn the_shipped_models_are_v2_and_beat_the_v1_models_they_replaced() {
     let hs = model("models/hs-drl.onnx");
@@ -182,6 +183,7 @@ fn the_shipped_models_are_v2_and_beat_the_v1_models_they_replaced() {
     for m in [&hs, &sp] {
         assert_eq!(m.layout(), corral_sim::onnx::Layout::V2, "{}", m.card().name);
     }
+    assert_eq!((hs.decision_period_s(), sp.decision_period_s()), (Some(1.0), Some(2.0)), "the periods the cards name");
     let mut with_sca = run_c(&[Some(&hs), None]);
     with_sca.extend(run_c(&[None, Some(&hs)]));
     let sp_self = run_c(&[Some(&sp), Some(&sp)]);
@@ -206,6 +208,7 @@ fn the_shipped_models_are_v2_and_beat_the_v1_models_they_replaced() {
         "HS-DRL + SCA {:.2} s: no better than the distilled network it replaced",
         median_completion(&with_sca)
     );
+    assert!(median_completion(&with_sca) <= 57.0, "HS-DRL + SCA {:.2} s (issue 16: at most 57 s)", median_completion(&with_sca));
     assert_eq!(success(&sp_self), 1.0);
     assert!(median_completion(&sp_self) < 69.82);
     assert!(median_completion(&sp_self) <= 60.0, "SP-DRL + SP-DRL {:.2} s (issue 16: at most 60 s)", median_completion(&sp_self));

@@ -38,7 +38,8 @@ fn config(mode: Mode, seed: u64) -> EnvConfig {
 /// Plays world 0's first episode in the env with the model's actions; returns the
 /// episode (duration, decisions) and how it was set up.
 fn play_env(m: &Arc<OnnxModel>, mode: Mode, seed: u64) -> (f64, u64, bool, (usize, u64, Vec<usize>)) {
-    let mut env = EventEnv::new(config(mode, seed), TimeReward::default(), 1).unwrap();
+    let period = m.decision_period_s().unwrap();
+    let mut env = EventEnv::with_period(config(mode, seed), TimeReward::default(), 1, period).unwrap();
     let setup = env.episode_setup(0);
     let (mut obs, mut masks, mut deciding) = env.observe_all();
     loop {
@@ -52,11 +53,79 @@ fn play_env(m: &Arc<OnnxModel>, mode: Mode, seed: u64) -> (f64, u64, bool, (usiz
     }
 }
 
+/// The v2 fixture with `decision_period_s` set to `period` in its card.
+fn with_period(period: serde_json::Value) -> Result<Arc<OnnxModel>, ModelError> {
+    let path = format!("{ROOT}/sim/tests/fixtures/v2-policy.onnx");
+    let bytes = std::fs::read(&path).unwrap();
+    let mut card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(card_path(&path)).unwrap()).unwrap();
+    card["observation"]["decision_period_s"] = period;
+    OnnxModel::load(&bytes, &card.to_string())
+}
+
 #[test]
 fn a_v2_model_decides_in_a_world_as_in_training() {
     let m = model("sim/tests/fixtures/v2-policy.onnx");
     assert_eq!(m.layout(), Layout::V2);
     assert_eq!(m.obs_dim(), 88);
+    // A card without the setting: the 2 s check it was trained with.
+    assert_eq!(m.decision_period_s(), Some(2.0));
+    agrees_with_training(&m);
+}
+
+/// A card's `decision_period_s` is the period the world checks at, and the training env
+/// run with the same period agrees with it trial for trial; a shorter period asks the
+/// model more often.
+#[test]
+fn a_v2_model_with_a_1_s_check_decides_in_a_world_as_in_a_1_s_training_env() {
+    let m1 = with_period(serde_json::json!(1.0)).unwrap();
+    assert_eq!(m1.decision_period_s(), Some(1.0));
+    agrees_with_training(&m1);
+    let m2 = model("sim/tests/fixtures/v2-policy.onnx");
+    let hs = Mode::HumanSensitive { partner: PolicyKind::Sca };
+    let decisions = |m: &Arc<OnnxModel>| (0..6).map(|seed| play_env(m, hs, seed).1).sum::<u64>();
+    let (d1, d2) = (decisions(&m1), decisions(&m2));
+    // Were the card's period ignored, both would play the very same episodes (d1 == d2);
+    // events other than the check (no target, escapes) make it less than twice.
+    assert!(d1 as f64 > 1.15 * d2 as f64, "decisions with a 1 s check {d1}, with 2 s {d2}");
+}
+
+#[test]
+fn a_card_with_an_unusable_decision_period_is_refused() {
+    for bad in [
+        serde_json::json!(0.1),
+        serde_json::json!(0.0),
+        serde_json::json!(-1.0),
+        serde_json::json!(31.0),
+        serde_json::json!(1e300),
+    ] {
+        match with_period(bad.clone()) {
+            Err(e @ ModelError::Card(_)) => {
+                let msg = e.to_string();
+                assert!(msg.contains("decision_period_s") && msg.contains("0.25 to 30 s"), "{bad}: {msg}");
+            }
+            Err(e) => panic!("{bad}: wrong refusal: {e}"),
+            Ok(_) => panic!("{bad}: accepted"),
+        }
+    }
+    let e = with_period(serde_json::json!("1 s")).err().expect("a string period is refused");
+    assert!(matches!(e, ModelError::Card(_)), "{e}");
+    for ok in [0.25, 1.0, 30.0] {
+        assert_eq!(with_period(serde_json::json!(ok)).unwrap().decision_period_s(), Some(ok));
+    }
+    // A v1 model decides at every tick: a period in its card is refused, not ignored.
+    let path = format!("{ROOT}/sim/tests/fixtures/hs-drl-v1.onnx");
+    let bytes = std::fs::read(&path).unwrap();
+    let mut card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(card_path(&path)).unwrap()).unwrap();
+    card["observation"]["decision_period_s"] = serde_json::json!(1.0);
+    let e = OnnxModel::load(&bytes, &card.to_string()).err().expect("refused");
+    assert!(matches!(e, ModelError::Card(_)) && e.to_string().contains("corral-obs-v2 only"), "{e}");
+    // The training env bounds its period the same way.
+    let e = EventEnv::with_period(config(Mode::SelfPlay, 0), TimeReward::default(), 1, 0.1).err().expect("refused");
+    assert!(e.to_string().contains("0.25 to 30 s"), "{e}");
+}
+
+fn agrees_with_training(m: &Arc<OnnxModel>) {
+    let m = m.clone();
     let model_params = Profile::Improved.params();
     let cfg = config(Mode::SelfPlay, 0);
     let mut compared = 0;
@@ -194,7 +263,10 @@ fn decision_times_of_the_shipped_models_and_plan() {
             let timed = Timed {
                 inner,
                 times: times.clone(),
-                clock: corral_sim::observation::v2::EventClock::new(model_params.world.dt),
+                clock: corral_sim::observation::v2::EventClock::with_period(
+                    model_params.world.dt,
+                    m.as_ref().and_then(|m| m.decision_period_s()).unwrap_or(corral_sim::observation::v2::DECISION_PERIOD_S),
+                ),
                 only_events,
             };
             let sel: Vec<Box<dyn TargetSelector>> =

@@ -162,6 +162,10 @@ async fn every_answer_the_web_client_reads_is_its_generated_type() {
         let sca = m.summary.partner_sca.as_ref().expect("the shipped cards are evaluated beside SCA");
         assert_eq!(sca.success_rate, m.card["evaluation"]["partner_sca"]["success_rate"].as_f64(), "{}", m.policy);
         assert_eq!(m.sha256, m.card["sha256"].as_str().unwrap());
+        // The period the card names (the shipped HS-DRL checks every 1 s, SP-DRL every 2 s).
+        let period = m.card["observation"]["decision_period_s"].as_f64().unwrap_or(2.0);
+        assert_eq!(m.decision_period_s, Some(period), "{}", m.policy);
+        assert_eq!(period, if m.policy == "onnx:hs-drl" { 1.0 } else { 2.0 });
     }
     let (_, au) = get(&s, cookie, "/api/admin/audit").await;
     assert!(exactly!(Vec<AuditEntry>, "audit", au).iter().any(|e| e.action == "study_created"));

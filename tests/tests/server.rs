@@ -459,6 +459,8 @@ async fn an_onnx_policy_plays_in_a_room_and_is_recorded_with_its_hash() {
     let agents: serde_json::Value = serde_json::from_str(&agents).unwrap();
     assert_eq!(agents[0]["model_sha256"], sha.as_str(), "{agents}");
     assert_eq!(agents[0]["model_name"], "hs-drl");
+    // The card's keep-or-switch period (not covered by the file's hash) is recorded too.
+    assert_eq!(agents[0]["decision_period_s"], 1.0, "{agents}");
     assert_eq!(agents[1]["policy"], "sca");
     let changes: Vec<(String,)> = sqlx::query_as("SELECT data FROM events WHERE trial_id = ? AND kind = 'target_changed'")
         .bind(id)

@@ -212,6 +212,17 @@ async fn a_human_aa_study_exports_every_participant_trial_with_its_condition_and
     }
     assert!(ticks.iter().any(|r| r["tick"] != "0"), "ticks after the start state are exported");
 
+    // Each learned AA's keep-or-switch period (its card's, not covered by the file's
+    // hash) is in its herder row's parameters.
+    let herders = csv_rows(&tidy.join("trial_herders.csv"));
+    let learned: Vec<_> = herders.iter().filter(|r| r["policy"].starts_with("onnx:")).collect();
+    assert!(!learned.is_empty());
+    for r in &learned {
+        let p: Value = serde_json::from_str(&r["parameters"]).unwrap();
+        assert_eq!(p["decision_period_s"], 1.0, "{r:?}");
+    }
+    assert!(herders.iter().filter(|r| r["policy"] == "sca").all(|r| !r["parameters"].contains("decision_period_s")));
+
     // The participant x trial table answers "who, in which condition, with which AA".
     let pt = csv_rows(&tidy.join("participant_trials.csv"));
     assert_eq!(pt.len(), 12);

@@ -178,10 +178,16 @@ impl Policy {
             Policy::Plan(p) => serde_json::json!({ "policy": "plan", "plan": p }),
             Policy::Onnx(m) => {
                 let card = m.model.card();
-                serde_json::json!({
+                let mut p = serde_json::json!({
                     "policy": self.name(), "model_name": card.name, "model_sha256": m.sha256,
                     "model_mode": card.mode, "observation_layout": card.observation.version,
-                })
+                });
+                // Part of the model though not of its file's hash: how often a v2 model
+                // checks "keep or switch".
+                if let Some(period) = m.model.decision_period_s() {
+                    p["decision_period_s"] = period.into();
+                }
+                p
             }
         }
     }

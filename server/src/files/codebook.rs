@@ -102,7 +102,7 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
             c("policy", "string?", "", "AA target selection: sca, scd, sa, sd, dcz, plan, onnx:NAME"),
             c("model_name", "string?", "", "learned policy: the model card's name"),
             c("model_sha256", "string?", "", "learned policy: SHA-256 of the ONNX file"),
-            c("parameters", "json?", "", "AA: the DPMP, selection (and planner) parameters used"),
+            c("parameters", "json?", "", "AA: DPMP, selection (and planner) parameters; a v2 model's decision_period_s"),
             c("path_length_m", "float", "m", "distance travelled"),
             c("n_engaged", "int", "", "cows it engaged (rows in selection.csv)"),
         ],

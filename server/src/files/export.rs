@@ -187,7 +187,8 @@ pub fn nearest_within(x: f64, y: f64, ts: &[TargetRow], r: f64) -> Option<usize>
     best.map(|(j, _)| j)
 }
 
-/// Policy, model name and hash, parameters of a herder slot from the trial's provenance.
+/// Policy, model name and hash, parameters (a v2 model's keep-or-switch period among
+/// them) of a herder slot from the trial's provenance.
 struct HerderInfo {
     kind: String,
     policy: Option<String>,
@@ -203,7 +204,7 @@ fn herder_info(agents: &str) -> Vec<HerderInfo> {
         .map(|a| {
             let s = |k: &str| a[k].as_str().map(str::to_string);
             let mut params = serde_json::Map::new();
-            for k in ["dpmp", "selection", "plan"] {
+            for k in ["dpmp", "selection", "plan", "decision_period_s"] {
                 if !a[k].is_null() {
                     params.insert(k.into(), a[k].clone());
                 }

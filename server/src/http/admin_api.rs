@@ -206,6 +206,7 @@ pub async fn models(_admin: AdminSession) -> Response {
                     policy: p.name(),
                     sha256: m.sha256.clone(),
                     decision_us: api::DecisionTimes { p50: m.latency_us.0, p99: m.latency_us.1 },
+                    decision_period_s: m.model.decision_period_s(),
                     summary: api::ModelSummary::of(&card.training, &card.evaluation),
                     card: serde_json::to_value(card).unwrap_or_default(),
                 })

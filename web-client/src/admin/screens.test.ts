@@ -85,7 +85,7 @@ describe("rooms, models and replay screens", () => {
     expect(planned).toContain("1.0 / 77.8 µs</span>, plans 5.8 / 38.2 ms <strong class=\"error\">2 late</strong>");
     expect(aa({ calls: 320, decisions: 320, p50_us: 1.0, p99_us: 77.8, max_us: 301, plan: { plans: 236, p50_ms: 5.83, p99_ms: 38.2, max_ms: 38.2, missed: 0 } })).not.toContain("late</strong>");
     const model: ModelView = {
-      policy: EVIL, sha256: "ab".repeat(32), decision_us: { p50: 40, p99: 95.4 }, card: {},
+      policy: EVIL, sha256: "ab".repeat(32), decision_us: { p50: 40, p99: 95.4 }, decision_period_s: 1, card: {},
       summary: { training_mode: EVIL, training_steps: 6000640, partner_sca: { trials: 48, success_rate: 1, median_completion_s: 61.9, sca_agreement: 0.9194 }, partner_self: null },
     };
     const m = modelsTable([model]);
@@ -93,6 +93,8 @@ describe("rooms, models and replay screens", () => {
     expect(m).toContain("100 % / 61.9 s");
     expect(m).toContain("– / –");
     expect(m).toContain("95 µs");
+    expect(m).toContain("keep-or-switch every 1 s");
+    expect(modelsTable([{ ...model, decision_period_s: null }])).toContain("every 0.25 s tick");
   });
   it("replay: the header escapes, and a logged tick becomes a frame", () => {
     const t: TrialReplay = {

@@ -967,6 +967,11 @@ sha256: string,
  */
 decision_us: DecisionTimes, 
 /**
+ * A `corral-obs-v2` model's keep-or-switch period between events, s (its card's);
+ * `null` for a v1 model, which decides at every 0.25 s decision tick.
+ */
+decision_period_s: number | null, 
+/**
  * The model card, whole.
  */
 card: JsonValue, 
