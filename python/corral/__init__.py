@@ -23,6 +23,7 @@ import gymnasium as _gymnasium
 
 from ._corral import (
     CARD_FORMAT,
+    DECISION_PERIOD_S,
     LAYOUT_VERSION,
     LAYOUT_VERSION_V2,
     N_ACTIONS,
@@ -37,6 +38,7 @@ from ._corral import (
 
 __all__ = [
     "CARD_FORMAT",
+    "DECISION_PERIOD_S",
     "LAYOUT_VERSION",
     "LAYOUT_VERSION_V2",
     "N_ACTIONS",

@@ -275,7 +275,8 @@ class EventHerdingParallelEnv(ParallelEnv):
     """The v2 problem in self-play (SP-DRL v2), as a PettingZoo parallel env over
     `EventVecEnv` (one world): `herder_0` and `herder_1`, one policy each or one shared.
 
-    The herders decide at their own events, so a step asks one of them: the one with
+    The herders decide at their own events (no target, an escape, the "keep or switch"
+    check every `decision_period_s`: 2 s unless told), so a step asks one of them: the one with
     `info["deciding"]` True (the Rust env plays a tick herder by herder in slot order, so
     never both at once; two in one tick are asked in two steps, the second of 0 s). Both
     agents stay in `agents`, `observations` and `infos` until the episode ends (PettingZoo's
@@ -290,14 +291,16 @@ class EventHerdingParallelEnv(ParallelEnv):
 
     metadata = {"name": "corral_herding_events_v0", "render_modes": []}
 
-    def __init__(self, conditions=("C",), time_limit_s: float = 300.0, seed: int = 0, render_mode=None):
+    def __init__(self, conditions=("C",), time_limit_s: float = 300.0, seed: int = 0, render_mode=None,
+                 decision_period_s: float = 2.0):
         _check_render_mode(self, render_mode)
         self.render_mode = None
         self.possible_agents = ["herder_0", "herder_1"]
         self.agents = []
         self.observation_spaces = {a: observation_space_v2() for a in self.possible_agents}
         self.action_spaces = {a: action_space() for a in self.possible_agents}
-        self._rust = EventVecEnv("sp", 1, _condition_list(conditions), seed=seed, time_limit_s=time_limit_s)
+        self._rust = EventVecEnv("sp", 1, _condition_list(conditions), seed=seed, time_limit_s=time_limit_s,
+                                 decision_period_s=decision_period_s)
         self._deciding = np.zeros(2, dtype=bool)
         # Per agent: reward and simulated seconds since its previous decision.
         self._reward = np.zeros(2)

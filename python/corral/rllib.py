@@ -63,7 +63,7 @@ from ray.rllib.utils.torch_utils import FLOAT_MIN
 from tqdm import tqdm
 
 from . import export as onnx_export
-from ._corral import LAYOUT_VERSION_V2, OBS_DIM, OBS_DIM_V2, layout
+from ._corral import DECISION_PERIOD_S, LAYOUT_VERSION_V2, OBS_DIM, OBS_DIM_V2, check_decision_period, layout
 from .envs import EventHerdingEnv, EventHerdingParallelEnv, HerdingEnv, HerdingParallelEnv
 
 #: The one policy every learned herder of a world maps to (self-play shares it).
@@ -78,7 +78,8 @@ class HerdingMultiAgentEnv(MultiAgentEnv):
 
     `config`: `mode` ("sp": both herders learned, the PettingZoo env; "hs": one learned
     herder beside `partner`, the Gymnasium env), `layout` ("v1", the default, or "v2"),
-    `conditions`, `time_limit_s`, `partner`, `seed`. Under RLlib `config` is an
+    `conditions`, `time_limit_s`, `partner`, `seed`, and for v2 `decision_period_s` (the
+    "keep or switch" check, 2 s unless told). Under RLlib `config` is an
     `EnvContext`: each env (env runner `worker_index`, sub-env `vector_index`) gets its
     own seed from `seed`, so no two draw the same starts.
 
@@ -104,13 +105,17 @@ class HerdingMultiAgentEnv(MultiAgentEnv):
         seed = int(config.get("seed", 0)) + 100_003 * worker + 1_009 * vector
         conditions = config.get("conditions", ("C",))
         time_limit_s = float(config.get("time_limit_s", 300.0))
+        self.decision_period_s = config.get("decision_period_s")
+        if self.decision_period_s is not None and not v2:
+            raise ValueError("decision_period_s is the v2 layout's (decisions at events); v1 decides every 0.25 s")
+        period = {"decision_period_s": float(self.decision_period_s)} if v2 and self.decision_period_s is not None else {}
         if self.mode == "sp":
-            self.env = (EventHerdingParallelEnv if v2 else HerdingParallelEnv)(conditions=conditions, time_limit_s=time_limit_s, seed=seed)
+            self.env = (EventHerdingParallelEnv if v2 else HerdingParallelEnv)(conditions=conditions, time_limit_s=time_limit_s, seed=seed, **period)
             self.possible_agents = list(self.env.possible_agents)
             inner_obs = {a: self.env.observation_space(a) for a in self.possible_agents}
             inner_act = {a: self.env.action_space(a) for a in self.possible_agents}
         else:
-            self.env = (EventHerdingEnv if v2 else HerdingEnv)(conditions=conditions, partner=config.get("partner", "sca"), time_limit_s=time_limit_s, seed=seed)
+            self.env = (EventHerdingEnv if v2 else HerdingEnv)(conditions=conditions, partner=config.get("partner", "sca"), time_limit_s=time_limit_s, seed=seed, **period)
             self.possible_agents = ["herder_0"]
             inner_obs = {"herder_0": self.env.observation_space}
             inner_act = {"herder_0": self.env.action_space}
@@ -364,21 +369,26 @@ def ppo_config(
     entropy: float = 0.01,
     clip: float = 0.2,
     hidden=(128, 128),
+    decision_period_s: float | None = None,
 ) -> PPOConfig:
     """RLlib's PPO on the new API stack: every agent maps to the one policy `herder`.
-    `layout` v2: the event env and `PerSecondPPOTorchLearner` (`gamma` per simulated
-    second); v1: the 0.25 s env and RLlib's own PPO learner (`gamma` per step)."""
+    `layout` v2: the event env (its keep-or-switch check every `decision_period_s`, 2 s
+    unless told) and `PerSecondPPOTorchLearner` (`gamma` per simulated second); v1: the
+    0.25 s env and RLlib's own PPO learner (`gamma` per step)."""
     if mode not in MODES:
         raise ValueError(f"unknown mode {mode!r}: sp or hs")
     if layout not in LAYOUTS:
         raise ValueError(f"unknown layout {layout!r}: v1 or v2")
+    if decision_period_s is not None and layout != "v2":
+        raise ValueError("decision_period_s is the v2 layout's (decisions at events); v1 decides every 0.25 s")
+    period = {} if decision_period_s is None else {"decision_period_s": check_decision_period(float(decision_period_s))}
     gamma = default_gamma(layout) if gamma is None else gamma
     learner = {"learner_class": PerSecondPPOTorchLearner} if layout == "v2" else {}
     return (
         PPOConfig()
         .environment(
             HerdingMultiAgentEnv,
-            env_config={"mode": mode, "layout": layout, "conditions": list(conditions), "time_limit_s": time_limit_s, "seed": seed, "partner": "sca"},
+            env_config={"mode": mode, "layout": layout, "conditions": list(conditions), "time_limit_s": time_limit_s, "seed": seed, "partner": "sca", **period},
         )
         .framework("torch")
         .env_runners(
@@ -440,13 +450,16 @@ def module_of(algo):
     return algo.get_module(POLICY_ID)
 
 
-def export_onnx(algo_or_module, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None, layout_version: str = "v1") -> dict:
+def export_onnx(algo_or_module, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None, layout_version: str = "v1",
+                decision_period_s: float = DECISION_PERIOD_S) -> dict:
     """The actor to ONNX in the server's format (`corral.export`: obs -> logits, opset 18,
-    dynamic batch) with its card (the observation layout `layout_version`'s); returns the card."""
+    dynamic batch) with its card (the observation layout `layout_version`'s; v2: with the
+    keep-or-switch period it was trained at, as train_v2 writes it); returns the card."""
     module = module_of(algo_or_module) if hasattr(algo_or_module, "get_module") else algo_or_module
     if layout_version == "v2":
+        observation = {**layout(LAYOUT_VERSION_V2), "decision_period_s": float(decision_period_s)}
         return onnx_export.export(ActorLogits(module), Path(path), name, mode, training, evaluation,
-                                  obs_dim=OBS_DIM_V2, observation=layout(LAYOUT_VERSION_V2))
+                                  obs_dim=OBS_DIM_V2, observation=observation)
     return onnx_export.export(ActorLogits(module), Path(path), name, mode, training, evaluation, obs_dim=OBS_DIM)
 
 
@@ -456,14 +469,15 @@ def verify_onnx(path: Path, algo_or_module, obs: np.ndarray, masks: np.ndarray) 
     return onnx_export.verify(Path(path), ActorLogits(module), obs, masks)
 
 
-def probe_observations(mode: str, conditions, seed: int, n_steps: int = 200, layout_version: str = "v1") -> tuple[np.ndarray, np.ndarray]:
+def probe_observations(mode: str, conditions, seed: int, n_steps: int = 200, layout_version: str = "v1",
+                       decision_period_s: float = DECISION_PERIOD_S) -> tuple[np.ndarray, np.ndarray]:
     """Observations (and masks) the policy meets (SCA-driven rollouts of the env of
     `layout_version`; v2: the deciding rows only), plus random ones with every action
     allowed, for the export check."""
     from ._corral import EventVecEnv, VecEnv
 
     if layout_version == "v2":
-        env = EventVecEnv(mode, 4, list(conditions), seed=seed)
+        env = EventVecEnv(mode, 4, list(conditions), seed=seed, decision_period_s=decision_period_s)
         d = env.observe()
         xs, ms = [d["obs"][d["deciding"]]], [d["masks"][d["deciding"]]]
         for _ in range(n_steps):
@@ -574,12 +588,21 @@ def train(args) -> dict:
     gamma = default_gamma(lay) if getattr(args, "gamma", None) is None else args.gamma
     entropy = (0.0 if v2 else 0.01) if getattr(args, "ent_coef", None) is None else args.ent_coef
     hidden, layers = 128, 2
+    period = getattr(args, "decision_period", None)
     if init is not None:
         src = torch.load(init, weights_only=False, map_location="cpu")
         if src.get("members"):
             raise SystemExit(f"--init {init}: its actor is an ensemble of {len(src['members'])} MLPs (train_v2 --init an ensemble); "
                              "RLlib's module is one MLP: name a plain-MLP run's state.pt")
         hidden, layers = int(src.get("hidden", 128)), int(src.get("layers", 2))
+        # The start's own period unless told (a run before the setting: 2 s).
+        period = float(src.get("decision_period_s", DECISION_PERIOD_S)) if period is None else period
+    if v2:
+        period = DECISION_PERIOD_S if period is None else period
+        try:
+            period = check_decision_period(float(period))
+        except ValueError as e:
+            raise SystemExit(f"--decision-period: {e}") from None
     seed = args.seed
     conditions = args.conditions or [f"random:50000:{seed}"]
     name = args.name or f"{mode}-drl"
@@ -605,6 +628,7 @@ def train(args) -> dict:
         entropy=entropy,
         clip=args.clip_range,
         hidden=(hidden,) * layers,
+        decision_period_s=period,
     )
     algo = config.build_algo()
     warm_start = load_train_v2_state(algo, init) if init is not None else None
@@ -660,10 +684,11 @@ def train(args) -> dict:
             "selection": {"chosen": "final", "criterion": "the final policy (no checkpoint selection on the RLlib backend)"},
         }
         if v2:
-            training["environment"] = "sim::event_env: decisions at events (no target, escape, 2 s check), keep by default"
+            training["environment"] = f"sim::event_env: decisions at events (no target, escape, {period:g} s check), keep by default"
+            training["decision_period_s"] = period
         onnx_path = out / f"{name}.onnx"
-        card = export_onnx(algo, onnx_path, name, mode, training, layout_version=lay)
-        obs, masks = probe_observations(mode, conditions, seed, layout_version=lay)
+        card = export_onnx(algo, onnx_path, name, mode, training, layout_version=lay, **({"decision_period_s": period} if v2 else {}))
+        obs, masks = probe_observations(mode, conditions, seed, layout_version=lay, **({"decision_period_s": period} if v2 else {}))
         diffs = verify_onnx(onnx_path, algo, obs, masks)
         card["training"]["export_check"] = diffs
         onnx_export.card_path(onnx_path).write_text(json.dumps(card, indent=2) + "\n")

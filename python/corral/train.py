@@ -199,7 +199,12 @@ def main(argv=None) -> dict:
     ap.add_argument("--num-env-runners", type=int, default=2, help="--backend rllib: Ray env runners (processes, on any node of the cluster)")
     ap.add_argument("--init", type=Path, default=None,
                     help="--backend rllib --layout v2: start from a corral.train_v2 run's weights (DIR/state.pt: DAgger/PPO actor and critic)")
+    ap.add_argument("--decision-period", type=float, default=None,
+                    help="--backend rllib --layout v2: the keep-or-switch check between events, s (0.25-30; default 2, "
+                         "or the --init run's), written on the card as observation.decision_period_s")
     args = ap.parse_args(argv)
+    if args.decision_period is not None and (args.backend != "rllib" or args.layout != "v2"):
+        ap.error("--decision-period is for --layout v2 (decisions at events); v1 decides every 0.25 s")
     if args.backend == "rllib":
         from .rllib import train as train_rllib
 

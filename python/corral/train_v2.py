@@ -503,7 +503,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--time-limit", type=float, default=300.0)
     ap.add_argument("--decision-period", type=float, default=None,
                     help="seconds between the learned herder's periodic keep-or-switch checks (0.25 to 30; written into the card, "
-                         "which the server follows); default 2, or the --init model's card's")
+                         "which the server follows); default 2, or the --init model's card's or run's")
     ap.add_argument("--teacher", choices=["plan", "sca"], default="plan")
     ap.add_argument("--teacher-plan", default=None,
                     help='the teacher plan\'s settings as JSON (PlanParams), e.g. \'{"samples": 4, "rollout_noise": 0.02}\': each candidate judged over 4 nearby futures')
@@ -553,6 +553,8 @@ def main(argv=None) -> dict:
     (out / "candidates").mkdir(parents=True, exist_ok=True)
     # A resumed run's state, read once (it holds the DAgger data: it can be large).
     saved = torch.load(out / "state.pt", weights_only=False) if args.resume and (out / "state.pt").exists() else None
+    # Another run's state named by --init, read once too.
+    init_state = torch.load(args.init, weights_only=False) if saved is None and args.init is not None and args.init.suffix != ".onnx" else None
     if saved is not None:
         # The period is the run's: a resumed run keeps it (refused if --decision-period says another).
         saved_period = float(saved.get("decision_period_s", DECISION_PERIOD_S))
@@ -560,7 +562,13 @@ def main(argv=None) -> dict:
             raise SystemExit(f"--decision-period {args.decision_period}: this run trains with {saved_period} s; a resumed run keeps it")
         args.decision_period = saved_period
     elif args.decision_period is None:
-        args.decision_period = card_period(args.init) if args.init is not None and args.init.suffix == ".onnx" and card_path(args.init).exists() else DECISION_PERIOD_S
+        # The start's own period (a model's card, a run's state; one from before the setting: 2 s).
+        if init_state is not None:
+            args.decision_period = float(init_state.get("decision_period_s", DECISION_PERIOD_S))
+        elif args.init is not None and args.init.suffix == ".onnx" and card_path(args.init).exists():
+            args.decision_period = card_period(args.init)
+        else:
+            args.decision_period = DECISION_PERIOD_S
     try:
         check_decision_period(args.decision_period)
     except ValueError as e:
@@ -598,7 +606,7 @@ def main(argv=None) -> dict:
             weights = fresh | {f"actor.{k}": v for k, v in actor.state_dict().items()}
             init = {**model_init(args.init), "weights": weights}
         else:
-            src = torch.load(args.init, weights_only=False)
+            src = init_state
             label, weights = chosen_weights(src)
             args.hidden, args.layers = int(src.get("hidden", 128)), int(src.get("layers", 2))
             members = src.get("members")

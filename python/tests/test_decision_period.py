@@ -71,6 +71,24 @@ def test_the_gymnasium_env_passes_its_period_on():
         EventHerdingEnv(decision_period_s=0.0)
 
 
+def test_the_self_play_env_passes_its_period_on():
+    from corral.envs import EventHerdingParallelEnv
+
+    env = EventHerdingParallelEnv(seed=2, decision_period_s=1.0)
+    obs, infos = env.reset(seed=2)
+    gaps = []
+    while len(gaps) < 200:
+        acts = {a: int(np.flatnonzero(infos[a]["action_mask"])[0]) for a in env.agents}
+        obs, rew, terms, truncs, infos = env.step(acts)
+        gaps += [infos[a]["dt_s"] for a in env.agents if infos[a]["deciding"]]
+        if not env.agents:
+            obs, infos = env.reset()
+    # Each herder's own gaps (from one of its decisions to its next): at most the period, mostly.
+    assert abs(np.percentile(gaps, 90) - 1.0) < 0.02, np.percentile(gaps, [50, 90, 99])
+    with pytest.raises(ValueError, match="0.25 to 30 s"):
+        EventHerdingParallelEnv(decision_period_s=40.0)
+
+
 def test_retime_changes_only_the_period_and_the_model_then_checks_that_often(tmp_path):
     src = copy_model(FIXTURES / "v2-policy.onnx", tmp_path / "v2.onnx")
     before = json.loads(card_path(src).read_text())
@@ -140,6 +158,10 @@ def test_a_run_trains_and_exports_with_its_period_and_keeps_it_on_resume(tmp_pat
     tuned = train_main(["--mode", "hs", "--out", str(tmp_path / "ft"), "--envs", "3", "--init", str(tmp_path / "hs-drl.onnx"), "--critic-warmup", "0",
                         "--ppo-steps", "150", "--rollout", "150", "--minibatch", "64", "--validate-every", "150", "--validation", "random:2:9"])
     assert tuned["observation"]["decision_period_s"] == 1.0
+    # So does one from a run's state.pt.
+    from_state = train_main(["--mode", "hs", "--out", str(tmp_path / "fs"), "--envs", "3", "--init", str(tmp_path / "state.pt"), "--critic-warmup", "0",
+                             "--ppo-steps", "150", "--rollout", "150", "--minibatch", "64", "--validate-every", "150", "--validation", "random:2:9"])
+    assert from_state["observation"]["decision_period_s"] == 1.0 and from_state["training"]["init"]["state"] == str(tmp_path / "state.pt")
 
 
 def test_an_ensemble_keeps_its_members_period_and_refuses_a_mixed_one_unless_told(tmp_path):

@@ -181,6 +181,36 @@ def test_the_v2_multi_agent_env_gives_each_herder_only_its_own_decisions():
         rllib.HerdingMultiAgentEnv({"mode": "sp", "layout": "v3"})
 
 
+@pytest.mark.parametrize("mode", ["hs", "sp"])
+def test_the_v2_multi_agent_env_checks_at_the_period_its_config_names(mode):
+    env = rllib.HerdingMultiAgentEnv({"mode": mode, "layout": "v2", "conditions": [COND], "seed": 4, "decision_period_s": 1.0})
+    obs, infos = env.reset(seed=9)
+    gaps = []
+    while len(gaps) < 150:
+        obs, rew, terms, truncs, infos = env.step(env.env.teacher_actions("sca") if mode == "sp" else {"herder_0": env.env.teacher_action("sca")})
+        gaps += [infos[a]["dt_s"] for a in obs if "episode" not in infos[a]]
+        if terms["__all__"] or truncs["__all__"]:
+            obs, infos = env.reset()
+    assert abs(np.percentile(gaps, 90) - 1.0) < 0.02, np.percentile(gaps, [50, 90, 99])
+    with pytest.raises(ValueError, match="0.25 to 30 s"):
+        rllib.HerdingMultiAgentEnv({"mode": mode, "layout": "v2", "decision_period_s": 0.1})
+    with pytest.raises(ValueError, match="the v2 layout's"):
+        rllib.HerdingMultiAgentEnv({"mode": mode, "layout": "v1", "decision_period_s": 1.0})
+    with pytest.raises(ValueError, match="the v2 layout's"):
+        rllib.ppo_config(mode, layout="v1", decision_period_s=1.0)
+    with pytest.raises(ValueError, match="0.25 to 30 s"):
+        rllib.ppo_config(mode, layout="v2", decision_period_s=40.0)
+
+
+def test_a_decision_period_is_refused_where_it_means_nothing_before_ray_starts(tmp_path):
+    with pytest.raises(SystemExit):
+        train_cli.main(["--backend", "rllib", "--mode", "hs", "--out", str(tmp_path / "v1"), "--decision-period", "1", "--steps", "256"])
+    with pytest.raises(SystemExit, match="0.25 to 30 s"):
+        train_cli.main(["--backend", "rllib", "--layout", "v2", "--mode", "hs", "--out", str(tmp_path / "v2"), "--decision-period", "0.1",
+                        "--steps", "256", "--conditions", COND])
+    assert not (tmp_path / "v1").exists() and not (tmp_path / "v2").exists()
+
+
 def test_per_second_value_targets_are_train_v2s_advantages():
     # One herder's chain of 12 transitions: RLlib's layout (values with the bootstrap
     # step appended, terminal / truncated flags on the last real step) against train_v2.
@@ -272,18 +302,21 @@ def test_the_v2_learner_discounts_each_transition_by_its_own_seconds_and_starts_
     assert (np.abs(residual) < 2e-4).mean() > 0.8
 
 
-# Two PPO iterations of 512 decisions each, on the v2 envs.
-@pytest.mark.parametrize("mode", ["hs", "sp"])
-def test_train_v2_with_the_rllib_backend_exports_a_v2_model(local_ray, tmp_path, mode):
+# Two PPO iterations of 512 decisions each, on the v2 envs (self-play at a 1 s check).
+@pytest.mark.parametrize("mode,period", [("hs", None), ("sp", 1.0)])
+def test_train_v2_with_the_rllib_backend_exports_a_v2_model(local_ray, tmp_path, mode, period):
     out = tmp_path / mode
     card = train_cli.main([
         "--backend", "rllib", "--layout", "v2", "--num-env-runners", "2", "--mode", mode, "--out", str(out), "--seed", "5",
         "--steps", "1024", "--envs", "2", "--n-steps", "256", "--batch-size", "256", "--epochs", "1",
-        "--conditions", COND, "--time-limit", "60",
+        "--conditions", COND, "--time-limit", "60", *(["--decision-period", str(period)] if period else []),
     ])
     onnx_path = out / f"{mode}-drl.onnx"
     assert json.loads((out / f"{mode}-drl.card.json").read_text()) == card
-    assert card["observation"] == corral.layout(corral.LAYOUT_VERSION_V2) and card["mode"] == mode
+    want = period or corral.DECISION_PERIOD_S
+    assert card["observation"] == {**corral.layout(corral.LAYOUT_VERSION_V2), "decision_period_s": want} and card["mode"] == mode
+    assert card["training"]["decision_period_s"] == want and f"{want:g} s check" in card["training"]["environment"]
+    assert corral.OnnxPolicy(str(onnx_path)).decision_period_s == want, "the simulator plays it at the period it was trained at"
     t = card["training"]
     assert t["backend"] == "rllib" and t["layout"] == "v2" and "PerSecondGAE" in t["algorithm"]
     assert t["hyperparameters"]["gamma"] == 0.99 and t["hyperparameters"]["entropy_coeff"] == 0.0
