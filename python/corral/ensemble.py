@@ -33,9 +33,9 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from ._corral import DECISION_PERIOD_S, N_ACTIONS, OBS_DIM_V2, check_decision_period, run_trials
+from ._corral import N_ACTIONS, OBS_DIM_V2, check_decision_period, run_trials
 from .export import card_path
-from .train_v2 import Net, build_net, card_period, export, mlp_from_onnx, score, validate, verify
+from .train_v2 import Net, build_net, card_period, export, mlp_from_onnx, score, state_period, validate, verify
 
 
 class Ensemble(nn.Module):
@@ -243,7 +243,7 @@ def member(path: Path) -> tuple[nn.Module, dict]:
         "hidden": st.get("hidden", 128),
         "layers": st.get("layers", 2),
         "sha256": digest(path),
-        "decision_period_s": float(st.get("decision_period_s", DECISION_PERIOD_S)),
+        "decision_period_s": state_period(st),
     }
     if st.get("members"):
         info["members"] = len(st["members"])

@@ -105,10 +105,10 @@ class HerdingMultiAgentEnv(MultiAgentEnv):
         seed = int(config.get("seed", 0)) + 100_003 * worker + 1_009 * vector
         conditions = config.get("conditions", ("C",))
         time_limit_s = float(config.get("time_limit_s", 300.0))
-        self.decision_period_s = config.get("decision_period_s")
-        if self.decision_period_s is not None and not v2:
+        given = config.get("decision_period_s")
+        if given is not None and not v2:
             raise ValueError("decision_period_s is the v2 layout's (decisions at events); v1 decides every 0.25 s")
-        period = {"decision_period_s": float(self.decision_period_s)} if v2 and self.decision_period_s is not None else {}
+        period = {} if given is None else {"decision_period_s": float(given)}
         if self.mode == "sp":
             self.env = (EventHerdingParallelEnv if v2 else HerdingParallelEnv)(conditions=conditions, time_limit_s=time_limit_s, seed=seed, **period)
             self.possible_agents = list(self.env.possible_agents)
@@ -509,15 +509,17 @@ def train_v2_layers(layers: int = 2) -> dict[str, str]:
     return out
 
 
-def load_train_v2_state(algo, path) -> dict:
+def load_train_v2_state(algo, path, state: dict | None = None) -> dict:
     """Starts the `herder` module from a `corral.train_v2` run's weights (`DIR/state.pt`:
     its actor and critic, the same layers x hidden tanh MLPs), on the learner and every env
     runner, so RLlib can scale out the PPO fine-tuning of a distilled policy: the checkpoint
     the run's selection chose (`train_v2.chosen_weights`, as `train_v2 --init`), or its last
-    weights when it holds no candidates. Returns a summary for the card."""
+    weights when it holds no candidates. `state`: the file's contents, where the caller has
+    read it already (it holds the run's DAgger data: it can be large). Returns a summary for
+    the card."""
     from .train_v2 import chosen_weights
 
-    st = torch.load(path, weights_only=False, map_location="cpu")
+    st = torch.load(path, weights_only=False, map_location="cpu") if state is None else state
     label, net = chosen_weights(st)
     names = train_v2_layers(int(st.get("layers", 2)))
     weights = {f"{k}.{p}": net[f"{v}.{p}"].clone() for k, v in names.items() for p in ("weight", "bias")}
@@ -589,14 +591,17 @@ def train(args) -> dict:
     entropy = (0.0 if v2 else 0.01) if getattr(args, "ent_coef", None) is None else args.ent_coef
     hidden, layers = 128, 2
     period = getattr(args, "decision_period", None)
+    src = None
     if init is not None:
+        from .train_v2 import state_period
+
         src = torch.load(init, weights_only=False, map_location="cpu")
         if src.get("members"):
             raise SystemExit(f"--init {init}: its actor is an ensemble of {len(src['members'])} MLPs (train_v2 --init an ensemble); "
                              "RLlib's module is one MLP: name a plain-MLP run's state.pt")
         hidden, layers = int(src.get("hidden", 128)), int(src.get("layers", 2))
         # The start's own period unless told (a run before the setting: 2 s).
-        period = float(src.get("decision_period_s", DECISION_PERIOD_S)) if period is None else period
+        period = state_period(src) if period is None else period
     if v2:
         period = DECISION_PERIOD_S if period is None else period
         try:
@@ -631,7 +636,7 @@ def train(args) -> dict:
         decision_period_s=period,
     )
     algo = config.build_algo()
-    warm_start = load_train_v2_state(algo, init) if init is not None else None
+    warm_start = load_train_v2_state(algo, init, src) if init is not None else None
     rows: list[dict] = []
     start = time.time()
     try:

@@ -184,6 +184,12 @@ def card_period(path: Path) -> float:
     return onnx_export.decision_period(json.loads(card_path(path).read_text()))
 
 
+def state_period(state: dict) -> float:
+    """The "keep or switch" period a run's `state.pt` trained with (2 s for a run from
+    before the setting)."""
+    return float(state.get("decision_period_s", DECISION_PERIOD_S))
+
+
 def verify(path: Path, net: Net, obs: np.ndarray, masks: np.ndarray) -> dict:
     """torch = onnxruntime = tract on `obs`: the same masked-argmax action everywhere
     (raises otherwise); returns the largest logit differences."""
@@ -557,14 +563,14 @@ def main(argv=None) -> dict:
     init_state = torch.load(args.init, weights_only=False) if saved is None and args.init is not None and args.init.suffix != ".onnx" else None
     if saved is not None:
         # The period is the run's: a resumed run keeps it (refused if --decision-period says another).
-        saved_period = float(saved.get("decision_period_s", DECISION_PERIOD_S))
+        saved_period = state_period(saved)
         if args.decision_period is not None and args.decision_period != saved_period:
             raise SystemExit(f"--decision-period {args.decision_period}: this run trains with {saved_period} s; a resumed run keeps it")
         args.decision_period = saved_period
     elif args.decision_period is None:
         # The start's own period (a model's card, a run's state; one from before the setting: 2 s).
         if init_state is not None:
-            args.decision_period = float(init_state.get("decision_period_s", DECISION_PERIOD_S))
+            args.decision_period = state_period(init_state)
         elif args.init is not None and args.init.suffix == ".onnx" and card_path(args.init).exists():
             args.decision_period = card_period(args.init)
         else:
