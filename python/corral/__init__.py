@@ -7,7 +7,10 @@ ONNX runtime (tract) as the game server.
 - `envs`: a Gymnasium env (also `gymnasium.make("corral/Herding-v0")`, registered here) and
   a PettingZoo parallel env, and their v2 counterparts (decisions at events,
   `gymnasium.make("corral/HerdingEvents-v0")`); `sb3`: the SB3 vectorised adapter (`[train]` extra).
-- `OnnxPolicy`: a shipped policy run by tract, exactly as the server runs it.
+- `OnnxPolicy`: a shipped policy run by tract, exactly as the server runs it (in a build
+  with ONNX, `HAS_ONNX`: `pip install ./python` builds without it, since tract is most of
+  a cold build; `MATURIN_PEP517_ARGS="--features onnx" pip install ./python` with it; the
+  workspace build, which scripts/test uses, always has it).
 - `run_trials`: headless trials on a condition file with any policy per slot.
 - `python -m corral.train`, `python -m corral.evaluate`: PPO training and evaluation
   (`pip install './python[train]'`); `corral.analysis`: the thesis' measures (`[analysis]`).
@@ -24,6 +27,7 @@ import gymnasium as _gymnasium
 from ._corral import (
     CARD_FORMAT,
     DECISION_PERIOD_S,
+    HAS_ONNX,
     LAYOUT_VERSION,
     LAYOUT_VERSION_V2,
     N_ACTIONS,
@@ -39,6 +43,7 @@ from ._corral import (
 __all__ = [
     "CARD_FORMAT",
     "DECISION_PERIOD_S",
+    "HAS_ONNX",
     "LAYOUT_VERSION",
     "LAYOUT_VERSION_V2",
     "N_ACTIONS",

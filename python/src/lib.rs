@@ -9,6 +9,7 @@ use corral_sim::headless::{artificial_world, run_trial};
 use corral_sim::observation::v2;
 use corral_sim::observation::{self, N_ACTIONS, OBS_DIM, ObservationLayout};
 use corral_sim::offline::{self, OfflineParams, OfflinePolicy, ScoredTrial, TrialRecord};
+#[cfg(feature = "onnx")]
 use corral_sim::onnx::{OnnxModel, OnnxSelector};
 use corral_sim::plan::{PlanParams, Planner};
 use corral_sim::{Controller, HerderSetup, TrialSetup, World};
@@ -16,12 +17,15 @@ use corral_sim::{
     DpmpParams, Heuristic, ModelParams, Outcome, PolicyKind, Profile, RewardParams, Scene, SelectionParams, TargetSelector,
     TrialCondition, WorldParams, parse_conditions,
 };
+#[cfg(not(feature = "onnx"))]
+use lean::{OnnxModel, OnnxSelector};
 use numpy::ndarray::Array3;
 use numpy::ndarray::{Array1, Array2};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
+use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 
 /// Observations and action masks, one row per agent.
@@ -52,6 +56,69 @@ fn load_conditions(spec: &str, world: &WorldParams) -> PyResult<Vec<TrialConditi
     Ok(parse_conditions(name, &text, world).map_err(err)?.trials)
 }
 
+/// Whether this build runs ONNX models (the crate's `onnx` feature: tract). On in the
+/// workspace build (`scripts/test`, `cargo build`); off in `pip install ./python`, whose
+/// build tract would make several minutes longer (`MATURIN_PEP517_ARGS="--features onnx"`
+/// turns it on there).
+const HAS_ONNX: bool = cfg!(feature = "onnx");
+
+/// What a build without ONNX says when a model is named.
+#[cfg(not(feature = "onnx"))]
+fn load_model(path: &str) -> PyResult<Arc<OnnxModel>> {
+    Err(pyo3::exceptions::PyRuntimeError::new_err(format!(
+        "{path}: this build of corral runs no ONNX models (its extension was built without the `onnx` \
+         feature, as `pip install ./python` builds it); reinstall with \
+         MATURIN_PEP517_ARGS=\"--features onnx\" pip install './python[train]'"
+    )))
+}
+
+/// A build without ONNX: no model can be loaded ([`load_model`] refuses), so no value of
+/// these types exists and their methods are never called.
+#[cfg(not(feature = "onnx"))]
+mod lean {
+    use corral_sim::observation::N_ACTIONS;
+    use corral_sim::{Scene, TargetSelector};
+    use std::sync::Arc;
+
+    pub enum OnnxModel {}
+
+    impl OnnxModel {
+        pub fn obs_dim(&self) -> usize {
+            match *self {}
+        }
+        pub fn logits(&self, _: &[f32]) -> Result<[f32; N_ACTIONS], String> {
+            match *self {}
+        }
+        pub fn act(&self, _: &[f32], _: &corral_sim::observation::ActionMask) -> Result<usize, String> {
+            match *self {}
+        }
+        pub fn decision_period_s(&self) -> Option<f64> {
+            match *self {}
+        }
+        pub fn card(&self) -> &corral_sim::card::ModelCard {
+            match *self {}
+        }
+    }
+
+    pub enum OnnxSelector {}
+
+    impl OnnxSelector {
+        pub fn with_dt(model: Arc<OnnxModel>, _: f64, _: f64) -> Result<Self, String> {
+            match *model {}
+        }
+    }
+
+    impl TargetSelector for OnnxSelector {
+        fn name(&self) -> String {
+            match *self {}
+        }
+        fn choose(&mut self, _: &Scene, _: Option<usize>) -> Option<usize> {
+            match *self {}
+        }
+    }
+}
+
+#[cfg(feature = "onnx")]
 fn load_model(path: &str) -> PyResult<Arc<OnnxModel>> {
     let bytes = std::fs::read(path).map_err(|e| err(format!("{path}: {e}")))?;
     let card = card_path(path);
@@ -1015,6 +1082,24 @@ fn simulate_herder<'py>(
     Ok(d)
 }
 
+/// `{file name: text}` of every condition file the simulator ships (`corral_sim::shipped`,
+/// from the thesis' `reference-data/conditions/`), as compiled in: `corral.analysis.refdata`
+/// reads the reference data from here, so it is there wherever the package is installed.
+#[pyfunction]
+fn shipped_condition_files() -> BTreeMap<&'static str, &'static str> {
+    corral_sim::shipped::CONDITION_FILES.into_iter().collect()
+}
+
+/// `{iniExperimentA trial id: text}` of the shipped mean human trajectories
+/// (`MEAN_HUMAN_Trial_ID_NN.csv`: index, P1xpos, P1zpos), as compiled in.
+#[pyfunction]
+fn shipped_mean_trajectories() -> BTreeMap<u32, &'static str> {
+    corral_sim::shipped::MEAN_TRAJECTORY_TRIALS
+        .into_iter()
+        .map(|id| (id, corral_sim::shipped::mean_trajectory(id).expect("every listed trial has its mean trajectory")))
+        .collect()
+}
+
 #[pymodule]
 fn _corral(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<VecEnv>()?;
@@ -1031,6 +1116,9 @@ fn _corral(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(dtw, m)?)?;
     m.add_function(wrap_pyfunction!(simulate_herder, m)?)?;
     m.add_function(wrap_pyfunction!(distance_to_path, m)?)?;
+    m.add_function(wrap_pyfunction!(shipped_condition_files, m)?)?;
+    m.add_function(wrap_pyfunction!(shipped_mean_trajectories, m)?)?;
+    m.add("HAS_ONNX", HAS_ONNX)?;
     m.add("OBS_DIM", OBS_DIM)?;
     m.add("N_ACTIONS", N_ACTIONS)?;
     m.add("CARD_FORMAT", corral_sim::card::CARD_FORMAT)?;

@@ -1,4 +1,4 @@
-"""Writes the ONNX fixtures of `sim/tests/learned.rs`: real exports of small networks
+"""Writes the ONNX fixtures of `sim/tests/it/learned.rs`: real exports of small networks
 that a loader must refuse or survive. Run from the repository root:
 
     python python/tests/make_fixtures.py

@@ -123,7 +123,7 @@ def test_summary_contrast_is_paired_against_the_heuristic(res):
 
 def test_cli_writes_tables_and_figure(tmp_path):
     out = aa_overlap.main(["--trials", "9", "--aas", "heuristic,hs-drl", "--stride", "5", "--out", str(tmp_path),
-                           "--recordings", str(tmp_path / "none")])
+                           "--recordings", "none"])
     for f in ("overlap.csv", "summary.csv", "summary.md", "aa_overlap.png", "aa_overlap.svg", "meta.json"):
         assert (tmp_path / f).stat().st_size > 0, f
     md = (tmp_path / "summary.md").read_text()

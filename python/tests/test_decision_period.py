@@ -133,6 +133,7 @@ def test_retime_refuses_what_it_cannot_do_and_writes_nothing(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["v2.onnx", "v2.card.json", "v1.onnx", "v1.card.json", "other.onnx"])
 
 
+@pytest.mark.slow
 def test_a_run_trains_and_exports_with_its_period_and_keeps_it_on_resume(tmp_path):
     args = ["--mode", "hs", "--hidden", "16", "--out", str(tmp_path), "--envs", "3", "--dagger-rounds", "1", "--dagger-labels", "150",
             "--dagger-epochs", "1", "--critic-warmup", "0", "--ppo-steps", "150", "--rollout", "150", "--minibatch", "64",

@@ -185,8 +185,9 @@ def test_requirements_txt_pins_every_declared_package_within_its_bounds():
 
 def test_maturin_builds_what_the_workspace_builds():
     # The same crate, profile and features as `cargo build --workspace --release` in
-    # scripts/test, so neither adds a feature or a profile the other lacks (docs/training.md:
-    # what cargo still resolves differently, and the build that shares the workspace's).
+    # scripts/test, but for the crate's one default feature, `onnx` (tract), which a pip
+    # install leaves off (docs/training.md, "Building the extension": what cargo still
+    # resolves differently, and the build with ONNX).
     m = PYPROJECT["tool"]["maturin"]
     cargo = tomllib.loads((PY / m["manifest-path"]).read_text())
     workspace = tomllib.loads((ROOT / "Cargo.toml").read_text())
@@ -197,4 +198,6 @@ def test_maturin_builds_what_the_workspace_builds():
     for feature in m.get("features", []):
         dep, _, feat = feature.partition("/")
         assert feat in cargo["dependencies"][dep]["features"], f"{feature}: enable it in python/Cargo.toml, where the workspace build sees it"
-    assert not m.get("all-features") and not m.get("no-default-features")
+    assert not m.get("all-features") and m.get("no-default-features") is True and m.get("strip") is True
+    assert cargo["features"]["default"] == ["onnx"] and cargo["features"]["onnx"] == ["corral-sim/onnx"], "the only difference is tract"
+    assert "onnx" not in cargo["dependencies"]["corral-sim"].get("features", []), "else pip would build tract anyway"

@@ -4,9 +4,13 @@ import json
 
 import numpy as np
 import onnxruntime as ort
+import pytest
 
 import corral
 from corral import evaluate, train
+
+# Training smoke runs: left out by `scripts/test --quick`.
+pytestmark = pytest.mark.slow
 
 
 def test_training_exports_a_model_that_onnxruntime_and_tract_run(tmp_path):

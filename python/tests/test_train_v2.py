@@ -11,6 +11,9 @@ import torch
 import corral
 from corral.train_v2 import REGRET_CAP_S, Net, export, fit_actor, main, regret_table, soft_targets
 
+# Training smoke runs: left out by `scripts/test --quick`.
+pytestmark = pytest.mark.slow
+
 
 def test_event_env_decides_at_events_and_reports_time():
     env = corral.EventVecEnv("sp", 4, ["C"], seed=5)

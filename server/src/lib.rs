@@ -2,7 +2,9 @@
 //!
 //! # Layers
 //! Each folder is a layer and may import only the layers below it (and `corral_sim`,
-//! `corral_protocol`); `tests/tests/layers.rs` fails when one does not:
+//! `corral_protocol`), and inside a folder the files import each other one way only (no
+//! circles; `http`'s order is in its module doc); `tests/tests/it/layers.rs` fails when one
+//! does not:
 //!
 //! ```text
 //! cli ──► http ──► runtime ──► db ──► core ──► sim, protocol

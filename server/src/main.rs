@@ -32,6 +32,20 @@ enum Command {
         /// Do not open the AA+AA demo room.
         #[arg(long)]
         no_demo: bool,
+        /// Take a backup of the database into this folder every --backup-every
+        /// (`corral-YYYYMMDDTHHMMSSZ.db`, checked before it takes its name).
+        #[arg(long)]
+        backup_dir: Option<PathBuf>,
+        /// How often: a number and s, m, h or d.
+        #[arg(long, default_value = "6h", value_parser = corral_server::cli::backup::parse_every)]
+        backup_every: Duration,
+        /// Scheduled backups kept in --backup-dir (the oldest go first).
+        #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=1000))]
+        backup_keep: u32,
+        /// Log the demo room's trials and ticks too (by default it logs its room row only:
+        /// left running, it would write ~185 MB an hour).
+        #[arg(long)]
+        log_demo: bool,
         /// Store writer batch interval, ms.
         #[arg(long, default_value_t = 250)]
         batch_ms: u64,
@@ -99,6 +113,10 @@ enum Command {
     Export(corral_server::cli::export::ExportArgs),
     /// Read recordings in the original Unity layout into the database.
     Import(corral_server::cli::import::ImportArgs),
+    /// A consistent copy of the database while the server runs (checked, then renamed into place).
+    Backup(corral_server::cli::backup::BackupArgs),
+    /// Delete what no study owns: the demo room's logged trials or the anonymous API's rooms.
+    Prune(corral_server::cli::prune::PruneArgs),
     /// Manage lab admin accounts.
     Admin {
         #[command(subcommand)]
@@ -129,6 +147,10 @@ fn main() -> std::process::ExitCode {
             grace,
             web,
             no_demo,
+            log_demo,
+            backup_dir,
+            backup_every,
+            backup_keep,
             batch_ms,
             closed_rooms,
             custom_rooms,
@@ -161,6 +183,8 @@ fn main() -> std::process::ExitCode {
                     web_dir: Some(web),
                     embedded_web: true,
                     demo_room: !no_demo,
+                    log_demo,
+                    backup: backup_dir.map(|dir| corral_server::http::state::BackupSchedule { dir, every: backup_every, keep: backup_keep as usize }),
                     batch_interval: Duration::from_millis(batch_ms.max(1)),
                     open_rooms: !closed_rooms,
                     // A study deployment has no demo study: a bare /join is refused.
@@ -200,6 +224,8 @@ fn main() -> std::process::ExitCode {
         Command::Netem(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::netem::run(args))),
         Command::Export(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::export::run(args))),
         Command::Import(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::import::run(args))),
+        Command::Backup(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::backup::run(args))),
+        Command::Prune(args) => runtime().and_then(|rt| rt.block_on(corral_server::cli::prune::run(args))),
         Command::Admin { command: AdminCommand::CreateUser { name, db } } => runtime().and_then(|rt| {
             rt.block_on(async {
                 let password = corral_server::cli::admin::read_password()?;

@@ -133,7 +133,7 @@ for (const fps of [60, 20]) {
     const r = [summarise(sa.net), summarise(sb.net)];
     results[`chromium_150ms_${fps}fps`] = r;
     // The goals (< 1 % each, docs/netcode.md) hold for the bots through the same link
-    // (tests/tests/netcode.rs). Headless Chromium renders in software here and shares two
+    // (tests/tests/it/netcode.rs). Headless Chromium renders in software here and shares two
     // cores: its main thread stalls for 100-300 ms at times, and each stall is a burst of
     // starved ticks. So this bounds what a regression would break (before the input queue:
     // 72-75 % of frames corrected > 5 cm at this round trip) and reports the figures.

@@ -9,6 +9,8 @@ the mean human trajectories (ch. 3-7, appendix A). See docs/analysis.md.
 - `policies`: the 36 offline policies (Rust, `corral_sim::offline`) scored as table 5.1.
 - `fit`: simulated vs mean human paths; SLSQP fits of the DPMP parameters (ch. 4.1.4).
 - `data`: loaders; `figures`: matplotlib figures; `report`: the whole study at once.
+- `refdata`: where the reference data comes from (the condition files and mean human
+  trajectories compiled into the extension; the recordings and models from a checkout).
 - `aa_overlap`: each AA's decision overlap beside an SCA partner, with SCA and with the recorded
   humans (ch. 7.3.1; `python -m corral.analysis.aa_overlap`).
 

@@ -49,12 +49,19 @@ def cmd_policies(a) -> None:
 
 
 def _means(a):
-    from . import data
-    from .fit import MEAN_TRAJECTORIES
+    from . import data, refdata
 
-    means = data.load_mean_trajectories(a.means or MEAN_TRAJECTORIES)
+    if a.means:
+        means = data.load_mean_trajectories(a.means)
+        if not means:
+            raise SystemExit(f"--means {a.means}: no MEAN_HUMAN_Trial_ID_*.csv there")
+    else:
+        means = refdata.mean_trajectories()
     if a.trials:
         keep = {int(x) for x in a.trials.split(",")}
+        if keep - set(means):
+            raise SystemExit(f"--trials: no mean trajectory of trial {', '.join(map(str, sorted(keep - set(means))))} "
+                             f"(there are: {', '.join(map(str, sorted(means)))})")
         means = {k: v for k, v in means.items() if k in keep}
     return means
 
@@ -117,7 +124,7 @@ def main(argv=None) -> None:
     for name, f, h in (("simerror", cmd_simerror, "simulated (SCA) vs mean human paths: DTW/1000 per trial"),
                        ("fit", cmd_fit, "SLSQP fit of the DPMP parameters to the mean human paths")):
         s = sub.add_parser(name, help=h)
-        s.add_argument("--means", help="folder of MEAN_HUMAN_Trial_ID_*.csv (default: reference-data)")
+        s.add_argument("--means", help="folder of MEAN_HUMAN_Trial_ID_*.csv (default: the 12 the package ships, trials 6-17)")
         s.add_argument("--trials", help="comma-separated trial ids (default: all)")
         s.add_argument("--start", default="mean-trajectory", choices=["mean-trajectory", "tangent-50-200", "condition"])
         s.set_defaults(f=f)

@@ -1,6 +1,7 @@
 """Learned co-herders: target-selection (decision) overlap, thesis ch. 7.3.1.
 
     python -m corral.analysis.aa_overlap [--out runs/aa-overlap] [--trials 1-24] [--stride 1]
+        [--models DIR] [--recordings DIR|none]
 
 Every row of a two-herder condition file (iniExperimentC: 3, 4 or 5 TAs) is played, to
 containment or the time limit (300 s), once per AA and herder slot: the AA in that slot
@@ -13,10 +14,15 @@ Each AA's herder is scored by decision overlap (`overlap.py`, both conventions) 
   scores exactly 1 here (its run *is* that run); the others score how far their decisions
   take the herder's engagements from SCA's, SCA standing in for "typical human TA
   selections" (ch. 6 found SCA the best predictor of human pairs' selections);
-- **human**: every human herder of the reference recordings who played the same row in
-  the same slot (matched by the TA and herder start positions, not by file names), over
-  the recording's own ticks: the AA's series is cut to the recording's length, tick k of
-  the recording against tick k of the simulation (both 50 Hz from the trial's start).
+- **human**: every human herder of the reference recordings (`--recordings`) who played the
+  same row in the same slot (matched by the TA and herder start positions, not by file
+  names), over the recording's own ticks: the AA's series is cut to the recording's length,
+  tick k of the recording against tick k of the simulation (both 50 Hz from the trial's start).
+
+The recordings and the ONNX models are not shipped with the package (`refdata.py`): run
+from a checkout, `--recordings` and `--models` default to its `reference-data/recordings`
+and `models/`; an installed package needs `--recordings DIR` (or `--recordings none`: the
+SCA reference alone) and, for the learned AAs, `--models DIR`, and says so.
 
 The summary is the mean per AA and TA count over the experimental rows (trial 7 on, as
 ch. 6-7) and the contrast AA - heuristic, as ch. 7.3.1 reports it (HS-DRL -.009 at 4 TAs
@@ -37,12 +43,14 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from . import data, overlap
+from . import data, overlap, refdata
 
-ROOT = Path(__file__).resolve().parents[3]
-RECORDINGS = ROOT / "reference-data" / "recordings"
-MODELS = ROOT / "models"
-OUT = ROOT / "runs" / "aa-overlap"
+RECORDINGS = refdata.recordings()
+"""The thesis' Unity recordings where this package runs from a checkout, else None (`refdata.py`)."""
+MODELS = refdata.models()
+"""The checkout's `models/`, else None: an installed package needs `--models DIR` for the learned AAs."""
+OUT = (refdata.checkout() or Path()) / "runs" / "aa-overlap"
+"""The checkout's `runs/aa-overlap`, else `./runs/aa-overlap`."""
 FIRST_EXPERIMENTAL = 7
 """iniExperimentC's rows 1-6 are practice (reference-data/README.md); the thesis scores 7-24."""
 
@@ -58,9 +66,14 @@ SLOT_TOL_M = 1.0
 """... and a recorded herder takes the slot whose start is within this of its first position."""
 
 
-def policy_of(aa: str, models: Path = MODELS) -> str:
+def policy_of(aa: str, models: Path | None = MODELS) -> str:
     """The `play_trials` policy name of an AA."""
-    return {"heuristic": "sca", "plan": "plan"}.get(aa) or f"onnx:{Path(models) / (aa + '.onnx')}"
+    if aa in ("heuristic", "plan"):
+        return {"heuristic": "sca", "plan": "plan"}[aa]
+    if models is None:
+        raise ValueError(f"{aa}: no models folder (the ONNX models are not shipped with the package): pass --models DIR, "
+                         "e.g. a Corral checkout's models/")
+    return f"onnx:{Path(models) / (aa + '.onnx')}"
 
 
 def parse_trials(spec: str | None) -> list[int] | None:
@@ -131,10 +144,11 @@ def match_recordings(recorded: list[data.Trial], played: dict[int, dict]) -> lis
 
 
 def run(conditions: str = "C", trials: list[int] | None = None, aas=AAS, time_limit_s: float = 300.0, stride: int = 1,
-        profile: str = "improved", seed: int = 0, models: Path = MODELS, recordings: Path | None = RECORDINGS,
+        profile: str = "improved", seed: int = 0, models: Path | None = MODELS, recordings: Path | None = RECORDINGS,
         progress: bool = True) -> dict:
     """Plays and scores everything; returns {"overlap": DataFrame (one row per AA run x
-    reference), "humans_matched": [...], "seconds": ...}."""
+    reference), "humans_matched": [...], "seconds": ...}. `recordings` None: no human
+    reference."""
     t_start = time.perf_counter()
     kw = dict(conditions=conditions, time_limit_s=time_limit_s, seed=seed, profile=profile)
     ref = {p["trial_id"]: p for p in play(["sca", "sca"], trials, **kw)}
@@ -316,22 +330,51 @@ def figure(summary: pd.DataFrame, out: Path, title: str = "") -> list[Path]:
     return save(fig, out, "aa_overlap")
 
 
+_NO_RECORDINGS = Path("<none>")
+
+
+def _recordings_arg(v: str) -> Path:
+    return _NO_RECORDINGS if v.lower() == "none" else Path(v)
+
+
+def _check_inputs(ap: argparse.ArgumentParser, a) -> None:
+    """The recordings and models the run needs are there, else a clear error naming the option."""
+    if a.recordings is None:
+        ap.error("the thesis' recordings (the human reference) are not shipped with the package: pass --recordings DIR "
+                 "(a Corral checkout's reference-data/recordings), or --recordings none to score against SCA alone")
+    if a.recordings == _NO_RECORDINGS:
+        a.recordings = None
+    elif not a.recordings.is_dir():
+        ap.error(f"--recordings {a.recordings}: no such folder (or --recordings none to score against SCA alone)")
+    learned = [aa for aa in a.aas.split(",") if aa not in ("heuristic", "plan")]
+    if learned and a.models is None:
+        ap.error(f"{', '.join(learned)}: the ONNX models are not shipped with the package: pass --models DIR "
+                 "(a Corral checkout's models/), or --aas heuristic,plan")
+    missing = [f"{aa}.onnx" for aa in learned if not (a.models / f"{aa}.onnx").is_file()]
+    if missing:
+        ap.error(f"--models {a.models}: no {', '.join(missing)}")
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(prog="python -m corral.analysis.aa_overlap", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--conditions", default="C", help="A two-herder condition file: C (shipped) or a path")
     ap.add_argument("--trials", default=None, help="rows to play, e.g. 7-24 or 2,3,9 (default: every two-herder row)")
     ap.add_argument("--aas", default=",".join(AAS), help=f"comma-separated, of {', '.join(AAS)} or any model name in --models")
-    ap.add_argument("--models", type=Path, default=MODELS, help="folder of NAME.onnx (+ card) for the learned AAs")
+    ap.add_argument("--models", type=Path, default=MODELS,
+                    help="folder of NAME.onnx (+ card) for the learned AAs (default: the checkout's models/; not shipped)")
     ap.add_argument("--time-limit", type=float, default=300.0)
     ap.add_argument("--stride", type=int, default=1, help="keep every k-th tick of the series (1: 50 Hz, as the thesis)")
     ap.add_argument("--profile", default="improved")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--first-trial", type=int, default=FIRST_EXPERIMENTAL, help="first row of the SCA summary (7: skip practice)")
-    ap.add_argument("--recordings", type=Path, default=RECORDINGS)
+    ap.add_argument("--recordings", type=_recordings_arg, default=RECORDINGS,
+                    help="folder of Unity-layout recordings for the human reference, or `none` (default: the checkout's "
+                         "reference-data/recordings; not shipped with the package)")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--no-figure", action="store_true")
     a = ap.parse_args(argv)
+    _check_inputs(ap, a)
     res = run(a.conditions, parse_trials(a.trials), a.aas.split(","), a.time_limit, a.stride, a.profile, a.seed, a.models,
               a.recordings)
     df = res["overlap"]

@@ -1,6 +1,7 @@
 """Reading trials: Corral exports (`corral export --format tidy|unity|jsonl`), the original
 Unity recordings (`reference-data/recordings/`), `corral simulate --out` folders, and the
-mean human trajectories (`reference-data/mean-human-trajectories/`).
+mean human trajectories (`reference-data/mean-human-trajectories/`; the package's own copy
+of those, and of the condition files, is `refdata.py`'s).
 
 Everything becomes a `Trial`: per tick the time, every herder's and every TA's position on
 the plane (Unity `z` is the plane's `y`), and the TAs' contained flags, plus what is known

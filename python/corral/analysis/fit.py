@@ -2,9 +2,10 @@
 SLSQP driving the Rust simulator (thesis ch. 4.1.4, appendix A.6).
 
 A simulation runs one AA (SCA; one TA, so the policy only matters for timing) on an
-`iniExperimentA` row through `_corral.simulate_herder`. Its path is trimmed like a
-human's (at the last tick within 10 m of the TA; `trim="drop-20%"` is the thesis' own
-choice for simulations: drop the last 20 % of samples) and resampled to 1,000 points.
+`iniExperimentA` row (the shipped file, `refdata.py`) through `_corral.simulate_herder`.
+Its path is trimmed like a human's (at the last tick within 10 m of the TA;
+`trim="drop-20%"` is the thesis' own choice for simulations: drop the last 20 % of
+samples) and resampled to 1,000 points.
 
 Start conventions (`start`):
 - `condition`: the row's start position and heading (what a participant saw);
@@ -33,12 +34,10 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
+from .refdata import CONDITIONS_A
 from .similarity import dtw
 from .trajectories import N_POINTS, path_length, resample, trim_at_last_influence
 
-ROOT = Path(__file__).resolve().parents[3]
-CONDITIONS_A = ROOT / "reference-data" / "conditions" / "iniExperimentA.csv"
-MEAN_TRAJECTORIES = ROOT / "reference-data" / "mean-human-trajectories"
 THESIS = {"c1": 0.1, "c2": 0.4, "k_g": 43.4, "k_o": 176.4, "c5": 0.64, "c6": 0.15}
 
 STAGES = [
@@ -61,7 +60,7 @@ def dpmp_overrides(params: dict) -> dict:
     """Thesis parameter names -> the simulator's `DpmpParams` fields."""
     global _FIELDS
     if _FIELDS is None:
-        _FIELDS = set(_ext().simulate_herder(str(CONDITIONS_A), 6, time_limit_s=0.02)["dpmp"])
+        _FIELDS = set(_ext().simulate_herder(CONDITIONS_A, 6, time_limit_s=0.02)["dpmp"])
     cz = "c5_cz" in _FIELDS
     names = {"c1": "c1", "c2": "c2", "k_g": "k_g", "k_o": "k_t", "c5": "c5_cz" if cz else "c5", "c6": "c6_cz" if cz else "c6"}
     return {names.get(k, k): float(v) for k, v in params.items()}
@@ -85,7 +84,7 @@ START_CONVENTIONS = ("mean-trajectory", "tangent-50-200", "condition")
 
 
 def simulate(trial_id: int, params: dict | None = None, start: str = "mean-trajectory", mean: np.ndarray | None = None,
-             conditions: Path = CONDITIONS_A, time_limit_s: float = 120.0, trim: str = "last-influence") -> dict:
+             conditions: str | Path = CONDITIONS_A, time_limit_s: float = 120.0, trim: str = "last-influence") -> dict:
     """One simulated trial: `path` (trimmed), `raw` (the binding's result)."""
     kw = {}
     if start not in START_CONVENTIONS:

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import data, figures, overlap, policies, traces
+from . import data, figures, overlap, policies, refdata, traces
 from .trajectories import N_POINTS, band_halfwidth, condition_summary, coverage, human_path, mean_trajectory, path_length, resample
 from .similarity import dtw
 
@@ -39,20 +39,14 @@ def _contained(t: data.Trial) -> bool:
     return bool(t.contained[-1].all())
 
 
-PUBLISHED_MEANS = Path(__file__).resolve().parents[3] / "reference-data" / "mean-human-trajectories"
-
-
-def _published_means() -> dict[int, np.ndarray]:
-    return data.load_mean_trajectories(PUBLISHED_MEANS) if PUBLISHED_MEANS.is_dir() else {}
-
-
 def analyse(trials: list[data.Trial], out: Path, max_figures: int = 12, overlap_stride: int = 1) -> dict:
     """Per condition and herder slot (player position): the reference paths, their mean and
     band, traces and overlaps; one row per herder; figures for the first `max_figures`
     conditions. Single-herder iniExperimentA trials 6-17 are also scored against the
-    thesis' published mean human path (`error_vs_thesis_mean_m`)."""
+    thesis' published mean human path (`error_vs_thesis_mean_m`; the package ships them,
+    `refdata.py`)."""
     out = Path(out)
-    published = _published_means()
+    published = refdata.mean_trajectories()
     figdir = out / "figures"
     by_cond: dict[str, list[data.Trial]] = defaultdict(list)
     for t in trials:

@@ -152,6 +152,7 @@ pub async fn serve(
     if config.demo_room {
         let mut spec = crate::core::rooms::demo_spec(app.room_defaults());
         spec.unwatched_end_s = None;
+        spec.log_trials = config.log_demo;
         let opened = app.open_room(spec).map_err(|f| anyhow::anyhow!("no room for the demo: limit {}", f.0))?;
         *app.demo_room.lock().unwrap() = Some(opened.room_id);
     }
@@ -172,7 +173,39 @@ pub async fn serve(
             }
         })
     };
+    // Scheduled online backups: a checked copy every `every`, the oldest beyond `keep` removed.
+    let backups = match config.backup.clone() {
+        None => None,
+        Some(plan) => {
+            std::fs::create_dir_all(&plan.dir)
+                .with_context(|| format!("cannot create the backup folder {}", plan.dir.display()))?;
+            let db = config.db.clone();
+            let mut stop = app.shutdown.clone();
+            Some(tokio::spawn(async move {
+                let mut every = tokio::time::interval_at(tokio::time::Instant::now() + plan.every, plan.every);
+                every.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+                loop {
+                    tokio::select! {
+                        _ = every.tick() => {}
+                        _ = stop.changed() => return,
+                    }
+                    let out = plan.dir.join(crate::db::backup::scheduled_name(time::OffsetDateTime::now_utc()));
+                    match crate::db::backup::backup(&db, &out, |_, _| {}).await {
+                        Ok(b) => tracing::info!(path = %b.path.display(), bytes = b.bytes, seconds = b.seconds, "backup taken"),
+                        Err(e) => tracing::error!(path = %out.display(), "backup failed: {e}"),
+                    }
+                    match crate::db::backup::prune_scheduled(&plan.dir, plan.keep) {
+                        Ok(gone) => gone.iter().for_each(|p| tracing::info!(path = %p.display(), "old backup removed")),
+                        Err(e) => tracing::error!("cannot prune old backups: {e}"),
+                    }
+                }
+            }))
+        }
+    };
     accept_loop(listener, router, &config.limits, stop_tx, shutdown).await;
+    if let Some(b) = backups {
+        b.abort();
+    }
     janitor.abort();
     // Rooms interrupt their trials and log it; then everything queued is committed.
     let mut tasks = std::mem::take(&mut *app.room_tasks.lock().unwrap());

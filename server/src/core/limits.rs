@@ -157,6 +157,12 @@ impl Peer {
     }
 }
 
+/// At most 64 characters of something a client sent, for an error message (the bound on
+/// what a refusal echoes).
+pub fn shown(s: &str) -> String {
+    if s.chars().count() <= 64 { s.to_string() } else { format!("{}…", s.chars().take(64).collect::<String>()) }
+}
+
 /// A sliding-window counter per key: at most `limit` events in `window`. Checking and
 /// recording are one step ([`Window::try_take`]), so concurrent callers cannot exceed it.
 pub struct Window<K> {

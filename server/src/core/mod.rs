@@ -2,7 +2,7 @@
 //! says and who is assigned what, the texts participants read, policies by name, bounds.
 //!
 //! May import: `corral_sim`, `corral_protocol`, std and plain data crates. Never tokio,
-//! sqlx or axum (`tests/tests/layers.rs`), nor any other layer of this crate.
+//! sqlx or axum (`tests/tests/it/layers.rs`), nor any other layer of this crate.
 
 pub mod conditions;
 pub mod content;

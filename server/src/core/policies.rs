@@ -125,7 +125,7 @@ impl Policy {
             None => spec
                 .parse::<PolicyKind>()
                 .map(Policy::Heuristic)
-                .map_err(|e| format!("{}, or a shipped model", crate::core::rooms::shown(&e.to_string()))),
+                .map_err(|e| format!("{}, or a shipped model", crate::core::limits::shown(&e.to_string()))),
         }
     }
 

@@ -73,6 +73,10 @@ pub struct RoomSpec {
     /// A room nobody is connected to (no seat, no spectator) ends after this long, s
     /// (`abandoned`); None = never (admin rooms, the demo room).
     pub unwatched_end_s: Option<f64>,
+    /// Whether its trials go into the log (trial rows, every tick, their events). Every
+    /// room but the always-on demo room (which `corral serve --log-demo` logs too): left
+    /// running it would write ~185 MB an hour that no study owns.
+    pub log_trials: bool,
 }
 
 /// A request to open a room without a study (demos, tests, load runs).
@@ -145,11 +149,6 @@ pub struct RoomDefaults {
     /// A lobby nobody joins (and, for anonymous rooms, a room nobody watches) ends after
     /// this long, s.
     pub idle_s: f64,
-}
-
-/// At most 64 characters of something a client sent, for an error message.
-pub fn shown(s: &str) -> String {
-    if s.chars().count() <= 64 { s.to_string() } else { format!("{}…", s.chars().take(64).collect::<String>()) }
 }
 
 /// Validates a room request into a spec. Errors say what to change. Every list and
@@ -273,17 +272,18 @@ pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Resu
         purpose: if caller == Caller::Trusted { "admin" } else { "public" }.into(),
         lobby_timeout_s: defaults.idle_s,
         unwatched_end_s: (caller != Caller::Trusted).then_some(defaults.idle_s),
+        log_trials: true,
     })
 }
 
 /// The demo room: two SCA AAs herding iniExperimentC, over and over (never ended for
-/// want of watchers).
+/// want of watchers), its trials not logged (`log_trials`).
 pub fn demo_spec(defaults: RoomDefaults) -> RoomSpec {
     resolve(
         RoomRequest { kind: "aa-aa".into(), repeat: Some(true), time_limit_s: Some(120.0), ..Default::default() },
         defaults,
         Caller::Trusted,
     )
-    .map(|spec| RoomSpec { purpose: "demo".into(), ..spec })
+    .map(|spec| RoomSpec { purpose: "demo".into(), log_trials: false, ..spec })
     .expect("the demo spec is valid")
 }

@@ -24,7 +24,7 @@ pub struct Credentials {
 /// Sets `name`'s password hash, creating the account if there is none (one
 /// transaction). True when it was created.
 pub async fn set_password(pool: &SqlitePool, name: &str, hash: &str) -> Result<bool> {
-    let mut tx = pool.begin().await?;
+    let mut tx = crate::db::begin_write(pool).await?;
     let existed: Option<(i64,)> =
         sqlx::query_as("SELECT id FROM admins WHERE name = ?").bind(name).fetch_optional(&mut *tx).await?;
     if existed.is_some() {

@@ -46,7 +46,7 @@ pub struct NewImport {
 /// Writes `rec` in one transaction (nothing if a file with the same bytes is in already).
 pub async fn insert(pool: &Pool, rec: NewImport) -> Result<Imported> {
     let at = now_iso();
-    let mut tx = pool.begin().await?;
+    let mut tx = crate::db::begin_write(pool).await?;
     let seen: Option<(Option<i64>, Option<i64>)> = sqlx::query_as("SELECT room_id, trial_id FROM imports WHERE sha256 = ?")
         .bind(&rec.sha256)
         .fetch_optional(&mut *tx)

@@ -165,15 +165,17 @@ pub async fn open(path: &Path) -> Result<SqlitePool> {
 /// rooms left open are closed. Returns the trials so marked.
 pub async fn recover(pool: &SqlitePool) -> Result<Vec<i64>> {
     let at = now_iso();
-    let mut tx = pool.begin().await?;
+    let mut tx = crate::db::begin_write(pool).await?;
     let open: Vec<(i64, i64, i64)> = sqlx::query_as(
-        "SELECT t.id, t.room_id, (SELECT COALESCE(MAX(tick), 0) FROM ticks k WHERE k.trial_id = t.id) FROM trials t WHERE t.outcome = 'running'",
+        "SELECT t.id, t.room_id, COALESCE((SELECT max_tick FROM trial_log l WHERE l.trial_id = t.id), 0) FROM trials t WHERE t.outcome = 'running'",
     )
     .fetch_all(&mut *tx)
     .await?;
     for (id, room, ticks) in &open {
+        // Its duration as a live trial's: the last logged tick times the world's tick length.
         sqlx::query(
-            "UPDATE trials SET outcome = 'interrupted', end_reason = 'server_crash', ended_at = ?, ticks = ? WHERE id = ?",
+            "UPDATE trials SET outcome = 'interrupted', end_reason = 'server_crash', ended_at = ?1, ticks = ?2, \
+             duration_s = ?2 * COALESCE(json_extract(params, '$.world.dt'), 0.02) WHERE id = ?3",
         )
         .bind(&at)
         .bind(ticks)
@@ -476,8 +478,30 @@ async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> Result<u64> {
 const TICK_INSERT_ROWS: usize = 500;
 
 /// Writes tick rows in multi-row inserts, inside the caller's transaction: the one tick
-/// write of the writer and of `corral import`. Returns the rows written.
+/// write of the writer and of `corral import`. Keeps each trial's `trial_log` row (rows,
+/// first and last tick) in the same transaction. Returns the rows written.
 pub(crate) async fn insert_ticks(tx: &mut sqlx::Transaction<'_, Sqlite>, ticks: &[&TickRecord]) -> Result<u64> {
+    // Per trial: rows, first and last tick of this batch (the primary key (trial_id, tick)
+    // refuses a tick written twice, so the sums are the rows).
+    let mut per_trial: std::collections::BTreeMap<i64, (i64, i64, i64)> = std::collections::BTreeMap::new();
+    for t in ticks {
+        let tick = t.tick as i64;
+        let e = per_trial.entry(t.trial_id).or_insert((0, tick, tick));
+        *e = (e.0 + 1, e.1.min(tick), e.2.max(tick));
+    }
+    for (trial, (rows, min, max)) in per_trial {
+        sqlx::query(
+            "INSERT INTO trial_log (trial_id, tick_rows, min_tick, max_tick) VALUES (?, ?, ?, ?) \
+             ON CONFLICT(trial_id) DO UPDATE SET tick_rows = tick_rows + excluded.tick_rows, \
+             min_tick = MIN(min_tick, excluded.min_tick), max_tick = MAX(max_tick, excluded.max_tick)",
+        )
+        .bind(trial)
+        .bind(rows)
+        .bind(min)
+        .bind(max)
+        .execute(&mut **tx)
+        .await?;
+    }
     for chunk in ticks.chunks(TICK_INSERT_ROWS) {
         let rows = chunk
             .iter()

@@ -83,7 +83,12 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
             c("end_reason", "string?", "", "why it ended early (interrupted: shutdown, server_crash, grace_expired, ...)"),
             c("started_at", "timestamp", "", "when it started (UTC)"),
             c("ended_at", "timestamp?", "", "when it ended (UTC)"),
-            c("duration_s", "float?", "s", "simulated time from start to end"),
+            c(
+                "duration_s",
+                "float?",
+                "s",
+                "simulated time from start to end (a trial interrupted by a crash: to its last logged tick)",
+            ),
             c("ticks", "int?", "", "last tick stepped"),
             c("n_herders", "int", "", "herder slots"),
             c("n_targets", "int", "", "cows"),

@@ -1,30 +1,26 @@
 //! Lab admins: accounts (argon2id), login with HttpOnly SameSite=Strict session cookies,
 //! CSRF tokens on every change, login rate limiting, and the audit log. Every admin
 //! route takes an [`AdminSession`]; without a valid cookie it answers 401, and a change
-//! without the session's `X-CSRF-Token` answers 403.
+//! without the session's `X-CSRF-Token` answers 403. The login limiter itself is app state
+//! ([`crate::http::state::LoginLimiter`]).
 
 use crate::db::Pool;
-use crate::http::state::{App, json_error as err, new_token, token_hash, unix_s};
+use crate::http::request::{secure_cookies, too_many};
+use crate::http::state::{App, LOGIN_WINDOW, json_error as err, new_token, token_hash, unix_s};
 use argon2::Argon2;
 use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString, rand_core::OsRng};
 use axum::Json;
 use axum::extract::{FromRequestParts, State};
 use axum::http::request::Parts;
-use axum::http::{Method, StatusCode, header};
+use axum::http::{Method, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum_extra::extract::cookie::{Cookie, CookieJar, SameSite};
 use std::sync::Arc;
-use std::time::Duration;
 
 /// Name of the session cookie.
 pub const COOKIE: &str = "corral_admin";
 /// Session lifetime.
 pub const SESSION_S: f64 = 8.0 * 3600.0;
-/// Failed logins allowed per (address, account name) in [`LOGIN_WINDOW`] (the default of
-/// `Limits::login_failures_per_name`).
-pub const LOGIN_FAILURES: usize = 5;
-/// Window of the login rate limit.
-pub const LOGIN_WINDOW: Duration = Duration::from_secs(300);
 
 /// Appends to the audit log.
 /// A write that fails is logged with what it would have recorded (the request it audits
@@ -70,47 +66,6 @@ impl FromRequestParts<Arc<App>> for AdminSession {
 /// Login form.
 pub use corral_protocol::http::LoginRequest as Login;
 
-/// Login attempts in flight or failed, per (address, name) and per address. An attempt
-/// is recorded when it is admitted, in the same step as the check (so concurrent
-/// guesses cannot exceed the budget), and given back when it succeeds. The budget is
-/// the caller's own address: a stranger elsewhere cannot lock an admin out.
-pub struct LoginLimiter {
-    per_name: crate::core::limits::Window<(std::net::IpAddr, String)>,
-    per_address: crate::core::limits::Window<std::net::IpAddr>,
-}
-
-impl Default for LoginLimiter {
-    fn default() -> Self {
-        Self {
-            per_name: crate::core::limits::Window::new(LOGIN_WINDOW),
-            per_address: crate::core::limits::Window::new(LOGIN_WINDOW),
-        }
-    }
-}
-
-impl LoginLimiter {
-    /// Admits an attempt (recording it) or says why not.
-    fn admit(&mut self, addr: std::net::IpAddr, name: &str, limits: &crate::core::limits::Limits) -> Result<(), &'static str> {
-        let key = (addr, name.to_string());
-        if self.per_name.count(&key) >= limits.login_failures_per_name {
-            return Err("too many failed logins for this name; wait five minutes");
-        }
-        if !self.per_address.try_take(&addr, limits.login_failures_per_address) {
-            return Err("too many failed logins from this address; wait five minutes");
-        }
-        if !self.per_name.try_take(&key, limits.login_failures_per_name) {
-            self.per_address.give_back(&addr);
-            return Err("too many failed logins for this name; wait five minutes");
-        }
-        Ok(())
-    }
-    /// The admitted attempt succeeded: it does not count.
-    fn succeeded(&mut self, addr: std::net::IpAddr, name: &str) {
-        self.per_name.give_back(&(addr, name.to_string()));
-        self.per_address.give_back(&addr);
-    }
-}
-
 /// What unknown names are checked against, so that they cost the same work as real ones.
 static DUMMY_HASH: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
     let salt = SaltString::generate(&mut OsRng);
@@ -152,11 +107,6 @@ fn session_cookie(value: String, max_age_s: i64, secure: bool) -> Cookie<'static
         .build()
 }
 
-/// Cookies are `Secure` when the server's public URL is HTTPS (`--public-url`).
-pub fn secure_cookies(app: &App) -> bool {
-    app.config.public_url.as_deref().is_some_and(|u| u.to_ascii_lowercase().starts_with("https://"))
-}
-
 /// `POST /api/admin/login`.
 pub async fn login(
     State(app): State<Arc<App>>,
@@ -173,11 +123,11 @@ pub async fn login(
             format!("names are at most {MAX_ADMIN_NAME_CHARS} characters, passwords at most {MAX_PASSWORD_CHARS}"),
         );
     }
-    let addr = crate::http::routes::peer(&peer);
+    let addr = crate::http::request::peer(&peer);
     let admitted = app.login_limiter.lock().unwrap().admit(addr, &form.name, &app.config.limits);
     if let Err(why) = admitted {
         audit(&app.pool, None, "login_rate_limited", serde_json::json!({ "name": form.name, "address": addr.to_string() })).await;
-        return crate::http::routes::too_many(LOGIN_WINDOW.as_secs(), why);
+        return too_many(LOGIN_WINDOW.as_secs(), why);
     }
     let row = match crate::db::admin::credentials(&app.pool, &form.name).await {
         Ok(row) => row,
@@ -221,10 +171,4 @@ pub async fn logout(State(app): State<Arc<App>>, admin: AdminSession, jar: Cooki
 /// `GET /api/admin/me`: who is logged in, and the CSRF token to send with changes.
 pub async fn me(admin: AdminSession) -> Response {
     Json(corral_protocol::http::AdminMe { name: admin.name, csrf: admin.csrf }).into_response()
-}
-
-/// Marks a response as not for caches (admin data).
-pub fn no_store(mut r: Response) -> Response {
-    r.headers_mut().insert(header::CACHE_CONTROL, header::HeaderValue::from_static("no-store"));
-    r
 }

@@ -4,7 +4,8 @@
 
 use crate::core::rooms::{Caller, RoomRequest, resolve};
 use crate::files::export::{Format, export};
-use crate::http::admin::{AdminSession, audit, no_store};
+use crate::http::admin::{AdminSession, audit};
+use crate::http::request::no_store;
 use crate::http::state::{App, json_error as err};
 use axum::Json;
 use axum::extract::{Path, Query, State};

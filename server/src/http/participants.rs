@@ -10,6 +10,7 @@ use crate::core::flow::{Accepted, Alone, Answer, Next, Plan, Refused, RoomEnd, p
 use crate::core::rooms::{Caller, RoomRequest, resolve};
 use crate::core::studies::{Assignment, StudyFile};
 use crate::db::participants::{self as db, Participant as Row};
+use crate::http::request::{rejection_status, secure_cookies, too_many};
 use crate::http::state::{App, Opener, json_error as err, new_token, token_hash, unix_s};
 use axum::Json;
 use axum::extract::{Path, Query, State};
@@ -415,7 +416,7 @@ pub async fn post(
     body: Result<Json<serde_json::Value>, axum::extract::rejection::JsonRejection>,
 ) -> Response {
     let answer = match body
-        .map_err(|e| (crate::http::routes::rejection_status(&e), e.body_text()))
+        .map_err(|e| (rejection_status(&e), e.body_text()))
         .and_then(|Json(v)| parse_answer(v).map_err(|e| (StatusCode::BAD_REQUEST, e)))
     {
         Ok(a) => a,
@@ -730,7 +731,7 @@ pub async fn join(
     headers: axum::http::HeaderMap,
     query: Result<Query<Entry>, axum::extract::rejection::QueryRejection>,
 ) -> Response {
-    let addr = crate::http::routes::peer(&peer);
+    let addr = crate::http::request::peer(&peer);
     // A browser gets pages; a script (no `text/html` in Accept) gets JSON.
     let browser = headers.get(axum::http::header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|a| a.contains("text/html"));
     // A link cut or mangled on the way (`?study=1x`): not a bare error line.
@@ -754,10 +755,7 @@ pub async fn join(
                 None
             } else {
                 let after = rl.retry_after_s(&addr);
-                Some(crate::http::routes::too_many(
-                    after,
-                    format!("at most {limit} arrivals a minute from one address; try again in {after} s"),
-                ))
+                Some(too_many(after, format!("at most {limit} arrivals a minute from one address; try again in {after} s")))
             }
         };
         if let Some(r) = refused {
@@ -774,7 +772,7 @@ pub async fn join(
             let cookie = axum_extra::extract::cookie::Cookie::build((JOIN_COOKIE, token.clone()))
                 .http_only(true)
                 .same_site(axum_extra::extract::cookie::SameSite::Lax)
-                .secure(crate::http::admin::secure_cookies(&app))
+                .secure(secure_cookies(&app))
                 .path("/join")
                 .max_age(time::Duration::hours(6))
                 .build();

@@ -2,6 +2,7 @@
 
 use crate::core::limits::Peer;
 use crate::core::rooms::{Caller, RoomRequest, resolve};
+use crate::http::request::{peer, rejection_status, too_many};
 use crate::http::state::App;
 use axum::Extension;
 use axum::extract::{Path, State, WebSocketUpgrade};
@@ -71,26 +72,6 @@ fn open_rooms_allowed(app: &App) -> Result<(), Response> {
         )
             .into_response())
     }
-}
-
-/// The address of a request's connection (0.0.0.0 where the server was not started by
-/// [`crate::http::state::serve`]).
-pub fn peer(p: &Option<Extension<Peer>>) -> std::net::IpAddr {
-    p.as_ref().map_or(std::net::IpAddr::from([0, 0, 0, 0]), |Extension(p)| p.key())
-}
-
-/// 413 for a body over its limit, else 400 (a body that is not the request).
-pub fn rejection_status(e: &axum::extract::rejection::JsonRejection) -> StatusCode {
-    if e.status() == StatusCode::PAYLOAD_TOO_LARGE { StatusCode::PAYLOAD_TOO_LARGE } else { StatusCode::BAD_REQUEST }
-}
-
-/// A 429 with `Retry-After`.
-pub fn too_many(retry_after_s: u64, msg: impl Into<String>) -> Response {
-    let mut r = crate::http::state::json_error(StatusCode::TOO_MANY_REQUESTS, msg);
-    if let Ok(v) = header::HeaderValue::from_str(&retry_after_s.to_string()) {
-        r.headers_mut().insert(header::RETRY_AFTER, v);
-    }
-    r
 }
 
 async fn create_room(

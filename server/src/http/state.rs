@@ -1,6 +1,9 @@
 //! The app state every handler shares: configuration, the room registry (open rooms,
-//! seat tokens, the demo room), limiters, and the store. `cli::serve` builds it.
+//! seat tokens and the connections holding them, the demo room), limiters (the admin
+//! login's among them), and the store. `cli::serve` builds it. The bottom of `http/`:
+//! names no other file of it.
 
+use crate::core::flow::FlowConfig;
 use crate::core::metrics::Metrics;
 use crate::core::rooms::{RoomSpec, SeatKind};
 use crate::db::store::{SeatRow, Store, StoreCmd, now_iso};
@@ -8,9 +11,10 @@ use crate::runtime::room::{self, RoomEnv, RoomHandle};
 use sha2::Digest;
 use std::collections::HashMap;
 use std::path::PathBuf;
+use std::sync::atomic::AtomicU64;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
-use tokio::sync::watch;
+use tokio::sync::{Notify, watch};
 use tokio::task::JoinSet;
 
 /// How `corral serve` runs.
@@ -26,10 +30,14 @@ pub struct ServeConfig {
     pub embedded_web: bool,
     /// Open an AA+AA demo room at start-up, watchable at `/demo`.
     pub demo_room: bool,
+    /// Log the demo room's trials too (off: its room row only).
+    pub log_demo: bool,
+    /// Scheduled online backups (`--backup-dir`), if any.
+    pub backup: Option<BackupSchedule>,
     /// Store writer batch interval (at most this much is lost in a crash).
     pub batch_interval: Duration,
     /// What participants entering by `/join` go through.
-    pub flow: crate::http::participants::FlowConfig,
+    pub flow: FlowConfig,
     /// Anyone may open rooms and read their health (`/api/rooms`: demos, bots, load
     /// runs). Off for a study deployment: then only admins can.
     pub open_rooms: bool,
@@ -44,6 +52,17 @@ pub struct ServeConfig {
     pub public_url: Option<String>,
 }
 
+/// `corral serve --backup-dir DIR --backup-every 6h --backup-keep N`.
+#[derive(Clone, Debug)]
+pub struct BackupSchedule {
+    /// Where the copies go.
+    pub dir: PathBuf,
+    /// How often (the first one this long after start-up).
+    pub every: Duration,
+    /// How many are kept (the oldest go first).
+    pub keep: usize,
+}
+
 impl Default for ServeConfig {
     fn default() -> Self {
         Self {
@@ -52,8 +71,10 @@ impl Default for ServeConfig {
             web_dir: None,
             embedded_web: false,
             demo_room: false,
+            log_demo: false,
+            backup: None,
             batch_interval: Duration::from_millis(250),
-            flow: crate::http::participants::FlowConfig::demo(),
+            flow: FlowConfig::demo(),
             open_rooms: true,
             demo_study: false,
             custom_rooms: false,
@@ -78,9 +99,21 @@ pub struct TokenEntry {
     pub connected: bool,
     /// Which connection holds it, when it was last heard from, and how to close it (a
     /// newer connection may take over a stale one).
-    pub holder: Option<crate::http::ws::SeatHolder>,
+    pub holder: Option<SeatHolder>,
     /// Connections holding this spectator token now.
     pub viewers: u32,
+}
+
+/// The connection that holds a seat, as its token entry keeps it (`ws.rs` makes and
+/// reads it).
+#[derive(Clone, Debug)]
+pub struct SeatHolder {
+    /// Its connection id (the room ignores inputs and leaves of any other).
+    pub conn: u64,
+    /// When it was last heard from (ms of the connection's monotonic clock, `ws::mono_ms`).
+    pub last_heard: Arc<AtomicU64>,
+    /// Wakes it to close when a newer connection takes the seat.
+    pub kick: Arc<Notify>,
 }
 
 /// Who opens a room: what it is capped by, and how its seat tokens are made.
@@ -148,13 +181,65 @@ pub struct App {
     /// Flips on shutdown.
     pub shutdown: watch::Receiver<bool>,
     /// The participant flow.
-    pub flow: crate::http::participants::FlowConfig,
+    pub flow: FlowConfig,
     /// Serialises lobby pairing.
     pub lobby: tokio::sync::Mutex<()>,
     /// Failed admin logins.
-    pub login_limiter: Mutex<crate::http::admin::LoginLimiter>,
+    pub login_limiter: Mutex<LoginLimiter>,
     /// The study a bare `/join` enters (the demo study), if any.
     pub demo_study: Mutex<Option<i64>>,
+}
+
+/// Failed logins allowed per (address, account name) in [`LOGIN_WINDOW`] (the default of
+/// `Limits::login_failures_per_name`).
+pub const LOGIN_FAILURES: usize = 5;
+/// Window of the login rate limit.
+pub const LOGIN_WINDOW: Duration = Duration::from_secs(300);
+
+/// Login attempts in flight or failed, per (address, name) and per address. An attempt
+/// is recorded when it is admitted, in the same step as the check (so concurrent
+/// guesses cannot exceed the budget), and given back when it succeeds. The budget is
+/// the caller's own address: a stranger elsewhere cannot lock an admin out.
+pub struct LoginLimiter {
+    per_name: crate::core::limits::Window<(std::net::IpAddr, String)>,
+    per_address: crate::core::limits::Window<std::net::IpAddr>,
+}
+
+impl Default for LoginLimiter {
+    fn default() -> Self {
+        Self {
+            per_name: crate::core::limits::Window::new(LOGIN_WINDOW),
+            per_address: crate::core::limits::Window::new(LOGIN_WINDOW),
+        }
+    }
+}
+
+impl LoginLimiter {
+    /// Admits an attempt (recording it) or says why not.
+    pub fn admit(
+        &mut self,
+        addr: std::net::IpAddr,
+        name: &str,
+        limits: &crate::core::limits::Limits,
+    ) -> Result<(), &'static str> {
+        let key = (addr, name.to_string());
+        if self.per_name.count(&key) >= limits.login_failures_per_name {
+            return Err("too many failed logins for this name; wait five minutes");
+        }
+        if !self.per_address.try_take(&addr, limits.login_failures_per_address) {
+            return Err("too many failed logins from this address; wait five minutes");
+        }
+        if !self.per_name.try_take(&key, limits.login_failures_per_name) {
+            self.per_address.give_back(&addr);
+            return Err("too many failed logins for this name; wait five minutes");
+        }
+        Ok(())
+    }
+    /// The admitted attempt succeeded: it does not count.
+    pub fn succeeded(&mut self, addr: std::net::IpAddr, name: &str) {
+        self.per_name.give_back(&(addr, name.to_string()));
+        self.per_address.give_back(&addr);
+    }
 }
 
 /// Seconds since the Unix epoch (wall clock: deadlines of sessions, slots, the lobby).

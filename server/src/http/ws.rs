@@ -13,7 +13,7 @@
 //! [`axum::extract::ws::WebSocket`], the unit tests below a pair of channels.
 
 use crate::db::store::{StoreCmd, now_iso};
-use crate::http::state::App;
+use crate::http::state::{App, SeatHolder};
 use crate::runtime::room::RoomCmd;
 use axum::extract::ws::{CloseFrame, Message, Utf8Bytes};
 use corral_protocol::{self as proto, ClientMsg, ErrorCode, ServerMsg};
@@ -37,17 +37,6 @@ static NEXT_CONN: AtomicU64 = AtomicU64::new(1);
 fn mono_ms() -> u64 {
     static START: std::sync::OnceLock<Instant> = std::sync::OnceLock::new();
     START.get_or_init(Instant::now).elapsed().as_millis() as u64
-}
-
-/// The connection that holds a seat, as its token entry keeps it.
-#[derive(Clone, Debug)]
-pub struct SeatHolder {
-    /// Its connection id (the room ignores inputs and leaves of any other).
-    pub conn: u64,
-    /// When it was last heard from ([`mono_ms`]).
-    pub last_heard: Arc<AtomicU64>,
-    /// Wakes it to close when a newer connection takes the seat.
-    pub kick: Arc<Notify>,
 }
 
 fn unix_ms() -> f64 {

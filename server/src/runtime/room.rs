@@ -381,7 +381,7 @@ impl Room {
             .collect();
         trial.logged = true;
         let id = trial.id;
-        self.env.store.send(StoreCmd::Trial(Box::new(TrialRow {
+        self.log(StoreCmd::Trial(Box::new(TrialRow {
             id,
             room_id: self.id,
             trial_index,
@@ -464,6 +464,9 @@ impl Room {
     }
 
     fn log_tick(&mut self) {
+        if !self.spec.log_trials {
+            return;
+        }
         let Some(trial) = self.trial.as_ref() else { return };
         let w = &trial.world;
         let herders = w
@@ -477,7 +480,7 @@ impl Room {
             })
             .collect();
         let targets = w.targets().iter().map(|t| TargetRow(t.pos.x, t.pos.y, t.vel.x, t.vel.y, t.contained)).collect();
-        self.env.store.send(StoreCmd::Tick(TickRecord { trial_id: trial.id, tick: w.tick(), herders, targets, time_s: None }));
+        self.log(StoreCmd::Tick(TickRecord { trial_id: trial.id, tick: w.tick(), herders, targets, time_s: None }));
     }
 
     fn log_world_events(&mut self) {
@@ -506,7 +509,7 @@ impl Room {
                     ("selector_failed", serde_json::json!({ "herder": herder, "message": message }))
                 }
             };
-            self.env.store.send(StoreCmd::Event {
+            self.log(StoreCmd::Event {
                 room_id: self.id,
                 trial_id: Some(id),
                 tick: Some(e.tick),
@@ -529,7 +532,7 @@ impl Room {
             TrialOutcome::Timeout => "timeout",
             TrialOutcome::Interrupted => "interrupted",
         };
-        self.env.store.send(StoreCmd::TrialEnded {
+        self.log(StoreCmd::TrialEnded {
             id,
             outcome: outcome_s.into(),
             reason: reason.map(str::to_string),
@@ -554,7 +557,7 @@ impl Room {
         }
         self.health.lock().unwrap().end_reason = Some(reason.to_string());
         self.phase_changed(Some(reason));
-        self.env.store.send(StoreCmd::RoomEnded { id: self.id, reason: reason.into(), at: now_iso() });
+        self.log(StoreCmd::RoomEnded { id: self.id, reason: reason.into(), at: now_iso() });
         self.event(None, "room_finished", serde_json::json!({ "reason": reason }));
     }
 
@@ -615,10 +618,23 @@ impl Room {
         let _ = self.out.send(Bytes::from(msg.encode()));
     }
 
+    /// Sends `cmd` to the store writer, unless the room does not log its trials
+    /// ([`RoomSpec::log_trials`] off: the demo room): then only its room-level rows go
+    /// (its end, events outside a trial), never a trial, a tick or a trial's event.
+    fn log(&self, cmd: StoreCmd) {
+        let of_a_trial = matches!(
+            cmd,
+            StoreCmd::Trial(_) | StoreCmd::Tick(_) | StoreCmd::TrialEnded { .. } | StoreCmd::Event { trial_id: Some(_), .. }
+        );
+        if self.spec.log_trials || !of_a_trial {
+            self.env.store.send(cmd);
+        }
+    }
+
     fn event(&self, trial_id: Option<i64>, kind: &str, data: serde_json::Value) {
         let tick = self.trial.as_ref().filter(|t| t.logged).map(|t| t.world.tick());
         let trial_id = trial_id.or_else(|| self.trial.as_ref().filter(|t| t.logged).map(|t| t.id));
-        self.env.store.send(StoreCmd::Event { room_id: self.id, trial_id, tick, kind: kind.into(), data, at: now_iso() });
+        self.log(StoreCmd::Event { room_id: self.id, trial_id, tick, kind: kind.into(), data, at: now_iso() });
     }
 }
 

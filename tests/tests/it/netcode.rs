@@ -1,7 +1,7 @@
 //! Netcode end to end over real WebSockets: one input per tick with exact acks, resumed
 //! input sequences, silent and stale connections, pauses that keep what was left.
 
-mod common;
+use crate::common;
 
 use common::{Client, ONE_PLAYER_ONE_TA, TWO_PLAYER_ONE_TA, TestServer, token};
 use corral_protocol::{ClientMsg, ErrorCode, Phase, ServerMsg};

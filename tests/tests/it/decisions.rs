@@ -2,7 +2,7 @@
 //! models, `plan` and SCA report in their health, per artificial seat, how many calls
 //! did the policy's work and how long they took, and `plan`'s plans timed off the tick.
 
-mod common;
+use crate::common;
 
 use common::{TestServer, admin_login, admin_post};
 use corral_protocol::http::{DecisionHealth, RoomDetail};

@@ -1,7 +1,7 @@
 //! Export and import: every format from a real server's log; the Unity layout matches the
 //! reference recordings and imports back to the same ticks; the references import.
 
-mod common;
+use crate::common;
 
 use common::{Client, TestServer, token};
 use serde_json::json;

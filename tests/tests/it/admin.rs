@@ -1,7 +1,7 @@
 //! Admin routes: refused without a login, without the CSRF token, with a participant's
 //! token; allowed with a session; login rate limited; everything audited.
 
-mod common;
+use crate::common;
 
 use common::TestServer;
 use serde_json::{Value, json};

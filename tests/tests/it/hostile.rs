@@ -3,7 +3,7 @@
 //! legitimate room ticking through it (p99 lateness under a bound, see
 //! [`p99_bound_ms`]) with a complete tick log. See `docs/security.md` for the limits.
 
-mod common;
+use crate::common;
 
 use common::{Client, TestServer, admin_login as admin, admin_post};
 use corral_protocol::{ErrorCode, Phase, ServerMsg};

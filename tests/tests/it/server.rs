@@ -1,6 +1,6 @@
 //! The game server end to end: real server, real WebSockets, real SQLite.
 
-mod common;
+use crate::common;
 
 use common::{Client, ONE_PLAYER_ONE_TA, TWO_PLAYER_ONE_TA, TestServer, token};
 use corral_protocol::{ErrorCode, Phase, ServerMsg, TrialOutcome};
@@ -338,7 +338,13 @@ async fn room_requests_are_validated() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn metrics_health_and_graceful_shutdown() {
-    let mut s = TestServer::start_with(|c| c.demo_room = true).await;
+    // The demo room logged (`--log-demo`), so that the shutdown is seen to finish two rooms'
+    // trials (the default, a demo room that logs no trial: `the_demo_room_logs_no_trials_unless_asked`).
+    let mut s = TestServer::start_with(|c| {
+        c.demo_room = true;
+        c.log_demo = true;
+    })
+    .await;
     let room = s.open_room(json!({ "kind": "aa-aa", "trials": "3", "countdown_s": 0 })).await;
     let id = room["room_id"].as_i64().unwrap();
     tokio::time::sleep(std::time::Duration::from_millis(1500)).await;
@@ -471,4 +477,44 @@ async fn an_onnx_policy_plays_in_a_room_and_is_recorded_with_its_hash() {
     let (failed,): (i64,) =
         sqlx::query_as("SELECT COUNT(*) FROM events WHERE kind = 'selector_failed'").fetch_one(&pool).await.unwrap();
     assert_eq!(failed, 0);
+}
+
+/// The always-on demo room logs its room row and room-level events only (no trial, tick
+/// or trial event: left running it would fill a disk), unless `--log-demo`; its trials run
+/// all the same. Both servers side by side, past the demo's 3 s countdown.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_demo_room_logs_no_trials_unless_asked() {
+    let (mut quiet, mut logged) = tokio::join!(
+        TestServer::start_with(|c| c.demo_room = true),
+        TestServer::start_with(|c| {
+            c.demo_room = true;
+            c.log_demo = true;
+        })
+    );
+    tokio::time::sleep(std::time::Duration::from_millis(4500)).await;
+    tokio::join!(quiet.shutdown(), logged.shutdown());
+    for (s, want_trials) in [(&quiet, false), (&logged, true)] {
+        let pool = s.pool().await;
+        let (room,): (i64,) = sqlx::query_as("SELECT id FROM rooms WHERE purpose = 'demo'").fetch_one(&pool).await.unwrap();
+        let count = |sql: &'static str| {
+            let pool = pool.clone();
+            async move { sqlx::query_as::<_, (i64,)>(sql).bind(room).fetch_one(&pool).await.unwrap().0 }
+        };
+        let trials = count("SELECT COUNT(*) FROM trials WHERE room_id = ?").await;
+        let ticks = count("SELECT COUNT(*) FROM ticks k JOIN trials t ON t.id = k.trial_id WHERE t.room_id = ?").await;
+        let trial_events = count("SELECT COUNT(*) FROM events WHERE room_id = ? AND trial_id IS NOT NULL").await;
+        let room_events = count("SELECT COUNT(*) FROM events WHERE room_id = ? AND trial_id IS NULL").await;
+        let (ended,): (Option<String>,) =
+            sqlx::query_as("SELECT end_reason FROM rooms WHERE id = ?").bind(room).fetch_one(&pool).await.unwrap();
+        assert!(ended.is_some(), "the room's end is recorded either way");
+        assert!(room_events >= 1, "room-level events are kept: {room_events}");
+        if want_trials {
+            assert!(
+                trials >= 1 && ticks >= 50 && trial_events >= 1,
+                "--log-demo: {trials} trials, {ticks} ticks, {trial_events} events"
+            );
+        } else {
+            assert_eq!((trials, ticks, trial_events), (0, 0, 0), "the demo room logs no trial");
+        }
+    }
 }

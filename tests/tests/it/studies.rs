@@ -2,7 +2,7 @@
 //! arrivals get balanced, stored assignments; a slot fills; a quick study runs through
 //! its solo blocks and AA-paired blocks to its own completion code.
 
-mod common;
+use crate::common;
 
 use common::{Client, TestServer, admin_login as admin, admin_post as post};
 use corral_protocol::{HerderKind, ServerMsg};

@@ -10,7 +10,7 @@
 //! (`python/tests/test_export.py`: the codebook's dtypes, the participant × trial table,
 //! engagement from Unity's `tKrun`), which scripts/test runs after these tests.
 
-mod common;
+use crate::common;
 
 use common::{Client, TestServer, admin_login as admin, admin_post as post};
 use corral_server::files::export::{ExportOptions, Format, export_with};

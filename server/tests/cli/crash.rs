@@ -62,9 +62,11 @@ async fn kill_9_mid_trial_then_restart() {
     let (mut server, addr) = start(&db);
     assert_eq!(http.get(format!("http://{addr}/healthz")).send().await.unwrap().text().await.unwrap(), "ok");
     let pool = sqlx::SqlitePool::connect_with(sqlx::sqlite::SqliteConnectOptions::new().filename(&db)).await.unwrap();
-    let (id, outcome, reason, ticks): (i64, String, String, i64) =
-        sqlx::query_as("SELECT id, outcome, end_reason, ticks FROM trials").fetch_one(&pool).await.unwrap();
+    let (id, outcome, reason, ticks, duration): (i64, String, String, i64, Option<f64>) =
+        sqlx::query_as("SELECT id, outcome, end_reason, ticks, duration_s FROM trials").fetch_one(&pool).await.unwrap();
     assert_eq!((outcome.as_str(), reason.as_str()), ("interrupted", "server_crash"));
+    let duration = duration.expect("a crash-interrupted trial has its duration, from its last logged tick");
+    assert!((duration - ticks as f64 * 0.02).abs() < 1e-9, "{duration} s for {ticks} ticks");
     let (n, min, max): (i64, i64, i64) = sqlx::query_as("SELECT COUNT(*), MIN(tick), MAX(tick) FROM ticks WHERE trial_id = ?")
         .bind(id)
         .fetch_one(&pool)

@@ -3,7 +3,7 @@
 //! refusals, room health, the admin's lists, the replay) is read as its type and written
 //! back to the very same JSON — nothing the type lacks, nothing it does not say.
 
-mod common;
+use crate::common;
 
 use common::{TestServer, admin_login, admin_post};
 use corral_protocol::http::{

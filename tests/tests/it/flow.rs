@@ -1,7 +1,7 @@
 //! The participant flow over HTTP: every step validated by the server, stored, resumable;
 //! the lobby pairs arrivals, falls back after its timeout; distinct completion codes.
 
-mod common;
+use crate::common;
 
 use common::{ONE_PLAYER_ONE_TA, TWO_PLAYER_ONE_TA, TestServer};
 use corral_server::core::rooms::RoomRequest;
