@@ -10,7 +10,6 @@
 
 use crate::{FieldInfo, HerderKind, Phase};
 use serde::{Deserialize, Serialize};
-use serde_json::value::RawValue;
 use std::collections::BTreeMap;
 use ts_rs::TS;
 
@@ -697,19 +696,17 @@ pub struct ReplayHerder(pub f64, pub f64, pub f64, pub f64, pub f64, pub Option<
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
 pub struct ReplayTarget(pub f64, pub f64, pub f64, pub f64, pub bool);
 
-/// One logged tick of a replay: `[tick, herders, targets]`. The rows are the logged JSON
-/// as stored, passed through without parsing.
+/// One logged tick of a replay: `[tick, herders, targets]`, at the log's precision
+/// (1 mm, 0.001 rad, 1 mm/s).
 #[derive(Debug, Serialize, Deserialize, TS)]
 pub struct ReplayTick(
     /// World tick.
     #[ts(type = "number")]
     pub i64,
-    /// Herders ([`ReplayHerder`]s), as logged.
-    #[ts(as = "Vec<ReplayHerder>")]
-    pub Box<RawValue>,
-    /// TAs ([`ReplayTarget`]s), as logged.
-    #[ts(as = "Vec<ReplayTarget>")]
-    pub Box<RawValue>,
+    /// Herders, as logged.
+    pub Vec<ReplayHerder>,
+    /// TAs, as logged.
+    pub Vec<ReplayTarget>,
 );
 
 /// An event of a trial.
@@ -935,14 +932,15 @@ mod tests {
     }
 
     #[test]
-    fn replay_ticks_pass_the_rows_through() {
-        let h = RawValue::from_string("[[1.5,2,0.1,0,0,9,null]]".into()).unwrap();
-        let g = RawValue::from_string("[[3,4,0,0,true]]".into()).unwrap();
-        let t = ReplayTick(12, h, g);
-        assert_eq!(serde_json::to_string(&t).unwrap(), "[12,[[1.5,2,0.1,0,0,9,null]],[[3,4,0,0,true]]]");
-        // And the typed rows read what was logged.
-        let rows: Vec<ReplayHerder> = serde_json::from_str(t.1.get()).unwrap();
-        assert_eq!(rows[0], ReplayHerder(1.5, 2.0, 0.1, 0.0, 0.0, Some(9), None));
+    fn replay_ticks_are_arrays() {
+        let t = ReplayTick(
+            12,
+            vec![ReplayHerder(1.5, 2.0, 0.1, 0.0, 0.0, Some(9), None)],
+            vec![ReplayTarget(3.0, 4.0, 0.0, 0.0, true)],
+        );
+        assert_eq!(serde_json::to_string(&t).unwrap(), "[12,[[1.5,2.0,0.1,0.0,0.0,9,null]],[[3.0,4.0,0.0,0.0,true]]]");
+        let back: ReplayTick = serde_json::from_str("[12,[[1.5,2,0.1,0,0,9,null]],[[3,4,0,0,true]]]").unwrap();
+        assert_eq!(back.1[0], ReplayHerder(1.5, 2.0, 0.1, 0.0, 0.0, Some(9), None));
     }
 
     #[test]

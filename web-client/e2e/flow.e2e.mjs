@@ -484,6 +484,10 @@ await test("coming back: the back button, a second click of the link, a second t
   await untilStep(second, "instructions");
   await p.getByRole("button", { name: "Continue in this tab instead" }).click();
   await untilStep(p, "instructions");
+  await untilStep(second, "elsewhere", 5000);
+  // The tab in charge is closed: the one that stepped back takes over by itself.
+  await p.close();
+  await untilStep(second, "instructions", 10000);
   const links = sql("SELECT COUNT(*) FROM participants WHERE corral_study = ? AND entry = 'link'", pilot.id);
   assert.deepEqual(links, [[1]], "one record for the returning participant");
   await ctx.close();

@@ -5,7 +5,7 @@
 
 import { chromium } from "playwright-core";
 import { spawn, spawnSync } from "node:child_process";
-import { mkdtempSync, mkdirSync } from "node:fs";
+import { mkdtempSync, mkdirSync, readFileSync, rmSync } from "node:fs";
 import { tmpdir } from "node:os";
 import path from "node:path";
 import assert from "node:assert/strict";
@@ -21,6 +21,17 @@ function sql(query, ...args) {
   const r = spawnSync("python3", ["-c", py, db, query, JSON.stringify(args)], { encoding: "utf8" });
   if (r.status !== 0) throw new Error(r.stderr);
   return JSON.parse(r.stdout);
+}
+
+/** The logged ticks ({trial_id, tick, herders, targets}), read through `corral export
+ * --format jsonl` (the store is the one reader of the tick log's compact chunks). */
+function loggedTicks() {
+  const out = mkdtempSync(path.join(tmpdir(), "corral-e2e-ticks-"));
+  const r = spawnSync(bin, ["export", "--db", db, "--format", "jsonl", "--out", out], { encoding: "utf8" });
+  if (r.status !== 0) throw new Error(r.stderr);
+  const rows = readFileSync(path.join(out, "ticks.jsonl"), "utf8").split("\n").filter(Boolean).map((l) => JSON.parse(l));
+  rmSync(out, { recursive: true, force: true });
+  return rows;
 }
 
 const server = spawn(bin, ["serve", "--addr", "127.0.0.1:0", "--db", db, "--no-demo", "--custom-rooms", "--web", path.resolve(here, "../dist")], { stdio: ["ignore", "pipe", "inherit"] });
@@ -136,8 +147,7 @@ await test("keys move the herder the right way, logged by the server; a reload r
   const s1 = await waitFor(page, (s) => s.tick > s0.tick + 100, "ticks");
   assert.ok(s1.own.x > s0.own.x + 5, `client saw +x motion: ${s0.own.x} -> ${s1.own.x}`);
   await page.waitForTimeout(600); // one writer batch
-  const rows = sql("SELECT tick, herders FROM ticks ORDER BY tick");
-  const xs = rows.map(([, h]) => JSON.parse(h)[0]);
+  const xs = loggedTicks().sort((a, b) => a.tick - b.tick).map((t) => t.herders[0]);
   const moving = xs.filter((h) => h[5] === 1);
   assert.ok(moving.length > 50, `ticks with W held: ${moving.length}`);
   const first = xs[0], last = xs[xs.length - 1];
@@ -315,8 +325,8 @@ await test("participant flow: link, consent, demographics, instructions, control
   await page.evaluate(() => window.dispatchEvent(new KeyboardEvent("keyup", { code: "KeyW" })));
   await page.waitForTimeout(600);
   const [[roomId]] = sql("SELECT room_id FROM participants WHERE prolific_pid = 'e2e01'");
-  const rows = sql("SELECT k.herders FROM ticks k JOIN trials t ON t.id = k.trial_id WHERE t.room_id = ? ORDER BY k.tick", roomId);
-  const hs = rows.map(([h]) => JSON.parse(h)[0]);
+  const trials = new Set(sql("SELECT id FROM trials WHERE room_id = ?", roomId).map(([id]) => id));
+  const hs = loggedTicks().filter((t) => trials.has(t.trial_id)).sort((a, b) => a.tick - b.tick).map((t) => t.herders[0]);
   const first = hs[0], last = hs[hs.length - 1];
   const dx = last[0] - first[0], dy = last[1] - first[1], n = Math.hypot(dx, dy);
   const yaw = first[2]; // the start heading of the practice trial (the demo study shuffles them)

@@ -125,6 +125,10 @@ export function plainPage(root: HTMLElement, title: string, text: string, contac
   if (retry) root.querySelector<HTMLButtonElement>(".retry")!.onclick = retry;
 }
 
+/** A tab that stepped back for another takes over when that one has been silent this
+ * long, ms (it says "alive" every second; the server's --stale-after is 3 s). */
+const TAB_SILENT_MS = 5000;
+
 export class Flow {
   private game: Game | null = null;
   private seat: string | null = null;
@@ -135,6 +139,8 @@ export class Flow {
   private dormant = false;
   private channel: BroadcastChannel | null = null;
   private tabId = Math.random().toString(36).slice(2);
+  /** When the tab that made this one step back was last heard from (performance.now()). */
+  private activeHeardAt = 0;
   private keyListener: ((e: KeyboardEvent) => void) | null = null;
 
   constructor(private app: HTMLElement, private token: string, private wsUrl: string) {}
@@ -146,9 +152,23 @@ export class Flow {
     if ("BroadcastChannel" in window) {
       this.channel = new BroadcastChannel(`corral-participant-${this.token}`);
       this.channel.onmessage = (ev) => {
-        if (ev.data?.type === "open" && ev.data.tab !== this.tabId) this.stepBack();
+        if (ev.data?.tab === this.tabId) return;
+        if (ev.data?.type === "open") this.stepBack();
+        else if (ev.data?.type === "alive") this.activeHeardAt = performance.now();
+        // The tab that took over was closed (or left for another page).
+        else if (ev.data?.type === "gone" && this.dormant) this.wake();
       };
       this.channel.postMessage({ type: "open", tab: this.tabId });
+      // The tab in charge says so every second; a tab that stepped back takes over again
+      // when it goes away (closed: "gone"; crashed or frozen: silent for TAB_SILENT_MS
+      // while the waiting tab is the one being looked at), so a closed second tab never
+      // strands the seat. A hidden waiting tab waits for "gone": timers of hidden tabs are
+      // throttled, and two hidden tabs must not take turns.
+      setInterval(() => {
+        if (!this.dormant) this.channel?.postMessage({ type: "alive", tab: this.tabId });
+        else if (document.visibilityState === "visible" && performance.now() - this.activeHeardAt > TAB_SILENT_MS) this.wake();
+      }, 1000);
+      window.addEventListener("pagehide", () => { if (!this.dormant) this.channel?.postMessage({ type: "gone", tab: this.tabId }); });
     }
     // Back/forward cache, a tab woken up: ask the server where we are.
     window.addEventListener("pageshow", (e) => { if (e.persisted && !this.dormant) void this.refresh(); });
@@ -172,11 +192,15 @@ export class Flow {
     this.app.innerHTML = `<main class="page elsewhere"><h1>${esc(this.s("elsewhere_title"))}</h1><p>${esc(this.s("elsewhere_text"))}</p>
       <p><button type="button" class="secondary" id="here">${esc(this.s("continue_here"))}</button></p>
       <p class="contact small">${esc(this.view?.contact ?? FALLBACK.contact_none)}</p></main>`;
-    this.app.querySelector<HTMLButtonElement>("#here")!.onclick = () => {
-      this.dormant = false;
-      this.channel?.postMessage({ type: "open", tab: this.tabId });
-      void this.refresh();
-    };
+    this.activeHeardAt = performance.now();
+    this.app.querySelector<HTMLButtonElement>("#here")!.onclick = () => this.wake();
+  }
+
+  /** This tab takes the participant back: the others step back. */
+  private wake(): void {
+    this.dormant = false;
+    this.channel?.postMessage({ type: "open", tab: this.tabId });
+    void this.refresh();
   }
 
   async refresh(): Promise<void> {

@@ -31,10 +31,16 @@ pub const MAX_CARD_BYTES: u64 = 1024 * 1024;
 pub const MAX_ADMIN_NAME_CHARS: usize = 64;
 /// Characters of an admin password.
 pub const MAX_PASSWORD_CHARS: usize = 1024;
-/// Transport limit of a WebSocket message: above the protocol's 4 KiB so that an
-/// oversized frame gets the protocol's `frame_too_large` answer; beyond this the
-/// transport closes the connection (1009).
-pub const MAX_WS_TRANSPORT_BYTES: usize = 1024 * 1024;
+/// Transport limit of a WebSocket message and frame: four times the protocol's 4 KiB, so
+/// that an oversized frame still gets the protocol's `frame_too_large` answer, and a
+/// half-sent frame holds at most this much; beyond it the transport closes the
+/// connection (1009) as soon as the frame's header names its length.
+pub const MAX_WS_TRANSPORT_BYTES: usize = 4 * corral_protocol::MAX_CLIENT_FRAME_BYTES;
+/// WebSockets open at once, server-wide (participants, spectators, demo viewers); one
+/// more gets 429. With [`MAX_WS_TRANSPORT_BYTES`] and the 4 KiB read buffer this is the
+/// budget of bytes that unfinished frames can hold: 4096 x 20 KiB = 80 MiB at the very
+/// most, whatever the number of addresses.
+pub const MAX_WEBSOCKETS: usize = 4096;
 /// Concurrent argon2 verifications (each takes ~19 MiB and tens of ms of a core; on a
 /// two-core machine two at once starved the rooms' threads: p99 lateness 25 ms).
 pub const ARGON2_CONCURRENCY: usize = 1;

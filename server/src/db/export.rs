@@ -2,9 +2,9 @@
 //! rows in chunks, events, seat holders, participants, study files. Rows are
 //! [`sqlx::FromRow`] structs; the tick layout is [`crate::db::store::TickRecord`].
 
+use crate::Result;
 use crate::db::Pool;
 use crate::db::store::TickRecord;
-use crate::{Error, Result};
 
 /// A trial row with its room, as exported.
 #[derive(sqlx::FromRow, Debug, Clone)]
@@ -109,23 +109,10 @@ pub async fn trials(pool: &Pool) -> Result<Vec<TrialInfo>> {
     .await?)
 }
 
-/// Up to `limit` ticks of `trial` after tick `after`, in order (empty: no more). SQLite
-/// concatenates the chunk into one JSON text, so it crosses from SQLite's thread in one
-/// message (row by row, the hand-over cost more than the reading). A recorded time is
-/// written with `quote`, which gives the stored double exactly (`printf('%!.17g')` was
-/// off by an ulp at times, and printed a missing time as 0.0).
+/// Up to `limit` ticks of `trial` after tick `after`, in order (empty: no more), as the
+/// store reads them ([`crate::db::store::read_ticks`]).
 pub async fn tick_chunk(pool: &Pool, trial: i64, after: i64, limit: i64) -> Result<Vec<TickRecord>> {
-    let (chunk,): (Option<String>,) = sqlx::query_as(
-        "SELECT '[' || group_concat('[' || trial_id || ',' || tick || ',' || herders || ',' || targets || ',' || CASE WHEN time_s IS NULL THEN 'null' ELSE quote(time_s) END || ']', ',' ORDER BY tick) || ']' \
-         FROM (SELECT trial_id, tick, time_s, herders, targets FROM ticks WHERE trial_id = ? AND tick > ? ORDER BY tick LIMIT ?)",
-    )
-    .bind(trial)
-    .bind(after)
-    .bind(limit)
-    .fetch_one(pool)
-    .await?;
-    let Some(chunk) = chunk else { return Ok(Vec::new()) };
-    serde_json::from_str(&chunk).map_err(|e| Error::format(format!("trial {trial}: tick rows after tick {after}"), e))
+    crate::db::store::read_ticks(pool, trial, after, limit.max(0) as usize).await
 }
 
 /// Every event in id order, handed to `f` one at a time (streamed: the events table may
@@ -163,58 +150,4 @@ pub async fn participants(pool: &Pool) -> Result<Vec<ParticipantRow>> {
 pub async fn study_file(pool: &Pool, id: i64) -> Result<Option<String>> {
     let file: Option<(String,)> = sqlx::query_as("SELECT file FROM studies WHERE id = ?").bind(id).fetch_optional(pool).await?;
     Ok(file.map(|(f,)| f))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::db::store::{HerderRow, TargetRow};
-
-    #[tokio::test]
-    async fn tick_rows_read_back_as_they_were_written() {
-        let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
-        let path = std::env::temp_dir().join(format!("corral-ticks-{}-{nanos}.db", std::process::id()));
-        let pool = crate::db::store::open(&path).await.unwrap();
-        sqlx::query("INSERT INTO rooms (id, kind, purpose, spec, created_at) VALUES (1, 'solo', 'admin', '{}', 'now')")
-            .execute(&pool)
-            .await
-            .unwrap();
-        sqlx::query(
-            "INSERT INTO trials (id, room_id, trial_index, condition_source, condition_trial_id, seed, agents, params, started_at) \
-             VALUES (7, 1, 0, 'x', 1, 0, '[]', '{}', 'now')",
-        )
-        .execute(&pool)
-        .await
-        .unwrap();
-        // Live ticks (no recorded time) and imported ones (with one), odd numbers included.
-        let ticks: Vec<TickRecord> = (0..5u64)
-            .map(|k| TickRecord {
-                trial_id: 7,
-                tick: k,
-                herders: vec![
-                    HerderRow(0.1 * k as f64, -1.0 / 3.0, std::f64::consts::PI, 1e-300, -0.0, Some(3), None),
-                    HerderRow(2.5, 1e6, 0.0, 0.0, 0.0, None, Some(k as u8)),
-                ],
-                targets: vec![TargetRow(1.0, 2.0, 3.0, 4.0, k % 2 == 0)],
-                time_s: (k >= 2).then_some(0.1 + k as f64 / 3.0),
-            })
-            .collect();
-        let mut tx = pool.begin().await.unwrap();
-        let n = crate::db::store::insert_ticks(&mut tx, &ticks.iter().collect::<Vec<_>>()).await.unwrap();
-        tx.commit().await.unwrap();
-        assert_eq!(n, 5);
-        let first = tick_chunk(&pool, 7, i64::MIN, 3).await.unwrap();
-        let rest = tick_chunk(&pool, 7, first.last().unwrap().tick as i64, 3).await.unwrap();
-        assert_eq!(first.len(), 3);
-        assert_eq!([first, rest].concat(), ticks);
-        assert!(tick_chunk(&pool, 7, 4, 3).await.unwrap().is_empty());
-        assert!(tick_chunk(&pool, 8, i64::MIN, 3).await.unwrap().is_empty());
-        pool.close().await;
-        for ext in ["", "-wal", "-shm"] {
-            match std::fs::remove_file(format!("{}{ext}", path.display())) {
-                Err(e) if e.kind() != std::io::ErrorKind::NotFound => panic!("cannot remove {}{ext}: {e}", path.display()),
-                _ => {}
-            }
-        }
-    }
 }

@@ -41,14 +41,6 @@ pub struct TrialMeta {
     pub agents: String,
 }
 
-/// One logged tick: herders and targets as the JSON the writer stored.
-#[derive(Debug, sqlx::FromRow)]
-pub struct TickJson {
-    pub tick: i64,
-    pub herders: String,
-    pub targets: String,
-}
-
 /// One logged event (`data` is JSON).
 #[derive(Debug, sqlx::FromRow)]
 pub struct EventLine {
@@ -58,7 +50,7 @@ pub struct EventLine {
 }
 
 /// Trial `id`: what it was, every tick and every event (None: no such trial).
-pub async fn replay(pool: &Pool, id: i64) -> Result<Option<(TrialMeta, Vec<TickJson>, Vec<EventLine>)>> {
+pub async fn replay(pool: &Pool, id: i64) -> Result<Option<(TrialMeta, Vec<crate::db::store::TickRecord>, Vec<EventLine>)>> {
     // One read transaction: the three reads see the same log.
     let mut tx = pool.begin().await?;
     let meta: Option<TrialMeta> = sqlx::query_as(
@@ -68,10 +60,7 @@ pub async fn replay(pool: &Pool, id: i64) -> Result<Option<(TrialMeta, Vec<TickJ
     .fetch_optional(&mut *tx)
     .await?;
     let Some(meta) = meta else { return Ok(None) };
-    let ticks = sqlx::query_as("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick")
-        .bind(id)
-        .fetch_all(&mut *tx)
-        .await?;
+    let ticks = crate::db::store::trial_ticks(&mut *tx, id).await?;
     let events =
         sqlx::query_as("SELECT tick, kind, data FROM events WHERE trial_id = ? ORDER BY id").bind(id).fetch_all(&mut *tx).await?;
     tx.commit().await?;

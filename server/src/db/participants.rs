@@ -127,6 +127,21 @@ pub async fn create(pool: &SqlitePool, p: &NewParticipant<'_>) -> Result<()> {
     Ok(())
 }
 
+/// The participant holding seat `herder` of room `room` (if a participant does) was seen
+/// at `at` (Unix seconds): traffic on a seat's WebSocket counts as presence.
+pub async fn seen_on_seat(pool: &SqlitePool, room: i64, herder: u32, at: f64) -> Result<()> {
+    sqlx::query(
+        "UPDATE participants SET last_seen = MAX(COALESCE(last_seen, 0), ?1) \
+         WHERE id = (SELECT participant_id FROM seats WHERE room_id = ?2 AND herder = ?3)",
+    )
+    .bind(at)
+    .bind(room)
+    .bind(herder)
+    .execute(pool)
+    .await?;
+    Ok(())
+}
+
 /// A participant was seen (`at`, Unix seconds): the lobby pairs only those still here.
 pub async fn seen(pool: &SqlitePool, id: i64, at: f64) -> Result<()> {
     sqlx::query("UPDATE participants SET last_seen = ? WHERE id = ?").bind(at).bind(id).execute(pool).await?;
@@ -416,11 +431,13 @@ pub async fn slot(pool: &SqlitePool, id: i64) -> Result<Option<SlotTimes>> {
     Ok(sqlx::query_as("SELECT starts_at, ends_at, capacity FROM slots WHERE id = ?").bind(id).fetch_optional(pool).await?)
 }
 
-/// Participants holding a place in `slot`: consented, and finished or seen after
-/// `seen_after` (Unix seconds); `except` is not counted.
+/// Participants holding a place in `slot`: consented, and finished, or seen after
+/// `seen_after` (Unix seconds: an HTTP call, or WebSocket traffic on their seat), or
+/// holding a seat of a room still open (a block in play); `except` is not counted.
 pub async fn places_taken(pool: &SqlitePool, slot: i64, except: i64, seen_after: f64) -> Result<i64> {
     let (n,): (i64,) = sqlx::query_as(
-        "SELECT COUNT(*) FROM participants WHERE slot_id = ? AND id != ? AND consent_at IS NOT NULL AND (outcome IS NOT NULL OR last_seen > ?)",
+        "SELECT COUNT(*) FROM participants p WHERE slot_id = ? AND id != ? AND consent_at IS NOT NULL AND (outcome IS NOT NULL OR last_seen > ? \
+         OR EXISTS (SELECT 1 FROM seats s JOIN rooms r ON r.id = s.room_id WHERE s.participant_id = p.id AND r.ended_at IS NULL))",
     )
     .bind(slot)
     .bind(except)

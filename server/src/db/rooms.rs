@@ -78,9 +78,9 @@ mod tests {
         assert!(insert_ticks(&mut tx, &[&tick(8, 20), &tick(8, 5)]).await.is_err());
         drop(tx);
         assert_eq!(logged_trials(&pool, 1).await.unwrap()[1].tick_rows, 7);
-        // Rows put into `ticks` behind the writer's back are not seen: the counts are
+        // Chunks put into `tick_chunks` behind the writer's back are not seen: the counts are
         // `trial_log`'s, never a count of the ticks (which would grow with the log).
-        sqlx::query("INSERT INTO ticks (trial_id, tick, herders, targets) VALUES (9, 0, '[]', '[]'), (9, 1, '[]', '[]')")
+        sqlx::query("INSERT INTO tick_chunks (trial_id, first_tick, last_tick, n_ticks, data) VALUES (9, 0, 1, 2, x'01')")
             .execute(&pool)
             .await
             .unwrap();
@@ -89,7 +89,10 @@ mod tests {
             sqlx::query_as(&format!("EXPLAIN QUERY PLAN {LOGGED_TRIALS_SQL}")).bind(1).fetch_all(&pool).await.unwrap();
         let plan: Vec<&str> = plan.iter().map(|r| r.3.as_str()).collect();
         // Tables unaliased, so the plan names them: index look-ups only, never a scan.
-        assert!(plan.iter().all(|l| !l.contains("ticks") && l.starts_with("SEARCH")), "room health reads no tick rows: {plan:?}");
+        assert!(
+            plan.iter().all(|l| !l.contains("ticks") && !l.contains("tick_chunks") && l.starts_with("SEARCH")),
+            "room health reads no tick rows: {plan:?}"
+        );
         assert!(plan.iter().any(|l| l.starts_with("SEARCH trial_log")), "{plan:?}");
         pool.close().await;
     }

@@ -10,8 +10,11 @@ use crate::core::metrics::Metrics;
 use crate::{Error, Result};
 use serde::Deserialize;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{QueryBuilder, Sqlite, SqlitePool};
+use sqlx::{Sqlite, SqlitePool};
 use std::path::Path;
+
+mod chunk;
+pub use chunk::SCALE as TICK_SCALE;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::{mpsc, oneshot};
@@ -158,6 +161,7 @@ pub async fn open(path: &Path) -> Result<SqlitePool> {
         conn.close().await?;
     }
     let pool = SqlitePoolOptions::new().max_connections(4).connect_with(opts).await?;
+    convert_tick_rows(&pool).await?;
     Ok(pool)
 }
 
@@ -474,53 +478,268 @@ async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> Result<u64> {
     Ok(n_ticks)
 }
 
-/// Ticks per multi-row insert (5 parameters each, well under SQLite's limit).
-const TICK_INSERT_ROWS: usize = 500;
-
-/// Writes tick rows in multi-row inserts, inside the caller's transaction: the one tick
-/// write of the writer and of `corral import`. Keeps each trial's `trial_log` row (rows,
-/// first and last tick) in the same transaction. Returns the rows written.
-pub(crate) async fn insert_ticks(tx: &mut sqlx::Transaction<'_, Sqlite>, ticks: &[&TickRecord]) -> Result<u64> {
-    // Per trial: rows, first and last tick of this batch (the primary key (trial_id, tick)
-    // refuses a tick written twice, so the sums are the rows).
-    let mut per_trial: std::collections::BTreeMap<i64, (i64, i64, i64)> = std::collections::BTreeMap::new();
+/// Writes ticks as compact chunks ([`chunk`]), inside the caller's transaction: the one
+/// tick write of the writer (a chunk per trial and batch), of `corral import` and of the
+/// conversion of a log written before chunks (runs of up to [`chunk::MAX_TICKS`]). Keeps
+/// each trial's `trial_log` row (rows, first and last tick) in the same transaction.
+/// Refuses a tick the log already holds (or holds twice in `ticks`), as the old per-tick
+/// primary key did. Returns the ticks written.
+pub async fn insert_ticks(tx: &mut sqlx::Transaction<'_, Sqlite>, ticks: &[&TickRecord]) -> Result<u64> {
+    let mut per_trial: std::collections::BTreeMap<i64, Vec<&TickRecord>> = std::collections::BTreeMap::new();
     for t in ticks {
-        let tick = t.tick as i64;
-        let e = per_trial.entry(t.trial_id).or_insert((0, tick, tick));
-        *e = (e.0 + 1, e.1.min(tick), e.2.max(tick));
+        per_trial.entry(t.trial_id).or_default().push(t);
     }
-    for (trial, (rows, min, max)) in per_trial {
+    for (trial, mut list) in per_trial {
+        list.sort_by_key(|t| t.tick);
+        if let Some(w) = list.windows(2).find(|w| w[0].tick == w[1].tick) {
+            return Err(Error::invalid(format!("trial {trial}: tick {} written twice", w[0].tick)));
+        }
+        let (first, last) = (list[0].tick as i64, list[list.len() - 1].tick as i64);
+        let (overlap,): (i64,) =
+            sqlx::query_as("SELECT COUNT(*) FROM tick_chunks WHERE trial_id = ? AND last_tick >= ? AND first_tick <= ?")
+                .bind(trial)
+                .bind(first)
+                .bind(last)
+                .fetch_one(&mut **tx)
+                .await?;
+        if overlap > 0 {
+            // A chunk spanning the range may still miss these very ticks (a gap); look.
+            let held = read_ticks(&mut **tx, trial, first - 1, usize::MAX).await?;
+            let held: std::collections::HashSet<u64> = held.iter().map(|t| t.tick).take_while(|&k| k as i64 <= last).collect();
+            if let Some(t) = list.iter().find(|t| held.contains(&t.tick)) {
+                return Err(Error::invalid(format!("trial {trial}: tick {} is already logged", t.tick)));
+            }
+        }
         sqlx::query(
             "INSERT INTO trial_log (trial_id, tick_rows, min_tick, max_tick) VALUES (?, ?, ?, ?) \
              ON CONFLICT(trial_id) DO UPDATE SET tick_rows = tick_rows + excluded.tick_rows, \
              min_tick = MIN(min_tick, excluded.min_tick), max_tick = MAX(max_tick, excluded.max_tick)",
         )
         .bind(trial)
-        .bind(rows)
-        .bind(min)
-        .bind(max)
+        .bind(list.len() as i64)
+        .bind(first)
+        .bind(last)
         .execute(&mut **tx)
         .await?;
-    }
-    for chunk in ticks.chunks(TICK_INSERT_ROWS) {
-        let rows = chunk
-            .iter()
-            .map(|t| {
-                let encode = |what: &str, r: serde_json::Result<String>| {
-                    r.map_err(|e| Error::format(format!("trial {} tick {}: {what}", t.trial_id, t.tick), e))
-                };
-                Ok((
-                    t,
-                    encode("herders", serde_json::to_string(&t.herders))?,
-                    encode("targets", serde_json::to_string(&t.targets))?,
-                ))
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let mut qb: QueryBuilder<Sqlite> = QueryBuilder::new("INSERT INTO ticks (trial_id, tick, herders, targets, time_s) ");
-        qb.push_values(rows, |mut b, (t, herders, targets)| {
-            b.push_bind(t.trial_id).push_bind(t.tick as i64).push_bind(herders).push_bind(targets).push_bind(t.time_s);
-        });
-        qb.build().execute(&mut **tx).await?;
+        for run in chunk::runs(&list) {
+            sqlx::query("INSERT INTO tick_chunks (trial_id, first_tick, last_tick, n_ticks, data) VALUES (?, ?, ?, ?, ?)")
+                .bind(trial)
+                .bind(run[0].tick as i64)
+                .bind(run[run.len() - 1].tick as i64)
+                .bind(run.len() as i64)
+                .bind(chunk::encode(run))
+                .execute(&mut **tx)
+                .await?;
+        }
     }
     Ok(ticks.len() as u64)
+}
+
+/// Up to `limit` ticks of `trial` after tick `after`, in tick order (empty: no more): the
+/// one read of the tick log (export, replay, tests). Reads only the chunks it needs.
+pub async fn read_ticks<'e, E>(conn: E, trial: i64, after: i64, limit: usize) -> Result<Vec<TickRecord>>
+where
+    E: sqlx::Executor<'e, Database = Sqlite>,
+{
+    use futures_util::TryStreamExt;
+    let mut out = Vec::new();
+    if limit == 0 {
+        return Ok(out);
+    }
+    let mut rows = sqlx::query_as::<_, (i64, Vec<u8>)>(
+        "SELECT first_tick, data FROM tick_chunks WHERE trial_id = ? AND last_tick > ? ORDER BY last_tick",
+    )
+    .bind(trial)
+    .bind(after)
+    .fetch(conn);
+    while let Some((first, data)) = rows.try_next().await? {
+        let ticks = chunk::decode(trial, &data)
+            .map_err(|e| Error::format(format!("trial {trial}: the tick chunk from tick {first}"), e))?;
+        out.extend(ticks.into_iter().filter(|t| t.tick as i64 > after).take(limit - out.len()));
+        if out.len() >= limit {
+            break;
+        }
+    }
+    Ok(out)
+}
+
+/// Every tick of `trial`, in order.
+pub async fn trial_ticks<'e, E>(conn: E, trial: i64) -> Result<Vec<TickRecord>>
+where
+    E: sqlx::Executor<'e, Database = Sqlite>,
+{
+    read_ticks(conn, trial, i64::MIN, usize::MAX).await
+}
+
+/// The ticks the log holds of `trial` (its `trial_log` row; 0 if none).
+pub async fn logged_ticks<'e, E>(conn: E, trial: i64) -> Result<i64>
+where
+    E: sqlx::Executor<'e, Database = Sqlite>,
+{
+    let n: Option<(i64,)> =
+        sqlx::query_as("SELECT tick_rows FROM trial_log WHERE trial_id = ?").bind(trial).fetch_optional(conn).await?;
+    Ok(n.map_or(0, |(n,)| n))
+}
+
+/// Converts a log written before tick chunks (one JSON row per tick in `ticks`) into
+/// chunks, a trial per transaction: interrupted, it resumes where it stopped, and no
+/// trial is ever half-converted (its rows leave `ticks` in the transaction that writes
+/// its chunks). Drops the emptied `ticks` table. Shows progress on a terminal. Returns
+/// the trials converted.
+pub async fn convert_tick_rows(pool: &SqlitePool) -> Result<u64> {
+    let (legacy,): (i64,) =
+        sqlx::query_as("SELECT COUNT(*) FROM sqlite_master WHERE type = 'table' AND name = 'ticks'").fetch_one(pool).await?;
+    if legacy == 0 {
+        return Ok(0);
+    }
+    let trials: Vec<(i64,)> = sqlx::query_as("SELECT DISTINCT trial_id FROM ticks ORDER BY trial_id").fetch_all(pool).await?;
+    let bar = (!trials.is_empty()).then(|| {
+        tracing::info!("converting the tick log of {} trials to compact chunks", trials.len());
+        indicatif::ProgressBar::new(trials.len() as u64).with_style(
+            indicatif::ProgressStyle::with_template("converting ticks {bar:30} {pos}/{len} trials ({eta} left)")
+                .expect("a valid template"),
+        )
+    });
+    for (trial,) in &trials {
+        let mut tx = crate::db::begin_write(pool).await?;
+        let rows: Vec<(i64, String, String, Option<f64>)> =
+            sqlx::query_as("SELECT tick, herders, targets, time_s FROM ticks WHERE trial_id = ? ORDER BY tick")
+                .bind(trial)
+                .fetch_all(&mut *tx)
+                .await?;
+        let mut ticks = Vec::with_capacity(rows.len());
+        for (tick, herders, targets, time_s) in rows {
+            let what = |part: &str| format!("trial {trial} tick {tick}: {part}");
+            ticks.push(TickRecord {
+                trial_id: *trial,
+                tick: tick as u64,
+                herders: serde_json::from_str(&herders).map_err(|e| Error::format(what("herders"), e))?,
+                targets: serde_json::from_str(&targets).map_err(|e| Error::format(what("targets"), e))?,
+                time_s,
+            });
+        }
+        // Its trial_log row already counts these rows: rewritten, not added to.
+        sqlx::query("DELETE FROM trial_log WHERE trial_id = ?").bind(trial).execute(&mut *tx).await?;
+        insert_ticks(&mut tx, &ticks.iter().collect::<Vec<_>>()).await?;
+        sqlx::query("DELETE FROM ticks WHERE trial_id = ?").bind(trial).execute(&mut *tx).await?;
+        tx.commit().await?;
+        if let Some(b) = &bar {
+            b.inc(1);
+        }
+    }
+    let mut tx = crate::db::begin_write(pool).await?;
+    let (left,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM ticks").fetch_one(&mut *tx).await?;
+    if left == 0 {
+        sqlx::query("DROP TABLE ticks").execute(&mut *tx).await?;
+    }
+    tx.commit().await?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+        tracing::info!("converted the tick log of {} trials", trials.len());
+    }
+    Ok(trials.len() as u64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    async fn temp_db(name: &str) -> (SqlitePool, std::path::PathBuf) {
+        let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
+        let path = std::env::temp_dir().join(format!("corral-{name}-{}-{nanos}.db", std::process::id()));
+        let pool = open(&path).await.unwrap();
+        sqlx::query("INSERT INTO rooms (id, kind, purpose, spec, created_at) VALUES (1, 'solo', 'admin', '{}', 'now')")
+            .execute(&pool)
+            .await
+            .unwrap();
+        for id in [7, 8] {
+            sqlx::query(
+                "INSERT INTO trials (id, room_id, trial_index, condition_source, condition_trial_id, seed, agents, params, started_at) \
+                 VALUES (?, 1, 0, 'x', 1, 0, '[]', '{}', 'now')",
+            )
+            .bind(id)
+            .execute(&pool)
+            .await
+            .unwrap();
+        }
+        (pool, path)
+    }
+
+    async fn remove(pool: SqlitePool, path: &Path) {
+        pool.close().await;
+        for ext in ["", "-wal", "-shm"] {
+            match std::fs::remove_file(format!("{}{ext}", path.display())) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => panic!("cannot remove {}{ext}: {e}", path.display()),
+                _ => {}
+            }
+        }
+    }
+
+    fn at_precision(t: &TickRecord) -> TickRecord {
+        let s = chunk::stored;
+        TickRecord {
+            herders: t.herders.iter().map(|h| HerderRow(s(h.0), s(h.1), s(h.2), s(h.3), s(h.4), h.5, h.6)).collect(),
+            targets: t.targets.iter().map(|g| TargetRow(s(g.0), s(g.1), s(g.2), s(g.3), g.4)).collect(),
+            ..t.clone()
+        }
+    }
+
+    #[tokio::test]
+    async fn ticks_read_back_at_the_stated_precision_from_any_point() {
+        let (pool, path) = temp_db("ticks").await;
+        // Live ticks (no recorded time) and imported ones (with one), odd numbers included,
+        // two trials interleaved as a writer batch has them.
+        let ticks: Vec<TickRecord> = (0..10u64)
+            .map(|k| TickRecord {
+                trial_id: 7 + (k % 2) as i64,
+                tick: k / 2,
+                herders: vec![
+                    HerderRow(0.1 * k as f64, -1.0 / 3.0, std::f64::consts::PI, 1e-300, -0.0, Some(3), None),
+                    HerderRow(2.5, 1e6, 0.0, 0.0, 0.0, None, Some(k as u8)),
+                ],
+                targets: vec![TargetRow(1.0, 2.0, 3.0, 4.0, k % 4 == 0)],
+                time_s: (k >= 4).then_some(0.1 + k as f64 / 3.0),
+            })
+            .collect();
+        let mut tx = pool.begin().await.unwrap();
+        let n = insert_ticks(&mut tx, &ticks.iter().collect::<Vec<_>>()).await.unwrap();
+        tx.commit().await.unwrap();
+        assert_eq!(n, 10);
+        let of = |trial: i64| ticks.iter().filter(|t| t.trial_id == trial).map(at_precision).collect::<Vec<_>>();
+        let first = read_ticks(&pool, 7, i64::MIN, 3).await.unwrap();
+        let rest = read_ticks(&pool, 7, first.last().unwrap().tick as i64, 3).await.unwrap();
+        assert_eq!(first.len(), 3);
+        assert_eq!([first, rest].concat(), of(7));
+        assert_eq!(trial_ticks(&pool, 8).await.unwrap(), of(8));
+        assert!(read_ticks(&pool, 7, 4, 3).await.unwrap().is_empty());
+        assert!(read_ticks(&pool, 9, i64::MIN, 3).await.unwrap().is_empty());
+        assert_eq!(logged_ticks(&pool, 7).await.unwrap(), 5);
+        // Recorded times are kept exactly; numbers to the grid.
+        assert_eq!(trial_ticks(&pool, 7).await.unwrap()[3].time_s, Some(0.1 + 6.0 / 3.0));
+        assert_eq!(trial_ticks(&pool, 7).await.unwrap()[1].herders[0].0, 0.2);
+        // A tick logged twice is refused, and the log is as it was.
+        let again = ticks[2].clone();
+        let mut tx = pool.begin().await.unwrap();
+        let e = insert_ticks(&mut tx, &[&again]).await.unwrap_err();
+        assert!(e.to_string().contains("already logged"), "{e}");
+        drop(tx);
+        let mut tx = pool.begin().await.unwrap();
+        assert!(insert_ticks(&mut tx, &[&ticks[9], &ticks[9]]).await.is_err());
+        drop(tx);
+        assert_eq!(trial_ticks(&pool, 7).await.unwrap(), of(7));
+        assert_eq!(logged_ticks(&pool, 7).await.unwrap(), 5);
+        remove(pool, &path).await;
+    }
+
+    #[tokio::test]
+    async fn a_damaged_chunk_is_reported_not_misread() {
+        let (pool, path) = temp_db("damaged").await;
+        sqlx::query("INSERT INTO tick_chunks (trial_id, first_tick, last_tick, n_ticks, data) VALUES (7, 0, 3, 4, x'0203')")
+            .execute(&pool)
+            .await
+            .unwrap();
+        let e = trial_ticks(&pool, 7).await.unwrap_err().to_string();
+        assert!(e.contains("trial 7") && e.contains("tick chunk"), "{e}");
+        remove(pool, &path).await;
+    }
 }

@@ -5,6 +5,9 @@
 //! Types (fixed whatever the data; `?` = may be empty):
 //! `int` (64-bit integer), `float` (shortest decimal that reads back exactly), `bool`
 //! (`true` / `false`), `string`, `timestamp` (RFC 3339, UTC), `json` (a JSON text).
+//! The tick tables' numbers are at the log's precision: positions to 1 mm, headings to
+//! 0.001 rad, velocities to 1 mm/s (the server stores ticks in fixed point,
+//! `db/store/chunk.rs`); recorded times of imports exactly.
 //! `codebook.json` gives each column's pandas dtype too (`Int64` for a nullable int,
 //! `boolean` for a nullable bool), so `pd.read_csv(f, dtype=...)` reads every file alike.
 
@@ -136,11 +139,11 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
             c("tick", "int", "", "tick, 0 = start state; 50 per second"),
             c("time_s", "float", "s", "tick x 0.02 (imports: the recording's own time)"),
             c("herder", "int", "", "herder slot"),
-            c("x", "float", "m", "position"),
-            c("y", "float", "m", "position (Unity z)"),
-            c("heading_deg", "float", "deg", "yaw (Unity: from +y, clockwise)"),
-            c("vx", "float", "m/s", "velocity"),
-            c("vy", "float", "m/s", "velocity"),
+            c("x", "float", "m", "position, to 1 mm"),
+            c("y", "float", "m", "position (Unity z), to 1 mm"),
+            c("heading_deg", "float", "deg", "yaw (Unity: from +y, clockwise), logged to 0.001 rad"),
+            c("vx", "float", "m/s", "velocity, to 1 mm/s"),
+            c("vy", "float", "m/s", "velocity, to 1 mm/s"),
             c("keys", "int?", "", "held keys of a human: W=1, A=2, S=4, D=8; empty for an AA"),
             c("target", "int?", "", "an AA's current target cow; empty when none or human"),
         ],
@@ -153,10 +156,10 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
             c("tick", "int", "", "tick"),
             c("time_s", "float", "s", "as in herder_ticks"),
             c("target", "int", "", "the cow"),
-            c("x", "float", "m", "position"),
-            c("y", "float", "m", "position (Unity z)"),
-            c("vx", "float", "m/s", "velocity"),
-            c("vy", "float", "m/s", "velocity"),
+            c("x", "float", "m", "position, to 1 mm"),
+            c("y", "float", "m", "position (Unity z), to 1 mm"),
+            c("vx", "float", "m/s", "velocity, to 1 mm/s"),
+            c("vy", "float", "m/s", "velocity, to 1 mm/s"),
             c("contained", "bool", "", "in the containment zone and at rest"),
         ],
     ),

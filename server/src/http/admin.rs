@@ -115,7 +115,12 @@ pub async fn login(
     body: Result<Json<Login>, axum::extract::rejection::JsonRejection>,
 ) -> Response {
     use crate::core::limits::{MAX_ADMIN_NAME_CHARS, MAX_PASSWORD_CHARS};
-    let Ok(Json(form)) = body else { return err(StatusCode::BAD_REQUEST, "send {\"name\": ..., \"password\": ...}") };
+    let form = match body {
+        Ok(Json(form)) => form,
+        Err(e) => {
+            return err(crate::http::request::rejection_status(&e), format!("send {{\"name\": ..., \"password\": ...}}: {e}"));
+        }
+    };
     // Bounded before anything is stored or hashed.
     if form.name.chars().count() > MAX_ADMIN_NAME_CHARS || form.password.chars().count() > MAX_PASSWORD_CHARS {
         return err(

@@ -13,7 +13,6 @@ use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use corral_protocol::http as api;
 use serde::Deserialize;
-use serde_json::value::RawValue;
 use std::io::Write;
 use std::sync::Arc;
 
@@ -38,7 +37,7 @@ pub async fn open_room(
 ) -> Response {
     let req = match body {
         Ok(Json(r)) => r,
-        Err(e) => return err(StatusCode::BAD_REQUEST, format!("bad room request: {}", e.body_text())),
+        Err(e) => return err(crate::http::request::rejection_status(&e), format!("bad room request: {}", e.body_text())),
     };
     let detail = serde_json::to_value(&req).unwrap_or_default();
     // An admin may name a model file: it is read (once) on a blocking thread.
@@ -96,14 +95,7 @@ pub async fn trial(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): 
         Ok(None) => return err(StatusCode::NOT_FOUND, format!("no trial {id}")),
         Err(e) => return e.into_response(),
     };
-    // The tick rows are JSON already: passed through without re-parsing (checked to be JSON).
-    let mut rows = Vec::with_capacity(ticks.len());
-    for crate::db::lab::TickJson { tick: t, herders: h, targets: g } in ticks {
-        match (RawValue::from_string(h), RawValue::from_string(g)) {
-            (Ok(h), Ok(g)) => rows.push(api::ReplayTick(t, h, g)),
-            _ => return err(StatusCode::INTERNAL_SERVER_ERROR, format!("tick {t} of trial {id} is not JSON in the log")),
-        }
-    }
+    let rows = ticks.into_iter().map(|t| api::ReplayTick(t.tick as i64, t.herders, t.targets)).collect();
     let field = crate::runtime::room::field_info();
     let replay = api::TrialReplay {
         trial_id: id,
@@ -292,8 +284,12 @@ pub async fn create_study(
     admin: AdminSession,
     body: Result<Json<NewStudy>, axum::extract::rejection::JsonRejection>,
 ) -> Response {
-    let Ok(Json(req)) = body else {
-        return err(StatusCode::BAD_REQUEST, "send {\"file\": \"human-aa.toml\"} or {\"toml\": \"...\"}");
+    let req = match body {
+        Ok(Json(req)) => req,
+        Err(e) => {
+            let msg = format!("send {{\"file\": \"human-aa.toml\"}} or {{\"toml\": \"...\"}}: {}", e.body_text());
+            return err(crate::http::request::rejection_status(&e), msg);
+        }
     };
     let (source, text) = match (req.file, req.toml) {
         (Some(f), None) => match crate::core::studies::SHIPPED.iter().find(|(n, _)| *n == f) {
@@ -428,7 +424,13 @@ pub async fn create_slot(
     Path(id): Path<i64>,
     body: Result<Json<NewSlot>, axum::extract::rejection::JsonRejection>,
 ) -> Response {
-    let Ok(Json(req)) = body else { return err(StatusCode::BAD_REQUEST, "send {\"duration_s\": ..., \"capacity\": ...}") };
+    let req = match body {
+        Ok(Json(req)) => req,
+        Err(e) => {
+            let msg = format!("send {{\"duration_s\": ..., \"capacity\": ...}}: {}", e.body_text());
+            return err(crate::http::request::rejection_status(&e), msg);
+        }
+    };
     if let Err(e) = crate::http::participants::load_study(&app, id).await {
         return e;
     }

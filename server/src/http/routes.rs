@@ -54,7 +54,8 @@ pub fn router(app: Arc<App>) -> Router {
         None if app.config.embedded_web && crate::http::web::embedded() => r = r.fallback(crate::http::web::serve),
         None => r = r.route("/", get(demo_page)),
     }
-    r.with_state(app)
+    // Over-long bodies are refused first, on every route (the fallback's too).
+    r.layer(axum::middleware::from_fn(crate::http::request::bound_body)).with_state(app)
 }
 
 fn bad_request(msg: String) -> Response {
@@ -201,6 +202,10 @@ async fn ws(
     // the transport limit only bounds memory.
     // Small buffers: client frames are tiny, and a 128 KiB default read buffer is zeroed
     // on every read (it was a third of the server's CPU at 200 connections).
+    let Ok(place) = app.websockets.clone().try_acquire_owned() else {
+        app.metrics.client_errors.inc();
+        return too_many(5, format!("the server holds {} connections, its most; try again", crate::core::limits::MAX_WEBSOCKETS));
+    };
     upgrade
         .max_message_size(crate::core::limits::MAX_WS_TRANSPORT_BYTES)
         .max_frame_size(crate::core::limits::MAX_WS_TRANSPORT_BYTES)
@@ -209,6 +214,7 @@ async fn ws(
         .on_upgrade(move |socket| async move {
             // The connection keeps its place in its address's count while it lives.
             let _slot = slot;
+            let _place = place;
             crate::http::ws::connection(socket, app).await
         })
 }

@@ -188,6 +188,8 @@ pub struct App {
     pub login_limiter: Mutex<LoginLimiter>,
     /// The study a bare `/join` enters (the demo study), if any.
     pub demo_study: Mutex<Option<i64>>,
+    /// Places for open WebSockets ([`crate::core::limits::MAX_WEBSOCKETS`]).
+    pub websockets: Arc<tokio::sync::Semaphore>,
 }
 
 /// Failed logins allowed per (address, account name) in [`LOGIN_WINDOW`] (the default of
@@ -292,6 +294,7 @@ impl App {
             lobby: tokio::sync::Mutex::new(()),
             login_limiter: Mutex::new(Default::default()),
             demo_study: Mutex::new(None),
+            websockets: Arc::new(tokio::sync::Semaphore::new(crate::core::limits::MAX_WEBSOCKETS)),
         }))
     }
 

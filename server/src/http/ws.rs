@@ -397,6 +397,13 @@ async fn run_seat<S: Socket<E>, E>(socket: &mut S, app: &Arc<App>, seat: &Seat, 
     let finished_already = *done.borrow_and_update();
     let silent_ms = (app.config.limits.pong_timeout_s * 1e3) as u64;
     seat.heard.store(mono_ms(), Ordering::Relaxed);
+    // A participant's seat that is heard from keeps their place (`participants.last_seen`),
+    // refreshed a few times per --participant-timeout (at most every 30 s).
+    let presence = (room.spec.purpose == "study" || room.spec.purpose == "demo-flow").then(|| {
+        let every = (app.config.limits.participant_timeout_s * 1e3 / 4.0).clamp(500.0, 30_000.0) as u64;
+        (every, seat.herder)
+    });
+    let mut presence_at = 0u64;
     loop {
         tokio::select! {
             // A newer connection took this seat over.
@@ -435,6 +442,18 @@ async fn run_seat<S: Socket<E>, E>(socket: &mut S, app: &Arc<App>, seat: &Seat, 
                         socket.send(Message::Close(Some(CloseFrame { code: CLOSE_SILENT, reason: Utf8Bytes::from_static("no pong within the deadline") }))),
                     ).await;
                     return;
+                }
+                if let Some((every, Some(herder))) = presence {
+                    let now = mono_ms();
+                    if now.saturating_sub(presence_at) >= every {
+                        presence_at = now;
+                        let (pool, room_id) = (app.pool.clone(), seat.room_id);
+                        tokio::spawn(async move {
+                            if let Err(e) = crate::db::participants::seen_on_seat(&pool, room_id, herder, unix_ms() / 1e3).await {
+                                tracing::warn!("room {room_id} seat {herder}: presence not recorded: {e}");
+                            }
+                        });
+                    }
                 }
                 let msg = ServerMsg::Ping { server_time_ms: unix_ms(), last_rtt_ms: last_rtt };
                 if !send(socket, Message::Text(msg.encode().into())).await { return }

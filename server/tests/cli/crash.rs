@@ -67,11 +67,7 @@ async fn kill_9_mid_trial_then_restart() {
     assert_eq!((outcome.as_str(), reason.as_str()), ("interrupted", "server_crash"));
     let duration = duration.expect("a crash-interrupted trial has its duration, from its last logged tick");
     assert!((duration - ticks as f64 * 0.02).abs() < 1e-9, "{duration} s for {ticks} ticks");
-    let (n, min, max): (i64, i64, i64) = sqlx::query_as("SELECT COUNT(*), MIN(tick), MAX(tick) FROM ticks WHERE trial_id = ?")
-        .bind(id)
-        .fetch_one(&pool)
-        .await
-        .unwrap();
+    let (n, min, max, _) = crate::tick_span(&pool, id).await;
     assert_eq!((min, n), (0, max + 1), "what survived is a gap-free prefix");
     assert_eq!(ticks, max, "the trial row records the last tick the log holds");
     // Lost: at most one writer batch (250 ms = 12.5 ticks) plus the transaction in flight.
@@ -100,7 +96,7 @@ async fn kill_9_mid_trial_then_restart() {
         .unwrap();
     assert!(r["room_id"].as_i64().unwrap() > room["room_id"].as_i64().unwrap());
     tokio::time::sleep(Duration::from_millis(700)).await;
-    let (n2,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM ticks WHERE trial_id > ?").bind(id).fetch_one(&pool).await.unwrap();
+    let n2 = crate::all_ticks(&pool).await.iter().filter(|t| t.trial_id > id).count();
     assert!(n2 > 5, "the new trial is logged");
     server.kill().unwrap();
     server.wait().unwrap();

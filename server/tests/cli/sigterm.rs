@@ -78,8 +78,7 @@ async fn sigterm_finishes_within_the_deadline_whatever_clients_do() {
     let (id, outcome, reason, ticks): (i64, String, String, i64) =
         sqlx::query_as("SELECT id, outcome, end_reason, ticks FROM trials").fetch_one(&pool).await.unwrap();
     assert_eq!((outcome.as_str(), reason.as_str()), ("interrupted", "server_shutdown"));
-    let (n, max): (i64, i64) =
-        sqlx::query_as("SELECT COUNT(*), MAX(tick) FROM ticks WHERE trial_id = ?").bind(id).fetch_one(&pool).await.unwrap();
+    let (n, _, max, _) = crate::tick_span(&pool, id).await;
     assert!(ticks > 50);
     assert_eq!((n, max), (ticks + 1, ticks), "every tick stepped is written");
 }

@@ -44,7 +44,7 @@ async fn a_backup_taken_while_rooms_write_is_consistent_and_exports() {
     assert_eq!(lost, "0", "the writer lost nothing while the copy was taken");
     assert_eq!(integrity(&out).await, "ok");
     let copy = corral_server::db::store::open(&out).await.unwrap();
-    let (ticks,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM ticks").fetch_one(&copy).await.unwrap();
+    let ticks = crate::common::all_ticks(&copy).await.len() as i64;
     let (logged,): (i64,) = sqlx::query_as("SELECT COALESCE(SUM(tick_rows), 0) FROM trial_log").fetch_one(&copy).await.unwrap();
     assert!(ticks >= 100, "the copy holds the ticks logged before it: {ticks}");
     assert_eq!(ticks, logged, "and the trial log's counts agree with them");
@@ -53,7 +53,7 @@ async fn a_backup_taken_while_rooms_write_is_consistent_and_exports() {
     assert!(report.trials >= 2 && report.ticks as i64 <= ticks, "{report:?}");
     // The live file went on: it holds more than the copy.
     let live = s.pool().await;
-    let (after,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM ticks").fetch_one(&live).await.unwrap();
+    let after = crate::common::all_ticks(&live).await.len() as i64;
     assert!(after > ticks, "{after} vs {ticks}");
     let missing = backup(&s.dir.path().join("nope.db"), &s.dir.path().join("nope-copy.db"), |_, _| {}).await;
     assert!(missing.unwrap_err().to_string().contains("no database"), "a missing source is named");

@@ -2,6 +2,7 @@
 //! reference recordings and imports back to the same ticks; the references import.
 
 use crate::common;
+use corral_server::db::store::{HerderRow, TargetRow, TickRecord};
 
 use common::{Client, TestServer, token};
 use serde_json::json;
@@ -27,13 +28,8 @@ fn imported(r: corral_server::files::import::Imported) -> (i64, usize) {
 }
 
 async fn ticks(pool: &sqlx::SqlitePool, trial: i64) -> Vec<(i64, serde_json::Value, serde_json::Value)> {
-    let rows: Vec<(i64, String, String)> =
-        sqlx::query_as("SELECT tick, herders, targets FROM ticks WHERE trial_id = ? ORDER BY tick")
-            .bind(trial)
-            .fetch_all(pool)
-            .await
-            .unwrap();
-    rows.into_iter().map(|(t, h, g)| (t, serde_json::from_str(&h).unwrap(), serde_json::from_str(&g).unwrap())).collect()
+    let rows = corral_server::db::store::trial_ticks(pool, trial).await.unwrap();
+    rows.into_iter().map(|t| (t.tick as i64, json!(t.herders), json!(t.targets))).collect()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -191,26 +187,29 @@ async fn an_hour_of_ticks_exports_quickly() {
         .execute(&pool)
         .await
         .unwrap();
+    let rows: Vec<TickRecord> = (0..180_000u64)
+        .map(|tick| {
+            let f = tick as f64 * 0.001;
+            TickRecord {
+                trial_id: 1,
+                tick,
+                herders: vec![
+                    HerderRow(f, -f, 0.5, 5.0, 0.1, None, Some(2)),
+                    HerderRow(f + 1.0, f, 1.5, -5.0, 0.2, None, Some(3)),
+                ],
+                targets: vec![
+                    TargetRow(f, 1.0, 0.1, 0.2, false),
+                    TargetRow(2.0, f, 0.3, 0.1, false),
+                    TargetRow(3.0, 3.0, 0.0, 0.0, true),
+                    TargetRow(f, f, 1.0, 1.0, false),
+                    TargetRow(-f, 4.0, 0.5, 0.5, false),
+                ],
+                time_s: None,
+            }
+        })
+        .collect();
     let mut tx = pool.begin().await.unwrap();
-    for tick in 0..180_000i64 {
-        let f = tick as f64 * 0.001;
-        let h = json!([[f, -f, 0.5, 5.0, 0.1, null, 2], [f + 1.0, f, 1.5, -5.0, 0.2, null, 3]]).to_string();
-        let t = json!([
-            [f, 1.0, 0.1, 0.2, false],
-            [2.0, f, 0.3, 0.1, false],
-            [3.0, 3.0, 0.0, 0.0, true],
-            [f, f, 1.0, 1.0, false],
-            [-f, 4.0, 0.5, 0.5, false]
-        ])
-        .to_string();
-        sqlx::query("INSERT INTO ticks (trial_id, tick, herders, targets) VALUES (1, ?, ?, ?)")
-            .bind(tick)
-            .bind(h)
-            .bind(t)
-            .execute(&mut *tx)
-            .await
-            .unwrap();
-    }
+    corral_server::db::store::insert_ticks(&mut tx, &rows.iter().collect::<Vec<_>>()).await.unwrap();
     tx.commit().await.unwrap();
     let started = std::time::Instant::now();
     let r = corral_server::files::export::export(

@@ -531,3 +531,37 @@ async fn the_admin_previews_pages_and_sees_endings_and_refusals_are_pages() {
     assert_eq!(r.json::<Value>().await.unwrap()["code"], "broken_link");
     s.shutdown().await;
 }
+
+/// A participant who plays longer than `--participant-timeout` keeps their place in a
+/// capacity-1 slot while they are present (their seat's WebSocket traffic and the open
+/// room count, not only HTTP calls, which the web client makes none of during a block);
+/// a newcomer is refused all along.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_place_is_held_while_its_participant_plays() {
+    let mut s = TestServer::start_with(|c| c.limits.participant_timeout_s = 2.0).await;
+    let a = common::admin_login(&s).await;
+    let (_, st) = common::admin_post(&s, &a, "/api/admin/studies", json!({ "file": "demo.toml" })).await;
+    let id = st["study_id"].as_i64().unwrap();
+    let (_, slot) =
+        common::admin_post(&s, &a, &format!("/api/admin/studies/{id}/slots"), json!({ "duration_s": 600, "capacity": 1 })).await;
+    let link = slot["link"].as_str().unwrap().to_string();
+    let first = P::join(&s, &link.replace("/join", "")).await;
+    let mut c = first.through_controls(&s).await;
+    let http = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    // 6 s of play (three times the timeout), inputs flowing; a newcomer tries every second.
+    let started = std::time::Instant::now();
+    let mut tried = 0;
+    while started.elapsed() < std::time::Duration::from_secs(6) {
+        c.input(1, 0.0).await;
+        let _ = tokio::time::timeout(std::time::Duration::from_millis(20), c.next_msg()).await;
+        if started.elapsed().as_secs() > tried {
+            tried += 1;
+            let r = http.get(s.http(&link)).send().await.unwrap();
+            assert_eq!(r.status(), 403, "at {:.1} s of play a newcomer got in", started.elapsed().as_secs_f64());
+            assert_eq!(r.json::<Value>().await.unwrap()["code"], "slot_full");
+        }
+    }
+    assert!(tried >= 5);
+    assert_eq!(first.get().await["step"], "practice", "still playing the practice block");
+    s.shutdown().await;
+}

@@ -122,12 +122,7 @@ async fn complete_log(s: &TestServer, room: i64) {
         sqlx::query_as("SELECT id, ticks FROM trials WHERE room_id = ?").bind(room).fetch_all(&pool).await.unwrap();
     assert!(!trials.is_empty());
     for (id, ticks) in trials {
-        let (n, min, max, distinct): (i64, i64, i64, i64) =
-            sqlx::query_as("SELECT COUNT(*), MIN(tick), MAX(tick), COUNT(DISTINCT tick) FROM ticks WHERE trial_id = ?")
-                .bind(id)
-                .fetch_one(&pool)
-                .await
-                .unwrap();
+        let (n, min, max, distinct) = crate::common::tick_span(&pool, id).await;
         assert!(ticks > 0, "the trial ran: {ticks}");
         assert_eq!((n, min, max, distinct), (ticks + 1, 0, ticks, ticks + 1), "trial {id}: complete tick log");
     }
@@ -735,4 +730,102 @@ async fn seats_are_hashed_and_every_frame_is_answered() {
         .await
         .unwrap();
     assert_eq!(seats, 1, "the seat is logged by its hash");
+}
+
+/// Half-sent WebSocket frames cost kilobytes, not megabytes: 256 connections, each
+/// sending the header of a 1 MiB frame and its first 256 KiB, are cut when the header
+/// names the length (the transport's limit is 16 KiB), and the server's memory barely
+/// moves; the legitimate room ticks on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn half_sent_frames_hold_kilobytes() {
+    let _serial = SERIAL.lock().await;
+    // More connections than one address may hold by default (128): the budget is what
+    // is measured here, not the per-address cap.
+    let mut s = server(|c| c.limits.connections_per_address = 1024).await;
+    let mut room = legit(&s).await;
+    let rss0 = rss_mib();
+    let mut conns = Vec::new();
+    for i in 0..256u32 {
+        let mut tcp = tokio::net::TcpStream::connect(s.addr).await.unwrap();
+        tcp.write_all(
+            b"GET /ws HTTP/1.1\r\nHost: corral\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+              Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n",
+        )
+        .await
+        .unwrap();
+        let mut head = Vec::new();
+        let mut b = [0u8; 1];
+        while !head.ends_with(b"\r\n\r\n") {
+            tcp.read_exact(&mut b).await.unwrap();
+            head.push(b[0]);
+        }
+        assert!(head.starts_with(b"HTTP/1.1 101"), "connection {i}: {}", String::from_utf8_lossy(&head));
+        // A masked text frame of 1 MiB (64-bit length), and a quarter of its payload.
+        let mut frame = vec![0x81, 0x80 | 127];
+        frame.extend_from_slice(&(1u64 << 20).to_be_bytes());
+        frame.extend_from_slice(&[1, 2, 3, 4]);
+        frame.extend(std::iter::repeat_n(b'x', 256 * 1024));
+        // The server may close before taking it all: that is the point.
+        let _ = tokio::time::timeout(Duration::from_millis(200), tcp.write_all(&frame)).await;
+        conns.push(tcp);
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let grown = rss_mib() - rss0;
+    eprintln!("RSS growth with 256 half-sent 1 MiB frames: {grown:.1} MiB");
+    assert!(grown < 64.0, "256 half-sent frames grew the server by {grown:.1} MiB");
+    // Every one of them is closed by the server (1009, or the connection cut).
+    for (i, mut tcp) in conns.into_iter().enumerate() {
+        let mut buf = vec![0u8; 64 * 1024];
+        let closed = tokio::time::timeout(Duration::from_secs(5), async {
+            loop {
+                match tcp.read(&mut buf).await {
+                    Ok(0) | Err(_) => return,
+                    Ok(_) => {}
+                }
+            }
+        })
+        .await;
+        assert!(closed.is_ok(), "connection {i} is still open");
+    }
+    room.check(&s).await;
+    drop(room.watcher);
+    s.shutdown().await;
+    complete_log(&s, room.id).await;
+}
+
+/// An oversized body gets 413 on every route, and the client reads the answer (no
+/// connection reset): 3 MiB is over both limits (64 KiB, the admin's 2 MiB).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_oversized_body_is_413_on_every_route() {
+    let _serial = SERIAL.lock().await;
+    let mut s = server(|_| {}).await;
+    let a = admin(&s).await;
+    let big = format!("{{\"x\": \"{}\"}}", "y".repeat(3 << 20));
+    for path in [
+        "/api/rooms",
+        "/api/participants/0123456789abcdef0123456789abcdef",
+        "/api/admin/login",
+        "/api/admin/logout",
+        "/api/admin/rooms",
+        "/api/admin/studies",
+        "/api/admin/studies/1/slots",
+        "/join",
+        "/healthz",
+        "/no/such/page",
+    ] {
+        for cookie in [None, Some(&a.0)] {
+            let mut req = reqwest::Client::new().post(s.http(path)).header("content-type", "application/json").body(big.clone());
+            if let Some(c) = cookie {
+                req = req.header("cookie", c).header("x-csrf-token", &a.1);
+            }
+            let r = req.send().await.unwrap_or_else(|e| panic!("{path}: no answer ({e})"));
+            assert_eq!(r.status().as_u16(), 413, "{path}");
+            let v: Value = r.json().await.unwrap();
+            assert!(error_of(&v).contains("the limit here is"), "{path}: {v}");
+        }
+    }
+    // Under the limit, the same routes answer as before.
+    let (code, _) = post(&s, "/api/rooms", json!({ "kind": "nope" })).await;
+    assert_eq!(code, 400);
+    s.shutdown().await;
 }

@@ -118,8 +118,7 @@ async fn every_answer_the_web_client_reads_is_its_generated_type() {
         (field.half_width, field.half_depth, field.cz_radius, field.dt)
     );
     assert!(replay.ticks.len() > 10, "{} ticks", replay.ticks.len());
-    let herders: Vec<ReplayHerder> = serde_json::from_str(replay.ticks[0].1.get()).unwrap();
-    let targets: Vec<ReplayTarget> = serde_json::from_str(replay.ticks[0].2.get()).unwrap();
+    let (herders, targets): (&Vec<ReplayHerder>, &Vec<ReplayTarget>) = (&replay.ticks[0].1, &replay.ticks[0].2);
     assert_eq!((herders.len(), targets.is_empty()), (2, false));
     let (code, e) = get(&s, cookie, "/api/admin/trials/999999").await;
     assert_eq!(code, 404);

@@ -40,8 +40,12 @@ async fn prune_deletes_what_no_study_owns_and_nothing_else() {
     for sql in ["UPDATE trials SET room_id = 9000 WHERE id = ?", "UPDATE events SET room_id = 9000 WHERE trial_id = ?"] {
         sqlx::query(sql).bind(moved).execute(&pool).await.unwrap();
     }
-    let before_ticks = count(&pool, "SELECT COUNT(*) FROM ticks").await;
-    let studied = count(&pool, "SELECT COUNT(*) FROM ticks k JOIN trials t ON t.id = k.trial_id WHERE t.room_id = 9000").await;
+    let before_ticks = count(&pool, "SELECT COALESCE(SUM(n_ticks), 0) FROM tick_chunks").await;
+    let studied = count(
+        &pool,
+        "SELECT COALESCE(SUM(k.n_ticks), 0) FROM tick_chunks k JOIN trials t ON t.id = k.trial_id WHERE t.room_id = 9000",
+    )
+    .await;
     // A room still open (not ended) is never taken either.
     sqlx::query(
         "INSERT INTO rooms (id, kind, purpose, spec, created_at) VALUES (9001, 'solo', 'public', '{}', '2020-01-01T00:00:00Z')",
@@ -53,7 +57,7 @@ async fn prune_deletes_what_no_study_owns_and_nothing_else() {
     // A dry run counts and deletes nothing.
     let dry = prune(&pool, PruneKind::Anonymous, None, true, false, |_, _| {}).await.unwrap();
     assert!(dry.dry_run && dry.rooms == 1 && dry.trials == 1 && dry.ticks >= 40 && dry.events >= 2, "{dry:?}");
-    assert_eq!(count(&pool, "SELECT COUNT(*) FROM ticks").await, before_ticks);
+    assert_eq!(count(&pool, "SELECT COALESCE(SUM(n_ticks), 0) FROM tick_chunks").await, before_ticks);
     // Rooms created before a time long past: none.
     let old = prune(&pool, PruneKind::Anonymous, Some("2000-01-01T00:00:00Z"), false, false, |_, _| {}).await.unwrap();
     assert_eq!(old.rooms, 0);
@@ -71,7 +75,7 @@ async fn prune_deletes_what_no_study_owns_and_nothing_else() {
     assert_eq!(count(&pool, &format!("SELECT COUNT(*) FROM trials WHERE room_id = {public_id}")).await, 0);
     assert_eq!(count(&pool, &format!("SELECT COUNT(*) FROM events WHERE room_id = {public_id}")).await, 0);
     assert_eq!(
-        count(&pool, "SELECT COUNT(*) FROM ticks k LEFT JOIN trials t ON t.id = k.trial_id WHERE t.id IS NULL").await,
+        count(&pool, "SELECT COUNT(*) FROM tick_chunks k LEFT JOIN trials t ON t.id = k.trial_id WHERE t.id IS NULL").await,
         0,
         "no orphan ticks"
     );
@@ -80,13 +84,17 @@ async fn prune_deletes_what_no_study_owns_and_nothing_else() {
         0
     );
     assert_eq!(
-        count(&pool, "SELECT COUNT(*) FROM ticks k JOIN trials t ON t.id = k.trial_id WHERE t.room_id = 9000").await,
+        count(
+            &pool,
+            "SELECT COALESCE(SUM(k.n_ticks), 0) FROM tick_chunks k JOIN trials t ON t.id = k.trial_id WHERE t.room_id = 9000"
+        )
+        .await,
         studied,
         "the study's room keeps its ticks"
     );
     assert_eq!(count(&pool, "SELECT COUNT(*) FROM rooms WHERE id IN (9000, 9001)").await, 2);
     // The demo room's logged trials go with --kind demo, and VACUUM gives the space back.
-    let demo_ticks = count(&pool, "SELECT COUNT(*) FROM ticks k JOIN trials t ON t.id = k.trial_id JOIN rooms r ON r.id = t.room_id WHERE r.purpose = 'demo'").await;
+    let demo_ticks = count(&pool, "SELECT COALESCE(SUM(k.n_ticks), 0) FROM tick_chunks k JOIN trials t ON t.id = k.trial_id JOIN rooms r ON r.id = t.room_id WHERE r.purpose = 'demo'").await;
     assert!(demo_ticks >= 50, "{demo_ticks}");
     let demo = prune(&pool, PruneKind::Demo, None, false, true, |_, _| {}).await.unwrap();
     assert!(demo.rooms == 1 && demo.ticks == demo_ticks as u64 && demo.free_bytes == 0, "{demo:?}");

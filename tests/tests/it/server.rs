@@ -47,25 +47,13 @@ async fn a_bot_pair_completes_a_trial_and_every_tick_is_logged() {
     assert_eq!(ticks, (duration / 0.02).round() as i64);
     assert!(agents.contains("\"human\""));
     // Exactly one row per tick 0..=ticks: no gaps, no duplicates.
-    let (n, min, max, distinct): (i64, i64, i64, i64) =
-        sqlx::query_as("SELECT COUNT(*), MIN(tick), MAX(tick), COUNT(DISTINCT tick) FROM ticks WHERE trial_id = ?")
-            .bind(id)
-            .fetch_one(&pool)
-            .await
-            .unwrap();
+    let (n, min, max, distinct) = crate::common::tick_span(&pool, id).await;
     assert_eq!((n, min, max, distinct), (ticks + 1, 0, ticks, ticks + 1));
     // Keys were logged for the humans, and the TA ended contained.
-    let (herders, targets): (String, String) =
-        sqlx::query_as("SELECT herders, targets FROM ticks WHERE trial_id = ? AND tick = ?")
-            .bind(id)
-            .bind(ticks)
-            .fetch_one(&pool)
-            .await
-            .unwrap();
-    let h: serde_json::Value = serde_json::from_str(&herders).unwrap();
-    assert!(h[0][5].is_u64(), "keys logged for a human: {h}");
-    let t: serde_json::Value = serde_json::from_str(&targets).unwrap();
-    assert_eq!(t[0][4], true);
+    let last = corral_server::db::store::trial_ticks(&pool, id).await.unwrap().pop().unwrap();
+    assert_eq!(last.tick as i64, ticks);
+    assert!(last.herders[0].5.is_some(), "keys logged for a human: {:?}", last.herders);
+    assert!(last.targets[0].4, "the TA ended contained");
     let events: Vec<(String,)> =
         sqlx::query_as("SELECT kind FROM events WHERE trial_id = ? ORDER BY id").bind(id).fetch_all(&pool).await.unwrap();
     let kinds: Vec<&str> = events.iter().map(|e| e.0.as_str()).collect();
@@ -111,10 +99,8 @@ async fn keys_move_the_herder_the_right_way_and_inputs_are_acknowledged() {
     s.shutdown().await;
     // The log agrees: keys W then S, the herder moved +x.
     let pool = s.pool().await;
-    let rows: Vec<(i64, String)> =
-        sqlx::query_as("SELECT tick, herders FROM ticks ORDER BY tick").fetch_all(&pool).await.unwrap();
     let keys: Vec<u64> =
-        rows.iter().map(|(_, h)| serde_json::from_str::<serde_json::Value>(h).unwrap()[0][5].as_u64().unwrap()).collect();
+        crate::common::all_ticks(&pool).await.iter().map(|t| t.herders[0].5.expect("a human's keys") as u64).collect();
     assert!(keys.contains(&1) && keys.contains(&4));
 }
 
@@ -201,7 +187,7 @@ async fn outside_the_window_the_trial_is_interrupted() {
     let (outcome, reason, ticks): (String, String, i64) =
         sqlx::query_as("SELECT outcome, end_reason, ticks FROM trials").fetch_one(&pool).await.unwrap();
     assert_eq!((outcome.as_str(), reason.as_str()), ("interrupted", "grace_expired"));
-    let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM ticks").fetch_one(&pool).await.unwrap();
+    let n = crate::common::all_ticks(&pool).await.len() as i64;
     assert_eq!(n, ticks + 1, "the ticks before the disconnect are all kept");
 }
 
@@ -374,8 +360,7 @@ async fn metrics_health_and_graceful_shutdown() {
     assert_eq!(rows.len(), 2, "the demo room's trial and ours");
     for (trial, room_id, outcome, reason, ticks) in rows {
         assert_eq!((outcome.as_str(), reason.as_str()), ("interrupted", "server_shutdown"));
-        let (n,): (i64,) =
-            sqlx::query_as("SELECT COUNT(*) FROM ticks WHERE trial_id = ?").bind(trial).fetch_one(&pool).await.unwrap();
+        let (n, ..) = crate::common::tick_span(&pool, trial).await;
         if room_id == id {
             assert!(ticks > 50);
             assert_eq!(n, ticks + 1, "every tick stepped before the shutdown is written");
@@ -501,7 +486,9 @@ async fn the_demo_room_logs_no_trials_unless_asked() {
             async move { sqlx::query_as::<_, (i64,)>(sql).bind(room).fetch_one(&pool).await.unwrap().0 }
         };
         let trials = count("SELECT COUNT(*) FROM trials WHERE room_id = ?").await;
-        let ticks = count("SELECT COUNT(*) FROM ticks k JOIN trials t ON t.id = k.trial_id WHERE t.room_id = ?").await;
+        let ticks =
+            count("SELECT COALESCE(SUM(k.n_ticks), 0) FROM tick_chunks k JOIN trials t ON t.id = k.trial_id WHERE t.room_id = ?")
+                .await;
         let trial_events = count("SELECT COUNT(*) FROM events WHERE room_id = ? AND trial_id IS NOT NULL").await;
         let room_events = count("SELECT COUNT(*) FROM events WHERE room_id = ? AND trial_id IS NULL").await;
         let (ended,): (Option<String>,) =

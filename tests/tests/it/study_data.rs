@@ -432,7 +432,7 @@ async fn an_import_while_a_server_writes_to_the_same_file_loses_nothing() {
     let pool = s.pool().await;
     for r in [&room, &later] {
         let trials: Vec<(i64, String, Option<i64>, i64)> = sqlx::query_as(
-            "SELECT t.id, t.outcome, t.ticks, (SELECT COUNT(*) FROM ticks k WHERE k.trial_id = t.id) FROM trials t WHERE room_id = ?",
+            "SELECT t.id, t.outcome, t.ticks, (SELECT COALESCE(SUM(k.n_ticks), 0) FROM tick_chunks k WHERE k.trial_id = t.id) FROM trials t WHERE room_id = ?",
         )
         .bind(r["room_id"].as_i64().unwrap())
         .fetch_all(&pool)
@@ -470,7 +470,7 @@ async fn a_folder_with_a_header_only_file_imports_and_again_is_a_no_op() {
     assert_eq!(count("SELECT COUNT(*) FROM imports").await, files, "every file, the header-only one too");
     let trials = count("SELECT COUNT(*) FROM trials").await;
     assert_eq!(trials, files - 1, "a header-only file makes no trial");
-    let ticks = count("SELECT COUNT(*) FROM ticks").await;
+    let ticks = count("SELECT COALESCE(SUM(n_ticks), 0) FROM tick_chunks").await;
     // Imports take their outcome and times from the data.
     let (outcome, limit, duration): (String, Option<f64>, f64) = sqlx::query_as(
         "SELECT outcome, time_limit_s, duration_s FROM trials WHERE condition_source LIKE '%session1000__trialIdentifier05%'",
@@ -484,7 +484,7 @@ async fn a_folder_with_a_header_only_file_imports_and_again_is_a_no_op() {
     // Again: nothing changes.
     corral_server::cli::import::run(args()).await.unwrap();
     assert_eq!(count("SELECT COUNT(*) FROM trials").await, trials);
-    assert_eq!(count("SELECT COUNT(*) FROM ticks").await, ticks);
+    assert_eq!(count("SELECT COALESCE(SUM(n_ticks), 0) FROM tick_chunks").await, ticks);
     // A broken file among good ones: reported, the others still go in, nothing half-written.
     std::fs::write(
         folder.join("broken.csv"),
