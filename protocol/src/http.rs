@@ -452,6 +452,26 @@ pub struct AdminMe {
     pub csrf: String,
 }
 
+/// `GET /api/admin/status`: the database and its disk, as the admin page shows them
+/// (sampled every 10 s; the same numbers as `/metrics`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+pub struct ServerStatus {
+    /// The database file and its WAL, bytes.
+    #[ts(type = "number")]
+    pub db_bytes: u64,
+    /// Free space on the database's disk (for this user), bytes; None where unknown.
+    #[ts(type = "number | null")]
+    pub disk_free_bytes: Option<u64>,
+    /// Growth of the database over the last hour (since start in the first hour), bytes
+    /// per hour; None in the first minute.
+    pub db_growth_bytes_per_hour: Option<f64>,
+    /// Free space under which the server warns (`--min-free-disk`), bytes.
+    #[ts(type = "number")]
+    pub min_free_disk_bytes: u64,
+    /// Free space is under the threshold: the admin page says so in red.
+    pub disk_low: bool,
+}
+
 /// `POST /api/admin/logout`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
 pub struct LoggedOut {
@@ -876,6 +896,7 @@ pub fn typescript() -> String {
         LoginRequest::decl(),
         AdminMe::decl(),
         LoggedOut::decl(),
+        ServerStatus::decl(),
         NewStudy::decl(),
         StudyCreated::decl(),
         StudySummary::decl(),

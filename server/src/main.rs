@@ -42,6 +42,10 @@ enum Command {
         /// Scheduled backups kept in --backup-dir (the oldest go first).
         #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..=1000))]
         backup_keep: u32,
+        /// Warn (in the log, on the admin page, `corral_disk_low` in /metrics) when the
+        /// database's disk has less free space than this: a number and K, M, G or T.
+        #[arg(long, default_value = "1G", value_parser = corral_server::cli::backup::parse_bytes)]
+        min_free_disk: u64,
         /// Log the demo room's trials and ticks too (by default it logs its room row only:
         /// left running, it would write ~185 MB an hour).
         #[arg(long)]
@@ -151,6 +155,7 @@ fn main() -> std::process::ExitCode {
             backup_dir,
             backup_every,
             backup_keep,
+            min_free_disk,
             batch_ms,
             closed_rooms,
             custom_rooms,
@@ -185,6 +190,7 @@ fn main() -> std::process::ExitCode {
                     demo_room: !no_demo,
                     log_demo,
                     backup: backup_dir.map(|dir| corral_server::http::state::BackupSchedule { dir, every: backup_every, keep: backup_keep as usize }),
+                    min_free_disk_bytes: min_free_disk,
                     batch_interval: Duration::from_millis(batch_ms.max(1)),
                     open_rooms: !closed_rooms,
                     // A study deployment has no demo study: a bare /join is refused.

@@ -143,7 +143,7 @@ pub async fn serve(
         clock: clock.clone(),
         runtime: room_runtime.handle(),
     };
-    let app = App::new(config.clone(), pool, room_env).await?;
+    let app = App::new(config.clone(), pool.clone(), room_env).await?;
     crate::http::admin::warm_up().await;
     let _ = tokio::task::spawn_blocking(crate::core::policies::preload_shipped).await;
     if config.demo_study {
@@ -170,6 +170,53 @@ pub async fn serve(
                     _ = every.tick() => app.prune(&mut since),
                     _ = stop.changed() => return,
                 }
+            }
+        })
+    };
+    // The disk: the database's size, its growth and the free space, every 10 s, into
+    // /metrics and the admin page; a warning in the log when the free space runs low.
+    let disk = {
+        let app = app.clone();
+        let mut stop = app.shutdown.clone();
+        tokio::spawn(async move {
+            let mut growth = crate::db::disk::Growth::default();
+            let mut every = tokio::time::interval(Duration::from_secs(10));
+            loop {
+                tokio::select! {
+                    _ = every.tick() => {}
+                    _ = stop.changed() => return,
+                }
+                let db = app.config.db.clone();
+                let Ok((bytes, free)) =
+                    tokio::task::spawn_blocking(move || (crate::db::disk::db_bytes(&db), crate::db::disk::free_bytes(&db))).await
+                else {
+                    continue;
+                };
+                let rate = growth.sample(std::time::Instant::now(), bytes);
+                let min = app.config.min_free_disk_bytes;
+                let low = free.is_some_and(|f| f < min);
+                let was_low = std::mem::replace(&mut app.disk.lock().unwrap().disk_low, low);
+                if low && !was_low {
+                    tracing::warn!(
+                        "free disk is {} MiB, under --min-free-disk ({} MiB): the database ({} MiB) cannot grow for long; when the disk is full, rooms end `store_unavailable`",
+                        free.unwrap_or(0) >> 20,
+                        min >> 20,
+                        bytes >> 20
+                    );
+                } else if was_low && !low {
+                    tracing::info!("free disk is back over --min-free-disk: {} MiB", free.unwrap_or(0) >> 20);
+                }
+                {
+                    let mut d = app.disk.lock().unwrap();
+                    d.db_bytes = bytes;
+                    d.disk_free_bytes = free;
+                    d.db_growth_bytes_per_hour = rate;
+                }
+                let m = &app.metrics;
+                m.db_bytes.set(bytes as i64);
+                m.disk_free_bytes.set(free.map_or(-1, |f| f.min(i64::MAX as u64) as i64));
+                m.db_growth_bytes_per_hour.set(rate.unwrap_or(0.0));
+                m.disk_low.set(low as i64);
             }
         })
     };
@@ -207,6 +254,7 @@ pub async fn serve(
         b.abort();
     }
     janitor.abort();
+    disk.abort();
     // Rooms interrupt their trials and log it; then everything queued is committed.
     let mut tasks = std::mem::take(&mut *app.room_tasks.lock().unwrap());
     let _ = tokio::time::timeout(Duration::from_secs(5), async { while tasks.join_next().await.is_some() {} }).await;
@@ -216,5 +264,8 @@ pub async fn serve(
     drop(store);
     drop(app);
     let _ = tokio::time::timeout(Duration::from_secs(5), writer).await;
+    // Closing the last connection checkpoints the WAL into the file and removes it: what
+    // is left on disk is the database alone.
+    let _ = tokio::time::timeout(Duration::from_secs(5), pool.close()).await;
     Ok(())
 }

@@ -39,6 +39,14 @@ pub struct Metrics {
     pub client_errors: Counter,
     /// CPU seconds used by this process (user + system), updated at each scrape.
     pub process_cpu_seconds: Gauge<f64, AtomicU64>,
+    /// The database file and its WAL, bytes (sampled every 10 s).
+    pub db_bytes: Gauge,
+    /// Free bytes on the database's disk (sampled every 10 s).
+    pub disk_free_bytes: Gauge,
+    /// Growth of the database over the last hour, bytes per hour.
+    pub db_growth_bytes_per_hour: Gauge<f64, AtomicU64>,
+    /// 1 while the free disk is under `--min-free-disk`.
+    pub disk_low: Gauge,
 }
 
 impl Default for Metrics {
@@ -67,6 +75,10 @@ impl Metrics {
             silent_closed: Counter::default(),
             seats_replaced: Counter::default(),
             process_cpu_seconds: Gauge::default(),
+            db_bytes: Gauge::default(),
+            disk_free_bytes: Gauge::default(),
+            db_growth_bytes_per_hour: Gauge::default(),
+            disk_low: Gauge::default(),
             registry: Registry::default(),
         };
         registry.register("corral_tick_lateness_seconds", "Delay of each room tick after its deadline", m.tick_lateness.clone());
@@ -91,6 +103,14 @@ impl Metrics {
         registry.register("corral_silent_connections_closed", "Connections closed for missing pongs", m.silent_closed.clone());
         registry.register("corral_seats_replaced", "Seats taken over from a stale connection", m.seats_replaced.clone());
         registry.register("corral_process_cpu_seconds", "CPU seconds used by the server process", m.process_cpu_seconds.clone());
+        registry.register("corral_db_bytes", "The database file and its WAL, bytes", m.db_bytes.clone());
+        registry.register("corral_disk_free_bytes", "Free bytes on the database's disk", m.disk_free_bytes.clone());
+        registry.register(
+            "corral_db_growth_bytes_per_hour",
+            "Growth of the database over the last hour, bytes per hour",
+            m.db_growth_bytes_per_hour.clone(),
+        );
+        registry.register("corral_disk_low", "1 while the free disk is under --min-free-disk", m.disk_low.clone());
         Self { registry, ..m }
     }
 

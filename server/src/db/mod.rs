@@ -18,6 +18,7 @@ pub async fn begin_write(pool: &Pool) -> sqlx::Result<sqlx::Transaction<'static,
 
 pub mod admin;
 pub mod backup;
+pub mod disk;
 pub mod export;
 pub mod import;
 pub mod lab;

@@ -97,7 +97,7 @@ mod tests {
 
     async fn counts(pool: &Pool) -> [i64; 5] {
         let mut out = [0; 5];
-        for (i, t) in ["rooms", "seats", "trials", "ticks", "imports"].iter().enumerate() {
+        for (i, t) in ["rooms", "seats", "trials", "tick_chunks", "imports"].iter().enumerate() {
             let (n,): (i64,) = sqlx::query_as(&format!("SELECT COUNT(*) FROM {t}")).fetch_one(pool).await.unwrap();
             out[i] = n;
         }
@@ -117,7 +117,8 @@ mod tests {
         let got = import_file(&pool, "good.csv", good.as_bytes()).await.unwrap();
         assert!(matches!(got, Imported::Trial { ticks: 2, .. }), "{got:?}");
         let before = counts(&pool).await;
-        assert_eq!(before, [1, 1, 1, 2, 1]);
+        // One chunk holds the two ticks.
+        assert_eq!(before, [1, 1, 1, 1, 1]);
         let broken = [
             (
                 "number.csv",

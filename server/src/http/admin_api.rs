@@ -87,6 +87,13 @@ pub async fn trials(State(app): State<Arc<App>>, _admin: AdminSession) -> Respon
     no_store(Json(v).into_response())
 }
 
+/// `GET /api/admin/status`: the database's size and growth, the disk's free space, and
+/// whether it is under `--min-free-disk` (sampled every 10 s).
+pub async fn status(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
+    let s = app.disk.lock().unwrap().clone();
+    no_store(Json(s).into_response())
+}
+
 /// `GET /api/admin/trials/{id}`: the whole trial for the replay: every tick's herders and
 /// targets, and its events.
 pub async fn trial(State(app): State<Arc<App>>, _admin: AdminSession, Path(id): Path<i64>) -> Response {

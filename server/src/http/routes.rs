@@ -20,6 +20,7 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/admin/login", post(crate::http::admin::login))
         .route("/api/admin/logout", post(crate::http::admin::logout))
         .route("/api/admin/me", get(crate::http::admin::me))
+        .route("/api/admin/status", get(crate::http::admin_api::status))
         .route("/api/admin/rooms", get(crate::http::admin_api::rooms).post(crate::http::admin_api::open_room))
         .route("/api/admin/trials", get(crate::http::admin_api::trials))
         .route("/api/admin/trials/{id}", get(crate::http::admin_api::trial))

@@ -34,6 +34,8 @@ pub struct ServeConfig {
     pub log_demo: bool,
     /// Scheduled online backups (`--backup-dir`), if any.
     pub backup: Option<BackupSchedule>,
+    /// Free disk under which the log and the admin page warn (`--min-free-disk`), bytes.
+    pub min_free_disk_bytes: u64,
     /// Store writer batch interval (at most this much is lost in a crash).
     pub batch_interval: Duration,
     /// What participants entering by `/join` go through.
@@ -73,6 +75,7 @@ impl Default for ServeConfig {
             demo_room: false,
             log_demo: false,
             backup: None,
+            min_free_disk_bytes: 1 << 30,
             batch_interval: Duration::from_millis(250),
             flow: FlowConfig::demo(),
             open_rooms: true,
@@ -190,6 +193,8 @@ pub struct App {
     pub demo_study: Mutex<Option<i64>>,
     /// Places for open WebSockets ([`crate::core::limits::MAX_WEBSOCKETS`]).
     pub websockets: Arc<tokio::sync::Semaphore>,
+    /// The database's size and its disk's free space, as last sampled (`cli/serve.rs`).
+    pub disk: Mutex<corral_protocol::http::ServerStatus>,
 }
 
 /// Failed logins allowed per (address, account name) in [`LOGIN_WINDOW`] (the default of
@@ -272,6 +277,13 @@ impl App {
     /// The state of a server on `pool`, its rooms running in `room_env` (whose
     /// `shutdown` they all watch); no room open yet.
     pub async fn new(config: ServeConfig, pool: crate::db::Pool, room_env: RoomEnv) -> crate::Result<Arc<Self>> {
+        let disk = corral_protocol::http::ServerStatus {
+            db_bytes: crate::db::disk::db_bytes(&config.db),
+            disk_free_bytes: crate::db::disk::free_bytes(&config.db),
+            db_growth_bytes_per_hour: None,
+            min_free_disk_bytes: config.min_free_disk_bytes,
+            disk_low: false,
+        };
         Ok(Arc::new(App {
             room_ids: crate::db::store::IdAllocator::new(pool.clone(), crate::db::store::IdTable::Rooms, 1000).await?,
             flow: config.flow.clone(),
@@ -295,6 +307,7 @@ impl App {
             login_limiter: Mutex::new(Default::default()),
             demo_study: Mutex::new(None),
             websockets: Arc::new(tokio::sync::Semaphore::new(crate::core::limits::MAX_WEBSOCKETS)),
+            disk: Mutex::new(disk),
         }))
     }
 

@@ -2,7 +2,7 @@
 //! reference recordings and imports back to the same ticks; the references import.
 
 use crate::common;
-use corral_server::db::store::{HerderRow, TargetRow, TickRecord};
+use corral_server::db::store::{HerderRow, TICK_SCALE, TargetRow, TickRecord};
 
 use common::{Client, TestServer, token};
 use serde_json::json;
@@ -91,8 +91,13 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
                 let (h1, h2) = (x[2].as_f64().unwrap(), y[2].as_f64().unwrap());
                 assert!(corral_sim::geom::wrap(h1 - h2).abs() < 1e-9, "heading at tick {ta}: {h1} vs {h2}");
                 if *ta > 0 {
+                    // The Unity layout has no herder velocities: the import takes them from
+                    // the positions' differences, which the log holds to 1 mm (so to
+                    // 2 x 0.5 mm / 20 ms), against the logged velocity's 0.5 mm/s.
+                    let bound = (2.0 * 0.5 / TICK_SCALE) / 0.02 + 0.5 / TICK_SCALE + 1e-9;
                     for k in [3, 4] {
-                        assert!((x[k].as_f64().unwrap() - y[k].as_f64().unwrap()).abs() < 1e-6, "velocity at tick {ta}");
+                        let (a, b) = (x[k].as_f64().unwrap(), y[k].as_f64().unwrap());
+                        assert!((a - b).abs() <= bound, "velocity at tick {ta}: {a} vs {b}");
                     }
                 }
             }
@@ -155,7 +160,12 @@ async fn the_reference_recordings_import() {
         let t = ticks(&pool, trial).await;
         let first = &t[0].1[0];
         let (px, pz) = if header.contains(&"p0x") { (col("p0x"), col("p0z")) } else { (col("hA0x"), col("hA0z")) };
-        assert_eq!((first[0].as_f64().unwrap(), first[1].as_f64().unwrap()), (px, pz), "{name}");
+        let (x, y) = (first[0].as_f64().unwrap(), first[1].as_f64().unwrap());
+        // Logged to 1 mm.
+        assert!(
+            (x - px).abs() <= 0.5 / TICK_SCALE + 1e-9 && (y - pz).abs() <= 0.5 / TICK_SCALE + 1e-9,
+            "{name}: {x}, {y} vs {px}, {pz}"
+        );
         let (cond, _): (i64, String) = sqlx::query_as("SELECT condition_trial_id, condition_source FROM trials WHERE id = ?")
             .bind(trial)
             .fetch_one(&pool)

@@ -708,16 +708,25 @@ async fn seats_are_hashed_and_every_frame_is_answered() {
         msgs.iter().any(|m| matches!(m, ServerMsg::Error { code: ErrorCode::RateLimited, fatal: true, .. })),
         "closed for flooding"
     );
-    // A 100 KiB frame (text or binary) gets the documented error, then 1008.
-    for big in [Message::Text("x".repeat(100 * 1024).into()), Message::Binary(vec![0u8; 100 * 1024].into())] {
+    // A 10 KiB frame (text or binary: over the protocol's 4 KiB, under the transport's
+    // 16 KiB) gets the documented error, then 1008.
+    for big in [Message::Text("x".repeat(10 * 1024).into()), Message::Binary(vec![0u8; 10 * 1024].into())] {
         let (mut c, _) = Client::join(&s.ws_url(), &token).await;
         c.ws.send(big).await.unwrap();
         let (code, msgs) = c.until_closed().await;
         assert_eq!(code, Some(CloseCode::Policy));
         assert!(
-            msgs.iter().any(|m| matches!(m, ServerMsg::Error { code: ErrorCode::FrameTooLarge, fatal: true, message, .. } if message.contains("102400 bytes; the limit is 4096"))),
+            msgs.iter().any(|m| matches!(m, ServerMsg::Error { code: ErrorCode::FrameTooLarge, fatal: true, message, .. } if message.contains("10240 bytes; the limit is 4096"))),
             "{msgs:?}"
         );
+    }
+    // A 100 KiB one is over the transport's limit: the connection is closed at its header
+    // (1009 where the close frame gets through), nothing of it buffered.
+    for big in [Message::Text("x".repeat(100 * 1024).into()), Message::Binary(vec![0u8; 100 * 1024].into())] {
+        let (mut c, _) = Client::join(&s.ws_url(), &token).await;
+        let _ = c.ws.send(big).await;
+        let (code, _) = c.until_closed().await;
+        assert!(matches!(code, None | Some(CloseCode::Size)), "{code:?}");
     }
     room.check(&s).await;
     drop(room.watcher);

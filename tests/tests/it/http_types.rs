@@ -136,6 +136,18 @@ async fn every_answer_the_web_client_reads_is_its_generated_type() {
     // The admin's lists.
     let (_, m) = get(&s, cookie, "/api/admin/me").await;
     assert_eq!(exactly!(AdminMe, "me", m).csrf, a.1);
+    // The disk as the admin page shows it (and /metrics, the same samples).
+    let (code, d) = get(&s, cookie, "/api/admin/status").await;
+    assert_eq!(code, 200, "{d}");
+    let d = exactly!(corral_protocol::http::ServerStatus, "status", d);
+    assert!(d.db_bytes > 0 && d.disk_free_bytes.is_some_and(|f| f > 0), "{d:?}");
+    assert_eq!((d.min_free_disk_bytes, d.disk_low), (1 << 30, d.disk_free_bytes.unwrap() < 1 << 30));
+    let metrics = reqwest::get(s.http("/metrics")).await.unwrap().text().await.unwrap();
+    for m in ["corral_db_bytes", "corral_disk_free_bytes", "corral_db_growth_bytes_per_hour", "corral_disk_low"] {
+        assert!(metrics.contains(m), "{m} in /metrics");
+    }
+    let (code, _) = get(&s, None, "/api/admin/status").await;
+    assert_eq!(code, 401, "the status is the admin's");
     let (_, st) = get(&s, cookie, "/api/admin/studies").await;
     assert!(exactly!(Vec<StudySummary>, "studies", st).iter().any(|x| x.study_id == study.study_id && x.participants == 1));
     let (_, d) = get(&s, cookie, &format!("/api/admin/studies/{}", study.study_id)).await;

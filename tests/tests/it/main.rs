@@ -13,6 +13,7 @@ mod flow;
 mod hostile;
 mod http_types;
 mod layers;
+mod legacy;
 mod netcode;
 mod prune;
 mod server;

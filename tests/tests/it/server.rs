@@ -505,3 +505,72 @@ async fn the_demo_room_logs_no_trials_unless_asked() {
         }
     }
 }
+
+/// Room health reads counters kept as the log is written, never the log: with a
+/// 1,000,000-tick trial in the room's log, `GET /api/rooms/{id}` still answers in
+/// milliseconds (median of 20 calls under 5 ms; the worst printed).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn room_health_costs_the_same_with_a_million_ticks_logged() {
+    use corral_server::db::store::{HerderRow, TargetRow, TickRecord, insert_ticks};
+    let mut s = TestServer::start().await;
+    let room = s.open_room(json!({ "kind": "aa-aa", "trials": "3", "countdown_s": 0, "time_limit_s": 600 })).await;
+    let id = room["room_id"].as_i64().unwrap();
+    // A million ticks of one more trial of this room, written as the writer writes them.
+    let pool = corral_server::db::store::open(&s.db).await.unwrap();
+    let trial = 900_000_000i64;
+    // The room's row is written by the store writer's next batch.
+    for _ in 0..100 {
+        let (n,): (i64,) = sqlx::query_as("SELECT COUNT(*) FROM rooms WHERE id = ?").bind(id).fetch_one(&pool).await.unwrap();
+        if n == 1 {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    sqlx::query(
+        "INSERT INTO trials (id, room_id, trial_index, condition_source, condition_trial_id, seed, time_limit_s, agents, params, started_at) \
+         VALUES (?, ?, 99, 'x', 1, 0, 60, '[]', '{}', 'now')",
+    )
+    .bind(trial)
+    .bind(id)
+    .execute(&pool)
+    .await
+    .unwrap();
+    for batch in 0..100u64 {
+        let ticks: Vec<TickRecord> = (batch * 10_000..(batch + 1) * 10_000)
+            .map(|k| {
+                let f = k as f64 * 0.001;
+                TickRecord {
+                    trial_id: trial,
+                    tick: k,
+                    herders: vec![
+                        HerderRow(f.sin(), f.cos(), f, 1.0, 2.0, Some(1), None),
+                        HerderRow(-f.sin(), 3.0, 0.0, 0.0, 0.0, None, Some(1)),
+                    ],
+                    targets: vec![
+                        TargetRow(1.0, f.cos(), 0.1, 0.0, false),
+                        TargetRow(2.0, 2.0, 0.0, 0.0, true),
+                        TargetRow(f, 0.0, 1.0, 0.0, false),
+                    ],
+                    time_s: None,
+                }
+            })
+            .collect();
+        let mut tx = pool.begin().await.unwrap();
+        insert_ticks(&mut tx, &ticks.iter().collect::<Vec<_>>()).await.unwrap();
+        tx.commit().await.unwrap();
+    }
+    let http = reqwest::Client::new();
+    let mut took = Vec::new();
+    for _ in 0..20 {
+        let t = std::time::Instant::now();
+        let v: serde_json::Value = http.get(s.http(&format!("/api/rooms/{id}"))).send().await.unwrap().json().await.unwrap();
+        took.push(t.elapsed().as_secs_f64() * 1e3);
+        let big = v["logged"].as_array().unwrap().iter().find(|t| t["trial_id"] == trial).cloned().unwrap();
+        assert_eq!((big["tick_rows"].as_i64(), big["max_tick"].as_i64()), (Some(1_000_000), Some(999_999)), "{big}");
+    }
+    took.sort_by(f64::total_cmp);
+    eprintln!("room health with a 1,000,000-tick log: median {:.2} ms, max {:.2} ms", took[10], took[19]);
+    assert!(took[10] < 5.0, "median {:.2} ms: {took:?}", took[10]);
+    pool.close().await;
+    s.shutdown().await;
+}

@@ -358,6 +358,9 @@ async fn the_unity_export_round_trips_the_original_recordings_column_by_column()
     let out = dir.path().join("out");
     export_with(&pool, &ExportOptions { format: Some(Format::Unity), ..Default::default() }, &out).await.unwrap();
     let mut run_true = 0;
+    // The log holds positions to 1 mm, velocities to 1 mm/s and headings to 0.001 rad (a
+    // quaternion component to half that); the recordings print 7 digits.
+    let grid = 0.5 / corral_server::db::store::TICK_SCALE + 1e-6;
     for (trial, original) in &by_trial {
         let ours = std::fs::read_dir(out.join("unity"))
             .unwrap()
@@ -383,7 +386,24 @@ async fn the_unity_export_round_trips_the_original_recordings_column_by_column()
                     (true, "ct") => assert_eq!(ra[k], rb[k], "{at}"),
                     (true, "run") => {
                         run_true += usize::from(rb[k] == "True");
-                        assert_eq!(ra[k], rb[k], "{at}")
+                        if ra[k] != rb[k] {
+                            // Derived from the row before: a herder within 10 m of the cow.
+                            // Positions to 1 mm can move a distance across 10 m only where it
+                            // was within a few millimetres of it.
+                            let prev = &a[i - 1];
+                            let cow = k.trim_end_matches("run");
+                            let (cx, cz) = (num(prev, &format!("{cow}x")), num(prev, &format!("{cow}z")));
+                            let edge = prev
+                                .keys()
+                                .filter(|h| h.ends_with("xq") && !h.starts_with('t'))
+                                .map(|h| {
+                                    let p = h.trim_end_matches("xq");
+                                    let d = (num(prev, &format!("{p}x")) - cx).hypot(num(prev, &format!("{p}z")) - cz);
+                                    (d - corral_server::files::export::ENGAGEMENT_RADIUS_M).abs()
+                                })
+                                .fold(f64::INFINITY, f64::min);
+                            assert!(edge < 4.0 * grid, "{at}: the nearest herder is {edge} m from the 10 m edge");
+                        }
                     }
                     // Unity's cows are rigid bodies that roll and turn as they are pushed (any
                     // rotation, up to 180 degrees): not part of the model; Corral writes the identity.
@@ -397,9 +417,9 @@ async fn the_unity_export_round_trips_the_original_recordings_column_by_column()
                         let (qa, qb) = (num(ra, k), num(rb, k));
                         let w = if k.ends_with("yq") { k.replace("yq", "wq") } else { k.clone() };
                         let sign = if (num(ra, &w) < 0.0) == (num(rb, &w) < 0.0) { 1.0 } else { -1.0 };
-                        assert!((qa - sign * qb).abs() < 1e-6, "{at}");
+                        assert!((qa - sign * qb).abs() < grid / 2.0 + 1e-6, "{at}");
                     }
-                    _ => assert!((num(ra, k) - num(rb, k)).abs() < 1e-6, "{at}"),
+                    _ => assert!((num(ra, k) - num(rb, k)).abs() < grid, "{at}"),
                 }
             }
         }

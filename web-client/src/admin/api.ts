@@ -3,7 +3,7 @@
 
 import type {
   AdminMe, AdminRoom, ApiError, LoggedOut, LoginRequest, ModelView, NewSlot, NewStudy, ParticipantRow,
-  PreviewPage, SlotCreated, StudyCreated, StudyDetail, StudySummary, TrialReplay, TrialSummary,
+  PreviewPage, ServerStatus, SlotCreated, StudyCreated, StudyDetail, StudySummary, TrialReplay, TrialSummary,
 } from "../protocol";
 
 /** An answer: the route's data, or the server's refusal. */
@@ -40,6 +40,7 @@ export const adminApi = {
   createSlot: (study: number, req: NewSlot) => call<SlotCreated>(`studies/${study}/slots`, req),
   preview: (study: number, lang?: string) => call<PreviewPage[]>(`studies/${study}/preview${lang ? `?lang=${encodeURIComponent(lang)}` : ""}`),
   rooms: () => call<AdminRoom[]>("rooms"),
+  status: () => call<ServerStatus>("status"),
   participants: () => call<ParticipantRow[]>("participants"),
   trials: () => call<TrialSummary[]>("trials"),
   trial: (id: number) => call<TrialReplay>(`trials/${id}`),

@@ -36,3 +36,21 @@ export function wireCopy(root: ParentNode): void {
 export const pct = (v: number | null | undefined) => (typeof v === "number" ? `${(v * 100).toFixed(0)} %` : "–");
 /** Seconds with one decimal, or a dash. */
 export const secs = (v: number | null | undefined) => (typeof v === "number" ? `${v.toFixed(1)} s` : "–");
+
+/** Bytes as a person reads them: "812 KiB", "3.4 GiB". */
+export function bytes(n: number): string {
+  const units = ["B", "KiB", "MiB", "GiB", "TiB"];
+  let v = n, u = 0;
+  while (Math.abs(v) >= 1024 && u < units.length - 1) { v /= 1024; u++; }
+  return `${u === 0 || v >= 100 ? Math.round(v) : v.toFixed(1)} ${units[u]}`;
+}
+
+/** The database and its disk, one line; in red (class `disk-low`) under the threshold. */
+export function diskLine(s: { db_bytes: number; disk_free_bytes: number | null; db_growth_bytes_per_hour: number | null; min_free_disk_bytes: number; disk_low: boolean }): string {
+  const growth = s.db_growth_bytes_per_hour === null ? "measuring its growth" : `growing ${bytes(Math.max(0, s.db_growth_bytes_per_hour))} an hour`;
+  const free = s.disk_free_bytes === null ? "free space unknown" : `${bytes(s.disk_free_bytes)} free on its disk`;
+  const days = s.disk_free_bytes !== null && s.db_growth_bytes_per_hour !== null && s.db_growth_bytes_per_hour > 0
+    ? ` (about ${Math.floor(s.disk_free_bytes / s.db_growth_bytes_per_hour / 24)} days at this rate)` : "";
+  const warn = s.disk_low ? ` — <strong>under the ${esc(bytes(s.min_free_disk_bytes))} warning threshold: free space or move the database soon; a full disk ends rooms</strong>` : "";
+  return `<span class="${s.disk_low ? "disk-low" : ""}">Database ${esc(bytes(s.db_bytes))}, ${esc(growth)}; ${esc(free)}${esc(days)}${warn}</span>`;
+}

@@ -4,6 +4,7 @@
 // and the replay of a trial (replay.ts). Every call goes through api.ts.
 
 import { esc } from "../html";
+import { diskLine } from "./format";
 import { adminApi, dataOr } from "./api";
 import { modelsTable } from "./models";
 import { participantsTable } from "./participants";
@@ -43,6 +44,7 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
   app.innerHTML = `<main class="page admin wide">
     <p class="right">${esc(name)} · <a href="#" id="logout">log out</a></p>
     <h1>Corral — lab admin</h1>
+    <p id="disk" class="small"></p>
     <section><h2>Studies</h2>
       <p><select id="shipped">${SHIPPED_STUDIES.map((f) => `<option>${esc(f)}</option>`).join("")}</select>
       <button id="create-study">Create study from shipped design</button></p>
@@ -76,6 +78,8 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
   });
   const live = new LiveView(app.querySelector("#live") as HTMLCanvasElement);
   const loadLive = async () => {
+    const status = await adminApi.status();
+    if (status.ok) app.querySelector("#disk")!.innerHTML = diskLine(status.data);
     const rooms = dataOr(await adminApi.rooms(), []);
     app.querySelector("#rooms")!.innerHTML = roomsTable(rooms);
     app.querySelectorAll<HTMLButtonElement>(".watch").forEach((b) => (b.onclick = () => live.watch(b.dataset.token!, Number(b.closest("tr")!.dataset.room))));

@@ -8,6 +8,7 @@ import { participantsTable } from "./participants";
 import { replayHtml, tickFrame } from "./replay";
 import { roomsTable } from "./rooms";
 import { studyHtml } from "./studies";
+import { bytes, diskLine } from "./format";
 
 const EVIL = `<img src=x onerror="alert(1)">`;
 const SAFE = "&lt;img src=x onerror=&quot;alert(1)&quot;&gt;";
@@ -104,5 +105,18 @@ describe("rooms, models and replay screens", () => {
     };
     inert(replayHtml(t));
     expect(tickFrame(t.ticks[0])).toEqual({ herders: [{ x: 1, y: 2, heading: 0.5 }], targets: [{ x: 3, y: 4, contained: true }] });
+  });
+});
+
+describe("disk line", () => {
+  it("says the database's size, growth and free space, and warns in red when low", () => {
+    const ok = diskLine({ db_bytes: 3 << 20, disk_free_bytes: 40 * 2 ** 30, db_growth_bytes_per_hour: 2 << 20, min_free_disk_bytes: 2 ** 30, disk_low: false });
+    expect(ok).toContain("Database 3.0 MiB, growing 2.0 MiB an hour; 40.0 GiB free on its disk (about 853 days at this rate)");
+    expect(ok).not.toContain("disk-low");
+    const low = diskLine({ db_bytes: 5 * 2 ** 30, disk_free_bytes: 200 << 20, db_growth_bytes_per_hour: null, min_free_disk_bytes: 2 ** 30, disk_low: true });
+    expect(low).toContain("disk-low");
+    expect(low).toContain("measuring its growth");
+    expect(low).toContain("under the 1.0 GiB warning threshold");
+    expect(bytes(512)).toBe("512 B");
   });
 });

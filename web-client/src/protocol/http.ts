@@ -523,6 +523,29 @@ export type LoggedOut = {
  */
 ok: boolean, };
 
+export type ServerStatus = { 
+/**
+ * The database file and its WAL, bytes.
+ */
+db_bytes: number, 
+/**
+ * Free space on the database's disk (for this user), bytes; None where unknown.
+ */
+disk_free_bytes: number | null, 
+/**
+ * Growth of the database over the last hour (since start in the first hour), bytes
+ * per hour; None in the first minute.
+ */
+db_growth_bytes_per_hour: number | null, 
+/**
+ * Free space under which the server warns (`--min-free-disk`), bytes.
+ */
+min_free_disk_bytes: number, 
+/**
+ * Free space is under the threshold: the admin page says so in red.
+ */
+disk_low: boolean, };
+
 export type NewStudy = { 
 /**
  * One of the shipped designs (`human-aa.toml`, ...).
