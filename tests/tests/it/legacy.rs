@@ -44,14 +44,31 @@ fn tolerance(file: &str, column: &str) -> f64 {
     }
 }
 
-fn same(file: &str, column: &str, a: &str, b: &str, at: &str) {
+/// Ticks of each trial, from the fixture's own `trials.csv`.
+fn trial_ticks() -> &'static BTreeMap<String, f64> {
+    static TICKS: std::sync::OnceLock<BTreeMap<String, f64>> = std::sync::OnceLock::new();
+    TICKS.get_or_init(|| {
+        let (h, rows) = csv_rows(&fixture().join("tidy/trials.csv"));
+        let (id, ticks) = (h.iter().position(|c| c == "trial_id").unwrap(), h.iter().position(|c| c == "ticks").unwrap());
+        rows.iter().map(|r| (r[id].clone(), r[ticks].parse().unwrap_or(0.0))).collect()
+    })
+}
+
+fn same(file: &str, column: &str, a: &str, b: &str, at: &str, trial: Option<&str>) {
     if a == b {
         return;
     }
     let (Ok(x), Ok(y)) = (a.parse::<f64>(), b.parse::<f64>()) else {
         panic!("{file} {at} column {column}: `{a}` then, `{b}` now");
     };
-    let tol = tolerance(file, column);
+    // A path's length sums its steps, each of whose ends may have moved by half a
+    // millimetre in x and y: at most 2 x sqrt(2) x 0.5 mm a step (in practice it cancels).
+    let tol = if column == "path_length_m" {
+        let steps = trial.and_then(|t| trial_ticks().get(t)).copied().unwrap_or(0.0);
+        steps * 2.0 * std::f64::consts::SQRT_2 * 0.5 / TICK_SCALE + 1e-9
+    } else {
+        tolerance(file, column)
+    };
     assert!((x - y).abs() <= tol, "{file} {at} column {column}: {x} then, {y} now (tolerance {tol})");
 }
 
@@ -106,8 +123,9 @@ fn compare(file: &str, then: &Path, now: &Path) {
         assert_eq!(ha, hb, "{file}: header");
         assert_eq!(ra.len(), rb.len(), "{file}: rows");
         for (i, (a, b)) in ra.iter().zip(&rb).enumerate() {
+            let trial = ha.iter().position(|c| c == "trial_id").map(|k| a[k].as_str());
             for (k, col) in ha.iter().enumerate() {
-                same(file, col, &a[k], &b[k], &format!("row {}", i + 1));
+                same(file, col, &a[k], &b[k], &format!("row {}", i + 1), trial);
             }
         }
     } else if file.ends_with(".jsonl") {
@@ -123,8 +141,9 @@ fn compare(file: &str, then: &Path, now: &Path) {
         assert_eq!(a.len(), b.len(), "{file}: rows");
         for (i, (x, y)) in a.iter().zip(&b).enumerate() {
             assert_eq!(x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>(), "{file}: columns");
+            let trial = x.get("trial_id").map(String::as_str);
             for (k, v) in x {
-                same(file, k, v, &y[k], &format!("row {}", i + 1));
+                same(file, k, v, &y[k], &format!("row {}", i + 1), trial);
             }
         }
     } else {
