@@ -47,7 +47,7 @@ enum Command {
         #[arg(long, default_value = "1G", value_parser = corral_server::cli::backup::parse_bytes)]
         min_free_disk: u64,
         /// Log the demo room's trials and ticks too (by default it logs its room row only:
-        /// left running, it would write ~185 MB an hour).
+        /// left running, it would write several MB an hour).
         #[arg(long)]
         log_demo: bool,
         /// Store writer batch interval, ms.
