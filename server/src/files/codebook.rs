@@ -284,17 +284,24 @@ state. Types are fixed whatever the data: `int`, `float`, `bool` (`true`/`false`
         md.push('\n');
         tables.insert(format!("{name}.{ext}"), serde_json::json!({ "row": row, "columns": jcols }));
     }
-    md.push_str(
-        "## ticks.jsonl (format jsonl)\nOne object per tick: `trial_id`, `tick`, `time_s`, `herders` [[x, y, heading_rad, vx, vy, keys, target]],\n\
-`targets` [[x, y, vx, vy, contained]].\n\n\
-## unity/ (format unity)\nThe original FirstPersonHerding layout, one file per finished trial (`--include-unfinished`: also the others, named\n\
+    // The sections of the tick files this export wrote, and no other.
+    if format == "jsonl" {
+        md.push_str(
+            "## ticks.jsonl\nOne object per tick: `trial_id`, `tick`, `time_s`, `herders` [[x, y, heading_rad, vx, vy, keys, target]],\n\
+`targets` [[x, y, vx, vy, contained]]; numbers at the log's precision (1 mm, 0.001 rad, 1 mm/s).\n\n",
+        );
+    }
+    if format == "unity" {
+        md.push_str(
+            "## unity/\nThe original FirstPersonHerding layout, one file per finished trial (`--include-unfinished`: also the others, named\n\
 `…_{outcome}.csv`): `p*` = human players, then `hA*` = artificial herders (`trial_herders.csv` maps each to its slot): x, y\n\
 (height 1), z, rotation quaternion xq..wq (a yaw a is (0, sin a/2, 0, cos a/2)); `t*` = cows: position (height 0.5), rotation\n\
 (the identity: Unity's cows were rigid bodies that rolled and turned; Corral does not model it), velocity xv, yv (0), zv, `ct` = contained, `run` = a herder was\n\
 within the 10 m influence distance in the previous row (as Unity computed it); `cZxpos, cZy, cZz` = the zone; `time`, s.\n\
 `--layout original`: `session{room}/ExperimentData/`, `session{room}/HumanPlayer{1|2}/ExperimentData/{AA}_…` for human-AA\n\
 (1|2: the HumanAA condition file played, i.e. the player swap; AA: Heuristic, Model1HumanSensitivePlay, Model1SelfPlay, or the policy), `{AA}/ExperimentData/` for AA-AA.\n",
-    );
+        );
+    }
     let path = out.join("codebook.md");
     std::fs::write(&path, md).context(format_args!("cannot write {}", path.display()))?;
     let json = serde_json::json!({ "schema": SCHEMA_VERSION, "format": format, "tables": tables });
@@ -307,6 +314,28 @@ within the 10 m influence distance in the previous row (as Unity computed it); `
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The codebook describes the files its export wrote: the tick sections of its format
+    /// only.
+    #[test]
+    fn each_format_describes_its_own_tick_files() {
+        for (format, has, hasnt) in [
+            ("tidy", vec!["## herder_ticks.csv", "## target_ticks.csv"], vec!["ticks.jsonl", "## unity/", ".parquet"]),
+            ("parquet", vec!["## herder_ticks.parquet", "## trials.parquet"], vec!["ticks.jsonl", "## unity/", ".csv\n"]),
+            ("jsonl", vec!["## ticks.jsonl", "## trials.csv"], vec!["herder_ticks", "## unity/"]),
+            ("unity", vec!["## unity/", "## trials.csv"], vec!["herder_ticks", "ticks.jsonl"]),
+        ] {
+            let dir = tempfile::tempdir().unwrap();
+            write(dir.path(), format).unwrap();
+            let md = std::fs::read_to_string(dir.path().join("codebook.md")).unwrap();
+            for h in has {
+                assert!(md.contains(h), "{format}: {h}");
+            }
+            for h in hasnt {
+                assert!(!md.contains(h), "{format}: not {h}");
+            }
+        }
+    }
 
     /// The first string literal after each `marker` in `src`.
     fn literals_after<'a>(src: &'a str, marker: &str) -> Vec<&'a str> {
