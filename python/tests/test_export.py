@@ -281,3 +281,17 @@ def test_the_parquet_export_holds_the_same_tables_with_the_codebook_types(export
         csv = data.read_table(tidy, name.replace(".parquet", ".csv"))
         assert len(df) == len(csv) > 0 or name in {"selection.parquet"}, name
         pd.testing.assert_frame_equal(df.reset_index(drop=True), csv.reset_index(drop=True), check_dtype=True, obj=name)
+
+
+def test_a_plain_read_parquet_gives_the_codebook_dtypes(export):
+    """`pd.read_parquet(file)` with no arguments: every column has the codebook's pandas dtype
+    (nullable integers `Int64`, strings `string`, flags `boolean`) whether or not the column
+    has a blank in this export, and a plain range index."""
+    folder = export / "parquet"
+    cb = json.loads((folder / "codebook.json").read_text())
+    for name, table in cb["tables"].items():
+        df = pd.read_parquet(folder / name)
+        got = {c: str(t) for c, t in df.dtypes.items()}
+        want = {c["name"]: c["pandas_dtype"] for c in table["columns"]}
+        assert got == want, (name, {k: (got.get(k), v) for k, v in want.items() if got.get(k) != v})
+        assert isinstance(df.index, pd.RangeIndex), name

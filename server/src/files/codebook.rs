@@ -261,7 +261,8 @@ pub fn write(out: &Path, format: &str) -> crate::Result<()> {
         "# Corral export codebook\n\nSchema `{SCHEMA_VERSION}` · tick format `{format}` · written {}\n\n\
 Units: metres on the plane (x, y; Unity's z is y), seconds, degrees, m/s. Ticks are 0.02 s (50 Hz); tick 0 is the start\n\
 state. Types are fixed whatever the data: `int`, `float`, `bool` (`true`/`false`), `string`, `timestamp` (RFC 3339 UTC),\n\
-`json`; `?` = may be empty. `codebook.json` has the same with pandas dtypes. Every table joins on `trial_id`,\n\
+`json`; `?` = may be empty. `codebook.json` has the same with pandas dtypes (Parquet files carry them in their `pandas`\n\
+metadata, so a plain `pd.read_parquet` gives them). Every table joins on `trial_id`,\n\
 `room_id`, `participant_id` (stable ids kept in the database for ever).\n\n",
         crate::db::store::now_iso()
     );

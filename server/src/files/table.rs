@@ -86,6 +86,34 @@ fn parquet_schema(table: &str, columns: &[Column]) -> String {
     s
 }
 
+/// The `pandas` key of a Parquet file's metadata (what pyarrow writes from a DataFrame):
+/// each column's codebook dtype as its `numpy_type`, so that a plain `pd.read_parquet`
+/// gives `Int64`, `boolean` and `string` columns — the codebook's dtypes — whatever the
+/// data (a nullable integer without a blank in one run is still `Int64`), and no index.
+fn pandas_metadata(columns: &[Column]) -> String {
+    let cols: Vec<serde_json::Value> = columns
+        .iter()
+        .map(|c| {
+            let dtype = codebook::pandas_dtype(c.ty);
+            let pandas_type = match dtype {
+                "int64" | "Int64" => "int64",
+                "float64" => "float64",
+                "boolean" => "bool",
+                _ => "unicode",
+            };
+            serde_json::json!({ "name": c.name, "field_name": c.name, "pandas_type": pandas_type, "numpy_type": dtype, "metadata": null })
+        })
+        .collect();
+    serde_json::json!({
+        "index_columns": [],
+        "column_indexes": [],
+        "columns": cols,
+        "creator": { "library": "corral", "version": codebook::SCHEMA_VERSION },
+        "pandas_version": "2.2.0",
+    })
+    .to_string()
+}
+
 impl Table {
     /// Creates `{table}.csv` or `{table}.parquet` in `out`, for a table of the codebook.
     pub fn create(out: &Path, table: &'static str, parquet: bool) -> Result<Self> {
@@ -103,6 +131,10 @@ impl Table {
                 WriterProperties::builder()
                     .set_compression(parquet::basic::Compression::SNAPPY)
                     .set_created_by(format!("corral {}", codebook::SCHEMA_VERSION))
+                    .set_key_value_metadata(Some(vec![parquet::file::metadata::KeyValue::new(
+                        "pandas".to_string(),
+                        pandas_metadata(columns),
+                    )]))
                     .build(),
             );
             let writer =
