@@ -137,6 +137,16 @@ async fn select(pool: &Pool, o: &ExportOptions) -> Result<Vec<TrialInfo>> {
 }
 
 /// Writes the export bundle: every trial (but the demo room's), or those of `rooms` and
+/// The `age` and `age_withheld` cells of an answer: a number as whole years; "prefer not
+/// to say" (any answer that is not a number) as a blank and `true`; no answer, both blank.
+pub fn age_cells(answer: &serde_json::Value) -> (Option<i64>, Option<bool>) {
+    match answer {
+        serde_json::Value::Null => (None, None),
+        serde_json::Value::Number(n) => (n.as_i64().or_else(|| n.as_f64().map(|f| f.round() as i64)), Some(false)),
+        _ => (None, Some(true)),
+    }
+}
+
 /// of `study`, in `format`.
 pub async fn export(pool: &Pool, rooms: &[i64], study: Option<i64>, format: Format, out: &Path) -> Result<ExportReport> {
     let o = ExportOptions { rooms: rooms.to_vec(), study, format: Some(format), ..Default::default() };
@@ -573,7 +583,8 @@ async fn write_participants(
             .opt_text(p.outcome.as_deref())?
             .opt_text(p.completion_code.as_deref())?
             .opt_text(p.consent_at.as_deref())?;
-        w.opt_text(field(&d["age"]).as_deref())?.opt_text(field(&d["gender"]).as_deref())?;
+        let (age, withheld) = age_cells(&d["age"]);
+        w.opt_int(age)?.opt_bool(withheld)?.opt_text(field(&d["gender"]).as_deref())?;
         w.opt_text(field(&d["handedness"]).as_deref())?.opt_text(field(&d["gaming"]).as_deref())?;
         w.opt_text(p.comments.as_deref())?.opt_text(p.demographics.as_deref())?.opt_text(p.language.as_deref())?;
         w.text(&p.created_at)?.opt_text(p.ended_at.as_deref())?.end()?;
@@ -599,4 +610,18 @@ async fn write_participants(
     }
     pt.finish()?;
     Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::age_cells;
+    use serde_json::json;
+
+    #[test]
+    fn age_is_a_number_and_a_withheld_age_a_blank_with_its_flag() {
+        assert_eq!(age_cells(&json!(30)), (Some(30), Some(false)));
+        assert_eq!(age_cells(&json!(30.0)), (Some(30), Some(false)));
+        assert_eq!(age_cells(&json!("prefer not to say")), (None, Some(true)));
+        assert_eq!(age_cells(&serde_json::Value::Null), (None, None));
+    }
 }

@@ -120,12 +120,16 @@ fn parquet_rows(path: &Path) -> Vec<BTreeMap<String, String>> {
 fn compare(file: &str, then: &Path, now: &Path) {
     if file.ends_with(".csv") {
         let ((ha, ra), (hb, rb)) = (csv_rows(then), csv_rows(now));
-        assert_eq!(ha, hb, "{file}: header");
+        // Every column of then is still there, in its order; a column added since (the
+        // codebook says what it is) is allowed.
+        let at: Vec<usize> =
+            ha.iter().map(|c| hb.iter().position(|d| d == c).unwrap_or_else(|| panic!("{file}: column {c} gone"))).collect();
+        assert!(at.windows(2).all(|w| w[0] < w[1]), "{file}: columns reordered: {ha:?} then, {hb:?} now");
         assert_eq!(ra.len(), rb.len(), "{file}: rows");
         for (i, (a, b)) in ra.iter().zip(&rb).enumerate() {
             let trial = ha.iter().position(|c| c == "trial_id").map(|k| a[k].as_str());
             for (k, col) in ha.iter().enumerate() {
-                same(file, col, &a[k], &b[k], &format!("row {}", i + 1), trial);
+                same(file, col, &a[k], &b[at[k]], &format!("row {}", i + 1), trial);
             }
         }
     } else if file.ends_with(".jsonl") {
@@ -140,7 +144,7 @@ fn compare(file: &str, then: &Path, now: &Path) {
         let (a, b) = (parquet_rows(then), parquet_rows(now));
         assert_eq!(a.len(), b.len(), "{file}: rows");
         for (i, (x, y)) in a.iter().zip(&b).enumerate() {
-            assert_eq!(x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>(), "{file}: columns");
+            assert!(x.keys().all(|k| y.contains_key(k)), "{file}: columns {:?} then, {:?} now", x.keys(), y.keys());
             let trial = x.get("trial_id").map(String::as_str);
             for (k, v) in x {
                 same(file, k, v, &y[k], &format!("row {}", i + 1), trial);

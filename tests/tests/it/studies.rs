@@ -244,7 +244,7 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
     let people = std::fs::read_to_string(out.join("participants.csv")).unwrap();
     assert_eq!(people.lines().count(), 2);
     assert!(people.contains(",done,completed,QUICK-OK,"), "{people}");
-    assert!(people.contains(",25,other,ambidextrous,monthly,"), "{people}");
+    assert!(people.contains(",25,false,other,ambidextrous,monthly,"), "{people}");
     let none = corral_server::files::export::export(&pool, &[], Some(999), corral_server::files::export::Format::Tidy, &out)
         .await
         .unwrap_err();

@@ -253,6 +253,7 @@ async fn a_human_aa_study_exports_every_participant_trial_with_its_condition_and
         assert_eq!(p["completion_code"], "TWO-OK");
         let answers: Value = serde_json::from_str(&p["answers"]).unwrap();
         assert_eq!(answers["gaming"], "weekly", "every answer, by question id: {answers}");
+        assert_eq!((p["age"].as_str(), p["age_withheld"].as_str()), ("30", "false"), "age as a number");
         assert!(!p["ended_at"].is_empty(), "the session's end is exported");
     }
     // The seat history survives the end of the session: seats keep their participant.
