@@ -11,7 +11,10 @@
 //!   room health, the admin's lists, the replay, refusals); its TypeScript is
 //!   [`http::typescript`], in `web-client/src/protocol/http.ts`, checked the same way.
 //!
-//! Wire format: JSON text frames, `{"type": "...", ...}`, snake_case. Positions in metres
+//! - [`snapshot`]: the binary frame of [`ServerMsg::Snapshot`], sent 50 times a second.
+//!
+//! Wire format: JSON text frames, `{"type": "...", ...}`, snake_case, except the
+//! snapshot, which goes as a binary frame ([`snapshot`]; 2.0 on). Positions in metres
 //! on the plane (x, y), angles in radians (Unity yaw: from +y, clockwise), times in s
 //! unless a field name says `_ms`.
 
@@ -19,9 +22,10 @@ use serde::{Deserialize, Serialize};
 use ts_rs::TS;
 
 pub mod http;
+pub mod snapshot;
 
 /// Version of this protocol, `major.minor`. Bump the major on any breaking change.
-pub const PROTOCOL_VERSION: &str = "1.1";
+pub const PROTOCOL_VERSION: &str = "2.0";
 
 /// Largest text frame a client may send, bytes; larger closes the connection (1008).
 pub const MAX_CLIENT_FRAME_BYTES: usize = 4096;
@@ -347,6 +351,17 @@ impl ServerMsg {
     pub fn decode(text: &str) -> Result<Self, DecodeError> {
         serde_json::from_str(text).map_err(|e| DecodeError::Malformed(e.to_string()))
     }
+
+    /// Encodes for the wire as a binary frame: a `Snapshot` ([`snapshot`] has the
+    /// layout); `None` for every other message, which goes as JSON text ([`Self::encode`]).
+    pub fn encode_binary(&self) -> Option<Vec<u8>> {
+        snapshot::encode(self)
+    }
+
+    /// Decodes a server binary frame (a snapshot).
+    pub fn decode_binary(bytes: &[u8]) -> Result<Self, DecodeError> {
+        snapshot::decode(bytes)
+    }
 }
 
 /// Whether a client's `version` is compatible (same major).
@@ -381,6 +396,7 @@ pub fn typescript() -> String {
         out.push_str(&decl);
         out.push_str("\n\n");
     }
+    out.push_str(&snapshot::typescript());
     out
 }
 
@@ -407,8 +423,8 @@ mod tests {
 
     #[test]
     fn versions() {
-        assert!(compatible("1.0") && compatible("1.7"));
-        assert!(!compatible("2.0") && !compatible("") && !compatible("0.9"));
+        assert!(compatible("2.0") && compatible("2.7"));
+        assert!(!compatible("1.1") && !compatible("3.0") && !compatible("") && !compatible("0.9"));
     }
 
     /// `web-client/src/protocol/{file}` must be `want` (written first under `UPDATE_TS`).
@@ -429,6 +445,20 @@ mod tests {
     #[test]
     fn typescript_bindings_are_fresh() {
         check_fresh("index.ts", &typescript());
+    }
+
+    /// Golden binary snapshots with their JSON, for the web client's decoder test
+    /// (`web-client/src/snapshot.test.ts`).
+    #[test]
+    fn snapshot_golden_file_is_fresh() {
+        let cases: Vec<serde_json::Value> = snapshot::tests_samples()
+            .iter()
+            .map(|m| {
+                let hex: String = m.encode_binary().unwrap().iter().map(|b| format!("{b:02x}")).collect();
+                serde_json::json!({ "hex": hex, "msg": m })
+            })
+            .collect();
+        check_fresh("snapshot.golden.json", &(serde_json::to_string_pretty(&cases).unwrap() + "\n"));
     }
 
     /// The HTTP API's too.

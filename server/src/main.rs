@@ -5,6 +5,12 @@ use corral_server::core::limits::Limits;
 use std::path::PathBuf;
 use std::time::Duration;
 
+/// mimalloc, not glibc's malloc: a loaded server allocates on many threads (rooms, sockets,
+/// the store writer), and glibc's arena locks cost a sixth of its CPU at 500 rooms
+/// (`perf` during `scripts/load-run 500 60`; docs/scale.md).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "corral", version, about = "Online first-person herding experiments: server, simulator, tools")]
 struct Cli {

@@ -30,6 +30,7 @@ const HUD_WORDS: Record<string, string> = {
   hud_hint: "Click to look around · {keys} to move",
   hud_starting: "Starting in {s}",
   hud_paused_partner: "Paused: your partner lost their connection.",
+  hud_partner_replaced: "Your partner did not come back. An artificial (computer-controlled) herder takes their place for the rest of the trials.",
   hud_paused: "Paused.",
   hud_paused_wait: "Waiting {s} s for them to come back.",
   hud_trial_done: "Trial complete.",
@@ -449,7 +450,8 @@ export class Game {
         this.showOverlay(`${e(this.reason === "seat_disconnected" ? this.t("hud_paused_partner") : this.t("hud_paused"))}<br>${e(this.t("hud_paused_wait", { s: secs }))}`, "paused");
         break;
       case "inter_trial":
-        if (this.reason === "break") this.showOverlay(`<div class="break-text">${this.hud.breakHtml ?? ""}</div>${e(this.t("hud_break", { s: secs }))}`, "break");
+        if (this.reason === "partner_replaced") this.showOverlay(`${e(this.t("hud_partner_replaced"))}<br>${e(this.t("hud_next", { s: secs }))}`, "partner_replaced");
+        else if (this.reason === "break") this.showOverlay(`<div class="break-text">${this.hud.breakHtml ?? ""}</div>${e(this.t("hud_break", { s: secs }))}`, "break");
         else this.showOverlay(`${e(this.t("hud_trial_done"))}${this.state.lastOutcome === "timeout" ? " " + e(this.t("hud_time_up")) : ""}<br>${e(this.t("hud_next", { s: secs }))}`, "inter_trial");
         break;
       case "lobby":

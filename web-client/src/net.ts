@@ -9,7 +9,7 @@
 // - Gone for good: a close 1000 (the room finished), 4001 (a newer connection took the
 //   seat), or a fatal error without `retry` (unknown token, finished room, version).
 
-import { PROTOCOL_VERSION, type ClientMsg, type ServerMsg } from "./protocol";
+import { PROTOCOL_VERSION, decodeServerFrame, type ClientMsg, type ServerMsg } from "./protocol";
 
 export interface NetStats { rttMs: number | null; snapshotsPerS: number; reconnects: number; }
 
@@ -41,6 +41,8 @@ export class Connection {
     if (this.gone || this.closedByUs) return;
     this.onStatus("connecting");
     const ws = new WebSocket(this.url);
+    // Snapshots come as binary frames (50 a second), everything else as JSON text.
+    ws.binaryType = "arraybuffer";
     this.ws = ws;
     this.lastHeard = performance.now();
     let refused: { retry: boolean; message: string } | null = null;
@@ -52,7 +54,7 @@ export class Connection {
     ws.onmessage = (ev) => {
       if (this.ws !== ws) return;
       this.lastHeard = performance.now();
-      const m = JSON.parse(ev.data as string) as ServerMsg;
+      const m = decodeServerFrame(ev.data as string | ArrayBuffer);
       if (m.type === "ping") {
         this.rttMs = m.last_rtt_ms;
         this.send({ type: "pong", server_time_ms: m.server_time_ms, client_time_ms: Date.now() });

@@ -472,8 +472,8 @@ _UNITY_NAME = re.compile(r"session(\d+)__trialIdentifier(\d+)_trialOrder(\d+)")
 
 def load_unity_export(folder: Path) -> list[Trial]:
     """`corral export --format unity`: one CSV per trial, under `unity/` (the flat layout,
-    `…_trial{id}.csv`) or in the original folders (`--layout original`: `session{room}/…`,
-    matched to trials.csv by room, trialIdentifier and trialOrder), with trials.csv and
+    `…_trial{id}.csv`) or in the original folders (`--layout original`: the authors' folders,
+    `RAW_EXPERIMENT_DATA/…` and `OtherResults/…`, matched to trials.csv by room, trialIdentifier and trialOrder), with trials.csv and
     trial_herders.csv beside them."""
     folder = Path(folder)
     info = _trials_info(folder)

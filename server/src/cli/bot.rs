@@ -283,9 +283,13 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
             }
             Ok(Some(Ok(m))) => m,
         };
-        let Message::Text(text) = msg else { continue };
+        let decoded = match &msg {
+            Message::Text(text) => ServerMsg::decode(text),
+            Message::Binary(b) => ServerMsg::decode_binary(b),
+            _ => continue,
+        };
         counters.messages.fetch_add(1, Ordering::Relaxed);
-        match ServerMsg::decode(&text) {
+        match decoded {
             Ok(ServerMsg::Welcome { herder, field, next_seq, .. }) => {
                 me = herder.map(|h| h as usize);
                 seq = next_seq.saturating_sub(1);

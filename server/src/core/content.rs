@@ -557,6 +557,10 @@ pub const STRINGS: &[(&str, &str)] = &[
     ("hud_hint", "Click to look around · {keys} to move"),
     ("hud_starting", "Starting in {s}"),
     ("hud_paused_partner", "Paused: your partner lost their connection."),
+    (
+        "hud_partner_replaced",
+        "Your partner did not come back. An artificial (computer-controlled) herder takes their place for the rest of the trials.",
+    ),
     ("hud_paused", "Paused."),
     ("hud_paused_wait", "Waiting {s} s for them to come back."),
     ("hud_trial_done", "Trial complete."),

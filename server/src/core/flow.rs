@@ -110,6 +110,7 @@ pub fn block_room(s: &StudyFile, index: usize, kind: &str, conditions: &str, ids
         break_s: Some(s.break_s),
         profile: s.profile.clone(),
         parameters: (!s.parameters.is_empty()).then(|| s.parameters.clone()),
+        on_partner_lost: b.on_partner_lost.clone(),
         ..RoomRequest::default()
     }
 }
@@ -215,6 +216,12 @@ impl Plan {
             }
         }
         Some(r)
+    }
+
+    /// The AA that goes on in paired block `i` for a participant whose partner was lost
+    /// for good: the latest `on_partner_lost` policy of that block or one before it.
+    pub fn partner_lost_policy(&self, i: usize) -> Option<String> {
+        self.paired.iter().take(i + 1).rev().find_map(|r| r.on_partner_lost.clone().filter(|p| p.trim() != "end"))
     }
 
     /// The steps this participant goes through, in order.

@@ -241,6 +241,15 @@ impl PhaseMachine {
         true
     }
 
+    /// The grace window ran out ([`Ending::GraceExpired`]) but the room goes on, an AA in
+    /// the lost seat (`on_partner_lost`): a paused break goes on with what was left of
+    /// it; a paused countdown or trial is over (the room records it interrupted) and the
+    /// break before the next trial begins (after the last, the room is done).
+    pub fn go_on_after_grace(&mut self) {
+        self.phase = Phase::InterTrial;
+        self.left = if self.paused_from == Phase::InterTrial { self.paused_left } else { self.timings.inter_trial }.max(1);
+    }
+
     /// Ends the room (shutdown, or an [`Step::End`] the room acts on).
     pub fn end(&mut self, why: Ending) -> Step {
         let step = Step::End(why);
@@ -366,6 +375,29 @@ mod tests {
         m.tick(ALONE);
         assert!(!m.seat_left(), "a second dropout does not restart the grace window");
         assert_eq!(m.ticks_left(), Some(3));
+    }
+
+    #[test]
+    fn after_the_grace_window_a_room_can_go_on_to_its_next_trial() {
+        let mut m = PhaseMachine::new(Schedule { n_trials: 3, repeat: false, break_every: 0 }, T);
+        until_not_wait(&mut m, HERE);
+        m.begin_countdown();
+        until_not_wait(&mut m, HERE);
+        assert!(m.seat_left());
+        assert_eq!(until_not_wait(&mut m, ALONE), (4, Step::End(Ending::GraceExpired)));
+        m.go_on_after_grace();
+        assert_eq!(m.phase(), Phase::InterTrial);
+        assert_eq!(until_not_wait(&mut m, HERE), (2, Step::NextTrial));
+        assert_eq!(m.run_pos(), 1, "the interrupted trial is not run again: the next one is");
+        // A pause during a break: after the grace window the break goes on where it was.
+        m.begin_countdown();
+        until_not_wait(&mut m, HERE);
+        m.trial_ended();
+        m.tick(HERE);
+        assert!(m.seat_left());
+        assert_eq!(until_not_wait(&mut m, ALONE), (4, Step::End(Ending::GraceExpired)));
+        m.go_on_after_grace();
+        assert_eq!(until_not_wait(&mut m, HERE), (1, Step::NextTrial), "what was left of the break");
     }
 
     #[test]

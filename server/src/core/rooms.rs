@@ -77,6 +77,13 @@ pub struct RoomSpec {
     /// room but the always-on demo room (which `corral serve --log-demo` logs too): left
     /// running it would write ~185 MB an hour that no study owns.
     pub log_trials: bool,
+    /// The AA that takes over a human seat whose participant did not come back within the
+    /// grace window, while another participant stays ([`RoomRequest::on_partner_lost`]);
+    /// None: the room ends (`grace_expired`).
+    pub on_partner_lost: Option<Policy>,
+    /// Its AA seats stand in for a participant lost in an earlier block
+    /// ([`RoomRequest::partner_replaced`]).
+    pub partner_replaced: bool,
 }
 
 /// A request to open a room without a study (demos, tests, load runs).
@@ -114,6 +121,15 @@ pub struct RoomRequest {
     /// Parameter overrides `{"dpmp.k_g": 40, "selection.release_settling": true}`; they
     /// win over a condition file's own DPMP columns.
     pub parameters: Option<std::collections::BTreeMap<String, serde_json::Value>>,
+    /// What happens when a participant does not come back within the grace window:
+    /// `end` (default: the room ends, `grace_expired`) or an AA policy (`sca`, `plan`,
+    /// `onnx:NAME`) that takes the lost seat over for the rest of the room's trials, so
+    /// the participant who stayed finishes them (the trials say `partner_replaced`).
+    pub on_partner_lost: Option<String>,
+    /// The participant's partner was lost for good in an earlier block and an AA goes on in
+    /// their place (its trials say `partner_replaced`): set by the flow, never from a body.
+    #[serde(skip)]
+    pub partner_replaced: bool,
     /// The study block a participant room runs: set by the flow, never from a request body.
     #[serde(skip)]
     pub block: Option<BlockInfo>,
@@ -237,6 +253,17 @@ pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Resu
             aa_i += 1;
         }
     }
+    let resolve = |name: &str| match caller {
+        Caller::Trusted => crate::core::policies::Policy::resolve(name),
+        Caller::Anonymous | Caller::AnonymousCustom => crate::core::policies::Policy::resolve_shipped(name),
+    };
+    let on_partner_lost = match req.on_partner_lost.as_deref().map(str::trim) {
+        None | Some("end") => None,
+        Some(name) if name.len() > MAX_NAME_CHARS => {
+            return Err(format!("on_partner_lost has {} characters; the limit is {MAX_NAME_CHARS}", name.len()));
+        }
+        Some(name) => Some(resolve(name).map_err(|e| format!("on_partner_lost: {e}"))?),
+    };
     let mut model = match &req.profile {
         Some(p) => p.parse::<corral_sim::Profile>().map_err(|e| e.to_string())?,
         None => corral_sim::Profile::Thesis,
@@ -273,6 +300,8 @@ pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Resu
         lobby_timeout_s: defaults.idle_s,
         unwatched_end_s: (caller != Caller::Trusted).then_some(defaults.idle_s),
         log_trials: true,
+        on_partner_lost,
+        partner_replaced: req.partner_replaced,
     })
 }
 

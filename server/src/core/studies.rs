@@ -124,6 +124,12 @@ pub struct Block {
     /// Shuffle the block's trials per session (default true).
     #[serde(default = "yes")]
     pub shuffle: bool,
+    /// A paired block with two participants whose partner does not come back within the
+    /// grace window: `end` (default: the session ends, `partner_lost`) or an AA policy
+    /// (`sca`, `plan`, `onnx:NAME`) that finishes the block's trials with the one who
+    /// stayed (they are told; the trials say `partner_replaced`).
+    #[serde(default)]
+    pub on_partner_lost: Option<String>,
 }
 
 fn yes() -> bool {
@@ -243,6 +249,9 @@ impl StudyFile {
             let at = format!("block `{}`", b.name);
             if !matches!(b.kind.as_str(), "practice" | "test") {
                 return Err(format!("{at}: kind must be `practice` or `test`"));
+            }
+            if let Some(p) = b.on_partner_lost.as_deref().filter(|p| p.trim() != "end") {
+                crate::core::policies::Policy::resolve(p).map_err(|e| format!("{at}: on_partner_lost: {e}"))?;
             }
             let herders = match b.mode.as_str() {
                 "solo" if seen_paired => return Err(format!("{at}: solo blocks must come before paired ones")),
@@ -398,6 +407,13 @@ mod tests {
         assert!(e.contains("has 1 herder slots, a paired block needs 2"), "{e}");
         let e = StudyFile::parse("x.toml", "name = 1").unwrap_err();
         assert!(e.starts_with("x.toml:"), "{e}");
+        let lost = |p: &str| base.replace("trials = \"7-24\"", &format!("trials = \"7-24\"\non_partner_lost = \"{p}\""));
+        let e = StudyFile::parse("x.toml", &lost("smart")).unwrap_err();
+        assert!(e.contains("on_partner_lost: unknown policy `smart`"), "{e}");
+        for ok in ["end", "sca", "onnx:hs-drl"] {
+            let s = StudyFile::parse("x.toml", &lost(ok)).unwrap();
+            assert!(s.blocks.iter().any(|b| b.on_partner_lost.as_deref() == Some(ok)), "{ok}");
+        }
     }
 
     /// The shipped designs' texts, reviewed against the thesis' procedure (ch. 3, 7, 8):

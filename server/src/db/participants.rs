@@ -399,6 +399,18 @@ pub async fn seat_events(pool: &SqlitePool, room_id: i64) -> Result<Vec<SeatEven
     .await?)
 }
 
+/// The herder slots of a room that an AA took over when their participant was lost for
+/// good (`on_partner_lost`: its `partner_replaced` events).
+pub async fn replaced_herders(pool: &SqlitePool, room_id: i64) -> Result<Vec<i64>> {
+    let rows: Vec<(Option<i64>,)> = sqlx::query_as(
+        "SELECT json_extract(data, '$.herder') FROM events WHERE room_id = ? AND kind = 'partner_replaced' ORDER BY id",
+    )
+    .bind(room_id)
+    .fetch_all(pool)
+    .await?;
+    Ok(rows.into_iter().filter_map(|(h,)| h).collect())
+}
+
 /// How many of a room's seats are for people.
 pub async fn human_seats(pool: &SqlitePool, room_id: i64) -> Result<i64> {
     let (n,): (i64,) =

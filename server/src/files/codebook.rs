@@ -58,6 +58,7 @@ pub const EVENT_KINDS: &[&str] = &[
     "seat_disconnected",
     "seat_reconnected",
     "seat_replaced",
+    "partner_replaced",
     "paused",
     "resumed",
     "stall",
@@ -113,6 +114,12 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
             c("parameters", "json?", "", "AA: DPMP, selection (and planner) parameters; a v2 model's decision_period_s"),
             c("path_length_m", "float", "m", "distance travelled"),
             c("n_engaged", "int", "", "cows it engaged (rows in selection.csv)"),
+            c(
+                "partner_replaced",
+                "bool",
+                "",
+                "an AA in the seat of a participant who did not come back within the grace window (a block's on_partner_lost; events: partner_replaced)",
+            ),
         ],
     ),
     (
@@ -295,13 +302,15 @@ metadata, so a plain `pd.read_parquet` gives them). Every table joins on `trial_
     }
     if format == "unity" {
         md.push_str(
-            "## unity/\nThe original FirstPersonHerding layout, one file per finished trial (`--include-unfinished`: also the others, named\n\
-`…_{outcome}.csv`): `p*` = human players, then `hA*` = artificial herders (`trial_herders.csv` maps each to its slot): x, y\n\
+            "## unity/\nThe original FirstPersonHerding layout, one file per finished trial, named `…_timeout.csv` when it timed out\n\
+(`--include-unfinished`: also the others, `…_{outcome}.csv`; `corral import` reads the outcome back from the name): `p*` = human players, then `hA*` = artificial herders (`trial_herders.csv` maps each to its slot): x, y\n\
 (height 1), z, rotation quaternion xq..wq (a yaw a is (0, sin a/2, 0, cos a/2)); `t*` = cows: position (height 0.5), rotation\n\
 (the identity: Unity's cows were rigid bodies that rolled and turned; Corral does not model it), velocity xv, yv (0), zv, `ct` = contained, `run` = a herder was\n\
 within the 10 m influence distance in the previous row (as Unity computed it); `cZxpos, cZy, cZz` = the zone; `time`, s.\n\
-`--layout original`: `session{room}/ExperimentData/`, `session{room}/HumanPlayer{1|2}/ExperimentData/{AA}_…` for human-AA\n\
-(1|2: the HumanAA condition file played, i.e. the player swap; AA: Heuristic, Model1HumanSensitivePlay, Model1SelfPlay, or the policy), `{AA}/ExperimentData/` for AA-AA.\n",
+`--layout original`: the folders the authors' analysis scripts read, `RAW_EXPERIMENT_DATA/HUMAN-AA_TEAM/{AA}/HumanPlayer{0|1}/Session{1|2|3}{room}/ExperimentData/`\n\
+for human-AA (0|1: the HumanAA condition file played, `…-HumanPlayer1|2`, i.e. the player swap, numbered as their scripts number it; AA: Heuristic,\n\
+Human-Sensitive, SelfPlay, or the policy; the session's first digit 1|2|3 the same), `RAW_EXPERIMENT_DATA/TWO-HUMAN_HAs/Session{room}/ExperimentData/`,\n\
+`RAW_EXPERIMENT_DATA/SOLO/Session{room}/ExperimentData/`, and `OtherResults/AA-AA_SimulationData/{AA}/Session{room}/ExperimentData/` for AA-AA.\n",
         );
     }
     let path = out.join("codebook.md");

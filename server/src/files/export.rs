@@ -52,10 +52,14 @@ pub enum Layout {
     /// `unity/FirstPersonHerding_session{room}__trialIdentifier…_trial{id}.csv`.
     #[default]
     Flat,
-    /// The original studies' folders: `session{room}/ExperimentData/` (human-human and
-    /// solo), `session{room}/HumanPlayer{1|2}/ExperimentData/` (human-AA, file name
-    /// prefixed with the AA, e.g. `Model1HumanSensitivePlay_`), `{policy}/ExperimentData/`
-    /// (AA-AA simulations), files named as Unity named them.
+    /// The folders the authors' analysis scripts read (their repository's `Scripts/`),
+    /// files named as Unity named them:
+    /// `RAW_EXPERIMENT_DATA/HUMAN-AA_TEAM/{AA}/HumanPlayer{0|1}/Session{1|2|3}{room}/ExperimentData/`
+    /// (human-AA; 0|1: the HumanAA condition file played, `…-HumanPlayer1|2`; the series
+    /// digit their scripts read as the AA: 1 heuristic, 2 human-sensitive, 3 self-play),
+    /// `RAW_EXPERIMENT_DATA/TWO-HUMAN_HAs/Session{room}/ExperimentData/` (human-human),
+    /// `RAW_EXPERIMENT_DATA/SOLO/Session{room}/ExperimentData/` (solo),
+    /// `OtherResults/AA-AA_SimulationData/{AA}/Session{room}/ExperimentData/` (AA-AA).
     Original,
 }
 
@@ -205,6 +209,8 @@ struct HerderInfo {
     model: Option<String>,
     model_sha256: Option<String>,
     parameters: Option<String>,
+    /// An AA standing in for a participant lost for good (`on_partner_lost`).
+    partner_replaced: bool,
 }
 
 fn herder_info(agents: &str) -> Vec<HerderInfo> {
@@ -225,6 +231,7 @@ fn herder_info(agents: &str) -> Vec<HerderInfo> {
                 model: s("model_name"),
                 model_sha256: s("model_sha256"),
                 parameters: (!params.is_empty()).then(|| serde_json::Value::Object(params).to_string()),
+                partner_replaced: a["partner_replaced"].as_bool().unwrap_or(false),
             }
         })
         .collect()
@@ -289,21 +296,39 @@ fn unity_stamp(at: &str) -> String {
     )
 }
 
-/// Player 1 or 2 of a human-AA trial: which of the original HumanAA condition files
-/// (`…-HumanPlayer1` / `…-HumanPlayer2`, the study's player swap) it ran, else the seat.
+/// Player 0 or 1 of a human-AA trial, as the authors' scripts number it: which of the
+/// original HumanAA condition files (`…-HumanPlayer1` / `…-HumanPlayer2`, the study's
+/// player swap; the human starts where player `p0` / `p1` of the human-human study did)
+/// it ran, else the seat.
 fn human_player(t: &TrialInfo, seat: usize) -> usize {
     if t.condition_source.contains("HumanPlayer2") {
-        2
-    } else if t.condition_source.contains("HumanPlayer1") {
         1
+    } else if t.condition_source.contains("HumanPlayer1") {
+        0
     } else {
-        seat + 1
+        seat.min(1)
+    }
+}
+
+/// The AA folder and session series of the authors' human-AA tree: their scripts take
+/// `Session1…` for the heuristic AA (and their earlier ones `Session2…` for the
+/// human-sensitive, `Session3…` for the self-play model).
+fn aa_series(policy: &str) -> (String, u8) {
+    match policy {
+        "onnx:hs-drl" => ("Human-Sensitive".into(), 2),
+        "onnx:sp-drl" => ("SelfPlay".into(), 3),
+        "sca" => ("Heuristic".into(), 1),
+        p => (policy_tag(p), 1),
     }
 }
 
 /// Where a trial's Unity file goes, relative to the export folder.
 fn unity_path(t: &TrialInfo, info: &[HerderInfo], layout: Layout) -> PathBuf {
-    let unfinished = if t.finished() { String::new() } else { format!("_{}", t.outcome) };
+    // A trial that did not end contained says how it ended (`_timeout`, and with
+    // --include-unfinished `_interrupted`, `_running`): a re-import reads it back
+    // ([`crate::files::import`]), where the rows alone cannot tell a timeout from a stop.
+    let unfinished =
+        if matches!(t.outcome.as_str(), "contained" | "not_contained") { String::new() } else { format!("_{}", t.outcome) };
     match layout {
         Layout::Flat => PathBuf::from("unity").join(format!(
             "FirstPersonHerding_session{}__trialIdentifier{:02}_trialOrder{:02}_trial{}{unfinished}.csv",
@@ -322,14 +347,27 @@ fn unity_path(t: &TrialInfo, info: &[HerderInfo], layout: Layout) -> PathBuf {
             );
             let humans: Vec<usize> = (0..info.len()).filter(|&i| info[i].kind != "artificial").collect();
             let aa = info.iter().find(|h| h.kind == "artificial").and_then(|h| h.policy.clone());
-            match (humans.len(), aa) {
-                (0, aa) => PathBuf::from(policy_tag(aa.as_deref().unwrap_or("aa"))).join("ExperimentData").join(base),
-                (_, Some(aa)) => PathBuf::from(format!("session{}", t.room_id))
-                    .join(format!("HumanPlayer{}", human_player(t, humans[0])))
-                    .join("ExperimentData")
-                    .join(format!("{}_{base}", policy_tag(&aa))),
-                (_, None) => PathBuf::from(format!("session{}", t.room_id)).join("ExperimentData").join(base),
-            }
+            let raw = PathBuf::from("RAW_EXPERIMENT_DATA");
+            let session = |series: Option<u8>| match series {
+                Some(d) => format!("Session{d}{:03}", t.room_id),
+                None => format!("Session{}", t.room_id),
+            };
+            let dir = match (humans.len(), aa) {
+                (0, aa) => PathBuf::from("OtherResults")
+                    .join("AA-AA_SimulationData")
+                    .join(policy_tag(aa.as_deref().unwrap_or("aa")))
+                    .join(session(None)),
+                (_, Some(aa)) => {
+                    let (folder, series) = aa_series(&aa);
+                    raw.join("HUMAN-AA_TEAM")
+                        .join(folder)
+                        .join(format!("HumanPlayer{}", human_player(t, humans[0])))
+                        .join(session(Some(series)))
+                }
+                (1, None) => raw.join("SOLO").join(session(None)),
+                (_, None) => raw.join("TWO-HUMAN_HAs").join(session(None)),
+            };
+            dir.join("ExperimentData").join(base)
         }
     }
 }
@@ -469,7 +507,7 @@ pub async fn export_with(pool: &Pool, o: &ExportOptions, out: &Path) -> Result<E
             w.int(t.id)?.int(i as i64)?.text(&h.kind)?.text(&cols[i])?.opt_int(seated.get(&(t.room_id, i as i64)).copied())?;
             w.opt_text(h.policy.as_deref())?.opt_text(h.model.as_deref())?.opt_text(h.model_sha256.as_deref())?;
             w.opt_text(h.parameters.as_deref())?.num(stats.path.get(i).copied().unwrap_or(0.0))?;
-            w.int(stats.order.get(i).map_or(0, Vec::len) as i64)?.end()?;
+            w.int(stats.order.get(i).map_or(0, Vec::len) as i64)?.boolean(h.partner_replaced)?.end()?;
             for (k, (target, tick)) in stats.order.get(i).into_iter().flatten().enumerate() {
                 selection_csv.int(t.id)?.int(i as i64)?.int(k as i64 + 1)?.int(*target as i64)?.int(*tick)?.end()?;
             }

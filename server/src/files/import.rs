@@ -7,8 +7,9 @@
 //! ([`crate::db::store::reserve_ids`]), so a server may be writing to the same database
 //! meanwhile. Times are the recording's own (`time` per row, kept with
 //! each tick); the outcome is what the data shows: `contained` if every cow is contained
-//! in the last row, else `not_contained` (a recording does not say whether its trial timed
-//! out or was stopped); the time limit is not known.
+//! in the last row, else what a Corral export put in the file name (`…_timeout.csv`,
+//! `…_interrupted.csv`), else `not_contained` (an original recording does not say whether
+//! its trial timed out or was stopped); the time limit is not known.
 
 use crate::db::Pool;
 use crate::db::import::NewImport;
@@ -29,6 +30,12 @@ fn ids_from_name(name: &str) -> (i64, i64) {
         })
     };
     (grab("trialIdentifier").unwrap_or(0), grab("trialOrder").map_or(0, |o: i64| (o - 1).max(0)))
+}
+
+/// The outcome a Corral export wrote into a file's name (`…_timeout.csv`), if any.
+fn outcome_from_name(name: &str) -> Option<&'static str> {
+    let stem = name.strip_suffix(".csv").unwrap_or(name);
+    ["timeout", "interrupted", "running"].into_iter().find(|o| stem.strip_suffix(o).is_some_and(|s| s.ends_with('_')))
 }
 
 /// Imports one recording in one transaction ([`crate::db::import::insert`]). A file
@@ -60,7 +67,7 @@ pub async fn import_file(pool: &Pool, name: &str, bytes: &[u8]) -> Result<Import
             kinds: rec.kinds,
             condition_trial_id: cond,
             trial_index: order,
-            outcome: if all_in { "contained" } else { "not_contained" }.to_string(),
+            outcome: if all_in { "contained" } else { outcome_from_name(name).unwrap_or("not_contained") }.to_string(),
             duration_s: duration,
             rows,
         },
@@ -106,6 +113,15 @@ mod tests {
 
     const HEADER: &str =
         "p0x,p0y,p0z,p0xq,p0yq,p0zq,p0wq,t0x,t0y,t0z,t0xq,t0yq,t0zq,t0wq,t0xv,t0yv,t0zv,t0ct,t0run,cZxpos,cZy,cZz,time";
+
+    #[test]
+    fn a_corral_export_s_outcome_is_read_from_its_name() {
+        let n = |s| outcome_from_name(s);
+        assert_eq!(n("FirstPersonHerding_session3__trialIdentifier01_trialOrder02_trial7_timeout.csv"), Some("timeout"));
+        assert_eq!(n("unity/x_trial7_interrupted.csv"), Some("interrupted"));
+        assert_eq!(n("FirstPersonHerding_session4234__trialIdentifier03_trialOrder02_2024228_95452.csv"), None);
+        assert_eq!(n("x_notimeout.csv"), None);
+    }
 
     #[tokio::test]
     async fn a_broken_recording_is_invalid_names_its_file_and_line_and_writes_nothing() {

@@ -188,7 +188,24 @@ async fn advance(app: &App, row: &mut Row) -> Result<(), Response> {
         };
         match end {
             Some((true, reason)) if crate::core::flow::room_end(reason.as_deref()) == RoomEnd::Done => {
-                next_block(app, row, &plan).await?
+                // An AA finished the room in place of a participant who did not come back
+                // (`on_partner_lost`): that participant's session ended when they were
+                // lost; the one who stayed goes on, with the AA from now on.
+                let replaced = db::replaced_herders(&app.pool, room_id).await.map_err(try_again)?;
+                let mine = db::seat_herder(&app.pool, room_id, row.id).await.map_err(try_again)?;
+                if mine.is_some_and(|h| replaced.contains(&h)) {
+                    finish(app, row.id, &plan, "disconnected").await?;
+                } else {
+                    if !replaced.is_empty()
+                        && let Some(p) = row.partner_id
+                    {
+                        let partner = reload(app, p).await?;
+                        if partner.room_id == Some(room_id) && partner.outcome.is_none() {
+                            finish(app, p, &plan, "disconnected").await?;
+                        }
+                    }
+                    next_block(app, row, &plan).await?
+                }
             }
             Some((true, reason)) => {
                 let outcome = early_end(app, row.id, room_id, reason.as_deref()).await?;
@@ -224,7 +241,14 @@ async fn next_block(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
     if fresh.room_id != row.room_id {
         return Ok(()); // the partner already moved us on
     }
-    let with_aa = fresh.partner_id.is_none();
+    // A partner whose session has ended (lost for good, an AA in their place) plays no
+    // more blocks: the rest are with the AA.
+    let partner = match fresh.partner_id {
+        Some(p) if reload(app, p).await?.outcome.is_none() => Some(p),
+        _ => None,
+    };
+    let with_aa = partner.is_none();
+    let replaced = fresh.partner_id.is_some() && partner.is_none() && fresh.step != "practice";
     match plan.after_room(&fresh.step, fresh.block_index as usize, with_aa) {
         Next::Solo { block, room: req } => {
             let room = open(app, req, fresh.corral_study, &[row.id]).await?;
@@ -235,14 +259,21 @@ async fn next_block(app: &App, row: &Row, plan: &Plan) -> Result<(), Response> {
             finish(app, row.id, plan, outcome).await?;
             // After the paired blocks, both of a human pair at once.
             if fresh.step != "practice"
-                && let Some(p) = fresh.partner_id
+                && let Some(p) = partner
             {
                 finish(app, p, plan, outcome).await?;
             }
             Ok(())
         }
-        Next::Paired { block, room: req } => match fresh.partner_id {
+        Next::Paired { block, room: mut req } => match partner {
             None => {
+                if replaced {
+                    // The AA that took the lost partner's seat goes on in the next blocks.
+                    req.partner_replaced = true;
+                    if let Some(p) = plan.partner_lost_policy(block) {
+                        req.policy = Some(p);
+                    }
+                }
                 let room = open(app, req, fresh.corral_study, &[row.id]).await?;
                 assign_room(app, row.id, "trials", block, room).await
             }

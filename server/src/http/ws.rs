@@ -151,11 +151,15 @@ pub trait Socket<E>: Sink<Message> + Stream<Item = Result<Message, E>> + Unpin {
 
 impl<T, E> Socket<E> for T where T: Sink<Message> + Stream<Item = Result<Message, E>> + Unpin {}
 
-/// A room's pre-encoded broadcast frame (UTF-8 JSON from [`ServerMsg::encode`]) as a text
-/// message. The bytes are shared, not copied (a clone is a reference count); the check
-/// that they are UTF-8 only reads them. It cannot fail for what rooms send; were it to, the text is sent repaired
+/// A room's pre-encoded broadcast frame as a message: a JSON text (it starts with `{`,
+/// from [`ServerMsg::encode`]) or a binary snapshot ([`proto::snapshot`]). The bytes are
+/// shared, not copied (a clone is a reference count); the check that a text is UTF-8 only
+/// reads it. It cannot fail for what rooms send; were it to, the text is sent repaired
 /// rather than not at all.
-fn broadcast_text(bytes: bytes::Bytes) -> Message {
+fn broadcast_frame(bytes: bytes::Bytes) -> Message {
+    if bytes.first() != Some(&b'{') {
+        return Message::Binary(bytes);
+    }
     match Utf8Bytes::try_from(bytes.clone()) {
         Ok(text) => Message::Text(text),
         Err(e) => {
@@ -386,7 +390,7 @@ async fn run_seat<S: Socket<E>, E>(socket: &mut S, app: &Arc<App>, seat: &Seat, 
         return;
     }
     for m in joined.catch_up {
-        if !send(socket, broadcast_text(m)).await {
+        if !send(socket, broadcast_frame(m)).await {
             return;
         }
     }
@@ -418,13 +422,13 @@ async fn run_seat<S: Socket<E>, E>(socket: &mut S, app: &Arc<App>, seat: &Seat, 
             // last was broadcast before, so send what is queued and close.
             _ = async { if !finished_already { let _ = done.changed().await; } } => {
                 while let Ok(bytes) = out.try_recv() {
-                    if !send(socket, broadcast_text(bytes)).await { return }
+                    if !send(socket, broadcast_frame(bytes)).await { return }
                 }
                 close(socket, 1000, "room finished").await;
                 return;
             },
             m = out.recv() => match m {
-                Ok(bytes) => if !send(socket, broadcast_text(bytes)).await { return },
+                Ok(bytes) => if !send(socket, broadcast_frame(bytes)).await { return },
                 // A slow client skips snapshots rather than slowing the room.
                 Err(broadcast::error::RecvError::Lagged(_)) => continue,
                 Err(broadcast::error::RecvError::Closed) => {
@@ -663,6 +667,7 @@ mod tests {
         async fn msg(&mut self) -> ServerMsg {
             match self.frame().await {
                 Some(Message::Text(t)) => ServerMsg::decode(&t).unwrap(),
+                Some(Message::Binary(b)) => ServerMsg::decode_binary(&b).unwrap(),
                 other => panic!("expected a server message, got {other:?}"),
             }
         }

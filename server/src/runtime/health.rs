@@ -78,6 +78,18 @@ impl RoomHealth {
         self.decisions.get(h).cloned().flatten()
     }
 
+    /// Seat `h`'s participant was lost for good and an AA took the seat over: it shows as
+    /// artificial from now on, its decisions timed like any AA's.
+    pub fn seat_replaced_by_aa(&mut self, h: usize) {
+        if let Some(s) = self.seats.get_mut(h) {
+            s.kind = HerderKind::Artificial;
+            s.connected = false;
+        }
+        if let Some(d) = self.decisions.get_mut(h) {
+            *d = Some(SharedStats::default());
+        }
+    }
+
     /// A client joined seat `h`.
     pub fn seat_joined(&mut self, h: usize) {
         self.seats[h].connected = true;

@@ -50,7 +50,8 @@ pub struct RoomHandle {
     pub spec: Arc<RoomSpec>,
     /// Commands in.
     pub cmds: mpsc::Sender<RoomCmd>,
-    /// Room-wide messages out, encoded once (UTF-8 JSON; the same bytes to every client).
+    /// Room-wide messages out, encoded once (the same bytes to every client): JSON text,
+    /// which starts with `{`, or a binary snapshot frame ([`proto::snapshot`]).
     pub out: broadcast::Sender<Bytes>,
     /// Tick health, seats, current phase.
     pub health: Arc<Mutex<RoomHealth>>,
@@ -81,6 +82,8 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
     let (cmd_tx, cmd_rx) = mpsc::channel(4096);
     let (out, _) = broadcast::channel(128);
     let n = spec.seats.len();
+    let seats = spec.seats.clone();
+    let replaced = spec.seats.iter().map(|s| spec.partner_replaced && *s != SeatKind::Human).collect();
     let health = Arc::new(Mutex::new(RoomHealth::new(id, &spec)));
     let spec = Arc::new(spec);
     let (done_tx, done) = watch::channel(false);
@@ -111,6 +114,8 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
         connected: vec![false; n],
         catch_up_trial: None,
         catch_up_phase: None,
+        seats,
+        replaced,
         watchers: 0,
         done: done_tx,
     };
@@ -142,6 +147,11 @@ struct Room {
     connected: Vec<bool>,
     catch_up_trial: Option<Bytes>,
     catch_up_phase: Option<Bytes>,
+    /// Per herder slot, as it is filled now: the spec's seats, except those an AA took
+    /// over when their participant was lost for good (`on_partner_lost`).
+    seats: Vec<SeatKind>,
+    /// Per herder slot: taken over by that AA (its trials say `partner_replaced`).
+    replaced: Vec<bool>,
     /// Spectators connected.
     watchers: usize,
     done: watch::Sender<bool>,
@@ -210,6 +220,8 @@ impl Room {
     }
 
     fn join(&mut self, herder: Option<u32>, conn: u64, reply: oneshot::Sender<JoinReply>) {
+        // A participant whose seat an AA took over may still open the room: they watch.
+        let herder = herder.filter(|h| !self.replaced[*h as usize]);
         let resumed = match herder {
             Some(h) => {
                 let h = h as usize;
@@ -256,11 +268,14 @@ impl Room {
     }
 
     fn leave(&mut self, herder: Option<u32>, conn: u64) {
-        let Some(h) = herder else {
+        let Some(h) = herder.map(|h| h as usize) else {
             self.watchers = self.watchers.saturating_sub(1);
             return;
         };
-        let h = h as usize;
+        if self.replaced[h] {
+            self.watchers = self.watchers.saturating_sub(1);
+            return;
+        }
         if self.conns[h] != Some(conn) {
             return; // a connection that was replaced by a newer one
         }
@@ -276,7 +291,7 @@ impl Room {
     }
 
     fn all_humans_connected(&self) -> bool {
-        self.spec.seats.iter().zip(&self.connected).all(|(s, c)| *c || *s != SeatKind::Human)
+        self.seats.iter().zip(&self.connected).all(|(s, c)| *c || *s != SeatKind::Human)
     }
 
     fn tick(&mut self) {
@@ -296,6 +311,7 @@ impl Room {
                 self.prepare_trial();
                 self.begin_countdown();
             }
+            Step::End(Ending::GraceExpired) if self.replace_lost_seats(in_progress) => {}
             Step::End(why) => return self.ended(why, in_progress),
             Step::Done => return,
         }
@@ -314,12 +330,12 @@ impl Room {
         let sel = self.spec.model.selection.clone();
         let stats: Vec<_> = {
             let health = self.health.lock().unwrap();
-            (0..self.spec.seats.len()).map(|i| health.decision_stats(i)).collect()
+            (0..self.seats.len()).map(|i| health.decision_stats(i)).collect()
         };
         let herders = cond
             .herders
             .iter()
-            .zip(&self.spec.seats)
+            .zip(&self.seats)
             .enumerate()
             .map(|(i, (h, seat))| HerderSetup {
                 pos: h.pos,
@@ -361,7 +377,6 @@ impl Room {
         let time_limit_s = self.spec.time_limit_s.unwrap_or(cond.trial_length_s);
         let Some(trial) = self.trial.as_mut() else { return };
         let agents: Vec<serde_json::Value> = self
-            .spec
             .seats
             .iter()
             .enumerate()
@@ -374,6 +389,9 @@ impl Room {
                     });
                     if let (Some(a), serde_json::Value::Object(p)) = (a.as_object_mut(), policy.provenance()) {
                         a.extend(p);
+                    }
+                    if self.replaced[i] {
+                        a["partner_replaced"] = serde_json::Value::Bool(true);
                     }
                     a
                 }
@@ -408,7 +426,6 @@ impl Room {
             n_trials: self.spec.trials.len() as u32,
             condition_trial_id: cond.trial_id,
             herders: self
-                .spec
                 .seats
                 .iter()
                 .map(|s| match s {
@@ -561,6 +578,32 @@ impl Room {
         self.event(None, "room_finished", serde_json::json!({ "reason": reason }));
     }
 
+    /// The grace window ran out: with an `on_partner_lost` AA and a participant still
+    /// here, that AA takes every empty human seat over and the room goes on to its next
+    /// trial (the paused one is interrupted, `partner_lost`); true when it did.
+    fn replace_lost_seats(&mut self, in_progress: bool) -> bool {
+        let Some(policy) = self.spec.on_partner_lost.clone() else { return false };
+        let lost: Vec<usize> =
+            (0..self.seats.len()).filter(|&h| self.seats[h] == SeatKind::Human && !self.connected[h]).collect();
+        let stays = (0..self.seats.len()).any(|h| self.seats[h] == SeatKind::Human && self.connected[h]);
+        if lost.is_empty() || !stays {
+            return false;
+        }
+        if in_progress {
+            self.end_trial(TrialOutcome::Interrupted, Some("partner_lost"));
+        }
+        for &h in &lost {
+            self.seats[h] = SeatKind::Artificial { policy: policy.clone() };
+            self.replaced[h] = true;
+            self.inputs[h].release();
+            self.health.lock().unwrap().seat_replaced_by_aa(h);
+            self.event(None, "partner_replaced", serde_json::json!({ "herder": h, "policy": policy.name() }));
+        }
+        self.machine.go_on_after_grace();
+        self.phase_changed(Some("partner_replaced"));
+        true
+    }
+
     /// Server shutdown: the running trial is interrupted and the room closed.
     fn stop(&mut self, why: Ending) {
         let in_progress = self.machine.trial_in_progress();
@@ -570,7 +613,6 @@ impl Room {
 
     fn phase_changed(&mut self, reason: Option<&str>) {
         let waiting_for = self
-            .spec
             .seats
             .iter()
             .enumerate()
@@ -614,8 +656,9 @@ impl Room {
                 .collect(),
             phase_left_s,
         };
-        // One serialisation; every receiver shares the same bytes.
-        let _ = self.out.send(Bytes::from(msg.encode()));
+        // One serialisation, binary (a third of a tick's work as JSON); every receiver
+        // shares the same bytes.
+        let _ = self.out.send(Bytes::from(msg.encode_binary().expect("a snapshot has a binary frame")));
     }
 
     /// Sends `cmd` to the store writer, unless the room does not log its trials

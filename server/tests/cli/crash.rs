@@ -45,8 +45,8 @@ async fn kill_9_mid_trial_then_restart() {
     let watch_until = Instant::now() + Duration::from_secs(3);
     let mut last_seen = 0;
     while let Some(Ok(m)) = ws.next().await {
-        if let Message::Text(t) = m
-            && let Ok(ServerMsg::Snapshot { tick, phase: Phase::Running, .. }) = ServerMsg::decode(&t)
+        if let Message::Binary(b) = m
+            && let Ok(ServerMsg::Snapshot { tick, phase: Phase::Running, .. }) = ServerMsg::decode_binary(&b)
         {
             last_seen = tick;
             if Instant::now() >= watch_until {

@@ -129,22 +129,21 @@ impl Client {
     pub async fn next_msg(&mut self) -> Option<ServerMsg> {
         loop {
             let m = tokio::time::timeout(Duration::from_secs(10), self.ws.next()).await.expect("server went quiet")?;
-            match m {
-                Ok(Message::Text(t)) => {
-                    let msg = ServerMsg::decode(&t).unwrap_or_else(|e| panic!("undecodable {t}: {e}"));
-                    if let ServerMsg::Ping { server_time_ms, .. } = msg {
-                        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64() * 1e3;
-                        let _ = self
-                            .ws
-                            .send(Message::Text(ClientMsg::Pong { server_time_ms, client_time_ms: now }.encode().into()))
-                            .await;
-                        continue;
-                    }
-                    return Some(msg);
+            let msg = match m {
+                Ok(Message::Text(t)) => ServerMsg::decode(&t).unwrap_or_else(|e| panic!("undecodable {t}: {e}")),
+                Ok(Message::Binary(b)) => {
+                    ServerMsg::decode_binary(&b).unwrap_or_else(|e| panic!("undecodable binary frame: {e}"))
                 }
                 Ok(Message::Close(_)) | Err(_) => return None,
                 Ok(_) => continue,
+            };
+            if let ServerMsg::Ping { server_time_ms, .. } = msg {
+                let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_secs_f64() * 1e3;
+                let _ =
+                    self.ws.send(Message::Text(ClientMsg::Pong { server_time_ms, client_time_ms: now }.encode().into())).await;
+                continue;
             }
+            return Some(msg);
         }
     }
 
@@ -167,6 +166,7 @@ impl Client {
             let m = tokio::time::timeout(Duration::from_secs(10), self.ws.next()).await.expect("no close within 10 s");
             match m {
                 Some(Ok(Message::Text(t))) => msgs.push(ServerMsg::decode(&t).unwrap()),
+                Some(Ok(Message::Binary(b))) => msgs.push(ServerMsg::decode_binary(&b).unwrap()),
                 Some(Ok(Message::Close(frame))) => return (frame.map(|f| f.code), msgs),
                 Some(Ok(_)) => {}
                 None | Some(Err(_)) => return (None, msgs),

@@ -79,6 +79,12 @@ async fn export_formats_unity_headers_and_the_import_round_trip() {
         let name = f.file_name().unwrap().to_str().unwrap().to_string();
         let (new_trial, rows) =
             imported(corral_server::files::import::import_file(&pool2, &name, &std::fs::read(f).unwrap()).await.unwrap());
+        // The outcome comes back too: a timeout stays a timeout (its file name says so).
+        let outcome = |pool: sqlx::SqlitePool, id: i64| async move {
+            sqlx::query_as::<_, (String,)>("SELECT outcome FROM trials WHERE id = ?").bind(id).fetch_one(&pool).await.unwrap().0
+        };
+        let (was, now) = (outcome(pool.clone(), trial).await, outcome(pool2.clone(), new_trial).await);
+        assert_eq!(was, now, "trial {trial} re-imported from {name}");
         let (a, b) = (ticks(&pool, trial).await, ticks(&pool2, new_trial).await);
         assert_eq!(rows, a.len());
         assert_eq!(a.len(), b.len());

@@ -4,6 +4,7 @@
 use crate::common;
 
 use common::{ONE_PLAYER_ONE_TA, TWO_PLAYER_ONE_TA, TestServer};
+use corral_protocol::{Phase, ServerMsg};
 use corral_server::core::rooms::RoomRequest;
 use corral_server::http::participants::FlowConfig;
 use serde_json::{Value, json};
@@ -564,4 +565,80 @@ async fn a_place_is_held_while_its_participant_plays() {
     assert!(tried >= 5);
     assert_eq!(first.get().await["step"], "practice", "still playing the practice block");
     s.shutdown().await;
+}
+
+/// `on_partner_lost = "sca"`: one participant of a pair closes the browser for good; after
+/// the grace window an SCA herder takes their seat, the other is told so and finishes
+/// every trial with it, the export says which trials it stood in for, and the session
+/// ends `completed` for the one who stayed, `disconnected` for the one who left.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_aa_takes_a_lost_partner_s_seat_and_the_other_finishes_every_trial() {
+    let mut s = TestServer::start_with(|c| {
+        let mut f = quick_flow("end");
+        f.trials.conditions_csv = Some(TWO_PLAYER_ONE_TA.into());
+        f.trials.trials = Some("1,2,1".into());
+        f.trials.time_limit_s = Some(4.0);
+        f.trials.grace_s = Some(0.5);
+        f.trials.on_partner_lost = Some("sca".into());
+        f.lobby_timeout_s = 30.0;
+        c.flow = f;
+    })
+    .await;
+    let a = P::join(&s, "").await;
+    let b = P::join(&s, "").await;
+    let _pa = a.through_controls(&s).await;
+    let _pb = b.through_controls(&s).await;
+    let (va, vb) = tokio::join!(a.until_step("trials"), b.until_step("trials"));
+    let (mut ca, _) = common::Client::join(&s.ws_url(), va["seat_token"].as_str().unwrap()).await;
+    let (cb, _) = common::Client::join(&s.ws_url(), vb["seat_token"].as_str().unwrap()).await;
+    ca.until(5.0, |m| matches!(m, ServerMsg::PhaseChanged { phase: Phase::Running, .. }).then_some(())).await;
+    drop(cb); // b's browser goes away for good
+    ca.until(5.0, |m| matches!(m, ServerMsg::PhaseChanged { reason: Some(r), .. } if r == "partner_replaced").then_some(()))
+        .await;
+    // The next trials start with an AA in b's seat, and a herds with it to the end (a
+    // holds W: the cow may be contained or time out; either way each trial ends).
+    let mut starts = 0;
+    loop {
+        let m = ca.next_msg().await.expect("a's connection lives until the room is done");
+        match m {
+            ServerMsg::TrialStart { herders, .. } => {
+                assert_eq!(herders.iter().filter(|h| h.kind == corral_protocol::HerderKind::Artificial).count(), 1);
+                starts += 1;
+            }
+            ServerMsg::Snapshot { phase: Phase::Running, .. } if starts > 0 => {}
+            ServerMsg::PhaseChanged { phase: Phase::Finished, reason, .. } => {
+                assert_eq!(reason.as_deref(), Some("all_trials_done"));
+                break;
+            }
+            _ => {}
+        }
+    }
+    assert_eq!(starts, 2, "trials 2 and 3 ran with the AA");
+    tokio::time::sleep(std::time::Duration::from_millis(800)).await;
+    let d = a.until_step("debrief").await;
+    assert_eq!(d["outcome"], "completed", "{d}");
+    let d = b.until_step("debrief").await;
+    assert_eq!(d["outcome"], "disconnected", "{d}");
+    s.shutdown().await;
+    // The export: the first trial interrupted, the next two with the AA marked.
+    let pool = s.pool().await;
+    let out = s.dir.path().join("export");
+    corral_server::files::export::export(&pool, &[], None, corral_server::files::export::Format::Tidy, &out).await.unwrap();
+    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    let paired: Vec<&str> = trials.lines().filter(|l| l.contains(",human-human,")).collect();
+    assert_eq!(paired.len(), 3, "{trials}");
+    assert!(paired[0].contains(",interrupted,partner_lost,"), "{}", paired[0]);
+    let herders = std::fs::read_to_string(out.join("trial_herders.csv")).unwrap();
+    let mut r = csv::Reader::from_reader(herders.as_bytes());
+    let header: Vec<String> = r.headers().unwrap().iter().map(str::to_string).collect();
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    let replaced: Vec<&csv::StringRecord> = rows.iter().filter(|r| &r[col("partner_replaced")] == "true").collect();
+    assert_eq!(replaced.len(), 2, "{herders}");
+    for r in &replaced {
+        assert_eq!((&r[col("kind")], &r[col("policy")]), ("artificial", "sca"), "{r:?}");
+    }
+    let events: (i64,) =
+        sqlx::query_as("SELECT COUNT(*) FROM events WHERE kind = 'partner_replaced'").fetch_one(&pool).await.unwrap();
+    assert_eq!(events.0, 1);
 }

@@ -233,7 +233,7 @@ async fn bad_input_gets_answers_and_the_room_keeps_ticking() {
     assert!(matches!(first, ServerMsg::Error { code: ErrorCode::UnknownToken, fatal: true, .. }), "{first:?}");
     assert_eq!(c.until_closed().await.0, Some(CloseCode::Policy));
     let mut c = Client::connect(&url).await;
-    c.send(&corral_protocol::ClientMsg::Hello { version: "2.0".into(), token: token(&room, 0) }).await;
+    c.send(&corral_protocol::ClientMsg::Hello { version: "1.1".into(), token: token(&room, 0) }).await;
     assert!(matches!(c.next_msg().await, Some(ServerMsg::Error { code: ErrorCode::VersionMismatch, fatal: true, .. })));
     let (mut c, first) = Client::join(&url, &token(&room, 0)).await;
     assert!(matches!(first, ServerMsg::Error { code: ErrorCode::TokenInUse, fatal: true, .. }), "{first:?}");
@@ -555,7 +555,7 @@ async fn room_health_costs_the_same_with_a_million_ticks_logged() {
                 }
             })
             .collect();
-        let mut tx = pool.begin().await.unwrap();
+        let mut tx = corral_server::db::begin_write(&pool).await.unwrap();
         insert_ticks(&mut tx, &ticks.iter().collect::<Vec<_>>()).await.unwrap();
         tx.commit().await.unwrap();
     }

@@ -517,6 +517,73 @@ async fn a_folder_with_a_header_only_file_imports_and_again_is_a_no_op() {
     assert_eq!(count("SELECT COUNT(*) FROM trials").await, trials);
 }
 
+/// A human-AA file as the authors' analysis scripts find it.
+#[derive(Debug)]
+#[allow(dead_code)]
+struct AuthorsFile {
+    aa: String,
+    /// `HumanPlayer{player}`: 0 or 1.
+    player: usize,
+    session: String,
+    /// The trialIdentifier.
+    trial: u32,
+    /// The human's first position (`p0x`, `p0z`).
+    p0_start: (f64, f64),
+}
+
+/// A small reader written to the conventions of the authors' scripts (their repository's
+/// `Scripts/`, exp2_human_aa; not their code): the files of
+/// `RAW_EXPERIMENT_DATA/HUMAN-AA_TEAM/{AA}/HumanPlayer{0|1}/{Session}/ExperimentData/`,
+/// the session being the folder above `ExperimentData` (a leaf), heuristic sessions named
+/// `Session1…`, a trial's file found by `trialIdentifier{NN}` in its name, the human in
+/// `p0*`, the AA in `hA0*`, the cows' `t{N}run` columns without gaps, and `time`.
+fn authors_human_aa_reader(root: &Path) -> Vec<AuthorsFile> {
+    let mut out = Vec::new();
+    let team = root.join("RAW_EXPERIMENT_DATA").join("HUMAN-AA_TEAM");
+    for aa in std::fs::read_dir(&team).unwrap().map(|e| e.unwrap().path()) {
+        let aa_name = aa.file_name().unwrap().to_string_lossy().to_string();
+        for player in 0..2 {
+            let dir = aa.join(format!("HumanPlayer{player}"));
+            let Ok(sessions) = std::fs::read_dir(&dir) else { continue };
+            for session in sessions.map(|e| e.unwrap().path()) {
+                let name = session.file_name().unwrap().to_string_lossy().to_string();
+                assert!(name.starts_with("Session"), "{}", session.display());
+                if aa_name == "Heuristic" {
+                    assert!(name.starts_with("Session1"), "their scripts take heuristic sessions as Session1xxx: {name}");
+                }
+                let data = session.join("ExperimentData");
+                let leaves: Vec<PathBuf> = std::fs::read_dir(&data).unwrap().map(|e| e.unwrap().path()).collect();
+                assert!(leaves.iter().all(|p| p.is_file()), "ExperimentData is a leaf folder");
+                for f in leaves {
+                    let file = f.file_name().unwrap().to_string_lossy().to_string();
+                    let at = file.find("trialIdentifier").expect("trialIdentifier in the name") + "trialIdentifier".len();
+                    let trial: u32 = file[at..at + 2].parse().expect("a two-digit trialIdentifier");
+                    let text = std::fs::read_to_string(&f).unwrap();
+                    let mut lines = text.lines();
+                    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+                    let col = |c: &str| header.iter().position(|h| *h == c).unwrap_or_else(|| panic!("{file}: no {c}"));
+                    let runs = (0..).take_while(|n| header.contains(&format!("t{n}run").as_str())).count();
+                    assert!(runs > 0 && !header.contains(&format!("t{runs}x").as_str()), "{file}: t{{N}}run without gaps");
+                    let (_, _, _) = (col("hA0x"), col("hA0z"), col("time"));
+                    let first: Vec<&str> = lines.next().unwrap().split(',').collect();
+                    let num = |c: &str| first[col(c)].parse::<f64>().unwrap();
+                    for n in 0..runs {
+                        assert!(matches!(first[col(&format!("t{n}run"))], "True" | "False"), "{file}: t{n}run is a boolean");
+                    }
+                    out.push(AuthorsFile {
+                        aa: aa_name.clone(),
+                        player,
+                        session: name.clone(),
+                        trial,
+                        p0_start: (num("p0x"), num("p0z")),
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
 /// Every file below `dir`, relative to it.
 fn files_below(dir: &Path) -> Vec<String> {
     fn walk(d: &Path, base: &Path, out: &mut Vec<String>) {
@@ -577,34 +644,55 @@ async fn the_original_layout_names_sessions_players_and_policies_and_unfinished_
     assert_eq!(r.trials, 4, "finished trials only by default");
     let files: Vec<String> = files_below(&out).into_iter().filter(|f| f.contains("FirstPersonHerding")).collect();
     let has = |prefix: &str| files.iter().any(|f| f.starts_with(prefix));
+    let (r1, r2) = (id(&p1), id(&p2));
     assert!(
         has(&format!(
-            "session{}/HumanPlayer1/ExperimentData/Heuristic_FirstPersonHerding_session{}__trialIdentifier03_trialOrder01_",
-            id(&p1),
-            id(&p1)
+            "RAW_EXPERIMENT_DATA/HUMAN-AA_TEAM/Heuristic/HumanPlayer0/Session1{r1:03}/ExperimentData/FirstPersonHerding_session{r1}__trialIdentifier03_trialOrder01_"
         )),
         "{files:?}"
     );
     assert!(
         has(&format!(
-            "session{}/HumanPlayer2/ExperimentData/Model1HumanSensitivePlay_FirstPersonHerding_session{}__trialIdentifier04_trialOrder01_",
-            id(&p2),
-            id(&p2)
+            "RAW_EXPERIMENT_DATA/HUMAN-AA_TEAM/Human-Sensitive/HumanPlayer1/Session2{r2:03}/ExperimentData/FirstPersonHerding_session{r2}__trialIdentifier04_trialOrder01_"
         )),
         "{files:?}"
     );
     assert!(
         has(&format!(
-            "session{}/ExperimentData/FirstPersonHerding_session{}__trialIdentifier01_trialOrder01_",
+            "RAW_EXPERIMENT_DATA/SOLO/Session{}/ExperimentData/FirstPersonHerding_session{}__trialIdentifier01_trialOrder01_",
             id(&solo),
             id(&solo)
         )),
         "{files:?}"
     );
     assert!(
-        has(&format!("Model1SelfPlay/ExperimentData/FirstPersonHerding_session{}__trialIdentifier05_trialOrder01_", id(&aa))),
+        has(&format!(
+            "OtherResults/AA-AA_SimulationData/Model1SelfPlay/Session{}/ExperimentData/FirstPersonHerding_session{}__trialIdentifier05_trialOrder01_",
+            id(&aa),
+            id(&aa)
+        )),
         "{files:?}"
     );
+    // What the authors' scripts would read of it: each human-AA file is found, its
+    // human in `p0` starts where their human-human study's player `p{K}` did for
+    // `HumanPlayer{K}` (trial 3 from iniExperimentC-HumanAA-HumanPlayer1, trial 4 from
+    // …-HumanPlayer2), and its columns are the ones they read.
+    let read = authors_human_aa_reader(&out);
+    assert_eq!(read.len(), 2, "{read:?}");
+    let conditions = std::fs::read_to_string(repo().join("reference-data/conditions/iniExperimentC.csv")).unwrap();
+    let header: Vec<&str> = conditions.lines().next().unwrap().split(',').collect();
+    for r in &read {
+        let row: Vec<f64> = conditions
+            .lines()
+            .find(|l| l.split(',').next() == Some(&r.trial.to_string()))
+            .unwrap()
+            .split(',')
+            .map(|v| v.parse().unwrap_or(f64::NAN))
+            .collect();
+        let col = |name: &str| row[header.iter().position(|h| *h == name).unwrap()];
+        let (x, z) = (col(&format!("p{}_x", r.player + 1)), col(&format!("p{}_z", r.player + 1)));
+        assert!((r.p0_start.0 - x).abs() < 1e-3 && (r.p0_start.1 - z).abs() < 1e-3, "{r:?}: p{} starts at ({x}, {z})", r.player);
+    }
     assert_eq!(files.len(), 4, "{files:?}");
     // With --include-unfinished: the interrupted trials too, under their own names, each
     // with a header, the one without ticks too.

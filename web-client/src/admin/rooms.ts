@@ -4,7 +4,7 @@
 
 import { drawBirdseye, type Frame } from "../birdseye";
 import { esc } from "../html";
-import { PROTOCOL_VERSION, type AdminRoom, type ClientMsg, type DecisionHealth, type FieldInfo, type ServerMsg } from "../protocol";
+import { PROTOCOL_VERSION, decodeServerFrame, type AdminRoom, type ClientMsg, type DecisionHealth, type FieldInfo } from "../protocol";
 
 /** An artificial seat: "AA" and its decision p50 / p99 (µs) once it has decided; for
  * `plan` also its plans (ms) and, marked, the plans that missed their deadline. */
@@ -41,6 +41,7 @@ export class LiveView {
     this.room = room;
     this.canvas.classList.remove("hidden");
     const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
+    ws.binaryType = "arraybuffer";
     this.ws = ws;
     let field: FieldInfo | null = null;
     let trails: [number, number][][] = [];
@@ -48,7 +49,7 @@ export class LiveView {
     ws.onopen = () => send({ type: "hello", version: PROTOCOL_VERSION, token });
     ws.onclose = () => { if (this.ws === ws) this.stop(); };
     ws.onmessage = (ev) => {
-      const m = JSON.parse(String(ev.data)) as ServerMsg;
+      const m = decodeServerFrame(ev.data as string | ArrayBuffer);
       if (m.type === "welcome") field = m.field;
       if (m.type === "trial_start") trails = [];
       if (m.type === "ping") send({ type: "pong", server_time_ms: m.server_time_ms, client_time_ms: Date.now() });

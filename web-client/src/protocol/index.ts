@@ -1,7 +1,7 @@
 // Generated from the `corral-protocol` crate by ts-rs. Do not edit by hand:
 // run `UPDATE_TS=1 cargo test -p corral-protocol --release` after changing the Rust types.
 
-export const PROTOCOL_VERSION = "1.1";
+export const PROTOCOL_VERSION = "2.0";
 export const MAX_CLIENT_FRAME_BYTES = 4096;
 export const MAX_CLIENT_MESSAGES_PER_S = 200;
 /** Held movement keys, bit flags: W = 1, A = 2, S = 4, D = 8. */
@@ -275,3 +275,48 @@ retry: boolean, };
 
 export type ErrorCode = "malformed" | "unknown_type" | "version_mismatch" | "not_hello" | "unknown_token" | "token_in_use" | "not_a_seat" | "rate_limited" | "frame_too_large";
 
+/** The first byte of a binary snapshot frame (JSON text frames start with `{`). */
+export const SNAPSHOT_FRAME = 1;
+const SNAPSHOT_PHASES: Phase[] = ["lobby", "countdown", "running", "paused", "inter_trial", "finished"];
+
+/** Decodes a binary `snapshot` frame (see the layout in `protocol/src/snapshot.rs`). */
+export function decodeSnapshot(buf: ArrayBuffer): ServerMsg & { type: "snapshot" } {
+  const d = new DataView(buf);
+  if (d.byteLength < 28 || d.getUint8(0) !== SNAPSHOT_FRAME) throw new Error("not a snapshot frame");
+  const phase = SNAPSHOT_PHASES[d.getUint8(1)];
+  const seats = d.getUint8(2), nHerders = d.getUint8(3), nTargets = d.getUint8(4);
+  if (phase === undefined || d.byteLength !== 28 + seats * 8 + nHerders * 40 + nTargets * 33) {
+    throw new Error("malformed snapshot frame");
+  }
+  const f = (at: number) => d.getFloat64(at, true);
+  const acks: number[] = [], queued: number[] = [];
+  let at = 28;
+  for (let i = 0; i < seats; i++, at += 8) {
+    acks.push(d.getUint32(at, true));
+    queued.push(d.getUint32(at + 4, true));
+  }
+  const herders: HerderState[] = [];
+  for (let i = 0; i < nHerders; i++, at += 40) {
+    herders.push({ x: f(at), y: f(at + 8), heading: f(at + 16), vx: f(at + 24), vy: f(at + 32) });
+  }
+  const targets: TargetState[] = [];
+  for (let i = 0; i < nTargets; i++, at += 33) {
+    targets.push({ x: f(at), y: f(at + 8), vx: f(at + 16), vy: f(at + 24), contained: d.getUint8(at + 32) !== 0 });
+  }
+  return {
+    type: "snapshot",
+    tick: f(8),
+    phase,
+    trial_index: d.getUint32(24, true),
+    acks,
+    queued,
+    herders,
+    targets,
+    phase_left_s: d.getUint8(5) ? f(16) : null,
+  };
+}
+
+/** Decodes any server frame: JSON text, or a binary snapshot. */
+export function decodeServerFrame(data: string | ArrayBuffer): ServerMsg {
+  return typeof data === "string" ? (JSON.parse(data) as ServerMsg) : decodeSnapshot(data);
+}
