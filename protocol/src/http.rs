@@ -642,6 +642,20 @@ pub struct ParticipantCondition {
     pub swap: bool,
 }
 
+/// A participant's attention over their trials (the reports their page sent; the flags
+/// are the study's `[attention]` thresholds they went over).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+pub struct ParticipantAttention {
+    /// Trials with a report.
+    pub trials: u32,
+    /// Of them, trials with a flag.
+    pub flagged: u32,
+    /// Every flag seen, once each (`hidden`, `blur`, `idle`, `pointer_lock`, `fps`).
+    pub flags: Vec<String>,
+    /// Time with the tab hidden, all trials together, s.
+    pub hidden_s: f64,
+}
+
 /// `GET /api/admin/participants`: one participant.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
 pub struct ParticipantRow {
@@ -678,6 +692,8 @@ pub struct ParticipantRow {
     pub room_id: Option<i64>,
     /// Their study condition.
     pub condition: Option<ParticipantCondition>,
+    /// Their attention reports, summed (None before their first).
+    pub attention: Option<ParticipantAttention>,
 }
 
 /// `GET /api/admin/trials`: one trial.
@@ -909,6 +925,7 @@ pub fn typescript() -> String {
         SlotCreated::decl(),
         PreviewPage::decl(),
         ParticipantCondition::decl(),
+        ParticipantAttention::decl(),
         ParticipantRow::decl(),
         TrialSummary::decl(),
         ReplayHerder::decl(),

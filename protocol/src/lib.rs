@@ -25,7 +25,7 @@ pub mod http;
 pub mod snapshot;
 
 /// Version of this protocol, `major.minor`. Bump the major on any breaking change.
-pub const PROTOCOL_VERSION: &str = "2.0";
+pub const PROTOCOL_VERSION: &str = "2.1";
 
 /// Largest text frame a client may send, bytes; larger closes the connection (1008).
 pub const MAX_CLIENT_FRAME_BYTES: usize = 4096;
@@ -68,6 +68,54 @@ pub enum ClientMsg {
         /// The client's clock when it answered, ms since the Unix epoch.
         client_time_ms: f64,
     },
+    /// The page was hidden (another tab, a minimised window) or shown again: logged as a
+    /// `tab_hidden` / `tab_visible` event, and with a block's `pause_when_hidden` a hidden
+    /// seat pauses the room as an empty one does (2.1 on).
+    Visibility {
+        /// `document.visibilityState == "hidden"`.
+        hidden: bool,
+    },
+    /// What the page saw of the participant's attention during trial `trial_index`, sent
+    /// once after its `TrialEnd` (2.1 on); stored with the trial and seat.
+    Attention {
+        /// The trial it is about (the `TrialEnd` just received).
+        trial_index: u32,
+        /// The measures.
+        report: AttentionReport,
+    },
+}
+
+/// A participant's attention during one trial, as their page measured it from the trial's
+/// first running frame to its end (a page reloaded mid-trial reports what it saw since:
+/// `observed_s`). Durations in s unless a name says `_ms`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, TS)]
+#[serde(deny_unknown_fields)]
+pub struct AttentionReport {
+    /// How long the page watched the trial run (pauses included), s.
+    pub observed_s: f64,
+    /// Time with the tab hidden, s.
+    pub hidden_s: f64,
+    /// Times the tab was hidden.
+    pub hidden_count: u32,
+    /// Time with the window not focused (another window, the address bar), s.
+    pub blur_s: f64,
+    /// Times the window lost focus.
+    pub blur_count: u32,
+    /// Times the pointer lock (mouse look) was lost while the trial ran.
+    pub pointer_lock_lost: u32,
+    /// The longest stretch without any key or mouse input, s.
+    pub longest_idle_s: f64,
+    /// Frames drawn.
+    pub frames: u32,
+    /// Median frame rate, frames/s.
+    pub fps_median: f64,
+    /// 5th percentile of the frame rate (its slowest 5 % of frames), frames/s.
+    pub fps_p5: f64,
+    /// The longest frame, ms.
+    pub longest_frame_ms: f64,
+    /// The keyboard layout the movement keys were read on (`qwerty`, `azerty`, ... or
+    /// `unknown`).
+    pub keyboard_layout: String,
 }
 
 /// How a herder slot is driven.
@@ -318,7 +366,7 @@ impl DecodeError {
     }
 }
 
-const CLIENT_TYPES: [&str; 3] = ["hello", "input", "pong"];
+const CLIENT_TYPES: [&str; 5] = ["hello", "input", "pong", "visibility", "attention"];
 
 impl ClientMsg {
     /// Decodes a client text frame.
@@ -382,6 +430,7 @@ pub fn typescript() -> String {
     out.push_str("/** Held movement keys, bit flags: W = 1, A = 2, S = 4, D = 8. */\nexport type Keys = number;\n\n");
     for decl in [
         ClientMsg::decl(),
+        AttentionReport::decl(),
         HerderKind::decl(),
         Phase::decl(),
         FieldInfo::decl(),
@@ -411,6 +460,15 @@ mod tests {
         assert_eq!(ClientMsg::decode(&m.encode()).unwrap(), m);
         let h = ClientMsg::decode(r#"{"type":"hello","version":"1.0","token":"abc"}"#).unwrap();
         assert_eq!(h, ClientMsg::Hello { version: "1.0".into(), token: "abc".into() });
+        let a = ClientMsg::Attention {
+            trial_index: 3,
+            report: AttentionReport { observed_s: 30.0, hidden_s: 5.2, hidden_count: 1, keyboard_layout: "azerty".into(), ..Default::default() },
+        };
+        assert_eq!(ClientMsg::decode(&a.encode()).unwrap(), a);
+        assert_eq!(ClientMsg::decode(r#"{"type":"visibility","hidden":true}"#).unwrap(), ClientMsg::Visibility { hidden: true });
+        // A report with a field the protocol does not have is refused whole.
+        let extra = a.encode().replace("\"frames\"", "\"keystrokes\":[1],\"frames\"");
+        assert!(matches!(ClientMsg::decode(&extra), Err(DecodeError::Malformed(_))), "{extra}");
     }
 
     #[test]

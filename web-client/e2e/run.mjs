@@ -466,6 +466,64 @@ time_limit_s = 30
   await page.context().close();
 });
 
+await test("attention: a tab hidden for 5 s and a window blur are measured, stored and exported", async () => {
+  // One 9 s trial alone; the cow is far from the zone, so it runs to its time limit.
+  const csv = `trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,t1_x,t1_z
+1,e2e,9,1,0,1,0,-30,-20,90,30,25
+`;
+  const room = await openRoom({ kind: "solo", conditions_csv: csv, countdown_s: 0.5, inter_trial_s: 3 });
+  const page = await newPage();
+  await page.goto(`${base}/play?token=${tokenOf(room, 0)}`);
+  await waitFor(page, (s) => s.phase === "running", "running");
+  await page.keyboard.down("KeyW");
+  await page.waitForTimeout(400);
+  await page.keyboard.up("KeyW");
+  // Headless Chromium keeps every page visible (no window is ever occluded), so the tab
+  // switch is the document saying it is hidden: the page's own visibilitychange handler
+  // runs, the clock is real.
+  await page.evaluate(() => {
+    Object.defineProperty(document, "hidden", { configurable: true, get: () => true });
+    Object.defineProperty(document, "visibilityState", { configurable: true, get: () => "hidden" });
+    document.dispatchEvent(new Event("visibilitychange"));
+  });
+  await page.waitForTimeout(5000);
+  await page.evaluate(() => {
+    delete document.hidden;
+    delete document.visibilityState;
+    document.dispatchEvent(new Event("visibilitychange"));
+  });
+  // A real blur: Playwright emulates a focused page; turned off, the window loses focus.
+  const cdp = await page.context().newCDPSession(page);
+  await cdp.send("Emulation.setFocusEmulationEnabled", { enabled: false });
+  await page.waitForTimeout(300);
+  await cdp.send("Emulation.setFocusEmulationEnabled", { enabled: true });
+  await waitFor(page, (s) => s.lastOutcome !== null, "the trial's end", 15000);
+  await page.waitForTimeout(800); // the report, then a writer batch
+  const [[trialId]] = sql("SELECT id FROM trials WHERE room_id = ?", room.room_id);
+  const rows = sql("SELECT hidden_s, hidden_count, blur_count, observed_s, frames, fps_median, keyboard_layout, flags FROM trial_attention WHERE trial_id = ?", trialId);
+  assert.equal(rows.length, 1, `one report: ${JSON.stringify(rows)}`);
+  const [hidden, hiddenCount, blurs, observed, frames, fps, layout, flags] = rows[0];
+  assert.ok(hidden > 4.8 && hidden < 5.6, `hidden ${hidden} s for a 5 s hide`);
+  assert.equal(hiddenCount, 1);
+  assert.ok(blurs >= 1, `blur counted: ${blurs}`);
+  assert.ok(observed > 8 && observed < 9.6, `observed ${observed} s of a 9 s trial`);
+  assert.ok(frames > 100 && fps > 10, `frames ${frames}, median ${fps} fps`);
+  assert.equal(layout, "qwerty", "the W press named the layout");
+  assert.ok(flags.split(",").includes("hidden"), `flagged: ${flags}`);
+  results.attention_hidden_s = hidden;
+  // In the export, with the trial.
+  const out = mkdtempSync(path.join(tmpdir(), "corral-e2e-attention-"));
+  const r = spawnSync(bin, ["export", "--db", db, "--format", "tidy", "--out", out], { encoding: "utf8" });
+  assert.equal(r.status, 0, r.stderr);
+  const lines = readFileSync(path.join(out, "attention.csv"), "utf8").trim().split("\n");
+  const header = lines[0].split(",");
+  const row = lines.slice(1).map((l) => l.split(",")).find((c) => Number(c[header.indexOf("trial_id")]) === trialId);
+  assert.ok(row, `attention.csv has trial ${trialId}: ${lines.join(" | ")}`);
+  assert.equal(Number(row[header.indexOf("hidden_s")]), hidden);
+  rmSync(out, { recursive: true, force: true });
+  await page.context().close();
+});
+
 await browser.close();
 server.kill("SIGTERM");
 console.log(JSON.stringify({ e2e: results }));

@@ -8,7 +8,8 @@ import { InputClock, KEY_A, KEY_D, KEY_S, KEY_W, Predictor, velocity } from "./p
 import type { FieldInfo, HerderSlot, Phase, ServerMsg } from "./protocol";
 import { FieldView } from "./scene";
 import { esc } from "./html";
-import { keysText, learnKey } from "./keys";
+import { keysText, layoutName, learnKey } from "./keys";
+import { AttentionTracker } from "./attention";
 
 /** What the participant's pages hand the trial screen: the study's words (in the
  * participant's language) and its break text. */
@@ -30,6 +31,7 @@ const HUD_WORDS: Record<string, string> = {
   hud_hint: "Click to look around · {keys} to move",
   hud_starting: "Starting in {s}",
   hud_paused_partner: "Paused: your partner lost their connection.",
+  hud_paused_hidden: "Paused: your partner switched to another tab or window.",
   hud_partner_replaced: "Your partner did not come back. An artificial (computer-controlled) herder takes their place for the rest of the trials.",
   hud_paused: "Paused.",
   hud_paused_wait: "Waiting {s} s for them to come back.",
@@ -128,6 +130,9 @@ export class Game {
 
   private timeLimit = 0;
   private frameTimes: number[] = [];
+  /** The trial's attention measures, sent after its end. */
+  private attention = new AttentionTracker();
+  private attentionSent = -1;
 
   constructor(private root: HTMLElement, wsUrl: string, token: string, private hud: HudOptions = {}) {
     this.conn = new Connection(wsUrl, token);
@@ -165,10 +170,22 @@ export class Game {
     const signal = this.abort.signal;
     window.addEventListener("keydown", (e) => this.onKey(e, true), { signal });
     window.addEventListener("keyup", (e) => this.onKey(e, false), { signal });
-    window.addEventListener("blur", () => (this.keys = 0), { signal });
+    window.addEventListener("blur", () => {
+      this.keys = 0;
+      this.attention.focus(false, performance.now());
+    }, { signal });
+    window.addEventListener("focus", () => this.attention.focus(true, performance.now()), { signal });
+    document.addEventListener("visibilitychange", () => {
+      this.attention.visibility(document.hidden, performance.now());
+      this.conn.sendVisibility(document.hidden);
+    }, { signal });
     const canvas = this.root.querySelector("canvas")!;
     canvas.addEventListener("click", () => canvas.requestPointerLock?.(), { signal });
+    document.addEventListener("pointerlockchange", () => {
+      if (document.pointerLockElement !== canvas && this.state.phase === "running") this.attention.pointerLockLost();
+    }, { signal });
     document.addEventListener("mousemove", (e) => {
+      this.attention.input(performance.now());
       if (document.pointerLockElement !== canvas) return;
       this.yaw += e.movementX * MOUSE_RAD_PER_PX;
       this.pitch = Math.max(-1.2, Math.min(1.2, this.pitch - e.movementY * MOUSE_RAD_PER_PX));
@@ -180,6 +197,7 @@ export class Game {
 
   private onKey(e: KeyboardEvent, down: boolean): void {
     if (down) learnKey(e);
+    this.attention.input(performance.now());
     if (e.code === "F2" && down) {
       this.debug = !this.debug;
       this.root.querySelector(".debug")!.classList.toggle("hidden", !this.debug);
@@ -207,6 +225,8 @@ export class Game {
         const tickMs = m.field.dt * 1000;
         this.clock ??= new TickClock(tickMs);
         this.inputClock = new InputClock(tickMs);
+        // The room takes a new connection's page as visible: say so when it is not.
+        if (document.hidden) this.conn.sendVisibility(true);
         this.hideOverlay();
         break;
       }
@@ -226,6 +246,10 @@ export class Game {
         break;
       }
       case "snapshot": {
+        // The trial's first running frame on this page: its attention is measured from here.
+        if (m.phase === "running" && this.attention.watching !== m.trial_index && this.attentionSent !== m.trial_index) {
+          this.attention.begin(m.trial_index, performance.now(), document.hidden, document.hasFocus());
+        }
         this.state.tick = m.tick;
         this.state.phase = m.phase;
         this.phaseLeft = m.phase_left_s;
@@ -270,9 +294,15 @@ export class Game {
         this.renderHud();
         break;
       }
-      case "trial_end":
+      case "trial_end": {
         this.state.lastOutcome = m.outcome;
+        const report = this.attention.end(m.trial_index, performance.now(), layoutName());
+        if (report) {
+          this.conn.sendAttention(m.trial_index, report);
+          this.attentionSent = m.trial_index;
+        }
         break;
+      }
       case "error":
         if (!m.fatal) console.warn("server:", m.message);
         break;
@@ -302,6 +332,7 @@ export class Game {
   private frame(now: number): void {
     if (this.stopped) return;
     const started = performance.now();
+    this.attention.frame(now);
     this.localTicks(now);
     if (this.view && this.field) {
       const renderTick = this.clock?.now(now) ?? null;
@@ -447,7 +478,7 @@ export class Game {
     const e = esc;
     switch (this.state.phase) {
       case "paused":
-        this.showOverlay(`${e(this.reason === "seat_disconnected" ? this.t("hud_paused_partner") : this.t("hud_paused"))}<br>${e(this.t("hud_paused_wait", { s: secs }))}`, "paused");
+        this.showOverlay(`${e(this.reason === "seat_disconnected" ? this.t("hud_paused_partner") : this.reason === "tab_hidden" ? this.t("hud_paused_hidden") : this.t("hud_paused"))}<br>${e(this.t("hud_paused_wait", { s: secs }))}`, "paused");
         break;
       case "inter_trial":
         if (this.reason === "partner_replaced") this.showOverlay(`${e(this.t("hud_partner_replaced"))}<br>${e(this.t("hud_next", { s: secs }))}`, "partner_replaced");

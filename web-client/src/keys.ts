@@ -8,6 +8,8 @@ export type MoveCode = (typeof MOVE_CODES)[number];
 
 const QWERTY: Record<MoveCode, string> = { KeyW: "W", KeyA: "A", KeyS: "S", KeyD: "D" };
 const labels: Record<MoveCode, string> = { ...QWERTY };
+/** Whether the layout map or a key press has told us the names (not the QWERTY guess). */
+let known = false;
 let loading: Promise<void> | null = null;
 
 interface LayoutMap { get(code: string): string | undefined }
@@ -22,7 +24,10 @@ export function loadKeyLabels(): Promise<void> {
       const map = await kb.getLayoutMap();
       for (const c of MOVE_CODES) {
         const k = map.get(c);
-        if (k && k.length === 1) labels[c] = k.toUpperCase();
+        if (k && k.length === 1) {
+          labels[c] = k.toUpperCase();
+          known = true;
+        }
       }
     } catch {
       // Not allowed here (an iframe, a policy): the key presses will tell.
@@ -34,7 +39,19 @@ export function loadKeyLabels(): Promise<void> {
 /** A key press names its key on this layout. */
 export function learnKey(e: KeyboardEvent): void {
   const c = e.code as MoveCode;
-  if (c in labels && e.key && e.key.length === 1 && /\p{L}/u.test(e.key)) labels[c] = e.key.toUpperCase();
+  if (c in labels && e.key && e.key.length === 1 && /\p{L}/u.test(e.key)) {
+    labels[c] = e.key.toUpperCase();
+    known = true;
+  }
+}
+
+/** The layout's name as the movement keys tell it (for the attention report): `qwerty`
+ * (QWERTZ too: its W A S D are QWERTY's), `azerty`, `dvorak`, `jcuken`, `other`, or
+ * `unknown` before the layout map or a key press has said. */
+export function layoutName(): string {
+  if (!known) return "unknown";
+  const k = MOVE_CODES.map((c) => labels[c]).join("");
+  return ({ WASD: "qwerty", ZQSD: "azerty", ",AOE": "dvorak", "ЦФЫВ": "jcuken" } as Record<string, string>)[k] ?? "other";
 }
 
 export function keyLabel(code: MoveCode): string {

@@ -9,7 +9,7 @@
 // - Gone for good: a close 1000 (the room finished), 4001 (a newer connection took the
 //   seat), or a fatal error without `retry` (unknown token, finished room, version).
 
-import { PROTOCOL_VERSION, decodeServerFrame, type ClientMsg, type ServerMsg } from "./protocol";
+import { PROTOCOL_VERSION, decodeServerFrame, type AttentionReport, type ClientMsg, type ServerMsg } from "./protocol";
 
 export interface NetStats { rttMs: number | null; snapshotsPerS: number; reconnects: number; }
 
@@ -128,6 +128,16 @@ export class Connection {
     this.seq += 1;
     this.send({ type: "input", seq: this.seq, keys, yaw });
     return this.seq;
+  }
+
+  /** The page was hidden or shown. */
+  sendVisibility(hidden: boolean): void {
+    this.send({ type: "visibility", hidden });
+  }
+
+  /** What the page measured of the participant's attention during a trial. */
+  sendAttention(trialIndex: number, report: AttentionReport): void {
+    this.send({ type: "attention", trial_index: trialIndex, report });
   }
 
   /** The sequence number the next input will carry. */

@@ -557,6 +557,7 @@ pub const STRINGS: &[(&str, &str)] = &[
     ("hud_hint", "Click to look around · {keys} to move"),
     ("hud_starting", "Starting in {s}"),
     ("hud_paused_partner", "Paused: your partner lost their connection."),
+    ("hud_paused_hidden", "Paused: your partner switched to another tab or window."),
     (
         "hud_partner_replaced",
         "Your partner did not come back. An artificial (computer-controlled) herder takes their place for the rest of the trials.",

@@ -111,6 +111,8 @@ pub fn block_room(s: &StudyFile, index: usize, kind: &str, conditions: &str, ids
         profile: s.profile.clone(),
         parameters: (!s.parameters.is_empty()).then(|| s.parameters.clone()),
         on_partner_lost: b.on_partner_lost.clone(),
+        pause_when_hidden: Some(b.pause_when_hidden),
+        attention: Some(s.attention.clone()),
         ..RoomRequest::default()
     }
 }

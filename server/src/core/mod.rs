@@ -4,6 +4,7 @@
 //! May import: `corral_sim`, `corral_protocol`, std and plain data crates. Never tokio,
 //! sqlx or axum (`tests/tests/it/layers.rs`), nor any other layer of this crate.
 
+pub mod attention;
 pub mod conditions;
 pub mod content;
 pub mod decisions;

@@ -84,6 +84,10 @@ pub struct RoomSpec {
     /// Its AA seats stand in for a participant lost in an earlier block
     /// ([`RoomRequest::partner_replaced`]).
     pub partner_replaced: bool,
+    /// A hidden tab pauses the room as an empty seat does ([`RoomRequest::pause_when_hidden`]).
+    pub pause_when_hidden: bool,
+    /// The thresholds that flag a seat's attention report (the study's; defaults elsewhere).
+    pub attention: crate::core::attention::AttentionLimits,
 }
 
 /// A request to open a room without a study (demos, tests, load runs).
@@ -130,6 +134,11 @@ pub struct RoomRequest {
     /// their place (its trials say `partner_replaced`): set by the flow, never from a body.
     #[serde(skip)]
     pub partner_replaced: bool,
+    /// Pause while a participant's tab is hidden, as for an empty seat (default false).
+    pub pause_when_hidden: Option<bool>,
+    /// The study's attention thresholds: set by the flow, never from a request body.
+    #[serde(skip)]
+    pub attention: Option<crate::core::attention::AttentionLimits>,
     /// The study block a participant room runs: set by the flow, never from a request body.
     #[serde(skip)]
     pub block: Option<BlockInfo>,
@@ -302,6 +311,8 @@ pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Resu
         log_trials: true,
         on_partner_lost,
         partner_replaced: req.partner_replaced,
+        pause_when_hidden: req.pause_when_hidden.unwrap_or(false),
+        attention: req.attention.clone().unwrap_or_default(),
     })
 }
 

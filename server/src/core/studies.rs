@@ -88,6 +88,10 @@ pub struct StudyFile {
     /// condition files' own DPMP columns.
     #[serde(default)]
     pub parameters: std::collections::BTreeMap<String, serde_json::Value>,
+    /// The thresholds that flag a trial's attention report (`[attention]`; every one has
+    /// a default: `core::attention::AttentionLimits`).
+    #[serde(default)]
+    pub attention: crate::core::attention::AttentionLimits,
     /// Blocks in order: all solo blocks come before the paired ones.
     pub blocks: Vec<Block>,
 }
@@ -130,6 +134,10 @@ pub struct Block {
     /// stayed (they are told; the trials say `partner_replaced`).
     #[serde(default)]
     pub on_partner_lost: Option<String>,
+    /// Pause the room while a participant's tab is hidden, as for an empty seat (the
+    /// grace window applies); default false: the thesis did not pause.
+    #[serde(default)]
+    pub pause_when_hidden: bool,
 }
 
 fn yes() -> bool {
@@ -220,6 +228,7 @@ impl StudyFile {
 
     fn validate(&self) -> Result<(), String> {
         self.model()?;
+        self.attention.validate()?;
         if self.consent.is_some() && self.texts.consent.is_some() {
             return Err("give the consent text once: `consent` or `texts.consent`, not both".into());
         }
@@ -414,6 +423,26 @@ mod tests {
             let s = StudyFile::parse("x.toml", &lost(ok)).unwrap();
             assert!(s.blocks.iter().any(|b| b.on_partner_lost.as_deref() == Some(ok)), "{ok}");
         }
+    }
+
+    #[test]
+    fn attention_thresholds_and_pause_when_hidden_reach_the_rooms() {
+        let base = SHIPPED[4].1;
+        let s = StudyFile::parse("x.toml", base).unwrap();
+        assert_eq!(s.attention, crate::core::attention::AttentionLimits::default());
+        assert!(s.blocks.iter().all(|b| !b.pause_when_hidden), "off by default: the thesis did not pause");
+        let text = base.replace("trials = \"7-24\"", "trials = \"7-24\"\npause_when_hidden = true")
+            + "\n[attention]\nmax_idle_s = 8\nmin_fps_p5 = 30\n";
+        let s = StudyFile::parse("x.toml", &text).unwrap();
+        assert_eq!((s.attention.max_idle_s, s.attention.min_fps_p5, s.attention.max_hidden_s), (8.0, 30.0, 1.0));
+        let (i, b) = s.blocks.iter().enumerate().find(|(_, b)| b.pause_when_hidden).expect("the block that pauses");
+        let room = crate::core::flow::block_room(&s, i, "human-aa", &b.conditions.replace("{player}", "1"), &[7, 8]);
+        assert_eq!(room.pause_when_hidden, Some(true));
+        assert_eq!(room.attention.as_ref().map(|a| a.max_idle_s), Some(8.0));
+        let e = StudyFile::parse("x.toml", &(base.to_string() + "\n[attention]\nmax_idle_s = -3\n")).unwrap_err();
+        assert!(e.contains("attention.max_idle_s"), "{e}");
+        let e = StudyFile::parse("x.toml", &(base.to_string() + "\n[attention]\nmax_tabs = 3\n")).unwrap_err();
+        assert!(e.contains("max_tabs"), "{e}");
     }
 
     /// The shipped designs' texts, reviewed against the thesis' procedure (ch. 3, 7, 8):

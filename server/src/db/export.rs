@@ -53,6 +53,41 @@ pub struct EventRow {
     pub data: String,
 }
 
+/// A seat's attention report for a trial (`trial_attention`).
+#[derive(sqlx::FromRow, Debug, Clone, PartialEq)]
+pub struct AttentionRow {
+    pub trial_id: i64,
+    pub herder: i64,
+    pub observed_s: f64,
+    pub hidden_s: f64,
+    pub hidden_count: i64,
+    pub blur_s: f64,
+    pub blur_count: i64,
+    pub pointer_lock_lost: i64,
+    pub longest_idle_s: f64,
+    pub frames: i64,
+    pub fps_median: f64,
+    pub fps_p5: f64,
+    pub longest_frame_ms: f64,
+    pub keyboard_layout: String,
+    pub flags: String,
+    pub received_at: String,
+}
+
+/// Every attention report, by trial and seat, handed to `f` one at a time.
+pub async fn for_each_attention(pool: &Pool, mut f: impl FnMut(AttentionRow) -> Result<()>) -> Result<()> {
+    use futures_util::TryStreamExt;
+    let mut rows = sqlx::query_as::<_, AttentionRow>(
+        "SELECT trial_id, herder, observed_s, hidden_s, hidden_count, blur_s, blur_count, pointer_lock_lost, longest_idle_s, \
+         frames, fps_median, fps_p5, longest_frame_ms, keyboard_layout, flags, received_at FROM trial_attention ORDER BY trial_id, herder",
+    )
+    .fetch(pool);
+    while let Some(r) = rows.try_next().await? {
+        f(r)?;
+    }
+    Ok(())
+}
+
 /// A seat some participant held.
 #[derive(sqlx::FromRow, Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SeatHolder {

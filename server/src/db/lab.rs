@@ -101,6 +101,18 @@ pub async fn participants(pool: &Pool) -> Result<Vec<ParticipantLine>> {
     .await?)
 }
 
+/// A participant's attention reports, summed: (participant, trials, flagged, hidden s,
+/// every flag as `a,b,a`).
+pub async fn participant_attention(pool: &Pool) -> Result<Vec<(i64, i64, i64, f64, Option<String>)>> {
+    Ok(sqlx::query_as(
+        "SELECT s.participant_id, COUNT(*), SUM(a.flags != ''), SUM(a.hidden_s), GROUP_CONCAT(NULLIF(a.flags, ''), ',') \
+         FROM trial_attention a JOIN trials t ON t.id = a.trial_id JOIN seats s ON s.room_id = t.room_id AND s.herder = a.herder \
+         WHERE s.participant_id IS NOT NULL GROUP BY s.participant_id",
+    )
+    .fetch_all(pool)
+    .await?)
+}
+
 /// One audit log entry (`detail` is JSON).
 #[derive(Debug, sqlx::FromRow)]
 pub struct AuditLine {

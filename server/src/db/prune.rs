@@ -81,6 +81,7 @@ pub async fn prune(
             let mut tx = crate::db::begin_write(pool).await?;
             sqlx::query("DELETE FROM tick_chunks WHERE trial_id = ?").bind(trial).execute(&mut *tx).await?;
             sqlx::query("DELETE FROM trial_log WHERE trial_id = ?").bind(trial).execute(&mut *tx).await?;
+            sqlx::query("DELETE FROM trial_attention WHERE trial_id = ?").bind(trial).execute(&mut *tx).await?;
             r.events += sqlx::query("DELETE FROM events WHERE trial_id = ?").bind(trial).execute(&mut *tx).await?.rows_affected();
             sqlx::query("DELETE FROM trials WHERE id = ?").bind(trial).execute(&mut *tx).await?;
             tx.commit().await?;

@@ -106,6 +106,8 @@ pub enum StoreCmd {
     TrialEnded { id: i64, outcome: String, reason: Option<String>, duration_s: f64, ticks: u64, at: String },
     /// An event.
     Event { room_id: i64, trial_id: Option<i64>, tick: Option<u64>, kind: String, data: serde_json::Value, at: String },
+    /// A seat's attention report for a trial, with the thresholds it went over.
+    Attention { trial_id: i64, herder: u32, report: Box<corral_protocol::AttentionReport>, flags: String, at: String },
     /// A client timing sample.
     ClientSample { room_id: i64, herder: Option<u32>, rtt_ms: f64, offset_ms: f64, at: String },
     /// Write everything queued so far, then answer.
@@ -469,6 +471,33 @@ async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> Result<u64> {
                     .bind(offset_ms)
                     .execute(&mut *tx)
                     .await?;
+            }
+            StoreCmd::Attention { trial_id, herder, report: r, flags, at } => {
+                // OR IGNORE: the room sends one per seat and trial; a repeat never costs
+                // the batch (its ticks) the transaction.
+                sqlx::query(
+                    "INSERT OR IGNORE INTO trial_attention (trial_id, herder, observed_s, hidden_s, hidden_count, blur_s, blur_count, \
+                     pointer_lock_lost, longest_idle_s, frames, fps_median, fps_p5, longest_frame_ms, keyboard_layout, flags, received_at) \
+                     VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                )
+                .bind(trial_id)
+                .bind(herder)
+                .bind(r.observed_s)
+                .bind(r.hidden_s)
+                .bind(r.hidden_count)
+                .bind(r.blur_s)
+                .bind(r.blur_count)
+                .bind(r.pointer_lock_lost)
+                .bind(r.longest_idle_s)
+                .bind(r.frames)
+                .bind(r.fps_median)
+                .bind(r.fps_p5)
+                .bind(r.longest_frame_ms)
+                .bind(&r.keyboard_layout)
+                .bind(flags)
+                .bind(at)
+                .execute(&mut *tx)
+                .await?;
             }
             StoreCmd::Tick(_) | StoreCmd::Flush(_) => {}
         }

@@ -61,6 +61,8 @@ pub const EVENT_KINDS: &[&str] = &[
     "partner_replaced",
     "paused",
     "resumed",
+    "tab_hidden",
+    "tab_visible",
     "stall",
 ];
 
@@ -242,6 +244,34 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
             c("partner_participant_id", "int?", "", "the human partner"),
             e("outcome", "string", OUTCOMES, "the trial's outcome"),
             c("duration_s", "float?", "s", "the trial's duration"),
+        ],
+    ),
+    (
+        "attention",
+        "what a participant's page measured of their attention during one trial (sent after the trial; none when the page was closed before its end)",
+        &[
+            c("trial_id", "int", "", "the trial"),
+            c("herder", "int", "", "the participant's herder slot (seat)"),
+            c("participant_id", "int?", "", "the participant in the seat (participant rooms)"),
+            c("observed_s", "float", "s", "how long the page watched the trial run, pauses included (less after a reload mid-trial)"),
+            c("hidden_s", "float", "s", "time with the tab hidden (another tab, a minimised window)"),
+            c("hidden_count", "int", "", "times the tab was hidden"),
+            c("blur_s", "float", "s", "time with the window out of focus"),
+            c("blur_count", "int", "", "times the window lost focus"),
+            c("pointer_lock_lost", "int", "", "times mouse look (pointer lock) was lost while the trial ran"),
+            c("longest_idle_s", "float", "s", "the longest stretch without key or mouse input"),
+            c("frames", "int", "", "frames drawn"),
+            c("fps_median", "float", "1/s", "median frame rate"),
+            c("fps_p5", "float", "1/s", "5th percentile of the frame rate (its slowest 5 % of frames)"),
+            c("longest_frame_ms", "float", "ms", "the longest frame"),
+            c("keyboard_layout", "string", "", "the layout the movement keys were read on (qwerty, azerty, qwertz, ... or unknown)"),
+            c(
+                "flags",
+                "string",
+                "",
+                "the study's [attention] thresholds it went over, comma-separated (hidden, blur, idle, pointer_lock, fps); empty: none",
+            ),
+            c("received_at", "timestamp", "", "when the server stored it (UTC)"),
         ],
     ),
 ];

@@ -531,9 +531,10 @@ pub async fn export_with(pool: &Pool, o: &ExportOptions, out: &Path) -> Result<E
     selection_csv.finish()?;
     write_events(pool, &trials, out, parquet).await?;
     report.participants = write_participants(pool, o, &trials, &seat_rows, out, parquet).await?;
+    write_attention(pool, &trials, &seated, out, parquet).await?;
     codebook::write(out, &format!("{format:?}").to_lowercase())?;
     let ext = if parquet { "parquet" } else { "csv" };
-    for t in ["trials", "trial_herders", "selection", "events", "participants", "participant_trials"] {
+    for t in ["trials", "trial_herders", "selection", "events", "participants", "participant_trials", "attention"] {
         report.files.push(format!("{t}.{ext}"));
     }
     report.files.extend(["codebook.md", "codebook.json"].map(String::from));
@@ -554,6 +555,29 @@ async fn write_events(pool: &Pool, trials: &[TrialInfo], out: &Path, parquet: bo
                 .text(&e.data)?
                 .end()?;
         }
+        Ok(())
+    })
+    .await?;
+    w.finish()?;
+    Ok(())
+}
+
+/// `attention.csv`: the exported trials' attention reports, with the seat's participant.
+async fn write_attention(
+    pool: &Pool,
+    trials: &[TrialInfo],
+    seated: &BTreeMap<(i64, i64), i64>,
+    out: &Path,
+    parquet: bool,
+) -> Result<()> {
+    let room_of: BTreeMap<i64, i64> = trials.iter().map(|t| (t.id, t.room_id)).collect();
+    let mut w = Table::create(out, "attention", parquet)?;
+    crate::db::export::for_each_attention(pool, |a| {
+        let Some(room) = room_of.get(&a.trial_id) else { return Ok(()) };
+        w.int(a.trial_id)?.int(a.herder)?.opt_int(seated.get(&(*room, a.herder)).copied())?;
+        w.num(a.observed_s)?.num(a.hidden_s)?.int(a.hidden_count)?.num(a.blur_s)?.int(a.blur_count)?;
+        w.int(a.pointer_lock_lost)?.num(a.longest_idle_s)?.int(a.frames)?.num(a.fps_median)?.num(a.fps_p5)?;
+        w.num(a.longest_frame_ms)?.text(&a.keyboard_layout)?.text(&a.flags)?.text(&a.received_at)?.end()?;
         Ok(())
     })
     .await?;

@@ -134,6 +134,19 @@ pub async fn participants(State(app): State<Arc<App>>, _admin: AdminSession) -> 
         Ok(rows) => rows,
         Err(e) => return e.into_response(),
     };
+    let attention: std::collections::HashMap<i64, api::ParticipantAttention> =
+        match crate::db::lab::participant_attention(&app.pool).await {
+            Ok(rows) => rows
+                .into_iter()
+                .map(|(id, trials, flagged, hidden_s, flags)| {
+                    let mut flags: Vec<String> = flags.unwrap_or_default().split(',').filter(|f| !f.is_empty()).map(str::to_string).collect();
+                    flags.sort();
+                    flags.dedup();
+                    (id, api::ParticipantAttention { trials: trials as u32, flagged: flagged as u32, flags, hidden_s })
+                })
+                .collect(),
+            Err(e) => return e.into_response(),
+        };
     // AA condition names, per study (each study file parsed once).
     let mut names: std::collections::HashMap<i64, Vec<String>> = std::collections::HashMap::new();
     let mut v = Vec::with_capacity(rows.len());
@@ -170,6 +183,7 @@ pub async fn participants(State(app): State<Arc<App>>, _admin: AdminSession) -> 
             study_id: study,
             room_id: r.room,
             condition,
+            attention: attention.get(&r.id).cloned(),
         });
     }
     no_store(Json(v).into_response())

@@ -500,6 +500,39 @@ async fn run_seat<S: Socket<E>, E>(socket: &mut S, app: &Arc<App>, seat: &Seat, 
                             app.store.send(StoreCmd::ClientSample { room_id: seat.room_id, herder: seat.herder, rtt_ms: rtt, offset_ms: offset, at: now_iso() });
                         }
                     }
+                    Ok(ClientMsg::Visibility { hidden }) => {
+                        // A spectator's tab is nobody's business.
+                        if let Some(herder) = seat.herder
+                            && room.cmds.try_send(RoomCmd::Visibility { herder, conn: seat.conn, hidden }).is_err()
+                        {
+                            app.metrics.client_errors.inc();
+                        }
+                    }
+                    Ok(ClientMsg::Attention { trial_index, report }) => {
+                        let checked = match seat.herder {
+                            None => Err("spectators have no attention to report".to_string()),
+                            Some(herder) => match crate::core::attention::check(&report) {
+                                Err(e) => Err(e),
+                                Ok(()) => {
+                                    let (tx, rx) = oneshot::channel();
+                                    let cmd = RoomCmd::Attention { herder, conn: seat.conn, trial_index, report: Box::new(report), reply: tx };
+                                    if room.cmds.try_send(cmd).is_err() {
+                                        Err("the room is busy; send it again".to_string())
+                                    } else {
+                                        // The room answers within a tick.
+                                        match tokio::time::timeout(Duration::from_secs(1), rx).await {
+                                            Ok(Ok(r)) => r,
+                                            _ => Err("the room did not answer".to_string()),
+                                        }
+                                    }
+                                }
+                            },
+                        };
+                        if let Err(e) = checked {
+                            app.metrics.client_errors.inc();
+                            let _ = send(socket, error(ErrorCode::Malformed, format!("attention report refused: {e}"), false)).await;
+                        }
+                    }
                     Ok(ClientMsg::Hello { .. }) => {
                         app.metrics.client_errors.inc();
                         let _ = send(socket, error(ErrorCode::NotHello, "already said hello", false)).await;

@@ -11,7 +11,7 @@ use crate::runtime::clock::Clock;
 use crate::runtime::health::RoomHealth;
 use crate::runtime::inputs::SeatInputs;
 use bytes::Bytes;
-use corral_protocol::{self as proto, HerderSlot, Phase, ServerMsg, TrialOutcome};
+use corral_protocol::{self as proto, AttentionReport, HerderSlot, Phase, ServerMsg, TrialOutcome};
 use corral_sim::world::HerderKind;
 use corral_sim::{Controller, Event, HerderSetup, HumanInput, Outcome, TrialSetup, World, WorldParams};
 use std::sync::{Arc, Mutex};
@@ -31,6 +31,11 @@ pub enum RoomCmd {
     Leave { herder: Option<u32>, conn: u64 },
     /// A participant's input, from connection `conn`.
     Input { herder: u32, conn: u64, seq: u32, keys: u8, yaw: f64 },
+    /// A participant's page was hidden or shown again.
+    Visibility { herder: u32, conn: u64, hidden: bool },
+    /// A participant's attention report for the trial that just ended (already checked by
+    /// [`crate::core::attention::check`]); the reply says whether it was stored.
+    Attention { herder: u32, conn: u64, trial_index: u32, report: Box<AttentionReport>, reply: oneshot::Sender<Result<(), String>> },
 }
 
 /// What a joining client gets.
@@ -116,6 +121,8 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
         catch_up_phase: None,
         seats,
         replaced,
+        hidden: vec![false; n],
+        last_ended: None,
         watchers: 0,
         done: done_tx,
     };
@@ -152,6 +159,11 @@ struct Room {
     seats: Vec<SeatKind>,
     /// Per herder slot: taken over by that AA (its trials say `partner_replaced`).
     replaced: Vec<bool>,
+    /// Per herder slot: the participant's page says it is hidden.
+    hidden: Vec<bool>,
+    /// The trial that ended last (index, id) and which seats have reported their
+    /// attention for it.
+    last_ended: Option<(u32, i64, Vec<bool>)>,
     /// Spectators connected.
     watchers: usize,
     done: watch::Sender<bool>,
@@ -215,6 +227,10 @@ impl Room {
                 }
                 RoomCmd::Join { herder, conn, reply } => self.join(herder, conn, reply),
                 RoomCmd::Leave { herder, conn } => self.leave(herder, conn),
+                RoomCmd::Visibility { herder, conn, hidden } => self.visibility(herder, conn, hidden),
+                RoomCmd::Attention { herder, conn, trial_index, report, reply } => {
+                    let _ = reply.send(self.attention(herder, conn, trial_index, *report));
+                }
             }
         }
     }
@@ -240,6 +256,8 @@ impl Room {
                 }
                 self.connected[h] = true;
                 self.conns[h] = Some(conn);
+                // A new page starts visible (it says so when it is not).
+                self.hidden[h] = false;
                 self.health.lock().unwrap().seat_joined(h);
                 before
             }
@@ -261,7 +279,7 @@ impl Room {
         let catch_up = self.catch_up_trial.iter().chain(self.catch_up_phase.iter()).cloned().collect();
         let _ = reply.send(JoinReply { welcome, catch_up });
         // A countdown, trial or break goes on with what was left of it.
-        if self.all_humans_connected() && self.machine.all_back() {
+        if self.all_humans_present() && self.machine.all_back() {
             self.event(None, "resumed", serde_json::json!({}));
             self.phase_changed(Some("resumed"));
         }
@@ -281,23 +299,72 @@ impl Room {
         }
         self.conns[h] = None;
         self.connected[h] = false;
+        let was_hidden = std::mem::take(&mut self.hidden[h]);
         self.inputs[h].release();
         self.health.lock().unwrap().seat_left(h);
         self.event(None, "seat_disconnected", serde_json::json!({ "herder": h }));
-        if self.machine.seat_left() {
+        // A seat already paused for its hidden tab stays paused (the reason changes).
+        if self.machine.seat_left() || (was_hidden && self.spec.pause_when_hidden && self.machine.phase() == Phase::Paused) {
             self.event(None, "paused", serde_json::json!({ "herder": h, "grace_s": self.spec.grace_s }));
             self.phase_changed(Some("seat_disconnected"));
         }
     }
 
-    fn all_humans_connected(&self) -> bool {
-        self.seats.iter().zip(&self.connected).all(|(s, c)| *c || *s != SeatKind::Human)
+    /// A participant's page was hidden or shown: logged; with `pause_when_hidden` a hidden
+    /// seat counts as empty (the room pauses, the grace window runs) until it is shown.
+    fn visibility(&mut self, herder: u32, conn: u64, hidden: bool) {
+        let h = herder as usize;
+        if self.conns.get(h) != Some(&Some(conn)) || self.replaced[h] || self.hidden[h] == hidden {
+            return;
+        }
+        self.hidden[h] = hidden;
+        self.event(None, if hidden { "tab_hidden" } else { "tab_visible" }, serde_json::json!({ "herder": h }));
+        if !self.spec.pause_when_hidden {
+            return;
+        }
+        if hidden {
+            if self.machine.seat_left() {
+                self.event(None, "paused", serde_json::json!({ "herder": h, "grace_s": self.spec.grace_s, "reason": "tab_hidden" }));
+                self.phase_changed(Some("tab_hidden"));
+            }
+        } else if self.all_humans_present() && self.machine.all_back() {
+            self.event(None, "resumed", serde_json::json!({}));
+            self.phase_changed(Some("resumed"));
+        }
+    }
+
+    /// Stores a seat's attention report for the trial that ended last: once per seat and
+    /// trial, from the connection holding a human seat. The error says why not.
+    fn attention(&mut self, herder: u32, conn: u64, trial_index: u32, report: AttentionReport) -> Result<(), String> {
+        let h = herder as usize;
+        if self.conns.get(h) != Some(&Some(conn)) || self.replaced[h] {
+            return Err("this connection does not hold a participant's seat".into());
+        }
+        let Some((index, trial_id, reported)) = self.last_ended.as_mut() else {
+            return Err("no trial has ended in this room yet".into());
+        };
+        if *index != trial_index {
+            return Err(format!("trial {trial_index} is not the trial that ended last ({index})"));
+        }
+        if reported[h] {
+            return Err(format!("the attention of trial {trial_index} was already reported"));
+        }
+        reported[h] = true;
+        let flags = self.spec.attention.flags(&report);
+        let cmd = StoreCmd::Attention { trial_id: *trial_id, herder, report: Box::new(report), flags: flags.join(","), at: now_iso() };
+        self.log(cmd);
+        Ok(())
+    }
+
+    /// Every human seat connected (and, with `pause_when_hidden`, its page visible).
+    fn all_humans_present(&self) -> bool {
+        (0..self.seats.len()).all(|h| self.seats[h] != SeatKind::Human || (self.connected[h] && !(self.spec.pause_when_hidden && self.hidden[h])))
     }
 
     fn tick(&mut self) {
         self.drain_commands();
         let presence =
-            Presence { all_humans: self.all_humans_connected(), anyone: self.watchers > 0 || self.connected.iter().any(|c| *c) };
+            Presence { all_humans: self.all_humans_present(), anyone: self.watchers > 0 || self.connected.iter().any(|c| *c) };
         let in_progress = self.machine.trial_in_progress();
         match self.machine.tick(presence) {
             Step::Wait => {}
@@ -561,6 +628,7 @@ impl Room {
             self.event(Some(id), "trial_interrupted", serde_json::json!({ "reason": reason, "ticks": ticks }));
         }
         self.health.lock().unwrap().trial_ended(id, outcome_s, ticks);
+        self.last_ended = Some((self.machine.run_pos() as u32, id, vec![false; self.seats.len()]));
         let msg = ServerMsg::TrialEnd { trial_index: self.machine.run_pos() as u32, outcome, duration_s };
         let _ = self.out.send(Bytes::from(msg.encode()));
     }
@@ -616,7 +684,7 @@ impl Room {
             .seats
             .iter()
             .enumerate()
-            .filter(|(i, s)| **s == SeatKind::Human && !self.connected[*i])
+            .filter(|(i, s)| **s == SeatKind::Human && !(self.connected[*i] && !(self.spec.pause_when_hidden && self.hidden[*i])))
             .map(|(i, _)| i as u32)
             .collect();
         let seconds_left = self.machine.ticks_left().map(|t| t as f64 * TICK.as_secs_f64());
@@ -667,7 +735,11 @@ impl Room {
     fn log(&self, cmd: StoreCmd) {
         let of_a_trial = matches!(
             cmd,
-            StoreCmd::Trial(_) | StoreCmd::Tick(_) | StoreCmd::TrialEnded { .. } | StoreCmd::Event { trial_id: Some(_), .. }
+            StoreCmd::Trial(_)
+                | StoreCmd::Tick(_)
+                | StoreCmd::TrialEnded { .. }
+                | StoreCmd::Event { trial_id: Some(_), .. }
+                | StoreCmd::Attention { .. }
         );
         if self.spec.log_trials || !of_a_trial {
             self.env.store.send(cmd);

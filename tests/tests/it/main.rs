@@ -6,6 +6,7 @@
 mod common;
 
 mod admin;
+mod attention;
 mod backup;
 mod decisions;
 mod export;

@@ -250,3 +250,130 @@ async fn a_study_runs_its_blocks_in_the_assigned_orders() {
         .unwrap_err();
     assert!(none.to_string().contains("no study 999"));
 }
+
+/// A human-human study of two paired blocks whose first hands a lost partner's seat to an
+/// AA: the one who stayed finishes that block with it and the next block too (a human-AA
+/// room marked `partner_replaced`), and ends `completed`; the one who left, `disconnected`.
+const LOST: &str = r#"
+name = "pairs, one lost"
+seed = 11
+partner = "human"
+lobby_timeout_s = 30
+lobby_fallback = "end"
+countdown_s = 0
+inter_trial_s = 0.3
+completion_codes = { completed = "PL-OK", partner_lost = "PL-LOST", disconnected = "PL-GONE" }
+
+[[blocks]]
+name = "practice"
+kind = "practice"
+mode = "solo"
+conditions = "iniExperimentA"
+trials = "1"
+time_limit_s = 0.3
+
+[[blocks]]
+name = "paired practice"
+kind = "practice"
+mode = "paired"
+conditions = "iniExperimentC"
+trials = "1-2"
+time_limit_s = 1.5
+on_partner_lost = "sca"
+
+[[blocks]]
+name = "test"
+kind = "test"
+mode = "paired"
+conditions = "iniExperimentC"
+trials = "7-8"
+time_limit_s = 0.3
+"#;
+
+/// One participant of [`LOST`]: answers every step, connects to each seat as it comes;
+/// `leaves` drops the first paired seat once its trial runs and stops for good. Returns the
+/// steps whose seats it took and its last view.
+async fn lost_participant(base: String, ws: String, link: String, leaves: bool) -> (Vec<String>, Value) {
+    let c = reqwest::Client::builder().redirect(reqwest::redirect::Policy::none()).build().unwrap();
+    let r = c.get(format!("{base}{link}")).send().await.unwrap();
+    let p = r.headers()["location"].to_str().unwrap().trim_start_matches("/p/").to_string();
+    let url = format!("{base}/api/participants/{p}");
+    for step in [
+        json!({ "step": "consent", "agree": true }),
+        json!({ "step": "demographics", "age": 25, "gender": "other", "handedness": "right", "gaming": "never" }),
+        json!({ "step": "instructions" }),
+        json!({ "step": "controls", "keys": ["w", "a", "s", "d"], "mouse_moved": true }),
+    ] {
+        assert_eq!(c.post(&url).json(&step).send().await.unwrap().status(), 200);
+    }
+    let (mut seen, mut clients, mut last) = (Vec::new(), Vec::new(), String::new());
+    for _ in 0..600 {
+        let v: Value = c.get(&url).send().await.unwrap().json().await.unwrap();
+        if v["step"] == "debrief" {
+            return (seen, v);
+        }
+        if let Some(t) = v["seat_token"].as_str()
+            && t != last
+        {
+            last = t.to_string();
+            let step = v["step"].as_str().unwrap().to_string();
+            let mut client = Client::join(&ws, t).await.0;
+            if leaves && step == "trials" {
+                client.until(10.0, |m| matches!(m, ServerMsg::Snapshot { phase: corral_protocol::Phase::Running, .. }).then_some(())).await;
+                seen.push(step);
+                drop(client); // the browser goes away for good, and so do they
+                return (seen, v);
+            }
+            seen.push(step);
+            clients.push(client);
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    panic!("never reached the debrief: {seen:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_aa_finishes_the_lost_partner_s_block_and_the_later_paired_blocks() {
+    let mut s = TestServer::start_with(|c| c.grace_s = 0.5).await;
+    let a = admin(&s).await;
+    let (code, st) = post(&s, &a, "/api/admin/studies", json!({ "toml": LOST })).await;
+    assert_eq!(code, 201, "{st}");
+    let link = st["link"].as_str().unwrap().to_string();
+    let (base, ws) = (s.http(""), s.ws_url());
+    let stays = tokio::spawn(lost_participant(base.clone(), ws.clone(), link.clone(), false));
+    let leaves = tokio::spawn(lost_participant(base, ws, link, true));
+    let (left_seen, _) = leaves.await.unwrap();
+    assert_eq!(left_seen, ["practice", "trials"]);
+    let (seen, end) = stays.await.unwrap();
+    assert_eq!(seen, ["practice", "trials", "trials"], "the practice, the paired block with the AA stepping in, the next block");
+    assert_eq!(end["outcome"], "completed", "{end}");
+    s.shutdown().await;
+    let pool = s.pool().await;
+    let outcomes: Vec<(Option<String>,)> =
+        sqlx::query_as("SELECT outcome FROM participants ORDER BY id").fetch_all(&pool).await.unwrap();
+    let mut outcomes: Vec<String> = outcomes.into_iter().map(|o| o.0.unwrap_or_default()).collect();
+    outcomes.sort();
+    assert_eq!(outcomes, ["completed", "disconnected"]);
+    // The rooms: two practices, the pair's block, then the stayer's next block with the AA.
+    let rooms: Vec<(i64, String, Option<i64>)> =
+        sqlx::query_as("SELECT id, kind, block_index FROM rooms ORDER BY id").fetch_all(&pool).await.unwrap();
+    let kinds: Vec<(&str, Option<i64>)> = rooms.iter().map(|r| (r.1.as_str(), r.2)).collect();
+    assert_eq!(kinds, [("solo", Some(0)), ("solo", Some(0)), ("human-human", Some(1)), ("human-aa", Some(2))]);
+    let out = s.dir.path().join("export");
+    corral_server::files::export::export(&pool, &[], st["study_id"].as_i64(), corral_server::files::export::Format::Tidy, &out)
+        .await
+        .unwrap();
+    let text = std::fs::read_to_string(out.join("trial_herders.csv")).unwrap();
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let header: Vec<String> = r.headers().unwrap().iter().map(str::to_string).collect();
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    let replaced: Vec<csv::StringRecord> =
+        r.records().map(Result::unwrap).filter(|r| &r[col("partner_replaced")] == "true").collect();
+    // Trial 2 of the paired practice (trial 1 was interrupted when the grace ran out) and
+    // both trials of the test block.
+    assert_eq!(replaced.len(), 3, "{text}");
+    assert!(replaced.iter().all(|r| (&r[col("kind")], &r[col("policy")]) == ("artificial", "sca")), "{text}");
+    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap();
+    let test_block: Vec<&str> = trials.lines().filter(|l| l.contains(",human-aa,")).collect();
+    assert_eq!(test_block.len(), 2, "{trials}");
+}

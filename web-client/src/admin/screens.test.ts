@@ -23,7 +23,7 @@ const participant = (over: Partial<ParticipantRow> = {}): ParticipantRow => ({
   participant_id: 7, flow: "study", entry: "prolific", prolific_pid: "P-1", step: "done", consent_at: "2026-12-15T09:00:00Z",
   demographics: { age: 30, gender: "female", handedness: "right", gaming: "weekly" }, outcome: "completed",
   completion_code: "C0DE", created_at: "2026-12-15T09:00:00Z", ended_at: null, language: "fr", study_id: 1, room_id: 12,
-  condition: { session: 3, aa_condition: "HS-DRL", swap: true }, ...over,
+  condition: { session: 3, aa_condition: "HS-DRL", swap: true }, attention: null, ...over,
 });
 
 describe("participants screen", () => {
@@ -34,6 +34,14 @@ describe("participants screen", () => {
     expect(html).toContain("session 3 · HS-DRL · swapped");
     expect(html).toContain("<code>C0DE</code>");
     expect(html).toContain("study (fr)");
+  });
+  it("flags a participant whose trials went over the study's attention thresholds", () => {
+    const ok = participantsTable([participant({ attention: { trials: 12, flagged: 0, flags: [], hidden_s: 0 } })]);
+    expect(ok).toContain('class="attention ok">12 trials ok<');
+    const flagged = participantsTable([participant({ attention: { trials: 12, flagged: 2, flags: ["hidden", "idle"], hidden_s: 5.04 } })]);
+    expect(flagged).toContain('class="attention flagged"');
+    expect(flagged).toContain("2 of 12 trials: hidden, idle · hidden 5.0 s");
+    expect(participantsTable([participant()])).not.toContain('class="attention');
   });
   it("escapes everything a participant typed or a study named", () => {
     inert(participantsTable([participant({
