@@ -462,7 +462,13 @@ mod tests {
         assert_eq!(h, ClientMsg::Hello { version: "1.0".into(), token: "abc".into() });
         let a = ClientMsg::Attention {
             trial_index: 3,
-            report: AttentionReport { observed_s: 30.0, hidden_s: 5.2, hidden_count: 1, keyboard_layout: "azerty".into(), ..Default::default() },
+            report: AttentionReport {
+                observed_s: 30.0,
+                hidden_s: 5.2,
+                hidden_count: 1,
+                keyboard_layout: "azerty".into(),
+                ..Default::default()
+            },
         };
         assert_eq!(ClientMsg::decode(&a.encode()).unwrap(), a);
         assert_eq!(ClientMsg::decode(r#"{"type":"visibility","hidden":true}"#).unwrap(), ClientMsg::Visibility { hidden: true });

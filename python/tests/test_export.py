@@ -32,7 +32,8 @@ RADIUS = 10.0
 # The codebook's column types and the pandas dtype each must have (server/src/codebook.rs).
 PANDAS = {"int": "int64", "int?": "Int64", "float": "float64", "float?": "float64", "bool": "boolean", "bool?": "boolean",
           "string": "string", "string?": "string", "timestamp": "string", "timestamp?": "string", "json": "string", "json?": "string"}
-TABLES = {"trials.csv", "trial_herders.csv", "selection.csv", "events.csv", "participants.csv", "participant_trials.csv"}
+TABLES = {"trials.csv", "trial_herders.csv", "selection.csv", "events.csv", "participants.csv", "participant_trials.csv",
+          "attention.csv"}
 TICK_TABLES = {"herder_ticks.csv", "target_ticks.csv"}
 
 

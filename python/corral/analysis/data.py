@@ -9,7 +9,7 @@ of the trial (condition, herder kinds, AA policies, participants, room group, ou
 engagement order).
 
 Exports of schema `corral-export/2` (trials.csv, trial_herders.csv, selection.csv,
-herder_ticks.csv / target_ticks.csv, participants.csv, participant_trials.csv, events.csv,
+herder_ticks.csv / target_ticks.csv, participants.csv, participant_trials.csv, attention.csv, events.csv,
 codebook.json) and of schema 1 (ticks.csv and trials.csv's list cells) both load.
 `read_table(folder, name)` reads any table of a schema 2 export with the pandas dtypes its
 codebook.json declares.

@@ -77,7 +77,11 @@ const MAX_COUNT: u32 = 1_000_000;
 /// range, times within what was observed, the layout a short name. The error says which.
 pub fn check(r: &AttentionReport) -> Result<(), String> {
     let within = |name: &str, v: f64, hi: f64| {
-        if v.is_finite() && (0.0..=hi).contains(&v) { Ok(()) } else { Err(format!("{name} must be a number in [0, {hi}], not {v}")) }
+        if v.is_finite() && (0.0..=hi).contains(&v) {
+            Ok(())
+        } else {
+            Err(format!("{name} must be a number in [0, {hi}], not {v}"))
+        }
     };
     within("observed_s", r.observed_s, MAX_OBSERVED_S)?;
     // Times measured inside the observed span (a little slack for rounding of clocks).
@@ -88,9 +92,12 @@ pub fn check(r: &AttentionReport) -> Result<(), String> {
     within("longest_frame_ms", r.longest_frame_ms, span * 1e3)?;
     within("fps_median", r.fps_median, 1000.0)?;
     within("fps_p5", r.fps_p5, 1000.0)?;
-    for (name, n) in
-        [("hidden_count", r.hidden_count), ("blur_count", r.blur_count), ("pointer_lock_lost", r.pointer_lock_lost), ("frames", r.frames)]
-    {
+    for (name, n) in [
+        ("hidden_count", r.hidden_count),
+        ("blur_count", r.blur_count),
+        ("pointer_lock_lost", r.pointer_lock_lost),
+        ("frames", r.frames),
+    ] {
         if n > MAX_COUNT {
             return Err(format!("{name} must be at most {MAX_COUNT}, not {n}"));
         }

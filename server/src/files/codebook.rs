@@ -253,7 +253,12 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
             c("trial_id", "int", "", "the trial"),
             c("herder", "int", "", "the participant's herder slot (seat)"),
             c("participant_id", "int?", "", "the participant in the seat (participant rooms)"),
-            c("observed_s", "float", "s", "how long the page watched the trial run, pauses included (less after a reload mid-trial)"),
+            c(
+                "observed_s",
+                "float",
+                "s",
+                "how long the page watched the trial run, pauses included (less after a reload mid-trial)",
+            ),
             c("hidden_s", "float", "s", "time with the tab hidden (another tab, a minimised window)"),
             c("hidden_count", "int", "", "times the tab was hidden"),
             c("blur_s", "float", "s", "time with the window out of focus"),
@@ -264,7 +269,12 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
             c("fps_median", "float", "1/s", "median frame rate"),
             c("fps_p5", "float", "1/s", "5th percentile of the frame rate (its slowest 5 % of frames)"),
             c("longest_frame_ms", "float", "ms", "the longest frame"),
-            c("keyboard_layout", "string", "", "the layout the movement keys were read on (qwerty, azerty, qwertz, ... or unknown)"),
+            c(
+                "keyboard_layout",
+                "string",
+                "",
+                "the layout the movement keys were read on (qwerty, azerty, qwertz, ... or unknown)",
+            ),
             c(
                 "flags",
                 "string",

@@ -139,7 +139,8 @@ pub async fn participants(State(app): State<Arc<App>>, _admin: AdminSession) -> 
             Ok(rows) => rows
                 .into_iter()
                 .map(|(id, trials, flagged, hidden_s, flags)| {
-                    let mut flags: Vec<String> = flags.unwrap_or_default().split(',').filter(|f| !f.is_empty()).map(str::to_string).collect();
+                    let mut flags: Vec<String> =
+                        flags.unwrap_or_default().split(',').filter(|f| !f.is_empty()).map(str::to_string).collect();
                     flags.sort();
                     flags.dedup();
                     (id, api::ParticipantAttention { trials: trials as u32, flagged: flagged as u32, flags, hidden_s })

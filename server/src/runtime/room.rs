@@ -35,7 +35,13 @@ pub enum RoomCmd {
     Visibility { herder: u32, conn: u64, hidden: bool },
     /// A participant's attention report for the trial that just ended (already checked by
     /// [`crate::core::attention::check`]); the reply says whether it was stored.
-    Attention { herder: u32, conn: u64, trial_index: u32, report: Box<AttentionReport>, reply: oneshot::Sender<Result<(), String>> },
+    Attention {
+        herder: u32,
+        conn: u64,
+        trial_index: u32,
+        report: Box<AttentionReport>,
+        reply: oneshot::Sender<Result<(), String>>,
+    },
 }
 
 /// What a joining client gets.
@@ -324,7 +330,11 @@ impl Room {
         }
         if hidden {
             if self.machine.seat_left() {
-                self.event(None, "paused", serde_json::json!({ "herder": h, "grace_s": self.spec.grace_s, "reason": "tab_hidden" }));
+                self.event(
+                    None,
+                    "paused",
+                    serde_json::json!({ "herder": h, "grace_s": self.spec.grace_s, "reason": "tab_hidden" }),
+                );
                 self.phase_changed(Some("tab_hidden"));
             }
         } else if self.all_humans_present() && self.machine.all_back() {
@@ -351,14 +361,16 @@ impl Room {
         }
         reported[h] = true;
         let flags = self.spec.attention.flags(&report);
-        let cmd = StoreCmd::Attention { trial_id: *trial_id, herder, report: Box::new(report), flags: flags.join(","), at: now_iso() };
+        let cmd =
+            StoreCmd::Attention { trial_id: *trial_id, herder, report: Box::new(report), flags: flags.join(","), at: now_iso() };
         self.log(cmd);
         Ok(())
     }
 
     /// Every human seat connected (and, with `pause_when_hidden`, its page visible).
     fn all_humans_present(&self) -> bool {
-        (0..self.seats.len()).all(|h| self.seats[h] != SeatKind::Human || (self.connected[h] && !(self.spec.pause_when_hidden && self.hidden[h])))
+        (0..self.seats.len())
+            .all(|h| self.seats[h] != SeatKind::Human || (self.connected[h] && !(self.spec.pause_when_hidden && self.hidden[h])))
     }
 
     fn tick(&mut self) {

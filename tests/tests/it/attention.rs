@@ -32,7 +32,7 @@ async fn answer(c: &mut Client, trial_index: u32, r: AttentionReport) -> Option<
     // A ping-free marker: an input is answered by nothing, so wait a few snapshots.
     let mut snapshots = 0;
     c.until(3.0, |m| match m {
-        ServerMsg::Error { code, message, fatal } => {
+        ServerMsg::Error { code, message, fatal, .. } => {
             assert_eq!((*code, *fatal), (ErrorCode::Malformed, false), "{message}");
             Some(Some(message.clone()))
         }
@@ -99,7 +99,9 @@ async fn attention_reports_are_checked_stored_once_flagged_and_exported() {
 
     // The export has it, in every format, described by the codebook.
     use corral_server::files::export::{Format, export};
-    for (format, file) in [(Format::Tidy, "attention.csv"), (Format::Parquet, "attention.parquet"), (Format::Jsonl, "attention.csv")] {
+    for (format, file) in
+        [(Format::Tidy, "attention.csv"), (Format::Parquet, "attention.parquet"), (Format::Jsonl, "attention.csv")]
+    {
         let out = s.dir.path().join(format!("export-{format:?}"));
         let r = export(&pool, &[], None, format, &out).await.unwrap();
         assert!(r.files.iter().any(|f| f == file), "{format:?}: {:?}", r.files);
@@ -143,7 +145,8 @@ async fn pause_when_hidden_pauses_while_the_tab_is_hidden_and_by_default_nothing
             assert_eq!(waiting, [0], "b waits for a");
             a.send(&ClientMsg::Visibility { hidden: false }).await;
             b.until(3.0, |m| {
-                matches!(m, ServerMsg::PhaseChanged { phase: Phase::Running, reason: Some(r), .. } if r == "resumed").then_some(())
+                matches!(m, ServerMsg::PhaseChanged { phase: Phase::Running, reason: Some(r), .. } if r == "resumed")
+                    .then_some(())
             })
             .await;
         } else {

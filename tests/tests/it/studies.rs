@@ -319,7 +319,11 @@ async fn lost_participant(base: String, ws: String, link: String, leaves: bool) 
             let step = v["step"].as_str().unwrap().to_string();
             let mut client = Client::join(&ws, t).await.0;
             if leaves && step == "trials" {
-                client.until(10.0, |m| matches!(m, ServerMsg::Snapshot { phase: corral_protocol::Phase::Running, .. }).then_some(())).await;
+                client
+                    .until(10.0, |m| {
+                        matches!(m, ServerMsg::Snapshot { phase: corral_protocol::Phase::Running, .. }).then_some(())
+                    })
+                    .await;
                 seen.push(step);
                 drop(client); // the browser goes away for good, and so do they
                 return (seen, v);

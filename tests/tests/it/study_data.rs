@@ -13,6 +13,7 @@
 use crate::common;
 
 use common::{Client, TestServer, admin_login as admin, admin_post as post};
+use corral_protocol::ServerMsg;
 use corral_server::files::export::{ExportOptions, Format, export_with};
 use corral_server::files::import::{Imported, import_file};
 use serde_json::{Value, json};
@@ -66,7 +67,8 @@ async fn join(base: &str, link: &str) -> String {
     r.headers()["location"].to_str().unwrap().trim_start_matches("/p/").to_string()
 }
 
-/// A bot in a seat: holds W, turning slowly, and answers pings, until the room closes.
+/// A bot in a seat: holds W, turning slowly, answers pings and, after each trial, reports
+/// its attention as a browser does (never hidden, 50 frames a second), until the room closes.
 async fn hold_w(mut c: Client) {
     let mut beat = tokio::time::interval(std::time::Duration::from_millis(20));
     let mut yaw: f64 = 0.0;
@@ -80,7 +82,26 @@ async fn hold_w(mut c: Client) {
                     return;
                 }
             }
-            m = c.next_msg() => if m.is_none() { return },
+            m = c.next_msg() => match m {
+                None => return,
+                Some(ServerMsg::TrialEnd { trial_index, duration_s, .. }) => {
+                    let report = corral_protocol::AttentionReport {
+                        observed_s: duration_s,
+                        frames: (duration_s * 50.0) as u32,
+                        fps_median: 50.0,
+                        fps_p5: 50.0,
+                        longest_frame_ms: 20.0,
+                        longest_idle_s: 0.02,
+                        keyboard_layout: "qwerty".into(),
+                        ..Default::default()
+                    };
+                    let m = corral_protocol::ClientMsg::Attention { trial_index, report };
+                    if futures_util::SinkExt::send(&mut c.ws, tokio_tungstenite::tungstenite::Message::Text(m.encode().into())).await.is_err() {
+                        return;
+                    }
+                }
+                Some(_) => {}
+            },
         }
     }
 }
@@ -243,6 +264,16 @@ async fn a_human_aa_study_exports_every_participant_trial_with_its_condition_and
             }
         }
     }
+    // Every participant trial has its attention report (the bots send one after each
+    // trial, as the browser does), with the participant in the seat.
+    let attention = csv_rows(&tidy.join("attention.csv"));
+    let mut reported: Vec<(String, String)> =
+        attention.iter().map(|r| (r["participant_id"].clone(), r["trial_id"].clone())).collect();
+    let mut played: Vec<(String, String)> = pt.iter().map(|r| (r["participant_id"].clone(), r["trial_id"].clone())).collect();
+    reported.sort();
+    played.sort();
+    assert_eq!(reported, played, "one report per participant trial");
+    assert!(attention.iter().all(|r| r["flags"].is_empty() && r["keyboard_layout"] == "qwerty"), "{attention:?}");
     let people = csv_rows(&tidy.join("participants.csv"));
     assert_eq!(people.len(), 4);
     for p in &people {

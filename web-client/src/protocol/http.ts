@@ -742,6 +742,24 @@ aa_condition: string | null,
  */
 swap: boolean, };
 
+export type ParticipantAttention = { 
+/**
+ * Trials with a report.
+ */
+trials: number, 
+/**
+ * Of them, trials with a flag.
+ */
+flagged: number, 
+/**
+ * Every flag seen, once each (`hidden`, `blur`, `idle`, `pointer_lock`, `fps`).
+ */
+flags: Array<string>, 
+/**
+ * Time with the tab hidden, all trials together, s.
+ */
+hidden_s: number, };
+
 export type ParticipantRow = { 
 /**
  * Their id.
@@ -802,7 +820,11 @@ room_id: number | null,
 /**
  * Their study condition.
  */
-condition: ParticipantCondition | null, };
+condition: ParticipantCondition | null, 
+/**
+ * Their attention reports, summed (None before their first).
+ */
+attention: ParticipantAttention | null, };
 
 export type TrialSummary = { 
 /**

@@ -1,7 +1,7 @@
 // Generated from the `corral-protocol` crate by ts-rs. Do not edit by hand:
 // run `UPDATE_TS=1 cargo test -p corral-protocol --release` after changing the Rust types.
 
-export const PROTOCOL_VERSION = "2.0";
+export const PROTOCOL_VERSION = "2.1";
 export const MAX_CLIENT_FRAME_BYTES = 4096;
 export const MAX_CLIENT_MESSAGES_PER_S = 200;
 /** Held movement keys, bit flags: W = 1, A = 2, S = 4, D = 8. */
@@ -36,7 +36,70 @@ server_time_ms: number,
 /**
  * The client's clock when it answered, ms since the Unix epoch.
  */
-client_time_ms: number, };
+client_time_ms: number, } | { "type": "visibility", 
+/**
+ * `document.visibilityState == "hidden"`.
+ */
+hidden: boolean, } | { "type": "attention", 
+/**
+ * The trial it is about (the `TrialEnd` just received).
+ */
+trial_index: number, 
+/**
+ * The measures.
+ */
+report: AttentionReport, };
+
+export type AttentionReport = { 
+/**
+ * How long the page watched the trial run (pauses included), s.
+ */
+observed_s: number, 
+/**
+ * Time with the tab hidden, s.
+ */
+hidden_s: number, 
+/**
+ * Times the tab was hidden.
+ */
+hidden_count: number, 
+/**
+ * Time with the window not focused (another window, the address bar), s.
+ */
+blur_s: number, 
+/**
+ * Times the window lost focus.
+ */
+blur_count: number, 
+/**
+ * Times the pointer lock (mouse look) was lost while the trial ran.
+ */
+pointer_lock_lost: number, 
+/**
+ * The longest stretch without any key or mouse input, s.
+ */
+longest_idle_s: number, 
+/**
+ * Frames drawn.
+ */
+frames: number, 
+/**
+ * Median frame rate, frames/s.
+ */
+fps_median: number, 
+/**
+ * 5th percentile of the frame rate (its slowest 5 % of frames), frames/s.
+ */
+fps_p5: number, 
+/**
+ * The longest frame, ms.
+ */
+longest_frame_ms: number, 
+/**
+ * The keyboard layout the movement keys were read on (`qwerty`, `azerty`, ... or
+ * `unknown`).
+ */
+keyboard_layout: string, };
 
 export type HerderKind = "human" | "artificial";
 
