@@ -492,20 +492,20 @@ await test("attention: a tab hidden for 5 s and a window blur are measured, stor
     delete document.visibilityState;
     document.dispatchEvent(new Event("visibilitychange"));
   });
-  // A real blur: Playwright emulates a focused page; turned off, the window loses focus.
-  const cdp = await page.context().newCDPSession(page);
-  await cdp.send("Emulation.setFocusEmulationEnabled", { enabled: false });
+  // The window losing focus for 0.3 s (another window in front): Playwright emulates a
+  // focused page, so the window's own blur and focus events stand for it.
+  await page.evaluate(() => window.dispatchEvent(new Event("blur")));
   await page.waitForTimeout(300);
-  await cdp.send("Emulation.setFocusEmulationEnabled", { enabled: true });
+  await page.evaluate(() => window.dispatchEvent(new Event("focus")));
   await waitFor(page, (s) => s.lastOutcome !== null, "the trial's end", 15000);
   await page.waitForTimeout(800); // the report, then a writer batch
   const [[trialId]] = sql("SELECT id FROM trials WHERE room_id = ?", room.room_id);
-  const rows = sql("SELECT hidden_s, hidden_count, blur_count, observed_s, frames, fps_median, keyboard_layout, flags FROM trial_attention WHERE trial_id = ?", trialId);
+  const rows = sql("SELECT hidden_s, hidden_count, blur_count, blur_s, observed_s, frames, fps_median, keyboard_layout, flags FROM trial_attention WHERE trial_id = ?", trialId);
   assert.equal(rows.length, 1, `one report: ${JSON.stringify(rows)}`);
-  const [hidden, hiddenCount, blurs, observed, frames, fps, layout, flags] = rows[0];
+  const [hidden, hiddenCount, blurs, blurS, observed, frames, fps, layout, flags] = rows[0];
   assert.ok(hidden > 4.8 && hidden < 5.6, `hidden ${hidden} s for a 5 s hide`);
   assert.equal(hiddenCount, 1);
-  assert.ok(blurs >= 1, `blur counted: ${blurs}`);
+  assert.ok(blurs === 1 && blurS > 0.25 && blurS < 0.8, `one blur of 0.3 s: ${blurs}, ${blurS} s`);
   assert.ok(observed > 8 && observed < 9.6, `observed ${observed} s of a 9 s trial`);
   assert.ok(frames > 100 && fps > 10, `frames ${frames}, median ${fps} fps`);
   assert.equal(layout, "qwerty", "the W press named the layout");
