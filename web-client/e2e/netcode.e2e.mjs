@@ -90,11 +90,18 @@ const WALK = `trial_id,cond_info,trial_length,num_players,num_herder_agents,num_
 1,e2e,120,2,0,1,0,-55,-40,60,-55,40,120,45,0
 `;
 
-async function pair(fps) {
-  const room = await openRoom({ kind: "human-human", conditions_csv: WALK, countdown_s: 1, grace_s: 30 });
+async function pair(fps, walk = false) {
+  const room = await openRoom({ kind: "human-human", conditions_csv: WALK, countdown_s: 2, grace_s: 30 });
   const a = await newPage(fps), b = await newPage(fps);
   await a.goto(`${base}/play?token=${tokenOf(room, 0)}`);
   await b.goto(`${base}/play?token=${tokenOf(room, 1)}`);
+  if (walk) {
+    // Both hold W from the countdown: each walks from the trial's first tick, so every
+    // frame from the first running one has a moving partner to draw.
+    await waitFor(a, (s) => s.phase === "countdown", "countdown", 30000);
+    await waitFor(b, (s) => s.phase === "countdown", "countdown", 30000);
+    for (const p of [a, b]) await press(p, "KeyW", true);
+  }
   await waitFor(a, (s) => s.phase === "running" && s.others.length === 1, "running", 30000);
   await waitFor(b, (s) => s.phase === "running" && s.others.length === 1, "running", 30000);
   return { room, a, b };
@@ -123,9 +130,13 @@ function summarise(net) {
 
 for (const fps of [60, 20]) {
   await test(`through the harness at 150 ms, ${fps} fps: the own herder is not corrected, the partner not frozen`, async () => {
-    const { a, b } = await pair(fps);
-    for (const p of [a, b]) await press(p, "KeyW", true);
-    await a.waitForTimeout(3000); // the input clock and the interpolation delay settle
+    const { a, b } = await pair(fps, true);
+    await a.waitForTimeout(3000);
+    // The trial's first 3 s, from its first running frame (the start-up: the tick clock and
+    // the interpolation delay learnt during the countdown, the input queue's cushion).
+    const first = [summarise((await state(a)).net), summarise((await state(b)).net)];
+    results[`chromium_150ms_${fps}fps_first_3s`] = first;
+    for (const x of first) assert.ok(x.partner_frozen_pct < 15 && x.over_1cm_pct < 15, `the first 3 s: ${JSON.stringify(x)}`);
     for (const p of [a, b]) await p.evaluate(() => { const n = window.__corral.net; n.corrections.length = 0; n.partnerFrozen.length = 0; n.frameAt.length = 0; });
     await a.waitForTimeout(10000);
     const [sa, sb] = [await state(a), await state(b)];

@@ -3,7 +3,7 @@
 // rendering, the HUD and the debug overlay.
 
 import { Connection } from "./net";
-import { AdaptiveDelay, EXTRAPOLATION_TICKS, SnapshotBuffer, TickClock } from "./interpolation";
+import { AdaptiveDelay, EXTRAPOLATION_TICKS, SnapshotBuffer, TickClock, timelineTick } from "./interpolation";
 import { InputClock, KEY_A, KEY_D, KEY_S, KEY_W, Predictor, velocity } from "./prediction";
 import type { FieldInfo, HerderSlot, Phase, ServerMsg } from "./protocol";
 import { FieldView } from "./scene";
@@ -236,9 +236,11 @@ export class Game {
         this.timeLimit = m.time_limit_s;
         this.state.trialIndex = m.trial_index;
         this.state.nTrials = m.n_trials;
+        // A new world: its snapshots and its tick count start over. The interpolation delay
+        // keeps what it learnt of the link's jitter (the link is the same), and the
+        // countdown's snapshots teach the clock (timelineTick) before the first running tick.
         this.buffer.clear();
         this.clock?.reset();
-        this.delay.reset();
         this.predictor?.reset();
         this.inputClock?.reset();
         this.view?.setCounts(m.n_targets, m.herders.length);
@@ -262,8 +264,9 @@ export class Game {
         for (const t of m.targets) values.push(t.x, t.y, t.vx, t.vy);
         for (const h of m.herders) values.push(h.x, h.y, h.vx, h.vy);
         this.newestOtherSpeed = m.herders.filter((_, i) => i !== this.state.herder).map((h) => Math.hypot(h.vx, h.vy));
-        this.buffer.push({ tick: m.tick, values });
-        if (this.clock) this.delay.observe(this.clock.observe(m.tick, performance.now()), performance.now());
+        const at = this.field ? timelineTick(m.phase, m.tick, m.phase_left_s, this.field.dt) : null;
+        this.buffer.push({ tick: at ?? m.tick, values });
+        if (this.clock && at !== null) this.delay.observe(this.clock.observe(at, performance.now()), performance.now());
         const me = this.state.herder;
         if (me !== null && this.predictor) {
           const h = m.herders[me];

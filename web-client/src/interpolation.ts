@@ -4,7 +4,20 @@
 // a gap (a stall) positions are extrapolated along their velocities for a few ticks
 // only, then held. Pure.
 
+import type { Phase } from "./protocol";
+
 export interface Sample { tick: number; values: number[] }
+
+/** Where a snapshot sits on its trial's timeline, ticks: the world's tick while the trial
+ * runs, and during its countdown minus the ticks still to count (… -2, -1, then tick 0 at
+ * the start), so the tick clock and the interpolation delay have learnt the link — and
+ * the buffer holds the start positions — by the first running frame: no start-up freeze.
+ * Null in the other phases, where the world's tick stands still (nothing to learn). */
+export function timelineTick(phase: Phase, tick: number, phaseLeftS: number | null, dt: number): number | null {
+  if (phase === "running") return tick;
+  if (phase === "countdown" && phaseLeftS !== null && dt > 0) return -Math.round(phaseLeftS / dt);
+  return null;
+}
 
 /** A short history of snapshots by tick: out-of-order ones are slotted in, duplicates
  * and ones older than what has already been drawn are dropped. */

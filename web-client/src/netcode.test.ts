@@ -183,9 +183,11 @@ describe("prediction against a room that applies one input per tick", () => {
 describe("InputClock", () => {
   it("sends one input per 20 ms at any frame rate, caps a hitch, and speeds up on an empty queue", () => {
     const c = new InputClock(20);
+    // One ahead at the start (the queue's cushion), then 50 a second.
+    expect(c.due(0)).toBe(2);
     let n = 0;
-    for (let t = 0; t <= 1000; t += 50) n += c.due(t);
-    expect(n).toBe(51);
+    for (let t = 50; t <= 1000; t += 50) n += c.due(t);
+    expect(n).toBe(50);
     expect(c.due(3000)).toBe(10); // a 2 s hitch is not caught up
     for (let t = 3000; t <= 5200; t += 20) c.observeQueue(0, t);
     expect(c.rate).toBeGreaterThan(1);
@@ -193,5 +195,18 @@ describe("InputClock", () => {
     expect(c.rate).toBeLessThan(1);
     for (let t = 7400; t <= 9600; t += 20) c.observeQueue(1 + (t % 40 === 0 ? 1 : 0), t);
     expect(c.rate).toBe(1);
+    expect(c.warming).toBe(false);
+  });
+
+  it("warming up, an empty queue speeds the clock up within half a second", () => {
+    const c = new InputClock(20);
+    for (let t = 0; t <= 600; t += 20) c.observeQueue(0, t);
+    expect(c.rate).toBeCloseTo(1.1, 9); // 5 x 2 %, after 0.45 s of an empty queue
+    expect(c.warming).toBe(true);
+    for (let t = 620; t <= 1400; t += 20) c.observeQueue(1, t);
+    expect(c.warming).toBe(false);
+    expect(c.rate).toBe(1);
+    c.reset();
+    expect(c.warming).toBe(true);
   });
 });

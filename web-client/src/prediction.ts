@@ -53,18 +53,24 @@ export class InputClock {
     /** Slow down while the window's minimum depth is above this. */
     private high = 2,
   ) {}
+  /** From a reset until the queue first holds an input after a tick: the first frame sends
+   * one input ahead, and the rate follows a quarter of the window, five times as fast, so a
+   * trial's first second is not a run of starved ticks. */
+  warming = true;
 
   /** Start again (a new trial, a reconnect). */
   reset(): void {
     this.next = null;
     this.window = [];
     this.rate = 1;
+    this.warming = true;
   }
 
   /** Input ticks due at local time `nowMs`. */
   due(nowMs: number): number {
-    if (this.next === null) this.next = nowMs;
     const step = this.dtMs / this.rate;
+    // The first input ticks go one ahead: the room's queue starts with a cushion.
+    if (this.next === null) this.next = nowMs - step;
     let n = 0;
     while (this.next <= nowMs && n < this.maxBurst) {
       this.next += step;
@@ -85,11 +91,14 @@ export class InputClock {
   observeQueue(depth: number, nowMs: number): void {
     this.window.push({ at: nowMs, depth });
     while (this.window.length && this.window[0].at < nowMs - this.windowMs) this.window.shift();
-    if (this.window[0].at > nowMs - this.windowMs * 0.9) return; // not a full window yet
+    const span = this.warming ? this.windowMs * 0.25 : this.windowMs;
+    const adjust = this.warming ? this.adjust * 5 : this.adjust;
+    if (this.window[0].at > nowMs - span * 0.9) return; // not a full window yet
     let min = Infinity;
-    for (const w of this.window) min = Math.min(min, w.depth);
+    for (const w of this.window) if (w.at >= nowMs - span) min = Math.min(min, w.depth);
+    if (this.warming && min >= 1) this.warming = false;
     // Slower the deeper the queue (a stall's burst drains in seconds, not tens of them).
-    this.rate = min < 1 ? 1 + this.adjust : min > this.high ? 1 - Math.min(5, min - this.high) * this.adjust : 1;
+    this.rate = min < 1 ? 1 + adjust : min > this.high ? 1 - Math.min(5, min - this.high) * adjust : 1;
   }
 
   /** The recent minimum queue depth the rate follows. */

@@ -53,9 +53,9 @@ pub struct BotArgs {
     /// The bots' link to the server (an in-process `corral netem` when not clean).
     #[command(flatten)]
     pub link: crate::cli::netem::Conditions,
-    /// Seconds of each trial's start left out of the netcode figures (the input clock and
-    /// the interpolation delay settle).
-    #[arg(long, default_value_t = 1.0)]
+    /// Seconds of each trial's start left out of the netcode figures (default 0: from the
+    /// first running frame, as the participant meets it).
+    #[arg(long, default_value_t = 0.0)]
     pub settle: f64,
     /// The AA policy of the rooms' artificial seats (`--kind human-aa`); repeated, the
     /// rooms take them in turn (`--policy sca --policy onnx:hs-drl --policy plan`), and
@@ -299,16 +299,17 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
             Ok(ServerMsg::TrialStart { herders, .. }) => {
                 ctrl = BotController::new();
                 n_herders = herders.len();
+                // As the browser does: a new world, and the countdown teaches the clock
+                // again; the interpolation delay keeps what it learnt of the link.
                 c.buffer.clear();
                 c.tick_clock.reset();
-                c.delay.reset();
                 c.input_clock.reset();
                 if let Some(p) = c.predictor.as_mut() {
                     p.reset();
                 }
             }
             Ok(ServerMsg::TrialEnd { .. }) => report.trials_ended += 1,
-            Ok(ServerMsg::Snapshot { tick, phase, herders, targets, acks, queued, .. }) => {
+            Ok(ServerMsg::Snapshot { tick, phase, herders, targets, acks, queued, phase_left_s, .. }) => {
                 counters.snapshots.fetch_add(1, Ordering::Relaxed);
                 let now = now_ms();
                 let was_running = running;
@@ -321,9 +322,12 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
                 }
                 n_herders = herders.len();
                 let values: Vec<f64> = herders.iter().flat_map(|h| [h.x, h.y, h.vx, h.vy]).collect();
-                c.buffer.push(tick, values);
-                let late = c.tick_clock.observe(tick, now);
-                c.delay.observe(late, now);
+                let at = netcode::timeline_tick(phase, tick, phase_left_s);
+                c.buffer.push(at.unwrap_or(tick as i64), values);
+                if let Some(at) = at {
+                    let late = c.tick_clock.observe(at, now);
+                    c.delay.observe(late, now);
+                }
                 if let Some(me) = me {
                     c.partner_moving = herders.iter().enumerate().any(|(i, h)| i != me && h.vx.hypot(h.vy) > 0.01);
                     if let Some(p) = c.predictor.as_mut() {

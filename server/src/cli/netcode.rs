@@ -108,6 +108,10 @@ pub struct InputClock {
     window_ms: f64,
     adjust: f64,
     high: u32,
+    /// From a reset until the queue first holds an input after a tick: the first frame
+    /// sends one input ahead, and the rate follows a quarter of the window, five times as
+    /// fast, so a trial's first second is not a run of starved ticks.
+    warming: bool,
 }
 
 impl Default for InputClock {
@@ -121,6 +125,7 @@ impl Default for InputClock {
             window_ms: 2000.0,
             adjust: 0.02,
             high: 2,
+            warming: true,
         }
     }
 }
@@ -133,8 +138,9 @@ impl InputClock {
 
     /// Input ticks due at local time `now_ms`.
     pub fn due(&mut self, now_ms: f64) -> u32 {
-        let next = self.next.get_or_insert(now_ms);
         let step = self.dt_ms / self.rate;
+        // The first input ticks go one ahead: the room's queue starts with a cushion.
+        let next = self.next.get_or_insert(now_ms - step);
         let mut n = 0;
         while *next <= now_ms && n < self.max_burst {
             *next += step;
@@ -152,12 +158,16 @@ impl InputClock {
         while self.window.front().is_some_and(|w| w.0 < now_ms - self.window_ms) {
             self.window.pop_front();
         }
-        if self.window.front().is_some_and(|w| w.0 > now_ms - self.window_ms * 0.9) {
+        let (span, adjust) = if self.warming { (self.window_ms * 0.25, self.adjust * 5.0) } else { (self.window_ms, self.adjust) };
+        if self.window.front().is_some_and(|w| w.0 > now_ms - span * 0.9) {
             return;
         }
-        let min = self.window.iter().map(|w| w.1).min().unwrap_or(0);
+        let min = self.window.iter().filter(|w| w.0 >= now_ms - span).map(|w| w.1).min().unwrap_or(0);
+        if self.warming && min >= 1 {
+            self.warming = false;
+        }
         self.rate = if min < 1 {
-            1.0 + self.adjust
+            1.0 + adjust
         } else if min > self.high {
             1.0 - (min - self.high).min(5) as f64 * self.adjust
         } else {
@@ -169,8 +179,8 @@ impl InputClock {
 /// A short history of snapshots by tick (see `SnapshotBuffer` in interpolation.ts).
 #[derive(Clone, Debug, Default)]
 pub struct SnapshotBuffer {
-    samples: VecDeque<(u64, Vec<f64>)>,
-    drawn_tick: Option<u64>,
+    samples: VecDeque<(i64, Vec<f64>)>,
+    drawn_tick: Option<i64>,
 }
 
 const BUFFER_CAPACITY: usize = 32;
@@ -182,7 +192,7 @@ impl SnapshotBuffer {
     }
 
     /// Adds a snapshot; false when it was dropped (duplicate or too late).
-    pub fn push(&mut self, tick: u64, values: Vec<f64>) -> bool {
+    pub fn push(&mut self, tick: i64, values: Vec<f64>) -> bool {
         if !self.samples.is_empty() && self.drawn_tick.is_some_and(|d| tick <= d) {
             return false;
         }
@@ -200,7 +210,7 @@ impl SnapshotBuffer {
         true
     }
 
-    pub fn newest_tick(&self) -> Option<u64> {
+    pub fn newest_tick(&self) -> Option<i64> {
         self.samples.back().map(|s| s.0)
     }
 
@@ -232,6 +242,17 @@ impl SnapshotBuffer {
     }
 }
 
+/// Where a snapshot sits on its trial's timeline (see `timelineTick` in interpolation.ts):
+/// the world's tick while running, minus the ticks still to count in the countdown, None
+/// in the phases where the world's tick stands still.
+pub fn timeline_tick(phase: corral_protocol::Phase, tick: u64, phase_left_s: Option<f64>) -> Option<i64> {
+    match (phase, phase_left_s) {
+        (corral_protocol::Phase::Running, _) => Some(tick as i64),
+        (corral_protocol::Phase::Countdown, Some(left)) => Some(-(left / (TICK_MS / 1e3)).round() as i64),
+        _ => None,
+    }
+}
+
 /// Estimates the server's current tick from arrivals (see `TickClock`).
 #[derive(Clone, Debug, Default)]
 pub struct TickClock {
@@ -244,7 +265,7 @@ impl TickClock {
     }
 
     /// A snapshot of `tick` arrived at `now_ms`; returns how late it was, ticks.
-    pub fn observe(&mut self, tick: u64, now_ms: f64) -> f64 {
+    pub fn observe(&mut self, tick: i64, now_ms: f64) -> f64 {
         let o = tick as f64 - now_ms / TICK_MS;
         match self.offset {
             Some(off) if o <= off => {
@@ -367,7 +388,20 @@ mod tests {
             d.advance(1.0);
         }
         assert!((d.delay - 7.0).abs() < 1e-9);
+        // 50 input ticks a second at the room's rate, and one more at the start: the queue's
+        // cushion.
         let mut k = InputClock::default();
-        assert_eq!((0..=20).map(|i| k.due(i as f64 * 50.0)).sum::<u32>(), 51);
+        assert_eq!(k.due(0.0), 2);
+        assert_eq!((1..=20).map(|i| k.due(i as f64 * 50.0)).sum::<u32>(), 50);
+        // Warming up, an empty queue speeds the clock up after half a second (10 %), not
+        // after two (2 %); once the queue holds an input, the full window and 2 % again.
+        for i in 0..30 {
+            k.observe_queue(0, 1000.0 + i as f64 * 20.0);
+        }
+        assert!((k.rate - 1.1).abs() < 1e-9, "{}", k.rate);
+        for i in 30..60 {
+            k.observe_queue(1, 1000.0 + i as f64 * 20.0);
+        }
+        assert!(!k.warming && (k.rate - 1.0).abs() < 1e-9, "{}", k.rate);
     }
 }

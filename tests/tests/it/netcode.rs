@@ -250,8 +250,9 @@ async fn a_disconnect_during_the_countdown_resumes_what_was_left() {
 }
 
 /// Two bots in a human-human room through the harness (150 ms round trip, σ 14 ms each
-/// way) with the browser's netcode at 20 frames a second: the own herder is (almost)
-/// never corrected, the partner (almost) never drawn frozen, and every tick is logged.
+/// way) with the browser's netcode at 20 frames a second, measured from each trial's first
+/// running frame: the own herder is (almost) never corrected, the partner (almost) never
+/// drawn frozen, and every tick is logged.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn bots_through_the_harness_at_150_ms_are_not_corrected_and_see_the_partner_move() {
     let mut s = TestServer::start().await;
@@ -264,7 +265,7 @@ async fn bots_through_the_harness_at_150_ms_are_not_corrected_and_see_the_partne
         trials: None,
         fps: 20.0,
         link: corral_server::cli::netem::Conditions { delay_ms: 75.0, jitter_ms: 14.0, stall_prob: 0.0, stall_ms: 200.0 },
-        settle: 2.0,
+        settle: 0.0,
         policies: Vec::new(),
         admin: None,
     };
