@@ -158,7 +158,8 @@ impl InputClock {
         while self.window.front().is_some_and(|w| w.0 < now_ms - self.window_ms) {
             self.window.pop_front();
         }
-        let (span, adjust) = if self.warming { (self.window_ms * 0.25, self.adjust * 5.0) } else { (self.window_ms, self.adjust) };
+        let (span, adjust) =
+            if self.warming { (self.window_ms * 0.25, self.adjust * 5.0) } else { (self.window_ms, self.adjust) };
         if self.window.front().is_some_and(|w| w.0 > now_ms - span * 0.9) {
             return;
         }
