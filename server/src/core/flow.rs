@@ -527,6 +527,18 @@ mod tests {
     }
 
     #[test]
+    fn a_block_s_room_carries_the_study_s_attention_thresholds_and_pause_when_hidden() {
+        let text = crate::core::studies::SHIPPED[4].1.replace("trials = \"7-24\"", "trials = \"7-24\"\npause_when_hidden = true")
+            + "\n[attention]\nmax_idle_s = 8\n";
+        let s = StudyFile::parse("x.toml", &text).unwrap();
+        for (i, b) in s.blocks.iter().enumerate() {
+            let room = block_room(&s, i, "human-aa", &b.conditions.replace("{player}", "1"), &[7, 8]);
+            assert_eq!(room.pause_when_hidden, Some(b.trials == "7-24"), "{}", b.name);
+            assert_eq!(room.attention.as_ref().map(|a| a.max_idle_s), Some(8.0));
+        }
+    }
+
+    #[test]
     fn the_aa_partner_plays_the_sessions_policy_and_player_file() {
         let s = study(AA, &[("test", "paired")]);
         let k = (0..8).find(|&k| s.assignment(k).swap).expect("a swapped session");

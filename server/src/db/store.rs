@@ -376,13 +376,15 @@ async fn write_all(pool: &SqlitePool, batch: &[StoreCmd]) -> Result<u64> {
     let mut ticks: Vec<&TickRecord> = Vec::new();
     let mut n_ticks = 0;
     for cmd in batch {
+        // The batch's ticks go in together after its other rows: one chunk per trial and
+        // batch. (Flushed before each other row, as they were, the client samples and
+        // events of 100 rooms cut a batch's ticks into chunks of two ticks: 11.8 B per
+        // agent-tick in a 60-minute soak against 9.7 at 10 rooms.) A trial's row comes in
+        // an earlier command than its ticks, so it is there for them either way.
         if let StoreCmd::Tick(t) = cmd {
             ticks.push(t);
             continue;
         }
-        // Keep order: ticks gathered so far go in before the next other row.
-        n_ticks += insert_ticks(&mut tx, &ticks).await?;
-        ticks.clear();
         match cmd {
             StoreCmd::Room { id, kind, study_id, purpose, block, spec, seats, at } => {
                 sqlx::query(

@@ -187,8 +187,16 @@ async fn a_database_of_the_release_before_chunks_converts_and_exports_the_same()
         let then = fixture().join(name);
         // The codebook says more now (the precision); its tables are the same.
         let keep = |f: &String| !f.starts_with("codebook.");
-        let (a, b): (Vec<String>, Vec<String>) =
+        let (a, mut b): (Vec<String>, Vec<String>) =
             (files(&then).into_iter().filter(keep).collect(), files(&out).into_iter().filter(keep).collect());
+        // Tables added since that release (`attention`): in the export, with nothing from
+        // the old log.
+        let added = b.iter().position(|f| f.starts_with("attention.")).unwrap_or_else(|| panic!("{name}: attention is written"));
+        let f = b.remove(added);
+        if f.ends_with(".csv") {
+            let text = std::fs::read_to_string(out.join(&f)).unwrap();
+            assert_eq!(text.lines().count(), 1, "{name}/{f}: its header only");
+        }
         assert_eq!(a, b, "{name}: the same files");
         for f in &a {
             compare(f, &then.join(f), &out.join(f));

@@ -259,7 +259,8 @@ async fn bots_through_the_harness_at_150_ms_are_not_corrected_and_see_the_partne
     let args = corral_server::cli::bot::BotArgs {
         url: format!("ws://{}", s.addr),
         rooms: 1,
-        duration: 10.0,
+        // From the first running frame (the start-up's few starved ticks included) over 20 s.
+        duration: 20.0,
         kind: "human-human".into(),
         conditions: None,
         trials: None,
@@ -271,7 +272,7 @@ async fn bots_through_the_harness_at_150_ms_are_not_corrected_and_see_the_partne
     };
     let r = corral_server::cli::bot::measure(args, false).await.unwrap();
     assert!((140.0..260.0).contains(&r.rtt_p50_ms), "the harness adds the round trip: {r:?}");
-    assert!(r.frames_measured > 200, "{r:?}");
+    assert!(r.frames_measured > 500, "{r:?}");
     assert!(r.frames_corrected_over_1cm_pct < 1.0, "{r:?}");
     assert!(r.partner_frozen_pct < 1.0, "{r:?}");
     assert_eq!((r.missing_tick_rows, r.connection_errors), (0, 0), "{r:?}");
