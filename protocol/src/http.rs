@@ -151,6 +151,9 @@ pub struct SeatHealth {
     pub input_skipped: u64,
     /// Inputs queued after the latest tick.
     pub input_queue: usize,
+    /// How long before its tick's beat the input applied at the latest tick arrived, ms
+    /// (null: that tick applied none). The client keeps it a few ms above 0.
+    pub input_lead_ms: Option<f64>,
     /// An artificial seat's decision times, measured in the server (absent for humans).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[ts(optional)]

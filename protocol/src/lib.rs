@@ -25,7 +25,10 @@ pub mod http;
 pub mod snapshot;
 
 /// Version of this protocol, `major.minor`. Bump the major on any breaking change.
-pub const PROTOCOL_VERSION: &str = "2.1";
+pub const PROTOCOL_VERSION: &str = "3.0";
+
+/// `Snapshot.leads_us` of a seat whose tick applied no new input.
+pub const NO_LEAD: i32 = i32::MIN;
 
 /// Largest text frame a client may send, bytes; larger closes the connection (1008).
 pub const MAX_CLIENT_FRAME_BYTES: usize = 4096;
@@ -269,9 +272,14 @@ pub enum ServerMsg {
         /// stays: replaying the inputs after the ack on this state is exactly what the room
         /// will do.
         acks: Vec<u32>,
-        /// Per herder slot: inputs waiting in the room's queue after this tick (a client
-        /// keeps it shallow but not empty by running its input clock slightly ahead).
+        /// Per herder slot: inputs waiting in the room's queue after this tick.
         queued: Vec<u32>,
+        /// Per herder slot: how long before this tick's beat the input it applied reached
+        /// the room, in microseconds (negative: just after the beat, still in time), or
+        /// [`NO_LEAD`] when the tick applied no new input (the queue was empty: a
+        /// starvation, or no input yet this trial). A client steers its input clock's
+        /// phase by it, so its inputs arrive just in time (3.0 on).
+        leads_us: Vec<i32>,
         /// Herders, by slot.
         herders: Vec<HerderState>,
         /// TAs.
@@ -426,6 +434,9 @@ pub fn typescript() -> String {
     );
     out.push_str(&format!("export const PROTOCOL_VERSION = \"{PROTOCOL_VERSION}\";\n"));
     out.push_str(&format!("export const MAX_CLIENT_FRAME_BYTES = {MAX_CLIENT_FRAME_BYTES};\n"));
+    out.push_str(&format!(
+        "/** `Snapshot.leads_us` of a seat whose tick applied no new input. */\nexport const NO_LEAD = {NO_LEAD};\n"
+    ));
     out.push_str(&format!("export const MAX_CLIENT_MESSAGES_PER_S = {MAX_CLIENT_MESSAGES_PER_S};\n"));
     out.push_str("/** Held movement keys, bit flags: W = 1, A = 2, S = 4, D = 8. */\nexport type Keys = number;\n\n");
     for decl in [
@@ -487,8 +498,8 @@ mod tests {
 
     #[test]
     fn versions() {
-        assert!(compatible("2.0") && compatible("2.7"));
-        assert!(!compatible("1.1") && !compatible("3.0") && !compatible("") && !compatible("0.9"));
+        assert!(compatible("3.0") && compatible("3.7"));
+        assert!(!compatible("2.1") && !compatible("4.0") && !compatible("") && !compatible("0.9"));
     }
 
     /// `web-client/src/protocol/{file}` must be `want` (written first under `UPDATE_TS`).

@@ -1,7 +1,7 @@
 //! [`ServerMsg::Snapshot`] as a binary frame: the one message sent 50 times a second to
 //! every client. As JSON it was ~900 bytes for two herders and five cows, and encoding it
 //! was a third of a room's tick on the server (`perf` at 500 rooms, docs/scale.md); as
-//! binary it is 277 bytes and a copy. Every number keeps its exact value (f64), so a
+//! binary it is 297 bytes (two herders, five cows) and a copy. Every number keeps its exact value (f64), so a
 //! decoded snapshot equals the one encoded.
 //!
 //! Layout, little-endian (offsets in bytes):
@@ -10,7 +10,7 @@
 //! |---|---|---|
 //! | 0 | u8 | [`SNAPSHOT_FRAME`] (the frame kind; JSON text frames start with `{`) |
 //! | 1 | u8 | phase, as its index in [`PHASES`] |
-//! | 2 | u8 | seats (length of `acks` and `queued`) |
+//! | 2 | u8 | seats (length of `acks`, `queued` and `leads_us`) |
 //! | 3 | u8 | herders |
 //! | 4 | u8 | targets |
 //! | 5 | u8 | 1 when `phase_left_s` is present, else 0 |
@@ -18,21 +18,23 @@
 //! | 8 | f64 | tick |
 //! | 16 | f64 | phase_left_s (0 when absent) |
 //! | 24 | u32 | trial_index |
-//! | 28 | seats × (u32 ack, u32 queued) | |
+//! | 28 | seats × (u32 ack, u32 queued, i32 lead_us) | |
 //! | … | herders × 5 f64 (x, y, heading, vx, vy) | |
 //! | … | targets × (4 f64 x, y, vx, vy; u8 contained) | |
 //!
 //! The browser's decoder is generated from these constants ([`typescript`]), and a
 //! golden file written by this crate's tests is decoded by the web client's tests.
 
+#[cfg(test)]
+use crate::NO_LEAD;
 use crate::{DecodeError, HerderState, Phase, ServerMsg, TargetState};
 
 /// The first byte of a binary snapshot frame.
 pub const SNAPSHOT_FRAME: u8 = 1;
 /// Bytes before the seats.
 pub const HEADER_BYTES: usize = 28;
-/// Bytes per seat (ack, queued).
-pub const SEAT_BYTES: usize = 8;
+/// Bytes per seat (ack, queued, lead_us).
+pub const SEAT_BYTES: usize = 12;
 /// Bytes per herder.
 pub const HERDER_BYTES: usize = 40;
 /// Bytes per target.
@@ -48,10 +50,15 @@ fn phase_index(p: Phase) -> u8 {
 /// Encodes a snapshot. `None` for any other message, or one with more than 255 seats,
 /// herders or targets (none exists: conditions hold at most a handful).
 pub(crate) fn encode(msg: &ServerMsg) -> Option<Vec<u8>> {
-    let ServerMsg::Snapshot { tick, phase, trial_index, acks, queued, herders, targets, phase_left_s } = msg else {
+    let ServerMsg::Snapshot { tick, phase, trial_index, acks, queued, leads_us, herders, targets, phase_left_s } = msg else {
         return None;
     };
-    if acks.len() != queued.len() || acks.len() > 255 || herders.len() > 255 || targets.len() > 255 {
+    if acks.len() != queued.len()
+        || acks.len() != leads_us.len()
+        || acks.len() > 255
+        || herders.len() > 255
+        || targets.len() > 255
+    {
         return None;
     }
     let mut b =
@@ -69,9 +76,10 @@ pub(crate) fn encode(msg: &ServerMsg) -> Option<Vec<u8>> {
     b.extend_from_slice(&(*tick as f64).to_le_bytes());
     b.extend_from_slice(&phase_left_s.unwrap_or(0.0).to_le_bytes());
     b.extend_from_slice(&trial_index.to_le_bytes());
-    for (a, q) in acks.iter().zip(queued) {
+    for ((a, q), l) in acks.iter().zip(queued).zip(leads_us) {
         b.extend_from_slice(&a.to_le_bytes());
         b.extend_from_slice(&q.to_le_bytes());
+        b.extend_from_slice(&l.to_le_bytes());
     }
     for h in herders {
         for v in [h.x, h.y, h.heading, h.vx, h.vy] {
@@ -101,6 +109,9 @@ impl Reader<'_> {
     }
     fn u32(&mut self) -> Result<u32, DecodeError> {
         Ok(u32::from_le_bytes(self.take()?))
+    }
+    fn i32(&mut self) -> Result<i32, DecodeError> {
+        Ok(i32::from_le_bytes(self.take()?))
     }
     fn f64(&mut self) -> Result<f64, DecodeError> {
         Ok(f64::from_le_bytes(self.take()?))
@@ -132,9 +143,11 @@ pub(crate) fn decode(bytes: &[u8]) -> Result<ServerMsg, DecodeError> {
     let trial_index = r.u32()?;
     let mut acks = Vec::with_capacity(seats as usize);
     let mut queued = Vec::with_capacity(seats as usize);
+    let mut leads_us = Vec::with_capacity(seats as usize);
     for _ in 0..seats {
         acks.push(r.u32()?);
         queued.push(r.u32()?);
+        leads_us.push(r.i32()?);
     }
     let mut herders = Vec::with_capacity(n_herders as usize);
     for _ in 0..n_herders {
@@ -151,6 +164,7 @@ pub(crate) fn decode(bytes: &[u8]) -> Result<ServerMsg, DecodeError> {
         trial_index,
         acks,
         queued,
+        leads_us,
         herders,
         targets,
         phase_left_s: (has_left != 0).then_some(left),
@@ -175,11 +189,12 @@ export function decodeSnapshot(buf: ArrayBuffer): ServerMsg & {{ type: "snapshot
     throw new Error("malformed snapshot frame");
   }}
   const f = (at: number) => d.getFloat64(at, true);
-  const acks: number[] = [], queued: number[] = [];
+  const acks: number[] = [], queued: number[] = [], leads_us: number[] = [];
   let at = {HEADER_BYTES};
   for (let i = 0; i < seats; i++, at += {SEAT_BYTES}) {{
     acks.push(d.getUint32(at, true));
     queued.push(d.getUint32(at + 4, true));
+    leads_us.push(d.getInt32(at + 8, true));
   }}
   const herders: HerderState[] = [];
   for (let i = 0; i < nHerders; i++, at += {HERDER_BYTES}) {{
@@ -196,6 +211,7 @@ export function decodeSnapshot(buf: ArrayBuffer): ServerMsg & {{ type: "snapshot
     trial_index: d.getUint32(24, true),
     acks,
     queued,
+    leads_us,
     herders,
     targets,
     phase_left_s: d.getUint8(5) ? f(16) : null,
@@ -223,6 +239,7 @@ pub(crate) fn tests_samples() -> Vec<ServerMsg> {
             trial_index: 17,
             acks: vec![4_000_000_000, 0],
             queued: vec![2, 0],
+            leads_us: vec![-1_234, NO_LEAD],
             herders: vec![h(1.0), h(2.0)],
             targets: (0..5).map(|k| t(k as f64, k % 2 == 0)).collect(),
             phase_left_s: None,
@@ -233,6 +250,7 @@ pub(crate) fn tests_samples() -> Vec<ServerMsg> {
             trial_index: 0,
             acks: vec![0],
             queued: vec![0],
+            leads_us: vec![19_876],
             herders: vec![h(0.5)],
             targets: vec![],
             phase_left_s: Some(2.98),
@@ -255,7 +273,7 @@ mod tests {
             assert_eq!(decode(&b).unwrap(), m);
         }
         // Two herders and five cows: the size the module's doc states.
-        assert_eq!(encode(&samples()[0]).unwrap().len(), 289);
+        assert_eq!(encode(&samples()[0]).unwrap().len(), 297);
         assert_eq!(encode(&ServerMsg::Ping { server_time_ms: 1.0, last_rtt_ms: None }), None);
     }
 

@@ -124,7 +124,7 @@ function summarise(net) {
     partner_frozen_pct: +(100 * net.partnerFrozen.filter(Boolean).length / net.partnerFrozen.length).toFixed(2),
     longest_freeze_ms: Math.round(longest),
     delay_ticks: +net.delayTicks.toFixed(1),
-    min_queue: net.minQueue,
+    min_lead_ms: net.minLead === null ? null : +net.minLead.toFixed(1),
   };
 }
 

@@ -83,8 +83,10 @@ export interface NetTrace {
   partnerFrozen: boolean[];
   frameAt: number[];
   queue: number | null;
-  minQueue: number | null;
-  inputRate: number;
+  /** The input clock's smallest lead over its window, ms (how early our inputs arrive). */
+  minLead: number | null;
+  /** The lead it aims at, ms. */
+  margin: number;
   starvedSeen: number;
   reconnects: number;
   /** Interpolation delay now, ticks. */
@@ -120,7 +122,7 @@ export class Game {
   readonly state: GameState = {
     phase: "connecting", herder: null, trialIndex: 0, nTrials: 0, tick: 0, resumed: false, own: null, yaw: 0,
     targets: [], others: [], frameMs: [], lastOutcome: null, predictionErrorM: 0,
-    net: { corrections: [], partnerFrozen: [], frameAt: [], queue: null, minQueue: null, inputRate: 1, starvedSeen: 0, reconnects: 0, delayTicks: 2, bufferTicks: 0 },
+    net: { corrections: [], partnerFrozen: [], frameAt: [], queue: null, minLead: null, margin: 4, starvedSeen: 0, reconnects: 0, delayTicks: 2, bufferTicks: 0 },
   };
   onFinished: (reason: string | null) => void = () => {};
   /** The seat is gone for good (refused, or taken over by another connection). */
@@ -278,11 +280,11 @@ export class Game {
           if (m.phase === "running" && m.acks[me] > 0 && m.acks[me] === this.prevAck && m.tick === this.prevTick + 1) this.state.net.starvedSeen++;
           this.prevAck = m.acks[me];
           this.prevTick = m.tick;
-          if (m.phase === "running" && m.queued && this.inputClock) {
-            this.inputClock.observeQueue(m.queued[me], performance.now());
+          if (m.phase === "running" && this.inputClock) {
+            this.inputClock.observeLead(m.acks[me], m.leads_us[me], performance.now());
             this.state.net.queue = m.queued[me];
-            this.state.net.minQueue = this.inputClock.minQueue();
-            this.state.net.inputRate = this.inputClock.rate;
+            this.state.net.minLead = this.inputClock.minLead();
+            this.state.net.margin = this.inputClock.margin;
           }
         }
         this.renderHud();
@@ -319,6 +321,7 @@ export class Game {
     for (let i = 0; i < n; i++) {
       if (this.state.phase !== "running" || this.state.herder === null || !this.predictor) continue;
       const seq = this.conn.sendInput(this.keys, this.yaw);
+      this.inputClock?.sent(seq);
       this.predictor.applyLocal({ seq, keys: this.keys, yaw: this.yaw });
     }
   }
@@ -430,7 +433,7 @@ export class Game {
       `pred. err  ${(this.state.predictionErrorM * 100).toFixed(1)} cm\n` +
       `unacked    ${this.predictor?.unacknowledged() ?? 0}\n` +
       `interp.    ${this.state.net.delayTicks.toFixed(1)} ticks behind, ${this.state.net.bufferTicks.toFixed(1)} buffered\n` +
-      `queue      ${this.state.net.queue ?? "–"} (min ${this.state.net.minQueue ?? "–"}, input clock ×${this.state.net.inputRate.toFixed(2)})\n` +
+      `inputs     ${this.state.net.minLead === null ? "–" : this.state.net.minLead.toFixed(1) + " ms"} early at least (aim ${this.state.net.margin.toFixed(0)} ms), ${this.state.net.queue ?? "–"} queued\n` +
       `corrected  ${this.state.net.corrections.filter((c) => c > 0.01).length} of ${this.state.net.corrections.length} frames > 1 cm\n` +
       `starved    ${this.state.net.starvedSeen} ticks (our last input repeated)\n` +
       `reconnects ${this.state.net.reconnects}\n` +

@@ -6,7 +6,7 @@
 
 import { describe, expect, it } from "vitest";
 import { InputClock, KEY_D, KEY_W, Predictor, stepHerder, type Pose } from "./prediction";
-import type { FieldInfo } from "./protocol";
+import { NO_LEAD, type FieldInfo } from "./protocol";
 
 const field: FieldInfo = { half_width: 60, half_depth: 45, cz_radius: 4, dt: 0.02, human_speed: 5, herder_radius: 0.5 };
 const QUEUE_BOUND = 12;
@@ -43,8 +43,8 @@ class Link<T> {
   }
 }
 
-interface Input { seq: number; keys: number; yaw: number }
-interface Snap { pos: Pose; ack: number; queued: number }
+interface Input { seq: number; keys: number; yaw: number; at?: number }
+interface Snap { pos: Pose; ack: number; queued: number; leadUs: number }
 
 /** The room's side of one seat, as server/src/inputs.rs and room.rs do it. */
 class Room {
@@ -54,28 +54,30 @@ class Room {
   private lastSeq = 0;
   starved = 0;
   skipped = 0;
-  push(i: Input): void {
+  push(i: Input, at: number): void {
     if (i.seq <= this.lastSeq) return;
     this.lastSeq = i.seq;
-    this.queue.push(i);
+    this.queue.push({ ...i, at });
   }
-  tick(): Snap {
+  tick(beat: number): Snap {
     while (this.queue.length > QUEUE_BOUND + 1) {
       this.queue.shift();
       this.skipped++;
     }
     const next = this.queue.shift();
+    let leadUs = NO_LEAD;
     if (next) {
       this.current = next;
+      leadUs = Math.round((beat - next.at!) * 1000);
     } else if (this.current.seq > 0) {
       this.starved++;
     }
     this.pos = stepHerder(this.pos, this.current.keys, this.current.yaw, field);
-    return { pos: this.pos, ack: this.current.seq, queued: this.queue.length };
+    return { pos: this.pos, ack: this.current.seq, queued: this.queue.length, leadUs };
   }
 }
 
-interface Run { corrections: number[]; starved: number; skipped: number; maxQueue: number; inputDelayMs: number }
+interface Run { corrections: number[]; starved: number; skipped: number; maxQueue: number; inputDelayMs: number; inputDelayP99Ms: number }
 
 /** `seconds` of play: frames at `fps`, the room's ticks at 50 Hz (another phase), a link
  * each way. Returns the own-herder correction drawn in each frame after `warmupS`. */
@@ -98,11 +100,11 @@ function play(fps: number, oneWayMs: number, jitterMs: number, seconds: number, 
   let maxQueue = 0;
   let appliedSeq = 0;
   for (let t = 0; t < seconds * 1000; t += 0.5) {
+    for (const i of up.receive(t)) room.push(i, t);
     if (t >= nextTick) {
       nextTick += 20;
-      for (const i of up.receive(t)) room.push(i);
-      const s = room.tick();
-      if (s.ack !== appliedSeq && sentAt.has(s.ack)) delays.push(t - sentAt.get(s.ack)!);
+      const s = room.tick(t);
+      if (s.ack !== appliedSeq && sentAt.has(s.ack) && t > warmupS * 1000) delays.push(t - sentAt.get(s.ack)!);
       appliedSeq = s.ack;
       maxQueue = t > warmupS * 1000 ? Math.max(maxQueue, s.queued) : maxQueue;
       down.send(t, s);
@@ -112,7 +114,7 @@ function play(fps: number, oneWayMs: number, jitterMs: number, seconds: number, 
       for (const s of down.receive(t)) {
         pred.reconcile(s.pos, s.ack);
         frameCorrection = Math.max(frameCorrection, pred.lastError);
-        clock.observeQueue(s.queued, t);
+        clock.observeLead(s.ack, s.leadUs, t);
       }
       const n = clock.due(t);
       for (let k = 0; k < n; k++) {
@@ -121,6 +123,7 @@ function play(fps: number, oneWayMs: number, jitterMs: number, seconds: number, 
         const keys = phase === 0 ? KEY_W : phase === 1 ? KEY_W | KEY_D : 0;
         const input = { seq: ++seq, keys, yaw: t * 0.0011 };
         sentAt.set(seq, t);
+        clock.sent(seq);
         up.send(t, input);
         pred.applyLocal(input);
       }
@@ -129,7 +132,8 @@ function play(fps: number, oneWayMs: number, jitterMs: number, seconds: number, 
     }
   }
   delays.sort((a, b) => a - b);
-  return { corrections, starved: room.starved, skipped: room.skipped, maxQueue, inputDelayMs: delays[Math.floor(delays.length / 2)] };
+  const q = (p: number) => delays[Math.min(delays.length - 1, Math.floor(delays.length * p))];
+  return { corrections, starved: room.starved, skipped: room.skipped, maxQueue, inputDelayMs: q(0.5), inputDelayP99Ms: q(0.99) };
 }
 
 const over1cm = (c: number[]) => c.filter((x) => x > 0.01).length / c.length;
@@ -181,32 +185,78 @@ describe("prediction against a room that applies one input per tick", () => {
 });
 
 describe("InputClock", () => {
-  it("sends one input per 20 ms at any frame rate, caps a hitch, and speeds up on an empty queue", () => {
+  it("sends one input per 20 ms at any frame rate, one ahead at the start, and caps a hitch", () => {
     const c = new InputClock(20);
-    // One ahead at the start (the queue's cushion), then 50 a second.
     expect(c.due(0)).toBe(2);
     let n = 0;
     for (let t = 50; t <= 1000; t += 50) n += c.due(t);
     expect(n).toBe(50);
     expect(c.due(3000)).toBe(10); // a 2 s hitch is not caught up
-    for (let t = 3000; t <= 5200; t += 20) c.observeQueue(0, t);
-    expect(c.rate).toBeGreaterThan(1);
-    for (let t = 5200; t <= 7400; t += 20) c.observeQueue(4, t);
-    expect(c.rate).toBeLessThan(1);
-    for (let t = 7400; t <= 9600; t += 20) c.observeQueue(1 + (t % 40 === 0 ? 1 : 0), t);
-    expect(c.rate).toBe(1);
-    expect(c.warming).toBe(false);
   });
 
-  it("warming up, an empty queue speeds the clock up within half a second", () => {
+  /** Feeds `c` a lead per tick from `from` to `to` (ms): `lead(t)` in µs, acks counting on. */
+  function feed(c: InputClock, from: number, to: number, lead: (t: number) => number, seq = { n: 0 }): void {
+    for (let t = from; t < to; t += 20) {
+      c.sent(++seq.n);
+      c.observeLead(seq.n, lead(t), t);
+    }
+  }
+
+  it("moves its phase until the smallest lead is near the margin, and no further", () => {
     const c = new InputClock(20);
-    for (let t = 0; t <= 600; t += 20) c.observeQueue(0, t);
-    expect(c.rate).toBeCloseTo(1.1, 9); // 5 x 2 %, after 0.45 s of an empty queue
-    expect(c.warming).toBe(true);
-    for (let t = 620; t <= 1400; t += 20) c.observeQueue(1, t);
-    expect(c.warming).toBe(false);
-    expect(c.rate).toBe(1);
+    c.due(0);
+    // Inputs arriving 30–46 ms early (a queue's depth): the clock shifts later, 2 ms at most
+    // per snapshot, and the window's leads move with it, so it stops at the band.
+    const seq = { n: 0 };
+    feed(c, 0, 400, (t) => 30_000 + ((t / 20) % 5) * 4_000, seq);
+    const min = c.minLead()!;
+    expect(min).toBeGreaterThanOrEqual(c.margin - 2);
+    expect(min).toBeLessThanOrEqual(c.margin + 8);
+    expect(c.margin).toBe(4);
+    // Inputs arriving just after the beat (still applied): shifted earlier at once.
+    const before = c.due(400);
+    feed(c, 400, 420, () => -1_000, seq);
+    expect(c.minLead()!).toBeGreaterThan(-1);
+    expect(c.due(420) + before).toBeGreaterThanOrEqual(1);
+  });
+
+  it("a lead reported for an input sent before a shift counts at the present phase", () => {
+    const c = new InputClock(20);
+    c.due(0);
+    for (let s = 1; s <= 10; s++) c.sent(s); // ten in flight (a long round trip)
+    // The first five say 40 ms: from the fifth (a window's worth) the clock shifts later by
+    // 2 ms per snapshot, and the window's leads move with it.
+    for (let s = 1; s <= 5; s++) c.observeLead(s, 40_000, s * 20);
+    expect(c.minLead()!).toBeCloseTo(38, 6);
+    // The sixth, sent before that shift, says 39 ms: at the present phase that is 37 ms (the
+    // window's least, then shifted 2 ms more: 35), not 39 (which would leave 38, then 36).
+    c.observeLead(6, 39_000, 120);
+    expect(c.minLead()!).toBeCloseTo(35, 6);
+  });
+
+  it("a starvation widens the margin and shifts earlier; the margin narrows while nothing starves", () => {
+    const c = new InputClock(20);
+    c.due(0);
+    const seq = { n: 0 };
+    feed(c, 0, 200, () => 6_000, seq);
+    expect(c.margin).toBe(4);
+    // A stall: three starved ticks in a row (ack repeated, no lead).
+    for (let t = 200; t < 260; t += 20) c.observeLead(seq.n, NO_LEAD, t);
+    expect(c.margin).toBe(4 + 3 * 4);
+    expect(c.minLead()!).toBeLessThan(0);
+    // Nothing applied yet this trial (ack 0) says nothing.
+    const m = c.margin;
+    c.observeLead(0, NO_LEAD, 270);
+    expect(c.margin).toBe(m);
+    // 60 s of leads in the band: back to 4 ms, 1 ms per 10 s.
+    feed(c, 300, 60_300, () => 1000 * (c.margin + 3), seq);
+    expect(c.margin).toBe(10);
+    feed(c, 60_300, 200_000, () => 1000 * (c.margin + 3), seq);
+    expect(c.margin).toBe(4);
+    // A reset (a new trial) keeps the margin the link needed, and forgets the leads.
+    c.observeLead(seq.n, NO_LEAD, 200_020);
     c.reset();
-    expect(c.warming).toBe(true);
+    expect(c.margin).toBe(8);
+    expect(c.minLead()).toBeNull();
   });
 });

@@ -1,7 +1,7 @@
 // Client-side prediction of the participant's own herder, reconciled against the
 // server's acknowledged input (Snapshot.acks). Pure: no DOM, no clock.
 
-import type { FieldInfo } from "./protocol";
+import { NO_LEAD, type FieldInfo } from "./protocol";
 
 export const KEY_W = 1, KEY_A = 2, KEY_S = 4, KEY_D = 8;
 
@@ -29,83 +29,138 @@ export function stepHerder(p: Pose, keys: number, yaw: number, f: FieldInfo): Po
   };
 }
 
-/** The client's input clock (one input per room tick of `FieldInfo.dt`), run from the frame loop: how many input ticks are due
- * at a frame (a slow frame sends a burst; the room queues them and applies one per tick).
- * It runs slightly ahead of the room so the room's queue for this seat stays shallow but
- * never empty: on the room's report of the queue depth (`Snapshot.queued`) it speeds up
- * by `adjust` while the recent minimum depth is 0, slows down while it is above `high`
- * (by `adjust` per input above it, at most five times that).
+/** The client's input clock (one input per room tick of `FieldInfo.dt`), run from the frame
+ * loop: how many input ticks are due at a frame (a slow frame sends a burst; the room queues
+ * them and applies one per tick). It is phase-locked to the room: each snapshot says how long
+ * before its tick's beat the input it applied arrived (`Snapshot.leads_us`), and the clock
+ * moves its phase so the smallest lead over the last `windowMs` stays near a margin
+ * (`targetMs`): inputs arrive just before their tick, not a queue's depth of ticks early.
+ * A shift of s ms moves every later input's lead by s, so the window's leads are moved with
+ * it (and a lead reported for an input sent before a shift is moved by what came after):
+ * the window always describes the present phase, and the clock does not overshoot.
+ * A tick that applied no new input (a starvation) counts as a lead of −dt/4 (a run of them,
+ * a stall, as one) and widens the margin by `marginStepMs` per starved tick, up to two ticks
+ * (it narrows again by 1 ms per `marginDecayMs` without one), so the margin grows to what
+ * the link's jitter needs and no further.
  * Pure: the caller passes the time. */
 export class InputClock {
   private next: number | null = null;
-  private window: { at: number; depth: number }[] = [];
-  /** Input ticks per room tick (1 = the room's rate). */
-  rate = 1;
+  /** Recent leads, ms, as they would be at the present phase. */
+  private window: { at: number; lead: number }[] = [];
+  /** Phase shifts so far, ms (positive: inputs sent earlier). */
+  private shifted = 0;
+  /** Inputs sent and not yet acknowledged, with `shifted` when each was sent. */
+  private sentAt: { seq: number; shifted: number }[] = [];
+  private lastStarvedAt = -Infinity;
+  private lastDecayAt = -Infinity;
+  /** The margin aimed at now, ms (`targetMs` plus what starvations added). */
+  margin: number;
   constructor(
     /** The room's tick, ms (`FieldInfo.dt` × 1000, from the welcome). */
     private dtMs: number,
     /** Most input ticks one frame may send (a longer hitch is not caught up). */
     private maxBurst = 10,
-    /** The window the queue depth's minimum is taken over, ms. */
+    /** The window the leads' minimum is taken over, ms. */
     private windowMs = 2000,
-    /** Rate change while out of the band. */
-    private adjust = 0.02,
-    /** Slow down while the window's minimum depth is above this. */
-    private high = 2,
-  ) {}
-  /** From a reset until the queue first holds an input after a tick: the first frame sends
-   * one input ahead, and the rate follows a quarter of the window, five times as fast, so a
-   * trial's first second is not a run of starved ticks. */
-  warming = true;
+    /** The smallest lead aimed at, ms. */
+    private targetMs = 4,
+    /** No shift earlier while the window's minimum is at least this below the margin, ms. */
+    private lowMs = 2,
+    /** No shift later until the window's minimum is this far above the margin, ms. */
+    private highMs = 8,
+    /** Share of the error corrected per snapshot. */
+    private gain = 0.25,
+    /** Largest shift per snapshot, ms. */
+    private maxShiftMs = 2,
+    /** What each starvation adds to the margin, ms (up to three ticks). */
+    private marginStepMs = 4,
+    /** The margin narrows by 1 ms per this long without a starvation, ms. */
+    private marginDecayMs = 10000,
+  ) {
+    this.margin = targetMs;
+  }
 
-  /** Start again (a new trial, a reconnect). */
+  /** Start again (a new trial, a reconnect). The margin the link needed is kept. */
   reset(): void {
     this.next = null;
     this.window = [];
-    this.rate = 1;
-    this.warming = true;
+    this.sentAt = [];
+    this.shifted = 0;
   }
 
   /** Input ticks due at local time `nowMs`. */
   due(nowMs: number): number {
-    const step = this.dtMs / this.rate;
-    // The first input ticks go one ahead: the room's queue starts with a cushion.
-    if (this.next === null) this.next = nowMs - step;
+    // The first input ticks go one ahead: the room's queue starts with a cushion, which
+    // the leads then take back.
+    if (this.next === null) this.next = nowMs - this.dtMs;
     let n = 0;
     while (this.next <= nowMs && n < this.maxBurst) {
-      this.next += step;
+      this.next += this.dtMs;
       n++;
     }
-    if (this.next <= nowMs) this.next = nowMs + step; // a hitch: not caught up
+    if (this.next <= nowMs) this.next = nowMs + this.dtMs; // a hitch: not caught up
     return n;
+  }
+
+  /** Input `seq` was sent (call for each input of `due`). */
+  sent(seq: number): void {
+    this.sentAt.push({ seq, shifted: this.shifted });
+    if (this.sentAt.length > 256) this.sentAt.shift();
   }
 
   /** Fraction of the next input tick already elapsed at `nowMs` (for drawing). */
   fraction(nowMs: number): number {
     if (this.next === null) return 0;
-    const step = this.dtMs / this.rate;
-    return Math.min(1, Math.max(0, 1 - (this.next - nowMs) / step));
+    return Math.min(1, Math.max(0, 1 - (this.next - nowMs) / this.dtMs));
   }
 
-  /** The room's queue depth for this seat after a tick, seen at local time `nowMs`. */
-  observeQueue(depth: number, nowMs: number): void {
-    this.window.push({ at: nowMs, depth });
+  /** A running snapshot's `acks[me]` and `leads_us[me]` (`NO_LEAD`: no new input applied),
+   * seen at local time `nowMs`. */
+  observeLead(ack: number, leadUs: number, nowMs: number): void {
+    if (ack === 0) return; // nothing of this trial applied yet
+    let lead: number;
+    if (leadUs === NO_LEAD) {
+      // A run of starved ticks (a stall) is one late input for the phase, and every tick
+      // of it widens the margin.
+      const inRun = nowMs - this.lastStarvedAt <= 1.5 * this.dtMs;
+      this.margin = Math.min(this.margin + this.marginStepMs, 2 * this.dtMs);
+      this.lastStarvedAt = nowMs;
+      if (inRun) return;
+      lead = -this.dtMs / 4;
+    } else {
+      let at = this.shifted;
+      while (this.sentAt.length && this.sentAt[0].seq <= ack) {
+        const s = this.sentAt.shift()!;
+        if (s.seq === ack) at = s.shifted;
+      }
+      lead = leadUs / 1000 + (this.shifted - at);
+    }
+    // The margin narrows back while nothing starves.
+    const quiet = nowMs - Math.max(this.lastStarvedAt, this.lastDecayAt);
+    if (quiet >= this.marginDecayMs) {
+      this.margin = Math.max(this.targetMs, this.margin - 1);
+      this.lastDecayAt = nowMs;
+    }
+    this.window.push({ at: nowMs, lead });
     while (this.window.length && this.window[0].at < nowMs - this.windowMs) this.window.shift();
-    const span = this.warming ? this.windowMs * 0.25 : this.windowMs;
-    const adjust = this.warming ? this.adjust * 5 : this.adjust;
-    if (this.window[0].at > nowMs - span * 0.9) return; // not a full window yet
-    let min = Infinity;
-    for (const w of this.window) if (w.at >= nowMs - span) min = Math.min(min, w.depth);
-    if (this.warming && min >= 1) this.warming = false;
-    // Slower the deeper the queue (a stall's burst drains in seconds, not tens of them).
-    this.rate = min < 1 ? 1 + adjust : min > this.high ? 1 - Math.min(5, min - this.high) * adjust : 1;
+    // A few leads first (a frame rate's pattern repeats within 5 ticks), except after a starvation.
+    if (this.window.length < 5 && leadUs !== NO_LEAD) return;
+    const min = this.minLead()!;
+    let error = 0;
+    if (min < this.margin - this.lowMs) error = this.margin - min;
+    else if (min > this.margin + this.highMs) error = this.margin - min;
+    if (error === 0) return;
+    const shift = Math.max(-this.maxShiftMs, Math.min(this.maxShiftMs, this.gain * error));
+    if (this.next !== null) this.next -= shift;
+    this.shifted += shift;
+    for (const w of this.window) w.lead += shift;
   }
 
-  /** The recent minimum queue depth the rate follows. */
-  minQueue(): number | null {
+  /** The smallest lead over the window, ms, at the present phase (null: none yet). */
+  minLead(): number | null {
     if (!this.window.length) return null;
     let min = Infinity;
-    for (const w of this.window) min = Math.min(min, w.depth);
+    for (const w of this.window) min = Math.min(min, w.lead);
     return min;
   }
 }

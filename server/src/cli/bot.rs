@@ -266,6 +266,7 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
                             break;
                         }
                         p.apply_local(netcode::PendingInput { seq, keys: steer.0, yaw: steer.1 });
+                        c.input_clock.sent(seq);
                         c.sent.push_back((seq, now));
                         counters.inputs.fetch_add(1, Ordering::Relaxed);
                     }
@@ -309,7 +310,7 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
                 }
             }
             Ok(ServerMsg::TrialEnd { .. }) => report.trials_ended += 1,
-            Ok(ServerMsg::Snapshot { tick, phase, herders, targets, acks, queued, phase_left_s, .. }) => {
+            Ok(ServerMsg::Snapshot { tick, phase, herders, targets, acks, leads_us, phase_left_s, .. }) => {
                 counters.snapshots.fetch_add(1, Ordering::Relaxed);
                 let now = now_ms();
                 let was_running = running;
@@ -336,8 +337,8 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
                     }
                     if running {
                         steer = ctrl.control(tick, &herders, &targets, me);
-                        if let Some(&q) = queued.get(me) {
-                            c.input_clock.observe_queue(q, now);
+                        if let Some(&lead) = leads_us.get(me) {
+                            c.input_clock.observe_lead(acks[me], lead, now);
                         }
                         let ack = acks[me];
                         if ack != c.last_ack {

@@ -4,7 +4,7 @@
 //! `SnapshotBuffer`, `TickClock`, `AdaptiveDelay`). Keep the two in step: the same
 //! names, the same numbers. Pure: callers pass the time.
 
-use corral_protocol::FieldInfo;
+use corral_protocol::{FieldInfo, NO_LEAD};
 use corral_sim::TICK_MS;
 use std::collections::VecDeque;
 
@@ -95,23 +95,31 @@ impl Predictor {
     }
 }
 
-/// The 50 Hz input clock run from the frame loop, slightly ahead of the room so its
-/// queue for this seat stays shallow but never empty (see `InputClock` in prediction.ts).
+/// The 50 Hz input clock run from the frame loop, phase-locked to the room by the leads
+/// its snapshots report (see `InputClock` in prediction.ts: the same rule, the same numbers).
 #[derive(Clone, Debug)]
 pub struct InputClock {
     next: Option<f64>,
-    window: VecDeque<(f64, u32)>,
-    /// Input ticks per room tick.
-    pub rate: f64,
+    /// Recent leads (at, lead ms), as they would be at the present phase.
+    window: VecDeque<(f64, f64)>,
+    /// Phase shifts so far, ms (positive: inputs sent earlier).
+    shifted: f64,
+    /// Inputs sent and not yet acknowledged, with `shifted` when each was sent.
+    sent_at: VecDeque<(u32, f64)>,
+    last_starved_at: f64,
+    last_decay_at: f64,
+    /// The margin aimed at now, ms.
+    pub margin: f64,
     dt_ms: f64,
     max_burst: u32,
     window_ms: f64,
-    adjust: f64,
-    high: u32,
-    /// From a reset until the queue first holds an input after a tick: the first frame
-    /// sends one input ahead, and the rate follows a quarter of the window, five times as
-    /// fast, so a trial's first second is not a run of starved ticks.
-    warming: bool,
+    target_ms: f64,
+    low_ms: f64,
+    high_ms: f64,
+    gain: f64,
+    max_shift_ms: f64,
+    margin_step_ms: f64,
+    margin_decay_ms: f64,
 }
 
 impl Default for InputClock {
@@ -119,27 +127,39 @@ impl Default for InputClock {
         Self {
             next: None,
             window: VecDeque::new(),
-            rate: 1.0,
+            shifted: 0.0,
+            sent_at: VecDeque::new(),
+            last_starved_at: f64::NEG_INFINITY,
+            last_decay_at: f64::NEG_INFINITY,
+            margin: 4.0,
             dt_ms: TICK_MS,
             max_burst: 10,
             window_ms: 2000.0,
-            adjust: 0.02,
-            high: 2,
-            warming: true,
+            target_ms: 4.0,
+            low_ms: 2.0,
+            high_ms: 8.0,
+            gain: 0.25,
+            max_shift_ms: 2.0,
+            margin_step_ms: 4.0,
+            margin_decay_ms: 10_000.0,
         }
     }
 }
 
 impl InputClock {
-    /// Start again (a new trial, a reconnect).
+    /// Start again (a new trial, a reconnect). The margin the link needed is kept.
     pub fn reset(&mut self) {
-        *self = Self::default();
+        self.next = None;
+        self.window.clear();
+        self.sent_at.clear();
+        self.shifted = 0.0;
     }
 
     /// Input ticks due at local time `now_ms`.
     pub fn due(&mut self, now_ms: f64) -> u32 {
-        let step = self.dt_ms / self.rate;
-        // The first input ticks go one ahead: the room's queue starts with a cushion.
+        let step = self.dt_ms;
+        // The first input ticks go one ahead: the room's queue starts with a cushion, which
+        // the leads then take back.
         let next = self.next.get_or_insert(now_ms - step);
         let mut n = 0;
         while *next <= now_ms && n < self.max_burst {
@@ -152,28 +172,72 @@ impl InputClock {
         n
     }
 
-    /// The room's queue depth for this seat after a tick, seen at `now_ms`.
-    pub fn observe_queue(&mut self, depth: u32, now_ms: f64) {
-        self.window.push_back((now_ms, depth));
+    /// Input `seq` was sent (call for each input of `due`).
+    pub fn sent(&mut self, seq: u32) {
+        self.sent_at.push_back((seq, self.shifted));
+        if self.sent_at.len() > 256 {
+            self.sent_at.pop_front();
+        }
+    }
+
+    /// A running snapshot's `acks[me]` and `leads_us[me]` ([`NO_LEAD`]: no new input
+    /// applied), seen at `now_ms`.
+    pub fn observe_lead(&mut self, ack: u32, lead_us: i32, now_ms: f64) {
+        if ack == 0 {
+            return;
+        }
+        let lead = if lead_us == NO_LEAD {
+            // A run of starved ticks (a stall) is one late input for the phase, and every
+            // tick of it widens the margin.
+            let in_run = now_ms - self.last_starved_at <= 1.5 * self.dt_ms;
+            self.margin = (self.margin + self.margin_step_ms).min(2.0 * self.dt_ms);
+            self.last_starved_at = now_ms;
+            if in_run {
+                return;
+            }
+            -self.dt_ms / 4.0
+        } else {
+            let mut at = self.shifted;
+            while let Some(&(seq, shifted)) = self.sent_at.front() {
+                if seq > ack {
+                    break;
+                }
+                self.sent_at.pop_front();
+                if seq == ack {
+                    at = shifted;
+                }
+            }
+            lead_us as f64 / 1000.0 + (self.shifted - at)
+        };
+        if now_ms - self.last_starved_at.max(self.last_decay_at) >= self.margin_decay_ms {
+            self.margin = (self.margin - 1.0).max(self.target_ms);
+            self.last_decay_at = now_ms;
+        }
+        self.window.push_back((now_ms, lead));
         while self.window.front().is_some_and(|w| w.0 < now_ms - self.window_ms) {
             self.window.pop_front();
         }
-        let (span, adjust) =
-            if self.warming { (self.window_ms * 0.25, self.adjust * 5.0) } else { (self.window_ms, self.adjust) };
-        if self.window.front().is_some_and(|w| w.0 > now_ms - span * 0.9) {
+        if self.window.len() < 5 && lead_us != NO_LEAD {
             return;
         }
-        let min = self.window.iter().filter(|w| w.0 >= now_ms - span).map(|w| w.1).min().unwrap_or(0);
-        if self.warming && min >= 1 {
-            self.warming = false;
+        let min = self.min_lead().unwrap_or(lead);
+        let error = if min < self.margin - self.low_ms || min > self.margin + self.high_ms { self.margin - min } else { 0.0 };
+        if error == 0.0 {
+            return;
         }
-        self.rate = if min < 1 {
-            1.0 + adjust
-        } else if min > self.high {
-            1.0 - (min - self.high).min(5) as f64 * self.adjust
-        } else {
-            1.0
-        };
+        let shift = (self.gain * error).clamp(-self.max_shift_ms, self.max_shift_ms);
+        if let Some(next) = self.next.as_mut() {
+            *next -= shift;
+        }
+        self.shifted += shift;
+        for w in &mut self.window {
+            w.1 += shift;
+        }
+    }
+
+    /// The smallest lead over the window, ms, at the present phase.
+    pub fn min_lead(&self) -> Option<f64> {
+        self.window.iter().map(|w| w.1).reduce(f64::min)
     }
 }
 
@@ -394,15 +458,23 @@ mod tests {
         let mut k = InputClock::default();
         assert_eq!(k.due(0.0), 2);
         assert_eq!((1..=20).map(|i| k.due(i as f64 * 50.0)).sum::<u32>(), 50);
-        // Warming up, an empty queue speeds the clock up after half a second (10 %), not
-        // after two (2 %); once the queue holds an input, the full window and 2 % again.
-        for i in 0..30 {
-            k.observe_queue(0, 1000.0 + i as f64 * 20.0);
+        // Leads of 30–46 ms (a queue's depth): shifted later until the least is in the band,
+        // the window's leads moving with each shift.
+        let mut seq = 0;
+        for i in 0..20 {
+            seq += 1;
+            k.sent(seq);
+            k.observe_lead(seq, 30_000 + (i % 5) * 4_000, 1000.0 + i as f64 * 20.0);
         }
-        assert!((k.rate - 1.1).abs() < 1e-9, "{}", k.rate);
-        for i in 30..60 {
-            k.observe_queue(1, 1000.0 + i as f64 * 20.0);
+        let min = k.min_lead().unwrap();
+        assert!((2.0..=12.0).contains(&min), "{min}");
+        // A stall: three starved ticks widen the margin by 4 ms each and shift earlier once.
+        for i in 20..23 {
+            k.observe_lead(seq, NO_LEAD, 1000.0 + i as f64 * 20.0);
         }
-        assert!(!k.warming && (k.rate - 1.0).abs() < 1e-9, "{}", k.rate);
+        assert_eq!(k.margin, 16.0);
+        assert!(k.min_lead().unwrap() < 0.0);
+        k.reset();
+        assert_eq!((k.margin, k.min_lead()), (16.0, None));
     }
 }

@@ -479,7 +479,7 @@ async fn run_seat<S: Socket<E>, E>(socket: &mut S, app: &Arc<App>, seat: &Seat, 
                             if !yaw.is_finite() {
                                 app.metrics.client_errors.inc();
                                 let _ = send(socket, error(ErrorCode::Malformed, "yaw must be a finite number", false)).await;
-                            } else if room.cmds.try_send(RoomCmd::Input { herder, conn: seat.conn, seq, keys, yaw }).is_err() {
+                            } else if room.cmds.try_send(RoomCmd::Input { herder, conn: seat.conn, seq, keys, yaw, at: Instant::now() }).is_err() {
                                 app.metrics.client_errors.inc();
                             }
                         }

@@ -51,6 +51,7 @@ impl RoomHealth {
                     input_starved: 0,
                     input_skipped: 0,
                     input_queue: 0,
+                    input_lead_ms: None,
                     decisions: None,
                 })
                 .collect(),
@@ -110,11 +111,12 @@ impl RoomHealth {
     }
 
     /// Seat `h`'s input counters after a tick.
-    pub fn seat_inputs(&mut self, h: usize, starved: u64, skipped: u64, queue: usize) {
+    pub fn seat_inputs(&mut self, h: usize, starved: u64, skipped: u64, queue: usize, lead_us: i32) {
         if let Some(s) = self.seats.get_mut(h) {
             s.input_starved = starved;
             s.input_skipped = skipped;
             s.input_queue = queue;
+            s.input_lead_ms = (lead_us != corral_protocol::NO_LEAD).then(|| lead_us as f64 / 1000.0);
         }
     }
 

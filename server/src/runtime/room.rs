@@ -29,8 +29,8 @@ pub enum RoomCmd {
     Join { herder: Option<u32>, conn: u64, reply: oneshot::Sender<JoinReply> },
     /// Connection `conn` ended.
     Leave { herder: Option<u32>, conn: u64 },
-    /// A participant's input, from connection `conn`.
-    Input { herder: u32, conn: u64, seq: u32, keys: u8, yaw: f64 },
+    /// A participant's input, from connection `conn`, read from its socket `at`.
+    Input { herder: u32, conn: u64, seq: u32, keys: u8, yaw: f64, at: Instant },
     /// A participant's page was hidden or shown again.
     Visibility { herder: u32, conn: u64, hidden: bool },
     /// A participant's attention report for the trial that just ended (already checked by
@@ -130,6 +130,7 @@ pub fn spawn(id: i64, spec: RoomSpec, env: RoomEnv) -> (RoomHandle, tokio::task:
         hidden: vec![false; n],
         last_ended: None,
         watchers: 0,
+        beat: Instant::now(),
         done: done_tx,
     };
     let task = runtime.spawn(room.run());
@@ -172,6 +173,8 @@ struct Room {
     last_ended: Option<(u32, i64, Vec<bool>)>,
     /// Spectators connected.
     watchers: usize,
+    /// When the beat of the tick being run was due (inputs' leads are measured from it).
+    beat: Instant,
     done: watch::Sender<bool>,
 }
 
@@ -211,6 +214,7 @@ impl Room {
                 let late = Instant::now().saturating_duration_since(clock.deadline(k));
                 self.env.metrics.tick_lateness.observe(late.as_secs_f64());
                 self.health.lock().unwrap().record_lateness(late);
+                self.beat = clock.deadline(k);
                 self.tick();
                 self.env.metrics.ticks.inc();
                 if self.machine.phase() == Phase::Finished {
@@ -226,9 +230,9 @@ impl Room {
     fn drain_commands(&mut self) {
         while let Ok(cmd) = self.cmds.try_recv() {
             match cmd {
-                RoomCmd::Input { herder, conn, seq, keys, yaw } => {
+                RoomCmd::Input { herder, conn, seq, keys, yaw, at } => {
                     if self.conns.get(herder as usize).is_some_and(|c| *c == Some(conn)) {
-                        queue_input(&mut self.inputs, herder, seq, keys, yaw);
+                        queue_input(&mut self.inputs, herder, seq, keys, yaw, at);
                     }
                 }
                 RoomCmd::Join { herder, conn, reply } => self.join(herder, conn, reply),
@@ -534,7 +538,7 @@ impl Room {
         // Exactly one input per seat per tick: the next queued, or the last again.
         let mut health = self.health.lock().unwrap();
         for (h, seat) in self.inputs.iter_mut().enumerate() {
-            let (input, skipped) = seat.next_tick();
+            let (input, skipped) = seat.next_tick(self.beat);
             trial.world.set_input(h, input);
             if seat.was_starved() {
                 self.env.metrics.input_starved.inc();
@@ -542,7 +546,7 @@ impl Room {
             if skipped > 0 {
                 self.env.metrics.input_skipped.inc_by(skipped);
             }
-            health.seat_inputs(h, seat.starved, seat.skipped, seat.depth());
+            health.seat_inputs(h, seat.starved, seat.skipped, seat.depth(), seat.lead_us());
         }
         drop(health);
         let outcome = trial.world.step();
@@ -724,6 +728,7 @@ impl Room {
             trial_index: self.machine.run_pos() as u32,
             acks: self.inputs.iter().map(SeatInputs::ack).collect(),
             queued: self.inputs.iter().map(|s| s.depth() as u32).collect(),
+            leads_us: self.inputs.iter().map(SeatInputs::lead_us).collect(),
             herders: w
                 .herders()
                 .iter()
@@ -765,11 +770,12 @@ impl Room {
     }
 }
 
-/// The room's input path: a client's input for `herder`, queued for the coming ticks if
-/// it is for a seat of the room, newer than every one before and finite (only the four
-/// movement bits are kept). Returns whether it was queued. Anything else is dropped.
-pub fn queue_input(inputs: &mut [SeatInputs], herder: u32, seq: u32, keys: u8, yaw: f64) -> bool {
-    inputs.get_mut(herder as usize).is_some_and(|s| s.push(seq, keys, yaw))
+/// The room's input path: a client's input for `herder` (read `at`), queued for the
+/// coming ticks if it is for a seat of the room, newer than every one before and finite
+/// (only the four movement bits are kept). Returns whether it was queued. Anything else
+/// is dropped.
+pub fn queue_input(inputs: &mut [SeatInputs], herder: u32, seq: u32, keys: u8, yaw: f64, at: Instant) -> bool {
+    inputs.get_mut(herder as usize).is_some_and(|s| s.push(seq, keys, yaw, at))
 }
 
 /// The field as clients need it.

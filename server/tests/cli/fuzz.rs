@@ -91,14 +91,14 @@ proptest! {
             let text = ClientMsg::Input { seq, keys, yaw }.encode();
             if let Ok(ClientMsg::Input { seq, keys, yaw }) = ClientMsg::decode(&text) {
                 let before: Vec<u32> = inputs.iter().map(|s| s.next_seq()).collect();
-                if queue_input(&mut inputs, herder, seq, keys, yaw) {
+                if queue_input(&mut inputs, herder, seq, keys, yaw, std::time::Instant::now()) {
                     prop_assert!(yaw.is_finite() && (herder as usize) < 2 && seq >= before[herder as usize]);
                     queued[herder as usize].push(seq);
                 }
             }
             for (h, seat) in inputs.iter_mut().enumerate() {
                 let ack = seat.ack();
-                let (i, _) = seat.next_tick();
+                let (i, _) = seat.next_tick(std::time::Instant::now());
                 prop_assert!(i.keys <= 0x0f && i.yaw.is_finite());
                 prop_assert!(seat.ack() >= ack && (seat.ack() == 0 || queued[h].contains(&seat.ack())));
                 w.set_input(h, i);

@@ -25,7 +25,10 @@ async fn input(c: &mut Client, seq: u32, keys: u8, yaw: f64) {
 
 /// A burst of inputs (a slow frame) is applied one per tick, each acked at the tick that
 /// applied it: the position at ack k is exactly k ticks of motion. When the queue runs
-/// dry the last input is repeated (a starvation, counted) and the ack stays.
+/// dry the last input is repeated (a starvation, counted) and the ack stays. Each tick's
+/// lead says how long before its beat the input it applied arrived: the burst arrived at
+/// once, so each lead is one tick (20 ms) longer than the one before; a starved tick has
+/// none.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_burst_of_inputs_is_applied_one_per_tick_with_exact_acks() {
     let mut s = TestServer::start().await;
@@ -40,29 +43,36 @@ async fn a_burst_of_inputs_is_applied_one_per_tick_with_exact_acks() {
     let mut seen = Vec::new();
     let mut last_tick = 0;
     while seen.len() < 12 {
-        if let Some(ServerMsg::Snapshot { tick, acks, herders, queued, .. }) = c.next_msg().await {
+        if let Some(ServerMsg::Snapshot { tick, acks, herders, queued, leads_us, .. }) = c.next_msg().await {
             if acks[0] == 0 {
                 continue;
             }
             assert!(last_tick == 0 || tick == last_tick + 1, "consecutive ticks");
             last_tick = tick;
-            seen.push((acks[0], herders[0].x - x0, queued[0]));
+            seen.push((acks[0], herders[0].x - x0, queued[0], leads_us[0]));
         }
     }
-    for (k, (ack, dx, queued)) in seen.iter().enumerate() {
+    for (k, (ack, dx, queued, lead)) in seen.iter().enumerate() {
         let ticks = k as f64 + 1.0;
         assert!((dx - 0.1 * ticks).abs() < 1e-9, "tick {k}: moved {dx} m, expected {}", 0.1 * ticks);
         if k < 8 {
             assert_eq!(*ack as usize, k + 1, "the ack names the input applied at that tick: {seen:?}");
             // After the first tick the whole burst has arrived: the rest wait their turn.
             assert!(k == 0 || *queued as usize == 7 - k, "queued {queued} after tick {k}");
+            assert!(k > 0 || (-10_000..20_000).contains(lead), "the first arrived within a tick of its beat: {seen:?}");
+            if k > 0 {
+                let step = lead - seen[k - 1].3;
+                assert!((15_000..=25_000).contains(&step), "a tick longer than the one before: {seen:?}");
+            }
         } else {
             assert_eq!(*ack, 8, "starved: the last input is repeated, the ack stays");
+            assert_eq!(*lead, corral_protocol::NO_LEAD, "a starved tick applied nothing new: {seen:?}");
         }
     }
     let health: serde_json::Value = reqwest::get(s.http(&format!("/api/rooms/{id}"))).await.unwrap().json().await.unwrap();
     assert!(health["seats"][0]["input_starved"].as_u64().unwrap() >= 4, "{health}");
     assert_eq!(health["seats"][0]["input_skipped"], 0);
+    assert!(health["seats"][0]["input_lead_ms"].is_null(), "the latest tick was starved: {health}");
     let m = reqwest::get(s.http("/metrics")).await.unwrap().text().await.unwrap();
     let starved: f64 = m
         .lines()

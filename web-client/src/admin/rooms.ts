@@ -18,13 +18,22 @@ export function aaSeat(d: DecisionHealth | undefined): string {
   return `AA <span title="decision p50 / p99: ${d.decisions} timed of ${d.calls} calls">${us(d.p50_us)} / ${us(d.p99_us)} µs</span>${plan}`;
 }
 
+/** A human seat: connected, its round trip, how early its inputs reach the room (the lead of
+ * the input applied at the latest tick) and the ticks that found its queue empty. */
+function humanSeat(s: AdminRoom["seats"][number]): string {
+  const rtt = s.rtt_ms === null ? "" : ` ${s.rtt_ms.toFixed(1)} ms`;
+  const lead = s.input_lead_ms === null ? "" : ` <span title="input lead: how long before its tick the latest input arrived">lead ${s.input_lead_ms.toFixed(1)} ms</span>`;
+  const starved = s.input_starved > 0 ? ` <span title="ticks that found the input queue empty">${s.input_starved} starved</span>` : "";
+  return `${s.connected ? "●" : "○"}${rtt}${lead}${starved}`;
+}
+
 /** The rooms table, as HTML. */
 export function roomsTable(rooms: AdminRoom[]): string {
   const ms = (v: number) => v.toFixed(2);
-  return `<table class="rooms"><tr><th>room</th><th>kind</th><th>phase</th><th>trial</th><th>tick lateness p50 / p99 / max (ms)</th><th>seats (RTT; AA decision p50 / p99)</th><th></th></tr>
+  return `<table class="rooms"><tr><th>room</th><th>kind</th><th>phase</th><th>trial</th><th>tick lateness p50 / p99 / max (ms)</th><th>seats (RTT, input lead, starved ticks; AA decision p50 / p99)</th><th></th></tr>
       ${rooms.map((r) => `<tr data-room="${r.room_id}"><td>${r.room_id}</td><td>${esc(r.kind)}</td><td>${esc(r.phase)}${r.end_reason ? ` (${esc(r.end_reason)})` : ""}</td><td>${r.finished ? `${r.n_trials} / ${r.n_trials}` : `${Math.min(r.trial_index + 1, r.n_trials)} / ${r.n_trials}`}</td>
         <td>${ms(r.lateness.p50_ms)} / ${ms(r.lateness.p99_ms)} / ${ms(r.lateness.max_ms)}</td>
-        <td>${r.seats.map((s) => `${s.kind === "human" ? `${s.connected ? "●" : "○"} ${s.rtt_ms === null ? "" : s.rtt_ms.toFixed(1) + " ms"}` : aaSeat(s.decisions)}`).join(", ")}</td>
+        <td>${r.seats.map((s) => (s.kind === "human" ? humanSeat(s) : aaSeat(s.decisions))).join(", ")}</td>
         <td>${r.finished ? "" : `<button class="watch" data-token="${esc(r.spectator_token)}">watch</button>`}</td></tr>`).join("")}</table>`;
 }
 

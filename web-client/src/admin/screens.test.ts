@@ -77,11 +77,14 @@ describe("rooms, models and replay screens", () => {
     const room: AdminRoom = {
       room_id: 3, kind: EVIL, phase: "running", trial_index: 0, n_trials: 2, finished: false, end_reason: EVIL,
       lateness: { p50_ms: 0.05, p99_ms: 0.1, max_ms: 1.25, ticks: 100 }, trials: [], spectator_token: `"${EVIL}`,
-      seats: [{ herder: 0, kind: "human", connected: true, joins: 1, rtt_ms: 12.34, offset_ms: 0, input_starved: 0, input_skipped: 0, input_queue: 1 }],
+      seats: [{ herder: 0, kind: "human", connected: true, joins: 1, rtt_ms: 12.34, offset_ms: 0, input_starved: 3, input_skipped: 0, input_queue: 1, input_lead_ms: 4.25 }],
     };
     const html = roomsTable([room]);
     inert(html);
     expect(html).toContain("● 12.3 ms");
+    expect(html).toContain("lead 4.3 ms</span>");
+    expect(html).toContain("3 starved</span>");
+    expect(roomsTable([{ ...room, seats: [{ ...room.seats[0], input_lead_ms: null, input_starved: 0 }] }])).not.toMatch(/lead \d|starved<\/span>/);
     expect(html).toContain("0.05 / 0.10 / 1.25");
     // Each AA seat shows its decision times, and `plan` its plans, late ones marked.
     const seat = room.seats[0];

@@ -103,6 +103,11 @@ input_skipped: number,
  */
 input_queue: number, 
 /**
+ * How long before its tick's beat the input applied at the latest tick arrived, ms
+ * (null: that tick applied none). The client keeps it a few ms above 0.
+ */
+input_lead_ms: number | null, 
+/**
  * An artificial seat's decision times, measured in the server (absent for humans).
  */
 decisions?: DecisionHealth, };

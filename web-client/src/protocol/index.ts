@@ -1,8 +1,10 @@
 // Generated from the `corral-protocol` crate by ts-rs. Do not edit by hand:
 // run `UPDATE_TS=1 cargo test -p corral-protocol --release` after changing the Rust types.
 
-export const PROTOCOL_VERSION = "2.1";
+export const PROTOCOL_VERSION = "3.0";
 export const MAX_CLIENT_FRAME_BYTES = 4096;
+/** `Snapshot.leads_us` of a seat whose tick applied no new input. */
+export const NO_LEAD = -2147483648;
 export const MAX_CLIENT_MESSAGES_PER_S = 200;
 /** Held movement keys, bit flags: W = 1, A = 2, S = 4, D = 8. */
 export type Keys = number;
@@ -266,10 +268,17 @@ trial_index: number,
  */
 acks: Array<number>, 
 /**
- * Per herder slot: inputs waiting in the room's queue after this tick (a client
- * keeps it shallow but not empty by running its input clock slightly ahead).
+ * Per herder slot: inputs waiting in the room's queue after this tick.
  */
 queued: Array<number>, 
+/**
+ * Per herder slot: how long before this tick's beat the input it applied reached
+ * the room, in microseconds (negative: just after the beat, still in time), or
+ * [`NO_LEAD`] when the tick applied no new input (the queue was empty: a
+ * starvation, or no input yet this trial). A client steers its input clock's
+ * phase by it, so its inputs arrive just in time (3.0 on).
+ */
+leads_us: Array<number>, 
 /**
  * Herders, by slot.
  */
@@ -348,15 +357,16 @@ export function decodeSnapshot(buf: ArrayBuffer): ServerMsg & { type: "snapshot"
   if (d.byteLength < 28 || d.getUint8(0) !== SNAPSHOT_FRAME) throw new Error("not a snapshot frame");
   const phase = SNAPSHOT_PHASES[d.getUint8(1)];
   const seats = d.getUint8(2), nHerders = d.getUint8(3), nTargets = d.getUint8(4);
-  if (phase === undefined || d.byteLength !== 28 + seats * 8 + nHerders * 40 + nTargets * 33) {
+  if (phase === undefined || d.byteLength !== 28 + seats * 12 + nHerders * 40 + nTargets * 33) {
     throw new Error("malformed snapshot frame");
   }
   const f = (at: number) => d.getFloat64(at, true);
-  const acks: number[] = [], queued: number[] = [];
+  const acks: number[] = [], queued: number[] = [], leads_us: number[] = [];
   let at = 28;
-  for (let i = 0; i < seats; i++, at += 8) {
+  for (let i = 0; i < seats; i++, at += 12) {
     acks.push(d.getUint32(at, true));
     queued.push(d.getUint32(at + 4, true));
+    leads_us.push(d.getInt32(at + 8, true));
   }
   const herders: HerderState[] = [];
   for (let i = 0; i < nHerders; i++, at += 40) {
@@ -373,6 +383,7 @@ export function decodeSnapshot(buf: ArrayBuffer): ServerMsg & { type: "snapshot"
     trial_index: d.getUint32(24, true),
     acks,
     queued,
+    leads_us,
     herders,
     targets,
     phase_left_s: d.getUint8(5) ? f(16) : null,
