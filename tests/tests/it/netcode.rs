@@ -26,9 +26,9 @@ async fn input(c: &mut Client, seq: u32, keys: u8, yaw: f64) {
 /// A burst of inputs (a slow frame) is applied one per tick, each acked at the tick that
 /// applied it: the position at ack k is exactly k ticks of motion. When the queue runs
 /// dry the last input is repeated (a starvation, counted) and the ack stays. Each tick's
-/// lead says how long before its beat the input it applied arrived: the burst arrived at
-/// once, so each lead is one tick (20 ms) longer than the one before; a starved tick has
-/// none.
+/// lead says how long before its beat the input it applied arrived: the burst's inputs
+/// arrived together, so each lead is one tick (20 ms) longer than the one before; a
+/// starved tick has none.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_burst_of_inputs_is_applied_one_per_tick_with_exact_acks() {
     let mut s = TestServer::start().await;
@@ -60,7 +60,8 @@ async fn a_burst_of_inputs_is_applied_one_per_tick_with_exact_acks() {
             // After the first tick the whole burst has arrived: the rest wait their turn.
             assert!(k == 0 || *queued as usize == 7 - k, "queued {queued} after tick {k}");
             assert!(k > 0 || (-10_000..20_000).contains(lead), "the first arrived within a tick of its beat: {seen:?}");
-            if k > 0 {
+            // (The first can arrive a tick before the rest, as `queued` says.)
+            if k > 1 {
                 let step = lead - seen[k - 1].3;
                 assert!((15_000..=25_000).contains(&step), "a tick longer than the one before: {seen:?}");
             }
