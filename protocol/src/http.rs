@@ -296,9 +296,56 @@ pub struct AdminRoom {
     pub health: RoomHealthView,
     /// The token to watch it with.
     pub spectator_token: String,
+    /// What the room is for: `study`, `demo-flow`, `demo`, `admin`, `public`.
+    pub purpose: String,
+    /// The study it runs for (participant rooms): its name.
+    pub study: Option<String>,
+    /// The study block it runs: `name (kind)`.
+    pub block: Option<String>,
+    /// The condition file it runs.
+    pub conditions: String,
+    /// Per herder slot: the participant who holds it (pseudonymous id; study rooms), or
+    /// the AA policy.
+    pub seat_labels: Vec<String>,
+}
+
+/// `POST /api/admin/rooms/{id}/end`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+#[serde(deny_unknown_fields)]
+pub struct EndRoom {
+    /// Why (1 to 200 characters; logged with the `admin_ended` event and the audit log).
+    pub reason: String,
+}
+
+/// `POST /api/admin/rooms/{id}/message`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+#[serde(deny_unknown_fields)]
+pub struct RoomMessage {
+    /// What the participants read (1 to 280 characters, plain text).
+    pub text: String,
 }
 
 // ----- the participant flow -----
+
+/// One fact of the consent page (`Study`: the title, `Ethics approval`: the reference, ...).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+pub struct ConsentFact {
+    pub label: String,
+    pub value: String,
+}
+
+/// What the instructions say of the session's trials, and what their picture shows.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, TS)]
+pub struct TrialsPlan {
+    /// Trials in all the session's blocks.
+    pub trials: u32,
+    /// The longest a trial may take, s.
+    pub longest_s: f64,
+    /// Some trials are played with a partner (the picture shows one).
+    pub paired: bool,
+    /// The field, as the game draws it.
+    pub field: FieldInfo,
+}
 
 /// What the participant's page is told (`GET`/`POST /api/participants/{token}`): where
 /// they are and what the page says, in their language, Markdown rendered.
@@ -339,6 +386,13 @@ pub struct FlowView {
     pub completion_code: Option<String>,
     /// Where to go at the end (Prolific participants only).
     pub redirect: Option<String>,
+    /// The consent page's facts (the study's title, lab, ethics approval, contact), as
+    /// (label, value) in the participant's language; empty elsewhere.
+    #[serde(default)]
+    pub consent_facts: Vec<ConsentFact>,
+    /// The instructions page's outline of the trials to come and the scene to picture.
+    #[serde(default)]
+    pub trials_plan: Option<TrialsPlan>,
 }
 
 /// A question's kind.
@@ -908,6 +962,8 @@ pub fn typescript() -> String {
         RoomDetail::decl(),
         AdminRoom::decl(),
         FlowView::decl(),
+        ConsentFact::decl(),
+        TrialsPlan::decl(),
         QuestionKind::decl(),
         QuestionView::decl(),
         ChoiceView::decl(),
@@ -925,6 +981,8 @@ pub fn typescript() -> String {
         SlotView::decl(),
         StudyDetail::decl(),
         NewSlot::decl(),
+        EndRoom::decl(),
+        RoomMessage::decl(),
         SlotCreated::decl(),
         PreviewPage::decl(),
         ParticipantCondition::decl(),

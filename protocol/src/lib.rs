@@ -27,6 +27,9 @@ pub mod snapshot;
 /// Version of this protocol, `major.minor`. Bump the major on any breaking change.
 pub const PROTOCOL_VERSION: &str = "3.0";
 
+/// The longest admin message to a room, characters.
+pub const MAX_NOTICE_CHARS: usize = 280;
+
 /// `Snapshot.leads_us` of a seat whose tick applied no new input.
 pub const NO_LEAD: i32 = i32::MIN;
 
@@ -257,6 +260,10 @@ pub enum ServerMsg {
         time_limit_s: f64,
         /// Countdown before the first tick, s.
         countdown_s: f64,
+        /// Mark the cows out of view at the edge of the screen (the study's block option;
+        /// false: the thesis' view, nothing marked).
+        #[serde(default)]
+        cow_markers: bool,
     },
     /// The state after a tick, 50 times a second (also during countdown and pauses).
     Snapshot {
@@ -306,6 +313,12 @@ pub enum ServerMsg {
         outcome: TrialOutcome,
         /// Simulated duration, s.
         duration_s: f64,
+    },
+    /// A message from the researchers (an admin's, to everyone in the room; shown for a
+    /// few seconds and logged as an `admin_message` event).
+    Notice {
+        /// What they say (at most [`MAX_NOTICE_CHARS`] characters, plain text).
+        text: String,
     },
     /// Clock probe: answer with `Pong`.
     Ping {
@@ -438,6 +451,7 @@ pub fn typescript() -> String {
         "/** `Snapshot.leads_us` of a seat whose tick applied no new input. */\nexport const NO_LEAD = {NO_LEAD};\n"
     ));
     out.push_str(&format!("export const MAX_CLIENT_MESSAGES_PER_S = {MAX_CLIENT_MESSAGES_PER_S};\n"));
+    out.push_str(&format!("export const MAX_NOTICE_CHARS = {MAX_NOTICE_CHARS};\n"));
     out.push_str("/** Held movement keys, bit flags: W = 1, A = 2, S = 4, D = 8. */\nexport type Keys = number;\n\n");
     for decl in [
         ClientMsg::decl(),

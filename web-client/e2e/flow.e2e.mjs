@@ -134,6 +134,11 @@ contact = "Dr Ada Herd, herding-lab@uni.example"
 redirect = "${base}/thanks?cc={code}"
 completion_codes = { completed = "PILOT-OK", declined = "PILOT-NOCONSENT", no_partner = "PILOT-NP", interrupted = "PILOT-INT" }
 
+[consent_details]
+title = "How people herd together"
+lab = "Herding Lab, University of Example"
+ethics = "Approved by the Human Research Ethics Committee, ref. 2026/123"
+
 [texts]
 consent = """
 ## Herding pilot
@@ -292,6 +297,10 @@ await test("a study with its own texts and an extra question: admin preview, the
   assert.ok(consent.includes("<strong>herding game</strong>") && consent.includes("about 12 minutes"), consent);
   assert.ok(!consent.includes("<script") && consent.includes("&lt;script&gt;"), "raw HTML is shown as text, never run");
   assert.ok((await p.locator(".contact").textContent()).includes("herding-lab@uni.example"));
+  // The study's facts above the text, the contact last.
+  const facts = await p.locator("dl.facts").evaluate((dl) => [...dl.querySelectorAll("dt")].map((dt) => `${dt.textContent}: ${dt.nextElementSibling.textContent}`));
+  assert.deepEqual(facts, ["Study: How people herd together", "Researchers: Herding Lab, University of Example",
+    "Ethics approval: Approved by the Human Research Ethics Committee, ref. 2026/123", "Contact: Dr Ada Herd, herding-lab@uni.example"]);
   await shot(p, "custom-consent", { fullPage: true });
   await p.check("input[name=agree]");
   await p.getByRole("button", { name: "Continue" }).click();
@@ -305,6 +314,10 @@ await test("a study with its own texts and an extra question: admin preview, the
   await p.getByRole("button", { name: "Continue" }).click();
   await untilStep(p, "instructions");
   assert.ok((await p.locator(".text").textContent()).includes("Use W A S D to walk"));
+  // Its blocks: 1 + 2 practice trials and 1 paired one, the longest 4 s; the picture.
+  assert.equal(await p.locator(".plan").textContent(), "You will play 4 trials. Each ends when every cow is in the red zone, or after 4 s at most.");
+  await p.locator(".picture-label.cows").waitFor();
+  await shot(p, "instructions-picture", { fullPage: true });
   await p.getByRole("button", { name: "I understand" }).click();
   await passControls(p);
   await p.getByRole("button", { name: "Continue" }).click();
@@ -414,9 +427,9 @@ await test("a lobby that times out: the page says so, with the timeout code", as
   await p.context().close();
 });
 
-await test("a partner lost for good: the one left behind is told so, with the partner-lost code", async () => {
-  const arrive = async () => {
-    const p = await newPage();
+await test("the lobby shows its progress and, on pairing, a tab title, a chime and a notification; a partner lost for good: the one left behind is told so, with the partner-lost code", async () => {
+  const arrive = async (opts) => {
+    const p = await newPage(opts);
     await p.goto(teams.link);
     await untilStep(p, "consent");
     await p.check("input[name=agree]");
@@ -429,7 +442,26 @@ await test("a partner lost for good: the one left behind is told so, with the pa
     await p.getByRole("button", { name: "Continue" }).click();
     return p;
   };
-  const [a, b] = await Promise.all([arrive(), arrive()]);
+  // The first arrival waits: a progress bar, and (they allowed notifications) a word that
+  // they will be notified. Then they look at another tab.
+  const a = await arrive({ permissions: ["notifications"] });
+  await untilStep(a, "lobby");
+  await a.locator(".lobby-progress progress").waitFor();
+  assert.ok((await a.locator(".lobby-notify").textContent()).includes("You will be notified"));
+  await shot(a, "lobby-progress");
+  const title = await a.title();
+  const seen = (hidden) => a.evaluate((h) => {
+    Object.defineProperty(document, "hidden", { configurable: true, get: () => h });
+    Object.defineProperty(document, "visibilityState", { configurable: true, get: () => (h ? "hidden" : "visible") });
+    document.dispatchEvent(new Event("visibilitychange"));
+  }, hidden);
+  await seen(true);
+  const b = await arrive();
+  const paired = await (await a.waitForFunction(() => window.__corralPaired, null, { timeout: 40000 })).jsonValue();
+  assert.deepEqual([paired.title, paired.chimed, paired.notified], ["Your partner is here!", true, true], JSON.stringify(paired));
+  assert.equal(await a.title(), "Your partner is here!");
+  await seen(false);
+  assert.equal(await a.title(), title, "the title comes back when the tab is looked at");
   for (const p of [a, b]) await waitFor(p, (s) => s.phase === "running" && s.others.length === 1, "paired trial", 40000);
   const partnerText = await a.locator(".hud-partner").textContent();
   assert.ok(partnerText.includes("Partner: connected"), partnerText);

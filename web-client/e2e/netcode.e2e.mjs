@@ -107,6 +107,12 @@ async function pair(fps, walk = false) {
   return { room, a, b };
 }
 
+/** The frames of `net` within `ms` of its first. */
+function firstMs(net, ms) {
+  const n = net.frameAt.filter((t) => t <= net.frameAt[0] + ms).length;
+  return { ...net, corrections: net.corrections.slice(0, n), partnerFrozen: net.partnerFrozen.slice(0, n), frameAt: net.frameAt.slice(0, n) };
+}
+
 function summarise(net) {
   const c = net.corrections.slice().sort((x, y) => x - y);
   const q = (p) => c[Math.min(c.length - 1, Math.floor(p * c.length))];
@@ -131,16 +137,15 @@ function summarise(net) {
 for (const fps of [60, 20]) {
   await test(`through the harness at 150 ms, ${fps} fps: the own herder is not corrected, the partner not frozen`, async () => {
     const { a, b } = await pair(fps, true);
-    await a.waitForTimeout(3000);
-    // The trial's first 3 s, from its first running frame (the start-up: the tick clock and
-    // the interpolation delay learnt during the countdown, the input queue's cushion).
-    const first = [summarise((await state(a)).net), summarise((await state(b)).net)];
-    results[`chromium_150ms_${fps}fps_first_3s`] = first;
-    for (const x of first) assert.ok(x.partner_frozen_pct < 15 && x.over_1cm_pct < 15, `the first 3 s: ${JSON.stringify(x)}`);
-    for (const p of [a, b]) await p.evaluate(() => { const n = window.__corral.net; n.corrections.length = 0; n.partnerFrozen.length = 0; n.frameAt.length = 0; });
+    // Keys held from the countdown on; 10 s measured from the trial's first running frame
+    // (the start-up included: the tick clock and the interpolation delay learnt during the
+    // countdown, the input queue's cushion), and its first 3 s on their own.
     await a.waitForTimeout(10000);
     const [sa, sb] = [await state(a), await state(b)];
     assert.equal(sa.phase, "running");
+    const first = [summarise(firstMs(sa.net, 3000)), summarise(firstMs(sb.net, 3000))];
+    results[`chromium_150ms_${fps}fps_first_3s`] = first;
+    for (const x of first) assert.ok(x.partner_frozen_pct < 15 && x.over_1cm_pct < 15, `the first 3 s: ${JSON.stringify(x)}`);
     const r = [summarise(sa.net), summarise(sb.net)];
     results[`chromium_150ms_${fps}fps`] = r;
     // The goals (< 1 % each, docs/netcode.md) hold for the bots through the same link

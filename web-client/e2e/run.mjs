@@ -1,7 +1,8 @@
 // End-to-end tests in headless Debian Chromium (playwright-core, /usr/bin/chromium)
 // against a real `corral serve` with a real SQLite file. Screenshots go to
-// e2e/screenshots/. Run from web-client/ after `npm run build` and a release build of
-// the server: `npm run e2e`.
+// e2e/screenshots/, or with E2E_DOCS_SCREENSHOTS=1 to docs/screenshots/ (the ones the
+// docs show). Run from web-client/ after `npm run build` and a release build of the
+// server: `npm run e2e`.
 
 import { chromium } from "playwright-core";
 import { spawn, spawnSync } from "node:child_process";
@@ -12,7 +13,7 @@ import assert from "node:assert/strict";
 
 const here = path.dirname(new URL(import.meta.url).pathname);
 const bin = path.resolve(here, "../../target/release/corral");
-const shots = path.join(here, "screenshots");
+const shots = process.env.E2E_DOCS_SCREENSHOTS ? path.resolve(here, "../../docs/screenshots") : path.join(here, "screenshots");
 mkdirSync(shots, { recursive: true });
 const db = path.join(mkdtempSync(path.join(tmpdir(), "corral-e2e-")), "corral.db");
 
@@ -174,6 +175,18 @@ await test("first-person view shows cows, the CZ and the co-herder; frame time",
   await waitFor(page, (s) => s.phase === "countdown" && s.own, "countdown");
   await page.waitForTimeout(500);
   await page.screenshot({ path: path.join(shots, "first-person.png") });
+  // The view fills the window (no band below it), with a centre mark; the partner is
+  // labelled; nothing marks the cows out of view (the thesis' view: markers are a block's
+  // option, off by default).
+  const look = await page.evaluate(() => {
+    const c = document.querySelector("canvas.view"), m = document.querySelector(".centre-mark").getBoundingClientRect();
+    return { w: c.clientWidth, h: c.clientHeight, mark: [m.left + m.width / 2, m.top + m.height / 2] };
+  });
+  assert.deepEqual([look.w, look.h], [1280, 720]);
+  assert.ok(Math.abs(look.mark[0] - 640) <= 1 && Math.abs(look.mark[1] - 360) <= 1, `centre mark at ${look.mark}`);
+  const seen = await waitFor(page, (s) => s.partners.length === 1, "the partner drawn");
+  assert.deepEqual(seen.partners, [{ herder: 1, label: "partner", away: false }]);
+  assert.equal(seen.markersShown, 0);
   // Frame time over 4 s with 5 cows and a partner, at 1280x720.
   await waitFor(page, (s) => s.phase === "running", "running", 15000);
   const fps = await page.evaluate(() => new Promise((res) => {
@@ -190,6 +203,24 @@ await test("first-person view shows cows, the CZ and the co-herder; frame time",
   await page.waitForTimeout(300);
   await page.screenshot({ path: path.join(shots, "first-person-debug.png") });
   await page.context().close();
+});
+
+await test("cow markers (a block's option) point the way to the cows out of view, and the trial records them", async () => {
+  // Facing +y with every cow behind: each gets a marker at the side of the screen.
+  const csv = `trial_id,cond_info,trial_length,num_players,num_herder_agents,num_targets,num_obstacles,p1_x,p1_z,p1_ang,t1_x,t1_z,t2_x,t2_z,t3_x,t3_z
+1,e2e,60,1,0,3,0,0,10,0,-10,-10,12,-14,20,3
+`;
+  const room = await openRoom({ kind: "solo", conditions_csv: csv, countdown_s: 30, cow_markers: true });
+  const page = await newPage();
+  await page.goto(`${base}/play?token=${tokenOf(room, 0)}`);
+  const s = await waitFor(page, (s) => s.phase === "countdown" && s.own && s.markersShown > 0, "markers");
+  assert.ok(s.markersShown >= 2, `markers: ${s.markersShown}`);
+  const spans = await page.locator(".cow-markers span:not([hidden])").count();
+  assert.equal(spans, s.markersShown);
+  await page.screenshot({ path: path.join(shots, "cow-markers.png") });
+  await page.context().close();
+  const [[params]] = sql("SELECT params FROM trials WHERE room_id = ?", room.room_id);
+  assert.equal(JSON.parse(params).display.cow_markers, true);
 });
 
 await test("two browsers pair up and finish a trial together; pause overlay", async () => {
@@ -284,6 +315,9 @@ await test("two browsers pair up and finish a trial together; pause overlay", as
   // Partner B leaves: A sees the pause overlay with the time left.
   await b.context().close();
   await waitFor(a, (s) => s.phase === "finished" || s.phase === "paused", "pause or end", 10000);
+  // The partner is greyed and labelled away while their seat is empty.
+  const away = await waitFor(a, (s) => s.partners.length === 1 && s.partners[0].away, "the partner drawn away", 5000);
+  assert.equal(away.partners[0].label, "partner (away)");
   await a.screenshot({ path: path.join(shots, "after-partner-left.png") });
   await a.context().close();
 });
@@ -309,6 +343,21 @@ await test("participant flow: link, consent, demographics, instructions, control
   await page.screenshot({ path: path.join(shots, "flow-demographics.png") });
   await page.getByRole("button", { name: "Continue" }).click();
   await page.getByText("How to play").waitFor();
+  // The instructions picture the real scene (the zone labelled) and say what comes: the
+  // demo flow's two practice and three paired trials.
+  await page.locator(".picture-label.zone").waitFor();
+  assert.match(await page.locator(".plan").textContent(), /^You will play 5 trials\. Each ends when every cow is in the red zone, or after \d+ s at most\.$/);
+  await page.waitForFunction(() => { const i = document.querySelector(".picture img"); return i && i.complete && i.naturalWidth > 0; });
+  const drawn = await page.evaluate(() => {
+    const c = document.querySelector(".picture img"), g = document.createElement("canvas");
+    g.width = c.naturalWidth; g.height = c.naturalHeight;
+    const x = g.getContext("2d"); x.drawImage(c, 0, 0);
+    const d = x.getImageData(0, 0, g.width, g.height).data;
+    let red = 0, sky = 0;
+    for (let i = 0; i < d.length; i += 4 * 7) { if (d[i] > 150 && d[i + 1] < 110 && d[i + 2] < 110) red++; if (d[i + 2] > 200 && d[i] < 190) sky++; }
+    return { red, sky };
+  });
+  assert.ok(drawn.red > 50 && drawn.sky > 500, `the picture shows the zone and the sky: ${JSON.stringify(drawn)}`);
   await page.screenshot({ path: path.join(shots, "flow-instructions.png") });
   await page.getByRole("button", { name: "I understand" }).click();
   await page.getByText("Controls check").waitFor();
@@ -411,6 +460,30 @@ await test("admin: login, study from the shipped file, slot, participants in the
   const trialsCsv = spawnSync("python3", ["-c", "import sys; print(open(sys.argv[1]).read())", path.join(out, "trials.csv")], { encoding: "utf8" }).stdout;
   for (const room of practiceRooms) assert.ok(trialsCsv.split("\n").some((l) => l.split(",")[1] === String(room)), `room ${room} in the export`);
   await page.context().close();
+});
+
+await test("admin: a message reaches a participant's screen; ending their room sends them to their ending page", async () => {
+  const admin = await adminPage();
+  const p = await arriveAndAnswer(`${base}/join?lang=en`, "P-END", { study: "e2e", age: "33", gender: "female", handedness: "right", gaming: "never" });
+  await waitFor(p, (s) => s.phase === "running", "practice running");
+  const [[room]] = sql("SELECT room_id FROM participants WHERE prolific_pid = 'P-END'");
+  const row = admin.locator(`table.rooms tr[data-room="${room}"]`);
+  await row.waitFor();
+  // The row says what the room is: the study, its block, who holds the seat.
+  assert.match(await row.textContent(), /Demo study · practice \(practice\)[\s\S]*h0 participant \d+/);
+  admin.once("dialog", (d) => d.accept("The study pauses for 5 minutes at 14:00."));
+  await row.locator("button.message").click();
+  await p.locator(".room-notice:not(.hidden)", { hasText: "The study pauses for 5 minutes at 14:00." }).waitFor({ timeout: 5000 });
+  await p.screenshot({ path: path.join(shots, "room-notice.png") });
+  admin.once("dialog", (d) => d.accept("ended from the e2e test"));
+  await admin.locator(`table.rooms tr[data-room="${room}"] button.end`).click();
+  await p.waitForFunction(() => document.body.dataset.step === "debrief", null, { timeout: 15000 });
+  const [[outcome]] = sql("SELECT outcome FROM participants WHERE prolific_pid = 'P-END'");
+  assert.equal(outcome, "interrupted");
+  const events = sql("SELECT kind, data FROM events WHERE room_id = ? AND kind IN ('admin_message', 'admin_ended') ORDER BY id", room);
+  assert.deepEqual(events.map((e) => e[0]), ["admin_message", "admin_ended"]);
+  await p.context().close();
+  await admin.context().close();
 });
 
 await test("admin: a human-human study from a TOML file; two arrivals in a slot are paired", async () => {

@@ -11,7 +11,7 @@ export interface Frame {
 /** What the view needs of the field. */
 export type Field = Pick<FieldInfo, "half_width" | "half_depth" | "cz_radius">;
 
-const HERDER_COLOURS = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b"];
+export const HERDER_COLOURS = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b"];
 
 export function drawBirdseye(cv: HTMLCanvasElement, field: Field, frame: Frame | null, trails: [number, number][][] = []): void {
   const ctx = cv.getContext("2d")!;

@@ -5,6 +5,7 @@
 // happened, what to do and whom to contact; a tab left behind says so in plain words.
 
 import { Game } from "./game";
+import { drawPicture } from "./picture";
 import { esc } from "./html";
 import { MOVE_CODES, fillKeys, keyLabel, learnKey, loadKeyLabels, notQwerty, type MoveCode } from "./keys";
 import type { ApiError, FlowAnswer, FlowView, QuestionView, QuestionnaireAnswer } from "./protocol";
@@ -29,6 +30,65 @@ const FALLBACK: Record<string, string> = {
   reload: "Try again",
 };
 
+/** What the pairing did, for tests (window.__corralPaired). */
+export interface PairedSignal { at: number; title: string; chimed: boolean; notified: boolean }
+
+/** A short two-note chime (Web Audio; allowed once the page has had a click, as every
+ * participant's has by the lobby). Returns whether it played. */
+export function chime(): boolean {
+  const AC = window.AudioContext ?? (window as unknown as { webkitAudioContext?: typeof AudioContext }).webkitAudioContext;
+  if (!AC) return false;
+  try {
+    const ctx = new AC();
+    const g = ctx.createGain();
+    g.connect(ctx.destination);
+    for (const [f, t] of [[660, 0], [880, 0.16]]) {
+      const o = ctx.createOscillator();
+      o.frequency.value = f;
+      const n = ctx.createGain();
+      n.gain.setValueAtTime(0.0001, ctx.currentTime + t);
+      n.gain.exponentialRampToValueAtTime(0.25, ctx.currentTime + t + 0.02);
+      n.gain.exponentialRampToValueAtTime(0.0001, ctx.currentTime + t + 0.3);
+      o.connect(n).connect(g);
+      o.start(ctx.currentTime + t);
+      o.stop(ctx.currentTime + t + 0.32);
+    }
+    setTimeout(() => void ctx.close(), 800);
+    return true;
+  } catch {
+    return false;
+  }
+}
+
+/** The partner arrived: the tab's title says so until the participant looks at it again,
+ * a chime, and (when the participant allowed it and is looking elsewhere) a notification. */
+export function announcePaired(title: string, body: string): PairedSignal {
+  const before = document.title;
+  document.title = title;
+  const restore = () => {
+    if (document.hidden) return;
+    document.title = before;
+    document.removeEventListener("visibilitychange", restore);
+    window.removeEventListener("focus", restore);
+  };
+  document.addEventListener("visibilitychange", restore);
+  window.addEventListener("focus", restore);
+  if (!document.hidden && document.hasFocus()) setTimeout(restore, 4000);
+  let notified = false;
+  if (typeof Notification !== "undefined" && Notification.permission === "granted" && (document.hidden || !document.hasFocus())) {
+    try {
+      const n = new Notification(title, { body, tag: "corral-paired" });
+      n.onclick = () => { window.focus(); n.close(); };
+      notified = true;
+    } catch {
+      // (Some browsers allow notifications only from a service worker.)
+    }
+  }
+  const signal = { at: performance.now(), title, chimed: chime(), notified };
+  (window as unknown as { __corralPaired: PairedSignal }).__corralPaired = signal;
+  return signal;
+}
+
 /** Renders one page of a study into `root`: the participant's pages, or (`preview`) the
  * admin's preview of them, where nothing is sent. */
 export function renderPage(root: HTMLElement, v: FlowView, preview = false): void {
@@ -45,7 +105,7 @@ export function renderPage(root: HTMLElement, v: FlowView, preview = false): voi
   };
   switch (v.step) {
     case "consent":
-      page(s("consent_title"), `<div class="text">${html(v.html)}</div>
+      page(s("consent_title"), `${v.consent_facts.length ? `<dl class="facts">${v.consent_facts.map((f) => `<dt>${esc(f.label)}</dt><dd>${esc(f.value)}</dd>`).join("")}</dl>` : ""}<div class="text">${html(v.html)}</div>
         <form><label class="agree"><input type="checkbox" name="agree"> ${esc(s("agree_label"))}</label>
         <p><button type="submit">${esc(s("continue"))}</button>
         <button type="button" class="secondary" id="disagree">${esc(s("disagree"))}</button></p></form>
@@ -59,10 +119,20 @@ export function renderPage(root: HTMLElement, v: FlowView, preview = false): voi
         <p class="small">${esc(s("required_note"))}</p>
         <p><button type="submit">${esc(s("continue"))}</button></p></form>`);
       break;
-    case "instructions":
-      page(s("instructions_title"), `<div class="text">${html(v.html)}</div>
+    case "instructions": {
+      const plan = v.trials_plan;
+      const outline = plan ? `<p class="plan">${esc(s("instructions_plan", { trials: plan.trials, seconds: Math.round(plan.longest_s) }))}</p>` : "";
+      const picture = plan ? `<figure class="picture"><div class="picture-box"><img width="640" height="300" alt="${esc(s("picture_caption"))}"><div class="picture-labels"></div></div>
+        <figcaption class="small">${esc(s("picture_caption"))}</figcaption></figure>` : "";
+      page(s("instructions_title"), `${picture}<div class="text">${html(v.html)}</div>${outline}
         <form><button type="submit">${esc(s("understand"))}</button></form>`);
+      if (plan) {
+        const fig = root.querySelector<HTMLElement>(".picture")!;
+        const ok = drawPicture(fig.querySelector("img")!, fig.querySelector(".picture-labels")!, plan, { zone: s("picture_zone"), cows: s("picture_cows"), partner: s("picture_partner") });
+        if (!ok) fig.remove();
+      }
       break;
+    }
     case "controls":
       page(s("controls_title"), `<p class="controls-text">${esc(fillKeys(s("controls_text")))}</p>
         <p class="small controls-layout${notQwerty() ? "" : " hidden"}">${esc(s("controls_layout"))}</p>
@@ -71,8 +141,14 @@ export function renderPage(root: HTMLElement, v: FlowView, preview = false): voi
         <form><button type="submit" disabled>${esc(s("continue"))}</button></form>`);
       break;
     case "lobby": {
-      const left = Math.max(0, v.lobby_timeout_s - (v.lobby_waited_s ?? 0));
-      page(s("lobby_title"), `<div class="text">${html(v.html)}</div><p class="lobby-wait">${esc(s("lobby_wait", { seconds: Math.ceil(left) }))}</p>`);
+      const waited = Math.max(0, v.lobby_waited_s ?? 0);
+      const left = Math.max(0, v.lobby_timeout_s - waited);
+      const notify = typeof Notification === "undefined" ? "off" : Notification.permission === "granted" ? "on" : Notification.permission === "denied" ? "off" : "ask";
+      page(s("lobby_title"), `<div class="text">${html(v.html)}</div>
+        <div class="lobby-progress"><span class="spinner" aria-hidden="true"></span>
+        <progress max="${v.lobby_timeout_s}" value="${Math.min(waited, v.lobby_timeout_s)}"></progress></div>
+        <p class="lobby-wait">${esc(s("lobby_wait", { seconds: Math.ceil(left) }))}</p>
+        <p class="lobby-notify small">${notify === "ask" ? `<button type="button" class="secondary" id="notify">${esc(s("lobby_notify"))}</button>` : esc(s(notify === "on" ? "lobby_notify_on" : "lobby_notify_off"))}</p>`);
       break;
     }
     case "practice":
@@ -309,6 +385,8 @@ export class Flow {
 
   private show(v: FlowView, force = false): void {
     const stepChanged = v.step !== this.current;
+    // Out of the lobby into a paired block: say so where a participant who looked away sees it.
+    if (this.current === "lobby" && (v.step === "practice" || v.step === "trials")) announcePaired(fill(v.strings.paired_title ?? "Your partner is here!"), fill(v.strings.paired_notification ?? ""));
     this.view = v;
     this.current = v.step;
     if (v.step !== "lobby") this.stopPoll();
@@ -386,9 +464,12 @@ export class Flow {
       case "controls":
         this.controls();
         break;
-      case "lobby":
+      case "lobby": {
         if (this.poll === null) this.poll = window.setInterval(() => void this.refresh(), 1000);
+        const ask = this.app.querySelector<HTMLButtonElement>("#notify");
+        if (ask) ask.onclick = () => void Notification.requestPermission().then(() => v && this.show(this.view ?? v, true));
         break;
+      }
       case "debrief":
         this.form(() => ({ step: "debrief", comments: (this.app.querySelector("textarea") as HTMLTextAreaElement).value || null }));
         break;

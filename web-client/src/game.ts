@@ -10,6 +10,7 @@ import { FieldView } from "./scene";
 import { esc } from "./html";
 import { keysText, layoutName, learnKey } from "./keys";
 import { AttentionTracker } from "./attention";
+import { edgeMarker } from "./markers";
 
 /** What the participant's pages hand the trial screen: the study's words (in the
  * participant's language) and its break text. */
@@ -28,6 +29,10 @@ const HUD_WORDS: Record<string, string> = {
   hud_partner_aa: "Partner: artificial herder (blue)",
   hud_partner_human: "Partner: connected (blue)",
   hud_partner_away: "Partner: disconnected",
+  notice_title: "Message from the researchers:",
+  label_partner: "partner",
+  label_partner_aa: "partner",
+  label_partner_away: "partner (away)",
   hud_hint: "Click to look around · {keys} to move",
   hud_starting: "Starting in {s}",
   hud_paused_partner: "Paused: your partner lost their connection.",
@@ -72,6 +77,10 @@ export interface GameState {
   frameMs: number[];
   lastOutcome: string | null;
   predictionErrorM: number;
+  /** Off-screen cow markers shown in the latest frame (0 unless the block asks for them). */
+  markersShown: number;
+  /** How the other herders are drawn: their label and whether greyed (away). */
+  partners: { herder: number; label: string; away: boolean }[];
   /** Netcode measurements per drawn frame (the last few thousand; tests and the overlay). */
   net: NetTrace;
 }
@@ -121,7 +130,7 @@ export class Game {
   private debug = false;
   readonly state: GameState = {
     phase: "connecting", herder: null, trialIndex: 0, nTrials: 0, tick: 0, resumed: false, own: null, yaw: 0,
-    targets: [], others: [], frameMs: [], lastOutcome: null, predictionErrorM: 0,
+    targets: [], others: [], frameMs: [], lastOutcome: null, predictionErrorM: 0, markersShown: 0, partners: [],
     net: { corrections: [], partnerFrozen: [], frameAt: [], queue: null, minLead: null, margin: 4, starvedSeen: 0, reconnects: 0, delayTicks: 2, bufferTicks: 0 },
   };
   onFinished: (reason: string | null) => void = () => {};
@@ -131,6 +140,9 @@ export class Game {
   private stopped = false;
 
   private timeLimit = 0;
+  private noticeTimer = 0;
+  /** This trial's block marks the cows out of view. */
+  private cowMarkers = false;
   private frameTimes: number[] = [];
   /** The trial's attention measures, sent after its end. */
   private attention = new AttentionTracker();
@@ -158,6 +170,8 @@ export class Game {
     this.root.innerHTML = `
       <div class="game">
         <canvas class="view"></canvas>
+        <div class="centre-mark" aria-hidden="true"></div>
+        <div class="cow-markers" aria-hidden="true"></div>
         <div class="hud">
           <div class="hud-trial"></div>
           <div class="hud-time"></div>
@@ -166,6 +180,7 @@ export class Game {
           <div class="hud-hint"></div>
         </div>
         <div class="countdown" aria-live="polite"></div>
+        <div class="room-notice hidden" role="status"><strong></strong> <span></span></div>
         <div class="overlay hidden"></div>
         <pre class="debug hidden"></pre>
       </div>`;
@@ -236,6 +251,7 @@ export class Game {
         this.slots = m.herders;
         this.nTargets = m.n_targets;
         this.timeLimit = m.time_limit_s;
+        this.cowMarkers = m.cow_markers === true;
         this.state.trialIndex = m.trial_index;
         this.state.nTrials = m.n_trials;
         // A new world: its snapshots and its tick count start over. The interpolation delay
@@ -255,6 +271,9 @@ export class Game {
           this.attention.begin(m.trial_index, performance.now(), document.hidden, document.hasFocus());
         }
         this.state.tick = m.tick;
+        // Into a running trial (its start, or a resume): the input clock starts again (one
+        // input ahead, its phase then locked to the room's by the leads), as the bot's does.
+        if (m.phase === "running" && this.state.phase !== "running") this.inputClock?.reset();
         this.state.phase = m.phase;
         this.phaseLeft = m.phase_left_s;
         this.state.targets = m.targets;
@@ -266,6 +285,7 @@ export class Game {
         for (const t of m.targets) values.push(t.x, t.y, t.vx, t.vy);
         for (const h of m.herders) values.push(h.x, h.y, h.vx, h.vy);
         this.newestOtherSpeed = m.herders.filter((_, i) => i !== this.state.herder).map((h) => Math.hypot(h.vx, h.vy));
+        this.headings = m.herders.map((h) => h.heading);
         const at = this.field ? timelineTick(m.phase, m.tick, m.phase_left_s, this.field.dt) : null;
         this.buffer.push({ tick: at ?? m.tick, values });
         if (this.clock && at !== null) this.delay.observe(this.clock.observe(at, performance.now()), performance.now());
@@ -291,6 +311,7 @@ export class Game {
         break;
       }
       case "phase_changed": {
+        if (m.phase === "running" && this.state.phase !== "running") this.inputClock?.reset();
         this.state.phase = m.phase;
         this.reason = m.reason;
         this.waitingFor = m.waiting_for;
@@ -306,6 +327,16 @@ export class Game {
           this.conn.sendAttention(m.trial_index, report);
           this.attentionSent = m.trial_index;
         }
+        break;
+      }
+      case "notice": {
+        // The researchers' message: over the game for 12 s (plain text).
+        const n = this.root.querySelector<HTMLElement>(".room-notice")!;
+        n.querySelector("strong")!.textContent = this.t("notice_title");
+        n.querySelector("span")!.textContent = m.text;
+        n.classList.remove("hidden");
+        clearTimeout(this.noticeTimer);
+        this.noticeTimer = window.setTimeout(() => n.classList.add("hidden"), 12000);
         break;
       }
       case "error":
@@ -353,12 +384,19 @@ export class Game {
       if (values) {
         for (let i = 0; i < nT; i++) this.view.placeCow(i, values[4 * i], values[4 * i + 1], values[4 * i + 2], values[4 * i + 3]);
         const others: { x: number; y: number }[] = [];
+        const partners: GameState["partners"] = [];
         for (let h = 0; h < this.slots.length; h++) {
           const x = values[4 * nT + 4 * h], y = values[4 * nT + 4 * h + 1];
-          this.view.placeHerder(h, x, y, h !== this.state.herder);
+          this.view.placeHerder(h, x, y, this.headings[h] ?? 0, h !== this.state.herder);
+          const away = this.waitingFor.includes(h);
+          const aa = this.slots[h]?.kind === "artificial";
+          const label = this.t(away ? "label_partner_away" : aa ? "label_partner_aa" : "label_partner");
+          this.view.markHerder(h, label, away);
+          if (h !== this.state.herder) partners.push({ herder: h, label, away });
           if (h !== this.state.herder) others.push({ x, y });
         }
         this.state.others = others;
+        this.state.partners = partners;
       }
       // Own herder: the prediction, advanced by the part of a tick already elapsed with
       // the keys held now, so a key press shows in the very next frame.
@@ -372,6 +410,7 @@ export class Game {
       }
       this.state.yaw = this.yaw;
       this.view.render();
+      this.drawMarkers();
       this.traceFrame(now);
     }
     const ft = performance.now() - started;
@@ -383,6 +422,30 @@ export class Game {
     while (this.frameTimes.length > 2 && this.frameTimes[0] < now - 2000) this.frameTimes.shift();
     if (this.debug) this.renderDebug(ft);
     requestAnimationFrame((t) => this.frame(t));
+  }
+
+  /** The block's `cow_markers`: an arrow at the screen's edge for each cow out of view and
+   * not yet in the zone (at the position drawn this frame). */
+  private drawMarkers(): void {
+    const box = this.root.querySelector<HTMLElement>(".cow-markers");
+    if (!box || !this.view) return;
+    const show = this.cowMarkers && (this.state.phase === "running" || this.state.phase === "countdown");
+    const cows = show ? this.view.cowPositions() : [];
+    while (box.children.length < cows.length) box.appendChild(document.createElement("span"));
+    let shown = 0;
+    cows.forEach((c, i) => {
+      const el = box.children[i] as HTMLElement;
+      const m = this.state.targets[i]?.contained ? null : edgeMarker(this.view!.seen(c.x, c.y, 0.8));
+      el.hidden = m === null;
+      if (m) {
+        shown++;
+        el.style.left = `${(m.left * 100).toFixed(2)}%`;
+        el.style.top = `${(m.top * 100).toFixed(2)}%`;
+        el.style.transform = `translate(-50%, -50%) rotate(${m.angle.toFixed(3)}rad)`;
+      }
+    });
+    for (let i = cows.length; i < box.children.length; i++) (box.children[i] as HTMLElement).hidden = true;
+    this.state.markersShown = shown;
   }
 
   /** Records this frame's own correction and whether the partner was drawn frozen. */
@@ -411,6 +474,9 @@ export class Game {
     return v !== undefined && v > 0.01;
   }
   private newestOtherSpeed: number[] = [];
+  /** Each herder's heading in the newest snapshot (drawn as is: a few ticks ahead of the
+   * interpolated position, which nobody can see). */
+  private headings: number[] = [];
 
   /** Frames drawn per second over the last 2 s, and the 95th percentile of the interval
    * between them. */

@@ -1,16 +1,27 @@
 // The first-person 3D view (SPEC §3): grass, grey walls, the red translucent CZ, cows
 // (spherical black-and-white body, cubic head with horns) facing their motion, the
-// co-herder as a blue capsule (blue, not the thesis' red: the zone is red). Plane (x, y) maps to three.js (x, -z); yaw a (from +y,
-// clockwise) is a rotation of -a about three's up axis.
+// co-herder as a blue figure (blue, not the thesis' red: the zone is red) with a nose and
+// a ground arrow along its heading and a label above it, greyed while its participant is
+// away. Plane (x, y) maps to three.js (x, -z); yaw a (from +y, clockwise) is a rotation of
+// -a about three's up axis. The view fills the window: at least the thesis' 97.6 x 60
+// degrees, more along the window's longer side.
 
 import * as THREE from "three";
 import type { FieldInfo } from "./protocol";
+import type { Seen } from "./markers";
 
 export const EYE_HEIGHT = 1.7;
 export const FOV_H_DEG = 97.6;
 export const FOV_V_DEG = 60;
 /** Width / height of the view that gives 97.6 x 60 degrees. */
 export const VIEW_ASPECT = Math.tan((FOV_H_DEG * Math.PI) / 360) / Math.tan((FOV_V_DEG * Math.PI) / 360);
+
+/** The vertical field of view, degrees, for a view `aspect` wide: 60 when the window is at
+ * least as wide as the thesis' view, else what keeps 97.6 degrees across. */
+export function verticalFov(aspect: number): number {
+  if (aspect >= VIEW_ASPECT) return FOV_V_DEG;
+  return (2 * Math.atan(Math.tan((FOV_H_DEG * Math.PI) / 360) / aspect) * 180) / Math.PI;
+}
 
 function canvasTexture(size: number, draw: (ctx: CanvasRenderingContext2D) => void): THREE.CanvasTexture {
   const c = document.createElement("canvas");
@@ -86,11 +97,67 @@ function makeCow(i: number): THREE.Group {
  * thesis' build drew it red, like the zone). */
 export const CO_HERDER_COLOUR = 0x2a6fdb;
 
+/** Grey, for a co-herder whose participant is away. */
+export const AWAY_COLOUR = 0x8a8a8a;
+
+/** A text label that keeps its size on screen (readable at any distance). */
+function makeLabel(): THREE.Sprite {
+  const canvas = document.createElement("canvas");
+  canvas.width = 256;
+  canvas.height = 64;
+  const tex = new THREE.CanvasTexture(canvas);
+  tex.colorSpace = THREE.SRGBColorSpace;
+  const sprite = new THREE.Sprite(new THREE.SpriteMaterial({ map: tex, sizeAttenuation: false, depthTest: false, transparent: true }));
+  sprite.scale.set(0.16, 0.04, 1);
+  sprite.position.y = 2.35;
+  sprite.renderOrder = 10;
+  sprite.userData.canvas = canvas;
+  return sprite;
+}
+
+function drawLabel(sprite: THREE.Sprite, text: string, away: boolean): void {
+  const canvas = sprite.userData.canvas as HTMLCanvasElement;
+  const ctx = canvas.getContext("2d");
+  if (!ctx) return;
+  ctx.clearRect(0, 0, canvas.width, canvas.height);
+  ctx.font = "600 34px system-ui, sans-serif";
+  ctx.textAlign = "center";
+  ctx.textBaseline = "middle";
+  const w = Math.min(canvas.width - 4, ctx.measureText(text).width + 28);
+  ctx.fillStyle = away ? "rgba(60,60,60,0.75)" : "rgba(20,50,110,0.75)";
+  ctx.beginPath();
+  ctx.roundRect((canvas.width - w) / 2, 6, w, canvas.height - 12, 14);
+  ctx.fill();
+  ctx.fillStyle = "#fff";
+  ctx.fillText(text, canvas.width / 2, canvas.height / 2 + 1, canvas.width - 20);
+  (sprite.material as THREE.SpriteMaterial).map!.needsUpdate = true;
+}
+
+/** The co-herder: body, head, a nose along its heading (local -z, as a cow's head) and an
+ * arrow on the ground in front of it, and its label. */
 function makeCoHerder(): THREE.Group {
   const g = new THREE.Group();
-  const capsule = new THREE.Mesh(new THREE.CapsuleGeometry(0.4, 1.0, 8, 16), new THREE.MeshLambertMaterial({ color: CO_HERDER_COLOUR }));
-  capsule.position.y = 0.9;
-  g.add(capsule);
+  const body = new THREE.MeshLambertMaterial({ color: CO_HERDER_COLOUR, transparent: true });
+  const torso = new THREE.Mesh(new THREE.CapsuleGeometry(0.36, 0.8, 8, 16), body);
+  torso.position.y = 0.8;
+  g.add(torso);
+  const head = new THREE.Mesh(new THREE.SphereGeometry(0.24, 16, 12), body);
+  head.position.y = 1.62;
+  g.add(head);
+  const noseMat = new THREE.MeshLambertMaterial({ color: 0xffb020, transparent: true });
+  const nose = new THREE.Mesh(new THREE.ConeGeometry(0.09, 0.3, 12), noseMat);
+  nose.rotation.x = -Math.PI / 2; // the cone's tip along -z
+  nose.position.set(0, 1.6, -0.32);
+  g.add(nose);
+  const arrowShape = new THREE.Shape([new THREE.Vector2(0, 1.5), new THREE.Vector2(0.45, 0.7), new THREE.Vector2(-0.45, 0.7)]);
+  const arrowMat = new THREE.MeshBasicMaterial({ color: 0xffffff, transparent: true, opacity: 0.7, depthWrite: false });
+  const arrow = new THREE.Mesh(new THREE.ShapeGeometry(arrowShape), arrowMat);
+  arrow.rotation.x = -Math.PI / 2; // shape +y -> three -z (forward)
+  arrow.position.y = 0.03;
+  g.add(arrow);
+  const label = makeLabel();
+  g.add(label);
+  g.userData = { body, noseMat, arrowMat, label, text: "", away: false };
   return g;
 }
 
@@ -101,8 +168,9 @@ export class FieldView {
   private cows: THREE.Group[] = [];
   private herders: THREE.Group[] = [];
 
-  constructor(canvas: HTMLCanvasElement, private field: FieldInfo) {
-    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
+  /** `keep`: keep the drawn frame readable (`toDataURL`), for a picture drawn once. */
+  constructor(canvas: HTMLCanvasElement, private field: FieldInfo, keep = false) {
+    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: keep });
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
     this.camera = new THREE.PerspectiveCamera(FOV_V_DEG, VIEW_ASPECT, 0.1, 400);
     this.camera.rotation.order = "YXZ";
@@ -150,6 +218,11 @@ export class FieldView {
     for (const h of this.herders) this.scene.add(h);
   }
 
+  /** Where each cow was placed last (plane x, y). */
+  cowPositions(): { x: number; y: number }[] {
+    return this.cows.map((c) => ({ x: c.position.x, y: -c.position.z }));
+  }
+
   /** A cow at plane (x, y) facing its motion (heading kept when it stands still). */
   placeCow(i: number, x: number, y: number, vx: number, vy: number): void {
     const c = this.cows[i];
@@ -158,12 +231,40 @@ export class FieldView {
     if (Math.hypot(vx, vy) > 0.05) c.rotation.y = -Math.atan2(vx, vy);
   }
 
-  /** Another herder; `visible` false for our own. */
-  placeHerder(i: number, x: number, y: number, visible: boolean): void {
+  /** Another herder facing `heading` (yaw); `visible` false for our own. */
+  placeHerder(i: number, x: number, y: number, heading: number, visible: boolean): void {
     const h = this.herders[i];
     if (!h) return;
     h.visible = visible;
     h.position.set(x, 0, -y);
+    h.rotation.y = -heading;
+  }
+
+  /** A herder's label and whether its participant is away (greyed, half transparent). */
+  markHerder(i: number, text: string, away: boolean): void {
+    const h = this.herders[i];
+    if (!h) return;
+    const d = h.userData as { body: THREE.MeshLambertMaterial; noseMat: THREE.MeshLambertMaterial; arrowMat: THREE.MeshBasicMaterial; label: THREE.Sprite; text: string; away: boolean };
+    if (d.text === text && d.away === away) return;
+    d.text = text;
+    d.away = away;
+    d.body.color.setHex(away ? AWAY_COLOUR : CO_HERDER_COLOUR);
+    d.body.opacity = d.noseMat.opacity = away ? 0.45 : 1;
+    d.arrowMat.opacity = away ? 0.2 : 0.7;
+    drawLabel(d.label, text, away);
+  }
+
+
+
+  private probe = new THREE.Vector3();
+
+  /** How the eye sees plane point (x, y) at `height` (for the off-screen markers). */
+  seen(x: number, y: number, height: number): Seen {
+    this.camera.updateMatrixWorld();
+    const v = this.probe.set(x, height, -y).applyMatrix4(this.camera.matrixWorldInverse);
+    if (v.z >= -this.camera.near) return { x: v.x, y: v.y, behind: true };
+    v.applyMatrix4(this.camera.projectionMatrix);
+    return { x: v.x, y: v.y, behind: false };
   }
 
   /** The eye at plane (x, y), looking along yaw with pitch (radians, up positive). */
@@ -172,13 +273,13 @@ export class FieldView {
     this.camera.rotation.set(pitch, -yaw, 0);
   }
 
-  /** Fits the 97.6 x 60 degree view into the window, letterboxed. */
+  /** Fills the window: the thesis' 97.6 degrees across a window as wide as 97.6 x 60 or
+   * narrower (the vertical angle grows), its 60 degrees up a wider one (the horizontal grows). */
   resize(width: number, height: number): { w: number; h: number } {
-    let w = width, h = Math.round(width / VIEW_ASPECT);
-    if (h > height) {
-      h = height;
-      w = Math.round(height * VIEW_ASPECT);
-    }
+    const w = Math.max(1, Math.round(width)), h = Math.max(1, Math.round(height));
+    this.camera.aspect = w / h;
+    this.camera.fov = verticalFov(w / h);
+    this.camera.updateProjectionMatrix();
     this.renderer.setSize(w, h, true);
     return { w, h };
   }

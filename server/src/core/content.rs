@@ -490,8 +490,25 @@ pub const STRINGS: &[(&str, &str)] = &[
     ("controls_box", "move the mouse here"),
     ("mouse", "mouse"),
     ("lobby_title", "Finding you a partner"),
+    ("consent_study", "Study"),
+    ("consent_lab", "Researchers"),
+    ("consent_ethics", "Ethics approval"),
+    ("consent_contact", "Contact"),
+    (
+        "instructions_plan",
+        "You will play {trials} trials. Each ends when every cow is in the red zone, or after {seconds} s at most.",
+    ),
+    ("picture_zone", "the red zone"),
+    ("picture_cows", "cows"),
+    ("picture_partner", "your partner"),
+    ("picture_caption", "What you will see: the field from your own eyes."),
     ("break_title", "Break"),
     ("lobby_wait", "Up to {seconds} s more."),
+    ("lobby_notify", "Notify me when my partner is here"),
+    ("lobby_notify_on", "You will be notified when your partner is here. Keep this tab open."),
+    ("lobby_notify_off", "This browser will not show notifications; this tab's title will change and it will chime."),
+    ("paired_title", "Your partner is here!"),
+    ("paired_notification", "Your partner is here. Please come back to the study's tab."),
     ("debrief_title", "Thank you"),
     ("comments_label", "Anything you would like to tell us? (optional)"),
     ("finish", "Finish"),
@@ -554,6 +571,10 @@ pub const STRINGS: &[(&str, &str)] = &[
     ("hud_partner_aa", "Partner: artificial herder (blue)"),
     ("hud_partner_human", "Partner: connected (blue)"),
     ("hud_partner_away", "Partner: disconnected"),
+    ("notice_title", "Message from the researchers:"),
+    ("label_partner", "partner"),
+    ("label_partner_aa", "partner"),
+    ("label_partner_away", "partner (away)"),
     ("hud_hint", "Click to look around · {keys} to move"),
     ("hud_starting", "Starting in {s}"),
     ("hud_paused_partner", "Paused: your partner lost their connection."),
@@ -595,8 +616,54 @@ pub struct ContentFile {
     pub redirect: Option<String>,
     pub redirects: BTreeMap<String, String>,
     pub contact: Option<String>,
+    pub consent_details: ConsentDetails,
     pub languages: Vec<String>,
     pub minutes: Option<u32>,
+}
+
+/// What the consent page lists above its text (a study file's `[consent_details]`; every
+/// field optional): the study's title as participants know it, the lab running it and its
+/// ethics approval. The contact is the study's `contact`.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ConsentDetails {
+    pub title: Option<Localized>,
+    pub lab: Option<Localized>,
+    pub ethics: Option<Localized>,
+}
+
+/// The most a consent detail may say, bytes (a line, not a text).
+const MAX_DETAIL_BYTES: usize = 300;
+
+impl ConsentDetails {
+    fn validate(&self, languages: &[String]) -> Result<(), String> {
+        for (k, v) in [("title", &self.title), ("lab", &self.lab), ("ethics", &self.ethics)] {
+            let Some(v) = v else { continue };
+            v.check(&format!("consent_details.{k}"), languages)?;
+            let texts: Vec<&str> = match v {
+                Localized::One(s) => vec![s.as_str()],
+                Localized::Many(m) => m.values().map(String::as_str).collect(),
+            };
+            if texts.iter().any(|s| s.trim().is_empty() || s.len() > MAX_DETAIL_BYTES) {
+                return Err(format!("consent_details.{k}: 1 to {MAX_DETAIL_BYTES} bytes (a line)"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The facts in `lang`, labelled with the pages' words, contact last.
+    pub fn facts(&self, c: &Content, lang: &str) -> Vec<(String, String)> {
+        let default = c.languages.first().map(String::as_str).unwrap_or("en");
+        let mut out: Vec<(String, String)> =
+            [("consent_study", &self.title), ("consent_lab", &self.lab), ("consent_ethics", &self.ethics)]
+                .into_iter()
+                .filter_map(|(label, v)| v.as_ref().map(|v| (c.string(label, lang), v.get(lang, default).to_string())))
+                .collect();
+        if let Some(contact) = &c.contact {
+            out.push((c.string("consent_contact", lang), contact.clone()));
+        }
+        out
+    }
 }
 
 /// A study's participant-facing content with every default filled in.
@@ -614,6 +681,7 @@ pub struct Content {
     /// Per ending (Prolific participants only): where to send them, `{code}` replaced.
     pub redirects: BTreeMap<String, String>,
     pub contact: Option<String>,
+    pub consent_details: ConsentDetails,
     pub minutes: u32,
     pub lobby_timeout_s: f64,
 }
@@ -701,6 +769,7 @@ impl ContentFile {
         {
             return Err("contact: 1 to 300 characters (a name and an e-mail address, say)".into());
         }
+        self.consent_details.validate(&langs)?;
         if self.minutes.is_some_and(|m| m == 0 || m > 600) {
             return Err("minutes: 1 to 600".into());
         }
@@ -739,6 +808,7 @@ impl ContentFile {
             codes: self.codes.clone(),
             redirects,
             contact: self.contact.clone(),
+            consent_details: self.consent_details.clone(),
             minutes: self.minutes.unwrap_or(minutes),
             lobby_timeout_s,
         }
@@ -1042,5 +1112,33 @@ mod tests {
         assert_eq!(c.pick_language(Some("de;q=0.9,nl")), "de-CH");
         assert_eq!(c.pick_language(Some("es")), "en");
         assert_eq!(c.pick_language(None), "en");
+    }
+
+    #[test]
+    fn consent_details_are_lines_in_every_language_and_listed_with_the_contact() {
+        let one = |s: &str| Some(Localized::One(s.into()));
+        let mut f = ContentFile {
+            contact: Some("Dr Herd, herd@lab.example".into()),
+            consent_details: ConsentDetails { title: one("Herding"), lab: None, ethics: one("HREC 1") },
+            ..Default::default()
+        };
+        assert_eq!(f.validate(), Ok(()));
+        let c = f.resolve(Design::Solo, 10, 60.0);
+        let facts = f.consent_details.facts(&c, "en");
+        assert_eq!(
+            facts,
+            [
+                ("Study".into(), "Herding".into()),
+                ("Ethics approval".into(), "HREC 1".into()),
+                ("Contact".into(), "Dr Herd, herd@lab.example".into())
+            ]
+        );
+        f.consent_details.lab = one(&"x".repeat(301));
+        assert!(f.validate().unwrap_err().contains("consent_details.lab: 1 to 300 bytes"));
+        f.consent_details.lab = one("  ");
+        assert!(f.validate().unwrap_err().contains("consent_details.lab"));
+        // A language the study does not have.
+        f.consent_details.lab = Some(Localized::Many([("fr".to_string(), "Labo".to_string())].into_iter().collect()));
+        assert!(f.validate().unwrap_err().contains("consent_details.lab: language `fr`"), "{:?}", f.validate());
     }
 }

@@ -112,6 +112,7 @@ pub fn block_room(s: &StudyFile, index: usize, kind: &str, conditions: &str, ids
         parameters: (!s.parameters.is_empty()).then(|| s.parameters.clone()),
         on_partner_lost: b.on_partner_lost.clone(),
         pause_when_hidden: Some(b.pause_when_hidden),
+        cow_markers: Some(b.cow_markers),
         attention: Some(s.attention.clone()),
         ..RoomRequest::default()
     }
@@ -571,7 +572,9 @@ mod tests {
         for r in ["grace_expired", "lobby_timeout", "abandoned"] {
             assert_eq!(room_end(Some(r)), RoomEnd::Absence, "{r}");
         }
-        assert_eq!(room_end(Some("admin_closed")), RoomEnd::Interrupted);
+        for r in ["admin_ended", "server_shutdown", "store_unavailable"] {
+            assert_eq!(room_end(Some(r)), RoomEnd::Interrupted, "{r}");
+        }
         assert_eq!(room_end(None), RoomEnd::Interrupted);
         assert_eq!(absence_outcome(true, 2), "partner_lost");
         assert_eq!(absence_outcome(true, 1), "disconnected");

@@ -75,6 +75,8 @@ pub enum Ending {
     ServerShutdown,
     /// The database refused trial ids: nothing more could be logged.
     StoreUnavailable,
+    /// An admin ended it (their reason is the `admin_ended` event's).
+    AdminEnded,
 }
 
 impl Ending {
@@ -87,6 +89,7 @@ impl Ending {
             Ending::Abandoned => "abandoned",
             Ending::ServerShutdown => "server_shutdown",
             Ending::StoreUnavailable => "store_unavailable",
+            Ending::AdminEnded => "admin_ended",
         }
     }
 }

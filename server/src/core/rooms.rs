@@ -62,6 +62,10 @@ pub struct RoomSpec {
     pub study_id: Option<i64>,
     /// The study block it runs (participant rooms).
     pub block: Option<BlockInfo>,
+    /// Per herder slot: the participant who holds it (study and flow rooms); set when the
+    /// room opens, kept out of the logged spec (the seats' rows say it).
+    #[serde(skip)]
+    pub participants: Vec<Option<i64>>,
     /// What the room is for: `public` (the anonymous API), `admin`, `demo` (the
     /// always-on demo room), `study` (a study's participant room), `demo-flow` (the
     /// built-in participant flow). Exports leave `demo` rooms out unless asked.
@@ -86,6 +90,8 @@ pub struct RoomSpec {
     pub partner_replaced: bool,
     /// A hidden tab pauses the room as an empty seat does ([`RoomRequest::pause_when_hidden`]).
     pub pause_when_hidden: bool,
+    /// Participants' screens mark the cows out of view ([`RoomRequest::cow_markers`]).
+    pub cow_markers: bool,
     /// The thresholds that flag a seat's attention report (the study's; defaults elsewhere).
     pub attention: crate::core::attention::AttentionLimits,
 }
@@ -136,6 +142,9 @@ pub struct RoomRequest {
     pub partner_replaced: bool,
     /// Pause while a participant's tab is hidden, as for an empty seat (default false).
     pub pause_when_hidden: Option<bool>,
+    /// Mark the cows out of view at the edge of participants' screens (default false: the
+    /// thesis showed none).
+    pub cow_markers: Option<bool>,
     /// The study's attention thresholds: set by the flow, never from a request body.
     #[serde(skip)]
     pub attention: Option<crate::core::attention::AttentionLimits>,
@@ -174,6 +183,25 @@ pub struct RoomDefaults {
     /// A lobby nobody joins (and, for anonymous rooms, a room nobody watches) ends after
     /// this long, s.
     pub idle_s: f64,
+}
+
+/// A request's trials as a participant is told of them before the room opens: how many,
+/// and the longest a trial may take (s). None when its conditions are not named or are
+/// not valid (the room itself would say why).
+pub fn outline(req: &RoomRequest) -> Option<(usize, f64)> {
+    let params = WorldParams::default();
+    let set = match (&req.conditions_csv, &req.conditions) {
+        (Some(csv), _) => parse_conditions("conditions.csv", csv, &params).ok()?,
+        (None, Some(name)) => conditions::embedded(name, &params)?,
+        (None, None) => return None,
+    };
+    let ids = match &req.trials {
+        Some(t) => parse_trial_list_max(t, crate::core::limits::MAX_TRIALS_PER_ROOM).ok()?,
+        None => set.trials.iter().map(|t| t.trial_id).collect(),
+    };
+    let longest =
+        ids.iter().filter_map(|id| set.trial(*id)).map(|t| req.time_limit_s.unwrap_or(t.trial_length_s)).fold(0.0, f64::max);
+    Some((ids.len(), longest))
 }
 
 /// Validates a room request into a spec. Errors say what to change. Every list and
@@ -303,6 +331,7 @@ pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Resu
         break_s: in_range("break_s", req.break_s, 30.0, 0.0, 1800.0)?,
         study_id: None,
         block: req.block.clone(),
+        participants: Vec::new(),
         // An admin's or the server's own room, or one opened through the public API; the
         // demo room and the participant flow say what theirs are for.
         purpose: if caller == Caller::Trusted { "admin" } else { "public" }.into(),
@@ -312,6 +341,7 @@ pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Resu
         on_partner_lost,
         partner_replaced: req.partner_replaced,
         pause_when_hidden: req.pause_when_hidden.unwrap_or(false),
+        cow_markers: req.cow_markers.unwrap_or(false),
         attention: req.attention.clone().unwrap_or_default(),
     })
 }

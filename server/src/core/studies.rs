@@ -5,7 +5,7 @@
 //! once, in order, balanced, and stored with the participant.
 
 use crate::core::conditions;
-use crate::core::content::{Codes, Content, ContentFile, Design, Localized, Question, Texts};
+use crate::core::content::{Codes, ConsentDetails, Content, ContentFile, Design, Localized, Question, Texts};
 use crate::core::trials::parse_trial_list;
 use corral_sim::WorldParams;
 use rand_core::{Rng, SeedableRng};
@@ -48,6 +48,10 @@ pub struct StudyFile {
     /// Whom participants contact (shown on the consent page, the debrief and every refusal).
     #[serde(default)]
     pub contact: Option<String>,
+    /// The consent page's facts: the study's title, the lab, the ethics approval (each
+    /// optional; with the contact, listed above the consent text).
+    #[serde(default)]
+    pub consent_details: ConsentDetails,
     /// The study's languages, the default first (`["en"]`); a participant gets the
     /// browser's best match, or `?lang=` on the link.
     #[serde(default)]
@@ -138,6 +142,11 @@ pub struct Block {
     /// grace window applies); default false: the thesis did not pause.
     #[serde(default)]
     pub pause_when_hidden: bool,
+    /// Mark each cow out of view with an arrow at the edge of the participant's screen;
+    /// default false: the thesis showed nothing of what was out of view. Recorded with each
+    /// trial (`params.display`).
+    #[serde(default)]
+    pub cow_markers: bool,
 }
 
 fn yes() -> bool {
@@ -191,6 +200,7 @@ impl StudyFile {
             redirect: self.redirect.clone(),
             redirects: self.redirects.clone(),
             contact: self.contact.clone(),
+            consent_details: self.consent_details.clone(),
             languages: self.languages.clone(),
             minutes: self.minutes,
         }

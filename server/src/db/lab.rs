@@ -154,6 +154,12 @@ pub struct StudyLine {
     pub participants: i64,
 }
 
+/// Every study's name by id (the live monitor's room labels: a handful of rows).
+pub async fn study_names(pool: &Pool) -> Result<std::collections::HashMap<i64, String>> {
+    let rows: Vec<(i64, String)> = sqlx::query_as("SELECT id, name FROM studies").fetch_all(pool).await?;
+    Ok(rows.into_iter().collect())
+}
+
 /// Every study, newest first.
 pub async fn studies(pool: &Pool) -> Result<Vec<StudyLine>> {
     Ok(sqlx::query_as(

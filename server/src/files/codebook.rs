@@ -64,6 +64,8 @@ pub const EVENT_KINDS: &[&str] = &[
     "tab_hidden",
     "tab_visible",
     "stall",
+    "admin_message",
+    "admin_ended",
 ];
 
 /// The tables, in the order the codebook lists them: (file stem, what one row is, columns).
@@ -99,6 +101,12 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
             c("n_herders", "int", "", "herder slots"),
             c("n_targets", "int", "", "cows"),
             e("profile", "string?", &["thesis", "improved"], "the model's rule set (docs/model.md); empty before profiles"),
+            c(
+                "cow_markers",
+                "bool",
+                "",
+                "the participants' screens marked the cows out of view (a block's cow_markers; false: the thesis' view)",
+            ),
         ],
     ),
     (

@@ -16,17 +16,126 @@ use serde::Deserialize;
 use std::io::Write;
 use std::sync::Arc;
 
-/// `GET /api/admin/rooms`: every room's health, with its spectator token.
+/// `GET /api/admin/rooms`: every room's health, with its spectator token, and what it is:
+/// its study and block, its conditions, and who holds each seat (the participant's
+/// pseudonymous id, or the AA policy).
 pub async fn rooms(State(app): State<Arc<App>>, _admin: AdminSession) -> Response {
+    // Study names (a handful of rows; no tick or log table is read).
+    let names = match crate::db::lab::study_names(&app.pool).await {
+        Ok(n) => n,
+        Err(e) => return e.into_response(),
+    };
     let mut rooms: Vec<api::AdminRoom> = app
         .rooms
         .lock()
         .unwrap()
         .values()
-        .map(|h| api::AdminRoom { health: h.health.lock().unwrap().view(), spectator_token: app.spectator_token(h.id) })
+        .map(|h| {
+            let s = &h.spec;
+            let seat_labels = s
+                .seats
+                .iter()
+                .enumerate()
+                .map(|(i, seat)| match seat {
+                    crate::core::rooms::SeatKind::Human => match s.participants.get(i).copied().flatten() {
+                        Some(p) => format!("participant {p}"),
+                        None => "human".into(),
+                    },
+                    crate::core::rooms::SeatKind::Artificial { policy } => format!("AA {}", policy.name()),
+                })
+                .collect();
+            api::AdminRoom {
+                health: h.health.lock().unwrap().view(),
+                spectator_token: app.spectator_token(h.id),
+                purpose: s.purpose.clone(),
+                study: s.study_id.map(|id| names.get(&id).cloned().unwrap_or_else(|| format!("study {id}"))),
+                block: s.block.as_ref().map(|b| format!("{} ({})", b.name, b.kind)),
+                conditions: s.conditions_source.clone(),
+                seat_labels,
+            }
+        })
         .collect();
     rooms.sort_by_key(|r| -r.health.room_id);
     no_store(Json(rooms).into_response())
+}
+
+/// The live room `id`, or the answer to give: 404 (no such room) or 409 (it has finished).
+fn live_room(app: &App, id: i64) -> Result<crate::runtime::room::RoomHandle, Response> {
+    let rooms = app.rooms.lock().unwrap();
+    let Some(h) = rooms.get(&id) else { return Err(err(StatusCode::NOT_FOUND, format!("no room {id}"))) };
+    if h.health.lock().unwrap().finished {
+        return Err(err(StatusCode::CONFLICT, format!("room {id} has finished")));
+    }
+    Ok(h.clone())
+}
+
+/// A short line of plain text from an admin: trimmed, 1 to `max` characters, no control
+/// characters.
+fn admin_line(what: &str, s: &str, max: usize) -> Result<String, Response> {
+    let t = s.trim();
+    if t.is_empty() || t.chars().count() > max || t.chars().any(char::is_control) {
+        return Err(err(StatusCode::BAD_REQUEST, format!("{what}: 1 to {max} characters of plain text on one line")));
+    }
+    Ok(t.to_string())
+}
+
+/// `POST /api/admin/rooms/{id}/end` `{"reason": "..."}`: ends a live room now. Its running
+/// trial is interrupted (`admin_ended`), the reason is logged (`admin_ended` event, audit
+/// log), and its participants' pages go on to their study's `interrupted` ending.
+pub async fn end_room(
+    State(app): State<Arc<App>>,
+    admin: AdminSession,
+    Path(id): Path<i64>,
+    body: Result<Json<api::EndRoom>, axum::extract::rejection::JsonRejection>,
+) -> Response {
+    let req = match body {
+        Ok(Json(r)) => r,
+        Err(e) => {
+            return err(crate::http::request::rejection_status(&e), format!("send {{\"reason\": \"...\"}}: {}", e.body_text()));
+        }
+    };
+    let reason = match admin_line("reason", &req.reason, 200) {
+        Ok(r) => r,
+        Err(e) => return e,
+    };
+    let room = match live_room(&app, id) {
+        Ok(r) => r,
+        Err(e) => return e,
+    };
+    if room.cmds.send(crate::runtime::room::RoomCmd::End { reason: reason.clone() }).await.is_err() {
+        return err(StatusCode::CONFLICT, format!("room {id} has finished"));
+    }
+    audit(&app.pool, Some(admin.admin_id), "room_ended", serde_json::json!({ "room_id": id, "reason": reason })).await;
+    StatusCode::ACCEPTED.into_response()
+}
+
+/// `POST /api/admin/rooms/{id}/message` `{"text": "..."}`: shows a short message to
+/// everyone in a live room (a notice over the game) and logs it (`admin_message`).
+pub async fn message_room(
+    State(app): State<Arc<App>>,
+    admin: AdminSession,
+    Path(id): Path<i64>,
+    body: Result<Json<api::RoomMessage>, axum::extract::rejection::JsonRejection>,
+) -> Response {
+    let req = match body {
+        Ok(Json(r)) => r,
+        Err(e) => {
+            return err(crate::http::request::rejection_status(&e), format!("send {{\"text\": \"...\"}}: {}", e.body_text()));
+        }
+    };
+    let text = match admin_line("text", &req.text, corral_protocol::MAX_NOTICE_CHARS) {
+        Ok(t) => t,
+        Err(e) => return e,
+    };
+    let room = match live_room(&app, id) {
+        Ok(r) => r,
+        Err(e) => return e,
+    };
+    if room.cmds.send(crate::runtime::room::RoomCmd::Message { text: text.clone() }).await.is_err() {
+        return err(StatusCode::CONFLICT, format!("room {id} has finished"));
+    }
+    audit(&app.pool, Some(admin.admin_id), "room_message", serde_json::json!({ "room_id": id, "text": text })).await;
+    StatusCode::ACCEPTED.into_response()
 }
 
 /// `POST /api/admin/rooms`: opens a room (same body as `POST /api/rooms`).

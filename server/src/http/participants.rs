@@ -16,7 +16,7 @@ use axum::Json;
 use axum::extract::{Path, Query, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Redirect, Response};
-use corral_protocol::http::{ApiError, RefusalCode};
+use corral_protocol::http::{ApiError, ConsentFact, RefusalCode, TrialsPlan};
 use serde::Deserialize;
 use std::sync::Arc;
 
@@ -375,8 +375,29 @@ fn view(app: &App, plan: &Plan, row: &Row) -> View {
         outcome: row.outcome.clone(),
         completion_code: if step == "done" { row.completion_code.clone() } else { None },
         redirect,
+        consent_facts: if step == "consent" {
+            c.consent_details.facts(c, &lang).into_iter().map(|(label, value)| ConsentFact { label, value }).collect()
+        } else {
+            Vec::new()
+        },
+        trials_plan: (step == "instructions").then(|| trials_plan(plan)).flatten(),
         language: lang,
     }
+}
+
+/// The instructions' outline: every block's trials (a paired block's count is the same
+/// whoever the partner turns out to be) and the longest time limit.
+fn trials_plan(plan: &Plan) -> Option<TrialsPlan> {
+    let outlines: Vec<(usize, f64)> =
+        plan.solo.iter().chain(&plan.paired).map(crate::core::rooms::outline).collect::<Option<_>>()?;
+    let trials = outlines.iter().map(|o| o.0).sum::<usize>() as u32;
+    let longest_s = outlines.iter().map(|o| o.1).fold(0.0, f64::max);
+    (trials > 0).then(|| TrialsPlan {
+        trials,
+        longest_s,
+        paired: !plan.paired.is_empty(),
+        field: crate::runtime::room::field_info(),
+    })
 }
 
 /// Every page of a study as its participants see it in `lang` (the admin's preview): each

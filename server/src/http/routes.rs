@@ -22,6 +22,8 @@ pub fn router(app: Arc<App>) -> Router {
         .route("/api/admin/me", get(crate::http::admin::me))
         .route("/api/admin/status", get(crate::http::admin_api::status))
         .route("/api/admin/rooms", get(crate::http::admin_api::rooms).post(crate::http::admin_api::open_room))
+        .route("/api/admin/rooms/{id}/end", post(crate::http::admin_api::end_room))
+        .route("/api/admin/rooms/{id}/message", post(crate::http::admin_api::message_room))
         .route("/api/admin/trials", get(crate::http::admin_api::trials))
         .route("/api/admin/trials/{id}", get(crate::http::admin_api::trial))
         .route("/api/admin/participants", get(crate::http::admin_api::participants))

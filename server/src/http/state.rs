@@ -417,6 +417,8 @@ impl App {
         tokens
             .insert(token_hash(&spectator), TokenEntry { room_id: id, herder: None, connected: false, holder: None, viewers: 0 });
         drop(tokens);
+        let mut spec = spec;
+        spec.participants = rows.iter().map(|r| r.participant_id).collect();
         self.store.send(StoreCmd::Room {
             id,
             kind: spec.kind.clone(),

@@ -31,6 +31,11 @@ pub enum RoomCmd {
     Leave { herder: Option<u32>, conn: u64 },
     /// A participant's input, from connection `conn`, read from its socket `at`.
     Input { herder: u32, conn: u64, seq: u32, keys: u8, yaw: f64, at: Instant },
+    /// An admin ends the room (the trial running is interrupted; participants' flows go on
+    /// to their `interrupted` ending); `reason` is logged with the `admin_ended` event.
+    End { reason: String },
+    /// An admin's message to everyone in the room (shown as a notice, logged).
+    Message { text: String },
     /// A participant's page was hidden or shown again.
     Visibility { herder: u32, conn: u64, hidden: bool },
     /// A participant's attention report for the trial that just ended (already checked by
@@ -238,6 +243,16 @@ impl Room {
                 RoomCmd::Join { herder, conn, reply } => self.join(herder, conn, reply),
                 RoomCmd::Leave { herder, conn } => self.leave(herder, conn),
                 RoomCmd::Visibility { herder, conn, hidden } => self.visibility(herder, conn, hidden),
+                RoomCmd::End { reason } => {
+                    if self.machine.phase() != Phase::Finished {
+                        self.event(None, "admin_ended", serde_json::json!({ "reason": reason }));
+                        self.stop(Ending::AdminEnded);
+                    }
+                }
+                RoomCmd::Message { text } => {
+                    self.event(None, "admin_message", serde_json::json!({ "text": text }));
+                    let _ = self.out.send(Bytes::from(ServerMsg::Notice { text }.encode()));
+                }
                 RoomCmd::Attention { herder, conn, trial_index, report, reply } => {
                     let _ = reply.send(self.attention(herder, conn, trial_index, *report));
                 }
@@ -496,6 +511,8 @@ impl Room {
                 "profile": self.spec.model.profile,
                 "world": self.spec.model.world,
                 "overrides": self.spec.model.overrides,
+                // What the participants' screens showed beyond the thesis' view.
+                "display": { "cow_markers": self.spec.cow_markers },
             }),
             started_at: now_iso(),
         })));
@@ -525,6 +542,7 @@ impl Room {
             n_targets: cond.targets.len() as u32,
             time_limit_s,
             countdown_s: self.spec.countdown_s,
+            cow_markers: self.spec.cow_markers,
         };
         let bytes = Bytes::from(msg.encode());
         self.catch_up_trial = Some(bytes.clone());

@@ -63,7 +63,14 @@ async fn admin_routes_need_a_login_and_changes_need_the_csrf_token() {
         assert_eq!(code, 401, "{path}");
     }
     let c = reqwest::Client::new();
-    for path in ["/api/admin/rooms", "/api/admin/logout", "/api/admin/studies", "/api/admin/studies/1/slots"] {
+    for path in [
+        "/api/admin/rooms",
+        "/api/admin/logout",
+        "/api/admin/studies",
+        "/api/admin/studies/1/slots",
+        "/api/admin/rooms/1/end",
+        "/api/admin/rooms/1/message",
+    ] {
         let r = c.post(s.http(path)).json(&json!({ "kind": "aa-aa" })).send().await.unwrap();
         assert_eq!(r.status(), 401, "{path}");
     }
@@ -246,4 +253,99 @@ async fn closed_rooms_and_participant_isolation() {
     let text = c.get(s.http(&format!("/api/participants/{a}"))).send().await.unwrap().text().await.unwrap();
     assert!(!text.contains("\"age\"") && !text.contains("aaa"), "the flow never echoes demographics or ids: {text}");
     s.shutdown().await;
+}
+
+/// The live monitor's room actions. The room list says what each room is; a message
+/// reaches every client of the room as a notice and is logged; ending a room interrupts its
+/// trial (`admin_ended`) with the reason logged, and its clients see it finish. Bad bodies,
+/// unknown and finished rooms are refused and change nothing.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_admin_messages_and_ends_a_live_room_and_both_are_logged() {
+    use common::{Client, ONE_PLAYER_ONE_TA, token};
+    use corral_protocol::{Phase, ServerMsg};
+    let mut s = TestServer::start().await;
+    let a = common::admin_login(&s).await;
+    let (code, room) = common::admin_post(
+        &s,
+        &a,
+        "/api/admin/rooms",
+        json!({ "kind": "solo", "conditions_csv": ONE_PLAYER_ONE_TA, "countdown_s": 0.1 }),
+    )
+    .await;
+    assert_eq!(code, 201, "{room}");
+    let id = room["room_id"].as_i64().unwrap();
+    let (mut c, _) = Client::join(&s.ws_url(), &token(&room, 0)).await;
+    c.until(5.0, |m| matches!(m, ServerMsg::Snapshot { phase: Phase::Running, .. }).then_some(())).await;
+    let (code, rooms) = common::admin_get(&s, &a, "/api/admin/rooms").await;
+    assert_eq!(code, 200);
+    let r = rooms.as_array().unwrap().iter().find(|r| r["room_id"] == id).unwrap().clone();
+    assert_eq!(
+        (r["purpose"].as_str(), r["study"].as_str(), r["seat_labels"].clone()),
+        (Some("admin"), None, json!(["human"])),
+        "{r}"
+    );
+    assert!(!r["conditions"].as_str().unwrap().is_empty(), "{r}");
+
+    let at = |what: &str| format!("/api/admin/rooms/{id}/{what}");
+    for (path, body) in [
+        (at("message"), json!({ "text": "" })),
+        (at("message"), json!({ "text": "x".repeat(281) })),
+        (at("message"), json!({ "text": "two\nlines" })),
+        (at("message"), json!({ "text": "hi", "html": "<b>" })),
+        (at("end"), json!({ "reason": "   " })),
+        (at("end"), json!({})),
+    ] {
+        let (code, e) = common::admin_post(&s, &a, &path, body.clone()).await;
+        assert!((400..500).contains(&code) && e["error"].is_string(), "{path} {body}: {code} {e}");
+    }
+    let (code, _) = common::admin_post(&s, &a, "/api/admin/rooms/999999/message", json!({ "text": "hi" })).await;
+    assert_eq!(code, 404);
+
+    let (code, _) = common::admin_post(&s, &a, &at("message"), json!({ "text": "Please keep the tab open." })).await;
+    assert_eq!(code, 202);
+    let notice = c.until(3.0, |m| if let ServerMsg::Notice { text } = m { Some(text.clone()) } else { None }).await;
+    assert_eq!(notice, "Please keep the tab open.");
+    let (code, _) = common::admin_post(&s, &a, &at("end"), json!({ "reason": "participant asked to stop" })).await;
+    assert_eq!(code, 202);
+    let why = c
+        .until(3.0, |m| match m {
+            ServerMsg::PhaseChanged { phase: Phase::Finished, reason, .. } => Some(reason.clone()),
+            _ => None,
+        })
+        .await;
+    assert_eq!(why.as_deref(), Some("admin_ended"));
+    // Finished: a second end is refused.
+    let mut code = 0;
+    for _ in 0..50 {
+        code = common::admin_post(&s, &a, &at("end"), json!({ "reason": "again" })).await.0;
+        if code == 409 {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    assert_eq!(code, 409);
+    s.shutdown().await;
+    let pool = s.pool().await;
+    let events: Vec<(String, String)> =
+        sqlx::query_as("SELECT kind, data FROM events WHERE kind IN ('admin_message', 'admin_ended') ORDER BY id")
+            .fetch_all(&pool)
+            .await
+            .unwrap();
+    let events: Vec<(String, Value)> = events.into_iter().map(|(k, d)| (k, serde_json::from_str(&d).unwrap())).collect();
+    assert_eq!(
+        events,
+        [
+            ("admin_message".to_string(), json!({ "text": "Please keep the tab open." })),
+            ("admin_ended".to_string(), json!({ "reason": "participant asked to stop" }))
+        ]
+    );
+    let trial: (String, Option<String>) =
+        sqlx::query_as("SELECT outcome, end_reason FROM trials WHERE room_id = ?").bind(id).fetch_one(&pool).await.unwrap();
+    assert_eq!(trial, ("interrupted".to_string(), Some("admin_ended".to_string())));
+    let audited: Vec<(String,)> =
+        sqlx::query_as("SELECT action FROM audit_log WHERE action IN ('room_message', 'room_ended') ORDER BY id")
+            .fetch_all(&pool)
+            .await
+            .unwrap();
+    assert_eq!(audited, [("room_message".to_string(),), ("room_ended".to_string(),)]);
 }

@@ -203,6 +203,12 @@ pub async fn admin_login(s: &TestServer) -> (String, String) {
     (cookie, csrf)
 }
 
+/// A read of an admin route with the session of [`admin_login`]: (status, JSON body or null).
+pub async fn admin_get(s: &TestServer, a: &(String, String), path: &str) -> (u16, serde_json::Value) {
+    let r = reqwest::Client::new().get(s.http(path)).header("cookie", &a.0).send().await.unwrap();
+    (r.status().as_u16(), r.json().await.unwrap_or_default())
+}
+
 /// A change on an admin route with the session of [`admin_login`]: (status, JSON body or null).
 pub async fn admin_post(s: &TestServer, a: &(String, String), path: &str, body: serde_json::Value) -> (u16, serde_json::Value) {
     let r = reqwest::Client::new()

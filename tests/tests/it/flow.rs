@@ -370,6 +370,12 @@ async fn pages_carry_their_texts_and_questions() {
     let mut s = TestServer::start_with(|c| {
         let mut f = quick_flow("aa");
         f.content.contact = Some("Dr Herd, herd@lab.example".into());
+        let one = |s: &str| Some(corral_server::core::content::Localized::One(s.into()));
+        f.content.consent_details = corral_server::core::content::ConsentDetails {
+            title: one("How people herd"),
+            lab: one("Herding Lab, Univ. Example"),
+            ethics: one("HREC 2026/123"),
+        };
         f.content.questions = vec![corral_server::core::content::Question {
             id: "sleep".into(),
             kind: "number".into(),
@@ -391,6 +397,23 @@ async fn pages_carry_their_texts_and_questions() {
     assert!(v["html"].as_str().unwrap().contains("<strong>What you will do.</strong>"), "{v}");
     assert!(v["contact"].as_str().unwrap().contains("herd@lab.example"), "{v}");
     assert_eq!(v["steps"][1], "demographics");
+    // The consent page lists the study's facts, the contact last; no other page does.
+    let facts: Vec<(&str, &str)> = v["consent_facts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| (f["label"].as_str().unwrap(), f["value"].as_str().unwrap()))
+        .collect();
+    assert_eq!(
+        facts,
+        [
+            ("Study", "How people herd"),
+            ("Researchers", "Herding Lab, Univ. Example"),
+            ("Ethics approval", "HREC 2026/123"),
+            ("Contact", "Dr Herd, herd@lab.example")
+        ]
+    );
+    assert!(v["trials_plan"].is_null());
     p.ok(json!({ "step": "consent", "agree": true })).await;
     let v = p.get().await;
     let ids: Vec<&str> = v["questions"].as_array().unwrap().iter().map(|q| q["id"].as_str().unwrap()).collect();
@@ -402,7 +425,19 @@ async fn pages_carry_their_texts_and_questions() {
     assert_eq!(code, 400, "{e}");
     let mut good = base.clone();
     good["sleep"] = json!(7.5);
-    assert_eq!(p.ok(good).await["step"], "instructions");
+    let v = p.ok(good).await;
+    assert_eq!(v["step"], "instructions");
+    // The instructions say how many trials come and how long each may take (one practice
+    // and one paired trial of 0.5 s), and picture a partner.
+    assert_eq!(v["consent_facts"], json!([]));
+    let plan = &v["trials_plan"];
+    assert_eq!(
+        (plan["trials"].as_u64(), plan["longest_s"].as_f64(), plan["paired"].as_bool()),
+        (Some(2), Some(0.5), Some(true)),
+        "{v}"
+    );
+    assert_eq!(plan["field"]["cz_radius"], 4.0);
+    assert!(v["strings"]["instructions_plan"].as_str().unwrap().contains("{trials}"));
     s.shutdown().await;
     let pool = s.pool().await;
     let (demo,): (String,) = sqlx::query_as("SELECT demographics FROM participants").fetch_one(&pool).await.unwrap();

@@ -574,3 +574,35 @@ async fn room_health_costs_the_same_with_a_million_ticks_logged() {
     pool.close().await;
     s.shutdown().await;
 }
+
+/// A room's `cow_markers` (a study block's option; off by default: the thesis showed
+/// nothing of what was out of view) reaches the participant's `trial_start`, and every
+/// trial records what its screens showed (`params.display`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cow_markers_reach_the_page_and_are_recorded_with_the_trial() {
+    let mut s = TestServer::start().await;
+    for markers in [Some(true), None] {
+        let mut body = json!({ "kind": "solo", "conditions_csv": ONE_PLAYER_ONE_TA, "countdown_s": 0.1 });
+        if let Some(m) = markers {
+            body["cow_markers"] = json!(m);
+        }
+        let room = s.open_room(body).await;
+        let (mut c, _) = Client::join(&s.ws_url(), &token(&room, 0)).await;
+        let shown = c
+            .until(5.0, |m| match m {
+                ServerMsg::TrialStart { cow_markers, .. } => Some(*cow_markers),
+                _ => None,
+            })
+            .await;
+        assert_eq!(shown, markers.unwrap_or(false));
+        c.until(5.0, |m| matches!(m, ServerMsg::Snapshot { phase: Phase::Running, .. }).then_some(())).await;
+    }
+    s.shutdown().await;
+    let pool = s.pool().await;
+    let rows: Vec<(String,)> = sqlx::query_as("SELECT params FROM trials ORDER BY id").fetch_all(&pool).await.unwrap();
+    let recorded: Vec<Option<bool>> = rows
+        .iter()
+        .map(|(p,)| serde_json::from_str::<serde_json::Value>(p).unwrap()["display"]["cow_markers"].as_bool())
+        .collect();
+    assert_eq!(recorded, [Some(true), Some(false)]);
+}

@@ -2,7 +2,7 @@
 // place says what each answers). Changes carry the session's CSRF token.
 
 import type {
-  AdminMe, AdminRoom, ApiError, LoggedOut, LoginRequest, ModelView, NewSlot, NewStudy, ParticipantRow,
+  AdminMe, AdminRoom, ApiError, EndRoom, LoggedOut, RoomMessage, LoginRequest, ModelView, NewSlot, NewStudy, ParticipantRow,
   PreviewPage, ServerStatus, SlotCreated, StudyCreated, StudyDetail, StudySummary, TrialReplay, TrialSummary,
 } from "../protocol";
 
@@ -40,6 +40,8 @@ export const adminApi = {
   createSlot: (study: number, req: NewSlot) => call<SlotCreated>(`studies/${study}/slots`, req),
   preview: (study: number, lang?: string) => call<PreviewPage[]>(`studies/${study}/preview${lang ? `?lang=${encodeURIComponent(lang)}` : ""}`),
   rooms: () => call<AdminRoom[]>("rooms"),
+  endRoom: (room: number, req: EndRoom) => call<null>(`rooms/${room}/end`, req),
+  messageRoom: (room: number, req: RoomMessage) => call<null>(`rooms/${room}/message`, req),
   status: () => call<ServerStatus>("status"),
   participants: () => call<ParticipantRow[]>("participants"),
   trials: () => call<TrialSummary[]>("trials"),

@@ -52,7 +52,7 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
       <p><button id="create-toml">Create study from this file</button> <span class="error" id="study-error"></span></p></details>
       <div id="studies"></div></section>
     <section><h2>Learned co-herders</h2><p>Name them in a study's <code>aa_conditions</code> as <code>policy = "onnx:NAME"</code>.</p><div id="models"></div></section>
-    <section><h2>Live rooms</h2><div id="rooms"></div><canvas id="live" width="480" height="360" class="hidden"></canvas></section>
+    <section><h2>Live rooms</h2><p id="rooms-error" class="error" role="alert"></p><div id="rooms"></div><div id="live-caption" class="live-caption hidden"></div><canvas id="live" width="480" height="360" class="hidden"></canvas></section>
     <section><h2>Participants</h2><div id="participants"></div></section>
     <section><h2>Trials</h2><p>Export everything: ${exportAll("tidy", "tidy CSV")} · ${exportAll("parquet", "Parquet")} ·
       ${exportAll("unity", "Unity layout")} · ${exportAll("jsonl", "JSON lines")} (zip, with codebook)</p>
@@ -76,13 +76,29 @@ async function dashboard(app: HTMLElement, name: string): Promise<void> {
     app.querySelector("#study-error")!.textContent = r.ok ? "" : r.error.error;
     if (r.ok) await loadStudies(studies);
   });
-  const live = new LiveView(app.querySelector("#live") as HTMLCanvasElement);
+  const live = new LiveView(app.querySelector("#live") as HTMLCanvasElement, app.querySelector("#live-caption") as HTMLElement);
   const loadLive = async () => {
     const status = await adminApi.status();
     if (status.ok) app.querySelector("#disk")!.innerHTML = diskLine(status.data);
     const rooms = dataOr(await adminApi.rooms(), []);
     app.querySelector("#rooms")!.innerHTML = roomsTable(rooms);
-    app.querySelectorAll<HTMLButtonElement>(".watch").forEach((b) => (b.onclick = () => live.watch(b.dataset.token!, Number(b.closest("tr")!.dataset.room))));
+    const roomOf = (b: HTMLElement) => rooms.find((r) => r.room_id === Number(b.closest("tr")!.dataset.room))!;
+    app.querySelectorAll<HTMLButtonElement>(".watch").forEach((b) => (b.onclick = () => { const r = roomOf(b); live.watch(b.dataset.token!, r.room_id, r.seat_labels); }));
+    app.querySelectorAll<HTMLButtonElement>(".message").forEach((b) => (b.onclick = async () => {
+      const r = roomOf(b);
+      const text = prompt(`A message to everyone in room ${r.room_id} (shown over their game, logged):`);
+      if (!text) return;
+      const a = await adminApi.messageRoom(r.room_id, { text });
+      app.querySelector("#rooms-error")!.textContent = a.ok ? "" : a.error.error;
+    }));
+    app.querySelectorAll<HTMLButtonElement>(".end").forEach((b) => (b.onclick = async () => {
+      const r = roomOf(b);
+      const reason = prompt(`End room ${r.room_id} now? Its trial is interrupted and its participants go to their ending page. Why (logged)?`);
+      if (!reason) return;
+      const a = await adminApi.endRoom(r.room_id, { reason });
+      app.querySelector("#rooms-error")!.textContent = a.ok ? "" : a.error.error;
+      await loadLive();
+    }));
     // The live view only while there is something to show.
     if (live.room !== null && !rooms.some((r) => r.room_id === live.room && !r.finished)) live.stop();
     app.querySelector("#participants")!.innerHTML = participantsTable(dataOr(await adminApi.participants(), []));

@@ -1,8 +1,9 @@
-// The live rooms screen: every room's health (phase, trial, tick lateness, seats with
-// RTT, each AA's decision times) and a live bird's-eye view of one, watched as a spectator
-// over the WebSocket.
+// The live rooms screen: every room's health and what it is (study, block, conditions, who
+// holds each seat; phase, trial, tick lateness, seats with RTT, input lead and starved
+// ticks, each AA's decision times), buttons to message or end a room, and a live
+// bird's-eye view of one with its legend, watched as a spectator over the WebSocket.
 
-import { drawBirdseye, type Frame } from "../birdseye";
+import { HERDER_COLOURS, drawBirdseye, type Frame } from "../birdseye";
 import { esc } from "../html";
 import { PROTOCOL_VERSION, decodeServerFrame, type AdminRoom, type ClientMsg, type DecisionHealth, type FieldInfo } from "../protocol";
 
@@ -30,11 +31,29 @@ function humanSeat(s: AdminRoom["seats"][number]): string {
 /** The rooms table, as HTML. */
 export function roomsTable(rooms: AdminRoom[]): string {
   const ms = (v: number) => v.toFixed(2);
-  return `<table class="rooms"><tr><th>room</th><th>kind</th><th>phase</th><th>trial</th><th>tick lateness p50 / p99 / max (ms)</th><th>seats (RTT, input lead, starved ticks; AA decision p50 / p99)</th><th></th></tr>
-      ${rooms.map((r) => `<tr data-room="${r.room_id}"><td>${r.room_id}</td><td>${esc(r.kind)}</td><td>${esc(r.phase)}${r.end_reason ? ` (${esc(r.end_reason)})` : ""}</td><td>${r.finished ? `${r.n_trials} / ${r.n_trials}` : `${Math.min(r.trial_index + 1, r.n_trials)} / ${r.n_trials}`}</td>
+  return `<table class="rooms"><tr><th>room</th><th>what</th><th>phase</th><th>trial</th><th>tick lateness p50 / p99 / max (ms)</th><th>seats (who; RTT, input lead, starved ticks; AA decision p50 / p99)</th><th></th></tr>
+      ${rooms.map((r) => `<tr data-room="${r.room_id}"><td>${r.room_id}</td><td>${roomWhat(r)}</td><td>${esc(r.phase)}${r.end_reason ? ` (${esc(r.end_reason)})` : ""}</td><td>${r.finished ? `${r.n_trials} / ${r.n_trials}` : `${Math.min(r.trial_index + 1, r.n_trials)} / ${r.n_trials}`}</td>
         <td>${ms(r.lateness.p50_ms)} / ${ms(r.lateness.p99_ms)} / ${ms(r.lateness.max_ms)}</td>
-        <td>${r.seats.map((s) => (s.kind === "human" ? humanSeat(s) : aaSeat(s.decisions))).join(", ")}</td>
-        <td>${r.finished ? "" : `<button class="watch" data-token="${esc(r.spectator_token)}">watch</button>`}</td></tr>`).join("")}</table>`;
+        <td>${r.seats.map((s, i) => `<div class="seat"><span class="who" style="color:${HERDER_COLOURS[i % HERDER_COLOURS.length]}">h${i} ${esc(r.seat_labels[i] ?? "")}</span> ${s.kind === "human" ? humanSeat(s) : aaSeat(s.decisions)}</div>`).join("")}</td>
+        <td>${r.finished ? "" : `<button class="watch" data-token="${esc(r.spectator_token)}">watch</button> <button class="message secondary">message</button> <button class="end danger">end</button>`}</td></tr>`).join("")}</table>`;
+}
+
+/** A room's study, block and conditions (or what else it is for). */
+function roomWhat(r: AdminRoom): string {
+  const head = r.study ? `<strong>${esc(r.study)}</strong>${r.block ? ` · ${esc(r.block)}` : ""}` : esc(r.purpose);
+  return `${head}<br><span class="small">${esc(r.kind)} · ${esc(r.conditions)}</span>`;
+}
+
+/** What the live map says above itself: the room, its trial and time left, the cows in the
+ * zone, and who each colour is. */
+export interface LiveStatus { room: number; phase: string; trial: number; nTrials: number; leftS: number | null; contained: number; cows: number; labels: string[] }
+
+export function liveCaption(s: LiveStatus): string {
+  const t = s.leftS === null ? 0 : Math.ceil(Math.max(0, s.leftS));
+  const left = s.leftS === null ? "" : ` · ${Math.floor(t / 60)}:${String(t % 60).padStart(2, "0")} left`;
+  const legend = s.labels.map((l, i) => `<span class="key"><i style="background:${HERDER_COLOURS[i % HERDER_COLOURS.length]}"></i>h${i} ${esc(l)}</span>`).join("");
+  return `<div class="live-title">Room ${s.room} · ${esc(s.phase)} · trial ${s.trial + 1} of ${s.nTrials}${left} · cows in the zone ${s.contained} of ${s.cows}</div>
+    <div class="legend">${legend}<span class="key"><i class="cow"></i>cow</span><span class="key"><i class="cow in"></i>cow in the zone</span><span class="key"><i class="zone"></i>zone</span><span class="key">lines: paths this trial</span></div>`;
 }
 
 /** The live view of one room on `canvas`; the field is the one the room's `welcome` names. */
@@ -43,12 +62,14 @@ export class LiveView {
   /** The room watched. */
   room: number | null = null;
 
-  constructor(private canvas: HTMLCanvasElement) {}
+  constructor(private canvas: HTMLCanvasElement, private caption: HTMLElement) {}
 
-  watch(token: string, room: number): void {
+  watch(token: string, room: number, labels: string[] = []): void {
     this.ws?.close();
     this.room = room;
     this.canvas.classList.remove("hidden");
+    this.caption.classList.remove("hidden");
+    let timeLimit: number | null = null, trial = 0, nTrials = 0, dt = 0.02, shown = 0;
     const ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
     ws.binaryType = "arraybuffer";
     this.ws = ws;
@@ -59,13 +80,27 @@ export class LiveView {
     ws.onclose = () => { if (this.ws === ws) this.stop(); };
     ws.onmessage = (ev) => {
       const m = decodeServerFrame(ev.data as string | ArrayBuffer);
-      if (m.type === "welcome") field = m.field;
-      if (m.type === "trial_start") trails = [];
+      if (m.type === "welcome") {
+        field = m.field;
+        dt = m.field.dt;
+        nTrials = m.n_trials;
+      }
+      if (m.type === "trial_start") {
+        trails = [];
+        timeLimit = m.time_limit_s;
+        trial = m.trial_index;
+        nTrials = m.n_trials;
+      }
       if (m.type === "ping") send({ type: "pong", server_time_ms: m.server_time_ms, client_time_ms: Date.now() });
       if (m.type === "snapshot" && field) {
         if (m.phase === "running") m.herders.forEach((h, i) => (trails[i] = trails[i] ?? []).push([h.x, h.y]));
         const frame: Frame = { herders: m.herders, targets: m.targets };
         drawBirdseye(this.canvas, field, frame, trails);
+        // The words five times a second (not at every snapshot).
+        if (shown++ % 10 === 0) {
+          const leftS = timeLimit !== null && m.phase === "running" ? timeLimit - m.tick * dt : null;
+          this.caption.innerHTML = liveCaption({ room, phase: m.phase, trial, nTrials, leftS, contained: m.targets.filter((t) => t.contained).length, cows: m.targets.length, labels });
+        }
       }
     };
   }
@@ -75,5 +110,6 @@ export class LiveView {
     this.ws = null;
     this.room = null;
     this.canvas.classList.add("hidden");
+    this.caption.classList.add("hidden");
   }
 }

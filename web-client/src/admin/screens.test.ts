@@ -6,7 +6,8 @@ import type { AdminRoom, ModelView, ParticipantRow, StudyDetail, StudySummary, T
 import { modelsTable } from "./models";
 import { participantsTable } from "./participants";
 import { replayHtml, tickFrame } from "./replay";
-import { roomsTable } from "./rooms";
+import { liveCaption, roomsTable } from "./rooms";
+import { esc } from "../html";
 import { studyHtml } from "./studies";
 import { bytes, diskLine } from "./format";
 
@@ -77,11 +78,23 @@ describe("rooms, models and replay screens", () => {
     const room: AdminRoom = {
       room_id: 3, kind: EVIL, phase: "running", trial_index: 0, n_trials: 2, finished: false, end_reason: EVIL,
       lateness: { p50_ms: 0.05, p99_ms: 0.1, max_ms: 1.25, ticks: 100 }, trials: [], spectator_token: `"${EVIL}`,
+      purpose: "study", study: EVIL, block: EVIL, conditions: EVIL, seat_labels: [EVIL],
       seats: [{ herder: 0, kind: "human", connected: true, joins: 1, rtt_ms: 12.34, offset_ms: 0, input_starved: 3, input_skipped: 0, input_queue: 1, input_lead_ms: 4.25 }],
     };
     const html = roomsTable([room]);
     inert(html);
     expect(html).toContain("● 12.3 ms");
+    // What the room is: its study, block, conditions and who holds each seat (escaped).
+    expect(html).toContain(`<strong>${esc(EVIL)}</strong> · ${esc(EVIL)}`);
+    expect(html).toContain(`h0 ${esc(EVIL)}</span>`);
+    expect(html).toContain('<button class="end danger">end</button>');
+    expect(roomsTable([{ ...room, finished: true }])).not.toContain("<button");
+    const cap = liveCaption({ room: 3, phase: "running", trial: 1, nTrials: 6, leftS: 61.2, contained: 2, cows: 4, labels: [EVIL, "AA sca"] });
+    inert(cap);
+    expect(cap).toContain("Room 3 · running · trial 2 of 6 · 1:02 left · cows in the zone 2 of 4");
+    expect(cap).toContain("h1 AA sca</span>");
+    expect(liveCaption({ room: 3, phase: "running", trial: 0, nTrials: 1, leftS: 59.5, contained: 0, cows: 1, labels: [] })).toContain("1:00 left");
+    expect(liveCaption({ room: 3, phase: "countdown", trial: 0, nTrials: 6, leftS: null, contained: 0, cows: 4, labels: [] })).not.toContain("left");
     expect(html).toContain("lead 4.3 ms</span>");
     expect(html).toContain("3 starved</span>");
     expect(roomsTable([{ ...room, seats: [{ ...room.seats[0], input_lead_ms: null, input_starved: 0 }] }])).not.toMatch(/lead \d|starved<\/span>/);
@@ -90,9 +103,9 @@ describe("rooms, models and replay screens", () => {
     const seat = room.seats[0];
     const aa = (decisions: AdminRoom["seats"][number]["decisions"]) =>
       roomsTable([{ ...room, kind: "aa-aa", seats: [{ ...seat, kind: "artificial", rtt_ms: null, decisions }] }]);
-    expect(aa(undefined)).toContain("<td>AA</td>");
-    expect(aa({ calls: 30, decisions: 0, p50_us: 0, p99_us: 0, max_us: 0 })).toContain("<td>AA</td>");
-    expect(aa({ calls: 320, decisions: 61, p50_us: 24.83, p99_us: 402.2, max_us: 410 })).toContain("AA <span title=\"decision p50 / p99: 61 timed of 320 calls\">24.8 / 402 µs</span></td>");
+    expect(aa(undefined)).toContain(" AA</div>");
+    expect(aa({ calls: 30, decisions: 0, p50_us: 0, p99_us: 0, max_us: 0 })).toContain(" AA</div>");
+    expect(aa({ calls: 320, decisions: 61, p50_us: 24.83, p99_us: 402.2, max_us: 410 })).toContain("AA <span title=\"decision p50 / p99: 61 timed of 320 calls\">24.8 / 402 µs</span></div>");
     const planned = aa({ calls: 320, decisions: 320, p50_us: 1.0, p99_us: 77.8, max_us: 301, plan: { plans: 236, p50_ms: 5.83, p99_ms: 38.2, max_ms: 38.2, missed: 2 } });
     expect(planned).toContain("1.0 / 77.8 µs</span>, plans 5.8 / 38.2 ms <strong class=\"error\">2 late</strong>");
     expect(aa({ calls: 320, decisions: 320, p50_us: 1.0, p99_us: 77.8, max_us: 301, plan: { plans: 236, p50_ms: 5.83, p99_ms: 38.2, max_ms: 38.2, missed: 0 } })).not.toContain("late</strong>");

@@ -311,6 +311,27 @@ export type AdminRoom = {
  */
 spectator_token: string, 
 /**
+ * What the room is for: `study`, `demo-flow`, `demo`, `admin`, `public`.
+ */
+purpose: string, 
+/**
+ * The study it runs for (participant rooms): its name.
+ */
+study: string | null, 
+/**
+ * The study block it runs: `name (kind)`.
+ */
+block: string | null, 
+/**
+ * The condition file it runs.
+ */
+conditions: string, 
+/**
+ * Per herder slot: the participant who holds it (pseudonymous id; study rooms), or
+ * the AA policy.
+ */
+seat_labels: Array<string>, 
+/**
  * The room.
  */
 room_id: number, 
@@ -420,7 +441,36 @@ completion_code: string | null,
 /**
  * Where to go at the end (Prolific participants only).
  */
-redirect: string | null, };
+redirect: string | null, 
+/**
+ * The consent page's facts (the study's title, lab, ethics approval, contact), as
+ * (label, value) in the participant's language; empty elsewhere.
+ */
+consent_facts: Array<ConsentFact>, 
+/**
+ * The instructions page's outline of the trials to come and the scene to picture.
+ */
+trials_plan: TrialsPlan | null, };
+
+export type ConsentFact = { label: string, value: string, };
+
+export type TrialsPlan = { 
+/**
+ * Trials in all the session's blocks.
+ */
+trials: number, 
+/**
+ * The longest a trial may take, s.
+ */
+longest_s: number, 
+/**
+ * Some trials are played with a partner (the picture shows one).
+ */
+paired: boolean, 
+/**
+ * The field, as the game draws it.
+ */
+field: FieldInfo, };
 
 export type QuestionKind = "number" | "choice" | "text";
 
@@ -712,6 +762,18 @@ duration_s: number,
  * Participants it takes.
  */
 capacity: number, };
+
+export type EndRoom = { 
+/**
+ * Why (1 to 200 characters; logged with the `admin_ended` event and the audit log).
+ */
+reason: string, };
+
+export type RoomMessage = { 
+/**
+ * What the participants read (1 to 280 characters, plain text).
+ */
+text: string, };
 
 export type SlotCreated = { 
 /**

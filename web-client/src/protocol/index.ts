@@ -6,6 +6,7 @@ export const MAX_CLIENT_FRAME_BYTES = 4096;
 /** `Snapshot.leads_us` of a seat whose tick applied no new input. */
 export const NO_LEAD = -2147483648;
 export const MAX_CLIENT_MESSAGES_PER_S = 200;
+export const MAX_NOTICE_CHARS = 280;
 /** Held movement keys, bit flags: W = 1, A = 2, S = 4, D = 8. */
 export type Keys = number;
 
@@ -247,7 +248,12 @@ time_limit_s: number,
 /**
  * Countdown before the first tick, s.
  */
-countdown_s: number, } | { "type": "snapshot", 
+countdown_s: number, 
+/**
+ * Mark the cows out of view at the edge of the screen (the study's block option;
+ * false: the thesis' view, nothing marked).
+ */
+cow_markers: boolean, } | { "type": "snapshot", 
 /**
  * World tick of the current trial (0 before its first step).
  */
@@ -318,7 +324,11 @@ outcome: TrialOutcome,
 /**
  * Simulated duration, s.
  */
-duration_s: number, } | { "type": "ping", 
+duration_s: number, } | { "type": "notice", 
+/**
+ * What they say (at most [`MAX_NOTICE_CHARS`] characters, plain text).
+ */
+text: string, } | { "type": "ping", 
 /**
  * The server's clock, ms since the Unix epoch.
  */
