@@ -314,8 +314,8 @@ await test("a study with its own texts and an extra question: admin preview, the
   await p.getByRole("button", { name: "Continue" }).click();
   await untilStep(p, "instructions");
   assert.ok((await p.locator(".text").textContent()).includes("Use W A S D to walk"));
-  // Its blocks: 1 + 2 practice trials and 1 paired one, the longest 4 s; the picture.
-  assert.equal(await p.locator(".plan").textContent(), "You will play 4 trials. Each ends when every cow is in the red zone, or after 4 s at most.");
+  // Its blocks: two practice trials (one per block) and one paired, the longest 4 s; the picture.
+  assert.equal(await p.locator(".plan").textContent(), "You will play 3 trials. Each ends when every cow is in the red zone, or after 4 s at most.");
   await p.locator(".picture-label.cows").waitFor();
   await shot(p, "instructions-picture", { fullPage: true });
   await p.getByRole("button", { name: "I understand" }).click();

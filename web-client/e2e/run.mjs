@@ -438,7 +438,7 @@ await test("admin: login, study from the shipped file, slot, participants in the
   await page.locator("button.watch").last().click();
   await page.waitForTimeout(1500);
   // The AA+AA room's seats show their decision times (measured in the server).
-  await page.waitForFunction((room) => [...document.querySelectorAll("table.rooms tr[data-room]")].some((r) => r.getAttribute("data-room") === String(room) && /AA [0-9.]+ \/ [0-9.]+ µs, AA [0-9.]+ \/ [0-9.]+ µs/.test(r.textContent)), opened.room_id, { timeout: 10000 });
+  await page.waitForFunction((room) => [...document.querySelectorAll("table.rooms tr[data-room]")].some((r) => r.getAttribute("data-room") === String(room) && /h0 AA \S+ AA [0-9.]+ \/ [0-9.]+ µs[\s\S]*h1 AA \S+ AA [0-9.]+ \/ [0-9.]+ µs/.test(r.textContent)), opened.room_id, { timeout: 10000 });
   await page.screenshot({ path: path.join(shots, "admin-monitor.png"), fullPage: true });
   const participants = await page.locator("#participants").textContent();
   assert.ok(participants.includes("P-ONE") && participants.includes("P-TWO"), participants);
