@@ -25,7 +25,7 @@ pub mod http;
 pub mod snapshot;
 
 /// Version of this protocol, `major.minor`. Bump the major on any breaking change.
-pub const PROTOCOL_VERSION: &str = "3.0";
+pub const PROTOCOL_VERSION: &str = "3.1";
 
 /// The longest admin message to a room, characters.
 pub const MAX_NOTICE_CHARS: usize = 280;
@@ -264,6 +264,11 @@ pub enum ServerMsg {
         /// false: the thesis' view, nothing marked).
         #[serde(default)]
         cow_markers: bool,
+        /// Draw far cows larger, so each stays at least 1/30 of the view's height (up to 3x
+        /// its size): the study's block option, default true; false: every cow at its true
+        /// size, as the thesis.
+        #[serde(default)]
+        readable_cows: bool,
     },
     /// The state after a tick, 50 times a second (also during countdown and pauses).
     Snapshot {

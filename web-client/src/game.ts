@@ -5,7 +5,7 @@
 import { Connection } from "./net";
 import { AdaptiveDelay, EXTRAPOLATION_TICKS, SnapshotBuffer, TickClock, timelineTick } from "./interpolation";
 import { InputClock, KEY_A, KEY_D, KEY_S, KEY_W, Predictor, velocity } from "./prediction";
-import type { FieldInfo, HerderSlot, Phase, ServerMsg } from "./protocol";
+import { NO_LEAD, type FieldInfo, type HerderSlot, type Phase, type ServerMsg } from "./protocol";
 import { FieldView } from "./scene";
 import { esc } from "./html";
 import { keysText, layoutName, learnKey } from "./keys";
@@ -119,7 +119,6 @@ export class Game {
   private nTargets = 0;
   private inputClock: InputClock | null = null;
   private delay = new AdaptiveDelay();
-  private prevAck = 0;
   private prevTick = -1;
   private lastFrame = performance.now();
   private frameCorrection = 0;
@@ -252,6 +251,7 @@ export class Game {
         this.nTargets = m.n_targets;
         this.timeLimit = m.time_limit_s;
         this.cowMarkers = m.cow_markers === true;
+        if (this.view) this.view.readableCows = m.readable_cows !== false;
         this.state.trialIndex = m.trial_index;
         this.state.nTrials = m.n_trials;
         // A new world: its snapshots and its tick count start over. The interpolation delay
@@ -293,12 +293,17 @@ export class Game {
         if (me !== null && this.predictor) {
           const h = m.herders[me];
           if (this.predictor.position() === null) this.yaw = h.heading;
-          this.predictor.reconcile({ x: h.x, y: h.y }, m.acks[me]);
+          const ahead = this.predictor.reconcile({ x: h.x, y: h.y }, m.acks[me]);
+          if (ahead > 0) {
+            // The room repeated our last input for ticks we had not sent yet: skip them.
+            this.conn.skipTo(m.acks[me]);
+            this.inputClock?.skip(ahead);
+          }
           this.state.predictionErrorM = this.predictor.lastError;
           this.frameCorrection = Math.max(this.frameCorrection, this.predictor.lastError);
-          // The room repeated our last input at this tick (its queue for us ran dry).
-          if (m.phase === "running" && m.acks[me] > 0 && m.acks[me] === this.prevAck && m.tick === this.prevTick + 1) this.state.net.starvedSeen++;
-          this.prevAck = m.acks[me];
+          // The room repeated our last input at this tick (its queue for us ran dry; the
+          // repeat stands in for the late input, so the ack moves on all the same).
+          if (m.phase === "running" && m.acks[me] > 0 && m.leads_us[me] === NO_LEAD && m.tick === this.prevTick + 1) this.state.net.starvedSeen++;
           this.prevTick = m.tick;
           if (m.phase === "running" && this.inputClock) {
             this.inputClock.observeLead(m.acks[me], m.leads_us[me], performance.now());

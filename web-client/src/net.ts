@@ -140,6 +140,11 @@ export class Connection {
     this.send({ type: "attention", trial_index: trialIndex, report });
   }
 
+  /** Inputs up to `seq` are not to be sent (the room played their ticks already). */
+  skipTo(seq: number): void {
+    this.seq = Math.max(this.seq, seq);
+  }
+
   /** The sequence number the next input will carry. */
   nextSeq(): number {
     return this.seq + 1;

@@ -10,6 +10,8 @@ import { NO_LEAD, type FieldInfo } from "./protocol";
 
 const field: FieldInfo = { half_width: 60, half_depth: 45, cz_radius: 4, dt: 0.02, human_speed: 5, herder_radius: 0.5 };
 const QUEUE_BOUND = 12;
+/** server/src/runtime/inputs.rs: ticks in a row a repeat may stand in for a late input. */
+const PRESUMED_TICKS_MAX = 10;
 
 function rng(seed: number): () => number {
   let a = seed >>> 0;
@@ -52,11 +54,19 @@ class Room {
   private queue: Input[] = [];
   private current: Input = { seq: 0, keys: 0, yaw: 0 };
   private lastSeq = 0;
+  /** The seq applied, or that a repeat stood in for. */
+  private ack = 0;
+  private repeats = 0;
   starved = 0;
   skipped = 0;
+  late = 0;
   push(i: Input, at: number): void {
     if (i.seq <= this.lastSeq) return;
     this.lastSeq = i.seq;
+    if (i.seq <= this.ack) {
+      this.late++; // its tick was played by a repeat
+      return;
+    }
     this.queue.push({ ...i, at });
   }
   tick(beat: number): Snap {
@@ -68,12 +78,16 @@ class Room {
     let leadUs = NO_LEAD;
     if (next) {
       this.current = next;
+      this.ack = next.seq;
+      this.repeats = 0;
       leadUs = Math.round((beat - next.at!) * 1000);
-    } else if (this.current.seq > 0) {
+    } else if (this.ack > 0) {
       this.starved++;
+      // The repeat stands in for the late input, a stall's worth at most.
+      if (++this.repeats <= PRESUMED_TICKS_MAX) this.ack++;
     }
     this.pos = stepHerder(this.pos, this.current.keys, this.current.yaw, field);
-    return { pos: this.pos, ack: this.current.seq, queued: this.queue.length, leadUs };
+    return { pos: this.pos, ack: this.ack, queued: this.queue.length, leadUs };
   }
 }
 
@@ -112,7 +126,11 @@ function play(fps: number, oneWayMs: number, jitterMs: number, seconds: number, 
     if (t >= nextFrame) {
       nextFrame += frameMs;
       for (const s of down.receive(t)) {
-        pred.reconcile(s.pos, s.ack);
+        const ahead = pred.reconcile(s.pos, s.ack);
+        if (ahead > 0) {
+          seq = Math.max(seq, s.ack);
+          clock.skip(ahead);
+        }
         frameCorrection = Math.max(frameCorrection, pred.lastError);
         clock.observeLead(s.ack, s.leadUs, t);
       }

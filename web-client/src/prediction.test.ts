@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { KEY_A, KEY_D, KEY_S, KEY_W, Predictor, stepHerder, velocity } from "./prediction";
+import { InputClock, KEY_A, KEY_D, KEY_S, KEY_W, Predictor, stepHerder, velocity } from "./prediction";
 import type { FieldInfo } from "./protocol";
 
 const field: FieldInfo = { half_width: 60, half_depth: 45, cz_radius: 4, dt: 0.02, human_speed: 5, herder_radius: 0.5 };
@@ -57,6 +57,33 @@ describe("Predictor", () => {
     pr.reconcile({ x: 0.2, y: 0 }, 2); // arrives late
     expect(pr.position()).toEqual(before);
     expect(pr.unacknowledged()).toBe(2);
+  });
+
+  it("takes the steps the room played before our inputs were sent, and says how many", () => {
+    const pr = new Predictor(field);
+    pr.reconcile({ x: 0, y: 0 }, 0);
+    for (let seq = 1; seq <= 3; seq++) pr.applyLocal({ seq, keys: KEY_W, yaw: 0 });
+    // The room's ack is 5: it repeated input 3 for the ticks of 4 and 5 (0.5 m), which
+    // this page had not sent yet. Nothing is corrected; 4 and 5 are to be skipped.
+    expect(pr.reconcile({ x: 0, y: 0.5 }, 5)).toBe(2);
+    expect(pr.lastError).toBeCloseTo(0, 9);
+    expect(pr.position()!.y).toBeCloseTo(0.5);
+    pr.applyLocal({ seq: 6, keys: KEY_W, yaw: 0 });
+    expect(pr.reconcile({ x: 0, y: 0.6 }, 6)).toBe(0);
+    expect(pr.lastError).toBeCloseTo(0, 9);
+    // Inputs in flight are not ahead: an ack within them is an ordinary one.
+    pr.applyLocal({ seq: 7, keys: KEY_W, yaw: 0 });
+    pr.applyLocal({ seq: 8, keys: KEY_W, yaw: 0 });
+    expect(pr.reconcile({ x: 0, y: 0.7 }, 7)).toBe(0);
+  });
+
+  it("the input clock skips the ticks the room played, keeping its phase", () => {
+    const c = new InputClock(20);
+    expect(c.due(0)).toBe(2); // ticks at -20 and 0; the next is due at 20
+    c.skip(2);
+    expect(c.due(50)).toBe(0); // 20 and 40 were played: the next is due at 60
+    expect(c.due(60)).toBe(1);
+    expect(c.fraction(70)).toBeCloseTo(0.5);
   });
 
   it("resets between trials", () => {

@@ -108,6 +108,12 @@ export class InputClock {
     if (this.sentAt.length > 256) this.sentAt.shift();
   }
 
+  /** The room played `n` input ticks before we sent their inputs (`Predictor.reconcile`):
+   * they are not sent. The phase stays: each later input is for the tick it was for. */
+  skip(n: number): void {
+    if (this.next !== null && n > 0) this.next += n * this.dtMs;
+  }
+
   /** Fraction of the next input tick already elapsed at `nowMs` (for drawing). */
   fraction(nowMs: number): number {
     if (this.next === null) return 0;
@@ -171,6 +177,8 @@ export class Predictor {
   private server: Pose | null = null;
   private serverAck = 0;
   private predicted: Pose | null = null;
+  /** The input applied locally last (null: none this trial). */
+  private last: PendingInput | null = null;
   /** Distance between the prediction before and after the last reconciliation, m. */
   lastError = 0;
 
@@ -182,18 +190,30 @@ export class Predictor {
     this.server = null;
     this.serverAck = 0;
     this.predicted = null;
+    this.last = null;
     this.lastError = 0;
   }
 
   /** A local tick with this input (also sent to the server with the same seq). */
   applyLocal(input: PendingInput): void {
     this.pending.push(input);
+    this.last = input;
     if (this.predicted) this.predicted = stepHerder(this.predicted, input.keys, input.yaw, this.field);
   }
 
-  /** The server's state of our herder after applying input `ack`. Older acks are ignored. */
-  reconcile(pos: Pose, ack: number): void {
-    if (this.server && ack < this.serverAck) return; // late or out-of-order snapshot
+  /** The server's state of our herder after applying input `ack`. Older acks are ignored.
+   * Returns how many inputs the room played before we sent them: an ack past our last input
+   * means its ticks came before our inputs for them, and the room repeated our last input
+   * for each (its late-input rule): our prediction takes those steps too, and the caller
+   * skips those inputs (`InputClock.skip`, the connection's seq), which the room would drop. */
+  reconcile(pos: Pose, ack: number): number {
+    if (this.server && ack < this.serverAck) return 0; // late or out-of-order snapshot
+    let ahead = 0;
+    if (this.last && ack > this.last.seq) {
+      ahead = ack - this.last.seq;
+      for (let k = 0; k < ahead && this.predicted; k++) this.predicted = stepHerder(this.predicted, this.last.keys, this.last.yaw, this.field);
+      this.last = { ...this.last, seq: ack };
+    }
     this.server = pos;
     this.serverAck = ack;
     this.pending = this.pending.filter((i) => i.seq > ack);
@@ -201,6 +221,7 @@ export class Predictor {
     for (const i of this.pending) p = stepHerder(p, i.keys, i.yaw, this.field);
     if (this.predicted) this.lastError = Math.hypot(p.x - this.predicted.x, p.y - this.predicted.y);
     this.predicted = p;
+    return ahead;
   }
 
   /** Where our herder is now, as far as we know. */

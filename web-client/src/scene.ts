@@ -2,7 +2,7 @@
 // (spherical black-and-white body, cubic head with horns) facing their motion, the
 // co-herder as a blue figure (blue, not the thesis' red: the zone is red) with a nose and
 // a ground arrow along its heading and a label above it, greyed while its participant is
-// away. Plane (x, y) maps to three.js (x, -z); yaw a (from +y, clockwise) is a rotation of
+// away; a far cow is drawn larger so it stays readable (cowScale, a block option). Plane (x, y) maps to three.js (x, -z); yaw a (from +y, clockwise) is a rotation of
 // -a about three's up axis. The view fills the window: at least the thesis' 97.6 x 60
 // degrees, more along the window's longer side.
 
@@ -21,6 +21,21 @@ export const VIEW_ASPECT = Math.tan((FOV_H_DEG * Math.PI) / 360) / Math.tan((FOV
 export function verticalFov(aspect: number): number {
   if (aspect >= VIEW_ASPECT) return FOV_V_DEG;
   return (2 * Math.atan(Math.tan((FOV_H_DEG * Math.PI) / 360) / aspect) * 180) / Math.PI;
+}
+
+/** A cow's height, m (body top; horns a centimetre above). */
+export const COW_HEIGHT = 1.3;
+/** A readable cow is at least this share of the view's height (24 px of 720). */
+export const COW_MIN_VIEW_SHARE = 1 / 30;
+/** A far cow is drawn at most this much larger. */
+export const COW_MAX_SCALE = 3;
+
+/** How much larger to draw a cow `distance` m from the eye in a view `fovVDeg` degrees
+ * high so that it stays at least `COW_MIN_VIEW_SHARE` of the view's height (true size
+ * nearer than about 34 m at 60 degrees; 1.8x at 60 m; at most `COW_MAX_SCALE`). */
+export function cowScale(distance: number, fovVDeg: number): number {
+  const viewHeightM = 2 * Math.max(0, distance) * Math.tan((fovVDeg * Math.PI) / 360);
+  return Math.min(COW_MAX_SCALE, Math.max(1, (COW_MIN_VIEW_SHARE * viewHeightM) / COW_HEIGHT));
 }
 
 function canvasTexture(size: number, draw: (ctx: CanvasRenderingContext2D) => void): THREE.CanvasTexture {
@@ -167,6 +182,9 @@ export class FieldView {
   readonly camera: THREE.PerspectiveCamera;
   private cows: THREE.Group[] = [];
   private herders: THREE.Group[] = [];
+  /** Far cows drawn larger to stay readable (`cowScale`; the block's `readable_cows`);
+   * false: every cow at its true size, as the thesis. */
+  readableCows = true;
 
   /** `keep`: keep the drawn frame readable (`toDataURL`), for a picture drawn once. */
   constructor(canvas: HTMLCanvasElement, private field: FieldInfo, keep = false) {
@@ -285,6 +303,10 @@ export class FieldView {
   }
 
   render(): void {
+    for (const c of this.cows) {
+      const s = this.readableCows ? cowScale(c.position.distanceTo(this.camera.position), this.camera.fov) : 1;
+      c.scale.setScalar(s);
+    }
     this.renderer.render(this.scene, this.camera);
   }
 }

@@ -47,13 +47,15 @@ pub struct Predictor {
     server_ack: u32,
     has_server: bool,
     predicted: Option<(f64, f64)>,
+    /// The input applied locally last (none this trial yet).
+    last: Option<PendingInput>,
     /// Distance between the prediction before and after the last reconciliation, m.
     pub last_error: f64,
 }
 
 impl Predictor {
     pub fn new(field: FieldInfo) -> Self {
-        Self { field, pending: VecDeque::new(), server_ack: 0, has_server: false, predicted: None, last_error: 0.0 }
+        Self { field, pending: VecDeque::new(), server_ack: 0, has_server: false, predicted: None, last: None, last_error: 0.0 }
     }
 
     /// Forget everything (a new trial).
@@ -64,15 +66,31 @@ impl Predictor {
     /// A local tick with this input (also sent to the server with the same seq).
     pub fn apply_local(&mut self, input: PendingInput) {
         self.pending.push_back(input);
+        self.last = Some(input);
         if let Some(p) = self.predicted {
             self.predicted = Some(step_herder(p, input.keys, input.yaw, &self.field));
         }
     }
 
     /// The server's state of our herder after applying input `ack`; older acks are ignored.
-    pub fn reconcile(&mut self, pos: (f64, f64), ack: u32) {
+    /// Returns how many inputs the room played before they were sent: an ack past the last
+    /// input means the room repeated it for those ticks (its late-input rule), so the
+    /// prediction takes those steps too, and the caller skips those inputs
+    /// ([`InputClock::skip`] and its seq), which the room would drop.
+    pub fn reconcile(&mut self, pos: (f64, f64), ack: u32) -> u32 {
         if self.has_server && ack < self.server_ack {
-            return;
+            return 0;
+        }
+        let mut ahead = 0;
+        if let Some(last) = self.last.as_mut().filter(|l| ack > l.seq) {
+            ahead = ack - last.seq;
+            if let Some(mut q) = self.predicted {
+                for _ in 0..ahead {
+                    q = step_herder(q, last.keys, last.yaw, &self.field);
+                }
+                self.predicted = Some(q);
+            }
+            last.seq = ack;
         }
         self.has_server = true;
         self.server_ack = ack;
@@ -87,6 +105,7 @@ impl Predictor {
             self.last_error = (p.0 - q.0).hypot(p.1 - q.1);
         }
         self.predicted = Some(p);
+        ahead
     }
 
     /// Where our herder is now, as far as we know.
@@ -170,6 +189,14 @@ impl InputClock {
             *next = now_ms + step;
         }
         n
+    }
+
+    /// The room played `n` input ticks before their inputs were sent
+    /// ([`Predictor::reconcile`]): they are not sent. The phase stays.
+    pub fn skip(&mut self, n: u32) {
+        if let Some(next) = self.next.as_mut() {
+            *next += f64::from(n) * self.dt_ms;
+        }
     }
 
     /// Input `seq` was sent (call for each input of `due`).
@@ -408,6 +435,26 @@ mod tests {
 
     fn field() -> FieldInfo {
         FieldInfo { half_width: 60.0, half_depth: 45.0, cz_radius: 4.0, dt: TICK_S, human_speed: 5.0, herder_radius: 0.5 }
+    }
+
+    /// As prediction.test.ts: the steps the room played before the inputs were sent.
+    #[test]
+    fn takes_the_steps_the_room_played_ahead_and_skips_their_inputs() {
+        let mut p = Predictor::new(field());
+        p.reconcile((0.0, 0.0), 0);
+        for seq in 1..=3 {
+            p.apply_local(PendingInput { seq, keys: KEY_W, yaw: 0.0 });
+        }
+        assert_eq!(p.reconcile((0.0, 0.5), 5), 2);
+        assert!(p.last_error < 1e-9 && (p.position().unwrap().1 - 0.5).abs() < 1e-9);
+        p.apply_local(PendingInput { seq: 6, keys: KEY_W, yaw: 0.0 });
+        p.apply_local(PendingInput { seq: 7, keys: KEY_W, yaw: 0.0 });
+        assert_eq!(p.reconcile((0.0, 0.6), 6), 0, "an ack within the inputs in flight");
+        assert!(p.last_error < 1e-9);
+        let mut c = InputClock::default();
+        assert_eq!(c.due(0.0), 2);
+        c.skip(2);
+        assert_eq!((c.due(50.0), c.due(60.0)), (0, 1));
     }
 
     /// The same cases as prediction.test.ts.

@@ -113,6 +113,7 @@ pub fn block_room(s: &StudyFile, index: usize, kind: &str, conditions: &str, ids
         on_partner_lost: b.on_partner_lost.clone(),
         pause_when_hidden: Some(b.pause_when_hidden),
         cow_markers: Some(b.cow_markers),
+        readable_cows: Some(b.readable_cows),
         attention: Some(s.attention.clone()),
         ..RoomRequest::default()
     }

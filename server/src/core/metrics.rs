@@ -31,6 +31,8 @@ pub struct Metrics {
     pub input_starved: Counter,
     /// Inputs dropped unapplied because a seat's queue ran past its bound, all rooms.
     pub input_skipped: Counter,
+    /// Inputs that came after a repeat had played their tick (dropped), all rooms.
+    pub input_late: Counter,
     /// Connections closed for silence (no pong or other frame within the deadline).
     pub silent_closed: Counter,
     /// Seats taken over by a newer connection from a stale one.
@@ -72,6 +74,7 @@ impl Metrics {
             client_errors: Counter::default(),
             input_starved: Counter::default(),
             input_skipped: Counter::default(),
+            input_late: Counter::default(),
             silent_closed: Counter::default(),
             seats_replaced: Counter::default(),
             process_cpu_seconds: Gauge::default(),
@@ -99,6 +102,11 @@ impl Metrics {
             "corral_input_skipped",
             "Inputs dropped because a seat's queue ran past its bound",
             m.input_skipped.clone(),
+        );
+        registry.register(
+            "corral_input_late",
+            "Inputs that came after a repeat of the one before had played their tick",
+            m.input_late.clone(),
         );
         registry.register("corral_silent_connections_closed", "Connections closed for missing pongs", m.silent_closed.clone());
         registry.register("corral_seats_replaced", "Seats taken over from a stale connection", m.seats_replaced.clone());

@@ -92,6 +92,8 @@ pub struct RoomSpec {
     pub pause_when_hidden: bool,
     /// Participants' screens mark the cows out of view ([`RoomRequest::cow_markers`]).
     pub cow_markers: bool,
+    /// Far cows are drawn larger, to stay readable ([`RoomRequest::readable_cows`]).
+    pub readable_cows: bool,
     /// The thresholds that flag a seat's attention report (the study's; defaults elsewhere).
     pub attention: crate::core::attention::AttentionLimits,
 }
@@ -145,6 +147,9 @@ pub struct RoomRequest {
     /// Mark the cows out of view at the edge of participants' screens (default false: the
     /// thesis showed none).
     pub cow_markers: Option<bool>,
+    /// Draw far cows larger so they stay readable (at least 1/30 of the view's height, up
+    /// to 3x; default true); false: every cow at its true size, as the thesis.
+    pub readable_cows: Option<bool>,
     /// The study's attention thresholds: set by the flow, never from a request body.
     #[serde(skip)]
     pub attention: Option<crate::core::attention::AttentionLimits>,
@@ -342,6 +347,7 @@ pub fn resolve(req: RoomRequest, defaults: RoomDefaults, caller: Caller) -> Resu
         partner_replaced: req.partner_replaced,
         pause_when_hidden: req.pause_when_hidden.unwrap_or(false),
         cow_markers: req.cow_markers.unwrap_or(false),
+        readable_cows: req.readable_cows.unwrap_or(true),
         attention: req.attention.clone().unwrap_or_default(),
     })
 }

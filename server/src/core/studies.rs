@@ -147,6 +147,12 @@ pub struct Block {
     /// trial (`params.display`).
     #[serde(default)]
     pub cow_markers: bool,
+    /// Draw a far cow larger, so that it stays at least 1/30 of the view's height (up to 3x
+    /// its size, from about 34 m): readable across the field. Default true; false draws
+    /// every cow at its true size, as the thesis did. Recorded with each trial
+    /// (`params.display`).
+    #[serde(default = "yes")]
+    pub readable_cows: bool,
 }
 
 fn yes() -> bool {

@@ -107,6 +107,12 @@ pub const TABLES: &[(&str, &str, &[Column])] = &[
                 "",
                 "the participants' screens marked the cows out of view (a block's cow_markers; false: the thesis' view)",
             ),
+            c(
+                "readable_cows",
+                "bool",
+                "",
+                "far cows were drawn larger, at least 1/30 of the view's height (up to 3x, from about 34 m; a block's readable_cows, default true); false: every cow at its true size, as the thesis",
+            ),
         ],
     ),
     (

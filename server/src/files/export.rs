@@ -496,12 +496,19 @@ pub async fn export_with(pool: &Pool, o: &ExportOptions, out: &Path) -> Result<E
         let params = serde_json::from_str::<serde_json::Value>(&t.params).ok();
         let profile = params.as_ref().and_then(|v| v["profile"].as_str().map(str::to_string));
         let markers = params.as_ref().and_then(|v| v["display"]["cow_markers"].as_bool()).unwrap_or(false);
+        // Trials from before the option drew every cow at its true size.
+        let readable = params.as_ref().and_then(|v| v["display"]["readable_cows"].as_bool()).unwrap_or(false);
         let w = &mut trials_csv;
         w.int(t.id)?.int(t.room_id)?.text(&t.room_kind)?.text(&t.purpose)?.opt_int(t.study_id)?.opt_int(t.block_index)?;
         w.opt_text(t.block_name.as_deref())?.opt_text(t.block_kind.as_deref())?.int(t.trial_index)?.text(&t.condition_source)?;
         w.int(t.condition_trial_id)?.int(t.seed)?.opt_num(t.time_limit_s)?.text(&t.outcome)?.opt_text(t.end_reason.as_deref())?;
         w.text(&t.started_at)?.opt_text(t.ended_at.as_deref())?.opt_num(t.duration_s)?.opt_int(t.ticks)?;
-        w.int(info.len() as i64)?.int(n_targets as i64)?.opt_text(profile.as_deref())?.boolean(markers)?.end()?;
+        w.int(info.len() as i64)?
+            .int(n_targets as i64)?
+            .opt_text(profile.as_deref())?
+            .boolean(markers)?
+            .boolean(readable)?
+            .end()?;
         // trial_herders.csv, selection.csv
         for (i, h) in info.iter().enumerate() {
             let w = &mut herders_csv;

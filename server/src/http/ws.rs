@@ -922,7 +922,9 @@ mod tests {
                 _ => {}
             }
         }
-        assert_eq!(last_ack, 5);
+        // Five applied; then, with nothing more sent, repeats stand in for a stall's worth.
+        let presumed = crate::runtime::inputs::PRESUMED_TICKS_MAX;
+        assert!((5..=5 + presumed).contains(&last_ack), "ack {last_ack}");
         assert!(rtt.is_some_and(|r| (0.0..60_000.0).contains(&r)));
         assert_eq!(room.health.lock().unwrap().seats[0].rtt_ms, rtt);
         assert_eq!(h.app.metrics.client_errors.get(), 0);

@@ -5,7 +5,12 @@
 //!
 //! - An empty queue at a tick (the next input is late) repeats the input applied last
 //!   (held keys stay held until the next input, as they always have): a *starvation*,
-//!   counted once an input of the trial has been applied. A client that goes silent
+//!   counted once an input of the trial has been applied. The repeat stands in for the
+//!   input that is late: the ack moves on to its `seq` (a *presumed* input, up to
+//!   [`PRESUMED_TICKS_MAX`] in a row), and when it comes it is dropped as *late* — its
+//!   tick was played. So a late input costs the herder at most the difference between it
+//!   and the one before (nothing while keys are held), instead of one tick's step that
+//!   the client never took and every later input a tick later. A client that goes silent
 //!   is cut by the pong deadline (`ws.rs`), which releases its keys.
 //! - A queue longer than [`INPUT_QUEUE_BOUND`] after a tick drops its oldest inputs down
 //!   to the bound: a *skip* (input delay stays bounded after a stall's burst).
@@ -30,6 +35,11 @@ pub const INPUT_QUEUE_BOUND: usize = 12;
 /// arrivals beyond it push the oldest out (counted as skips).
 pub const INPUT_QUEUE_CAP: usize = 64;
 
+/// Ticks in a row a starvation may stand in for the late input (200 ms: a stall's worth);
+/// past them a silent seat's repeats no longer move its ack, so a client that went quiet
+/// loses at most this many inputs when it is heard again.
+pub const PRESUMED_TICKS_MAX: u32 = 10;
+
 /// One seat's queue, what it applied last, and its counters.
 #[derive(Clone, Debug)]
 pub struct SeatInputs {
@@ -39,8 +49,11 @@ pub struct SeatInputs {
     last_seq: u32,
     /// The input applied at the latest tick.
     current: HumanInput,
-    /// Its `seq` (0: none yet this trial).
+    /// Its `seq` (0: none yet this trial), or the `seq` a repeat stood in for.
     ack: u32,
+    /// Whether a repeat may stand in for a late input (an input of this connection was
+    /// applied this trial; false after [`Self::release`]).
+    presume: bool,
     /// Ticks in a row `current` has been repeated for.
     repeats: u32,
     /// The lead of the input applied at the latest tick, µs ([`NO_LEAD`]: none applied).
@@ -49,6 +62,10 @@ pub struct SeatInputs {
     pub starved: u64,
     /// Inputs dropped unapplied (queue over its bound or cap).
     pub skipped: u64,
+    /// Inputs that came after their tick was played by a repeat (dropped).
+    pub late: u64,
+    /// `late` as [`Self::late_since`] last saw it.
+    late_seen: u64,
 }
 
 impl SeatInputs {
@@ -59,21 +76,28 @@ impl SeatInputs {
             last_seq: 0,
             current: initial,
             ack: 0,
+            presume: false,
             repeats: 0,
             lead_us: NO_LEAD,
             starved: 0,
             skipped: 0,
+            late: 0,
+            late_seen: 0,
         }
     }
 
     /// A client's input that reached the room `at`: queued if it is newer than every input
-    /// before and its yaw is finite (only the four movement bits are kept). Returns whether
-    /// it was queued.
+    /// before and its yaw is finite (only the four movement bits are kept), dropped as late
+    /// if a repeat already stood in for it. Returns whether it was queued.
     pub fn push(&mut self, seq: u32, keys: u8, yaw: f64, at: Instant) -> bool {
         if seq <= self.last_seq || !yaw.is_finite() {
             return false;
         }
         self.last_seq = seq;
+        if seq <= self.ack {
+            self.late += 1;
+            return false;
+        }
         if self.queue.len() >= INPUT_QUEUE_CAP {
             self.queue.pop_front();
             self.skipped += 1;
@@ -83,7 +107,8 @@ impl SeatInputs {
     }
 
     /// The input for the tick of the beat due at `beat`: the next queued one, or (queue
-    /// empty) the last one again. Returns it with the number of inputs skipped at this tick.
+    /// empty) the last one again, standing in for the next `seq` while it may. Returns it
+    /// with the number of inputs skipped at this tick.
     pub fn next_tick(&mut self, beat: Instant) -> (HumanInput, u64) {
         let mut skipped = 0;
         while self.queue.len() > INPUT_QUEUE_BOUND + 1 {
@@ -95,6 +120,7 @@ impl SeatInputs {
             Some((seq, input, at)) => {
                 self.current = input;
                 self.ack = seq;
+                self.presume = true;
                 self.repeats = 0;
                 self.lead_us = lead_us(beat, at);
             }
@@ -103,6 +129,9 @@ impl SeatInputs {
                 if self.ack > 0 {
                     self.starved += 1;
                     self.repeats += 1;
+                    if self.presume && self.repeats <= PRESUMED_TICKS_MAX {
+                        self.ack = self.ack.saturating_add(1);
+                    }
                 }
             }
         }
@@ -121,6 +150,7 @@ impl SeatInputs {
         self.queue.clear();
         self.current = initial;
         self.ack = 0;
+        self.presume = false;
         self.repeats = 0;
         self.lead_us = NO_LEAD;
     }
@@ -129,6 +159,7 @@ impl SeatInputs {
     pub fn release(&mut self) {
         self.queue.clear();
         self.current.keys = 0;
+        self.presume = false;
         self.repeats = 0;
         self.lead_us = NO_LEAD;
     }
@@ -145,14 +176,21 @@ impl SeatInputs {
         self.lead_us
     }
 
+    /// Inputs dropped as late since the last call (for the metrics).
+    pub fn late_since(&mut self) -> u64 {
+        let n = self.late - self.late_seen;
+        self.late_seen = self.late;
+        n
+    }
+
     /// Inputs waiting.
     pub fn depth(&self) -> usize {
         self.queue.len()
     }
 
-    /// The `seq` a new connection of this seat starts at.
+    /// The `seq` a new connection of this seat starts at (past any a repeat stood in for).
     pub fn next_seq(&self) -> u32 {
-        self.last_seq.saturating_add(1)
+        self.last_seq.max(self.ack).saturating_add(1)
     }
 
     /// The input applied at the latest tick.
@@ -188,15 +226,16 @@ mod tests {
             let (i, skipped) = s.next_tick(t0);
             assert_eq!((i.yaw, s.ack(), skipped), (seq as f64, seq, 0));
         }
-        // Empty: the last is repeated and the ack stays.
+        // Empty: the last is repeated, standing in for input 4.
         let (i, _) = s.next_tick(t0);
-        assert_eq!((i.keys, i.yaw, s.ack(), s.starved), (W, 3.0, 3, 1));
+        assert_eq!((i.keys, i.yaw, s.ack(), s.starved), (W, 3.0, 4, 1));
         assert!(s.was_starved());
         // Old and non-finite inputs are dropped; the sequence only grows.
         assert!(!s.push(3, W, 0.0, t0) && !s.push(2, W, 0.0, t0) && !s.push(9, W, f64::NAN, t0));
-        assert!(s.push(4, 0xff, 1.0, t0));
+        assert!(!s.push(4, W, 0.0, t0), "input 4's tick was played");
+        assert!(s.push(5, 0xff, 1.0, t0));
         assert_eq!(s.next_tick(t0).0.keys, 0x0f);
-        assert_eq!(s.next_seq(), 5);
+        assert_eq!((s.ack(), s.next_seq(), s.late), (5, 6, 1));
     }
 
     #[test]
@@ -208,14 +247,17 @@ mod tests {
         for _ in 0..100 {
             assert_eq!(s.next_tick(t0).0.keys, W);
         }
-        for seq in 2..=(2 + INPUT_QUEUE_BOUND as u32 + 4) {
+        // The repeats stood in for a stall's worth of inputs; the next is the seat's next seq.
+        let first = s.next_seq();
+        assert_eq!(first, 2 + PRESUMED_TICKS_MAX);
+        for seq in first..=(first + INPUT_QUEUE_BOUND as u32 + 4) {
             s.push(seq, W, 0.0, t0);
         }
         let (_, skipped) = s.next_tick(t0);
         assert_eq!(skipped, 4);
         assert_eq!(s.depth(), INPUT_QUEUE_BOUND);
-        assert_eq!(s.ack(), 6, "the oldest four were skipped, the fifth applied");
-        assert_eq!(s.skipped, 4);
+        assert_eq!(s.ack(), first + 4, "the oldest four were skipped, the fifth applied");
+        assert_eq!((s.skipped, s.late), (4, 0));
     }
 
     #[test]
@@ -250,11 +292,68 @@ mod tests {
         s.push(3, W, 0.0, beat + Duration::from_micros(40_500));
         s.next_tick(beat + Duration::from_millis(40));
         assert_eq!((s.ack(), s.lead_us()), (3, -500));
-        // An empty queue applies nothing new: no lead.
+        // An empty queue applies nothing new: no lead (the repeat stands in for input 4).
         s.next_tick(beat + Duration::from_millis(60));
-        assert_eq!((s.ack(), s.lead_us(), s.starved), (3, NO_LEAD, 1));
+        assert_eq!((s.ack(), s.lead_us(), s.starved), (4, NO_LEAD, 1));
         s.push(4, W, 0.0, beat);
         s.reset_trial(HumanInput::default());
         assert_eq!(s.lead_us(), NO_LEAD);
+    }
+
+    /// A client that replays its inputs after the ack (`Predictor`) against a room whose
+    /// inputs come late now and then, one step of 0.1 m per input as in the room: with the
+    /// repeat standing in for the late input, the replayed position is the room's exactly
+    /// while keys are held; a tick's step the client never took (the old queue) is 0.1 m off.
+    #[test]
+    fn a_late_input_costs_no_step_while_keys_are_held() {
+        let t0 = Instant::now();
+        let mut s = SeatInputs::new(HumanInput::default());
+        let (mut room_steps, mut sent) = (0u32, 0u32);
+        // Every 7th tick's input arrives after its beat (with the next one).
+        for tick in 1..=200u32 {
+            if tick % 7 != 0 {
+                while sent < tick {
+                    sent += 1;
+                    s.push(sent, W, 0.0, t0);
+                }
+            }
+            let (input, _) = s.next_tick(t0);
+            room_steps += u32::from(input.keys == W);
+            // The client's replay: one step per input up to the ack, none pending.
+            assert_eq!(room_steps, s.ack(), "tick {tick}: the room's position is the replay's");
+        }
+        assert_eq!((s.starved, s.late, s.skipped), (28, 28, 0));
+        assert!(s.ack() >= 199 && s.depth() <= 1);
+    }
+
+    #[test]
+    fn a_repeat_stands_in_for_a_bounded_run_and_never_after_the_client_left() {
+        let t0 = Instant::now();
+        let mut s = SeatInputs::new(HumanInput::default());
+        s.push(1, W, 0.0, t0);
+        s.next_tick(t0);
+        for _ in 0..(PRESUMED_TICKS_MAX + 15) {
+            s.next_tick(t0);
+        }
+        assert_eq!(s.ack(), 1 + PRESUMED_TICKS_MAX, "a long silence moves the ack a stall's worth");
+        assert_eq!(s.next_seq(), 2 + PRESUMED_TICKS_MAX);
+        // The stall's burst: what the repeats stood in for is late, the rest is applied.
+        for seq in 2..=(1 + PRESUMED_TICKS_MAX + 3) {
+            s.push(seq, W, 0.0, t0);
+        }
+        assert_eq!((s.late, s.depth()), (u64::from(PRESUMED_TICKS_MAX), 3));
+        s.next_tick(t0);
+        assert_eq!(s.ack(), 2 + PRESUMED_TICKS_MAX);
+        // A seat whose client left: keys released, its repeats stand in for nothing.
+        s.release();
+        let ack = s.ack();
+        for _ in 0..5 {
+            assert_eq!(s.next_tick(t0).0.keys, 0);
+        }
+        assert_eq!(s.ack(), ack);
+        // Nor before the trial's first input.
+        s.reset_trial(HumanInput::default());
+        s.next_tick(t0);
+        assert_eq!((s.ack(), s.next_seq()), (0, 5 + PRESUMED_TICKS_MAX));
     }
 }

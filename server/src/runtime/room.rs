@@ -512,7 +512,7 @@ impl Room {
                 "world": self.spec.model.world,
                 "overrides": self.spec.model.overrides,
                 // What the participants' screens showed beyond the thesis' view.
-                "display": { "cow_markers": self.spec.cow_markers },
+                "display": { "cow_markers": self.spec.cow_markers, "readable_cows": self.spec.readable_cows },
             }),
             started_at: now_iso(),
         })));
@@ -543,6 +543,7 @@ impl Room {
             time_limit_s,
             countdown_s: self.spec.countdown_s,
             cow_markers: self.spec.cow_markers,
+            readable_cows: self.spec.readable_cows,
         };
         let bytes = Bytes::from(msg.encode());
         self.catch_up_trial = Some(bytes.clone());
@@ -553,7 +554,8 @@ impl Room {
 
     fn step(&mut self) {
         let Some(trial) = self.trial.as_mut() else { return };
-        // Exactly one input per seat per tick: the next queued, or the last again.
+        // Exactly one input per seat per tick: the next queued, or the last again (standing
+        // in for a late one).
         let mut health = self.health.lock().unwrap();
         for (h, seat) in self.inputs.iter_mut().enumerate() {
             let (input, skipped) = seat.next_tick(self.beat);
@@ -563,6 +565,10 @@ impl Room {
             }
             if skipped > 0 {
                 self.env.metrics.input_skipped.inc_by(skipped);
+            }
+            let late = seat.late_since();
+            if late > 0 {
+                self.env.metrics.input_late.inc_by(late);
             }
             health.seat_inputs(h, seat.starved, seat.skipped, seat.depth(), seat.lead_us());
         }

@@ -1,7 +1,7 @@
 // Generated from the `corral-protocol` crate by ts-rs. Do not edit by hand:
 // run `UPDATE_TS=1 cargo test -p corral-protocol --release` after changing the Rust types.
 
-export const PROTOCOL_VERSION = "3.0";
+export const PROTOCOL_VERSION = "3.1";
 export const MAX_CLIENT_FRAME_BYTES = 4096;
 /** `Snapshot.leads_us` of a seat whose tick applied no new input. */
 export const NO_LEAD = -2147483648;
@@ -253,7 +253,13 @@ countdown_s: number,
  * Mark the cows out of view at the edge of the screen (the study's block option;
  * false: the thesis' view, nothing marked).
  */
-cow_markers: boolean, } | { "type": "snapshot", 
+cow_markers: boolean, 
+/**
+ * Draw far cows larger, so each stays at least 1/30 of the view's height (up to 3x
+ * its size): the study's block option, default true; false: every cow at its true
+ * size, as the thesis.
+ */
+readable_cows: boolean, } | { "type": "snapshot", 
 /**
  * World tick of the current trial (0 before its first step).
  */
