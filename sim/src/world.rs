@@ -301,6 +301,23 @@ impl World {
         }
     }
 
+    /// A human herder's tick already stepped with `used` should have had `actual` (its
+    /// input came late, and a server repeated the one before): the herder moves by the
+    /// difference of the two steps, held inside the field, as if that tick had applied
+    /// `actual` (exact away from the walls). Ignored for AAs.
+    pub fn amend_human_step(&mut self, herder: usize, used: HumanInput, actual: HumanInput) {
+        if self.artificial.get(herder).is_none_or(|a| a.is_some()) {
+            return;
+        }
+        let speed = self.params.human_speed;
+        let delta = (actual.velocity(speed) - used.velocity(speed)) * self.params.dt;
+        let (pos, _) = self.clamp_to_field(self.herders[herder].pos + delta, DVec2::ZERO, self.params.herder_radius);
+        self.herders[herder].pos = pos;
+        // The path as that tick's step would have measured it (away from the walls).
+        let longer = (actual.velocity(speed).length() - used.velocity(speed).length()) * self.params.dt;
+        self.path_length[herder] = (self.path_length[herder] + longer).max(0.0);
+    }
+
     /// Ticks stepped so far.
     pub fn tick(&self) -> u64 {
         self.tick

@@ -293,7 +293,7 @@ export class Game {
         if (me !== null && this.predictor) {
           const h = m.herders[me];
           if (this.predictor.position() === null) this.yaw = h.heading;
-          const ahead = this.predictor.reconcile({ x: h.x, y: h.y }, m.acks[me]);
+          const ahead = this.predictor.reconcile({ x: h.x, y: h.y }, m.acks[me], m.leads_us[me]);
           if (ahead > 0) {
             // The room repeated our last input for ticks we had not sent yet: skip them.
             this.conn.skipTo(m.acks[me]);

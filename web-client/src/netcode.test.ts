@@ -5,7 +5,7 @@
 // 20 frames per second. In the steady state the own herder is never corrected.
 
 import { describe, expect, it } from "vitest";
-import { InputClock, KEY_D, KEY_W, Predictor, stepHerder, type Pose } from "./prediction";
+import { InputClock, KEY_D, KEY_W, Predictor, amendStep, stepHerder, type Pose } from "./prediction";
 import { NO_LEAD, type FieldInfo } from "./protocol";
 
 const field: FieldInfo = { half_width: 60, half_depth: 45, cz_radius: 4, dt: 0.02, human_speed: 5, herder_radius: 0.5 };
@@ -57,6 +57,11 @@ class Room {
   /** The seq applied, or that a repeat stood in for. */
   private ack = 0;
   private repeats = 0;
+  private streak = 0;
+  private runPresumes = false;
+  /** Seqs a repeat stood in for, with the input repeated; late inputs to amend. */
+  private presumed: { seq: number; used: Input }[] = [];
+  private lateInputs: { used: Input; late: Input }[] = [];
   starved = 0;
   skipped = 0;
   late = 0;
@@ -64,7 +69,10 @@ class Room {
     if (i.seq <= this.lastSeq) return;
     this.lastSeq = i.seq;
     if (i.seq <= this.ack) {
-      this.late++; // its tick was played by a repeat
+      // Its tick was played by a repeat: amended at the next tick that applies an input.
+      const k = this.presumed.findIndex((p) => p.seq === i.seq);
+      if (k >= 0) this.lateInputs.push({ used: this.presumed.splice(k, 1)[0].used, late: i });
+      this.late++;
       return;
     }
     this.queue.push({ ...i, at });
@@ -77,14 +85,25 @@ class Room {
     const next = this.queue.shift();
     let leadUs = NO_LEAD;
     if (next) {
+      for (const a of this.lateInputs) this.pos = amendStep(this.pos, a.used, a.late, field);
+      this.lateInputs = [];
+      this.presumed = [];
       this.current = next;
       this.ack = next.seq;
       this.repeats = 0;
+      this.streak++;
       leadUs = Math.round((beat - next.at!) * 1000);
     } else if (this.ack > 0) {
       this.starved++;
       // The repeat stands in for the late input, a stall's worth at most.
-      if (++this.repeats <= PRESUMED_TICKS_MAX) this.ack++;
+      if (++this.repeats === 1) {
+        this.runPresumes = this.streak >= 2;
+        this.streak = 0;
+      }
+      if (this.runPresumes && this.repeats <= PRESUMED_TICKS_MAX) {
+        this.ack++;
+        this.presumed.push({ seq: this.ack, used: this.current });
+      }
     }
     this.pos = stepHerder(this.pos, this.current.keys, this.current.yaw, field);
     return { pos: this.pos, ack: this.ack, queued: this.queue.length, leadUs };
@@ -126,7 +145,7 @@ function play(fps: number, oneWayMs: number, jitterMs: number, seconds: number, 
     if (t >= nextFrame) {
       nextFrame += frameMs;
       for (const s of down.receive(t)) {
-        const ahead = pred.reconcile(s.pos, s.ack);
+        const ahead = pred.reconcile(s.pos, s.ack, s.leadUs);
         if (ahead > 0) {
           seq = Math.max(seq, s.ack);
           clock.skip(ahead);

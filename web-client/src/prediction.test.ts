@@ -1,6 +1,6 @@
 import { describe, expect, it } from "vitest";
-import { InputClock, KEY_A, KEY_D, KEY_S, KEY_W, Predictor, stepHerder, velocity } from "./prediction";
-import type { FieldInfo } from "./protocol";
+import { InputClock, KEY_A, KEY_D, KEY_S, KEY_W, Predictor, amendStep, stepHerder, velocity } from "./prediction";
+import { NO_LEAD, type FieldInfo } from "./protocol";
 
 const field: FieldInfo = { half_width: 60, half_depth: 45, cz_radius: 4, dt: 0.02, human_speed: 5, herder_radius: 0.5 };
 
@@ -65,7 +65,7 @@ describe("Predictor", () => {
     for (let seq = 1; seq <= 3; seq++) pr.applyLocal({ seq, keys: KEY_W, yaw: 0 });
     // The room's ack is 5: it repeated input 3 for the ticks of 4 and 5 (0.5 m), which
     // this page had not sent yet. Nothing is corrected; 4 and 5 are to be skipped.
-    expect(pr.reconcile({ x: 0, y: 0.5 }, 5)).toBe(2);
+    expect(pr.reconcile({ x: 0, y: 0.5 }, 5, NO_LEAD)).toBe(2);
     expect(pr.lastError).toBeCloseTo(0, 9);
     expect(pr.position()!.y).toBeCloseTo(0.5);
     pr.applyLocal({ seq: 6, keys: KEY_W, yaw: 0 });
@@ -75,6 +75,32 @@ describe("Predictor", () => {
     pr.applyLocal({ seq: 7, keys: KEY_W, yaw: 0 });
     pr.applyLocal({ seq: 8, keys: KEY_W, yaw: 0 });
     expect(pr.reconcile({ x: 0, y: 0.7 }, 7)).toBe(0);
+  });
+
+  it("adds the amend the room will make for a late input until the room has made it", () => {
+    const pr = new Predictor(field);
+    pr.reconcile({ x: 0, y: 0 }, 0);
+    const w = { seq: 1, keys: KEY_W, yaw: 0 }, d = { seq: 2, keys: KEY_D, yaw: 0 };
+    pr.applyLocal(w);
+    pr.reconcile({ x: 0, y: 0.1 }, 1, 3_000);
+    pr.applyLocal(d);
+    pr.applyLocal({ seq: 3, keys: KEY_D, yaw: 0 });
+    // Input 2 was late: the room repeated 1 (forward) for its tick, and will amend it.
+    pr.reconcile({ x: 0, y: 0.2 }, 2, NO_LEAD);
+    expect(pr.lastError).toBeCloseTo(0, 9);
+    // 2 came, was amended, and 3 applied: (0.2, 0.1).
+    const now = stepHerder(amendStep({ x: 0, y: 0.2 }, w, d, field), KEY_D, 0, field);
+    expect(now.x).toBeCloseTo(0.2, 9);
+    expect(now.y).toBeCloseTo(0.1, 9);
+    pr.reconcile(now, 3, 5_000);
+    expect(pr.lastError).toBeCloseTo(0, 9);
+    // Without the amend's lead the room's position would read as a 14 cm correction.
+    const naive = new Predictor(field);
+    naive.reconcile({ x: 0, y: 0 }, 0);
+    naive.applyLocal(w);
+    naive.applyLocal(d);
+    naive.reconcile({ x: 0, y: 0.2 }, 2, 0);
+    expect(naive.lastError).toBeCloseTo(Math.hypot(0.1, 0.1), 9);
   });
 
   it("the input clock skips the ticks the room played, keeping its phase", () => {

@@ -19,14 +19,23 @@ export function velocity(keys: number, yaw: number, speed: number): Pose {
   return n > 0 ? { x: (x / n) * speed, y: (y / n) * speed } : { x: 0, y: 0 };
 }
 
+/** A herder's position held inside the walls. */
+function inField(x: number, y: number, f: FieldInfo): Pose {
+  const hx = f.half_width - f.herder_radius, hy = f.half_depth - f.herder_radius;
+  return { x: Math.min(hx, Math.max(-hx, x)), y: Math.min(hy, Math.max(-hy, y)) };
+}
+
 /** One tick of a human herder: move, then clamp inside the walls. */
 export function stepHerder(p: Pose, keys: number, yaw: number, f: FieldInfo): Pose {
   const v = velocity(keys, yaw, f.human_speed);
-  const hx = f.half_width - f.herder_radius, hy = f.half_depth - f.herder_radius;
-  return {
-    x: Math.min(hx, Math.max(-hx, p.x + v.x * f.dt)),
-    y: Math.min(hy, Math.max(-hy, p.y + v.y * f.dt)),
-  };
+  return inField(p.x + v.x * f.dt, p.y + v.y * f.dt, f);
+}
+
+/** The room's amend of a tick stepped with `used` that should have had `late` (the
+ * simulator's `World::amend_human_step`): the difference of the two steps, held inside. */
+export function amendStep(p: Pose, used: { keys: number; yaw: number }, late: { keys: number; yaw: number }, f: FieldInfo): Pose {
+  const a = velocity(late.keys, late.yaw, f.human_speed), b = velocity(used.keys, used.yaw, f.human_speed);
+  return inField(p.x + (a.x - b.x) * f.dt, p.y + (a.y - b.y) * f.dt, f);
 }
 
 /** The client's input clock (one input per room tick of `FieldInfo.dt`), run from the frame
@@ -179,6 +188,11 @@ export class Predictor {
   private predicted: Pose | null = null;
   /** The input applied locally last (null: none this trial). */
   private last: PendingInput | null = null;
+  /** The input the room applied last (not a repeat): what its repeats stand in with. */
+  private used: PendingInput | null = null;
+  /** Our inputs whose ticks the room played with a repeat of `used`: it amends them when
+   * it next applies an input (a snapshot with a lead), so until then we add the amends. */
+  private presumed: PendingInput[] = [];
   /** Distance between the prediction before and after the last reconciliation, m. */
   lastError = 0;
 
@@ -191,6 +205,8 @@ export class Predictor {
     this.serverAck = 0;
     this.predicted = null;
     this.last = null;
+    this.used = null;
+    this.presumed = [];
     this.lastError = 0;
   }
 
@@ -201,23 +217,38 @@ export class Predictor {
     if (this.predicted) this.predicted = stepHerder(this.predicted, input.keys, input.yaw, this.field);
   }
 
-  /** The server's state of our herder after applying input `ack`. Older acks are ignored.
-   * Returns how many inputs the room played before we sent them: an ack past our last input
-   * means its ticks came before our inputs for them, and the room repeated our last input
-   * for each (its late-input rule): our prediction takes those steps too, and the caller
-   * skips those inputs (`InputClock.skip`, the connection's seq), which the room would drop. */
-  reconcile(pos: Pose, ack: number): number {
+  /** The server's state of our herder after applying input `ack` (`leadUs`: the
+   * snapshot's `leads_us` for us; `NO_LEAD`: the tick applied no new input). Older acks
+   * are ignored. The room's late-input rule (server/src/runtime/inputs.rs): a tick whose
+   * input had not come repeats the input applied last and the ack moves on; an input of
+   * ours that comes late is amended into the position at the next tick that applies one,
+   * so until that snapshot our prediction adds the amends itself. Returns how many inputs
+   * the room played before we sent them (an ack past our last input): our prediction takes
+   * those repeated steps too, and the caller skips those inputs (`InputClock.skip`, the
+   * connection's seq), which the room would drop. */
+  reconcile(pos: Pose, ack: number, leadUs = 0): number {
     if (this.server && ack < this.serverAck) return 0; // late or out-of-order snapshot
+    const acked = this.pending.filter((i) => i.seq <= ack);
+    this.pending = this.pending.filter((i) => i.seq > ack);
+    if (leadUs !== NO_LEAD) {
+      // The room applied `ack` itself, and amended every late input of ours before it.
+      const applied = acked.find((i) => i.seq === ack);
+      if (applied) this.used = applied;
+      this.presumed = [];
+    } else if (ack > this.serverAck) {
+      this.presumed.push(...acked);
+    }
     let ahead = 0;
     if (this.last && ack > this.last.seq) {
       ahead = ack - this.last.seq;
-      for (let k = 0; k < ahead && this.predicted; k++) this.predicted = stepHerder(this.predicted, this.last.keys, this.last.yaw, this.field);
+      const rep = this.used ?? this.last;
+      for (let k = 0; k < ahead && this.predicted; k++) this.predicted = stepHerder(this.predicted, rep.keys, rep.yaw, this.field);
       this.last = { ...this.last, seq: ack };
     }
     this.server = pos;
     this.serverAck = ack;
-    this.pending = this.pending.filter((i) => i.seq > ack);
     let p = pos;
+    if (this.used) for (const i of this.presumed) p = amendStep(p, this.used, i, this.field);
     for (const i of this.pending) p = stepHerder(p, i.keys, i.yaw, this.field);
     if (this.predicted) this.lastError = Math.hypot(p.x - this.predicted.x, p.y - this.predicted.y);
     this.predicted = p;

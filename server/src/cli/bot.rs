@@ -332,7 +332,8 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
                 if let Some(me) = me {
                     c.partner_moving = herders.iter().enumerate().any(|(i, h)| i != me && h.vx.hypot(h.vy) > 0.01);
                     if let Some(p) = c.predictor.as_mut() {
-                        let ahead = p.reconcile((herders[me].x, herders[me].y), acks[me]);
+                        let lead = leads_us.get(me).copied().unwrap_or(0);
+                        let ahead = p.reconcile((herders[me].x, herders[me].y), acks[me], lead);
                         if ahead > 0 {
                             // The room repeated our last input for ticks not sent yet: skip them.
                             seq = seq.max(acks[me]);

@@ -27,8 +27,20 @@ pub fn velocity(keys: u8, yaw: f64, speed: f64) -> (f64, f64) {
 /// One tick of a human herder: move, then clamp inside the walls.
 pub fn step_herder(p: (f64, f64), keys: u8, yaw: f64, f: &FieldInfo) -> (f64, f64) {
     let v = velocity(keys, yaw, f.human_speed);
+    in_field((p.0 + v.0 * f.dt, p.1 + v.1 * f.dt), f)
+}
+
+/// A herder's position held inside the walls.
+fn in_field(p: (f64, f64), f: &FieldInfo) -> (f64, f64) {
     let (hx, hy) = (f.half_width - f.herder_radius, f.half_depth - f.herder_radius);
-    ((p.0 + v.0 * f.dt).clamp(-hx, hx), (p.1 + v.1 * f.dt).clamp(-hy, hy))
+    (p.0.clamp(-hx, hx), p.1.clamp(-hy, hy))
+}
+
+/// The room's amend of a tick stepped with `used` that should have had `late`
+/// (`World::amend_human_step`): the difference of the two steps, held inside.
+pub fn amend_step(p: (f64, f64), used: &PendingInput, late: &PendingInput, f: &FieldInfo) -> (f64, f64) {
+    let (a, b) = (velocity(late.keys, late.yaw, f.human_speed), velocity(used.keys, used.yaw, f.human_speed));
+    in_field((p.0 + (a.0 - b.0) * f.dt, p.1 + (a.1 - b.1) * f.dt), f)
 }
 
 /// An input sent and not yet acknowledged.
@@ -49,13 +61,28 @@ pub struct Predictor {
     predicted: Option<(f64, f64)>,
     /// The input applied locally last (none this trial yet).
     last: Option<PendingInput>,
+    /// The input the room applied last (not a repeat): what its repeats stand in with.
+    used: Option<PendingInput>,
+    /// Inputs whose ticks the room played with a repeat of `used`, amended by the room at
+    /// its next tick that applies an input; until then the prediction adds the amends.
+    presumed: Vec<PendingInput>,
     /// Distance between the prediction before and after the last reconciliation, m.
     pub last_error: f64,
 }
 
 impl Predictor {
     pub fn new(field: FieldInfo) -> Self {
-        Self { field, pending: VecDeque::new(), server_ack: 0, has_server: false, predicted: None, last: None, last_error: 0.0 }
+        Self {
+            field,
+            pending: VecDeque::new(),
+            server_ack: 0,
+            has_server: false,
+            predicted: None,
+            last: None,
+            used: None,
+            presumed: Vec::new(),
+            last_error: 0.0,
+        }
     }
 
     /// Forget everything (a new trial).
@@ -72,21 +99,36 @@ impl Predictor {
         }
     }
 
-    /// The server's state of our herder after applying input `ack`; older acks are ignored.
-    /// Returns how many inputs the room played before they were sent: an ack past the last
-    /// input means the room repeated it for those ticks (its late-input rule), so the
-    /// prediction takes those steps too, and the caller skips those inputs
-    /// ([`InputClock::skip`] and its seq), which the room would drop.
-    pub fn reconcile(&mut self, pos: (f64, f64), ack: u32) -> u32 {
+    /// The server's state of our herder after applying input `ack` (`lead_us`: the
+    /// snapshot's lead for us; [`NO_LEAD`]: the tick applied no new input); older acks are
+    /// ignored. As `Predictor.reconcile` in prediction.ts: a late input of ours is amended
+    /// by the room at its next tick that applies one, so until then the prediction adds
+    /// the amends. Returns how many inputs the room played before they were sent (an ack
+    /// past the last input): the prediction takes those repeated steps too, and the caller
+    /// skips those inputs ([`InputClock::skip`] and its seq), which the room would drop.
+    pub fn reconcile(&mut self, pos: (f64, f64), ack: u32, lead_us: i32) -> u32 {
         if self.has_server && ack < self.server_ack {
             return 0;
         }
+        let mut acked = Vec::new();
+        while self.pending.front().is_some_and(|i| i.seq <= ack) {
+            acked.extend(self.pending.pop_front());
+        }
+        if lead_us != NO_LEAD {
+            if let Some(applied) = acked.iter().find(|i| i.seq == ack) {
+                self.used = Some(*applied);
+            }
+            self.presumed.clear();
+        } else if ack > self.server_ack {
+            self.presumed.extend(acked);
+        }
         let mut ahead = 0;
-        if let Some(last) = self.last.as_mut().filter(|l| ack > l.seq) {
+        let rep = self.used.or(self.last);
+        if let (Some(last), Some(rep)) = (self.last.as_mut().filter(|l| ack > l.seq), rep) {
             ahead = ack - last.seq;
             if let Some(mut q) = self.predicted {
                 for _ in 0..ahead {
-                    q = step_herder(q, last.keys, last.yaw, &self.field);
+                    q = step_herder(q, rep.keys, rep.yaw, &self.field);
                 }
                 self.predicted = Some(q);
             }
@@ -94,10 +136,12 @@ impl Predictor {
         }
         self.has_server = true;
         self.server_ack = ack;
-        while self.pending.front().is_some_and(|i| i.seq <= ack) {
-            self.pending.pop_front();
-        }
         let mut p = pos;
+        if let Some(used) = self.used {
+            for i in &self.presumed {
+                p = amend_step(p, &used, i, &self.field);
+            }
+        }
         for i in &self.pending {
             p = step_herder(p, i.keys, i.yaw, &self.field);
         }
@@ -441,15 +485,15 @@ mod tests {
     #[test]
     fn takes_the_steps_the_room_played_ahead_and_skips_their_inputs() {
         let mut p = Predictor::new(field());
-        p.reconcile((0.0, 0.0), 0);
+        p.reconcile((0.0, 0.0), 0, 0);
         for seq in 1..=3 {
             p.apply_local(PendingInput { seq, keys: KEY_W, yaw: 0.0 });
         }
-        assert_eq!(p.reconcile((0.0, 0.5), 5), 2);
+        assert_eq!(p.reconcile((0.0, 0.5), 5, NO_LEAD), 2);
         assert!(p.last_error < 1e-9 && (p.position().unwrap().1 - 0.5).abs() < 1e-9);
         p.apply_local(PendingInput { seq: 6, keys: KEY_W, yaw: 0.0 });
         p.apply_local(PendingInput { seq: 7, keys: KEY_W, yaw: 0.0 });
-        assert_eq!(p.reconcile((0.0, 0.6), 6), 0, "an ack within the inputs in flight");
+        assert_eq!(p.reconcile((0.0, 0.6), 6, 0), 0, "an ack within the inputs in flight");
         assert!(p.last_error < 1e-9);
         let mut c = InputClock::default();
         assert_eq!(c.due(0.0), 2);
@@ -457,18 +501,40 @@ mod tests {
         assert_eq!((c.due(50.0), c.due(60.0)), (0, 1));
     }
 
+    /// As prediction.test.ts: a late input the room repeated for and amends later.
+    #[test]
+    fn adds_the_amend_the_room_will_make_for_a_late_input() {
+        let f = field();
+        let mut p = Predictor::new(f.clone());
+        p.reconcile((0.0, 0.0), 0, 0);
+        let (w, d) = (PendingInput { seq: 1, keys: KEY_W, yaw: 0.0 }, PendingInput { seq: 2, keys: KEY_D, yaw: 0.0 });
+        p.apply_local(w);
+        p.reconcile((0.0, 0.1), 1, 3_000);
+        p.apply_local(d);
+        p.apply_local(PendingInput { seq: 3, keys: KEY_D, yaw: 0.0 });
+        // Input 2 was late: the room repeated 1 (forward) for its tick.
+        p.reconcile((0.0, 0.2), 2, NO_LEAD);
+        assert!(p.last_error < 1e-9, "the amend to come is in the prediction: {}", p.last_error);
+        // 2 came, was amended, and 3 applied: (0.2, 0.1).
+        let amended = amend_step((0.0, 0.2), &w, &d, &f);
+        let now = step_herder(amended, KEY_D, 0.0, &f);
+        assert!((now.0 - 0.2).abs() < 1e-9 && (now.1 - 0.1).abs() < 1e-9);
+        p.reconcile(now, 3, 5_000);
+        assert!(p.last_error < 1e-9 && p.position() == Some(now));
+    }
+
     /// The same cases as prediction.test.ts.
     #[test]
     fn replays_unacknowledged_inputs_like_the_browser() {
         let mut p = Predictor::new(field());
-        p.reconcile((0.0, 0.0), 0);
+        p.reconcile((0.0, 0.0), 0, 0);
         for seq in 1..=10 {
             p.apply_local(PendingInput { seq, keys: KEY_W, yaw: 0.0 });
         }
         assert!((p.position().unwrap().1 - 1.0).abs() < 1e-9);
-        p.reconcile((0.0, 0.4), 4);
+        p.reconcile((0.0, 0.4), 4, 0);
         assert!((p.position().unwrap().1 - 1.0).abs() < 1e-9 && p.last_error < 1e-9);
-        p.reconcile((0.0, 0.2), 2);
+        p.reconcile((0.0, 0.2), 2, 0);
         assert!((p.position().unwrap().1 - 1.0).abs() < 1e-9, "a late ack is ignored");
         let v = velocity(KEY_W | KEY_D, 0.0, 5.0);
         assert!((v.0.hypot(v.1) - 5.0).abs() < 1e-12 && v.0 > 0.0 && v.1 > 0.0);

@@ -7,11 +7,15 @@
 //!   (held keys stay held until the next input, as they always have): a *starvation*,
 //!   counted once an input of the trial has been applied. The repeat stands in for the
 //!   input that is late: the ack moves on to its `seq` (a *presumed* input, up to
-//!   [`PRESUMED_TICKS_MAX`] in a row), and when it comes it is dropped as *late* — its
-//!   tick was played. So a late input costs the herder at most the difference between it
-//!   and the one before (nothing while keys are held), instead of one tick's step that
-//!   the client never took and every later input a tick later. A client that goes silent
-//!   is cut by the pong deadline (`ws.rs`), which releases its keys.
+//!   [`PRESUMED_TICKS_MAX`] in a row, for a client that sent an input at each of the two
+//!   ticks before: one that sends now and then is not late), and when it comes it is *late*: its tick was
+//!   played, so it is not queued; the room amends that tick's step instead
+//!   (`World::amend_human_step`, the difference between the input and the repeat), at the
+//!   next tick that applies an input (so a client knows which snapshot holds the amends:
+//!   the first with a lead after the repeats). A late input so costs the herder nothing —
+//!   not a step the client never took, nor every later input a tick later. A client that
+//!   goes silent is cut by the pong deadline (`ws.rs`), which releases its keys; one that
+//!   goes quiet past the repeats' run has its newest (late) input held from there.
 //! - A queue longer than [`INPUT_QUEUE_BOUND`] after a tick drops its oldest inputs down
 //!   to the bound: a *skip* (input delay stays bounded after a stall's burst).
 //! - Sequence numbers increase for the room's life, across reconnects (a new connection
@@ -54,8 +58,19 @@ pub struct SeatInputs {
     /// Whether a repeat may stand in for a late input (an input of this connection was
     /// applied this trial; false after [`Self::release`]).
     presume: bool,
+    /// The `seq`s repeats stood in for whose input has not come, with the input repeated.
+    presumed: VecDeque<(u32, HumanInput)>,
+    /// Late inputs come since the last applied one: (input repeated, input late), amended
+    /// at the next tick that applies an input.
+    late_inputs: Vec<(HumanInput, HumanInput)>,
+    /// The amends of the latest tick ([`Self::amends`]).
+    amends: Vec<(HumanInput, HumanInput)>,
     /// Ticks in a row `current` has been repeated for.
     repeats: u32,
+    /// Ticks in a row that applied a queued input (before the latest repeats).
+    streak: u32,
+    /// Whether the present run of repeats stands in for late inputs.
+    run_presumes: bool,
     /// The lead of the input applied at the latest tick, µs ([`NO_LEAD`]: none applied).
     lead_us: i32,
     /// Ticks that found the queue empty after the seat's first input of the trial.
@@ -77,7 +92,12 @@ impl SeatInputs {
             current: initial,
             ack: 0,
             presume: false,
+            presumed: VecDeque::new(),
+            late_inputs: Vec::new(),
+            amends: Vec::new(),
             repeats: 0,
+            streak: 0,
+            run_presumes: false,
             lead_us: NO_LEAD,
             starved: 0,
             skipped: 0,
@@ -95,6 +115,11 @@ impl SeatInputs {
         }
         self.last_seq = seq;
         if seq <= self.ack {
+            // Its tick was played by a repeat: amended, not queued.
+            if let Some(i) = self.presumed.iter().position(|&(s, _)| s == seq) {
+                let (_, used) = self.presumed.remove(i).expect("found");
+                self.late_inputs.push((used, HumanInput { keys: keys & 0x0f, yaw }));
+            }
             self.late += 1;
             return false;
         }
@@ -116,11 +141,17 @@ impl SeatInputs {
             skipped += 1;
         }
         self.skipped += skipped;
+        self.amends.clear();
         match self.queue.pop_front() {
             Some((seq, input, at)) => {
+                // The late inputs come so far are amended at this tick; a repeat whose
+                // input never came (the client skipped it) stays as it was.
+                self.amends.append(&mut self.late_inputs);
+                self.presumed.clear();
                 self.current = input;
                 self.ack = seq;
                 self.presume = true;
+                self.streak = self.streak.saturating_add(1);
                 self.repeats = 0;
                 self.lead_us = lead_us(beat, at);
             }
@@ -129,8 +160,22 @@ impl SeatInputs {
                 if self.ack > 0 {
                     self.starved += 1;
                     self.repeats += 1;
-                    if self.presume && self.repeats <= PRESUMED_TICKS_MAX {
+                    if self.repeats == 1 {
+                        // A client that sends an input every tick (it just did, twice in a
+                        // row) is late; one that sends now and then is not.
+                        self.run_presumes = self.presume && self.streak >= 2;
+                        self.streak = 0;
+                    }
+                    if self.run_presumes && self.repeats <= PRESUMED_TICKS_MAX {
                         self.ack = self.ack.saturating_add(1);
+                        self.presumed.push_back((self.ack, self.current));
+                    } else if let Some(&(_, newest)) = self.late_inputs.last() {
+                        // The repeats outlasted what they may stand in for and no input
+                        // after the late ones came: the client went quiet. Its newest
+                        // input is held from here; the amends (for long-gone ticks) lapse.
+                        self.current = newest;
+                        self.late_inputs.clear();
+                        self.presumed.clear();
                     }
                 }
             }
@@ -151,7 +196,9 @@ impl SeatInputs {
         self.current = initial;
         self.ack = 0;
         self.presume = false;
+        self.forget_late();
         self.repeats = 0;
+        self.streak = 0;
         self.lead_us = NO_LEAD;
     }
 
@@ -160,7 +207,9 @@ impl SeatInputs {
         self.queue.clear();
         self.current.keys = 0;
         self.presume = false;
+        self.forget_late();
         self.repeats = 0;
+        self.streak = 0;
         self.lead_us = NO_LEAD;
     }
 
@@ -174,6 +223,18 @@ impl SeatInputs {
     /// that tick applied none.
     pub fn lead_us(&self) -> i32 {
         self.lead_us
+    }
+
+    fn forget_late(&mut self) {
+        self.presumed.clear();
+        self.late_inputs.clear();
+        self.amends.clear();
+    }
+
+    /// The latest tick's amends, to apply before stepping it: (input a repeat stood in
+    /// with, the late input it stood in for), oldest first.
+    pub fn amends(&self) -> &[(HumanInput, HumanInput)] {
+        &self.amends
     }
 
     /// Inputs dropped as late since the last call (for the metrics).
@@ -247,9 +308,10 @@ mod tests {
         for _ in 0..100 {
             assert_eq!(s.next_tick(t0).0.keys, W);
         }
-        // The repeats stood in for a stall's worth of inputs; the next is the seat's next seq.
+        // One input, then none: a client that sends now and then, whose repeats stand in
+        // for nothing.
         let first = s.next_seq();
-        assert_eq!(first, 2 + PRESUMED_TICKS_MAX);
+        assert_eq!((first, s.ack()), (2, 1));
         for seq in first..=(first + INPUT_QUEUE_BOUND as u32 + 4) {
             s.push(seq, W, 0.0, t0);
         }
@@ -332,18 +394,21 @@ mod tests {
         let mut s = SeatInputs::new(HumanInput::default());
         s.push(1, W, 0.0, t0);
         s.next_tick(t0);
+        s.push(2, W, 0.0, t0);
+        s.next_tick(t0);
         for _ in 0..(PRESUMED_TICKS_MAX + 15) {
             s.next_tick(t0);
         }
-        assert_eq!(s.ack(), 1 + PRESUMED_TICKS_MAX, "a long silence moves the ack a stall's worth");
-        assert_eq!(s.next_seq(), 2 + PRESUMED_TICKS_MAX);
+        assert_eq!(s.ack(), 2 + PRESUMED_TICKS_MAX, "a long silence moves the ack a stall's worth");
+        assert_eq!(s.next_seq(), 3 + PRESUMED_TICKS_MAX);
         // The stall's burst: what the repeats stood in for is late, the rest is applied.
-        for seq in 2..=(1 + PRESUMED_TICKS_MAX + 3) {
+        for seq in 3..=(2 + PRESUMED_TICKS_MAX + 3) {
             s.push(seq, W, 0.0, t0);
         }
         assert_eq!((s.late, s.depth()), (u64::from(PRESUMED_TICKS_MAX), 3));
         s.next_tick(t0);
-        assert_eq!(s.ack(), 2 + PRESUMED_TICKS_MAX);
+        assert_eq!(s.ack(), 3 + PRESUMED_TICKS_MAX);
+        assert_eq!(s.amends().len(), PRESUMED_TICKS_MAX as usize);
         // A seat whose client left: keys released, its repeats stand in for nothing.
         s.release();
         let ack = s.ack();
@@ -354,6 +419,60 @@ mod tests {
         // Nor before the trial's first input.
         s.reset_trial(HumanInput::default());
         s.next_tick(t0);
-        assert_eq!((s.ack(), s.next_seq()), (0, 5 + PRESUMED_TICKS_MAX));
+        assert_eq!((s.ack(), s.next_seq()), (0, 6 + PRESUMED_TICKS_MAX));
+    }
+
+    #[test]
+    fn a_late_input_is_amended_at_the_next_tick_that_applies_one() {
+        let t0 = Instant::now();
+        let mut s = SeatInputs::new(HumanInput::default());
+        let i = |keys: u8, yaw: f64| HumanInput { keys, yaw };
+        for seq in 1..=2 {
+            s.push(seq, W, 0.1, t0);
+            s.next_tick(t0);
+        }
+        // Two ticks repeat input 2, standing in for 3 and 4; 3 comes late, 4 never (the
+        // client skipped it); 5 is on time.
+        s.next_tick(t0);
+        s.next_tick(t0);
+        assert_eq!(s.ack(), 4);
+        assert!(!s.push(3, 0xf0 | 8, 0.2, t0));
+        // Still repeating: nothing amended yet.
+        s.next_tick(t0);
+        assert_eq!((s.ack(), s.amends()), (5, &[][..]));
+        assert!(s.push(6, W, 0.5, t0));
+        s.next_tick(t0);
+        assert_eq!(s.ack(), 6);
+        assert_eq!(s.amends(), &[(i(W, 0.1), i(8, 0.2))], "3 amended, 4 and 5 stay as repeated");
+        s.next_tick(t0);
+        assert!(s.amends().is_empty(), "amends are for one tick");
+        assert_eq!(s.late, 1);
+    }
+
+    #[test]
+    fn a_client_that_sends_now_and_then_is_never_late_and_never_wedged() {
+        let t0 = Instant::now();
+        let mut s = SeatInputs::new(HumanInput::default());
+        // One input, then quiet: the repeats stand in for nothing, the next input is applied.
+        s.push(1, W, 0.0, t0);
+        for _ in 0..30 {
+            s.next_tick(t0);
+        }
+        assert_eq!(s.ack(), 1);
+        assert!(s.push(2, 4, 0.0, t0));
+        assert_eq!((s.next_tick(t0).0.keys, s.ack()), (4, 2));
+        // Two in a row, then quiet: the repeats stand in for a stall's worth; an input sent
+        // later is late, and once the run is past what it may stand in for it is held.
+        s.push(3, W, 0.0, t0);
+        s.next_tick(t0);
+        for _ in 0..30 {
+            s.next_tick(t0);
+        }
+        assert_eq!(s.ack(), 3 + PRESUMED_TICKS_MAX);
+        assert!(!s.push(4, 8, 0.0, t0), "late");
+        assert_eq!(s.next_tick(t0).0.keys, 8, "held from the next tick");
+        assert!(s.amends().is_empty());
+        assert!(s.push(s.next_seq(), 1, 0.0, t0));
+        assert_eq!(s.next_tick(t0).0.keys, 1);
     }
 }

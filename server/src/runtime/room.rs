@@ -559,6 +559,9 @@ impl Room {
         let mut health = self.health.lock().unwrap();
         for (h, seat) in self.inputs.iter_mut().enumerate() {
             let (input, skipped) = seat.next_tick(self.beat);
+            for &(used, late) in seat.amends() {
+                trial.world.amend_human_step(h, used, late);
+            }
             trial.world.set_input(h, input);
             if seat.was_starved() {
                 self.env.metrics.input_starved.inc();

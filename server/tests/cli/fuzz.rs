@@ -5,7 +5,7 @@
 //! Bounded in the normal run (a few seconds); `FUZZ_CASES=1000000` for a long run.
 
 use corral_protocol::{ClientMsg, MAX_CLIENT_FRAME_BYTES};
-use corral_server::runtime::inputs::SeatInputs;
+use corral_server::runtime::inputs::{PRESUMED_TICKS_MAX, SeatInputs};
 use corral_server::runtime::room::queue_input;
 use corral_sim::{Controller, HerderSetup, HumanInput, TrialSetup, World, WorldParams};
 use proptest::prelude::*;
@@ -86,6 +86,7 @@ proptest! {
         let mut w = world();
         let mut inputs = vec![SeatInputs::new(HumanInput::default()); 2];
         let mut queued: Vec<Vec<u32>> = vec![Vec::new(); 2];
+        let mut applied_ack = [0u32; 2];
         for (herder, seq, keys, yaw) in frames {
             // Through the wire format first: what the server reads is what it decodes.
             let text = ClientMsg::Input { seq, keys, yaw }.encode();
@@ -100,7 +101,18 @@ proptest! {
                 let ack = seat.ack();
                 let (i, _) = seat.next_tick(std::time::Instant::now());
                 prop_assert!(i.keys <= 0x0f && i.yaw.is_finite());
-                prop_assert!(seat.ack() >= ack && (seat.ack() == 0 || queued[h].contains(&seat.ack())));
+                // The ack names an input queued, or one a repeat stood in for (a few past
+                // the last applied).
+                let applied = queued[h].contains(&seat.ack());
+                let stood_in = seat.ack() > applied_ack[h] && seat.ack() - applied_ack[h] <= PRESUMED_TICKS_MAX;
+                prop_assert!(seat.ack() >= ack && (seat.ack() == 0 || applied || stood_in));
+                if applied {
+                    applied_ack[h] = seat.ack();
+                }
+                for &(used, late) in seat.amends() {
+                    prop_assert!(late.keys <= 0x0f && late.yaw.is_finite());
+                    w.amend_human_step(h, used, late);
+                }
                 w.set_input(h, i);
             }
             w.step();

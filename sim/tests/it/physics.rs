@@ -113,6 +113,35 @@ fn walls_push_inward_and_cannot_be_passed() {
 }
 
 #[test]
+fn an_amended_step_is_the_step_the_late_input_would_have_taken() {
+    let late = HumanInput { keys: keys::W | keys::D, yaw: 0.3 };
+    let repeated = HumanInput { keys: keys::W, yaw: 0.25 };
+    let run = |amend: bool| {
+        let mut w = world(vec![human_at(DVec2::ZERO)], vec![DVec2::new(40.0, 40.0)], WorldParams::default());
+        w.set_input(0, repeated);
+        w.step();
+        // The tick that should have had `late` was stepped with `repeated`, then amended.
+        w.set_input(0, if amend { repeated } else { late });
+        w.step();
+        if amend {
+            w.amend_human_step(0, repeated, late);
+        }
+        w.set_input(0, repeated);
+        w.step();
+        (w.herders()[0].pos, w.path_lengths()[0])
+    };
+    let ((a, la), (b, lb)) = (run(true), run(false));
+    assert!((a - b).length() < 1e-12, "{a:?} against {b:?}");
+    assert!((la - lb).abs() < 1e-12);
+    // At a wall the amended step stays inside the field.
+    let mut w = world(vec![human_at(DVec2::new(0.0, 44.45))], vec![DVec2::new(40.0, 0.0)], WorldParams::default());
+    w.set_input(0, HumanInput { keys: 0, yaw: 0.0 });
+    w.step();
+    w.amend_human_step(0, HumanInput { keys: 0, yaw: 0.0 }, HumanInput { keys: keys::W, yaw: 0.0 });
+    assert_eq!(w.herders()[0].pos.y, 44.5);
+}
+
+#[test]
 fn human_moves_at_5_along_yaw_and_diagonals_are_not_faster() {
     let mut w = world(vec![human_at(DVec2::ZERO)], vec![DVec2::new(40.0, 40.0)], WorldParams::default());
     w.set_input(0, HumanInput { keys: keys::W, yaw: 90f64.to_radians() });

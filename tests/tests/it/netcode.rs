@@ -66,7 +66,8 @@ async fn a_burst_of_inputs_is_applied_one_per_tick_with_exact_acks() {
                 assert!((15_000..=25_000).contains(&step), "a tick longer than the one before: {seen:?}");
             }
         } else {
-            assert_eq!(*ack, 8, "starved: the last input is repeated, the ack stays");
+            // Starved: the last input is repeated, standing in for the next (late) one.
+            assert_eq!(*ack as usize, k + 1, "starved: the repeat stands in for input {}: {seen:?}", k + 1);
             assert_eq!(*lead, corral_protocol::NO_LEAD, "a starved tick applied nothing new: {seen:?}");
         }
     }
