@@ -461,3 +461,58 @@ def test_report_scores_single_target_trials_against_the_thesis_mean(tmp_path):
     assert 1.0 < rows.loc["b", "error_vs_thesis_mean_m"] <= 2.0 + 1e-9
     other = data.Trial(**{**t.__dict__, "condition": "iniExperimentB.csv#6"})
     assert np.isnan(analyse([other], tmp_path, max_figures=0)["herders"]["error_vs_thesis_mean_m"][0])
+
+
+SIMULATE_OUT = Path(__file__).resolve().parents[2] / "target" / "test-exports" / "simulate-out"
+
+
+def test_report_agrees_with_simulate_on_every_outcome_and_names_the_conditions(tmp_path):
+    """`corral simulate --out` (written by server/tests/cli/simulate_cli.rs, which
+    scripts/test runs first): `report` takes each trial's outcome and containment from the
+    simulator, and names each condition after its file, not the folder."""
+    if not (SIMULATE_OUT / "trials.jsonl").is_file():
+        pytest.fail(f"{SIMULATE_OUT}: run the Rust tests first (cargo nextest run -p corral-server -E 'test(simulate)')", pytrace=False)
+    from corral.analysis.report import report
+
+    sim = {json.loads(line)["trial_id"]: json.loads(line) for line in (SIMULATE_OUT / "trials.jsonl").read_text().splitlines()}
+    trials = data.load(SIMULATE_OUT)
+    assert {t.condition_trial_id for t in trials} == set(sim)
+    for t in trials:
+        s = sim[t.condition_trial_id]
+        assert t.condition == f"iniExperimentC#{t.condition_trial_id}"
+        assert t.outcome == s["outcome"] and t.policies == s["policies"] and t.profile == "improved"
+        # The simulator's own containment: all in at the end of a contained trial only.
+        assert bool(t.contained[-1].all()) == (s["outcome"] == "contained")
+        assert t.time[-1] == pytest.approx(s["duration_s"], abs=0.021)
+    report(SIMULATE_OUT, tmp_path, max_figures=0)
+    rows = pd.read_csv(tmp_path / "herders.csv")
+    per = rows.groupby("trial")[["outcome", "contained", "condition"]].first()
+    assert len(per) == len(sim)
+    for trial, r in per.iterrows():
+        s = sim[int(str(trial).split("_")[-1])]
+        assert (r["outcome"], bool(r["contained"])) == (s["outcome"], s["outcome"] == "contained"), trial
+        assert r["condition"].startswith("iniExperimentC#")
+
+
+def test_similarity_asks_which_agent_of_a_simulate_out_file(tmp_path):
+    """Given a `simulate --out` trial CSV, `similarity` takes one agent's rows (`--agent`)
+    and refuses to mix them without it; a plain x,y CSV is read as it is."""
+    lines = ["tick,time,agent,kind,x,y,heading,vx,vy,current_target,contained"]
+    for k in range(4):
+        lines.append(f"{k},{k * 0.02:.2f},h0,aa,{k},0,90,5,0,0,")
+        lines.append(f"{k},{k * 0.02:.2f},t0,target,{k},5,,0,0,,false")
+    (tmp_path / "trial_001.csv").write_text("\n".join(lines) + "\n")
+    (tmp_path / "path.csv").write_text("x,y\n0,0\n1,0\n2,0\n3,0\n")
+    run = lambda *a: subprocess.run([sys.executable, "-m", "corral.analysis", "similarity", *map(str, a)],  # noqa: E731
+                                    capture_output=True, text=True)
+    r = run(tmp_path / "trial_001.csv", tmp_path / "path.csv")
+    assert r.returncode != 0 and "--agent" in r.stderr and "2 agents" in r.stderr
+    r = run(tmp_path / "trial_001.csv", tmp_path / "path.csv", "--agent-a", "h0")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["dtw"] == pytest.approx(0.0)
+    r = run(tmp_path / "trial_001.csv", tmp_path / "path.csv", "--agent-a", "t0")
+    assert json.loads(r.stdout)["dtw"] == pytest.approx(20.0)
+    r = run(tmp_path / "trial_001.csv", tmp_path / "path.csv", "--agent-a", "h7")
+    assert r.returncode != 0 and "no agent 'h7'" in r.stderr
+    r = run(tmp_path / "path.csv", tmp_path / "path.csv", "--agent", "h0")
+    assert r.returncode != 0 and "no agent column" in r.stderr

@@ -28,6 +28,9 @@ pub struct TrialSummary {
     pub policies: Vec<String>,
     /// Ticks stepped.
     pub ticks: u64,
+    /// Per herder: how often the progress watchdog handed its selector's decisions to SCA
+    /// (`SelectionParams::watchdog_s`; 0 for heuristics and humans).
+    pub fallbacks: Vec<u32>,
 }
 
 /// A world for `cond` with every herder slot an AA; `selectors[i]` drives slot `i`.
@@ -64,12 +67,13 @@ pub fn run_trial(trial_id: u32, mut world: World, mut on_tick: impl FnMut(&World
     let n_h = world.herders().len();
     let n_t = world.targets().len();
     let mut order: Vec<Vec<usize>> = vec![Vec::new(); n_h];
+    let mut fallbacks = vec![0u32; n_h];
     let mut record = |w: &mut World| {
         for e in w.drain_events() {
-            if let Event::EngagementStarted { herder, target } = e.event
-                && !order[herder].contains(&target)
-            {
-                order[herder].push(target);
+            match e.event {
+                Event::EngagementStarted { herder, target } if !order[herder].contains(&target) => order[herder].push(target),
+                Event::FallbackStarted { herder } => fallbacks[herder] += 1,
+                _ => {}
             }
         }
     };
@@ -93,5 +97,6 @@ pub fn run_trial(trial_id: u32, mut world: World, mut on_tick: impl FnMut(&World
         selection_order: order,
         policies: (0..n_h).map(|h| world.selector_name(h).unwrap_or_else(|| "human".into())).collect(),
         ticks: world.tick(),
+        fallbacks,
     }
 }

@@ -243,6 +243,10 @@ impl OnnxSelector {
 }
 
 impl TargetSelector for OnnxSelector {
+    fn guarded(&self) -> bool {
+        true
+    }
+
     fn name(&self) -> String {
         self.name.clone()
     }

@@ -191,6 +191,14 @@ pub struct SelectionParams {
     /// decision (table 6.1 keeps a target until it is contained, so both may chase it
     /// while other TAs wait). **[decision]**
     pub yield_shared_target: bool,
+    /// The progress watchdog: a learned or planning selector ([`TargetSelector::guarded`])
+    /// gives way to SCA while no uncontained TA has come 0.5 m closer to the CZ's centre
+    /// (or been contained) for this long, s, and takes over again at the next progress
+    /// (`Event::FallbackStarted` / `FallbackEnded`). 0 turns it off. **[decision]**: a
+    /// participant never watches an AA circle a resting TA for minutes.
+    ///
+    /// [`TargetSelector::guarded`]: crate::TargetSelector::guarded
+    pub watchdog_s: f64,
 }
 
 impl Default for SelectionParams {
@@ -202,6 +210,7 @@ impl Default for SelectionParams {
             release_settling: false,
             collinear_own_only: false,
             yield_shared_target: false,
+            watchdog_s: 20.0,
         }
     }
 }

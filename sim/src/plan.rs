@@ -342,6 +342,10 @@ impl Planner {
 pub const OPEN_COST_S: f64 = 60.0;
 
 impl TargetSelector for Planner {
+    fn guarded(&self) -> bool {
+        true
+    }
+
     fn name(&self) -> String {
         "plan".into()
     }

@@ -77,6 +77,12 @@ pub trait TargetSelector: Send {
     fn inferences(&self) -> Option<u64> {
         None
     }
+    /// Whether the world's progress watchdog guards this selector (learned and planning
+    /// ones; `SelectionParams::watchdog_s`): while the field makes no progress it gives way
+    /// to SCA. Heuristics are not guarded. A wrapper forwards its inner selector's answer.
+    fn guarded(&self) -> bool {
+        false
+    }
 }
 
 /// The five heuristic policies of ch. 6.1.1.

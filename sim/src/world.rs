@@ -82,6 +82,9 @@ impl HumanInput {
 }
 
 /// How a herder slot is driven, as given to [`World::new`].
+// Built once per herder and trial, and moved into the world: the size of its parameters
+// does not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum Controller {
     /// Driven by [`World::set_input`].
     Human,
@@ -145,6 +148,11 @@ pub enum Event {
     /// An AA's selector failed at a decision and kept its last target (the message is in
     /// [`World::drain_selector_errors`]).
     SelectorFailed { herder: usize },
+    /// The progress watchdog (`SelectionParams::watchdog_s`): no uncontained TA came
+    /// closer to the CZ for that long, and this AA's guarded selector gives way to SCA.
+    FallbackStarted { herder: usize },
+    /// Progress again: the AA's own selector decides from here.
+    FallbackEnded { herder: usize },
     /// The trial ended.
     TrialEnded { outcome: Outcome },
 }
@@ -170,6 +178,10 @@ struct Artificial {
     /// The target dropped this tick by [`World::release_targets`], for the
     /// `TargetChanged` event `decide` emits.
     dropped: Option<usize>,
+    /// The watchdog's SCA and its time without progress, ticks (guarded selectors only).
+    fallback: Option<(Box<dyn TargetSelector>, u64)>,
+    /// Whether the fallback decides now.
+    in_fallback: bool,
 }
 
 /// The herding field and everyone in it. Pure: stepping it does no I/O and reads no clock.
@@ -200,7 +212,17 @@ pub struct World {
     scratch_chasing: Vec<Option<usize>>,
     /// Scratch: each AA's controller at a decision (`Scene::controllers`).
     scratch_ctl: Vec<Option<AaController>>,
+    /// The watchdog's measure of progress: per TA, the least distance to the CZ's centre
+    /// since the last progress, and the TAs contained then.
+    progress_best: Vec<f64>,
+    progress_contained: usize,
+    /// The tick of the last progress.
+    progress_at: u64,
 }
+
+/// What counts as progress for the watchdog: a TA this much closer to the CZ's centre
+/// than it has been since the last progress, m.
+pub const WATCHDOG_PROGRESS_M: f64 = 0.5;
 
 impl World {
     /// A world at tick 0 with everyone at their start and every TA at rest.
@@ -217,12 +239,19 @@ impl World {
                     HerderKind::Human
                 }
                 Controller::Artificial { dpmp, selection, selector } => {
+                    let watchdog_ticks = (selection.watchdog_s / params.dt).round();
+                    let fallback = (selector.guarded() && watchdog_ticks >= 1.0 && watchdog_ticks.is_finite()).then(|| {
+                        let sca = crate::selection::Heuristic::new(crate::selection::PolicyKind::Sca, &selection);
+                        (Box::new(sca) as Box<dyn TargetSelector>, watchdog_ticks as u64)
+                    });
                     artificial.push(Some(Artificial {
                         ctl: AaController::new(dpmp, &selection, params.dt),
                         selector,
                         release_settling: selection.release_settling,
                         yield_shared: selection.yield_shared_target,
                         dropped: None,
+                        fallback,
+                        in_fallback: false,
                     }));
                     HerderKind::Artificial
                 }
@@ -250,6 +279,9 @@ impl World {
             scratch_pos: Vec::with_capacity(n_h),
             scratch_chasing: Vec::with_capacity(n_h),
             scratch_ctl: Vec::with_capacity(n_h),
+            progress_best: setup.targets.iter().map(|p| p.length()).collect(),
+            progress_contained: 0,
+            progress_at: 0,
         };
         // Engagements that hold at the start count from tick 0.
         w.update_engagement();
@@ -287,6 +319,32 @@ impl World {
         self.engaged.iter_mut().for_each(|e| *e = false);
         self.update_engagement();
         self.events.clear();
+        self.note_progress(true);
+    }
+
+    /// The watchdog's bookkeeping after a step (`restart`: progress now, whatever the field).
+    fn note_progress(&mut self, restart: bool) {
+        let contained = self.targets.iter().filter(|t| t.contained).count();
+        let mut progress = restart || contained > self.progress_contained;
+        for (best, t) in self.progress_best.iter_mut().zip(&self.targets) {
+            let d = t.pos.length();
+            if restart || (!t.contained && d < *best - WATCHDOG_PROGRESS_M) {
+                progress = true;
+            }
+        }
+        if progress {
+            self.progress_at = self.tick;
+            self.progress_contained = contained;
+            for (best, t) in self.progress_best.iter_mut().zip(&self.targets) {
+                *best = t.pos.length();
+            }
+        }
+        self.progress_contained = self.progress_contained.min(contained);
+    }
+
+    /// Ticks since the watchdog last saw progress.
+    pub fn ticks_without_progress(&self) -> u64 {
+        self.tick - self.progress_at
     }
 
     /// AA `h`'s controller (`None` for a human slot).
@@ -429,6 +487,7 @@ impl World {
         self.tick += 1;
         self.update_containment();
         self.update_engagement();
+        self.note_progress(false);
         if self.targets.iter().all(|t| t.contained) {
             self.finish(Outcome::Contained);
         } else if self.tick >= self.time_limit_ticks {
@@ -487,6 +546,15 @@ impl World {
                 continue;
             };
             let mut change = aa.dropped.take().map(|t| (Some(t), None));
+            // The watchdog: a guarded selector gives way to SCA while nothing progresses.
+            if let Some((_, limit)) = &aa.fallback {
+                let stalled = self.tick - self.progress_at >= *limit;
+                if stalled != aa.in_fallback {
+                    aa.in_fallback = stalled;
+                    let event = if stalled { Event::FallbackStarted { herder: h } } else { Event::FallbackEnded { herder: h } };
+                    self.events.push(TimedEvent { tick: self.tick + 1, event });
+                }
+            }
             if aa.ctl.decision_due(self.tick) {
                 let mut current = aa.ctl.target();
                 if shared {
@@ -504,7 +572,10 @@ impl World {
                     chasing: &self.scratch_chasing,
                     controllers: &self.scratch_ctl,
                 };
-                let choice = aa.selector.choose(&scene, current);
+                let choice = match aa.fallback.as_mut().filter(|_| aa.in_fallback) {
+                    Some((sca, _)) => sca.choose(&scene, current),
+                    None => aa.selector.choose(&scene, current),
+                };
                 if let Some(message) = aa.selector.take_error() {
                     self.selector_errors.push((self.tick + 1, h, message));
                     self.events.push(TimedEvent { tick: self.tick + 1, event: Event::SelectorFailed { herder: h } });

@@ -12,9 +12,24 @@ import numpy as np
 import pandas as pd
 
 
-def _xy(path: str) -> np.ndarray:
+def _xy(path: str, agent: str | None = None) -> np.ndarray:
+    """The path in a CSV: its x,y columns (one row per point), one agent's rows of a file
+    with an `agent` column (`corral simulate --out`'s trial_NNN.csv: `--agent h0`; a file
+    with several agents and no `--agent` is refused, not mixed), or a mean human
+    trajectory's p1xpos,p1zpos."""
     df = pd.read_csv(path)
     cols = {c.strip().lower(): c for c in df.columns}
+    if "agent" in cols:
+        names = list(dict.fromkeys(df[cols["agent"]].astype(str)))
+        if agent is None:
+            if len(names) > 1:
+                raise SystemExit(f"{path}: rows of {len(names)} agents ({', '.join(names[:8])}); say which with --agent (e.g. --agent {names[0]})")
+        elif agent not in names:
+            raise SystemExit(f"{path}: no agent {agent!r} (agents: {', '.join(names[:12])})")
+        else:
+            df = df[df[cols["agent"]].astype(str) == agent]
+    elif agent is not None:
+        raise SystemExit(f"{path}: --agent {agent} given, but the file has no agent column")
     if "x" in cols and "y" in cols:
         return df[[cols["x"], cols["y"]]].to_numpy(float)
     if "p1xpos" in cols and "p1zpos" in cols:  # a mean human trajectory
@@ -25,7 +40,7 @@ def _xy(path: str) -> np.ndarray:
 def cmd_similarity(a) -> None:
     from .similarity import measures
 
-    print(json.dumps(measures(_xy(a.a), _xy(a.b))))
+    print(json.dumps(measures(_xy(a.a, a.agent or a.agent_a), _xy(a.b, a.agent or a.agent_b))))
 
 
 def cmd_report(a) -> None:
@@ -104,6 +119,9 @@ def main(argv=None) -> None:
     s = sub.add_parser("similarity", help="DTW, Fréchet, Hausdorff of two paths (CSV with x,y)")
     s.add_argument("a")
     s.add_argument("b")
+    s.add_argument("--agent", help="the agent of both files with an agent column (corral simulate --out: h0, h1, t0, ...)")
+    s.add_argument("--agent-a", help="the agent of the first file")
+    s.add_argument("--agent-b", help="the agent of the second file")
     s.set_defaults(f=cmd_similarity)
     s = sub.add_parser("report", help="figures and summary tables for a whole export")
     s.add_argument("path", help="export folder (tidy/jsonl/unity), corral simulate --out folder, or recordings")

@@ -497,9 +497,29 @@ def load_unity_export(folder: Path) -> list[Trial]:
     return out
 
 
+def _simulate_summaries(folder: Path) -> dict[int, dict]:
+    """`trials.jsonl` of a `corral simulate --out` folder: the simulator's own line per
+    trial (outcome, duration, policies, the condition file), by trial id."""
+    path = folder / "trials.jsonl"
+    if not path.is_file():
+        return {}
+    out = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            d = json.loads(line)
+            if "trial_id" in d:
+                out[int(d["trial_id"])] = d
+    return out
+
+
 def load_simulate_out(folder: Path) -> list[Trial]:
-    """`corral simulate --out DIR`: trial_NNN.csv (tick,time,agent,kind,x,y,...)."""
+    """`corral simulate --out DIR`: trial_NNN.csv (tick,time,agent,kind,x,y,...,contained)
+    and trials.jsonl (the simulator's summary of each trial). Outcomes, containment,
+    policies and condition names are the simulator's own where the folder has them
+    (folders from before it say neither: containment then comes from the motion, and the
+    condition is named after the folder)."""
     folder = Path(folder)
+    summaries = _simulate_summaries(folder)
     out = []
     for p in sorted(folder.glob("trial_*.csv")):
         df = pd.read_csv(p, keep_default_na=False, dtype={"current_target": str})
@@ -514,19 +534,29 @@ def load_simulate_out(folder: Path) -> list[Trial]:
         targets = np.stack([np.stack([tp[("x", a)], tp[("y", a)]], axis=1) for a in ta], axis=1).astype(float)
         time = ticks * DT
         tid = int(re.search(r"(\d+)", p.stem).group(1))
+        s = summaries.get(tid, {})
+        if "contained" in t.columns:
+            cp = t.pivot(index="tick", columns="agent", values="contained").reindex(ticks)
+            contained = np.stack([_flag(cp[a]) for a in ta], axis=1)
+        else:
+            contained = contained_from_motion(time, targets)
+        source = Path(s["conditions"]).stem if s.get("conditions") else folder.name
+        pol = s.get("policies")
         out.append(
             Trial(
                 key=p.stem,
-                condition=f"{folder.name}#{tid}",
+                condition=f"{source}#{tid}",
                 time=time,
                 herders=herders,
                 targets=targets,
-                contained=contained_from_motion(time, targets),
+                contained=contained,
                 kinds=["artificial" if k != "human" else "human" for k in h.drop_duplicates("agent").set_index("agent").loc[ha, "kind"]],
-                policies=["artificial"] * len(ha),
+                policies=list(pol) if isinstance(pol, list) and len(pol) == len(ha) else ["artificial"] * len(ha),
                 group="simulation",
+                outcome=s.get("outcome"),
                 condition_trial_id=tid,
                 source=str(p),
+                profile=s.get("profile", ""),
             )
         )
     return out

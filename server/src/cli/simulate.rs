@@ -129,6 +129,10 @@ struct Summary {
     trials: usize,
     contained: usize,
     median_duration_s: Option<f64>,
+    /// Trials in which the progress watchdog handed a guarded selector's decisions to SCA
+    /// at least once, and the hand-overs in all (`selection.watchdog_s`).
+    trials_with_fallback: usize,
+    fallbacks: u64,
     sim_seconds: f64,
     wall_seconds: f64,
     realtime_factor: f64,
@@ -210,9 +214,16 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     {
         bail!("--time-limit must be a positive number of seconds");
     }
-    if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
+    // With --out, the simulator's line per trial goes beside the tick files too (with the
+    // condition file's name), so the analysis reads its outcomes rather than guessing them.
+    let mut trials_jsonl = match &args.out {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            let path = dir.join("trials.jsonl");
+            Some(BufWriter::new(std::fs::File::create(&path).with_context(|| format!("cannot create {}", path.display()))?))
+        }
+        None => None,
+    };
     if args.start == "mean-trajectory" {
         for id in &ids {
             apply_mean_trajectory_start(&mut set, *id, args.mean_trajectories.as_deref())?;
@@ -247,11 +258,23 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         }
         serde_json::to_writer(&mut out, &summary)?;
         writeln!(out)?;
+        if let Some(w) = trials_jsonl.as_mut() {
+            let mut line = serde_json::to_value(&summary)?;
+            line["conditions"] = serde_json::json!(name);
+            line["profile"] = serde_json::json!(model.profile);
+            line["seed"] = serde_json::json!(args.seed);
+            line["time_limit_s"] = serde_json::json!(time_limit);
+            serde_json::to_writer(&mut *w, &line)?;
+            writeln!(w)?;
+        }
         bar.set_message(format!("trial {} {:?} {:.1}s", summary.trial_id, summary.outcome, summary.duration_s));
         bar.inc(1);
         summaries.push(summary);
     }
     bar.finish_and_clear();
+    if let Some(mut w) = trials_jsonl {
+        w.flush().context("writing trials.jsonl")?;
+    }
     let sim_seconds: f64 = summaries.iter().map(|s| s.duration_s).sum();
     let contained: Vec<&TrialSummary> = summaries.iter().filter(|s| s.outcome == Outcome::Contained).collect();
     let summary = Summary {
@@ -262,6 +285,8 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         trials: summaries.len(),
         contained: contained.len(),
         median_duration_s: median(contained.iter().map(|s| s.duration_s).collect()),
+        trials_with_fallback: summaries.iter().filter(|s| s.fallbacks.iter().any(|&n| n > 0)).count(),
+        fallbacks: summaries.iter().flat_map(|s| &s.fallbacks).map(|&n| u64::from(n)).sum(),
         sim_seconds,
         wall_seconds: wall,
         realtime_factor: if wall > 0.0 { sim_seconds / wall } else { f64::INFINITY },
@@ -309,7 +334,7 @@ fn tick_csv_path(dir: &Path, trial_id: u32) -> PathBuf {
 }
 
 /// The per-tick CSV header: one row per agent per tick.
-pub const TICK_CSV_HEADER: &str = "tick,time,agent,kind,x,y,heading,vx,vy,current_target";
+pub const TICK_CSV_HEADER: &str = "tick,time,agent,kind,x,y,heading,vx,vy,current_target,contained";
 
 /// Runs a trial writing one CSV row per agent per tick.
 fn run_recorded(trial_id: u32, world: World, dir: &Path) -> anyhow::Result<TrialSummary> {
@@ -342,7 +367,7 @@ fn write_tick(w: &mut impl Write, world: &World) -> std::io::Result<()> {
         let target = world.current_target(i).map_or(String::new(), |t| t.to_string());
         writeln!(
             w,
-            "{tick},{time:.2},h{i},{kind},{:.4},{:.4},{:.2},{:.4},{:.4},{target}",
+            "{tick},{time:.2},h{i},{kind},{:.4},{:.4},{:.2},{:.4},{:.4},{target},",
             h.pos.x,
             h.pos.y,
             h.heading.to_degrees(),
@@ -351,7 +376,11 @@ fn write_tick(w: &mut impl Write, world: &World) -> std::io::Result<()> {
         )?;
     }
     for (i, t) in world.targets().iter().enumerate() {
-        writeln!(w, "{tick},{time:.2},t{i},target,{:.4},{:.4},,{:.4},{:.4},", t.pos.x, t.pos.y, t.vel.x, t.vel.y)?;
+        writeln!(
+            w,
+            "{tick},{time:.2},t{i},target,{:.4},{:.4},,{:.4},{:.4},,{}",
+            t.pos.x, t.pos.y, t.vel.x, t.vel.y, t.contained
+        )?;
     }
     Ok(())
 }

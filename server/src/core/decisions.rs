@@ -164,6 +164,10 @@ impl Timed {
 }
 
 impl TargetSelector for Timed {
+    fn guarded(&self) -> bool {
+        self.inner.guarded()
+    }
+
     fn name(&self) -> String {
         self.inner.name()
     }

@@ -390,6 +390,10 @@ impl OffTickPlanner {
 }
 
 impl TargetSelector for OffTickPlanner {
+    fn guarded(&self) -> bool {
+        true
+    }
+
     fn name(&self) -> String {
         "plan".into()
     }

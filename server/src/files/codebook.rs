@@ -54,6 +54,8 @@ pub const EVENT_KINDS: &[&str] = &[
     "escaped",
     "target_changed",
     "selector_failed",
+    "fallback_started",
+    "fallback_ended",
     "seat_connected",
     "seat_disconnected",
     "seat_reconnected",

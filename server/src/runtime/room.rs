@@ -614,6 +614,12 @@ impl Room {
         let Some(trial) = self.trial.as_mut() else { return };
         let events: Vec<_> = trial.world.drain_events().collect();
         let mut failures = trial.world.drain_selector_errors().collect::<Vec<_>>().into_iter();
+        // The policies the watchdog overrode (rare: named only when it fires).
+        let names: Vec<Option<String>> = if events.iter().any(|e| matches!(e.event, Event::FallbackStarted { .. })) {
+            (0..trial.world.herders().len()).map(|h| trial.world.selector_name(h)).collect()
+        } else {
+            Vec::new()
+        };
         let id = trial.id;
         for e in events {
             let (kind, data) = match e.event {
@@ -629,6 +635,12 @@ impl Room {
                     ("target_changed", serde_json::json!({ "herder": herder, "from": from, "to": to }))
                 }
                 Event::TrialEnded { outcome } => ("trial_ended", serde_json::json!({ "outcome": outcome })),
+                Event::FallbackStarted { herder } => {
+                    let policy = names.get(herder).cloned().flatten();
+                    tracing::info!(room = self.id, herder, "no progress: the AA's selector gives way to SCA");
+                    ("fallback_started", serde_json::json!({ "herder": herder, "policy": policy, "to": "sca" }))
+                }
+                Event::FallbackEnded { herder } => ("fallback_ended", serde_json::json!({ "herder": herder })),
                 Event::SelectorFailed { herder } => {
                     // Failures come in the same order as their events.
                     let message = failures.next().map(|(_, _, m)| m).unwrap_or_default();

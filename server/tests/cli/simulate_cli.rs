@@ -43,19 +43,39 @@ fn prints_one_object_per_trial_and_a_summary_and_writes_csv_and_svg() {
     assert_eq!(s["trials"], 4);
     assert_eq!(s["contained"], 4);
     assert!(s["realtime_factor"].as_f64().unwrap() > 1.0);
+    // Heuristics are never handed over by the watchdog.
+    assert_eq!((&s["trials_with_fallback"], &s["fallbacks"]), (&serde_json::json!(0), &serde_json::json!(0)));
+    assert!(lines[..4].iter().all(|l| l["fallbacks"] == serde_json::json!([0, 0])));
     let total: f64 = lines[..4].iter().map(|l| l["duration_s"].as_f64().unwrap()).sum();
     assert!((s["sim_seconds"].as_f64().unwrap() - total).abs() < 1e-6);
 
     // Per-tick CSV: one row per agent per tick, ticks without gaps.
     let csv = std::fs::read_to_string(dir.path().join("trial_004.csv")).unwrap();
     let mut rows = csv.lines();
-    assert_eq!(rows.next().unwrap(), "tick,time,agent,kind,x,y,heading,vx,vy,current_target");
+    assert_eq!(rows.next().unwrap(), "tick,time,agent,kind,x,y,heading,vx,vy,current_target,contained");
     let n_agents = 2 + lines[1]["n_targets"].as_u64().unwrap() as usize;
     let body: Vec<&str> = rows.collect();
     let ticks = (lines[1]["duration_s"].as_f64().unwrap() / 0.02).round() as usize + 1;
     assert_eq!(body.len(), ticks * n_agents);
     assert!(body[0].starts_with("0,0.00,h0,aa,"));
     assert!(body.last().unwrap().starts_with(&format!("{},", ticks - 1)));
+    // The simulator's containment: every cow in at the contained trial's last tick, none at its first.
+    assert!(body[body.len() - (n_agents - 2)..].iter().all(|r| r.ends_with(",true")), "{:?}", &body[body.len() - 3..]);
+    assert!(body[2..n_agents].iter().all(|r| r.ends_with(",false")));
+    // And its line per trial, with the condition file's name, beside the tick files.
+    let jsonl = std::fs::read_to_string(dir.path().join("trials.jsonl")).unwrap();
+    let saved = json_lines(jsonl.as_bytes());
+    assert_eq!(saved.len(), 4);
+    for (s, l) in saved.iter().zip(&lines[..4]) {
+        assert_eq!(
+            (&s["trial_id"], &s["outcome"], &s["duration_s"], &s["policies"]),
+            (&l["trial_id"], &l["outcome"], &l["duration_s"], &l["policies"])
+        );
+        assert_eq!(
+            (s["conditions"].as_str(), s["seed"].as_u64(), s["time_limit_s"].as_f64()),
+            (Some("iniExperimentC.csv"), Some(5), Some(300.0))
+        );
+    }
     let svg = std::fs::read_to_string(dir.path().join("trial_004.svg")).unwrap();
     assert!(svg.starts_with("<svg") && svg.contains("polyline") && svg.contains("trial 4"));
 }
@@ -221,4 +241,26 @@ fn random_conditions_are_written_in_the_original_format_and_run() {
     let bad = corral().args(["conditions", "--herders", "3"]).output().unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--herders `3`: must lie within 1-2"));
+}
+
+/// A `simulate --out` folder with both outcomes, left in `target/test-exports/simulate-out/`
+/// for the Python check (`python/tests/test_analysis.py`: `report` agrees with the
+/// simulator on every trial's outcome and names each condition after its file), which
+/// scripts/test runs after these tests.
+#[test]
+fn writes_a_simulate_out_folder_for_the_analysis() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target/test-exports/simulate-out");
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = corral()
+        .args(["simulate", "--conditions"])
+        .arg(conditions("iniExperimentC.csv"))
+        .args(["--trials", "1-8", "--time-limit", "50", "--seed", "3", "--profile", "improved", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines = json_lines(&out.stdout);
+    let outcomes: Vec<&str> = lines[..8].iter().map(|l| l["outcome"].as_str().unwrap()).collect();
+    assert!(outcomes.contains(&"contained") && outcomes.contains(&"timeout"), "both outcomes: {outcomes:?}");
+    assert_eq!(std::fs::read_to_string(dir.join("trials.jsonl")).unwrap().lines().count(), 8);
 }

@@ -52,6 +52,8 @@ fn fingerprint_world(w: &mut World, f: &mut Fnv) {
                 Event::EngagementEnded { herder, target } => 5 | (herder as u64) << 8 | (target as u64) << 16,
                 Event::SelectorFailed { herder } => 6 | (herder as u64) << 8,
                 Event::TrialEnded { .. } => 7,
+                Event::FallbackStarted { herder } => 8 | (herder as u64) << 8,
+                Event::FallbackEnded { herder } => 9 | (herder as u64) << 8,
             };
             f.word(code);
         }

@@ -126,7 +126,10 @@ fn a_card_with_an_unusable_decision_period_is_refused() {
 
 fn agrees_with_training(m: &Arc<OnnxModel>) {
     let m = m.clone();
-    let model_params = Profile::Improved.params();
+    // The model's own decisions: the training env has no progress watchdog, so it is off
+    // here (where it fires, SCA decides and the two part ways by design).
+    let mut model_params = Profile::Improved.params();
+    model_params.selection.watchdog_s = 0.0;
     let cfg = config(Mode::SelfPlay, 0);
     let mut compared = 0;
     for seed in 0..12 {

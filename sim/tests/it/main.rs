@@ -14,3 +14,4 @@ mod plan;
 mod profiles;
 mod reference;
 mod walls;
+mod watchdog;
