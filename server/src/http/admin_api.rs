@@ -98,14 +98,28 @@ pub async fn end_room(
         Ok(r) => r,
         Err(e) => return e,
     };
-    let room = match live_room(&app, id) {
+    let audited = serde_json::json!({ "room_id": id, "reason": reason });
+    command_room(&app, &admin, id, crate::runtime::room::RoomCmd::End { reason }, "room_ended", audited).await
+}
+
+/// Sends an admin's command to live room `id` and audits it: 202, or 404 / 409 when the
+/// room is not live (any more).
+async fn command_room(
+    app: &App,
+    admin: &AdminSession,
+    id: i64,
+    cmd: crate::runtime::room::RoomCmd,
+    kind: &str,
+    audited: serde_json::Value,
+) -> Response {
+    let room = match live_room(app, id) {
         Ok(r) => r,
         Err(e) => return e,
     };
-    if room.cmds.send(crate::runtime::room::RoomCmd::End { reason: reason.clone() }).await.is_err() {
+    if room.cmds.send(cmd).await.is_err() {
         return err(StatusCode::CONFLICT, format!("room {id} has finished"));
     }
-    audit(&app.pool, Some(admin.admin_id), "room_ended", serde_json::json!({ "room_id": id, "reason": reason })).await;
+    audit(&app.pool, Some(admin.admin_id), kind, audited).await;
     StatusCode::ACCEPTED.into_response()
 }
 
@@ -127,15 +141,8 @@ pub async fn message_room(
         Ok(t) => t,
         Err(e) => return e,
     };
-    let room = match live_room(&app, id) {
-        Ok(r) => r,
-        Err(e) => return e,
-    };
-    if room.cmds.send(crate::runtime::room::RoomCmd::Message { text: text.clone() }).await.is_err() {
-        return err(StatusCode::CONFLICT, format!("room {id} has finished"));
-    }
-    audit(&app.pool, Some(admin.admin_id), "room_message", serde_json::json!({ "room_id": id, "text": text })).await;
-    StatusCode::ACCEPTED.into_response()
+    let audited = serde_json::json!({ "room_id": id, "text": text });
+    command_room(&app, &admin, id, crate::runtime::room::RoomCmd::Message { text }, "room_message", audited).await
 }
 
 /// `POST /api/admin/rooms`: opens a room (same body as `POST /api/rooms`).
