@@ -25,6 +25,9 @@ def _first_engagements(herder, targets):
     return [k for _, k in sorted(first)]
 
 
+# Its module-scoped fixture is computed once: the module's tests go to one pytest-xdist worker.
+pytestmark = pytest.mark.xdist_group("aa_overlap")
+
 @pytest.fixture(scope="module")
 def played():
     return _corral.play_trials([HS, "sca"], conditions="C", trial_ids=[2, 9], time_limit_s=300.0)

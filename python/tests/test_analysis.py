@@ -466,6 +466,7 @@ def test_report_scores_single_target_trials_against_the_thesis_mean(tmp_path):
 SIMULATE_OUT = Path(__file__).resolve().parents[2] / "target" / "test-exports" / "simulate-out"
 
 
+@pytest.mark.rust_outputs
 def test_report_agrees_with_simulate_on_every_outcome_and_names_the_conditions(tmp_path):
     """`corral simulate --out` (written by server/tests/cli/simulate_cli.rs, which
     scripts/test runs first): `report` takes each trial's outcome and containment from the

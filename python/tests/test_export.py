@@ -27,6 +27,8 @@ import pytest
 from corral.analysis import data
 
 ROOT = Path(__file__).resolve().parents[2]
+# Reads the Rust tests' export: scripts/test runs this module after them.
+pytestmark = pytest.mark.rust_outputs
 EXPORT = Path(os.environ.get("CORRAL_STUDY_EXPORT", ROOT / "target" / "test-exports" / "study-data"))
 RADIUS = 10.0
 # The codebook's column types and the pandas dtype each must have (server/src/codebook.rs).

@@ -92,6 +92,9 @@ def _write_export(folder: Path, trials: list[tuple[int, np.ndarray, np.ndarray]]
     (folder / "trials.csv").write_text("trial_id,room_id,condition_source,condition_trial_id,outcome,profile\n" + "".join(info))
 
 
+# Its module-scoped fixture is computed once: the module's tests go to one pytest-xdist worker.
+pytestmark = pytest.mark.xdist_group("installed")
+
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
     """Every command run from `work/` against the copy in `site/`; the guard's JSON."""

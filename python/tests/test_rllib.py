@@ -25,8 +25,9 @@ from corral import train as train_cli
 from corral.envs import EventHerdingParallelEnv, HerdingEnv, HerdingParallelEnv
 from corral.export import masked_argmax
 
-# Training smoke runs: left out by `scripts/test --quick`.
-pytestmark = pytest.mark.slow
+# Training smoke runs: left out by `scripts/test --quick`. One Ray instance for the module:
+# its tests go to one pytest-xdist worker (scripts/test runs with --dist loadgroup).
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 
 COND = "random:100:3"
 # Functions defined here run on the env runners: ship them by value (the workers cannot

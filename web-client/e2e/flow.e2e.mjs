@@ -54,7 +54,23 @@ async function test(name, fn) {
     console.log(`FAIL ${name}: ${e.stack || e}`);
   }
 }
-const newContext = (opts = {}) => browser.newContext({ viewport: { width: 1280, height: 720 }, ...opts });
+// Pages render the 3D view in software (SwiftShader) on the tests' two cores, where each
+// frame's draw calls cost more than its pixels: pages draw at 20 fps (the slow laptop's
+// rate; a requestAnimationFrame shim, as in netcode.e2e.mjs) in 480x270. The pilot
+// participant's page (where the HUD's place in the view is checked) is 1280x720, and
+// every page draws at the browser's own rate in 1280x720 when the docs' screenshots are
+// taken (E2E_DOCS_SCREENSHOTS).
+const DOCS = !!process.env.E2E_DOCS_SCREENSHOTS;
+const FULL = { width: 1280, height: 720 };
+const newContext = async (opts = {}) => {
+  const ctx = await browser.newContext({ viewport: DOCS ? FULL : { width: 480, height: 270 }, ...opts });
+  if (!DOCS) {
+    await ctx.addInitScript(() => {
+      window.requestAnimationFrame = (cb) => setTimeout(() => cb(performance.now()), 50);
+    });
+  }
+  return ctx;
+};
 const newPage = async (opts) => (await newContext(opts)).newPage();
 const state = (page) => page.evaluate(() => window.__corral && JSON.parse(JSON.stringify(window.__corral)));
 async function waitFor(page, pred, what, ms = 20000) {
@@ -289,7 +305,7 @@ await test("a study with its own texts and an extra question: admin preview, the
   await tabs.filter({ hasText: "done (declined)" }).click();
   await pilot.locator.locator(".preview-frame").getByText("PILOT-NOCONSENT").waitFor();
   // A participant from Prolific.
-  const p = await newPage();
+  const p = await newPage({ viewport: FULL });
   await p.goto(`${pilot.link}&PROLIFIC_PID=PILOT1&STUDY_ID=pro&SESSION_ID=s1`);
   await untilStep(p, "consent");
   await p.getByRole("heading", { name: "Herding pilot" }).waitFor();
@@ -326,7 +342,7 @@ await test("a study with its own texts and an extra question: admin preview, the
   await waitFor(p, (s) => s.phase === "countdown", "countdown");
   await p.waitForTimeout(300);
   const cd = await p.locator(".countdown").boundingBox();
-  assert.ok(cd && cd.y + cd.height < 720 * 0.3, `countdown in the upper part of the view: ${JSON.stringify(cd)}`);
+  assert.ok(cd && cd.y + cd.height < FULL.height * 0.3, `countdown in the upper part of the view: ${JSON.stringify(cd)}`);
   await shot(p, "hud-countdown");
   await waitFor(p, (s) => s.phase === "running", "practice running");
   await p.waitForTimeout(400);

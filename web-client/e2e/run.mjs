@@ -81,8 +81,22 @@ async function test(name, fn) {
     console.log(`FAIL ${name}: ${e.stack || e}`);
   }
 }
-const newPage = async () => {
-  const ctx = await browser.newContext({ viewport: { width: 1280, height: 720 } });
+// Pages render the 3D view in software (SwiftShader) on the tests' two cores, where each
+// frame's draw calls cost more than its pixels: pages draw at 20 fps (the slow laptop's
+// rate; a requestAnimationFrame shim, as in netcode.e2e.mjs) in 480x270. The first-person
+// test (the full window, its centre mark and frame time) draws at the browser's own rate
+// in 1280x720, and so does every page when the docs' screenshots are taken
+// (E2E_DOCS_SCREENSHOTS).
+const DOCS = !!process.env.E2E_DOCS_SCREENSHOTS;
+const FULL = { viewport: { width: 1280, height: 720 }, fps: 0 };
+const SMALL = DOCS ? FULL : { viewport: { width: 480, height: 270 }, fps: 20 };
+const newPage = async ({ viewport, fps } = SMALL) => {
+  const ctx = await browser.newContext({ viewport });
+  if (fps) {
+    await ctx.addInitScript((ms) => {
+      window.requestAnimationFrame = (cb) => setTimeout(() => cb(performance.now()), ms);
+    }, 1000 / fps);
+  }
   return ctx.newPage();
 };
 
@@ -170,7 +184,7 @@ await test("first-person view shows cows, the CZ and the co-herder; frame time",
 1,e2e,120,1,1,5,0,0,-16,0,5,14,180,-4,7,3,9,-8,-6,9,-5,12,20
 `;
   const room = await openRoom({ kind: "human-aa", conditions_csv: csv, countdown_s: 8 });
-  const page = await newPage();
+  const page = await newPage(FULL);
   await page.goto(`${base}/play?token=${tokenOf(room, 0)}`);
   await waitFor(page, (s) => s.phase === "countdown" && s.own, "countdown");
   await page.waitForTimeout(500);
