@@ -44,7 +44,12 @@ async function openRoom(req) {
   return body;
 }
 const tokenOf = (room, h) => room.seats[h].token;
-const state = (page) => page.evaluate(() => window.__corral && JSON.parse(JSON.stringify(window.__corral)));
+const state = (page) => page.evaluate(() => {
+  if (!window.__corral) return null;
+  const s = JSON.parse(JSON.stringify(window.__corral));
+  s.net.arrivals = window.__arrivals;
+  return s;
+});
 async function waitFor(page, pred, what, ms = 20000) {
   const t0 = Date.now();
   for (;;) {
@@ -76,6 +81,35 @@ async function test(name, fn) {
 /** A page; at `fps` < 60 its frame loop is paced by a requestAnimationFrame shim. */
 async function newPage(fps = 60) {
   const ctx = await browser.newContext({ viewport: { width: 400, height: 225 } });
+  // When each message reached the page (its handler's turn on the main thread), to tell a
+  // late link from a still partner or a busy page when a freeze is reported.
+  await ctx.addInitScript(() => {
+    const arrivals = (window.__arrivals = []);
+    const Ws = window.WebSocket;
+    window.__trace = [];
+    const send = Ws.prototype.send;
+    Ws.prototype.send = function (x) {
+      if (typeof x === "string" && x.includes('"input"') && window.__trace.length < 3000) window.__trace.push(["in", Math.round(performance.now()), x]);
+      return send.call(this, x);
+    };
+    window.WebSocket = class extends Ws {
+      constructor(...a) {
+        super(...a);
+        this.addEventListener("message", (e) => {
+          arrivals.push([performance.now(), typeof e.data === "string" ? e.data.length : e.data.byteLength ?? e.data.size]);
+          if (arrivals.length > 4000) arrivals.shift();
+          if (window.__trace && typeof e.data === "string" && window.__trace.length < 3000) window.__trace.push(["text", Math.round(performance.now()), e.data.slice(0, 80)]);
+          if (window.__trace && e.data instanceof ArrayBuffer && window.__trace.length < 3000) {
+            const d = new DataView(e.data);
+            const seats = d.getUint8(2);
+            const s = [];
+            for (let k = 0; k < seats; k++) s.push([d.getUint32(28 + 12 * k, true), d.getUint32(32 + 12 * k, true), d.getInt32(36 + 12 * k, true)]);
+            window.__trace.push(["snap", Math.round(performance.now()), d.getUint8(1), d.getFloat64(8, true), +d.getFloat64(16, true).toFixed(2), JSON.stringify(s), window.__corral?.net?.corrections?.slice(-1)[0]]);
+          }
+        });
+      }
+    };
+  });
   if (fps < 60) {
     await ctx.addInitScript((ms) => {
       window.requestAnimationFrame = (cb) => setTimeout(() => cb(performance.now()), ms);
@@ -110,7 +144,27 @@ async function pair(fps, walk = false) {
 /** The frames of `net` within `ms` of its first. */
 function firstMs(net, ms) {
   const n = net.frameAt.filter((t) => t <= net.frameAt[0] + ms).length;
-  return { ...net, corrections: net.corrections.slice(0, n), partnerFrozen: net.partnerFrozen.slice(0, n), frameAt: net.frameAt.slice(0, n) };
+  return { ...net, corrections: net.corrections.slice(0, n), partnerFrozen: net.partnerFrozen.slice(0, n), frameAt: net.frameAt.slice(0, n), bufferAt: net.bufferAt.slice(0, n) };
+}
+
+/** Each run of frozen frames: when (ms after the first frame), how long, the buffer then
+ * (ticks ahead of the drawn moment), and the longest gap between messages around it. */
+function freezes(net) {
+  const out = [];
+  const t0 = net.frameAt[0];
+  for (let i = 0; i < net.partnerFrozen.length; i++) {
+    if (!net.partnerFrozen[i] || (i > 0 && net.partnerFrozen[i - 1])) continue;
+    let j = i;
+    while (j + 1 < net.partnerFrozen.length && net.partnerFrozen[j + 1]) j++;
+    const from = net.frameAt[Math.max(0, i - 1)], to = net.frameAt[j];
+    const near = (net.arrivals ?? []).filter(([at]) => at >= from - 400 && at <= to + 100).map(([at]) => at);
+    let gap = 0, gapEnd = null;
+    for (let k = 1; k < near.length; k++) if (near[k] - near[k - 1] > gap) { gap = near[k] - near[k - 1]; gapEnd = near[k]; }
+    const frameGaps = net.frameAt.slice(Math.max(1, i - 3), j + 2).map((t, k, a) => Math.round(t - (k ? a[k - 1] : net.frameAt[Math.max(0, i - 4)])));
+    out.push({ at_ms: Math.round(from - t0), ms: Math.round(to - from), buffer_ticks: net.bufferAt?.slice(i, j + 1).map((b) => +b.toFixed(1)),
+      message_gap_ms: Math.round(gap), gap_ends_ms: gapEnd === null ? null : Math.round(gapEnd - t0), frame_gaps_ms: frameGaps });
+  }
+  return out;
 }
 
 function summarise(net) {
@@ -129,37 +183,49 @@ function summarise(net) {
     over_1cm_pct: +(100 * c.filter((v) => v > 0.01).length / c.length).toFixed(2),
     partner_frozen_pct: +(100 * net.partnerFrozen.filter(Boolean).length / net.partnerFrozen.length).toFixed(2),
     longest_freeze_ms: Math.round(longest),
+    freezes: freezes(net),
+    corrected: net.corrections.map((c, i) => [Math.round(net.frameAt[i] - net.frameAt[0]), +(c * 100).toFixed(1)]).filter(([, c]) => c > 1),
     delay_ticks: +net.delayTicks.toFixed(1),
     min_lead_ms: net.minLead === null ? null : +net.minLead.toFixed(1),
   };
 }
 
+/** Two pages holding W from the countdown, 10 s measured from the trial's first running
+ * frame (the start-up included: the tick clock and the interpolation delay learnt during
+ * the countdown, the inputs sent from its last round trip), and its first 3 s on their own. */
+async function walkTogether(fps) {
+  const { a, b } = await pair(fps, true);
+  await a.waitForTimeout(10000);
+  const [sa, sb] = [await state(a), await state(b)];
+  if (process.env.E2E_NET_TRACE) {
+    const { writeFileSync } = await import("node:fs");
+    for (const [n, p] of [["a", a], ["b", b]]) writeFileSync(`/tmp/trace-${fps}-${n}.json`, JSON.stringify(await p.evaluate(() => window.__trace)));
+  }
+  await a.context().close();
+  await b.context().close();
+  assert.equal(sa.phase, "running");
+  const first = [summarise(firstMs(sa.net, 3000)), summarise(firstMs(sb.net, 3000))];
+  const all = [sa, sb].map((s) => ({ ...summarise(s.net), first_input_tick: s.net.firstInputTick }));
+  return { first, all };
+}
+
 for (const fps of [60, 20]) {
-  await test(`through the harness at 150 ms, ${fps} fps: the own herder is not corrected, the partner not frozen`, async () => {
-    const { a, b } = await pair(fps, true);
-    // Keys held from the countdown on; 10 s measured from the trial's first running frame
-    // (the start-up included: the tick clock and the interpolation delay learnt during the
-    // countdown, the input queue's cushion), and its first 3 s on their own.
-    await a.waitForTimeout(10000);
-    const [sa, sb] = [await state(a), await state(b)];
-    assert.equal(sa.phase, "running");
-    const first = [summarise(firstMs(sa.net, 3000)), summarise(firstMs(sb.net, 3000))];
-    results[`chromium_150ms_${fps}fps_first_3s`] = first;
-    for (const x of first) assert.ok(x.partner_frozen_pct < 15 && x.over_1cm_pct < 15, `the first 3 s: ${JSON.stringify(x)}`);
-    const r = [summarise(sa.net), summarise(sb.net)];
-    results[`chromium_150ms_${fps}fps`] = r;
-    // The goals (< 1 % each, docs/netcode.md) hold for the bots through the same link
-    // (tests/tests/it/netcode.rs). Headless Chromium renders in software here and shares two
-    // cores: its main thread stalls for 100-300 ms at times, and each stall is a burst of
-    // starved ticks. So this bounds what a regression would break (before the input queue:
-    // 72-75 % of frames corrected > 5 cm at this round trip) and reports the figures.
-    for (const x of r) {
-      assert.ok(x.frames > 60, `frames drawn: ${JSON.stringify(x)}`);
-      assert.ok(x.over_1cm_pct < 15, `own corrections > 1 cm in under 15 % of frames: ${JSON.stringify(x)}`);
-      assert.ok(x.partner_frozen_pct < 15, `partner frozen in under 15 % of frames: ${JSON.stringify(x)}`);
-    }
-    await a.context().close();
-    await b.context().close();
+  await test(`through the harness at 150 ms, ${fps} fps: from the first frame, the own herder is not corrected, the partner not frozen`, async () => {
+    // The goals (docs/netcode.md): partner frozen and own corrections over 1 cm each in
+    // under 1 % of frames, the herders walking from the trial's first step. Headless
+    // Chromium renders in software here and shares two cores with the server, the proxy
+    // and the other page: its main thread stalls for 100-300 ms at times (a stall at 20 fps
+    // is 2-3 frames: 1-1.5 %). So a run that misses is run once more, on a new pair, and
+    // both are reported; a regression (before the input queue, 72-75 % of frames were
+    // corrected at this round trip; before the countdown's inputs, every trial began with
+    // 3-8 frames of a frozen partner) misses both.
+    const ok = (x) => x.frames > 60 && x.partner_frozen_pct < 1 && x.over_1cm_pct < 1 && x.first_input_tick !== null && x.first_input_tick <= 3;
+    const runs = [await walkTogether(fps)];
+    if (!runs[0].all.every(ok)) runs.push(await walkTogether(fps));
+    results[`chromium_150ms_${fps}fps_first_3s`] = runs.map((r) => r.first);
+    results[`chromium_150ms_${fps}fps`] = runs.map((r) => r.all);
+    const last = runs[runs.length - 1];
+    for (const x of last.all) assert.ok(ok(x), `frozen < 1 %, corrected < 1 %, walking by tick 3: ${JSON.stringify(runs.map((r) => r.all))}`);
   });
 }
 

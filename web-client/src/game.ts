@@ -102,7 +102,14 @@ export interface NetTrace {
   delayTicks: number;
   /** Snapshots buffered ahead of the drawn moment, ticks (negative: extrapolating). */
   bufferTicks: number;
+  /** Per frame (as `frameAt`): `bufferTicks` then, to tell a dry buffer from a still partner. */
+  bufferAt: number[];
+  /** The trial's tick that applied our first input (1: its first step), null before. */
+  firstInputTick: number | null;
 }
+
+/** Most ticks before a countdown's end that inputs start (`Game.inputsFlow`). */
+export const COUNTDOWN_INPUT_TICKS_MAX = 10;
 
 export class Game {
   private view: FieldView | null = null;
@@ -130,7 +137,7 @@ export class Game {
   readonly state: GameState = {
     phase: "connecting", herder: null, trialIndex: 0, nTrials: 0, tick: 0, resumed: false, own: null, yaw: 0,
     targets: [], others: [], frameMs: [], lastOutcome: null, predictionErrorM: 0, markersShown: 0, partners: [],
-    net: { corrections: [], partnerFrozen: [], frameAt: [], queue: null, minLead: null, margin: 4, starvedSeen: 0, reconnects: 0, delayTicks: 2, bufferTicks: 0 },
+    net: { corrections: [], partnerFrozen: [], frameAt: [], queue: null, minLead: null, margin: 4, starvedSeen: 0, reconnects: 0, delayTicks: 2, bufferTicks: 0, bufferAt: [], firstInputTick: null },
   };
   onFinished: (reason: string | null) => void = () => {};
   /** The seat is gone for good (refused, or taken over by another connection). */
@@ -261,6 +268,8 @@ export class Game {
         this.clock?.reset();
         this.predictor?.reset();
         this.inputClock?.reset();
+        this.countdownInputs = false;
+        this.state.net.firstInputTick = null;
         this.view?.setCounts(m.n_targets, m.herders.length);
         this.renderHud();
         break;
@@ -271,9 +280,7 @@ export class Game {
           this.attention.begin(m.trial_index, performance.now(), document.hidden, document.hasFocus());
         }
         this.state.tick = m.tick;
-        // Into a running trial (its start, or a resume): the input clock starts again (one
-        // input ahead, its phase then locked to the room's by the leads), as the bot's does.
-        if (m.phase === "running" && this.state.phase !== "running") this.inputClock?.reset();
+        if (m.phase === "running" && this.state.phase !== "running") this.enterRunning();
         this.state.phase = m.phase;
         this.phaseLeft = m.phase_left_s;
         this.state.targets = m.targets;
@@ -284,7 +291,6 @@ export class Game {
         const values: number[] = [];
         for (const t of m.targets) values.push(t.x, t.y, t.vx, t.vy);
         for (const h of m.herders) values.push(h.x, h.y, h.vx, h.vy);
-        this.newestOtherSpeed = m.herders.filter((_, i) => i !== this.state.herder).map((h) => Math.hypot(h.vx, h.vy));
         this.headings = m.herders.map((h) => h.heading);
         const at = this.field ? timelineTick(m.phase, m.tick, m.phase_left_s, this.field.dt) : null;
         this.buffer.push({ tick: at ?? m.tick, values });
@@ -308,6 +314,7 @@ export class Game {
           if (m.phase === "running" && this.inputClock) {
             this.inputClock.observeLead(m.acks[me], m.leads_us[me], performance.now());
             this.state.net.queue = m.queued[me];
+            if (this.state.net.firstInputTick === null && m.acks[me] > 0 && m.leads_us[me] !== NO_LEAD) this.state.net.firstInputTick = m.tick;
             this.state.net.minLead = this.inputClock.minLead();
             this.state.net.margin = this.inputClock.margin;
           }
@@ -316,7 +323,7 @@ export class Game {
         break;
       }
       case "phase_changed": {
-        if (m.phase === "running" && this.state.phase !== "running") this.inputClock?.reset();
+        if (m.phase === "running" && this.state.phase !== "running") this.enterRunning();
         this.state.phase = m.phase;
         this.reason = m.reason;
         this.waitingFor = m.waiting_for;
@@ -353,13 +360,48 @@ export class Game {
   /** The input loop runs inside the frame loop: one input per elapsed input tick
    * (the room queues a burst and applies one per tick, so the prediction stays exact). */
   private localTicks(now: number): void {
+    if (!this.inputsFlow(now)) return;
     const n = this.inputClock?.due(now) ?? 0;
     for (let i = 0; i < n; i++) {
-      if (this.state.phase !== "running" || this.state.herder === null || !this.predictor) continue;
+      if (this.state.herder === null || !this.predictor) continue;
       const seq = this.conn.sendInput(this.keys, this.yaw);
       this.inputClock?.sent(seq);
       this.predictor.applyLocal({ seq, keys: this.keys, yaw: this.yaw });
     }
+  }
+
+  /** Whether inputs go to the room at local time `now`: while the trial runs, and from a
+   * round trip (and a tick) before its countdown ends, so that the first input is queued
+   * in the room by the trial's first step. The room does not step a countdown, so the
+   * inputs wait there and the first step applies the first of them: the herder walks from
+   * the first tick (the partner sees it and the cows feel it), not a round trip later.
+   * The prediction shows them at once, as it always does (the own herder is drawn where
+   * the inputs sent so far take it). */
+  private inputsFlow(now: number): boolean {
+    if (this.state.phase === "running") return true;
+    if (this.state.phase !== "countdown" || !this.clock || !this.field) return false;
+    if (this.countdownInputs) return true;
+    // The clock reads the newest snapshot's tick (half a round trip behind the room's),
+    // and an input sent now reaches the room half a round trip on: a round trip early. The
+    // link's smallest round trip, at most 10 ticks (past the queue's bound a burst would be
+    // skipped), those 10 while none is measured yet: a start too late only stands the
+    // herder still for the difference, one too early queues a few inputs more, which the
+    // leads then take back.
+    const tick = this.clock.now(now), rtt = this.conn.minRttMs ?? Infinity;
+    if (tick === null) return false;
+    const dtMs = this.field.dt * 1000;
+    this.countdownInputs = tick + Math.min(rtt / dtMs, COUNTDOWN_INPUT_TICKS_MAX) + 1 >= 0;
+    return this.countdownInputs;
+  }
+  /** Inputs of this trial were sent from its countdown (`inputsFlow`). */
+  private countdownInputs = false;
+
+  /** Into a running trial (its start, or a resume): the input clock starts again (one
+   * input ahead, its phase then locked to the room's by the leads), as the bot's does —
+   * unless it started in the countdown, whose inputs the room now applies. */
+  private enterRunning(): void {
+    if (!this.countdownInputs) this.inputClock?.reset();
+    this.countdownInputs = false;
   }
 
   /** Leaves the game screen: no more frames, listeners or connection. */
@@ -389,6 +431,7 @@ export class Game {
       if (values) {
         for (let i = 0; i < nT; i++) this.view.placeCow(i, values[4 * i], values[4 * i + 1], values[4 * i + 2], values[4 * i + 3]);
         const others: { x: number; y: number }[] = [];
+        const speeds: number[] = [];
         const partners: GameState["partners"] = [];
         for (let h = 0; h < this.slots.length; h++) {
           const x = values[4 * nT + 4 * h], y = values[4 * nT + 4 * h + 1];
@@ -398,16 +441,20 @@ export class Game {
           const label = this.t(away ? "label_partner_away" : aa ? "label_partner_aa" : "label_partner");
           this.view.markHerder(h, label, away);
           if (h !== this.state.herder) partners.push({ herder: h, label, away });
-          if (h !== this.state.herder) others.push({ x, y });
+          if (h !== this.state.herder) {
+            others.push({ x, y });
+            speeds.push(Math.hypot(values[4 * nT + 4 * h + 2], values[4 * nT + 4 * h + 3]));
+          }
         }
         this.state.others = others;
+        this.drawnOtherSpeed = speeds;
         this.state.partners = partners;
       }
       // Own herder: the prediction, advanced by the part of a tick already elapsed with
       // the keys held now, so a key press shows in the very next frame.
       const p = this.predictor?.position();
       if (p) {
-        const frac = this.state.phase === "running" ? (this.inputClock?.fraction(now) ?? 0) : 0;
+        const frac = this.state.phase === "running" || this.countdownInputs ? (this.inputClock?.fraction(now) ?? 0) : 0;
         const v = velocity(this.keys, this.yaw, this.field.human_speed);
         const x = p.x + v.x * this.field.dt * frac, y = p.y + v.y * this.field.dt * frac;
         this.state.own = { x, y };
@@ -467,18 +514,22 @@ export class Game {
       t.corrections.push(this.frameCorrection);
       t.partnerFrozen.push(frozen);
       t.frameAt.push(now);
-      if (t.corrections.length > cap) { t.corrections.shift(); t.partnerFrozen.shift(); t.frameAt.shift(); }
+      t.bufferAt.push(t.bufferTicks);
+      if (t.corrections.length > cap) { t.corrections.shift(); t.partnerFrozen.shift(); t.frameAt.shift(); t.bufferAt.shift(); }
     }
     t.reconnects = this.conn.stats().reconnects;
     this.frameCorrection = 0;
   }
 
-  /** Whether other herder `i` (in `state.others` order) moves in the newest snapshot. */
+  /** Whether other herder `i` (in `state.others` order) was moving at the moment drawn
+   * (its speed there, interpolated, or the newest snapshot's when the buffer ran dry): a
+   * drawn position that stands still then is a freeze; one that stands because the
+   * partner stood (before its first step, say) is not. */
   private partnerMoving(i: number): boolean {
-    const v = this.newestOtherSpeed[i];
+    const v = this.drawnOtherSpeed[i];
     return v !== undefined && v > 0.01;
   }
-  private newestOtherSpeed: number[] = [];
+  private drawnOtherSpeed: number[] = [];
   /** Each herder's heading in the newest snapshot (drawn as is: a few ticks ahead of the
    * interpolated position, which nobody can see). */
   private headings: number[] = [];

@@ -31,6 +31,9 @@ export class Connection {
   private watchdog: ReturnType<typeof setInterval> | null = null;
   private snapshotTimes: number[] = [];
   rttMs: number | null = null;
+  /** The smallest round trip measured on this connection, ms: what the link takes (a
+   * sample taken while the page was busy, loading say, is only ever larger). */
+  minRttMs: number | null = null;
   reconnects = 0;
   onMessage: (m: ServerMsg) => void = () => {};
   onStatus: (s: "connecting" | "open" | "closed" | "refused" | "retrying", detail?: string) => void = () => {};
@@ -41,6 +44,7 @@ export class Connection {
     if (this.gone || this.closedByUs) return;
     this.onStatus("connecting");
     const ws = new WebSocket(this.url);
+    this.minRttMs = null;
     // Snapshots come as binary frames (50 a second), everything else as JSON text.
     ws.binaryType = "arraybuffer";
     this.ws = ws;
@@ -57,6 +61,7 @@ export class Connection {
       const m = decodeServerFrame(ev.data as string | ArrayBuffer);
       if (m.type === "ping") {
         this.rttMs = m.last_rtt_ms;
+        if (m.last_rtt_ms !== null) this.minRttMs = Math.min(this.minRttMs ?? Infinity, m.last_rtt_ms);
         this.send({ type: "pong", server_time_ms: m.server_time_ms, client_time_ms: Date.now() });
         return;
       }

@@ -191,7 +191,6 @@ struct Client {
     tick_clock: netcode::TickClock,
     delay: netcode::AdaptiveDelay,
     running_since: Option<Instant>,
-    partner_moving: bool,
     last_partner: Option<(f64, f64)>,
     freeze_started: Option<f64>,
     frame_correction: f64,
@@ -209,7 +208,6 @@ impl Client {
             tick_clock: Default::default(),
             delay: Default::default(),
             running_since: None,
-            partner_moving: false,
             last_partner: None,
             freeze_started: None,
             frame_correction: 0.0,
@@ -330,7 +328,6 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
                     c.delay.observe(late, now);
                 }
                 if let Some(me) = me {
-                    c.partner_moving = herders.iter().enumerate().any(|(i, h)| i != me && h.vx.hypot(h.vy) > 0.01);
                     if let Some(p) = c.predictor.as_mut() {
                         let lead = leads_us.get(me).copied().unwrap_or(0);
                         let ahead = p.reconcile((herders[me].x, herders[me].y), acks[me], lead);
@@ -360,8 +357,6 @@ async fn run_bot(ws_url: String, token: String, until: Instant, counters: Arc<Co
                             c.last_ack = ack;
                         }
                     }
-                } else {
-                    c.partner_moving = herders.iter().any(|h| h.vx.hypot(h.vy) > 0.01);
                 }
             }
             Ok(ServerMsg::Ping { server_time_ms, last_rtt_ms }) => {
@@ -396,8 +391,10 @@ fn settled(c: &Client, settle: f64) -> bool {
 }
 
 /// One drawn frame: the own-herder correction since the last frame, and whether the
-/// partner (the first other herder) was drawn where it was in the frame before while
-/// the newest snapshot has it moving.
+/// partner (the first other herder) was drawn where it was in the frame before while it
+/// was moving at the moment drawn (its interpolated speed there, or the newest
+/// snapshot's when the buffer ran dry): a partner that stood then (before its first
+/// step) is not frozen, as in the web client.
 fn draw_frame(c: &mut Client, r: &mut ConnReport, me: Option<usize>, n_herders: usize, running: bool, now: f64, settle: f64) {
     let elapsed = (now - c.last_frame_ms) / TICK_MS;
     c.last_frame_ms = now;
@@ -405,14 +402,14 @@ fn draw_frame(c: &mut Client, r: &mut ConnReport, me: Option<usize>, n_herders: 
     let drawn =
         c.tick_clock.now(now).and_then(|t| c.buffer.sample_at(t - delay, netcode::EXTRAPOLATION_TICKS, TICK_S)).and_then(|v| {
             let other = (0..n_herders).find(|h| Some(*h) != me)?;
-            Some((*v.get(4 * other)?, *v.get(4 * other + 1)?))
+            Some(((*v.get(4 * other)?, *v.get(4 * other + 1)?), v.get(4 * other + 2)?.hypot(*v.get(4 * other + 3)?) > 0.01))
         });
     let measured = running && settled(c, settle);
     if measured {
         if me.is_some() {
             r.corrections.push(c.frame_correction);
         }
-        if let (Some(p), true) = (drawn, c.partner_moving) {
+        if let Some((p, true)) = drawn {
             r.partner_frames += 1;
             if c.last_partner == Some(p) {
                 r.partner_frozen += 1;
@@ -426,7 +423,7 @@ fn draw_frame(c: &mut Client, r: &mut ConnReport, me: Option<usize>, n_herders: 
         c.freeze_started = None;
     }
     c.frame_correction = 0.0;
-    c.last_partner = drawn;
+    c.last_partner = drawn.map(|(p, _)| p);
 }
 
 fn quantile(v: &mut [f64], q: f64) -> f64 {

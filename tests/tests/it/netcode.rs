@@ -88,6 +88,51 @@ async fn a_burst_of_inputs_is_applied_one_per_tick_with_exact_acks() {
     s.shutdown().await;
 }
 
+/// Inputs sent in the countdown's last round trip (as the web client sends them) wait in
+/// the room's queue — a countdown does not step — and the trial's first step applies the
+/// first of them: the herder walks from tick 1, not a round trip into the trial.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn inputs_from_the_countdown_are_applied_from_the_first_step() {
+    let mut s = TestServer::start().await;
+    let room = s.open_room(json!({ "kind": "solo", "conditions_csv": ONE_PLAYER_ONE_TA, "countdown_s": 1 })).await;
+    let (mut c, _) = Client::join(&s.ws_url(), &token(&room, 0)).await;
+    let left = c
+        .until(10.0, |m| match m {
+            ServerMsg::Snapshot { phase: Phase::Countdown, phase_left_s: Some(l), .. } if *l < 0.5 => Some(*l),
+            _ => None,
+        })
+        .await;
+    for seq in 1..=3 {
+        input(&mut c, seq, 1, EAST).await;
+    }
+    // The countdown's snapshots say the inputs wait, unacknowledged and unapplied.
+    let (x_start, queued) = c
+        .until(10.0, |m| match m {
+            ServerMsg::Snapshot { phase: Phase::Countdown, queued, herders, .. } if queued[0] == 3 => {
+                Some((herders[0].x, queued[0]))
+            }
+            _ => None,
+        })
+        .await;
+    assert_eq!(queued, 3, "queued in the countdown ({left} s left)");
+    let mut ticks = Vec::new();
+    while ticks.len() < 5 {
+        if let Some(ServerMsg::Snapshot { phase: Phase::Running, tick, acks, herders, .. }) = c.next_msg().await {
+            ticks.push((tick, acks[0], herders[0].x - x_start));
+        }
+    }
+    assert_eq!(ticks[0].0, 0, "{ticks:?}");
+    for &(tick, ack, dx) in &ticks {
+        // Tick 0 is the start (nothing stepped); tick k applied input k (past the three, a
+        // repeat standing in for it): 0.1 m a tick east from the first step.
+        let want = tick as f64 * 0.1;
+        assert!((dx - want).abs() < 1e-9, "tick {tick}: moved {dx} m, expected {want}: {ticks:?}");
+        assert_eq!(ack as u64, tick, "tick {tick} applied input {tick}: {ticks:?}");
+    }
+    drop(c);
+    s.shutdown().await;
+}
+
 /// A reload in the middle of a trial: the new page is told where the seat's input
 /// sequence stands, and its first inputs move the herder in the next ticks.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
