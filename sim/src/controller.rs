@@ -98,12 +98,26 @@ pub struct AaController {
     heading_rate: f64,
     /// Current target (a TA index).
     target: Option<usize>,
+    /// Stall relief (`DpmpParams::stall_relief_s`, set by the world): contained TAs are not
+    /// obstacles near the zone.
+    relieved: bool,
 }
 
 impl AaController {
     /// A controller at tick 0, at rest, without a target, for a world ticking every `dt` s.
     pub fn new(dpmp: DpmpParams, selection: &SelectionParams, dt: f64) -> Self {
-        Self { dpmp, clock: DecisionClock::new(selection, dt), heading_rate: 0.0, target: None }
+        Self { dpmp, clock: DecisionClock::new(selection, dt), heading_rate: 0.0, target: None, relieved: false }
+    }
+
+    /// Stall relief on or off (`World` sets it before each step from its watchdog, for a
+    /// controller whose `DpmpParams::stall_relief_s` is on).
+    pub fn set_relieved(&mut self, relieved: bool) {
+        self.relieved = relieved && self.dpmp.stall_relief_s > 0.0;
+    }
+
+    /// Whether stall relief is on.
+    pub fn relieved(&self) -> bool {
+        self.relieved
     }
 
     /// The navigation parameters.
@@ -157,10 +171,14 @@ impl AaController {
             return Steer { heading, velocity: DVec2::ZERO, walking: false };
         };
         let target = targets[t];
+        // Stall relief only where the contained TAs stand between the herder and its goal:
+        // a target within `offset` of the zone's edge (its goal point is that close to
+        // the contained TAs); a target far out keeps every obstacle, and its trial every bit.
+        let relieved = self.relieved && target.pos.length() < world.cz_radius + self.dpmp.offset;
         let others = targets
             .iter()
             .enumerate()
-            .filter(|(i, _)| *i != t)
+            .filter(|(i, ta)| *i != t && !(relieved && ta.contained))
             .map(|(_, ta)| ta.pos)
             .chain(herders.iter().enumerate().filter(|(i, _)| *i != me).map(|(_, p)| *p));
         let terms = heading_terms(herders[me], heading, self.heading_rate, target.pos, others, &self.dpmp, world);

@@ -138,6 +138,17 @@ pub struct DpmpParams {
     /// corner along its longer wall, m. More than `influence_radius` plus the ~10 m a freed
     /// TA coasts, so the herder does not press it back. **[decision]**
     pub wall_standoff: f64,
+    /// Stall relief: once the trial has made no progress for this long, s (the progress
+    /// watchdog's measure: no uncontained TA 0.5 m closer to the CZ's centre, none
+    /// contained), and until the next TA is contained, an AA whose target lies within
+    /// `offset` of the zone's edge does not take contained TAs as obstacles (eq. 6.2's
+    /// "other TAs"); the CZ's own repeller (eq. 4.6) still keeps it off the zone. 0 turns
+    /// it off. With four TAs contained near the centre their repellers add up to five
+    /// times the CZ's, and a last TA resting just outside the zone (4.65 m from the
+    /// centre) could not be reached: both herders orbited 15–29 m out until the time
+    /// limit, SCA's navigation as much as a learned selector's (issue 30). Only stalled
+    /// trials change. **[decision]**
+    pub stall_relief_s: f64,
 }
 
 impl Default for DpmpParams {
@@ -162,6 +173,7 @@ impl Default for DpmpParams {
             c5_cz: 0.64,
             c6_cz: 0.15,
             wall_standoff: 20.0,
+            stall_relief_s: 40.0,
         }
     }
 }

@@ -218,6 +218,11 @@ pub struct World {
     progress_contained: usize,
     /// The tick of the last progress.
     progress_at: u64,
+    /// Stall relief (`DpmpParams::stall_relief_s`): after this many ticks without progress
+    /// (the least of the AAs that have it; `None`: no AA has)...
+    relief_after: Option<u64>,
+    /// ... it is on, until more TAs are contained than this.
+    relief: Option<usize>,
 }
 
 /// What counts as progress for the watchdog: a TA this much closer to the CZ's centre
@@ -232,6 +237,7 @@ impl World {
         let mut herders = Vec::with_capacity(n_h);
         let mut artificial = Vec::with_capacity(n_h);
         let mut inputs = Vec::with_capacity(n_h);
+        let mut relief_after: Option<u64> = None;
         for h in setup.herders {
             let kind = match h.controller {
                 Controller::Human => {
@@ -240,6 +246,11 @@ impl World {
                 }
                 Controller::Artificial { dpmp, selection, selector } => {
                     let watchdog_ticks = (selection.watchdog_s / params.dt).round();
+                    let relief_ticks = (dpmp.stall_relief_s / params.dt).round();
+                    if relief_ticks >= 1.0 && relief_ticks.is_finite() {
+                        let t = relief_ticks as u64;
+                        relief_after = Some(relief_after.map_or(t, |r| r.min(t)));
+                    }
                     let fallback = (selector.guarded() && watchdog_ticks >= 1.0 && watchdog_ticks.is_finite()).then(|| {
                         let sca = crate::selection::Heuristic::new(crate::selection::PolicyKind::Sca, &selection);
                         (Box::new(sca) as Box<dyn TargetSelector>, watchdog_ticks as u64)
@@ -282,6 +293,8 @@ impl World {
             progress_best: setup.targets.iter().map(|p| p.length()).collect(),
             progress_contained: 0,
             progress_at: 0,
+            relief_after,
+            relief: None,
         };
         // Engagements that hold at the start count from tick 0.
         w.update_engagement();
@@ -340,6 +353,26 @@ impl World {
             }
         }
         self.progress_contained = self.progress_contained.min(contained);
+    }
+
+    /// Stall relief (`DpmpParams::stall_relief_s`) for this tick's AA steps: on once the
+    /// trial has gone `relief_after` ticks without progress, off once another TA is
+    /// contained (not at the first progress: a TA pushed 0.5 m closer but still outside
+    /// would bring the obstacles back and the stall with them).
+    fn update_relief(&mut self) {
+        let contained = self.targets.iter().filter(|t| t.contained).count();
+        if self.relief.is_some_and(|c| contained > c) {
+            self.relief = None;
+        }
+        if self.relief.is_none() && self.relief_after.is_some_and(|n| self.tick - self.progress_at >= n) {
+            self.relief = Some(contained);
+        }
+    }
+
+    /// Whether stall relief is on (`DpmpParams::stall_relief_s`): the AAs' contained-TA
+    /// obstacles are left out while the trial is stalled.
+    pub fn stall_relief(&self) -> bool {
+        self.relief.is_some()
     }
 
     /// Ticks since the watchdog last saw progress.
@@ -464,6 +497,7 @@ impl World {
             self.targets[i].pos = pos;
             self.targets[i].vel = vel;
         }
+        self.update_relief();
         for h in 0..self.herders.len() {
             let vel = match self.artificial[h].is_some() {
                 false => {
@@ -473,6 +507,7 @@ impl World {
                 }
                 true => {
                     let aa = self.artificial[h].as_mut().expect("artificial herder");
+                    aa.ctl.set_relieved(self.relief.is_some());
                     let steer = aa.ctl.step(h, self.herders[h].heading, &self.scratch_pos, &self.targets, &self.params);
                     self.herders[h].heading = steer.heading;
                     steer.velocity

@@ -87,6 +87,8 @@ fn aa_trajectories_are_bit_for_bit_those_of_before_the_controller_moved() {
     let improved = fingerprint(Profile::Improved, &FILES, usize::MAX);
     eprintln!("thesis {thesis:#018x} improved {improved:#018x}");
     assert_eq!(thesis, 0x2733_7d6c_0bd3_ccc0, "thesis profile");
+    // (Stall relief, `dpmp.stall_relief_s`, changes only trials stalled for 40 s with the
+    // target near the zone: none of these, so neither number moved with it.)
     assert_eq!(improved, 0x4382_b21f_dc38_8ad4, "improved profile");
 }
 
@@ -111,12 +113,19 @@ fn a_lone_controller_fed_the_worlds_state_steers_as_the_worlds_aa() {
                 let before: Vec<_> = w.herders().iter().map(|h| (h.pos, h.heading)).collect();
                 let positions: Vec<_> = before.iter().map(|b| b.0).collect();
                 let tick = w.tick();
+                // The world's AA moves after the TAs and before containment is updated:
+                // the TAs where they are after the step, contained as they were before it.
+                let contained: Vec<bool> = w.targets().iter().map(|t| t.contained).collect();
                 w.step();
+                let relieved = w.stall_relief();
+                let seen: Vec<_> =
+                    w.targets().iter().zip(&contained).map(|(t, &c)| corral_sim::TargetAgent { contained: c, ..*t }).collect();
                 for (h, ctl) in lone.iter_mut().enumerate() {
                     assert_eq!(w.herders()[h].kind, HerderKind::Artificial);
                     // The target it moved towards this tick is the one it holds after it.
                     ctl.decided(tick, w.current_target(h));
-                    let s = ctl.step(h, before[h].1, &positions, w.targets(), w.params());
+                    ctl.set_relieved(relieved);
+                    let s = ctl.step(h, before[h].1, &positions, &seen, w.params());
                     let got = w.herders()[h];
                     assert_eq!(
                         s.heading.to_bits(),
@@ -135,4 +144,49 @@ fn a_lone_controller_fed_the_worlds_state_steers_as_the_worlds_aa() {
         }
         assert!(walked > 1000, "{profile}: the AAs walked ({walked} herder-ticks)");
     }
+}
+
+/// The stall of issue 30 (200 fresh conditions, seed 912731, trial 137, at 60 s): four TAs
+/// contained near the centre, the last resting 4.65 m out, just outside the zone, two SCA
+/// herders 15–26 m away. Without stall relief they orbit until the time limit, their
+/// repellers from the contained TAs adding up to five times the CZ's own; with it (after
+/// 40 s without progress) they push the last TA in.
+#[test]
+fn stall_relief_ends_the_orbit_around_a_ta_resting_just_outside_the_zone() {
+    use corral_sim::{Controller, HerderSetup, Outcome, TrialSetup};
+    use glam::DVec2;
+    let run = |relief: bool| {
+        let mut model = Profile::Improved.params();
+        if !relief {
+            model.dpmp.stall_relief_s = 0.0;
+        }
+        let yaw = |deg: f64| (90.0 - deg).to_radians();
+        let herders = [(-10.6582, 10.8528, 30.86), (-23.5917, -8.1334, 3.26)]
+            .iter()
+            .map(|&(x, y, a)| HerderSetup {
+                pos: DVec2::new(x, y),
+                heading: yaw(a),
+                controller: Controller::Artificial {
+                    dpmp: model.dpmp.clone(),
+                    selection: model.selection.clone(),
+                    selector: Box::new(Heuristic::new(PolicyKind::Sca, &model.selection)),
+                },
+            })
+            .collect();
+        let targets = [(-0.2394, 2.2331), (-4.5296, -1.0616), (-2.0704, 1.4042), (-2.0358, 0.5027), (-2.1866, 0.6562)]
+            .iter()
+            .map(|&(x, y)| DVec2::new(x, y))
+            .collect();
+        let mut w = World::new(TrialSetup { herders, targets, time_limit_s: 300.0, seed: 1 }, model.world.clone());
+        let mut relieved_ticks = 0u64;
+        while w.step().is_none() {
+            relieved_ticks += u64::from(w.stall_relief());
+        }
+        (w.outcome().unwrap(), w.tick() as f64 * model.world.dt, relieved_ticks)
+    };
+    let (outcome, at, _) = run(false);
+    assert_eq!(outcome, Outcome::Timeout, "the stall, without relief (ended at {at} s)");
+    let (outcome, at, relieved) = run(true);
+    assert_eq!(outcome, Outcome::Contained, "with relief: {outcome:?} at {at} s");
+    assert!(at < 60.0 && relieved > 0, "contained at {at} s after {relieved} relieved ticks");
 }
