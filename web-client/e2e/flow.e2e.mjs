@@ -6,12 +6,12 @@
 // refused links. Screenshots (flow-*.png) go to e2e/screenshots/, or with
 // E2E_DOCS_SCREENSHOTS=1 to docs/screenshots/ (the ones the docs show).
 
-import { chromium } from "playwright-core";
 import { spawn, spawnSync } from "node:child_process";
 import { mkdtempSync, mkdirSync } from "node:fs";
 import { tmpdir } from "node:os";
 import path from "node:path";
 import assert from "node:assert/strict";
+import { DOCS, FULL_VIEWPORT, SMALL_VIEWPORT, launchChromium, paceFrames } from "./pages.mjs";
 
 const here = path.dirname(new URL(import.meta.url).pathname);
 const bin = path.resolve(here, "../../target/release/corral");
@@ -38,11 +38,7 @@ const base = await new Promise((resolve, reject) => {
   server.on("exit", (c) => reject(new Error(`server exited ${c}`)));
 });
 
-const browser = await chromium.launch({
-  executablePath: "/usr/bin/chromium",
-  args: ["--no-sandbox", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--disable-quic", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"],
-});
+const browser = await launchChromium();
 let failed = false;
 async function test(name, fn) {
   const t0 = Date.now();
@@ -54,21 +50,13 @@ async function test(name, fn) {
     console.log(`FAIL ${name}: ${e.stack || e}`);
   }
 }
-// Pages render the 3D view in software (SwiftShader) on the tests' two cores, where each
-// frame's draw calls cost more than its pixels: pages draw at 20 fps (the slow laptop's
-// rate; a requestAnimationFrame shim, as in netcode.e2e.mjs) in 480x270. The pilot
-// participant's page (where the HUD's place in the view is checked) is 1280x720, and
-// every page draws at the browser's own rate in 1280x720 when the docs' screenshots are
-// taken (E2E_DOCS_SCREENSHOTS).
-const DOCS = !!process.env.E2E_DOCS_SCREENSHOTS;
-const FULL = { width: 1280, height: 720 };
+// Pages at 20 fps in 480x270 (e2e/pages.mjs); the pilot participant's page (where the
+// HUD's place in the view is checked) is 1280x720, and every page draws at the browser's
+// own rate in 1280x720 when the docs' screenshots are taken.
+const FULL = FULL_VIEWPORT;
 const newContext = async (opts = {}) => {
-  const ctx = await browser.newContext({ viewport: DOCS ? FULL : { width: 480, height: 270 }, ...opts });
-  if (!DOCS) {
-    await ctx.addInitScript(() => {
-      window.requestAnimationFrame = (cb) => setTimeout(() => cb(performance.now()), 50);
-    });
-  }
+  const ctx = await browser.newContext({ viewport: DOCS ? FULL : SMALL_VIEWPORT, ...opts });
+  await paceFrames(ctx, DOCS ? 0 : 20);
   return ctx;
 };
 const newPage = async (opts) => (await newContext(opts)).newPage();

@@ -6,12 +6,12 @@
 // with the seat's token takes it over from a stale one. Run from web-client/ after
 // `npm run build` and a release build of the server: `node e2e/netcode.e2e.mjs`.
 
-import { chromium } from "playwright-core";
 import { spawn } from "node:child_process";
 import { mkdtempSync } from "node:fs";
 import { tmpdir } from "node:os";
 import path from "node:path";
 import assert from "node:assert/strict";
+import { launchChromium, paceFrames } from "./pages.mjs";
 
 const here = path.dirname(new URL(import.meta.url).pathname);
 const bin = path.resolve(here, "../../target/release/corral");
@@ -60,12 +60,8 @@ async function waitFor(page, pred, what, ms = 20000) {
   }
 }
 
-const browser = await chromium.launch({
-  executablePath: "/usr/bin/chromium",
-  args: ["--no-sandbox", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--disable-quic", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist",
-    "--disable-background-timer-throttling", "--disable-renderer-backgrounding", "--disable-backgrounding-occluded-windows"],
-});
+const browser = await launchChromium(["--disable-background-timer-throttling", "--disable-renderer-backgrounding",
+  "--disable-backgrounding-occluded-windows"]);
 const results = {};
 let failed = false;
 async function test(name, fn) {
@@ -110,11 +106,7 @@ async function newPage(fps = 60) {
       }
     };
   });
-  if (fps < 60) {
-    await ctx.addInitScript((ms) => {
-      window.requestAnimationFrame = (cb) => setTimeout(() => cb(performance.now()), ms);
-    }, 1000 / fps);
-  }
+  await paceFrames(ctx, fps);
   return ctx.newPage();
 }
 const press = (page, code, down) => page.evaluate(([c, d]) => window.dispatchEvent(new KeyboardEvent(d ? "keydown" : "keyup", { code: c })), [code, down]);

@@ -4,12 +4,12 @@
 // docs show). Run from web-client/ after `npm run build` and a release build of the
 // server: `npm run e2e`.
 
-import { chromium } from "playwright-core";
 import { spawn, spawnSync } from "node:child_process";
 import { mkdtempSync, mkdirSync, readFileSync, rmSync } from "node:fs";
 import { tmpdir } from "node:os";
 import path from "node:path";
 import assert from "node:assert/strict";
+import { DOCS, FULL_VIEWPORT, SMALL_VIEWPORT, launchChromium, paceFrames } from "./pages.mjs";
 
 const here = path.dirname(new URL(import.meta.url).pathname);
 const bin = path.resolve(here, "../../target/release/corral");
@@ -62,11 +62,7 @@ async function waitFor(page, pred, what, ms = 20000) {
   }
 }
 
-const browser = await chromium.launch({
-  executablePath: "/usr/bin/chromium",
-  args: ["--no-sandbox", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--disable-quic", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"],
-});
+const browser = await launchChromium();
 const results = {};
 let failed = false;
 async function test(name, fn) {
@@ -81,22 +77,14 @@ async function test(name, fn) {
     console.log(`FAIL ${name}: ${e.stack || e}`);
   }
 }
-// Pages render the 3D view in software (SwiftShader) on the tests' two cores, where each
-// frame's draw calls cost more than its pixels: pages draw at 20 fps (the slow laptop's
-// rate; a requestAnimationFrame shim, as in netcode.e2e.mjs) in 480x270. The first-person
-// test (the full window, its centre mark and frame time) draws at the browser's own rate
-// in 1280x720, and so does every page when the docs' screenshots are taken
-// (E2E_DOCS_SCREENSHOTS).
-const DOCS = !!process.env.E2E_DOCS_SCREENSHOTS;
-const FULL = { viewport: { width: 1280, height: 720 }, fps: 0 };
-const SMALL = DOCS ? FULL : { viewport: { width: 480, height: 270 }, fps: 20 };
+// Pages at 20 fps in 480x270 (e2e/pages.mjs); the first-person test (the full window, its
+// centre mark and frame time) draws at the browser's own rate in 1280x720, and so does
+// every page when the docs' screenshots are taken.
+const FULL = { viewport: FULL_VIEWPORT, fps: 0 };
+const SMALL = DOCS ? FULL : { viewport: SMALL_VIEWPORT, fps: 20 };
 const newPage = async ({ viewport, fps } = SMALL) => {
   const ctx = await browser.newContext({ viewport });
-  if (fps) {
-    await ctx.addInitScript((ms) => {
-      window.requestAnimationFrame = (cb) => setTimeout(() => cb(performance.now()), ms);
-    }, 1000 / fps);
-  }
+  await paceFrames(ctx, fps);
   return ctx.newPage();
 };
 
