@@ -283,6 +283,7 @@ export class Game {
         if (m.phase === "running" && this.state.phase !== "running") this.enterRunning();
         this.state.phase = m.phase;
         this.phaseLeft = m.phase_left_s;
+        this.phaseLeftAt = performance.now();
         this.state.targets = m.targets;
         if (this.view && this.nTargets !== m.targets.length) {
           this.nTargets = m.targets.length;
@@ -328,6 +329,7 @@ export class Game {
         this.reason = m.reason;
         this.waitingFor = m.waiting_for;
         this.phaseLeft = m.seconds_left;
+        this.phaseLeftAt = performance.now();
         if (m.phase === "finished") this.onFinished(m.reason);
         this.renderHud();
         break;
@@ -379,22 +381,25 @@ export class Game {
    * the inputs sent so far take it). */
   private inputsFlow(now: number): boolean {
     if (this.state.phase === "running") return true;
-    if (this.state.phase !== "countdown" || !this.clock || !this.field) return false;
+    if (this.state.phase !== "countdown" || !this.field) return false;
     if (this.countdownInputs) return true;
-    // The clock reads the newest snapshot's tick (half a round trip behind the room's),
-    // and an input sent now reaches the room half a round trip on: a round trip early. The
-    // link's smallest round trip, at most 10 ticks (past the queue's bound a burst would be
-    // skipped), those 10 while none is measured yet: a start too late only stands the
-    // herder still for the difference, one too early queues a few inputs more, which the
-    // leads then take back.
-    const tick = this.clock.now(now), rtt = this.conn.minRttMs ?? Infinity;
-    if (tick === null) return false;
-    const dtMs = this.field.dt * 1000;
-    this.countdownInputs = tick + Math.min(rtt / dtMs, COUNTDOWN_INPUT_TICKS_MAX) + 1 >= 0;
+    // The newest snapshot's `phase_left_s`, less the time since it came, is what was left
+    // half a round trip ago; an input sent now reaches the room half a round trip on: so
+    // start a round trip (and a tick) before the end. The link's smallest round trip, at
+    // most 10 ticks (past the queue's bound a burst would be skipped), those 10 while none
+    // is measured yet: a start too late only stands the herder still for the difference,
+    // one too early queues a few inputs more, which the leads then take back. (Not the
+    // tick clock: after a pause in the countdown its offset is stale by the pause.)
+    if (this.phaseLeft === null) return false;
+    const dtMs = this.field.dt * 1000, rtt = this.conn.minRttMs ?? Infinity;
+    const leftMs = this.phaseLeft * 1000 - (now - this.phaseLeftAt);
+    this.countdownInputs = leftMs <= (Math.min(rtt / dtMs, COUNTDOWN_INPUT_TICKS_MAX) + 1) * dtMs;
     return this.countdownInputs;
   }
   /** Inputs of this trial were sent from its countdown (`inputsFlow`). */
   private countdownInputs = false;
+  /** When the newest snapshot (and its `phase_left_s`) came, local ms. */
+  private phaseLeftAt = 0;
 
   /** Into a running trial (its start, or a resume): the input clock starts again (one
    * input ahead, its phase then locked to the room's by the leads), as the bot's does —
