@@ -115,11 +115,6 @@ impl AaController {
         self.relieved = relieved && self.dpmp.stall_relief_s > 0.0;
     }
 
-    /// Whether stall relief is on.
-    pub fn relieved(&self) -> bool {
-        self.relieved
-    }
-
     /// The navigation parameters.
     pub fn dpmp(&self) -> &DpmpParams {
         &self.dpmp

@@ -78,14 +78,15 @@ async function test(name, fn) {
 async function newPage(fps = 60) {
   const ctx = await browser.newContext({ viewport: { width: 400, height: 225 } });
   // When each message reached the page (its handler's turn on the main thread), to tell a
-  // late link from a still partner or a busy page when a freeze is reported.
-  await ctx.addInitScript(() => {
+  // late link from a still partner or a busy page when a freeze is reported; with
+  // E2E_NET_TRACE, every snapshot's acks and every input too (written to /tmp).
+  await ctx.addInitScript((trace) => {
     const arrivals = (window.__arrivals = []);
     const Ws = window.WebSocket;
-    window.__trace = [];
+    window.__trace = trace ? [] : null;
     const send = Ws.prototype.send;
     Ws.prototype.send = function (x) {
-      if (typeof x === "string" && x.includes('"input"') && window.__trace.length < 3000) window.__trace.push(["in", Math.round(performance.now()), x]);
+      if (window.__trace && typeof x === "string" && x.includes('"input"') && window.__trace.length < 3000) window.__trace.push(["in", Math.round(performance.now()), x]);
       return send.call(this, x);
     };
     window.WebSocket = class extends Ws {
@@ -105,7 +106,7 @@ async function newPage(fps = 60) {
         });
       }
     };
-  });
+  }, !!process.env.E2E_NET_TRACE);
   await paceFrames(ctx, fps);
   return ctx.newPage();
 }
