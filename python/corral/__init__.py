@@ -6,14 +6,16 @@ ONNX runtime (tract) as the game server.
 - `VecEnv`: many worlds stepped in one call; one step = one 0.25 s decision.
 - `envs`: a Gymnasium env (also `gymnasium.make("corral/Herding-v0")`, registered here) and
   a PettingZoo parallel env, and their v2 counterparts (decisions at events,
-  `gymnasium.make("corral/HerdingEvents-v0")`); `sb3`: the SB3 vectorised adapter (`[train]` extra).
+  `gymnasium.make("corral/HerdingEvents-v0")`).
 - `OnnxPolicy`: a shipped policy run by tract, exactly as the server runs it (in a build
   with ONNX, `HAS_ONNX`: `pip install ./python` builds without it, since tract is most of
   a cold build; `MATURIN_PEP517_ARGS="--features onnx" pip install ./python` with it; the
   workspace build, which scripts/test uses, always has it).
 - `run_trials`: headless trials on a condition file with any policy per slot.
-- `python -m corral.train`, `python -m corral.evaluate`: PPO training and evaluation
-  (`pip install './python[train]'`); `corral.analysis`: the thesis' measures (`[analysis]`).
+- `python -m corral.train COMMAND`: the training package (`corral.train`: PPO, DAgger,
+  RLlib, ensembles, selection; `--help` lists the commands); `python -m corral.evaluate`:
+  a model on a condition file; `corral.export`: ONNX export and cards (`pip install
+  './python[train]'`); `corral.analysis`: the thesis' measures (`[analysis]`).
 
 Importing `corral` (or `corral.envs`) needs only the base install (numpy, Gymnasium,
 PettingZoo): torch, stable-baselines3, pandas and matplotlib are imported by the
@@ -67,7 +69,7 @@ if "corral/HerdingEvents-v0" not in _gymnasium.registry:
 
 # Submodules on first use (`corral.envs.HerdingEnv` after a bare `import corral`); each
 # imports its own dependencies then, never here.
-_SUBMODULES = {"analysis", "envs", "evaluate", "export", "plots", "sb3", "throughput", "train", "train_v2"}
+_SUBMODULES = {"analysis", "envs", "evaluate", "export", "train"}
 
 
 def __getattr__(name: str):

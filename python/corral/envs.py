@@ -4,9 +4,9 @@
   `gymnasium.make("corral/Herding-v0", ...)` when `corral` is imported.
 - `HerdingParallelEnv` (or `parallel_env(...)`): a PettingZoo parallel env, both herders
   learned (for RLlib and other multi-agent trainers).
-- `Sb3VecEnv`: the stable-baselines3 `VecEnv` (2 rows per world in self-play), in
-  `corral.sb3` and importable from here; it needs the `[train]` extra, so it is only
-  imported when asked for.
+- The stable-baselines3 `VecEnv` (2 rows per world in self-play) is training's:
+  `corral.train.sb3.Sb3VecEnv` (the `[train]` extra). This module imports nothing of
+  `corral.train` (python/.importlinter).
 
 The v2 problem (`corral-obs-v2`, decisions at events, reward in time; the Rust
 `EventVecEnv` with one world underneath):
@@ -375,12 +375,3 @@ def parallel_env_v2(**kwargs) -> EventHerdingParallelEnv:
     """`parallel_env` for the v2 problem (`EventHerdingParallelEnv`)."""
     return EventHerdingParallelEnv(**kwargs)
 
-
-def __getattr__(name: str):
-    # `from corral.envs import Sb3VecEnv` keeps working without importing SB3 (and torch)
-    # for everyone who only wants the Gymnasium/PettingZoo envs.
-    if name == "Sb3VecEnv":
-        from .sb3 import Sb3VecEnv
-
-        return Sb3VecEnv
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

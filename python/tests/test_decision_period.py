@@ -1,6 +1,6 @@
 """A v2 model's "keep or switch" period is part of the model (its card's
-`observation.decision_period_s`): trained with (`train_v2 --decision-period`), kept by an
-ensemble, changed with `corral.retime`, and followed wherever the model plays."""
+`observation.decision_period_s`): trained with (`corral.train dagger --decision-period`), kept by an
+ensemble, changed with `corral.train retime`, and followed wherever the model plays."""
 
 import hashlib
 import json
@@ -12,10 +12,10 @@ import torch
 
 import corral
 from corral._corral import DECISION_PERIOD_S, OnnxPolicy, check_decision_period, run_trials
-from corral.ensemble import main as ensemble_main
 from corral.export import card_path
-from corral.retime import retime
-from corral.train_v2 import main as train_main
+from corral.train.dagger import main as train_main
+from corral.train.ensemble import main as ensemble_main
+from corral.train.retime import retime
 
 from conftest import ROOT
 
@@ -175,7 +175,7 @@ def test_an_ensemble_keeps_its_members_period_and_refuses_a_mixed_one_unless_tol
         ensemble_main(["--mode", "hs", "--out", str(tmp_path / "e0.onnx"), str(b), str(c)])
     other = tmp_path / "d.onnx"
     torch.manual_seed(0)
-    from corral.train_v2 import Net, export
+    from corral.train.nets import Net, export
     net = Net(hidden=16, layers=1)
     export(net, other, "hs-drl", "hs", {"candidate": "x"}, decision_period_s=1.0)
     card = ensemble_main(["--mode", "hs", "--out", str(tmp_path / "e1.onnx"), str(b), str(other)])

@@ -1,4 +1,4 @@
-"""`corral.ensemble`: several train_v2 candidates as one model (the mean of their logits),
+"""`corral.train ensemble`: several dagger candidates as one model (the mean of their logits),
 exported and checked torch = onnxruntime = tract, played by the simulator like any model."""
 
 import hashlib
@@ -9,12 +9,12 @@ import pytest
 import torch
 
 from corral._corral import N_ACTIONS, OBS_DIM_V2, OnnxPolicy
-from corral.ensemble import ensemble_from_onnx, main
-from corral.train_v2 import Net, export
+from corral.train.ensemble import main
+from corral.train.nets import Net, ensemble_from_onnx, export
 
 
 def fake_run(root, seed: int, labels=("ppo1", "ppo2"), hidden: int = 16, layers: int = 1):
-    """A train_v2 run directory with `state.pt` holding candidates and their ONNX files."""
+    """A dagger run directory with `state.pt` holding candidates and their ONNX files."""
     root.mkdir(parents=True)
     torch.manual_seed(seed)
     cands = []
@@ -74,7 +74,7 @@ def test_validation_plays_the_ensemble_its_members_and_sca_on_one_set(tmp_path):
 def test_bad_members_and_sets_are_refused(tmp_path):
     members = fake_run(tmp_path / "a", 7)
     out = str(tmp_path / "e.onnx")
-    with pytest.raises(SystemExit, match="not a train_v2 candidate"):
+    with pytest.raises(SystemExit, match="not a dagger candidate"):
         main(["--mode", "hs", "--out", out, str(tmp_path / "a" / "state.pt")])
     with pytest.raises(SystemExit, match="no candidate `ppo9`"):
         p = members[0].with_name("hs-drl-ppo9.onnx")
@@ -121,7 +121,7 @@ def test_the_decision_budget_is_the_servers():
     import re
     from pathlib import Path
 
-    from corral.ensemble import MAX_DECISION_US
+    from corral.train.ensemble import MAX_DECISION_US
 
     rust = (Path(__file__).resolve().parents[2] / "server" / "src" / "core" / "policies.rs").read_text()
     (value,) = re.findall(r"pub const MAX_DECISION_US: f64 = ([\d_.]+);", rust)
@@ -157,7 +157,7 @@ def test_a_model_outside_a_run_joins_from_its_own_weights(tmp_path):
     assert rebuilt.member_shapes() == [(12, 2), (16, 1)]
     with torch.no_grad():
         np.testing.assert_allclose(rebuilt(torch.from_numpy(obs)).numpy(), mean, atol=1e-4)
-    with pytest.raises(SystemExit, match="not a corral.ensemble model"):
+    with pytest.raises(SystemExit, match="not a corral.train.ensemble model"):
         ensemble_from_onnx(shipped)
     bare = tmp_path / "bare" / "hs-drl.onnx"
     bare.parent.mkdir()

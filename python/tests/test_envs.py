@@ -8,7 +8,8 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import corral
-from corral.envs import HerdingEnv, HerdingParallelEnv, Sb3VecEnv
+from corral.envs import HerdingEnv, HerdingParallelEnv
+from corral.train.sb3 import Sb3VecEnv
 
 
 def test_vec_env_shapes_and_masks():
@@ -180,7 +181,7 @@ def test_sb3_vec_env_reports_episodes_and_terminal_observations():
 
 
 def test_throughput_is_measured():
-    from corral.throughput import measure
+    from corral.train.throughput import measure
 
     r = measure("sp", 2, 0.2)
     assert r["agents"] == 4 and r["steps_per_s"] > 0 and r["simulated_s_per_wall_s"] > 0

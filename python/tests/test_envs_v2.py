@@ -179,7 +179,7 @@ def test_same_seed_same_episodes():
 
 
 def test_the_event_envs_throughput_is_measured_in_decisions():
-    from corral.throughput import main, measure_v2
+    from corral.train.throughput import main, measure_v2
 
     r = measure_v2("sp", 2, 0.2)
     # Self-play: one herder of each world decides per step.

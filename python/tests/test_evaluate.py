@@ -41,7 +41,7 @@ def test_evaluate_reports_an_interval_around_each_median_and_writes_it_to_the_ca
 
 
 def test_the_figures_name_the_period_they_were_measured_at(tmp_path):
-    from corral.retime import retime
+    from corral.train.retime import retime
 
     model = tmp_path / "hs-drl.onnx"
     model.write_bytes((MODELS / "hs-drl.onnx").read_bytes())

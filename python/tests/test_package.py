@@ -42,9 +42,10 @@ par = HerdingParallelEnv(time_limit_s=5.0)
 par.reset(seed=0)
 par.step({{"herder_0": 0, "herder_1": 0}})
 corral.envs.HerdingEnv  # attribute access too
+import corral.train, corral.train.__main__, corral.train.throughput  # the training package and its entry point, as such
 loaded = sorted({{m.split(".")[0] for m in sys.modules}} & set({HEAVY!r}))
 assert not loaded, f"imported: {{loaded}}"
-from corral.envs import Sb3VecEnv  # asked for: now SB3 (and torch) are imported
+from corral.train.sb3 import Sb3VecEnv  # asked for: now SB3 (and torch) are imported
 assert "stable_baselines3" in sys.modules and "torch" in sys.modules
 print("ok")
 """)
@@ -71,19 +72,24 @@ from corral.envs import HerdingParallelEnv
 parallel_api_test(HerdingParallelEnv(time_limit_s=10.0), num_cycles=100)
 rows = corral.run_trials(["sca", "sca"], conditions="random:2:5", time_limit_s=5.0)
 assert len(rows) == 2
-import corral.throughput
+import corral.train.throughput
+from corral.train.__main__ import main
 try:
-    from corral.envs import Sb3VecEnv
+    main(["--help"])
+except SystemExit as e:
+    assert e.code == 0, e
+try:
+    from corral.train.sb3 import Sb3VecEnv
 except ModuleNotFoundError as e:
     assert e.name == "stable_baselines3", e
 else:
     raise AssertionError("Sb3VecEnv without stable-baselines3")
 try:
-    import corral.rllib
+    import corral.train.rllib
 except ModuleNotFoundError as e:
     assert e.name == "ray", e
 else:
-    raise AssertionError("corral.rllib without ray")
+    raise AssertionError("corral.train.rllib without ray")
 print("ok")
 """)
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stderr
@@ -140,9 +146,10 @@ def _imports(files) -> set[str]:
 @pytest.mark.parametrize(
     "files, extras",
     [
-        (["__init__.py", "envs.py", "throughput.py"], []),
-        (["sb3.py", "train.py", "export.py", "evaluate.py", "plots.py"], ["train"]),
-        (["rllib.py"], ["train", "rllib"]),
+        (["__init__.py", "envs.py", "train/__init__.py", "train/__main__.py", "train/options.py", "train/runs.py"], []),
+        (["export.py", "evaluate.py", *(f"train/{m}.py" for m in ("curves", "dagger", "distill_ensemble", "ensemble", "nets", "ppo_v1", "retime",
+                                                                  "sb3", "selection", "teacher_noise"))], ["train"]),
+        (["train/rllib.py", "train/throughput.py"], ["train", "rllib"]),
         (["analysis"], ["analysis"]),
         (["../tests"], ["train", "rllib", "analysis", "test"]),
     ],

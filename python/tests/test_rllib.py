@@ -1,9 +1,9 @@
-"""Ray RLlib (corral.rllib, the `[rllib]` extra): the environment as an RLlib multi-agent
+"""Ray RLlib (corral.train.rllib, the `[rllib]` extra): the environment as an RLlib multi-agent
 env, PPO with the action mask on a local Ray instance with 2 env runners, both modes
-and both layouts through `python -m corral.train --backend rllib [--layout v2]`, and the
+and both layouts through `python -m corral.train rllib [--layout v2]`, and the
 exported ONNX checked torch = onnxruntime = tract and loaded by the simulator like any
 other model. v2: one herder observes per step, GAE discounts each transition by
-`gamma ** dt_s`, a train_v2 network can start the module (`--init`).
+`gamma ** dt_s`, a dagger network can start the module (`--init`).
 
 CI installs ray (python/requirements.txt): without it this module fails, it never skips.
 """
@@ -20,8 +20,8 @@ import ray  # noqa: F401  (an ImportError here is a failure: CI installs the [rl
 from gymnasium.error import ResetNeeded
 
 import corral
-from corral import rllib
-from corral import train as train_cli
+from corral.train import rllib
+from corral.train.__main__ import main as train_main
 from corral.envs import EventHerdingParallelEnv, HerdingEnv, HerdingParallelEnv
 from corral.export import masked_argmax
 
@@ -104,7 +104,7 @@ def test_env_runners_only_take_allowed_actions_and_their_throughput_is_measured(
     algo = config.build_algo()
     try:
         counts = algo.env_runner_group.foreach_env_runner(lambda r: sampled_actions(r, 200), local_env_runner=False)
-        # The same runners, measured as `python -m corral.throughput --backend rllib` does.
+        # The same runners, measured as `python -m corral.train throughput --backend rllib` does.
         speed = rllib.measure_throughput("sp", num_env_runners=2, envs_per_runner=1, seconds=0.5, algo=algo)
     finally:
         algo.stop()
@@ -121,8 +121,8 @@ def test_env_runners_only_take_allowed_actions_and_their_throughput_is_measured(
 @pytest.mark.parametrize("mode, steps", [("hs", 1024), ("sp", 2048)])
 def test_train_with_the_rllib_backend_exports_a_model_like_the_others(local_ray, tmp_path, mode, steps):
     out = tmp_path / mode
-    card = train_cli.main([
-        "--backend", "rllib", "--num-env-runners", "2", "--mode", mode, "--out", str(out), "--seed", "5",
+    card = train_main([
+        "rllib", "--num-env-runners", "2", "--mode", mode, "--out", str(out), "--seed", "5",
         "--steps", str(steps), "--envs", "2", "--n-steps", "256", "--batch-size", "128", "--epochs", "2",
         "--conditions", COND, "--time-limit", "30",
     ])
@@ -208,17 +208,17 @@ def test_the_v2_multi_agent_env_checks_at_the_period_its_config_names(mode):
 
 def test_a_decision_period_is_refused_where_it_means_nothing_before_ray_starts(tmp_path):
     with pytest.raises(SystemExit):
-        train_cli.main(["--backend", "rllib", "--mode", "hs", "--out", str(tmp_path / "v1"), "--decision-period", "1", "--steps", "256"])
+        rllib.main(["--mode", "hs", "--out", str(tmp_path / "v1"), "--decision-period", "1", "--steps", "256"])
     with pytest.raises(SystemExit, match="0.25 to 30 s"):
-        train_cli.main(["--backend", "rllib", "--layout", "v2", "--mode", "hs", "--out", str(tmp_path / "v2"), "--decision-period", "0.1",
+        rllib.main(["--layout", "v2", "--mode", "hs", "--out", str(tmp_path / "v2"), "--decision-period", "0.1",
                         "--steps", "256", "--conditions", COND])
     assert not (tmp_path / "v1").exists() and not (tmp_path / "v2").exists()
 
 
-def test_per_second_value_targets_are_train_v2s_advantages():
+def test_per_second_value_targets_are_daggers_advantages():
     # One herder's chain of 12 transitions: RLlib's layout (values with the bootstrap
-    # step appended, terminal / truncated flags on the last real step) against train_v2.
-    from corral.train_v2 import advantages
+    # step appended, terminal / truncated flags on the last real step) against dagger's.
+    from corral.train.dagger import advantages
 
     rng = np.random.default_rng(0)
     n = 12
@@ -251,10 +251,10 @@ def _shaping_values():
     return np.unique([(0.1 * c - 0.2 * e) / n for n in range(1, 6) for c in range(6) for e in range(4)])
 
 
-def test_the_v2_learner_discounts_each_transition_by_its_own_seconds_and_starts_from_train_v2(local_ray, tmp_path, monkeypatch):
+def test_the_v2_learner_discounts_each_transition_by_its_own_seconds_and_starts_from_a_dagger_run(local_ray, tmp_path, monkeypatch):
     import torch
 
-    from corral.train_v2 import Net
+    from corral.train.nets import Net
 
     config = rllib.ppo_config("sp", layout="v2", num_env_runners=2, conditions=[COND], time_limit_s=60.0, train_batch=512, minibatch=256, epochs=1)
     algo = config.build_algo()
@@ -271,11 +271,11 @@ def test_the_v2_learner_discounts_each_transition_by_its_own_seconds_and_starts_
         names = [type(c).__name__ for c in learner._learner_connector.connectors]
         assert names[-1] == "PerSecondGAE" and "GeneralAdvantageEstimation" not in names
         algo.train()
-        # --init: a train_v2 network (state.pt) becomes the module, on the learner and the runners.
+        # --init: a dagger network (state.pt) becomes the module, on the learner and the runners.
         torch.manual_seed(3)
         net = Net(128)
         torch.save({"net": net.state_dict(), "hidden": 128, "phase": "done", "ppo_steps": 7, "dagger": [{}, {}]}, tmp_path / "state.pt")
-        summary = rllib.load_train_v2_state(algo, tmp_path / "state.pt")
+        summary = rllib.load_dagger_state(algo, tmp_path / "state.pt")
         probe, _ = rllib.probe_observations("sp", [COND], seed=2, n_steps=20, layout_version="v2")
         with torch.no_grad():
             want = net.actor(torch.as_tensor(probe)).numpy()
@@ -308,10 +308,10 @@ def test_the_v2_learner_discounts_each_transition_by_its_own_seconds_and_starts_
 
 # Two PPO iterations of 512 decisions each, on the v2 envs (self-play at a 1 s check).
 @pytest.mark.parametrize("mode,period", [("hs", None), ("sp", 1.0)])
-def test_train_v2_with_the_rllib_backend_exports_a_v2_model(local_ray, tmp_path, mode, period):
+def test_the_rllib_command_on_the_v2_layout_exports_a_v2_model(local_ray, tmp_path, mode, period):
     out = tmp_path / mode
-    card = train_cli.main([
-        "--backend", "rllib", "--layout", "v2", "--num-env-runners", "2", "--mode", mode, "--out", str(out), "--seed", "5",
+    card = train_main([
+        "rllib", "--layout", "v2", "--num-env-runners", "2", "--mode", mode, "--out", str(out), "--seed", "5",
         "--steps", "1024", "--envs", "2", "--n-steps", "256", "--batch-size", "256", "--epochs", "1",
         "--conditions", COND, "--time-limit", "60", *(["--decision-period", str(period)] if period else []),
     ])
@@ -340,11 +340,11 @@ def test_train_v2_with_the_rllib_backend_exports_a_v2_model(local_ray, tmp_path,
 
 
 def test_an_ensemble_run_is_refused_as_rllib_init_with_a_message(tmp_path):
-    """A train_v2 run started from an ensemble has an ensemble actor; RLlib's module is one
+    """A dagger run started from an ensemble has an ensemble actor; RLlib's module is one
     MLP: refused before Ray starts, and nothing is written."""
     torch = pytest.importorskip("torch")
     torch.save({"net": {}, "hidden": 16, "layers": 1, "members": [(16, 1), (16, 1)], "phase": "done"}, tmp_path / "state.pt")
     with pytest.raises(SystemExit, match="ensemble of 2 MLPs"):
-        train_cli.main(["--backend", "rllib", "--layout", "v2", "--mode", "hs", "--out", str(tmp_path / "out"),
+        rllib.main(["--layout", "v2", "--mode", "hs", "--out", str(tmp_path / "out"),
                         "--init", str(tmp_path / "state.pt"), "--steps", "256", "--conditions", COND])
     assert not (tmp_path / "out").exists()

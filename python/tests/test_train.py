@@ -1,4 +1,5 @@
-"""A training smoke run: a few thousand PPO steps, exported to ONNX and reloaded."""
+"""A training smoke run through the entry point (`python -m corral.train ppo-v1`): a few
+thousand PPO steps, exported to ONNX and reloaded."""
 
 import json
 
@@ -7,14 +8,15 @@ import onnxruntime as ort
 import pytest
 
 import corral
-from corral import evaluate, train
+from corral import evaluate
+from corral.train.__main__ import main as train_main
 
 # Training smoke runs: left out by `scripts/test --quick`.
 pytestmark = pytest.mark.slow
 
 
 def test_training_exports_a_model_that_onnxruntime_and_tract_run(tmp_path):
-    card = train.main(["--mode", "sp", "--steps", "4096", "--envs", "4", "--n-steps", "128", "--out", str(tmp_path),
+    card = train_main(["ppo-v1", "--mode", "sp", "--steps", "4096", "--envs", "4", "--n-steps", "128", "--out", str(tmp_path),
                        "--bc-samples", "2000", "--bc-epochs", "2", "--checkpoint-every", "2048", "--time-limit", "20"])
     model = tmp_path / "sp-drl.onnx"
     on_disk = json.loads((tmp_path / "sp-drl.card.json").read_text())

@@ -1,7 +1,7 @@
 """The Rust `VecEnv` as a stable-baselines3 `VecEnv` (needs the `[train]` extra).
 
-Kept out of `corral.envs` so that the Gymnasium and PettingZoo environments import without
-stable-baselines3 or torch; `corral.envs.Sb3VecEnv` still resolves here, lazily.
+Training's, not `corral.envs`': the Gymnasium and PettingZoo environments import without
+stable-baselines3 or torch, and `corral.envs` imports nothing of `corral.train`.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv as _Sb3VecEnv
 
-from ._corral import N_ACTIONS, VecEnv
-from .envs import action_space, observation_space
+from .._corral import N_ACTIONS, VecEnv
+from ..envs import action_space, observation_space
 
 
 class Sb3VecEnv(_Sb3VecEnv):

@@ -1,6 +1,6 @@
 """Set how often a `corral-obs-v2` model's periodic "keep or switch" check comes.
 
-    python -m corral.retime models/hs-drl.onnx --decision-period 1.0 [--out OTHER.onnx]
+    python -m corral.train retime models/hs-drl.onnx --decision-period 1.0 [--out OTHER.onnx]
 
 A v2 model decides at events: when its herder has no target, when a contained TA
 escapes, and at a periodic check (2 s unless its card says otherwise,
@@ -22,8 +22,8 @@ import json
 import shutil
 from pathlib import Path
 
-from ._corral import LAYOUT_VERSION_V2, check_decision_period
-from .export import card_path, decision_period
+from .._corral import LAYOUT_VERSION_V2, check_decision_period
+from ..export import card_path, decision_period
 
 
 def retime(model: Path, period_s: float, out: Path | None = None) -> dict:
@@ -52,7 +52,7 @@ def retime(model: Path, period_s: float, out: Path | None = None) -> dict:
         "from_s": before,
         "to_s": float(period_s),
         "date": datetime.datetime.now(datetime.timezone.utc).date().isoformat(),
-        "tool": "python -m corral.retime (the network unchanged)",
+        "tool": "python -m corral.train retime (the network unchanged)",
     })
     card["evaluation"] = {}
     if out != model:
@@ -62,7 +62,7 @@ def retime(model: Path, period_s: float, out: Path | None = None) -> dict:
 
 
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(prog="python -m corral.retime", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="python -m corral.train retime", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("model", type=Path, help="a corral-obs-v2 .onnx model with its card beside it")
     ap.add_argument("--decision-period", type=float, required=True, help="seconds between periodic checks (0.25 to 30)")
     ap.add_argument("--out", type=Path, default=None, help="write a copy here instead of changing the model in place")

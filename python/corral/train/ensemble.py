@@ -1,10 +1,10 @@
-"""One model from several `corral.train_v2` candidates: their actors side by side, the
+"""One model from several `dagger` candidates: their actors side by side, the
 logits averaged (a product of experts under the mask, which the server applies outside
 the network as for any model).
 
-    python -m corral.ensemble --mode hs --out runs/ens/hs-drl.onnx \\
+    python -m corral.train ensemble --mode hs --out runs/ens/hs-drl.onnx \\
         runs/a/candidates/hs-drl-ppo204800.onnx runs/b/candidates/hs-drl-ppo303104.onnx ...
-    python -m corral.ensemble --mode hs --out runs/ens16/hs-drl.onnx --selection runs/selection.csv --top 16
+    python -m corral.train ensemble --mode hs --out runs/ens16/hs-drl.onnx --selection runs/selection.csv --top 16
 
 Each member is named by its candidate file; its weights come from its run's `state.pt`
 (the candidate of that label); a model outside a run (a shipped or distilled plain MLP,
@@ -14,7 +14,7 @@ lists every member (file, run, label and the sha256 of its own ONNX) and the tra
 records of their runs.
 
 `--validation random:N:SEED` also plays the ensemble, each member alone and SCA + SCA on
-one fresh set of starts (`train_v2.validate`: beside SCA in each slot for hs, beside
+one fresh set of starts (`runs.validate`: beside SCA in each slot for hs, beside
 itself for sp) and writes the figures into the card. The evaluation file is never that
 set.
 """
@@ -33,144 +33,10 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from ._corral import N_ACTIONS, OBS_DIM_V2, check_decision_period, run_trials
-from .export import card_path
-from .train_v2 import Net, build_net, card_period, export, mlp_from_onnx, score, state_period, validate, verify
-
-
-class Ensemble(nn.Module):
-    """Observation -> the mean of the members' logits. Members of one shape (tanh MLPs of
-    the same depth and width, `train_v2.Net`'s actor) are stacked and run as one batched
-    matrix product per layer, so the graph has a few nodes whatever the number of members."""
-
-    def __init__(self, actors: list[nn.Sequential]):
-        super().__init__()
-        if not actors:
-            raise ValueError("an ensemble needs at least one member")
-        groups: dict[tuple, list[nn.Sequential]] = {}
-        for a in actors:
-            lin = [m for m in a if isinstance(m, nn.Linear)]
-            if not all(isinstance(m, (nn.Linear, nn.Tanh)) for m in a) or len(lin) * 2 - 1 != len(a):
-                raise ValueError("a member is not a tanh MLP (Linear, Tanh, ..., Linear)")
-            groups.setdefault(tuple(m.weight.shape for m in lin), []).append(a)
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        self.shape: list[tuple[int, int]] = []  # (members, layers) per group
-        for members in groups.values():
-            lins = [[m for m in a if isinstance(m, nn.Linear)] for a in members]
-            for k in range(len(lins[0])):
-                self.weights.append(nn.Parameter(torch.stack([ls[k].weight.detach().T for ls in lins]), requires_grad=False))
-                self.biases.append(nn.Parameter(torch.stack([ls[k].bias.detach()[None, :] for ls in lins]), requires_grad=False))
-            self.shape.append((len(members), len(lins[0])))
-
-    @classmethod
-    def shaped(cls, members: list[tuple[int, int]]) -> "Ensemble":
-        """An ensemble of fresh members of these (hidden, layers), to load a state into."""
-        return cls([Net(h, k).actor for h, k in members])
-
-    def member_shapes(self) -> list[tuple[int, int]]:
-        """(hidden, layers) of every member, in the order `actors` gives them."""
-        out = []
-        i = 0
-        for g, layers in self.shape:
-            out += [(int(self.weights[i].shape[2]), layers - 1)] * g
-            i += layers
-        return out
-
-    def actors(self) -> list[nn.Sequential]:
-        """The members as separate tanh MLPs (copies of the current weights), grouped by
-        shape as the ensemble holds them: `Ensemble(e.actors())` computes what `e` does."""
-        out = []
-        i = 0
-        for g, layers in self.shape:
-            for j in range(g):
-                mods: list[nn.Module] = []
-                for k in range(layers):
-                    w = self.weights[i + k][j].detach().T
-                    lin = nn.Linear(w.shape[1], w.shape[0])
-                    with torch.no_grad():
-                        lin.weight.copy_(w)
-                        lin.bias.copy_(self.biases[i + k][j, 0].detach())
-                    mods += [lin] if k == layers - 1 else [lin, nn.Tanh()]
-                out.append(nn.Sequential(*mods))
-            i += layers
-        return out
-
-    def member_logits(self, obs: torch.Tensor) -> torch.Tensor:
-        """Every member's logits, (members, batch, actions), in the order `actors` gives."""
-        outs = []
-        i = 0
-        for g, layers in self.shape:
-            x = obs[None].expand(g, -1, -1)
-            for k in range(layers):
-                x = torch.matmul(x, self.weights[i + k]) + self.biases[i + k]
-                if k < layers - 1:
-                    x = torch.tanh(x)
-            i += layers
-            outs.append(x)
-        return torch.cat(outs, 0)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.member_logits(obs).mean(0)
-
-
-def is_ensemble_model(path: Path) -> bool:
-    """Whether model `path` is an ensemble as this tool exports it (a fine-tune of one by
-    `train_v2 --init` too): its layers are matrix products with stacked (3-D) weights."""
-    import onnx
-
-    g = onnx.load(str(path)).graph
-    stacked = {i.name for i in g.initializer if len(i.dims) == 3}
-    return any(n.op_type == "MatMul" and any(x in stacked for x in n.input) for n in g.node)
-
-
-def ensemble_from_onnx(path: Path) -> Ensemble:
-    """An ensemble model (this tool's export, or a `train_v2 --init` fine-tune of one; its
-    card beside it) rebuilt from its own file: the stacked weight and bias of every layer
-    of every group of members, in graph order. The rebuilt module is checked against
-    onnxruntime on random observations; anything else is refused."""
-    import onnx
-    import onnxruntime as ort
-    from onnx import numpy_helper
-
-    m = onnx.load(str(path))
-    init = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
-    weights, biases = [], []
-    for node in m.graph.node:
-        stacked = [init[x] for x in node.input if x in init and init[x].ndim == 3]
-        if node.op_type == "MatMul" and len(stacked) == 1:
-            weights.append(stacked[0])
-        elif node.op_type == "Add" and len(stacked) == 1:
-            biases.append(stacked[0])
-    if not weights or len(weights) != len(biases):
-        raise SystemExit(f"{path}: not a corral.ensemble model (no stacked layers found)")
-    # Groups: a layer whose input width is the observation's starts one.
-    members: list[tuple[int, int]] = []
-    k = 0
-    while k < len(weights):
-        if weights[k].shape[1] != OBS_DIM_V2:
-            raise SystemExit(f"{path}: not a corral.ensemble model (a group starts {weights[k].shape[1]} wide)")
-        j = k
-        while j < len(weights) and not (weights[j].shape[2] == N_ACTIONS and (j + 1 == len(weights) or weights[j + 1].shape[1] == OBS_DIM_V2)):
-            j += 1
-        if j == len(weights):
-            raise SystemExit(f"{path}: not a corral.ensemble model (a group without its output layer)")
-        members += [(int(weights[k].shape[2]) if j > k else N_ACTIONS, j - k)] * weights[k].shape[0]
-        k = j + 1
-    ens = Ensemble.shaped(members)
-    with torch.no_grad():
-        for p, a in zip(ens.weights, weights):
-            p.copy_(torch.from_numpy(a.copy()))
-        for p, a in zip(ens.biases, biases):
-            p.copy_(torch.from_numpy(a.copy()))
-    ens.eval()
-    probe = np.random.default_rng(0).normal(0, 0.7, size=(64, OBS_DIM_V2)).astype(np.float32)
-    ref = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(["logits"], {"obs": probe})[0]
-    with torch.no_grad():
-        got = ens(torch.from_numpy(probe)).numpy()
-    if not np.allclose(got, ref, atol=1e-4):
-        raise SystemExit(f"{path}: rebuilt ensemble differs from the file (max logit difference {np.abs(got - ref).max():.2g})")
-    return ens
+from .._corral import N_ACTIONS, OBS_DIM_V2, check_decision_period, run_trials
+from ..export import card_path
+from .nets import Ensemble, build_net, card_period, ensemble_from_onnx, export, is_ensemble_model, mlp_from_onnx, verify
+from .runs import score, state_period, validate
 
 
 #: What the server allows a model's decision at load, p99 (`MAX_DECISION_US` in
@@ -183,7 +49,7 @@ def decision_times(path: Path, n: int = 500, seed: int = 0) -> dict:
     machine, now; the server times the model again when it loads it)."""
     import time
 
-    from ._corral import OnnxPolicy
+    from .._corral import OnnxPolicy
 
     m = OnnxPolicy(str(path))
     obs = np.random.default_rng(seed).normal(0, 0.5, size=(n, OBS_DIM_V2)).astype(np.float32)
@@ -210,7 +76,7 @@ def member(path: Path) -> tuple[nn.Module, dict]:
     beside it), from the file itself; and what the card records of it."""
     if path.parent.name != "candidates":
         if not card_path(path).exists():
-            raise SystemExit(f"{path}: not a train_v2 candidate (expected RUN/candidates/NAME-LABEL.onnx) nor a model with its card")
+            raise SystemExit(f"{path}: not a dagger candidate (expected RUN/candidates/NAME-LABEL.onnx) nor a model with its card")
         card = json.loads(card_path(path).read_text())
         if is_ensemble_model(path):
             ens = ensemble_from_onnx(path)
@@ -262,10 +128,10 @@ def sca_baseline(mode: str, conditions: str, time_limit_s: float) -> dict:
 
 
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("members", nargs="*", type=Path, help="train_v2 candidate files (RUN/candidates/NAME-LABEL.onnx) or plain-MLP models with their cards")
-    ap.add_argument("--top", type=int, default=None, help="with --selection: the K leading candidates of a select_runs CSV")
-    ap.add_argument("--selection", type=Path, default=None, help="a `corral.select_runs --out` CSV (ranked best first)")
+    ap = argparse.ArgumentParser(prog="python -m corral.train ensemble", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("members", nargs="*", type=Path, help="dagger candidate files (RUN/candidates/NAME-LABEL.onnx) or plain-MLP models with their cards")
+    ap.add_argument("--top", type=int, default=None, help="with --selection: the K leading candidates of a `corral.train select` CSV")
+    ap.add_argument("--selection", type=Path, default=None, help="a `corral.train select --out` CSV (ranked best first)")
     ap.add_argument("--mode", choices=["hs", "sp"], required=True)
     ap.add_argument("--out", type=Path, required=True, help="the .onnx to write (its card goes beside it)")
     ap.add_argument("--name", default=None, help="model name (default: hs-drl / sp-drl)")
@@ -324,16 +190,16 @@ def main(argv=None) -> dict:
             t = json.loads(card_file.read_text()).get("training", {})
             runs[i["run"]] = {k: t[k] for k in ("algorithm", "seed", "dagger", "ppo_steps", "wall_time_s", "teacher", "teacher_plan", "dagger_loss") if k in t}
     training = {
-        "algorithm": "ensemble of train_v2 candidates (mean of logits)",
+        "algorithm": "ensemble of dagger candidates (mean of logits)",
         "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[args.mode],
         "policy": f"{len(mlps)} MLPs (" + ", ".join(sorted({f"{k}x{h}" for h, k in ens.member_shapes()})) + " tanh), logits averaged",
-        "tool": "python -m corral.ensemble",
+        "tool": "python -m corral.train ensemble",
         "members": list(infos),
         **({"from_selection": {"csv": str(args.selection), "top": args.top}} if args.selection is not None else {}),
         "runs": runs,
     }
 
-    holder = SimpleNamespace(actor=ens)  # train_v2.export and verify take a net with `.actor`
+    holder = SimpleNamespace(actor=ens)  # nets.export and verify take a net with `.actor`
     card = export(holder, args.out, name, args.mode, training, decision_period_s=period)
     rng = np.random.default_rng(0)
     probe = rng.normal(0, 0.5, size=(512, OBS_DIM_V2)).astype(np.float32)

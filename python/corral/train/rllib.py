@@ -1,8 +1,8 @@
 """Training on Ray RLlib (the `[rllib]` extra, with `[train]`): the same environment, PPO
 with the action mask, env runners on one machine or across a Ray cluster.
 
-    python -m corral.train --backend rllib --layout v2 --mode sp --num-env-runners 4 --steps 2000000 --out runs/sp-rllib
-    python -m corral.train --backend rllib --mode sp ...     # the v1 problem (a decision every 0.25 s)
+    python -m corral.train rllib --layout v2 --mode sp --num-env-runners 4 --steps 2000000 --out runs/sp-rllib
+    python -m corral.train rllib --mode sp ...     # the v1 problem (a decision every 0.25 s)
 
 - `HerdingMultiAgentEnv`: an RLlib `MultiAgentEnv` over the PettingZoo env (`sp`: both
   herders, one shared policy) or the Gymnasium env (`hs`: one learned herder beside SCA)
@@ -15,7 +15,7 @@ with the action mask, env runners on one machine or across a Ray cluster.
   modules expect.
 - `PerSecondGAE` / `PerSecondPPOTorchLearner` (v2): RLlib's GAE with the discount of each
   transition `gamma ** dt_s` (gamma per simulated second, dt_s from the episode's infos),
-  as `corral.train_v2` does; lambda stays per decision.
+  as `dagger` does; lambda stays per decision.
 - `MaskedPPOTorchRLModule`: RLlib's default PPO module (MLP actor and critic) on
   `observations`, with the masked actions' logits set to the float minimum, for sampling
   and in the loss; the value function ignores the mask.
@@ -31,6 +31,7 @@ instance with one CPU per env runner plus one for the learner (docs/training.md,
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -62,9 +63,11 @@ from ray.rllib.utils.postprocessing.zero_padding import unpad_data_if_necessary
 from ray.rllib.utils.torch_utils import FLOAT_MIN
 from tqdm import tqdm
 
-from . import export as onnx_export
-from ._corral import DECISION_PERIOD_S, LAYOUT_VERSION_V2, OBS_DIM, OBS_DIM_V2, check_decision_period, layout
-from .envs import EventHerdingEnv, EventHerdingParallelEnv, HerdingEnv, HerdingParallelEnv
+from .. import export as onnx_export
+from .._corral import DECISION_PERIOD_S, LAYOUT_VERSION_V2, OBS_DIM, OBS_DIM_V2, check_decision_period, layout
+from ..envs import EventHerdingEnv, EventHerdingParallelEnv, HerdingEnv, HerdingParallelEnv
+from .options import ppo_options
+from .runs import chosen_weights, state_period
 
 #: The one policy every learned herder of a world maps to (self-play shares it).
 POLICY_ID = "herder"
@@ -249,7 +252,7 @@ def per_second_value_targets(values, rewards, terminateds, truncateds, discounts
     bootstrap, a terminal or truncated step stops the recursion) with a discount per
     timestep, `discounts[t] = gamma ** dt_s[t]`, instead of one gamma:
     delta_t = r_t + g_t V(s_t+1) - V(s_t), A_t = delta_t + g_t lambda A_t+1 (as
-    `corral.train_v2.advantages`). Returns the value targets A + V."""
+    `dagger.advantages`). Returns the value targets A + V."""
     non_terminal = 1.0 - terminateds
     propagate = non_terminal * (1.0 - truncateds)
     next_values = np.append(values[1:], 0.0)
@@ -348,7 +351,7 @@ def model_config(hidden=(128, 128)) -> dict:
 
 
 def default_gamma(layout: str) -> float:
-    """v1: 0.995 per 0.25 s step (the SB3 path's); v2: 0.99 per simulated second (train_v2's)."""
+    """v1: 0.995 per 0.25 s step (the SB3 path's); v2: 0.99 per simulated second (dagger's)."""
     return 0.99 if layout == "v2" else 0.995
 
 
@@ -454,7 +457,7 @@ def export_onnx(algo_or_module, path: Path, name: str, mode: str, training: dict
                 decision_period_s: float = DECISION_PERIOD_S) -> dict:
     """The actor to ONNX in the server's format (`corral.export`: obs -> logits, opset 18,
     dynamic batch) with its card (the observation layout `layout_version`'s; v2: with the
-    keep-or-switch period it was trained at, as train_v2 writes it); returns the card."""
+    keep-or-switch period it was trained at, as dagger writes it); returns the card."""
     module = module_of(algo_or_module) if hasattr(algo_or_module, "get_module") else algo_or_module
     if layout_version == "v2":
         observation = {**layout(LAYOUT_VERSION_V2), "decision_period_s": float(decision_period_s)}
@@ -474,7 +477,7 @@ def probe_observations(mode: str, conditions, seed: int, n_steps: int = 200, lay
     """Observations (and masks) the policy meets (SCA-driven rollouts of the env of
     `layout_version`; v2: the deciding rows only), plus random ones with every action
     allowed, for the export check."""
-    from ._corral import EventVecEnv, VecEnv
+    from .._corral import EventVecEnv, VecEnv
 
     if layout_version == "v2":
         env = EventVecEnv(mode, 4, list(conditions), seed=seed, decision_period_s=decision_period_s)
@@ -499,8 +502,8 @@ def probe_observations(mode: str, conditions, seed: int, n_steps: int = 200, lay
     return np.concatenate(xs), np.concatenate(ms)
 
 
-def train_v2_layers(layers: int = 2) -> dict[str, str]:
-    """RLlib's module names for a `train_v2.Net` of `layers` hidden layers: encoder
+def dagger_layers(layers: int = 2) -> dict[str, str]:
+    """RLlib's module names for a `nets.Net` of `layers` hidden layers: encoder
     layers 0, 2, ... and the heads (`Net`'s Linear layers sit at 0, 2, ..., 2 * layers)."""
     out = {}
     for side, enc, head in (("actor", "actor_encoder", "pi"), ("critic", "critic_encoder", "vf")):
@@ -509,19 +512,17 @@ def train_v2_layers(layers: int = 2) -> dict[str, str]:
     return out
 
 
-def load_train_v2_state(algo, path, state: dict | None = None) -> dict:
-    """Starts the `herder` module from a `corral.train_v2` run's weights (`DIR/state.pt`:
+def load_dagger_state(algo, path, state: dict | None = None) -> dict:
+    """Starts the `herder` module from a `dagger` run's weights (`DIR/state.pt`:
     its actor and critic, the same layers x hidden tanh MLPs), on the learner and every env
     runner, so RLlib can scale out the PPO fine-tuning of a distilled policy: the checkpoint
-    the run's selection chose (`train_v2.chosen_weights`, as `train_v2 --init`), or its last
+    the run's selection chose (`runs.chosen_weights`, as `dagger --init`), or its last
     weights when it holds no candidates. `state`: the file's contents, where the caller has
     read it already (it holds the run's DAgger data: it can be large). Returns a summary for
     the card."""
-    from .train_v2 import chosen_weights
-
     st = torch.load(path, weights_only=False, map_location="cpu") if state is None else state
     label, net = chosen_weights(st)
-    names = train_v2_layers(int(st.get("layers", 2)))
+    names = dagger_layers(int(st.get("layers", 2)))
     weights = {f"{k}.{p}": net[f"{v}.{p}"].clone() for k, v in names.items() for p in ("weight", "bias")}
 
     def load(module):
@@ -576,16 +577,14 @@ def _row(result: dict, mode: str, start: float) -> dict:
 
 
 def train(args) -> dict:
-    """`python -m corral.train --backend rllib ...`: PPO on RLlib, then the ONNX export and
-    its check; returns the card. `args` is `corral.train`'s parsed command line."""
+    """`python -m corral.train rllib ...`: PPO on RLlib, then the ONNX export and its
+    check; returns the card. `args` is `main`'s parsed command line."""
     mode = args.mode
     lay = getattr(args, "layout", "v1")
     v2 = lay == "v2"
-    if getattr(args, "bc_samples", 0):
-        raise SystemExit("--bc-samples (behaviour-cloning warm start) is the SB3 backend's; not with --backend rllib")
     init = getattr(args, "init", None)
     if init is not None and not v2:
-        raise SystemExit("--init (a corral.train_v2 state.pt) needs --layout v2")
+        raise SystemExit("--init (a dagger run's state.pt) needs --layout v2")
     torch.set_num_threads(getattr(args, "threads", 1))
     gamma = default_gamma(lay) if getattr(args, "gamma", None) is None else args.gamma
     entropy = (0.0 if v2 else 0.01) if getattr(args, "ent_coef", None) is None else args.ent_coef
@@ -593,11 +592,9 @@ def train(args) -> dict:
     period = getattr(args, "decision_period", None)
     src = None
     if init is not None:
-        from .train_v2 import state_period
-
         src = torch.load(init, weights_only=False, map_location="cpu")
         if src.get("members"):
-            raise SystemExit(f"--init {init}: its actor is an ensemble of {len(src['members'])} MLPs (train_v2 --init an ensemble); "
+            raise SystemExit(f"--init {init}: its actor is an ensemble of {len(src['members'])} MLPs (dagger --init an ensemble); "
                              "RLlib's module is one MLP: name a plain-MLP run's state.pt")
         hidden, layers = int(src.get("hidden", 128)), int(src.get("layers", 2))
         # The start's own period unless told (a run before the setting: 2 s).
@@ -636,7 +633,7 @@ def train(args) -> dict:
         decision_period_s=period,
     )
     algo = config.build_algo()
-    warm_start = load_train_v2_state(algo, init, src) if init is not None else None
+    warm_start = load_dagger_state(algo, init, src) if init is not None else None
     rows: list[dict] = []
     start = time.time()
     try:
@@ -767,101 +764,23 @@ def measure_rllib_training(mode: str, num_env_runners: int, envs_per_runner: int
             "agent_steps_per_s": round((last - first) / wall), "seconds": round(wall, 1)}
 
 
-def measure_sb3_training(mode: str, worlds: int, seconds: float, seed: int = 0, n_steps: int = 256) -> dict:
-    """Agent steps/s of the SB3 path's training (`corral.train`'s MaskablePPO, the same
-    network and batch: n_steps x worlds per rollout, minibatches of 512, 5 epochs), one
-    process, one torch thread, over whole rollouts for about `seconds` after a warm-up one."""
-    from sb3_contrib import MaskablePPO
-
-    from .sb3 import Sb3VecEnv
-
-    torch.set_num_threads(1)
-    env = Sb3VecEnv(mode, worlds, ["A", "B", "C"], seed=seed)
-    model = MaskablePPO("MlpPolicy", env, n_steps=n_steps, batch_size=512, n_epochs=5, gamma=0.995, ent_coef=0.01, seed=seed, device="cpu",
-                        policy_kwargs=dict(net_arch=dict(pi=[128, 128], vf=[128, 128])), verbose=0)
-    rollout = n_steps * env.num_envs
-    model.learn(total_timesteps=rollout)
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        model.learn(total_timesteps=rollout, reset_num_timesteps=False)
-        steps += rollout
-    wall = time.perf_counter() - start
-    return {"backend": "sb3", "what": "PPO training", "mode": mode, "worlds": worlds, "train_batch_world_steps": n_steps * worlds, "agent_steps_per_s": round(steps / wall), "seconds": round(wall, 1)}
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(prog="python -m corral.train rllib", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--layout", choices=["v1", "v2"], default="v1",
+                    help="v1: a decision every 0.25 s (corral-obs-v1); v2: decisions at events (corral-obs-v2, the shipped models' problem)")
+    ppo_options(ap, gamma_help="discount: per 0.25 s step for v1 (default 0.995), per simulated second for v2 (default 0.99)",
+                ent_help="entropy bonus (default 0.01; v2: 0)")
+    ap.add_argument("--num-env-runners", type=int, default=2, help="Ray env runners (processes, on any node of the cluster)")
+    ap.add_argument("--init", type=Path, default=None,
+                    help="--layout v2: start from a `corral.train dagger` run's weights (DIR/state.pt: DAgger/PPO actor and critic)")
+    ap.add_argument("--decision-period", type=float, default=None,
+                    help="--layout v2: the keep-or-switch check between events, s (0.25-30; default 2, "
+                         "or the --init run's), written on the card as observation.decision_period_s")
+    args = ap.parse_args(argv)
+    if args.decision_period is not None and args.layout != "v2":
+        ap.error("--decision-period is for --layout v2 (decisions at events); v1 decides every 0.25 s")
+    return train(args)
 
 
-def measure_train_v2_training(mode: str, worlds: int, seconds: float, seed: int = 0, rollout: int = 8192, minibatch: int = 2048, epochs: int = 4) -> dict:
-    """Agent decisions/s of `corral.train_v2`'s own PPO (its `rollout`, `advantages` with
-    `gamma ** dt_s` and `ppo_update`, the 2x128 tanh actor and critic, one process, one
-    torch thread) on `worlds` worlds of the event env, over whole updates for about
-    `seconds` after a warm-up one."""
-    from argparse import Namespace
-
-    from . import train_v2
-    from ._corral import EventVecEnv
-
-    torch.set_num_threads(1)
-    torch.manual_seed(seed)
-    env = EventVecEnv(mode, worlds, ["A", "B", "C"], seed=seed)
-    net = train_v2.Net(128)
-    opt_actor = torch.optim.Adam(net.actor.parameters(), lr=3e-4)
-    opt_critic = torch.optim.Adam(net.critic.parameters(), lr=3e-4)
-    args = Namespace(ppo_epochs=epochs, minibatch=minibatch, clip=0.2)
-    rng = np.random.default_rng(seed)
-    state: dict = {}
-
-    def update() -> int:
-        b = train_v2.rollout(env, net, rollout, rng, state)
-        adv, ret = train_v2.advantages(b, 0.99, 0.95)
-        train_v2.ppo_update(net, opt_actor, opt_critic, b, adv, ret, args, actor_on=True, seed=seed)
-        return len(b["obs"])
-
-    update()
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        steps += update()
-    wall = time.perf_counter() - start
-    return {"backend": "train_v2", "what": "PPO training", "mode": mode, "layout": "v2", "worlds": worlds, "rollout_decisions": rollout,
-            "minibatch": minibatch, "epochs": epochs, "agent_steps_per_s": round(steps / wall), "seconds": round(wall, 1)}
-
-
-def compare_throughput(mode: str, num_env_runners: int, envs_per_runner: int, seconds: float, worlds: int, seed: int = 0, layout: str = "v1") -> dict:
-    """`python -m corral.throughput --backend rllib`: in one run, on one machine, the SB3
-    path (the bare vectorised env with random allowed actions, and MaskablePPO training)
-    against RLlib with `num_env_runners` env runners (their sampling with the PPO module
-    choosing, and PPO training); ratios RLlib / SB3. `layout` v2: the event env
-    (`corral.throughput.measure_v2`) and `corral.train_v2`'s own PPO in place of SB3's,
-    against RLlib PPO on the v2 envs with the per-second GAE, with train_v2's batch
-    (8,192 decisions, minibatches of 2,048, 4 epochs); counted in agent decisions."""
-    from .throughput import measure, measure_v2
-
-    v2 = layout == "v2"
-    bar = tqdm(total=4, desc="throughput (v2)" if v2 else "throughput", unit="measurement")
-    env = measure_v2(mode, worlds, seconds, seed) if v2 else measure(mode, worlds, seconds, seed)
-    bar.update()
-    own = measure_train_v2_training(mode, worlds, seconds, seed) if v2 else measure_sb3_training(mode, worlds, seconds, seed)
-    bar.update()
-    # The same batch: train_v2's rollout, minibatch and epochs (v2); SB3's rollout of n_steps
-    # per agent row, n_steps world steps of every world (v1).
-    batch = dict(train_batch=own["rollout_decisions"], layout="v2", minibatch=own["minibatch"], epochs=own["epochs"]) if v2 \
-        else dict(train_batch=own["train_batch_world_steps"])
-    started = init_ray(num_cpus=num_env_runners + 1)
-    try:
-        sample = measure_throughput(mode, num_env_runners, envs_per_runner, seconds, seed, **({"layout": "v2"} if v2 else {}))
-        bar.update()
-        ppo = measure_rllib_training(mode, num_env_runners, envs_per_runner, seconds, seed, **batch)
-        bar.update()
-    finally:
-        bar.close()
-        if started:
-            ray.shutdown()
-    return {
-        "mode": mode,
-        **({"layout": "v2"} if v2 else {}),
-        "cpus": os.cpu_count(),
-        ("event_env" if v2 else "sb3_env"): env,
-        ("train_v2_training" if v2 else "sb3_training"): own,
-        "rllib_sampling": sample,
-        "rllib_training": ppo,
-        "ratio_sampling_vs_env": round(sample["agent_steps_per_s"] / env["decisions_per_s" if v2 else "steps_per_s"], 4),
-        "ratio_training": round(ppo["agent_steps_per_s"] / own["agent_steps_per_s"], 3),
-    }
+if __name__ == "__main__":
+    main()

@@ -1,6 +1,6 @@
 """How much `plan`'s choices depend on seeing the exact future.
 
-    python -m corral.teacher_noise --variants '[{"rollout_noise": 0.005}, {"rollout_noise": 0.02}]' --decisions 1500
+    python -m corral.train teacher-noise --variants '[{"rollout_noise": 0.005}, {"rollout_noise": 0.02}]' --decisions 1500
 
 Steps one event environment (HS, beside SCA) with the exact `plan` as the teacher and, on
 the same seed and the same actions, one more environment per variant whose `plan` rolls
@@ -20,8 +20,8 @@ import json
 import numpy as np
 from tqdm import tqdm
 
-from ._corral import EventVecEnv
-from .train_v2 import regret_table
+from .._corral import EventVecEnv
+from .dagger import regret_table
 
 
 def measure(variants: list[dict], decisions: int = 1500, worlds: int = 8, conditions: str = "random:50000:77", seed: int = 77) -> list[dict]:
@@ -63,7 +63,7 @@ def measure(variants: list[dict], decisions: int = 1500, worlds: int = 8, condit
 
 
 def main(argv=None) -> list[dict]:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="python -m corral.train teacher-noise", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--variants", default='[{"rollout_noise": 0.005}, {"rollout_noise": 0.02}, {"rollout_noise": 0.1}]',
                     help="JSON list of PlanParams overrides, each compared with the exact plan")
     ap.add_argument("--decisions", type=int, default=1500)

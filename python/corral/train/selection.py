@@ -1,8 +1,8 @@
-"""Choose one model among several `corral.train_v2` runs, on starts none of them saw.
+"""Choose one model among several `dagger` runs, on starts none of them saw.
 
-    python -m corral.select_runs --mode hs --validation random:240:7001 runs/a runs/b models/hs-drl.onnx
+    python -m corral.train select --mode hs --validation random:240:7001 runs/a runs/b models/hs-drl.onnx
 
-Each run chose its own checkpoint on its own 48 validation starts (`train_v2`'s rule: the
+Each run chose its own checkpoint on its own 48 validation starts (`dagger`'s rule: the
 lowest mean completion time). Comparing runs by those figures compares noisy numbers
 measured on different (or few) starts. This plays every candidate of every run given
 (`DIR/candidates/*.onnx`, or a `.onnx` file itself) on one fresh, larger set of starts,
@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .export import card_path
-from .train_v2 import validate
+from ..export import card_path
+from .runs import validate
 
 CRITERION = "every trial contained, then the lowest mean completion time (timeouts count as the limit), then the lowest median"
 
@@ -42,7 +42,7 @@ def candidates(paths: list[Path]) -> list[Path]:
         if p.is_dir():
             found = sorted((p / "candidates").glob("*.onnx"))
             if not found:
-                raise SystemExit(f"{p}: no candidates/*.onnx (not a corral.train_v2 run?)")
+                raise SystemExit(f"{p}: no candidates/*.onnx (not a dagger run?)")
             out += found
         elif p.suffix == ".onnx" and p.exists():
             out.append(p)
@@ -73,7 +73,7 @@ def actions_check(path: Path, n: int = 512, seed: int = 0) -> dict:
     """onnxruntime and tract take the same masked-argmax actions on random observations."""
     import onnxruntime as ort
 
-    from ._corral import N_ACTIONS, OBS_DIM_V2, OnnxPolicy
+    from .._corral import N_ACTIONS, OBS_DIM_V2, OnnxPolicy
 
     rng = np.random.default_rng(seed)
     obs = rng.normal(scale=0.5, size=(n, OBS_DIM_V2)).astype(np.float32)
@@ -103,7 +103,7 @@ def ship(rows: list[dict], to: Path, validation: str, mode: str) -> dict:
         # The run chose on its own starts; this one was chosen across runs.
         sel["run_chosen"], sel["chosen"] = sel.get("chosen"), card["training"]["candidate"]
     sel["across_runs"] = {
-        "tool": "python -m corral.select_runs",
+        "tool": "python -m corral.train select",
         "validation": validation,
         "mode": mode,
         "criterion": CRITERION,
@@ -120,7 +120,7 @@ def ship(rows: list[dict], to: Path, validation: str, mode: str) -> dict:
 
 
 def main(argv=None) -> list[dict]:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="python -m corral.train select", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("paths", nargs="+", type=Path, help="run directories and/or .onnx files")
     ap.add_argument("--mode", choices=["hs", "sp"], required=True, help="hs: beside SCA in each slot; sp: beside itself")
     ap.add_argument("--validation", required=True, help="random:N:SEED, starts no run trained or chose on")

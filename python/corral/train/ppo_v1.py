@@ -1,6 +1,6 @@
-"""Train a target-selection policy with PPO (SPEC §6) and export it to ONNX.
+"""Train a `corral-obs-v1` target-selection policy with PPO (SPEC §6) and export it to ONNX.
 
-    python -m corral.train --mode hs --steps 2000000 --envs 16 --out runs/hs
+    python -m corral.train ppo-v1 --mode hs --steps 2000000 --envs 16 --out runs/hs
 
 `--mode sp`: self-play, one policy drives both herders of every world (SP-DRL).
 `--mode hs`: one learned herder beside the SCA heuristic AA (HS-DRL).
@@ -11,6 +11,9 @@ to the logits), MLP 2x128 for actor and critic. The reward is the simulator's (S
 TensorBoard logs (`DIR/tb`), checkpoints (`DIR/checkpoints`), the learning curve
 (`DIR/curve.csv`, plotted to `DIR/curve.svg`), the final SB3 model (`DIR/final.zip`) and `DIR/NAME.onnx` with its
 card, checked against onnxruntime and tract before the command returns.
+
+The v1 problem (a decision every 0.25 s); the shipped models are v2 (`corral.train dagger`).
+The same PPO on Ray RLlib, either layout: `corral.train rllib`.
 """
 
 from __future__ import annotations
@@ -28,9 +31,10 @@ from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from tqdm import tqdm
 
-from . import export as onnx_export
-from .plots import learning_curve
-from .envs import Sb3VecEnv
+from .. import export as onnx_export
+from .curves import learning_curve
+from .options import ppo_options
+from .sb3 import Sb3VecEnv
 
 
 class Progress(BaseCallback):
@@ -131,7 +135,7 @@ def select_checkpoint(model: MaskablePPO, out: Path, name: str, args) -> dict:
     runs): each is exported and played deterministically on the validation starts with
     the training partner; the lowest mean completion time (timeouts count as the limit)
     wins."""
-    from .evaluate import evaluate
+    from ..evaluate import evaluate
 
     key = {"hs": "partner_sca", "sp": "partner_self"}[args.mode]
     found = sorted(((int(p.stem.split("_")[-2]), p) for p in (out / "checkpoints").glob(f"{name}_*_steps.zip")), key=lambda c: c[0])
@@ -155,62 +159,15 @@ def select_checkpoint(model: MaskablePPO, out: Path, name: str, args) -> dict:
 
 
 def main(argv=None) -> dict:
-    # `--layout v2`: the issue-16 problem (corral-obs-v2, decisions at events, DAgger of
-    # `plan` + PPO per second): corral.train_v2 takes the remaining options, unless
-    # `--backend rllib` (RLlib PPO on the v2 envs, the options below).
-    pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--layout", choices=["v1", "v2"], default="v1")
-    pre.add_argument("--backend", choices=["sb3", "rllib"], default="sb3")
-    known, rest = pre.parse_known_args(argv)
-    if known.layout == "v2" and known.backend != "rllib":
-        from .train_v2 import main as main_v2
-
-        return main_v2(rest)
-    ap = argparse.ArgumentParser(prog="python -m corral.train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--layout", choices=["v1", "v2"], default="v1",
-                    help="v1: the SB3 MaskablePPO path below (corral-obs-v1); v2: python -m corral.train_v2 (see its --help), "
-                         "or with --backend rllib RLlib PPO on the v2 envs (corral-obs-v2, decisions at events)")
-    ap.add_argument("--mode", choices=["sp", "hs"], required=True)
-    ap.add_argument("--steps", type=int, default=1_000_000, help="environment steps (agent decisions) to train for")
-    ap.add_argument("--envs", type=int, default=16, help="worlds stepped together (self-play has 2 agents per world)")
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--name", default=None, help="model name (default: sp-drl / hs-drl)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--conditions", nargs="+", default=None,
-                    help="where episodes start: random:N[:SEED] (default random:50000:SEED, fresh two-herder starts), C, or paths")
+    ap = argparse.ArgumentParser(prog="python -m corral.train ppo-v1", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ppo_options(ap, gamma_help="discount per 0.25 s step (default 0.995)", ent_help="entropy bonus (default 0.01)")
     ap.add_argument("--validation", default=None,
                     help="conditions the checkpoints are compared on to pick the shipped one (default random:48:SEED+1000; never the evaluation file)")
-    ap.add_argument("--time-limit", type=float, default=300.0, help="episode length, s")
-    ap.add_argument("--n-steps", type=int, default=256, help="PPO rollout length per agent")
-    ap.add_argument("--batch-size", type=int, default=512)
-    ap.add_argument("--epochs", type=int, default=5)
-    ap.add_argument("--lr", type=float, default=3e-4)
-    ap.add_argument("--gamma", type=float, default=None,
-                    help="discount: per 0.25 s step for v1 (default 0.995), per simulated second for v2 with --backend rllib (default 0.99)")
-    ap.add_argument("--ent-coef", type=float, default=None, help="entropy bonus (default 0.01; v2 with --backend rllib: 0)")
     ap.add_argument("--checkpoint-every", type=int, default=250_000, help="environment steps between checkpoints")
-    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     ap.add_argument("--bc-samples", type=int, default=0, help="warm start: behaviour-clone SCA's decisions on this many states before PPO (0 = none)")
     ap.add_argument("--bc-epochs", type=int, default=10)
     ap.add_argument("--critic-warmup", type=int, default=500_000, help="after a warm start: steps that train only the critic")
-    ap.add_argument("--clip-range", type=float, default=0.2)
-    ap.add_argument("--backend", choices=["sb3", "rllib"], default="sb3",
-                    help="sb3: MaskablePPO in this process; rllib: Ray RLlib PPO with env runners (corral.rllib, the [rllib] extra)")
-    ap.add_argument("--num-env-runners", type=int, default=2, help="--backend rllib: Ray env runners (processes, on any node of the cluster)")
-    ap.add_argument("--init", type=Path, default=None,
-                    help="--backend rllib --layout v2: start from a corral.train_v2 run's weights (DIR/state.pt: DAgger/PPO actor and critic)")
-    ap.add_argument("--decision-period", type=float, default=None,
-                    help="--backend rllib --layout v2: the keep-or-switch check between events, s (0.25-30; default 2, "
-                         "or the --init run's), written on the card as observation.decision_period_s")
     args = ap.parse_args(argv)
-    if args.decision_period is not None and (args.backend != "rllib" or args.layout != "v2"):
-        ap.error("--decision-period is for --layout v2 (decisions at events); v1 decides every 0.25 s")
-    if args.backend == "rllib":
-        from .rllib import train as train_rllib
-
-        return train_rllib(args)
-    if args.init is not None:
-        ap.error("--init is for --backend rllib --layout v2")
     args.gamma = 0.995 if args.gamma is None else args.gamma
     args.ent_coef = 0.01 if args.ent_coef is None else args.ent_coef
 

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 import corral
-from corral.train_v2 import REGRET_CAP_S, Net, export, fit_actor, main, regret_table, soft_targets
+from corral.train.dagger import REGRET_CAP_S, fit_actor, main, regret_table, soft_targets
+from corral.train.nets import Net, export
 
 # Training smoke runs: left out by `scripts/test --quick`.
 pytestmark = pytest.mark.slow
@@ -152,7 +153,7 @@ def test_a_runs_dagger_labels_are_written_and_a_later_run_aggregates_them(tmp_pa
     refused(["--dagger-data", str(tmp_path / "nowhere")], "no such file")
     refused(["--dagger-rounds", "0", "--dagger-data", str(tmp_path / "a")], "needs --dagger-rounds 1 or more")
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
-    refused(["--dagger-data", str(tmp_path / "junk.npz")], "not a train_v2 dagger-data.npz")
+    refused(["--dagger-data", str(tmp_path / "junk.npz")], "not a dagger run's dagger-data.npz")
     with np.load(tmp_path / "a" / "dagger-data.npz") as z:
         good = {k: z[k] for k in z.files}
     np.savez(tmp_path / "narrow.npz", **{**good, "obs": good["obs"][:, :10]})
@@ -198,13 +199,13 @@ def test_init_from_a_model_file_starts_from_its_actor_and_its_dagger_rounds_are_
 
 
 def test_init_from_an_ensemble_fine_tunes_its_members_together_and_resumes(tmp_path):
-    """The shipped HS-DRL is an ensemble (corral.ensemble): `--init` it and DAgger rolls in
+    """The shipped HS-DRL is an ensemble (corral.train ensemble): `--init` it and DAgger rolls in
     with the ensemble and fits the mean of its members' logits; the run exports an ensemble
-    of the same members, which resumes, and which corral.ensemble rebuilds from its file."""
+    of the same members, which resumes, and which nets.ensemble_from_onnx rebuilds from its file."""
     import onnxruntime as ort
 
-    from corral.ensemble import ensemble_from_onnx
-    from corral.ensemble import main as ensemble_main
+    from corral.train.ensemble import main as ensemble_main
+    from corral.train.nets import ensemble_from_onnx
     from corral.export import card_path
 
     members = []
@@ -250,7 +251,7 @@ def test_init_from_an_ensemble_fine_tunes_its_members_together_and_resumes(tmp_p
 def test_an_ensembles_members_are_fitted_each_on_its_own_or_jointly():
     """Per member (--ensemble-fit members): every member alone learns the labels; jointly
     (the default) only their mean is fitted (a member may stay wrong where the others carry it)."""
-    from corral.train_v2 import build_net
+    from corral.train.nets import build_net
 
     rng = np.random.default_rng(0)
     n = 1500

@@ -1,5 +1,5 @@
-"""`corral.select_runs`: every candidate of every run played on one fresh set of starts,
-ranked by train_v2's rule (all contained, then the lowest mean)."""
+"""`corral.train select`: every candidate of every run played on one fresh set of starts,
+ranked by dagger's rule (all contained, then the lowest mean)."""
 
 import csv
 import shutil
@@ -7,7 +7,7 @@ import shutil
 import pytest
 
 from conftest import MODELS
-from corral.select_runs import main, rank
+from corral.train.selection import main, rank
 
 
 def test_rank_puts_every_trial_contained_first_then_the_lowest_mean():
@@ -63,7 +63,7 @@ def test_ship_copies_the_chosen_model_with_its_runs_record_and_the_selection(tmp
     cand["training"] = {"candidate": "ppo1"}
     (run / "candidates" / "hs-drl-ppo1.card.json").write_text(json.dumps(cand))
     rec = json.loads((MODELS / "hs-drl.card.json").read_text())
-    # A train_v2 run's record (whatever the shipped model's own record is).
+    # A dagger run's record (whatever the shipped model's own record is).
     rec["training"] = {"algorithm": "DAgger distillation of `plan`, then PPO", "dagger": {"rounds": []}, "selection": {"chosen": "ppo9"}}
     (run / "hs-drl.card.json").write_text(json.dumps(rec))
     to = tmp_path / "models"

@@ -1,12 +1,12 @@
 """Train a `corral-obs-v2` target-selection policy (issue 16): DAgger distillation of the
 planning co-herder `plan`, then PPO fine-tuning with a per-second discount.
 
-    python -m corral.train_v2 --mode hs --out runs/v2-hs            # DAgger + PPO
-    python -m corral.train_v2 --mode sp --out runs/v2-sp
-    python -m corral.train_v2 --mode hs --out runs/v2-scratch --dagger-rounds 0 --critic-warmup 0   # PPO from scratch
-    python -m corral.train_v2 --mode hs --out runs/v2-hs --resume   # go on from DIR/state.pt
+    python -m corral.train dagger --mode hs --out runs/v2-hs            # DAgger + PPO
+    python -m corral.train dagger --mode sp --out runs/v2-sp
+    python -m corral.train dagger --mode hs --out runs/v2-scratch --dagger-rounds 0 --critic-warmup 0   # PPO from scratch
+    python -m corral.train dagger --mode hs --out runs/v2-hs --resume   # go on from DIR/state.pt
 
-(also `python -m corral.train --layout v2 ...`). The environment is `sim::event_env`
+The environment is `sim::event_env`
 (through `corral._corral.EventVecEnv`): a learned herder decides at events only (no
 target, an escape, the periodic "keep or switch" check: every 2 s, or `--decision-period`), each step reports the simulated
 seconds it covered (`dt_s`), and the reward is in time (-1/60 per simulated second, +0.1
@@ -39,7 +39,6 @@ import hashlib
 import io
 import json
 import platform
-import statistics
 import time
 from pathlib import Path
 
@@ -48,95 +47,11 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from . import export as onnx_export
-from ._corral import DECISION_PERIOD_S, LAYOUT_VERSION_V2, check_decision_period, N_ACTIONS, OBS_DIM_V2, EventVecEnv, OnnxPolicy, layout, run_trials
-
-card_path = onnx_export.card_path
-
-
-class Net(nn.Module):
-    """Actor and critic, separate MLPs (`layers` x `hidden`, tanh) over the 88 v2
-    features. The per-TA slots are sorted (nearest open TA first), so a plain MLP sees
-    them in a stable order."""
-
-    def __init__(self, hidden: int = 128, layers: int = 2):
-        super().__init__()
-
-        def mlp(out: int) -> nn.Sequential:
-            mods: list[nn.Module] = []
-            width = OBS_DIM_V2
-            for _ in range(layers):
-                mods += [nn.Linear(width, hidden), nn.Tanh()]
-                width = hidden
-            return nn.Sequential(*mods, nn.Linear(width, out))
-
-        self.actor = mlp(N_ACTIONS)
-        self.critic = mlp(1)
-        with torch.no_grad():
-            self.actor[-1].weight.mul_(0.01)
-
-    @staticmethod
-    def masked(logits: torch.Tensor, masks: torch.Tensor) -> torch.Tensor:
-        return logits.masked_fill(~masks, -1e9)
-
-
-def build_net(hidden: int, layers: int, members: list | None = None) -> Net:
-    """A `Net`; with `members` ((hidden, layers) each) its actor is a `corral.ensemble`
-    ensemble of that many MLPs, trained as one (the mean of their logits is the policy)."""
-    net = Net(hidden, layers)
-    if members:
-        from .ensemble import Ensemble
-
-        net.actor = Ensemble.shaped([tuple(m) for m in members])
-        net.actor.requires_grad_(True)
-    return net
-
-
-def best_candidate(candidates: list[dict]) -> dict:
-    """The selection rule: the lowest mean completion time on the validation starts, ties
-    to the later checkpoint."""
-    return min(candidates, key=lambda c: (c["mean_completion_s"], -c["ppo_steps"]))
-
-
-def chosen_weights(state: dict) -> tuple[str, dict]:
-    """A run's `state.pt` (loaded): the candidate its selection chooses and its weights, or
-    ("last", the last weights) for a state without candidates."""
-    cands = state.get("candidates") or []
-    if not cands:
-        return "last", state["net"]
-    best = best_candidate(cands)
-    return best["label"], best["state"]
-
-
-def mlp_from_onnx(path: Path) -> nn.Sequential:
-    """The actor of a model exported from an `nn.Sequential` of Linear and Tanh layers (a
-    shipped model, a distilled one: no run behind it), rebuilt from the file's weights.
-    Anything else (another graph, another input width) is refused."""
-    import onnx
-    from onnx import numpy_helper
-
-    m = onnx.load(str(path))
-    init = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
-    mods: list[nn.Module] = []
-    for k, node in enumerate(m.graph.node):
-        attrs = {a.name: onnx.helper.get_attribute_value(a) for a in node.attribute}
-        if node.op_type == "Gemm" and k % 2 == 0 and attrs.get("transB") == 1 and not attrs.get("transA") \
-                and attrs.get("alpha", 1.0) == 1.0 and attrs.get("beta", 1.0) == 1.0 and len(node.input) == 3 \
-                and node.input[1] in init and node.input[2] in init:
-            w, b = init[node.input[1]], init[node.input[2]]
-            lin = nn.Linear(w.shape[1], w.shape[0])
-            with torch.no_grad():
-                lin.weight.copy_(torch.from_numpy(w.copy()))
-                lin.bias.copy_(torch.from_numpy(b.copy()))
-            mods.append(lin)
-        elif node.op_type == "Tanh" and k % 2 == 1:
-            mods.append(nn.Tanh())
-        else:
-            raise SystemExit(f"{path}: not a plain MLP (node {k}: {node.op_type}); name a train_v2 candidate instead")
-    lins = [x for x in mods if isinstance(x, nn.Linear)]
-    if not lins or isinstance(mods[-1], nn.Tanh) or lins[0].in_features != OBS_DIM_V2 or lins[-1].out_features != N_ACTIONS:
-        raise SystemExit(f"{path}: not a {OBS_DIM_V2} -> {N_ACTIONS} MLP")
-    return nn.Sequential(*mods).eval()
+from .._corral import DECISION_PERIOD_S, LAYOUT_VERSION_V2, check_decision_period, N_ACTIONS, OBS_DIM_V2, EventVecEnv
+from ..export import card_path
+from .curves import validation_curve
+from .nets import Net, build_net, card_period, ensemble_from_onnx, export, is_ensemble_model, masked_argmax, mlp_from_onnx, verify
+from .runs import best_candidate, chosen_weights, state_period, validate
 
 
 def model_init(path: Path) -> dict:
@@ -144,11 +59,6 @@ def model_init(path: Path) -> dict:
     card's training record (so a chain of fine-tunes keeps its whole lineage)."""
     card = json.loads(card_path(path).read_text())
     return {"model": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "training": card.get("training", {})}
-
-
-def masked_argmax(logits: np.ndarray, masks: np.ndarray) -> np.ndarray:
-    """The server's rule: highest allowed logit, ties to the lowest action."""
-    return np.where(masks, logits, -np.inf).argmax(axis=1)
 
 
 def act(net: Net, obs: np.ndarray, masks: np.ndarray, sample: bool, rng: np.random.Generator):
@@ -166,73 +76,6 @@ def act(net: Net, obs: np.ndarray, masks: np.ndarray, sample: bool, rng: np.rand
             a = masked_argmax(logits.numpy(), masks)
         logp = torch.log_softmax(logits, 1).numpy()[np.arange(len(a)), a]
     return a.astype(np.int64), logp, value
-
-
-# ---------------------------------------------------------------- export and checks
-
-
-def export(net: Net, path: Path, name: str, mode: str, training: dict, evaluation: dict | None = None,
-           decision_period_s: float = DECISION_PERIOD_S) -> dict:
-    """The actor as a v2 model with its card (`corral.export`); the card names the
-    "keep or switch" period the model was trained with, which the server then uses."""
-    observation = {**layout(LAYOUT_VERSION_V2), "decision_period_s": decision_period_s}
-    return onnx_export.export(net.actor, path, name, mode, training, evaluation, obs_dim=OBS_DIM_V2, observation=observation)
-
-
-def card_period(path: Path) -> float:
-    """The "keep or switch" period a v2 model's card names (2 s where it names none)."""
-    return onnx_export.decision_period(json.loads(card_path(path).read_text()))
-
-
-def state_period(state: dict) -> float:
-    """The "keep or switch" period a run's `state.pt` trained with (2 s for a run from
-    before the setting)."""
-    return float(state.get("decision_period_s", DECISION_PERIOD_S))
-
-
-def verify(path: Path, net: Net, obs: np.ndarray, masks: np.ndarray) -> dict:
-    """torch = onnxruntime = tract on `obs`: the same masked-argmax action everywhere
-    (raises otherwise); returns the largest logit differences."""
-    import onnx
-    import onnxruntime as ort
-
-    onnx.checker.check_model(str(path))
-    with torch.no_grad():
-        t = net.actor(torch.as_tensor(obs)).numpy()
-    o = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"]).run(["logits"], {"obs": obs})[0]
-    tract = OnnxPolicy(str(path))
-    r = tract.logits(obs)
-    acts = [masked_argmax(t, masks), masked_argmax(o, masks), tract.act(obs, masks)]
-    for a, label in zip(acts[1:], ("onnxruntime", "tract")):
-        bad = np.flatnonzero(a != acts[0])
-        if bad.size:
-            raise AssertionError(f"{label} disagrees with torch on {bad.size} of {len(obs)} observations")
-    return {
-        "observations": int(len(obs)),
-        "max_abs_logit_diff_onnxruntime": float(np.abs(t - o).max()),
-        "max_abs_logit_diff_tract": float(np.abs(t - r).max()),
-        "actions_equal": True,
-    }
-
-
-def validate(path: Path, mode: str, conditions: str, time_limit_s: float, profile: str = "improved") -> dict:
-    """Plays an exported model as the server would (tract) on `conditions`: beside SCA in
-    each slot (hs) or beside itself (sp)."""
-    m = f"onnx:{path}"
-    runs = [[m, "sca"], ["sca", m]] if mode == "hs" else [[m, m]]
-    return score([t for p in runs for t in run_trials(p, conditions=conditions, time_limit_s=time_limit_s, profile=profile)], time_limit_s)
-
-
-def score(trials: list[dict], time_limit_s: float) -> dict:
-    """Trials as `validate` counts them: the share contained, median and mean completion
-    time with timeouts counted as the limit."""
-    d = [t["duration_s"] if t["contained"] else time_limit_s for t in trials]
-    return {
-        "trials": len(trials),
-        "success_rate": round(sum(t["contained"] for t in trials) / len(trials), 4),
-        "median_completion_s": round(statistics.median(d), 2),
-        "mean_completion_s": round(statistics.fmean(d), 2),
-    }
 
 
 # ---------------------------------------------------------------- DAgger
@@ -475,9 +318,9 @@ def load_dagger_data(paths: list[Path], expect: dict) -> tuple[tuple, list[dict]
                 arrays = {k: z[k] for k in z.files}
             meta = json.loads(str(arrays.pop("meta")))
         except (OSError, ValueError, KeyError) as e:
-            raise SystemExit(f"--dagger-data {given}: not a train_v2 {DATA_FILE} ({e})") from None
+            raise SystemExit(f"--dagger-data {given}: not a dagger run's {DATA_FILE} ({e})") from None
         if not isinstance(meta, dict) or meta.get("format") != DATA_FORMAT:
-            raise SystemExit(f"--dagger-data {given}: not a train_v2 {DATA_FILE} (format {meta.get('format') if isinstance(meta, dict) else meta!r})")
+            raise SystemExit(f"--dagger-data {given}: not a dagger run's {DATA_FILE} (format {meta.get('format') if isinstance(meta, dict) else meta!r})")
         for k, v in expect.items():
             if meta.get(k) != v:
                 raise SystemExit(f"--dagger-data {given}: labels of another problem ({k} {meta.get(k)!r}, this run's {v!r})")
@@ -498,7 +341,7 @@ def load_dagger_data(paths: list[Path], expect: dict) -> tuple[tuple, list[dict]
 
 
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(prog="python -m corral.train_v2", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="python -m corral.train dagger", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mode", choices=["sp", "hs"], required=True)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--name", default=None, help="model name (default: sp-drl / hs-drl)")
@@ -589,12 +432,10 @@ def main(argv=None) -> dict:
         members = saved.get("members")
     init = None
     if args.init is not None and saved is None:
-        from .ensemble import ensemble_from_onnx, is_ensemble_model
-
         if args.init.suffix == ".onnx" and not card_path(args.init).exists():
             raise SystemExit(f"--init {args.init}: a model needs its card beside it ({card_path(args.init).name})")
         if args.init.suffix == ".onnx" and is_ensemble_model(args.init):
-            # A corral.ensemble model: its members fine-tuned together (DAgger rolls in with
+            # A corral.train ensemble model: its members fine-tuned together (DAgger rolls in with
             # the ensemble, the policy that plays); the critic is one MLP of the first's size.
             ens = ensemble_from_onnx(args.init)
             members = ens.member_shapes()
@@ -745,7 +586,7 @@ def main(argv=None) -> dict:
         w = csv.DictWriter(f, fieldnames=["ppo_steps", "wall_s", "trials", "success_rate", "median_completion_s", "mean_completion_s"])
         w.writeheader()
         w.writerows(st["curve"])
-    curve_svg(out / "curve.csv", out / "curve.svg", f"{name} (v2): validation starts vs PPO decisions")
+    validation_curve(out / "curve.csv", out / "curve.svg", f"{name} (v2): validation starts vs PPO decisions")
     training = {
         "algorithm": ("DAgger of `plan` from another model's weights (on-policy rounds), then PPO (clipped, per-second discount)"
                       if st["dagger"] and (init or st.get("init"))
@@ -753,7 +594,7 @@ def main(argv=None) -> dict:
                       else "PPO (clipped, per-second discount) from another run's or model's weights" if init or st.get("init")
                       else "PPO from scratch"),
         **({"init": init or st.get("init")} if init or st.get("init") else {}),
-        "trainer": "python/corral/train_v2.py (own PPO: SB3 has no per-step discount)",
+        "trainer": "python/corral/train/dagger.py (own PPO: SB3 has no per-step discount)",
         "policy": (f"ensemble of {len(members)} MLPs (" + ", ".join(sorted({f"{k}x{h}" for h, k in members})) + " tanh), logits averaged, "
                    f"fitted as one; a {args.layers}x{args.hidden} critic; sorted TA slots" if members
                    else f"MLP {args.layers}x{args.hidden} tanh, separate actor and critic; sorted TA slots"),
@@ -791,31 +632,6 @@ def main(argv=None) -> dict:
     card_path(onnx_path).write_text(json.dumps(card, indent=2) + "\n")
     print(json.dumps({"model": str(onnx_path), "sha256": card["sha256"], "chosen": best["label"], "wall_time_s": training["wall_time_s"], "check": check}))
     return card
-
-
-def curve_svg(curve_csv: Path, out_svg: Path, title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = list(csv.DictReader(curve_csv.open()))
-    x = [int(r["ppo_steps"]) / 1e3 for r in rows]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), constrained_layout=True)
-    axes[0].plot(x, [float(r["success_rate"]) for r in rows], "o-", lw=1.2, color="#b22222")
-    axes[0].set_ylim(-0.02, 1.02)
-    axes[0].set_title("validation trials with every TA contained", fontsize=10)
-    axes[1].plot(x, [float(r["median_completion_s"]) for r in rows], "o-", lw=1.2, color="#b22222", label="median")
-    axes[1].plot(x, [float(r["mean_completion_s"]) for r in rows], "s--", lw=1.0, color="#555555", label="mean")
-    axes[1].set_title("validation completion time, s", fontsize=10)
-    axes[1].legend(fontsize=8)
-    for ax in axes:
-        ax.set_xlabel("PPO decisions (thousands)")
-        ax.grid(alpha=0.3)
-    fig.suptitle(title, fontsize=11)
-    fig.savefig(out_svg)
-    plt.close(fig)
-    return out_svg
 
 
 if __name__ == "__main__":
