@@ -92,7 +92,7 @@ def evaluate(
     results["conditions"] = conditions
     results["time_limit_s"] = time_limit_s
     results["profile"] = profile
-    # The figures hold for the keep-or-switch period the card names now (corral.retime changes it).
+    # The figures hold for the keep-or-switch period the card names now (`corral.train retime` changes it).
     card = json.loads(card_path(Path(model)).read_text())
     if card.get("observation", {}).get("version") == LAYOUT_VERSION_V2:
         results["decision_period_s"] = decision_period(card)

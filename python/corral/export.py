@@ -2,7 +2,7 @@
 
     python -m corral.export runs/hs/checkpoints/hs-drl_2000000_steps.zip --mode hs --out models/hs-drl.onnx
 
-(`corral.train` exports at the end by itself; this re-exports a checkpoint.)
+(`python -m corral.train ppo-v1` exports at the end by itself; this re-exports a checkpoint.)
 
 The exported network maps observations `obs` float32 [batch, OBS_DIM] to unnormalised
 `logits` [batch, N_ACTIONS]; the mask is applied outside the network (masked argmax),
@@ -39,7 +39,7 @@ class LogitsNet(torch.nn.Module):
 
 def logits_net(policy) -> torch.nn.Module:
     """The network to export: an SB3 policy's actor, or a module that already maps
-    observations to logits (`corral.rllib.ActorLogits`, the actor of an RLlib module)."""
+    observations to logits (`corral.train.rllib.ActorLogits`, the actor of an RLlib module)."""
     return LogitsNet(policy) if hasattr(policy, "action_net") else policy
 
 

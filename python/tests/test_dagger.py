@@ -349,7 +349,7 @@ def test_the_teacher_plan_settings_are_set_checked_and_kept_across_reset():
 
 
 def test_teacher_noise_compares_noisy_plans_with_the_exact_one():
-    from corral.teacher_noise import measure
+    from corral.train.teacher_noise import measure
 
     same, noisy = measure([{"rollout_noise": 0.0}, {"rollout_noise": 0.1}], decisions=60, worlds=2, conditions="C", seed=3)
     assert same["decisions"] >= 60 and same["agreement"] == 1.0 and same["regret_s_per_decision"] == 0.0
