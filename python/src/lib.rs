@@ -5,7 +5,8 @@
 use corral_sim::card::card_path;
 use corral_sim::env::{EnvConfig, Mode, VecEnv as SimVecEnv};
 use corral_sim::event_env::{EventEnv, Teacher, TimeReward};
-use corral_sim::headless::{artificial_world, run_trial};
+use corral_sim::headless::{Slot, humanlike_slot, run_trial, world_of_slots};
+use corral_sim::humanlike::{HumanLikeParams, Rule};
 use corral_sim::observation::v2;
 use corral_sim::observation::{self, N_ACTIONS, OBS_DIM, ObservationLayout};
 use corral_sim::offline::{self, OfflineParams, OfflinePolicy, ScoredTrial, TrialRecord};
@@ -378,17 +379,27 @@ impl TargetSelector for Agreement {
 }
 
 /// A herder slot's policy as `run_trials` and `play_trials` name it: a heuristic ("sca",
-/// "scd", "sa", "sd", "dcz"), "plan", or "onnx:PATH" (the model loaded and checked once).
+/// "scd", "sa", "sd", "dcz"), "plan", "onnx:PATH" (the model loaded and checked once), or
+/// the human-like herder, "humanlike" (its rule drawn per trial and slot from table 5.1)
+/// or "humanlike:RULE" (one rule: "sca", "other" or an offline policy's name).
 enum SlotPolicy {
     Heuristic(PolicyKind),
     Plan,
     Onnx(Arc<OnnxModel>),
+    HumanLike(HumanLikeParams),
 }
 
 fn slot_policies(policies: &[String]) -> PyResult<Vec<SlotPolicy>> {
     policies
         .iter()
         .map(|p| {
+            if p == "humanlike" {
+                return Ok(SlotPolicy::HumanLike(HumanLikeParams::default()));
+            }
+            if let Some(rule) = p.strip_prefix("humanlike:") {
+                let rule = rule.parse::<Rule>().map_err(err)?;
+                return Ok(SlotPolicy::HumanLike(HumanLikeParams::default().with_rule(rule)));
+            }
             Ok(match p.strip_prefix("onnx:") {
                 Some(path) => SlotPolicy::Onnx(load_model(path)?),
                 None if p == "plan" => SlotPolicy::Plan,
@@ -409,18 +420,21 @@ impl SlotPolicy {
         .unwrap_or(v2::DECISION_PERIOD_S)
     }
 
-    /// A fresh selector for one trial under `model`'s rules.
-    fn selector(&self, model: &ModelParams) -> PyResult<Box<dyn TargetSelector>> {
-        Ok(match self {
-            Self::Onnx(m) => Box::new(OnnxSelector::with_dt(m.clone(), model.world.half_width, model.world.dt).map_err(err)?),
+    /// A fresh slot for one trial under `model`'s rules: herder slot `index` of `cond`, in
+    /// a run seeded with `seed` (the human-like herder's rule and noise come from them).
+    fn slot(&self, model: &ModelParams, cond: &TrialCondition, index: usize, seed: u64) -> PyResult<Slot> {
+        Ok(Slot::from(match self {
+            Self::Onnx(m) => Box::new(OnnxSelector::with_dt(m.clone(), model.world.half_width, model.world.dt).map_err(err)?)
+                as Box<dyn TargetSelector>,
             Self::Plan => Box::new(Planner::new(model.clone(), PlanParams::default())),
             Self::Heuristic(kind) => Box::new(Heuristic::new(*kind, &model.selection)),
-        })
+            Self::HumanLike(params) => return humanlike_slot(params, cond, index, model, seed).map_err(err),
+        }))
     }
 }
 
 /// Runs every row of `conditions` once with `policies[i]` in herder slot i ("sca",
-/// "scd", "sa", "sd", "dcz" or "onnx:PATH") and returns one dict per trial: outcome,
+/// "scd", "sa", "sd", "dcz", "plan", "onnx:PATH" or "humanlike[:RULE]") and returns one dict per trial: outcome,
 /// duration, and per slot the share of decisions that agreed with SCA.
 #[pyfunction]
 #[pyo3(signature = (policies, conditions = "C", time_limit_s = 300.0, seed = 0, profile = "improved"))]
@@ -440,19 +454,20 @@ fn run_trials<'py>(
     let out = PyList::empty(py);
     for cond in rows.iter().filter(|c| c.herders.len() == policies.len()) {
         let mut tallies = Vec::new();
-        let mut selectors: Vec<Box<dyn TargetSelector>> = Vec::new();
-        for slot in &slots {
-            let inner = slot.selector(&model)?;
+        let mut built: Vec<Slot> = Vec::new();
+        for (i, slot) in slots.iter().enumerate() {
+            let Slot { selector: inner, dpmp } = slot.slot(&model, cond, i, seed)?;
             let tally = Arc::new(Mutex::new([0; 4]));
             tallies.push(tally.clone());
-            selectors.push(Box::new(Agreement {
+            let selector: Box<dyn TargetSelector> = Box::new(Agreement {
                 inner,
                 sca: Heuristic::new(PolicyKind::Sca, &selection),
                 clock: v2::EventClock::with_period(world.dt, slot.decision_period_s()),
                 tally,
-            }));
+            });
+            built.push(Slot { selector, dpmp });
         }
-        let w = artificial_world(cond, selectors, &model, time_limit_s, seed);
+        let w = world_of_slots(cond, built, &model, time_limit_s, seed);
         let s = py.detach(|| run_trial(cond.trial_id, w, |_| {}));
         let d = PyDict::new(py);
         d.set_item("trial_id", s.trial_id)?;
@@ -476,7 +491,7 @@ fn run_trials<'py>(
 const PLAY_MAX_S: f64 = 3600.0;
 
 /// Plays rows of `conditions` ("A", "B", "C" or a path) with `policies[i]` in herder slot i
-/// (the names of `run_trials`: "sca", ..., "plan", "onnx:PATH"), under `profile`'s rules,
+/// (the names of `run_trials`: "sca", ..., "plan", "onnx:PATH", "humanlike[:RULE]"), under `profile`'s rules,
 /// each trial to containment or `time_limit_s` (at most 3600 s). `trial_ids`: the rows to
 /// play (one or several; an id that is not in the file, or whose row has another number of
 /// herder slots, is an error), None: every row with `len(policies)` slots. Returns one dict
@@ -520,8 +535,8 @@ fn play_trials<'py>(
     let slots = slot_policies(&policies)?;
     let out = PyList::empty(py);
     for cond in chosen {
-        let selectors = slots.iter().map(|s| s.selector(&model)).collect::<PyResult<Vec<_>>>()?;
-        let w = artificial_world(cond, selectors, &model, time_limit_s, seed);
+        let built = slots.iter().enumerate().map(|(i, s)| s.slot(&model, cond, i, seed)).collect::<PyResult<Vec<_>>>()?;
+        let w = world_of_slots(cond, built, &model, time_limit_s, seed);
         let (n_h, n_t) = (cond.herders.len(), cond.targets.len());
         let (mut time, mut herders, mut targets, mut contained) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let s = py.detach(|| {

@@ -13,6 +13,9 @@ use crate::geom::{direction, wrap};
 use crate::params::{DpmpParams, SelectionParams, WorldParams};
 use crate::world::TargetAgent;
 use glam::DVec2;
+use rand_core::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64Mcg;
 
 /// When an AA decides: at ticks `anchor + ceil(k * period_ticks)`, k = 0, 1, 2, ...
 /// (fractional periods: 0.25 s at 50 Hz is 12.5 ticks, so decisions fall 13, 12, 13, ...
@@ -101,12 +104,20 @@ pub struct AaController {
     /// Stall relief (`DpmpParams::stall_relief_s`, set by the world): contained TAs are not
     /// obstacles near the zone.
     relieved: bool,
+    /// The heading noise's generator (`DpmpParams::heading_noise`), once seeded.
+    noise: Option<Pcg64Mcg>,
 }
 
 impl AaController {
     /// A controller at tick 0, at rest, without a target, for a world ticking every `dt` s.
     pub fn new(dpmp: DpmpParams, selection: &SelectionParams, dt: f64) -> Self {
-        Self { dpmp, clock: DecisionClock::new(selection, dt), heading_rate: 0.0, target: None, relieved: false }
+        Self { dpmp, clock: DecisionClock::new(selection, dt), heading_rate: 0.0, target: None, relieved: false, noise: None }
+    }
+
+    /// Seeds the heading noise (`DpmpParams::heading_noise`; without it, or at 0, the
+    /// controller is noiseless). `World` seeds each slot from the trial's seed.
+    pub fn seed_noise(&mut self, seed: u64) {
+        self.noise = (self.dpmp.heading_noise > 0.0).then(|| Pcg64Mcg::seed_from_u64(seed));
     }
 
     /// Stall relief on or off (`World` sets it before each step from its watchdog, for a
@@ -178,6 +189,10 @@ impl AaController {
             .chain(herders.iter().enumerate().filter(|(i, _)| *i != me).map(|(_, p)| *p));
         let terms = heading_terms(herders[me], heading, self.heading_rate, target.pos, others, &self.dpmp, world);
         self.heading_rate += terms.sum() * dt;
+        if let Some(rng) = self.noise.as_mut() {
+            let n: f64 = StandardNormal.sample(rng);
+            self.heading_rate += self.dpmp.heading_noise * dt.sqrt() * n;
+        }
         let heading = wrap(heading + self.heading_rate * dt);
         let rest = predicted_rest_point(target.pos, target.vel, herders, world);
         let walking = rest.length() > world.cz_radius - self.dpmp.stop_margin;

@@ -2,7 +2,8 @@
 //! the end, and summarise it (the data behind `corral simulate`).
 
 use crate::conditions::TrialCondition;
-use crate::params::ModelParams;
+use crate::humanlike::{HumanLike, HumanLikeParams, selector_seed};
+use crate::params::{DpmpParams, ModelParams};
 use crate::selection::TargetSelector;
 use crate::world::{Controller, Event, HerderSetup, Outcome, TrialSetup, World};
 use serde::{Deserialize, Serialize};
@@ -33,6 +34,21 @@ pub struct TrialSummary {
     pub fallbacks: Vec<u32>,
 }
 
+/// One herder slot of a headless world: its selector and, where it walks unlike the
+/// trial's AAs (the human-like herder's heading noise), its own navigation.
+pub struct Slot {
+    /// Its target selection.
+    pub selector: Box<dyn TargetSelector>,
+    /// Its navigation; `None`: the trial's ([`ModelParams::dpmp_for`]).
+    pub dpmp: Option<DpmpParams>,
+}
+
+impl From<Box<dyn TargetSelector>> for Slot {
+    fn from(selector: Box<dyn TargetSelector>) -> Self {
+        Self { selector, dpmp: None }
+    }
+}
+
 /// A world for `cond` with every herder slot an AA; `selectors[i]` drives slot `i`.
 /// DPMP parameters by [`ModelParams::dpmp_for`]: the row's own columns where it carries
 /// them, the profile's elsewhere, explicit overrides on top.
@@ -43,22 +59,41 @@ pub fn artificial_world(
     time_limit_s: f64,
     seed: u64,
 ) -> World {
-    assert_eq!(selectors.len(), cond.herders.len(), "one selector per herder slot");
+    world_of_slots(cond, selectors.into_iter().map(Slot::from).collect(), model, time_limit_s, seed)
+}
+
+/// [`artificial_world`] with a [`Slot`] per herder slot.
+pub fn world_of_slots(cond: &TrialCondition, slots: Vec<Slot>, model: &ModelParams, time_limit_s: f64, seed: u64) -> World {
+    assert_eq!(slots.len(), cond.herders.len(), "one selector per herder slot");
     let herders = cond
         .herders
         .iter()
-        .zip(selectors)
-        .map(|(h, selector)| HerderSetup {
+        .zip(slots)
+        .map(|(h, slot)| HerderSetup {
             pos: h.pos,
             heading: h.heading,
             controller: Controller::Artificial {
-                dpmp: model.dpmp_for(cond.dpmp.as_ref()),
+                dpmp: slot.dpmp.unwrap_or_else(|| model.dpmp_for(cond.dpmp.as_ref())),
                 selection: model.selection.clone(),
-                selector,
+                selector: slot.selector,
             },
         })
         .collect();
     World::new(TrialSetup { herders, targets: cond.targets.clone(), time_limit_s, seed }, model.world.clone())
+}
+
+/// The human-like herder ([`crate::humanlike`]) for slot `slot` of `cond`, in a run
+/// seeded with `seed`: its selector (its rule drawn for this trial and slot) and its
+/// navigation (the trial's, with its heading noise).
+pub fn humanlike_slot(
+    params: &HumanLikeParams,
+    cond: &TrialCondition,
+    slot: usize,
+    model: &ModelParams,
+    seed: u64,
+) -> Result<Slot, String> {
+    let sel = HumanLike::new(params, &model.selection, model.world.dt, selector_seed(seed, cond.trial_id, slot))?;
+    Ok(Slot { selector: Box::new(sel), dpmp: Some(params.dpmp(&model.dpmp_for(cond.dpmp.as_ref()))) })
 }
 
 /// Runs `world` to its end, calling `on_tick` after every step (and once before the

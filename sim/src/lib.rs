@@ -11,6 +11,8 @@
 //! - [`selection`]: the `TargetSelector` trait and the heuristics SCA, SCD, SA, SD, DCZ.
 //! - [`conditions`]: the original condition files, with located errors.
 //! - [`headless`]: run a trial with AAs in every slot and summarise it.
+//! - [`humanlike`]: the human-like herder (table 5.1's choice mix, a reaction delay,
+//!   heading noise), a stand-in for the thesis' participants.
 //! - [`plan`]: the planning selector `plan` (rollouts of every candidate on a copy of the field).
 //! - [`card`]: the JSON card shipped beside each ONNX model.
 //! - [`observation`]: what a learned policy sees (layout `corral-obs-v1`) and may do.
@@ -27,6 +29,7 @@ pub mod env;
 pub mod event_env;
 pub mod geom;
 pub mod headless;
+pub mod humanlike;
 pub mod observation;
 pub mod offline;
 #[cfg(feature = "onnx")]

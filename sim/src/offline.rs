@@ -322,11 +322,29 @@ fn predict_with(policy: OfflinePolicy, record: &TrialRecord, h: usize, params: &
 }
 
 fn choose(policy: OfflinePolicy, rec: &TrialRecord, h: usize, tick: usize, remaining: &[usize], p: &OfflineParams) -> usize {
-    let me = rec.herder(tick, h);
-    let pos = |t: usize| rec.target(tick, t);
-    let to_others = |t: usize| {
-        (0..rec.n_herders()).filter(|&o| o != h).map(|o| (rec.herder(tick, o) - pos(t)).length()).fold(f64::INFINITY, f64::min)
-    };
+    let others: Vec<DVec2> = (0..rec.n_herders()).filter(|&o| o != h).map(|o| rec.herder(tick, o)).collect();
+    pick(policy, rec.herder(tick, h), &others, |t| rec.target(tick, t), remaining, p.cz_radius, p.collinear_deg, true)
+        .expect("remaining is not empty")
+}
+
+/// One choice of `policy`'s rules (its extremum, measure and collinear rule; the timing is
+/// the caller's: which state it passes) among `remaining`, for a herder at `me` with the
+/// other herders at `others` and TA `t` at `pos(t)`: the thesis' co-herder rule first (only
+/// TAs at least as close to `me` as to any other herder; when none is, the one furthest
+/// from the others), then [`regroup`]. `None` when `remaining` is empty. The offline
+/// predictions and the human-like herder (`humanlike`) both choose with it.
+#[allow(clippy::too_many_arguments)]
+pub fn pick(
+    policy: OfflinePolicy,
+    me: DVec2,
+    others: &[DVec2],
+    pos: impl Fn(usize) -> DVec2,
+    remaining: &[usize],
+    cz_radius: f64,
+    collinear_deg: f64,
+    collinear_own_only: bool,
+) -> Option<usize> {
+    let to_others = |t: usize| others.iter().map(|&o| (o - pos(t)).length()).fold(f64::INFINITY, f64::min);
     let mine = |t: usize| (me - pos(t)).length() <= to_others(t);
     let measure = |t: usize| match policy.measure {
         Measure::Distance => (pos(t) - me).length(),
@@ -339,19 +357,36 @@ fn choose(policy: OfflinePolicy, rec: &TrialRecord, h: usize, tick: usize, remai
     };
     let own = argmin(remaining.iter().copied().filter(|&t| mine(t)), key);
     // All closer to another herder: the one furthest from them.
-    let selected = own.or_else(|| argmin(remaining.iter().copied(), |t| -to_others(t))).expect("remaining is not empty");
-    if !policy.collinear {
-        return selected;
-    }
+    let selected = own.or_else(|| argmin(remaining.iter().copied(), |t| -to_others(t)))?;
+    Some(regroup(policy, selected, me, others, pos, remaining, cz_radius, collinear_deg, collinear_own_only))
+}
+
+/// The collinear rule of `policy` (none: `selected` itself): among the `remaining` TAs
+/// within `collinear_deg` of `selected` seen from the CZ (only those at least as close to
+/// `me` as to any other herder, with `collinear_own_only`), the one furthest from the CZ.
+/// TAs inside the CZ neither group nor get regrouped.
+#[allow(clippy::too_many_arguments)]
+pub fn regroup(
+    policy: OfflinePolicy,
+    selected: usize,
+    me: DVec2,
+    others: &[DVec2],
+    pos: impl Fn(usize) -> DVec2,
+    remaining: &[usize],
+    cz_radius: f64,
+    collinear_deg: f64,
+    collinear_own_only: bool,
+) -> usize {
     let at = pos(selected);
-    if at.length() <= p.cz_radius {
+    if !policy.collinear || at.length() <= cz_radius {
         return selected;
     }
-    let thr = p.collinear_deg.to_radians();
-    let group = remaining
-        .iter()
-        .copied()
-        .filter(|&t| t == selected || (mine(t) && pos(t).length() > p.cz_radius && angular_distance(pos(t), at) <= thr));
+    let to_others = |t: usize| others.iter().map(|&o| (o - pos(t)).length()).fold(f64::INFINITY, f64::min);
+    let mine = |t: usize| (me - pos(t)).length() <= to_others(t);
+    let thr = collinear_deg.to_radians();
+    let group = remaining.iter().copied().filter(|&t| {
+        t == selected || ((!collinear_own_only || mine(t)) && pos(t).length() > cz_radius && angular_distance(pos(t), at) <= thr)
+    });
     argmin(group, |t| -pos(t).length()).unwrap_or(selected)
 }
 

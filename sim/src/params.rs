@@ -149,6 +149,12 @@ pub struct DpmpParams {
     /// limit, SCA's navigation as much as a learned selector's (issue 30). Only stalled
     /// trials change. **[decision]**
     pub stall_relief_s: f64,
+    /// Motor noise on the heading: white noise of this intensity added to the heading
+    /// rate's equation (a Wiener increment `heading_noise * sqrt(dt) * N(0, 1)` per tick),
+    /// rad s^-1.5. 0 (every AA) turns it off; the human-like herder (`humanlike`) walks
+    /// with it. Seeded per herder slot from the trial's seed, so a trial stays
+    /// reproducible. **[decision]**
+    pub heading_noise: f64,
 }
 
 impl Default for DpmpParams {
@@ -174,6 +180,7 @@ impl Default for DpmpParams {
             c6_cz: 0.15,
             wall_standoff: 20.0,
             stall_relief_s: 40.0,
+            heading_noise: 0.0,
         }
     }
 }

@@ -225,6 +225,16 @@ pub struct World {
     relief: Option<usize>,
 }
 
+/// The seed of slot `slot`'s own random stream (an AA's heading noise) in a trial seeded
+/// with `seed`: SplitMix64 of both, so slots and seeds never share a stream with each
+/// other or with the world's TA noise.
+pub fn slot_seed(seed: u64, slot: u64) -> u64 {
+    let mut z = seed ^ slot.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 /// What counts as progress for the watchdog: a TA this much closer to the CZ's centre
 /// than it has been since the last progress, m.
 pub const WATCHDOG_PROGRESS_M: f64 = 0.5;
@@ -255,8 +265,10 @@ impl World {
                         let sca = crate::selection::Heuristic::new(crate::selection::PolicyKind::Sca, &selection);
                         (Box::new(sca) as Box<dyn TargetSelector>, watchdog_ticks as u64)
                     });
+                    let mut ctl = AaController::new(dpmp, &selection, params.dt);
+                    ctl.seed_noise(slot_seed(setup.seed, herders.len() as u64));
                     artificial.push(Some(Artificial {
-                        ctl: AaController::new(dpmp, &selection, params.dt),
+                        ctl,
                         selector,
                         release_settling: selection.release_settling,
                         yield_shared: selection.yield_shared_target,

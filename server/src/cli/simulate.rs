@@ -5,9 +5,10 @@ use crate::core::trials::parse_trial_list;
 use crate::files::plot::write_birdseye_svg;
 use anyhow::{Context, bail};
 use clap::Args;
-use corral_sim::headless::{TrialSummary, artificial_world, run_trial};
+use corral_sim::headless::{Slot, TrialSummary, humanlike_slot, run_trial, world_of_slots};
+use corral_sim::humanlike::{HumanLikeParams, Rule};
 use corral_sim::world::HerderKind;
-use corral_sim::{ModelParams, Outcome, Profile, TargetSelector, World};
+use corral_sim::{ModelParams, Outcome, Profile, TargetSelector, TrialCondition, World};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use std::io::{BufWriter, Write};
@@ -23,8 +24,10 @@ pub struct SimulateArgs {
     /// Trials to run, by trial_id: `1,4-6`. Default: all.
     #[arg(long)]
     pub trials: Option<String>,
-    /// Target-selection policy for every slot, or one per slot: `sca`, `sca,dcz`, or a
-    /// learned model `onnx:models/hs-drl.onnx` (mixed: `onnx:models/hs-drl.onnx,sca`).
+    /// Target-selection policy for every slot, or one per slot: `sca`, `sca,dcz`, a
+    /// learned model `onnx:models/hs-drl.onnx` (mixed: `onnx:models/hs-drl.onnx,sca`),
+    /// `plan`, or the human-like herder `humanlike` (table 5.1's mix of rules, a reaction
+    /// delay, heading noise; `humanlike:sca` for one rule).
     #[arg(long, default_value = "sca")]
     pub policy: String,
     /// Time limit per trial, s. Default: the file's trial_length.
@@ -138,15 +141,17 @@ struct Summary {
     realtime_factor: f64,
 }
 
-/// A `--policy` entry: anything the server runs, or the planning co-herder `plan`
-/// (headless runs only for now: its rollouts take milliseconds, longer than a room's
-/// tick may wait).
+/// A `--policy` entry: anything the server runs, the planning co-herder `plan` (headless
+/// runs only for now: its rollouts take milliseconds, longer than a room's tick may wait),
+/// or the human-like herder `humanlike[:RULE]` (a stand-in for a participant).
 #[derive(Clone)]
 pub enum SimPolicy {
     /// A heuristic or an ONNX model.
     Server(Policy),
     /// `plan` (sim::plan) with its settings.
     Plan(corral_sim::plan::PlanParams),
+    /// `humanlike` (sim::humanlike): table 5.1's rule mix, or one rule.
+    HumanLike(HumanLikeParams),
 }
 
 /// Resolves `--policy` once (models are read, checked and timed here, not per trial).
@@ -154,27 +159,33 @@ pub fn resolve_policies(spec: &str) -> anyhow::Result<Vec<SimPolicy>> {
     spec.split(',')
         .map(|name| match name.trim() {
             "plan" => Ok(SimPolicy::Plan(corral_sim::plan::PlanParams::default())),
-            name => Policy::resolve(name).map(SimPolicy::Server).map_err(anyhow::Error::msg),
+            "humanlike" => Ok(SimPolicy::HumanLike(HumanLikeParams::default())),
+            name => match name.strip_prefix("humanlike:") {
+                Some(rule) => Ok(SimPolicy::HumanLike(HumanLikeParams::default().with_rule(rule.parse::<Rule>()?))),
+                None => Policy::resolve(name).map(SimPolicy::Server).map_err(anyhow::Error::msg),
+            },
         })
         .collect()
 }
 
-/// One selector per slot from the resolved `--policy` (one for all, or one per slot).
-pub fn selectors(policies: &[SimPolicy], slots: usize, model: &ModelParams) -> anyhow::Result<Vec<Box<dyn TargetSelector>>> {
-    if policies.len() != 1 && policies.len() != slots {
-        bail!(
-            "--policy lists {} policies but the trial has {slots} herder slots; give one for all or one per slot",
-            policies.len()
-        );
+/// One slot per herder slot of `cond` from the resolved `--policy` (one for all, or one
+/// per slot), in a run seeded with `seed` (the human-like herder's draws).
+pub fn slots(policies: &[SimPolicy], cond: &TrialCondition, model: &ModelParams, seed: u64) -> anyhow::Result<Vec<Slot>> {
+    let n = cond.herders.len();
+    if policies.len() != 1 && policies.len() != n {
+        bail!("--policy lists {} policies but the trial has {n} herder slots; give one for all or one per slot", policies.len());
     }
-    Ok((0..slots)
-        .map(|i| match &policies[if policies.len() == 1 { 0 } else { i }] {
-            SimPolicy::Server(p) => p.selector(&model.selection),
-            SimPolicy::Plan(params) => {
-                Box::new(corral_sim::plan::Planner::new(model.clone(), params.clone())) as Box<dyn TargetSelector>
-            }
+    (0..n)
+        .map(|i| {
+            Ok(match &policies[if policies.len() == 1 { 0 } else { i }] {
+                SimPolicy::Server(p) => Slot::from(p.selector(&model.selection)),
+                SimPolicy::Plan(params) => {
+                    Slot::from(Box::new(corral_sim::plan::Planner::new(model.clone(), params.clone())) as Box<dyn TargetSelector>)
+                }
+                SimPolicy::HumanLike(params) => humanlike_slot(params, cond, i, model, seed).map_err(anyhow::Error::msg)?,
+            })
         })
-        .collect())
+        .collect()
 }
 
 /// Median of a list (None when empty).
@@ -233,7 +244,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     // Check the policy list against every trial before running any.
     let policies = resolve_policies(&args.policy)?;
     for c in &conds {
-        selectors(&policies, c.herders.len(), &model)?;
+        slots(&policies, c, &model, args.seed)?;
     }
 
     let bar = ProgressBar::new(conds.len() as u64);
@@ -244,8 +255,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let mut wall = 0.0;
     for cond in conds {
         let time_limit = args.time_limit.unwrap_or(cond.trial_length_s);
-        let sel = selectors(&policies, cond.herders.len(), &model)?;
-        let world = artificial_world(cond, sel, &model, time_limit, args.seed);
+        let world = world_of_slots(cond, slots(&policies, cond, &model, args.seed)?, &model, time_limit, args.seed);
         let started = Instant::now();
         let summary = match &args.out {
             None => run_trial(cond.trial_id, world, |_| {}),

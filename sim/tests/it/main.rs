@@ -4,6 +4,7 @@
 mod conditions;
 mod controller;
 mod herder;
+mod humanlike;
 #[cfg(feature = "onnx")]
 mod learned;
 #[cfg(feature = "onnx")]
