@@ -21,7 +21,7 @@ class Command(NamedTuple):
 COMMANDS: dict[str, Command] = {
     "dagger": Command("train.dagger", "v2 model: DAgger distillation of the planner `plan`, then PPO per simulated second (how HS-DRL and SP-DRL start)"),
     "ensemble": Command("train.ensemble", "several dagger candidates (or models) as one model, their logits averaged"),
-    "distill-ensemble": Command("train.distill_ensemble", "an ensemble model distilled back into one 2x256 network (the shipped HS-DRL)"),
+    "distill-ensemble": Command("train.distill_ensemble", "an ensemble model distilled back into one 2x256 network (the HS-DRL shipped before the ensemble of six)"),
     "select": Command("train.selection", "play every candidate of several runs on one fresh set of starts, rank them, --ship the best"),
     "retime": Command("train.retime", "set a v2 model's keep-or-switch period on its card (the network unchanged)"),
     "ppo-v1": Command("train.ppo_v1", "v1 model (a decision every 0.25 s): SB3 MaskablePPO, optional behaviour-cloning warm start"),

@@ -1,5 +1,6 @@
 """Distil a `corral.train ensemble` model back into one 2x256 network (the experiment of
-docs/training-history.md, "Ensembles of students"; how the shipped HS-DRL was made).
+docs/training-history.md, "Ensembles of students": the HS-DRL shipped before the
+ensemble of six, and one of its members).
 
     python -m corral.train distill-ensemble runs/ens-8303-top32/hs-drl.card.json /tmp/dist/hs-drl.onnx
 

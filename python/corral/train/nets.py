@@ -1,5 +1,5 @@
-"""The v2 networks and their model files: what `dagger`, `ensemble`, `distill_ensemble`
-and `rllib` share (the layer under them, so that they import it and never each other).
+"""The v2 networks and their model files: what `dagger`, `ensemble` and `distill_ensemble`
+share (the layer under them, so that they import it and never each other).
 
 - `Net`: the actor and critic `dagger` trains (tanh MLPs over the 88 `corral-obs-v2`
   features); `build_net` with an `Ensemble` actor.
@@ -53,7 +53,8 @@ class Net(nn.Module):
 
 
 def build_net(hidden: int, layers: int, members: list | None = None) -> Net:
-    """A `Net`; with `members` ((hidden, layers) each) its actor is an `Ensemble` of that many MLPs, trained as one (the mean of their logits is the policy)."""
+    """A `Net`; with `members` ((hidden, layers) each) its actor is an `Ensemble` of that
+    many MLPs, trained as one (the mean of their logits is the policy)."""
     net = Net(hidden, layers)
     if members:
         net.actor = Ensemble.shaped([tuple(m) for m in members])
