@@ -130,8 +130,9 @@ fn load_model(path: &str) -> PyResult<Arc<OnnxModel>> {
 /// Many herding worlds stepped in one call; one step = one 0.25 s decision.
 ///
 /// `mode`: "sp" (both herders learned, 2 agents per world) or "hs" (one learned herder
-/// beside `partner`, 1 agent per world). `conditions`: "A", "B", "C" (the shipped
-/// condition files) or paths; episodes start from rows drawn uniformly.
+/// beside `partner`, 1 agent per world: a heuristic, or "humanlike", the human-like
+/// herder). `conditions`: "A", "B", "C" (the shipped condition files) or paths; episodes
+/// start from rows drawn uniformly.
 #[pyclass(unsendable, module = "corral._corral")]
 struct VecEnv {
     inner: SimVecEnv,
@@ -159,6 +160,7 @@ impl VecEnv {
         let world = model.world.clone();
         let mode = match mode {
             "sp" => Mode::SelfPlay,
+            "hs" if partner == "humanlike" => Mode::HumanLike,
             "hs" => Mode::HumanSensitive { partner: partner.parse::<PolicyKind>().map_err(err)? },
             other => return Err(err(format!("unknown mode `{other}`: expected sp or hs"))),
         };
@@ -634,6 +636,7 @@ impl EventVecEnv {
         let world = model.world.clone();
         let mode = match mode {
             "sp" => Mode::SelfPlay,
+            "hs" if partner == "humanlike" => Mode::HumanLike,
             "hs" => Mode::HumanSensitive { partner: partner.parse::<PolicyKind>().map_err(err)? },
             other => return Err(err(format!("unknown mode `{other}`: expected sp or hs"))),
         };

@@ -111,3 +111,23 @@ def test_the_command_writes_its_tables_and_figure(tmp_path):
         humanlike.main(["--conditions", "random:2:1", "--refs", "1", "--aas", "heuristic", "--out", str(out)])
     with pytest.raises(SystemExit):
         humanlike.main(["--aas", "nope-model", "--out", str(out)])
+
+
+def test_the_training_env_puts_the_human_like_herder_beside_the_learner():
+    env = _corral.EventVecEnv("hs", 3, ["random:20:31"], seed=2, partner="humanlike")
+    assert env.n_agents == 3 and env.agents_per_world == 1
+    done = []
+    while len(done) < 4:
+        out = env.step(env.teacher_actions("sca"))
+        done.extend(out["episodes"])
+    assert sum(e["contained"] for e in done) >= 3, done
+    with pytest.raises(ValueError, match="unknown policy `nobody`"):
+        _corral.EventVecEnv("hs", 1, ["random:2:1"], partner="nobody")
+
+
+def test_dagger_trains_beside_the_human_like_herder_only_in_hs_mode(tmp_path):
+    from corral.train import dagger
+
+    with pytest.raises(SystemExit):
+        dagger.main(["--mode", "sp", "--partner", "humanlike", "--out", str(tmp_path / "x")])
+    assert not (tmp_path / "x").exists(), "refused before it writes anything"

@@ -10,7 +10,8 @@
 //! first observation, and [`StepOut::final_obs`] the last one of the ended episode.
 
 use crate::conditions::TrialCondition;
-use crate::headless::artificial_world;
+use crate::headless::{Slot as HeadlessSlot, humanlike_slot, world_of_slots};
+use crate::humanlike::HumanLikeParams;
 use crate::observation::{self, ActionMask, N_ACTIONS, Observation, action_target};
 use crate::params::{DpmpParams, ModelParams, Profile, RewardParams, SelectionParams, WorldParams};
 use crate::selection::{Heuristic, PolicyKind, Scene, TargetSelector};
@@ -30,6 +31,19 @@ pub enum Mode {
         /// The partner's policy.
         partner: PolicyKind,
     },
+    /// One learned herder beside the human-like herder (`humanlike`: table 5.1's rules
+    /// drawn per episode, a reaction delay, heading noise), a stand-in for a participant.
+    HumanLike,
+}
+
+impl Mode {
+    /// Learned herders per world: 2 in self-play, 1 beside a partner.
+    pub fn learned_per_world(self) -> usize {
+        match self {
+            Mode::SelfPlay => 2,
+            Mode::HumanSensitive { .. } | Mode::HumanLike => 1,
+        }
+    }
 }
 
 /// How to build the environment.
@@ -167,10 +181,7 @@ impl VecEnv {
         if config.conditions.is_empty() {
             return Err(EnvError::NoConditions(total));
         }
-        let per_world = match config.mode {
-            Mode::SelfPlay => 2,
-            Mode::HumanSensitive { .. } => 1,
-        };
+        let per_world = config.mode.learned_per_world();
         let reference = Heuristic::new(PolicyKind::Sca, &config.selection);
         let mut env = Self { slots: Vec::with_capacity(n_worlds), config, per_world, reference };
         for w in 0..n_worlds {
@@ -213,15 +224,23 @@ impl VecEnv {
             learned.push(h);
             Box::new(External(a))
         };
-        let selectors: Vec<Box<dyn TargetSelector>> = match c.mode {
-            Mode::SelfPlay => vec![external(0), external(1)],
-            Mode::HumanSensitive { partner } => {
+        let model = c.model();
+        let slots: Vec<HeadlessSlot> = match c.mode {
+            Mode::SelfPlay => vec![external(0).into(), external(1).into()],
+            Mode::HumanSensitive { .. } | Mode::HumanLike => {
                 // Either slot, so the policy learns both starts.
-                let partner = Box::new(Heuristic::new(partner, &c.selection)) as Box<dyn TargetSelector>;
-                if rng.next_u64() & 1 == 0 { vec![external(0), partner] } else { vec![partner, external(1)] }
+                let learned_first = rng.next_u64() & 1 == 0;
+                let partner = match c.mode {
+                    Mode::HumanSensitive { partner } => {
+                        HeadlessSlot::from(Box::new(Heuristic::new(partner, &c.selection)) as Box<dyn TargetSelector>)
+                    }
+                    _ => humanlike_slot(&HumanLikeParams::default(), cond, usize::from(learned_first), &model, rng.next_u64())
+                        .expect("the default human-like settings are valid"),
+                };
+                if learned_first { vec![external(0).into(), partner] } else { vec![partner, external(1).into()] }
             }
         };
-        let mut world = artificial_world(cond, selectors, &c.model(), c.time_limit_s, world_seed);
+        let mut world = world_of_slots(cond, slots, &model, c.time_limit_s, world_seed);
         world.release_targets();
         Slot { world, learned, actions, steps: 0, ret: 0.0, rng }
     }

@@ -27,7 +27,8 @@
 
 use crate::conditions::TrialCondition;
 use crate::env::{EnvConfig, EnvError, Episode, Mode};
-use crate::headless::artificial_world;
+use crate::headless::{Slot as HeadlessSlot, world_of_slots};
+use crate::humanlike::{HumanLike, HumanLikeParams};
 use crate::observation::{self, ActionMask, N_ACTIONS, v2};
 use crate::plan::{PlanParams, Planner};
 use crate::selection::{Heuristic, PolicyKind, Scene, TargetSelector};
@@ -99,6 +100,21 @@ struct Agent {
     decisions: u64,
 }
 
+/// The copy of a learned herder's partner `process` asks (the world holds the other).
+enum Partner {
+    Heuristic(Heuristic),
+    HumanLike(HumanLike),
+}
+
+impl Partner {
+    fn choose(&mut self, scene: &Scene, current: Option<usize>) -> Option<usize> {
+        match self {
+            Partner::Heuristic(h) => h.choose(scene, current),
+            Partner::HumanLike(h) => h.choose(scene, current),
+        }
+    }
+}
+
 /// A tick being played out herder by herder.
 struct TickState {
     /// Next herder to process.
@@ -110,8 +126,8 @@ struct TickState {
 struct Slot {
     world: World,
     agents: Vec<Agent>,
-    /// A heuristic partner and its herder index.
-    partner: Option<(usize, Heuristic)>,
+    /// The partner beside a learned herder and its herder index.
+    partner: Option<(usize, Partner)>,
     tick: Option<TickState>,
     ret: f64,
     rng: Pcg64Mcg,
@@ -174,14 +190,12 @@ impl EventEnv {
         if config.conditions.is_empty() {
             return Err(EnvError::NoConditions(total));
         }
-        let per_world = match config.mode {
-            Mode::SelfPlay => 2,
-            Mode::HumanSensitive { .. } => 1,
-        };
+        let per_world = config.mode.learned_per_world();
         let sca = Heuristic::new(PolicyKind::Sca, &config.selection);
-        // The teacher's model of the partner: SCA beside a heuristic, a planner like
+        // The teacher's model of the partner: SCA beside a heuristic (and beside the
+        // human-like herder, whose rule is SCA's in four trials of five), a planner like
         // itself in self-play (it keeps a TA the shared-target rule takes away).
-        let others_yield = matches!(config.mode, Mode::HumanSensitive { .. });
+        let others_yield = config.mode != Mode::SelfPlay;
         let planner = Planner::new(config.model(), PlanParams { others_yield, ..PlanParams::default() });
         let mut env = Self { slots: Vec::with_capacity(n_worlds), config, reward, per_world, sca, planner, period_s };
         for w in 0..n_worlds {
@@ -196,7 +210,7 @@ impl EventEnv {
     /// `plan`'s settings as the teacher ([`Teacher::Plan`]); `others_yield` stays the
     /// mode's (SCA beside a heuristic, a planner like itself in self-play).
     pub fn set_teacher_plan(&mut self, params: PlanParams) {
-        let others_yield = matches!(self.config.mode, Mode::HumanSensitive { .. });
+        let others_yield = self.config.mode != Mode::SelfPlay;
         self.planner = Planner::new(self.config.model(), PlanParams { others_yield, ..params });
     }
 
@@ -261,21 +275,31 @@ impl EventEnv {
             Box::new(Gated(a))
         };
         let mut partner = None;
-        let selectors: Vec<Box<dyn TargetSelector>> = match c.mode {
-            Mode::SelfPlay => vec![gated(0), gated(1)],
-            Mode::HumanSensitive { partner: kind } => {
-                let h = Heuristic::new(kind, &c.selection);
-                let boxed = Box::new(h.clone()) as Box<dyn TargetSelector>;
-                if rng.next_u64() & 1 == 0 {
-                    partner = Some((1, h));
-                    vec![gated(0), boxed]
-                } else {
-                    partner = Some((0, h));
-                    vec![boxed, gated(1)]
-                }
+        let model = c.model();
+        let slots: Vec<HeadlessSlot> = match c.mode {
+            Mode::SelfPlay => vec![gated(0).into(), gated(1).into()],
+            Mode::HumanSensitive { .. } | Mode::HumanLike => {
+                let at = if rng.next_u64() & 1 == 0 { 1 } else { 0 };
+                // The world runs one copy; `process` another, asked the same at the same
+                // ticks, to know the partner's choice before the learned herder decides.
+                let (mirror, slot) = match c.mode {
+                    Mode::HumanSensitive { partner: kind } => {
+                        let h = Heuristic::new(kind, &c.selection);
+                        (Partner::Heuristic(h.clone()), HeadlessSlot::from(Box::new(h) as Box<dyn TargetSelector>))
+                    }
+                    _ => {
+                        let p = HumanLikeParams::default();
+                        let h = HumanLike::new(&p, &c.selection, dt, rng.next_u64())
+                            .expect("the default human-like settings are valid");
+                        let dpmp = p.dpmp(&model.dpmp_for(cond.dpmp.as_ref()));
+                        (Partner::HumanLike(h.clone()), HeadlessSlot { selector: Box::new(h), dpmp: Some(dpmp) })
+                    }
+                };
+                partner = Some((at, mirror));
+                if at == 1 { vec![gated(0).into(), slot] } else { vec![slot, gated(1).into()] }
             }
         };
-        let mut world = artificial_world(cond, selectors, &c.model(), c.time_limit_s, world_seed);
+        let mut world = world_of_slots(cond, slots, &model, c.time_limit_s, world_seed);
         world.release_targets();
         let tick = Some(TickState::new(&world));
         Slot { world, agents, partner, tick, ret: 0.0, rng, setup: (row, world_seed) }
@@ -491,7 +515,7 @@ impl TickState {
 fn process(
     world: &mut World,
     agents: &mut [Agent],
-    partner: &mut Option<(usize, Heuristic)>,
+    partner: &mut Option<(usize, Partner)>,
     st: &mut TickState,
     yield_shared: bool,
     half_width: f64,
@@ -528,8 +552,8 @@ fn process(
                 a.current = current;
                 return true;
             }
-        } else if let Some((_, heuristic)) = partner.as_mut().filter(|(p, _)| *p == h) {
-            let choice = heuristic.choose(&scene, current).filter(|&t| t < targets.len() && !targets[t].contained);
+        } else if let Some((_, mirror)) = partner.as_mut().filter(|(p, _)| *p == h) {
+            let choice = mirror.choose(&scene, current).filter(|&t| t < targets.len() && !targets[t].contained);
             st.targets[h] = choice;
         }
         st.cursor += 1;
@@ -600,6 +624,29 @@ mod tests {
         }
         assert!(checked >= 20, "{checked} decisions checked");
         assert!(spread > 1.0, "every candidate cost the same: {spread}");
+    }
+
+    /// Beside the human-like herder: one learned row per world, the partner in either
+    /// slot with a rule of table 5.1, SCA's labels contain like SCA, the same seed the
+    /// same episodes.
+    #[test]
+    fn beside_the_human_like_herder_the_episodes_play_and_repeat() {
+        let run = || {
+            let mut env = EventEnv::new(config(Mode::HumanLike), TimeReward::default(), 4).unwrap();
+            assert_eq!(env.n_agents(), 4);
+            let mut partners = Vec::new();
+            for w in 0..4 {
+                let (_, _, learned) = env.episode_setup(w);
+                let p = 1 - learned[0];
+                partners.push((p, env.world(w).selector_name(p).unwrap()));
+            }
+            let (eps, ret, steps) = play(&mut env, Teacher::Sca, 12);
+            (partners, eps.iter().map(|e| (e.contained, e.duration_s.to_bits())).collect::<Vec<_>>(), ret.to_bits(), steps)
+        };
+        let (partners, eps, _, _) = run();
+        assert!(partners.iter().all(|(_, n)| n.starts_with("humanlike:")), "{partners:?}");
+        assert!(eps.iter().filter(|e| e.0).count() >= 10, "{eps:?}");
+        assert_eq!(run().1, eps, "same seed, same episodes");
     }
 
     #[test]

@@ -343,6 +343,9 @@ def load_dagger_data(paths: list[Path], expect: dict) -> tuple[tuple, list[dict]
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(prog="python -m corral.train dagger", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mode", choices=["sp", "hs"], required=True)
+    ap.add_argument("--partner", choices=["sca", "humanlike"], default="sca",
+                    help="hs: the partner it trains and is validated beside: the SCA heuristic AA (HS-DRL), or the "
+                         "human-like herder (sim::humanlike, a stand-in for a participant)")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--name", default=None, help="model name (default: sp-drl / hs-drl)")
     ap.add_argument("--seed", type=int, default=0)
@@ -393,6 +396,8 @@ def main(argv=None) -> dict:
                          "run's mode (e.g. HS fine-tuned from an SP run)")
     args = ap.parse_args(argv)
 
+    if args.mode == "sp" and args.partner != "sca":
+        ap.error("--partner is for --mode hs (self-play trains beside itself)")
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     args.conditions = args.conditions or [f"random:50000:{args.seed}"]
@@ -422,7 +427,8 @@ def main(argv=None) -> dict:
         check_decision_period(args.decision_period)
     except ValueError as e:
         raise SystemExit(f"--decision-period: {e}") from None
-    env = EventVecEnv(args.mode, args.envs, args.conditions, seed=args.seed, time_limit_s=args.time_limit, decision_period_s=args.decision_period)
+    env = EventVecEnv(args.mode, args.envs, args.conditions, seed=args.seed, time_limit_s=args.time_limit,
+                      decision_period_s=args.decision_period, partner=args.partner)
     if args.teacher_plan is not None:
         env.teacher_plan = args.teacher_plan
     members = None  # an ensemble actor's members, (hidden, layers) each
@@ -484,7 +490,8 @@ def main(argv=None) -> dict:
     if st.get("members"):  # how an ensemble's members are fitted is the run's, whatever --ensemble-fit says on resume
         args.ensemble_fit = st.setdefault("ensemble_fit", args.ensemble_fit)
     # What this run's labels are labels of: an earlier run's aggregate only if the same.
-    problem = {"layout": LAYOUT_VERSION_V2, "mode": args.mode, "teacher": args.teacher,
+    problem = {"layout": LAYOUT_VERSION_V2, "mode": args.mode if args.partner == "sca" else f"{args.mode}+{args.partner}",
+               "teacher": args.teacher,
                "teacher_plan": json.loads(env.teacher_plan) if args.teacher == "plan" else None}
     if args.dagger_data is not None:
         if "data_from" in st or st["phase"] != "dagger" or st["round"] > 0:
@@ -507,7 +514,7 @@ def main(argv=None) -> dict:
     def candidate(label: str, steps: int):
         path = out / "candidates" / f"{name}-{label}.onnx"
         export(net, path, name, args.mode, {"candidate": label}, decision_period_s=args.decision_period)
-        r = validate(path, args.mode, args.validation, args.time_limit)
+        r = validate(path, args.mode, args.validation, args.time_limit, partner=args.partner)
         row = {"label": label, "ppo_steps": steps, "path": str(path), "state": {k: v.clone() for k, v in net.state_dict().items()}, **r}
         st["candidates"].append(row)
         st["curve"].append({"ppo_steps": steps, "wall_s": round(time.time() - started, 1), **r})
@@ -598,7 +605,8 @@ def main(argv=None) -> dict:
         "policy": (f"ensemble of {len(members)} MLPs (" + ", ".join(sorted({f"{k}x{h}" for h, k in members})) + " tanh), logits averaged, "
                    f"fitted as one; a {args.layers}x{args.hidden} critic; sorted TA slots" if members
                    else f"MLP {args.layers}x{args.hidden} tanh, separate actor and critic; sorted TA slots"),
-        "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA"}[args.mode],
+        "mode": {"sp": "self-play: one policy drives both herders", "hs": "beside the SCA heuristic AA",
+                 "hl": "beside the human-like herder (sim::humanlike)"}["hl" if args.partner == "humanlike" else args.mode],
         "environment": f"sim::event_env: decisions at events (no target, escape, {args.decision_period:g} s check), keep by default",
         "decision_period_s": args.decision_period,
         "reward": {"per_second": -1 / 60, "contained": "0.1 / N_TA", "escaped": "-0.2 / N_TA"},

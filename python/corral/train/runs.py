@@ -33,11 +33,12 @@ def state_period(state: dict) -> float:
     return float(state.get("decision_period_s", DECISION_PERIOD_S))
 
 
-def validate(path: Path, mode: str, conditions: str, time_limit_s: float, profile: str = "improved") -> dict:
-    """Plays an exported model as the server would (tract) on `conditions`: beside SCA in
-    each slot (hs) or beside itself (sp)."""
+def validate(path: Path, mode: str, conditions: str, time_limit_s: float, profile: str = "improved",
+             partner: str = "sca") -> dict:
+    """Plays an exported model as the server would (tract) on `conditions`: beside `partner`
+    (SCA, or "humanlike": the human-like herder) in each slot (hs) or beside itself (sp)."""
     m = f"onnx:{path}"
-    runs = [[m, "sca"], ["sca", m]] if mode == "hs" else [[m, m]]
+    runs = [[m, partner], [partner, m]] if mode == "hs" else [[m, m]]
     return score([t for p in runs for t in run_trials(p, conditions=conditions, time_limit_s=time_limit_s, profile=profile)], time_limit_s)
 
 

@@ -246,8 +246,8 @@ fn percentile(v: &mut [f64], p: f64) -> f64 {
 }
 
 /// Decision time (p50/p99, µs) of the shipped models and of `plan` on iniExperimentC
-/// beside SCA, printed for docs/training.md; a model's decision stays within what the
-/// server allows a model at load (2 ms p99).
+/// beside SCA, printed for docs/training-history.md ("Decision time"); a model's decision
+/// stays within what the server allows a model at load (2 ms p99).
 #[test]
 fn decision_times_of_the_shipped_models_and_plan() {
     let model_params = Profile::Improved.params();
