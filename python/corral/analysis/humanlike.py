@@ -224,7 +224,7 @@ def figure(summary: pd.DataFrame, out: Path) -> list[Path]:
     s = summary[summary.n_targets != "all"]
     aas = [a for a in ("humanlike",) + AAS if a in set(s.aa)]
     nts = sorted(set(s.n_targets))
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.9))
     for ax, m, label in ((axes[0], "binary", "binary trace"), (axes[1], "decision_code", "decision overlap (code)")):
         w = 0.8 / len(aas)
         for i, aa in enumerate(aas):
@@ -234,9 +234,10 @@ def figure(summary: pd.DataFrame, out: Path) -> list[Path]:
         lo = np.nanmin(s[f"{m}_mean"] - s[f"{m}_ci95"].fillna(0))
         ax.set_ylim(max(0.0, lo - 0.05), 1.0)
         ax.set_title(label)
-    axes[0].legend(fontsize=8, loc="lower left")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(aas), fontsize=8, frameon=False)
     fig.suptitle("Beside a human-like partner: overlap with human-like pairs (95 % intervals)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     paths = [out / "humanlike.png", out / "humanlike.svg"]
     for p in paths:
         fig.savefig(p, dpi=120)
