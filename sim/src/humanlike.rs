@@ -9,7 +9,7 @@
 //!   closest angle 4.0 %, "other" 2.6 %, ... [`TABLE_5_1`]), and chooses by it all trial.
 //!   "Other" (orders no policy predicted) chooses an open TA at random at each new choice.
 //!   Rules keep the thesis' co-herder rule (only TAs at least as close to it as to the other
-//!   herder), like every policy of table 5.1 (`offline::pick`).
+//!   herder), like every policy of table 5.1 (`offline::Chooser`).
 //! - **A reaction delay** (`reaction_s`): a new choice is acted on only once the decisions
 //!   have wanted it for that long; at the start it stands until then too.
 //! - **Heading noise** (`heading_noise`, `DpmpParams::heading_noise`): the heading rate's
@@ -28,7 +28,7 @@
 //! Deterministic: the rule, the random choices and the heading noise come from the trial's
 //! seed and slot (`selector_seed`, `World`'s `slot_seed`).
 
-use crate::offline::{OfflinePolicy, Timing, pick, regroup};
+use crate::offline::{Chooser, OfflinePolicy, Timing};
 use crate::params::{DpmpParams, SelectionParams};
 use crate::selection::{Scene, TargetSelector};
 use crate::world::slot_seed;
@@ -245,11 +245,18 @@ impl HumanLike {
                 &live
             }
         };
-        let (cz, deg, own) = (scene.cz_radius, self.collinear_deg, self.collinear_own_only);
+        let chooser = Chooser {
+            me: state.me,
+            others: &state.others,
+            cz_radius: scene.cz_radius,
+            collinear_deg: self.collinear_deg,
+            collinear_own_only: self.collinear_own_only,
+        };
+        let pos = |t: usize| state.targets[t];
         match current {
-            None => pick(rule, state.me, &state.others, |t| state.targets[t], &open, cz, deg, own),
+            None => chooser.pick(rule, pos, &open),
             Some(c) if rule.timing == Timing::Initial => Some(c),
-            Some(c) => Some(regroup(rule, c, state.me, &state.others, |t| state.targets[t], &open, cz, deg, own)),
+            Some(c) => Some(chooser.regroup(rule, c, pos, &open)),
         }
     }
 }

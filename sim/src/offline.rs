@@ -323,71 +323,83 @@ fn predict_with(policy: OfflinePolicy, record: &TrialRecord, h: usize, params: &
 
 fn choose(policy: OfflinePolicy, rec: &TrialRecord, h: usize, tick: usize, remaining: &[usize], p: &OfflineParams) -> usize {
     let others: Vec<DVec2> = (0..rec.n_herders()).filter(|&o| o != h).map(|o| rec.herder(tick, o)).collect();
-    pick(policy, rec.herder(tick, h), &others, |t| rec.target(tick, t), remaining, p.cz_radius, p.collinear_deg, true)
-        .expect("remaining is not empty")
+    let chooser = Chooser {
+        me: rec.herder(tick, h),
+        others: &others,
+        cz_radius: p.cz_radius,
+        collinear_deg: p.collinear_deg,
+        collinear_own_only: true,
+    };
+    chooser.pick(policy, |t| rec.target(tick, t), remaining).expect("remaining is not empty")
 }
 
-/// One choice of `policy`'s rules (its extremum, measure and collinear rule; the timing is
-/// the caller's: which state it passes) among `remaining`, for a herder at `me` with the
-/// other herders at `others` and TA `t` at `pos(t)`: the thesis' co-herder rule first (only
-/// TAs at least as close to `me` as to any other herder; when none is, the one furthest
-/// from the others), then [`regroup`]. `None` when `remaining` is empty. The offline
-/// predictions and the human-like herder (`humanlike`) both choose with it.
-#[allow(clippy::too_many_arguments)]
-pub fn pick(
-    policy: OfflinePolicy,
-    me: DVec2,
-    others: &[DVec2],
-    pos: impl Fn(usize) -> DVec2,
-    remaining: &[usize],
-    cz_radius: f64,
-    collinear_deg: f64,
-    collinear_own_only: bool,
-) -> Option<usize> {
-    let to_others = |t: usize| others.iter().map(|&o| (o - pos(t)).length()).fold(f64::INFINITY, f64::min);
-    let mine = |t: usize| (me - pos(t)).length() <= to_others(t);
-    let measure = |t: usize| match policy.measure {
-        Measure::Distance => (pos(t) - me).length(),
-        Measure::Angle => angular_distance(pos(t), me),
-        Measure::Cz => pos(t).length(),
-    };
-    let key = |t: usize| match policy.extremum {
-        Extremum::Closest => measure(t),
-        Extremum::Furthest => -measure(t),
-    };
-    let own = argmin(remaining.iter().copied().filter(|&t| mine(t)), key);
-    // All closer to another herder: the one furthest from them.
-    let selected = own.or_else(|| argmin(remaining.iter().copied(), |t| -to_others(t)))?;
-    Some(regroup(policy, selected, me, others, pos, remaining, cz_radius, collinear_deg, collinear_own_only))
+/// A herder choosing by one of the 36 policies' rules (their extremum, measure and
+/// collinear rule; the timing is the caller's: which state it passes): where it and the
+/// other herders stand, and the thresholds. The offline predictions and the human-like
+/// herder (`humanlike`) both choose with it.
+#[derive(Clone, Copy, Debug)]
+pub struct Chooser<'a> {
+    /// The choosing herder.
+    pub me: DVec2,
+    /// The other herders.
+    pub others: &'a [DVec2],
+    /// CZ radius, m.
+    pub cz_radius: f64,
+    /// Collinear threshold, degrees.
+    pub collinear_deg: f64,
+    /// The collinear group counts only TAs at least as close to `me` as to any other
+    /// herder (the offline policies; `SelectionParams::collinear_own_only` online).
+    pub collinear_own_only: bool,
 }
 
-/// The collinear rule of `policy` (none: `selected` itself): among the `remaining` TAs
-/// within `collinear_deg` of `selected` seen from the CZ (only those at least as close to
-/// `me` as to any other herder, with `collinear_own_only`), the one furthest from the CZ.
-/// TAs inside the CZ neither group nor get regrouped.
-#[allow(clippy::too_many_arguments)]
-pub fn regroup(
-    policy: OfflinePolicy,
-    selected: usize,
-    me: DVec2,
-    others: &[DVec2],
-    pos: impl Fn(usize) -> DVec2,
-    remaining: &[usize],
-    cz_radius: f64,
-    collinear_deg: f64,
-    collinear_own_only: bool,
-) -> usize {
-    let at = pos(selected);
-    if !policy.collinear || at.length() <= cz_radius {
-        return selected;
+impl Chooser<'_> {
+    /// Distance from `p` to the nearest other herder (infinite when alone).
+    fn to_others(&self, p: DVec2) -> f64 {
+        self.others.iter().map(|&o| (o - p).length()).fold(f64::INFINITY, f64::min)
     }
-    let to_others = |t: usize| others.iter().map(|&o| (o - pos(t)).length()).fold(f64::INFINITY, f64::min);
-    let mine = |t: usize| (me - pos(t)).length() <= to_others(t);
-    let thr = collinear_deg.to_radians();
-    let group = remaining.iter().copied().filter(|&t| {
-        t == selected || ((!collinear_own_only || mine(t)) && pos(t).length() > cz_radius && angular_distance(pos(t), at) <= thr)
-    });
-    argmin(group, |t| -pos(t).length()).unwrap_or(selected)
+
+    /// The thesis' co-herder rule: a TA at `p` is this herder's to take.
+    fn mine(&self, p: DVec2) -> bool {
+        (self.me - p).length() <= self.to_others(p)
+    }
+
+    /// One choice of `policy` among `remaining` (TA `t` at `pos(t)`): the co-herder rule
+    /// first (when no TA is this herder's, the one furthest from the others), then
+    /// [`Chooser::regroup`]. `None` when `remaining` is empty.
+    pub fn pick(&self, policy: OfflinePolicy, pos: impl Fn(usize) -> DVec2, remaining: &[usize]) -> Option<usize> {
+        let me = self.me;
+        let measure = |t: usize| match policy.measure {
+            Measure::Distance => (pos(t) - me).length(),
+            Measure::Angle => angular_distance(pos(t), me),
+            Measure::Cz => pos(t).length(),
+        };
+        let key = |t: usize| match policy.extremum {
+            Extremum::Closest => measure(t),
+            Extremum::Furthest => -measure(t),
+        };
+        let own = argmin(remaining.iter().copied().filter(|&t| self.mine(pos(t))), key);
+        // All closer to another herder: the one furthest from them.
+        let selected = own.or_else(|| argmin(remaining.iter().copied(), |t| -self.to_others(pos(t))))?;
+        Some(self.regroup(policy, selected, pos, remaining))
+    }
+
+    /// The collinear rule of `policy` (none: `selected` itself): among the `remaining`
+    /// TAs within `collinear_deg` of `selected` seen from the CZ (only this herder's, with
+    /// `collinear_own_only`), the one furthest from the CZ. TAs inside the CZ neither
+    /// group nor get regrouped.
+    pub fn regroup(&self, policy: OfflinePolicy, selected: usize, pos: impl Fn(usize) -> DVec2, remaining: &[usize]) -> usize {
+        let at = pos(selected);
+        if !policy.collinear || at.length() <= self.cz_radius {
+            return selected;
+        }
+        let thr = self.collinear_deg.to_radians();
+        let group = remaining.iter().copied().filter(|&t| {
+            let p = pos(t);
+            t == selected
+                || ((!self.collinear_own_only || self.mine(p)) && p.length() > self.cz_radius && angular_distance(p, at) <= thr)
+        });
+        argmin(group, |t| -pos(t).length()).unwrap_or(selected)
+    }
 }
 
 /// Whether `predicted` matches a non-empty `observed` order (its prefix of that length).
