@@ -181,12 +181,16 @@ impl AaController {
         // a target within `offset` of the zone's edge (its goal point is that close to
         // the contained TAs); a target far out keeps every obstacle, and its trial every bit.
         let relieved = self.relieved && target.pos.length() < world.cz_radius + self.dpmp.offset;
+        // While the relief holds, wherever the target is, neither the other herders nor
+        // the uncontained TAs are obstacles: two herders that block each other at a wall
+        // (each chasing a TA on the other's side), or a herder with resting TAs between it
+        // and its target at a wall, would otherwise turn into the wall until the time limit.
         let others = targets
             .iter()
             .enumerate()
-            .filter(|(i, ta)| *i != t && !(relieved && ta.contained))
+            .filter(|(i, ta)| *i != t && !(relieved && ta.contained) && !(self.relieved && !ta.contained))
             .map(|(_, ta)| ta.pos)
-            .chain(herders.iter().enumerate().filter(|(i, _)| *i != me).map(|(_, p)| *p));
+            .chain(herders.iter().enumerate().filter(|(i, _)| *i != me && !self.relieved).map(|(_, p)| *p));
         let terms = heading_terms(herders[me], heading, self.heading_rate, target.pos, others, &self.dpmp, world);
         self.heading_rate += terms.sum() * dt;
         if let Some(rng) = self.noise.as_mut() {

@@ -354,13 +354,13 @@ pub struct Chooser<'a> {
 
 impl Chooser<'_> {
     /// Distance from `p` to the nearest other herder (infinite when alone).
-    fn to_others(&self, p: DVec2) -> f64 {
+    fn distance_to_others(&self, p: DVec2) -> f64 {
         self.others.iter().map(|&o| (o - p).length()).fold(f64::INFINITY, f64::min)
     }
 
     /// The thesis' co-herder rule: a TA at `p` is this herder's to take.
     fn mine(&self, p: DVec2) -> bool {
-        (self.me - p).length() <= self.to_others(p)
+        (self.me - p).length() <= self.distance_to_others(p)
     }
 
     /// One choice of `policy` among `remaining` (TA `t` at `pos(t)`): the co-herder rule
@@ -379,7 +379,7 @@ impl Chooser<'_> {
         };
         let own = argmin(remaining.iter().copied().filter(|&t| self.mine(pos(t))), key);
         // All closer to another herder: the one furthest from them.
-        let selected = own.or_else(|| argmin(remaining.iter().copied(), |t| -self.to_others(pos(t))))?;
+        let selected = own.or_else(|| argmin(remaining.iter().copied(), |t| -self.distance_to_others(pos(t))))?;
         Some(self.regroup(policy, selected, pos, remaining))
     }
 

@@ -146,8 +146,12 @@ pub struct DpmpParams {
     /// it off. With four TAs contained near the centre their repellers add up to five
     /// times the CZ's, and a last TA resting just outside the zone (4.65 m from the
     /// centre) could not be reached: both herders orbited 15–29 m out until the time
-    /// limit, SCA's navigation as much as a learned selector's (issue 30). Only stalled
-    /// trials change. **[decision]**
+    /// limit, SCA's navigation as much as a learned selector's (issue 30). While it
+    /// holds, neither the other herders nor the uncontained TAs are obstacles, whatever
+    /// the target: two herders that blocked each other at a wall (each chasing a TA on the
+    /// other's side), and a lone herder held at a wall by two resting TAs between it and
+    /// its target, faced the wall until the time limit (issue 30). Only stalled trials
+    /// change. **[decision]**
     pub stall_relief_s: f64,
     /// Motor noise on the heading: white noise of this intensity added to the heading
     /// rate's equation (a Wiener increment `heading_noise * sqrt(dt) * N(0, 1)` per tick),

@@ -190,3 +190,113 @@ fn stall_relief_ends_the_orbit_around_a_ta_resting_just_outside_the_zone() {
     assert_eq!(outcome, Outcome::Contained, "with relief: {outcome:?} at {at} s");
     assert!(at < 60.0 && relieved > 0, "contained at {at} s after {relieved} relieved ticks");
 }
+
+/// A selector that chases `first` until it is contained, then chooses as SCA.
+struct FirstThenSca {
+    first: Option<usize>,
+    sca: Heuristic,
+}
+
+impl TargetSelector for FirstThenSca {
+    fn name(&self) -> String {
+        "first-then-sca".into()
+    }
+    fn choose(&mut self, scene: &corral_sim::Scene, current: Option<usize>) -> Option<usize> {
+        match self.first {
+            Some(f) if !scene.targets[f].contained => Some(f),
+            _ => {
+                self.first = None;
+                self.sca.choose(scene, current)
+            }
+        }
+    }
+}
+
+/// The deadlock of issue 30's 1,000 fresh conditions (seed 424242, trial 178, HS-DRL + SCA,
+/// at 20 s): both herders against the north wall, 7 m apart, each chasing a TA on the
+/// other's side. Each is the other's obstacle (eq. 6.2), so each turns into the wall and
+/// creeps along it at 0.07 m/s until the time limit. Stall relief (after 40 s without
+/// progress) lets them pass each other: the other herders are no obstacles while it holds.
+#[test]
+fn stall_relief_lets_two_herders_blocking_each_other_at_a_wall_pass() {
+    use corral_sim::{Controller, HerderSetup, Outcome, TrialSetup};
+    use glam::DVec2;
+    let run = |relief: bool| {
+        let mut model = Profile::Improved.params();
+        if !relief {
+            model.dpmp.stall_relief_s = 0.0;
+        }
+        // The state at 20 s: both facing the wall (4.58 and 4.89 degrees from north).
+        let herders = [(-30.2792, 44.5, 4.58f64.to_radians(), 3), (-23.2360, 44.5, 4.89f64.to_radians(), 1)]
+            .iter()
+            .map(|&(x, y, heading, first)| HerderSetup {
+                pos: DVec2::new(x, y),
+                heading,
+                controller: Controller::Artificial {
+                    dpmp: model.dpmp.clone(),
+                    selection: model.selection.clone(),
+                    selector: Box::new(FirstThenSca {
+                        first: Some(first),
+                        sca: Heuristic::new(PolicyKind::Sca, &model.selection),
+                    }),
+                },
+            })
+            .collect();
+        let targets = [(-52.7633, 39.4453), (-40.1469, 28.9471), (-20.1175, 5.7111), (33.9764, 29.6352)]
+            .iter()
+            .map(|&(x, y)| DVec2::new(x, y));
+        let mut w =
+            World::new(TrialSetup { herders, targets: targets.collect(), time_limit_s: 300.0, seed: 1 }, model.world.clone());
+        w.place_target(0, DVec2::new(-52.7633, 39.4453), DVec2::new(0.5549, -0.1926));
+        let mut relieved_ticks = 0u64;
+        while w.step().is_none() {
+            relieved_ticks += u64::from(w.stall_relief());
+        }
+        (w.outcome().unwrap(), w.tick() as f64 * model.world.dt, relieved_ticks)
+    };
+    let (outcome, at, _) = run(false);
+    assert_eq!(outcome, Outcome::Timeout, "the deadlock, without relief (ended at {at} s)");
+    let (outcome, at, relieved) = run(true);
+    assert_eq!(outcome, Outcome::Contained, "with relief: {outcome:?} at {at} s");
+    assert!(relieved > 0, "contained at {at} s after {relieved} relieved ticks");
+}
+
+/// A lone herder frozen at a wall (300 fresh conditions, seed 8807, trial 51, SCA, both
+/// profiles, from 62 s): at the north wall, its target 28 m east beyond two resting TAs
+/// that are its obstacles, it faces the wall and stands still until the time limit. Stall
+/// relief leaves the uncontained TAs out of its obstacles too, and it walks through.
+#[test]
+fn stall_relief_frees_a_lone_herder_held_at_a_wall_by_resting_tas() {
+    use corral_sim::{Controller, HerderSetup, Outcome, TrialSetup};
+    use glam::DVec2;
+    for profile in Profile::ALL {
+        let run = |relief: bool| {
+            let mut model = profile.params();
+            if !relief {
+                model.dpmp.stall_relief_s = 0.0;
+            }
+            let herders = vec![HerderSetup {
+                pos: DVec2::new(14.4009, 44.5),
+                heading: 0.04f64.to_radians(),
+                controller: Controller::Artificial {
+                    dpmp: model.dpmp.clone(),
+                    selection: model.selection.clone(),
+                    selector: Box::new(FirstThenSca { first: Some(3), sca: Heuristic::new(PolicyKind::Sca, &model.selection) }),
+                },
+            }];
+            let targets = [(23.3161, 30.3530), (-2.2597, -0.7664), (21.9734, 36.8788), (40.5890, 34.1006), (-1.0317, 1.9292)];
+            let targets = targets.iter().map(|&(x, y)| DVec2::new(x, y)).collect();
+            let mut w = World::new(TrialSetup { herders, targets, time_limit_s: 300.0, seed: 1 }, model.world.clone());
+            let mut relieved_ticks = 0u64;
+            while w.step().is_none() {
+                relieved_ticks += u64::from(w.stall_relief());
+            }
+            (w.outcome().unwrap(), w.tick() as f64 * model.world.dt, relieved_ticks)
+        };
+        let (outcome, at, _) = run(false);
+        assert_eq!(outcome, Outcome::Timeout, "{profile}: the freeze, without relief (ended at {at} s)");
+        let (outcome, at, relieved) = run(true);
+        assert_eq!(outcome, Outcome::Contained, "{profile}: with relief: {outcome:?} at {at} s");
+        assert!(relieved > 0, "{profile}: contained at {at} s after {relieved} relieved ticks");
+    }
+}
