@@ -35,6 +35,7 @@ units (t-test, two-sided, and a 95 % interval). Writes `plays.csv`, `units.csv`,
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import time
 from pathlib import Path
@@ -272,7 +273,7 @@ def main(argv=None) -> dict:
         ap.error(str(e))
     plays = res["plays"]
     u = units(plays)
-    summary, con, tim = summarise(u), contrasts(u), times(plays)
+    summary, con, tim = summarise(u), contrasts(u, list(itertools.combinations(aas, 2))), times(plays)
     meta = {"conditions": a.conditions, "profile": a.profile, "refs": a.refs, "partners": a.partners, "stride": a.stride,
             "time_limit_s": a.time_limit, "aas": aas, "rows": int(plays.trial_id.nunique()), "seconds": round(res["seconds"], 1)}
     a.out.mkdir(parents=True, exist_ok=True)
