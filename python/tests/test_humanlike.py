@@ -100,8 +100,9 @@ def test_contrasts_are_paired_over_rows_and_slots():
 
 def test_the_command_writes_its_tables_and_figure(tmp_path):
     out = tmp_path / "hl"
-    res = humanlike.main(["--conditions", "random:3:99", "--aas", "heuristic", "--refs", "3", "--partners", "1",
+    res = humanlike.main(["--conditions", "random:3:99", "--aas", "heuristic,plan", "--refs", "3", "--partners", "1",
                           "--out", str(out)])
+    assert set(res["contrasts"].contrast) == {"heuristic - plan"}, "every pair of the AAs asked"
     for f in ("plays.csv", "units.csv", "summary.csv", "contrasts.csv", "times.csv", "summary.md", "meta.json",
               "humanlike.png", "humanlike.svg"):
         assert (out / f).is_file(), f
