@@ -188,7 +188,7 @@ impl AaController {
         let others = targets
             .iter()
             .enumerate()
-            .filter(|(i, ta)| *i != t && !(relieved && ta.contained) && !(self.relieved && !ta.contained))
+            .filter(|(i, ta)| *i != t && !if ta.contained { relieved } else { self.relieved })
             .map(|(_, ta)| ta.pos)
             .chain(herders.iter().enumerate().filter(|(i, _)| *i != me && !self.relieved).map(|(_, p)| *p));
         let terms = heading_terms(herders[me], heading, self.heading_rate, target.pos, others, &self.dpmp, world);
