@@ -312,7 +312,13 @@ await test("two browsers pair up and finish a trial together; pause overlay", as
   assert.equal(endA.lastOutcome, "contained");
   assert.equal(endB.lastOutcome, "contained");
   await a.screenshot({ path: path.join(shots, "inter-trial.png") });
-  const trials = sql("SELECT outcome FROM trials WHERE room_id = ?", room.room_id);
+  // The log writer commits in batches (every 250 ms, `batch_interval`): the pages can see
+  // the end before the log has it. Read it until it does, for a few batches at most.
+  let trials;
+  for (const until = Date.now() + 3000; ; await a.waitForTimeout(100)) {
+    trials = sql("SELECT outcome FROM trials WHERE room_id = ?", room.room_id);
+    if (trials[0]?.[0] !== "running" || Date.now() > until) break;
+  }
   assert.deepEqual(trials, [["contained"]]);
   // Partner B leaves: A sees the pause overlay with the time left.
   await b.context().close();
