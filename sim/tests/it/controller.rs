@@ -146,6 +146,15 @@ fn a_lone_controller_fed_the_worlds_state_steers_as_the_worlds_aa() {
     }
 }
 
+/// Steps `w` to its end: the outcome, the simulated seconds and the ticks stall relief held.
+fn play_out(mut w: World) -> (corral_sim::Outcome, f64, u64) {
+    let mut relieved_ticks = 0u64;
+    while w.step().is_none() {
+        relieved_ticks += u64::from(w.stall_relief());
+    }
+    (w.outcome().unwrap(), w.tick() as f64 * w.params().dt, relieved_ticks)
+}
+
 /// The stall of issue 30 (200 fresh conditions, seed 912731, trial 137, at 60 s): four TAs
 /// contained near the centre, the last resting 4.65 m out, just outside the zone, two SCA
 /// herders 15–26 m away. Without stall relief they orbit until the time limit, their
@@ -177,12 +186,7 @@ fn stall_relief_ends_the_orbit_around_a_ta_resting_just_outside_the_zone() {
             .iter()
             .map(|&(x, y)| DVec2::new(x, y))
             .collect();
-        let mut w = World::new(TrialSetup { herders, targets, time_limit_s: 300.0, seed: 1 }, model.world.clone());
-        let mut relieved_ticks = 0u64;
-        while w.step().is_none() {
-            relieved_ticks += u64::from(w.stall_relief());
-        }
-        (w.outcome().unwrap(), w.tick() as f64 * model.world.dt, relieved_ticks)
+        play_out(World::new(TrialSetup { herders, targets, time_limit_s: 300.0, seed: 1 }, model.world.clone()))
     };
     let (outcome, at, _) = run(false);
     assert_eq!(outcome, Outcome::Timeout, "the stall, without relief (ended at {at} s)");
@@ -248,11 +252,7 @@ fn stall_relief_lets_two_herders_blocking_each_other_at_a_wall_pass() {
         let mut w =
             World::new(TrialSetup { herders, targets: targets.collect(), time_limit_s: 300.0, seed: 1 }, model.world.clone());
         w.place_target(0, DVec2::new(-52.7633, 39.4453), DVec2::new(0.5549, -0.1926));
-        let mut relieved_ticks = 0u64;
-        while w.step().is_none() {
-            relieved_ticks += u64::from(w.stall_relief());
-        }
-        (w.outcome().unwrap(), w.tick() as f64 * model.world.dt, relieved_ticks)
+        play_out(w)
     };
     let (outcome, at, _) = run(false);
     assert_eq!(outcome, Outcome::Timeout, "the deadlock, without relief (ended at {at} s)");
@@ -286,12 +286,7 @@ fn stall_relief_frees_a_lone_herder_held_at_a_wall_by_resting_tas() {
             }];
             let targets = [(23.3161, 30.3530), (-2.2597, -0.7664), (21.9734, 36.8788), (40.5890, 34.1006), (-1.0317, 1.9292)];
             let targets = targets.iter().map(|&(x, y)| DVec2::new(x, y)).collect();
-            let mut w = World::new(TrialSetup { herders, targets, time_limit_s: 300.0, seed: 1 }, model.world.clone());
-            let mut relieved_ticks = 0u64;
-            while w.step().is_none() {
-                relieved_ticks += u64::from(w.stall_relief());
-            }
-            (w.outcome().unwrap(), w.tick() as f64 * model.world.dt, relieved_ticks)
+            play_out(World::new(TrialSetup { herders, targets, time_limit_s: 300.0, seed: 1 }, model.world.clone()))
         };
         let (outcome, at, _) = run(false);
         assert_eq!(outcome, Outcome::Timeout, "{profile}: the freeze, without relief (ended at {at} s)");
