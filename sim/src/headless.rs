@@ -32,6 +32,10 @@ pub struct TrialSummary {
     /// Per herder: how often the progress watchdog handed its selector's decisions to SCA
     /// (`SelectionParams::watchdog_s`; 0 for heuristics and humans).
     pub fallbacks: Vec<u32>,
+    /// Per herder: how often those hand-overs' SCA decisions changed the target in force
+    /// ([`World::fallback_changes`]); a hand-over while SCA would chase the same TA changes
+    /// nothing.
+    pub fallback_changes: Vec<u32>,
 }
 
 /// One herder slot of a headless world: its selector and, where it walks unlike the
@@ -133,5 +137,6 @@ pub fn run_trial(trial_id: u32, mut world: World, mut on_tick: impl FnMut(&World
         policies: (0..n_h).map(|h| world.selector_name(h).unwrap_or_else(|| "human".into())).collect(),
         ticks: world.tick(),
         fallbacks,
+        fallback_changes: (0..n_h).map(|h| world.fallback_changes(h)).collect(),
     }
 }

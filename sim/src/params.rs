@@ -216,9 +216,10 @@ pub struct SelectionParams {
     pub yield_shared_target: bool,
     /// The progress watchdog: a learned or planning selector ([`TargetSelector::guarded`])
     /// gives way to SCA while no uncontained TA has come 0.5 m closer to the CZ's centre
-    /// (or been contained) for this long, s, and takes over again at the next progress
-    /// (`Event::FallbackStarted` / `FallbackEnded`). 0 turns it off. **[decision]**: a
-    /// participant never watches an AA circle a resting TA for minutes.
+    /// (or been contained), and the AA itself has not come 1 m closer to the TA it chases
+    /// (a walk to a far TA), for this long, s; it takes over again at the field's next
+    /// progress (`Event::FallbackStarted` / `FallbackEnded`). 0 turns it off.
+    /// **[decision]**: a participant never watches an AA circle a resting TA for minutes.
     ///
     /// [`TargetSelector::guarded`]: crate::TargetSelector::guarded
     pub watchdog_s: f64,

@@ -149,7 +149,8 @@ pub enum Event {
     /// [`World::drain_selector_errors`]).
     SelectorFailed { herder: usize },
     /// The progress watchdog (`SelectionParams::watchdog_s`): no uncontained TA came
-    /// closer to the CZ for that long, and this AA's guarded selector gives way to SCA.
+    /// closer to the CZ, nor this AA closer to the TA it chases, for that long, and its
+    /// guarded selector gives way to SCA.
     FallbackStarted { herder: usize },
     /// Progress again: the AA's own selector decides from here.
     FallbackEnded { herder: usize },
@@ -178,10 +179,28 @@ struct Artificial {
     /// The target dropped this tick by [`World::release_targets`], for the
     /// `TargetChanged` event `decide` emits.
     dropped: Option<usize>,
-    /// The watchdog's SCA and its time without progress, ticks (guarded selectors only).
-    fallback: Option<(Box<dyn TargetSelector>, u64)>,
+    /// The progress watchdog (guarded selectors only).
+    fallback: Option<Watchdog>,
     /// Whether the fallback decides now.
     in_fallback: bool,
+    /// The fallback's decisions that changed the target in force: a hand-over that only
+    /// keeps the AA's own choice changes nothing.
+    fallback_changes: u32,
+}
+
+/// The progress watchdog of one guarded AA (`SelectionParams::watchdog_s`).
+struct Watchdog {
+    /// Who decides while the field is stalled.
+    sca: Box<dyn TargetSelector>,
+    /// Ticks without progress before it does.
+    limit: u64,
+    /// The tick this AA last came [`WATCHDOG_APPROACH_M`] closer to the TA it chases than
+    /// it had been since the field's last progress: a walk to a far TA is not a stall.
+    /// Counted only while its own selector decides.
+    approach_at: u64,
+    /// Per TA: this AA's distance to it at the field's last progress, or at its last
+    /// approach to it since then.
+    best: Vec<f64>,
 }
 
 /// The herding field and everyone in it. Pure: stepping it does no I/O and reads no clock.
@@ -239,6 +258,12 @@ pub fn slot_seed(seed: u64, slot: u64) -> u64 {
 /// than it has been since the last progress, m.
 pub const WATCHDOG_PROGRESS_M: f64 = 0.5;
 
+/// What also keeps a guarded AA's own selector deciding: the AA this much closer to the TA
+/// it chases than it has been since the field's last progress (or its own last approach
+/// to that TA), m. Walking to a far TA while the others rest is not a stall; circling a
+/// TA, or turning back and forth between two, soon stops coming closer.
+pub const WATCHDOG_APPROACH_M: f64 = 1.0;
+
 impl World {
     /// A world at tick 0 with everyone at their start and every TA at rest.
     pub fn new(setup: TrialSetup, params: WorldParams) -> Self {
@@ -263,7 +288,12 @@ impl World {
                     }
                     let fallback = (selector.guarded() && watchdog_ticks >= 1.0 && watchdog_ticks.is_finite()).then(|| {
                         let sca = crate::selection::Heuristic::new(crate::selection::PolicyKind::Sca, &selection);
-                        (Box::new(sca) as Box<dyn TargetSelector>, watchdog_ticks as u64)
+                        Watchdog {
+                            sca: Box::new(sca) as Box<dyn TargetSelector>,
+                            limit: watchdog_ticks as u64,
+                            approach_at: 0,
+                            best: vec![f64::INFINITY; n_t],
+                        }
                     });
                     let mut ctl = AaController::new(dpmp, &selection, params.dt);
                     ctl.seed_noise(slot_seed(setup.seed, herders.len() as u64));
@@ -275,6 +305,7 @@ impl World {
                         dropped: None,
                         fallback,
                         in_fallback: false,
+                        fallback_changes: 0,
                     }));
                     HerderKind::Artificial
                 }
@@ -365,6 +396,24 @@ impl World {
             }
         }
         self.progress_contained = self.progress_contained.min(contained);
+        // Each guarded AA's own approach to the TA it chases.
+        for (h, aa) in self.artificial.iter_mut().enumerate() {
+            let Some(aa) = aa.as_mut() else { continue };
+            let Some(dog) = aa.fallback.as_mut() else { continue };
+            let me = self.herders[h].pos;
+            if progress {
+                dog.approach_at = self.tick;
+                for (best, t) in dog.best.iter_mut().zip(&self.targets) {
+                    *best = (t.pos - me).length();
+                }
+            } else if let Some(t) = aa.ctl.target().filter(|_| !aa.in_fallback) {
+                let d = (self.targets[t].pos - me).length();
+                if d < dog.best[t] - WATCHDOG_APPROACH_M {
+                    dog.best[t] = d;
+                    dog.approach_at = self.tick;
+                }
+            }
+        }
     }
 
     /// Stall relief (`DpmpParams::stall_relief_s`) for this tick's AA steps: on once the
@@ -448,6 +497,11 @@ impl World {
     /// The current target of AA `h` (`None` for humans and idle AAs).
     pub fn current_target(&self, h: usize) -> Option<usize> {
         self.artificial.get(h).and_then(|a| a.as_ref()).and_then(|a| a.ctl.target())
+    }
+    /// How often AA `h`'s watchdog fallback changed the target in force (0 for a human or
+    /// an unguarded AA): whether a hand-over did anything.
+    pub fn fallback_changes(&self, h: usize) -> u32 {
+        self.artificial.get(h).and_then(|a| a.as_ref()).map_or(0, |a| a.fallback_changes)
     }
     /// The selector name of AA `h` (provenance).
     pub fn selector_name(&self, h: usize) -> Option<String> {
@@ -594,8 +648,10 @@ impl World {
             };
             let mut change = aa.dropped.take().map(|t| (Some(t), None));
             // The watchdog: a guarded selector gives way to SCA while nothing progresses.
-            if let Some((_, limit)) = &aa.fallback {
-                let stalled = self.tick - self.progress_at >= *limit;
+            if let Some(dog) = &aa.fallback {
+                // In the fallback, only the field's progress hands the choice back.
+                let since = if aa.in_fallback { self.progress_at } else { self.progress_at.max(dog.approach_at) };
+                let stalled = self.tick - since >= dog.limit;
                 if stalled != aa.in_fallback {
                     aa.in_fallback = stalled;
                     let event = if stalled { Event::FallbackStarted { herder: h } } else { Event::FallbackEnded { herder: h } };
@@ -603,7 +659,8 @@ impl World {
                 }
             }
             if aa.ctl.decision_due(self.tick) {
-                let mut current = aa.ctl.target();
+                let held = aa.ctl.target();
+                let mut current = held;
                 if shared {
                     // Choose afresh: the selector's "closer to another herder" rule now
                     // steers this herder to a TA of its own, if there is one.
@@ -620,7 +677,7 @@ impl World {
                     controllers: &self.scratch_ctl,
                 };
                 let choice = match aa.fallback.as_mut().filter(|_| aa.in_fallback) {
-                    Some((sca, _)) => sca.choose(&scene, current),
+                    Some(dog) => dog.sca.choose(&scene, current),
                     None => aa.selector.choose(&scene, current),
                 };
                 if let Some(message) = aa.selector.take_error() {
@@ -629,6 +686,9 @@ impl World {
                 }
                 // A selector may only pick an existing, uncontained TA.
                 let choice = choice.filter(|&t| t < self.targets.len() && !self.targets[t].contained);
+                if aa.in_fallback && choice != held {
+                    aa.fallback_changes += 1;
+                }
                 if choice != current {
                     let from = change.map_or(current, |(f, _)| f);
                     change = Some((from, choice));

@@ -136,6 +136,10 @@ struct Summary {
     /// at least once, and the hand-overs in all (`selection.watchdog_s`).
     trials_with_fallback: usize,
     fallbacks: u64,
+    /// Trials in which a hand-over's SCA changed a target the guarded selector had chosen
+    /// (the fallback did something), and those changes in all.
+    trials_with_fallback_changes: usize,
+    fallback_changes: u64,
     sim_seconds: f64,
     wall_seconds: f64,
     realtime_factor: f64,
@@ -297,6 +301,8 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
         median_duration_s: median(contained.iter().map(|s| s.duration_s).collect()),
         trials_with_fallback: summaries.iter().filter(|s| s.fallbacks.iter().any(|&n| n > 0)).count(),
         fallbacks: summaries.iter().flat_map(|s| &s.fallbacks).map(|&n| u64::from(n)).sum(),
+        trials_with_fallback_changes: summaries.iter().filter(|s| s.fallback_changes.iter().any(|&n| n > 0)).count(),
+        fallback_changes: summaries.iter().flat_map(|s| &s.fallback_changes).map(|&n| u64::from(n)).sum(),
         sim_seconds,
         wall_seconds: wall,
         realtime_factor: if wall > 0.0 { sim_seconds / wall } else { f64::INFINITY },

@@ -45,6 +45,7 @@ fn prints_one_object_per_trial_and_a_summary_and_writes_csv_and_svg() {
     assert!(s["realtime_factor"].as_f64().unwrap() > 1.0);
     // Heuristics are never handed over by the watchdog.
     assert_eq!((&s["trials_with_fallback"], &s["fallbacks"]), (&serde_json::json!(0), &serde_json::json!(0)));
+    assert_eq!((&s["trials_with_fallback_changes"], &s["fallback_changes"]), (&serde_json::json!(0), &serde_json::json!(0)));
     assert!(lines[..4].iter().all(|l| l["fallbacks"] == serde_json::json!([0, 0])));
     let total: f64 = lines[..4].iter().map(|l| l["duration_s"].as_f64().unwrap()).sum();
     assert!((s["sim_seconds"].as_f64().unwrap() - total).abs() < 1e-6);

@@ -75,3 +75,103 @@ fn an_unguarded_selector_or_a_watchdog_set_to_0_is_left_alone() {
         assert!(events.is_empty(), "{events:?}");
     }
 }
+
+/// A guarded selector that walks to TA 0 until it is `stop_m` from it, then leaves every
+/// TA alone (a long walk, then a stall).
+struct WalkThenStand {
+    stop_m: f64,
+}
+
+impl TargetSelector for WalkThenStand {
+    fn guarded(&self) -> bool {
+        true
+    }
+    fn name(&self) -> String {
+        "walk-then-stand".into()
+    }
+    fn choose(&mut self, scene: &Scene, _: Option<usize>) -> Option<usize> {
+        let d = (scene.herders[scene.me].pos - scene.targets[0].pos).length();
+        (d > self.stop_m).then_some(0)
+    }
+}
+
+/// A guarded selector that turns from one TA to the other at every decision.
+struct Dither {
+    next: usize,
+}
+
+impl TargetSelector for Dither {
+    fn guarded(&self) -> bool {
+        true
+    }
+    fn name(&self) -> String {
+        "dither".into()
+    }
+    fn choose(&mut self, _: &Scene, _: Option<usize>) -> Option<usize> {
+        self.next = 1 - self.next;
+        Some(self.next)
+    }
+}
+
+fn guarded_world(selector: Box<dyn TargetSelector>, watchdog_s: f64, targets: Vec<DVec2>) -> World {
+    let selection = SelectionParams { watchdog_s, ..SelectionParams::default() };
+    let aa = HerderSetup {
+        pos: DVec2::new(-50.0, -35.0),
+        heading: 0.0,
+        controller: Controller::Artificial { dpmp: DpmpParams::default(), selection, selector },
+    };
+    World::new(TrialSetup { herders: vec![aa], targets, time_limit_s: 120.0, seed: 1 }, WorldParams::default())
+}
+
+#[test]
+fn a_walk_to_a_far_ta_is_not_a_stall_but_standing_after_it_is() {
+    // A 2 s watchdog: the walk to the TA (~60 m) takes longer than that, with no TA any
+    // closer to the zone meanwhile.
+    let mut w = guarded_world(Box::new(WalkThenStand { stop_m: 15.0 }), 2.0, vec![DVec2::new(10.0, 5.0)]);
+    let mut arrived = None;
+    let mut first = None;
+    while w.tick() < 3000 && first.is_none() {
+        w.step();
+        if arrived.is_none() && (w.herders()[0].pos - w.targets()[0].pos).length() <= 16.0 {
+            arrived = Some(w.tick());
+        }
+        first = w.drain_events().find(|e| matches!(e.event, Event::FallbackStarted { herder: 0 })).map(|e| e.tick);
+    }
+    let (arrived, first) = (arrived.expect("the AA walks to the TA"), first.expect("the stall after the walk is caught"));
+    assert!(arrived > 200, "the walk takes more than the watchdog's 2 s: {arrived} ticks");
+    // Not during the walk; 2 s after it stopped coming closer (it stopped ~1 m short of
+    // the 16 m mark at the latest).
+    assert!(first > arrived, "the watchdog spoke at tick {first}, during the walk (until {arrived})");
+    assert!(first <= arrived + 100 + 25, "the stall after the walk is caught 2 s on: tick {first}, arrived {arrived}");
+}
+
+#[test]
+fn turning_back_and_forth_between_two_tas_is_a_stall() {
+    // TA 0 and 1 on either side of the AA: each turn away undoes the last approach, so it
+    // soon comes no closer to either than it has been.
+    let (_, events) =
+        run(guarded_world(Box::new(Dither { next: 1 }), 20.0, vec![DVec2::new(-50.0, 35.0), DVec2::new(50.0, -35.0)]));
+    let first = events.iter().find(|e| e.1 == Event::FallbackStarted { herder: 0 }).map(|e| e.0);
+    assert!(first.is_some_and(|t| t <= 60 * 50), "the dithering AA is handed over within a minute: {events:?}");
+    assert!(
+        events.iter().any(|e| e.1 == Event::FallbackEnded { herder: 0 }),
+        "SCA's herding is progress, and hands the choice back"
+    );
+}
+
+#[test]
+fn a_hand_over_counts_the_targets_its_sca_changed() {
+    // The shy selector holds no target; SCA chases the cow at its first decision: a change.
+    let mut w = world(true, 20.0);
+    while w.step().is_none() {}
+    assert!(w.fallback_changes(0) >= 1, "SCA's choice of the cow is a change");
+    // Unguarded, or before any hand-over: nothing to count.
+    let mut w = world(false, 20.0);
+    while w.step().is_none() {}
+    assert_eq!(w.fallback_changes(0), 0);
+    let mut w = guarded_world(Box::new(WalkThenStand { stop_m: 15.0 }), 2.0, vec![DVec2::new(10.0, 5.0)]);
+    for _ in 0..200 {
+        w.step();
+    }
+    assert_eq!(w.fallback_changes(0), 0, "no hand-over during the walk");
+}
