@@ -18,12 +18,18 @@ export const FULL_VIEWPORT = { width: 1280, height: 720 };
 /** The pages of checks that need neither the full window nor the browser's own rate. */
 export const SMALL_VIEWPORT = { width: 480, height: 270 };
 
-/** Debian's Chromium, headless, software WebGL; `extraArgs` appended. */
+/** Debian's Chromium, headless, software WebGL; `extraArgs` appended.
+ *
+ * The pages' WebGL runs in SwiftShader; the compositor does not (`--disable-gpu-compositing`):
+ * composited in SwiftShader too, each frame was drawn twice in software. Measured on two
+ * cores, each file alone: run.mjs 97.7 -> 91.3 s (148 -> 117 s of CPU), flow.e2e.mjs
+ * 67.8 -> 63.0 s (99 -> 81 s), netcode.e2e.mjs 98 -> 79-85 s of CPU in the same 54-56 s. */
 export function launchChromium(extraArgs = []) {
   return chromium.launch({
     executablePath: "/usr/bin/chromium",
     args: ["--no-sandbox", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync",
-      "--disable-quic", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist", ...extraArgs],
+      "--disable-quic", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist",
+      "--disable-gpu-compositing", ...extraArgs],
   });
 }
 
