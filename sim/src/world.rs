@@ -183,9 +183,6 @@ struct Artificial {
     fallback: Option<Watchdog>,
     /// Whether the fallback decides now.
     in_fallback: bool,
-    /// The fallback's decisions that changed the target in force: a hand-over that only
-    /// keeps the AA's own choice changes nothing.
-    fallback_changes: u32,
 }
 
 /// The progress watchdog of one guarded AA (`SelectionParams::watchdog_s`).
@@ -201,6 +198,9 @@ struct Watchdog {
     /// Per TA: this AA's distance to it at the field's last progress, or at its last
     /// approach to it since then.
     best: Vec<f64>,
+    /// Its SCA's decisions that changed the target in force: a hand-over that only keeps
+    /// the AA's own choice changes nothing.
+    changes: u32,
 }
 
 /// The herding field and everyone in it. Pure: stepping it does no I/O and reads no clock.
@@ -293,6 +293,7 @@ impl World {
                             limit: watchdog_ticks as u64,
                             approach_at: 0,
                             best: vec![f64::INFINITY; n_t],
+                            changes: 0,
                         }
                     });
                     let mut ctl = AaController::new(dpmp, &selection, params.dt);
@@ -305,7 +306,6 @@ impl World {
                         dropped: None,
                         fallback,
                         in_fallback: false,
-                        fallback_changes: 0,
                     }));
                     HerderKind::Artificial
                 }
@@ -501,7 +501,7 @@ impl World {
     /// How often AA `h`'s watchdog fallback changed the target in force (0 for a human or
     /// an unguarded AA): whether a hand-over did anything.
     pub fn fallback_changes(&self, h: usize) -> u32 {
-        self.artificial.get(h).and_then(|a| a.as_ref()).map_or(0, |a| a.fallback_changes)
+        self.artificial.get(h).and_then(|a| a.as_ref()).and_then(|a| a.fallback.as_ref()).map_or(0, |d| d.changes)
     }
     /// The selector name of AA `h` (provenance).
     pub fn selector_name(&self, h: usize) -> Option<String> {
@@ -686,8 +686,8 @@ impl World {
                 }
                 // A selector may only pick an existing, uncontained TA.
                 let choice = choice.filter(|&t| t < self.targets.len() && !self.targets[t].contained);
-                if aa.in_fallback && choice != held {
-                    aa.fallback_changes += 1;
+                if let Some(dog) = aa.fallback.as_mut().filter(|_| aa.in_fallback && choice != held) {
+                    dog.changes += 1;
                 }
                 if choice != current {
                     let from = change.map_or(current, |(f, _)| f);

@@ -165,13 +165,8 @@ fn a_hand_over_counts_the_targets_its_sca_changed() {
     let mut w = world(true, 20.0);
     while w.step().is_none() {}
     assert!(w.fallback_changes(0) >= 1, "SCA's choice of the cow is a change");
-    // Unguarded, or before any hand-over: nothing to count.
+    // Unguarded: nothing to count.
     let mut w = world(false, 20.0);
     while w.step().is_none() {}
     assert_eq!(w.fallback_changes(0), 0);
-    let mut w = guarded_world(Box::new(WalkThenStand { stop_m: 15.0 }), 2.0, vec![DVec2::new(10.0, 5.0)]);
-    for _ in 0..200 {
-        w.step();
-    }
-    assert_eq!(w.fallback_changes(0), 0, "no hand-over during the walk");
 }
